@@ -1,0 +1,5 @@
+import sys
+
+from shadowmatch.cli import main
+
+sys.exit(main())

@@ -1,0 +1,49 @@
+"""The result of matching one epoch: a position with its uncertainty and quality.
+
+Used by the core's matching, the CLI's CSV output, the server's ``/match`` and the client SDK.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = ["Fix", "Quality"]
+
+Quality = Literal["good", "fair", "poor", "none"]
+
+
+class Fix(BaseModel):
+    """A shadow-matching fix for one epoch.
+
+    When ``ok`` is false the coordinates are None and ``reason`` says why (no candidates, no
+    satellites above the mask, no initial fix, …).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    utc: datetime
+    gps_millis: float | None = None
+    ok: bool
+    reason: str | None = None
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    h_m: float | None = Field(default=None, description="ellipsoidal height of the candidate [m] if known")
+    cov_en_m2: list[list[float]] | None = Field(default=None, description="2×2 east/north covariance [m²]")
+    sigma_east_m: float | None = None
+    sigma_north_m: float | None = None
+    ellipse_semi_major_m: float | None = Field(default=None, description="1-σ error ellipse semi-major axis [m]")
+    ellipse_semi_minor_m: float | None = Field(default=None, description="1-σ error ellipse semi-minor axis [m]")
+    ellipse_azimuth_deg: float | None = Field(default=None, description="azimuth of the semi-major axis [deg]")
+    radius95_m: float | None = Field(default=None, description="radius holding the fix with 95 % probability [m]")
+    n_candidates: int = 0
+    n_top: int = Field(default=0, description="candidates sharing the top score")
+    n_satellites: int = Field(default=0, description="satellites above the elevation mask that were scored")
+    score: float | None = None
+    quality: Quality = "none"
+    scheme: str = ""
+    filter: str = "none"
+    init_lat_deg: float | None = None
+    init_lon_deg: float | None = None

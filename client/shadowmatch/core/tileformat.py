@@ -1,0 +1,431 @@
+"""Skymask tile payload, format version 1: a pure codec (bytes in, arrays out, no I/O).
+
+The format is specified byte by byte in ``docs/tile-format.md``; this module implements it. A tile
+holds, for the N × N grid points of one Web Mercator tile, which points are outdoors, each outdoor
+point's ground height, and its building boundary as runs of azimuth bins won by one building edge,
+against a per-tile table of edges (3D segments in the tile's local frame, see
+:mod:`shadowmatch.core.tiles`). Elevations and edge distances are evaluated from that geometry on
+decoding (:mod:`shadowmatch.core.edges`), so they come out exact up to the coordinate quantum.
+
+Typical use::
+
+    payload = encode_tile(boundaries)           # TileBoundaries -> bytes
+    tile = decode_tile(payload)                 # bytes -> DecodedTile (el_deg, dist_m, ...)
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import zstandard
+from numpy.typing import NDArray
+
+from shadowmatch.core.edges import OPEN_SKY, bin_centers_deg, run_coefficients, runs_from_bin_edges
+from shadowmatch.core.errors import (
+    BadMagicError,
+    ChecksumError,
+    InputError,
+    TileFormatError,
+    TruncatedTileError,
+    UnsupportedVersionError,
+)
+from shadowmatch.core.tiles import TileId, TileScheme
+
+__all__ = [
+    "FORMAT_VERSION",
+    "HEADER_SIZE",
+    "MAGIC",
+    "DecodedTile",
+    "TileBoundaries",
+    "TileHeader",
+    "decode_tile",
+    "encode_tile",
+    "read_header",
+    "verify_tile",
+]
+
+MAGIC = b"SMSK"
+"""First four bytes of every payload."""
+FORMAT_VERSION = 1
+"""The version this module writes and reads."""
+_HEADER = struct.Struct("<4sHHB3xIIHHIiIIIII")
+HEADER_SIZE = _HEADER.size
+"""Bytes before the compressed body (52)."""
+_CRC = struct.Struct("<I")
+MAX_EDGES = 65534
+DEFAULT_QUANTUM_M = 0.001
+_MAX_RAW = 256 * 1024 * 1024
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class TileHeader:
+    """The fixed-size header of a payload (see docs/tile-format.md, table 1)."""
+
+    version: int
+    flags: int
+    tile: TileId
+    points_per_side: int
+    n_az: int
+    quantum_um: int
+    height_above_ground_q: int
+    n_outdoor: int
+    n_edges: int
+    n_runs: int
+    body_len: int
+    raw_len: int
+
+    @property
+    def quantum_m(self) -> float:
+        """Coordinate quantum [m]."""
+        return self.quantum_um * 1e-6
+
+    @property
+    def height_above_ground_m(self) -> float:
+        """Height of the candidate points above the ground [m]."""
+        return self.height_above_ground_q * self.quantum_m
+
+
+@dataclass(frozen=True, eq=False)
+class TileBoundaries:
+    """Everything one tile stores, as arrays.
+
+    Shapes: ``outdoor`` (N*N,) bool, row-major from the NW corner; ``ground_h_m`` (n_outdoor,) float64
+    ground height of each outdoor point in the model's vertical datum [m]; ``edges_m`` (n_edges, 6)
+    float64 x1, y1, z1, x2, y2, z2 in the tile's local frame [m]; ``run_counts`` (n_outdoor,),
+    ``run_lengths`` (n_runs,) in bins and ``run_edges`` (n_runs,) index into ``edges_m`` or −1 for
+    open sky, all int64. Each outdoor point's runs start at bin 0 and add up to ``n_az`` bins.
+    """
+
+    tile: TileId
+    points_per_side: int
+    n_az: int
+    height_above_ground_m: float
+    outdoor: NDArray[np.bool_]
+    ground_h_m: F64
+    edges_m: F64
+    run_counts: I64
+    run_lengths: I64
+    run_edges: I64
+    quantum_m: float = DEFAULT_QUANTUM_M
+
+    @classmethod
+    def from_bin_edges(
+        cls,
+        tile: TileId,
+        points_per_side: int,
+        height_above_ground_m: float,
+        outdoor: NDArray[np.bool_],
+        ground_h_m: F64,
+        edges_m: F64,
+        bin_edge: I64,
+        quantum_m: float = DEFAULT_QUANTUM_M,
+    ) -> TileBoundaries:
+        """From a kernel's winning edge per outdoor point and bin: ``bin_edge`` (n_outdoor, n_az)."""
+        bin_edge = np.asarray(bin_edge, dtype=np.int64)
+        counts, lengths, run_edges = runs_from_bin_edges(bin_edge)
+        return cls(
+            tile=tile,
+            points_per_side=points_per_side,
+            n_az=int(bin_edge.shape[1]),
+            height_above_ground_m=float(height_above_ground_m),
+            outdoor=np.asarray(outdoor, dtype=bool),
+            ground_h_m=np.asarray(ground_h_m, dtype=np.float64),
+            edges_m=np.asarray(edges_m, dtype=np.float64).reshape(-1, 6),
+            run_counts=counts,
+            run_lengths=lengths,
+            run_edges=run_edges,
+            quantum_m=quantum_m,
+        )
+
+    @property
+    def n_outdoor(self) -> int:
+        return int(self.outdoor.sum())
+
+    def validate(self) -> None:
+        """Raise :class:`InputError` unless the arrays are consistent with each other."""
+        n = self.points_per_side
+        if self.outdoor.shape != (n * n,):
+            raise InputError(f"outdoor must have shape ({n * n},), got {self.outdoor.shape}")
+        n_out = self.n_outdoor
+        if self.ground_h_m.shape != (n_out,) or self.run_counts.shape != (n_out,):
+            raise InputError("ground_h_m and run_counts need one value per outdoor point")
+        if not np.all(np.isfinite(self.ground_h_m)) or not np.all(np.isfinite(self.edges_m)):
+            raise InputError("ground heights and edge coordinates must be finite")
+        if not 1 <= self.n_az <= 65535:
+            raise InputError(f"n_az must be in [1, 65535], got {self.n_az}")
+        if int(self.run_counts.sum()) != len(self.run_lengths) or len(self.run_lengths) != len(self.run_edges):
+            raise InputError("run_counts must add up to the number of runs")
+        if len(self.run_lengths) and (self.run_lengths.min() < 1 or self.run_counts.min() < 1):
+            raise InputError("every run is at least one bin and every outdoor point has a run")
+        if n_out and not np.all(np.add.reduceat(self.run_lengths, _starts(self.run_counts)) == self.n_az):
+            raise InputError(f"each outdoor point's runs must add up to n_az = {self.n_az} bins")
+        if len(self.run_edges) and (self.run_edges.min() < OPEN_SKY or self.run_edges.max() >= len(self.edges_m)):
+            raise InputError("run_edges must index edges_m or be -1 (open sky)")
+
+    def point_index(self) -> I64:
+        """Row-major grid index of each outdoor point: (n_outdoor,)."""
+        return np.flatnonzero(self.outdoor).astype(np.int64)
+
+
+def _starts(counts: I64) -> I64:
+    return np.concatenate(([0], np.cumsum(counts)[:-1])).astype(np.int64)
+
+
+# --- byte-level helpers ----------------------------------------------------------------------------
+
+
+def _planes(values: NDArray[np.uint64], width: int) -> bytes:
+    """Little-endian unsigned ints of ``width`` bytes, split into byte planes (all low bytes first)."""
+    dt = {1: "<u1", 2: "<u2", 4: "<u4"}[width]
+    a = np.ascontiguousarray(values.astype(dt))
+    return a.view(np.uint8).reshape(-1, width).T.tobytes()
+
+
+def _unplanes(buf: memoryview, count: int, width: int) -> NDArray[np.int64]:
+    dt = {1: "<u1", 2: "<u2", 4: "<u4"}[width]
+    b = np.frombuffer(buf, dtype=np.uint8, count=count * width).reshape(width, count)
+    return np.ascontiguousarray(b.T).view(dt).reshape(count).astype(np.int64)
+
+
+def _zigzag(v: I64) -> NDArray[np.uint64]:
+    return ((v << 1) ^ (v >> 63)).astype(np.uint64)
+
+
+def _unzigzag(u: I64) -> I64:
+    return (u >> 1) ^ -(u & 1)
+
+
+def _delta(v: I64) -> I64:
+    return np.diff(v, prepend=np.int64(0)) if len(v) else v
+
+
+def _quantise(values_m: F64, quantum_m: float, what: str) -> I64:
+    q = np.rint(np.asarray(values_m, dtype=np.float64) / quantum_m)
+    if len(q) and np.max(np.abs(q)) >= 2**31 - 1:
+        raise InputError(f"{what} out of range for a quantum of {quantum_m} m (|value| < {2**31 * quantum_m:.0f} m)")
+    return q.astype(np.int64)
+
+
+def _raw_len(n_side: int, n_outdoor: int, n_edges: int, n_runs: int) -> int:
+    return (n_side * n_side + 7) // 8 + 4 * n_outdoor + 24 * n_edges + 2 * n_outdoor + 4 * n_runs
+
+
+# --- encoding --------------------------------------------------------------------------------------
+
+
+def encode_tile(tb: TileBoundaries, *, level: int = 19) -> bytes:
+    """Encode a tile (docs/tile-format.md). Deterministic: the same arrays give the same bytes.
+
+    Edges that no run uses are dropped and the rest renumbered by first use.
+    """
+    tb.validate()
+    quantum_um = round(tb.quantum_m * 1e6)
+    if not 1 <= quantum_um <= 1_000_000:
+        raise InputError(f"quantum must be in [1 µm, 1 m], got {tb.quantum_m} m")
+    q_m = quantum_um * 1e-6
+    used = tb.run_edges[tb.run_edges >= 0]
+    order, first = np.unique(used, return_index=True)
+    by_first = order[np.argsort(first, kind="stable")]
+    remap = np.full(max(1, len(tb.edges_m)), -1, dtype=np.int64)
+    remap[by_first] = np.arange(len(by_first), dtype=np.int64)
+    run_ids = np.where(tb.run_edges >= 0, remap[np.maximum(tb.run_edges, 0)], OPEN_SKY) + 1
+    edges = tb.edges_m[by_first] if len(by_first) else np.zeros((0, 6))
+    n_edges = len(edges)
+    if n_edges > MAX_EDGES:
+        raise InputError(f"a tile may use at most {MAX_EDGES} distinct edges, this one uses {n_edges}")
+    if tb.run_counts.max(initial=0) > 65535:
+        raise InputError("a point may have at most 65535 runs")
+
+    n_out = tb.n_outdoor
+    ground_q = _quantise(tb.ground_h_m, q_m, "ground height")
+    edges_q = _quantise(edges.reshape(-1), q_m, "edge coordinate").reshape(-1, 6)
+    parts = [
+        np.packbits(tb.outdoor.astype(np.uint8)).tobytes(),
+        _planes(_zigzag(_delta(ground_q)), 4),
+        b"".join(_planes(_zigzag(_delta(edges_q[:, c])), 4) for c in range(6)),
+        _planes(tb.run_counts.astype(np.uint64), 2),
+        _planes(tb.run_lengths.astype(np.uint64), 2),
+        _planes(run_ids.astype(np.uint64), 2),
+    ]
+    raw = b"".join(parts)
+    assert len(raw) == _raw_len(tb.points_per_side, n_out, n_edges, len(tb.run_lengths))
+    body = zstandard.ZstdCompressor(level=level, write_content_size=True, write_checksum=False).compress(raw)
+    hag_q = round(tb.height_above_ground_m / q_m)
+    t = tb.tile
+    header = _HEADER.pack(
+        MAGIC, FORMAT_VERSION, 0, t.z, t.x, t.y, tb.points_per_side, tb.n_az, quantum_um, hag_q,
+        n_out, n_edges, len(tb.run_lengths), len(body), len(raw),
+    )
+    blob = header + body
+    return blob + _CRC.pack(zlib.crc32(blob))
+
+
+# --- decoding --------------------------------------------------------------------------------------
+
+
+def read_header(payload: bytes | memoryview) -> TileHeader:
+    """Parse and check the header; raises the specific :class:`TileFormatError` subclass."""
+    buf = memoryview(payload)
+    if len(buf) < 6:
+        raise TruncatedTileError(f"payload of {len(buf)} bytes is too short for a tile header")
+    if bytes(buf[:4]) != MAGIC:
+        raise BadMagicError(f"not a shadowmatch tile: magic is {bytes(buf[:4])!r}, expected {MAGIC!r}")
+    version = int.from_bytes(buf[4:6], "little")
+    if version != FORMAT_VERSION:
+        raise UnsupportedVersionError(
+            f"tile format version {version} is not supported (this code reads version {FORMAT_VERSION})"
+        )
+    if len(buf) < HEADER_SIZE + _CRC.size:
+        raise TruncatedTileError(f"payload of {len(buf)} bytes is shorter than the {HEADER_SIZE}-byte header")
+    (_, version, flags, z, x, y, n_side, n_az, quantum_um, hag_q, n_out, n_edges, n_runs, body_len, raw_len) = (
+        _HEADER.unpack_from(buf, 0)
+    )
+    expected = HEADER_SIZE + body_len + _CRC.size
+    if len(buf) < expected:
+        raise TruncatedTileError(f"payload is {len(buf)} bytes but its header says {expected}")
+    if len(buf) > expected:
+        raise TileFormatError(f"payload has {len(buf) - expected} trailing bytes after the checksum")
+    (crc,) = _CRC.unpack_from(buf, expected - _CRC.size)
+    if zlib.crc32(buf[: expected - _CRC.size]) != crc:
+        raise ChecksumError(f"tile {z}/{x}/{y}: checksum mismatch, the payload is corrupt")
+    if flags != 0:
+        raise UnsupportedVersionError(f"tile flags {flags:#x} are not supported by format version 1")
+    if z > 30 or x >= (1 << z) or y >= (1 << z) or n_side < 2 or n_az < 1 or quantum_um < 1:
+        raise TileFormatError(f"header values out of range (z={z}, x={x}, y={y}, N={n_side}, n_az={n_az})")
+    if n_out > n_side * n_side or raw_len != _raw_len(n_side, n_out, n_edges, n_runs) or raw_len > _MAX_RAW:
+        raise TileFormatError("header counts are inconsistent with each other")
+    return TileHeader(
+        version, flags, TileId(z, x, y), n_side, n_az, quantum_um, hag_q, n_out, n_edges, n_runs, body_len, raw_len
+    )
+
+
+def verify_tile(payload: bytes | memoryview) -> TileHeader:
+    """Check header and checksum without decompressing; returns the header."""
+    return read_header(payload)
+
+
+def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:
+    h = read_header(payload)
+    buf = memoryview(payload)
+    try:
+        raw = zstandard.ZstdDecompressor().decompress(
+            bytes(buf[HEADER_SIZE : HEADER_SIZE + h.body_len]), max_output_size=h.raw_len
+        )
+    except zstandard.ZstdError as exc:
+        raise TileFormatError(f"tile {h.tile}: compressed body does not decode: {exc}") from None
+    if len(raw) != h.raw_len:
+        raise TileFormatError(f"tile {h.tile}: body decodes to {len(raw)} bytes, header says {h.raw_len}")
+    mv = memoryview(raw)
+    n = h.points_per_side
+    off = (n * n + 7) // 8
+    outdoor = np.unpackbits(np.frombuffer(mv[:off], dtype=np.uint8), count=n * n).astype(bool)
+    if int(outdoor.sum()) != h.n_outdoor:
+        raise TileFormatError(f"tile {h.tile}: outdoor mask has {int(outdoor.sum())} points, header says {h.n_outdoor}")
+    q = h.quantum_m
+    ground = (np.cumsum(_unzigzag(_unplanes(mv[off:], h.n_outdoor, 4))) * q).astype(np.float64)
+    off += 4 * h.n_outdoor
+    cols = []
+    for _ in range(6):
+        cols.append((np.cumsum(_unzigzag(_unplanes(mv[off:], h.n_edges, 4))) * q).astype(np.float64))
+        off += 4 * h.n_edges
+    edges = np.stack(cols, axis=1) if h.n_edges else np.zeros((0, 6))
+    counts = _unplanes(mv[off:], h.n_outdoor, 2)
+    off += 2 * h.n_outdoor
+    lengths = _unplanes(mv[off:], h.n_runs, 2)
+    off += 2 * h.n_runs
+    ids = _unplanes(mv[off:], h.n_runs, 2) - 1
+    tb = TileBoundaries(
+        tile=h.tile, points_per_side=n, n_az=h.n_az, height_above_ground_m=h.height_above_ground_m,
+        outdoor=outdoor, ground_h_m=ground, edges_m=edges, run_counts=counts, run_lengths=lengths,
+        run_edges=ids, quantum_m=q,
+    )
+    try:
+        tb.validate()
+    except InputError as exc:
+        raise TileFormatError(f"tile {h.tile}: inconsistent contents: {exc}") from None
+    return tb
+
+
+@dataclass(frozen=True, eq=False)
+class DecodedTile:
+    """A decoded tile: the stored geometry and the boundaries it implies.
+
+    ``el_deg`` (n_outdoor, n_az) float32 boundary elevation [deg] in [0, 90); ``dist_m`` (n_outdoor,
+    n_az) float32 horizontal distance to the boundary's edge [m] (+inf for open sky); ``point_index``
+    (n_outdoor,) row-major grid index; ``east_m``, ``north_m`` (n_outdoor,) positions in the tile frame;
+    ``ground_h_m`` (n_outdoor,) ground height [m]; ``lon_deg``, ``lat_deg`` (n_outdoor,).
+    """
+
+    boundaries: TileBoundaries
+    point_index: I64
+    east_m: F64
+    north_m: F64
+    lon_deg: F64
+    lat_deg: F64
+    _coeffs: tuple[F64, F64, F64, F64] = field(repr=False)
+
+    @property
+    def tile(self) -> TileId:
+        return self.boundaries.tile
+
+    @property
+    def n_az(self) -> int:
+        return self.boundaries.n_az
+
+    @property
+    def ground_h_m(self) -> F64:
+        return self.boundaries.ground_h_m
+
+    def _expand(self, a: F64, b: F64) -> NDArray[np.float32]:
+        tb = self.boundaries
+        n_out = len(self.point_index)
+        th = np.radians(bin_centers_deg(tb.n_az))
+        s = np.sin(th).astype(np.float32)
+        c = np.cos(th).astype(np.float32)
+        ab = np.repeat(a.astype(np.float32), tb.run_lengths).reshape(n_out, tb.n_az)
+        bb = np.repeat(b.astype(np.float32), tb.run_lengths).reshape(n_out, tb.n_az)
+        ab *= s
+        bb *= c
+        ab += bb
+        return ab
+
+    @cached_property
+    def el_deg(self) -> NDArray[np.float32]:
+        t = self._expand(self._coeffs[0], self._coeffs[1])
+        np.maximum(t, 0.0, out=t)
+        np.arctan(t, out=t)
+        t *= np.float32(180.0 / np.pi)
+        return t
+
+    @cached_property
+    def dist_m(self) -> NDArray[np.float32]:
+        inv = self._expand(self._coeffs[2], self._coeffs[3])
+        with np.errstate(divide="ignore"):
+            d = np.float32(1.0) / inv
+        d[~(inv > 0)] = np.inf
+        return d
+
+
+def decode_tile(payload: bytes | memoryview, *, scheme: TileScheme | None = None) -> DecodedTile:
+    """Decode a payload; elevations and distances are evaluated lazily on first access.
+
+    Raises :class:`TruncatedTileError`, :class:`BadMagicError`, :class:`UnsupportedVersionError`,
+    :class:`ChecksumError` or :class:`TileFormatError`; never returns partial data.
+    """
+    tb = _read_boundaries(payload)
+    if scheme is None or scheme.zoom != tb.tile.z or scheme.points_per_side != tb.points_per_side:
+        scheme = TileScheme(tb.tile.z, tb.points_per_side)
+    east, north = scheme.point_enu(tb.tile)
+    lon, lat = scheme.point_lonlat(tb.tile)
+    idx = tb.point_index()
+    pz = tb.ground_h_m + tb.height_above_ground_m
+    per_run = np.repeat(np.arange(len(idx)), tb.run_counts)
+    coeffs = run_coefficients(east[idx][per_run], north[idx][per_run], pz[per_run], tb.edges_m, tb.run_edges)
+    return DecodedTile(tb, idx, east[idx], north[idx], lon[idx], lat[idx], coeffs)

@@ -1,0 +1,73 @@
+"""The worker's internal representation of a 3D city model, shared by every loader and kernel.
+
+Every loader (KML, CityJSON, CityGML, footprints, meshes, the synthetic city) produces a
+:class:`CityModel`: buildings in one local metric frame, east/north/up [m] about ``origin``
+(a tangent plane, so azimuths in it are true-north), heights in the model's vertical datum
+(``height_datum``: 'msl', 'ellipsoidal' or 'unknown'), plus the terrain.
+
+A building is either an extruded footprint (LoD1 prism: ``roof_h_m`` set) or a general surface mesh
+(LoD2 roofs, OBJ/PLY/glTF: ``mesh_vertices_m``/``mesh_faces`` set); every building has a 2D
+footprint used for the indoor test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Building", "CityModel", "ConstantTerrain", "Terrain"]
+
+
+class Terrain(Protocol):
+    """Ground height [m, model datum] at local east/north positions [m]."""
+
+    def height_at(self, east_m: NDArray[np.float64], north_m: NDArray[np.float64]) -> NDArray[np.float64]: ...
+
+
+@dataclass(frozen=True)
+class ConstantTerrain:
+    """Flat ground at ``h_m`` [m, model datum]."""
+
+    h_m: float = 0.0
+
+    def height_at(self, east_m: NDArray[np.float64], north_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.full(np.shape(east_m), self.h_m, dtype=np.float64)
+
+
+@dataclass
+class Building:
+    """One building (or building part).
+
+    ``footprint``: a shapely Polygon or MultiPolygon in the local frame [m].
+    LoD1 prism: ``roof_h_m`` (absolute, model datum) and ``base_h_m``.
+    Mesh: ``mesh_vertices_m`` (n, 3) float64 local east/north/up [m] and ``mesh_faces`` (m, 3) int64.
+    """
+
+    id: str
+    footprint: Any
+    base_h_m: float
+    roof_h_m: float | None = None
+    mesh_vertices_m: NDArray[np.float64] | None = None
+    mesh_faces: NDArray[np.int64] | None = None
+    attributes: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def is_prism(self) -> bool:
+        return self.roof_h_m is not None and self.mesh_vertices_m is None
+
+
+@dataclass
+class CityModel:
+    """Buildings and terrain in one local frame about ``origin_lat_deg``/``origin_lon_deg`` (height 0)."""
+
+    origin_lat_deg: float
+    origin_lon_deg: float
+    buildings: list[Building]
+    terrain: Terrain = field(default_factory=ConstantTerrain)
+    height_datum: str = "unknown"
+    crs: str = "EPSG:4326"
+    sources: list[str] = field(default_factory=list)
+    skipped: dict[str, int] = field(default_factory=dict)  # problem -> count, reported in a warning
