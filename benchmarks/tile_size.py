@@ -1,0 +1,183 @@
+"""Tile size and codec speed: bytes per outdoor boundary, encode/decode boundaries/s, alternatives.
+
+Usage: python benchmarks/tile_size.py [--source canyon|tst|synthetic] [--tiles K]
+
+Sources:
+  canyon     a generated street canyon (brute-force kernel; needs nothing else)
+  synthetic  the worker's synthetic city (needs shadowmatch[worker])
+  tst        the worker's build of ../shared/data/hk_tst/model/demo_HK_TST_fix.kml (or $SHADOWMATCH_DATA)
+
+Prints, for the same boundaries encoded several ways, bytes per outdoor boundary and the ratio to
+the 360 bytes of a raw 1°-resolution uint8 boundary, then encode and decode speed of format v1
+(one core), decode both with and without the distances. Targets: ≤ 18 B per outdoor boundary
+including edge distances; decode ≥ 200,000 boundaries/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import zstandard
+
+from shadowmatch.core.edges import brute_force_bin_edges
+from shadowmatch.core.tileformat import TileBoundaries, decode_tile, encode_tile
+from shadowmatch.core.tiles import TileId, TileScheme
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = Path(os.environ.get("SHADOWMATCH_DATA", REPO.parent / "shared" / "data"))
+
+
+def canyon_tiles(n_side: int = 48, seed: int = 0) -> list[TileBoundaries]:
+    """Two tiles of a generated city block grid: canyons 12-24 m wide, blocks of 3-8 buildings 15-90 m."""
+    rng = np.random.default_rng(seed)
+    scheme = TileScheme(20, n_side)  # ~0.73 m spacing at 22° N
+    out = []
+    for tile in (TileId(20, 856850, 457622), TileId(20, 856851, 457622)):
+        e, n = scheme.point_enu(tile)
+        edges = []
+        polys = []
+        x = -120.0
+        while x < 120:
+            w = rng.uniform(20, 45)
+            y = -120.0
+            while y < 120:
+                d = rng.uniform(20, 45)
+                # split each block into buildings along x
+                xs = np.sort(np.concatenate(([x, x + w], rng.uniform(x, x + w, rng.integers(1, 3)))))
+                for a, b in zip(xs[:-1], xs[1:], strict=True):
+                    h = float(rng.uniform(15, 90))
+                    ring = [(a, y), (b, y), (b, y + d), (a, y + d)]
+                    polys.append((a, y, b, y + d))
+                    for p, q in zip(ring, ring[1:] + ring[:1], strict=True):
+                        edges.append([p[0], p[1], h, q[0], q[1], h])
+                y += d + rng.uniform(12, 24)
+            x += w + rng.uniform(12, 24)
+        edges_m = np.array(edges)
+        inside = np.zeros(len(e), dtype=bool)
+        for a, y0, b, y1 in polys:
+            inside |= (e > a) & (e < b) & (n > y0) & (n < y1)
+        outdoor = ~inside
+        idx = np.flatnonzero(outdoor)
+        ground = np.zeros(len(idx))
+        # cull edges far away to keep the brute force affordable
+        cx, cy = (edges_m[:, 0] + edges_m[:, 3]) / 2, (edges_m[:, 1] + edges_m[:, 4]) / 2
+        near = np.hypot(cx, cy) < 160
+        be, _, _ = brute_force_bin_edges(e[idx], n[idx], ground + 1.5, edges_m[near], 360, chunk=16)
+        out.append(TileBoundaries.from_bin_edges(tile, n_side, 1.5, outdoor, ground, edges_m[near], be))
+    return out
+
+
+def worker_tiles(model_paths: list[Path] | None, max_tiles: int) -> list[TileBoundaries]:
+    """Build an archive with the worker and read its tiles back as TileBoundaries."""
+    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.worker.build import build_archive  # type: ignore[import-not-found]
+
+    if model_paths is None:
+        from shadowmatch.worker.synthetic import synthetic_city  # type: ignore[import-not-found]
+
+        city = synthetic_city()
+        model = getattr(city, "model", city[0] if isinstance(city, tuple) else city)
+    else:
+        from shadowmatch.worker.loaders import load_model  # type: ignore[import-not-found]
+
+        model = load_model(model_paths)
+    with tempfile.TemporaryDirectory() as td:
+        out = Path(td) / "bench.pmtiles"
+        build_archive(model, out, progress=False)
+        with ArchiveReader(out) as r:
+            tbs = [decode_tile(p).boundaries for _, p in r.iter_payloads()]
+    tbs.sort(key=lambda t: -t.n_outdoor)
+    return tbs[:max_tiles]
+
+
+def per_azimuth_sizes(decoded: list) -> dict[str, int]:
+    """Sizes of the per-azimuth alternatives, over all tiles."""
+    cctx = zstandard.ZstdCompressor(level=19)
+    raw = el_only = el_dist = el_nodelta = 0
+    for d in decoded:
+        el = d.el_deg
+        q = np.clip(np.rint(el * 2), 0, 180).astype(np.uint8)  # 0.5° steps: error ≤ 0.25°
+        raw += el.shape[0] * 360
+        dq = np.diff(q.astype(np.int16), axis=1, prepend=0).astype(np.uint8)
+        el_only += len(cctx.compress(dq.tobytes()))
+        el_nodelta += len(cctx.compress(q.tobytes()))
+        dist = np.where(np.isfinite(d.dist_m), np.clip(np.rint(d.dist_m * 10), 0, 65534), 65535).astype(np.uint16)
+        dd = np.diff(dist.astype(np.int32), axis=1, prepend=0).astype(np.uint16)
+        planes = dd.view(np.uint8).reshape(-1, 2).T.tobytes()
+        el_dist += len(cctx.compress(dq.tobytes() + planes))
+    return {"raw": raw, "el_zstd": el_nodelta, "el_delta_zstd": el_only, "el_dist_delta_zstd": el_dist}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--source", choices=["canyon", "synthetic", "tst"], default="canyon")
+    ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
+    args = ap.parse_args()
+
+    t0 = time.perf_counter()
+    if args.source == "canyon":
+        tbs = canyon_tiles()
+    elif args.source == "synthetic":
+        tbs = worker_tiles(None, args.tiles)
+    else:
+        kml = DATA / "hk_tst" / "model" / "demo_HK_TST_fix.kml"
+        if not kml.exists():
+            print(f"skip: {kml} not found (set SHADOWMATCH_DATA)")
+            return 0
+        tbs = worker_tiles([kml], args.tiles)
+    n_out = sum(t.n_outdoor for t in tbs)
+    print(f"source {args.source}: {len(tbs)} tiles, {n_out} outdoor boundaries, "
+          f"{sum(len(t.run_lengths) for t in tbs) / n_out:.1f} runs per boundary, "
+          f"{np.mean([len(np.unique(t.run_edges)) for t in tbs]):.0f} edges per tile "
+          f"(prepared in {time.perf_counter() - t0:.1f} s)")
+
+    payloads = [encode_tile(t) for t in tbs]
+    decoded = [decode_tile(p) for p in payloads]
+    v1 = sum(len(p) for p in payloads)
+    alt = per_azimuth_sizes(decoded)
+    print()
+    print(f"{'encoding':52s} {'B/boundary':>10s} {'× vs raw':>9s}  distances")
+    rows = [
+        ("raw uint8 per 1° azimuth", alt["raw"], "no"),
+        ("per-azimuth 0.5° uint8 + zstd-19", alt["el_zstd"], "no"),
+        ("per-azimuth 0.5° uint8, delta + zstd-19", alt["el_delta_zstd"], "no"),
+        ("per-azimuth el + 0.1 m dist, delta + zstd-19", alt["el_dist_delta_zstd"], "yes (0.1 m)"),
+        ("v1: runs of winning edges + edge table (zstd-19)", v1, "yes (exact)"),
+    ]
+    for name, size, dist in rows:
+        print(f"{name:52s} {size / n_out:10.2f} {alt['raw'] / size:8.1f}×  {dist}")
+
+    # speed, one core
+    reps = 3
+    t = time.perf_counter()
+    for _ in range(reps):
+        for tb in tbs:
+            encode_tile(tb)
+    enc = reps * n_out / (time.perf_counter() - t)
+    best_el = best_all = 0.0
+    for _ in range(reps):
+        t = time.perf_counter()
+        for p in payloads:
+            _ = decode_tile(p).el_deg
+        best_el = max(best_el, n_out / (time.perf_counter() - t))
+        t = time.perf_counter()
+        for p in payloads:
+            d = decode_tile(p)
+            _ = d.el_deg, d.dist_m
+        best_all = max(best_all, n_out / (time.perf_counter() - t))
+    print()
+    print(f"encode (zstd-19)               {enc:12,.0f} boundaries/s")
+    print(f"decode, elevations             {best_el:12,.0f} boundaries/s   (target ≥ 200,000)")
+    print(f"decode, elevations + distances {best_all:12,.0f} boundaries/s")
+    print(f"v1 bytes per outdoor boundary  {v1 / n_out:12.2f}            (target ≤ 18, incl. distances)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
