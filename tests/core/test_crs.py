@@ -1,0 +1,45 @@
+"""Projected CRS → WGS84 and meridian convergence: azimuths in shadowmatch are true-north."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pyproj")
+
+from shadowmatch.core.crs import convergence_deg, to_lonlat, to_projected  # noqa: E402
+from shadowmatch.core.errors import InputError  # noqa: E402
+from shadowmatch.core.geodesy import geodetic_to_enu  # noqa: E402
+
+
+def test_round_trip_lv95():
+    x, y = np.array([2683000.0, 2700000.0]), np.array([1248000.0, 1250000.0])
+    lon, lat = to_lonlat("EPSG:2056", x, y)
+    assert 8.4 < lon[0] < 8.7 and 47.3 < lat[0] < 47.5  # Zurich
+    x2, y2 = to_projected("EPSG:2056", lon, lat)
+    assert np.max(np.abs(x2 - x)) < 1e-3 and np.max(np.abs(y2 - y)) < 1e-3
+
+
+def test_convergence_sign_and_size_utm():
+    # UTM 50N, central meridian 117° E. At the central meridian grid north is true north; 3° west of it
+    # at 22° N, γ ≈ Δλ·sin φ ≈ -1.1° (grid north points west of true north).
+    lon = np.array([117.0, 114.0])
+    x, y = to_projected("EPSG:32650", lon, np.array([22.3, 22.3]))
+    g = convergence_deg("EPSG:32650", x, y)
+    assert abs(g[0]) < 1e-6
+    assert g[1] == pytest.approx(-3.0 * np.sin(np.radians(22.3)), abs=0.02)
+
+
+def test_grid_east_wall_has_true_azimuth_shifted_by_convergence():
+    """A direction that is grid-north in a projected CRS is γ degrees east of true north."""
+    x0, y0 = to_projected("EPSG:32650", np.array([114.0]), np.array([22.3]))
+    lon, lat = to_lonlat("EPSG:32650", np.array([x0[0], x0[0]]), np.array([y0[0], y0[0] + 100.0]))
+    e, n, _ = geodetic_to_enu(lat[1], lon[1], 0.0, lat[0], lon[0], 0.0)
+    true_az = np.degrees(np.arctan2(e, n)) % 360
+    g = convergence_deg("EPSG:32650", x0, y0)[0]
+    assert (true_az - g + 180) % 360 - 180 == pytest.approx(0.0, abs=1e-3)
+
+
+def test_unknown_crs_is_a_clear_error():
+    with pytest.raises(InputError, match="unknown CRS"):
+        to_lonlat("EPSG:99999999", [0.0], [0.0])
