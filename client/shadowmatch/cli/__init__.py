@@ -20,6 +20,13 @@ __all__ = ["main"]
 # One line per subcommand module: (module, what it needs to import).
 SUBCOMMAND_MODULES: tuple[str, ...] = (
     "shadowmatch.cli.inspect_cmd",
+    "shadowmatch.cli.obs_cmd",
+    "shadowmatch.server.cli_serve",
+    "shadowmatch.cli.match_cmd",
+    "shadowmatch.cli.evaluate_cmd",
+    "shadowmatch.cli.simulate_cmd",
+    "shadowmatch.cli.fitcn0_cmd",
+    "shadowmatch.cli.demo_cmd",
 )
 
 

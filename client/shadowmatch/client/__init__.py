@@ -1,1 +1,77 @@
-"""shadowmatch."""
+"""The shadowmatch client SDK: cache a region's skymask tiles, match on the device, or ask the server.
+
+::
+
+    from shadowmatch.client import Client
+
+    with Client("http://127.0.0.1:8000") as c:
+        c.download_region("synthetic", (lon0, lat0, lon1, lat1))
+        fix = c.match(epoch, "synthetic", offline=True, scheme="SS33")
+
+Thin on purpose: it needs numpy, httpx, zstandard, pydantic and platformdirs only (no FastAPI,
+uvicorn, trimesh or numba), and imports in well under 300 ms. Errors: :mod:`shadowmatch.client.errors`.
+Usage guide: ``docs/client.md``.
+"""
+
+from __future__ import annotations
+
+from shadowmatch.client.api import RegionDownload, RetryPolicy
+from shadowmatch.client.cache import DEFAULT_MAX_BYTES, CachedTiles, Region, TileCache, default_cache_dir
+from shadowmatch.client.errors import (
+    AuthError,
+    BadRequestError,
+    CacheError,
+    ClientError,
+    ConnectError,
+    CorruptCacheError,
+    HTTPStatusError,
+    IntegrityError,
+    MissingTilesError,
+    NotFoundError,
+    ProtocolError,
+    RateLimitError,
+    ServerError,
+    TimeoutError,
+    TransportError,
+)
+from shadowmatch.client.sync import Client
+
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from shadowmatch.client.async_api import AsyncClient
+
+
+def __getattr__(name: str) -> object:
+    # AsyncClient is imported on first use: asyncio costs ~20 ms of import time.
+    if name == "AsyncClient":
+        from shadowmatch.client.async_api import AsyncClient
+
+        return AsyncClient
+    raise AttributeError(f"module 'shadowmatch.client' has no attribute {name!r}")
+
+__all__ = [
+    "DEFAULT_MAX_BYTES",
+    "AsyncClient",
+    "AuthError",
+    "BadRequestError",
+    "CacheError",
+    "CachedTiles",
+    "Client",
+    "ClientError",
+    "ConnectError",
+    "CorruptCacheError",
+    "HTTPStatusError",
+    "IntegrityError",
+    "MissingTilesError",
+    "NotFoundError",
+    "ProtocolError",
+    "RateLimitError",
+    "Region",
+    "RegionDownload",
+    "RetryPolicy",
+    "ServerError",
+    "TileCache",
+    "TimeoutError",
+    "TransportError",
+    "default_cache_dir",
+]

@@ -47,3 +47,6 @@ class Fix(BaseModel):
     filter: str = "none"
     init_lat_deg: float | None = None
     init_lon_deg: float | None = None
+    street_azimuth_deg: float | None = Field(
+        default=None, description="street axis used by matching [deg, clockwise from north, in [0, 180)]"
+    )

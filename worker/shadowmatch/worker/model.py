@@ -71,3 +71,4 @@ class CityModel:
     crs: str = "EPSG:4326"
     sources: list[str] = field(default_factory=list)
     skipped: dict[str, int] = field(default_factory=dict)  # problem -> count, reported in a warning
+    notes: list[str] = field(default_factory=list)  # how heights/terrain/CRS were interpreted (loaders)

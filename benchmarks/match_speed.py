@@ -1,0 +1,110 @@
+"""Speed of matching: scoring 5,000 candidates × 40 satellites, and a whole epoch (tiles in memory).
+
+Targets (issue 5): scoring ≤ 2 ms on one core; observations → fix ≤ 5 ms. Runs on a generated box
+archive (no data needed). The baseline measured in the same run is a plain per-candidate Python
+loop over the same arrays (sampled on 200 candidates and scaled), so the ratio shows what
+vectorising buys. Run: ``python benchmarks/match_speed.py``.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from shadowmatch.core.archive import ArchiveReader  # noqa: E402
+from shadowmatch.core.geodesy import enu_to_geodetic  # noqa: E402
+from shadowmatch.core.matching import MatchConfig, match_epoch, score_epoch  # noqa: E402
+from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs  # noqa: E402
+from shadowmatch.core.positioning import SearchArea, gather_candidates  # noqa: E402
+from shadowmatch.core.scoring import observation_classes, scheme_matrix, score_from_masks, table_from_matrix  # noqa: E402
+from shadowmatch.evaluation.toyworld import build_box_archive, street_canyon  # noqa: E402
+
+LAT0, LON0 = 22.3, 114.17
+
+
+def _best_ms(fn, repeat: int = 200) -> float:
+    for _ in range(10):
+        fn()
+    ts = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts) * 1e3)
+
+
+def main() -> None:
+    rng = np.random.default_rng(0)
+    with tempfile.TemporaryDirectory() as d:
+        boxes, _ = street_canyon(width_m=24.0, length_m=200.0, depth_m=30.0)
+        path = build_box_archive(Path(d) / "speed.pmtiles", LAT0, LON0, boxes, extent_m=60.0, points_per_side=64)
+        src = ArchiveReader(path)
+        # candidates: grow the circle until there are at least 5,000, then take exactly 5,000
+        radius = 40.0
+        while True:
+            cands = gather_candidates(src, LAT0, LON0, SearchArea.circle(radius))
+            if len(cands) >= 5000:
+                break
+            radius += 5.0
+        cands = cands.subset(np.arange(5000))
+        n_sat = 40
+        az = rng.uniform(0, 360, n_sat)
+        el = rng.uniform(5, 85, n_sat)
+        tracked = rng.random(n_sat) < 0.7
+        cn0 = np.where(tracked, rng.uniform(25, 50, n_sat), np.nan)
+        m = scheme_matrix("ss33")
+        table = table_from_matrix(m, observation_classes(tracked, cn0, 3, 40.0))
+
+        def score() -> np.ndarray:
+            a_red, a_full = cands.masks(az, el)
+            return score_from_masks(table, a_red, a_full)
+
+        t_score = _best_ms(score)
+        # baseline: per-candidate Python loop on the same data (200 candidates, scaled to 5,000)
+        sub = np.arange(200)
+        full = [cands.skies[cands.tile_of[i]].full_el_deg[cands.rows[i]] for i in sub]
+        red = [cands.skies[cands.tile_of[i]].reduced_el_deg[cands.rows[i]] for i in sub]
+        bins = (az // 1.0).astype(int)
+
+        def loop() -> None:
+            for f, r in zip(full, red, strict=True):
+                s = 0.0
+                for k in range(n_sat):
+                    code = (el[k] > r[bins[k]]) + (el[k] > f[bins[k]])
+                    s += table[k, int(code)]
+
+        t_loop = _best_ms(loop, repeat=5) * 5000 / 200
+        # whole epoch: observations -> fix, about 5,000 candidates, tiles in memory (LRU warm)
+        lat, lon, _ = enu_to_geodetic(3.0, 2.0, 0.0, LAT0, LON0, 0.0)
+        sats = [
+            SatelliteObs(constellation=Constellation.GPS if k < 32 else Constellation.GALILEO, prn=k % 32 + 1,
+                         az_deg=float(az[k]), el_deg=float(el[k]), cn0_dbhz=None if not tracked[k] else float(cn0[k]),
+                         tracked=bool(tracked[k]))
+            for k in range(n_sat)
+        ]
+        epoch = Epoch(utc=datetime(2024, 5, 1, tzinfo=UTC), satellites=sats,
+                      fix=InitialFix(lat_deg=float(lat), lon_deg=float(lon), accuracy_m=10.0))
+        rows = []
+        for scheme in ("ss33", "ss22", "prob", "gn", "ss33"):
+            cfg = MatchConfig(scheme=scheme, radius_m=radius, elevation_mask_deg=0.0)
+            n = len(score_epoch(epoch, src, cfg).cands)
+            rows.append((scheme, n, _best_ms(lambda cfg=cfg: match_epoch(epoch, src, cfg), repeat=50)))
+        print("\nmatch speed (median of repeats, one core)")
+        print(f"{'what':44s} {'time [ms]':>10s} {'target':>8s}")
+        print(f"{'score 5,000 candidates x 40 satellites':44s} {t_score:10.3f} {'<= 2':>8s}")
+        print(f"{'  baseline: per-candidate Python loop':44s} {t_loop:10.1f} {'':>8s}  (x{t_loop / t_score:.0f} slower)")
+        for scheme, n, t in rows:
+            print(f"{'epoch obs -> fix, ' + scheme + f' ({n} candidates)':44s} {t:10.3f} {'<= 5':>8s}")
+        src.close()
+
+
+if __name__ == "__main__":
+    main()

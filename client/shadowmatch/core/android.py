@@ -1,0 +1,278 @@
+"""Android GnssLogger text logs (``gnss_log_*.txt``) → :class:`Epoch` objects.
+
+GnssLogger writes one record per line, ``Kind,field,field,…``, and documents each kind's columns in
+``# Kind,col,col,…`` header comments; the columns changed between app versions (v1.4 … v3.x add
+``BasebandCn0DbHz``, ``elapsedRealtimeNanos``, ``CodeType``, …), so this reader maps columns by the header
+names and falls back to the v2/v3 order when a header is missing.
+
+- ``Status`` lines (one per signal, grouped by ``UnixTimeMillis``) give azimuth, elevation, C/N0 and
+  used-in-fix: each group is an epoch. A signal with C/N0 0 is *not tracked* (its position comes from the
+  almanac). The band comes from ``CarrierFrequencyHz`` and is written as the RINEX 3 code of that band's
+  usual civil signal (``'1C'``, ``'5Q'``, ``'2I'``, …).
+- ``Fix`` lines (providers GPS, FLP, NLP) give the platform's fix: the one nearest each epoch in time
+  (within ``FIX_MAX_DT_S``, GPS provider preferred) becomes the epoch's :class:`InitialFix`
+  (``accuracy_m`` = Android's 68 % horizontal radius; ``h_m`` = altitude above the WGS84 ellipsoid).
+- ``Raw`` lines (GnssMeasurement) carry no azimuth or elevation: :func:`read_android_raw` returns them as
+  rows so that ``shadowmatch.gnss`` can form pseudoranges and compute az/el from navigation data. A log
+  with no Status lines yields epochs that carry the platform fix only.
+- ``NMEA`` lines are NMEA sentences: :func:`android_nmea_lines` extracts them for the NMEA reader.
+
+Bad lines (wrong field count, unparsable numbers, unknown kinds) are skipped and counted in ``ReadStats``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from datetime import UTC, datetime
+from pathlib import Path
+
+from shadowmatch.core.errors import ObservationError
+from shadowmatch.core.observations import Constellation, Epoch, InitialFix, ReadStats, SatelliteObs
+
+__all__ = [
+    "ANDROID_CONSTELLATIONS",
+    "FIX_MAX_DT_S",
+    "android_nmea_lines",
+    "android_svid_to_prn",
+    "looks_like_android",
+    "read_android",
+    "read_android_raw",
+]
+
+log = logging.getLogger(__name__)
+
+FIX_MAX_DT_S = 1.5
+"""Largest time difference between an epoch and the Fix attached to it [s]."""
+
+ANDROID_CONSTELLATIONS: dict[int, Constellation] = {
+    1: Constellation.GPS, 2: Constellation.SBAS, 3: Constellation.GLONASS, 4: Constellation.QZSS,
+    5: Constellation.BEIDOU, 6: Constellation.GALILEO, 7: Constellation.NAVIC,
+}
+"""Android ``GnssStatus.CONSTELLATION_*`` numbers."""
+
+_DEFAULT_COLUMNS: dict[str, list[str]] = {
+    "Status": ["UnixTimeMillis", "SignalCount", "SignalIndex", "ConstellationType", "Svid", "CarrierFrequencyHz",
+               "Cn0DbHz", "AzimuthDegrees", "ElevationDegrees", "UsedInFix", "HasAlmanacData",
+               "HasEphemerisData", "BasebandCn0DbHz"],
+    "Fix": ["Provider", "LatitudeDegrees", "LongitudeDegrees", "AltitudeMeters", "SpeedMps", "AccuracyMeters",
+            "BearingDegrees", "UnixTimeMillis", "SpeedAccuracyMps", "BearingAccuracyDegrees",
+            "elapsedRealtimeNanos", "VerticalAccuracyMeters"],
+    "Raw": ["utcTimeMillis", "TimeNanos", "LeapSecond", "TimeUncertaintyNanos", "FullBiasNanos", "BiasNanos",
+            "BiasUncertaintyNanos", "DriftNanosPerSecond", "DriftUncertaintyNanosPerSecond",
+            "HardwareClockDiscontinuityCount", "Svid", "TimeOffsetNanos", "State", "ReceivedSvTimeNanos",
+            "ReceivedSvTimeUncertaintyNanos", "Cn0DbHz", "PseudorangeRateMetersPerSecond",
+            "PseudorangeRateUncertaintyMetersPerSecond", "AccumulatedDeltaRangeState",
+            "AccumulatedDeltaRangeMeters", "AccumulatedDeltaRangeUncertaintyMeters", "CarrierFrequencyHz",
+            "CarrierCycles", "CarrierPhase", "CarrierPhaseUncertainty", "MultipathIndicator", "SnrInDb",
+            "ConstellationType", "AgcDb"],
+}
+_KINDS = frozenset({"Raw", "Fix", "Status", "NMEA", "Accel", "Gyro", "Mag", "UncalAccel", "UncalGyro", "UncalMag",
+                    "OrientationDeg", "Nav", "Agc", "GameRotationVector", "RotationVector", "Pressure"})
+
+
+def android_svid_to_prn(constellation: Constellation, svid: int) -> int | None:
+    """The RINEX satellite number of an Android svid, or None when it has none (GLONASS FCN-only ids)."""
+    if constellation is Constellation.QZSS and 193 <= svid <= 202:
+        return svid - 192
+    if constellation is Constellation.GLONASS and not 1 <= svid <= 24:
+        return None  # 93–106: frequency channel + 100, slot unknown
+    return svid if 1 <= svid <= 400 else None
+
+
+def _band_code(c: Constellation, f_hz: float | None) -> str | None:
+    """RINEX 3 code of the usual civil signal on the band at carrier frequency ``f_hz`` [Hz]."""
+    if f_hz is None or f_hz <= 0:
+        return None
+    f = f_hz / 1e6
+    if c is Constellation.GLONASS:
+        return "1C" if 1590 < f < 1615 else "2C" if 1235 < f < 1255 else None
+    if c is Constellation.BEIDOU:
+        for f0, code in ((1561.098, "2I"), (1575.42, "1P"), (1176.45, "5P"), (1207.14, "7I"), (1268.52, "6I")):
+            if abs(f - f0) < 1.0:
+                return code
+        return None
+    for f0, code in ((1575.42, "1C"), (1176.45, "5Q"), (1227.60, "2L"), (1207.14, "7Q"), (1278.75, "6C")):
+        if abs(f - f0) < 1.0:
+            return code
+    return None
+
+
+def _iter_records(path: Path, stats: ReadStats) -> Iterator[tuple[str, dict[str, str], int]]:
+    """(kind, {column: value}, line number) for each record line; header comments set the columns."""
+    cols = {k: list(v) for k, v in _DEFAULT_COLUMNS.items()}
+    try:
+        text = path.read_bytes().decode("utf-8", errors="replace")
+    except OSError as exc:
+        raise ObservationError(f"{path}: cannot read Android GnssLogger file: {exc}") from exc
+    for ln, line in enumerate(text.splitlines(), 1):
+        stats.lines += 1
+        line = line.strip()
+        if not line:
+            continue
+        if line.startswith("#"):
+            parts = [p.strip() for p in line.lstrip("#").split(",")]
+            if len(parts) > 2 and parts[0] in _KINDS:
+                cols[parts[0]] = parts[1:]
+            continue
+        kind, _, rest = line.partition(",")
+        if kind not in _KINDS:
+            stats.skip("unknown_record")
+            continue
+        if kind == "NMEA":
+            yield kind, {"sentence": rest}, ln
+            continue
+        if kind not in cols:
+            continue  # sensors: not used
+        names = cols[kind]
+        vals = rest.split(",")
+        if len(vals) < min(len(names), 9):
+            stats.skip("truncated")
+            continue
+        yield kind, dict(zip(names, vals, strict=False)), ln
+
+
+def _num(d: dict[str, str], k: str) -> float | None:
+    v = d.get(k, "")
+    if v == "" or v.lower() == "nan":
+        return None
+    return float(v)
+
+
+def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Epoch]:
+    """Epochs from a GnssLogger text log: one per group of Status lines, each with the nearest Fix.
+
+    A log without Status lines gives one epoch per GPS-provider Fix (else per Fix) with no satellites
+    (its Raw measurements need navigation data: see ``shadowmatch.gnss``). Raises
+    :class:`ObservationError` when the file has neither Status nor Fix records.
+    """
+    p = Path(path)
+    st = stats if stats is not None else ReadStats()
+    src = f"android:{p.name}"[:64]
+    groups: dict[int, dict[tuple[Constellation, int, str | None], SatelliteObs]] = {}
+    fixes: list[tuple[int, int, InitialFix]] = []  # (t_ms, provider rank, fix)
+    last_t_ms: int | None = None
+    n_status = 0
+    for kind, d, ln in _iter_records(p, st):
+        try:
+            if kind == "Status":
+                t = _num(d, "UnixTimeMillis")
+                if t is None:
+                    if last_t_ms is None:
+                        st.skip("status_without_time")
+                        continue
+                    t_ms = last_t_ms
+                else:
+                    t_ms = int(t)
+                ct = int(d["ConstellationType"])
+                c = ANDROID_CONSTELLATIONS.get(ct)
+                if c is None:
+                    st.skip("unknown_constellation")
+                    continue
+                prn = android_svid_to_prn(c, int(d["Svid"]))
+                az = _num(d, "AzimuthDegrees")
+                el = _num(d, "ElevationDegrees")
+                cn0 = _num(d, "Cn0DbHz")
+                if prn is None or az is None or el is None:
+                    st.skip("sat_without_position")
+                    continue
+                tracked = cn0 is not None and cn0 > 0.0
+                sig = _band_code(c, _num(d, "CarrierFrequencyHz"))
+                sat = SatelliteObs(
+                    constellation=c, prn=prn, signal=sig, az_deg=az % 360.0, el_deg=el,
+                    cn0_dbhz=min(cn0, 70.0) if tracked and cn0 is not None else None, tracked=tracked,
+                )
+                groups.setdefault(t_ms, {})[(c, prn, sig)] = sat
+                n_status += 1
+            elif kind == "Fix":
+                lat, lon = _num(d, "LatitudeDegrees"), _num(d, "LongitudeDegrees")
+                t = _num(d, "UnixTimeMillis")
+                if lat is None or lon is None or t is None:
+                    st.skip("bad_field")
+                    continue
+                acc = _num(d, "AccuracyMeters")
+                prov = d.get("Provider", "").upper()
+                fix = InitialFix(
+                    lat_deg=lat, lon_deg=lon, h_m=_num(d, "AltitudeMeters"),
+                    accuracy_m=acc if acc is not None and acc > 0 else None, source="android",
+                )
+                fixes.append((int(t), {"GPS": 0, "FLP": 1}.get(prov, 2), fix))
+                last_t_ms = int(t)
+            elif kind == "Raw":
+                t = _num(d, "utcTimeMillis")
+                if t is not None:
+                    last_t_ms = int(t)
+            else:
+                continue
+            st.records += 1
+        except (ValueError, KeyError) as exc:
+            st.skip("bad_field")
+            log.debug("%s line %d: %s record skipped: %s", p, ln, kind, exc)
+    if not groups and not fixes:
+        raise ObservationError(
+            f"{p}: no Status or Fix records (an Android GnssLogger log needs Status lines for azimuth, "
+            "elevation and C/N0, or Fix lines for the platform fix)"
+        )
+    fixes.sort(key=lambda x: (x[0], x[1]))
+    out: list[Epoch] = []
+    if groups:
+        for t_ms in sorted(groups):
+            out.append(Epoch(utc=datetime.fromtimestamp(t_ms / 1000.0, tz=UTC),
+                             satellites=list(groups[t_ms].values()), fix=_nearest_fix(fixes, t_ms), source=src))
+    else:
+        log.warning("%s: no Status lines: epochs carry the platform fix only (Raw measurements need "
+                    "navigation data for azimuth and elevation)", p)
+        best = min(r for _, r, _ in fixes)
+        for t_ms, r, fix in fixes:
+            if r == best:
+                out.append(Epoch(utc=datetime.fromtimestamp(t_ms / 1000.0, tz=UTC), fix=fix, source=src))
+    st.epochs += len(out)
+    return out
+
+
+def _nearest_fix(fixes: list[tuple[int, int, InitialFix]], t_ms: int) -> InitialFix | None:
+    best: tuple[int, float, InitialFix] | None = None
+    for ft, rank, fix in fixes:
+        dt = abs(ft - t_ms) / 1000.0
+        if dt <= FIX_MAX_DT_S and (best is None or (rank, dt) < (best[0], best[1])):
+            best = (rank, dt, fix)
+    return None if best is None else best[2]
+
+
+def read_android_raw(path: str | Path, *, stats: ReadStats | None = None) -> list[dict[str, float | None]]:
+    """The Raw (GnssMeasurement) records of a GnssLogger log as dicts of numbers (None where empty).
+
+    Keys are GnssLogger's column names (``TimeNanos``, ``FullBiasNanos``, ``ReceivedSvTimeNanos``,
+    ``Svid``, ``ConstellationType``, ``Cn0DbHz``, ``State``, …), values as logged (ns, dB-Hz, …).
+    """
+    p = Path(path)
+    st = stats if stats is not None else ReadStats()
+    rows: list[dict[str, float | None]] = []
+    for kind, d, _ln in _iter_records(p, st):
+        if kind != "Raw":
+            continue
+        try:
+            rows.append({k: (None if v in ("", "NaN") else float(v)) for k, v in d.items()
+                         if k not in ("CodeType",)})
+            st.records += 1
+        except ValueError:
+            st.skip("bad_field")
+    return rows
+
+
+def android_nmea_lines(path: str | Path) -> list[str]:
+    """The NMEA sentences logged as ``NMEA,<sentence>,<millis>`` lines in a GnssLogger log."""
+    out = []
+    for line in Path(path).read_text(encoding="utf-8", errors="replace").splitlines():
+        if line.startswith("NMEA,"):
+            out.append(line[5:])
+    return out
+
+
+def looks_like_android(head: bytes) -> bool:
+    """True when the first bytes of a file look like a GnssLogger text log."""
+    text = head.decode("utf-8", errors="replace")
+    if "GnssLogger" in text or "# Header Description" in text:
+        return True
+    kinds = [ln.split(",", 1)[0].lstrip("# ") for ln in text.splitlines()[:200]]
+    return sum(k in ("Raw", "Fix", "Status") for k in kinds) >= 2

@@ -1,0 +1,393 @@
+"""Candidates, search areas, street axes and position estimates with their uncertainty.
+
+Candidates are the outdoor grid points of the tiles that the search area touches, gathered across
+tile borders into one :class:`CandidateSet` in a local east/north frame about the search origin (the
+initial fix). Each tile frame is ENU about its own centre; within a few hundred metres the frames
+differ by a rotation below 1e-5 rad, so positions are shifted, not rotated (error < 1 mm).
+
+Estimators (Wang, Groves & Ziebart 2013, §4; DESIGN.md §1):
+
+- ``top_mean``: the mean of all candidates that share the top score (the paper's k-NN variant);
+- ``weighted``: the likelihood-weighted mean, weights ``exp(ℓ − max ℓ)`` with ℓ the candidate's
+  log-likelihood (``β·score`` for the discrete schemes);
+- ``max``: the single best candidate (ties: the one nearest the mean of the tied ones).
+
+Every estimate carries the likelihood-weighted covariance of the candidates about the estimate
+(plus the grid's quantisation variance spacing²/12 per axis), its 1-σ ellipse and a 95 % radius.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shadowmatch.core.archive import TileSource
+from shadowmatch.core.errors import InputError
+from shadowmatch.core.geodesy import WGS84_A_M, WGS84_E2
+from shadowmatch.core.tileformat import DecodedTile
+from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.core.visibility import TileSky, azimuth_bins, tile_sky
+
+__all__ = [
+    "CandidateSet",
+    "Estimate",
+    "SearchArea",
+    "ellipse_from_cov",
+    "estimate_position",
+    "gather_candidates",
+    "radius95_m",
+    "street_axis_from_cov",
+    "street_axis_from_skymask",
+]
+
+F32 = NDArray[np.float32]
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+Estimator = Literal["top_mean", "weighted", "max"]
+
+
+@dataclass(frozen=True)
+class SearchArea:
+    """A search area about the origin: an ellipse with semi-axes ``across_m`` (across the street,
+    perpendicular to ``street_azimuth_deg``) and ``along_m`` (along it). A circle when both are equal
+    (then the azimuth does not matter)."""
+
+    across_m: float
+    along_m: float
+    street_azimuth_deg: float = 0.0
+
+    @classmethod
+    def circle(cls, radius_m: float) -> SearchArea:
+        return cls(radius_m, radius_m, 0.0)
+
+    @property
+    def max_extent_m(self) -> float:
+        return max(self.across_m, self.along_m)
+
+    def contains(self, east_m: F64, north_m: F64) -> NDArray[np.bool_]:
+        """Which (east, north) offsets [m] from the origin lie inside (shapes broadcast)."""
+        th = math.radians(self.street_azimuth_deg)
+        ua = (math.sin(th), math.cos(th))  # along-street unit vector (east, north)
+        along = east_m * ua[0] + north_m * ua[1]
+        across = east_m * ua[1] - north_m * ua[0]
+        return np.asarray((along / self.along_m) ** 2 + (across / self.across_m) ** 2 <= 1.0)
+
+
+@dataclass
+class CandidateSet:
+    """Candidates gathered from one or more tiles.
+
+    ``east_m``, ``north_m`` (n,) float64 offsets from the origin [m]; ``h_m`` (n,) candidate height
+    (ground + height above ground) in the model's datum [m]; ``full_el_deg``/``reduced_el_deg``
+    per tile with ``tile_of`` (n,) int64 index into ``tiles`` and ``rows`` (n,) int64 row in that
+    tile's arrays; ``gx``, ``gy`` (n,) int64 global pixel (grid) coordinates of the archive's scheme.
+    """
+
+    origin_lat_deg: float
+    origin_lon_deg: float
+    east_m: F64
+    north_m: F64
+    h_m: F64
+    tile_of: I64
+    rows: I64
+    gx: I64
+    gy: I64
+    tiles: list[DecodedTile] = field(default_factory=list)
+    skies: list[TileSky] = field(default_factory=list)
+    spacing_m: float = 1.0
+
+    def __len__(self) -> int:
+        return len(self.east_m)
+
+    @property
+    def n_az(self) -> int:
+        return self.skies[0].n_az if self.skies else 360
+
+    def tile_bounds(self) -> I64:
+        """Start of each tile's run of candidates (candidates are grouped by tile): (n_tiles + 1,)."""
+        return np.searchsorted(self.tile_of, np.arange(len(self.skies) + 1)).astype(np.int64)
+
+    def boundary_at(self, sat_az_deg: F64, which: Literal["full", "reduced", "dist"] = "full") -> NDArray[np.float32]:
+        """Boundary values (n_cand, n_sat) float32 at each satellite's azimuth bin: the boundary
+        elevation, the reduced (diffraction) boundary [deg] or the edge distance [m]."""
+        n, m = len(self), len(sat_az_deg)
+        out = np.empty((n, m), dtype=np.float32)
+        bins = azimuth_bins(np.asarray(sat_az_deg, dtype=np.float64), self.n_az)
+        tb = self.tile_bounds()
+        for k, sky in enumerate(self.skies):
+            lo, hi = int(tb[k]), int(tb[k + 1])
+            rows = self.rows[lo:hi]
+            if which == "dist":
+                out[lo:hi] = np.asarray(self.tiles[k].dist_m, dtype=np.float32)[rows[:, None], bins[None, :]]
+            else:
+                f, r = sky.gather(bins, rows)
+                out[lo:hi] = (f if which == "full" else r).T
+        return out
+
+    def masks(self, sat_az_deg: F64, sat_el_deg: F64) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """``above_reduced``, ``above_full``: satellite-major (n_sat, n_cand) bool (see :mod:`visibility`)."""
+        el = np.asarray(sat_el_deg, dtype=np.float32)
+        n, m = len(self), len(el)
+        a_red = np.empty((m, n), dtype=bool)
+        a_full = np.empty((m, n), dtype=bool)
+        bins = azimuth_bins(np.asarray(sat_az_deg, dtype=np.float64), self.n_az)
+        elc = el[:, None]
+        tb = self.tile_bounds()
+        for k, sky in enumerate(self.skies):
+            lo, hi = int(tb[k]), int(tb[k + 1])
+            if hi == lo:
+                continue
+            f, r = sky.gather(bins, self.rows[lo:hi])
+            np.greater(elc, f, out=a_full[:, lo:hi])
+            np.greater(elc, r, out=a_red[:, lo:hi])
+        up = el > 0.0
+        if not np.all(up):
+            a_full &= up[:, None]
+            a_red &= up[:, None]
+        return a_red, a_full
+
+    def subset(self, keep: NDArray[np.bool_] | I64) -> CandidateSet:
+        """The candidates selected by a mask or index array (tiles are shared, not copied)."""
+        return CandidateSet(
+            self.origin_lat_deg, self.origin_lon_deg, self.east_m[keep], self.north_m[keep], self.h_m[keep],
+            self.tile_of[keep], self.rows[keep], self.gx[keep], self.gy[keep], self.tiles, self.skies,
+            self.spacing_m,
+        )
+
+    def nearest(self, east_m: float, north_m: float) -> int:
+        """Index of the candidate nearest to an (east, north) offset [m]; −1 if there are none."""
+        if len(self) == 0:
+            return -1
+        d2 = (self.east_m - east_m) ** 2 + (self.north_m - north_m) ** 2
+        return int(np.argmin(d2))
+
+
+def gather_candidates(
+    tiles: TileSource,
+    lat_deg: float,
+    lon_deg: float,
+    area: SearchArea,
+    *,
+    diffraction_el_deg: float = 3.0,
+    diffraction_az_deg: float = 3.0,
+    max_tiles: int = 64,
+) -> CandidateSet:
+    """The outdoor grid points inside ``area`` about (lat, lon), from every tile the area touches.
+
+    Tiles missing from the source are skipped (their points are simply not candidates).
+    """
+    if not (math.isfinite(area.across_m) and math.isfinite(area.along_m) and area.across_m > 0 and area.along_m > 0):
+        raise InputError(f"search area semi-axes must be positive, got {area.across_m}, {area.along_m} m")
+    scheme = tiles.scheme
+    r = area.max_extent_m + 1.0
+    dlat = r / 111_320.0
+    dlon = r / (111_320.0 * max(0.01, math.cos(math.radians(lat_deg))))
+    ids = scheme.tiles_for_bbox(lon_deg - dlon, lat_deg - dlat, lon_deg + dlon, lat_deg + dlat, max_tiles=max_tiles)
+    es: list[F64] = []
+    ns: list[F64] = []
+    hs: list[F64] = []
+    tof: list[I64] = []
+    rws: list[I64] = []
+    gxs: list[I64] = []
+    gys: list[I64] = []
+    used: list[DecodedTile] = []
+    skies: list[TileSky] = []
+    npp = scheme.points_per_side
+    spacing = 1.0
+    for tid in ids:
+        t = tiles.get_decoded(tid)
+        if t is None or len(t.point_index) == 0:
+            continue
+        e0, n0 = _origin_in_tile(scheme, tid, lat_deg, lon_deg)
+        de = t.east_m - e0
+        dn = t.north_m - n0
+        inside = np.flatnonzero(area.contains(de, dn))
+        if len(inside) == 0:
+            continue
+        k = len(used)
+        used.append(t)
+        skies.append(tile_sky(t, diffraction_el_deg, diffraction_az_deg))
+        es.append(de[inside])
+        ns.append(dn[inside])
+        hs.append(t.ground_h_m[inside] + t.boundaries.height_above_ground_m)
+        tof.append(np.full(len(inside), k, dtype=np.int64))
+        rws.append(inside.astype(np.int64))
+        pi = t.point_index[inside]
+        gxs.append(tid.x * npp + pi % npp)
+        gys.append(tid.y * npp + pi // npp)
+        spacing = _tile_info(scheme, tid)[2]
+    if not used:
+        z = np.zeros(0, dtype=np.float64)
+        zi = np.zeros(0, dtype=np.int64)
+        return CandidateSet(lat_deg, lon_deg, z, z, z, zi, zi, zi, zi, [], [], spacing)
+    return CandidateSet(
+        lat_deg, lon_deg, np.concatenate(es), np.concatenate(ns), np.concatenate(hs), np.concatenate(tof),
+        np.concatenate(rws), np.concatenate(gxs), np.concatenate(gys), used, skies, spacing,
+    )
+
+
+_TILE_CACHE: dict[tuple[int, int, int, int], tuple[float, float, float]] = {}
+
+
+def _tile_info(scheme: TileScheme, tid: TileId) -> tuple[float, float, float]:
+    """(lon_c, lat_c, mean spacing [m]) of a tile, cached."""
+    key = (scheme.zoom, scheme.points_per_side, tid.x, tid.y)
+    hit = _TILE_CACHE.get(key)
+    if hit is None:
+        lon, lat = scheme.tile_center(tid)
+        se, sn = scheme.spacing_m(tid)
+        hit = (lon, lat, 0.5 * (se + sn))
+        if len(_TILE_CACHE) > 4096:
+            _TILE_CACHE.clear()
+        _TILE_CACHE[key] = hit
+    return hit
+
+
+def _origin_in_tile(scheme: TileScheme, tid: TileId, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+    """(east, north) [m] of (lat, lon) in the tile's frame: a local expansion with the ellipsoid's
+    radii of curvature at the tile centre (error below 2 mm within 150 m of the centre)."""
+    lon_c, lat_c, _ = _tile_info(scheme, tid)
+    phi = math.radians(lat_c)
+    s2 = math.sin(phi) ** 2
+    n_rad = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s2)
+    m_rad = n_rad * (1.0 - WGS84_E2) / (1.0 - WGS84_E2 * s2)
+    dphi = math.radians(lat_deg - lat_c)
+    dlam = math.radians(lon_deg - lon_c)
+    phi_m = phi + 0.5 * dphi
+    return dlam * n_rad * math.cos(phi_m), dphi * m_rad
+
+
+# --- street axis ---------------------------------------------------------------------------------
+
+
+def street_axis_from_skymask(el_deg: NDArray[np.floating], *, smooth_deg: float = 15.0) -> float:
+    """The street's azimuth [deg, in [0, 180)] from one or more boundaries: the axis θ along which
+    the sky is most open in both directions, minimising ``mean b(θ) + b(θ + 180°)`` after a
+    ±``smooth_deg`` moving average.
+
+    ``el_deg``: (n_az,) or (n_points, n_az) boundary elevations [deg]; several points are averaged.
+    """
+    b = np.asarray(el_deg, dtype=np.float64)
+    if b.ndim == 2:
+        b = b.mean(axis=0)
+    n_az = len(b)
+    if n_az < 4 or n_az % 2:
+        raise InputError(f"a boundary needs an even number of azimuth bins ≥ 4, got {n_az}")
+    w = max(0, round(smooth_deg * n_az / 360.0))
+    if w:
+        ext = np.concatenate([b[-w:], b, b[:w]])
+        k = np.ones(2 * w + 1) / (2 * w + 1)
+        b = np.convolve(ext, k, mode="valid")
+    half = n_az // 2
+    g = b[:half] + b[half:]
+    k_best = int(np.argmin(g))
+    return float(((k_best + 0.5) * 360.0 / n_az) % 180.0)
+
+
+def street_axis_from_cov(cov_en_m2: F64) -> float:
+    """The street's azimuth [deg, in [0, 180)] from an initial fix's covariance: conventional GNSS
+    errs mostly across the street, so the street runs along the minor axis."""
+    _, _, az_major = ellipse_from_cov(cov_en_m2)
+    return float((az_major + 90.0) % 180.0)
+
+
+# --- uncertainty ---------------------------------------------------------------------------------
+
+
+def ellipse_from_cov(cov_en_m2: F64) -> tuple[float, float, float]:
+    """1-σ ellipse of a 2×2 east/north covariance [m²]: (semi-major [m], semi-minor [m], azimuth of
+    the major axis [deg, clockwise from north, in [0, 180)])."""
+    c = np.asarray(cov_en_m2, dtype=np.float64)
+    c = 0.5 * (c + c.T)
+    w, v = np.linalg.eigh(c)
+    w = np.maximum(w, 0.0)
+    major = v[:, 1]
+    az = math.degrees(math.atan2(major[0], major[1])) % 180.0
+    return math.sqrt(w[1]), math.sqrt(w[0]), az
+
+
+_PHI = (np.arange(32) + 0.5) * (math.pi / 32)  # symmetric: half a turn is enough
+_COS2 = np.cos(_PHI) ** 2
+_SIN2 = np.sin(_PHI) ** 2
+_RGRID = np.linspace(0.0, 1.0, 129)
+
+
+def radius95_m(cov_en_m2: F64, p: float = 0.95) -> float:
+    """Radius [m] of the circle about the estimate holding probability ``p`` of a zero-mean 2-D
+    Gaussian with this covariance: P(R) = mean over φ of 1 − exp(−R² / (2(σ1² cos²φ + σ2² sin²φ)))
+    (32-point angular quadrature over half a turn), inverted by interpolation on a fine grid (relative error < 1e-3)."""
+    s1, s2, _ = ellipse_from_cov(cov_en_m2)
+    if s1 <= 0.0:
+        return 0.0
+    k = np.maximum(s1 * s1 * _COS2 + s2 * s2 * _SIN2, 1e-300)
+    hi = s1 * math.sqrt(-2.0 * math.log(1.0 - p)) * 1.001
+    r = _RGRID * hi
+    prob = np.mean(1.0 - np.exp(-(r[:, None] ** 2) / (2.0 * k[None, :])), axis=1)
+    return float(np.interp(p, prob, r))
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A position estimate in the candidate frame: ``east_m``, ``north_m`` offsets from the origin,
+    ``h_m`` (model datum), ``cov_en_m2`` (2, 2), ``n_top`` tied top candidates, ``best`` index,
+    ``score`` the top score."""
+
+    east_m: float
+    north_m: float
+    h_m: float
+    cov_en_m2: F64
+    n_top: int
+    best: int
+    score: float
+
+
+def estimate_position(
+    cands: CandidateSet,
+    score: F64,
+    loglik: F64,
+    estimator: Estimator = "top_mean",
+    *,
+    top_tolerance: float = 1e-6,
+) -> Estimate:
+    """Estimate the position from candidate ``score`` (n,) and log-likelihood ``loglik`` (n,).
+
+    The top set is every candidate within ``top_tolerance`` of the best score. The covariance is
+    the likelihood-weighted scatter of all candidates about the estimate plus spacing²/12 per axis.
+    """
+    n = len(cands)
+    if n == 0:
+        raise InputError("no candidates to estimate a position from")
+    s = np.asarray(score, dtype=np.float64)
+    ll = np.asarray(loglik, dtype=np.float64)
+    if s.shape != (n,) or ll.shape != (n,):
+        raise InputError(f"score and loglik must have shape ({n},)")
+    top = np.flatnonzero(s >= s.max() - top_tolerance)
+    w = np.exp(ll - ll.max())
+    w /= w.sum()
+    e, nn = cands.east_m, cands.north_m
+    if estimator == "top_mean":
+        pe, pn = float(e[top].mean()), float(nn[top].mean())
+        best = int(top[np.argmin((e[top] - pe) ** 2 + (nn[top] - pn) ** 2)])
+    elif estimator == "weighted":
+        pe, pn = float(w @ e), float(w @ nn)
+        best = int(np.argmax(ll))
+    elif estimator == "max":
+        me, mn = float(e[top].mean()), float(nn[top].mean())
+        best = int(top[np.argmin((e[top] - me) ** 2 + (nn[top] - mn) ** 2)])
+        pe, pn = float(e[best]), float(nn[best])
+    else:
+        raise InputError(f"unknown estimator {estimator!r}; valid: top_mean, weighted, max")
+    de, dn = e - pe, nn - pn
+    q = cands.spacing_m**2 / 12.0
+    cov = np.array(
+        [[w @ (de * de) + q, w @ (de * dn)], [w @ (de * dn), w @ (dn * dn) + q]], dtype=np.float64
+    )
+    # the height of the estimate: weighted over the top set (ground heights vary little)
+    h = float(cands.h_m[top].mean()) if estimator == "top_mean" else float(cands.h_m[best])
+    return Estimate(pe, pn, h, cov, len(top), best, float(s[best]))
+

@@ -1,0 +1,250 @@
+"""The simulator: GNSS observations in a city from its skymask archive.
+
+For each receiver position and epoch (static sites, or a walk along a path) the simulator takes
+the satellites' azimuth and elevation (a broadcast ephemeris file, or the deterministic synthetic
+constellation of :mod:`constellation`), the receiver's building boundary at the true position, and
+draws what a receiver would report:
+
+- **line of sight**: C/N0 falling from ``cn0_zenith_dbhz`` to ``cn0_horizon_dbhz`` with elevation;
+- **diffraction** near an edge (either side of it): single knife-edge loss J(v) (ITU-R P.526),
+  ``v = Δ·sqrt(2d/λ)`` with Δ the satellite's angle above (−) or below (+) the edge [rad] and ``d`` the
+  edge's distance;
+- **NLOS reflections** of blocked signals: present with probability ``p_reflection`` (switching on a
+  ``reflection_period_s`` time scale, per satellite and site) with an extra loss drawn in
+  ``reflection_loss_db``; the received power is the sum of the diffracted and reflected parts;
+- **noise**: Gaussian C/N0 noise ``cn0_sigma_db``; a satellite is tracked when C/N0 ≥
+  ``tracking_threshold_dbhz``;
+- **initial fix**: the truth plus an error with σ ``init_across_sigma_m`` across the street and
+  ``init_along_sigma_m`` along it (time-correlated, first-order Gauss–Markov with
+  ``init_corr_time_s``); the street axis from the truth's skymask (or the walk's heading).
+
+The boundary at the truth is computed exactly from the tile's edge table with the core's reference
+kernel (:func:`shadowmatch.core.edges.brute_force_bin_edges`), so truth positions need not lie on the
+grid; visibility uses :mod:`shadowmatch.core.visibility`; geometry uses :mod:`shadowmatch.core.geodesy`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+
+from shadowmatch.core.archive import TileSource
+from shadowmatch.core.edges import brute_force_bin_edges
+from shadowmatch.core.errors import InputError
+from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
+from shadowmatch.core.observations import Epoch, InitialFix, SatelliteObs, gps_millis_to_utc, utc_to_gps_millis
+from shadowmatch.core.positioning import street_axis_from_skymask
+from shadowmatch.core.visibility import azimuth_bins
+from shadowmatch.evaluation.constellation import SkyGeometry, broadcast_sky, synthetic_sky
+
+__all__ = ["SimParams", "SimResult", "TruthRow", "boundary_at", "simulate", "walk_path"]
+
+F64 = NDArray[np.float64]
+L1_WAVELENGTH_M = 0.1903
+
+
+class SimParams(BaseModel):
+    """Receiver and environment parameters of the simulator (units in the names)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    cn0_zenith_dbhz: float = Field(default=50.0, ge=10, le=70)
+    cn0_horizon_dbhz: float = Field(default=42.0, ge=10, le=70)
+    cn0_sigma_db: float = Field(default=2.0, ge=0, le=20)
+    tracking_threshold_dbhz: float = Field(default=30.0, ge=0, le=60)
+    p_reflection: float = Field(default=0.4, ge=0, le=1)
+    reflection_loss_db: tuple[float, float] = (8.0, 20.0)
+    reflection_period_s: float = Field(default=120.0, gt=0)
+    init_across_sigma_m: float = Field(default=8.0, ge=0, le=1000)
+    init_along_sigma_m: float = Field(default=3.0, ge=0, le=1000)
+    init_corr_time_s: float = Field(default=30.0, ge=0)
+    init_report: str = Field(default="accuracy", pattern="^(accuracy|covariance)$",
+                             description="the initial fix reports 'accuracy' only, or its true 'covariance'")
+    elevation_min_deg: float = Field(default=0.0, ge=-5, le=60)
+    height_above_ground_m: float = Field(default=1.5, ge=0, le=100)
+
+
+@dataclass(frozen=True)
+class TruthRow:
+    """One truth record: time, position, the street axis at it, the site or walk index."""
+
+    utc: datetime
+    gps_millis: float
+    lat_deg: float
+    lon_deg: float
+    h_m: float
+    street_azimuth_deg: float
+    site: int
+    side: int = 0
+
+
+@dataclass
+class SimResult:
+    """Simulated epochs (one list over all sites or the walk, in time order per site) and the truth."""
+
+    epochs: list[Epoch] = field(default_factory=list)
+    truth: list[TruthRow] = field(default_factory=list)
+
+
+def boundary_at(tiles: TileSource, lat_deg: float, lon_deg: float) -> tuple[F64, F64, float] | None:
+    """The exact boundary at (lat, lon): elevation (n_az,) [deg], edge distance (n_az,) [m] and the
+    ground height [m], from the tile holding the point (its edge table and the nearest grid point's
+    ground). None if the tile is missing or the point's nearest grid point is indoors."""
+    scheme = tiles.scheme
+    tid, idx = scheme.nearest_point(lon_deg, lat_deg)
+    t = tiles.get_decoded(tid)
+    if t is None:
+        return None
+    rows = np.flatnonzero(t.point_index == idx)
+    if len(rows) == 0:
+        return None
+    lon_c, lat_c = scheme.tile_center(tid)
+    e, n, _ = geodetic_to_enu(lat_deg, lon_deg, 0.0, lat_c, lon_c, 0.0)
+    g = float(t.ground_h_m[rows[0]])
+    pz = g + t.boundaries.height_above_ground_m
+    _, el, dist = brute_force_bin_edges(
+        np.array([float(e)]), np.array([float(n)]), np.array([pz]), t.boundaries.edges_m, t.n_az
+    )
+    return el[0], dist[0], g
+
+
+def _knife_edge_db(v: F64) -> F64:
+    """ITU-R P.526 single knife-edge loss [dB] (0 for v ≤ −0.78)."""
+    out = 6.9 + 20.0 * np.log10(np.sqrt((v - 0.1) ** 2 + 1.0) + v - 0.1)
+    return np.where(v > -0.78, out, 0.0)
+
+
+def _u01(*key: object) -> float:
+    h = hashlib.blake2b(repr(key).encode(), digest_size=8).digest()
+    return int.from_bytes(h, "little") / 2.0**64
+
+
+def _observe(
+    sky: SkyGeometry, b_el: F64, b_dist: F64, p: SimParams, rng: np.random.Generator, t_s: float, site: int, seed: int
+) -> list[SatelliteObs]:
+    bins = azimuth_bins(sky.az_deg, len(b_el))
+    edge = b_el[bins]
+    dist = np.where(np.isfinite(b_dist[bins]), b_dist[bins], 1e6)
+    margin_rad = np.radians(sky.el_deg - edge)
+    s = np.sin(np.radians(np.clip(sky.el_deg, 0, 90)))
+    los_cn0 = p.cn0_horizon_dbhz + (p.cn0_zenith_dbhz - p.cn0_horizon_dbhz) * s
+    has_edge = edge > 0.0
+    v = np.where(has_edge, -margin_rad * np.sqrt(2.0 * dist / L1_WAVELENGTH_M), -10.0)
+    direct = los_cn0 - _knife_edge_db(v)
+    blocked = margin_rad <= 0
+    out: list[SatelliteObs] = []
+    noise = rng.normal(0.0, p.cn0_sigma_db, len(bins))
+    for i in range(len(bins)):
+        if sky.el_deg[i] < p.elevation_min_deg:
+            continue
+        sid = (sky.system[i].value, int(sky.prn[i]))
+        power = 10 ** (direct[i] / 10.0)
+        if blocked[i]:
+            bucket = math.floor(t_s / p.reflection_period_s + _u01(seed, site, sid, "phase"))
+            if _u01(seed, site, sid, bucket) < p.p_reflection:
+                lo, hi = p.reflection_loss_db
+                loss = lo + (hi - lo) * _u01(seed, site, sid, bucket, "loss")
+                power += 10 ** ((los_cn0[i] - loss) / 10.0)
+        cn0 = 10.0 * math.log10(power) + noise[i]
+        tracked = cn0 >= p.tracking_threshold_dbhz
+        out.append(
+            SatelliteObs(
+                constellation=sky.system[i], prn=int(sky.prn[i]), az_deg=float(sky.az_deg[i]) % 360.0,
+                el_deg=float(sky.el_deg[i]), cn0_dbhz=float(np.clip(cn0, 0, 70)) if tracked else None, tracked=tracked,
+            )
+        )
+    return out
+
+
+def walk_path(
+    points_latlon: Sequence[tuple[float, float]], speed_mps: float, interval_s: float
+) -> tuple[list[tuple[float, float]], list[float]]:
+    """Positions every ``interval_s`` [s] along a polyline of (lat, lon) walked at ``speed_mps``, and
+    the heading [deg] of each."""
+    if len(points_latlon) < 2 or speed_mps <= 0 or interval_s <= 0:
+        raise InputError("a walk needs ≥ 2 points, a positive speed and a positive interval")
+    lat0, lon0 = points_latlon[0]
+    e, n, _ = geodetic_to_enu([q[0] for q in points_latlon], [q[1] for q in points_latlon], 0.0, lat0, lon0, 0.0)
+    seg = np.hypot(np.diff(e), np.diff(n))
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = np.arange(0.0, cum[-1] + 1e-9, speed_mps * interval_s)
+    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    f = (s - cum[k]) / np.where(seg[k] > 0, seg[k], 1.0)
+    pe = e[k] + f * (e[k + 1] - e[k])
+    pn = n[k] + f * (n[k + 1] - n[k])
+    head = np.degrees(np.arctan2(e[k + 1] - e[k], n[k + 1] - n[k])) % 360.0
+    lat, lon, _ = enu_to_geodetic(pe, pn, 0.0, lat0, lon0, 0.0)
+    return list(zip(lat.tolist(), lon.tolist(), strict=True)), head.tolist()
+
+
+def simulate(
+    tiles: TileSource,
+    tracks: Sequence[Sequence[tuple[float, float]]],
+    start_utc: datetime,
+    interval_s: float = 1.0,
+    *,
+    params: SimParams | None = None,
+    nav: Sequence[str | Path] = (),
+    seed: int = 0,
+    headings_deg: Sequence[Sequence[float]] | None = None,
+    sides: Sequence[int] | None = None,
+) -> SimResult:
+    """Simulate observations along ``tracks``: each track a list of (lat, lon) positions, one per epoch
+    ``interval_s`` apart from ``start_utc`` (a static site is a track repeating one position).
+
+    ``nav``: RINEX navigation files (else the synthetic constellation); ``headings_deg``: the street
+    axis per position (default: from the skymask at the truth); ``sides``: a label per track.
+    Positions whose nearest grid point is indoors or outside the archive are skipped.
+    """
+    p = params or SimParams()
+    rng = np.random.default_rng(seed)
+    res = SimResult()
+    t0 = utc_to_gps_millis(start_utc)
+    for k, track in enumerate(tracks):
+        err = np.zeros(2)
+        phi = math.exp(-interval_s / p.init_corr_time_s) if p.init_corr_time_s > 0 else 0.0
+        cache: dict[tuple[float, float], tuple[F64, F64, float, float] | None] = {}
+        for i, (lat, lon) in enumerate(track):
+            gms = t0 + i * interval_s * 1000.0
+            key = (round(lat, 9), round(lon, 9))
+            if key not in cache:
+                b = boundary_at(tiles, lat, lon)
+                cache[key] = None if b is None else (b[0], b[1], b[2], street_axis_from_skymask(b[0]))
+            hit = cache[key]
+            if hit is None:
+                continue
+            b_el, b_dist, ground, axis = hit
+            if headings_deg is not None:
+                axis = float(headings_deg[k][i]) % 180.0
+            h = ground + p.height_above_ground_m
+            sky = broadcast_sky(nav, gms, lat, lon, h) if nav else synthetic_sky(gms, lat, lon, h)
+            sats = _observe(sky, b_el, b_dist, p, rng, gms / 1000.0, k, seed)
+            # initial fix error: across/along the street, first-order Gauss–Markov in time
+            std = np.array([p.init_across_sigma_m, p.init_along_sigma_m])
+            w = rng.normal(0.0, 1.0, 2) * std
+            err = w if i == 0 else phi * err + math.sqrt(1.0 - phi * phi) * w
+            th = math.radians(axis)
+            ua = np.array([math.sin(th), math.cos(th)])
+            uc = np.array([ua[1], -ua[0]])
+            de, dn = err[0] * uc + err[1] * ua
+            flat, flon, _ = enu_to_geodetic(de, dn, 0.0, lat, lon, 0.0)
+            cov = (p.init_across_sigma_m**2) * np.outer(uc, uc) + (p.init_along_sigma_m**2) * np.outer(ua, ua)
+            acc = max(0.1, math.sqrt(0.5 * (p.init_across_sigma_m**2 + p.init_along_sigma_m**2)))
+            fix = InitialFix(
+                lat_deg=float(flat), lon_deg=float(flon), h_m=h, accuracy_m=acc,
+                cov_en_m2=cov.tolist() if p.init_report == "covariance" and acc > 0.1 else None, source="sim",
+            )
+            utc = gps_millis_to_utc(gms)
+            res.epochs.append(Epoch(utc=utc, gps_millis=gms, satellites=sats, fix=fix, source=f"sim:track{k}"))
+            res.truth.append(TruthRow(utc, gms, lat, lon, h, axis, k, int(sides[k]) if sides is not None else 0))
+    return res
+
+

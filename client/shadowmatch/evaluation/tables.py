@@ -1,0 +1,200 @@
+"""CSV forms of fixes and truth: what ``shadowmatch match`` writes and ``evaluate``/``simulate`` read.
+
+Fix CSV (one row per epoch, :data:`FIX_COLUMNS`): ``utc`` ISO 8601, coordinates [deg], ``h_m``
+(ellipsoidal if the archive's heights were offset to it, see ``--height-offset-m``), uncertainty
+columns [m, deg], the initial fix, counts, ``quality`` and ``reason`` (empty coordinates when no
+solution).
+
+Truth CSV: a header with ``lat_deg``, ``lon_deg`` and a time column (``gps_millis``, ``utc`` or
+``tow_s``), optionally ``h_m``, ``street_azimuth_deg``, ``site``, ``side``. The headerless
+GraphGNSSLib form ``GPS TOW, TOW, lat, lon, h`` (``groundTruth_TST.csv``) is read too.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shadowmatch.core.errors import InputError
+from shadowmatch.core.fix import Fix
+from shadowmatch.core.observations import gps_millis_to_utc, utc_to_gps_millis
+
+__all__ = ["FIX_COLUMNS", "FixTable", "Truth", "read_fixes_csv", "read_truth_csv", "write_fixes_csv", "write_truth_csv"]
+
+F64 = NDArray[np.float64]
+WEEK_S = 604800.0
+
+FIX_COLUMNS: tuple[str, ...] = (
+    "utc", "gps_millis", "lat_deg", "lon_deg", "h_m", "sigma_east_m", "sigma_north_m",
+    "ellipse_semi_major_m", "ellipse_semi_minor_m", "ellipse_azimuth_deg", "radius95_m",
+    "init_lat_deg", "init_lon_deg", "quality", "n_candidates", "n_top", "n_satellites", "score",
+    "scheme", "filter", "street_azimuth_deg", "reason",
+)
+
+
+def _fmt(v: object) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return "" if not math.isfinite(v) else f"{v:.9f}".rstrip("0").rstrip(".") if abs(v) < 1e6 else f"{v:.3f}"
+    if isinstance(v, datetime):
+        return v.isoformat().replace("+00:00", "Z")
+    return str(v)
+
+
+def write_fixes_csv(fixes: Iterable[Fix], path: str | Path) -> int:
+    """Write fixes as CSV (:data:`FIX_COLUMNS`); returns the number of rows."""
+    n = 0
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(FIX_COLUMNS)
+        for fx in fixes:
+            d = fx.model_dump()
+            w.writerow([_fmt(d.get(c)) for c in FIX_COLUMNS])
+            n += 1
+    return n
+
+
+@dataclass
+class FixTable:
+    """Fix rows as arrays (n,): ``gps_millis``, ``lat_deg``/``lon_deg`` (NaN without a fix),
+    ``init_lat_deg``/``init_lon_deg``, ``street_azimuth_deg``, ``radius95_m``; ``scheme``, ``filter``,
+    ``quality``, ``reason`` lists."""
+
+    gps_millis: F64
+    lat_deg: F64
+    lon_deg: F64
+    init_lat_deg: F64
+    init_lon_deg: F64
+    street_azimuth_deg: F64
+    radius95_m: F64
+    scheme: list[str]
+    filter: list[str]
+    quality: list[str]
+    reason: list[str]
+
+    @property
+    def ok(self) -> NDArray[np.bool_]:
+        return np.isfinite(self.lat_deg) & np.isfinite(self.lon_deg)
+
+    @property
+    def label(self) -> str:
+        s = self.scheme[0] if self.scheme else "?"
+        f = self.filter[0] if self.filter else "none"
+        return s if f in ("", "none") else f"{s}+{f}"
+
+
+def _float(v: str | None) -> float:
+    try:
+        return float(v) if v not in (None, "") else math.nan
+    except ValueError:
+        return math.nan
+
+
+def _gps_ms_of(row: dict[str, str]) -> float:
+    if row.get("gps_millis"):
+        return float(row["gps_millis"])
+    if row.get("utc"):
+        return utc_to_gps_millis(datetime.fromisoformat(row["utc"].replace("Z", "+00:00")))
+    raise InputError("each row needs a 'gps_millis' or 'utc' value")
+
+
+def read_fixes_csv(path: str | Path) -> FixTable:
+    """Read a fix CSV written by :func:`write_fixes_csv` (or any CSV with the same column names)."""
+    p = Path(path)
+    try:
+        rows = list(csv.DictReader(p.read_text(encoding="utf-8").splitlines()))
+    except OSError as exc:
+        raise InputError(f"cannot read {p}: {exc.strerror}") from None
+    if rows and ("lat_deg" not in rows[0] or "lon_deg" not in rows[0]):
+        raise InputError(f"{p}: a fix CSV needs lat_deg and lon_deg columns (and utc or gps_millis)")
+
+    def col(name: str) -> F64:
+        return np.array([_float(r.get(name)) for r in rows], dtype=np.float64)
+
+    return FixTable(
+        np.array([_gps_ms_of(r) for r in rows], dtype=np.float64), col("lat_deg"), col("lon_deg"),
+        col("init_lat_deg"), col("init_lon_deg"), col("street_azimuth_deg"), col("radius95_m"),
+        [r.get("scheme", "") or "" for r in rows], [r.get("filter", "") or "" for r in rows],
+        [r.get("quality", "") or "" for r in rows], [r.get("reason", "") or "" for r in rows],
+    )
+
+
+@dataclass
+class Truth:
+    """Truth arrays (n,): ``t_s`` GPS seconds (since 1980, or of the week when ``tow_only``),
+    ``lat_deg``, ``lon_deg``, ``h_m``, ``street_azimuth_deg`` (NaN if unknown), ``site``, ``side``."""
+
+    t_s: F64
+    lat_deg: F64
+    lon_deg: F64
+    h_m: F64
+    street_azimuth_deg: F64
+    site: NDArray[np.int64]
+    side: NDArray[np.int64]
+    tow_only: bool = False
+
+
+def read_truth_csv(path: str | Path) -> Truth:
+    """Read a truth CSV (see the module docstring)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read {p}: {exc.strerror}") from None
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith(("#", "%"))]
+    if not lines:
+        raise InputError(f"{p}: empty truth file")
+    first = lines[0].split(",")
+    try:
+        [float(x) for x in first]
+        headerless = True
+    except ValueError:
+        headerless = False
+    if headerless:
+        a = np.array([[float(x) for x in ln.split(",")[:5]] for ln in lines], dtype=np.float64)
+        if a.shape[1] < 4:
+            raise InputError(f"{p}: headerless truth rows need 'GPS TOW, TOW, lat, lon[, h]'")
+        n = len(a)
+        h = a[:, 4] if a.shape[1] > 4 else np.full(n, np.nan)
+        return Truth(a[:, 0], a[:, 2], a[:, 3], h, np.full(n, np.nan), np.zeros(n, np.int64), np.zeros(n, np.int64), True)
+    rows = list(csv.DictReader(lines))
+    if "lat_deg" not in rows[0] or "lon_deg" not in rows[0]:
+        raise InputError(f"{p}: a truth CSV needs lat_deg and lon_deg columns")
+    tow_only = not (rows[0].get("gps_millis") or rows[0].get("utc")) and bool(rows[0].get("tow_s"))
+    t = np.array(
+        [float(r["tow_s"]) if tow_only else _gps_ms_of(r) / 1000.0 for r in rows], dtype=np.float64
+    )
+    return Truth(
+        t,
+        np.array([float(r["lat_deg"]) for r in rows]),
+        np.array([float(r["lon_deg"]) for r in rows]),
+        np.array([_float(r.get("h_m")) for r in rows]),
+        np.array([_float(r.get("street_azimuth_deg")) for r in rows]),
+        np.array([int(r.get("site") or 0) for r in rows], dtype=np.int64),
+        np.array([int(r.get("side") or 0) for r in rows], dtype=np.int64),
+        tow_only,
+    )
+
+
+def write_truth_csv(rows: Sequence[object], path: str | Path) -> int:
+    """Write the simulator's truth rows (``TruthRow``) as CSV."""
+    cols = ("utc", "gps_millis", "lat_deg", "lon_deg", "h_m", "street_azimuth_deg", "site", "side")
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        for r in rows:
+            w.writerow([_fmt(getattr(r, c)) for c in cols])
+    return len(rows)
+
+
+def utc_of(gps_millis: float) -> datetime:
+    """UTC of a GPS time [ms]."""
+    return gps_millis_to_utc(gps_millis)

@@ -1,0 +1,45 @@
+# shadowmatch: a one-shot worker builds the archive into a shared volume, then the API serves it.
+#   docker compose -f docker/compose.yaml up --build
+#   curl http://127.0.0.1:8000/readyz
+# To build from a real model instead of the synthetic city, mount it and change build-archive's command, e.g.
+#   command: ["shadowmatch", "build", "/models/city.gml", "-o", "/data/city.pmtiles", "--crs", "EPSG:2326"]
+name: shadowmatch
+
+services:
+  build-archive:
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+      target: worker
+    image: shadowmatch-worker:0.1.0
+    command: ["shadowmatch", "build", "--synthetic", "-o", "/data/city.pmtiles"]
+    volumes:
+      - archives:/data
+    restart: "no"
+
+  api:
+    build:
+      context: ..
+      dockerfile: docker/Dockerfile
+      target: api
+    image: shadowmatch-api:0.1.0
+    depends_on:
+      build-archive:
+        condition: service_completed_successfully
+    environment:
+      SHADOWMATCH_ARCHIVES: /data/city.pmtiles
+      SHADOWMATCH_API_KEYS: ${SHADOWMATCH_API_KEYS:-}
+      SHADOWMATCH_RATE_LIMIT_PER_S: "50"
+      SHADOWMATCH_RATE_LIMIT_BURST: "100"
+      SHADOWMATCH_WORKERS: "2"
+    ports:
+      - "127.0.0.1:8000:8000"
+    volumes:
+      - archives:/data:ro
+    read_only: true
+    tmpfs:
+      - /tmp
+    restart: unless-stopped
+
+volumes:
+  archives: {}

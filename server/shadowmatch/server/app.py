@@ -1,0 +1,134 @@
+"""The app factory: ``create_app(settings) -> FastAPI`` (titiler style), and ``app_from_env`` for uvicorn.
+
+::
+
+    from shadowmatch.server.app import create_app
+    from shadowmatch.server.settings import Settings
+    app = create_app(Settings(archives=["hk=/data/hk.pmtiles"]))
+
+    uvicorn --factory shadowmatch.server.app:app_from_env    # settings from SHADOWMATCH_* variables
+
+Archives are opened (memory-mapped) when the app is made, and verified then unless
+``verify='lazy'`` (first ``/readyz``) or ``'off'``. Middleware, outermost first: request context
+(request id, access log, request metrics), CORS (when origins are configured), the body-size limit.
+No compression middleware: tile payloads are compressed already and go out as stored.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from anyio import CapacityLimiter
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.utils import get_openapi
+
+from shadowmatch.server.datasets import DatasetRegistry
+from shadowmatch.server.errors import install_exception_handlers
+from shadowmatch.server.metrics import Metrics
+from shadowmatch.server.middleware import BodyLimitMiddleware, RequestContextMiddleware
+from shadowmatch.server.schemas import BatchRequest
+from shadowmatch.server.security import KeyChecker, TokenBucketLimiter
+from shadowmatch.server.settings import Settings
+from shadowmatch.server.state import ServerState
+
+__all__ = ["app_from_env", "create_app"]
+
+log = logging.getLogger("shadowmatch.server")
+
+API_VERSION = "1.0.0"
+
+
+def _custom_openapi(app: FastAPI, auth_enabled: bool) -> Any:
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema:
+            return app.openapi_schema
+        schema = get_openapi(
+            title=app.title, version=app.version, description=app.description, routes=app.routes,
+        )
+        # /v1/match/batch reads its body by hand (JSON or NMEA text): add the BatchRequest schema it names.
+        comps = schema.setdefault("components", {}).setdefault("schemas", {})
+        extra = BatchRequest.model_json_schema(ref_template="#/components/schemas/{model}")
+        for name, sub in extra.pop("$defs", {}).items():
+            comps.setdefault(name, sub)
+        comps["BatchRequest"] = extra
+        if not auth_enabled:  # no keys configured: the schema must not claim that a key is needed
+            schema["components"].pop("securitySchemes", None)
+            for item in schema.get("paths", {}).values():
+                for op in item.values():
+                    op.pop("security", None)
+                    for code in ("401", "403"):
+                        op.get("responses", {}).pop(code, None)
+        app.openapi_schema = schema
+        return schema
+
+    return openapi
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """A configured app. Opens (and, by default, verifies) every archive in ``settings.archives``."""
+    settings = settings if settings is not None else Settings()
+    datasets = DatasetRegistry(settings.archive_specs(), cache_tiles=settings.cache_tiles)
+    if settings.verify == "startup":
+        for ds in datasets:
+            ds.verify()
+    metrics = Metrics(datasets.readers)
+    state = ServerState(
+        settings=settings,
+        datasets=datasets,
+        metrics=metrics,
+        keys=KeyChecker(settings.key_bytes()),
+        limiter=TokenBucketLimiter(settings.rate_limit_per_s, settings.rate_limit_burst),
+        match_limiter=CapacityLimiter(settings.match_threads),
+    )
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        log.info("serving %d datasets: %s", len(datasets), ", ".join(datasets.ids()) or "none")
+        try:
+            yield
+        finally:
+            datasets.close()
+
+    app = FastAPI(
+        title="shadowmatch",
+        version=API_VERSION,
+        description="GNSS shadow matching: skymask tiles for devices, and matching on the server. See docs/api.md.",
+        lifespan=lifespan,
+        docs_url="/docs",
+        redoc_url=None,
+    )
+    app.state.shadowmatch = state
+    install_exception_handlers(app)
+
+    from shadowmatch.server import routes_datasets, routes_health, routes_match
+
+    app.include_router(routes_datasets.router)
+    app.include_router(routes_match.router)
+    app.include_router(routes_health.router)
+    app.openapi = _custom_openapi(app, state.keys.enabled)  # type: ignore[method-assign]
+
+    app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST", "OPTIONS"],
+            allow_headers=["Content-Type", "If-None-Match", "X-API-Key", "X-Request-ID"],
+            expose_headers=["ETag", "Cache-Control", "Retry-After", "X-Request-ID"],
+            max_age=600,
+        )
+    app.add_middleware(RequestContextMiddleware, metrics=metrics, access_log_enabled=settings.access_log)
+    return app
+
+
+def app_from_env() -> FastAPI:
+    """Factory for ``uvicorn --factory``: settings from ``SHADOWMATCH_*``, logging configured from them."""
+    from shadowmatch.core.logs import configure_logging
+
+    settings = Settings()
+    configure_logging(level=logging.INFO, as_json=settings.log_format == "json")
+    return create_app(settings)

@@ -1,0 +1,112 @@
+"""``shadowmatch serve ARCHIVE… [--host] [--port] [--workers N]``: run the API with uvicorn.
+
+Options default to the ``SHADOWMATCH_*`` settings (``SHADOWMATCH_ARCHIVES``, ``SHADOWMATCH_HOST``,
+``SHADOWMATCH_PORT``, ``SHADOWMATCH_WORKERS``), so a container can run ``shadowmatch serve`` with its
+configuration in the environment. With ``--workers N > 1`` uvicorn starts N processes, each building
+its app from the environment (``shadowmatch.server.app:app_from_env``, a factory): the command line's
+choices are passed on as ``SHADOWMATCH_*`` variables.
+
+This module imports FastAPI and uvicorn only inside the handler.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from typing import Any
+
+__all__ = ["register"]
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "serve",
+        help="serve archives over HTTP (tiles, TileJSON, /v1/match)",
+        description="Serve skymask archives over HTTP. ARCHIVE is a path (dataset id = file stem) or id=path; "
+        "without any, SHADOWMATCH_ARCHIVES is used. Other settings: SHADOWMATCH_* variables (docs/api.md).",
+    )
+    p.add_argument("archives", nargs="*", metavar="ARCHIVE", help="archive path or id=path")
+    p.add_argument("--host", default=None, help="address to bind (default $SHADOWMATCH_HOST or 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="port (default $SHADOWMATCH_PORT or 8000)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default $SHADOWMATCH_WORKERS or 1)")
+    p.add_argument("--api-key-file", default=None,
+                   help="file with one accepted API key per line (else $SHADOWMATCH_API_KEYS; none: no auth)")
+    p.add_argument("--verify", choices=["startup", "lazy", "off"], default=None,
+                   help="verify every tile's checksum at start-up (default), on the first /readyz, or never")
+    p.add_argument("--log-format", choices=["json", "text"], default=None, help="log format (default json)")
+    p.add_argument("--no-access-log", action="store_true", help="no log line per request")
+    p.add_argument("--proxy-headers", action="store_true",
+                   help="trust X-Forwarded-For/Proto from $FORWARDED_ALLOW_IPS (behind a load balancer)")
+    p.set_defaults(handler=_serve)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import logging
+
+    import uvicorn
+
+    from shadowmatch.core.errors import InputError
+    from shadowmatch.core.logs import configure_logging
+    from shadowmatch.server.settings import Settings
+
+    overrides: dict[str, Any] = {}
+    if args.archives:
+        overrides["archives"] = list(args.archives)
+    if args.host is not None:
+        overrides["host"] = args.host
+    if args.port is not None:
+        overrides["port"] = args.port
+    if args.workers is not None:
+        overrides["workers"] = args.workers
+    if args.verify is not None:
+        overrides["verify"] = args.verify
+    if args.log_format is not None:
+        overrides["log_format"] = args.log_format
+    if args.no_access_log:
+        overrides["access_log"] = False
+    if args.api_key_file:
+        try:
+            with open(args.api_key_file, encoding="utf-8") as f:
+                overrides["api_keys"] = [ln.strip() for ln in f if ln.strip() and not ln.startswith("#")]
+        except OSError as exc:
+            raise InputError(f"cannot read --api-key-file {args.api_key_file}: {exc.strerror}") from None
+    from pydantic import ValidationError
+
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as exc:
+        raise InputError("; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())) from None
+    if not settings.archives:
+        raise InputError("no archives to serve: give ARCHIVE paths or set SHADOWMATCH_ARCHIVES")
+    for spec in settings.archive_specs():
+        if not spec.path.is_file():
+            raise InputError(f"archive {spec.path} (dataset {spec.id!r}) does not exist")
+
+    configure_logging(level=logging.INFO, as_json=settings.log_format == "json")
+    common: dict[str, Any] = {
+        "host": settings.host,
+        "port": settings.port,
+        "log_config": None,  # keep our logging set-up
+        "access_log": False,  # we log each request ourselves, with its request id
+        "proxy_headers": bool(args.proxy_headers),
+        "server_header": False,
+        "timeout_graceful_shutdown": 10,
+    }
+    if settings.workers > 1:
+        # each worker process builds its own app from the environment
+        env = {
+            "SHADOWMATCH_ARCHIVES": json.dumps(settings.archives),
+            "SHADOWMATCH_VERIFY": settings.verify,
+            "SHADOWMATCH_LOG_FORMAT": settings.log_format,
+            "SHADOWMATCH_ACCESS_LOG": "true" if settings.access_log else "false",
+        }
+        if "api_keys" in overrides:
+            env["SHADOWMATCH_API_KEYS"] = json.dumps(overrides["api_keys"])
+        os.environ.update(env)
+        uvicorn.run("shadowmatch.server.app:app_from_env", factory=True, workers=settings.workers, **common)
+    else:
+        from shadowmatch.server.app import create_app
+
+        uvicorn.run(create_app(settings), **common)
+    return 0

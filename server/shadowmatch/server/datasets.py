@@ -1,0 +1,157 @@
+"""The served datasets: archives opened once (memory-mapped), looked up by id in a dict.
+
+Dataset ids come only from the configuration (file stem or ``id=path``); a request's id is a dict key
+and is never joined into a path, so no request can reach a file outside the configured archives.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from shadowmatch.core.archive import ArchiveReader, etag_of
+from shadowmatch.core.errors import TileFormatError
+from shadowmatch.core.tileformat import verify_tile
+from shadowmatch.core.tiles import TileId
+from shadowmatch.server.errors import BadRequestError, DatasetNotFoundError
+from shadowmatch.server.settings import ArchiveSpec
+
+__all__ = ["TILE_MEDIA_TYPE", "Dataset", "DatasetRegistry"]
+
+log = logging.getLogger("shadowmatch.server")
+
+TILE_MEDIA_TYPE = "application/vnd.shadowmatch.tile"
+"""Content-Type of tile payloads (docs/tile-format.md)."""
+
+_MAX_PROBLEMS = 20
+
+
+@dataclass
+class Dataset:
+    """One served archive. ``etag(tile)`` is computed once per tile and kept."""
+
+    id: str
+    path: Path
+    reader: ArchiveReader
+    verified: bool = False
+    n_corrupt: int = 0
+    problems: list[str] = field(default_factory=list)
+    _info: dict[TileId, tuple[int, str]] = field(default_factory=dict, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        return self.reader.metadata
+
+    @property
+    def build_id(self) -> str:
+        return str(self.metadata.get("build_id", ""))
+
+    def payload(self, tile: TileId) -> bytes | None:
+        """The stored payload, or None when the archive has no such tile."""
+        return self.reader.get_payload(tile)
+
+    def info(self, tile: TileId, payload: bytes | None = None) -> tuple[int, str] | None:
+        """(size [bytes], strong ETag (:func:`etag_of`)) of a tile, cached; None when absent."""
+        hit = self._info.get(tile)
+        if hit is not None:
+            return hit
+        p = payload if payload is not None else self.reader.get_payload(tile)
+        if p is None:
+            return None
+        info = (len(p), etag_of(p))
+        self._info[tile] = info  # a dict store is atomic under the GIL; recomputing is harmless
+        return info
+
+    def etag(self, tile: TileId, payload: bytes | None = None) -> str | None:
+        """Strong ETag of a tile, cached; None when absent."""
+        i = self.info(tile, payload)
+        return None if i is None else i[1]
+
+    def verify(self) -> bool:
+        """Check every tile's header and checksum (once; later calls return the result). Also
+        computes every ETag. Returns True when no tile is corrupt."""
+        with self._lock:
+            if self.verified:
+                return self.n_corrupt == 0
+            n_bad = 0
+            problems: list[str] = []
+            for tile, payload in self.reader.iter_payloads():
+                try:
+                    h = verify_tile(payload)
+                    if h.tile != tile:
+                        raise TileFormatError(f"payload stored at {tile} is for tile {h.tile}")
+                except TileFormatError as exc:
+                    n_bad += 1
+                    if len(problems) < _MAX_PROBLEMS:
+                        problems.append(f"tile {tile}: {exc}")
+                    continue
+                self._info[tile] = (len(payload), etag_of(payload))
+            self.n_corrupt = n_bad
+            self.problems = problems
+            self.verified = True
+            if n_bad:
+                log.error("dataset %s: %d corrupt tiles in %s", self.id, n_bad, self.path)
+            else:
+                log.info("dataset %s: %d tiles verified", self.id, len(self.reader))
+            return n_bad == 0
+
+    def status(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "n_tiles": len(self.reader),
+            "verified": self.verified,
+            "n_corrupt": self.n_corrupt,
+            "problems": list(self.problems),
+        }
+
+
+class DatasetRegistry:
+    """Opens the configured archives; ``get(id)`` looks one up (404 for an unknown id)."""
+
+    def __init__(self, specs: list[ArchiveSpec], *, cache_tiles: int = 64) -> None:
+        self._by_id: dict[str, Dataset] = {}
+        try:
+            for spec in specs:
+                reader = ArchiveReader(spec.path, cache_tiles=cache_tiles)
+                self._by_id[spec.id] = Dataset(spec.id, spec.path.resolve(), reader)
+        except BaseException:
+            self.close()
+            raise
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        return iter(self._by_id.values())
+
+    def __len__(self) -> int:
+        return len(self._by_id)
+
+    def ids(self) -> list[str]:
+        return list(self._by_id)
+
+    def readers(self) -> list[tuple[str, ArchiveReader]]:
+        return [(d.id, d.reader) for d in self._by_id.values()]
+
+    def get(self, ident: str) -> Dataset:
+        ds = self._by_id.get(ident)
+        if ds is None:
+            valid = ", ".join(self._by_id) or "none configured"
+            raise DatasetNotFoundError(f"no dataset {ident[:80]!r}; served datasets: {valid}")
+        return ds
+
+    def resolve(self, ident: str | None) -> Dataset:
+        """The dataset named ``ident``, or the only one served when ``ident`` is None."""
+        if ident is not None:
+            return self.get(ident)
+        if len(self._by_id) == 1:
+            return next(iter(self._by_id.values()))
+        raise BadRequestError(
+            f"name the dataset (?dataset= or the body's 'dataset'); this server serves {len(self._by_id)}: "
+            + (", ".join(self._by_id) or "none")
+        )
+
+    def close(self) -> None:
+        for d in self._by_id.values():
+            d.reader.close()

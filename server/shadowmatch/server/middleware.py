@@ -1,0 +1,149 @@
+"""Pure ASGI middleware (no BaseHTTPMiddleware: it buffers responses and costs throughput).
+
+- :class:`RequestContextMiddleware`: the request id (``X-Request-ID`` in and out), one access-log line
+  per request, request count and latency metrics by route template, and a JSON 500 for anything that
+  escapes the app.
+- :class:`BodyLimitMiddleware`: refuses request bodies over a byte limit with 413, counting the bytes
+  actually received (a missing or lying ``Content-Length`` does not get around it).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Awaitable, Callable, MutableMapping
+from typing import Any
+
+from shadowmatch.server.context import REQUEST_ID_RE, new_request_id, request_id_var
+from shadowmatch.server.errors import error_response
+from shadowmatch.server.metrics import Metrics
+
+__all__ = ["BodyLimitMiddleware", "RequestContextMiddleware"]
+
+Scope = MutableMapping[str, Any]
+Message = MutableMapping[str, Any]
+Receive = Callable[[], Awaitable[Message]]
+Send = Callable[[Message], Awaitable[None]]
+ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
+
+access_log = logging.getLogger("shadowmatch.server.access")
+log = logging.getLogger("shadowmatch.server")
+
+
+def _header(scope: Scope, name: bytes) -> bytes | None:
+    for k, v in scope.get("headers", ()):
+        if k == name:
+            return bytes(v)
+    return None
+
+
+class RequestContextMiddleware:
+    def __init__(self, app: ASGIApp, *, metrics: Metrics, access_log_enabled: bool = True) -> None:
+        self.app = app
+        self.metrics = metrics
+        self.access_log_enabled = access_log_enabled
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        raw = _header(scope, b"x-request-id")
+        rid = None
+        if raw is not None:
+            try:
+                text = raw.decode("ascii")
+                rid = text if REQUEST_ID_RE.match(text) else None
+            except UnicodeDecodeError:
+                rid = None
+        rid = rid or new_request_id()
+        rid_b = rid.encode("ascii")
+        token = request_id_var.set(rid)
+        scope.setdefault("state", {})["request_id"] = rid
+        t0 = time.perf_counter()
+        status = 0
+
+        async def send_wrapper(message: Message) -> None:
+            nonlocal status
+            if message["type"] == "http.response.start":
+                status = message["status"]
+                headers = list(message.get("headers", ()))
+                headers.append((b"x-request-id", rid_b))
+                message["headers"] = headers
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_wrapper)
+        except Exception as exc:  # the app's handlers turn errors into JSON; this is the last resort
+            log.error("unhandled error: %r", exc, exc_info=exc, extra={"request_id": rid})
+            if status == 0:
+                resp = error_response(500, "internal_error", "internal server error")
+                await resp(scope, receive, send_wrapper)
+            status = status or 500
+        finally:
+            dt_s = time.perf_counter() - t0
+            route = scope.get("route")
+            template = getattr(route, "path_format", None) or getattr(route, "path", None) or "unmatched"
+            method = scope.get("method", "")
+            self.metrics.requests.labels(method, template, str(status)).inc()
+            self.metrics.latency.labels(method, template).observe(dt_s)
+            if self.access_log_enabled:
+                access_log.info(
+                    "%s %s %d %.1f ms", method, scope.get("path", ""), status, dt_s * 1e3,
+                    extra={"request_id": rid, "method": method, "path": scope.get("path", ""), "route": template,
+                           "status": status, "duration_ms": round(dt_s * 1e3, 3)},
+                )
+            request_id_var.reset(token)
+
+
+class BodyLimitMiddleware:
+    """413 for request bodies over ``max_body_bytes`` (checked against Content-Length and counted)."""
+
+    def __init__(self, app: ASGIApp, *, max_body_bytes: int) -> None:
+        self.app = app
+        self.max_body_bytes = max_body_bytes
+
+    async def _refuse(self, scope: Scope, receive: Receive, send: Send, size: str) -> None:
+        resp = error_response(
+            413, "payload_too_large",
+            f"request body of {size} bytes is over the limit of {self.max_body_bytes} bytes",
+        )
+        await resp(scope, receive, send)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope.get("method") in ("GET", "HEAD", "OPTIONS", "DELETE"):
+            await self.app(scope, receive, send)
+            return
+        cl = _header(scope, b"content-length")
+        if cl is not None:
+            try:
+                declared = int(cl)
+            except ValueError:
+                declared = -1
+            if declared > self.max_body_bytes:
+                await self._refuse(scope, receive, send, str(declared))
+                return
+        # Read the whole body (it is at most max_body_bytes), then replay it to the app.
+        chunks: list[bytes] = []
+        total = 0
+        while True:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                return
+            body = message.get("body", b"")
+            total += len(body)
+            if total > self.max_body_bytes:
+                await self._refuse(scope, receive, send, f"more than {self.max_body_bytes}")
+                return
+            chunks.append(body)
+            if not message.get("more_body", False):
+                break
+        replayed = False
+
+        async def replay() -> Message:
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": b"".join(chunks), "more_body": False}
+            return await receive()
+
+        await self.app(scope, replay, send)

@@ -1,0 +1,189 @@
+"""Dataset routes: list, TileJSON, one tile, and the manifest of a bounding box."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
+
+from shadowmatch.core.errors import GeodesyError, InputError, TileNotFoundError
+from shadowmatch.core.tiles import TileId
+from shadowmatch.server.datasets import TILE_MEDIA_TYPE, Dataset
+from shadowmatch.server.errors import ERROR_RESPONSES, BadRequestError, ErrorBody, FieldError
+from shadowmatch.server.schemas import DatasetList, DatasetSummary, Manifest, ManifestTile, TileJSON
+from shadowmatch.server.state import ServerState, get_state, guard
+
+__all__ = ["base_url", "etag_matches", "parse_bbox", "router"]
+
+router = APIRouter(prefix="/v1", tags=["datasets"], dependencies=[Depends(guard)])
+
+DatasetId = Annotated[str, Path(max_length=64, description="dataset id (see GET /v1/datasets)")]
+_RESP = {k: ERROR_RESPONSES[k] for k in (401, 403, 404, 422, 429)}
+
+
+def base_url(request: Request, st: ServerState) -> str:
+    """The base for links: ``SHADOWMATCH_PUBLIC_URL`` if set, else the request's own base URL."""
+    return st.settings.public_url or str(request.base_url).rstrip("/")
+
+
+def _tile_url(base: str, ds: Dataset, z: int | str, x: int | str, y: int | str) -> str:
+    q = f"?v={ds.build_id}" if ds.build_id else ""
+    return f"{base}/v1/datasets/{ds.id}/tiles/{z}/{x}/{y}{q}"
+
+
+def _summary(base: str, ds: Dataset) -> DatasetSummary:
+    m = ds.metadata
+    return DatasetSummary(
+        id=ds.id, name=str(m.get("name", ds.id)), build_id=ds.build_id, n_tiles=len(ds.reader),
+        bounds=[float(v) for v in m["bounds"]], zoom=int(m["zoom"]), tilejson_url=f"{base}/v1/datasets/{ds.id}",
+    )
+
+
+@router.get("/datasets", operation_id="list_datasets", response_model=DatasetList,
+            summary="The datasets (archives) this server serves", responses=_RESP)
+async def list_datasets(request: Request, st: ServerState = Depends(get_state)) -> DatasetList:
+    base = base_url(request, st)
+    return DatasetList(datasets=[_summary(base, ds) for ds in st.datasets])
+
+
+@router.get("/datasets/{dataset}", operation_id="get_tilejson", response_model=TileJSON,
+            summary="TileJSON 3.0.0 of one dataset, with shadowmatch's keys", responses=_RESP)
+async def get_tilejson(dataset: DatasetId, request: Request, st: ServerState = Depends(get_state)) -> TileJSON:
+    ds = st.datasets.get(dataset)
+    m = ds.metadata
+    base = base_url(request, st)
+    bounds = [float(v) for v in m["bounds"]]
+    zoom = int(m["zoom"])
+    return TileJSON(
+        name=str(m.get("name", ds.id)),
+        attribution=str(m["attribution"]) if m.get("attribution") is not None else None,
+        tiles=[_tile_url(base, ds, "{z}", "{x}", "{y}")],
+        minzoom=zoom,
+        maxzoom=zoom,
+        bounds=bounds,
+        center=[(bounds[0] + bounds[2]) / 2, (bounds[1] + bounds[3]) / 2, zoom],
+        id=ds.id,
+        n_tiles=len(ds.reader),
+        tile_media_type=TILE_MEDIA_TYPE,
+        points_per_side=int(m["points_per_side"]),
+        grid_spacing_m=float(m["grid_spacing_m"]),
+        n_az=int(m["n_az"]),
+        quantisation=m["quantisation"],
+        format_version=int(m["format_version"]),
+        build_id=ds.build_id,
+        build_time=str(m["build_time"]) if m.get("build_time") is not None else None,
+        height_datum=str(m["height_datum"]) if m.get("height_datum") is not None else None,
+        model_crs=str(m["model_crs"]) if m.get("model_crs") is not None else None,
+        manifest_url=f"{base}/v1/datasets/{ds.id}/tiles",
+    )
+
+
+def etag_matches(if_none_match: str | None, etag: str) -> bool:
+    """RFC 9110 §13.1.2: does ``If-None-Match`` list ``etag`` (weak comparison) or ``*``?"""
+    if not if_none_match:
+        return False
+    want = etag.removeprefix("W/")
+    for part in if_none_match.split(","):
+        p = part.strip()
+        if p == "*" or p.removeprefix("W/") == want:
+            return True
+    return False
+
+
+_TILE_RESPONSES: dict[int | str, dict[str, Any]] = {
+    200: {
+        "content": {TILE_MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}},
+        "description": "the tile payload as stored (docs/tile-format.md); strong ETag, immutable caching",
+    },
+    304: {"description": "not modified: If-None-Match lists the tile's ETag"},
+    400: ERROR_RESPONSES[400],
+    404: {"model": ErrorBody, "description": "no such dataset, or the archive holds no such tile"},
+    **{k: ERROR_RESPONSES[k] for k in (401, 403, 422, 429)},
+}
+
+
+@router.get("/datasets/{dataset}/tiles/{z}/{x}/{y}", operation_id="get_tile", response_class=Response,
+            summary="One tile's payload, as stored in the archive", responses=_TILE_RESPONSES)
+async def get_tile(
+    dataset: DatasetId,
+    z: Annotated[int, Path(ge=0, le=30, description="zoom")],
+    x: Annotated[int, Path(ge=0, le=(1 << 30) - 1, description="column from the west, < 2**z")],
+    y: Annotated[int, Path(ge=0, le=(1 << 30) - 1, description="row from the north, < 2**z")],
+    st: ServerState = Depends(get_state),
+    if_none_match: Annotated[str | None, Header(max_length=2048)] = None,
+) -> Response:
+    ds = st.datasets.get(dataset)
+    tile = TileId.checked(z, x, y)
+    payload = ds.payload(tile)
+    if payload is None:
+        st.metrics.tiles_served.labels(ds.id, "404").inc()
+        zoom = ds.reader.scheme.zoom
+        hint = f" (this dataset's tiles are at zoom {zoom})" if z != zoom else " (outside the dataset's coverage)"
+        raise TileNotFoundError(f"dataset {ds.id!r} has no tile {tile}{hint}")
+    etag = ds.etag(tile, payload)
+    assert etag is not None
+    headers = {
+        "ETag": etag,
+        "Cache-Control": f"public, max-age={st.settings.tile_max_age_s}, immutable",
+    }
+    if etag_matches(if_none_match, etag):
+        st.metrics.tiles_served.labels(ds.id, "304").inc()
+        return Response(status_code=304, headers=headers)
+    st.metrics.tiles_served.labels(ds.id, "200").inc()
+    st.metrics.tile_bytes.labels(ds.id).inc(len(payload))
+    return Response(content=payload, media_type=TILE_MEDIA_TYPE, headers=headers)
+
+
+_BBOX_FORM = "four comma-separated finite numbers min_lon,min_lat,max_lon,max_lat [deg]"
+
+
+def parse_bbox(text: str) -> tuple[float, float, float, float]:
+    """``'minlon,minlat,maxlon,maxlat'`` → floats; :class:`FieldError` naming ``query.bbox`` otherwise."""
+    parts = text.split(",")
+    shown = text if len(text) <= 60 else text[:57] + "..."
+    if len(parts) != 4:
+        raise FieldError.one("query.bbox", f"must be {_BBOX_FORM}, got {len(parts)} values in {shown!r}")
+    try:
+        v = [float(p) for p in parts]
+    except ValueError:
+        raise FieldError.one("query.bbox", f"must be {_BBOX_FORM}, got {shown!r}") from None
+    if not all(math.isfinite(a) for a in v):
+        raise FieldError.one("query.bbox", f"must be {_BBOX_FORM}; NaN and infinity are not allowed")
+    return v[0], v[1], v[2], v[3]
+
+
+@router.get("/datasets/{dataset}/tiles", operation_id="get_tile_manifest", response_model=Manifest,
+            summary="The tiles of a bounding box: ids, sizes, ETags, total bytes",
+            responses={400: ERROR_RESPONSES[400], **_RESP})
+async def get_tile_manifest(
+    dataset: DatasetId,
+    request: Request,
+    bbox: Annotated[str, Query(max_length=200, description="min_lon,min_lat,max_lon,max_lat [deg]",
+                               examples=["114.171,22.297,114.172,22.298"])],
+    st: ServerState = Depends(get_state),
+) -> Manifest:
+    ds = st.datasets.get(dataset)
+    box = parse_bbox(bbox)
+    cap = st.settings.max_manifest_tiles
+    try:
+        covered = ds.reader.scheme.tiles_for_bbox(*box, max_tiles=cap)
+    except GeodesyError as exc:
+        raise FieldError.one("query.bbox", str(exc)) from None
+    except InputError as exc:
+        raise BadRequestError(f"{exc}; ask for a smaller bbox (SHADOWMATCH_MAX_MANIFEST_TILES = {cap})") from None
+    base = base_url(request, st)
+    tiles: list[ManifestTile] = []
+    total = 0
+    for t in covered:
+        if t not in ds.reader:
+            continue
+        info = ds.info(t)
+        assert info is not None
+        size, etag = info
+        tiles.append(ManifestTile(z=t.z, x=t.x, y=t.y, size_bytes=size, etag=etag, url=_tile_url(base, ds, *t)))
+        total += size
+    return Manifest(
+        dataset=ds.id, build_id=ds.build_id, bbox=list(box), zoom=ds.reader.scheme.zoom, n_covered=len(covered),
+        n_tiles=len(tiles), total_bytes=total, tiles=tiles,
+    )

@@ -1,0 +1,50 @@
+"""Liveness, readiness and Prometheus metrics (no API key needed)."""
+
+from __future__ import annotations
+
+import anyio
+from fastapi import APIRouter, Depends, Response
+from fastapi.responses import JSONResponse
+
+from shadowmatch.server.metrics import CONTENT_TYPE
+from shadowmatch.server.schemas import Health, Readiness
+from shadowmatch.server.state import ServerState, get_state
+
+__all__ = ["router"]
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/healthz", operation_id="healthz", response_model=Health, summary="Liveness: the process answers")
+async def healthz() -> Health:
+    return Health()
+
+
+@router.get(
+    "/readyz", operation_id="readyz", response_model=Readiness,
+    summary="Readiness: archives open and their tiles verified",
+    responses={503: {"model": Readiness, "description": "not ready: no archives, or corrupt tiles"}},
+)
+async def readyz(st: ServerState = Depends(get_state)) -> Response:
+    datasets = list(st.datasets)
+    if st.settings.verify != "off":
+        for ds in datasets:
+            if not ds.verified:  # lazy mode: the first call verifies (in a thread; later calls wait on its lock)
+                await anyio.to_thread.run_sync(ds.verify)
+    ok = bool(datasets) and all(ds.n_corrupt == 0 for ds in datasets)
+    msg = None
+    if not datasets:
+        msg = "no archives configured (SHADOWMATCH_ARCHIVES or shadowmatch serve ARCHIVE...)"
+    elif not ok:
+        msg = "corrupt tiles: " + ", ".join(f"{d.id} has {d.n_corrupt}" for d in datasets if d.n_corrupt)
+    body = Readiness(status="ready" if ok else "not_ready", datasets=[d.status() for d in datasets], message=msg)
+    return JSONResponse(body.model_dump(), status_code=200 if ok else 503)
+
+
+@router.get(
+    "/metrics", operation_id="metrics", summary="Prometheus metrics (text exposition format)",
+    response_class=Response,
+    responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}, "description": "metrics"}},
+)
+async def metrics(st: ServerState = Depends(get_state)) -> Response:
+    return Response(content=st.metrics.render(), media_type=CONTENT_TYPE)

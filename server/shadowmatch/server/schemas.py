@@ -1,0 +1,172 @@
+"""Request and response models of the HTTP API (shapes in docs/api.md).
+
+The observation model (:class:`~shadowmatch.core.observations.Epoch`) and the result
+(:class:`~shadowmatch.core.fix.Fix`) are the core's own; these models only wrap them.
+"""
+
+from __future__ import annotations
+
+import re
+from datetime import date, datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+
+from shadowmatch.core.fix import Fix
+from shadowmatch.core.matching import MatchConfig
+from shadowmatch.core.observations import Epoch
+
+__all__ = [
+    "BatchRequest",
+    "BatchResponse",
+    "DatasetList",
+    "DatasetStatus",
+    "DatasetSummary",
+    "Health",
+    "IsoDate",
+    "IsoDatetime",
+    "Manifest",
+    "ManifestTile",
+    "MatchRequest",
+    "Readiness",
+    "TileJSON",
+]
+
+_ISO_DT_RE = re.compile(r"^\d{4}-\d{2}-\d{2}([T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?)?(Z|z|[+-]\d{2}:?\d{2})?$")
+_ISO_D_RE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
+
+
+def _iso_datetime(v: Any) -> Any:
+    if not isinstance(v, datetime) and not (isinstance(v, str) and _ISO_DT_RE.match(v)):
+        raise ValueError(f"must be an ISO 8601 date-time such as 2021-05-19T02:30:00Z, got {str(v)[:40]!r}")
+    return v
+
+
+def _iso_date(v: Any) -> Any:
+    if not isinstance(v, date) and not (isinstance(v, str) and _ISO_D_RE.match(v)):
+        raise ValueError(f"must be an ISO 8601 date such as 2021-05-19, got {str(v)[:40]!r}")
+    return v
+
+
+IsoDatetime = Annotated[datetime, BeforeValidator(_iso_datetime)]
+"""A date-time given as an ISO 8601 string (no Unix-time numbers, which pydantic would take)."""
+IsoDate = Annotated[date, BeforeValidator(_iso_date)]
+"""A date given as ``YYYY-MM-DD``."""
+
+_DATASET = Field(None, max_length=64, description="dataset id; may be left out when the server serves one")
+_CONFIG = Field(
+    None,
+    description="matching settings (shadowmatch.core.matching.MatchConfig): give only the fields to change from "
+    "the defaults; unknown keys or bad values are a 422 naming config.KEY",
+)
+
+
+class DatasetSummary(BaseModel):
+    id: str
+    name: str
+    build_id: str
+    n_tiles: int
+    bounds: list[float] = Field(description="[min_lon, min_lat, max_lon, max_lat] [deg]")
+    zoom: int
+    tilejson_url: str
+
+
+class DatasetList(BaseModel):
+    datasets: list[DatasetSummary]
+
+
+class TileJSON(BaseModel):
+    """TileJSON 3.0.0, plus shadowmatch's keys (TileJSON allows extra keys)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    tilejson: Literal["3.0.0"] = "3.0.0"
+    name: str
+    attribution: str | None = None
+    scheme: Literal["xyz"] = "xyz"
+    tiles: list[str]
+    minzoom: int
+    maxzoom: int
+    bounds: list[float]
+    center: list[float]
+    id: str
+    n_tiles: int
+    tile_media_type: str
+    points_per_side: int
+    grid_spacing_m: float
+    n_az: int
+    quantisation: Any = Field(description="the archive's quantisation metadata, as stored")
+    format_version: int
+    build_id: str
+    build_time: str | None = None
+    height_datum: str | None = None
+    model_crs: str | None = None
+    manifest_url: str
+
+
+class ManifestTile(BaseModel):
+    z: int
+    x: int
+    y: int
+    size_bytes: int
+    etag: str = Field(description='strong ETag, quoted: "<32 hex>"')
+    url: str
+
+
+class Manifest(BaseModel):
+    dataset: str
+    build_id: str
+    bbox: list[float] = Field(description="[min_lon, min_lat, max_lon, max_lat] [deg], as asked")
+    zoom: int
+    n_covered: int = Field(description="tile ids the bbox covers (whether or not the archive holds them)")
+    n_tiles: int = Field(description="tiles listed: those the archive holds")
+    total_bytes: int
+    tiles: list[ManifestTile]
+
+
+class MatchRequest(BaseModel):
+    """One epoch to match."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    epoch: Epoch
+    dataset: str | None = _DATASET
+    config: MatchConfig | None = _CONFIG
+
+
+class BatchRequest(BaseModel):
+    """Epochs to match, in time order, optionally restricted to a time window."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    epochs: list[Epoch] = Field(description="at most SHADOWMATCH_MAX_BATCH_EPOCHS after the window is applied")
+    dataset: str | None = _DATASET
+    config: MatchConfig | None = _CONFIG
+    start_utc: IsoDatetime | None = Field(None, description="keep epochs at or after this instant")
+    end_utc: IsoDatetime | None = Field(None, description="keep epochs at or before this instant")
+
+
+class BatchResponse(BaseModel):
+    dataset: str
+    n_epochs: int
+    n_ok: int
+    fixes: list[Fix]
+    nmea_stats: dict[str, Any] | None = Field(None, description="for an NMEA body: lines, records, epochs, skipped")
+
+
+class Health(BaseModel):
+    status: Literal["ok"] = "ok"
+
+
+class DatasetStatus(BaseModel):
+    id: str
+    n_tiles: int
+    verified: bool
+    n_corrupt: int
+    problems: list[str]
+
+
+class Readiness(BaseModel):
+    status: Literal["ready", "not_ready"]
+    datasets: list[DatasetStatus]
+    message: str | None = None

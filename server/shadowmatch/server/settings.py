@@ -1,0 +1,141 @@
+"""Server settings: pydantic-settings with the ``SHADOWMATCH_`` environment prefix.
+
+List settings (archives, API keys, CORS origins) accept a JSON list or a comma-separated string::
+
+    SHADOWMATCH_ARCHIVES='hk=/data/hk.pmtiles,/data/london.pmtiles'
+    SHADOWMATCH_API_KEYS='["k1", "k2"]'
+
+Every setting is documented in ``docs/api.md`` §Settings.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from shadowmatch.core.errors import InputError
+
+__all__ = ["DATASET_ID_RE", "ArchiveSpec", "Settings", "parse_archive_spec"]
+
+DATASET_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+"""Valid dataset ids: 1 to 64 characters, letters, digits, ``_ . -``, not starting with a dot or dash."""
+
+
+def _split_list(v: Any) -> Any:
+    if isinstance(v, str):
+        s = v.strip()
+        if not s:
+            return []
+        if s.startswith("["):
+            try:
+                return json.loads(s)
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"not a valid JSON list: {exc}") from None
+        return [p.strip() for p in s.split(",") if p.strip()]
+    return v
+
+
+class ArchiveSpec(tuple[str, Path]):
+    """(dataset id, archive path)."""
+
+    __slots__ = ()
+
+    @property
+    def id(self) -> str:
+        return self[0]
+
+    @property
+    def path(self) -> Path:
+        return self[1]
+
+
+def parse_archive_spec(spec: str) -> ArchiveSpec:
+    """``'path'`` (id = the file stem) or ``'id=path'`` → :class:`ArchiveSpec`.
+
+    Raises :class:`InputError` for an id outside :data:`DATASET_ID_RE`.
+    """
+    text = spec.strip()
+    ident, sep, rest = text.partition("=")
+    if sep and DATASET_ID_RE.match(ident) and rest:
+        path = Path(rest)
+    elif sep and not ("/" in ident or "\\" in ident):
+        raise InputError(
+            f"archive {spec!r}: dataset id {ident!r} is not valid (1-64 of A-Z a-z 0-9 _ . -, "
+            "starting with a letter or digit)"
+        )
+    else:
+        path = Path(text)
+        ident = path.stem
+    if not DATASET_ID_RE.match(ident):
+        raise InputError(
+            f"archive {spec!r}: dataset id {ident!r} (the file stem) is not valid; name it as id=path with an id "
+            "of 1-64 of A-Z a-z 0-9 _ . -"
+        )
+    return ArchiveSpec((ident, path))
+
+
+class Settings(BaseSettings):
+    """Everything the server can be configured with (env prefix ``SHADOWMATCH_``)."""
+
+    model_config = SettingsConfigDict(env_prefix="SHADOWMATCH_", extra="ignore", validate_default=True)
+
+    archives: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="archives to serve: 'path' (id = file stem) or 'id=path'"
+    )
+    api_keys: Annotated[list[SecretStr], NoDecode] = Field(
+        default_factory=list, description="accepted X-API-Key values; empty: no authentication"
+    )
+    cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    max_manifest_tiles: int = Field(4096, ge=1, le=1_000_000)
+    max_satellites: int = Field(200, ge=1, le=10_000)
+    max_batch_epochs: int = Field(3600, ge=1, le=1_000_000)
+    max_body_bytes: int = Field(4 * 1024 * 1024, ge=1024)
+    rate_limit_per_s: float = Field(0.0, ge=0.0, description="per key; 0 = no rate limit")
+    rate_limit_burst: int = Field(20, ge=1)
+    cache_tiles: int = Field(64, ge=1, le=100_000, description="decoded tiles kept per archive")
+    match_threads: int = Field(4, ge=1, le=256, description="matching threads running at once")
+    tile_max_age_s: int = Field(86400, ge=0)
+    verify: Literal["startup", "lazy", "off"] = "startup"
+    public_url: str | None = Field(None, description="base URL for TileJSON/manifest links, e.g. a CDN")
+    log_format: Literal["json", "text"] = "json"
+    access_log: bool = True
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+    workers: int = Field(1, ge=1, le=64)
+
+    @field_validator("archives", "api_keys", "cors_origins", mode="before")
+    @classmethod
+    def _lists(cls, v: Any) -> Any:
+        return _split_list(v)
+
+    @field_validator("archives")
+    @classmethod
+    def _check_archives(cls, v: list[str]) -> list[str]:
+        seen: dict[str, str] = {}
+        for spec in v:
+            try:
+                a = parse_archive_spec(spec)
+            except InputError as exc:
+                raise ValueError(str(exc)) from None
+            if a.id in seen:
+                raise ValueError(f"dataset id {a.id!r} is used by both {seen[a.id]!r} and {spec!r}; use id=path")
+            seen[a.id] = spec
+        return v
+
+    @field_validator("public_url")
+    @classmethod
+    def _strip_url(cls, v: str | None) -> str | None:
+        return v.rstrip("/") if v else None
+
+    def archive_specs(self) -> list[ArchiveSpec]:
+        """The archives as (id, path) pairs, in the order given."""
+        return [parse_archive_spec(s) for s in self.archives]
+
+    def key_bytes(self) -> list[bytes]:
+        """The API keys as UTF-8 bytes (for constant-time comparison)."""
+        return [k.get_secret_value().encode() for k in self.api_keys]

@@ -1,0 +1,52 @@
+"""What the routes share: settings, datasets, metrics, security, the matching thread limiter."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from anyio import CapacityLimiter
+from fastapi import Request, Security
+from fastapi.security import APIKeyHeader
+
+from shadowmatch.server.datasets import DatasetRegistry
+from shadowmatch.server.metrics import Metrics
+from shadowmatch.server.security import API_KEY_HEADER, KeyChecker, TokenBucketLimiter
+from shadowmatch.server.settings import Settings
+
+__all__ = ["ServerState", "get_state", "guard"]
+
+
+@dataclass
+class ServerState:
+    settings: Settings
+    datasets: DatasetRegistry
+    metrics: Metrics
+    keys: KeyChecker
+    limiter: TokenBucketLimiter
+    match_limiter: CapacityLimiter
+
+
+def get_state(request: Request) -> ServerState:
+    """The app's :class:`ServerState` (set by ``create_app``)."""
+    st: ServerState = request.app.state.shadowmatch
+    return st
+
+
+_api_key = APIKeyHeader(
+    name=API_KEY_HEADER,
+    auto_error=False,
+    description="API key, when the server is configured with keys (401 without one, 403 for a wrong one)",
+)
+
+
+async def guard(request: Request, api_key: str | None = Security(_api_key)) -> None:
+    """Router dependency of every /v1 route: API key check, then the per-key rate limit."""
+    st = get_state(request)
+    label = st.keys.check(api_key)
+    if st.limiter.enabled:
+        caller = label or (request.client.host if request.client else "unknown")
+        try:
+            st.limiter.take(caller)
+        except Exception:
+            st.metrics.rate_limited.inc()
+            raise

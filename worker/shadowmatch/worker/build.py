@@ -1,0 +1,579 @@
+"""The archive build: grid → indoor test → skymask kernel → tile encoding → staging → PMTiles archive.
+
+::
+
+    build_archive(model, "city.pmtiles", spacing_m=1.0, workers=2)
+
+**Tasks.** One task per tile (sorted by (y, x)). A task computes the tile's points, runs the kernel
+(:func:`shadowmatch.worker.kernels.skymask`) on its outdoor points against all the model's edges in
+the tile frame, encodes the tile (:func:`shadowmatch.core.tileformat.encode_tile`) and writes the
+payload to the **staging area** (default ``OUT.pmtiles.staging/``, any fsspec URL), as
+``{z}-{x}-{y}.{key}.tile`` where ``key`` is a hash of everything the result depends on (the
+model's geometry and terrain, the build parameters, the tile id and the code's format version): the
+name is addressed by the task's content, so a rerun with other inputs never reuses a stale
+result, and writing it twice writes the same bytes. Local files are written to a temporary name and
+renamed (atomic); object stores put whole objects (atomic per object). A tile without outdoor points
+stages an empty file.
+
+**Runners.** ``workers=1``: in this process. ``workers=N``: a ``ProcessPoolExecutor`` whose
+initializer receives the prepared model once per worker process. ``scheduler="local"`` or an
+address: the same tasks on Dask distributed (``LocalCluster`` for "local"), the prepared model
+scattered once to every worker.
+
+**Resume.** A staged tile whose payload passes its checksum is not recomputed: kill a build at any
+point and rerun the same command; it continues from the staging area, and the archive is
+byte-identical to an uninterrupted build. The staging area is removed after a successful pack
+(``keep_staging=True`` keeps it).
+
+**Determinism.** Tiles are computed independently and deterministically, packed sorted by tile id,
+and the metadata holds only values derived from the inputs. ``build_time`` is
+``$SOURCE_DATE_EPOCH`` when set (the reproducible-builds convention), else the ``build_time``
+argument, else the newest modification time of the model's source files (1970-01-01 for in-memory
+models such as the synthetic city); ``build_id`` is the hash of the inputs. So the same inputs give a
+byte-identical archive, on any number of workers or on Dask.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import hashlib
+import json
+import logging
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shadowmatch.core.errors import ArchiveError, InputError, TileFormatError
+from shadowmatch.core.tileformat import DEFAULT_QUANTUM_M, FORMAT_VERSION, TileBoundaries, encode_tile, read_header
+from shadowmatch.core.tiles import TileId, TileScheme
+
+__all__ = ["BuildParams", "BuildReport", "TileResult", "build_archive", "model_digest"]
+
+log = logging.getLogger("shadowmatch.worker.build")
+
+KERNEL_VERSION = 1
+"""Bumped whenever a change in the kernels or the grid changes results (part of every task key)."""
+
+
+@dataclass(frozen=True)
+class BuildParams:
+    """What a build computes. ``spacing_m`` grid spacing [m]; ``height_m`` point height above the
+    terrain [m]; ``n_az`` azimuth bins; ``margin_m`` tiles within this distance of a footprint [m];
+    ``bbox`` (min_lon, min_lat, max_lon, max_lat) [deg] or None; ``cell_m`` culling cell [m];
+    ``target_points`` points per tile side (about)."""
+
+    spacing_m: float = 1.0
+    height_m: float = 1.5
+    n_az: int = 360
+    margin_m: float = 20.0
+    bbox: tuple[float, float, float, float] | None = None
+    cell_m: float = 32.0
+    target_points: int = 64
+
+    def check(self) -> None:
+        if not (math.isfinite(self.height_m) and 0.0 <= self.height_m <= 1000.0):
+            raise InputError(f"height above ground must be in [0, 1000] m, got {self.height_m!r}")
+        if not 1 <= int(self.n_az) <= 65535:
+            raise InputError(f"n_az must be in [1, 65535], got {self.n_az!r}")
+        if not (math.isfinite(self.cell_m) and self.cell_m > 0):
+            raise InputError(f"cell_m must be positive, got {self.cell_m!r}")
+
+
+@dataclass(frozen=True)
+class TileResult:
+    """What one task did: grid points, outdoor points, payload bytes (0 = no tile), seconds, cached."""
+
+    tile: TileId
+    n_points: int
+    n_outdoor: int
+    n_bytes: int
+    seconds: float
+    cached: bool
+
+
+@dataclass
+class BuildReport:
+    """Totals of a build."""
+
+    out_path: str
+    n_tiles: int
+    n_points: int
+    n_outdoor: int
+    archive_bytes: int
+    payload_bytes: int
+    seconds: float
+    cached_tiles: int
+    build_id: str
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def bytes_per_boundary(self) -> float:
+        return self.payload_bytes / self.n_outdoor if self.n_outdoor else float("nan")
+
+    @property
+    def outdoor_per_s(self) -> float:
+        return self.n_outdoor / self.seconds if self.seconds > 0 else float("nan")
+
+
+# --------------------------------------------------------------------------------------------------
+# Hashing the inputs
+# --------------------------------------------------------------------------------------------------
+
+
+def _hash_value(h: Any, v: Any) -> None:
+    if isinstance(v, np.ndarray):
+        a = np.ascontiguousarray(v)
+        h.update(f"nd{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    elif isinstance(v, float | int | str | bool) or v is None:
+        h.update(repr(v).encode())
+    elif isinstance(v, list | tuple):
+        h.update(b"[")
+        for x in v:
+            _hash_value(h, x)
+        h.update(b"]")
+    else:
+        h.update(repr(type(v)).encode())
+        fields = getattr(v, "__dataclass_fields__", None)
+        if fields is not None:
+            for name in fields:
+                if not name.startswith("_"):
+                    h.update(name.encode())
+                    _hash_value(h, getattr(v, name))
+        else:
+            h.update(repr(v).encode())
+
+
+def model_digest(model: Any) -> str:
+    """SHA-256 of a model's geometry, heights, terrain and origin (hex): the identity of a model."""
+    import shapely
+
+    h = hashlib.sha256()
+    _hash_value(h, (float(model.origin_lat_deg), float(model.origin_lon_deg), str(model.height_datum)))
+    for b in model.buildings:
+        _hash_value(h, (str(b.id), float(b.base_h_m), None if b.roof_h_m is None else float(b.roof_h_m)))
+        fp = b.footprint
+        h.update(b"" if fp is None else shapely.to_wkb(fp, hex=False, output_dimension=2, byte_order=1))
+        if b.mesh_vertices_m is not None:
+            _hash_value(h, np.asarray(b.mesh_vertices_m, dtype=np.float64))
+            _hash_value(h, np.asarray(b.mesh_faces, dtype=np.int64))
+    _hash_value(h, model.terrain)
+    return h.hexdigest()
+
+
+# --------------------------------------------------------------------------------------------------
+# Staging (fsspec)
+# --------------------------------------------------------------------------------------------------
+
+
+class Staging:
+    """The staging area: one file per tile result under an fsspec URL or a local path."""
+
+    def __init__(self, url: str) -> None:
+        import fsspec.core
+
+        self.url = str(url)
+        self.fs, self.root = fsspec.core.url_to_fs(self.url)
+        self.local = "file" in (self.fs.protocol if isinstance(self.fs.protocol, tuple) else (self.fs.protocol,))
+        self.fs.makedirs(self.root, exist_ok=True)
+
+    def path(self, name: str) -> str:
+        return f"{self.root.rstrip('/')}/{name}"
+
+    def write(self, name: str, data: bytes) -> None:
+        """Write atomically (temp + rename locally; one put on object stores). Idempotent."""
+        target = self.path(name)
+        if self.local:
+            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=self.root)
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    f.write(data)
+                os.replace(tmp, target)
+            except BaseException:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+                raise
+        else:
+            self.fs.pipe_file(target, data)
+
+    def read(self, name: str) -> bytes | None:
+        try:
+            return bytes(self.fs.cat_file(self.path(name)))
+        except FileNotFoundError:
+            return None
+
+    def remove(self) -> None:
+        with contextlib.suppress(FileNotFoundError):
+            self.fs.rm(self.root, recursive=True)
+
+
+def _tile_name(tile: TileId, key: str) -> str:
+    return f"{tile.z}-{tile.x}-{tile.y}.{key}.tile"
+
+
+def _task_key(build_key: str, tile: TileId) -> str:
+    return hashlib.sha256(f"{build_key}/{tile}".encode()).hexdigest()[:20]
+
+
+def _staged_ok(payload: bytes | None, tile: TileId) -> bool:
+    if payload is None:
+        return False
+    if len(payload) == 0:
+        return True
+    try:
+        return read_header(payload).tile == tile
+    except TileFormatError:
+        return False
+
+
+# --------------------------------------------------------------------------------------------------
+# The job shipped to every worker, and the per-tile task
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Job:
+    model: Any
+    edges_ecef: Any
+    scheme: TileScheme
+    params: BuildParams
+    staging_url: str
+    build_key: str
+
+
+@dataclass
+class _Prepared:
+    job: _Job
+    footprints: Any
+    staging: Staging
+
+
+_WORKER: dict[str, _Prepared] = {}
+
+
+def _prepare(job: _Job) -> _Prepared:
+    got = _WORKER.get(job.build_key)
+    if got is None:
+        from shadowmatch.worker.grid import Footprints
+
+        got = _Prepared(job, Footprints(job.model), Staging(job.staging_url))
+        _WORKER.clear()
+        _WORKER[job.build_key] = got
+    return got
+
+
+def _init_worker(job: _Job) -> None:
+    _prepare(job)
+
+
+def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes, int, int]:
+    """(payload or b"" when the tile has no outdoor point, grid points, outdoor points)."""
+    from shadowmatch.worker.grid import edges_to_tile, tile_points
+    from shadowmatch.worker.kernels import skymask
+
+    p = job.params
+    tp = tile_points(job.model, job.scheme, tile, height_m=p.height_m, footprints=footprints)
+    n_pts = len(tp.outdoor)
+    out = tp.outdoor
+    n_out = int(out.sum())
+    if n_out == 0:
+        return b"", n_pts, 0
+    edges = edges_to_tile(job.edges_ecef, job.scheme, tile)
+    res = skymask(tp.east_m[out], tp.north_m[out], tp.z_m[out], edges, p.n_az, cell_m=p.cell_m)
+    tb = TileBoundaries.from_bin_edges(
+        tile, job.scheme.points_per_side, p.height_m, out, tp.ground_h_m[out], edges.edges_m, res.bin_edge,
+        quantum_m=DEFAULT_QUANTUM_M,
+    )
+    return encode_tile(tb), n_pts, n_out
+
+
+def _run_tile(job: _Job, tile: TileId) -> TileResult:
+    t0 = time.perf_counter()
+    prep = _prepare(job)
+    tile = TileId(*tile)
+    name = _tile_name(tile, _task_key(job.build_key, tile))
+    n_side = job.scheme.points_per_side
+    staged = prep.staging.read(name)
+    if _staged_ok(staged, tile):
+        assert staged is not None
+        n_out = read_header(staged).n_outdoor if staged else 0
+        return TileResult(tile, n_side * n_side, n_out, len(staged), time.perf_counter() - t0, True)
+    payload, n_pts, n_out = compute_tile(job, tile, prep.footprints)
+    prep.staging.write(name, payload)
+    return TileResult(tile, n_pts, n_out, len(payload), time.perf_counter() - t0, False)
+
+
+def _run_tile_pool(tile: TileId) -> TileResult:
+    """Process-pool entry: the job arrived through the initializer."""
+    (prep,) = _WORKER.values()
+    return _run_tile(prep.job, tile)
+
+
+def _run_tile_dask(tile: tuple[int, int, int], job: _Job) -> TileResult:
+    return _run_tile(job, TileId(*tile))
+
+
+# --------------------------------------------------------------------------------------------------
+# Runners
+# --------------------------------------------------------------------------------------------------
+
+
+def _run_local(job: _Job, tiles: list[TileId], workers: int) -> Iterator[TileResult]:
+    if workers <= 1 or len(tiles) <= 1:
+        _prepare(job)
+        for t in tiles:
+            yield _run_tile(job, t)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    ctx = mp.get_context(method)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(job,)) as ex:
+        futs = [ex.submit(_run_tile_pool, t) for t in tiles]
+        try:
+            for f in as_completed(futs):
+                yield f.result()
+        except BaseException:
+            for f in futs:
+                f.cancel()
+            raise
+
+
+def _run_dask(job: _Job, tiles: list[TileId], scheduler: str, workers: int) -> Iterator[TileResult]:
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler == "local":
+        cluster = LocalCluster(
+            n_workers=max(1, workers), threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        job_f = client.scatter(job, broadcast=True, hash=False)
+        futs = client.map(_run_tile_dask, [tuple(t) for t in tiles], job=job_f, pure=False)
+        for f in as_completed(futs):
+            yield f.result()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# --------------------------------------------------------------------------------------------------
+# Build
+# --------------------------------------------------------------------------------------------------
+
+
+def _build_time(model: Any, override: str | float | None) -> str:
+    sde = os.environ.get("SOURCE_DATE_EPOCH")
+    if sde:
+        try:
+            ts = float(int(sde))
+        except ValueError:
+            raise InputError(f"SOURCE_DATE_EPOCH must be an integer (seconds since 1970), got {sde!r}") from None
+    elif override is not None:
+        if isinstance(override, str):
+            return override
+        ts = float(override)
+    else:
+        mt = [os.stat(s).st_mtime for s in getattr(model, "sources", []) if os.path.exists(str(s))]
+        ts = float(int(max(mt))) if mt else 0.0
+    return _dt.datetime.fromtimestamp(ts, tz=_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _is_local(url: str) -> bool:
+    return "://" not in url or url.startswith("file://")
+
+
+def build_archive(
+    model: Any,
+    out_path: str | os.PathLike[str],
+    *,
+    spacing_m: float = 1.0,
+    height_m: float = 1.5,
+    n_az: int = 360,
+    bbox: tuple[float, float, float, float] | None = None,
+    margin_m: float = 20.0,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    staging: str | None = None,
+    keep_staging: bool = False,
+    name: str | None = None,
+    attribution: str = "",
+    build_time: str | float | None = None,
+    cell_m: float = 32.0,
+    max_tiles: int | None = None,
+    on_result: Callable[[TileResult], None] | None = None,
+) -> BuildReport:
+    """Build a skymask archive (PMTiles v3) for ``model`` at ``out_path`` (a path or fsspec URL).
+
+    ``spacing_m`` grid spacing [m]; ``height_m`` points above the terrain [m]; ``n_az`` bins;
+    ``bbox`` (min_lon, min_lat, max_lon, max_lat) [deg] restricts the tiles; ``margin_m`` builds
+    tiles within this distance of a footprint [m]; ``workers`` processes (default: CPU count);
+    ``scheduler``: None (processes), "local" (a Dask ``LocalCluster`` of ``workers`` processes) or a
+    Dask scheduler address; ``staging``: the staging URL (default ``OUT.staging``); ``build_time``:
+    see the module docstring; ``max_tiles``: refuse larger builds. Returns a :class:`BuildReport`.
+    """
+    from shadowmatch.worker.grid import Footprints, edges_to_ecef, plan_tiles
+    from shadowmatch.worker.kernels import model_edges
+
+    t0 = time.perf_counter()
+    params = BuildParams(spacing_m, height_m, int(n_az), margin_m, bbox, cell_m)
+    params.check()
+    out_url = os.fspath(out_path)
+    staging_url = staging or f"{out_url}.staging"
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if workers < 1:
+        raise InputError(f"workers must be >= 1, got {workers}")
+
+    fps = Footprints(model)
+    scheme, tiles = plan_tiles(model, spacing_m, margin_m=margin_m, bbox=bbox, footprints=fps)
+    if not tiles:
+        raise InputError("no tiles to build: no building footprint within the margin of the bbox")
+    if max_tiles is not None and len(tiles) > max_tiles:
+        raise InputError(f"the build covers {len(tiles)} tiles, more than the limit of {max_tiles}")
+    lat0, lon0 = float(model.origin_lat_deg), float(model.origin_lon_deg)
+    edges_ecef = edges_to_ecef(model_edges(model), lat0, lon0)
+    digest = model_digest(model)
+    pdict = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(params).items()}
+    build_key = hashlib.sha256(
+        json.dumps(
+            {"model": digest, "params": pdict, "zoom": scheme.zoom, "n": scheme.points_per_side,
+             "format": FORMAT_VERSION, "kernel": KERNEL_VERSION},
+            sort_keys=True,
+        ).encode()
+    ).hexdigest()
+    job = _Job(model, edges_ecef, scheme, params, staging_url, build_key)
+    stage = Staging(staging_url)
+    n_side = scheme.points_per_side
+    total_pts = len(tiles) * n_side * n_side
+    log.info(
+        "build: %d tiles (zoom %d, %d×%d points), %d edges, staging %s",
+        len(tiles), scheme.zoom, n_side, n_side, len(edges_ecef), staging_url,
+        extra={"event": "build_start", "tiles": len(tiles), "zoom": scheme.zoom, "points_per_side": n_side,
+               "edges": len(edges_ecef), "build_id": build_key[:16], "workers": workers,
+               "scheduler": scheduler or "processes"},
+    )
+    if scheduler is None and workers > 1:
+        _warm_up()
+    runner: Iterable[TileResult]
+    if scheduler:
+        runner = _run_dask(job, tiles, scheduler, workers)
+    else:
+        runner = _run_local(job, tiles, workers)
+
+    from tqdm import tqdm
+
+    results: dict[TileId, TileResult] = {}
+    n_out_done = 0
+    with tqdm(total=total_pts, unit="pt", unit_scale=True, file=sys.stderr, disable=not progress,
+              desc="skymask", dynamic_ncols=True, smoothing=0.1) as bar:
+        for r in runner:
+            results[r.tile] = r
+            n_out_done += r.n_outdoor
+            bar.update(r.n_points)
+            el = max(1e-9, time.perf_counter() - t0)
+            bar.set_postfix_str(f"{n_out_done / el:,.0f} outdoor pt/s, {len(results)}/{len(tiles)} tiles", refresh=False)
+            log.debug(
+                "tile %s: %d outdoor points, %d bytes, %.2f s%s", r.tile, r.n_outdoor, r.n_bytes, r.seconds,
+                " (staged)" if r.cached else "",
+                extra={"event": "tile_done", "tile": str(r.tile), "outdoor": r.n_outdoor, "bytes": r.n_bytes,
+                       "seconds": round(r.seconds, 4), "cached": r.cached},
+            )
+            if on_result is not None:
+                on_result(r)
+
+    # --- pack ---------------------------------------------------------------------------------
+    from shadowmatch.core.archive import ArchiveWriter
+
+    sources = [os.path.basename(str(s)) for s in getattr(model, "sources", [])]
+    built = [t for t in sorted(tiles) if results[t].n_bytes > 0]
+    if not built:
+        raise InputError("every tile is indoors: no outdoor grid point to build (check footprints and bbox)")
+    b0 = [scheme.tile_bounds(t) for t in built]
+    bounds = [min(b[0] for b in b0), min(b[1] for b in b0), max(b[2] for b in b0), max(b[3] for b in b0)]
+    ew, ns = scheme.spacing_m(built[len(built) // 2])
+    metadata: dict[str, Any] = {
+        "name": name or Path(out_url.rstrip("/")).stem,
+        "attribution": attribution,
+        "description": "shadowmatch building-boundary (skymask) tiles",
+        "bounds": bounds,
+        "zoom": scheme.zoom,
+        "points_per_side": n_side,
+        "grid_spacing_m": round(0.5 * (ew + ns), 6),
+        "height_above_ground_m": params.height_m,
+        "n_az": params.n_az,
+        "bin_value": "bin k holds the highest edge at the bin-centre azimuth (k+0.5)*360/n_az",
+        "quantisation": {"coordinate_quantum_m": DEFAULT_QUANTUM_M},
+        "format_version": FORMAT_VERSION,
+        "model_sources": sources,
+        "model_crs": str(getattr(model, "crs", "")),
+        "height_datum": str(getattr(model, "height_datum", "unknown")),
+        "model_origin": [lon0, lat0],
+        "build_params": pdict,
+        "build_time": _build_time(model, build_time),
+        "build_id": build_key[:32],
+        "tiles": len(built),
+        "outdoor_points": int(sum(results[t].n_outdoor for t in built)),
+        "kernel_version": KERNEL_VERSION,
+    }
+    local_out = out_url if _is_local(out_url) else None
+    tmp_dir = None
+    if local_out is None:
+        tmp_dir = tempfile.mkdtemp(prefix="shadowmatch-pack-")
+        local_out = os.path.join(tmp_dir, "archive.pmtiles")
+    elif local_out.startswith("file://"):
+        local_out = local_out[len("file://"):]
+    payload_bytes = 0
+    with ArchiveWriter(local_out, metadata) as w:
+        for t in built:
+            data = stage.read(_tile_name(t, _task_key(build_key, t)))
+            if not _staged_ok(data, t) or not data:
+                raise ArchiveError(f"staged tile {t} vanished or is corrupt in {staging_url}; rerun the build")
+            payload_bytes += len(data)
+            w.add_tile(t, data)
+    archive_bytes = os.path.getsize(local_out)
+    if tmp_dir is not None:
+        import fsspec.core
+
+        fs, path = fsspec.core.url_to_fs(out_url)
+        fs.put_file(local_out, path)
+        with contextlib.suppress(OSError):
+            os.unlink(local_out)
+            os.rmdir(tmp_dir)
+    if not keep_staging:
+        stage.remove()
+    seconds = time.perf_counter() - t0
+    rep = BuildReport(
+        out_url, len(built), len(tiles) * n_side * n_side, metadata["outdoor_points"], archive_bytes,
+        payload_bytes, seconds, sum(r.cached for r in results.values()), build_key[:32], metadata,
+    )
+    log.info(
+        "built %s: %d tiles, %d outdoor points, %.1f s (%.0f outdoor points/s), %.1f B per boundary",
+        out_url, rep.n_tiles, rep.n_outdoor, seconds, rep.outdoor_per_s, rep.bytes_per_boundary,
+        extra={"event": "build_done", "tiles": rep.n_tiles, "outdoor": rep.n_outdoor, "seconds": round(seconds, 3),
+               "archive_bytes": archive_bytes, "cached_tiles": rep.cached_tiles, "build_id": rep.build_id},
+    )
+    return rep
+
+
+def _warm_up() -> None:
+    """Load (or compile) the numba kernel in the parent so forked workers inherit it."""
+    from shadowmatch.worker.kernels import EdgeSet, skymask
+
+    es = EdgeSet(np.array([[1.0, -1.0, 5.0, 1.0, 1.0, 5.0]]), np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1, bool))
+    skymask(np.zeros(1), np.zeros(1), np.zeros(1), es, 8)
