@@ -24,12 +24,14 @@ import argparse
 import json
 import math
 import os
+import shutil
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -59,29 +61,34 @@ print((time.perf_counter() - t) * 1000)
 """
 
 
-def time_import(py: Path, stmt: str, runs: int = 7) -> float:
-    """Median wall time [ms] of ``stmt`` in fresh interpreters (after one warm-up run for the page cache)."""
+def time_import(py: Path, stmt: str, runs: int = 7) -> tuple[float, float]:
+    """(median, min) wall time [ms] of ``stmt`` in fresh interpreters (after one warm-up run for the
+    page cache)."""
     vals = []
     for i in range(runs + 1):
         out = subprocess.run([str(py), "-c", IMPORT_SNIPPET.format(stmt=stmt)], capture_output=True, text=True,
                              cwd=tempfile.gettempdir(), check=True)
         if i:
             vals.append(float(out.stdout.strip()))
-    return statistics.median(vals)
+    return statistics.median(vals), min(vals)
 
 
-def bench_install(venv: Path | None) -> dict[str, float]:
+def bench_install(venv: Path | None) -> dict[str, Any]:
     tmp = None
     if venv is None:
         tmp = tempfile.TemporaryDirectory(prefix="sm-thin-")
         venv = Path(tmp.name) / "venv"
-    res: dict[str, float] = {}
+    res: dict[str, Any] = {}
     py = venv / "bin" / "python"
     if not py.exists():
         subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
         bare = dir_bytes(site_packages(venv))
         t0 = time.perf_counter()
-        subprocess.run([str(py), "-m", "pip", "install", "--quiet", "--disable-pip-version-check", str(REPO)],
+        src = venv.parent / "src"
+        if not src.exists():
+            shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
+                "build", "dist", ".git", "*.egg-info", "__pycache__", ".venv", "venv", ".*_cache"))
+        subprocess.run([str(py), "-m", "pip", "install", "--quiet", "--disable-pip-version-check", str(src)],
                        check=True)
         res["install_s"] = time.perf_counter() - t0
         res["bare_venv_mb"] = bare / 1e6
@@ -92,7 +99,7 @@ def bench_install(venv: Path | None) -> dict[str, float]:
     heavy = subprocess.run(
         [str(py), "-c", "import importlib.util as u; print([m for m in ('fastapi','uvicorn','trimesh','numba',"
          "'matplotlib','pandas','dask') if u.find_spec(m)])"], capture_output=True, text=True, check=True)
-    res["heavy_present"] = heavy.stdout.strip()  # type: ignore[assignment]
+    res["heavy_present"] = heavy.stdout.strip()
     res["import_deps_ms"] = time_import(py, "import numpy, httpx, pydantic, zstandard")
     res["import_client_ms"] = time_import(py, "import shadowmatch.client")
     res["import_ready_ms"] = time_import(
@@ -124,7 +131,7 @@ def build_archive(out: Path, synthetic: bool) -> tuple[Path, str]:
     return path, what
 
 
-def thirty_satellite_epoch(reader, lat: float, lon: float):  # noqa: ANN001, ANN201
+def thirty_satellite_epoch(reader: Any, lat: float, lon: float) -> Any:
     """An epoch at (lat, lon) with 30 satellites, tracked where the archive's boundary says LOS,
     initial fix 6 m away."""
     import numpy as np
@@ -153,14 +160,15 @@ def thirty_satellite_epoch(reader, lat: float, lon: float):  # noqa: ANN001, ANN
                  fix=InitialFix(lat_deg=float(flat), lon_deg=float(flon), accuracy_m=10.0))
 
 
-def outdoor_point(reader) -> tuple[float, float]:  # noqa: ANN001
-    """An outdoor grid point near the middle of the archive, at least 40 m from the bounds."""
+def outdoor_point(reader: Any) -> tuple[float, float]:
+    """A typical outdoor grid point of the archive's middle tile: the one whose mean boundary
+    elevation is the median of that tile's outdoor points (a street, neither open nor a corner)."""
     import numpy as np
 
     tiles = reader.tile_ids()
-    mid = tiles[len(tiles) // 2]
-    d = reader.get_decoded(mid)
-    k = int(np.argmax(d.el_deg.mean(axis=1)))  # a point in a canyon, not in the open
+    d = reader.get_decoded(tiles[len(tiles) // 2])
+    m = d.el_deg.mean(axis=1)
+    k = int(np.argsort(m)[len(m) // 2])
     return float(d.lat_deg[k]), float(d.lon_deg[k])
 
 
@@ -257,10 +265,13 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"  site-packages           {inst['site_packages_mb']:8.1f} MB")
         print(f"  heavy packages present  {inst['heavy_present']}")
-        print(f"  import numpy+httpx+pydantic+zstandard {inst['import_deps_ms']:6.0f} ms   (baseline)")
-        ok = "ok" if inst["import_client_ms"] <= 300 else "OVER BUDGET"
-        print(f"  import shadowmatch.client             {inst['import_client_ms']:6.0f} ms   (budget 300 ms: {ok})")
-        print(f"  ... + matching + Epoch models (ready) {inst['import_ready_ms']:6.0f} ms")
+        print("  import time, median (min) of 7 fresh interpreters:")
+        d, c, r = inst["import_deps_ms"], inst["import_client_ms"], inst["import_ready_ms"]
+        ok = "ok" if c[0] <= 300 else "OVER BUDGET"
+        print(f"  import numpy+httpx+pydantic+zstandard {d[0]:6.0f} ms ({d[1]:.0f})   (baseline)")
+        print(f"  import shadowmatch.client             {c[0]:6.0f} ms ({c[1]:.0f})   (budget 300 ms: {ok}; "
+              f"{c[0] / d[0]:.2f}× the baseline)")
+        print(f"  ... + matching + Epoch models (ready) {r[0]:6.0f} ms ({r[1]:.0f})")
     try:
         rr = bench_region_and_epoch(args.out, args.synthetic)
     except ImportError as exc:

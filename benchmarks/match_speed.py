@@ -17,15 +17,15 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from shadowmatch.core.archive import ArchiveReader  # noqa: E402
-from shadowmatch.core.geodesy import enu_to_geodetic  # noqa: E402
-from shadowmatch.core.matching import MatchConfig, match_epoch, score_epoch  # noqa: E402
-from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs  # noqa: E402
-from shadowmatch.core.positioning import SearchArea, gather_candidates  # noqa: E402
-from shadowmatch.core.scoring import observation_classes, scheme_matrix, score_from_masks, table_from_matrix  # noqa: E402
-from shadowmatch.evaluation.toyworld import build_box_archive, street_canyon  # noqa: E402
+from shadowmatch.core.archive import ArchiveReader
+from shadowmatch.core.geodesy import enu_to_geodetic
+from shadowmatch.core.matching import MatchConfig, match_epoch, score_epoch
+from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
+from shadowmatch.core.positioning import SearchArea, gather_candidates
+from shadowmatch.core.scoring import observation_classes, scheme_matrix, score_from_masks, table_from_matrix
+from shadowmatch.evaluation.toyworld import build_box_archive, street_canyon
 
 LAT0, LON0 = 22.3, 114.17
 

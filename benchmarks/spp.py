@@ -72,8 +72,9 @@ def stats(h: np.ndarray) -> str:
 
 def main() -> int:
     try:
-        from shadowmatch.gnss import rtklib_ref
         import pyrtklib  # noqa: F401
+
+        from shadowmatch.gnss import rtklib_ref
 
         have_rtk = True
     except ImportError:
@@ -150,6 +151,10 @@ def main() -> int:
             sel = ok & have_truth
             h_all = horiz_err(xyz[sel], truth[sel])
             print(f"| {name} | {label} | {int(sel.sum())}/{int(have_truth.sum())} | {stats(h)} | {stats(h_all)} |")
+            if label.startswith("RTKLIB") and label.endswith("validated fixes"):
+                ours_xyz = res["ours (C/N0 + el weights, NLOS exclusion)"][0]
+                h_same = horiz_err(ours_xyz[sel], truth[sel])
+                print(f"| {name} | → ours on exactly these {int(sel.sum())} epochs | | | | | {stats(h_same)} |")
         # speed: whole SPP (satellite states + per-epoch solution), best of 3
         best = np.inf
         for _ in range(3):

@@ -16,6 +16,7 @@ including edge distances; decode ≥ 200,000 boundaries/s.
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import sys
 import tempfile
@@ -50,7 +51,7 @@ def canyon_tiles(n_side: int = 48, seed: int = 0) -> list[TileBoundaries]:
                 d = rng.uniform(20, 45)
                 # split each block into buildings along x
                 xs = np.sort(np.concatenate(([x, x + w], rng.uniform(x, x + w, rng.integers(1, 3)))))
-                for a, b in zip(xs[:-1], xs[1:], strict=True):
+                for a, b in itertools.pairwise(xs):
                     h = float(rng.uniform(15, 90))
                     ring = [(a, y), (b, y), (b, y + d), (a, y + d)]
                     polys.append((a, y, b, y + d))
@@ -89,7 +90,7 @@ def worker_tiles(model_paths: list[Path] | None, max_tiles: int) -> list[TileBou
         model = load_model(model_paths)
     with tempfile.TemporaryDirectory() as td:
         out = Path(td) / "bench.pmtiles"
-        build_archive(model, out, progress=False)
+        build_archive(model, out, progress=False, workers=2)
         with ArchiveReader(out) as r:
             tbs = [decode_tile(p).boundaries for _, p in r.iter_payloads()]
     tbs.sort(key=lambda t: -t.n_outdoor)
@@ -153,28 +154,42 @@ def main() -> int:
     for name, size, dist in rows:
         print(f"{name:52s} {size / n_out:10.2f} {alt['raw'] / size:8.1f}×  {dist}")
 
-    # speed, one core
+    # Speed, one core. CPU time of this process (time.process_time), best of `reps`, because the
+    # machine is shared; the per-azimuth zstd decode is the baseline measured in the same run.
     reps = 3
-    t = time.perf_counter()
-    for _ in range(reps):
-        for tb in tbs:
-            encode_tile(tb)
-    enc = reps * n_out / (time.perf_counter() - t)
-    best_el = best_all = 0.0
-    for _ in range(reps):
-        t = time.perf_counter()
-        for p in payloads:
-            _ = decode_tile(p).el_deg
-        best_el = max(best_el, n_out / (time.perf_counter() - t))
-        t = time.perf_counter()
-        for p in payloads:
-            d = decode_tile(p)
-            _ = d.el_deg, d.dist_m
-        best_all = max(best_all, n_out / (time.perf_counter() - t))
+    clock = time.process_time
+
+    def rate(fn) -> float:
+        best = float("inf")
+        for _ in range(reps):
+            t = clock()
+            fn()
+            best = min(best, clock() - t)
+        return n_out / best
+
+    enc = rate(lambda: [encode_tile(tb) for tb in tbs])
+    cctx = zstandard.ZstdCompressor(level=19)
+    base_blobs = []
+    for d in decoded:
+        q = np.clip(np.rint(d.el_deg * 2), 0, 180).astype(np.uint8)
+        base_blobs.append((cctx.compress(np.diff(q.astype(np.int16), axis=1, prepend=0).astype(np.uint8).tobytes()),
+                           q.shape))
+    dctx = zstandard.ZstdDecompressor()
+
+    def base_decode() -> None:
+        for blob, shape in base_blobs:
+            q = np.frombuffer(dctx.decompress(blob), dtype=np.uint8).reshape(shape)
+            _ = np.cumsum(q, axis=1, dtype=np.uint8).astype(np.float32) * np.float32(0.5)
+
+    base = rate(base_decode)
+    dec_el = rate(lambda: [decode_tile(p).el_deg for p in payloads])
+    dec_all = rate(lambda: [(lambda d: (d.el_deg, d.dist_m))(decode_tile(p)) for p in payloads])
     print()
-    print(f"encode (zstd-19)               {enc:12,.0f} boundaries/s")
-    print(f"decode, elevations             {best_el:12,.0f} boundaries/s   (target ≥ 200,000)")
-    print(f"decode, elevations + distances {best_all:12,.0f} boundaries/s")
+    print("speed on one core (CPU time, best of 3):")
+    print(f"encode v1 (zstd-19)                 {enc:12,.0f} boundaries/s")
+    print(f"decode baseline: per-azimuth zstd   {base:12,.0f} boundaries/s   (elevations only, 0.5° steps)")
+    print(f"decode v1, elevations               {dec_el:12,.0f} boundaries/s   ({dec_el / base:.2f}× baseline; target ≥ 200,000)")
+    print(f"decode v1, elevations + distances   {dec_all:12,.0f} boundaries/s   ({dec_all / base:.2f}× baseline)")
     print(f"v1 bytes per outdoor boundary  {v1 / n_out:12.2f}            (target ≤ 18, incl. distances)")
     return 0
 

@@ -251,8 +251,10 @@ def test_offline_match_never_touches_the_network(live_server, toy: Toy, tmp_path
     with Client(live_server.url, cache_dir=tmp_path) as c:
         c.download_region(DATASET, toy.bbox, progress=False)
     with Client("http://127.0.0.1:9", cache_dir=tmp_path, transport=httpx.MockTransport(_no_network)) as c:
+        from shadowmatch.core.matching import MatchConfig
+
         fix = c.match(epochs[0], DATASET, offline=True)
-        assert fix.ok and fix.scheme == "ss33"
+        assert fix.ok and fix.scheme == MatchConfig().scheme  # the core's default
         fixes = c.match(epochs, DATASET, offline=True, scheme="ss22", filter="grid")
         assert len(fixes) == len(epochs) and all(f.ok for f in fixes)
         assert {f.scheme for f in fixes} == {"ss22"} and {f.filter for f in fixes} == {"grid"}
@@ -523,3 +525,41 @@ def test_error_tree_is_drawn_and_exported() -> None:
             assert name in sc.__all__
     assert set(sc.__all__) <= set(dir(sc)) | {"AsyncClient"}
     assert json.dumps(sorted(sc.__all__))
+
+
+def test_cached_tiles_source_fetches_when_online(tmp_path: Path, toy: Toy) -> None:
+    with ArchiveReader(toy.path) as ar:
+        tiles = ar.tile_ids()[:2]
+        payloads = {t: ar.get_payload(t) for t in tiles}
+        meta = {"minzoom": ar.scheme.zoom, "maxzoom": ar.scheme.zoom, "points_per_side": ar.scheme.points_per_side}
+    asked: list[TileId] = []
+
+    def fetch(t: TileId) -> bytes | None:
+        asked.append(t)
+        return payloads.get(t)
+
+    with TileCache(tmp_path) as cache:
+        cache.set_dataset_info(DATASET, meta)
+        offline = cache.source(DATASET)
+        assert offline.get_decoded(tiles[0]) is None and offline.missing == {tiles[0]}
+        online = cache.source(DATASET, fetch=fetch)
+        d = online.get_decoded(tiles[0])
+        assert d is not None and d.tile == tiles[0] and asked == [tiles[0]]
+        assert online.get_decoded(tiles[0]) is d  # from memory now
+        far = TileId(tiles[0].z, tiles[0].x + 50, tiles[0].y)
+        assert online.get_decoded(far) is None and cache.entry(DATASET, far)[0] == "absent"
+        assert offline.get_decoded(far) is None and far not in offline.missing
+
+
+def test_a_dataset_rebuilt_on_another_grid_drops_its_tiles(tmp_path: Path, toy: Toy) -> None:
+    with ArchiveReader(toy.path) as ar:
+        t = ar.tile_ids()[0]
+        payload = ar.get_payload(t)
+        z, n = ar.scheme.zoom, ar.scheme.points_per_side
+    with TileCache(tmp_path) as cache:
+        cache.set_dataset_info(DATASET, {"zoom": z, "points_per_side": n, "build_id": "a"})
+        cache.put(DATASET, t, payload)
+        cache.set_dataset_info(DATASET, {"zoom": z, "points_per_side": n, "build_id": "b"})  # same grid
+        assert cache.entry(DATASET, t) is not None
+        cache.set_dataset_info(DATASET, {"zoom": z - 1, "points_per_side": 2 * n, "build_id": "c"})
+        assert cache.entry(DATASET, t) is None and not cache.path_for(DATASET, t).exists()

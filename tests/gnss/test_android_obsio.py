@@ -11,8 +11,8 @@ from shadowmatch.cli import main
 from shadowmatch.core.android import read_android, read_android_raw
 from shadowmatch.core.errors import ObservationError
 from shadowmatch.core.nmea import read_nmea
-from shadowmatch.core.obsio import detect_format, read_jsonl, read_observations, write_jsonl
 from shadowmatch.core.observations import Constellation, ReadStats
+from shadowmatch.core.obsio import detect_format, read_jsonl, read_observations, write_jsonl
 from tests.conftest import require
 from tests.gnss.conftest import DATA, data_files, ids
 

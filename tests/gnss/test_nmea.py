@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import random
 from datetime import UTC, date, datetime
 
@@ -166,7 +167,7 @@ def test_f9k_log() -> None:
     assert (Constellation.GPS, "2L") in sigs and (Constellation.GALILEO, "7Q") in sigs
     assert any(not s.tracked for s in e.satellites)
     assert e.fix is not None and e.fix.lat_deg == pytest.approx(37.4264, abs=1e-3)
-    assert all(b.gps_millis > a.gps_millis for a, b in zip(eps, eps[1:], strict=False))
+    assert all(b.gps_millis > a.gps_millis for a, b in itertools.pairwise(eps))
 
 
 def test_span_gga_truth_needs_date_and_no_checksum() -> None:

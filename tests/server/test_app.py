@@ -285,6 +285,19 @@ def test_config_overrides_validated(app: Any) -> None:
     assert "≥ 1" in fields["config.radius_m"] and "config.nope" in fields
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"max_tiles": 4096}})
     assert r.status_code == 422 and r.json()["detail"][0]["field"] == "config.max_tiles"
+    assert "≤ 64" in r.json()["detail"][0]["message"]
+
+
+def test_small_tile_cache_lowers_the_default_max_tiles(make_settings: Any) -> None:
+    from shadowmatch.server.routes_match import build_config
+
+    app = create_app(make_settings(cache_tiles=8))
+    st = app.state.shadowmatch
+    assert build_config(st, None).max_tiles == 8
+    r = call(app, "POST", "/v1/match", json={"epoch": epoch_json()})
+    assert r.status_code == 200, r.text
+    r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"max_tiles": 9}})
+    assert r.status_code == 422 and "≤ 8" in r.json()["detail"][0]["message"]
 
 
 def test_dataset_choice(make_settings: Any, archive_path: Path) -> None:
@@ -558,3 +571,60 @@ def test_openapi_documents_every_route(app: Any) -> None:
         for op in item.values():
             if path.startswith("/v1"):
                 assert "422" in op["responses"] and "404" in op["responses"], path
+
+
+def _comparable(r: httpx.Response) -> tuple[int, dict[str, str], bytes]:
+    h = {k: v for k, v in r.headers.items() if k not in ("x-request-id", "date")}
+    body = r.content
+    if r.headers.get("content-type") == "application/json":
+        j = r.json()
+        j.pop("request_id", None)
+        body = json.dumps(j, sort_keys=True).encode()
+        h.pop("content-length", None)
+    return r.status_code, h, body
+
+
+def test_tile_fast_path_matches_the_route(make_settings: Any, tiles: list[TileId]) -> None:
+    """The fast path answers exactly as the FastAPI route does, for successes and every fallback."""
+    t = tiles[0]
+    url = f"/v1/datasets/street/tiles/{t.z}/{t.x}/{t.y}"
+    apps = {fast: create_app(make_settings(tile_fast_path=fast, api_keys=["k"], cors_origins=["https://a.org"]))
+            for fast in (True, False)}
+    etags = {call(app, "GET", url, headers={"X-API-Key": "k"}).headers["etag"] for app in apps.values()}
+    (etag,) = etags
+    cases: list[tuple[str, dict[str, str]]] = [
+        (url, {"X-API-Key": "k"}),
+        (url + "?v=test-0001", {"X-API-Key": "k", "Accept-Encoding": "gzip"}),
+        (url, {"X-API-Key": "k", "If-None-Match": etag}),
+        (url, {"X-API-Key": "k", "If-None-Match": '"nope"'}),
+        (url, {"X-API-Key": "k", "Origin": "https://a.org"}),
+        (url, {}),
+        (url, {"X-API-Key": "bad"}),
+        (f"/v1/datasets/street/tiles/19/{t.x + 50}/{t.y}", {"X-API-Key": "k"}),
+        ("/v1/datasets/street/tiles/3/9/0", {"X-API-Key": "k"}),
+        ("/v1/datasets/nope/tiles/19/1/1", {"X-API-Key": "k"}),
+        ("/v1/datasets/street/tiles/99/1/1", {"X-API-Key": "k"}),
+    ]
+    for u, h in cases:
+        a = _comparable(call(apps[True], "GET", u, headers=h))
+        b = _comparable(call(apps[False], "GET", u, headers=h))
+        assert a == b, (u, h, a[:2], b[:2])
+    for fast, app in apps.items():
+        text = call(app, "GET", "/metrics").text
+        assert 'shadowmatch_tiles_served_total{dataset="street",result="200"} 5.0' in text, fast
+        assert ('shadowmatch_http_requests_total{method="GET",route="/v1/datasets/{dataset}/tiles/{z}/{x}/{y}",'
+                'status="304"} 1.0') in text, fast
+
+
+def test_fast_path_rate_limit_one_token_per_request(make_settings: Any, tiles: list[TileId]) -> None:
+    t = tiles[0]
+    app = create_app(make_settings(rate_limit_per_s=0.001, rate_limit_burst=3))
+    codes = [call(app, "GET", u).status_code for u in (
+        f"/v1/datasets/street/tiles/{t.z}/{t.x}/{t.y}",  # fast path
+        "/v1/datasets/street/tiles/19/1/1",  # fast path, then the route's 404: one token, not two
+        f"/v1/datasets/street/tiles/{t.z}/{t.x}/{t.y}",
+        f"/v1/datasets/street/tiles/{t.z}/{t.x}/{t.y}",
+    )]
+    assert codes == [200, 404, 200, 429]
+    r = call(app, "GET", f"/v1/datasets/street/tiles/{t.z}/{t.x}/{t.y}")
+    assert r.status_code == 429 and int(r.headers["retry-after"]) > 1 and r.json()["error"] == "rate_limited"

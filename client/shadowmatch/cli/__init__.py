@@ -27,6 +27,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     "shadowmatch.cli.simulate_cmd",
     "shadowmatch.cli.fitcn0_cmd",
     "shadowmatch.cli.demo_cmd",
+    "shadowmatch.worker.cli_build",
 )
 
 

@@ -48,11 +48,13 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "demo",
         help="end to end: build archives, serve them, cache with the client, match simulated walks, plot",
-        description=__doc__.split("\n\n")[0] if __doc__ else None,
+        description="Build the synthetic city's archive (and the real TST model's when its data is there), "
+        "start the server on 127.0.0.1, cache the region with the client SDK, match simulated walks on both "
+        "footpaths of several streets with every scheme, print the paper-style table and write plots.",
     )
     p.add_argument("--out", type=Path, default=Path("shadowmatch-demo"),
                    help="folder for archives, cache, results and plots (default: ./shadowmatch-demo)")
-    p.add_argument("--quick", action="store_true", help="a smaller city, fewer walks, no TST model (~1 minute)")
+    p.add_argument("--quick", action="store_true", help="a smaller city, fewer walks, no TST model (under a minute)")
     p.add_argument("--no-tst", action="store_true", help="skip the real TST model even if its data is present")
     p.add_argument("--data", type=Path, default=None,
                    help="real data folder (default: $SHADOWMATCH_DATA, else ../shared/data)")
@@ -65,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     import logging
 
     if not args.verbose:  # one line per step; the HTTP client's per-request lines only with -v
-        for name in ("httpx", "matplotlib", "shadowmatch.worker", "shadowmatch.client"):
+        for name in ("httpx", "matplotlib", "shadowmatch"):
             logging.getLogger(name).setLevel(logging.WARNING)
     run_demo(out=args.out, quick=args.quick, tst=not args.no_tst, data=args.data, workers=args.workers,
              rebuild=args.rebuild)
@@ -304,6 +306,69 @@ def footpath_tracks(streets: list[Any], trim_m: float, step_m: float) -> tuple[l
     return tracks, heads, labels
 
 
+@dataclass(frozen=True)
+class StaticTruth:
+    """A static truth point [deg] and the street axis there [deg, in [0, 180)]."""
+
+    lat_deg: float
+    lon_deg: float
+    street_azimuth_deg: float
+
+
+def read_static_truth(csv_path: Path) -> tuple[float, float]:
+    """(lat_deg, lon_deg) of a static ground-truth CSV (GPS TOW, TOW, lat, lon, h): the median row."""
+    lats, lons = [], []
+    for line in csv_path.read_text().splitlines():
+        parts = line.split(",")
+        try:
+            lats.append(float(parts[2]))
+            lons.append(float(parts[3]))
+        except (IndexError, ValueError):
+            continue
+    if not lats:
+        raise DemoError(f"{csv_path}: no ground-truth rows (expected GPS TOW, TOW, lat, lon, h)")
+    lats.sort()
+    lons.sort()
+    return lats[len(lats) // 2], lons[len(lons) // 2]
+
+
+def match_real_tst(client: Any, ddir: Path, every: int, note: list[str]) -> tuple[dict[str, dict[str, float]], int]:
+    """Match the real 2020 TST recording (u-blox, RINEX + broadcast navigation, SPP initial fixes) on
+    the device against the TST archive; errors against its static ground truth."""
+    from shadowmatch.core.obsio import read_observations
+    from shadowmatch.core.positioning import street_axis_from_skymask
+    from shadowmatch.evaluation.simulate import boundary_at
+
+    d = ddir / "hk_tst" / "static_2020"
+    obs = d / "2020_06_03_TST_03.obs"
+    navs = [d / f"hksc155c.20{k}" for k in ("n", "g", "l")]
+    if not obs.exists():
+        raise DemoError(f"{obs} is missing")
+    epochs = read_observations([obs], nav=[p for p in navs if p.exists()])
+    epochs = [e for e in epochs if e.fix is not None][::every]
+    if not epochs:
+        raise DemoError(f"{obs}: no epoch with an SPP fix")
+    lat, lon = read_static_truth(d / "groundTruth_TST.csv")
+    b = boundary_at(client.cache.source("hk-tst"), lat, lon)
+    axis = street_axis_from_skymask(b[0]) if b is not None else 0.0
+    truth = StaticTruth(lat, lon, axis)
+    errs: dict[str, Errors] = {"SPP": Errors()}
+    for e in epochs:
+        assert e.fix is not None
+        errs["SPP"].add(*cross_and_horizontal(e.fix.lat_deg, e.fix.lon_deg, truth))
+    # a u-blox in Hong Kong: few signals above 40 dB-Hz, so the weak/strong split is the epoch's median
+    cfg = {"radius_m": 30.0, "cn0_threshold_dbhz": "auto"}
+    for s in SCHEMES:
+        fixes = client.match(epochs, "hk-tst", offline=True, scheme=s, config=cfg)
+        er = errs[SCHEME_LABELS[s]] = Errors()
+        for e, f in zip(epochs, fixes, strict=True):
+            assert e.fix is not None
+            lt, ln = (f.lat_deg, f.lon_deg) if f.ok else (e.fix.lat_deg, e.fix.lon_deg)
+            er.add(*cross_and_horizontal(lt, ln, truth), failed=not f.ok)
+    note.append(f"{len(epochs)} epochs (every {every}th of {obs.name}), street axis {axis:.0f}° from the skymask")
+    return {k: v.summary() for k, v in errs.items()}, len(epochs)
+
+
 # --- plots -----------------------------------------------------------------------------------------------
 
 
@@ -354,28 +419,28 @@ def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], err
     # sky plot at the truth: the building boundary and the satellites
     b = boundary_at(src, tr.lat_deg, tr.lon_deg)
     fig = plt.figure(figsize=(6.5, 6.5))
-    ax = fig.add_subplot(projection="polar")
-    ax.set_theta_zero_location("N")
-    ax.set_theta_direction(-1)
+    pax: Any = fig.add_subplot(projection="polar")
+    pax.set_theta_zero_location("N")
+    pax.set_theta_direction(-1)
     if b is not None:
         n_az = len(b[0])
         th = np.radians((np.arange(n_az + 1) + 0.5) * 360.0 / n_az)
         r_b = 90.0 - np.append(b[0], b[0][0])
-        ax.fill_between(th, r_b, 90.0, color="0.6", alpha=0.6, label="buildings")
+        pax.fill_between(th, r_b, 90.0, color="0.6", alpha=0.6, label="buildings")
     a = ep.arrays()
     r = 90.0 - a["el_deg"]
     tracked = a["tracked"]
     cn0 = np.where(np.isfinite(a["cn0_dbhz"]), a["cn0_dbhz"], 0.0)
-    s1 = ax.scatter(np.radians(a["az_deg"][tracked]), r[tracked], c=cn0[tracked], cmap="plasma", s=60,
+    s1 = pax.scatter(np.radians(a["az_deg"][tracked]), r[tracked], c=cn0[tracked], cmap="plasma", s=60,
                     edgecolors="k", vmin=25, vmax=50, label="tracked")
-    ax.scatter(np.radians(a["az_deg"][~tracked]), r[~tracked], marker="x", c="k", s=40, label="not tracked")
-    fig.colorbar(s1, ax=ax, label="C/N0 [dB-Hz]", shrink=0.7, pad=0.1)
-    ax.set_rlim(0, 90)
-    ax.set_yticks([0, 30, 60, 90])
-    ax.set_yticklabels(["90°", "60°", "30°", "0°"])
-    ax.set_rlabel_position(112.5)
-    ax.set_title(f"sky at the truth ({tr.lat_deg:.6f}, {tr.lon_deg:.6f})", pad=18)
-    ax.legend(loc="lower left", bbox_to_anchor=(-0.15, -0.12), fontsize=8)
+    pax.scatter(np.radians(a["az_deg"][~tracked]), r[~tracked], marker="x", c="k", s=40, label="not tracked")
+    fig.colorbar(s1, ax=pax, label="C/N0 [dB-Hz]", shrink=0.7, pad=0.1)
+    pax.set_rlim(0, 90)
+    pax.set_yticks([0, 30, 60, 90])
+    pax.set_yticklabels(["90°", "60°", "30°", "0°"])
+    pax.set_rlabel_position(112.5)
+    pax.set_title(f"sky at the truth ({tr.lat_deg:.6f}, {tr.lon_deg:.6f})", pad=18)
+    pax.legend(loc="lower left", bbox_to_anchor=(-0.15, -0.12), fontsize=8)
     out.append(plots / "sky_plot.png")
     fig.savefig(out[-1], dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -450,7 +515,7 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     ddir = data_dir(data) if (tst and not quick) else None
     tst_kml = ddir / "hk_tst" / "model" / "demo_HK_TST_fix.kml" if ddir else None
     do_tst = bool(tst_kml and tst_kml.exists())
-    steps = Steps(7 + int(do_tst))
+    steps = Steps(7 + 2 * int(do_tst))
     print(f"shadowmatch demo → {out}" + ("  (quick)" if quick else ""))
     if not do_tst and tst and not quick:
         print("    (the real TST model is not here: set SHADOWMATCH_DATA to the data folder to include it)")
@@ -492,8 +557,7 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
                 r = client.download_region(ds, info["bounds"], progress=False)
                 note.append(f"{ds}: {r.n_tiles} tiles, {_mb(r.total_bytes)}, fetched {r.n_fetched}"
                             f" ({_mb(r.bytes_fetched)}), {r.n_skipped} already cached")
-            again = client.download_region("synthetic", client.cache.dataset_info("synthetic")["bounds"],
-                                           progress=False)
+            again = client.download_region("synthetic", client.dataset("synthetic")["bounds"], progress=False)
             note.append(f"rerun fetched {again.n_fetched}")
 
         src = client.cache.source("synthetic")
@@ -542,6 +606,15 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
             note.append(f"{same}/{k} identical")
             if same != k:
                 raise DemoError(f"the device and the server disagree on {k - same} of {k} fixes")
+
+        real: dict[str, dict[str, float]] | None = None
+        n_real = 0
+        if do_tst and ddir is not None:
+            with steps.step("matching the real TST recording (u-blox, 2020) on the device") as note:
+                try:
+                    real, n_real = match_real_tst(client, ddir, every=4, note=note)
+                except (ShadowMatchError, ImportError, OSError) as exc:
+                    note.append(f"skipped: {exc}")
     except BaseException:
         stack.close()
         raise
@@ -582,6 +655,10 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     print()
     print("Paper (Wang, Groves & Ziebart 2013, 22 London sites, survey receivers, 20 m circle about the truth): "
           "SS33 cross-street mean 1.61 m, RMS 2.86 m, correct side 89.3 %, ≤ 2 m 63.6 %.")
+    if real is not None:
+        print()
+        print(format_table(real, f"Real data: the 2020 Tsim Sha Tsui static recording (u-blox), {n_real} epochs, "
+                                 "SPP initial fixes, 30 m radius; cross-street along the skymask's street axis"))
     results = {
         "out": str(out),
         "archives": {k: str(v) for k, v in archives.items()},
@@ -589,11 +666,15 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
         "streets": [{"id": s.id, "width_m": s.width_m, "axis_az_deg": s.axis_az_deg} for s in streets],
         "config": cfg,
         "summary": summary,
+        "real_tst": real,
         "plots": [str(p) for p in plots],
         "elapsed_s": time.perf_counter() - t_start,
     }
     (out / "results.json").write_text(json.dumps(results, indent=2))
-    (out / "table.md").write_text(f"{title}\n\n{markdown_table(summary)}\n")
+    md = f"{title}\n\n{markdown_table(summary)}\n"
+    if real is not None:
+        md += f"\nReal data, TST 2020 static recording, {n_real} epochs:\n\n{markdown_table(real)}\n"
+    (out / "table.md").write_text(md)
     print()
     print(f"done in {results['elapsed_s']:.0f} s. Plots: {out / 'plots'}  "
           f"(score_map.png, sky_plot.png, success_rates.png, cross_street_cdf.png); "

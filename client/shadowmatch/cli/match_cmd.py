@@ -76,8 +76,8 @@ def build_config(args: argparse.Namespace) -> Any:
 def run(args: argparse.Namespace) -> int:
     from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.core.matching import match_epochs
-    from shadowmatch.core.obsio import read_observations
     from shadowmatch.core.observations import ReadStats
+    from shadowmatch.core.obsio import read_observations
     from shadowmatch.evaluation.tables import write_fixes_csv
 
     cfg = build_config(args)

@@ -34,8 +34,8 @@ def _convert(args: argparse.Namespace) -> int:
     from datetime import date
 
     from shadowmatch.core.errors import ObservationError
-    from shadowmatch.core.obsio import read_observations, write_jsonl
     from shadowmatch.core.observations import ReadStats
+    from shadowmatch.core.obsio import read_observations, write_jsonl
 
     d = None
     if args.date:

@@ -78,40 +78,11 @@ def _footpath_tracks(a: tuple[float, float], b: tuple[float, float], width_m: fl
     return tracks, [math.degrees(az) % 180.0] * 2
 
 
-def synthetic_footpath_sites(city: Any, spacing_m: float = 35.0, junction_clear_m: float = 20.0) -> tuple[
-        list[tuple[float, float]], list[float], list[int]]:
-    """Paired static sites on both footpaths of every street of the worker's synthetic city, away from
-    junctions: (lat, lon) list, street axis [deg] and side (−1 left, +1 right) of each."""
-    import numpy as np
-
-    from shadowmatch.core.geodesy import enu_to_geodetic
-
-    lat0, lon0 = city.model.origin_lat_deg, city.model.origin_lon_deg
-    junc = np.asarray(city.junctions_m, dtype=np.float64).reshape(-1, 2)
-    sites: list[tuple[float, float]] = []
-    axes: list[float] = []
-    sides: list[int] = []
-    for st in city.streets:
-        for side_name, side in (("left", -1), ("right", 1)):
-            fp = np.asarray(st.footpaths_m[side_name], dtype=np.float64)
-            d = fp[1] - fp[0]
-            length = float(np.hypot(*d))
-            for s in np.arange(20.0, length - 20.0, spacing_m):
-                q = fp[0] + d * s / length
-                if len(junc) and float(np.min(np.hypot(*(junc - q).T))) < st.width_m / 2 + junction_clear_m:
-                    continue
-                la, lo, _ = enu_to_geodetic(q[0], q[1], 0.0, lat0, lon0, 0.0)
-                sites.append((float(la), float(lo)))
-                axes.append(st.axis_az_deg % 180.0)
-                sides.append(side)
-    return sites, axes, sides
-
-
 def run(args: argparse.Namespace) -> int:
     from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.core.errors import InputError
     from shadowmatch.core.obsio import write_jsonl
-    from shadowmatch.evaluation.simulate import SimParams, simulate, walk_path
+    from shadowmatch.evaluation.simulate import SimParams, simulate, synthetic_footpath_sites, walk_path
     from shadowmatch.evaluation.tables import write_truth_csv
 
     try:

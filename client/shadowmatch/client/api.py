@@ -360,12 +360,15 @@ def tiles_needed(scheme: TileScheme, epochs: Sequence[Epoch], radius_m: float) -
 
 
 def unknown_tiles(cache: TileCache, dataset: str, tiles: Iterable[TileId]) -> list[TileId]:
-    """The tiles the cache neither holds nor knows to be absent."""
+    """The tiles the cache neither holds nor knows to be absent (tiles decoded in memory count as held)."""
+    rest = [t for t in tiles if not cache.in_memory(dataset, t)]
+    if not rest:
+        return []
     ents = cache.entries(dataset)
     out = []
-    for t in tiles:
+    for t in rest:
         e = ents.get(t)
-        if e is None or (e[0] == "present" and not cache.is_current(dataset, t, e[1])):
+        if e is None or (e[0] == "present" and not cache.file_ok(dataset, t, e[2])):
             out.append(t)
     return out
 

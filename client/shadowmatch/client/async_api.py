@@ -32,6 +32,7 @@ from shadowmatch.client.errors import (
     IntegrityError,
     MissingTilesError,
     NotFoundError,
+    ProtocolError,
 )
 from shadowmatch.core.tiles import TileId
 
@@ -126,14 +127,14 @@ class AsyncClient:
         """The datasets the server serves (``GET /v1/datasets``)."""
         body = await self._json("/v1/datasets", "list datasets")
         if not isinstance(body, dict) or not isinstance(body.get("datasets"), list):
-            raise api.ProtocolError("GET /v1/datasets: expected {'datasets': [...]}")
+            raise ProtocolError("GET /v1/datasets: expected {'datasets': [...]}")
         return list(body["datasets"])
 
     async def dataset(self, dataset: str) -> dict[str, Any]:
         """One dataset's TileJSON; remembered in the cache for offline use."""
         info = await self._json(api.dataset_path(dataset), f"dataset {dataset!r}")
         if not isinstance(info, dict):
-            raise api.ProtocolError(f"dataset {dataset!r}: TileJSON is not an object")
+            raise ProtocolError(f"dataset {dataset!r}: TileJSON is not an object")
         self.cache.set_dataset_info(dataset, info)
         return info
 

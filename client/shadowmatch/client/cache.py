@@ -225,6 +225,12 @@ class TileCache:
                 f"dataset {dataset!r} metadata lacks 'zoom' (or TileJSON 'minzoom' = 'maxzoom') or "
                 "'points_per_side'; cannot cache its tiles"
             )
+        old = self.dataset_info(dataset)
+        if old is not None and (_zoom_of(old), old.get("points_per_side")) != (_zoom_of(info), info["points_per_side"]):
+            # the dataset was rebuilt on another grid: its cached tiles belong to the old one
+            log.warning("dataset %r changed its grid; dropping its cached tiles", dataset)
+            for t in self.entries(dataset):
+                self.delete(dataset, t)
         self._exec(
             "INSERT OR REPLACE INTO datasets (dataset, info, updated) VALUES (?, ?, ?)",
             (dataset, json.dumps(info), time.time()),
@@ -277,17 +283,25 @@ class TileCache:
         rows = self._exec("SELECT z, x, y, state, etag, size FROM tiles WHERE dataset=?", (dataset,))
         return {TileId(int(z), int(x), int(y)): (s, e, int(n)) for z, x, y, s, e, n in rows}
 
+    def in_memory(self, dataset: str, tile: TileId) -> bool:
+        """True if the tile is decoded in the in-memory LRU (it was verified when it was loaded)."""
+        with self._lock:
+            return (dataset, TileId(*(int(v) for v in tile))) in self._mem
+
+    def file_ok(self, dataset: str, tile: TileId, size: int) -> bool:
+        """True if the tile's file exists with ``size`` bytes (no read, no verification)."""
+        try:
+            return self.path_for(dataset, tile).stat().st_size == size
+        except OSError:
+            return False
+
     def is_current(self, dataset: str, tile: TileId, etag: str | None, *, verify: bool = False) -> bool:
         """True if the cache holds ``tile`` with ``etag`` (any ETag if None) and its file is there
         with the recorded size; ``verify=True`` also reads and checks the file (deleting it if bad)."""
         e = self.entry(dataset, tile)
         if e is None or e[0] != "present" or (etag is not None and e[1] != etag):
             return False
-        p = self.path_for(dataset, tile)
-        try:
-            if p.stat().st_size != e[2]:
-                return False
-        except OSError:
+        if not self.file_ok(dataset, tile, e[2]):
             return False
         if verify:
             try:

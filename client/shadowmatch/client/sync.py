@@ -34,6 +34,7 @@ from shadowmatch.client.errors import (
     IntegrityError,
     MissingTilesError,
     NotFoundError,
+    ProtocolError,
 )
 from shadowmatch.core.tiles import TileId
 
@@ -140,14 +141,14 @@ class Client:
         ``build_id``, ``n_tiles``, ``bounds`` [deg], ``zoom``."""
         body = self._json("/v1/datasets", "list datasets")
         if not isinstance(body, dict) or not isinstance(body.get("datasets"), list):
-            raise api.ProtocolError("GET /v1/datasets: expected {'datasets': [...]}")
+            raise ProtocolError("GET /v1/datasets: expected {'datasets': [...]}")
         return list(body["datasets"])
 
     def dataset(self, dataset: str) -> dict[str, Any]:
         """One dataset's TileJSON (``GET /v1/datasets/{id}``); remembered in the cache for offline use."""
         info = self._json(api.dataset_path(dataset), f"dataset {dataset!r}")
         if not isinstance(info, dict):
-            raise api.ProtocolError(f"dataset {dataset!r}: TileJSON is not an object")
+            raise ProtocolError(f"dataset {dataset!r}: TileJSON is not an object")
         self.cache.set_dataset_info(dataset, info)
         return info
 

@@ -12,6 +12,7 @@ leaves a file that looks valid.
 from __future__ import annotations
 
 import contextlib
+import functools
 import gzip
 import hashlib
 import json
@@ -65,6 +66,10 @@ REQUIRED_METADATA: tuple[str, ...] = (
     "build_id",
 )
 """Keys every archive's metadata carries (see docs/tile-format.md §Archive)."""
+
+
+_tile_key = functools.lru_cache(maxsize=1 << 16)(zxy_to_tileid)
+"""``zxy_to_tileid`` memoised: the Hilbert index costs ~10 µs at zoom 19, a dict lookup ~0.1 µs."""
 
 
 def etag_of(payload: bytes) -> str:
@@ -256,13 +261,13 @@ class ArchiveReader:
         if not isinstance(tile, tuple) or len(tile) != 3:
             return False
         z, x, y = (int(v) for v in tile)
-        return 0 <= z <= 30 and 0 <= x < (1 << z) and 0 <= y < (1 << z) and zxy_to_tileid(z, x, y) in self._dir
+        return 0 <= z <= 30 and 0 <= x < (1 << z) and 0 <= y < (1 << z) and _tile_key(z, x, y) in self._dir
 
     def get_payload(self, tile: TileId) -> bytes | None:
         """The tile's stored bytes, or None if the archive has no such tile."""
         if tile not in self:
             return None
-        off, n = self._dir[zxy_to_tileid(*tile)]
+        off, n = self._dir[_tile_key(*tile)]
         return self._map[off : off + n]
 
     def get_decoded(self, tile: TileId) -> DecodedTile | None:

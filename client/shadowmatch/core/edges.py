@@ -55,20 +55,34 @@ def run_coefficients(
     ``edges_m`` or :data:`OPEN_SKY`.
     """
     sky = edge_idx < 0
-    g = edges_m[np.where(sky, 0, edge_idx)] if len(edges_m) else np.zeros((len(edge_idx), 6))
-    ax = g[:, 0] - px_m
-    ay = g[:, 1] - py_m
-    ex = g[:, 3] - g[:, 0]
-    ey = g[:, 4] - g[:, 1]
-    ha = g[:, 2] - pz_m
-    dz = g[:, 5] - g[:, 2]
-    cross = ax * ey - ay * ex
+    n_runs = len(edge_idx)
+    if len(edges_m) == 0 or n_runs == 0:
+        z = np.zeros(n_runs)
+        return z, z.copy(), z.copy(), z.copy()
+    e = np.asarray(edges_m, dtype=np.float64)
+    # per-edge columns, contiguous, then one gather each
+    ex_e = e[:, 3] - e[:, 0]
+    ey_e = e[:, 4] - e[:, 1]
+    dz_e = e[:, 5] - e[:, 2]
+    k = np.where(sky, 0, edge_idx)
+    ex = ex_e[k]
+    ey = ey_e[k]
+    dz = dz_e[k]
+    ax = e[:, 0][k] - px_m
+    ay = e[:, 1][k] - py_m
+    ha = e[:, 2][k] - pz_m
+    cross = ax * ey
+    cross -= ay * ex
     bad = sky | (np.abs(cross) < 1e-12)
-    inv = np.where(bad, 0.0, 1.0 / np.where(bad, 1.0, cross))
-    alpha = (ha * ey - dz * ay) * inv
-    beta = (dz * ax - ha * ex) * inv
+    cross[bad] = np.inf  # 1 / inf = 0: open sky and edge-on edges get zero coefficients
+    inv = 1.0 / cross
     gamma = ey * inv
-    delta = -ex * inv
+    delta = ex * inv
+    np.negative(delta, out=delta)
+    alpha = ha * gamma
+    alpha -= dz * ay * inv
+    beta = dz * ax * inv
+    beta += ha * delta
     return alpha, beta, gamma, delta
 
 

@@ -2,7 +2,8 @@
 
 Both use the same per-epoch log-likelihood over candidates as single-epoch matching
 (:func:`matching.score_epoch`, prior included when ``config.prior == 'initial'``) and a random-walk
-motion model whose step σ is ``speed_sigma_mps · dt`` (static receivers: a few cm per epoch).
+motion model whose step σ is ``speed_sigma_mps · dt`` (static receivers: a few cm per epoch); for moving
+receivers the state is first moved by a velocity estimated from the filter's own recent estimates.
 
 **Grid filter.** The state is a log-posterior on the archive's global grid (the tile scheme's
 pixels, shared by all tiles, so windows shift by whole cells). Each epoch: predict by a Gaussian
@@ -31,6 +32,7 @@ from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
 from shadowmatch.core.matching import (
     EpochScores,
     MatchConfig,
+    _prior_loglik,
     failed_fix,
     fix_from_estimate,
     score_epoch,
@@ -44,11 +46,12 @@ F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
 
-def _gauss_matrix(n_in: int, pad: int, sigma_cells: float) -> F64:
-    """(n_in + 2·pad, n_in) matrix that blurs a padded axis: out[i] = Σ_j K(i − pad − j) in[j]."""
+def _gauss_matrix(n_in: int, pad: int, sigma_cells: float, shift_cells: float = 0.0) -> F64:
+    """(n_in + 2·pad, n_in) matrix that shifts and blurs a padded axis:
+    out[i] = Σ_j K(i − pad − j − shift) in[j]."""
     i = np.arange(n_in + 2 * pad)[:, None] - pad
     j = np.arange(n_in)[None, :]
-    k = np.exp(-0.5 * ((i - j) / sigma_cells) ** 2)
+    k = np.exp(-0.5 * ((i - j - shift_cells) / sigma_cells) ** 2)
     k /= k.sum(axis=0, keepdims=True)
     return np.asarray(k, dtype=np.float64)
 
@@ -65,16 +68,50 @@ def _weighted_estimate(es: EpochScores, lp: F64) -> Estimate:
     return Estimate(pe, pn, float(c.h_m[best]), cov, int(np.sum(lp >= lp.max() - 1e-9)), best, float(es.score[best]))
 
 
+def _score(epoch: Epoch, tiles: TileSource, cfg: MatchConfig, origin: tuple[float, float] | None) -> EpochScores:
+    """Single-epoch scores about the initial fix (or ``origin`` when the epoch has none), with the
+    initial fix as a Gaussian measurement when ``filter_use_initial`` (and not already the prior)."""
+    es = score_epoch(epoch, tiles, cfg, origin=origin)
+    if es.ok and cfg.filter_use_initial and cfg.prior != "initial" and epoch.fix is not None:
+        es.loglik = es.loglik + _prior_loglik(cfg, epoch, es.cands, es.street_azimuth_deg)
+    return es
+
+
 def _dt_s(prev: Epoch | None, cur: Epoch) -> float:
     if prev is None or prev.gps_millis is None or cur.gps_millis is None:
         return 1.0
     return max(0.0, (cur.gps_millis - prev.gps_millis) / 1000.0)
 
 
+class _Velocity:
+    """Velocity [m/s] (east, north) estimated from successive filter estimates, exponentially smoothed;
+    zero for static receivers. The prediction moves the state by velocity · dt before blurring, which
+    removes the lag of a pure random walk behind a receiver moving along the street."""
+
+    def __init__(self, config: MatchConfig) -> None:
+        self.on = config.motion != "static"
+        self.v = np.zeros(2)
+        self.last: tuple[float, float, float] | None = None  # (lat, lon, t_s)
+
+    def update(self, fix: Fix, t_s: float | None) -> None:
+        if not self.on or not fix.ok or fix.lat_deg is None or fix.lon_deg is None or t_s is None:
+            return
+        if self.last is not None and t_s > self.last[2]:
+            e, n, _ = geodetic_to_enu(fix.lat_deg, fix.lon_deg, 0.0, self.last[0], self.last[1], 0.0)
+            dt = t_s - self.last[2]
+            vel = np.array([float(e), float(n)]) / dt
+            self.v = 0.7 * self.v + 0.3 * vel
+        self.last = (fix.lat_deg, fix.lon_deg, t_s)
+
+    def step_m(self, dt: float) -> F64:
+        return self.v * dt if self.on else np.zeros(2)
+
+
 class GridFilter:
     """Grid Bayes filter on the archive's global grid (see the module docstring)."""
 
     def __init__(self, tiles: TileSource, config: MatchConfig) -> None:
+        self.vel = _Velocity(config)
         self.tiles = tiles
         self.cfg = config
         self.lp: F64 | None = None  # log-posterior raster (H, W)
@@ -90,11 +127,12 @@ class GridFilter:
         if sig_m <= 1e-3:
             return
         s = sig_m / spacing_m
-        pad = int(math.ceil(3 * s))
+        shift = self.vel.step_m(dt) / spacing_m  # cells: +east = +x, +north = −y
+        pad = math.ceil(3 * s + float(np.max(np.abs(shift))))
         p = np.exp(self.lp - self.lp.max())
         h, w = p.shape
-        ky = _gauss_matrix(h, pad, s)
-        kx = _gauss_matrix(w, pad, s)
+        ky = _gauss_matrix(h, pad, s, -float(shift[1]))
+        kx = _gauss_matrix(w, pad, s, float(shift[0]))
         pb = ky @ p @ kx.T
         self.lp = np.log(pb + 1e-300)
         self.gx0 -= pad
@@ -103,14 +141,8 @@ class GridFilter:
     def step(self, epoch: Epoch) -> Fix:
         cfg = self.cfg
         dt = _dt_s(self.prev, epoch)
-        origin: tuple[float, float] | None = None
-        radius = cfg.radius_m
-        if self.mean_latlon is not None and math.isfinite(self.sigma_m) and self.sigma_m < cfg.radius_m / 2:
-            origin = self.mean_latlon
-            radius = min(cfg.radius_m, max(10.0, 4.0 * self.sigma_m + 3.0 * cfg.speed_sigma() * dt))
-        es = score_epoch(epoch, self.tiles, cfg, origin=origin, radius_m=radius)
-        if not es.ok and origin is not None:
-            es = score_epoch(epoch, self.tiles, cfg)
+        origin = self.mean_latlon if epoch.fix is None else None
+        es = _score(epoch, self.tiles, cfg, origin)
         if not es.ok:
             self.prev = epoch
             if self.lp is not None:
@@ -141,6 +173,7 @@ class GridFilter:
         self.lp, self.gx0, self.gy0 = raster, gx0, gy0
         est = _weighted_estimate(es, lp)
         fix = fix_from_estimate(es, est, cfg, filter_name="grid")
+        self.vel.update(fix, None if epoch.gps_millis is None else epoch.gps_millis / 1000.0)
         self.mean_latlon = (float(fix.lat_deg or 0.0), float(fix.lon_deg or 0.0))
         self.sigma_m = float(fix.ellipse_semi_major_m or math.inf)
         self.prev = epoch
@@ -154,6 +187,7 @@ class ParticleFilter:
         self.tiles = tiles
         self.cfg = config
         self.rng = np.random.default_rng(config.seed)
+        self.vel = _Velocity(config)
         self.frame: tuple[float, float] | None = None  # (lat0, lon0) of the particle frame
         self.xy: F64 | None = None  # (N, 2) east/north [m] in the frame
         self.logw: F64 | None = None
@@ -192,29 +226,24 @@ class ParticleFilter:
         dt = _dt_s(self.prev, epoch)
         self.prev = epoch
         origin: tuple[float, float] | None = None
-        radius = cfg.radius_m
         if self.xy is not None and self.frame is not None and self.logw is not None:
             sig = cfg.speed_sigma() * dt
+            self.xy = self.xy + self.vel.step_m(dt)[None, :]
             if sig > 0:
                 self.xy = self.xy + self.rng.normal(0.0, sig, self.xy.shape)
-            w = np.exp(self.logw - self.logw.max())
-            w /= w.sum()
-            m = w @ self.xy
-            spread = float(np.sqrt(w @ np.sum((self.xy - m) ** 2, axis=1)))
-            if spread < cfg.radius_m / 2:
+            if epoch.fix is None:
+                w = np.exp(self.logw - self.logw.max())
+                m = (w / w.sum()) @ self.xy
                 lat, lon, _ = enu_to_geodetic(m[0], m[1], 0.0, self.frame[0], self.frame[1], 0.0)
                 origin = (float(lat), float(lon))
-                radius = min(cfg.radius_m, max(10.0, 4.0 * spread + 3.0 * sig + 3.0))
-        es = score_epoch(epoch, self.tiles, cfg, origin=origin, radius_m=radius)
-        if not es.ok and origin is not None:
-            es = score_epoch(epoch, self.tiles, cfg)
+        es = _score(epoch, self.tiles, cfg, origin)
         if not es.ok:
             return failed_fix(epoch, es.reason or "no solution", cfg, n_satellites=es.n_satellites,
                               filter_name="particle")
         if self.frame is None:
             self.frame = (es.origin_lat_deg, es.origin_lon_deg)
-        oe, on, _ = geodetic_to_enu(es.origin_lat_deg, es.origin_lon_deg, 0.0, self.frame[0], self.frame[1], 0.0)
-        oe, on = float(oe), float(on)
+        oe_a, on_a, _ = geodetic_to_enu(es.origin_lat_deg, es.origin_lon_deg, 0.0, self.frame[0], self.frame[1], 0.0)
+        oe, on = float(oe_a), float(on_a)
         if self.xy is None:
             self._init_from(es, oe, on)
         assert self.logw is not None and self.xy is not None
@@ -227,7 +256,7 @@ class ParticleFilter:
         logw = logw - logw[np.isfinite(logw)].max()
         w = np.exp(logw)
         w /= w.sum()
-        pe, pn = w @ self.xy[:, 0], w @ self.xy[:, 1]
+        pe, pn = float(w @ self.xy[:, 0]), float(w @ self.xy[:, 1])
         de, dn = self.xy[:, 0] - pe, self.xy[:, 1] - pn
         q = es.cands.spacing_m**2 / 12.0
         cov = np.array([[w @ (de * de) + q, w @ (de * dn)], [w @ (de * dn), w @ (dn * dn) + q]])
@@ -240,14 +269,31 @@ class ParticleFilter:
             self.logw = np.zeros(n)
         else:
             self.logw = np.log(np.maximum(w, 1e-300))
-        j = es.cands.nearest(float(pe) - oe, float(pn) - on)
-        est = Estimate(float(pe) - oe, float(pn) - on, float(es.cands.h_m[j]), cov, 1, j, float(es.score[j]))
-        return fix_from_estimate(es, est, cfg, filter_name="particle")
+        j = es.cands.nearest(pe - oe, pn - on)
+        est = Estimate(pe - oe, pn - on, float(es.cands.h_m[j]), cov, 1, j, float(es.score[j]))
+        fix = fix_from_estimate(es, est, cfg, filter_name="particle")
+        self.vel.update(fix, None if epoch.gps_millis is None else epoch.gps_millis / 1000.0)
+        return fix
 
 
 def run_filter(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig) -> list[Fix]:
-    """Filter the epochs (in the given order) with ``config.filter`` ('grid' or 'particle')."""
-    f: GridFilter | ParticleFilter = (
-        GridFilter(tiles, config) if config.filter == "grid" else ParticleFilter(tiles, config)
-    )
-    return [f.step(e) for e in epochs]
+    """Filter the epochs (in the given order) with ``config.filter`` ('grid' or 'particle').
+
+    The filter restarts after a gap longer than ``config.filter_reset_gap_s`` or when time runs
+    backwards (a new recording or track in the same input).
+    """
+
+    def new() -> GridFilter | ParticleFilter:
+        return GridFilter(tiles, config) if config.filter == "grid" else ParticleFilter(tiles, config)
+
+    f = new()
+    out: list[Fix] = []
+    prev: Epoch | None = None
+    for e in epochs:
+        if prev is not None and prev.gps_millis is not None and e.gps_millis is not None:
+            gap_s = (e.gps_millis - prev.gps_millis) / 1000.0
+            if gap_s < 0 or gap_s > config.filter_reset_gap_s:
+                f = new()
+        out.append(f.step(e))
+        prev = e
+    return out

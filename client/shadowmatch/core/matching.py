@@ -17,11 +17,14 @@ position by Gauss–Newton on the smoothed probabilistic objective (Ng et al. 20
 Bad luck (no initial fix, too few satellites above the mask, no candidates near the fix) gives a
 :class:`Fix` with ``ok=False`` and a ``reason``; only invalid input raises (:class:`InputError`).
 
-**Default scheme: SS33.** It is the 2013 paper's best scheme (cross-street RMS 2.86 m on real data),
-it uses both the diffraction zone and the signal strength, and its only receiver-specific setting is
-the weak/strong threshold (``cn0_threshold_dbhz``, or ``'auto'``: the epoch's median C/N0). The
-probabilistic scheme needs a C/N0 model fitted for the receiver; ``benchmarks/accuracy.py`` compares
-them all.
+**Default scheme: ``prob``** (Ng et al. 2021, with untracked satellites included at
+``p_untracked = 0.1`` and the shipped u-blox C/N0 fit). Chosen on measurements
+(``benchmarks/accuracy.py``, docs/matching.md): it was the most robust single-epoch scheme both on the
+simulated footpath sites and on the real Tsim Sha Tsui recording, and with a filter or the initial-fix
+prior it gave the best results of all; SS33 (the 2013 paper's best) suffers from weak NLOS reflections
+that it rewards in the diffraction zone, and its 40 dB-Hz split is receiver-specific too. Every
+scheme is one option away (``scheme='ss33'``); ``cn0_model`` takes a receiver's own fit
+(``shadowmatch fit-cn0``).
 """
 
 from __future__ import annotations
@@ -81,7 +84,7 @@ class MatchConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
-    scheme: Scheme = Field(default="ss33", description="scoring scheme")
+    scheme: Scheme = Field(default="prob", description="scoring scheme (see the module docstring for the default)")
     score_matrix: list[list[float]] | None = Field(
         default=None,
         description="own discrete matrix (rows: not tracked[/weak]/strong, cols: invisible[/diffracted]/visible); "
@@ -120,7 +123,8 @@ class MatchConfig(BaseModel):
     p_min: float = Field(default=0.15, gt=0.0, lt=0.5, description="P_BB where predicted blocked")
     p_diffracted: float | None = Field(default=None, gt=0.0, lt=1.0, description="P_BB in the diffraction zone")
     p_untracked: float | None = Field(
-        default=None, gt=0.0, lt=1.0, description="P_C/N0 of untracked satellites (None: leave them out, as Ng et al.)"
+        default=0.1, gt=0.0, lt=1.0,
+        description="P_C/N0 of untracked satellites (None: leave them out, as Ng et al. did)",
     )
     # Gauss–Newton variant
     gn_alpha_per_deg: float = Field(default=0.3, gt=0.0, le=10.0, description="tanh steepness α [1/deg]")
@@ -133,6 +137,12 @@ class MatchConfig(BaseModel):
         default=None, ge=0.0, le=100.0, description="random-walk speed σ (default: static 0.05, walk 1.5, drive 8)"
     )
     n_particles: int = Field(default=2000, ge=50, le=100_000)
+    filter_reset_gap_s: float = Field(default=30.0, gt=0.0, description="restart the filter after a longer gap")
+    filter_use_initial: bool = Field(
+        default=True,
+        description="filters: also update with the initial fix as a Gaussian measurement (its along-street "
+        "information; covariance from the fix, else prior_along/across_sigma_m)",
+    )
     seed: int = 0
     # misc
     min_satellites: int = Field(default=4, ge=1, le=100, description="usable satellites needed for a fix")

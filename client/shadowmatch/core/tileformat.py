@@ -369,7 +369,7 @@ class DecodedTile:
     north_m: F64
     lon_deg: F64
     lat_deg: F64
-    _coeffs: tuple[F64, F64, F64, F64] = field(repr=False)
+    _coeffs: tuple[NDArray[np.complex64], NDArray[np.complex64]] = field(repr=False)
 
     @property
     def tile(self) -> TileId:
@@ -383,30 +383,30 @@ class DecodedTile:
     def ground_h_m(self) -> F64:
         return self.boundaries.ground_h_m
 
-    def _expand(self, a: F64, b: F64) -> NDArray[np.float32]:
+    def _expand(self, pair: NDArray[np.complex64]) -> NDArray[np.float32]:
+        """``a·sin θ + b·cos θ`` per (outdoor point, bin) from per-run pairs ``a + ib``.
+
+        One complex64 repeat and one complex multiply by ``sin θ − i·cos θ``: the real part is the
+        wanted value (numpy repeats 8-byte items and multiplies complex64 several times faster than it
+        does the same work on two float32 arrays). Returns a (n_outdoor, n_az) view.
+        """
         tb = self.boundaries
-        n_out = len(self.point_index)
         th = np.radians(bin_centers_deg(tb.n_az))
-        s = np.sin(th).astype(np.float32)
-        c = np.cos(th).astype(np.float32)
-        ab = np.repeat(a.astype(np.float32), tb.run_lengths).reshape(n_out, tb.n_az)
-        bb = np.repeat(b.astype(np.float32), tb.run_lengths).reshape(n_out, tb.n_az)
-        ab *= s
-        bb *= c
-        ab += bb
-        return ab
+        w = (np.sin(th) - 1j * np.cos(th)).astype(np.complex64)
+        z = np.repeat(pair, tb.run_lengths).reshape(len(self.point_index), tb.n_az)
+        z *= w
+        return z.real
 
     @cached_property
     def el_deg(self) -> NDArray[np.float32]:
-        t = self._expand(self._coeffs[0], self._coeffs[1])
-        np.maximum(t, 0.0, out=t)
+        t = np.maximum(self._expand(self._coeffs[0]), np.float32(0.0))
         np.arctan(t, out=t)
         t *= np.float32(180.0 / np.pi)
         return t
 
     @cached_property
     def dist_m(self) -> NDArray[np.float32]:
-        inv = self._expand(self._coeffs[2], self._coeffs[3])
+        inv = np.ascontiguousarray(self._expand(self._coeffs[1]))
         with np.errstate(divide="ignore"):
             d = np.float32(1.0) / inv
         d[~(inv > 0)] = np.inf
@@ -427,5 +427,11 @@ def decode_tile(payload: bytes | memoryview, *, scheme: TileScheme | None = None
     idx = tb.point_index()
     pz = tb.ground_h_m + tb.height_above_ground_m
     per_run = np.repeat(np.arange(len(idx)), tb.run_counts)
-    coeffs = run_coefficients(east[idx][per_run], north[idx][per_run], pz[per_run], tb.edges_m, tb.run_edges)
-    return DecodedTile(tb, idx, east[idx], north[idx], lon[idx], lat[idx], coeffs)
+    alpha, beta, gamma, delta = run_coefficients(
+        east[idx][per_run], north[idx][per_run], pz[per_run], tb.edges_m, tb.run_edges
+    )
+    el_pair = np.empty(len(alpha), dtype=np.complex64)
+    el_pair.real, el_pair.imag = alpha, beta
+    dist_pair = np.empty(len(alpha), dtype=np.complex64)
+    dist_pair.real, dist_pair.imag = gamma, delta
+    return DecodedTile(tb, idx, east[idx], north[idx], lon[idx], lat[idx], (el_pair, dist_pair))

@@ -26,7 +26,7 @@ from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.positioning import street_axis_from_skymask
 from shadowmatch.evaluation.tables import WEEK_S, FixTable, Truth
 
-__all__ = ["ErrorSet", "StreetSource", "error_stats", "match_truth", "street_axes"]
+__all__ = ["ErrorSet", "StreetSource", "error_stats", "match_truth", "static_truth", "street_axes"]
 
 F64 = NDArray[np.float64]
 StreetSource = Literal["auto", "given", "truth", "heading", "skymask", "est"]
@@ -49,6 +49,20 @@ def match_truth(truth: Truth, est: FixTable, max_dt_s: float = 0.5) -> tuple[NDA
     ti = order[pick[ok]]
     ei = np.flatnonzero(ok)
     return ti.astype(np.int64), ei.astype(np.int64)
+
+
+def static_truth(truth: Truth, est: FixTable) -> Truth:
+    """A truth with one row per fix at the truth's mean position (a static receiver)."""
+    n = len(est.gps_millis)
+    t = est.gps_millis / 1000.0
+    if truth.tow_only:
+        t = np.mod(t, WEEK_S)
+    az = truth.street_azimuth_deg[np.isfinite(truth.street_azimuth_deg)]
+    return Truth(
+        t, np.full(n, float(np.mean(truth.lat_deg))), np.full(n, float(np.mean(truth.lon_deg))),
+        np.full(n, float(np.nanmean(truth.h_m)) if np.any(np.isfinite(truth.h_m)) else np.nan),
+        np.full(n, float(az[0]) if len(az) else np.nan), np.zeros(n, np.int64), np.zeros(n, np.int64), truth.tow_only,
+    )
 
 
 def _heading(truth: Truth) -> F64:

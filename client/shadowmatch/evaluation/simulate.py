@@ -31,6 +31,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,12 +41,18 @@ from shadowmatch.core.archive import TileSource
 from shadowmatch.core.edges import brute_force_bin_edges
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
-from shadowmatch.core.observations import Epoch, InitialFix, SatelliteObs, gps_millis_to_utc, utc_to_gps_millis
+from shadowmatch.core.observations import (
+    Epoch,
+    InitialFix,
+    SatelliteObs,
+    gps_millis_to_utc,
+    utc_to_gps_millis,
+)
 from shadowmatch.core.positioning import street_axis_from_skymask
 from shadowmatch.core.visibility import azimuth_bins
 from shadowmatch.evaluation.constellation import SkyGeometry, broadcast_sky, synthetic_sky
 
-__all__ = ["SimParams", "SimResult", "TruthRow", "boundary_at", "simulate", "walk_path"]
+__all__ = ["SimParams", "SimResult", "TruthRow", "boundary_at", "simulate", "synthetic_footpath_sites", "walk_path"]
 
 F64 = NDArray[np.float64]
 L1_WAVELENGTH_M = 0.1903
@@ -196,9 +203,12 @@ def simulate(
     seed: int = 0,
     headings_deg: Sequence[Sequence[float]] | None = None,
     sides: Sequence[int] | None = None,
+    track_gap_s: float = 60.0,
 ) -> SimResult:
     """Simulate observations along ``tracks``: each track a list of (lat, lon) positions, one per epoch
-    ``interval_s`` apart from ``start_utc`` (a static site is a track repeating one position).
+    ``interval_s`` apart (a static site is a track repeating one position). Tracks follow each other in
+    time: the first starts at ``start_utc``, each next one ``track_gap_s`` after the previous ended
+    (so one file holds them all without two epochs at the same time).
 
     ``nav``: RINEX navigation files (else the synthetic constellation); ``headings_deg``: the street
     axis per position (default: from the skymask at the truth); ``sides``: a label per track.
@@ -208,7 +218,10 @@ def simulate(
     rng = np.random.default_rng(seed)
     res = SimResult()
     t0 = utc_to_gps_millis(start_utc)
+    t_track = t0
     for k, track in enumerate(tracks):
+        t0 = t_track
+        t_track = t0 + (len(track) * interval_s + track_gap_s) * 1000.0
         err = np.zeros(2)
         phi = math.exp(-interval_s / p.init_corr_time_s) if p.init_corr_time_s > 0 else 0.0
         cache: dict[tuple[float, float], tuple[F64, F64, float, float] | None] = {}
@@ -248,3 +261,27 @@ def simulate(
     return res
 
 
+def synthetic_footpath_sites(city: object, spacing_m: float = 35.0, junction_clear_m: float = 20.0) -> tuple[
+        list[tuple[float, float]], list[float], list[int]]:
+    """Paired static sites on both footpaths of every street of the worker's synthetic city, away from
+    junctions: (lat, lon) list, street axis [deg] and side (−1 left, +1 right) of each."""
+    c: Any = city
+    lat0, lon0 = c.model.origin_lat_deg, c.model.origin_lon_deg
+    junc = np.asarray(c.junctions_m, dtype=np.float64).reshape(-1, 2)
+    sites: list[tuple[float, float]] = []
+    axes: list[float] = []
+    sides: list[int] = []
+    for st in c.streets:
+        for side_name, side in (("left", -1), ("right", 1)):
+            fp = np.asarray(st.footpaths_m[side_name], dtype=np.float64)
+            d = fp[1] - fp[0]
+            length = float(np.hypot(*d))
+            for s in np.arange(20.0, length - 20.0, spacing_m):
+                q = fp[0] + d * s / length
+                if len(junc) and float(np.min(np.hypot(*(junc - q).T))) < st.width_m / 2 + junction_clear_m:
+                    continue
+                la, lo, _ = enu_to_geodetic(q[0], q[1], 0.0, lat0, lon0, 0.0)
+                sites.append((float(la), float(lo)))
+                axes.append(st.axis_az_deg % 180.0)
+                sides.append(side)
+    return sites, axes, sides

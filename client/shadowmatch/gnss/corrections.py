@@ -42,7 +42,7 @@ def carrier_hz(sys: NDArray[np.str_], code: NDArray[np.str_], glo_freq_num: F64 
 
 def sagnac_m(sat_ecef_m: F64, rx_ecef_m: F64) -> F64:
     """Range correction for Earth rotation during signal travel [m] (n,): ωe(xs·yr − ys·xr)/c · c."""
-    return OMGE_GPS * (sat_ecef_m[:, 0] * rx_ecef_m[1] - sat_ecef_m[:, 1] * rx_ecef_m[0]) / CLIGHT_MPS
+    return np.asarray(OMGE_GPS * (sat_ecef_m[:, 0] * rx_ecef_m[1] - sat_ecef_m[:, 1] * rx_ecef_m[0]) / CLIGHT_MPS)
 
 
 def klobuchar_m(ion: F64 | None, t_gps_s: float, lat_deg: float, lon_deg: float, az_deg: F64, el_deg: F64) -> F64:

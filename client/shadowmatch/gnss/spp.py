@@ -53,13 +53,13 @@ class SppOptions:
     el_mask_deg: float = 15.0
     cn0_mask_dbhz: float = 0.0
     systems: str = "GRECJ"
-    sigma0_m: float = 1.0
+    sigma0_m: float = 0.5
     """Code noise at zenith for a strong signal [m]."""
     cn0_ref_dbhz: float = 45.0
     """C/N0 at and above which no C/N0 down-weighting applies [dB-Hz]."""
     cn0_weighting: bool = True
     raim: bool = True
-    p_fa: float = 1e-3
+    p_fa: float = 1e-2
     """False-alarm probability of the χ² consistency test."""
     max_exclude_frac: float = 0.34
     """At most this fraction of the satellites is excluded as outliers."""
@@ -275,7 +275,10 @@ def solve_epoch(
             if not have_pos and np.linalg.norm(x) > 6.0e6:
                 have_pos = True
                 continue
-            if float(np.linalg.norm(dx[:3])) < 1e-3 and have_pos:
+            step = float(np.linalg.norm(dx[:3]))
+            # After an exclusion the linearisation point is already within metres: one update is exact to
+            # well under a millimetre (range curvature ~ step² / 20 000 km), so stop there.
+            if have_pos and (step < 1e-3 or (excluded and step < 30.0)):
                 converged = True
                 break
         if not converged:

@@ -10,7 +10,8 @@
 
 Archives are opened (memory-mapped) when the app is made, and verified then unless
 ``verify='lazy'`` (first ``/readyz``) or ``'off'``. Middleware, outermost first: request context
-(request id, access log, request metrics), CORS (when origins are configured), the body-size limit.
+(request id, access log, request metrics), CORS (when origins are configured), the tile fast path
+(:mod:`shadowmatch.server.fastpath`), the body-size limit.
 No compression middleware: tile payloads are compressed already and go out as stored.
 """
 
@@ -28,14 +29,22 @@ from fastapi.openapi.utils import get_openapi
 
 from shadowmatch.server.datasets import DatasetRegistry
 from shadowmatch.server.errors import install_exception_handlers
+from shadowmatch.server.fastpath import TileFastPath
 from shadowmatch.server.metrics import Metrics
-from shadowmatch.server.middleware import BodyLimitMiddleware, RequestContextMiddleware
+from shadowmatch.server.middleware import (
+    ASGIApp,
+    BodyLimitMiddleware,
+    Receive,
+    RequestContextMiddleware,
+    Scope,
+    Send,
+)
 from shadowmatch.server.schemas import BatchRequest
 from shadowmatch.server.security import KeyChecker, TokenBucketLimiter
 from shadowmatch.server.settings import Settings
 from shadowmatch.server.state import ServerState
 
-__all__ = ["app_from_env", "create_app"]
+__all__ = ["ShadowMatchAPI", "app_from_env", "create_app"]
 
 log = logging.getLogger("shadowmatch.server")
 
@@ -68,6 +77,25 @@ def _custom_openapi(app: FastAPI, auth_enabled: bool) -> Any:
     return openapi
 
 
+class ShadowMatchAPI(FastAPI):
+    """FastAPI with shadowmatch's pure ASGI middleware chain (``front``) in front of Starlette's own stack.
+
+    ``front`` (request context → CORS → tile fast path → body limit) ends in :meth:`asgi_core`, the
+    plain FastAPI app (error middleware, exception handlers, routing).
+    """
+
+    front: ASGIApp | None = None
+
+    async def asgi_core(self, scope: Scope, receive: Receive, send: Send) -> None:
+        await super().__call__(scope, receive, send)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if self.front is None:
+            await super().__call__(scope, receive, send)
+        else:
+            await self.front(scope, receive, send)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A configured app. Opens (and, by default, verifies) every archive in ``settings.archives``."""
     settings = settings if settings is not None else Settings()
@@ -93,7 +121,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             datasets.close()
 
-    app = FastAPI(
+    app = ShadowMatchAPI(
         title="shadowmatch",
         version=API_VERSION,
         description="GNSS shadow matching: skymask tiles for devices, and matching on the server. See docs/api.md.",
@@ -111,17 +139,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(routes_health.router)
     app.openapi = _custom_openapi(app, state.keys.enabled)  # type: ignore[method-assign]
 
-    app.add_middleware(BodyLimitMiddleware, max_body_bytes=settings.max_body_bytes)
+    # Our middleware runs in front of Starlette's stack (see ShadowMatchAPI), so a tile GET answered by
+    # the fast path skips FastAPI's layers entirely.
+    front: ASGIApp = BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes)
+    if settings.tile_fast_path:
+        front = TileFastPath(front, state=state)
     if settings.cors_origins:
-        app.add_middleware(
-            CORSMiddleware,
+        front = CORSMiddleware(
+            front,
             allow_origins=settings.cors_origins,
             allow_methods=["GET", "POST", "OPTIONS"],
             allow_headers=["Content-Type", "If-None-Match", "X-API-Key", "X-Request-ID"],
             expose_headers=["ETag", "Cache-Control", "Retry-After", "X-Request-ID"],
             max_age=600,
         )
-    app.add_middleware(RequestContextMiddleware, metrics=metrics, access_log_enabled=settings.access_log)
+    app.front = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
     return app
 
 

@@ -134,6 +134,10 @@ class DatasetRegistry:
     def readers(self) -> list[tuple[str, ArchiveReader]]:
         return [(d.id, d.reader) for d in self._by_id.values()]
 
+    def find(self, ident: str) -> Dataset | None:
+        """The dataset with that id, or None."""
+        return self._by_id.get(ident)
+
     def get(self, ident: str) -> Dataset:
         ds = self._by_id.get(ident)
         if ds is None:

@@ -59,7 +59,7 @@ class Metrics:
             "shadowmatch_tile_bytes_served", "tile payload bytes sent", ["dataset"], registry=r
         )
         self.match_latency = Histogram(
-            "shadowmatch_match_duration_seconds", "matching time per request [s] (in the thread pool)",
+            "shadowmatch_match_duration_seconds", "matching time per request [s]: waiting for a matching thread plus matching",
             ["endpoint"], buckets=_LATENCY_BUCKETS_S, registry=r,
         )
         self.match_epochs = Counter(
@@ -67,6 +67,30 @@ class Metrics:
         )
         self.rate_limited = Counter("shadowmatch_rate_limited", "requests refused by the rate limit", registry=r)
         r.register(_CacheCollector(datasets))
+
+        self._req_children: dict[tuple[str, str, int], tuple[Any, Any]] = {}
+        self._tile_children: dict[tuple[str, str], tuple[Any, Any]] = {}
+
+    def request_done(self, method: str, route: str, status: int, duration_s: float) -> None:
+        """Count one request and observe its latency (label children cached: ``labels()`` is slow)."""
+        key = (method, route, status)
+        c = self._req_children.get(key)
+        if c is None:
+            c = (self.requests.labels(method, route, str(status)), self.latency.labels(method, route))
+            self._req_children[key] = c
+        c[0].inc()
+        c[1].observe(duration_s)
+
+    def tile_served(self, dataset: str, result: str, n_bytes: int = 0) -> None:
+        """Count one tile GET (``result``: '200', '304', '404') and the bytes sent."""
+        key = (dataset, result)
+        c = self._tile_children.get(key)
+        if c is None:
+            c = (self.tiles_served.labels(dataset, result), self.tile_bytes.labels(dataset))
+            self._tile_children[key] = c
+        c[0].inc()
+        if n_bytes:
+            c[1].inc(n_bytes)
 
     def render(self) -> bytes:
         """The Prometheus text exposition of this app's registry."""

@@ -84,8 +84,7 @@ class RequestContextMiddleware:
             route = scope.get("route")
             template = getattr(route, "path_format", None) or getattr(route, "path", None) or "unmatched"
             method = scope.get("method", "")
-            self.metrics.requests.labels(method, template, str(status)).inc()
-            self.metrics.latency.labels(method, template).observe(dt_s)
+            self.metrics.request_done(method, template, status, dt_s)
             if self.access_log_enabled:
                 access_log.info(
                     "%s %s %d %.1f ms", method, scope.get("path", ""), status, dt_s * 1e3,

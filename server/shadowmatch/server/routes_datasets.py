@@ -19,7 +19,7 @@ __all__ = ["base_url", "etag_matches", "parse_bbox", "router"]
 router = APIRouter(prefix="/v1", tags=["datasets"], dependencies=[Depends(guard)])
 
 DatasetId = Annotated[str, Path(max_length=64, description="dataset id (see GET /v1/datasets)")]
-_RESP = {k: ERROR_RESPONSES[k] for k in (401, 403, 404, 422, 429)}
+_RESP: dict[int | str, dict[str, Any]] = {k: ERROR_RESPONSES[k] for k in (401, 403, 404, 422, 429)}
 
 
 def base_url(request: Request, st: ServerState) -> str:
@@ -117,7 +117,7 @@ async def get_tile(
     tile = TileId.checked(z, x, y)
     payload = ds.payload(tile)
     if payload is None:
-        st.metrics.tiles_served.labels(ds.id, "404").inc()
+        st.metrics.tile_served(ds.id, "404")
         zoom = ds.reader.scheme.zoom
         hint = f" (this dataset's tiles are at zoom {zoom})" if z != zoom else " (outside the dataset's coverage)"
         raise TileNotFoundError(f"dataset {ds.id!r} has no tile {tile}{hint}")
@@ -128,10 +128,9 @@ async def get_tile(
         "Cache-Control": f"public, max-age={st.settings.tile_max_age_s}, immutable",
     }
     if etag_matches(if_none_match, etag):
-        st.metrics.tiles_served.labels(ds.id, "304").inc()
+        st.metrics.tile_served(ds.id, "304")
         return Response(status_code=304, headers=headers)
-    st.metrics.tiles_served.labels(ds.id, "200").inc()
-    st.metrics.tile_bytes.labels(ds.id).inc(len(payload))
+    st.metrics.tile_served(ds.id, "200", len(payload))
     return Response(content=payload, media_type=TILE_MEDIA_TYPE, headers=headers)
 
 

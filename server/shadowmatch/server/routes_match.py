@@ -41,7 +41,7 @@ __all__ = ["build_config", "router", "sanitise"]
 
 router = APIRouter(prefix="/v1", tags=["match"], dependencies=[Depends(guard)])
 
-_RESP = {k: ERROR_RESPONSES[k] for k in (400, 401, 403, 404, 413, 422, 429)}
+_RESP: dict[int | str, dict[str, Any]] = {k: ERROR_RESPONSES[k] for k in (400, 401, 403, 404, 413, 422, 429)}
 
 
 def sanitise(v: Any) -> Any:
@@ -61,13 +61,19 @@ def _fix_json(fix: Fix) -> dict[str, Any]:
 
 
 def build_config(st: ServerState, config: MatchConfig | None, field: str = "config") -> MatchConfig:
-    """The request's ``MatchConfig`` (defaults when none), checked against this server's limits."""
+    """The request's ``MatchConfig`` (defaults when none), checked against this server's limits.
+
+    ``max_tiles`` may not exceed the decoded-tile cache (``SHADOWMATCH_CACHE_TILES``): asked for
+    explicitly above it, 422; left at its default, it is lowered to the cache size.
+    """
     cfg = config if config is not None else MatchConfig()
-    if cfg.max_tiles > st.settings.cache_tiles:
-        raise FieldError.one(
-            f"{field}.max_tiles",
-            f"must be ≤ {st.settings.cache_tiles} on this server (its decoded-tile cache), got {cfg.max_tiles}",
-        )
+    cache = st.settings.cache_tiles
+    if cfg.max_tiles > cache:
+        if "max_tiles" in cfg.model_fields_set:
+            raise FieldError.one(
+                f"{field}.max_tiles", f"must be ≤ {cache} on this server (its decoded-tile cache), got {cfg.max_tiles}"
+            )
+        cfg = cfg.model_copy(update={"max_tiles": cache})
     return cfg
 
 

@@ -88,7 +88,7 @@ class TileJSON(BaseModel):
     minzoom: int
     maxzoom: int
     bounds: list[float]
-    center: list[float]
+    center: list[float | int] = Field(description="[lon, lat, zoom]")
     id: str
     n_tiles: int
     tile_media_type: str

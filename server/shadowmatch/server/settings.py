@@ -91,22 +91,23 @@ class Settings(BaseSettings):
         default_factory=list, description="accepted X-API-Key values; empty: no authentication"
     )
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
-    max_manifest_tiles: int = Field(4096, ge=1, le=1_000_000)
-    max_satellites: int = Field(200, ge=1, le=10_000)
-    max_batch_epochs: int = Field(3600, ge=1, le=1_000_000)
-    max_body_bytes: int = Field(4 * 1024 * 1024, ge=1024)
-    rate_limit_per_s: float = Field(0.0, ge=0.0, description="per key; 0 = no rate limit")
-    rate_limit_burst: int = Field(20, ge=1)
-    cache_tiles: int = Field(64, ge=1, le=100_000, description="decoded tiles kept per archive")
-    match_threads: int = Field(4, ge=1, le=256, description="matching threads running at once")
-    tile_max_age_s: int = Field(86400, ge=0)
+    max_manifest_tiles: int = Field(default=4096, ge=1, le=1_000_000)
+    max_satellites: int = Field(default=200, ge=1, le=10_000)
+    max_batch_epochs: int = Field(default=3600, ge=1, le=1_000_000)
+    max_body_bytes: int = Field(default=4 * 1024 * 1024, ge=1024)
+    rate_limit_per_s: float = Field(default=0.0, ge=0.0, description="per key; 0 = no rate limit")
+    rate_limit_burst: int = Field(default=20, ge=1)
+    cache_tiles: int = Field(default=64, ge=1, le=100_000, description="decoded tiles kept per archive")
+    match_threads: int = Field(default=4, ge=1, le=256, description="matching threads running at once")
+    tile_max_age_s: int = Field(default=86400, ge=0)
+    tile_fast_path: bool = Field(default=True, description="serve successful tile GETs without FastAPI routing")
     verify: Literal["startup", "lazy", "off"] = "startup"
-    public_url: str | None = Field(None, description="base URL for TileJSON/manifest links, e.g. a CDN")
+    public_url: str | None = Field(default=None, description="base URL for TileJSON/manifest links, e.g. a CDN")
     log_format: Literal["json", "text"] = "json"
     access_log: bool = True
     host: str = "127.0.0.1"
-    port: int = Field(8000, ge=0, le=65535)
-    workers: int = Field(1, ge=1, le=64)
+    port: int = Field(default=8000, ge=0, le=65535)
+    workers: int = Field(default=1, ge=1, le=64)
 
     @field_validator("archives", "api_keys", "cors_origins", mode="before")
     @classmethod

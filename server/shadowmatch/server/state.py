@@ -13,7 +13,10 @@ from shadowmatch.server.metrics import Metrics
 from shadowmatch.server.security import API_KEY_HEADER, KeyChecker, TokenBucketLimiter
 from shadowmatch.server.settings import Settings
 
-__all__ = ["ServerState", "get_state", "guard"]
+__all__ = ["RATE_CHECKED", "ServerState", "get_state", "guard"]
+
+RATE_CHECKED = "shadowmatch.rate_checked"
+"""Scope key set when a request's rate-limit token was already taken (by the tile fast path)."""
 
 
 @dataclass
@@ -26,8 +29,9 @@ class ServerState:
     match_limiter: CapacityLimiter
 
 
-def get_state(request: Request) -> ServerState:
-    """The app's :class:`ServerState` (set by ``create_app``)."""
+async def get_state(request: Request) -> ServerState:
+    """The app's :class:`ServerState` (set by ``create_app``). Async on purpose: FastAPI runs a sync
+    dependency in the thread pool, which would cost two thread hops per request."""
     st: ServerState = request.app.state.shadowmatch
     return st
 
@@ -41,9 +45,9 @@ _api_key = APIKeyHeader(
 
 async def guard(request: Request, api_key: str | None = Security(_api_key)) -> None:
     """Router dependency of every /v1 route: API key check, then the per-key rate limit."""
-    st = get_state(request)
+    st: ServerState = request.app.state.shadowmatch
     label = st.keys.check(api_key)
-    if st.limiter.enabled:
+    if st.limiter.enabled and not request.scope.get(RATE_CHECKED):
         caller = label or (request.client.host if request.client else "unknown")
         try:
             st.limiter.take(caller)

@@ -69,15 +69,16 @@ class BuildParams:
     """What a build computes. ``spacing_m`` grid spacing [m]; ``height_m`` point height above the
     terrain [m]; ``n_az`` azimuth bins; ``margin_m`` tiles within this distance of a footprint [m];
     ``bbox`` (min_lon, min_lat, max_lon, max_lat) [deg] or None; ``cell_m`` culling cell [m];
-    ``target_points`` points per tile side (about)."""
+    ``target_points`` points per tile side (about); ``zstd_level`` tile compression level."""
 
     spacing_m: float = 1.0
     height_m: float = 1.5
     n_az: int = 360
     margin_m: float = 20.0
     bbox: tuple[float, float, float, float] | None = None
-    cell_m: float = 32.0
+    cell_m: float = 64.0
     target_points: int = 64
+    zstd_level: int = 19
 
     def check(self) -> None:
         if not (math.isfinite(self.height_m) and 0.0 <= self.height_m <= 1000.0):
@@ -86,6 +87,8 @@ class BuildParams:
             raise InputError(f"n_az must be in [1, 65535], got {self.n_az!r}")
         if not (math.isfinite(self.cell_m) and self.cell_m > 0):
             raise InputError(f"cell_m must be positive, got {self.cell_m!r}")
+        if not 1 <= int(self.zstd_level) <= 22:
+            raise InputError(f"zstd_level must be in [1, 22], got {self.zstd_level!r}")
 
 
 @dataclass(frozen=True)
@@ -288,12 +291,12 @@ def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes
     if n_out == 0:
         return b"", n_pts, 0
     edges = edges_to_tile(job.edges_ecef, job.scheme, tile)
-    res = skymask(tp.east_m[out], tp.north_m[out], tp.z_m[out], edges, p.n_az, cell_m=p.cell_m)
+    res = skymask(tp.east_m[out], tp.north_m[out], tp.z_m[out], edges, p.n_az, cell_m=p.cell_m, values=False)
     tb = TileBoundaries.from_bin_edges(
         tile, job.scheme.points_per_side, p.height_m, out, tp.ground_h_m[out], edges.edges_m, res.bin_edge,
         quantum_m=DEFAULT_QUANTUM_M,
     )
-    return encode_tile(tb), n_pts, n_out
+    return encode_tile(tb, level=p.zstd_level), n_pts, n_out
 
 
 def _run_tile(job: _Job, tile: TileId) -> TileResult:
@@ -414,7 +417,8 @@ def build_archive(
     name: str | None = None,
     attribution: str = "",
     build_time: str | float | None = None,
-    cell_m: float = 32.0,
+    cell_m: float = 64.0,
+    zstd_level: int = 19,
     max_tiles: int | None = None,
     on_result: Callable[[TileResult], None] | None = None,
 ) -> BuildReport:
@@ -431,7 +435,7 @@ def build_archive(
     from shadowmatch.worker.kernels import model_edges
 
     t0 = time.perf_counter()
-    params = BuildParams(spacing_m, height_m, int(n_az), margin_m, bbox, cell_m)
+    params = BuildParams(spacing_m, height_m, int(n_az), margin_m, bbox, cell_m, 64, zstd_level)
     params.check()
     out_url = os.fspath(out_path)
     staging_url = staging or f"{out_url}.staging"

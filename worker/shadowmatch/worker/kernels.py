@@ -23,12 +23,18 @@ is two dot products per point and edge. Coplanar neighbours (triangulation diago
 boundary and non-manifold edges are always kept. For a prism wall top edge C1 is below the edge
 (the wall) and C2 on the roof: only walls facing the point pass, as it should be.
 
-**Culling with a uniform grid (exact).** Edges are binned into square cells (``cell_m``) by
-midpoint; each cell has a bounding circle and a maximum height. Cells are visited in order of
-distance from the tile centre. A cell is skipped when its upper bound ``(z_max − z_P)/(D − r)`` does
-not exceed the current boundary anywhere in its angular span ``φ ± asin(r/D)``; the visit stops when
-no remaining cell can beat the lowest current bin. Both tests are conservative, so the result equals
-the uncull'd one (up to ties between edges of equal elevation).
+**Culling with a two-level uniform grid (exact).** Edges are binned into square cells (``cell_m``,
+default 64 m) by midpoint, cells into blocks of ``block_cells``² cells; each cell and block has a
+bounding circle and a maximum height. Blocks, and cells within a block, are visited in order of
+distance from the tile centre (near first, so the boundary rises early). A block or cell is skipped
+when its upper bound ``(z_max − z_P)/(D − r)`` does not exceed the current boundary anywhere in its
+angular span ``φ ± asin(r/D)`` (checked against per-sector minima of the boundary, 8 bins per
+sector); an edge is skipped the same way with its own bound (highest end over nearest distance);
+the visit stops when no remaining block can beat the lowest current bin. Every test is conservative,
+so the result equals the unculled one (up to ties between edges of equal elevation). Edge azimuths
+use a fast atan2 (error < 2.1e-4 rad) with a 5e-4 rad margin, and the first and last bin of each
+span are then trimmed with the exact ray–segment test of the reference, so the bins an edge covers
+are exactly those whose centre ray meets it.
 
 **Frames.** Kernels take points and edges in one frame, the tile frame (ENU about the tile centre at
 height 0); :mod:`shadowmatch.worker.grid` maps model edges there exactly through ECEF.
@@ -169,7 +175,8 @@ def mesh_edges(vertices_m: F64, faces: I64) -> EdgeSet:
     """The deduplicated triangle edges of a mesh with their silhouette normals.
 
     ``vertices_m`` (n, 3) float64 [m], ``faces`` (m, 3) int. Vertical edges (no horizontal extent)
-    are dropped: they subtend no azimuth. Edges shared by exactly two faces get the silhouette test;
+    are dropped: they subtend no azimuth. Vertices within about 1 mm are welded first. Edges shared by
+    exactly two faces get the silhouette test;
     boundary and non-manifold edges are always kept. Degenerate (zero-area) faces are ignored.
     """
     v = np.asarray(vertices_m, dtype=np.float64)
@@ -178,6 +185,10 @@ def mesh_edges(vertices_m: F64, faces: I64) -> EdgeSet:
         return EdgeSet.empty()
     if f.min() < 0 or f.max() >= len(v):
         raise ModelError(f"mesh faces index vertices outside [0, {len(v) - 1}]")
+    # Weld vertices closer than ~1 mm (surfaces often repeat their corners) so shared edges are found.
+    _, first_of, inv = np.unique(np.round(v / 1e-3).astype(np.int64), axis=0, return_index=True, return_inverse=True)
+    v = v[first_of]
+    f = inv.reshape(-1)[f]
     area2 = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
     f = f[area2 > 1e-9]
     if len(f) == 0:
@@ -596,6 +607,11 @@ def _grid_index(edges_m: F64, cell_m: float, block_cells: int) -> tuple[I64, lis
     return order, [cell_start, cell_cx, cell_cy, cell_r, cell_z, blk_start, blk_cx, blk_cy, blk_r, blk_z, blk_dc]
 
 
+CULL_MIN_EDGES = 1000
+"""Below this many edges :func:`skymask` visits every edge by default (measured: the culls only pay
+off for larger models)."""
+
+
 def skymask(
     px_m: F64,
     py_m: F64,
@@ -603,9 +619,9 @@ def skymask(
     edges: EdgeSet,
     n_az: int = 360,
     *,
-    cell_m: float = 32.0,
-    block_cells: int = 8,
-    cull: bool = True,
+    cell_m: float = 64.0,
+    block_cells: int = 4,
+    cull: bool | None = None,
     values: bool = True,
 ) -> SkymaskResult:
     """The building boundary of each point from an edge set, exact at bin centres.
@@ -613,7 +629,9 @@ def skymask(
     ``px_m, py_m, pz_m``: (P,) point positions [m] in the edge set's frame (the kernel's spatial
     grid is centred on the frame origin, so use a frame near the points: the tile frame);
     ``edges``: candidate edges in that frame; ``n_az``: azimuth bins; ``cell_m``: culling grid cell
-    size [m], grouped in blocks of ``block_cells``² cells; ``cull=False`` visits every edge (for checks); ``values=False`` skips ``el_deg``/``dist_m``
+    size [m], grouped in blocks of ``block_cells``² cells; ``cull``: use the culls (default: when
+    there are more than :data:`CULL_MIN_EDGES` edges; below that they cost more than they save),
+    ``False`` visits every edge (for checks); ``values=False`` skips ``el_deg``/``dist_m``
     (left 0/inf: the build only needs ``bin_edge``). Returns a :class:`SkymaskResult` whose
     ``bin_edge`` indexes ``edges``.
     """
@@ -630,6 +648,8 @@ def skymask(
     out_dist = np.full((n_p, n_az), np.inf, dtype=np.float32)
     if n_p == 0 or len(edges) == 0:
         return SkymaskResult(out_idx, out_el, out_dist)
+    if cull is None:
+        cull = len(edges) > CULL_MIN_EDGES
     stats = np.zeros(8, dtype=np.int64)
     order, grid = _grid_index(edges.edges_m, cell_m, max(1, int(block_cells)))
     th = np.radians(bin_centers_deg(n_az))
@@ -653,61 +673,69 @@ def skymask(
 # --------------------------------------------------------------------------------------------------
 
 
-def _hits_numpy(v: F64, f: I64) -> object:
-    """A pure-numpy any-hit tester: rays (origin, unit direction) against the triangles.
+class _NumpyRays:
+    """A pure-numpy any-hit tester for a fixed set of rays (origin, azimuth) whose elevation varies.
 
-    Möller–Trumbore, two-sided, over (ray, triangle) pairs pre-filtered by azimuth: a triangle can
-    only be hit by a ray whose azimuth lies within the triangle's azimuth span from the ray origin.
+    Möller–Trumbore, two-sided, over (ray, triangle) pairs pre-filtered once by azimuth: a ray can
+    only hit a triangle whose azimuth span, seen from the ray's origin, contains the ray's azimuth.
     """
-    tri = v[f]  # (T, 3, 3)
 
-    def prefilter(origins: F64, az_rad: F64) -> tuple[I64, I64]:
-        # origins: (R, 3) (one per ray), az_rad (R,); returns candidate (ray, tri) pairs
-        pairs_r: list[I64] = []
-        pairs_t: list[I64] = []
+    def __init__(self, v: F64, f: I64, origins: F64, az_rad: F64) -> None:
+        self.tri = v[f]  # (T, 3, 3)
+        self.origins = origins
+        pr: list[I64] = []
+        pt: list[I64] = []
         uo, inv = np.unique(origins, axis=0, return_inverse=True)
         inv = inv.reshape(-1)
+        tri = self.tri
         for oi in range(len(uo)):
             rays = np.flatnonzero(inv == oi)
             o = uo[oi]
-            dx = tri[:, :, 0] - o[0]
-            dy = tri[:, :, 1] - o[1]
-            phi = np.arctan2(dx, dy)  # (T, 3)
+            phi = np.arctan2(tri[:, :, 0] - o[0], tri[:, :, 1] - o[1])  # (T, 3) vertex azimuths
             ref = phi[:, :1]
             rel = (phi - ref + np.pi) % (2 * np.pi) - np.pi
             lo = ref[:, 0] + rel.min(axis=1)
-            hi = ref[:, 0] + rel.max(axis=1)
-            wide = (hi - lo) > np.pi * 0.999  # contains the origin's vertical: test always
-            a = az_rad[rays]
-            # (rays, T): is a within [lo, hi] modulo 2π (with a small tolerance)
-            d = (a[:, None] - lo[None, :]) % (2 * np.pi)
-            ok = (d <= (hi - lo)[None, :] + 1e-9) | wide[None, :]
+            width = rel.max(axis=1) - rel.min(axis=1)
+            wide = width > np.pi * 0.999  # the triangle surrounds the origin's vertical: always test
+            dd = (az_rad[rays][:, None] - lo[None, :]) % (2 * np.pi)
+            ok = (dd <= width[None, :] + 1e-9) | wide[None, :]
             rr, tt = np.nonzero(ok)
-            pairs_r.append(rays[rr])
-            pairs_t.append(tt)
-        return np.concatenate(pairs_r), np.concatenate(pairs_t)
+            pr.append(rays[rr])
+            pt.append(tt)
+        pair_r = np.concatenate(pr) if pr else np.zeros(0, dtype=np.int64)
+        pair_t = np.concatenate(pt) if pt else np.zeros(0, dtype=np.int64)
+        order = np.argsort(pair_r, kind="stable")
+        self.pair_t = pair_t[order]
+        self.counts = np.bincount(pair_r, minlength=len(origins))
+        self.starts = np.cumsum(self.counts) - self.counts
 
-    def hits(origins: F64, dirs: F64, pair_r: I64, pair_t: I64) -> NDArray[np.bool_]:
-        o = origins[pair_r]
-        d = dirs[pair_r]
-        t0 = tri[pair_t, 0]
-        e1 = tri[pair_t, 1] - t0
-        e2 = tri[pair_t, 2] - t0
-        pv = np.cross(d, e2)
+    def any_hit(self, sel: I64, d: F64) -> NDArray[np.bool_]:
+        """Whether rays ``sel`` with unit directions ``d`` (len(sel), 3) hit any triangle."""
+        cnt = self.counts[sel]
+        total = int(cnt.sum())
+        out = np.zeros(len(sel), dtype=bool)
+        if total == 0:
+            return out
+        local = np.repeat(np.arange(len(sel)), cnt)
+        offs = np.arange(total) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(self.starts[sel], cnt)
+        tri = self.tri[self.pair_t[offs]]
+        o = self.origins[sel][local]
+        dv = d[local]
+        t0 = tri[:, 0]
+        e1 = tri[:, 1] - t0
+        e2 = tri[:, 2] - t0
+        pv = np.cross(dv, e2)
         det = np.einsum("ij,ij->i", e1, pv)
         ok = np.abs(det) > 1e-12
         inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
         tv = o - t0
         u = np.einsum("ij,ij->i", tv, pv) * inv
         qv = np.cross(tv, e1)
-        w = np.einsum("ij,ij->i", d, qv) * inv
+        w = np.einsum("ij,ij->i", dv, qv) * inv
         t = np.einsum("ij,ij->i", e2, qv) * inv
         hit = ok & (u >= 0) & (w >= 0) & (u + w <= 1) & (t > 1e-6)
-        out = np.zeros(len(origins), dtype=bool)
-        np.logical_or.at(out, pair_r, hit)
+        np.logical_or.at(out, local, hit)
         return out
-
-    return prefilter, hits
 
 
 def raycast_reference(
@@ -720,13 +748,21 @@ def raycast_reference(
     *,
     engine: str = "auto",
     tol_deg: float = 1e-3,
+    scan_deg: float = 0.25,
+    low_el_deg: float = 5.0,
+    low_scan_deg: float = 0.05,
     max_el_deg: float = 89.9,
+    probe_el_deg: F64 | None = None,
 ) -> NDArray[np.float64]:
     """Reference boundary elevations [deg] by ray casting: (P, n_az) float64.
 
-    For each point and bin-centre azimuth, a binary search for the highest elevation whose ray hits
-    the triangles (valid for buildings standing on the ground: if a ray hits, every lower ray at that
-    azimuth hits too). 0 if the horizontal ray misses. ``engine``: "embree" (trimesh + embreex),
+    For each point and bin-centre azimuth: a downward scan for the highest elevation whose ray hits
+    the triangles (steps of ``scan_deg``, ``low_scan_deg`` below ``low_el_deg``, where far buildings
+    are thin in elevation), then a binary search to ``tol_deg`` above it. Exact unless a surface
+    thinner than the scan step in elevation floats above the last hit (e.g. a sliver of an open
+    mesh). 0 if no ray hits. ``probe_el_deg`` (P, n_az): extra elevations to test, e.g. just below
+    a kernel's answer: a hit is proof of geometry at that elevation, so probes can only raise the
+    reference towards the truth (never above it); the scan still finds anything higher. ``engine``: "embree" (trimesh + embreex),
     "numpy" (pure fallback) or "auto" (embree when installed). Resolution ``tol_deg``.
     """
     px = np.asarray(px_m, dtype=np.float64)
@@ -751,41 +787,63 @@ def raycast_reference(
         import trimesh
         from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-        mesh = trimesh.Trimesh(v, f, process=False)
-        rmi = RayMeshIntersector(mesh)
+        rmi = RayMeshIntersector(trimesh.Trimesh(v, f, process=False))
 
-        def any_hit(o: F64, d: F64) -> NDArray[np.bool_]:
-            return np.asarray(rmi.intersects_any(o, d), dtype=bool)
+        def any_hit(sel: I64, d: F64) -> NDArray[np.bool_]:
+            return np.asarray(rmi.intersects_any(origins[sel], d), dtype=bool)
     elif engine == "numpy":
-        prefilter, hits = _hits_numpy(v, f)  # type: ignore[misc]
-        pr, pt = prefilter(origins, az_r)  # type: ignore[operator]
-
-        def any_hit(o: F64, d: F64) -> NDArray[np.bool_]:
-            return hits(o, d, pr, pt)  # type: ignore[no-any-return,operator]
+        any_hit = _NumpyRays(v, f, origins, az_r).any_hit
     else:
         raise InputError(f"engine must be 'auto', 'embree' or 'numpy', got {engine!r}")
 
-    def dirs(el_rad: F64) -> F64:
+    def hit(el_rad: F64, sel: I64) -> NDArray[np.bool_]:
+        if len(sel) == 0:
+            return np.zeros(0, dtype=bool)
         c = np.cos(el_rad)
-        return np.column_stack([np.sin(az_r) * c, np.cos(az_r) * c, np.sin(el_rad)])
+        d = np.column_stack([np.sin(az_r[sel]) * c, np.cos(az_r[sel]) * c, np.sin(el_rad)])
+        return any_hit(sel, d)
 
-    lo = np.zeros(len(az_r))
-    hi = np.full(len(az_r), math.radians(max_el_deg))
-    blocked = any_hit(origins, dirs(lo))
-    top = any_hit(origins, dirs(hi))
-    lo = np.where(top, hi, lo)
-    active = blocked & ~top
-    n_iter = max(1, math.ceil(math.log2(max_el_deg / tol_deg)))
-    for _ in range(n_iter):
-        mid = 0.5 * (lo + hi)
-        h = np.zeros(len(az_r), dtype=bool)
-        sel = np.flatnonzero(active)
+    # 1. Scan downwards in steps of scan_deg for the highest elevation that hits (terrain can put a
+    #    building's base above a point, so the hits need not start at the horizon).
+    n_r = len(az_r)
+    low = min(low_el_deg, max_el_deg)
+    samples_deg = np.unique(np.concatenate([
+        np.arange(0.0, low, low_scan_deg), np.arange(low, max_el_deg, scan_deg), [max_el_deg]
+    ]))
+    samples = np.radians(samples_deg)
+    top = np.full(n_r, -1, dtype=np.int64)
+    for j in range(len(samples) - 1, -1, -1):
+        sel = np.flatnonzero(top < 0)
         if len(sel) == 0:
             break
-        h_sel = any_hit(origins[sel], dirs(mid)[sel]) if engine == "embree" else any_hit(origins, dirs(mid))[sel]
-        h[sel] = h_sel
-        lo = np.where(active & h, mid, lo)
-        hi = np.where(active & ~h, mid, hi)
-    el = np.where(blocked, np.degrees(0.5 * (lo + hi)), 0.0)
-    el = np.where(top, max_el_deg, el)
+        h = hit(np.full(len(sel), samples[j]), sel)
+        top[sel[h]] = j
+    # 2. Binary search between the highest hitting sample and the next one.
+    found = top >= 0
+    if probe_el_deg is not None:
+        # Extra samples (e.g. just below another kernel's answer): a hit proves geometry there, so
+        # the highest hit can only move up towards the truth; the binary search then refines above it.
+        probe = np.radians(np.asarray(probe_el_deg, dtype=np.float64).reshape(-1))
+        cand = np.flatnonzero((probe > 0) & (probe < samples[-1]) & (~found | (probe > samples[np.maximum(top, 0)])))
+        h = hit(probe[cand], cand)
+        ph = cand[h]
+        top[ph] = np.searchsorted(samples, probe[ph], side="right") - 1
+        found = top >= 0
+        lo_probe = np.full(n_r, -1.0)
+        lo_probe[ph] = probe[ph]
+    else:
+        lo_probe = np.full(n_r, -1.0)
+    at_max = top == len(samples) - 1
+    lo = np.where(found, np.maximum(samples[np.maximum(top, 0)], lo_probe), 0.0)
+    hi = np.where(found & ~at_max, samples[np.minimum(top + 1, len(samples) - 1)], lo)
+    active = np.flatnonzero(found & ~at_max)
+    n_iter = max(1, math.ceil(math.log2(max(scan_deg, low_scan_deg, tol_deg) / tol_deg)))
+    for _ in range(n_iter):
+        if len(active) == 0:
+            break
+        mid = 0.5 * (lo[active] + hi[active])
+        h = hit(mid, active)
+        lo[active[h]] = mid[h]
+        hi[active[~h]] = mid[~h]
+    el = np.where(found, np.degrees(0.5 * (lo + hi)), 0.0)
     return el.reshape(n_p, n_az)

@@ -63,7 +63,7 @@ def _load_doc(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         data = path.read_bytes()
     except OSError as exc:
         raise ModelError(f"{path}: cannot read: {exc}") from None
-    if path.suffix.lower() == ".jsonl" or (data.lstrip().startswith(b'{"type":"CityJSON"') and b"\n{" in data.strip()):
+    if path.suffix.lower() == ".jsonl":
         lines = [ln for ln in data.splitlines() if ln.strip()]
         docs = []
         for i, ln in enumerate(lines):

@@ -236,7 +236,7 @@ def _surface_building(raw: RawFile, rb: RawBuilding, ground_out: list[F64]) -> B
                 prism = False
                 break
         if prism and tops:
-            fp = shapely.union_all(tops, grid_size=1e-3)
+            fp = tops[0] if len(tops) == 1 else shapely.union_all(tops, grid_size=1e-3)
             if not fp.is_empty and fp.area > 1e-6:
                 return Building(id=rb.id, footprint=fp, base_h_m=zmin, roof_h_m=zmax, attributes=attrs)
     # mesh

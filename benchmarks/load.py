@@ -1,0 +1,446 @@
+"""Load benchmark of the server on loopback: tile GETs and /v1/match, with nginx as the anchor.
+
+::
+
+    python benchmarks/load.py                 # 10 s per phase
+    python benchmarks/load.py --duration 60   # the 60 s soak: RSS printed at start and end
+
+What runs, all on 127.0.0.1, bounded in time:
+
+1. A 2 × 2-tile archive at 1 m spacing (zoom 19, 71 × 71 points, 360 azimuth bins), generated from box
+   buildings along a street (``tests/server/conftest.py:make_test_archive``), cached in the temp folder.
+2. ``shadowmatch serve`` in a subprocess (``--workers N``, default 2), no access log.
+3. nginx (Debian package) serving the same tile payloads as static files from a temp folder, with the
+   same worker count, no access log: the anchor, measured in the same run.
+4. The load generator in another process: ``wrk`` (Debian package) with a Lua script rotating over the
+   tiles / posting the epoch; or, without wrk, a small httpx load generator in a subprocess (its own
+   overhead then dominates: compare ratios only).
+
+Phases: tile GETs against nginx, tile GETs against shadowmatch, /v1/match (30 satellites, 30 m search
+radius at 1 m spacing: ~1,500 candidates) against shadowmatch. Targets on 2 cores: tile GETs ≥ 40 % of
+nginx's req/s; /match ≥ 200 req/s with p99 ≤ 50 ms; RSS flat.
+
+This benchmark makes its own data and needs no ``$SHADOWMATCH_DATA``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+CENTER_LON_DEG = 114.1720
+CENTER_LAT_DEG = 22.2975
+
+
+def free_port() -> int:
+    with contextlib.closing(socket.socket()) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_http(url: str, timeout_s: float = 60.0) -> None:
+    import httpx
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(url, timeout=2).status_code < 500:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.1)
+    raise RuntimeError(f"{url} did not answer within {timeout_s} s")
+
+
+def tree_rss_mb(pid: int) -> float:
+    """Resident memory of a process and its children [MiB]."""
+    import psutil
+
+    try:
+        p = psutil.Process(pid)
+        procs = [p, *p.children(recursive=True)]
+    except psutil.NoSuchProcess:
+        return float("nan")
+    total = 0
+    for q in procs:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            total += q.memory_info().rss
+    return total / 2**20
+
+
+def build_archive(cache_dir: Path) -> Path:
+    from tests.server.conftest import make_test_archive
+
+    path = cache_dir / "bench-1m-2x2-v1.pmtiles"
+    if not path.exists():
+        t0 = time.perf_counter()
+        make_test_archive(path, points_per_side=71, zoom=19, n_az=360, n_tiles_x=2, n_tiles_y=2,
+                          center_lon_deg=CENTER_LON_DEG, center_lat_deg=CENTER_LAT_DEG, seed=7,
+                          build_id="bench-1m", name="benchmark street, 1 m")
+        print(f"built {path.name} in {time.perf_counter() - t0:.1f} s", flush=True)
+    return path
+
+
+def export_static(archive: Path, root: Path, dataset: str) -> list[str]:
+    """Write every tile payload to ROOT/v1/datasets/DATASET/tiles/z/x/y; returns the URL paths."""
+    from shadowmatch.core.archive import ArchiveReader
+
+    paths = []
+    with ArchiveReader(archive) as r:
+        for t, payload in r.iter_payloads():
+            rel = f"v1/datasets/{dataset}/tiles/{t.z}/{t.x}/{t.y}"
+            f = root / rel
+            f.parent.mkdir(parents=True, exist_ok=True)
+            f.write_bytes(bytes(payload))
+            paths.append("/" + rel)
+    for d, _, files in os.walk(root):
+        os.chmod(d, 0o755)
+        for name in files:
+            os.chmod(Path(d) / name, 0o644)
+    return paths
+
+
+def start_nginx(root: Path, work: Path, port: int, workers: int) -> subprocess.Popen[bytes] | None:
+    exe = shutil.which("nginx") or ("/usr/sbin/nginx" if Path("/usr/sbin/nginx").exists() else None)
+    if exe is None:
+        return None
+    conf = work / "nginx.conf"
+    user = "user root;" if os.geteuid() == 0 else ""
+    conf.write_text(textwrap.dedent(f"""
+        {user}
+        worker_processes {workers};
+        daemon off;
+        pid {work}/nginx.pid;
+        error_log {work}/nginx-error.log warn;
+        events {{ worker_connections 1024; }}
+        http {{
+            access_log off;
+            sendfile on;
+            tcp_nopush on;
+            keepalive_requests 100000;
+            client_body_temp_path {work}/body;
+            proxy_temp_path {work}/proxy;
+            fastcgi_temp_path {work}/fastcgi;
+            uwsgi_temp_path {work}/uwsgi;
+            scgi_temp_path {work}/scgi;
+            default_type application/vnd.shadowmatch.tile;
+            server {{
+                listen 127.0.0.1:{port};
+                root {root};
+                location / {{
+                    add_header Cache-Control "public, max-age=86400, immutable";
+                    etag on;
+                }}
+            }}
+        }}
+    """))
+    proc = subprocess.Popen([exe, "-c", str(conf), "-p", str(work)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    return proc
+
+
+def start_server(archive: Path, port: int, workers: int, match_threads: int) -> subprocess.Popen[bytes]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SHADOWMATCH_")}
+    env["SHADOWMATCH_MATCH_THREADS"] = str(match_threads)
+    cmd = [sys.executable, "-m", "shadowmatch.cli", "serve", f"bench={archive}", "--port", str(port),
+           "--workers", str(workers), "--no-access-log", "--log-format", "text"]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+
+
+_FLOOR_APP = r'''
+"""The floor: a bare ASGI app in uvicorn serving the same payloads from a dict (no framework at all)."""
+import os
+from pathlib import Path
+
+ROOT = Path(os.environ["FLOOR_ROOT"])
+FILES = {"/" + str(p.relative_to(ROOT)): p.read_bytes() for p in ROOT.rglob("*") if p.is_file()}
+
+
+async def app(scope, receive, send):
+    if scope["type"] != "http":
+        return
+    body = FILES.get(scope["path"])
+    if body is None:
+        await send({"type": "http.response.start", "status": 404, "headers": []})
+        await send({"type": "http.response.body", "body": b""})
+        return
+    await send({"type": "http.response.start", "status": 200, "headers": [
+        (b"content-type", b"application/vnd.shadowmatch.tile"), (b"content-length", str(len(body)).encode()),
+        (b"etag", b'"x"'), (b"cache-control", b"public, max-age=86400, immutable")]})
+    await send({"type": "http.response.body", "body": body})
+'''
+
+
+def start_floor(static: Path, work: Path, port: int, workers: int) -> subprocess.Popen[bytes]:
+    (work / "floor_app.py").write_text(_FLOOR_APP)
+    env = dict(os.environ, FLOOR_ROOT=str(static))
+    cmd = [sys.executable, "-m", "uvicorn", "floor_app:app", "--app-dir", str(work), "--host", "127.0.0.1",
+           "--port", str(port), "--workers", str(workers), "--no-access-log", "--log-level", "warning",
+           "--no-server-header"]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+
+
+def stop(proc: subprocess.Popen[bytes] | None) -> None:
+    if proc is None or proc.poll() is not None:
+        return
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def epoch_body(bounds: list[float]) -> str:
+    """30 satellites, a fix at the archive centre (the corner of the 4 tiles), 30 m search radius."""
+    sats = []
+    for i in range(30):
+        az = (i * 47.0 + 11.0) % 360.0
+        el = 8.0 + (i * 13) % 75
+        tracked = (i % 4) != 0
+        sats.append({"constellation": "GREC"[i % 4], "prn": i + 1, "az_deg": az, "el_deg": el,
+                     "cn0_dbhz": 25.0 + (i * 7) % 25 if tracked else None, "tracked": tracked})
+    lon = (bounds[0] + bounds[2]) / 2
+    lat = (bounds[1] + bounds[3]) / 2
+    return json.dumps({
+        "dataset": "bench",
+        "epoch": {"utc": "2021-05-19T02:30:00Z", "satellites": sats,
+                  "fix": {"lat_deg": lat, "lon_deg": lon, "accuracy_m": 15.0}},
+        "config": {"radius_m": 30.0},
+    })
+
+
+# --- load generators --------------------------------------------------------------------------------------
+
+
+def _lua_tiles(paths: list[str]) -> str:
+    items = ",".join(json.dumps(p) for p in paths)
+    return textwrap.dedent(f"""
+        local paths = {{{items}}}
+        local i = 0
+        request = function()
+            i = i + 1
+            return wrk.format("GET", paths[(i % #paths) + 1])
+        end
+    """)
+
+
+def _lua_post(body: str) -> str:
+    return textwrap.dedent(f"""
+        wrk.method = "POST"
+        wrk.body = {json.dumps(body)}
+        wrk.headers["Content-Type"] = "application/json"
+        wrk.path = "/v1/match"
+    """)
+
+
+def _ms(text: str) -> float:
+    m = re.match(r"([\d.]+)(us|ms|s|m)", text)
+    if not m:
+        return float("nan")
+    v = float(m.group(1))
+    return v * {"us": 1e-3, "ms": 1.0, "s": 1e3, "m": 60e3}[m.group(2)]
+
+
+def run_wrk(url: str, script: str, duration_s: int, conns: int, threads: int, work: Path) -> dict[str, Any]:
+    f = work / f"wrk-{abs(hash(script))}.lua"
+    f.write_text(script)
+    cmd = ["wrk", f"-t{threads}", f"-c{conns}", f"-d{duration_s}s", "--latency", "-s", str(f), url]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=duration_s + 60).stdout
+    rps = float(re.search(r"Requests/sec:\s+([\d.]+)", out).group(1))  # type: ignore[union-attr]
+    lat = dict(re.findall(r"^\s+(50|99)%\s+(\S+)", out, flags=re.M))
+    non2xx = re.search(r"Non-2xx or 3xx responses:\s+(\d+)", out)
+    errors = re.search(r"Socket errors:.*", out)
+    total = re.search(r"(\d+) requests in", out)
+    return {"rps": rps, "p50_ms": _ms(lat.get("50", "")), "p99_ms": _ms(lat.get("99", "")),
+            "bad": int(non2xx.group(1)) if non2xx else 0, "errors": errors.group(0) if errors else "",
+            "n": int(total.group(1)) if total else 0}
+
+
+_PY_GEN = r'''
+import asyncio, json, sys, time
+import httpx
+url, mode, payload, duration, conns = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4]), int(sys.argv[5])
+paths = json.loads(payload) if mode == "get" else None
+lat = []
+bad = 0
+async def worker(k):
+    global bad
+    async with httpx.AsyncClient(base_url=url, timeout=30) as c:
+        i = k
+        end = time.perf_counter() + duration
+        while time.perf_counter() < end:
+            t0 = time.perf_counter()
+            if mode == "get":
+                r = await c.get(paths[i % len(paths)])
+            else:
+                r = await c.post("/v1/match", content=payload, headers={"content-type": "application/json"})
+            lat.append(time.perf_counter() - t0)
+            bad += r.status_code >= 400
+            i += 1
+async def main():
+    t0 = time.perf_counter()
+    await asyncio.gather(*(worker(k) for k in range(conns)))
+    return time.perf_counter() - t0
+el = asyncio.run(main())
+lat.sort()
+q = lambda p: lat[min(len(lat) - 1, int(p * len(lat)))] * 1e3
+print(json.dumps({"rps": len(lat) / el, "p50_ms": q(0.5), "p99_ms": q(0.99), "bad": bad, "errors": "", "n": len(lat)}))
+'''
+
+
+def run_py(url: str, mode: str, payload: str, duration_s: int, conns: int) -> dict[str, Any]:
+    out = subprocess.run([sys.executable, "-c", _PY_GEN, url, mode, payload, str(duration_s), str(conns)],
+                         capture_output=True, text=True, timeout=duration_s + 60)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=int, default=10, help="seconds per phase (default 10)")
+    ap.add_argument("--workers", type=int, default=2, help="server and nginx worker processes (default 2)")
+    ap.add_argument("--tile-conns", type=int, default=32, help="connections for tile GETs (default 32)")
+    ap.add_argument("--match-conns", type=int, default=4, help="connections for /match (default 4)")
+    ap.add_argument("--match-threads", type=int, default=2, help="matching threads per worker (default 2)")
+    ap.add_argument("--rounds", type=int, default=2,
+                    help="tile phases alternate nginx/shadowmatch this many times; the best round of each is "
+                    "reported (the machine may be shared), as is /match's (default 2)")
+    ap.add_argument("--generator", choices=["auto", "wrk", "python"], default="auto")
+    ap.add_argument("--no-floor", dest="floor", action="store_false",
+                    help="skip the bare-uvicorn reference phase (same payloads, no framework)")
+    args = ap.parse_args(argv)
+    if args.duration < 1 or args.duration > 600:
+        ap.error("--duration must be in [1, 600] s")
+    if not 1 <= args.rounds <= 10:
+        ap.error("--rounds must be in [1, 10]")
+
+    use_wrk = args.generator == "wrk" or (args.generator == "auto" and shutil.which("wrk"))
+    if args.generator == "wrk" and not shutil.which("wrk"):
+        ap.error("wrk not found (apt-get install wrk)")
+    cache = Path(tempfile.gettempdir()) / "shadowmatch-bench"
+    cache.mkdir(exist_ok=True)
+    archive = build_archive(cache)
+    from shadowmatch.core.archive import ArchiveReader
+
+    with ArchiveReader(archive) as r:
+        bounds = list(r.metadata["bounds"])
+        n_tiles = len(r)
+        mean_size = sum(len(p) for _, p in r.iter_payloads()) / n_tiles
+    body = epoch_body(bounds)
+
+    results: dict[str, dict[str, Any]] = {}
+    with tempfile.TemporaryDirectory(prefix="shadowmatch-load-") as tmp:
+        work = Path(tmp)
+        os.chmod(work, 0o755)
+        static = work / "static"
+        paths = export_static(archive, static, "bench")
+        nginx_port, sm_port = free_port(), free_port()
+        nginx = start_nginx(static, work, nginx_port, args.workers)
+        floor_port = free_port()
+        floor = start_floor(static, work, floor_port, args.workers) if args.floor else None
+        server = start_server(archive, sm_port, args.workers, args.match_threads)
+        try:
+            wait_http(f"http://127.0.0.1:{sm_port}/readyz")
+            import httpx
+
+            check = httpx.post(f"http://127.0.0.1:{sm_port}/v1/match", content=body,
+                               headers={"content-type": "application/json"}, timeout=30)
+            fix = check.json()
+            assert check.status_code == 200 and fix["ok"], check.text
+            for p in paths:  # warm every worker's decoded-tile cache and page cache
+                httpx.get(f"http://127.0.0.1:{sm_port}{p}")
+            for _ in range(20):
+                httpx.post(f"http://127.0.0.1:{sm_port}/v1/match", content=body,
+                           headers={"content-type": "application/json"}, timeout=30)
+            gen = "wrk" if use_wrk else "python (httpx)"
+            print(f"archive: {n_tiles} tiles, mean {mean_size / 1024:.1f} KiB; fix: {fix['n_candidates']} "
+                  f"candidates, {fix['n_satellites']} satellites; generator: {gen}; {args.duration} s per phase; "
+                  f"{args.workers} workers; {os.cpu_count()} CPUs", flush=True)
+            rss_start = tree_rss_mb(server.pid)
+
+            def load(url: str, mode: str, conns: int) -> dict[str, Any]:
+                if use_wrk:
+                    script = _lua_tiles(paths) if mode == "get" else _lua_post(body)
+                    return run_wrk(url, script, args.duration, conns, threads=1, work=work)
+                return run_py(url, mode, json.dumps(paths) if mode == "get" else body, args.duration, conns)
+
+            nginx_ok = False
+            if nginx is not None:
+                try:
+                    wait_http(f"http://127.0.0.1:{nginx_port}{paths[0]}", 10)
+                    nginx_ok = True
+                except RuntimeError as exc:
+                    err = nginx.stderr.read().decode() if nginx.stderr and nginx.poll() is not None else ""
+                    print(f"nginx did not start: {exc} {err}", flush=True)
+            if floor is not None:
+                wait_http(f"http://127.0.0.1:{floor_port}{paths[0]}", 30)
+            rounds: dict[str, list[dict[str, Any]]] = {"nginx tiles": [], "bare uvicorn tiles": [],
+                                                       "shadowmatch tiles": [], "shadowmatch /match": []}
+            rss_mid = rss_start
+            for k in range(args.rounds):
+                if nginx_ok:
+                    rounds["nginx tiles"].append(load(f"http://127.0.0.1:{nginx_port}", "get", args.tile_conns))
+                if floor is not None:
+                    rounds["bare uvicorn tiles"].append(load(f"http://127.0.0.1:{floor_port}", "get",
+                                                             args.tile_conns))
+                rounds["shadowmatch tiles"].append(load(f"http://127.0.0.1:{sm_port}", "get", args.tile_conns))
+                if k == 0:
+                    rss_mid = tree_rss_mb(server.pid)
+                rounds["shadowmatch /match"].append(load(f"http://127.0.0.1:{sm_port}", "post", args.match_conns))
+            for name, rs in rounds.items():
+                if rs:
+                    results[name] = max(rs, key=lambda r: r["rps"])
+                    results[name]["all_rps"] = [round(r["rps"]) for r in rs]
+            rss_end = tree_rss_mb(server.pid)
+        finally:
+            stop(server)
+            stop(nginx)
+            stop(floor)
+
+    print()
+    print(f"best of {args.rounds} rounds per phase")
+    print(f"{'phase':<22}{'conns':>6}{'req/s':>10}{'p50 ms':>9}{'p99 ms':>9}{'requests':>10}{'non-2xx':>9}  rounds req/s")
+    for name, r in results.items():
+        conns = args.match_conns if "/match" in name else args.tile_conns
+        print(f"{name:<22}{conns:>6}{r['rps']:>10.0f}{r['p50_ms']:>9.2f}{r['p99_ms']:>9.2f}{r['n']:>10}{r['bad']:>9}"
+              f"  {r['all_rps']}" + (f"  {r['errors']}" if r["errors"] else ""))
+    print()
+    tiles = results["shadowmatch tiles"]
+    if "bare uvicorn tiles" in results:
+        print(f"tile GETs: {tiles['rps'] / results['bare uvicorn tiles']['rps']:.0%} of a bare ASGI app's req/s in "
+              "the same uvicorn (the Python floor)")
+    if "nginx tiles" in results:
+        ratio = tiles["rps"] / results["nginx tiles"]["rps"]
+        print(f"tile GETs: {ratio:.0%} of nginx's req/s (target ≥ 40 %): {'PASS' if ratio >= 0.4 else 'FAIL'}")
+    else:
+        print("tile GETs: nginx not available, no anchor (apt-get install nginx-light)")
+    m = results["shadowmatch /match"]
+    ok = m["rps"] >= 200 and m["p99_ms"] <= 50
+    print(f"/match: {m['rps']:.0f} req/s, p99 {m['p99_ms']:.1f} ms (target ≥ 200 req/s, p99 ≤ 50 ms): "
+          f"{'PASS' if ok else 'FAIL'}")
+    growth = rss_end - rss_start
+    print(f"server RSS (all processes): start {rss_start:.0f} MiB, after tiles {rss_mid:.0f} MiB, "
+          f"end {rss_end:.0f} MiB ({growth:+.0f} MiB over {len(results) * args.rounds * args.duration} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

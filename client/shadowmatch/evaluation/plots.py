@@ -1,0 +1,127 @@
+"""PNG plots for evaluation (matplotlib, imported only when a plot is made).
+
+- :func:`plot_score_map`: candidates coloured by score, with truth, estimate and initial fix
+  (Wang, Groves & Ziebart 2013, Figure 16);
+- :func:`plot_skyplot`: the building boundary at a point and the satellites coloured by observed
+  state (not tracked / weak / strong);
+- :func:`plot_success_bars`: success rates |cross| ≤ 1…5 m per scheme (the paper's Figure 22).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shadowmatch.core.geodesy import geodetic_to_enu
+
+__all__ = ["plot_score_map", "plot_skyplot", "plot_success_bars"]
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_score_map(es: Any, path: str | Path, *, truth_latlon: tuple[float, float] | None = None,
+                   fix: Any = None, title: str | None = None) -> Path:
+    """Candidates of one epoch (``matching.EpochScores``) coloured by score, in metres about the
+    search origin; the truth (star), the fix (cross) and the initial fix (circle)."""
+    plt = _plt()
+    c = es.cands
+    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=110)
+    sc = ax.scatter(c.east_m, c.north_m, c=es.score, s=6, cmap="viridis", marker="s", linewidths=0)
+    fig.colorbar(sc, ax=ax, label="score")
+    top = es.score >= es.score.max() - 1e-6
+    ax.scatter(c.east_m[top], c.north_m[top], s=10, facecolors="none", edgecolors="red", linewidths=0.6,
+               label=f"top score ({int(top.sum())})")
+    ax.plot(0, 0, "o", mfc="none", mec="k", ms=9, label="initial fix")
+
+    def en(lat: float, lon: float) -> tuple[float, float]:
+        e, n, _ = geodetic_to_enu(lat, lon, 0.0, es.origin_lat_deg, es.origin_lon_deg, 0.0)
+        return float(e), float(n)
+
+    if truth_latlon is not None:
+        ax.plot(*en(*truth_latlon), "*", color="orange", mec="k", ms=14, label="truth")
+    if fix is not None and getattr(fix, "ok", False):
+        ax.plot(*en(fix.lat_deg, fix.lon_deg), "X", color="red", mec="k", ms=10, label="shadow matching")
+    ax.set_aspect("equal")
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_title(title or "candidate scores")
+    ax.legend(loc="lower right", fontsize=7)
+    out = Path(path)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def plot_skyplot(boundary_el_deg: NDArray[np.floating], sat_az_deg: NDArray[np.floating],
+                 sat_el_deg: NDArray[np.floating], state: NDArray[np.integer], path: str | Path, *,
+                 title: str | None = None, labels: list[str] | None = None) -> Path:
+    """Polar sky plot: the boundary (filled buildings) and satellites coloured by observed state
+    (0 not tracked, 1 weak, 2 strong). Zenith in the centre, north up, azimuth clockwise."""
+    plt = _plt()
+    b = np.asarray(boundary_el_deg, dtype=np.float64)
+    n_az = len(b)
+    th = np.radians((np.arange(n_az) + 0.5) * 360.0 / n_az)
+    fig = plt.figure(figsize=(5.6, 5.6), dpi=110)
+    ax = fig.add_subplot(projection="polar")
+    ax.set_theta_zero_location("N")
+    ax.set_theta_direction(-1)
+    r_b = 90.0 - b
+    ax.fill_between(np.append(th, th[0]), np.append(r_b, r_b[0]), 90.0, color="0.6", alpha=0.8, label="buildings")
+    colors = {0: ("lightgray", "not tracked"), 1: ("tab:orange", "weak"), 2: ("tab:green", "strong")}
+    st = np.asarray(state)
+    for k, (col, lab) in colors.items():
+        m = st == k
+        if np.any(m):
+            ax.scatter(np.radians(np.asarray(sat_az_deg)[m]), 90.0 - np.asarray(sat_el_deg)[m], s=40, c=col,
+                       edgecolors="k", linewidths=0.5, label=lab, zorder=3)
+    if labels is not None:
+        for a, e, t in zip(sat_az_deg, sat_el_deg, labels, strict=False):
+            ax.annotate(t, (np.radians(a), 90.0 - e), fontsize=6, xytext=(3, 3), textcoords="offset points")
+    ax.set_ylim(0, 90)
+    ax.set_yticks([0, 30, 60, 90])
+    ax.set_yticklabels(["90°", "60°", "30°", ""])
+    ax.set_rlabel_position(112.5)
+    ax.set_title(title or "sky plot", pad=16)
+    ax.legend(loc="lower left", bbox_to_anchor=(-0.12, -0.12), fontsize=7)
+    out = Path(path)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def plot_success_bars(results: Mapping[str, Mapping[str, Any]], path: str | Path, *, title: str | None = None) -> Path:
+    """Grouped bars: for each label (scheme) the share of fixes with |cross| ≤ 1…5 m (Figure 22)."""
+    plt = _plt()
+    labels = list(results)
+    ks = [1, 2, 3, 4, 5]
+    fig, ax = plt.subplots(figsize=(7.5, 4.2), dpi=110)
+    w = 0.8 / max(1, len(labels))
+    for i, lab in enumerate(labels):
+        sc = results[lab].get("success_cross", {})
+        vals = [100.0 * (sc.get(f"le_{k}m") or 0.0) for k in ks]
+        ax.bar(np.arange(len(ks)) + (i - (len(labels) - 1) / 2) * w, vals, width=w, label=lab)
+    ax.set_xticks(np.arange(len(ks)))
+    ax.set_xticklabels([f"≤ {k} m" for k in ks])
+    ax.set_ylabel("epochs with |cross-street error| within [%]")
+    ax.set_ylim(0, 100)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=7, ncol=min(4, len(labels)))
+    ax.set_title(title or "cross-street success rates")
+    out = Path(path)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out

@@ -1,0 +1,94 @@
+"""A fast path for the hottest request, a tile GET that succeeds (200 or 304).
+
+FastAPI's routing and dependency solving cost ~0.3 ms a request, several times the work of serving a
+tile from the memory map. This pure ASGI middleware answers ``GET /v1/datasets/{id}/tiles/{z}/{x}/{y}``
+itself when the dataset and tile exist and the key (if keys are configured) is valid, with the same
+headers, body, metrics and rate limit as the FastAPI route (``routes_datasets.get_tile``, which stays
+the documented route and the fallback). Everything else — other routes, a missing tile, a bad key,
+bad coordinates — goes on to the app, so error handling stays in one place. A test checks that both
+paths give identical responses. ``SHADOWMATCH_TILE_FAST_PATH=false`` turns it off.
+"""
+
+from __future__ import annotations
+
+import re
+from types import SimpleNamespace
+
+from shadowmatch.core.tiles import TileId
+from shadowmatch.server.datasets import TILE_MEDIA_TYPE
+from shadowmatch.server.errors import AuthInvalidError, AuthMissingError, RateLimitedError, error_response
+from shadowmatch.server.middleware import ASGIApp, Receive, Scope, Send
+from shadowmatch.server.routes_datasets import etag_matches
+from shadowmatch.server.state import RATE_CHECKED, ServerState
+
+__all__ = ["TileFastPath"]
+
+_TILE_RE = re.compile(r"^/v1/datasets/([^/]{1,64})/tiles/(\d{1,2})/(\d{1,10})/(\d{1,10})$")
+_ROUTE = SimpleNamespace(path_format="/v1/datasets/{dataset}/tiles/{z}/{x}/{y}")
+_CT = TILE_MEDIA_TYPE.encode()
+
+
+class TileFastPath:
+    def __init__(self, app: ASGIApp, *, state: ServerState) -> None:
+        self.app = app
+        self.st = state
+        self._cache_control = f"public, max-age={state.settings.tile_max_age_s}, immutable".encode()
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope.get("method") != "GET":
+            await self.app(scope, receive, send)
+            return
+        m = _TILE_RE.match(scope.get("path", ""))
+        if m is None:
+            await self.app(scope, receive, send)
+            return
+        st = self.st
+        ds = st.datasets.find(m.group(1))
+        z, x, y = int(m.group(2)), int(m.group(3)), int(m.group(4))
+        if ds is None or z > 30 or x >= (1 << z) or y >= (1 << z):
+            await self.app(scope, receive, send)
+            return
+        api_key: str | None = None
+        inm: str | None = None
+        for k, v in scope.get("headers", ()):
+            if k == b"x-api-key":
+                api_key = v.decode("latin-1")
+            elif k == b"if-none-match":
+                inm = v.decode("latin-1")
+        try:
+            label = st.keys.check(api_key)
+        except (AuthMissingError, AuthInvalidError):
+            await self.app(scope, receive, send)  # the route answers 401/403 in the usual shape
+            return
+        if st.limiter.enabled:
+            client = scope.get("client")
+            caller = label or (client[0] if client else "unknown")
+            try:
+                st.limiter.take(caller)
+            except RateLimitedError as exc:
+                st.metrics.rate_limited.inc()
+                scope["route"] = _ROUTE
+                resp = error_response(429, "rate_limited", str(exc), headers={"Retry-After": str(exc.retry_after_s)})
+                await resp(scope, receive, send)
+                return
+            scope[RATE_CHECKED] = True  # a fallback to the route must not spend a second token
+        tile = TileId(z, x, y)
+        payload = ds.payload(tile)
+        if payload is None:
+            await self.app(scope, receive, send)  # 404 from the route
+            return
+        info = ds.info(tile, payload)
+        assert info is not None
+        etag = info[1]
+        scope["route"] = _ROUTE
+        headers: list[tuple[bytes, bytes]] = [(b"etag", etag.encode()), (b"cache-control", self._cache_control)]
+        if etag_matches(inm, etag):
+            st.metrics.tile_served(ds.id, "304")
+            await send({"type": "http.response.start", "status": 304, "headers": headers})
+            await send({"type": "http.response.body", "body": b""})
+            return
+        st.metrics.tile_served(ds.id, "200", len(payload))
+        headers += [(b"content-length", str(len(payload)).encode()), (b"content-type", _CT)]
+        await send({"type": "http.response.start", "status": 200, "headers": headers})
+        await send({"type": "http.response.body", "body": payload})
+
