@@ -206,7 +206,7 @@ def real_tst(args: argparse.Namespace, out: dict[str, Any]) -> None:
     src = ArchiveReader(path)
     try:
         epochs = read_observations([d / "2020_06_03_TST_03.obs"], nav=sorted(glob.glob(str(d / "hksc155*.20[nglb]"))))
-    except Exception as exc:  # noqa: BLE001 - report and skip
+    except Exception as exc:
         print(f"  skipped: cannot read the RINEX observations ({exc})")
         return
     if args.quick:

@@ -102,6 +102,9 @@ def bench_install(venv: Path | None) -> dict[str, Any]:
     res["heavy_present"] = heavy.stdout.strip()
     res["import_deps_ms"] = time_import(py, "import numpy, httpx, pydantic, zstandard")
     res["import_client_ms"] = time_import(py, "import shadowmatch.client")
+    res["import_own_ms"] = time_import(
+        py, "import numpy, httpx, pydantic, zstandard, sqlite3, pmtiles\nt = time.perf_counter()\n"
+            "import shadowmatch.client")
     res["import_ready_ms"] = time_import(
         py, "import shadowmatch.client, shadowmatch.core.matching, shadowmatch.core.observations\n"
             "from shadowmatch.client import Client")
@@ -271,6 +274,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  import numpy+httpx+pydantic+zstandard {d[0]:6.0f} ms ({d[1]:.0f})   (baseline)")
         print(f"  import shadowmatch.client             {c[0]:6.0f} ms ({c[1]:.0f})   (budget 300 ms: {ok}; "
               f"{c[0] / d[0]:.2f}× the baseline)")
+        o = inst["import_own_ms"]
+        print(f"  shadowmatch.client on top of its deps {o[0]:6.0f} ms ({o[1]:.0f})   (the SDK's own share)")
         print(f"  ... + matching + Epoch models (ready) {r[0]:6.0f} ms ({r[1]:.0f})")
     try:
         rr = bench_region_and_epoch(args.out, args.synthetic)

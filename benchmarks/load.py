@@ -9,15 +9,16 @@ What runs, all on 127.0.0.1, bounded in time:
 
 1. A 2 × 2-tile archive at 1 m spacing (zoom 19, 71 × 71 points, 360 azimuth bins), generated from box
    buildings along a street (``tests/server/conftest.py:make_test_archive``), cached in the temp folder.
-2. ``shadowmatch serve`` in a subprocess (``--workers N``, default 2), no access log.
+2. ``shadowmatch serve`` in a subprocess (``--workers N``, default 2), no access log, on uvicorn and (when the
+   ``granian`` package is installed) on granian.
 3. nginx (Debian package) serving the same tile payloads as static files from a temp folder, with the
    same worker count, no access log: the anchor, measured in the same run.
 4. The load generator in another process: ``wrk`` (Debian package) with a Lua script rotating over the
    tiles / posting the epoch; or, without wrk, a small httpx load generator in a subprocess (its own
    overhead then dominates: compare ratios only).
 
-Phases: tile GETs against nginx, tile GETs against shadowmatch, /v1/match (30 satellites, 30 m search
-radius at 1 m spacing: ~1,500 candidates) against shadowmatch. Targets on 2 cores: tile GETs ≥ 40 % of
+Phases: tile GETs against nginx and against a bare ASGI app in uvicorn (the Python floor), then for each
+server tile GETs and /v1/match (30 satellites, 30 m search radius at 1 m spacing: ~1,500 candidates). Targets on 2 cores: tile GETs ≥ 40 % of
 nginx's req/s; /match ≥ 200 req/s with p99 ≤ 50 ms; RSS flat.
 
 This benchmark makes its own data and needs no ``$SHADOWMATCH_DATA``.
@@ -155,11 +156,12 @@ def start_nginx(root: Path, work: Path, port: int, workers: int) -> subprocess.P
     return proc
 
 
-def start_server(archive: Path, port: int, workers: int, match_threads: int) -> subprocess.Popen[bytes]:
+def start_server(archive: Path, port: int, workers: int, match_threads: int,
+                 server: str = "uvicorn") -> subprocess.Popen[bytes]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("SHADOWMATCH_")}
     env["SHADOWMATCH_MATCH_THREADS"] = str(match_threads)
     cmd = [sys.executable, "-m", "shadowmatch.cli", "serve", f"bench={archive}", "--port", str(port),
-           "--workers", str(workers), "--no-access-log", "--log-format", "text"]
+           "--workers", str(workers), "--no-access-log", "--log-format", "text", "--server", server]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
 
@@ -313,16 +315,27 @@ def run_py(url: str, mode: str, payload: str, duration_s: int, conns: int) -> di
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _default_servers() -> str:
+    try:
+        import granian  # noqa: F401
+    except ImportError:
+        return "uvicorn"
+    return "uvicorn,granian"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=int, default=10, help="seconds per phase (default 10)")
     ap.add_argument("--workers", type=int, default=2, help="server and nginx worker processes (default 2)")
+    ap.add_argument("--servers", default=_default_servers(),
+                    help="ASGI servers to run shadowmatch on, comma separated (default: uvicorn, and granian "
+                    "when installed)")
     ap.add_argument("--tile-conns", type=int, default=32, help="connections for tile GETs (default 32)")
     ap.add_argument("--match-conns", type=int, default=4, help="connections for /match (default 4)")
     ap.add_argument("--match-threads", type=int, default=2, help="matching threads per worker (default 2)")
-    ap.add_argument("--rounds", type=int, default=2,
-                    help="tile phases alternate nginx/shadowmatch this many times; the best round of each is "
-                    "reported (the machine may be shared), as is /match's (default 2)")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="run every phase this many times, interleaved; the best round of each is reported "
+                    "(use 2-3 on a shared machine; default 1)")
     ap.add_argument("--generator", choices=["auto", "wrk", "python"], default="auto")
     ap.add_argument("--no-floor", dest="floor", action="store_false",
                     help="skip the bare-uvicorn reference phase (same payloads, no framework)")
@@ -331,6 +344,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--duration must be in [1, 600] s")
     if not 1 <= args.rounds <= 10:
         ap.error("--rounds must be in [1, 10]")
+    servers = [x.strip() for x in args.servers.split(",") if x.strip()]
+    if not servers or any(x not in ("uvicorn", "granian") for x in servers):
+        ap.error("--servers takes uvicorn and/or granian")
 
     use_wrk = args.generator == "wrk" or (args.generator == "auto" and shutil.which("wrk"))
     if args.generator == "wrk" and not shutil.which("wrk"):
@@ -346,99 +362,113 @@ def main(argv: list[str] | None = None) -> int:
         mean_size = sum(len(p) for _, p in r.iter_payloads()) / n_tiles
     body = epoch_body(bounds)
 
+    import httpx
+
     results: dict[str, dict[str, Any]] = {}
+    rss: dict[str, tuple[float, float]] = {}
+    procs: dict[str, subprocess.Popen[bytes] | None] = {}
     with tempfile.TemporaryDirectory(prefix="shadowmatch-load-") as tmp:
         work = Path(tmp)
         os.chmod(work, 0o755)
         static = work / "static"
         paths = export_static(archive, static, "bench")
-        nginx_port, sm_port = free_port(), free_port()
-        nginx = start_nginx(static, work, nginx_port, args.workers)
-        floor_port = free_port()
-        floor = start_floor(static, work, floor_port, args.workers) if args.floor else None
-        server = start_server(archive, sm_port, args.workers, args.match_threads)
+        ports = {name: free_port() for name in ["nginx", "bare uvicorn", *servers]}
         try:
-            wait_http(f"http://127.0.0.1:{sm_port}/readyz")
-            import httpx
-
-            check = httpx.post(f"http://127.0.0.1:{sm_port}/v1/match", content=body,
-                               headers={"content-type": "application/json"}, timeout=30)
-            fix = check.json()
-            assert check.status_code == 200 and fix["ok"], check.text
-            for p in paths:  # warm every worker's decoded-tile cache and page cache
-                httpx.get(f"http://127.0.0.1:{sm_port}{p}")
-            for _ in range(20):
-                httpx.post(f"http://127.0.0.1:{sm_port}/v1/match", content=body,
-                           headers={"content-type": "application/json"}, timeout=30)
+            procs["nginx"] = start_nginx(static, work, ports["nginx"], args.workers)
+            if args.floor:
+                procs["bare uvicorn"] = start_floor(static, work, ports["bare uvicorn"], args.workers)
+            for name in servers:
+                procs[name] = start_server(archive, ports[name], args.workers, args.match_threads, name)
+            fix: dict[str, Any] = {}
+            for name in servers:
+                url = f"http://127.0.0.1:{ports[name]}"
+                wait_http(f"{url}/readyz")
+                check = httpx.post(f"{url}/v1/match", content=body, headers={"content-type": "application/json"},
+                                   timeout=30)
+                fix = check.json()
+                assert check.status_code == 200 and fix["ok"], check.text
+                for p in paths:  # warm every worker's decoded-tile cache and the page cache
+                    httpx.get(f"{url}{p}")
+                for _ in range(20):
+                    httpx.post(f"{url}/v1/match", content=body, headers={"content-type": "application/json"},
+                               timeout=30)
+            for name in ("nginx", "bare uvicorn"):
+                proc = procs.get(name)
+                if proc is None:
+                    continue
+                try:
+                    wait_http(f"http://127.0.0.1:{ports[name]}{paths[0]}", 30)
+                except RuntimeError as exc:
+                    err = proc.stderr.read().decode() if proc.stderr and proc.poll() is not None else ""
+                    print(f"{name} did not start: {exc} {err}", flush=True)
+                    stop(proc)
+                    procs[name] = None
             gen = "wrk" if use_wrk else "python (httpx)"
             print(f"archive: {n_tiles} tiles, mean {mean_size / 1024:.1f} KiB; fix: {fix['n_candidates']} "
                   f"candidates, {fix['n_satellites']} satellites; generator: {gen}; {args.duration} s per phase; "
-                  f"{args.workers} workers; {os.cpu_count()} CPUs", flush=True)
-            rss_start = tree_rss_mb(server.pid)
+                  f"{args.workers} workers; {os.cpu_count()} CPUs; servers: {', '.join(servers)}", flush=True)
 
-            def load(url: str, mode: str, conns: int) -> dict[str, Any]:
+            def load(port: int, mode: str, conns: int, duration_s: int | None = None) -> dict[str, Any]:
+                url = f"http://127.0.0.1:{port}"
+                d = duration_s or args.duration
                 if use_wrk:
                     script = _lua_tiles(paths) if mode == "get" else _lua_post(body)
-                    return run_wrk(url, script, args.duration, conns, threads=1, work=work)
-                return run_py(url, mode, json.dumps(paths) if mode == "get" else body, args.duration, conns)
+                    return run_wrk(url, script, d, conns, threads=1, work=work)
+                return run_py(url, mode, json.dumps(paths) if mode == "get" else body, d, conns)
 
-            nginx_ok = False
-            if nginx is not None:
-                try:
-                    wait_http(f"http://127.0.0.1:{nginx_port}{paths[0]}", 10)
-                    nginx_ok = True
-                except RuntimeError as exc:
-                    err = nginx.stderr.read().decode() if nginx.stderr and nginx.poll() is not None else ""
-                    print(f"nginx did not start: {exc} {err}", flush=True)
-            if floor is not None:
-                wait_http(f"http://127.0.0.1:{floor_port}{paths[0]}", 30)
-            rounds: dict[str, list[dict[str, Any]]] = {"nginx tiles": [], "bare uvicorn tiles": [],
-                                                       "shadowmatch tiles": [], "shadowmatch /match": []}
-            rss_mid = rss_start
-            for k in range(args.rounds):
-                if nginx_ok:
-                    rounds["nginx tiles"].append(load(f"http://127.0.0.1:{nginx_port}", "get", args.tile_conns))
-                if floor is not None:
-                    rounds["bare uvicorn tiles"].append(load(f"http://127.0.0.1:{floor_port}", "get",
-                                                             args.tile_conns))
-                rounds["shadowmatch tiles"].append(load(f"http://127.0.0.1:{sm_port}", "get", args.tile_conns))
-                if k == 0:
-                    rss_mid = tree_rss_mb(server.pid)
-                rounds["shadowmatch /match"].append(load(f"http://127.0.0.1:{sm_port}", "post", args.match_conns))
-            for name, rs in rounds.items():
-                if rs:
-                    results[name] = max(rs, key=lambda r: r["rps"])
-                    results[name]["all_rps"] = [round(r["rps"]) for r in rs]
-            rss_end = tree_rss_mb(server.pid)
+            # warm-up under load, so that every worker process has decoded its tiles (a worker's first
+            # /match decodes up to 4 tiles, ~50 ms each) before anything is measured
+            for name in servers:
+                load(ports[name], "post", max(4, 2 * args.workers), 3)
+                load(ports[name], "get", args.tile_conns, 2)
+
+            phases: list[tuple[str, str, str]] = []  # (label, process, mode)
+            for name in ("nginx", "bare uvicorn"):
+                if procs.get(name) is not None:
+                    phases.append((f"{name} tiles", name, "get"))
+            for name in servers:
+                phases += [(f"shadowmatch/{name} tiles", name, "get"), (f"shadowmatch/{name} /match", name, "post")]
+            start_rss = {name: tree_rss_mb(procs[name].pid) for name in servers}  # type: ignore[union-attr]
+            rounds: dict[str, list[dict[str, Any]]] = {label: [] for label, _, _ in phases}
+            for _ in range(args.rounds):
+                for label, name, mode in phases:
+                    conns = args.tile_conns if mode == "get" else args.match_conns
+                    rounds[label].append(load(ports[name], mode, conns))
+            for label, rs in rounds.items():
+                best = max(rs, key=lambda r: r["rps"])
+                best["all_rps"] = [round(r["rps"]) for r in rs]
+                results[label] = best
+            for name in servers:
+                rss[name] = (start_rss[name], tree_rss_mb(procs[name].pid))  # type: ignore[union-attr]
         finally:
-            stop(server)
-            stop(nginx)
-            stop(floor)
+            for proc in procs.values():
+                stop(proc)
 
     print()
-    print(f"best of {args.rounds} rounds per phase")
-    print(f"{'phase':<22}{'conns':>6}{'req/s':>10}{'p50 ms':>9}{'p99 ms':>9}{'requests':>10}{'non-2xx':>9}  rounds req/s")
-    for name, r in results.items():
-        conns = args.match_conns if "/match" in name else args.tile_conns
-        print(f"{name:<22}{conns:>6}{r['rps']:>10.0f}{r['p50_ms']:>9.2f}{r['p99_ms']:>9.2f}{r['n']:>10}{r['bad']:>9}"
+    print(f"best of {args.rounds} round(s) per phase")
+    print(f"{'phase':<30}{'conns':>6}{'req/s':>10}{'p50 ms':>9}{'p99 ms':>9}{'requests':>10}{'non-2xx':>9}  rounds")
+    for label, r in results.items():
+        conns = args.match_conns if "/match" in label else args.tile_conns
+        print(f"{label:<30}{conns:>6}{r['rps']:>10.0f}{r['p50_ms']:>9.2f}{r['p99_ms']:>9.2f}{r['n']:>10}{r['bad']:>9}"
               f"  {r['all_rps']}" + (f"  {r['errors']}" if r["errors"] else ""))
     print()
-    tiles = results["shadowmatch tiles"]
-    if "bare uvicorn tiles" in results:
-        print(f"tile GETs: {tiles['rps'] / results['bare uvicorn tiles']['rps']:.0%} of a bare ASGI app's req/s in "
-              "the same uvicorn (the Python floor)")
-    if "nginx tiles" in results:
-        ratio = tiles["rps"] / results["nginx tiles"]["rps"]
-        print(f"tile GETs: {ratio:.0%} of nginx's req/s (target ≥ 40 %): {'PASS' if ratio >= 0.4 else 'FAIL'}")
-    else:
-        print("tile GETs: nginx not available, no anchor (apt-get install nginx-light)")
-    m = results["shadowmatch /match"]
-    ok = m["rps"] >= 200 and m["p99_ms"] <= 50
-    print(f"/match: {m['rps']:.0f} req/s, p99 {m['p99_ms']:.1f} ms (target ≥ 200 req/s, p99 ≤ 50 ms): "
-          f"{'PASS' if ok else 'FAIL'}")
-    growth = rss_end - rss_start
-    print(f"server RSS (all processes): start {rss_start:.0f} MiB, after tiles {rss_mid:.0f} MiB, "
-          f"end {rss_end:.0f} MiB ({growth:+.0f} MiB over {len(results) * args.rounds * args.duration} s)")
+    for name in servers:
+        tiles = results[f"shadowmatch/{name} tiles"]
+        if "bare uvicorn tiles" in results:
+            print(f"{name}: tile GETs {tiles['rps'] / results['bare uvicorn tiles']['rps']:.0%} of a bare ASGI app's "
+                  "req/s in uvicorn (the Python floor)")
+        if "nginx tiles" in results:
+            ratio = tiles["rps"] / results["nginx tiles"]["rps"]
+            print(f"{name}: tile GETs {ratio:.0%} of nginx's req/s (target ≥ 40 %): {'PASS' if ratio >= 0.4 else 'FAIL'}")
+        else:
+            print(f"{name}: nginx not available, no anchor for tile GETs (apt-get install nginx-light)")
+        m = results[f"shadowmatch/{name} /match"]
+        ok = m["rps"] >= 200 and m["p99_ms"] <= 50
+        print(f"{name}: /match {m['rps']:.0f} req/s, p99 {m['p99_ms']:.1f} ms (target ≥ 200 req/s, p99 ≤ 50 ms): "
+              f"{'PASS' if ok else 'FAIL'}")
+        a, b = rss[name]
+        print(f"{name}: server RSS (all processes) start {a:.0f} MiB, end {b:.0f} MiB ({b - a:+.0f} MiB over "
+              f"{2 * args.rounds * args.duration} s of its load)")
     return 0
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import builtins
 import json
 from pathlib import Path
 
@@ -33,20 +32,12 @@ def test_demo_quick_runs_end_to_end(tmp_path: Path, capsys) -> None:
 
 
 def test_demo_names_a_missing_piece(tmp_path: Path, monkeypatch, capsys) -> None:
-    real_import = builtins.__import__
-
-    def fake_import(name: str, *a: object, **kw: object) -> object:
-        if name.startswith("shadowmatch.worker"):
-            raise ImportError(f"No module named {name!r}")
-        return real_import(name, *a, **kw)
-
-    monkeypatch.setattr(builtins, "__import__", fake_import)
     import importlib
 
     real_im = importlib.import_module
 
     def fake_im(name: str, package: str | None = None) -> object:
-        if name.startswith("shadowmatch.worker"):
+        if name == "shadowmatch.worker.synthetic":
             raise ImportError(f"No module named {name!r}")
         return real_im(name, package)
 

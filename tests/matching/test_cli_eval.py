@@ -64,8 +64,8 @@ def test_match_cli_csv(canyon_path: Path, sim_files: tuple[Path, Path], tmp_path
 def test_match_cli_no_fix_rows_and_bad_options(canyon_path: Path, tmp_path: Path) -> None:
     from datetime import UTC, datetime
 
-    from shadowmatch.core.obsio import write_jsonl
     from shadowmatch.core.observations import Epoch
+    from shadowmatch.core.obsio import write_jsonl
 
     obs = tmp_path / "nofix.jsonl"
     write_jsonl([Epoch(utc=datetime(2024, 1, 1, tzinfo=UTC))], obs)
@@ -148,3 +148,20 @@ def test_read_tst_truth(shared_data: Path) -> None:
     t = read_truth_csv(require(shared_data / "hk_tst" / "static_2020" / "groundTruth_TST.csv"))
     assert t.tow_only and len(t.t_s) > 100
     assert t.lat_deg[0] == pytest.approx(22.299915404) and t.lon_deg[0] == pytest.approx(114.177707462)
+
+
+@pytest.mark.shared_data
+def test_simulate_with_broadcast_ephemeris(canyon_path: Path, shared_data: Path, tmp_path: Path) -> None:
+    from tests.conftest import require
+
+    d = shared_data / "hk_tst" / "static_2020"
+    nav = [str(require(d / f"hksc155c.20{k}")) for k in ("n", "l", "g")]
+    obs, truth = tmp_path / "o.jsonl", tmp_path / "t.csv"
+    assert main(["simulate", "--archive", str(canyon_path), "--site", _ll(-8.5, 0.0), "--start", "2020-06-03T03:05:00Z",
+                 "--duration-s", "10", "--interval-s", "5", "--nav", *nav, "-o", str(obs), "--truth", str(truth)]) == 0
+    from shadowmatch.core.obsio import read_jsonl
+
+    eps = read_jsonl(obs)
+    systems = {s.constellation.value for e in eps for s in e.satellites}
+    assert {"G", "R", "E"} <= systems
+    assert all(0.0 < s.el_deg <= 90.0 for e in eps for s in e.satellites)

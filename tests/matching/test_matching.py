@@ -32,13 +32,13 @@ def _cross(fix: Fix, lat: float, lon: float) -> float:
 
 
 @pytest.fixture(scope="module")
-def sites_sim(canyon):  # noqa: ANN001, ANN201
+def sites_sim(canyon):
     """Paired static sites on both footpaths (east ±8.5 m), 8 epochs each, 30 s apart."""
     sites = [_ll(side * 8.5, n) for n in (-15.0, -5.0, 5.0, 15.0) for side in (-1, 1)]
     return simulate(canyon, [[s] * 8 for s in sites], T0, 30.0, seed=3)
 
 
-def test_fix_fields_are_filled(canyon, sites_sim) -> None:  # noqa: ANN001
+def test_fix_fields_are_filled(canyon, sites_sim) -> None:
     ep = sites_sim.epochs[0]
     fix = match_epoch(ep, canyon)
     assert fix.ok and fix.reason is None
@@ -54,7 +54,7 @@ def test_fix_fields_are_filled(canyon, sites_sim) -> None:  # noqa: ANN001
     assert fix.street_azimuth_deg == pytest.approx(0.0, abs=4.0) or fix.street_azimuth_deg > 176.0
 
 
-def test_bad_luck_gives_reasons_not_exceptions(canyon, sites_sim) -> None:  # noqa: ANN001
+def test_bad_luck_gives_reasons_not_exceptions(canyon, sites_sim) -> None:
     ep = sites_sim.epochs[0]
     no_fix = ep.model_copy(update={"fix": None})
     f = match_epoch(no_fix, canyon)
@@ -90,7 +90,7 @@ def test_config_validation() -> None:
     assert MatchConfig(scheme="prob").resolved_estimator() == "weighted"
 
 
-def test_hand_made_epoch_finds_the_right_side(canyon) -> None:  # noqa: ANN001
+def test_hand_made_epoch_finds_the_right_side(canyon) -> None:
     """Satellites low in the east and west: tracked only where the truth (west footpath) sees them."""
     lat, lon = _ll(-8.5, 0.0)
     c = gather_candidates(canyon, lat, lon, SearchArea.circle(3.0))
@@ -112,12 +112,12 @@ def test_hand_made_epoch_finds_the_right_side(canyon) -> None:  # noqa: ANN001
         assert abs(_cross(fix, lat, lon)) < 2.5, scheme
 
 
-def _cross_errors(fixes: list[Fix], truth) -> np.ndarray:  # noqa: ANN001
+def _cross_errors(fixes: list[Fix], truth) -> np.ndarray:
     return np.array([abs(_cross(f, t.lat_deg, t.lon_deg)) if f.ok else np.nan for f, t in zip(fixes, truth, strict=True)])
 
 
 @pytest.mark.parametrize("scheme", ["ss32", "ss33", "prob"])
-def test_simulated_sites_mostly_on_the_correct_side(canyon, sites_sim, scheme: str) -> None:  # noqa: ANN001
+def test_simulated_sites_mostly_on_the_correct_side(canyon, sites_sim, scheme: str) -> None:
     fixes = [match_epoch(e, canyon, MatchConfig(scheme=scheme)) for e in sites_sim.epochs]
     err = _cross_errors(fixes, sites_sim.truth)
     init = np.array([abs(_cross_init(e, t)) for e, t in zip(sites_sim.epochs, sites_sim.truth, strict=True)])
@@ -126,12 +126,12 @@ def test_simulated_sites_mostly_on_the_correct_side(canyon, sites_sim, scheme: s
     assert np.sqrt(np.mean(err**2)) < np.sqrt(np.mean(init**2)), scheme  # better than the conventional fix
 
 
-def _cross_init(ep: Epoch, t) -> float:  # noqa: ANN001
+def _cross_init(ep: Epoch, t) -> float:
     de, _, _ = geodetic_to_enu(ep.fix.lat_deg, ep.fix.lon_deg, 0.0, t.lat_deg, t.lon_deg, 0.0)
     return float(de)
 
 
-def test_gauss_newton_variant_runs(canyon, sites_sim) -> None:  # noqa: ANN001
+def test_gauss_newton_variant_runs(canyon, sites_sim) -> None:
     fixes = [match_epoch(e, canyon, MatchConfig(scheme="gn")) for e in sites_sim.epochs[::4]]
     assert all(f.ok and f.scheme == "gn" for f in fixes)
     err = _cross_errors(fixes, sites_sim.truth[::4])
@@ -140,7 +140,7 @@ def test_gauss_newton_variant_runs(canyon, sites_sim) -> None:  # noqa: ANN001
     assert all(f.ok for f in fixes2)
 
 
-def test_street_search_and_prior(canyon, sites_sim) -> None:  # noqa: ANN001
+def test_street_search_and_prior(canyon, sites_sim) -> None:
     ep = sites_sim.epochs[5]
     f_circle = match_epoch(ep, canyon)
     f_street = match_epoch(ep, canyon, MatchConfig(search="street", radius_m=30.0, along_radius_m=8.0))
@@ -150,7 +150,7 @@ def test_street_search_and_prior(canyon, sites_sim) -> None:  # noqa: ANN001
 
 
 @pytest.mark.parametrize("filt", ["grid", "particle"])
-def test_filter_beats_single_epoch_static(canyon, filt: str) -> None:  # noqa: ANN001
+def test_filter_beats_single_epoch_static(canyon, filt: str) -> None:
     """A static receiver on each footpath for 20 epochs: the filter's cross-street error is lower."""
     sites = [_ll(side * 8.5, n) for n in (-10.0, 10.0) for side in (-1, 1)]
     sim = simulate(canyon, [[s] * 20 for s in sites], T0, 5.0, seed=11)
@@ -167,7 +167,7 @@ def test_filter_beats_single_epoch_static(canyon, filt: str) -> None:  # noqa: A
 
 
 @pytest.mark.parametrize("filt", ["grid", "particle"])
-def test_filter_beats_single_epoch_moving(canyon, filt: str) -> None:  # noqa: ANN001
+def test_filter_beats_single_epoch_moving(canyon, filt: str) -> None:
     """A walk north along the west footpath and back south along the east one, 1.4 m/s."""
     from shadowmatch.evaluation.simulate import walk_path
 

@@ -98,7 +98,7 @@ def test_search_area_ellipse() -> None:
     assert area.contains(e, n).tolist() == [True, True, False, False]
 
 
-def test_gather_candidates_across_tile_borders(canyon) -> None:  # noqa: ANN001
+def test_gather_candidates_across_tile_borders(canyon) -> None:
     area = SearchArea.circle(25.0)
     c = gather_candidates(canyon, LAT0, LON0, area)
     assert len(c.skies) >= 2  # the circle spans several tiles
@@ -126,7 +126,7 @@ def test_gather_candidates_across_tile_borders(canyon) -> None:  # noqa: ANN001
     assert np.all(np.abs(c.east_m[np.abs(c.north_m) < 10]) < 10.6)
 
 
-def test_gather_outside_archive_is_empty(canyon) -> None:  # noqa: ANN001
+def test_gather_outside_archive_is_empty(canyon) -> None:
     c = gather_candidates(canyon, LAT0 + 0.01, LON0, SearchArea.circle(30.0))
     assert len(c) == 0
     with pytest.raises(InputError):

@@ -127,7 +127,7 @@ def test_shipped_model_has_provenance_and_is_increasing() -> None:
 
 
 @pytest.mark.shared_data
-def test_fit_on_smartloc_matches_shipped(shared_data, tmp_path) -> None:  # noqa: ANN001
+def test_fit_on_smartloc_matches_shipped(shared_data, tmp_path) -> None:
     from shadowmatch.cli import main
 
     src = require(shared_data / "smartloc" / "tu_chemnitz_berlin_1_raw.csv")

@@ -103,7 +103,7 @@ def test_elevation_mask_and_horizon() -> None:
     assert usable_satellites(el, 0.0).tolist() == [False, False, True, True, True, False]
 
 
-def test_tile_sky_is_cached_per_tile_and_parameters(canyon) -> None:  # noqa: ANN001
+def test_tile_sky_is_cached_per_tile_and_parameters(canyon) -> None:
     t = canyon.get_decoded(canyon.tile_ids()[0])
     a = tile_sky(t, 3.0, 3.0)
     assert tile_sky(t, 3.0, 3.0) is a
@@ -114,7 +114,7 @@ def test_tile_sky_is_cached_per_tile_and_parameters(canyon) -> None:  # noqa: AN
     assert np.all(a.reduced_el_deg <= a.full_el_deg - 3.0 + 1e-5)
 
 
-def test_predict_on_decoded_tile_matches_direct_comparison(canyon) -> None:  # noqa: ANN001
+def test_predict_on_decoded_tile_matches_direct_comparison(canyon) -> None:
     t = canyon.get_decoded(canyon.tile_ids()[len(canyon.tile_ids()) // 2])
     sky = tile_sky(t)
     rng = np.random.default_rng(1)

@@ -215,9 +215,10 @@ def test_match_one_epoch(fine_archive_path: Path) -> None:
     fix = r.json()
     assert fix["ok"] is True and fix["n_candidates"] > 0 and fix["n_satellites"] > 0
     assert abs(fix["lat_deg"] - CENTER_LAT_DEG) < 3e-4 and abs(fix["lon_deg"] - CENTER_LON_DEG) < 3e-4
-    assert fix["scheme"] == "ss33"
-    # the same as the core gives
+    # the same as the core gives, with the core's default scheme
     from shadowmatch.core.matching import MatchConfig, match_epoch
+
+    assert fix["scheme"] == MatchConfig().scheme
     from shadowmatch.core.observations import Epoch
 
     with ArchiveReader(fine_archive_path) as rd:

@@ -133,7 +133,7 @@ def test_auth_and_rate_limit_over_http(live_server: Any, archive_path: Path) -> 
 def test_long_batch_leaves_health_responsive(live_server: Any, fine_archive_path: Path) -> None:
     app = create_app(Settings(archives=[f"fine={fine_archive_path}"], access_log=False))
     srv = live_server(app)
-    eps = [epoch_json(30, utc=f"2021-05-19T02:{30 + i // 60:02d}:{i % 60:02d}Z") for i in range(400)]
+    eps = [epoch_json(30, utc=f"2021-05-19T{2 + i // 3600:02d}:{i // 60 % 60:02d}:{i % 60:02d}Z") for i in range(800)]
     body = json.dumps({"epochs": eps, "config": {"radius_m": 40}})
     result: dict[str, Any] = {}
 
@@ -148,7 +148,7 @@ def test_long_batch_leaves_health_responsive(live_server: Any, fine_archive_path
     th.start()
     lat = []
     with httpx.Client(base_url=srv.url) as c:
-        time.sleep(0.3)
+        time.sleep(0.05)
         while th.is_alive() and len(lat) < 50:
             t0 = time.perf_counter()
             assert c.get("/healthz").status_code == 200
@@ -212,3 +212,36 @@ def test_cli_serve_errors(tmp_path: Path) -> None:
     finally:
         if env_backup is not None:
             os.environ["SHADOWMATCH_ARCHIVES"] = env_backup
+
+
+@pytest.mark.slow
+def test_cli_serve_on_granian(archive_path: Path) -> None:
+    """The same app on granian's HTTP stack (optional dependency): same tiles, headers and errors."""
+    pytest.importorskip("granian")
+    port = free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SHADOWMATCH_")}
+    cmd = [sys.executable, "-m", "shadowmatch.cli", "serve", f"st={archive_path}", "--port", str(port),
+           "--server", "granian", "--workers", "1", "--log-format", "json"]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        assert _wait_http(f"http://127.0.0.1:{port}/healthz", proc).status_code == 200
+        with ArchiveReader(archive_path) as r:
+            t = r.tile_ids()[0]
+            payload = bytes(r.get_payload(t) or b"")
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}") as c:
+            res = c.get(f"/v1/datasets/st/tiles/{t.z}/{t.x}/{t.y}")
+            assert res.status_code == 200 and res.content == payload
+            assert res.headers["etag"] == etag_of(payload) and "content-encoding" not in res.headers
+            assert c.get(f"/v1/datasets/st/tiles/{t.z}/{t.x}/{t.y}",
+                         headers={"If-None-Match": res.headers["etag"]}).status_code == 304
+            assert c.get("/v1/datasets/st/tiles/19/0/0").json()["error"] == "not_found"
+            r = c.post("/v1/match", json={"epoch": epoch_json()})
+            assert r.status_code == 200 and "ok" in r.json()
+            assert c.get("/readyz").json()["status"] == "ready"
+    finally:
+        proc.terminate()
+        try:
+            proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()

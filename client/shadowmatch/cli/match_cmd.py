@@ -87,9 +87,9 @@ def run(args: argparse.Namespace) -> int:
         fixes = match_epochs(epochs, src, cfg)
     write_fixes_csv(fixes, args.output)
     if args.jsonl:
-        with open(args.jsonl, "w", encoding="utf-8") as f:
+        with open(args.jsonl, "w", encoding="utf-8") as out:
             for fx in fixes:
-                f.write(fx.model_dump_json() + "\n")
+                out.write(fx.model_dump_json() + "\n")
     n_ok = sum(f.ok for f in fixes)
     reasons: dict[str, int] = {}
     for f in fixes:

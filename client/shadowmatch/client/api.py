@@ -315,7 +315,7 @@ def config_overrides(scheme: str | None, filter: str | None, config: Any) -> dic
     else:
         over = {k: v for k, v in vars(config).items() if not k.startswith("_")}
     if scheme is not None:
-        over["scheme"] = scheme
+        over["scheme"] = scheme.lower()  # 'SS33' as in the paper, 'ss33' as in MatchConfig
     if filter is not None:
         over["filter"] = filter
     return over
@@ -336,7 +336,7 @@ def make_config(overrides: dict[str, Any]) -> MatchConfig:
 def search_radius_m(cfg: Any) -> float:
     """The largest distance from the initial fix the matcher may look at [m] (for prefetching)."""
     r = 0.0
-    for name in ("radius_m", "search_radius_m", "along_m", "across_m", "search_along_m", "search_across_m"):
+    for name in ("radius_m", "along_radius_m", "search_radius_m", "across_radius_m"):
         v = getattr(cfg, name, None)
         if isinstance(v, int | float) and math.isfinite(v):
             r = max(r, float(v))

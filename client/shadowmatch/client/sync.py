@@ -275,7 +275,7 @@ class Client:
 
         ``epochs``: one :class:`~shadowmatch.core.observations.Epoch` (returns one
         :class:`~shadowmatch.core.fix.Fix`) or an iterable of them, e.g. ``read_nmea(path)`` (returns
-        a list). ``scheme`` (``"SS33"``, …), ``filter`` and ``config`` (a ``MatchConfig`` or a dict
+        a list). ``scheme`` (``"ss33"``, ``"prob"``, …; default the core's), ``filter`` and ``config`` (a ``MatchConfig`` or a dict
         of its fields) set the matching options. ``offline=True`` never touches the network and
         raises :class:`MissingTilesError` naming the tiles that are not cached; otherwise missing
         tiles are downloaded first.

@@ -83,9 +83,9 @@ class CandidateSet:
     """Candidates gathered from one or more tiles.
 
     ``east_m``, ``north_m`` (n,) float64 offsets from the origin [m]; ``h_m`` (n,) candidate height
-    (ground + height above ground) in the model's datum [m]; ``full_el_deg``/``reduced_el_deg``
-    per tile with ``tile_of`` (n,) int64 index into ``tiles`` and ``rows`` (n,) int64 row in that
-    tile's arrays; ``gx``, ``gy`` (n,) int64 global pixel (grid) coordinates of the archive's scheme.
+    (ground + height above ground) in the model's datum [m]; ``tiles`` and their ``skies``
+    (:class:`~shadowmatch.core.visibility.TileSky`), ``tile_of`` (n,) int64 index into them (sorted:
+    candidates are grouped by tile) and ``rows`` (n,) int64 row in that tile's outdoor points; ``gx``, ``gy`` (n,) int64 global pixel (grid) coordinates of the archive's scheme.
     """
 
     origin_lat_deg: float

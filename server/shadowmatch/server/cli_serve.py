@@ -1,10 +1,13 @@
-"""``shadowmatch serve ARCHIVE… [--host] [--port] [--workers N]``: run the API with uvicorn.
+"""``shadowmatch serve ARCHIVE… [--host] [--port] [--workers N] [--server uvicorn|granian]``: run the API.
+
+The ASGI server is uvicorn by default; ``--server granian`` (if the ``granian`` package is installed) runs
+the same app on granian's Rust HTTP stack, about twice uvicorn's rate for tile GETs.
 
 Options default to the ``SHADOWMATCH_*`` settings (``SHADOWMATCH_ARCHIVES``, ``SHADOWMATCH_HOST``,
 ``SHADOWMATCH_PORT``, ``SHADOWMATCH_WORKERS``), so a container can run ``shadowmatch serve`` with its
 configuration in the environment. With ``--workers N > 1`` uvicorn starts N processes, each building
 its app from the environment (``shadowmatch.server.app:app_from_env``, a factory): the command line's
-choices are passed on as ``SHADOWMATCH_*`` variables.
+choices are passed on as ``SHADOWMATCH_*`` variables. granian always works that way.
 
 This module imports FastAPI and uvicorn only inside the handler.
 """
@@ -36,6 +39,8 @@ def register(subparsers: Any) -> None:
                    help="verify every tile's checksum at start-up (default), on the first /readyz, or never")
     p.add_argument("--log-format", choices=["json", "text"], default=None, help="log format (default json)")
     p.add_argument("--no-access-log", action="store_true", help="no log line per request")
+    p.add_argument("--server", choices=["uvicorn", "granian"], default=None,
+                   help="ASGI server (default $SHADOWMATCH_SERVER or uvicorn; granian needs the granian package)")
     p.add_argument("--proxy-headers", action="store_true",
                    help="trust X-Forwarded-For/Proto from $FORWARDED_ALLOW_IPS (behind a load balancer)")
     p.set_defaults(handler=_serve)
@@ -43,8 +48,6 @@ def register(subparsers: Any) -> None:
 
 def _serve(args: argparse.Namespace) -> int:
     import logging
-
-    import uvicorn
 
     from shadowmatch.core.errors import InputError
     from shadowmatch.core.logs import configure_logging
@@ -63,6 +66,8 @@ def _serve(args: argparse.Namespace) -> int:
         overrides["verify"] = args.verify
     if args.log_format is not None:
         overrides["log_format"] = args.log_format
+    if args.server is not None:
+        overrides["server"] = args.server
     if args.no_access_log:
         overrides["access_log"] = False
     if args.api_key_file:
@@ -84,6 +89,32 @@ def _serve(args: argparse.Namespace) -> int:
             raise InputError(f"archive {spec.path} (dataset {spec.id!r}) does not exist")
 
     configure_logging(level=logging.INFO, as_json=settings.log_format == "json")
+    env = {
+        "SHADOWMATCH_ARCHIVES": json.dumps(settings.archives),
+        "SHADOWMATCH_VERIFY": settings.verify,
+        "SHADOWMATCH_LOG_FORMAT": settings.log_format,
+        "SHADOWMATCH_ACCESS_LOG": "true" if settings.access_log else "false",
+    }
+    if "api_keys" in overrides:
+        env["SHADOWMATCH_API_KEYS"] = json.dumps(overrides["api_keys"])
+    if settings.server == "granian":
+        try:
+            from granian import Granian
+            from granian.constants import Interfaces
+        except ImportError:
+            raise InputError("--server granian needs the granian package (pip install granian)") from None
+        if args.proxy_headers:
+            logging.getLogger("shadowmatch.server").warning("--proxy-headers is a uvicorn option; granian ignores it")
+        os.environ.update(env)  # each granian worker builds its app from the environment
+        Granian(
+            "shadowmatch.server.app:app_from_env", address=settings.host, port=settings.port,
+            interface=Interfaces.ASGI, workers=settings.workers, factory=True, log_enabled=False,
+            log_access=False, workers_kill_timeout=10,
+        ).serve()
+        return 0
+
+    import uvicorn
+
     common: dict[str, Any] = {
         "host": settings.host,
         "port": settings.port,
@@ -95,14 +126,6 @@ def _serve(args: argparse.Namespace) -> int:
     }
     if settings.workers > 1:
         # each worker process builds its own app from the environment
-        env = {
-            "SHADOWMATCH_ARCHIVES": json.dumps(settings.archives),
-            "SHADOWMATCH_VERIFY": settings.verify,
-            "SHADOWMATCH_LOG_FORMAT": settings.log_format,
-            "SHADOWMATCH_ACCESS_LOG": "true" if settings.access_log else "false",
-        }
-        if "api_keys" in overrides:
-            env["SHADOWMATCH_API_KEYS"] = json.dumps(overrides["api_keys"])
         os.environ.update(env)
         uvicorn.run("shadowmatch.server.app:app_from_env", factory=True, workers=settings.workers, **common)
     else:

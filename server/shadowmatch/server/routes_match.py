@@ -114,6 +114,17 @@ def _utc(d: datetime | None) -> datetime | None:
     return d.replace(tzinfo=UTC) if d.tzinfo is None else d.astimezone(UTC)
 
 
+def _parse_batch_json(body: bytes) -> BatchRequest:
+    try:
+        raw = json.loads(body)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FieldError.one("body", f"is not valid JSON: {exc}") from None
+    try:
+        return BatchRequest.model_validate(raw)
+    except ValidationError as exc:
+        raise FieldError(field_errors_from_pydantic(exc.errors())) from None
+
+
 DatasetQuery = Annotated[str | None, Query(max_length=64, description="dataset id (or the body's 'dataset')")]
 
 
@@ -167,14 +178,8 @@ async def match_batch(
     config_over: MatchConfig | None = None
     body_dataset: str | None = None
     if ctype in ("application/json", "") or ctype.endswith("+json"):
-        try:
-            raw = json.loads(body)
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise FieldError.one("body", f"is not valid JSON: {exc}") from None
-        try:
-            breq = BatchRequest.model_validate(raw)
-        except ValidationError as exc:
-            raise FieldError(field_errors_from_pydantic(exc.errors())) from None
+        # a batch body is up to SHADOWMATCH_MAX_BODY_BYTES: parse it off the event loop too
+        breq = await anyio.to_thread.run_sync(_parse_batch_json, body, limiter=st.match_limiter)
         epochs = breq.epochs
         config_over = breq.config
         body_dataset = breq.dataset
@@ -182,7 +187,10 @@ async def match_batch(
         end = _utc(breq.end_utc or end_utc)
     elif ctype == "text/plain":
         stats = ReadStats()
-        epochs = parse_nmea_lines(body.splitlines(), source="nmea:request", date=date_utc, stats=stats)
+        epochs = await anyio.to_thread.run_sync(
+            partial(parse_nmea_lines, body.splitlines(), source="nmea:request", date=date_utc, stats=stats),
+            limiter=st.match_limiter,
+        )
         if not epochs:
             raise ObservationError(f"the NMEA body holds no epochs ({stats.summary()})")
         start, end = _utc(start_utc), _utc(end_utc)

@@ -108,6 +108,7 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     workers: int = Field(default=1, ge=1, le=64)
+    server: Literal["uvicorn", "granian"] = Field(default="uvicorn", description="ASGI server for shadowmatch serve")
 
     @field_validator("archives", "api_keys", "cors_origins", mode="before")
     @classmethod

@@ -53,7 +53,13 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.errors import ArchiveError, InputError, TileFormatError
-from shadowmatch.core.tileformat import DEFAULT_QUANTUM_M, FORMAT_VERSION, TileBoundaries, encode_tile, read_header
+from shadowmatch.core.tileformat import (
+    DEFAULT_QUANTUM_M,
+    FORMAT_VERSION,
+    TileBoundaries,
+    encode_tile,
+    read_header,
+)
 from shadowmatch.core.tiles import TileId, TileScheme
 
 __all__ = ["BuildParams", "BuildReport", "TileResult", "build_archive", "model_digest"]
@@ -210,6 +216,9 @@ class Staging:
 
     def read(self, name: str) -> bytes | None:
         try:
+            if self.local:
+                with open(self.path(name), "rb") as f:
+                    return f.read()
             return bytes(self.fs.cat_file(self.path(name)))
         except FileNotFoundError:
             return None
@@ -260,17 +269,21 @@ class _Prepared:
     staging: Staging
 
 
-_WORKER: dict[str, _Prepared] = {}
+_WORKER: dict[tuple[str, str], _Prepared] = {}
+"""The prepared job of this process (one per worker process; keyed by inputs and staging URL)."""
 
 
 def _prepare(job: _Job) -> _Prepared:
-    got = _WORKER.get(job.build_key)
+    key = (job.build_key, job.staging_url)
+    got = _WORKER.get(key)
     if got is None:
         from shadowmatch.worker.grid import Footprints
 
         got = _Prepared(job, Footprints(job.model), Staging(job.staging_url))
         _WORKER.clear()
-        _WORKER[job.build_key] = got
+        _WORKER[key] = got
+    else:
+        got.staging.fs.makedirs(got.staging.root, exist_ok=True)
     return got
 
 

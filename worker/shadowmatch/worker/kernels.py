@@ -54,7 +54,6 @@ from numpy.typing import NDArray
 
 from shadowmatch.core.edges import OPEN_SKY, bin_centers_deg
 from shadowmatch.core.errors import InputError, ModelError
-from shadowmatch.core.geodesy import ecef_to_enu, enu_to_ecef
 
 __all__ = [
     "EdgeSet",
@@ -269,7 +268,7 @@ def model_triangles(model: object) -> tuple[F64, I64]:
                 n0 += len(v)
             try:
                 rv, rf = trimesh.creation.triangulate_polygon(poly, engine="earcut")
-            except Exception:  # noqa: BLE001 - a roof that cannot be triangulated: walls still block
+            except Exception:  # a roof earcut cannot triangulate: the walls still block the rays
                 continue
             verts.append(np.column_stack([rv, np.full(len(rv), float(b.roof_h_m))]))
             faces.append(np.asarray(rf, dtype=np.int64) + n0)

@@ -1,0 +1,182 @@
+"""Build speed: the whole TST model and the Zurich LoD2 sample at 1 m, plus a scaling check.
+
+Prints, per build: grid points, outdoor points, wall time, outdoor points/s, peak memory (this process
+and its worker processes, ``resource.getrusage``), bytes per outdoor boundary, and the CPU seconds
+(self + workers: on a shared machine wall time depends on the load, CPU time much less); the numba compile time
+(cold: empty cache, vs warm: cached); the speed of the brute-force numpy reference on the same points
+as a baseline ratio; and the time ratio of the synthetic city at two sizes (area × 10).
+
+Anchor (Wang, Groves & Ziebart 2013): 500 m × 500 m at 1 m spacing estimated at 53 days unoptimised
+and under 4 days optimised on a 2.67 GHz CPU. Targets here (2 cores): TST ≤ 10 s wall (exact LoD1
+kernel), meshes ≥ 2,000 outdoor points/s, peak memory ≤ 2 GB, 10× area ≈ ≤ 10× time.
+
+Usage: ``python benchmarks/build_speed.py [--workers 2] [--skip-scaling]``; data from
+``$SHADOWMATCH_DATA`` (default ``../shared/data`` beside the repo); skips cleanly without it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def data_dir() -> Path:
+    env = os.environ.get("SHADOWMATCH_DATA")
+    return Path(env) if env else REPO.parent / "shared" / "data"
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory [MB] of this process and of its (waited-for) children, whichever is larger."""
+    me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return max(me, ch) / 1024.0
+
+
+def cpu_s() -> float:
+    """User + system CPU seconds of this process and its waited-for children."""
+    a = resource.getrusage(resource.RUSAGE_SELF)
+    b = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
+def run_build(label: str, model, workers: int) -> dict:
+    from shadowmatch.worker.build import build_archive
+
+    with tempfile.TemporaryDirectory(prefix="sm-bench-") as d:
+        out = Path(d) / "bench.pmtiles"
+        c0 = cpu_s()
+        t0 = time.perf_counter()
+        rep = build_archive(model, out, workers=workers, progress=False)
+        wall = time.perf_counter() - t0
+        cpu = cpu_s() - c0
+    row = {
+        "label": label,
+        "tiles": rep.n_tiles,
+        "grid_points": rep.n_points,
+        "outdoor_points": rep.n_outdoor,
+        "wall_s": wall,
+        "outdoor_per_s": rep.n_outdoor / wall,
+        "bytes_per_boundary": rep.bytes_per_boundary,
+        "archive_mb": rep.archive_bytes / 1e6,
+        "peak_mb": peak_rss_mb(),
+        "cpu_s": cpu,
+    }
+    print(
+        f"{label:<28} tiles {row['tiles']:5d}  grid {row['grid_points']:>10,}  outdoor {row['outdoor_points']:>10,}  "
+        f"wall {wall:7.2f} s  {row['outdoor_per_s']:>9,.0f} outdoor pt/s  {row['bytes_per_boundary']:5.1f} B/boundary  "
+        f"archive {row['archive_mb']:6.2f} MB  peak mem {row['peak_mb']:6.0f} MB\n"
+        f"{'':<28} CPU {cpu:7.2f} s (self + workers): {rep.n_outdoor / cpu:,.0f} outdoor pt per CPU-second; "
+        f"on {workers} uncontended cores ≈ {cpu / workers:.2f} s",
+        flush=True,
+    )
+    return row
+
+
+_COMPILE = """
+import time, numpy as np
+t0 = time.perf_counter()
+from shadowmatch.worker.kernels import EdgeSet, skymask
+t1 = time.perf_counter()
+es = EdgeSet(np.array([[1.0, -1.0, 5.0, 1.0, 1.0, 5.0]]), np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1, bool))
+skymask(np.zeros(1), np.zeros(1), np.zeros(1), es, 8)
+print(t1 - t0, time.perf_counter() - t1)
+"""
+
+
+def compile_times() -> tuple[float, float]:
+    """(cold, warm) seconds to the first kernel result in a fresh process: empty numba cache vs cached."""
+    env = dict(os.environ)
+    out = []
+    with tempfile.TemporaryDirectory(prefix="sm-numba-") as d:
+        for cache in (d, None):
+            e = dict(env)
+            if cache:
+                e["NUMBA_CACHE_DIR"] = cache
+            r = subprocess.run([sys.executable, "-c", _COMPILE], capture_output=True, text=True, env=e, check=True)
+            out.append(float(r.stdout.split()[1]))
+    return out[0], out[1]
+
+
+def baseline_ratio(model, n_points: int = 150) -> tuple[float, float]:
+    """(kernel outdoor points/s, brute-force reference points/s) on the same TST points, one core."""
+    import numpy as np
+
+    from shadowmatch.core.edges import brute_force_bin_edges
+    from shadowmatch.worker.grid import Footprints, edges_to_ecef, edges_to_tile, plan_tiles, tile_points
+    from shadowmatch.worker.kernels import model_edges, skymask
+
+    fps = Footprints(model)
+    scheme, tiles = plan_tiles(model, 1.0, footprints=fps)
+    t = tiles[len(tiles) // 2]
+    tp = tile_points(model, scheme, t, footprints=fps)
+    es = edges_to_tile(edges_to_ecef(model_edges(model), model.origin_lat_deg, model.origin_lon_deg), scheme, t)
+    o = np.flatnonzero(tp.outdoor)
+    skymask(tp.east_m[o[:2]], tp.north_m[o[:2]], tp.z_m[o[:2]], es, 360)
+    t0 = time.perf_counter()
+    skymask(tp.east_m[o], tp.north_m[o], tp.z_m[o], es, 360, values=False)
+    k = len(o) / (time.perf_counter() - t0)
+    s = o[:n_points]
+    t0 = time.perf_counter()
+    brute_force_bin_edges(tp.east_m[s], tp.north_m[s], tp.z_m[s], es.edges_m, 360)
+    b = len(s) / (time.perf_counter() - t0)
+    return k, b
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--skip-scaling", action="store_true")
+    ap.add_argument("--scale-sizes", default="400,1265", help="synthetic city sides [m] (default: area × 10)")
+    args = ap.parse_args()
+    d = data_dir()
+    tst = d / "hk_tst/model/demo_HK_TST_fix.kml"
+    zurich = d / "cityjson/zurich_subset_lod2.json"
+    print(f"build_speed: {args.workers} workers, {os.cpu_count()} CPUs, data {d}")
+    cold, warm = compile_times()
+    print(f"numba kernel: first result after {cold:.2f} s cold (empty cache), {warm:.2f} s warm (cache=True)")
+
+    from shadowmatch.worker.loaders import load_model
+
+    rows = []
+    if tst.exists():
+        model = load_model(tst)
+        rows.append(run_build("TST KML LoD1 (exact prisms)", model, args.workers))
+        k, b = baseline_ratio(model)
+        print(f"  kernel {k:,.0f} outdoor pt/s on one core vs brute-force numpy reference {b:,.0f} pt/s: "
+              f"{k / b:,.0f}× faster")
+        share = rows[-1]["outdoor_points"] / rows[-1]["grid_points"]
+        per_500 = 250_000 * share / rows[-1]["outdoor_per_s"]
+        print(f"  2013 anchor: 500 m × 500 m at 1 m (~{250_000 * share:,.0f} outdoor points at TST's outdoor share) "
+              f"≈ {per_500:.1f} s here vs 53 days unoptimised / < 4 days optimised (2013)")
+    else:
+        print(f"skip TST: {tst} not found")
+    if zurich.exists():
+        rows.append(run_build("Zurich CityJSON LoD2 (mesh)", load_model(zurich), args.workers))
+    else:
+        print(f"skip Zurich: {zurich} not found")
+    if not args.skip_scaling:
+        from shadowmatch.worker.synthetic import synthetic_city
+
+        sizes = [float(v) for v in args.scale_sizes.split(",")]
+        srows = [run_build(f"synthetic {s:.0f} m × {s:.0f} m", synthetic_city(seed=0, size_m=s).model, args.workers)
+                 for s in sizes]
+        a, b = srows[0], srows[-1]
+        print(
+            f"scaling: area × {(sizes[-1] / sizes[0]) ** 2:.1f}, outdoor points × {b['outdoor_points'] / a['outdoor_points']:.1f}, "
+            f"time × {b['wall_s'] / a['wall_s']:.1f} (CPU × {b['cpu_s'] / a['cpu_s']:.1f}), CPU per outdoor point × "
+            f"{(b['cpu_s'] / b['outdoor_points']) / (a['cpu_s'] / a['outdoor_points']):.2f}"
+        )
+    print(f"peak memory (self or children) {peak_rss_mb():.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

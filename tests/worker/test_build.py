@@ -1,0 +1,182 @@
+"""The archive build: contents, determinism, resume after SIGKILL, the CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shadowmatch.core.archive import ArchiveReader
+from shadowmatch.core.edges import brute_force_bin_edges
+from shadowmatch.worker.build import build_archive
+from shadowmatch.worker.grid import edges_to_ecef, edges_to_tile
+from shadowmatch.worker.kernels import model_edges
+from tests.conftest import REPO
+from tests.worker.skymask_models import prism_model
+
+
+@pytest.fixture(scope="module")
+def small_model():
+    return prism_model(seed=0, n=12, extent_m=60.0, ground_h_m=2.0)
+
+
+def test_build_contents_match_the_reference(tmp_path: Path, small_model) -> None:
+    out = tmp_path / "small.pmtiles"
+    rep = build_archive(small_model, out, workers=1, progress=False, attribution="test")
+    assert out.exists() and not (tmp_path / "small.pmtiles.staging").exists()
+    assert rep.n_tiles >= 4 and rep.n_outdoor > 10_000 and rep.bytes_per_boundary < 60
+    es = edges_to_ecef(model_edges(small_model), small_model.origin_lat_deg, small_model.origin_lon_deg)
+    with ArchiveReader(out) as ar:
+        md = ar.metadata
+        assert md["n_az"] == 360 and md["height_above_ground_m"] == 1.5 and md["attribution"] == "test"
+        assert md["build_time"] == "1970-01-01T00:00:00Z"  # in-memory model, no SOURCE_DATE_EPOCH
+        assert len(ar) == rep.n_tiles
+        total = 0
+        for t in ar.tile_ids()[:3]:
+            dec = ar.get_decoded(t)
+            total += len(dec.point_index)
+            assert np.allclose(dec.ground_h_m, 2.0)
+            sel = np.linspace(0, len(dec.point_index) - 1, 40).astype(int)
+            et = edges_to_tile(es, ar.scheme, t)
+            _, el, dist = brute_force_bin_edges(
+                dec.east_m[sel], dec.north_m[sel], dec.ground_h_m[sel] + 1.5, et.edges_m, 360
+            )
+            # Decoded from 1 mm quantised edges: within a few thousandths of a degree.
+            assert np.max(np.abs(dec.el_deg[sel] - el)) < 0.02
+            fin = np.isfinite(dist)
+            assert np.array_equal(fin, np.isfinite(dec.dist_m[sel]))
+            assert np.allclose(dec.dist_m[sel][fin], dist[fin], rtol=1e-3, atol=0.01)
+        assert total > 0
+
+
+def test_deterministic_across_workers_and_time(tmp_path: Path, small_model, monkeypatch) -> None:
+    a = tmp_path / "a" / "city.pmtiles"
+    b = tmp_path / "b" / "city.pmtiles"
+    a.parent.mkdir()
+    b.parent.mkdir()
+    build_archive(small_model, a, workers=1, progress=False)
+    build_archive(small_model, b, workers=2, progress=False)
+    assert a.read_bytes() == b.read_bytes()
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    c = tmp_path / "c" / "city.pmtiles"
+    c.parent.mkdir()
+    build_archive(small_model, c, workers=2, progress=False)
+    with ArchiveReader(c) as ar:
+        assert ar.metadata["build_time"] == "2023-11-14T22:13:20Z"
+    assert c.read_bytes() != a.read_bytes()
+
+
+def test_corrupt_staged_tile_is_recomputed(tmp_path: Path, small_model) -> None:
+    out = tmp_path / "x.pmtiles"
+    build_archive(small_model, out, workers=1, progress=False, keep_staging=True)
+    first = out.read_bytes()
+    staged = sorted((tmp_path / "x.pmtiles.staging").glob("*.tile"))
+    victim = next(p for p in staged if p.stat().st_size > 100)
+    data = bytearray(victim.read_bytes())
+    data[60] ^= 0xFF
+    victim.write_bytes(bytes(data))
+    out.unlink()
+    seen = []
+    rep = build_archive(small_model, out, workers=1, progress=False, on_result=seen.append)
+    assert out.read_bytes() == first
+    assert rep.cached_tiles == len(staged) - 1
+    assert [r.tile for r in seen if not r.cached] == [r.tile for r in seen if victim.name.startswith(f"{r.tile.z}-{r.tile.x}-{r.tile.y}.")]
+
+
+_KILL_SCRIPT = """
+import sys
+sys.path[:0] = {paths!r}
+from tests.worker.skymask_models import prism_model
+from shadowmatch.worker.build import build_archive
+model = prism_model(seed=1, n=60, extent_m=170.0, ground_h_m=0.0)
+build_archive(model, sys.argv[1], workers=2, progress=False)
+"""
+
+
+@pytest.mark.slow
+def test_resume_after_sigkill_is_byte_identical(tmp_path: Path) -> None:
+    paths = [str(REPO), str(REPO / "client"), str(REPO / "worker"), str(REPO / "server")]
+    script = tmp_path / "run_build.py"
+    script.write_text(_KILL_SCRIPT.format(paths=paths))
+    killed = tmp_path / "killed" / "city.pmtiles"
+    killed.parent.mkdir()
+    staging = Path(f"{killed}.staging")
+    env = {k: v for k, v in os.environ.items() if k != "SOURCE_DATE_EPOCH"}
+    proc = subprocess.Popen([sys.executable, str(script), str(killed)], start_new_session=True, env=env)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            if staging.is_dir() and len(list(staging.glob("*.tile"))) >= 4:
+                break
+            if proc.poll() is not None:
+                pytest.fail("the build finished before it could be killed: make the test model bigger")
+            time.sleep(0.02)
+        else:
+            pytest.fail("no tiles staged within 120 s")
+        os.killpg(proc.pid, signal.SIGKILL)  # the build and its worker processes, mid-way
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    n_staged = len(list(staging.glob("*.tile")))
+    assert not killed.exists() and n_staged >= 4
+
+    from tests.worker.skymask_models import prism_model
+
+    model = prism_model(seed=1, n=60, extent_m=170.0, ground_h_m=0.0)
+    rep = build_archive(model, killed, workers=2, progress=False)  # the rerun continues
+    assert rep.cached_tiles >= 4 and rep.cached_tiles < rep.n_tiles
+    fresh = tmp_path / "fresh" / "city.pmtiles"
+    fresh.parent.mkdir()
+    build_archive(model, fresh, workers=1, progress=False)
+    assert killed.read_bytes() == fresh.read_bytes()
+    assert not staging.exists()
+
+
+def test_cli_build_and_skymask(tmp_path: Path) -> None:
+    from shadowmatch.cli import main
+
+    out = tmp_path / "syn.pmtiles"
+    # A few tiles at the synthetic city's centre.
+    assert main(["build", "--synthetic", "--bbox", "114.1695,22.2995,114.1705,22.3005", "-o", str(out),
+                 "--workers", "1", "--no-progress"]) == 0
+    assert out.exists()
+    from shadowmatch.worker.cli_build import nearest_boundary
+
+    res = nearest_boundary(str(out), 22.3, 114.17)
+    assert res["n_az"] == 360 and len(res["el_deg"]) == 360 and res["query_dist_m"] < 50
+    assert max(res["el_deg"]) > 10  # inside the city: buildings all around
+    png = tmp_path / "sky.png"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["skymask", str(out), "--lat", "22.3", "--lon", "114.17", "--json", "--plot", str(png)]) == 0
+    js = json.loads(buf.getvalue())
+    assert js["el_deg"] == res["el_deg"]
+    assert png.stat().st_size > 5000 and png.read_bytes()[:4] == b"\x89PNG"
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["skymask", str(out), "--lat", "22.3", "--lon", "114.17"]) == 0
+    assert "az_deg" in buf.getvalue() and len(buf.getvalue().splitlines()) == 362
+    # Far away from the archive: a clear error, exit status 1.
+    assert main(["skymask", str(out), "--lat", "22.5", "--lon", "114.5"]) == 1
+
+
+def test_cli_register_is_light() -> None:
+    code = (
+        "import sys, argparse; import shadowmatch.worker.cli_build as c; "
+        "p = argparse.ArgumentParser(); c.register(p.add_subparsers()); "
+        "bad = [m for m in ('numba', 'trimesh', 'shapely', 'matplotlib', 'distributed') if m in sys.modules]; "
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr

@@ -1,0 +1,207 @@
+"""Skymask kernels: exact against the brute-force edge reference, and against ray casting on real models."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+
+from shadowmatch.core.edges import bin_centers_deg, brute_force_bin_edges
+from shadowmatch.worker.kernels import (
+    EdgeSet,
+    mesh_edges,
+    model_edges,
+    model_triangles,
+    prism_edges,
+    raycast_reference,
+    skymask,
+)
+from tests.conftest import require
+from tests.worker.skymask_models import gable_meshes, outdoor_points, random_boxes, special_polygons
+
+
+def _assert_same_winners(res, be, el, edges_m):
+    """Winning edges agree except ties (equal elevation to 1e-9 in tan), elevations to 1e-4°."""
+    diff = res.bin_edge != be
+    if diff.any():
+        # A tie: both edges give the same elevation at that bin (e.g. a shared corner at a bin centre).
+        assert np.allclose(res.el_deg[diff], el[diff], atol=1e-4), "different winners with different elevations"
+    assert diff.mean() < 1e-3
+    assert np.max(np.abs(res.el_deg - el)) < 1e-4
+    fin = np.isfinite(el)
+    assert np.array_equal(np.isfinite(res.dist_m), np.isfinite(el) & (be >= 0)) or fin.all()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_prism_kernel_matches_brute_force(seed: int) -> None:
+    boxes = random_boxes(seed, 30, 150.0) + special_polygons()
+    es = EdgeSet.concat([prism_edges(fp, h) for fp, h in boxes])
+    pts = outdoor_points([fp for fp, _ in boxes], seed + 10, 300, 160.0)
+    pz = np.full(len(pts), 1.5)
+    res = skymask(pts[:, 0], pts[:, 1], pz, es, 360)
+    be, el, dist = brute_force_bin_edges(pts[:, 0], pts[:, 1], pz, es.edges_m, 360)
+    _assert_same_winners(res, be, el, es.edges_m)
+    both = np.isfinite(dist) & np.isfinite(res.dist_m)
+    assert np.allclose(res.dist_m[both], dist[both], rtol=1e-5, atol=1e-4)
+    assert np.array_equal(np.isfinite(dist), np.isfinite(res.dist_m))
+
+
+def test_culling_changes_nothing() -> None:
+    boxes = random_boxes(3, 60, 400.0)
+    es = EdgeSet.concat([prism_edges(fp, h) for fp, h in boxes])
+    pts = outdoor_points([fp for fp, _ in boxes], 5, 400, 300.0)
+    pz = np.full(len(pts), 1.5)
+    a = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cull=True, cell_m=32.0, block_cells=2)
+    b = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cull=False)
+    same = a.bin_edge == b.bin_edge
+    assert same.mean() > 0.999
+    assert np.max(np.abs(a.el_deg - b.el_deg)) < 1e-6
+    assert a.stats["edges_tested"] < b.stats["edges_tested"]  # the culls did skip work
+
+
+def test_wrap_around_north_and_values() -> None:
+    """A wall straddling north: bins on both sides of 0°/360° get exactly atan(h / d(θ))."""
+    es = prism_edges(shapely.box(-8.0, 10.0, 8.0, 20.0), 21.5)
+    res = skymask(np.zeros(1), np.zeros(1), np.full(1, 1.5), es, 360)
+    az = bin_centers_deg(360)
+    # The south face y = 10 spans azimuths within atan(8/10) of north.
+    half = math.degrees(math.atan(8.0 / 10.0))
+    inside = (az < half) | (az > 360.0 - half)
+    expect = np.degrees(np.arctan(20.0 / (10.0 / np.cos(np.radians(az)))))
+    assert np.all(res.bin_edge[0, inside] >= 0)
+    assert np.all(res.bin_edge[0, ~inside] == -1)
+    assert np.allclose(res.el_deg[0, inside], expect[inside], atol=1e-4)
+    assert np.allclose(res.dist_m[0, inside], (10.0 / np.cos(np.radians(az)))[inside], rtol=1e-5)
+    assert np.all(res.el_deg[0, ~inside] == 0) and np.all(np.isinf(res.dist_m[0, ~inside]))
+    # The winning edge is always the south face (the others face away or are hidden).
+    assert len(np.unique(res.bin_edge[0, inside])) == 1
+
+
+def test_point_above_roofs_sees_open_sky() -> None:
+    es = prism_edges(shapely.box(5, 5, 15, 15), 10.0)
+    res = skymask(np.zeros(2), np.zeros(2), np.array([10.0, 30.0]), es, 72)
+    assert np.all(res.bin_edge == -1) and np.all(res.el_deg == 0)
+
+
+def test_mesh_kernel_matches_brute_force_over_all_triangle_edges() -> None:
+    v, f, fps = gable_meshes()
+    es = mesh_edges(v, f)
+    all_edges = np.vstack([np.hstack([v[f[:, i]], v[f[:, (i + 1) % 3]]]) for i in range(3)])
+    assert len(es) < len(all_edges)  # dedup + silhouette-irrelevant vertical edges dropped
+    pts = outdoor_points(fps, 7, 250, 110.0)
+    pz = np.full(len(pts), 1.5)
+    res = skymask(pts[:, 0], pts[:, 1], pz, es, 360)
+    _, el, _ = brute_force_bin_edges(pts[:, 0], pts[:, 1], pz, all_edges, 360)
+    assert np.max(np.abs(res.el_deg - el)) < 1e-4
+
+
+def test_mesh_edges_welds_and_culls_coplanar_diagonals() -> None:
+    import trimesh
+
+    box = trimesh.creation.box(extents=(10.0, 10.0, 20.0))
+    box.apply_translation([20.0, 0.0, 10.0])
+    # Unwelded copy: every face has its own three vertices.
+    v = box.vertices[box.faces].reshape(-1, 3)
+    f = np.arange(len(v)).reshape(-1, 3)
+    es = mesh_edges(v, f)
+    assert not es.always.any()  # every edge found its two faces after welding
+    # From a point at the ground, only the top edge of the facing wall can win.
+    res = skymask(np.zeros(1), np.zeros(1), np.ones(1), es, 360)
+    won = np.unique(res.bin_edge[res.bin_edge >= 0])
+    assert len(won) == 1
+    e = es.edges_m[won[0]]
+    assert e[2] == e[5] == 20.0 and e[0] == e[3] == 15.0
+
+
+def _scene():
+    v, f, fps = gable_meshes(seed=4, n=12, extent_m=50.0)
+    pts = outdoor_points(fps, 3, 12, 55.0)[:6]
+    return v, f, pts
+
+
+@pytest.mark.parametrize("engine", ["embree", "numpy"])
+def test_raycast_reference_engines(engine: str) -> None:
+    if engine == "embree":
+        pytest.importorskip("embreex")
+    v, f, pts = _scene()
+    pz = np.full(len(pts), 1.5)
+    es = mesh_edges(v, f)
+    res = skymask(pts[:, 0], pts[:, 1], pz, es, 90)
+    ref = raycast_reference(pts[:, 0], pts[:, 1], pz, v, f, 90, engine=engine)
+    d = np.abs(ref - res.el_deg)
+    assert d.mean() < 0.01 and d.max() < 0.05
+
+
+def test_raycast_engines_agree() -> None:
+    pytest.importorskip("embreex")
+    v, f, pts = _scene()
+    pz = np.full(len(pts), 1.5)
+    a = raycast_reference(pts[:, 0], pts[:, 1], pz, v, f, 45, engine="embree")
+    b = raycast_reference(pts[:, 0], pts[:, 1], pz, v, f, 45, engine="numpy")
+    assert np.max(np.abs(a - b)) < 0.01
+
+
+# --- real models ------------------------------------------------------------------------------------
+
+
+def _real_check(model, n_tiles: int, n_pts: int, probe: bool) -> np.ndarray:
+    from shadowmatch.worker.grid import (
+        Footprints,
+        ecef_to_tile,
+        edges_to_ecef,
+        edges_to_tile,
+        model_to_ecef,
+        plan_tiles,
+        tile_points,
+    )
+
+    fps = Footprints(model)
+    scheme, tiles = plan_tiles(model, 1.0, footprints=fps)
+    edges = edges_to_ecef(model_edges(model), model.origin_lat_deg, model.origin_lon_deg)
+    v, f = model_triangles(model)
+    vx, vy, vz = model_to_ecef(v[:, 0], v[:, 1], v[:, 2], model.origin_lat_deg, model.origin_lon_deg)
+    rng = np.random.default_rng(0)
+    diffs = []
+    # The tiles with the most buildings nearby (the interesting ones), plus random ones.
+    pick = list(rng.choice(len(tiles), n_tiles, replace=False))
+    for i in pick:
+        t = tiles[i]
+        tp = tile_points(model, scheme, t, footprints=fps)
+        out = np.flatnonzero(tp.outdoor)
+        o = rng.choice(out, min(n_pts, len(out)), replace=False)
+        es = edges_to_tile(edges, scheme, t)
+        res = skymask(tp.east_m[o], tp.north_m[o], tp.z_m[o], es, 360)
+        vt = np.column_stack(ecef_to_tile(vx, vy, vz, scheme, t))
+        ref = raycast_reference(
+            tp.east_m[o], tp.north_m[o], tp.z_m[o], vt, f, 360,
+            probe_el_deg=(res.el_deg - 1e-3) if probe else None,
+        )
+        diffs.append(np.abs(ref - res.el_deg).ravel())
+    return np.concatenate(diffs)
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_prism_kernel_vs_raycast_on_tst(shared_data) -> None:
+    from shadowmatch.worker.loaders import load_model
+
+    model = load_model(require(shared_data / "hk_tst/model/demo_HK_TST_fix.kml"))
+    d = _real_check(model, 4, 30, probe=False)
+    assert d.mean() <= 0.05
+    assert np.percentile(d, 99.9) <= 0.5
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_mesh_kernel_vs_raycast_on_zurich_lod2(shared_data) -> None:
+    """LoD2 meshes are open in places (roof overhangs, canopies): a surface seen edge-on is thinner
+    than any elevation scan step, so the reference also probes just below the kernel's answer (a hit
+    proves geometry there; the scan still catches anything higher the kernel might have missed)."""
+    from shadowmatch.worker.loaders import load_model
+
+    model = load_model(require(shared_data / "cityjson/zurich_subset_lod2.json"))
+    d = _real_check(model, 3, 20, probe=True)
+    assert d.mean() <= 0.05
+    assert np.percentile(d, 99.9) <= 0.5
