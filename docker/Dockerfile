@@ -28,7 +28,7 @@ RUN pip install --no-cache-dir --no-index --find-links=/wheels "shadowmatch[work
     && rm -rf /wheels
 WORKDIR /data
 USER 10001:10001
-CMD ["shadowmatch", "build", "--synthetic", "-o", "/data/city.pmtiles"]
+CMD ["shadowmatch", "build", "--synthetic", "--no-progress", "-o", "/data/city.pmtiles"]
 
 FROM python:3.11-slim AS api
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 \

@@ -12,7 +12,7 @@ services:
       dockerfile: docker/Dockerfile
       target: worker
     image: shadowmatch-worker:0.1.0
-    command: ["shadowmatch", "build", "--synthetic", "-o", "/data/city.pmtiles"]
+    command: ["shadowmatch", "build", "--synthetic", "--no-progress", "-o", "/data/city.pmtiles"]
     volumes:
       - archives:/data
     restart: "no"

@@ -111,6 +111,21 @@ def test_dockerfile_shape(dockerfile: dict[str, list[tuple[str, str]]]) -> None:
     assert pins and all(f"=={version}" in p for p in pins)
 
 
+def test_worker_and_compose_commands_parse(dockerfile: dict[str, list[tuple[str, str]]]) -> None:
+    """The worker image's CMD and compose's build command are valid ``shadowmatch`` command lines."""
+    yaml = pytest.importorskip("yaml")
+    from shadowmatch.cli import build_parser
+
+    parser = build_parser()
+    worker_cmd = json.loads(one(dockerfile["worker"], "CMD"))
+    compose_cmd = yaml.safe_load(COMPOSE.read_text())["services"]["build-archive"]["command"]
+    for cmd in (worker_cmd, compose_cmd):
+        assert cmd[0] == "shadowmatch"
+        args = parser.parse_args(cmd[1:])
+        assert args.command == "build" and callable(args.handler)
+    assert parser.parse_args(json.loads(one(dockerfile["api"], "CMD"))[1:]).command == "serve"
+
+
 def test_compose_file() -> None:
     yaml = pytest.importorskip("yaml")
     c = yaml.safe_load(COMPOSE.read_text())

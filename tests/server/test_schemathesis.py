@@ -9,6 +9,8 @@ one dataset when two are named), so some schema-valid requests are rightly refus
 
 from __future__ import annotations
 
+import atexit
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -23,7 +25,9 @@ from shadowmatch.server.settings import Settings  # noqa: E402
 
 from .conftest import make_test_archive  # noqa: E402
 
-_ARCHIVE = make_test_archive(Path(tempfile.mkdtemp(prefix="sm-schemathesis-")) / "street.pmtiles")
+_TMP = tempfile.mkdtemp(prefix="sm-schemathesis-")
+atexit.register(shutil.rmtree, _TMP, True)
+_ARCHIVE = make_test_archive(Path(_TMP) / "street.pmtiles")
 app = create_app(Settings(archives=[f"street={_ARCHIVE}"], access_log=False, max_body_bytes=256 * 1024,
                           max_batch_epochs=50))
 schema = schemathesis.openapi.from_asgi("/openapi.json", app)
