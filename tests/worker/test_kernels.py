@@ -48,13 +48,14 @@ def test_prism_kernel_matches_brute_force(seed: int) -> None:
     assert np.array_equal(np.isfinite(dist), np.isfinite(res.dist_m))
 
 
-def test_culling_changes_nothing() -> None:
+@pytest.mark.parametrize("n_az", [360, 100, 90])
+def test_culling_changes_nothing(n_az: int) -> None:
     boxes = random_boxes(3, 60, 400.0)
     es = EdgeSet.concat([prism_edges(fp, h) for fp, h in boxes])
     pts = outdoor_points([fp for fp, _ in boxes], 5, 400, 300.0)
     pz = np.full(len(pts), 1.5)
-    a = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cull=True, cell_m=32.0, block_cells=2)
-    b = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cull=False)
+    a = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, cull=True, cell_m=32.0, block_cells=2)
+    b = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, cull=False)
     same = a.bin_edge == b.bin_edge
     assert same.mean() > 0.999
     assert np.max(np.abs(a.el_deg - b.el_deg)) < 1e-6

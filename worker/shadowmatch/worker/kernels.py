@@ -40,8 +40,9 @@ are exactly those whose centre ray meets it.
 height 0); :mod:`shadowmatch.worker.grid` maps model edges there exactly through ECEF.
 
 A brute-force **ray-cast reference** (:func:`raycast_reference`) checks both kernels: for each bin
-centre it binary-searches the highest elevation whose ray still hits the model's triangles (Embree via
-trimesh when ``embreex`` is installed, else a pure-numpy Möller–Trumbore fallback).
+centre it scans down for the highest elevation whose ray still hits the model's triangles and
+refines it by bisection (Embree via trimesh when ``embreex`` is installed, else a pure-numpy
+Möller–Trumbore fallback).
 """
 
 from __future__ import annotations
@@ -317,6 +318,8 @@ def _span_may_beat(k0, k1, ub, best, sec_min, dirty, n_az):  # pragma: no cover 
         kk += n_az
     q = kk // SECTOR
     n_q = (k1 - k0 + (kk % SECTOR)) // SECTOR + 1
+    if n_az % SECTOR:
+        n_q += 1  # a short last sector: wrapping past it can touch one sector more
     if n_q > n_sec:
         n_q = n_sec
     for _ in range(n_q):
