@@ -1,8 +1,12 @@
-"""``shadowmatch demo``: the one-command tour (quick mode), and its message when a piece is missing."""
+"""``shadowmatch demo``: the one-command tour (quick mode), its agreement with ``shadowmatch evaluate``,
+and its message when a piece is missing."""
 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -12,36 +16,71 @@ from shadowmatch.cli import main
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_demo_quick_runs_end_to_end(tmp_path: Path, capsys) -> None:
+def test_demo_quick_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "demo"
     assert main(["demo", "--quick", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     for what in ("[1/7] building the synthetic city", "starting the server", "caching the regions",
-                 "simulating walks", "matching", "identical", "correct side", str(out / "plots")):
+                 "simulating walks", "matching", "5/5 identical", "counts with its conventional fix",
+                 "|cross| ≤ 5 m (correct side) [%]", "fell back to conventional [n]", str(out / "plots")):
         assert what in text, what
     res = json.loads((out / "results.json").read_text())
-    assert set(res["summary"]) == {"conventional", "SS22", "SS23", "SS32", "SS33", "prob", "GN"}
+    labels = {"conventional", "SS22", "SS23", "SS32", "SS33", "prob", "GN"}
+    assert set(res["summary"]) == labels
     assert res["n_epochs"] > 20
     for name in ("score_map.png", "sky_plot.png", "success_rates.png", "cross_street_cdf.png"):
         p = out / "plots" / name
         assert p.stat().st_size > 10_000 and p.read_bytes()[:4] == b"\x89PNG"
-    assert (out / "table.md").read_text().count("|") > 20
-    # shadow matching beats the conventional fix across the street (SS32/SS33 on the simulated walks)
+    md = (out / "table.md").read_text()
+    assert md.count("|") > 20 and all(f"| {lab} |" in md or f" {lab} |" in md for lab in labels)
     s = res["summary"]
-    assert max(s["SS32"]["correct_side_pct"], s["SS33"]["correct_side_pct"]) > s["conventional"]["correct_side_pct"]
+    for lab in labels:  # every epoch is counted: its own fix or the conventional one
+        assert s[lab]["n_epochs"] == res["n_epochs"]
+        assert s[lab]["n_fixes"] + s[lab]["n_fallback"] == res["n_epochs"]
+    # shadow matching beats the conventional fix across the street (SS32/SS33 on the simulated walks)
+    side = {lab: s[lab]["success_cross"]["le_5m"] for lab in labels}
+    assert max(side["SS32"], side["SS33"]) > side["conventional"]
+
+    # the CSVs it writes give the same numbers through `shadowmatch evaluate` (one toolkit)
+    js = tmp_path / "eval.json"
+    csvs = [out / f"fixes_{s_}.csv" for s_ in ("ss22", "ss23", "ss32", "ss33", "prob", "gn")]
+    assert main(["evaluate", "--truth", str(out / "truth.csv"), "--est", *map(str, csvs),
+                 "--label", "SS22", "SS23", "SS32", "SS33", "prob", "GN", "--street", "truth",
+                 "--json", str(js)]) == 0
+    ev = json.loads(js.read_text())
+    assert set(ev) == labels
+    for lab in labels:
+        assert ev[lab]["n_fixes"] == s[lab]["n_fixes"]
+        if s[lab]["n_fallback"] == 0:  # without fallbacks both count the same epochs (CSV: 1e-9 deg ≈ 0.1 mm)
+            assert ev[lab]["cross"]["rms_m"] == pytest.approx(s[lab]["cross"]["rms_m"], abs=1e-3)
+            assert ev[lab]["horizontal"]["p95_m"] == pytest.approx(s[lab]["horizontal"]["p95_m"], abs=1e-3)
+            assert ev[lab]["success_cross"] == pytest.approx(s[lab]["success_cross"])
 
 
-def test_demo_names_a_missing_piece(tmp_path: Path, monkeypatch, capsys) -> None:
-    import importlib
+def test_demo_names_a_missing_piece(tmp_path: Path) -> None:
+    """A missing piece (here the worker's synthetic city) is named, with the extra to install, before any
+    work. Run in a fresh interpreter whose import system refuses that one module, so modules other tests
+    imported (or patched) cannot hide or fake it."""
+    out = tmp_path / "d"
+    script = textwrap.dedent(
+        f"""
+        import sys
+        from importlib.abc import MetaPathFinder
 
-    real_im = importlib.import_module
+        class Refuse(MetaPathFinder):
+            def find_spec(self, name, path=None, target=None):
+                if name == "shadowmatch.worker.synthetic":
+                    raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
+                return None
 
-    def fake_im(name: str, package: str | None = None) -> object:
-        if name == "shadowmatch.worker.synthetic":
-            raise ImportError(f"No module named {name!r}")
-        return real_im(name, package)
-
-    monkeypatch.setattr(importlib, "import_module", fake_im)
-    assert main(["demo", "--quick", "--out", str(tmp_path / "d")]) == 1
-    err = capsys.readouterr().err
-    assert "the synthetic city" in err and "pip install -e '.[worker]'" in err
+        sys.meta_path.insert(0, Refuse())
+        from shadowmatch.cli import main
+        sys.exit(main(["demo", "--quick", "--out", {str(out)!r}]))
+        """
+    )
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 1, (r.returncode, r.stdout, r.stderr)
+    assert "the synthetic city" in r.stderr and "shadowmatch.worker.synthetic" in r.stderr
+    assert "pip install -e '.[worker]'" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not out.exists()  # reported before any work: nothing built, no folder made

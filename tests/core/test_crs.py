@@ -7,9 +7,9 @@ import pytest
 
 pytest.importorskip("pyproj")
 
-from shadowmatch.core.crs import convergence_deg, to_lonlat, to_projected  # noqa: E402
-from shadowmatch.core.errors import InputError  # noqa: E402
-from shadowmatch.core.geodesy import geodetic_to_enu  # noqa: E402
+from shadowmatch.core.crs import convergence_deg, to_lonlat, to_projected
+from shadowmatch.core.errors import InputError
+from shadowmatch.core.geodesy import geodetic_to_enu
 
 
 def test_round_trip_lv95():

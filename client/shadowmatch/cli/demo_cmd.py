@@ -7,8 +7,15 @@
 4. simulate walks along both footpaths of several streets (``shadowmatch.evaluation.simulate``);
 5. match every epoch on the device, with every scoring scheme, through the SDK (offline);
    check a few against the server's ``/v1/match``;
-6. print the paper-style table (schemes side by side vs. the conventional fix) and write plots
-   (score map, sky plot, success rates, cross-street error CDF) and the numbers to ``--out``.
+6. score the fixes against the truth, print the paper-style table (schemes side by side vs. the
+   conventional fix) and write plots (score map, sky plot, success rates, cross-street error CDF),
+   the fixes and truth as CSV, and the numbers to ``--out``.
+
+Metrics, table, CSVs and plots are the evaluation toolkit's (:mod:`shadowmatch.evaluation.metrics`,
+``tables``, ``plots``, ``simulate``), so ``shadowmatch evaluate --truth OUT/truth.csv --est
+OUT/fixes_*.csv`` reproduces the demo's numbers (without ``fallback``). An epoch without a
+shadow-matching fix counts with its conventional fix, as a device would report it; the table's
+caption says so and its "fell back" row says how many.
 
 Each step prints one line with its timing. Archives are reused from ``--out`` on a rerun.
 """
@@ -18,15 +25,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import math
 import os
 import socket
 import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
-from datetime import UTC, datetime, timedelta
+from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -36,8 +42,7 @@ __all__ = ["DemoError", "register", "run_demo"]
 
 SCHEMES: tuple[str, ...] = ("ss22", "ss23", "ss32", "ss33", "prob", "gn")
 SCHEME_LABELS = {"ss22": "SS22", "ss23": "SS23", "ss32": "SS32", "ss33": "SS33", "prob": "prob", "gn": "GN"}
-CORRECT_SIDE_M = 5.0
-FOOTPATH_M = 2.0
+RADIUS_M = 30.0
 
 
 class DemoError(ShadowMatchError):
@@ -131,10 +136,6 @@ def data_dir(explicit: Path | None) -> Path | None:
     return None
 
 
-def _mb(n: float) -> str:
-    return f"{n / 1e6:.1f} MB" if n >= 1e6 else f"{n / 1e3:.0f} kB"
-
-
 # --- the server ----------------------------------------------------------------------------------------
 
 
@@ -192,85 +193,7 @@ def start_server(archives: dict[str, Path], log_path: Path, timeout_s: float = 9
     raise DemoError(f"the server did not become ready on {url} within {timeout_s:.0f} s (log: {log_path})")
 
 
-# --- metrics ---------------------------------------------------------------------------------------------
-
-
-@dataclass
-class Errors:
-    """Per-epoch errors of one method: cross-street (signed) and horizontal [m], and failures."""
-
-    cross_m: list[float] = field(default_factory=list)
-    horiz_m: list[float] = field(default_factory=list)
-    n_failed: int = 0
-
-    def add(self, cross_m: float, horiz_m: float, failed: bool = False) -> None:
-        self.cross_m.append(cross_m)
-        self.horiz_m.append(horiz_m)
-        self.n_failed += int(failed)
-
-    def summary(self) -> dict[str, float]:
-        n = len(self.cross_m)
-        if n == 0:
-            return {"n": 0}
-        ax = [abs(v) for v in self.cross_m]
-        return {
-            "n": n,
-            "cross_mean_abs_m": sum(ax) / n,
-            "cross_rms_m": math.sqrt(sum(v * v for v in self.cross_m) / n),
-            "correct_side_pct": 100.0 * sum(v <= CORRECT_SIDE_M for v in ax) / n,
-            "within_2m_pct": 100.0 * sum(v <= FOOTPATH_M for v in ax) / n,
-            "horiz_rms_m": math.sqrt(sum(v * v for v in self.horiz_m) / n),
-            "failed": self.n_failed,
-        }
-
-
-def cross_and_horizontal(lat: float, lon: float, truth: Any) -> tuple[float, float]:
-    """(cross-street error, horizontal error) [m] of (lat, lon) against a truth row."""
-    from shadowmatch.core.geodesy import geodetic_to_enu
-
-    e, n, _ = geodetic_to_enu(lat, lon, 0.0, truth.lat_deg, truth.lon_deg, 0.0)
-    th = math.radians(truth.street_azimuth_deg)
-    cross = float(e) * math.cos(th) - float(n) * math.sin(th)  # component across the street axis
-    return cross, math.hypot(float(e), float(n))
-
-
-def format_table(rows: dict[str, dict[str, float]], title: str) -> str:
-    """The paper-style table: one column per method."""
-    names = list(rows)
-    lines = [title, ""]
-    head = f"{'':28s}" + "".join(f"{n:>10s}" for n in names)
-    lines += [head, "-" * len(head)]
-    spec = [
-        ("cross-street mean |e| [m]", "cross_mean_abs_m", "{:.2f}"),
-        ("cross-street RMS [m]", "cross_rms_m", "{:.2f}"),
-        (f"correct side (≤{CORRECT_SIDE_M:g} m) [%]", "correct_side_pct", "{:.1f}"),
-        (f"footpath (≤{FOOTPATH_M:g} m) [%]", "within_2m_pct", "{:.1f}"),
-        ("horizontal RMS [m]", "horiz_rms_m", "{:.2f}"),
-        ("no fix (fell back) [n]", "failed", "{:.0f}"),
-    ]
-    for label, key, fmt in spec:
-        vals = "".join(f"{fmt.format(rows[n][key]) if key in rows[n] else '-':>10s}" for n in names)
-        lines.append(f"{label:28s}{vals}")
-    return "\n".join(lines)
-
-
-def markdown_table(rows: dict[str, dict[str, float]]) -> str:
-    names = list(rows)
-    out = ["| metric | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
-    for label, key, fmt in [
-        ("cross-street mean abs error [m]", "cross_mean_abs_m", "{:.2f}"),
-        ("cross-street RMS [m]", "cross_rms_m", "{:.2f}"),
-        (f"correct side (≤{CORRECT_SIDE_M:g} m) [%]", "correct_side_pct", "{:.1f}"),
-        (f"footpath (≤{FOOTPATH_M:g} m) [%]", "within_2m_pct", "{:.1f}"),
-        ("horizontal RMS [m]", "horiz_rms_m", "{:.2f}"),
-        ("no fix [n]", "failed", "{:.0f}"),
-    ]:
-        out.append(f"| {label} | " + " | ".join(fmt.format(rows[n][key]) if key in rows[n] else "-" for n in names)
-                   + " |")
-    return "\n".join(out)
-
-
-# --- the walks -------------------------------------------------------------------------------------------
+# --- the walks and the real recording ----------------------------------------------------------------
 
 
 def pick_streets(streets: list[Any], n: int) -> list[Any]:
@@ -282,62 +205,40 @@ def pick_streets(streets: list[Any], n: int) -> list[Any]:
     return [by_w[i] for i in idx]
 
 
-def footpath_tracks(streets: list[Any], trim_m: float, step_m: float) -> tuple[list[list[tuple[float, float]]],
-                                                                            list[list[float]], list[str]]:
-    """Walk tracks (lat, lon) along both footpaths of each street, ``trim_m`` short of each end,
-    one position every ``step_m`` [m]; the street axis per position [deg]; a label per track."""
-    from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
-
-    tracks, heads, labels = [], [], []
-    for s in streets:
-        for side in ("left", "right"):
-            (lon0, lat0), (lon1, lat1) = (tuple(float(v) for v in q) for q in s.footpaths_lonlat[side])
-            e1, n1, _ = geodetic_to_enu(lat1, lon1, 0.0, lat0, lon0, 0.0)
-            length = math.hypot(float(e1), float(n1))
-            ue, un = float(e1) / length, float(n1) / length
-            pts = []
-            for k in range(int((length - 2 * trim_m) / step_m) + 1):
-                a = trim_m + k * step_m
-                lat, lon, _ = enu_to_geodetic(a * ue, a * un, 0.0, lat0, lon0, 0.0)
-                pts.append((float(lat), float(lon)))
-            tracks.append(pts)
-            heads.append([float(s.axis_az_deg) % 180.0] * len(pts))
-            labels.append(f"{s.id}-{side}")
-    return tracks, heads, labels
+def match_all(client: Any, epochs: list[Any], dataset: str, cfg: dict[str, Any]) -> tuple[dict[str, list[Any]],
+                                                                                          dict[str, float]]:
+    """Every scheme's fixes of ``epochs`` on the device (offline) and its time per epoch [ms]."""
+    fixes: dict[str, list[Any]] = {}
+    ms: dict[str, float] = {}
+    for s in SCHEMES:
+        t = time.perf_counter()
+        res = client.match(epochs, dataset, offline=True, scheme=s, config=cfg)
+        fixes[s] = res if isinstance(res, list) else [res]
+        ms[s] = (time.perf_counter() - t) / max(1, len(epochs)) * 1000.0
+    return fixes, ms
 
 
-@dataclass(frozen=True)
-class StaticTruth:
-    """A static truth point [deg] and the street axis there [deg, in [0, 180)]."""
+def score(truth: Any, fixes: dict[str, list[Any]], ms: dict[str, float], conventional: str, **kw: Any) -> tuple[
+        dict[str, Any], dict[str, dict[str, Any]]]:
+    """The toolkit's errors ({label: ErrorSet}) and statistics of every scheme and the conventional
+    fix, epochs without a fix counted with their conventional fix; ``kw`` go to ``compare``."""
+    from shadowmatch.evaluation.metrics import compare, error_stats
+    from shadowmatch.evaluation.tables import fix_table
 
-    lat_deg: float
-    lon_deg: float
-    street_azimuth_deg: float
-
-
-def read_static_truth(csv_path: Path) -> tuple[float, float]:
-    """(lat_deg, lon_deg) of a static ground-truth CSV (GPS TOW, TOW, lat, lon, h): the median row."""
-    lats, lons = [], []
-    for line in csv_path.read_text().splitlines():
-        parts = line.split(",")
-        try:
-            lats.append(float(parts[2]))
-            lons.append(float(parts[3]))
-        except (IndexError, ValueError):
-            continue
-    if not lats:
-        raise DemoError(f"{csv_path}: no ground-truth rows (expected GPS TOW, TOW, lat, lon, h)")
-    lats.sort()
-    lons.sort()
-    return lats[len(lats) // 2], lons[len(lons) // 2]
+    errors = compare(truth, {SCHEME_LABELS[s]: fix_table(f) for s, f in fixes.items()}, fallback=True,
+                     conventional=conventional, **kw)
+    stats = {lab: error_stats(es) for lab, es in errors.items()}
+    for s, v in ms.items():
+        stats[SCHEME_LABELS[s]]["ms_per_epoch"] = v
+    return errors, stats
 
 
-def match_real_tst(client: Any, ddir: Path, every: int, note: list[str]) -> tuple[dict[str, dict[str, float]], int]:
+def match_real_tst(client: Any, ddir: Path, every: int, note: list[str]) -> tuple[dict[str, dict[str, Any]], int]:
     """Match the real 2020 TST recording (u-blox, RINEX + broadcast navigation, SPP initial fixes) on
-    the device against the TST archive; errors against its static ground truth."""
+    the device against the TST archive; errors against its static ground truth, across the street
+    axis of the skymask at the truth."""
     from shadowmatch.core.obsio import read_observations
-    from shadowmatch.core.positioning import street_axis_from_skymask
-    from shadowmatch.evaluation.simulate import boundary_at
+    from shadowmatch.evaluation.tables import read_truth_csv
 
     d = ddir / "hk_tst" / "static_2020"
     obs = d / "2020_06_03_TST_03.obs"
@@ -348,140 +249,49 @@ def match_real_tst(client: Any, ddir: Path, every: int, note: list[str]) -> tupl
     epochs = [e for e in epochs if e.fix is not None][::every]
     if not epochs:
         raise DemoError(f"{obs}: no epoch with an SPP fix")
-    lat, lon = read_static_truth(d / "groundTruth_TST.csv")
-    b = boundary_at(client.cache.source("hk-tst"), lat, lon)
-    axis = street_axis_from_skymask(b[0]) if b is not None else 0.0
-    truth = StaticTruth(lat, lon, axis)
-    errs: dict[str, Errors] = {"SPP": Errors()}
-    for e in epochs:
-        assert e.fix is not None
-        errs["SPP"].add(*cross_and_horizontal(e.fix.lat_deg, e.fix.lon_deg, truth))
+    truth = read_truth_csv(d / "groundTruth_TST.csv")
     # a u-blox in Hong Kong: few signals above 40 dB-Hz, so the weak/strong split is the epoch's median
-    cfg = {"radius_m": 30.0, "cn0_threshold_dbhz": "auto"}
-    for s in SCHEMES:
-        fixes = client.match(epochs, "hk-tst", offline=True, scheme=s, config=cfg)
-        er = errs[SCHEME_LABELS[s]] = Errors()
-        for e, f in zip(epochs, fixes, strict=True):
-            assert e.fix is not None
-            lt, ln = (f.lat_deg, f.lon_deg) if f.ok else (e.fix.lat_deg, e.fix.lon_deg)
-            er.add(*cross_and_horizontal(lt, ln, truth), failed=not f.ok)
-    note.append(f"{len(epochs)} epochs (every {every}th of {obs.name}), street axis {axis:.0f}° from the skymask")
-    return {k: v.summary() for k, v in errs.items()}, len(epochs)
+    fixes, ms = match_all(client, epochs, "hk-tst", {"radius_m": RADIUS_M, "cn0_threshold_dbhz": "auto"})
+    errors, stats = score(truth, fixes, ms, "SPP", static=True, street="skymask", tiles=client.cache.source("hk-tst"))
+    import numpy as np
+
+    has_axis = bool(np.isfinite(errors["SPP"].cross_m).any())  # all NaN if the skymask gave no street axis
+    note.append(f"{len(epochs)} epochs (every {every}th of {obs.name}), street axis from the skymask at the truth"
+                + ("" if has_axis else ": none there, no cross-street figures"))
+    return stats, len(epochs)
 
 
 # --- plots -----------------------------------------------------------------------------------------------
 
 
-def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], errors: dict[str, Errors],
-               summary: dict[str, dict[str, float]], cfg_overrides: dict[str, Any]) -> list[Path]:
-    """Score map and sky plot of one epoch, success rates and cross-street error CDF of all."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], errors: dict[str, Any],
+               stats: dict[str, dict[str, Any]], cfg: dict[str, Any]) -> list[Path]:
+    """The toolkit's plots: score map and sky plot of the epoch where SS33 gained most across the
+    street over the conventional fix; success rates and the cross-street error CDF of all epochs."""
     import numpy as np
 
-    from shadowmatch.core.geodesy import geodetic_to_enu
     from shadowmatch.core.matching import MatchConfig, score_epoch
+    from shadowmatch.evaluation.plots import (
+        plot_cross_cdf,
+        plot_epoch_skyplot,
+        plot_score_map,
+        plot_success_bars,
+    )
     from shadowmatch.evaluation.simulate import boundary_at
 
-    out: list[Path] = []
-    # the epoch whose SS33 fix gained most across the street over the conventional fix
-    gains = [abs(c) - abs(s) for c, s in zip(errors["conventional"].cross_m, errors["SS33"].cross_m, strict=True)]
-    k = int(np.argmax(gains)) if gains else 0
+    gain = np.abs(errors["conventional"].cross_m) - np.abs(errors["SS33"].cross_m)
+    k = int(np.nanargmax(gain)) if np.isfinite(gain).any() else 0
     ep, tr = sim.epochs[k], sim.truth[k]
-    es = score_epoch(ep, src, MatchConfig(scheme="ss33", **cfg_overrides))
-    o_lat, o_lon = es.origin_lat_deg, es.origin_lon_deg
-
-    def en(lat: float, lon: float) -> tuple[float, float]:
-        e, n, _ = geodetic_to_enu(lat, lon, 0.0, o_lat, o_lon, 0.0)
-        return float(e), float(n)
-
-    fig, ax = plt.subplots(figsize=(7, 6))
-    sc = ax.scatter(es.cands.east_m, es.cands.north_m, c=es.score, s=4, cmap="viridis", marker="s", linewidths=0)
-    fig.colorbar(sc, ax=ax, label="SS33 score")
-    te, tn = en(tr.lat_deg, tr.lon_deg)
-    ax.plot(te, tn, "r*", ms=16, label="truth")
-    ax.plot(0, 0, "wo", mec="k", ms=9, label="conventional fix (search centre)")
-    f = fixes["ss33"][k]
-    if f.ok:
-        fe, fn = en(f.lat_deg, f.lon_deg)
-        ax.plot(fe, fn, "mX", ms=12, mec="k", label="SS33 fix")
-    ax.set_aspect("equal")
-    ax.set_xlabel("east of the search centre [m]")
-    ax.set_ylabel("north [m]")
-    ax.set_title(f"score map, {ep.source}, {ep.utc:%H:%M:%S} UTC (indoor points are blank)")
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=8)
-    out.append(plots / "score_map.png")
-    fig.savefig(out[-1], dpi=120, bbox_inches="tight")
-    plt.close(fig)
-
-    # sky plot at the truth: the building boundary and the satellites
+    es = score_epoch(ep, src, MatchConfig(scheme="ss33", **cfg))
+    out = [plot_score_map(es, plots / "score_map.png", truth_latlon=(tr.lat_deg, tr.lon_deg), fix=fixes["ss33"][k],
+                          title=f"SS33 scores, {ep.source}, {ep.utc:%H:%M:%S} UTC (indoor points blank)")]
     b = boundary_at(src, tr.lat_deg, tr.lon_deg)
-    fig = plt.figure(figsize=(6.5, 6.5))
-    pax: Any = fig.add_subplot(projection="polar")
-    pax.set_theta_zero_location("N")
-    pax.set_theta_direction(-1)
     if b is not None:
-        n_az = len(b[0])
-        th = np.radians((np.arange(n_az + 1) + 0.5) * 360.0 / n_az)
-        r_b = 90.0 - np.append(b[0], b[0][0])
-        pax.fill_between(th, r_b, 90.0, color="0.6", alpha=0.6, label="buildings")
-    a = ep.arrays()
-    r = 90.0 - a["el_deg"]
-    tracked = a["tracked"]
-    cn0 = np.where(np.isfinite(a["cn0_dbhz"]), a["cn0_dbhz"], 0.0)
-    s1 = pax.scatter(np.radians(a["az_deg"][tracked]), r[tracked], c=cn0[tracked], cmap="plasma", s=60,
-                    edgecolors="k", vmin=25, vmax=50, label="tracked")
-    pax.scatter(np.radians(a["az_deg"][~tracked]), r[~tracked], marker="x", c="k", s=40, label="not tracked")
-    fig.colorbar(s1, ax=pax, label="C/N0 [dB-Hz]", shrink=0.7, pad=0.1)
-    pax.set_rlim(0, 90)
-    pax.set_yticks([0, 30, 60, 90])
-    pax.set_yticklabels(["90°", "60°", "30°", "0°"])
-    pax.set_rlabel_position(112.5)
-    pax.set_title(f"sky at the truth ({tr.lat_deg:.6f}, {tr.lon_deg:.6f})", pad=18)
-    pax.legend(loc="lower left", bbox_to_anchor=(-0.15, -0.12), fontsize=8)
-    out.append(plots / "sky_plot.png")
-    fig.savefig(out[-1], dpi=120, bbox_inches="tight")
-    plt.close(fig)
-
-    # success rates
-    names = list(summary)
-    x = np.arange(len(names))
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    side = [summary[n].get("correct_side_pct", 0.0) for n in names]
-    foot = [summary[n].get("within_2m_pct", 0.0) for n in names]
-    ax.bar(x - 0.2, side, 0.4, label=f"correct side of the street (≤{CORRECT_SIDE_M:g} m)")
-    ax.bar(x + 0.2, foot, 0.4, label=f"footpath vs lane (≤{FOOTPATH_M:g} m)")
-    for i, (v1, v2) in enumerate(zip(side, foot, strict=True)):
-        ax.text(i - 0.2, v1 + 1, f"{v1:.0f}", ha="center", fontsize=8)
-        ax.text(i + 0.2, v2 + 1, f"{v2:.0f}", ha="center", fontsize=8)
-    ax.set_xticks(x, names)
-    ax.set_ylim(0, 105)
-    ax.set_ylabel("epochs [%]")
-    ax.set_title("cross-street success rates, simulated walks on both footpaths")
-    ax.legend(fontsize=8, loc="lower right")
-    out.append(plots / "success_rates.png")
-    fig.savefig(out[-1], dpi=120, bbox_inches="tight")
-    plt.close(fig)
-
-    # cross-street error CDF
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for n in names:
-        v = np.sort(np.abs(errors[n].cross_m))
-        if len(v):
-            ax.step(v, np.arange(1, len(v) + 1) / len(v) * 100, where="post", label=n,
-                    lw=2.5 if n in ("conventional", "SS33") else 1.2)
-    ax.axvline(CORRECT_SIDE_M, color="0.5", ls=":")
-    ax.axvline(FOOTPATH_M, color="0.5", ls="--")
-    ax.set_xlim(0, 25)
-    ax.set_xlabel("cross-street error [m]")
-    ax.set_ylabel("epochs [%]")
-    ax.legend(fontsize=8)
-    ax.set_title("cross-street error, cumulative")
-    out.append(plots / "cross_street_cdf.png")
-    fig.savefig(out[-1], dpi=120, bbox_inches="tight")
-    plt.close(fig)
+        out.append(plot_epoch_skyplot(ep, b[0], plots / "sky_plot.png", threshold_dbhz=es.threshold_dbhz,
+                                      title=f"sky at the truth, {ep.source}, {ep.utc:%H:%M:%S} UTC"))
+    out.append(plot_success_bars(stats, plots / "success_rates.png",
+                                 title="cross-street success rates, simulated walks on both footpaths"))
+    out.append(plot_cross_cdf(errors, plots / "cross_street_cdf.png", bold=("conventional", "SS33")))
     return out
 
 
@@ -489,18 +299,19 @@ def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], err
 
 
 def _build(model: Any, path: Path, name: str, workers: int | None, rebuild: bool, note: list[str]) -> Path:
+    from shadowmatch.client.api import mb
     from shadowmatch.core.archive import ArchiveReader
 
     if path.exists() and not rebuild:
         try:
             with ArchiveReader(path) as r:
-                note.append(f"reused {path.name}: {len(r)} tiles, {_mb(path.stat().st_size)}")
+                note.append(f"reused {path.name}: {len(r)} tiles, {mb(path.stat().st_size)}")
             return path
         except ShadowMatchError:
             path.unlink()
     build = need("shadowmatch.worker.build", "the worker's archive builder", "worker")
     rep = build.build_archive(model, path, workers=workers, progress=False, name=name)
-    note.append(f"{rep.n_tiles} tiles, {rep.n_outdoor:,} outdoor points, {_mb(rep.archive_bytes)}, "
+    note.append(f"{rep.n_tiles} tiles, {rep.n_outdoor:,} outdoor points, {mb(rep.archive_bytes)}, "
                 f"{rep.bytes_per_boundary:.0f} B per boundary")
     return path
 
@@ -510,15 +321,9 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     """Run the demo; returns the results (also written to ``out/results.json``)."""
     t_start = time.perf_counter()
     out = out.resolve()
-    for sub in ("archives", "plots"):
-        (out / sub).mkdir(parents=True, exist_ok=True)
     ddir = data_dir(data) if (tst and not quick) else None
     tst_kml = ddir / "hk_tst" / "model" / "demo_HK_TST_fix.kml" if ddir else None
     do_tst = bool(tst_kml and tst_kml.exists())
-    steps = Steps(7 + 2 * int(do_tst))
-    print(f"shadowmatch demo → {out}" + ("  (quick)" if quick else ""))
-    if not do_tst and tst and not quick:
-        print("    (the real TST model is not here: set SHADOWMATCH_DATA to the data folder to include it)")
 
     # pieces first, so a missing one is reported before any work
     synthetic = need("shadowmatch.worker.synthetic", "the synthetic city", "worker")
@@ -528,6 +333,15 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     need("matplotlib", "matplotlib for the plots", "plot")
     need("uvicorn", "the server's ASGI runner", "server")
     from shadowmatch.client import Client
+    from shadowmatch.client.api import mb
+    from shadowmatch.evaluation.tables import results_table, truth_from_rows, write_fixes_csv, write_truth_csv
+
+    for sub in ("archives", "plots"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+    steps = Steps(7 + 2 * int(do_tst))
+    print(f"shadowmatch demo → {out}" + ("  (quick)" if quick else ""))
+    if not do_tst and tst and not quick:
+        print("    (the real TST model is not here: set SHADOWMATCH_DATA to the data folder to include it)")
 
     size_m = 250.0 if quick else 400.0
     with steps.step(f"building the synthetic city's archive ({size_m:.0f} m × {size_m:.0f} m, 1 m grid)") as note:
@@ -545,6 +359,7 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
 
     server: Server | None = None
     stack = contextlib.ExitStack()
+    cfg = {"radius_m": RADIUS_M}
     try:
         with steps.step("starting the server (uvicorn on 127.0.0.1)") as note:
             server = start_server(archives, out / "server.log")
@@ -555,8 +370,8 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
             for ds in archives:
                 info = client.dataset(ds)
                 r = client.download_region(ds, info["bounds"], progress=False)
-                note.append(f"{ds}: {r.n_tiles} tiles, {_mb(r.total_bytes)}, fetched {r.n_fetched}"
-                            f" ({_mb(r.bytes_fetched)}), {r.n_skipped} already cached")
+                note.append(f"{ds}: {r.n_tiles} tiles, {mb(r.total_bytes)}, fetched {r.n_fetched}"
+                            f" ({mb(r.bytes_fetched)}), {r.n_skipped} already cached")
             again = client.download_region("synthetic", client.dataset("synthetic")["bounds"], progress=False)
             note.append(f"rerun fetched {again.n_fetched}")
 
@@ -565,35 +380,22 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
         step_m = 10.0 if quick else 7.0
         with steps.step(f"simulating walks on both footpaths of {n_streets} streets") as note:
             streets = pick_streets(city.streets, n_streets)
-            tracks, heads, labels = footpath_tracks(streets, trim_m=30.0, step_m=step_m)
-            params = simulate.SimParams()
-            sim = simulate.SimResult()
-            t0 = datetime(2024, 5, 1, 2, 0, tzinfo=UTC)
-            for i, (trk, hd, lab) in enumerate(zip(tracks, heads, labels, strict=True)):
-                one = simulate.simulate(src, [trk], t0 + timedelta(minutes=17 * i), interval_s=step_m / 1.4, params=params, seed=i,
-                                        headings_deg=[hd])
-                for e in one.epochs:
-                    e.source = lab
-                sim.epochs += one.epochs
-                sim.truth += one.truth
+            tracks, axes, labels = simulate.synthetic_footpath_walks(streets, speed_mps=1.4, interval_s=step_m / 1.4,
+                                                                     trim_m=30.0)
+            sim = simulate.simulate(src, tracks, datetime(2024, 5, 1, 2, 0, tzinfo=UTC), interval_s=step_m / 1.4,
+                                    seed=0, headings_deg=axes, track_gap_s=600.0,
+                                    sides=[-1 if lab.endswith("-left") else 1 for lab in labels])
             if not sim.epochs:
                 raise DemoError("the simulator produced no epochs (all walk points indoors?)")
+            for e, tr in zip(sim.epochs, sim.truth, strict=True):
+                e.source = labels[tr.site]
             n_sat = sum(len(e.satellites) for e in sim.epochs) / len(sim.epochs)
-            note.append(f"{len(tracks)} walks, {len(sim.epochs)} epochs, "
-                        f"{n_sat:.0f} satellites per epoch; streets "
+            note.append(f"{len(tracks)} walks, {len(sim.epochs)} epochs, {n_sat:.0f} satellites per epoch; streets "
                         + ", ".join(f"{s.id} {s.width_m:.0f} m" for s in streets))
 
-        cfg = {"radius_m": 30.0}
-        fixes: dict[str, list[Any]] = {}
         with steps.step(f"matching {len(sim.epochs)} epochs on the device with {len(SCHEMES)} schemes") as note:
-            times = []
-            for s in SCHEMES:
-                t = time.perf_counter()
-                res = client.match(sim.epochs, "synthetic", offline=True, scheme=s, config=cfg)
-                fixes[s] = res if isinstance(res, list) else [res]
-                times.append((time.perf_counter() - t) / len(sim.epochs) * 1000)
-            note.append(", ".join(f"{SCHEME_LABELS[s]} {ms:.1f} ms" for s, ms in zip(SCHEMES, times, strict=True))
-                        + " per epoch")
+            fixes, ms = match_all(client, sim.epochs, "synthetic", cfg)
+            note.append(", ".join(f"{SCHEME_LABELS[s]} {v:.1f} ms" for s, v in ms.items()) + " per epoch")
 
         with steps.step("checking the server's /v1/match gives the same fixes") as note:
             k = min(5, len(sim.epochs))
@@ -607,7 +409,7 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
             if same != k:
                 raise DemoError(f"the device and the server disagree on {k - same} of {k} fixes")
 
-        real: dict[str, dict[str, float]] | None = None
+        real: dict[str, dict[str, Any]] | None = None
         n_real = 0
         if do_tst and ddir is not None:
             with steps.step("matching the real TST recording (u-blox, 2020) on the device") as note:
@@ -622,43 +424,31 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
         if server is not None:
             server.stop()
 
-    errors: dict[str, Errors] = {"conventional": Errors()}
-    for s in SCHEMES:
-        errors[SCHEME_LABELS[s]] = Errors()
     with steps.step("scoring against the truth and writing plots") as note:
-        rows_csv = ["epoch,source,utc,truth_lat_deg,truth_lon_deg,method,lat_deg,lon_deg,ok,cross_m,horiz_m"]
-        for i, (ep, tr) in enumerate(zip(sim.epochs, sim.truth, strict=True)):
-            assert ep.fix is not None
-            c0, h0 = cross_and_horizontal(ep.fix.lat_deg, ep.fix.lon_deg, tr)
-            errors["conventional"].add(c0, h0)
-            rows_csv.append(f"{i},{ep.source},{ep.utc.isoformat()},{tr.lat_deg:.8f},{tr.lon_deg:.8f},conventional,"
-                            f"{ep.fix.lat_deg:.8f},{ep.fix.lon_deg:.8f},1,{c0:.3f},{h0:.3f}")
-            for s in SCHEMES:
-                f = fixes[s][i]
-                lat, lon = (f.lat_deg, f.lon_deg) if f.ok else (ep.fix.lat_deg, ep.fix.lon_deg)
-                c, h = cross_and_horizontal(lat, lon, tr)
-                errors[SCHEME_LABELS[s]].add(c, h, failed=not f.ok)
-                rows_csv.append(f"{i},{ep.source},{ep.utc.isoformat()},{tr.lat_deg:.8f},{tr.lon_deg:.8f},{s},"
-                                f"{lat:.8f},{lon:.8f},{int(f.ok)},{c:.3f},{h:.3f}")
-        summary = {name: e.summary() for name, e in errors.items()}
-        (out / "fixes.csv").write_text("\n".join(rows_csv) + "\n")
+        truth = truth_from_rows(sim.truth)
+        errors, summary = score(truth, fixes, ms, "conventional", street="truth")
+        write_truth_csv(sim.truth, out / "truth.csv")
+        csvs = [out / f"fixes_{s}.csv" for s in SCHEMES]
+        for s, path in zip(SCHEMES, csvs, strict=True):
+            write_fixes_csv(fixes[s], path)
         plots = make_plots(out / "plots", src, sim, fixes, errors, summary, cfg)
         note.append(f"{len(plots)} plots")
     stack.close()
 
-    title = (f"Shadow matching on simulated walks: synthetic city, {len(sim.epochs)} epochs on both footpaths of "
-             f"{len(streets)} streets (widths {', '.join(f'{s.width_m:.0f}' for s in streets)} m), "
-             f"search radius {cfg['radius_m']:.0f} m about the conventional fix")
-    table = format_table(summary, title)
+    caption = (f"Shadow matching on simulated walks: synthetic city, {len(sim.epochs)} epochs on both footpaths of "
+               f"{len(streets)} streets (widths {', '.join(f'{s.width_m:.0f}' for s in streets)} m), "
+               f"search radius {RADIUS_M:.0f} m about the conventional fix; cross-street across each street's axis.")
+    paper = ("Paper (Wang, Groves & Ziebart 2013, 22 London sites, survey receivers, 20 m circle about the truth): "
+             "SS33 cross-street mean 1.61 m, RMS 2.86 m, correct side 89.3 %, ≤ 2 m 63.6 %.")
+    real_caption = (f"Real data: the 2020 Tsim Sha Tsui static recording (u-blox), {n_real} epochs, SPP initial fixes, "
+                    f"{RADIUS_M:.0f} m radius; cross-street across the skymask's street axis at the static truth.")
     print()
-    print(table)
+    print(results_table(summary, caption=caption))
     print()
-    print("Paper (Wang, Groves & Ziebart 2013, 22 London sites, survey receivers, 20 m circle about the truth): "
-          "SS33 cross-street mean 1.61 m, RMS 2.86 m, correct side 89.3 %, ≤ 2 m 63.6 %.")
+    print(paper)
     if real is not None:
         print()
-        print(format_table(real, f"Real data: the 2020 Tsim Sha Tsui static recording (u-blox), {n_real} epochs, "
-                                 "SPP initial fixes, 30 m radius; cross-street along the skymask's street axis"))
+        print(results_table(real, caption=real_caption))
     results = {
         "out": str(out),
         "archives": {k: str(v) for k, v in archives.items()},
@@ -668,15 +458,16 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
         "summary": summary,
         "real_tst": real,
         "plots": [str(p) for p in plots],
+        "csv": {"truth": str(out / "truth.csv"), "fixes": [str(p) for p in csvs]},
         "elapsed_s": time.perf_counter() - t_start,
     }
     (out / "results.json").write_text(json.dumps(results, indent=2))
-    md = f"{title}\n\n{markdown_table(summary)}\n"
+    md = results_table(summary, caption=caption, markdown=True) + f"\n\n{paper}\n"
     if real is not None:
-        md += f"\nReal data, TST 2020 static recording, {n_real} epochs:\n\n{markdown_table(real)}\n"
+        md += "\n" + results_table(real, caption=real_caption, markdown=True) + "\n"
     (out / "table.md").write_text(md)
     print()
     print(f"done in {results['elapsed_s']:.0f} s. Plots: {out / 'plots'}  "
-          f"(score_map.png, sky_plot.png, success_rates.png, cross_street_cdf.png); "
-          f"numbers: {out / 'results.json'}, {out / 'table.md'}, {out / 'fixes.csv'}")
+          f"({', '.join(p.name for p in plots)}); numbers: {out / 'results.json'}, {out / 'table.md'}; "
+          f"CSVs for `shadowmatch evaluate`: {out / 'truth.csv'}, {out / 'fixes_*.csv'}")
     return results

@@ -36,60 +36,36 @@ def register(sub: Any) -> None:
     p.set_defaults(handler=run)
 
 
-def _row(label: str, s: dict[str, Any]) -> str:
-    def f(v: Any) -> str:
-        return f"{v:7.2f}" if isinstance(v, float) else f"{'-':>7s}"
-
-    sc = s["success_cross"]
-    return (f"{label:22s} {s['availability'] * 100:6.1f} {f(s['horizontal']['mean_abs_m'])} {f(s['horizontal']['rms_m'])} "
-            f"{f(s['horizontal']['p50_m'])} {f(s['horizontal']['p95_m'])} {f(s['along']['mean_abs_m'])} "
-            f"{f(s['along']['rms_m'])} {f(s['cross']['mean_abs_m'])} {f(s['cross']['rms_m'])} "
-            + " ".join(f"{(sc[f'le_{k}m'] or 0) * 100:5.1f}" for k in range(1, 6)))
-
-
-HEADER = (f"{'':22s} {'avail':>6s} {'h mean':>7s} {'h rms':>7s} {'h p50':>7s} {'h p95':>7s} {'al |m|':>7s} "
-          f"{'al rms':>7s} {'cr |m|':>7s} {'cr rms':>7s} " + " ".join(f"{'<=' + str(k) + 'm':>5s}" for k in range(1, 6)))
-
-
 def evaluate_files(truth_path: Path, est_paths: list[Path], labels: list[str] | None, *, street: str = "auto",
                    street_azimuth_deg: float | None = None, tiles: Any = None, max_dt_s: float = 0.5,
                    static: bool = False) -> dict[str, dict[str, Any]]:
     """Metrics per fix file plus 'conventional' (the first file's initial fixes)."""
-    from shadowmatch.core.errors import InputError
-    from shadowmatch.evaluation.metrics import ErrorSet, error_stats, match_truth, static_truth, street_axes
+    from shadowmatch.evaluation.metrics import compare, error_stats
     from shadowmatch.evaluation.tables import read_fixes_csv, read_truth_csv
 
     truth = read_truth_csv(truth_path)
-    out: dict[str, dict[str, Any]] = {}
+    ests: dict[str, Any] = {}
     for k, ep in enumerate(est_paths):
         est = read_fixes_csv(ep)
-        if static:
-            truth = static_truth(truth, est)
-        ti, ei = match_truth(truth, est, max_dt_s)
-        if len(ti) == 0:
-            raise InputError(f"{ep}: no fix is within {max_dt_s} s of a truth time")
-        axis = street_axes(truth, ti, est, ei, street, azimuth_deg=street_azimuth_deg, tiles=tiles)  # type: ignore[arg-type]
-        if k == 0:
-            conv = ErrorSet.compute(truth, ti, est.init_lat_deg[ei], est.init_lon_deg[ei], axis)
-            out["conventional"] = error_stats(conv)
         label = labels[k] if labels and k < len(labels) else est.label
-        while label in out:
+        while label in ests or label == "conventional":
             label += "'"
-        out[label] = error_stats(ErrorSet.compute(truth, ti, est.lat_deg[ei], est.lon_deg[ei], axis))
-    return out
+        ests[label] = est
+    errors = compare(truth, ests, street=street, azimuth_deg=street_azimuth_deg, tiles=tiles,  # type: ignore[arg-type]
+                     max_dt_s=max_dt_s, static=static)
+    return {label: error_stats(es) for label, es in errors.items()}
 
 
 def run(args: argparse.Namespace) -> int:
     from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.evaluation.tables import results_table
 
     src = ArchiveReader(args.archive) if args.archive else None
     try:
         res = evaluate_files(args.truth, args.est, args.label, street=args.street,
                              street_azimuth_deg=args.street_azimuth_deg, tiles=src, max_dt_s=args.max_dt_s,
                              static=args.static)
-        print(HEADER)
-        for lab, s in res.items():
-            print(_row(lab, s))
+        print(results_table(res, caption=f"Fixes against {args.truth}."))
         if args.json:
             args.json.write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
         if args.plot_dir:
@@ -103,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
 def _plots(args: argparse.Namespace, res: dict[str, dict[str, Any]], src: Any) -> None:
     import numpy as np
 
-    from shadowmatch.evaluation.plots import plot_score_map, plot_skyplot, plot_success_bars
+    from shadowmatch.evaluation.plots import plot_epoch_skyplot, plot_score_map, plot_success_bars
 
     args.plot_dir.mkdir(parents=True, exist_ok=True)
     written = [plot_success_bars(res, args.plot_dir / "success_rates.png")]
@@ -112,7 +88,7 @@ def _plots(args: argparse.Namespace, res: dict[str, dict[str, Any]], src: Any) -
         from shadowmatch.core.matching import MatchConfig, match_scored, score_epoch
         from shadowmatch.core.obsio import read_observations
         from shadowmatch.evaluation.simulate import boundary_at
-        from shadowmatch.evaluation.tables import read_truth_csv
+        from shadowmatch.evaluation.tables import WEEK_S, read_truth_csv
 
         epochs = read_observations([args.obs])
         if not 0 <= args.epoch < len(epochs):
@@ -121,7 +97,7 @@ def _plots(args: argparse.Namespace, res: dict[str, dict[str, Any]], src: Any) -
         truth = read_truth_csv(args.truth)
         t = (ep.gps_millis or 0.0) / 1000.0
         if truth.tow_only:
-            t = t % 604800.0
+            t = t % WEEK_S
         j = int(np.argmin(np.abs(truth.t_s - t)))
         tl = (float(truth.lat_deg[j]), float(truth.lon_deg[j]))
         cfg = MatchConfig(scheme=args.scheme)
@@ -132,10 +108,7 @@ def _plots(args: argparse.Namespace, res: dict[str, dict[str, Any]], src: Any) -
                                           title=f"{args.scheme} scores, epoch {args.epoch} ({ep.utc:%H:%M:%S})"))
         b = boundary_at(src, *tl)
         if b is not None:
-            a = ep.arrays()
             thr = es.threshold_dbhz or 40.0
-            state = np.where(~a["tracked"], 0, np.where(np.nan_to_num(a["cn0_dbhz"], nan=99.0) < thr, 1, 2))
-            written.append(plot_skyplot(b[0], a["az_deg"], a["el_deg"], state, args.plot_dir / "skyplot.png",
-                                        title=f"boundary at truth, epoch {args.epoch}; weak < {thr:.0f} dB-Hz",
-                                        labels=list(a["sat_id"])))
+            written.append(plot_epoch_skyplot(ep, b[0], args.plot_dir / "skyplot.png", threshold_dbhz=thr,
+                                              title=f"boundary at truth, epoch {args.epoch}; weak < {thr:.0f} dB-Hz"))
     print("plots: " + ", ".join(str(w) for w in written))

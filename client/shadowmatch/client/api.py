@@ -344,18 +344,15 @@ def search_radius_m(cfg: Any) -> float:
 
 
 def tiles_needed(scheme: TileScheme, epochs: Sequence[Epoch], radius_m: float) -> list[TileId]:
-    """Tiles within ``radius_m`` (plus two grid spacings) of the epochs' initial fixes."""
+    """Tiles within ``radius_m`` (plus two grid spacings) of the epochs' initial fixes: what the core's
+    search reads there (:func:`shadowmatch.core.positioning.search_tiles`)."""
+    from shadowmatch.core.positioning import search_tiles
+
     out: set[TileId] = set()
     for e in epochs:
         f = e.fix
-        if f is None:
-            continue
-        m_per_deg = 111_320.0
-        pad_m = radius_m + 2.0
-        dlat = pad_m / m_per_deg
-        dlon = pad_m / (m_per_deg * max(0.05, math.cos(math.radians(f.lat_deg))))
-        out.update(scheme.tiles_for_bbox(max(-180.0, f.lon_deg - dlon), f.lat_deg - dlat,
-                                         min(180.0, f.lon_deg + dlon), f.lat_deg + dlat))
+        if f is not None:
+            out.update(search_tiles(scheme, f.lat_deg, f.lon_deg, radius_m + 2.0))
     return sorted(out, key=lambda t: (t.y, t.x))
 
 

@@ -40,6 +40,7 @@ __all__ = [
     "estimate_position",
     "gather_candidates",
     "radius95_m",
+    "search_tiles",
     "street_axis_from_cov",
     "street_axis_from_skymask",
 ]
@@ -167,6 +168,18 @@ class CandidateSet:
         return int(np.argmin(d2))
 
 
+def search_tiles(
+    scheme: TileScheme, lat_deg: float, lon_deg: float, reach_m: float, *, max_tiles: int | None = None
+) -> list[TileId]:
+    """The tiles a search reaching ``reach_m`` [m] from (lat, lon) [deg] reads, sorted by (y, x): those
+    the box of ±``reach_m`` about the point touches (111,320 m per degree; callers add a metre or two of
+    margin). What :func:`gather_candidates` reads, and what a client must have cached to match offline."""
+    dlat = reach_m / 111_320.0
+    dlon = reach_m / (111_320.0 * max(0.01, math.cos(math.radians(lat_deg))))
+    return scheme.tiles_for_bbox(max(-180.0, lon_deg - dlon), lat_deg - dlat, min(180.0, lon_deg + dlon),
+                                 lat_deg + dlat, max_tiles=max_tiles)
+
+
 def gather_candidates(
     tiles: TileSource,
     lat_deg: float,
@@ -184,10 +197,7 @@ def gather_candidates(
     if not (math.isfinite(area.across_m) and math.isfinite(area.along_m) and area.across_m > 0 and area.along_m > 0):
         raise InputError(f"search area semi-axes must be positive, got {area.across_m}, {area.along_m} m")
     scheme = tiles.scheme
-    r = area.max_extent_m + 1.0
-    dlat = r / 111_320.0
-    dlon = r / (111_320.0 * max(0.01, math.cos(math.radians(lat_deg))))
-    ids = scheme.tiles_for_bbox(lon_deg - dlon, lat_deg - dlat, lon_deg + dlon, lat_deg + dlat, max_tiles=max_tiles)
+    ids = search_tiles(scheme, lat_deg, lon_deg, area.max_extent_m + 1.0, max_tiles=max_tiles)
     es: list[F64] = []
     ns: list[F64] = []
     hs: list[F64] = []

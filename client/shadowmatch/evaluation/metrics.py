@@ -9,11 +9,19 @@ travel), ``'skymask'`` (the most open axis of the boundary at the truth point, f
 Cross-street error is the component perpendicular to the street; success rates are the shares of
 fixes with ``|cross| ≤ 1 … 5 m`` (the 2013 paper's "correct side of the street" is ≤ 5 m and
 "footpath versus lane" ≤ 2 m).
+
+Epochs without a fix: by default they only lower the availability and the errors cover the epochs
+with a fix. With a fallback (``ErrorSet.compute(..., fallback_lat=…, fallback_lon=…)``, or
+``compare(..., fallback=True)``: the epoch's own conventional fix) an epoch without a shadow-matching
+fix counts with the fallback's error, as a device that reports its conventional position would;
+``availability`` stays the share of epochs with a fix of their own and ``n_fallback`` says how many
+fell back. :func:`compare` scores several fix tables and the conventional fix on one truth.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -26,7 +34,7 @@ from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.positioning import street_axis_from_skymask
 from shadowmatch.evaluation.tables import WEEK_S, FixTable, Truth
 
-__all__ = ["ErrorSet", "StreetSource", "error_stats", "match_truth", "static_truth", "street_axes"]
+__all__ = ["ErrorSet", "StreetSource", "compare", "error_stats", "match_truth", "static_truth", "street_axes"]
 
 F64 = NDArray[np.float64]
 StreetSource = Literal["auto", "given", "truth", "heading", "skymask", "est"]
@@ -128,15 +136,35 @@ def street_axes(
 @dataclass
 class ErrorSet:
     """Errors of one estimate series against the truth: ``horizontal_m``, ``along_m``, ``cross_m``
-    (signed), each (n_matched,) with NaN where the estimate has no fix; ``n_epochs``."""
+    (signed), each (n_matched,) with NaN where the estimate has no fix (and no fallback);
+    ``n_epochs``; ``fallback`` (n_matched,) bool, True where the error is the fallback position's
+    because the estimate had no fix (None: no fallback was given)."""
 
     horizontal_m: F64
     along_m: F64
     cross_m: F64
     n_epochs: int
+    fallback: NDArray[np.bool_] | None = None
 
     @classmethod
-    def compute(cls, truth: Truth, ti: NDArray[np.int64], lat: F64, lon: F64, axis_deg: F64) -> ErrorSet:
+    def compute(cls, truth: Truth, ti: NDArray[np.int64], lat: F64, lon: F64, axis_deg: F64, *,
+                fallback_lat: F64 | None = None, fallback_lon: F64 | None = None) -> ErrorSet:
+        """Errors of (lat, lon) [deg] (n_matched,) against truth rows ``ti`` with the street axes
+        ``axis_deg`` [deg]; where lat/lon are NaN and ``fallback_lat``/``fallback_lon`` (n_matched,)
+        are given and finite, the fallback position is used instead (and flagged in ``fallback``)."""
+        lat = np.asarray(lat, dtype=np.float64)
+        lon = np.asarray(lon, dtype=np.float64)
+        fb: NDArray[np.bool_] | None = None
+        if fallback_lat is not None or fallback_lon is not None:
+            if fallback_lat is None or fallback_lon is None:
+                raise InputError("a fallback needs both fallback_lat and fallback_lon")
+            flat = np.asarray(fallback_lat, dtype=np.float64)
+            flon = np.asarray(fallback_lon, dtype=np.float64)
+            if flat.shape != lat.shape or flon.shape != lon.shape:
+                raise InputError(f"fallback positions have shape {flat.shape}, the estimates {lat.shape}")
+            fb = ~(np.isfinite(lat) & np.isfinite(lon)) & np.isfinite(flat) & np.isfinite(flon)
+            lat = np.where(fb, flat, lat)
+            lon = np.where(fb, flon, lon)
         n = len(ti)
         hz = np.full(n, np.nan)
         al = np.full(n, np.nan)
@@ -150,7 +178,7 @@ class ErrorSet:
                 th = math.radians(axis_deg[j])
                 al[j] = float(de) * math.sin(th) + float(dn) * math.cos(th)
                 cr[j] = float(de) * math.cos(th) - float(dn) * math.sin(th)
-        return cls(hz, al, cr, n)
+        return cls(hz, al, cr, n, fb)
 
 
 def _stats(v: F64) -> dict[str, float | None]:
@@ -166,15 +194,61 @@ def _stats(v: F64) -> dict[str, float | None]:
 
 
 def error_stats(es: ErrorSet) -> dict[str, Any]:
-    """Availability, horizontal/along/cross statistics and success rates |cross| ≤ 1…5 m."""
-    ok = np.isfinite(es.horizontal_m)
+    """Availability, horizontal/along/cross statistics and success rates |cross| ≤ 1…5 m.
+
+    ``availability``/``n_fixes`` count the estimate's own fixes; with a fallback, ``n_fallback``
+    epochs used the fallback position and the statistics include them (``with_fallback`` True).
+    """
+    has = np.isfinite(es.horizontal_m)
+    fb = es.fallback if es.fallback is not None else np.zeros(len(has), dtype=bool)
+    own = has & ~fb
     cr = np.abs(es.cross_m[np.isfinite(es.cross_m)])
     return {
         "n_epochs": es.n_epochs,
-        "n_fixes": int(ok.sum()),
-        "availability": float(ok.mean()) if es.n_epochs else 0.0,
+        "n_fixes": int(own.sum()),
+        "availability": float(own.mean()) if es.n_epochs else 0.0,
+        "with_fallback": es.fallback is not None,
+        "n_fallback": int(fb.sum()),
         "horizontal": _stats(es.horizontal_m),
         "along": _stats(es.along_m),
         "cross": _stats(es.cross_m),
         "success_cross": {f"le_{k}m": (float(np.mean(cr <= k)) if len(cr) else None) for k in range(1, 6)},
     }
+
+
+def compare(
+    truth: Truth,
+    ests: Mapping[str, FixTable],
+    *,
+    street: StreetSource = "auto",
+    azimuth_deg: float | None = None,
+    tiles: TileSource | None = None,
+    max_dt_s: float = 0.5,
+    static: bool = False,
+    fallback: bool = False,
+    conventional: str | None = "conventional",
+) -> dict[str, ErrorSet]:
+    """Errors of each fix table in ``ests`` ({label: table}) against ``truth``, paired by time
+    (:func:`match_truth`, within ``max_dt_s`` [s]), with street axes from ``street``
+    (:func:`street_axes`). ``static``: the truth's mean position applies to every fix
+    (:func:`static_truth`). ``fallback``: an epoch without a fix counts with its initial
+    (conventional) fix. ``conventional``: the label under which the first table's initial fixes are
+    scored too, first in the result (None: not scored). Raises :class:`InputError` if a table has
+    no fix near a truth time.
+    """
+    out: dict[str, ErrorSet] = {}
+    for k, (label, est) in enumerate(ests.items()):
+        tr = static_truth(truth, est) if static else truth
+        ti, ei = match_truth(tr, est, max_dt_s)
+        if len(ti) == 0:
+            raise InputError(f"{label}: no fix is within {max_dt_s} s of a truth time")
+        axis = street_axes(tr, ti, est, ei, street, azimuth_deg=azimuth_deg, tiles=tiles)
+        init_lat, init_lon = est.init_lat_deg[ei], est.init_lon_deg[ei]
+        if k == 0 and conventional is not None:
+            out[conventional] = ErrorSet.compute(tr, ti, init_lat, init_lon, axis)
+        if label in out:
+            raise InputError(f"two results are labelled {label!r}")
+        out[label] = ErrorSet.compute(tr, ti, est.lat_deg[ei], est.lon_deg[ei], axis,
+                                      fallback_lat=init_lat if fallback else None,
+                                      fallback_lon=init_lon if fallback else None)
+    return out

@@ -4,7 +4,10 @@
   (Wang, Groves & Ziebart 2013, Figure 16);
 - :func:`plot_skyplot`: the building boundary at a point and the satellites coloured by observed
   state (not tracked / weak / strong);
-- :func:`plot_success_bars`: success rates |cross| ≤ 1…5 m per scheme (the paper's Figure 22).
+- :func:`plot_epoch_skyplot`: the same for one epoch, its satellites classed as the matcher classes
+  them (:func:`shadowmatch.core.scoring.observation_classes`);
+- :func:`plot_success_bars`: success rates |cross| ≤ 1…5 m per scheme (the paper's Figure 22);
+- :func:`plot_cross_cdf`: the cumulative distribution of |cross-street error| per scheme.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from numpy.typing import NDArray
 
 from shadowmatch.core.geodesy import geodetic_to_enu
 
-__all__ = ["plot_score_map", "plot_skyplot", "plot_success_bars"]
+__all__ = ["plot_cross_cdf", "plot_epoch_skyplot", "plot_score_map", "plot_skyplot", "plot_success_bars"]
 
 
 def _plt() -> Any:
@@ -28,6 +31,15 @@ def _plt() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _save(plt: Any, fig: Any, path: str | Path) -> Path:
+    """Lay out, write and close a figure; returns the path."""
+    out = Path(path)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
 
 
 def plot_score_map(es: Any, path: str | Path, *, truth_latlon: tuple[float, float] | None = None,
@@ -57,11 +69,7 @@ def plot_score_map(es: Any, path: str | Path, *, truth_latlon: tuple[float, floa
     ax.set_ylabel("north [m]")
     ax.set_title(title or "candidate scores")
     ax.legend(loc="lower right", fontsize=7)
-    out = Path(path)
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, path)
 
 
 def plot_skyplot(boundary_el_deg: NDArray[np.floating], sat_az_deg: NDArray[np.floating],
@@ -95,11 +103,45 @@ def plot_skyplot(boundary_el_deg: NDArray[np.floating], sat_az_deg: NDArray[np.f
     ax.set_rlabel_position(112.5)
     ax.set_title(title or "sky plot", pad=16)
     ax.legend(loc="lower left", bbox_to_anchor=(-0.12, -0.12), fontsize=7)
-    out = Path(path)
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, path)
+
+
+def plot_epoch_skyplot(epoch: Any, boundary_el_deg: NDArray[np.floating], path: str | Path, *,
+                       threshold_dbhz: float | None = None, title: str | None = None) -> Path:
+    """:func:`plot_skyplot` of one epoch (an :class:`~shadowmatch.core.observations.Epoch`) under a
+    boundary (n_az,) [deg]: satellites not tracked / weak (C/N0 < ``threshold_dbhz``) / strong, as the
+    matcher's 3-class schemes class them (default threshold 40 dB-Hz), labelled with their ids."""
+    from shadowmatch.core.scoring import observation_classes
+
+    a = epoch.arrays()
+    thr = 40.0 if threshold_dbhz is None else float(threshold_dbhz)
+    state = observation_classes(a["tracked"], a["cn0_dbhz"], 3, thr)
+    return plot_skyplot(boundary_el_deg, a["az_deg"], a["el_deg"], state, path,
+                        title=title or f"sky plot; weak < {thr:.0f} dB-Hz", labels=list(a["sat_id"]))
+
+
+def plot_cross_cdf(errors: Mapping[str, Any], path: str | Path, *, title: str | None = None,
+                   max_m: float = 25.0, bold: tuple[str, ...] = ()) -> Path:
+    """Cumulative share of epochs [%] against |cross-street error| [m], one line per label of
+    ``errors`` ({label: :class:`~shadowmatch.evaluation.metrics.ErrorSet`}), with the paper's 2 m
+    (footpath vs lane) and 5 m (correct side) marks; labels in ``bold`` drawn thicker."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.0, 4.5), dpi=110)
+    for lab, es in errors.items():
+        v = np.sort(np.abs(np.asarray(es.cross_m)[np.isfinite(es.cross_m)]))
+        if len(v):
+            ax.step(v, np.arange(1, len(v) + 1) / len(v) * 100.0, where="post", label=lab,
+                    lw=2.4 if lab in bold else 1.2)
+    ax.axvline(2.0, color="0.5", ls="--", lw=0.8)
+    ax.axvline(5.0, color="0.5", ls=":", lw=0.8)
+    ax.set_xlim(0, max_m)
+    ax.set_ylim(0, 100)
+    ax.set_xlabel("|cross-street error| [m]")
+    ax.set_ylabel("epochs within [%]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(title or "cross-street error, cumulative")
+    return _save(plt, fig, path)
 
 
 def plot_success_bars(results: Mapping[str, Mapping[str, Any]], path: str | Path, *, title: str | None = None) -> Path:
@@ -120,8 +162,4 @@ def plot_success_bars(results: Mapping[str, Mapping[str, Any]], path: str | Path
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=7, ncol=min(4, len(labels)))
     ax.set_title(title or "cross-street success rates")
-    out = Path(path)
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return _save(plt, fig, path)

@@ -52,7 +52,16 @@ from shadowmatch.core.positioning import street_axis_from_skymask
 from shadowmatch.core.visibility import azimuth_bins
 from shadowmatch.evaluation.constellation import SkyGeometry, broadcast_sky, synthetic_sky
 
-__all__ = ["SimParams", "SimResult", "TruthRow", "boundary_at", "simulate", "synthetic_footpath_sites", "walk_path"]
+__all__ = [
+    "SimParams",
+    "SimResult",
+    "TruthRow",
+    "boundary_at",
+    "simulate",
+    "synthetic_footpath_sites",
+    "synthetic_footpath_walks",
+    "walk_path",
+]
 
 F64 = NDArray[np.float64]
 L1_WAVELENGTH_M = 0.1903
@@ -172,17 +181,18 @@ def _observe(
 
 
 def walk_path(
-    points_latlon: Sequence[tuple[float, float]], speed_mps: float, interval_s: float
+    points_latlon: Sequence[tuple[float, float]], speed_mps: float, interval_s: float, *, trim_m: float = 0.0
 ) -> tuple[list[tuple[float, float]], list[float]]:
     """Positions every ``interval_s`` [s] along a polyline of (lat, lon) walked at ``speed_mps``, and
-    the heading [deg] of each."""
-    if len(points_latlon) < 2 or speed_mps <= 0 or interval_s <= 0:
-        raise InputError("a walk needs ≥ 2 points, a positive speed and a positive interval")
+    the heading [deg] of each; the walk starts ``trim_m`` [m] after the first point and ends at most
+    ``trim_m`` before the last (no positions if the polyline is shorter than ``2 * trim_m``)."""
+    if len(points_latlon) < 2 or speed_mps <= 0 or interval_s <= 0 or not trim_m >= 0:
+        raise InputError("a walk needs ≥ 2 points, a positive speed and interval, and a trim ≥ 0 m")
     lat0, lon0 = points_latlon[0]
     e, n, _ = geodetic_to_enu([q[0] for q in points_latlon], [q[1] for q in points_latlon], 0.0, lat0, lon0, 0.0)
     seg = np.hypot(np.diff(e), np.diff(n))
     cum = np.concatenate([[0.0], np.cumsum(seg)])
-    s = np.arange(0.0, cum[-1] + 1e-9, speed_mps * interval_s)
+    s = np.arange(trim_m, cum[-1] - trim_m + 1e-6, speed_mps * interval_s)
     k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
     f = (s - cum[k]) / np.where(seg[k] > 0, seg[k], 1.0)
     pe = e[k] + f * (e[k + 1] - e[k])
@@ -285,3 +295,25 @@ def synthetic_footpath_sites(city: object, spacing_m: float = 35.0, junction_cle
                 axes.append(st.axis_az_deg % 180.0)
                 sides.append(side)
     return sites, axes, sides
+
+
+def synthetic_footpath_walks(streets: Sequence[object], *, speed_mps: float = 1.4, interval_s: float = 1.0,
+                             trim_m: float = 30.0) -> tuple[list[list[tuple[float, float]]], list[list[float]], list[str]]:
+    """Walks along both footpaths of streets of the worker's synthetic city (``city.streets``), from
+    the first end to the second, ``trim_m`` [m] short of each end, one position every ``interval_s``
+    [s] at ``speed_mps``: the tracks of (lat, lon), the street axis [deg, in [0, 180)] per position,
+    and a label ``"{street id}-{left|right}"`` per walk (walks too short for the trim are left out)."""
+    tracks: list[list[tuple[float, float]]] = []
+    axes: list[list[float]] = []
+    labels: list[str] = []
+    for st in streets:
+        c: Any = st
+        for side in ("left", "right"):
+            fp = np.asarray(c.footpaths_lonlat[side], dtype=np.float64)
+            pos, _ = walk_path([(float(fp[0][1]), float(fp[0][0])), (float(fp[1][1]), float(fp[1][0]))],
+                               speed_mps, interval_s, trim_m=trim_m)
+            if pos:
+                tracks.append(pos)
+                axes.append([float(c.axis_az_deg) % 180.0] * len(pos))
+                labels.append(f"{c.id}-{side}")
+    return tracks, axes, labels

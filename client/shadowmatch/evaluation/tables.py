@@ -8,16 +8,24 @@ solution).
 Truth CSV: a header with ``lat_deg``, ``lon_deg`` and a time column (``gps_millis``, ``utc`` or
 ``tow_s``), optionally ``h_m``, ``street_azimuth_deg``, ``site``, ``side``. The headerless
 GraphGNSSLib form ``GPS TOW, TOW, lat, lon, h`` (``groundTruth_TST.csv``) is read too.
+
+In memory: :func:`fix_table` (fixes → :class:`FixTable`) and :func:`truth_from_rows` (the simulator's
+truth rows → :class:`Truth`) give the same arrays as writing the CSV and reading it back.
+
+:func:`results_table` is THE paper-style table of :func:`~shadowmatch.evaluation.metrics.error_stats`
+results: one column per method (schemes side by side with the conventional fix), one row per metric,
+as plain text or Markdown.
 """
 
 from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,7 +34,18 @@ from shadowmatch.core.errors import InputError
 from shadowmatch.core.fix import Fix
 from shadowmatch.core.observations import gps_millis_to_utc, utc_to_gps_millis
 
-__all__ = ["FIX_COLUMNS", "FixTable", "Truth", "read_fixes_csv", "read_truth_csv", "write_fixes_csv", "write_truth_csv"]
+__all__ = [
+    "FIX_COLUMNS",
+    "FixTable",
+    "Truth",
+    "fix_table",
+    "read_fixes_csv",
+    "read_truth_csv",
+    "results_table",
+    "truth_from_rows",
+    "write_fixes_csv",
+    "write_truth_csv",
+]
 
 F64 = NDArray[np.float64]
 WEEK_S = 604800.0
@@ -127,6 +146,26 @@ def read_fixes_csv(path: str | Path) -> FixTable:
     )
 
 
+def _num(v: float | None) -> float:
+    return math.nan if v is None else float(v)
+
+
+def fix_table(fixes: Sequence[Fix]) -> FixTable:
+    """The fixes as a :class:`FixTable` (what :func:`read_fixes_csv` gives for their CSV): a fix with
+    ``ok=False`` has NaN coordinates; its initial fix stays."""
+    def col(name: str) -> F64:
+        return np.array([_num(getattr(f, name)) for f in fixes], dtype=np.float64)
+
+    gms = np.array([f.gps_millis if f.gps_millis is not None else utc_to_gps_millis(f.utc) for f in fixes],
+                   dtype=np.float64)
+    ok = np.array([f.ok for f in fixes], dtype=bool)
+    return FixTable(
+        gms, np.where(ok, col("lat_deg"), np.nan), np.where(ok, col("lon_deg"), np.nan), col("init_lat_deg"),
+        col("init_lon_deg"), col("street_azimuth_deg"), col("radius95_m"), [f.scheme for f in fixes],
+        [f.filter for f in fixes], [f.quality for f in fixes], [f.reason or "" for f in fixes],
+    )
+
+
 @dataclass
 class Truth:
     """Truth arrays (n,): ``t_s`` GPS seconds (since 1980, or of the week when ``tow_only``),
@@ -193,6 +232,103 @@ def write_truth_csv(rows: Sequence[object], path: str | Path) -> int:
         for r in rows:
             w.writerow([_fmt(getattr(r, c)) for c in cols])
     return len(rows)
+
+
+def truth_from_rows(rows: Sequence[Any]) -> Truth:
+    """The simulator's truth rows (:class:`~shadowmatch.evaluation.simulate.TruthRow`: ``gps_millis``,
+    ``lat_deg``, ``lon_deg``, ``h_m``, ``street_azimuth_deg``, ``site``, ``side``) as a :class:`Truth`."""
+    def col(name: str) -> F64:
+        return np.array([_num(getattr(r, name)) for r in rows], dtype=np.float64)
+
+    return Truth(
+        col("gps_millis") / 1000.0, col("lat_deg"), col("lon_deg"), col("h_m"), col("street_azimuth_deg"),
+        np.array([int(r.site) for r in rows], dtype=np.int64), np.array([int(r.side) for r in rows], dtype=np.int64),
+    )
+
+
+# --- the paper-style table -------------------------------------------------------------------------
+
+FALLBACK_NOTE = (
+    "An epoch without a shadow-matching fix counts with its conventional fix (the device would report it): "
+    "'own fix' is the share of epochs with a fix of their own, 'fell back' how many used the conventional one; "
+    "the error rows cover every epoch."
+)
+"""The caption sentence :func:`results_table` adds when a result counted fallbacks."""
+NO_FALLBACK_NOTE = "Error rows cover the epochs with a fix ('fix available' of all epochs)."
+"""The caption sentence :func:`results_table` adds when no result counted fallbacks."""
+
+_SUCCESS_NAMES = {2: "footpath vs lane", 5: "correct side"}
+
+
+def _table_rows(results: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, list[str]]]:
+    """(row label, one cell per method) of the paper-style table."""
+    labels = list(results)
+
+    def cells(get: Any, fmt: str) -> list[str]:
+        out = []
+        for lab in labels:
+            try:
+                v = get(results[lab])
+            except (KeyError, TypeError):
+                v = None
+            out.append("-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else fmt.format(v))
+        return out
+
+    fallback = any(r.get("with_fallback") for r in results.values())
+    rows: list[tuple[str, list[str]]] = [("epochs [n]", cells(lambda r: r["n_epochs"], "{:d}"))]
+    if fallback:
+        rows.append(("own fix [%]", cells(lambda r: 100.0 * r["availability"], "{:.1f}")))
+        rows.append(("fell back to conventional [n]", cells(lambda r: r.get("n_fallback", 0), "{:d}")))
+    else:
+        rows.append(("fix available [%]", cells(lambda r: 100.0 * r["availability"], "{:.1f}")))
+    for part, name in (("horizontal", "horizontal"), ("along", "along-street"), ("cross", "cross-street")):
+        rows.append((f"{name} mean |e| [m]", cells(lambda r, p=part: r[p]["mean_abs_m"], "{:.2f}")))
+        rows.append((f"{name} RMS [m]", cells(lambda r, p=part: r[p]["rms_m"], "{:.2f}")))
+        if part != "along":
+            rows.append((f"{name} 95th pct [m]", cells(lambda r, p=part: r[p]["p95_m"], "{:.2f}")))
+    for k in range(1, 6):
+        extra = f" ({_SUCCESS_NAMES[k]})" if k in _SUCCESS_NAMES else ""
+        rows.append((f"|cross| ≤ {k} m{extra} [%]",
+                     cells(lambda r, k=k: None if r["success_cross"][f"le_{k}m"] is None
+                           else 100.0 * r["success_cross"][f"le_{k}m"], "{:.1f}")))
+    if any("ms_per_epoch" in r for r in results.values()):
+        rows.append(("matching time [ms/epoch]", cells(lambda r: r.get("ms_per_epoch"), "{:.2f}")))
+    return rows
+
+
+def results_table(results: Mapping[str, Mapping[str, Any]], *, caption: str = "", markdown: bool = False) -> str:
+    """The paper-style table (Wang, Groves & Ziebart 2013, Table 3 / Figure 22): one column per method
+    — the keys of ``results``, each an :func:`~shadowmatch.evaluation.metrics.error_stats` result, e.g.
+    ``conventional`` and the schemes — and one row per metric: epochs, availability (and fallbacks),
+    horizontal / along- / cross-street errors, cross-street success rates ≤ 1…5 m, and the matching
+    time when a result has ``ms_per_epoch``.
+
+    The caption gets one sentence saying how epochs without a fix were counted
+    (:data:`FALLBACK_NOTE` or :data:`NO_FALLBACK_NOTE`). ``markdown=True``: a Markdown table with
+    the caption above it.
+    """
+    if not results:
+        raise InputError("results_table needs at least one result")
+    fallback = any(r.get("with_fallback") for r in results.values())
+    cap = " ".join(t for t in (caption.strip(), FALLBACK_NOTE if fallback else NO_FALLBACK_NOTE) if t)
+    labels = list(results)
+    rows = _table_rows(results)
+    if markdown:
+        out = [cap, "", "| metric | " + " | ".join(labels) + " |", "|---|" + "---:|" * len(labels)]
+        out += [f"| {name} | " + " | ".join(cells) + " |" for name, cells in rows]
+        return "\n".join(out)
+    w0 = max(len(name) for name, _ in rows) + 1
+    widths = [max(8, len(lab), *(len(c[i]) for _, c in rows)) + 2 for i, lab in enumerate(labels)]
+    head = " " * w0 + "".join(f"{lab:>{w}s}" for lab, w in zip(labels, widths, strict=True))
+    out = [*_wrap(cap, len(head)), "", head, "-" * len(head)]
+    out += [f"{name:{w0}s}" + "".join(f"{c:>{w}s}" for c, w in zip(cells, widths, strict=True)) for name, cells in rows]
+    return "\n".join(out)
+
+
+def _wrap(text: str, width: int) -> list[str]:
+    import textwrap
+
+    return textwrap.wrap(text, width=max(60, width)) or [""]
 
 
 def utc_of(gps_millis: float) -> datetime:
