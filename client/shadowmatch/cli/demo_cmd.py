@@ -26,12 +26,8 @@ import argparse
 import contextlib
 import json
 import os
-import socket
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -40,8 +36,10 @@ from shadowmatch.core.errors import ShadowMatchError
 
 __all__ = ["DemoError", "register", "run_demo"]
 
-SCHEMES: tuple[str, ...] = ("ss22", "ss23", "ss32", "ss33", "prob", "gn")
-SCHEME_LABELS = {"ss22": "SS22", "ss23": "SS23", "ss32": "SS32", "ss33": "SS33", "prob": "prob", "gn": "GN"}
+# Methods: a scoring scheme, alone (single epoch) or "+FILTER" (filtered over time, per walk).
+SCHEMES: tuple[str, ...] = ("ss22", "ss23", "ss32", "ss33", "prob", "gn", "prob+grid", "prob+particle")
+SCHEME_LABELS = {"ss22": "SS22", "ss23": "SS23", "ss32": "SS32", "ss33": "SS33", "prob": "prob", "gn": "GN",
+                 "prob+grid": "prob+grid", "prob+particle": "prob+PF"}
 RADIUS_M = 30.0
 
 
@@ -124,73 +122,30 @@ def need(module: str, what: str, extra: str = "all") -> Any:
 def data_dir(explicit: Path | None) -> Path | None:
     """The real-data folder: ``--data``, ``$SHADOWMATCH_DATA``, ``../shared/data`` from the current
     folder or from the repository; None if none exists."""
-    cands = [explicit] if explicit else []
-    env = os.environ.get("SHADOWMATCH_DATA")
-    if env:
-        cands.append(Path(env))
-    cands.append(Path.cwd().parent / "shared" / "data")
-    cands.append(Path(__file__).resolve().parents[3].parent / "shared" / "data")
-    for c in cands:
-        if c is not None and c.is_dir():
-            return c
-    return None
+    from shadowmatch.core.datapaths import find_shared_data
+
+    return find_shared_data(explicit)
 
 
 # --- the server ----------------------------------------------------------------------------------------
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@dataclass
-class Server:
-    url: str
-    proc: subprocess.Popen[bytes]
-    log_path: Path
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-
-
-def start_server(archives: dict[str, Path], log_path: Path, timeout_s: float = 90.0) -> Server:
-    """uvicorn serving ``archives`` ({id: path}) on 127.0.0.1 and a free port; waits for /readyz."""
+def start_server(archives: dict[str, Path], log_path: Path, timeout_s: float = 90.0) -> Any:
+    """``shadowmatch serve`` of ``archives`` ({id: path}) on 127.0.0.1 and a free port, without API keys,
+    logging to ``log_path``; waits for /readyz. Returns a :class:`shadowmatch.server.launch.ServerProcess`
+    (``.url``, ``.stop()``)."""
     need("uvicorn", "the server's ASGI runner", "server")
     need("shadowmatch.server.app", "the server", "server")
-    import httpx
+    from shadowmatch.core.errors import ServerStartError
+    from shadowmatch.server.launch import start_server as launch
 
-    port = _free_port()
     env = dict(os.environ)
-    env["SHADOWMATCH_ARCHIVES"] = ",".join(f"{k}={v}" for k, v in archives.items())
     env.setdefault("SHADOWMATCH_LOG_FORMAT", "text")
     env.pop("SHADOWMATCH_API_KEYS", None)
-    logf = open(log_path, "wb")  # the server process writes to it until stopped
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "--factory", "shadowmatch.server.app:app_from_env",
-         "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
-        env=env, stdout=logf, stderr=subprocess.STDOUT,
-    )
-    logf.close()
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            tail = log_path.read_text(errors="replace")[-1500:]
-            raise DemoError(f"the server exited with code {proc.returncode}; its log ({log_path}) ends:\n{tail}")
-        with contextlib.suppress(httpx.TransportError):
-            if httpx.get(f"{url}/readyz", timeout=2.0).status_code == 200:
-                return Server(url, proc, log_path)
-        time.sleep(0.2)
-    proc.kill()
-    raise DemoError(f"the server did not become ready on {url} within {timeout_s:.0f} s (log: {log_path})")
+    try:
+        return launch(archives, env=env, log_path=log_path, timeout_s=timeout_s)
+    except ServerStartError as exc:
+        raise DemoError(f"the demo's server did not start: {exc}") from None
 
 
 # --- the walks and the real recording ----------------------------------------------------------------
@@ -211,8 +166,9 @@ def match_all(client: Any, epochs: list[Any], dataset: str, cfg: dict[str, Any])
     fixes: dict[str, list[Any]] = {}
     ms: dict[str, float] = {}
     for s in SCHEMES:
+        scheme, _, filt = s.partition("+")
         t = time.perf_counter()
-        res = client.match(epochs, dataset, offline=True, scheme=s, config=cfg)
+        res = client.match(epochs, dataset, offline=True, scheme=scheme, filter=filt or None, config=cfg)
         fixes[s] = res if isinstance(res, list) else [res]
         ms[s] = (time.perf_counter() - t) / max(1, len(epochs)) * 1000.0
     return fixes, ms
@@ -357,7 +313,7 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
             model = None if (tst_path.exists() and not rebuild) else loaders.load_model([tst_kml])
             archives["hk-tst"] = _build(model, tst_path, "hk-tst", workers, rebuild, note)
 
-    server: Server | None = None
+    server: Any = None
     stack = contextlib.ExitStack()
     cfg = {"radius_m": RADIUS_M}
     try:
@@ -393,7 +349,7 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
             note.append(f"{len(tracks)} walks, {len(sim.epochs)} epochs, {n_sat:.0f} satellites per epoch; streets "
                         + ", ".join(f"{s.id} {s.width_m:.0f} m" for s in streets))
 
-        with steps.step(f"matching {len(sim.epochs)} epochs on the device with {len(SCHEMES)} schemes") as note:
+        with steps.step(f"matching {len(sim.epochs)} epochs on the device with {len(SCHEMES)} methods") as note:
             fixes, ms = match_all(client, sim.epochs, "synthetic", cfg)
             note.append(", ".join(f"{SCHEME_LABELS[s]} {v:.1f} ms" for s, v in ms.items()) + " per epoch")
 
@@ -428,7 +384,7 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
         truth = truth_from_rows(sim.truth)
         errors, summary = score(truth, fixes, ms, "conventional", street="truth")
         write_truth_csv(sim.truth, out / "truth.csv")
-        csvs = [out / f"fixes_{s}.csv" for s in SCHEMES]
+        csvs = [out / f"fixes_{s.replace('+', '_')}.csv" for s in SCHEMES]
         for s, path in zip(SCHEMES, csvs, strict=True):
             write_fixes_csv(fixes[s], path)
         plots = make_plots(out / "plots", src, sim, fixes, errors, summary, cfg)
