@@ -62,6 +62,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ShadowMatchError as exc:
         print(f"shadowmatch {args.command}: error: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # output piped into `head` and the like: not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print(f"shadowmatch {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -34,7 +34,14 @@ def register(subparsers: Any) -> None:
     p.add_argument("--synthetic-seed", type=int, default=0, help="seed of the synthetic city (default 0)")
     p.add_argument("--crs", help="CRS of model files that declare none, or an override (e.g. EPSG:2056)")
     p.add_argument("--ground-h-m", type=float, help="constant ground height [m, model datum] (overrides the model's)")
-    p.add_argument("--dem", help="a DEM raster for the terrain")
+    p.add_argument("--dem", help="a DEM raster for the terrain (.asc; GeoTIFF with rasterio)")
+    p.add_argument("--dem-crs", help="CRS of the DEM when it declares none")
+    p.add_argument("--lod", help="level of detail to read from CityJSON/CityGML (default: the highest, e.g. 2.2)")
+    p.add_argument("--mesh-origin", metavar="X,Y,Z",
+                   help="meshes (OBJ/PLY/glTF): position of the mesh's local origin in --crs coordinates")
+    p.add_argument("--up", choices=["z", "y"], default="z", help="meshes: the up axis (glTF is usually y)")
+    p.add_argument("--storey-h-m", type=float, default=3.0,
+                   help="footprints: height of one storey for building:levels [m] (default 3)")
     p.add_argument("--spacing-m", type=float, default=1.0, help="grid spacing [m] (default 1)")
     p.add_argument("--height-m", type=float, default=1.5, help="candidate points above the terrain [m] (default 1.5)")
     p.add_argument("--n-az", type=int, default=360, help="azimuth bins (default 360: 1°)")
@@ -88,9 +95,17 @@ def _build(args: argparse.Namespace) -> int:
             raise InputError("no MODEL files given (or use --synthetic for the embedded synthetic city)")
         from shadowmatch.worker.loaders import load_model
 
-        kw: dict[str, Any] = {"crs": args.crs, "ground_h_m": args.ground_h_m}
+        kw: dict[str, Any] = {"crs": args.crs, "ground_h_m": args.ground_h_m, "lod": args.lod, "up": args.up,
+                              "storey_h_m": args.storey_h_m}
         if args.dem:
             kw["dem"] = args.dem
+            kw["dem_crs"] = args.dem_crs
+        if args.mesh_origin:
+            try:
+                x, y, z = (float(v) for v in args.mesh_origin.split(","))
+            except ValueError:
+                raise InputError(f"--mesh-origin must be X,Y,Z numbers, got {args.mesh_origin!r}") from None
+            kw["mesh_origin"] = (x, y, z)
         model = load_model(args.models, **kw)
     bbox = parse_bbox(args.bbox) if args.bbox else None
     rep = build_archive(
