@@ -33,13 +33,14 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.archive import ArchiveReader
+from shadowmatch.core.datapaths import shared_data_dir
 from shadowmatch.core.fix import Fix
 from shadowmatch.core.matching import MatchConfig, match_epochs
 from shadowmatch.evaluation.metrics import ErrorSet, error_stats
-from shadowmatch.evaluation.tables import Truth
+from shadowmatch.evaluation.tables import Truth, fix_table, results_table, truth_from_rows
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = Path(os.environ.get("SHADOWMATCH_DATA", REPO.parent / "shared" / "data"))
+DATA = shared_data_dir()
 CACHE = Path(os.environ.get("SHADOWMATCH_BENCH_CACHE", Path(tempfile.gettempdir()) / "shadowmatch-bench"))
 
 SCHEMES: list[tuple[str, dict[str, Any]]] = [
@@ -74,25 +75,11 @@ def _build(name: str, make_model: Any) -> Path | None:
     return path
 
 
-def _truth_of(rows: list[Any]) -> Truth:
-    n = len(rows)
-    return Truth(
-        np.array([r.gps_millis / 1000.0 for r in rows]), np.array([r.lat_deg for r in rows]),
-        np.array([r.lon_deg for r in rows]), np.array([r.h_m for r in rows]),
-        np.array([r.street_azimuth_deg for r in rows]), np.array([r.site for r in rows], dtype=np.int64),
-        np.zeros(n, dtype=np.int64),
-    )
-
-
 def _stats(truth: Truth, fixes: list[Fix], axis: np.ndarray, init: bool = False) -> dict[str, Any]:
-    ti = np.arange(len(fixes))
-    if init:
-        lat = np.array([np.nan if f.init_lat_deg is None else f.init_lat_deg for f in fixes])
-        lon = np.array([np.nan if f.init_lon_deg is None else f.init_lon_deg for f in fixes])
-    else:
-        lat = np.array([f.lat_deg if f.ok else np.nan for f in fixes], dtype=float)
-        lon = np.array([f.lon_deg if f.ok else np.nan for f in fixes], dtype=float)
-    return error_stats(ErrorSet.compute(truth, ti, lat, lon, axis))
+    """The toolkit's statistics of ``fixes`` (or of their initial fixes), fix ``i`` against truth row ``i``."""
+    ft = fix_table(fixes)
+    lat, lon = (ft.init_lat_deg, ft.init_lon_deg) if init else (ft.lat_deg, ft.lon_deg)
+    return error_stats(ErrorSet.compute(truth, np.arange(len(fixes)), lat, lon, axis))
 
 
 def _run_all(epochs: list[Any], groups: list[list[int]], src: Any, truth: Truth, axis: np.ndarray,
@@ -119,19 +106,9 @@ def _run_all(epochs: list[Any], groups: list[list[int]], src: Any, truth: Truth,
 
 
 def _table(title: str, res: dict[str, dict[str, Any]]) -> None:
-    print(f"\n{title}")
-    print(f"{'':26s} {'avail':>6s} {'h mean':>7s} {'h rms':>7s} {'al rms':>7s} {'cr mean':>7s} {'cr rms':>7s} "
-          + " ".join(f"{'<=' + str(k) + 'm':>6s}" for k in range(1, 6)) + f" {'ms/ep':>6s}")
-
-    def f(v: Any) -> str:
-        return f"{v:7.2f}" if isinstance(v, float) else f"{'-':>7s}"
-
-    for lab, s in res.items():
-        sc = s["success_cross"]
-        print(f"{lab:26s} {s['availability'] * 100:6.1f} {f(s['horizontal']['mean_abs_m'])} {f(s['horizontal']['rms_m'])} "
-              f"{f(s['along']['rms_m'])} {f(s['cross']['mean_abs_m'])} {f(s['cross']['rms_m'])} "
-              + " ".join(f"{(sc[f'le_{k}m'] or 0) * 100:6.1f}" for k in range(1, 6))
-              + (f" {s['ms_per_epoch']:6.1f}" if "ms_per_epoch" in s else f" {'':>6s}"))
+    """The toolkit's paper-style table (one column per method), as Markdown."""
+    print()
+    print(results_table(res, caption=title, markdown=True))
 
 
 def simulated(args: argparse.Namespace, out: dict[str, Any]) -> None:
@@ -152,7 +129,7 @@ def simulated(args: argparse.Namespace, out: dict[str, Any]) -> None:
     n = args.sim_epochs
     sim = simulate(src, [[s] * n for s in sites], datetime(2024, 5, 1, 2, 0, tzinfo=UTC), 30.0, seed=args.seed,
                    headings_deg=[[a] * n for a in axes], sides=sides)
-    truth = _truth_of(sim.truth)
+    truth = truth_from_rows(sim.truth)
     groups: dict[int, list[int]] = defaultdict(list)
     for i, r in enumerate(sim.truth):
         groups[r.site].append(i)
@@ -173,7 +150,7 @@ def simulated(args: argparse.Namespace, out: dict[str, Any]) -> None:
             tracks.append(pos)
             heads.append([st.axis_az_deg % 180.0] * len(pos))
     walk = simulate(src, tracks, datetime(2024, 5, 1, 4, 0, tzinfo=UTC), 1.0, seed=args.seed + 1, headings_deg=heads)
-    wt = _truth_of(walk.truth)
+    wt = truth_from_rows(walk.truth)
     wg: dict[int, list[int]] = defaultdict(list)
     for i, r in enumerate(walk.truth):
         wg[r.site].append(i)
@@ -236,7 +213,7 @@ def real_tst(args: argparse.Namespace, out: dict[str, Any]) -> None:
 
 def _tst_plots(args: argparse.Namespace, epochs: list[Any], src: Any, truth: tuple[float, float], b: Any) -> None:
     from shadowmatch.core.matching import match_scored, score_epoch
-    from shadowmatch.evaluation.plots import plot_score_map, plot_skyplot
+    from shadowmatch.evaluation.plots import plot_epoch_skyplot, plot_score_map
 
     ep = epochs[len(epochs) // 2]
     cfg = MatchConfig(scheme="ss33")
@@ -245,10 +222,8 @@ def _tst_plots(args: argparse.Namespace, epochs: list[Any], src: Any, truth: tup
         plot_score_map(es, args.out / "tst_score_map_ss33.png", truth_latlon=truth, fix=match_scored(es, cfg),
                        title=f"TST {ep.utc:%H:%M:%S}: SS33 candidate scores")
     if b is not None:
-        a = ep.arrays()
-        state = np.where(~a["tracked"], 0, np.where(np.nan_to_num(a["cn0_dbhz"], nan=99.0) < 40.0, 1, 2))
-        plot_skyplot(b[0], a["az_deg"], a["el_deg"], state, args.out / "tst_skyplot.png",
-                     title=f"TST boundary at the truth, {ep.utc:%H:%M:%S}; weak < 40 dB-Hz", labels=list(a["sat_id"]))
+        plot_epoch_skyplot(ep, b[0], args.out / "tst_skyplot.png", threshold_dbhz=40.0,
+                           title=f"TST boundary at the truth, {ep.utc:%H:%M:%S}; weak < 40 dB-Hz")
 
 
 def main(argv: list[str] | None = None) -> int:

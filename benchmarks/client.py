@@ -37,8 +37,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def data_dir() -> Path:
-    env = os.environ.get("SHADOWMATCH_DATA")
-    return Path(env) if env else REPO.parent / "shared" / "data"
+    from shadowmatch.core.datapaths import shared_data_dir
+
+    return shared_data_dir()
 
 
 def dir_bytes(path: Path) -> int:

@@ -33,7 +33,6 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -42,6 +41,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from shadowmatch.core.errors import ServerStartError
+from shadowmatch.server.launch import ServerProcess, free_port, wait_ready
+from shadowmatch.server.launch import start_server as launch
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
@@ -49,24 +52,9 @@ CENTER_LON_DEG = 114.1720
 CENTER_LAT_DEG = 22.2975
 
 
-def free_port() -> int:
-    with contextlib.closing(socket.socket()) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def wait_http(url: str, timeout_s: float = 60.0) -> None:
-    import httpx
-
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        try:
-            if httpx.get(url, timeout=2).status_code < 500:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.1)
-    raise RuntimeError(f"{url} did not answer within {timeout_s} s")
+    """Until ``url`` answers with any status below 500 (nginx, the bare uvicorn floor)."""
+    wait_ready(url, timeout_s=timeout_s, accept=lambda status: status < 500)
 
 
 def tree_rss_mb(pid: int) -> float:
@@ -156,14 +144,13 @@ def start_nginx(root: Path, work: Path, port: int, workers: int) -> subprocess.P
     return proc
 
 
-def start_server(archive: Path, port: int, workers: int, match_threads: int,
-                 server: str = "uvicorn") -> subprocess.Popen[bytes]:
+def start_server(archive: Path, workers: int, match_threads: int, server: str = "uvicorn") -> ServerProcess:
+    """``shadowmatch serve`` of ``archive`` (dataset ``bench``) without the caller's SHADOWMATCH_* settings;
+    returns once /readyz answers."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("SHADOWMATCH_")}
     env["SHADOWMATCH_MATCH_THREADS"] = str(match_threads)
-    cmd = [sys.executable, "-m", "shadowmatch.cli", "serve", f"bench={archive}", "--port", str(port),
-           "--workers", str(workers), "--no-access-log", "--log-format", "text", "--server", server]
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    return launch({"bench": archive}, env=env, new_session=True, timeout_s=60.0, serve_args=[
+        "--workers", str(workers), "--no-access-log", "--log-format", "text", "--server", server])
 
 
 _FLOOR_APP = r'''
@@ -367,22 +354,23 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, dict[str, Any]] = {}
     rss: dict[str, tuple[float, float]] = {}
     procs: dict[str, subprocess.Popen[bytes] | None] = {}
+    running: dict[str, ServerProcess] = {}
     with tempfile.TemporaryDirectory(prefix="shadowmatch-load-") as tmp:
         work = Path(tmp)
         os.chmod(work, 0o755)
         static = work / "static"
         paths = export_static(archive, static, "bench")
-        ports = {name: free_port() for name in ["nginx", "bare uvicorn", *servers]}
+        ports = {name: free_port() for name in ["nginx", "bare uvicorn"]}
         try:
             procs["nginx"] = start_nginx(static, work, ports["nginx"], args.workers)
             if args.floor:
                 procs["bare uvicorn"] = start_floor(static, work, ports["bare uvicorn"], args.workers)
             for name in servers:
-                procs[name] = start_server(archive, ports[name], args.workers, args.match_threads, name)
+                running[name] = start_server(archive, args.workers, args.match_threads, name)
+                ports[name] = running[name].port
             fix: dict[str, Any] = {}
             for name in servers:
-                url = f"http://127.0.0.1:{ports[name]}"
-                wait_http(f"{url}/readyz")
+                url = running[name].url
                 check = httpx.post(f"{url}/v1/match", content=body, headers={"content-type": "application/json"},
                                    timeout=30)
                 fix = check.json()
@@ -398,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 try:
                     wait_http(f"http://127.0.0.1:{ports[name]}{paths[0]}", 30)
-                except RuntimeError as exc:
+                except ServerStartError as exc:
                     err = proc.stderr.read().decode() if proc.stderr and proc.poll() is not None else ""
                     print(f"{name} did not start: {exc} {err}", flush=True)
                     stop(proc)
@@ -428,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
                     phases.append((f"{name} tiles", name, "get"))
             for name in servers:
                 phases += [(f"shadowmatch/{name} tiles", name, "get"), (f"shadowmatch/{name} /match", name, "post")]
-            start_rss = {name: tree_rss_mb(procs[name].pid) for name in servers}  # type: ignore[union-attr]
+            start_rss = {name: tree_rss_mb(running[name].proc.pid) for name in servers}
             rounds: dict[str, list[dict[str, Any]]] = {label: [] for label, _, _ in phases}
             for _ in range(args.rounds):
                 for label, name, mode in phases:
@@ -439,10 +427,12 @@ def main(argv: list[str] | None = None) -> int:
                 best["all_rps"] = [round(r["rps"]) for r in rs]
                 results[label] = best
             for name in servers:
-                rss[name] = (start_rss[name], tree_rss_mb(procs[name].pid))  # type: ignore[union-attr]
+                rss[name] = (start_rss[name], tree_rss_mb(running[name].proc.pid))
         finally:
             for proc in procs.values():
                 stop(proc)
+            for sp in running.values():
+                sp.stop(timeout_s=20)
 
     print()
     print(f"best of {args.rounds} round(s) per phase")

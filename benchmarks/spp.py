@@ -1,20 +1,22 @@
 """GNSS inputs benchmark: satellite positions vs RTKLIB, SPP accuracy vs RTKLIB, NMEA and SPP speed.
 
-Run: ``python benchmarks/spp.py``. Data from ``$SHADOWMATCH_DATA`` (default ``/work/shared/data``); each
+Run: ``python benchmarks/spp.py``. Data from ``$SHADOWMATCH_DATA`` (default ``../shared/data`` beside the repo); each
 section is skipped with a message when its files are absent (and the RTKLIB columns when pyrtklib is not
 installed). Prints Markdown tables.
 """
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-DATA = Path(os.environ.get("SHADOWMATCH_DATA", "/work/shared/data"))
+from shadowmatch.core.datapaths import shared_data_dir
+from shadowmatch.core.observations import SECONDS_PER_WEEK
+
+DATA = shared_data_dir()
 
 TST = DATA / "hk_tst" / "static_2020"
 TOKYO = DATA / "tokyo_marunouchi" / "kinematic"
@@ -38,7 +40,7 @@ def datasets() -> list[tuple[str, Path, list[Path], str]]:
 def truth_for(kind: str, t_gps_s: np.ndarray) -> np.ndarray:
     """(n, 3) lat_deg, lon_deg, h_m of the truth at each epoch (NaN where none)."""
     out = np.full((t_gps_s.size, 3), np.nan)
-    tow = np.mod(t_gps_s, 604800.0)
+    tow = np.mod(t_gps_s, SECONDS_PER_WEEK)
     if kind == "tst":
         a = np.loadtxt(TST / "groundTruth_TST.csv", delimiter=",", ndmin=2)
         ref = {round(r[0]): r[2:5] for r in a}

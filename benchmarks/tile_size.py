@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import os
 import sys
 import tempfile
 import time
@@ -26,12 +25,13 @@ from pathlib import Path
 import numpy as np
 import zstandard
 
+from shadowmatch.core.datapaths import shared_data_dir
 from shadowmatch.core.edges import brute_force_bin_edges
 from shadowmatch.core.tileformat import TileBoundaries, decode_tile, encode_tile
 from shadowmatch.core.tiles import TileId, TileScheme
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = Path(os.environ.get("SHADOWMATCH_DATA", REPO.parent / "shared" / "data"))
+DATA = shared_data_dir()
 
 
 def canyon_tiles(n_side: int = 48, seed: int = 0) -> list[TileBoundaries]:

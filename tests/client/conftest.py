@@ -4,16 +4,12 @@ epochs whose satellite visibility comes from the archive itself."""
 
 from __future__ import annotations
 
-import math
 import os
-import socket
-import subprocess
-import sys
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import httpx
 import numpy as np
@@ -22,6 +18,10 @@ import pytest
 from shadowmatch.core.archive import ArchiveReader
 from shadowmatch.core.geodesy import enu_to_geodetic
 from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
+from shadowmatch.core.positioning import bbox_about
+
+if TYPE_CHECKING:
+    from shadowmatch.server.launch import ServerProcess
 
 REPO = Path(__file__).resolve().parents[2]
 ORIGIN_LAT_DEG = 22.3
@@ -41,12 +41,6 @@ class Toy:
     n_tiles: int
 
 
-def _bbox_about(lat: float, lon: float, half_m: float) -> tuple[float, float, float, float]:
-    dlat = half_m / 111_320.0
-    dlon = half_m / (111_320.0 * math.cos(math.radians(lat)))
-    return (lon - dlon, lat - dlat, lon + dlon, lat + dlat)
-
-
 @pytest.fixture(scope="session")
 def toy(tmp_path_factory: pytest.TempPathFactory) -> Toy:
     """A 120 m × 120 m street canyon (32×32-point tiles at 1 m), built with the core's reference kernel."""
@@ -57,7 +51,7 @@ def toy(tmp_path_factory: pytest.TempPathFactory) -> Toy:
                              boxes, extent_m=60.0, points_per_side=32)
     with ArchiveReader(path) as r:
         n = len(r)
-    return Toy(path, ORIGIN_LAT_DEG, ORIGIN_LON_DEG, _bbox_about(ORIGIN_LAT_DEG, ORIGIN_LON_DEG, 55.0), n)
+    return Toy(path, ORIGIN_LAT_DEG, ORIGIN_LON_DEG, bbox_about(ORIGIN_LAT_DEG, ORIGIN_LON_DEG, 55.0), n)
 
 
 def make_settings(toy: Toy, **kw: object) -> object:
@@ -82,73 +76,32 @@ def asgi_transport(app_factory: Callable[..., object]) -> httpx.ASGITransport:
     return httpx.ASGITransport(app_factory())  # type: ignore[arg-type]
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def start_server(toy: Toy, env_extra: dict[str, str] | None = None, timeout_s: float = 60.0) -> ServerProcess:
+    """A real server process (``shadowmatch serve``) on 127.0.0.1 and a free port, serving the toy archive."""
+    from shadowmatch.server.launch import start_server as start_live
 
-
-@dataclass
-class LiveServer:
-    url: str
-    proc: subprocess.Popen[bytes]
-
-
-def start_server(toy: Toy, env_extra: dict[str, str] | None = None, timeout_s: float = 60.0) -> LiveServer:
-    """A real uvicorn process on 127.0.0.1 and a free port, serving the toy archive."""
-    port = free_port()
     env = dict(os.environ)
     env.update({
-        "SHADOWMATCH_ARCHIVES": f"{DATASET}={toy.path}",
         "SHADOWMATCH_ACCESS_LOG": "false",
         "SHADOWMATCH_LOG_FORMAT": "text",
         "PYTHONPATH": os.pathsep.join(str(REPO / p) for p in ("client", "server", "worker")),
     })
     env.update(env_extra or {})
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "--factory", "shadowmatch.server.app:app_from_env",
-         "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning"],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-    )
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
-            raise RuntimeError(f"the server exited with {proc.returncode}: {err[-2000:]}")
-        try:
-            if httpx.get(f"{url}/healthz", timeout=1.0).status_code == 200:
-                return LiveServer(url, proc)
-        except httpx.TransportError:
-            pass
-        time.sleep(0.1)
-    proc.kill()
-    raise RuntimeError(f"the server did not answer on {url} within {timeout_s} s")
-
-
-def stop_server(s: LiveServer) -> None:
-    s.proc.terminate()
-    try:
-        s.proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        s.proc.kill()
-        s.proc.wait()
+    return start_live({DATASET: toy.path}, env=env, ready_path="/healthz", timeout_s=timeout_s)
 
 
 @pytest.fixture(scope="session")
-def live_server(toy: Toy) -> Iterator[LiveServer]:
+def live_server(toy: Toy) -> Iterator[ServerProcess]:
     """uvicorn on 127.0.0.1 (no API keys)."""
-    s = start_server(toy)
-    yield s
-    stop_server(s)
+    with start_server(toy) as s:
+        yield s
 
 
 @pytest.fixture(scope="session")
-def live_server_auth(toy: Toy) -> Iterator[LiveServer]:
+def live_server_auth(toy: Toy) -> Iterator[ServerProcess]:
     """uvicorn on 127.0.0.1 with ``API_KEY`` required."""
-    s = start_server(toy, {"SHADOWMATCH_API_KEYS": API_KEY})
-    yield s
-    stop_server(s)
+    with start_server(toy, {"SHADOWMATCH_API_KEYS": API_KEY}) as s:
+        yield s
 
 
 # --- simulated epochs --------------------------------------------------------------------------------

@@ -19,13 +19,14 @@ from shadowmatch.cli import main
 def test_demo_quick_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "demo"
     assert main(["demo", "--quick", "--out", str(out)]) == 0
-    text = capsys.readouterr().out
+    text = " ".join(capsys.readouterr().out.split())  # the table's caption wraps with the table's width
     for what in ("[1/7] building the synthetic city", "starting the server", "caching the regions",
                  "simulating walks", "matching", "5/5 identical", "counts with its conventional fix",
                  "|cross| ≤ 5 m (correct side) [%]", "fell back to conventional [n]", str(out / "plots")):
         assert what in text, what
     res = json.loads((out / "results.json").read_text())
-    labels = {"conventional", "SS22", "SS23", "SS32", "SS33", "prob", "GN"}
+    single = {"conventional", "SS22", "SS23", "SS32", "SS33", "prob", "GN"}
+    labels = single | {"prob+grid", "prob+PF"}  # filtered over time, per walk
     assert set(res["summary"]) == labels
     assert res["n_epochs"] > 20
     for name in ("score_map.png", "sky_plot.png", "success_rates.png", "cross_street_cdf.png"):
@@ -40,6 +41,7 @@ def test_demo_quick_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     # shadow matching beats the conventional fix across the street (SS32/SS33 on the simulated walks)
     side = {lab: s[lab]["success_cross"]["le_5m"] for lab in labels}
     assert max(side["SS32"], side["SS33"]) > side["conventional"]
+    assert min(side["prob+grid"], side["prob+PF"]) > side["conventional"]
 
     # the CSVs it writes give the same numbers through `shadowmatch evaluate` (one toolkit)
     js = tmp_path / "eval.json"
@@ -48,8 +50,8 @@ def test_demo_quick_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
                  "--label", "SS22", "SS23", "SS32", "SS33", "prob", "GN", "--street", "truth",
                  "--json", str(js)]) == 0
     ev = json.loads(js.read_text())
-    assert set(ev) == labels
-    for lab in labels:
+    assert set(ev) == single
+    for lab in single:
         assert ev[lab]["n_fixes"] == s[lab]["n_fixes"]
         if s[lab]["n_fallback"] == 0:  # without fallbacks both count the same epochs (CSV: 1e-9 deg ≈ 0.1 mm)
             assert ev[lab]["cross"]["rms_m"] == pytest.approx(s[lab]["cross"]["rms_m"], abs=1e-3)

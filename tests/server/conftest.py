@@ -7,10 +7,6 @@ with boundaries from the core's reference kernel (``edges.brute_force_bin_edges`
 
 from __future__ import annotations
 
-import contextlib
-import socket
-import threading
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -23,6 +19,7 @@ from shadowmatch.core.edges import brute_force_bin_edges
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
 from shadowmatch.core.tileformat import TileBoundaries, encode_tile
 from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.server.launch import ThreadedServer
 
 CENTER_LON_DEG = 114.1720
 CENTER_LAT_DEG = 22.2975
@@ -134,45 +131,8 @@ def make_test_archive(
     return path
 
 
-def free_socket() -> socket.socket:
-    """A listening-ready TCP socket bound to 127.0.0.1 on a free port."""
-    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    s.bind(("127.0.0.1", 0))
-    return s
-
-
-def free_port() -> int:
-    with contextlib.closing(free_socket()) as s:
-        return int(s.getsockname()[1])
-
-
-class LiveServer:
-    """uvicorn serving ``app`` on 127.0.0.1 in a background thread (real sockets, real HTTP)."""
-
-    def __init__(self, app: Any) -> None:
-        import uvicorn
-
-        self._sock = free_socket()
-        self.port = int(self._sock.getsockname()[1])
-        self.url = f"http://127.0.0.1:{self.port}"
-        config = uvicorn.Config(app, log_level="warning", lifespan="on", access_log=False, log_config=None)
-        self._server = uvicorn.Server(config)
-        self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [self._sock]}, daemon=True)
-
-    def start(self) -> LiveServer:
-        self._thread.start()
-        deadline = time.monotonic() + 20
-        while not self._server.started:
-            if not self._thread.is_alive() or time.monotonic() > deadline:
-                raise RuntimeError("uvicorn did not start")
-            time.sleep(0.02)
-        return self
-
-    def stop(self) -> None:
-        self._server.should_exit = True
-        self._thread.join(timeout=10)
-        self._sock.close()
+LiveServer = ThreadedServer
+"""uvicorn serving an app in a background thread (the one implementation: :mod:`shadowmatch.server.launch`)."""
 
 
 @pytest.fixture(scope="session")

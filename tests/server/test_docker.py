@@ -9,14 +9,14 @@ import shlex
 import shutil
 import subprocess
 import sys
-import time
 import tomllib
 from pathlib import Path
 
 import httpx
 import pytest
 
-from .conftest import free_port
+from shadowmatch.core.errors import ServerStartError
+from shadowmatch.server.launch import free_port, wait_ready
 
 REPO = Path(__file__).resolve().parents[2]
 DOCKERFILE = REPO / "docker" / "Dockerfile"
@@ -157,14 +157,11 @@ def test_container_command_runs(dockerfile: dict[str, list[tuple[str, str]]], ar
         pytest.skip(f"{cmd[0]} is not on PATH (install the project)")
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=str(archive_path.parent))
     try:
-        deadline = time.monotonic() + 30
-        ok = False
-        while time.monotonic() < deadline and proc.poll() is None:
-            try:
-                ok = httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=2).status_code == 200
-                break
-            except httpx.TransportError:
-                time.sleep(0.1)
+        try:
+            ok = wait_ready(f"http://127.0.0.1:{port}/healthz", proc=proc, timeout_s=30,
+                            accept=lambda _status: True).status_code == 200
+        except ServerStartError:
+            ok = False
         assert ok, f"the CMD did not serve /healthz: {proc.poll()}"
         r = httpx.get(f"http://127.0.0.1:{port}/v1/datasets")
         assert r.json()["datasets"][0]["id"] == archive_path.stem

@@ -16,10 +16,11 @@ import httpx
 import pytest
 
 from shadowmatch.core.archive import ArchiveReader, etag_of
+from shadowmatch.core.errors import ServerStartError
 from shadowmatch.server.app import create_app
+from shadowmatch.server.launch import free_port, wait_ready
 from shadowmatch.server.settings import Settings
 
-from .conftest import free_port
 from .test_app import epoch_json, nmea_log
 
 
@@ -162,15 +163,12 @@ def test_long_batch_leaves_health_responsive(live_server: Any, fine_archive_path
 
 
 def _wait_http(url: str, proc: subprocess.Popen[bytes], timeout_s: float = 30) -> httpx.Response:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise AssertionError(f"server exited with {proc.returncode}: {proc.stderr.read().decode() if proc.stderr else ''}")
-        try:
-            return httpx.get(url, timeout=2)
-        except httpx.TransportError:
-            time.sleep(0.1)
-    raise AssertionError(f"{url} did not answer in {timeout_s} s")
+    """The first answer of ``url`` (any status); fails if ``proc`` exits or nothing answers in time."""
+    try:
+        return wait_ready(url, proc=proc, timeout_s=timeout_s, accept=lambda _status: True,
+                          describe=lambda: f": {proc.stderr.read().decode() if proc.stderr else ''}")
+    except ServerStartError as exc:
+        raise AssertionError(str(exc)) from None
 
 
 @pytest.mark.slow

@@ -77,7 +77,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _plots(args: argparse.Namespace, res: dict[str, dict[str, Any]], src: Any) -> None:
-    import numpy as np
 
     from shadowmatch.evaluation.plots import plot_epoch_skyplot, plot_score_map, plot_success_bars
 
@@ -87,18 +86,16 @@ def _plots(args: argparse.Namespace, res: dict[str, dict[str, Any]], src: Any) -
         from shadowmatch.core.errors import InputError
         from shadowmatch.core.matching import MatchConfig, match_scored, score_epoch
         from shadowmatch.core.obsio import read_observations
+        from shadowmatch.evaluation.metrics import nearest_truth
         from shadowmatch.evaluation.simulate import boundary_at
-        from shadowmatch.evaluation.tables import WEEK_S, read_truth_csv
+        from shadowmatch.evaluation.tables import read_truth_csv
 
         epochs = read_observations([args.obs])
         if not 0 <= args.epoch < len(epochs):
             raise InputError(f"--epoch must be in [0, {len(epochs) - 1}]")
         ep = epochs[args.epoch]
         truth = read_truth_csv(args.truth)
-        t = (ep.gps_millis or 0.0) / 1000.0
-        if truth.tow_only:
-            t = t % WEEK_S
-        j = int(np.argmin(np.abs(truth.t_s - t)))
+        j = int(nearest_truth(truth, [ep.gps_millis or 0.0])[0][0])
         tl = (float(truth.lat_deg[j]), float(truth.lon_deg[j]))
         cfg = MatchConfig(scheme=args.scheme)
         es = score_epoch(ep, src, cfg)

@@ -27,7 +27,7 @@ def inspect_archive(path: str, verify: bool = False) -> dict[str, Any]:
     """Summary of an archive; with ``verify``, every tile decoded (errors listed, not raised)."""
     from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.core.errors import TileFormatError
-    from shadowmatch.core.tileformat import decode_tile, read_header
+    from shadowmatch.core.tileformat import decode_tile, verify_tile
 
     t0 = time.perf_counter()
     with ArchiveReader(path, cache_tiles=1) as r:
@@ -38,9 +38,7 @@ def inspect_archive(path: str, verify: bool = False) -> dict[str, Any]:
         for tile, payload in r.iter_payloads():
             payload_bytes += len(payload)
             try:
-                h = read_header(payload)
-                if h.tile != tile:
-                    raise TileFormatError(f"payload says it is tile {h.tile}")
+                h = verify_tile(payload, expect=tile)
                 n_outdoor += h.n_outdoor
                 n_points += h.points_per_side**2
                 if verify:

@@ -161,11 +161,9 @@ def check_tile_response(tile: TileId, r: httpx.Response, expected_etag: str | No
     """The verified payload and its ETag from a tile response; :class:`IntegrityError` if it fails."""
     payload = r.content
     try:
-        h = verify_tile(payload)
+        verify_tile(payload, expect=tile)
     except TileFormatError as exc:
         raise IntegrityError(f"tile {tile} from {r.request.url}: {exc}") from None
-    if h.tile != tile:
-        raise IntegrityError(f"asked for tile {tile}, the server sent tile {h.tile}")
     actual = etag_of(payload)
     sent = r.headers.get("ETag")
     if sent is not None and sent.removeprefix("W/") != actual:

@@ -317,9 +317,7 @@ class TileCache:
         :class:`CacheError` for an ETag mismatch or a write failure; nothing is stored then.
         """
         t = TileId(*(int(v) for v in tile))
-        h = verify_tile(payload)
-        if h.tile != t:
-            raise TileFormatError(f"payload is for tile {h.tile}, not {t}")
+        verify_tile(payload, expect=t)
         actual = etag_of(payload)
         if etag is not None and etag != actual:
             raise CacheError(f"tile {t}: payload ETag {actual} does not match the expected {etag}")
@@ -397,9 +395,7 @@ class TileCache:
             raise CacheError(f"cannot read cached tile {p}: {exc.strerror}") from None
         problem = None
         try:
-            h = verify_tile(payload)
-            if h.tile != t:
-                problem = f"it holds tile {h.tile}"
+            verify_tile(payload, expect=t)
         except TileFormatError as exc:
             problem = str(exc)
         if problem is None and e[1] is not None and etag_of(payload) != e[1]:

@@ -111,11 +111,9 @@ class ArchiveWriter:
         """Add one tile's payload (checked: header and checksum must be valid and match ``tile``)."""
         t = self.scheme.check_tile(tile)
         try:
-            h = verify_tile(payload)
+            verify_tile(payload, expect=t)
         except TileFormatError as exc:
             raise ArchiveError(f"refusing to write tile {t}: {exc}") from None
-        if h.tile != t:
-            raise ArchiveError(f"payload is for tile {h.tile}, not {t}")
         tid = zxy_to_tileid(t.z, t.x, t.y)
         if tid in self._entries:
             raise ArchiveError(f"tile {t} added twice")

@@ -14,7 +14,8 @@
     │   └── ChecksumError          the checksum does not match: the bytes are corrupt
     ├── ArchiveError               an archive that cannot be opened, read or written
     │   └── TileNotFoundError      the archive has no such tile
-    └── MatchError                 matching cannot produce a fix (no candidates, no satellites)
+    ├── MatchError                 matching cannot produce a fix (no candidates, no satellites)
+    └── ServerStartError           a launched server process exited or did not answer in time
 
 Every message says what was wrong and what is valid.
 """
@@ -30,6 +31,7 @@ __all__ = [
     "MatchError",
     "ModelError",
     "ObservationError",
+    "ServerStartError",
     "ShadowMatchError",
     "TileFormatError",
     "TileNotFoundError",
@@ -91,3 +93,8 @@ class TileNotFoundError(ArchiveError, KeyError):
 
 class MatchError(ShadowMatchError):
     """Matching cannot produce a fix (no candidates, no usable satellites)."""
+
+
+class ServerStartError(ShadowMatchError):
+    """A server started by :mod:`shadowmatch.server.launch` exited or did not answer in time; the message
+    says which and ends with the tail of its log."""

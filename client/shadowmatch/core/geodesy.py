@@ -12,7 +12,9 @@ above the local horizontal (normal to the ellipsoid) in [-90, 90] [deg]; ENU axe
 
 from __future__ import annotations
 
-from typing import Any
+import math
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -25,8 +27,10 @@ __all__ = [
     "WGS84_E2",
     "WGS84_F",
     "az_el_deg",
+    "ecef_point_to_geodetic",
     "ecef_to_enu",
     "ecef_to_geodetic",
+    "enu_rotation",
     "enu_to_ecef",
     "enu_to_geodetic",
     "geodetic_to_ecef",
@@ -78,6 +82,39 @@ def geodetic_to_ecef(lat_deg: ArrayLike, lon_deg: ArrayLike, h_m: ArrayLike) -> 
     return x, y, z
 
 
+class _Ops(NamedTuple):
+    """The elementary functions one algorithm below runs on: numpy's (arrays) or math's (one point)."""
+
+    sin: Callable[[Any], Any]
+    cos: Callable[[Any], Any]
+    sqrt: Callable[[Any], Any]
+    atan2: Callable[[Any, Any], Any]
+    hypot: Callable[[Any, Any], Any]
+    degrees: Callable[[Any], Any]
+
+
+_NP_OPS = _Ops(np.sin, np.cos, np.sqrt, np.arctan2, np.hypot, np.degrees)
+_MATH_OPS = _Ops(math.sin, math.cos, math.sqrt, math.atan2, math.hypot, math.degrees)
+
+
+def _to_geodetic(x: Any, y: Any, z: Any, m: _Ops) -> tuple[Any, Any, Any]:
+    """Bowring's parametric-latitude guess, then Newton iterations lat = atan((z + e2 N sin lat) / p)."""
+    p = m.hypot(x, y)
+    lon = m.atan2(y, x)
+    beta = m.atan2(z * WGS84_A_M, p * WGS84_B_M)
+    lat = m.atan2(z + _EP2 * WGS84_B_M * m.sin(beta) ** 3, p - WGS84_E2 * WGS84_A_M * m.cos(beta) ** 3)
+    for _ in range(3):
+        sin_lat = m.sin(lat)
+        n = WGS84_A_M / m.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
+        lat = m.atan2(z + WGS84_E2 * n * sin_lat, p)
+    sin_lat = m.sin(lat)
+    cos_lat = m.cos(lat)
+    n = WGS84_A_M / m.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
+    # Height: well conditioned both near the equator and near the poles.
+    h = p * cos_lat + z * sin_lat - n * (1.0 - WGS84_E2 * sin_lat * sin_lat)
+    return m.degrees(lat), m.degrees(lon), h
+
+
 def ecef_to_geodetic(x_m: ArrayLike, y_m: ArrayLike, z_m: ArrayLike) -> tuple[F64, F64, F64]:
     """ECEF (x, y, z) [m] to geodetic WGS84 (lat [deg], lon [deg] in (-180, 180], h [m]).
 
@@ -89,27 +126,23 @@ def ecef_to_geodetic(x_m: ArrayLike, y_m: ArrayLike, z_m: ArrayLike) -> tuple[F6
     z = _f64(z_m)
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y)) and np.all(np.isfinite(z))):
         raise GeodesyError("ECEF coordinates must be finite numbers")
-    p = np.hypot(x, y)
-    lon = np.arctan2(y, x)
-    # Bowring's parametric-latitude guess, then iterate lat = atan((z + e2 N sin lat) / p).
-    beta = np.arctan2(z * WGS84_A_M, p * WGS84_B_M)
-    lat = np.arctan2(
-        z + _EP2 * WGS84_B_M * np.sin(beta) ** 3, p - WGS84_E2 * WGS84_A_M * np.cos(beta) ** 3
-    )
-    for _ in range(3):
-        sin_lat = np.sin(lat)
-        n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
-        lat = np.arctan2(z + WGS84_E2 * n * sin_lat, p)
-    sin_lat = np.sin(lat)
-    cos_lat = np.cos(lat)
-    n = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * sin_lat * sin_lat)
-    # Height: well conditioned both near the equator and near the poles.
-    h = p * cos_lat + z * sin_lat - n * (1.0 - WGS84_E2 * sin_lat * sin_lat)
-    return np.degrees(lat), np.degrees(lon), h
+    lat, lon, h = _to_geodetic(x, y, z, _NP_OPS)
+    return lat, lon, h
 
 
-def _rotation(lat0_deg: float, lon0_deg: float) -> F64:
-    """Rows: the east, north and up unit vectors at (lat0, lon0) in ECEF."""
+def ecef_point_to_geodetic(x_m: float, y_m: float, z_m: float) -> tuple[float, float, float]:
+    """:func:`ecef_to_geodetic` of one point, as Python floats (the same algorithm on ``math``: about ten
+    times faster than the array version for a single point, e.g. inside a per-epoch solver loop)."""
+    x, y, z = float(x_m), float(y_m), float(z_m)
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise GeodesyError("ECEF coordinates must be finite numbers")
+    lat, lon, h = _to_geodetic(x, y, z, _MATH_OPS)
+    return float(lat), float(lon), float(h)
+
+
+def enu_rotation(lat0_deg: float, lon0_deg: float) -> F64:
+    """(3, 3) ECEF → ENU rotation at (lat0, lon0) [deg]: rows are the east, north and up unit vectors in
+    ECEF, so ``enu = R @ d_ecef`` and ``cov_enu = R @ cov_ecef @ R.T``."""
     lat = np.radians(lat0_deg)
     lon = np.radians(lon0_deg)
     sl, cl = np.sin(lat), np.cos(lat)
@@ -126,7 +159,7 @@ def _rotation(lat0_deg: float, lon0_deg: float) -> F64:
 def _origin(lat0_deg: float, lon0_deg: float, h0_m: float) -> tuple[F64, F64]:
     validate_lat_lon(lat0_deg, lon0_deg)
     x0, y0, z0 = geodetic_to_ecef(lat0_deg, lon0_deg, h0_m)
-    return np.array([x0, y0, z0], dtype=np.float64), _rotation(lat0_deg, lon0_deg)
+    return np.array([x0, y0, z0], dtype=np.float64), enu_rotation(lat0_deg, lon0_deg)
 
 
 def ecef_to_enu(

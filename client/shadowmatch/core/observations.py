@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 __all__ = [
     "GPS_EPOCH",
+    "SECONDS_PER_WEEK",
     "Constellation",
     "Epoch",
     "InitialFix",
@@ -33,6 +34,8 @@ __all__ = [
 
 GPS_EPOCH = datetime(1980, 1, 6, tzinfo=UTC)
 """Start of GPS time."""
+SECONDS_PER_WEEK = 604800.0
+"""Length of a GPS week [s]: time of week = GPS seconds mod this."""
 
 # (UTC instant from which it applies, GPS − UTC [s]).
 _LEAP_SECONDS: tuple[tuple[datetime, int], ...] = tuple(

@@ -36,6 +36,7 @@ __all__ = [
     "CandidateSet",
     "Estimate",
     "SearchArea",
+    "bbox_about",
     "ellipse_from_cov",
     "estimate_position",
     "gather_candidates",
@@ -168,16 +169,22 @@ class CandidateSet:
         return int(np.argmin(d2))
 
 
+def bbox_about(lat_deg: float, lon_deg: float, half_m: float) -> tuple[float, float, float, float]:
+    """The box of ±``half_m`` [m] about (lat, lon) [deg] as (west, south, east, north) [deg]: a rough
+    metres-to-degrees conversion (111,320 m per degree of latitude, × cos(lat) for longitude; longitudes
+    clamped to [-180, 180]). Callers add a metre or two of margin where exact coverage matters."""
+    dlat = half_m / 111_320.0
+    dlon = half_m / (111_320.0 * max(0.01, math.cos(math.radians(lat_deg))))
+    return max(-180.0, lon_deg - dlon), lat_deg - dlat, min(180.0, lon_deg + dlon), lat_deg + dlat
+
+
 def search_tiles(
     scheme: TileScheme, lat_deg: float, lon_deg: float, reach_m: float, *, max_tiles: int | None = None
 ) -> list[TileId]:
     """The tiles a search reaching ``reach_m`` [m] from (lat, lon) [deg] reads, sorted by (y, x): those
-    the box of ±``reach_m`` about the point touches (111,320 m per degree; callers add a metre or two of
-    margin). What :func:`gather_candidates` reads, and what a client must have cached to match offline."""
-    dlat = reach_m / 111_320.0
-    dlon = reach_m / (111_320.0 * max(0.01, math.cos(math.radians(lat_deg))))
-    return scheme.tiles_for_bbox(max(-180.0, lon_deg - dlon), lat_deg - dlat, min(180.0, lon_deg + dlon),
-                                 lat_deg + dlat, max_tiles=max_tiles)
+    the box of ±``reach_m`` about the point touches (:func:`bbox_about`). What :func:`gather_candidates`
+    reads, and what a client must have cached to match offline."""
+    return scheme.tiles_for_bbox(*bbox_about(lat_deg, lon_deg, reach_m), max_tiles=max_tiles)
 
 
 def gather_candidates(

@@ -306,9 +306,15 @@ def read_header(payload: bytes | memoryview) -> TileHeader:
     )
 
 
-def verify_tile(payload: bytes | memoryview) -> TileHeader:
-    """Check header and checksum without decompressing; returns the header."""
-    return read_header(payload)
+def verify_tile(payload: bytes | memoryview, expect: TileId | None = None) -> TileHeader:
+    """Check header and checksum without decompressing; returns the header.
+
+    With ``expect``, also that the payload is that tile: a :class:`TileFormatError` naming both tiles if not.
+    """
+    h = read_header(payload)
+    if expect is not None and h.tile != expect:
+        raise TileFormatError(f"payload is for tile {h.tile}, not {expect}")
+    return h
 
 
 def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:

@@ -31,32 +31,43 @@ from numpy.typing import NDArray
 from shadowmatch.core.archive import TileSource
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import geodetic_to_enu
+from shadowmatch.core.observations import SECONDS_PER_WEEK
 from shadowmatch.core.positioning import street_axis_from_skymask
-from shadowmatch.evaluation.tables import WEEK_S, FixTable, Truth
+from shadowmatch.evaluation.tables import FixTable, Truth
 
-__all__ = ["ErrorSet", "StreetSource", "compare", "error_stats", "match_truth", "static_truth", "street_axes"]
+__all__ = [
+    "ErrorSet", "StreetSource", "compare", "error_stats", "match_truth", "nearest_truth", "static_truth", "street_axes",
+]
 
 F64 = NDArray[np.float64]
 StreetSource = Literal["auto", "given", "truth", "heading", "skymask", "est"]
 
 
-def match_truth(truth: Truth, est: FixTable, max_dt_s: float = 0.5) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Pairs (truth index, est index) with times within ``max_dt_s`` [s] (nearest truth per fix)."""
-    t_est = est.gps_millis / 1000.0
+def nearest_truth(truth: Truth, gps_millis: Any) -> tuple[NDArray[np.int64], F64]:
+    """For each time (n,) [ms of GPS time]: the index of the nearest truth row (n,) and |Δt| (n,) [s].
+
+    Times are reduced to the time of week when the truth has only that. The truth must not be empty."""
+    t_est = np.asarray(gps_millis, dtype=np.float64) / 1000.0
     if truth.tow_only:
-        t_est = np.mod(t_est, WEEK_S)
+        t_est = np.mod(t_est, SECONDS_PER_WEEK)
     order = np.argsort(truth.t_s)
     ts = truth.t_s[order]
     if len(ts) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        raise InputError("the truth has no rows")
     k = np.clip(np.searchsorted(ts, t_est), 1, max(1, len(ts) - 1))
     k0 = np.clip(k - 1, 0, len(ts) - 1)
     k1 = np.clip(k, 0, len(ts) - 1)
     pick = np.where(np.abs(ts[k0] - t_est) <= np.abs(ts[k1] - t_est), k0, k1)
-    ok = np.abs(ts[pick] - t_est) <= max_dt_s
-    ti = order[pick[ok]]
-    ei = np.flatnonzero(ok)
-    return ti.astype(np.int64), ei.astype(np.int64)
+    return order[pick].astype(np.int64), np.abs(ts[pick] - t_est)
+
+
+def match_truth(truth: Truth, est: FixTable, max_dt_s: float = 0.5) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Pairs (truth index, est index) with times within ``max_dt_s`` [s] (nearest truth per fix)."""
+    if len(truth.t_s) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    ti, dt_s = nearest_truth(truth, est.gps_millis)
+    ok = dt_s <= max_dt_s
+    return ti[ok], np.flatnonzero(ok).astype(np.int64)
 
 
 def static_truth(truth: Truth, est: FixTable) -> Truth:
@@ -64,7 +75,7 @@ def static_truth(truth: Truth, est: FixTable) -> Truth:
     n = len(est.gps_millis)
     t = est.gps_millis / 1000.0
     if truth.tow_only:
-        t = np.mod(t, WEEK_S)
+        t = np.mod(t, SECONDS_PER_WEEK)
     az = truth.street_azimuth_deg[np.isfinite(truth.street_azimuth_deg)]
     return Truth(
         t, np.full(n, float(np.mean(truth.lat_deg))), np.full(n, float(np.mean(truth.lon_deg))),

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.fix import Fix
-from shadowmatch.core.observations import gps_millis_to_utc, utc_to_gps_millis
+from shadowmatch.core.observations import SECONDS_PER_WEEK, gps_millis_to_utc, utc_to_gps_millis
 
 __all__ = [
     "FIX_COLUMNS",
@@ -48,7 +48,8 @@ __all__ = [
 ]
 
 F64 = NDArray[np.float64]
-WEEK_S = 604800.0
+WEEK_S = SECONDS_PER_WEEK
+"""Alias of :data:`shadowmatch.core.observations.SECONDS_PER_WEEK` [s]."""
 
 FIX_COLUMNS: tuple[str, ...] = (
     "utc", "gps_millis", "lat_deg", "lon_deg", "h_m", "sigma_east_m", "sigma_north_m",

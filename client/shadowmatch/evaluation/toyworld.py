@@ -24,6 +24,7 @@ from shadowmatch.core.archive import ArchiveWriter
 from shadowmatch.core.edges import brute_force_bin_edges
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
+from shadowmatch.core.positioning import bbox_about
 from shadowmatch.core.tileformat import TileBoundaries, encode_tile
 from shadowmatch.core.tiles import TileId, TileScheme
 
@@ -143,18 +144,15 @@ def build_box_archive(
     Every tile that the square touches is written (tiles with no outdoor point are skipped).
     """
     scheme = TileScheme.for_spacing(spacing_m, origin_lat_deg, points_per_side)
-    dlat = extent_m / 111_320.0
-    dlon = extent_m / (111_320.0 * math.cos(math.radians(origin_lat_deg)))
-    ids = scheme.tiles_for_bbox(
-        origin_lon_deg - dlon, origin_lat_deg - dlat, origin_lon_deg + dlon, origin_lat_deg + dlat, max_tiles=4096
-    )
+    bbox = bbox_about(origin_lat_deg, origin_lon_deg, extent_m)
+    ids = scheme.tiles_for_bbox(*bbox, max_tiles=4096)
     # boxes' roof edges and footprints in lon/lat, re-projected into each tile's frame
     geo = []
     for bx in boxes:
         cr = bx.corners()
         lat, lon, _ = enu_to_geodetic(cr[:, 0], cr[:, 1], 0.0, origin_lat_deg, origin_lon_deg, 0.0)
         geo.append((lat, lon, bx.height_m))
-    meta_bounds = [origin_lon_deg - dlon, origin_lat_deg - dlat, origin_lon_deg + dlon, origin_lat_deg + dlat]
+    meta_bounds = list(bbox)
     metadata = {
         "name": name,
         "attribution": "synthetic boxes (shadowmatch.evaluation.toyworld)",

@@ -118,32 +118,40 @@ def kepler_pos_clk(nav: Nav, sys: str, idx: I64, t_gps_s: F64) -> tuple[F64, F64
     x, y = r * np.cos(u), r * np.sin(u)
     cosi, sini = np.cos(inc), np.sin(inc)
     toes = e["toe_sow"]
-    pos = np.empty((idx.size, 3))
     if sys == "C":
         geo = (e["prn"] <= 5) | (e["prn"] >= 59)
     else:
         geo = np.zeros(idx.size, dtype=bool)
-    om = e["omg0"] + (e["omgd"] - omge) * tk - omge * toes
-    so, co = np.sin(om), np.cos(om)
-    pos[:, 0] = x * co - y * cosi * so
-    pos[:, 1] = x * so + y * cosi * co
-    pos[:, 2] = y * sini
+    pos = _orbit_plane_to_frame(x, y, cosi, sini, e["omg0"] + (e["omgd"] - omge) * tk - omge * toes)
     if geo.any():
-        og = e["omg0"][geo] + e["omgd"][geo] * tk[geo] - omge * toes[geo]
-        sg, cg = np.sin(og), np.cos(og)
-        xg, yg, ci, si = x[geo], y[geo], cosi[geo], sini[geo]
-        px = xg * cg - yg * ci * sg
-        py = xg * sg + yg * ci * cg
-        pz = yg * si
+        pg = _orbit_plane_to_frame(x[geo], y[geo], cosi[geo], sini[geo],
+                                   e["omg0"][geo] + e["omgd"][geo] * tk[geo] - omge * toes[geo])
+        px, py, pz = pg[:, 0], pg[:, 1], pg[:, 2]
         sino, coso = np.sin(omge * tk[geo]), np.cos(omge * tk[geo])
         pos[geo, 0] = px * coso + py * sino * _COS_5 + pz * sino * _SIN_5
         pos[geo, 1] = -px * sino + py * coso * _COS_5 + pz * coso * _SIN_5
         pos[geo, 2] = -py * _SIN_5 + pz * _COS_5
-    dtc = t_gps_s - e["toc"]
-    dts = e["af0"] + e["af1"] * dtc + e["af2"] * dtc * dtc
+    dts = _clock_poly(e["af0"], e["af1"], e["af2"], t_gps_s - e["toc"])
     dts = dts - 2.0 * np.sqrt(mu * a) * ecc * sin_e / CLIGHT_MPS**2
     var = _ura_var(sys, e["sva"])
     return pos, dts, var
+
+
+def _orbit_plane_to_frame(x: F64, y: F64, cos_i: F64, sin_i: F64, omega_rad: F64) -> F64:
+    """(n, 3) position from orbital-plane coordinates (x, y) [m], inclination and node longitude ``omega_rad``."""
+    so, co = np.sin(omega_rad), np.cos(omega_rad)
+    return np.stack([x * co - y * cos_i * so, x * so + y * cos_i * co, y * sin_i], axis=1)
+
+
+def _clock_poly(af0: F64, af1: F64, af2: F64, dt_s: F64) -> F64:
+    """Broadcast clock polynomial af0 + af1·dt + af2·dt² [s] at ``dt_s`` [s] from toc."""
+    return af0 + af1 * dt_s + af2 * dt_s * dt_s
+
+
+def _glonass_clock(nav: Nav, idx: I64, t_gps_s: F64) -> F64:
+    """GLONASS clock bias −τn + γn·(t − toe) [s] (RINEX stores −τn)."""
+    g = nav.glonass
+    return g["taun"][idx] + g["gamn"][idx] * (t_gps_s - g["toe"][idx])
 
 
 def _ura_var(sys: str, sva: F64) -> F64:
@@ -171,7 +179,7 @@ def glonass_pos_clk(nav: Nav, idx: I64, t_gps_s: F64) -> tuple[F64, F64, F64]:
     """GLONASS ECEF position [m] (n, 3), clock bias [s] (n,) and variance [m²] (n,) by RK4 integration."""
     g = nav.glonass
     dt = t_gps_s - g["toe"][idx]
-    dts = g["taun"][idx] + g["gamn"][idx] * dt  # RINEX stores −τn
+    dts = _glonass_clock(nav, idx, t_gps_s)
     x = np.concatenate([g["pos_m"][idx], g["vel_mps"][idx]], axis=1)
     acc = g["acc_mps2"][idx]
     rem = dt.copy()
@@ -192,13 +200,13 @@ def broadcast_clock_poly(nav: Nav, sys: str, idx: I64, t_gps_s: F64) -> F64:
     """Satellite clock bias without the relativistic term [s] (n,), as used to correct the transmission
     time (RTKLIB's ``ephclk``)."""
     if sys == "R":
-        g = nav.glonass
-        return g["taun"][idx] + g["gamn"][idx] * (t_gps_s - g["toe"][idx])
+        return _glonass_clock(nav, idx, t_gps_s)
     e = nav.kepler[sys]
-    dt = t_gps_s - e["toc"][idx]
+    af0, af1, af2, dt0 = e["af0"][idx], e["af1"][idx], e["af2"][idx], t_gps_s - e["toc"][idx]
+    dt = dt0
     for _ in range(2):
-        dt = (t_gps_s - e["toc"][idx]) - (e["af0"][idx] + e["af1"][idx] * dt + e["af2"][idx] * dt * dt)
-    return e["af0"][idx] + e["af1"][idx] * dt + e["af2"][idx] * dt * dt
+        dt = dt0 - _clock_poly(af0, af1, af2, dt)
+    return _clock_poly(af0, af1, af2, dt)
 
 
 def sat_pos_clk(nav: Nav, sys: NDArray[np.str_], prn: I64, t_gps_s: F64,

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.observations import utc_to_gps_millis
+from shadowmatch.core.observations import GPS_EPOCH, SECONDS_PER_WEEK, utc_to_gps_millis
 
 __all__ = [
     "KEPLER_FIELDS",
@@ -35,7 +35,6 @@ __all__ = [
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
-SECONDS_PER_WEEK = 604800.0
 BDT_MINUS_GPST_S = -14.0
 """BeiDou time minus GPS time [s] (BDT started 2006-01-01 00:00:00 UTC, 14 leap seconds after GPST)."""
 BDT_WEEK_OFFSET = 1356
@@ -54,7 +53,22 @@ SYSTEMS = "GRECJSI"
 def _gps_s(y: int, mo: int, d: int, h: int, mi: int, s: float) -> float:
     """GPS-time seconds of a calendar epoch read as GPS time (no leap seconds) [s]."""
     dt = datetime(y, mo, d, h, mi, 0, tzinfo=UTC)
-    return (dt - datetime(1980, 1, 6, tzinfo=UTC)).total_seconds() + s
+    return (dt - GPS_EPOCH).total_seconds() + s
+
+
+def _year4(yy: int) -> int:
+    """A RINEX 2 two-digit year as four digits (80–99 → 19xx, 00–79 → 20xx)."""
+    return yy + (2000 if yy < 80 else 1900)
+
+
+def _rinex_version(lines: list[str], p: Path) -> float:
+    """The RINEX version of a file's first line; :class:`ObservationError` if it is not a RINEX file."""
+    if not lines or "RINEX VERSION / TYPE" not in lines[0]:
+        raise ObservationError(f"{p} line 1: not a RINEX file (no 'RINEX VERSION / TYPE' label)")
+    try:
+        return float(lines[0][:9])
+    except ValueError as exc:
+        raise ObservationError(f"{p} line 1: unreadable RINEX version {lines[0][:9]!r}") from exc
 
 
 def read_text(path: str | Path) -> list[str]:
@@ -159,12 +173,7 @@ def read_obs(path: str | Path) -> ObsTable:
     """
     p = Path(path)
     lines = read_text(p)
-    if not lines or "RINEX VERSION / TYPE" not in lines[0]:
-        raise ObservationError(f"{p} line 1: not a RINEX file (no 'RINEX VERSION / TYPE' label)")
-    try:
-        version = float(lines[0][:9])
-    except ValueError as exc:
-        raise ObservationError(f"{p} line 1: unreadable RINEX version {lines[0][:9]!r}") from exc
+    version = _rinex_version(lines, p)
     if lines[0][20:21].upper() != "O":
         raise ObservationError(f"{p} line 1: not an observation file (type {lines[0][20:21]!r})")
     h_end = _header_end(lines, p)
@@ -192,6 +201,38 @@ def read_obs(path: str | Path) -> ObsTable:
     return _read_obs_v2(p, lines, h_end, types_v2, approx, version)
 
 
+class _ObsRows:
+    """Observation rows as they are read, then the :class:`ObsTable` (the part both RINEX readers share)."""
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+        self.ep: list[int] = []
+        self.sy: list[str] = []
+        self.pr: list[int] = []
+        self.rng: list[float] = []
+        self.cn: list[float] = []
+        self.cd: list[str] = []
+        self.bad = 0
+
+    def add(self, k: int, s: str, prn: int, pr_m: float, cn0_dbhz: float, code: str) -> None:
+        self.ep.append(k)
+        self.sy.append(s)
+        self.pr.append(prn)
+        self.rng.append(pr_m)
+        self.cn.append(cn0_dbhz)
+        self.cd.append(code)
+
+    def table(self, p: Path, approx: F64 | None, version: float, no_epoch: str) -> ObsTable:
+        if not self.times:
+            raise ObservationError(f"{p}: {no_epoch}")
+        return ObsTable(
+            t_gps_s=np.array(self.times), epoch=np.array(self.ep, dtype=np.int64), sys=np.array(self.sy, dtype="<U1"),
+            prn=np.array(self.pr, dtype=np.int64), pr_m=np.array(self.rng), cn0_dbhz=np.array(self.cn),
+            code=np.array(self.cd, dtype="<U3"), approx_ecef_m=approx, version=version, source=p.name,
+            n_skipped=self.bad,
+        )
+
+
 def _choose(types: list[str], prio: tuple[str, ...]) -> tuple[int, int, str] | None:
     for c in prio:
         if c in types:
@@ -203,14 +244,7 @@ def _choose(types: list[str], prio: tuple[str, ...]) -> tuple[int, int, str] | N
 def _read_obs_v3(p: Path, lines: list[str], start: int, types: dict[str, list[str]], approx: F64 | None,
                  version: float) -> ObsTable:
     chosen = {s: _choose(t, _CODE_PRIORITY_V3.get(s, ())) for s, t in types.items()}
-    times: list[float] = []
-    ep: list[int] = []
-    sy: list[str] = []
-    pr: list[int] = []
-    rng: list[float] = []
-    cn: list[float] = []
-    cd: list[str] = []
-    bad = 0
+    out = _ObsRows()
     i = start
     n = len(lines)
     while i < n:
@@ -218,13 +252,13 @@ def _read_obs_v3(p: Path, lines: list[str], start: int, types: dict[str, list[st
         i += 1
         if not ln.startswith(">"):
             if ln.strip():
-                bad += 1
+                out.bad += 1
             continue
         try:
             flag = int(ln[31:32] or 0)
             nsat = int(ln[32:35])
         except ValueError:
-            bad += 1
+            out.bad += 1
             continue
         if flag > 1:
             i += nsat  # event records: that many header lines follow
@@ -232,11 +266,11 @@ def _read_obs_v3(p: Path, lines: list[str], start: int, types: dict[str, list[st
         try:
             t = _gps_s(int(ln[2:6]), int(ln[7:9]), int(ln[10:12]), int(ln[13:15]), int(ln[16:18]), float(ln[18:29]))
         except ValueError:
-            bad += 1 + nsat
+            out.bad += 1 + nsat
             i += nsat
             continue
-        k = len(times)
-        times.append(t)
+        k = len(out.times)
+        out.times.append(t)
         for sl in lines[i : i + nsat]:
             s = sl[0:1]
             c = chosen.get(s)
@@ -245,27 +279,16 @@ def _read_obs_v3(p: Path, lines: list[str], start: int, types: dict[str, list[st
             try:
                 prn = int(sl[1:3])
             except ValueError:
-                bad += 1
+                out.bad += 1
                 continue
             ic, isn, code = c
             v = _obs_value(sl, ic, 3)
             snr = _obs_value(sl, isn, 3) if isn >= 0 else math.nan
             if math.isnan(v) and math.isnan(snr):
                 continue
-            ep.append(k)
-            sy.append(s)
-            pr.append(prn)
-            rng.append(v)
-            cn.append(snr)
-            cd.append("C2I" if (s == "C" and code == "C1I" and version < 3.03) else code)
+            out.add(k, s, prn, v, snr, "C2I" if (s == "C" and code == "C1I" and version < 3.03) else code)
         i += nsat
-    if not times:
-        raise ObservationError(f"{p}: RINEX observation file without any epoch ('>' record)")
-    return ObsTable(
-        t_gps_s=np.array(times), epoch=np.array(ep, dtype=np.int64), sys=np.array(sy, dtype="<U1"),
-        prn=np.array(pr, dtype=np.int64), pr_m=np.array(rng), cn0_dbhz=np.array(cn), code=np.array(cd, dtype="<U3"),
-        approx_ecef_m=approx, version=version, source=p.name, n_skipped=bad,
-    )
+    return out.table(p, approx, version, "RINEX observation file without any epoch ('>' record)")
 
 
 def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx: F64 | None,
@@ -274,14 +297,7 @@ def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx
         raise ObservationError(f"{p}: RINEX 2 header has no '# / TYPES OF OBSERV'")
     chosen = {s: _choose(types, prio) for s, prio in _CODE_PRIORITY_V2.items()}
     nlines_per_sat = (len(types) + 4) // 5
-    times: list[float] = []
-    ep: list[int] = []
-    sy: list[str] = []
-    pr: list[int] = []
-    rng: list[float] = []
-    cn: list[float] = []
-    cd: list[str] = []
-    bad = 0
+    out = _ObsRows()
     i = start
     n = len(lines)
     while i < n:
@@ -289,19 +305,19 @@ def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx
         i += 1
         if len(ln) < 32 or not ln[28:29].isdigit():
             if ln.strip():
-                bad += 1
+                out.bad += 1
             continue
         try:
             flag = int(ln[28:29])
             nsat = int(ln[29:32] or 0)
         except ValueError:
-            bad += 1
+            out.bad += 1
             continue
         if flag > 1:
             i += nsat  # event: that many special records follow
             continue
         if not ln[1:3].strip().isdigit():
-            bad += 1
+            out.bad += 1
             continue
         sats: list[str] = []
         row = ln
@@ -314,15 +330,14 @@ def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx
             i += 1
         sats = sats[:nsat]
         try:
-            yy = int(ln[1:3])
-            t = _gps_s(yy + (2000 if yy < 80 else 1900), int(ln[4:6]), int(ln[7:9]), int(ln[10:12]),
+            t = _gps_s(_year4(int(ln[1:3])), int(ln[4:6]), int(ln[7:9]), int(ln[10:12]),
                        int(ln[13:15]), float(ln[15:26]))
         except ValueError:
-            bad += 1
+            out.bad += 1
             i += nsat * nlines_per_sat
             continue
-        k = len(times)
-        times.append(t)
+        k = len(out.times)
+        out.times.append(t)
         for sid in sats:
             block = lines[i : i + nlines_per_sat]
             i += nlines_per_sat
@@ -333,7 +348,7 @@ def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx
             try:
                 prn = int(sid[1:3])
             except ValueError:
-                bad += 1
+                out.bad += 1
                 continue
             ic, isn, code = c
 
@@ -345,19 +360,8 @@ def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx
             v, snr = val(ic), val(isn)
             if math.isnan(v) and math.isnan(snr):
                 continue
-            ep.append(k)
-            sy.append(s)
-            pr.append(prn)
-            rng.append(v)
-            cn.append(snr)
-            cd.append(code)
-    if not times:
-        raise ObservationError(f"{p}: RINEX 2 observation file without any epoch")
-    return ObsTable(
-        t_gps_s=np.array(times), epoch=np.array(ep, dtype=np.int64), sys=np.array(sy, dtype="<U1"),
-        prn=np.array(pr, dtype=np.int64), pr_m=np.array(rng), cn0_dbhz=np.array(cn), code=np.array(cd, dtype="<U3"),
-        approx_ecef_m=approx, version=version, source=p.name, n_skipped=bad,
-    )
+            out.add(k, s, prn, v, snr, code)
+    return out.table(p, approx, version, "RINEX 2 observation file without any epoch")
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -409,9 +413,7 @@ def read_nav(paths: str | Path | list[str | Path] | tuple[str | Path, ...]) -> N
     for path in plist:
         p = Path(path)
         lines = read_text(p)
-        if not lines or "RINEX VERSION / TYPE" not in lines[0]:
-            raise ObservationError(f"{p} line 1: not a RINEX file")
-        version = float(lines[0][:9])
+        version = _rinex_version(lines, p)
         ftype = lines[0][20:21].upper()
         if ftype == "O" or "METEOROLOGICAL" in lines[0]:
             raise ObservationError(f"{p} line 1: not a navigation file")
@@ -469,15 +471,11 @@ def _parse_nav_body(lines: list[str], start: int, version: float, default_sys: s
         if not ln.strip():
             i += 1
             continue
-        if v3:
-            s = ln[0]
-            if s not in SYSTEMS:
-                i += 1
-                continue
-            nlines = 4 if s in "RS" else 8
-        else:
-            s = default_sys
-            nlines = 4 if s in "RS" else 8
+        s = ln[0] if v3 else default_sys
+        if s not in SYSTEMS:
+            i += 1
+            continue
+        nlines = 4 if s in "RS" else 8
         rec = lines[i : i + nlines]
         i += nlines
         try:
@@ -488,8 +486,7 @@ def _parse_nav_body(lines: list[str], start: int, version: float, default_sys: s
                 vals = _nav_floats(rec[0][23:], 3)
             else:
                 prn = int(rec[0][0:2])
-                yy = int(rec[0][3:5])
-                t = _gps_s(yy + (2000 if yy < 80 else 1900), int(rec[0][6:8]), int(rec[0][9:11]),
+                t = _gps_s(_year4(int(rec[0][3:5])), int(rec[0][6:8]), int(rec[0][9:11]),
                            int(rec[0][12:14]), int(rec[0][15:17]), float(rec[0][17:22]))
                 vals = _nav_floats(rec[0][22:], 3)
             for r in rec[1:]:
@@ -503,7 +500,7 @@ def _parse_nav_body(lines: list[str], start: int, version: float, default_sys: s
         elif s == "R":
             # toc is UTC(SU): GPST = UTC + leap seconds
             if leap is None:
-                dt = datetime(1980, 1, 6, tzinfo=UTC) + timedelta(seconds=t)
+                dt = GPS_EPOCH + timedelta(seconds=t)
                 leap_s = utc_to_gps_millis(dt) / 1000.0 - t
             else:
                 leap_s = float(leap)

@@ -25,6 +25,7 @@ from statistics import NormalDist
 import numpy as np
 from numpy.typing import NDArray
 
+from shadowmatch.core.geodesy import ecef_point_to_geodetic, enu_rotation
 from shadowmatch.gnss.corrections import carrier_hz, klobuchar_m, tropo_saastamoinen_m
 from shadowmatch.gnss.orbits import CLIGHT_MPS, OMGE_GPS, broadcast_clock_poly, sat_pos_clk, select_eph
 from shadowmatch.gnss.rinex import Nav, ObsTable
@@ -42,8 +43,6 @@ F64 = NDArray[np.float64]
 
 _GROUP = {"G": 0, "J": 0, "R": 1, "E": 2, "C": 3}
 """Receiver clock group per system: QZSS shares GPS's clock (same time scale and signal)."""
-_A = 6378137.0
-_E2 = 6.69437999014e-3
 
 
 @dataclass(frozen=True)
@@ -143,27 +142,9 @@ def prepare_rows(obs: ObsTable, nav: Nav, systems: str = "GRECJ") -> SatRows:
     )
 
 
-def _geodetic(x: float, y: float, z: float) -> tuple[float, float, float]:
-    """ECEF → (lat [rad], lon [rad], h [m]) for one point (Bowring + 2 refinements)."""
-    p = math.hypot(x, y)
-    lon = math.atan2(y, x)
-    if p < 1.0 and abs(z) < 1.0:
-        return 0.0, lon, -_A
-    lat = math.atan2(z, p * (1.0 - _E2))
-    for _ in range(4):
-        s = math.sin(lat)
-        nn = _A / math.sqrt(1.0 - _E2 * s * s)
-        h = p / math.cos(lat) - nn if abs(lat) < 1.5 else z / s - nn * (1.0 - _E2)
-        lat = math.atan2(z, p * (1.0 - _E2 * nn / (nn + h)))
-    s = math.sin(lat)
-    nn = _A / math.sqrt(1.0 - _E2 * s * s)
-    h = p * math.cos(lat) + z * s - nn * (1.0 - _E2 * s * s)
-    return lat, lon, h
-
-
-def _enu_rot(lat: float, lon: float) -> F64:
-    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
-    return np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
+def _geodetic(x: F64) -> tuple[float, float, float]:
+    """ECEF (3,) [m] → (lat [deg], lon [deg], h [m]) of one point (the core's geodesy)."""
+    return ecef_point_to_geodetic(x[0], x[1], x[2])
 
 
 _CHI2_CACHE: dict[tuple[int, float], float] = {}
@@ -236,14 +217,14 @@ def solve_epoch(
             if have_pos and (x_corr is None or float(np.sum((x - x_corr) ** 2)) > 1.0e4):
                 # geometry-dependent terms: recomputed only after the position moved > 100 m
                 x_corr = x.copy()
-                lat, lon, h = _geodetic(float(x[0]), float(x[1]), float(x[2]))
-                rot = _enu_rot(lat, lon)
+                lat, lon, h = _geodetic(x)
+                rot = enu_rotation(lat, lon)
                 enu = u @ rot.T
                 sin_el = np.clip(enu[:, 2], 1e-3, 1.0)
                 el_deg = np.degrees(np.arcsin(sin_el))
                 az_deg = np.degrees(np.arctan2(enu[:, 0], enu[:, 1])) % 360.0
-                iono_l1 = klobuchar_m(ion, t_gps_s, math.degrees(lat), math.degrees(lon), az_deg, el_deg)
-                trop = tropo_saastamoinen_m(math.degrees(lat), h, el_deg)
+                iono_l1 = klobuchar_m(ion, t_gps_s, lat, lon, az_deg, el_deg)
+                trop = tropo_saastamoinen_m(lat, h, el_deg)
                 var = (opts.sigma0_m**2 * (1.0 + 1.0 / sin_el**2) * cn0_fac * glo_fac + var_eph_m2
                        + (0.5 * iono_l1 * f_scale) ** 2 + (0.3 / (sin_el + 0.1)) ** 2)
                 w = 1.0 / var
@@ -300,17 +281,17 @@ def solve_epoch(
         worst = int(np.flatnonzero(use)[int(np.argmax(wt))])
         active[worst] = False
         excluded.append(str(sat_ids[worst]))
-    lat, lon, h = _geodetic(float(x[0]), float(x[1]), float(x[2]))
+    lat, lon, h = _geodetic(x)
     s0 = max(1.0, chi2 / dof) if dof > 0 else 1.0
     c3 = cov[:3, :3] * s0
-    rot = _enu_rot(lat, lon)
+    rot = enu_rotation(lat, lon)
     cen = rot @ c3 @ rot.T
     clock = np.full(4, np.nan)
     gu_final = np.unique(gcol[use])
     clock[groups_present[gu_final]] = clk[gu_final]
     sol.ok = True
     sol.ecef_m = x
-    sol.lat_deg, sol.lon_deg, sol.h_m = math.degrees(lat), math.degrees(lon), h
+    sol.lat_deg, sol.lon_deg, sol.h_m = lat, lon, h
     sol.cov_ecef_m2 = c3
     sol.cov_en_m2 = cen[:2, :2]
     sol.clock_m = clock

@@ -56,18 +56,9 @@ def _serve(args: argparse.Namespace) -> int:
     overrides: dict[str, Any] = {}
     if args.archives:
         overrides["archives"] = list(args.archives)
-    if args.host is not None:
-        overrides["host"] = args.host
-    if args.port is not None:
-        overrides["port"] = args.port
-    if args.workers is not None:
-        overrides["workers"] = args.workers
-    if args.verify is not None:
-        overrides["verify"] = args.verify
-    if args.log_format is not None:
-        overrides["log_format"] = args.log_format
-    if args.server is not None:
-        overrides["server"] = args.server
+    for name in ("host", "port", "workers", "verify", "log_format", "server"):  # options given: Settings fields
+        if getattr(args, name) is not None:
+            overrides[name] = getattr(args, name)
     if args.no_access_log:
         overrides["access_log"] = False
     if args.api_key_file:

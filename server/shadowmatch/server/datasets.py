@@ -81,9 +81,7 @@ class Dataset:
             problems: list[str] = []
             for tile, payload in self.reader.iter_payloads():
                 try:
-                    h = verify_tile(payload)
-                    if h.tile != tile:
-                        raise TileFormatError(f"payload stored at {tile} is for tile {h.tile}")
+                    verify_tile(payload, expect=tile)
                 except TileFormatError as exc:
                     n_bad += 1
                     if len(problems) < _MAX_PROBLEMS:

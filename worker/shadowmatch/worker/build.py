@@ -59,6 +59,7 @@ from shadowmatch.core.tileformat import (
     TileBoundaries,
     encode_tile,
     read_header,
+    verify_tile,
 )
 from shadowmatch.core.tiles import TileId, TileScheme
 
@@ -242,9 +243,10 @@ def _staged_ok(payload: bytes | None, tile: TileId) -> bool:
     if len(payload) == 0:
         return True
     try:
-        return read_header(payload).tile == tile
+        verify_tile(payload, expect=tile)
     except TileFormatError:
         return False
+    return True
 
 
 # --------------------------------------------------------------------------------------------------

@@ -201,18 +201,15 @@ def read_ascii_grid(path: str | Path, crs: str | None = None) -> GridTerrain:
     h = vals.reshape(nrows, ncols)
     if "nodata_value" in head:
         h[h == head["nodata_value"]] = np.nan
-    if "xllcenter" in head:
-        x0 = head["xllcenter"] - dx / 2
-    elif "xllcorner" in head:
-        x0 = head["xllcorner"]
-    else:
-        raise ModelError(f"{p}: ASCII grid header lacks 'xllcorner' or 'xllcenter'")
-    if "yllcenter" in head:
-        y0 = head["yllcenter"] - dy / 2
-    elif "yllcorner" in head:
-        y0 = head["yllcorner"]
-    else:
-        raise ModelError(f"{p}: ASCII grid header lacks 'yllcorner' or 'yllcenter'")
+    def lower_left(axis: str, step: float) -> float:
+        """The grid's lower-left corner on ``axis`` ('x' or 'y') from its ``*llcorner`` or ``*llcenter``."""
+        if f"{axis}llcenter" in head:
+            return float(head[f"{axis}llcenter"] - step / 2)
+        if f"{axis}llcorner" in head:
+            return float(head[f"{axis}llcorner"])
+        raise ModelError(f"{p}: ASCII grid header lacks '{axis}llcorner' or '{axis}llcenter'")
+
+    x0, y0 = lower_left("x", dx), lower_left("y", dy)
     if crs is None:
         prj = p.with_suffix(".prj")
         if prj.exists():
