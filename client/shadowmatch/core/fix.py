@@ -30,7 +30,11 @@ class Fix(BaseModel):
     reason: str | None = None
     lat_deg: float | None = None
     lon_deg: float | None = None
-    h_m: float | None = Field(default=None, description="ellipsoidal height of the candidate [m] if known")
+    h_m: float | None = Field(
+        default=None,
+        description="height of the candidate [m]: the archive's vertical datum (its `height_datum`, usually MSL) "
+        "plus MatchConfig.height_offset_m (set that to the geoid undulation for ellipsoidal heights)",
+    )
     cov_en_m2: list[list[float]] | None = Field(default=None, description="2×2 east/north covariance [m²]")
     sigma_east_m: float | None = None
     sigma_north_m: float | None = None
