@@ -180,3 +180,30 @@ def test_cli_register_is_light() -> None:
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_build_is_byte_identical_with_culling_on_and_off(tmp_path: Path, monkeypatch) -> None:
+    """The kernel's culls are exact: forcing them on (with a fine grid, so they do skip work) or off
+    gives the same archive bytes."""
+    import shadowmatch.worker.kernels as kernels
+
+    model = prism_model(seed=3, n=40, extent_m=150.0, ground_h_m=0.0)
+    real = kernels.skymask
+    stats: dict[bool, list[dict[str, int]]] = {True: [], False: []}
+    out = {}
+    for cull in (True, False):
+        def forced(*args, cull=cull, **kwargs):  # type: ignore[no-untyped-def]
+            kwargs.update(cull=cull, cell_m=16.0, block_cells=2)
+            res = real(*args, **kwargs)
+            stats[cull].append(res.stats)
+            return res
+
+        monkeypatch.setattr(kernels, "skymask", forced)
+        path = tmp_path / f"cull-{cull}" / "city.pmtiles"
+        path.parent.mkdir()
+        build_archive(model, path, workers=1, progress=False)  # in-process: the patch applies
+        out[cull] = path.read_bytes()
+    assert stats[True] and stats[False]
+    tested = {c: sum(s["edges_tested"] for s in stats[c]) for c in (True, False)}
+    assert tested[True] < tested[False]  # the culls did skip work
+    assert out[True] == out[False]

@@ -28,10 +28,12 @@ default 64 m) by midpoint, cells into blocks of ``block_cells``² cells; each ce
 bounding circle and a maximum height. Blocks, and cells within a block, are visited in order of
 distance from the tile centre (near first, so the boundary rises early). A block or cell is skipped
 when its upper bound ``(z_max − z_P)/(D − r)`` does not exceed the current boundary anywhere in its
-angular span ``φ ± asin(r/D)`` (checked against per-sector minima of the boundary, 8 bins per
-sector); an edge is skipped the same way with its own bound (highest end over nearest distance);
-the visit stops when no remaining block can beat the lowest current bin. Every test is conservative,
-so the result equals the unculled one (up to ties between edges of equal elevation). Edge azimuths
+angular span ``φ ± asin(r/D)`` (spans under 32 bins are checked bin by bin, wider ones against
+per-sector minima of the boundary, 8 bins per sector); an edge is skipped the same way with its own
+bound (highest end over nearest distance); the visit stops when no remaining block can beat the
+lowest current bin. Every test is conservative, and every bound carries a relative slack
+(``BOUND_SLACK``) against rounding, so the culls only skip edges that cannot strictly beat the
+boundary: culling on and off give bit-identical winners (the visiting order is the same either way). Edge azimuths
 use a fast atan2 (error < 2.1e-4 rad) with a 5e-4 rad margin, and the first and last bin of each
 span are then trimmed with the exact ray–segment test of the reference, so the bins an edge covers
 are exactly those whose centre ray meets it.
@@ -293,7 +295,13 @@ def _cull_min(best):  # pragma: no cover - compiled
 
 
 SECTOR = 8
-"""Bins per sector: the culls compare bounds against per-sector minima of the current boundary."""
+"""Bins per sector: the culls compare bounds against per-sector minima of the current boundary
+(spans shorter than 4 sectors are checked bin by bin, which is both cheaper and tighter)."""
+
+BOUND_SLACK = 1.0 + 1e-9
+"""Relative slack on every cull's upper bound, so that rounding in a bound (computed by other
+formulas than the projection) can never drop an edge the projection would let win: culling on and
+off give bit-identical winners."""
 
 
 @njit(cache=True, inline="always")
@@ -311,7 +319,18 @@ def _sec_min(best, sec_min, dirty, q, n_az):  # pragma: no cover - compiled
 
 @njit(cache=True, inline="always")
 def _span_may_beat(k0, k1, ub, best, sec_min, dirty, n_az):  # pragma: no cover - compiled
-    """True if some bin k0..k1 (wrapping) has a boundary below ``ub`` (checked per sector)."""
+    """True if some bin k0..k1 (wrapping) has a boundary below ``ub``."""
+    if k1 - k0 < 4 * SECTOR:
+        kk = k0 % n_az
+        if kk < 0:
+            kk += n_az
+        for _ in range(k1 - k0 + 1):
+            if best[kk] < ub:
+                return True
+            kk += 1
+            if kk == n_az:
+                kk = 0
+        return False
     n_sec = sec_min.shape[0]
     kk = k0 % n_az
     if kk < 0:
@@ -384,7 +403,7 @@ def _may_beat(x0, y0, z0, cx, cy, r, zmax, best, sec_min, dirty, n_az, step):  #
     if d2 <= (2.0 * r) * (2.0 * r) + 1e-6:
         return True  # near: just process it
     dd = math.sqrt(d2)
-    ub = zc / (dd - r)
+    ub = zc / (dd - r) * BOUND_SLACK
     # half-width: asin(r/d) <= atan(r / sqrt(d² − r²)) <= r / sqrt(d² − r²); plus margin for the fast atan2
     half = r / math.sqrt(d2 - r * r) + FAST_EPS
     phic = _fast_atan2(dx, dy)
@@ -440,7 +459,7 @@ def _project_points(  # pragma: no cover - compiled
                     if changed:
                         min_best = _cull_min(best)
                         changed = False
-                    if (zmax_all - z0) <= min_best * dlow:
+                    if (zmax_all - z0) * BOUND_SLACK <= min_best * dlow:
                         break
                 stats[0] += 1
                 if not _may_beat(x0, y0, z0, blk_cx[b], blk_cy[b], blk_r[b], blk_zmax[b],
@@ -509,7 +528,7 @@ def _project_points(  # pragma: no cover - compiled
                         qx = ax + tt * ex
                         qy = ay + tt * ey
                         dmin = math.sqrt(qx * qx + qy * qy)
-                        if dmin > 1e-9 and not _span_may_beat(k0, k1, max(ha, hb) / dmin, best, sec_min, dirty, n_az):
+                        if dmin > 1e-9 and not _span_may_beat(k0, k1, max(ha, hb) / dmin * BOUND_SLACK, best, sec_min, dirty, n_az):
                             continue
                     inv = 1.0 / cross
                     alpha = (ha * ey - dz * ay) * inv
@@ -609,7 +628,7 @@ def _grid_index(edges_m: F64, cell_m: float, block_cells: int) -> tuple[I64, lis
     return order, [cell_start, cell_cx, cell_cy, cell_r, cell_z, blk_start, blk_cx, blk_cy, blk_r, blk_z, blk_dc]
 
 
-CULL_MIN_EDGES = 1000
+CULL_MIN_EDGES = 400
 """Below this many edges :func:`skymask` visits every edge by default (measured: the culls only pay
 off for larger models)."""
 
