@@ -428,8 +428,7 @@ def decode_tile(payload: bytes | memoryview, *, scheme: TileScheme | None = None
     tb = _read_boundaries(payload)
     if scheme is None or scheme.zoom != tb.tile.z or scheme.points_per_side != tb.points_per_side:
         scheme = TileScheme(tb.tile.z, tb.points_per_side)
-    east, north = scheme.point_enu(tb.tile)
-    lon, lat = scheme.point_lonlat(tb.tile)
+    lon, lat, east, north = scheme.point_positions(tb.tile)
     idx = tb.point_index()
     pz = tb.ground_h_m + tb.height_above_ground_m
     per_run = np.repeat(np.arange(len(idx)), tb.run_counts)

@@ -196,8 +196,11 @@ class TileScheme:
         py = t.y * n + np.repeat(cols, n)
         return self.pixel_to_lonlat(px, py)
 
-    def point_enu(self, tile: TileId) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(east, north) [m] of the tile's grid points in the tile's local frame, shapes (N*N,).
+    def point_positions(
+        self, tile: TileId
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """(lon, lat, east, north) of the tile's grid points, each (N*N,), row-major from the NW:
+        lon/lat [deg] and east/north [m] in the tile's local frame.
 
         This is the one definition of where a grid point is; the worker and the tile decoder both
         use it.
@@ -205,6 +208,11 @@ class TileScheme:
         lon, lat = self.point_lonlat(tile)
         lon_c, lat_c = self.tile_center(tile)
         e, n, _ = geodetic_to_enu(lat, lon, 0.0, lat_c, lon_c, 0.0)
+        return lon, lat, e, n
+
+    def point_enu(self, tile: TileId) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(east, north) [m] of the tile's grid points in the tile's local frame, shapes (N*N,)."""
+        _, _, e, n = self.point_positions(tile)
         return e, n
 
     def spacing_m(self, tile: TileId) -> tuple[float, float]:

@@ -76,8 +76,7 @@ def tile_points_in_model(
     scheme: TileScheme, tile: TileId, lat0_deg: float, lon0_deg: float
 ) -> tuple[F64, F64, F64, F64]:
     """The tile's grid points: tile-frame (east, north) and model-frame (east, north) [m], each (N*N,)."""
-    te, tn = scheme.point_enu(tile)
-    lon, lat = scheme.point_lonlat(tile)
+    lon, lat, te, tn = scheme.point_positions(tile)
     me, mn, _ = geodetic_to_enu(lat, lon, 0.0, lat0_deg, lon0_deg, 0.0)
     return te, tn, me, mn
 
