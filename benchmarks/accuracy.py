@@ -33,14 +33,14 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.archive import ArchiveReader
-from shadowmatch.core.datapaths import shared_data_dir
 from shadowmatch.core.fix import Fix
 from shadowmatch.core.matching import MatchConfig, match_epochs
 from shadowmatch.evaluation.metrics import ErrorSet, error_stats
 from shadowmatch.evaluation.tables import Truth, fix_table, results_table, truth_from_rows
+from shadowmatch.tools.datapaths import shared_data_dir
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = shared_data_dir()
+DATA = shared_data_dir(Path(__file__).resolve().parents[1])
 CACHE = Path(os.environ.get("SHADOWMATCH_BENCH_CACHE", Path(tempfile.gettempdir()) / "shadowmatch-bench"))
 
 SCHEMES: list[tuple[str, dict[str, Any]]] = [
@@ -173,9 +173,9 @@ def real_tst(args: argparse.Namespace, out: dict[str, Any]) -> None:
     except ImportError as exc:
         print(f"  skipped: {exc}")
         return
-    from shadowmatch.core.obsio import read_observations
     from shadowmatch.evaluation.simulate import boundary_at
     from shadowmatch.evaluation.tables import read_truth_csv
+    from shadowmatch.gnss import read_observations
 
     path = _build("hk_tst", lambda: load_model(kml))
     if path is None:

@@ -29,9 +29,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def data_dir() -> Path:
-    from shadowmatch.core.datapaths import shared_data_dir
+    from shadowmatch.tools.datapaths import shared_data_dir
 
-    return shared_data_dir()
+    return shared_data_dir(Path(__file__).resolve().parents[1])
 
 
 def peak_rss_mb() -> float:

@@ -41,8 +41,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from shadowmatch.core.errors import ServerStartError
-from shadowmatch.server.launch import ServerProcess, free_port, wait_ready
+from shadowmatch.server.launch import ServerProcess, ServerStartError, free_port, wait_ready
 from shadowmatch.server.launch import start_server as launch
 
 REPO = Path(__file__).resolve().parents[1]
@@ -74,6 +73,7 @@ def tree_rss_mb(pid: int) -> float:
 
 
 def build_archive(cache_dir: Path) -> Path:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the test fixtures' archives
     from tests.server.conftest import make_test_archive
 
     path = cache_dir / "bench-1m-2x2-v1.pmtiles"

@@ -9,6 +9,7 @@ vectorising buys. Run: ``python benchmarks/match_speed.py``.
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 import time
 from datetime import UTC, datetime
@@ -25,7 +26,9 @@ from shadowmatch.core.matching import MatchConfig, match_epoch, score_epoch
 from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
 from shadowmatch.core.positioning import SearchArea, gather_candidates
 from shadowmatch.core.scoring import observation_classes, scheme_matrix, score_from_masks, table_from_matrix
-from shadowmatch.evaluation.toyworld import build_box_archive, street_canyon
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the test fixtures' box archives
+from tests.support.toyworld import build_box_archive, street_canyon
 
 LAT0, LON0 = 22.3, 114.17
 

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from shadowmatch.core.datapaths import shared_data_dir
 from shadowmatch.core.observations import SECONDS_PER_WEEK
+from shadowmatch.tools.datapaths import shared_data_dir
 
-DATA = shared_data_dir()
+DATA = shared_data_dir(Path(__file__).resolve().parents[1])
 
 TST = DATA / "hk_tst" / "static_2020"
 TOKYO = DATA / "tokyo_marunouchi" / "kinematic"

@@ -25,13 +25,13 @@ from pathlib import Path
 import numpy as np
 import zstandard
 
-from shadowmatch.core.datapaths import shared_data_dir
 from shadowmatch.core.edges import brute_force_bin_edges
 from shadowmatch.core.tileformat import TileBoundaries, decode_tile, encode_tile
 from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.tools.datapaths import shared_data_dir
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = shared_data_dir()
+DATA = shared_data_dir(Path(__file__).resolve().parents[1])
 
 
 def canyon_tiles(n_side: int = 48, seed: int = 0) -> list[TileBoundaries]:

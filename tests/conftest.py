@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
-from shadowmatch.core.datapaths import shared_data_dir
-
 __all__ = ["REPO", "require", "shared_data_dir"]
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def shared_data_dir() -> Path:
+    """``$SHADOWMATCH_DATA`` if set, else ``../shared/data`` beside this checkout (it may not exist)."""
+    env = os.environ.get("SHADOWMATCH_DATA")
+    return Path(env) if env else REPO.parent / "shared" / "data"
 
 
 @pytest.fixture(scope="session")

@@ -44,7 +44,7 @@ class Toy:
 @pytest.fixture(scope="session")
 def toy(tmp_path_factory: pytest.TempPathFactory) -> Toy:
     """A 120 m × 120 m street canyon (32×32-point tiles at 1 m), built with the core's reference kernel."""
-    from shadowmatch.evaluation.toyworld import build_box_archive, street_canyon
+    from tests.support.toyworld import build_box_archive, street_canyon
 
     boxes, _street = street_canyon(width_m=20.0, length_m=120.0)
     path = build_box_archive(tmp_path_factory.mktemp("archive") / "toy.pmtiles", ORIGIN_LAT_DEG, ORIGIN_LON_DEG,

@@ -1,8 +1,10 @@
-"""The thin install: ``pip install shadowmatch`` without extras gives a working client and core, and
-none of the server's or worker's heavy dependencies."""
+"""The thin install: the client distribution (``client/``, with the core it depends on) in a fresh virtual
+environment gives a working client and none of the server's, worker's or tools' heavy dependencies, and
+``import shadowmatch.client`` stays within its 300 ms budget."""
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -10,31 +12,34 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import REPO
+from tests.conftest import REPO
 
-IGNORE = ("build", "dist", ".git", "*.egg-info", "__pycache__", ".venv", "venv", ".pytest_cache", ".mypy_cache",
-          ".ruff_cache")
+IGNORE = ("build", "dist", "*.egg-info", "__pycache__", ".pytest_cache", ".mypy_cache", ".ruff_cache")
 
-
-def source_copy(dest: Path) -> Path:
-    """A clean copy of the source tree (an in-tree build would leave ``build/`` in the checkout and
-    could package stale files from an earlier one)."""
-    shutil.copytree(REPO, dest, ignore=shutil.ignore_patterns(*IGNORE))
-    return dest
-
-
-HEAVY = ("fastapi", "uvicorn", "trimesh", "numba", "dask", "matplotlib", "pandas")
+HEAVY = ("fastapi", "uvicorn", "trimesh", "numba", "dask", "matplotlib", "scipy", "pandas", "shapely", "pyproj")
+IMPORT_BUDGET_MS = 300.0
 
 CHECK = """
-import importlib.util, json, time
-t = time.perf_counter()
-import shadowmatch.client
-import_ms = (time.perf_counter() - t) * 1000
-import shadowmatch.core.matching
-from shadowmatch.client import Client, AsyncClient, TileCache
+import importlib.util, json, subprocess, sys, time
 heavy = {name: importlib.util.find_spec(name) is not None for name in %r}
-print(json.dumps({"import_ms": import_ms, "heavy": heavy}))
+ours = sorted(m.name for m in __import__("pkgutil").iter_modules(__import__("shadowmatch").__path__))
+# the import time of a fresh interpreter, best of 7 (a shared machine: the minimum is the cost)
+probe = "import time; t = time.perf_counter(); import shadowmatch.client; print((time.perf_counter() - t) * 1000)"
+ms = min(float(subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout)
+         for _ in range(7))
+from shadowmatch.client import AsyncClient, Client, TileCache
+import shadowmatch.core.matching
+print(json.dumps({"import_ms": ms, "heavy": heavy, "packages": ours}))
 """
+
+
+def part_copy(dest: Path, *parts: str) -> list[Path]:
+    """Clean copies of the parts' folders (an in-tree build would leave ``build/`` in the checkout)."""
+    out = []
+    for part in parts:
+        shutil.copytree(REPO / part, dest / part, ignore=shutil.ignore_patterns(*IGNORE))
+        out.append(dest / part)
+    return out
 
 
 @pytest.mark.slow
@@ -43,16 +48,17 @@ def test_thin_install_has_no_heavy_dependencies(tmp_path: Path) -> None:
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     py = venv / "bin" / "python"
-    src = source_copy(tmp_path / "src")
-    r = subprocess.run([str(py), "-m", "pip", "install", "--quiet", "--disable-pip-version-check", str(src)],
+    srcs = part_copy(tmp_path / "src", "core", "client")
+    r = subprocess.run([str(py), "-m", "pip", "install", "--quiet", "--disable-pip-version-check", *map(str, srcs)],
                        capture_output=True, text=True, timeout=840)
     assert r.returncode == 0, f"pip install failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
-    out = subprocess.run([str(py), "-c", CHECK % (HEAVY,)], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    out = subprocess.run([str(py), "-c", CHECK % (HEAVY,)], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert out.returncode == 0, out.stderr
-    import json
-
     res = json.loads(out.stdout.strip().splitlines()[-1])
     present = [k for k, v in res["heavy"].items() if v]
     assert not present, f"the thin install pulled in {present}"
-    # the import budget is checked loosely here (a shared CI machine); benchmarks/client.py reports it
-    assert res["import_ms"] < 1500
+    assert res["packages"] == ["cli", "client", "core"], res["packages"]
+    assert res["import_ms"] <= IMPORT_BUDGET_MS, f"import shadowmatch.client took {res['import_ms']:.0f} ms"
+    # the command frame of the core is there, with the core's own subcommand only
+    cli = subprocess.run([str(venv / "bin" / "shadowmatch"), "--help"], capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 0 and "inspect" in cli.stdout and "serve" not in cli.stdout, cli.stdout

@@ -15,8 +15,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from shadowmatch.core.errors import ServerStartError
-from shadowmatch.server.launch import free_port, wait_ready
+from shadowmatch.server.launch import ServerStartError, free_port, wait_ready
 
 REPO = Path(__file__).resolve().parents[2]
 DOCKERFILE = REPO / "docker" / "Dockerfile"

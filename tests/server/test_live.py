@@ -16,9 +16,8 @@ import httpx
 import pytest
 
 from shadowmatch.core.archive import ArchiveReader, etag_of
-from shadowmatch.core.errors import ServerStartError
 from shadowmatch.server.app import create_app
-from shadowmatch.server.launch import free_port, wait_ready
+from shadowmatch.server.launch import ServerStartError, free_port, wait_ready
 from shadowmatch.server.settings import Settings
 
 from .test_app import epoch_json, nmea_log

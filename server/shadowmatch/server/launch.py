@@ -25,11 +25,12 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from shadowmatch.core.errors import ServerStartError
+from shadowmatch.core.errors import ShadowMatchError
 
 __all__ = [
     "LOOPBACK",
     "ServerProcess",
+    "ServerStartError",
     "ThreadedServer",
     "free_port",
     "free_socket",
@@ -39,6 +40,11 @@ __all__ = [
 ]
 
 LOOPBACK = "127.0.0.1"
+
+
+class ServerStartError(ShadowMatchError):
+    """A server started here exited or did not answer in time; the message says which and ends with the
+    tail of its log."""
 
 
 def free_socket(host: str = LOOPBACK) -> socket.socket:

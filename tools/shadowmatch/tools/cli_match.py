@@ -1,0 +1,103 @@
+"""``shadowmatch match --archive ARCHIVE INPUT… -o OUT.csv``: shadow-match observation files."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "match",
+        help="shadow-match observation files against a skymask archive; write one CSV row per epoch",
+        description="Read observation files (NMEA, Android GnssLogger, RINEX obs + nav, or JSON Lines epochs), "
+        "shadow-match every epoch against ARCHIVE and write OUT.csv (utc, lat_deg, lon_deg, h_m, uncertainty, "
+        "init_lat_deg, init_lon_deg, quality, counts, reason).",
+    )
+    p.add_argument("inputs", nargs="+", type=Path, metavar="INPUT", help="observation files (any mix)")
+    p.add_argument("--archive", required=True, type=Path, help="skymask archive (.pmtiles)")
+    p.add_argument("-o", "--output", required=True, type=Path, help="output CSV")
+    p.add_argument("--nav", nargs="*", type=Path, default=[], help="RINEX navigation files for RINEX observations")
+    p.add_argument("--format", choices=("jsonl", "nmea", "android", "rinex"), help="force the input format")
+    p.add_argument("--scheme", choices=("ss22", "ss23", "ss32", "ss33", "prob", "gn"), default=None)
+    p.add_argument("--score-matrix", help="own discrete matrix as JSON, e.g. '[[1,0.5,0],[0,0.5,1]]'")
+    p.add_argument("--radius-m", type=float, default=None, help="search radius [m] (default 30)")
+    p.add_argument("--search", choices=("circle", "street"), default=None)
+    p.add_argument("--filter", choices=("none", "grid", "particle"), default=None)
+    p.add_argument("--motion", choices=("static", "walk", "drive"), default=None, help="filter motion model")
+    p.add_argument("--cn0-threshold", default=None, help="weak/strong split [dB-Hz] or 'auto'")
+    p.add_argument("--elevation-mask-deg", type=float, default=None)
+    p.add_argument("--estimator", choices=("auto", "top_mean", "weighted", "max"), default=None)
+    p.add_argument("--prior", choices=("none", "initial"), default=None, help="use the initial fix as a prior")
+    p.add_argument("--cn0-model", type=Path, help="P(LOS | C/N0) JSON from `shadowmatch fit-cn0`")
+    p.add_argument("--height-offset-m", type=float, default=None, help="added to model heights (MSL → ellipsoid)")
+    p.add_argument("--config", type=Path, help="MatchConfig as JSON (options given here override it)")
+    p.add_argument("--jsonl", type=Path, help="also write the fixes as JSON Lines")
+    p.set_defaults(handler=run)
+
+
+def build_config(args: argparse.Namespace) -> Any:
+    from shadowmatch.core.errors import InputError
+    from shadowmatch.core.matching import MatchConfig
+    from shadowmatch.core.scoring import CN0Model
+
+    base: dict[str, Any] = {}
+    if args.config:
+        try:
+            base = json.loads(args.config.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the config {args.config}: {exc}") from None
+    over = {
+        "scheme": args.scheme, "radius_m": args.radius_m, "search": args.search, "filter": args.filter,
+        "motion": args.motion, "elevation_mask_deg": args.elevation_mask_deg, "estimator": args.estimator,
+        "prior": args.prior, "height_offset_m": args.height_offset_m,
+    }
+    base.update({k: v for k, v in over.items() if v is not None})
+    if args.cn0_threshold is not None:
+        base["cn0_threshold_dbhz"] = "auto" if args.cn0_threshold == "auto" else float(args.cn0_threshold)
+    if args.score_matrix:
+        try:
+            base["score_matrix"] = json.loads(args.score_matrix)
+        except ValueError:
+            raise InputError("--score-matrix must be JSON, e.g. '[[1,0.5,0],[0,0.5,1]]'") from None
+    if args.cn0_model:
+        try:
+            base["cn0_model"] = CN0Model.model_validate_json(args.cn0_model.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the C/N0 model {args.cn0_model}: {exc}") from None
+    try:
+        return MatchConfig.model_validate(base)
+    except ValueError as exc:
+        raise InputError(f"invalid matching options: {exc}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.matching import match_epochs
+    from shadowmatch.core.observations import ReadStats
+    from shadowmatch.evaluation.tables import write_fixes_csv
+    from shadowmatch.gnss import read_observations
+
+    cfg = build_config(args)
+    stats = ReadStats()
+    epochs = read_observations(args.inputs, args.format, nav=args.nav, stats=stats)
+    with ArchiveReader(args.archive) as src:
+        fixes = match_epochs(epochs, src, cfg)
+    write_fixes_csv(fixes, args.output)
+    if args.jsonl:
+        with open(args.jsonl, "w", encoding="utf-8") as out:
+            for fx in fixes:
+                out.write(fx.model_dump_json() + "\n")
+    n_ok = sum(f.ok for f in fixes)
+    reasons: dict[str, int] = {}
+    for f in fixes:
+        if not f.ok:
+            key = (f.reason or "?").split(":")[0]
+            reasons[key] = reasons.get(key, 0) + 1
+    msg = f"{len(fixes)} epochs, {n_ok} fixes ({cfg.scheme}, filter {cfg.filter}) -> {args.output}"
+    if reasons:
+        msg += "; no fix: " + ", ".join(f"{k} ({v})" for k, v in sorted(reasons.items()))
+    print(msg)
+    return 0

@@ -1,0 +1,56 @@
+"""``shadowmatch obs convert INPUT... -o epochs.jsonl``: any observation files → JSON Lines epochs."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+__all__ = ["register"]
+
+
+def register(subparsers: Any) -> None:
+    """Add ``obs`` (with ``convert``) to the CLI."""
+    p = subparsers.add_parser("obs", help="GNSS observations: convert NMEA, Android, RINEX to JSON Lines epochs")
+    sub = p.add_subparsers(dest="obs_command", metavar="ACTION")
+    c = sub.add_parser(
+        "convert",
+        help="read observation files (format detected from content) and write JSON Lines epochs",
+        description="Read NMEA 0183, Android GnssLogger, RINEX 2/3 observation (+ navigation) or JSON Lines "
+        "files and write one Epoch per line. RINEX observation files need --nav (or navigation files "
+        "among the inputs).",
+    )
+    c.add_argument("inputs", nargs="+", metavar="INPUT", help="observation files (and optionally RINEX nav files)")
+    c.add_argument("-o", "--output", required=True, help="output JSON Lines file")
+    c.add_argument("--format", choices=["nmea", "android", "rinex", "jsonl"], default=None,
+                   help="force the input format (default: detect from content)")
+    c.add_argument("--nav", nargs="+", default=[], metavar="NAVFILE", help="RINEX navigation files")
+    c.add_argument("--date", default=None, help="UTC date YYYY-MM-DD for NMEA logs without RMC/ZDA")
+    c.add_argument("--el-mask-deg", type=float, default=15.0, help="SPP elevation mask [deg] (RINEX)")
+    c.set_defaults(handler=_convert)
+    p.set_defaults(handler=lambda args: (p.print_help(), 2)[1])
+
+
+def _convert(args: argparse.Namespace) -> int:
+    from datetime import date
+
+    from shadowmatch.core.errors import ObservationError
+    from shadowmatch.core.observations import ReadStats
+    from shadowmatch.core.obsio import write_jsonl
+    from shadowmatch.gnss import read_observations
+
+    d = None
+    if args.date:
+        try:
+            d = date.fromisoformat(args.date)
+        except ValueError as exc:
+            raise ObservationError(f"--date {args.date!r}: not a YYYY-MM-DD date") from exc
+    st = ReadStats()
+    kwargs: dict[str, Any] = {}
+    if args.el_mask_deg != 15.0:
+        from shadowmatch.gnss.spp import SppOptions
+
+        kwargs["opts"] = SppOptions(el_mask_deg=args.el_mask_deg)
+    epochs = read_observations(args.inputs, args.format, nav=args.nav, date=d, stats=st, **kwargs)
+    n = write_jsonl(epochs, args.output)
+    print(f"wrote {n} epochs to {args.output} ({st.summary()})")
+    return 0
