@@ -191,7 +191,7 @@ def real_tst(args: argparse.Namespace, out: dict[str, Any]) -> None:
     gt = read_truth_csv(d / "groundTruth_TST.csv")
     lat_t, lon_t = float(np.mean(gt.lat_deg)), float(np.mean(gt.lon_deg))
     b = boundary_at(src, lat_t, lon_t)
-    from shadowmatch.core.positioning import street_axis_from_skymask
+    from shadowmatch.core.street import street_axis_from_skymask
 
     axis_deg = street_axis_from_skymask(b[0]) if b is not None else float("nan")
     n = len(epochs)

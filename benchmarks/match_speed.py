@@ -21,10 +21,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 
 from shadowmatch.core.archive import ArchiveReader
+from shadowmatch.core.candidates import SearchArea, gather_candidates
 from shadowmatch.core.geodesy import enu_to_geodetic
 from shadowmatch.core.matching import MatchConfig, match_epoch, score_epoch
 from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
-from shadowmatch.core.positioning import SearchArea, gather_candidates
 from shadowmatch.core.scoring import observation_classes, scheme_matrix, score_from_masks, table_from_matrix
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the test fixtures' box archives

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from shadowmatch.core.archive import ArchiveReader
+from shadowmatch.core.candidates import bbox_about
 from shadowmatch.core.geodesy import enu_to_geodetic
 from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
-from shadowmatch.core.positioning import bbox_about
 
 if TYPE_CHECKING:
     from shadowmatch.server.launch import ServerProcess

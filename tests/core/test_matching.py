@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from shadowmatch.core.candidates import SearchArea, gather_candidates
 from shadowmatch.core.fix import Fix
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
 from shadowmatch.core.matching import MatchConfig, match_epoch
 from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
-from shadowmatch.core.positioning import SearchArea, gather_candidates
 from tests.support.canyon import LAT0, LON0
 
 T0 = datetime(2024, 5, 1, 3, 0, tzinfo=UTC)

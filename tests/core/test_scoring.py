@@ -1,4 +1,4 @@
-"""Scoring schemes: the four matrices exactly as DESIGN.md §1, user matrices, the probabilistic scheme."""
+"""Scoring schemes: the four matrices of Wang, Groves & Ziebart (2013, Figures 8–11), user matrices, the probabilistic scheme."""
 
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ from shadowmatch.core.scoring import (
 )
 from tests.conftest import require
 
-# DESIGN.md §1, rows: observation, columns: invisible, diffracted, visible ("–" = no diffracted column)
-DESIGN_TABLES = {
+# Wang, Groves & Ziebart 2013, Figures 8–11 (docs/matching.md), rows: observation, columns: invisible, diffracted, visible ("–" = no diffracted column)
+PAPER_TABLES = {
     "ss22": [[1, None, 0], [0, None, 1]],
     "ss23": [[1, 0.5, 0], [0, 0.5, 1]],
     "ss32": [[1, None, 0], [0.5, None, 0.5], [0, None, 1]],
@@ -30,10 +30,10 @@ DESIGN_TABLES = {
 }
 
 
-@pytest.mark.parametrize("name", list(DESIGN_TABLES))
+@pytest.mark.parametrize("name", list(PAPER_TABLES))
 def test_scheme_matrices_pinned(name: str) -> None:
     m = scheme_matrix(name)
-    want = DESIGN_TABLES[name]
+    want = PAPER_TABLES[name]
     assert m.shape == (len(want), 3)
     for row, wrow in zip(m, want, strict=True):
         assert row[0] == wrow[0] and row[2] == wrow[2]
@@ -63,7 +63,7 @@ def test_user_matrix_and_validation() -> None:
         scheme_matrix("ss99")
 
 
-@pytest.mark.parametrize("name", list(DESIGN_TABLES))
+@pytest.mark.parametrize("name", list(PAPER_TABLES))
 def test_score_from_masks_equals_explicit_sum(name: str) -> None:
     rng = np.random.default_rng(7)
     n_sat, n_cand = 23, 41

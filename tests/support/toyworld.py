@@ -21,16 +21,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shadowmatch.core.archive import ArchiveWriter
+from shadowmatch.core.arrays import F64
+from shadowmatch.core.candidates import bbox_about
 from shadowmatch.core.edges import brute_force_bin_edges
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
-from shadowmatch.core.positioning import bbox_about
 from shadowmatch.core.tileformat import TileBoundaries, encode_tile
 from shadowmatch.core.tiles import TileId, TileScheme
 
 __all__ = ["Box", "Street", "build_box_archive", "street_canyon"]
 
-F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -68,20 +68,6 @@ class Street:
     width_m: float
     footpath_offset_m: float = 1.5
 
-    def footpath_points(self, step_m: float = 5.0, margin_m: float = 10.0) -> tuple[F64, F64, NDArray[np.int64]]:
-        """Points along both footpaths: east (n,), north (n,), side (n,) int64 (−1 left, +1 right)."""
-        th = math.radians(self.azimuth_deg)
-        ua = np.array([math.sin(th), math.cos(th)])
-        uc = np.array([ua[1], -ua[0]])  # to the right of the direction of travel
-        s = np.arange(-self.length_m / 2 + margin_m, self.length_m / 2 - margin_m + 1e-9, step_m)
-        off = self.width_m / 2 - self.footpath_offset_m
-        es, ns, sides = [], [], []
-        for side in (-1, 1):
-            p = np.array([self.east_m, self.north_m])[None, :] + s[:, None] * ua[None, :] + side * off * uc[None, :]
-            es.append(p[:, 0])
-            ns.append(p[:, 1])
-            sides.append(np.full(len(s), side, dtype=np.int64))
-        return np.concatenate(es), np.concatenate(ns), np.concatenate(sides)
 
 
 def street_canyon(

@@ -60,8 +60,8 @@ def test_demo_quick_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
 
 
 def test_demo_names_a_missing_piece(tmp_path: Path) -> None:
-    """A missing piece (here the worker's synthetic city) is named, with the extra to install, before any
-    work. Run in a fresh interpreter whose import system refuses that one module, so modules other tests
+    """A missing piece of a broken install (here the worker's synthetic city) is named, with the distribution
+    to install, before any work. Run in a fresh interpreter whose import system refuses that one module, so modules other tests
     imported (or patched) cannot hide or fake it."""
     out = tmp_path / "d"
     script = textwrap.dedent(
@@ -82,7 +82,7 @@ def test_demo_names_a_missing_piece(tmp_path: Path) -> None:
     )
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert r.returncode == 1, (r.returncode, r.stdout, r.stderr)
-    assert "the synthetic city" in r.stderr and "shadowmatch.worker.synthetic" in r.stderr
-    assert "pip install -e '.[worker]'" in r.stderr
+    assert "shadowmatch.worker.synthetic" in r.stderr
+    assert "pip install shadowmatch-worker" in r.stderr
     assert "Traceback" not in r.stderr
     assert not out.exists()  # reported before any work: nothing built, no folder made

@@ -343,8 +343,8 @@ def search_radius_m(cfg: Any) -> float:
 
 def tiles_needed(scheme: TileScheme, epochs: Sequence[Epoch], radius_m: float) -> list[TileId]:
     """Tiles within ``radius_m`` (plus two grid spacings) of the epochs' initial fixes: what the core's
-    search reads there (:func:`shadowmatch.core.positioning.search_tiles`)."""
-    from shadowmatch.core.positioning import search_tiles
+    search reads there (:func:`shadowmatch.core.candidates.search_tiles`)."""
+    from shadowmatch.core.candidates import search_tiles
 
     out: set[TileId] = set()
     for e in epochs:

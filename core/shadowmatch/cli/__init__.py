@@ -25,6 +25,25 @@ __all__ = ["COMMAND_GROUP", "build_parser", "main"]
 COMMAND_GROUP = "shadowmatch.commands"
 """Entry-point group of subcommand modules (each with a ``register(subparsers)`` function)."""
 
+_DISTRIBUTION_OF = {
+    "shadowmatch.core": "shadowmatch-core",
+    "shadowmatch.cli": "shadowmatch-core",
+    "shadowmatch.client": "shadowmatch-client",
+    "shadowmatch.server": "shadowmatch-server",
+    "shadowmatch.worker": "shadowmatch-worker",
+    "shadowmatch.gnss": "shadowmatch-tools",
+    "shadowmatch.evaluation": "shadowmatch-tools",
+    "shadowmatch.tools": "shadowmatch-tools",
+}
+
+
+def _missing_module_message(exc: ImportError) -> str:
+    """What a subcommand needs that is not installed, and which distribution brings it."""
+    name = exc.name or str(exc)
+    dist = next((d for pkg, d in _DISTRIBUTION_OF.items() if name == pkg or name.startswith(pkg + ".")), None)
+    fix = f"pip install {dist}" if dist else f"pip install {name.split('.')[0]}"
+    return f"a module it needs is not installed: {name} ({exc}); install it with: {fix}"
+
 
 def _command_entry_points() -> list[EntryPoint]:
     """The registered subcommand modules, one per name (sorted, so ``--help`` lists them stably)."""
@@ -66,6 +85,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.handler(args) or 0)
     except ShadowMatchError as exc:
         print(f"shadowmatch {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except ImportError as exc:  # a broken install: say what is missing, not a traceback
+        print(f"shadowmatch {args.command}: error: {_missing_module_message(exc)}", file=sys.stderr)
         return 1
     except BrokenPipeError:  # output piped into `head` and the like: not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -23,7 +23,8 @@ maximum over the bin. Open sky is elevation 0 and distance +inf; elevations belo
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
+
+from shadowmatch.core.arrays import F64, I64
 
 __all__ = [
     "OPEN_SKY",
@@ -36,8 +37,6 @@ __all__ = [
 OPEN_SKY = -1
 """Edge index of a bin in which no building edge is seen."""
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 
 
 def bin_centers_deg(n_az: int) -> F64:

@@ -6,7 +6,7 @@ transforms are purely geometric, so a model in MSL heights stays in MSL heights 
 the origin is given in the same datum (a few metres of datum offset changes nothing in an azimuth
 and less than 1e-6 rad in an elevation).
 
-Conventions (DESIGN.md §4): azimuth is clockwise from true north in [0, 360) [deg]; elevation is
+Conventions: azimuth is clockwise from true north in [0, 360) [deg]; elevation is
 above the local horizontal (normal to the ellipsoid) in [-90, 90] [deg]; ENU axes are east, north, up.
 """
 
@@ -17,8 +17,9 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import GeodesyError
 
 __all__ = [
@@ -48,7 +49,6 @@ WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
 """First eccentricity squared of WGS84 [-]."""
 _EP2 = WGS84_E2 / (1.0 - WGS84_E2)
 
-F64 = NDArray[np.float64]
 
 
 def _f64(a: ArrayLike) -> F64:

@@ -9,7 +9,7 @@ satellite is predicted invisible, diffracted or visible (columns 0, 1, 2). A can
 
 two matrix-vector products, which is what makes scoring 5,000 candidates × 40 satellites cheap.
 
-**Discrete schemes** (Wang, Groves & Ziebart 2013, Figures 8–11; DESIGN.md §1). Rows: the observation
+**Discrete schemes** (Wang, Groves & Ziebart 2013, Figures 8–11; tabulated in docs/matching.md). Rows: the observation
 class (not tracked / tracked, or not tracked / weak / strong, split at ``cn0_threshold_dbhz``),
 columns: the prediction (invisible, diffracted, visible). SS22 and SS32 have no diffracted
 prediction: their diffracted column repeats the invisible one, i.e. they use the plain boundary.
@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import InputError
 
 __all__ = [
@@ -51,7 +52,6 @@ __all__ = [
     "table_from_matrix",
 ]
 
-F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,7 @@ SCHEMES: dict[str, ScoreScheme] = {
     "ss32": ScoreScheme("ss32", ((1.0, 1.0, 0.0), (0.5, 0.5, 0.5), (0.0, 0.0, 1.0)), False),
     "ss33": ScoreScheme("ss33", ((1.0, 1.0, -1.0), (0.0, 2.0, 0.0), (-1.0, 1.0, 1.0)), True),
 }
-"""The four schemes of the 2013 paper, exactly as DESIGN.md §1 tabulates them."""
+"""The four schemes of the 2013 paper (its Figures 8–11), as docs/matching.md tabulates them."""
 
 
 def scheme_matrix(name: str | None, matrix: list[list[float]] | F64 | None = None) -> F64:

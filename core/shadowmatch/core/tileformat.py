@@ -24,6 +24,7 @@ import numpy as np
 import zstandard
 from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.edges import OPEN_SKY, bin_centers_deg, run_coefficients, runs_from_bin_edges
 from shadowmatch.core.errors import (
     BadMagicError,
@@ -60,8 +61,6 @@ MAX_EDGES = 65534
 DEFAULT_QUANTUM_M = 0.001
 _MAX_RAW = 256 * 1024 * 1024
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F32, F64, I64
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.tileformat import DecodedTile
 
@@ -54,9 +55,6 @@ DIFFRACTED = 1
 VISIBLE = 2
 """Prediction code: in line of sight."""
 
-F32 = NDArray[np.float32]
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 
 
 def azimuth_bins(az_deg: NDArray[np.float64], n_az: int) -> I64:

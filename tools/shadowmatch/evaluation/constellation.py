@@ -18,12 +18,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.geodesy import az_el_deg, geodetic_to_ecef
 from shadowmatch.core.observations import Constellation
 
 __all__ = ["SkyGeometry", "broadcast_sky", "synthetic_sky"]
 
-F64 = NDArray[np.float64]
 OMEGA_E = 7.2921151467e-5  # Earth rotation [rad/s]
 GM = 3.986004418e14  # [m³/s²]
 

@@ -4,7 +4,7 @@ Errors are computed in the local east/north frame at each truth point (:mod:`sha
 The street direction per epoch comes from (``street=``): ``'given'`` (one azimuth for all), ``'truth'``
 (the truth file's ``street_azimuth_deg`` column), ``'heading'`` (the truth trajectory's direction of
 travel), ``'skymask'`` (the most open axis of the boundary at the truth point, from an archive, with
-:func:`shadowmatch.core.positioning.street_axis_from_skymask`), ``'est'`` (the fix file's
+:func:`shadowmatch.core.street.street_axis_from_skymask`), ``'est'`` (the fix file's
 ``street_azimuth_deg``), or ``'auto'`` (the first of truth, heading, skymask, est that is available).
 Cross-street error is the component perpendicular to the street; success rates are the shares of
 fixes with ``|cross| ≤ 1 … 5 m`` (the 2013 paper's "correct side of the street" is ≤ 5 m and
@@ -29,17 +29,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shadowmatch.core.archive import TileSource
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.observations import SECONDS_PER_WEEK
-from shadowmatch.core.positioning import street_axis_from_skymask
+from shadowmatch.core.street import StreetFrame, street_axis_from_skymask
 from shadowmatch.evaluation.tables import FixTable, Truth
 
 __all__ = [
     "ErrorSet", "StreetSource", "compare", "error_stats", "match_truth", "nearest_truth", "static_truth", "street_axes",
 ]
 
-F64 = NDArray[np.float64]
 StreetSource = Literal["auto", "given", "truth", "heading", "skymask", "est"]
 
 
@@ -186,9 +186,8 @@ class ErrorSet:
             de, dn, _ = geodetic_to_enu(lat[j], lon[j], 0.0, truth.lat_deg[t], truth.lon_deg[t], 0.0)
             hz[j] = math.hypot(float(de), float(dn))
             if math.isfinite(axis_deg[j]):
-                th = math.radians(axis_deg[j])
-                al[j] = float(de) * math.sin(th) + float(dn) * math.cos(th)
-                cr[j] = float(de) * math.cos(th) - float(dn) * math.sin(th)
+                a_m, c_m = StreetFrame(float(axis_deg[j])).to_along_across(float(de), float(dn))
+                al[j], cr[j] = float(a_m), float(c_m)
         return cls(hz, al, cr, n, fb)
 
 

@@ -34,10 +34,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from shadowmatch.core.archive import TileSource
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.edges import brute_force_bin_edges
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
@@ -48,7 +48,7 @@ from shadowmatch.core.observations import (
     gps_millis_to_utc,
     utc_to_gps_millis,
 )
-from shadowmatch.core.positioning import street_axis_from_skymask
+from shadowmatch.core.street import StreetFrame, street_axis_from_skymask
 from shadowmatch.core.visibility import azimuth_bins
 from shadowmatch.evaluation.constellation import SkyGeometry, broadcast_sky, synthetic_sky
 
@@ -63,7 +63,6 @@ __all__ = [
     "walk_path",
 ]
 
-F64 = NDArray[np.float64]
 L1_WAVELENGTH_M = 0.1903
 
 
@@ -254,12 +253,10 @@ def simulate(
             std = np.array([p.init_across_sigma_m, p.init_along_sigma_m])
             w = rng.normal(0.0, 1.0, 2) * std
             err = w if i == 0 else phi * err + math.sqrt(1.0 - phi * phi) * w
-            th = math.radians(axis)
-            ua = np.array([math.sin(th), math.cos(th)])
-            uc = np.array([ua[1], -ua[0]])
-            de, dn = err[0] * uc + err[1] * ua
+            frame = StreetFrame(axis)
+            de, dn = frame.to_east_north(err[1], err[0])
             flat, flon, _ = enu_to_geodetic(de, dn, 0.0, lat, lon, 0.0)
-            cov = (p.init_across_sigma_m**2) * np.outer(uc, uc) + (p.init_along_sigma_m**2) * np.outer(ua, ua)
+            cov = frame.covariance(p.init_along_sigma_m, p.init_across_sigma_m)
             acc = max(0.1, math.sqrt(0.5 * (p.init_across_sigma_m**2 + p.init_along_sigma_m**2)))
             fix = InitialFix(
                 lat_deg=float(flat), lon_deg=float(flon), h_m=h, accuracy_m=acc,

@@ -30,9 +30,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.fix import Fix
-from shadowmatch.core.observations import SECONDS_PER_WEEK, gps_millis_to_utc, utc_to_gps_millis
+from shadowmatch.core.observations import utc_to_gps_millis
 
 __all__ = [
     "FIX_COLUMNS",
@@ -47,9 +48,6 @@ __all__ = [
     "write_truth_csv",
 ]
 
-F64 = NDArray[np.float64]
-WEEK_S = SECONDS_PER_WEEK
-"""Alias of :data:`shadowmatch.core.observations.SECONDS_PER_WEEK` [s]."""
 
 FIX_COLUMNS: tuple[str, ...] = (
     "utc", "gps_millis", "lat_deg", "lon_deg", "h_m", "sigma_east_m", "sigma_north_m",
@@ -330,8 +328,3 @@ def _wrap(text: str, width: int) -> list[str]:
     import textwrap
 
     return textwrap.wrap(text, width=max(60, width)) or [""]
-
-
-def utc_of(gps_millis: float) -> datetime:
-    """UTC of a GPS time [ms]."""
-    return gps_millis_to_utc(gps_millis)

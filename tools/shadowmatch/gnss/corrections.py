@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.gnss.orbits import CLIGHT_MPS, OMGE_GPS
 
 __all__ = [
@@ -18,7 +19,6 @@ __all__ = [
     "tropo_saastamoinen_m",
 ]
 
-F64 = NDArray[np.float64]
 
 FREQ_L1_HZ = 1575.42e6
 """GPS L1 / Galileo E1 / QZSS L1 carrier [Hz]."""

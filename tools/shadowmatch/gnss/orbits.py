@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64, I64
 from shadowmatch.gnss.rinex import Nav
 
 __all__ = [
@@ -31,8 +32,6 @@ __all__ = [
     "select_eph",
 ]
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 
 CLIGHT_MPS = 299792458.0
 """Speed of light [m/s]."""

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ObservationError
 from shadowmatch.core.geodesy import az_el_deg
 from shadowmatch.core.observations import (
@@ -34,7 +35,6 @@ from shadowmatch.gnss.spp import SppOptions, SppSolution, prepare_rows, spp
 __all__ = ["rinex_epochs", "visible_satellites"]
 
 log = logging.getLogger(__name__)
-F64 = NDArray[np.float64]
 
 _SIGNAL = {"C1C": "1C", "C1W": "1W", "C1P": "1P", "C1X": "1X", "C1L": "1L", "C1S": "1S", "C1B": "1B",
            "C2I": "2I", "C1I": "2I", "C2X": "2X", "C2Q": "2Q", "C1": "1C", "P1": "1P", "C2": "2I", "C5A": "5A"}

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.errors import ObservationError
 from shadowmatch.core.observations import GPS_EPOCH, SECONDS_PER_WEEK, utc_to_gps_millis
 
@@ -32,8 +33,6 @@ __all__ = [
     "read_text",
 ]
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 
 BDT_MINUS_GPST_S = -14.0
 """BeiDou time minus GPS time [s] (BDT started 2006-01-01 00:00:00 UTC, 14 leap seconds after GPST)."""

@@ -15,9 +15,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64
+
 __all__ = ["RtklibData", "load", "rtklib_sat_positions", "rtklib_spp"]
 
-F64 = NDArray[np.float64]
 _GPST0_UNIX = 315964800.0  # 1980-01-06 in Unix seconds
 
 

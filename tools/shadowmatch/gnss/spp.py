@@ -25,6 +25,7 @@ from statistics import NormalDist
 import numpy as np
 from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.geodesy import ecef_point_to_geodetic, enu_rotation
 from shadowmatch.gnss.corrections import carrier_hz, klobuchar_m, tropo_saastamoinen_m
 from shadowmatch.gnss.orbits import CLIGHT_MPS, OMGE_GPS, broadcast_clock_poly, sat_pos_clk, select_eph
@@ -39,7 +40,6 @@ __all__ = [
     "spp",
 ]
 
-F64 = NDArray[np.float64]
 
 _GROUP = {"G": 0, "J": 0, "R": 1, "E": 2, "C": 3}
 """Receiver clock group per system: QZSS shares GPS's clock (same time scale and signal)."""

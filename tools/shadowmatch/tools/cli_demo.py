@@ -269,9 +269,9 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
 
     from shadowmatch.client import Client
     from shadowmatch.client.api import mb
-    from shadowmatch.evaluation import simulate
+    from shadowmatch.evaluation.simulate import simulate, synthetic_footpath_walks
     from shadowmatch.evaluation.tables import results_table, truth_from_rows, write_fixes_csv, write_truth_csv
-    from shadowmatch.worker import synthetic
+    from shadowmatch.worker.synthetic import synthetic_city
 
     for sub in ("archives", "plots"):
         (out / sub).mkdir(parents=True, exist_ok=True)
@@ -282,7 +282,7 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
 
     size_m = 250.0 if quick else 400.0
     with steps.step(f"building the synthetic city's archive ({size_m:.0f} m × {size_m:.0f} m, 1 m grid)") as note:
-        city = synthetic.synthetic_city(seed=0, size_m=size_m)
+        city = synthetic_city(seed=0, size_m=size_m)
         syn_path = _build(city.model, out / "archives" / f"synthetic-{size_m:.0f}.pmtiles", "synthetic",
                           workers, rebuild, note)
     archives = {"synthetic": syn_path}
@@ -318,9 +318,9 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
         step_m = 10.0 if quick else 7.0
         with steps.step(f"simulating walks on both footpaths of {n_streets} streets") as note:
             streets = pick_streets(city.streets, n_streets)
-            tracks, axes, labels = simulate.synthetic_footpath_walks(streets, speed_mps=1.4, interval_s=step_m / 1.4,
+            tracks, axes, labels = synthetic_footpath_walks(streets, speed_mps=1.4, interval_s=step_m / 1.4,
                                                                      trim_m=30.0)
-            sim = simulate.simulate(src, tracks, datetime(2024, 5, 1, 2, 0, tzinfo=UTC), interval_s=step_m / 1.4,
+            sim = simulate(src, tracks, datetime(2024, 5, 1, 2, 0, tzinfo=UTC), interval_s=step_m / 1.4,
                                     seed=0, headings_deg=axes, track_gap_s=600.0,
                                     sides=[-1 if lab.endswith("-left") else 1 for lab in labels])
             if not sim.epochs:

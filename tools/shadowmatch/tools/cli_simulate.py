@@ -62,11 +62,11 @@ def register(sub: Any) -> None:
 def _footpath_tracks(a: tuple[float, float], b: tuple[float, float], width_m: float, offset_m: float,
                      ) -> tuple[list[list[tuple[float, float]]], list[float]]:
     from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
+    from shadowmatch.core.street import StreetFrame
 
     e, n, _ = geodetic_to_enu(b[0], b[1], 0.0, a[0], a[1], 0.0)
-    az = math.atan2(float(e), float(n))
-    ua = (math.sin(az), math.cos(az))
-    uc = (ua[1], -ua[0])
+    az_deg = math.degrees(math.atan2(float(e), float(n)))
+    uc = StreetFrame(az_deg).across
     off = width_m / 2 - offset_m
     tracks = []
     for side, (p0, p1) in ((-1, ((0.0, 0.0), (float(e), float(n)))), (1, ((float(e), float(n)), (0.0, 0.0)))):
@@ -75,7 +75,7 @@ def _footpath_tracks(a: tuple[float, float], b: tuple[float, float], width_m: fl
             la, lo, _ = enu_to_geodetic(q[0] + side * off * uc[0], q[1] + side * off * uc[1], 0.0, a[0], a[1], 0.0)
             pts.append((float(la), float(lo)))
         tracks.append(pts)
-    return tracks, [math.degrees(az) % 180.0] * 2
+    return tracks, [az_deg % 180.0] * 2
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,19 +1,10 @@
-"""Candidates, search areas, street axes and position estimates with their uncertainty.
+"""Candidates: the outdoor grid points near a search origin, gathered across tile borders, and the
+search areas that choose them.
 
-Candidates are the outdoor grid points of the tiles that the search area touches, gathered across
-tile borders into one :class:`CandidateSet` in a local east/north frame about the search origin (the
-initial fix). Each tile frame is ENU about its own centre; within a few hundred metres the frames
-differ by a rotation below 1e-5 rad, so positions are shifted, not rotated (error < 1 mm).
-
-Estimators (Wang, Groves & Ziebart 2013, §4; DESIGN.md §1):
-
-- ``top_mean``: the mean of all candidates that share the top score (the paper's k-NN variant);
-- ``weighted``: the likelihood-weighted mean, weights ``exp(ℓ − max ℓ)`` with ℓ the candidate's
-  log-likelihood (``β·score`` for the discrete schemes);
-- ``max``: the single best candidate (ties: the one nearest the mean of the tied ones).
-
-Every estimate carries the likelihood-weighted covariance of the candidates about the estimate
-(plus the grid's quantisation variance spacing²/12 per axis), its 1-σ ellipse and a 95 % radius.
+Candidates are the outdoor grid points of the tiles that the search area touches, gathered into one
+:class:`CandidateSet` in a local east/north frame about the search origin (the initial fix). Each tile
+frame is ENU about its own centre; within a few hundred metres the frames differ by a rotation below
+1e-5 rad, so positions are shifted, not rotated (error < 1 mm).
 """
 
 from __future__ import annotations
@@ -26,31 +17,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shadowmatch.core.archive import TileSource
+from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import WGS84_A_M, WGS84_E2
+from shadowmatch.core.street import StreetFrame
 from shadowmatch.core.tileformat import DecodedTile
 from shadowmatch.core.tiles import TileId, TileScheme
 from shadowmatch.core.visibility import TileSky, azimuth_bins, tile_sky
 
 __all__ = [
     "CandidateSet",
-    "Estimate",
     "SearchArea",
     "bbox_about",
-    "ellipse_from_cov",
-    "estimate_position",
     "gather_candidates",
-    "radius95_m",
     "search_tiles",
-    "street_axis_from_cov",
-    "street_axis_from_skymask",
 ]
-
-F32 = NDArray[np.float32]
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
-
-Estimator = Literal["top_mean", "weighted", "max"]
 
 
 @dataclass(frozen=True)
@@ -73,10 +54,7 @@ class SearchArea:
 
     def contains(self, east_m: F64, north_m: F64) -> NDArray[np.bool_]:
         """Which (east, north) offsets [m] from the origin lie inside (shapes broadcast)."""
-        th = math.radians(self.street_azimuth_deg)
-        ua = (math.sin(th), math.cos(th))  # along-street unit vector (east, north)
-        along = east_m * ua[0] + north_m * ua[1]
-        across = east_m * ua[1] - north_m * ua[0]
+        along, across = StreetFrame(self.street_azimuth_deg).to_along_across(east_m, north_m)
         return np.asarray((along / self.along_m) ** 2 + (across / self.across_m) ** 2 <= 1.0)
 
 
@@ -277,134 +255,3 @@ def _origin_in_tile(scheme: TileScheme, tid: TileId, lat_deg: float, lon_deg: fl
     dlam = math.radians(lon_deg - lon_c)
     phi_m = phi + 0.5 * dphi
     return dlam * n_rad * math.cos(phi_m), dphi * m_rad
-
-
-# --- street axis ---------------------------------------------------------------------------------
-
-
-def street_axis_from_skymask(el_deg: NDArray[np.floating], *, smooth_deg: float = 15.0) -> float:
-    """The street's azimuth [deg, in [0, 180)] from one or more boundaries: the axis θ along which
-    the sky is most open in both directions, minimising ``mean b(θ) + b(θ + 180°)`` after a
-    ±``smooth_deg`` moving average.
-
-    ``el_deg``: (n_az,) or (n_points, n_az) boundary elevations [deg]; several points are averaged.
-    """
-    b = np.asarray(el_deg, dtype=np.float64)
-    if b.ndim == 2:
-        b = b.mean(axis=0)
-    n_az = len(b)
-    if n_az < 4 or n_az % 2:
-        raise InputError(f"a boundary needs an even number of azimuth bins ≥ 4, got {n_az}")
-    w = max(0, round(smooth_deg * n_az / 360.0))
-    if w:
-        ext = np.concatenate([b[-w:], b, b[:w]])
-        k = np.ones(2 * w + 1) / (2 * w + 1)
-        b = np.convolve(ext, k, mode="valid")
-    half = n_az // 2
-    g = b[:half] + b[half:]
-    k_best = int(np.argmin(g))
-    return float(((k_best + 0.5) * 360.0 / n_az) % 180.0)
-
-
-def street_axis_from_cov(cov_en_m2: F64) -> float:
-    """The street's azimuth [deg, in [0, 180)] from an initial fix's covariance: conventional GNSS
-    errs mostly across the street, so the street runs along the minor axis."""
-    _, _, az_major = ellipse_from_cov(cov_en_m2)
-    return float((az_major + 90.0) % 180.0)
-
-
-# --- uncertainty ---------------------------------------------------------------------------------
-
-
-def ellipse_from_cov(cov_en_m2: F64) -> tuple[float, float, float]:
-    """1-σ ellipse of a 2×2 east/north covariance [m²]: (semi-major [m], semi-minor [m], azimuth of
-    the major axis [deg, clockwise from north, in [0, 180)])."""
-    c = np.asarray(cov_en_m2, dtype=np.float64)
-    c = 0.5 * (c + c.T)
-    w, v = np.linalg.eigh(c)
-    w = np.maximum(w, 0.0)
-    major = v[:, 1]
-    az = math.degrees(math.atan2(major[0], major[1])) % 180.0
-    return math.sqrt(w[1]), math.sqrt(w[0]), az
-
-
-_PHI = (np.arange(32) + 0.5) * (math.pi / 32)  # symmetric: half a turn is enough
-_COS2 = np.cos(_PHI) ** 2
-_SIN2 = np.sin(_PHI) ** 2
-_RGRID = np.linspace(0.0, 1.0, 129)
-
-
-def radius95_m(cov_en_m2: F64, p: float = 0.95) -> float:
-    """Radius [m] of the circle about the estimate holding probability ``p`` of a zero-mean 2-D
-    Gaussian with this covariance: P(R) = mean over φ of 1 − exp(−R² / (2(σ1² cos²φ + σ2² sin²φ)))
-    (32-point angular quadrature over half a turn), inverted by interpolation on a fine grid (relative error < 1e-3)."""
-    s1, s2, _ = ellipse_from_cov(cov_en_m2)
-    if s1 <= 0.0:
-        return 0.0
-    k = np.maximum(s1 * s1 * _COS2 + s2 * s2 * _SIN2, 1e-300)
-    hi = s1 * math.sqrt(-2.0 * math.log(1.0 - p)) * 1.001
-    r = _RGRID * hi
-    prob = np.mean(1.0 - np.exp(-(r[:, None] ** 2) / (2.0 * k[None, :])), axis=1)
-    return float(np.interp(p, prob, r))
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """A position estimate in the candidate frame: ``east_m``, ``north_m`` offsets from the origin,
-    ``h_m`` (model datum), ``cov_en_m2`` (2, 2), ``n_top`` tied top candidates, ``best`` index,
-    ``score`` the top score."""
-
-    east_m: float
-    north_m: float
-    h_m: float
-    cov_en_m2: F64
-    n_top: int
-    best: int
-    score: float
-
-
-def estimate_position(
-    cands: CandidateSet,
-    score: F64,
-    loglik: F64,
-    estimator: Estimator = "top_mean",
-    *,
-    top_tolerance: float = 1e-6,
-) -> Estimate:
-    """Estimate the position from candidate ``score`` (n,) and log-likelihood ``loglik`` (n,).
-
-    The top set is every candidate within ``top_tolerance`` of the best score. The covariance is
-    the likelihood-weighted scatter of all candidates about the estimate plus spacing²/12 per axis.
-    """
-    n = len(cands)
-    if n == 0:
-        raise InputError("no candidates to estimate a position from")
-    s = np.asarray(score, dtype=np.float64)
-    ll = np.asarray(loglik, dtype=np.float64)
-    if s.shape != (n,) or ll.shape != (n,):
-        raise InputError(f"score and loglik must have shape ({n},)")
-    top = np.flatnonzero(s >= s.max() - top_tolerance)
-    w = np.exp(ll - ll.max())
-    w /= w.sum()
-    e, nn = cands.east_m, cands.north_m
-    if estimator == "top_mean":
-        pe, pn = float(e[top].mean()), float(nn[top].mean())
-        best = int(top[np.argmin((e[top] - pe) ** 2 + (nn[top] - pn) ** 2)])
-    elif estimator == "weighted":
-        pe, pn = float(w @ e), float(w @ nn)
-        best = int(np.argmax(ll))
-    elif estimator == "max":
-        me, mn = float(e[top].mean()), float(nn[top].mean())
-        best = int(top[np.argmin((e[top] - me) ** 2 + (nn[top] - mn) ** 2)])
-        pe, pn = float(e[best]), float(nn[best])
-    else:
-        raise InputError(f"unknown estimator {estimator!r}; valid: top_mean, weighted, max")
-    de, dn = e - pe, nn - pn
-    q = cands.spacing_m**2 / 12.0
-    cov = np.array(
-        [[w @ (de * de) + q, w @ (de * dn)], [w @ (de * dn), w @ (dn * dn) + q]], dtype=np.float64
-    )
-    # the height of the estimate: weighted over the top set (ground heights vary little)
-    h = float(cands.h_m[top].mean()) if estimator == "top_mean" else float(cands.h_m[best])
-    return Estimate(pe, pn, h, cov, len(top), best, float(s[best]))
-

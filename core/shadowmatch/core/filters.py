@@ -1,7 +1,7 @@
 """Filtering over epochs: a grid Bayes filter and a particle filter on the per-epoch likelihoods.
 
 Both use the same per-epoch log-likelihood over candidates as single-epoch matching
-(:func:`matching.score_epoch`, prior included when ``config.prior == 'initial'``) and a random-walk
+(:func:`~shadowmatch.core.likelihood.score_epoch`, prior included when ``config.prior == 'initial'``) and a random-walk
 motion model whose step σ is ``speed_sigma_mps · dt`` (static receivers: a few cm per epoch); for moving
 receivers the state is first moved by a velocity estimated from the filter's own recent estimates.
 
@@ -24,26 +24,19 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
 from shadowmatch.core.archive import TileSource
+from shadowmatch.core.arrays import F64
+from shadowmatch.core.estimates import Estimate
 from shadowmatch.core.fix import Fix
+from shadowmatch.core.fixes import failed_fix, fix_from_estimate
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
-from shadowmatch.core.matching import (
-    EpochScores,
-    MatchConfig,
-    _prior_loglik,
-    failed_fix,
-    fix_from_estimate,
-    score_epoch,
-)
+from shadowmatch.core.likelihood import EpochScores, prior_loglik, score_epoch
 from shadowmatch.core.observations import Epoch
-from shadowmatch.core.positioning import Estimate
+from shadowmatch.core.options import MatchConfig
+from shadowmatch.core.uncertainty import weighted_cov
 
 __all__ = ["GridFilter", "ParticleFilter", "run_filter"]
-
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 
 
 def _gauss_matrix(n_in: int, pad: int, sigma_cells: float, shift_cells: float = 0.0) -> F64:
@@ -61,9 +54,7 @@ def _weighted_estimate(es: EpochScores, lp: F64) -> Estimate:
     w /= w.sum()
     c = es.cands
     pe, pn = float(w @ c.east_m), float(w @ c.north_m)
-    de, dn = c.east_m - pe, c.north_m - pn
-    q = c.spacing_m**2 / 12.0
-    cov = np.array([[w @ (de * de) + q, w @ (de * dn)], [w @ (de * dn), w @ (dn * dn) + q]])
+    cov = weighted_cov(c.east_m, c.north_m, w, (pe, pn), c.spacing_m)
     best = int(np.argmax(lp))
     return Estimate(pe, pn, float(c.h_m[best]), cov, int(np.sum(lp >= lp.max() - 1e-9)), best, float(es.score[best]))
 
@@ -73,7 +64,7 @@ def _score(epoch: Epoch, tiles: TileSource, cfg: MatchConfig, origin: tuple[floa
     initial fix as a Gaussian measurement when ``filter_use_initial`` (and not already the prior)."""
     es = score_epoch(epoch, tiles, cfg, origin=origin)
     if es.ok and cfg.filter_use_initial and cfg.prior != "initial" and epoch.fix is not None:
-        es.loglik = es.loglik + _prior_loglik(cfg, epoch, es.cands, es.street_azimuth_deg)
+        es.loglik = es.loglik + prior_loglik(cfg, epoch, es.cands, es.street_azimuth_deg)
     return es
 
 
@@ -118,7 +109,6 @@ class GridFilter:
         self.gx0 = 0
         self.gy0 = 0
         self.mean_latlon: tuple[float, float] | None = None
-        self.sigma_m = math.inf
         self.prev: Epoch | None = None
 
     def _predict(self, dt: float, spacing_m: float) -> None:
@@ -175,7 +165,6 @@ class GridFilter:
         fix = fix_from_estimate(es, est, cfg, filter_name="grid")
         self.vel.update(fix, None if epoch.gps_millis is None else epoch.gps_millis / 1000.0)
         self.mean_latlon = (float(fix.lat_deg or 0.0), float(fix.lon_deg or 0.0))
-        self.sigma_m = float(fix.ellipse_semi_major_m or math.inf)
         self.prev = epoch
         return fix
 
@@ -257,9 +246,7 @@ class ParticleFilter:
         w = np.exp(logw)
         w /= w.sum()
         pe, pn = float(w @ self.xy[:, 0]), float(w @ self.xy[:, 1])
-        de, dn = self.xy[:, 0] - pe, self.xy[:, 1] - pn
-        q = es.cands.spacing_m**2 / 12.0
-        cov = np.array([[w @ (de * de) + q, w @ (de * dn)], [w @ (de * dn), w @ (dn * dn) + q]])
+        cov = weighted_cov(self.xy[:, 0], self.xy[:, 1], w, (pe, pn), es.cands.spacing_m)
         ess = 1.0 / float(np.sum(w * w))
         n = len(w)
         if ess < n / 2:

@@ -1,0 +1,187 @@
+"""The per-epoch likelihood: candidates about the search origin, each satellite's predicted visibility at
+each candidate, and the scheme's score and log-likelihood over the candidates.
+
+One epoch: take the epoch's initial fix as the search origin; gather the candidates in the search area
+(a circle, or an ellipse stretched across the street) from every tile it touches
+(:mod:`~shadowmatch.core.candidates`); predict each usable satellite's visibility at each candidate
+(:mod:`~shadowmatch.core.visibility`); score (:mod:`~shadowmatch.core.scoring`); optionally add the
+initial fix as a Gaussian prior (its along-street information). Estimates, filters and the Gauss–Newton
+variant all start from the :class:`EpochScores` computed here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shadowmatch.core.archive import TileSource
+from shadowmatch.core.arrays import F64
+from shadowmatch.core.candidates import CandidateSet, SearchArea, gather_candidates
+from shadowmatch.core.observations import Epoch
+from shadowmatch.core.options import MatchConfig
+from shadowmatch.core.scoring import (
+    default_cn0_model,
+    observation_classes,
+    prob_table,
+    scheme_matrix,
+    score_from_masks,
+    table_from_matrix,
+)
+from shadowmatch.core.street import StreetFrame, street_axis_from_cov, street_axis_from_skymask
+from shadowmatch.core.uncertainty import ellipse_from_cov
+from shadowmatch.core.visibility import usable_satellites
+
+__all__ = ["EpochScores", "prior_loglik", "score_epoch"]
+
+
+@dataclass
+class EpochScores:
+    """Everything computed for one epoch before the position estimate (also what plots need).
+
+    ``cands``: the candidates; ``score`` (n,) the scheme's score; ``loglik`` (n,) the log-likelihood
+    used for estimates and filters (prior included when configured); ``sat`` the epoch's satellite
+    arrays with ``use`` (scored) and ``obs_class``; ``street_azimuth_deg`` the street axis [0, 180).
+    """
+
+    epoch: Epoch
+    origin_lat_deg: float
+    origin_lon_deg: float
+    cands: CandidateSet
+    score: F64
+    loglik: F64
+    sat: dict[str, NDArray[Any]]
+    n_satellites: int
+    street_azimuth_deg: float | None
+    threshold_dbhz: float | None
+    reason: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.reason is None
+
+
+def _sat_arrays(epoch: Epoch) -> dict[str, NDArray[Any]]:
+    """``az_deg``, ``el_deg``, ``cn0_dbhz`` (NaN if unknown) float64 and ``tracked`` bool, each (n_sat,)."""
+    s = epoch.satellites
+    return {
+        "az_deg": np.fromiter((o.az_deg for o in s), dtype=np.float64, count=len(s)),
+        "el_deg": np.fromiter((o.el_deg for o in s), dtype=np.float64, count=len(s)),
+        "cn0_dbhz": np.fromiter((np.nan if o.cn0_dbhz is None else o.cn0_dbhz for o in s), dtype=np.float64, count=len(s)),
+        "tracked": np.fromiter((o.tracked for o in s), dtype=bool, count=len(s)),
+    }
+
+
+def _threshold(config: MatchConfig, cn0: F64, tracked: NDArray[np.bool_]) -> float:
+    if config.cn0_threshold_dbhz == "auto":
+        c = cn0[tracked & np.isfinite(cn0)]
+        return float(np.median(c)) if len(c) else 40.0
+    return float(config.cn0_threshold_dbhz)
+
+
+def _street_axis(config: MatchConfig, epoch: Epoch | None, cands: CandidateSet, origin_en: tuple[float, float]) -> float | None:
+    if config.street_azimuth_deg is not None:
+        return config.street_azimuth_deg % 180.0
+    fix = epoch.fix if epoch is not None else None
+    if fix is not None and fix.cov_en_m2 is not None and config.street_axis in ("auto", "covariance"):
+        s1, s2, _ = ellipse_from_cov(np.asarray(fix.cov_en_m2))
+        if config.street_axis == "covariance" or s1 > 1.3 * s2:
+            return street_axis_from_cov(np.asarray(fix.cov_en_m2))
+    if len(cands) == 0:
+        return None
+    d2 = (cands.east_m - origin_en[0]) ** 2 + (cands.north_m - origin_en[1]) ** 2
+    near = np.argsort(d2)[: min(25, len(d2))]
+    sub = cands.subset(near)
+    el = np.concatenate([sky.full_t[:, sub.rows[sub.tile_of == k]].T for k, sky in enumerate(sub.skies)])
+    return street_axis_from_skymask(el)
+
+
+def prior_loglik(config: MatchConfig, epoch: Epoch, cands: CandidateSet, street_az: float | None) -> F64:
+    """Log of a Gaussian about the initial fix (the candidates' origin) at each candidate (n,): the fix's
+    covariance, else ``prior_along/across_sigma_m`` along/across the street axis."""
+    fix = epoch.fix
+    if fix is not None and fix.cov_en_m2 is not None:
+        cov = np.asarray(fix.cov_en_m2, dtype=np.float64)
+    else:
+        frame = StreetFrame(street_az if street_az is not None else 0.0)
+        cov = frame.covariance(config.prior_along_sigma_m, config.prior_across_sigma_m)
+    inv = np.linalg.inv(cov)
+    e, n = cands.east_m, cands.north_m
+    return np.asarray(-0.5 * (inv[0, 0] * e * e + 2 * inv[0, 1] * e * n + inv[1, 1] * n * n), dtype=np.float64)
+
+
+def score_epoch(
+    epoch: Epoch,
+    tiles: TileSource,
+    config: MatchConfig | None = None,
+    *,
+    origin: tuple[float, float] | None = None,
+    radius_m: float | None = None,
+) -> EpochScores:
+    """Candidates, scores and log-likelihoods for one epoch.
+
+    ``origin``: (lat, lon) [deg] of the search centre (default: the epoch's initial fix);
+    ``radius_m``: overrides the config's search radius (filters widen it when uncertain).
+    """
+    cfg = config or MatchConfig()
+    a = _sat_arrays(epoch)
+    empty = CandidateSet(0.0, 0.0, *(np.zeros(0),) * 3, *(np.zeros(0, dtype=np.int64),) * 4)
+
+    def fail(reason: str, lat: float = 0.0, lon: float = 0.0, n_sat: int = 0) -> EpochScores:
+        return EpochScores(epoch, lat, lon, empty, np.zeros(0), np.zeros(0), a, n_sat, None, None, reason)
+
+    if origin is None:
+        if epoch.fix is None:
+            return fail("no initial fix: shadow matching needs a conventional position to search around")
+        origin = (epoch.fix.lat_deg, epoch.fix.lon_deg)
+    lat0, lon0 = float(origin[0]), float(origin[1])
+    use = usable_satellites(a["el_deg"], cfg.elevation_mask_deg)
+    if cfg.scheme in ("prob", "gn") and cfg.p_untracked is None:
+        use &= a["tracked"] & np.isfinite(a["cn0_dbhz"])
+    n_sat = int(use.sum())
+    a["use"] = use
+    if n_sat < cfg.min_satellites:
+        return fail(
+            f"{n_sat} usable satellites above the {cfg.elevation_mask_deg:g}° mask, {cfg.min_satellites} needed",
+            lat0, lon0, n_sat,
+        )
+    r = float(radius_m if radius_m is not None else cfg.radius_m)
+    along = cfg.along_extent_m(r)
+    extent = cfg.reach_m(r)
+    cands = gather_candidates(
+        tiles, lat0, lon0, SearchArea.circle(extent),
+        diffraction_el_deg=cfg.diffraction_el_deg, diffraction_az_deg=cfg.diffraction_az_deg, max_tiles=cfg.max_tiles,
+    )
+    if len(cands) == 0:
+        return fail(f"no candidates within {extent:g} m of the initial fix (outside the archive or all indoors)",
+                    lat0, lon0, n_sat)
+    street_az = _street_axis(cfg, epoch, cands, (0.0, 0.0))
+    if cfg.search == "street":
+        area = SearchArea(r, along, street_az if street_az is not None else 0.0)
+        cands = cands.subset(area.contains(cands.east_m, cands.north_m))
+        if len(cands) == 0:
+            return fail("no candidates in the street-shaped search area", lat0, lon0, n_sat)
+    az, el, cn0, tr = a["az_deg"][use], a["el_deg"][use], a["cn0_dbhz"][use], a["tracked"][use]
+    a_red, a_full = cands.masks(az, el)
+    thr: float | None = None
+    if cfg.is_probabilistic:
+        model = cfg.cn0_model or default_cn0_model()
+        table, _ = prob_table(
+            cn0, tr, model, p_max=cfg.p_max, p_min=cfg.p_min, p_diffracted=cfg.p_diffracted, p_untracked=cfg.p_untracked
+        )
+        score = score_from_masks(table, a_red, a_full)
+        loglik = score.copy()
+    else:
+        m = scheme_matrix(cfg.scheme, cfg.score_matrix)
+        thr = _threshold(cfg, cn0, tr) if m.shape[0] == 3 else None
+        oc = observation_classes(tr, cn0, m.shape[0], thr if thr is not None else 40.0)
+        full_oc = np.full(len(use), -1, dtype=np.int64)
+        full_oc[use] = oc
+        a["obs_class"] = full_oc
+        score = score_from_masks(table_from_matrix(m, oc), a_red, a_full)
+        loglik = cfg.score_temperature * score
+    if cfg.prior == "initial":
+        loglik = loglik + prior_loglik(cfg, epoch, cands, street_az)
+    return EpochScores(epoch, lat0, lon0, cands, score, loglik, a, n_sat, street_az, thr)

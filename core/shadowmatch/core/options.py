@@ -1,0 +1,183 @@
+"""What steers matching, by concept: the search, the scoring, the initial-fix prior, the Gauss–Newton
+variant and the time filters. :class:`MatchConfig` is their union, the one flat object that the CLI, the
+server's JSON (``config``) and the client SDK pass around. Angles [deg], distances [m], C/N0 [dB-Hz],
+speeds [m/s].
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from shadowmatch.core.errors import InputError
+from shadowmatch.core.scoring import CN0Model, scheme_matrix
+
+__all__ = [
+    "FilterOptions",
+    "GaussNewtonOptions",
+    "MatchConfig",
+    "PriorOptions",
+    "Scheme",
+    "ScoringOptions",
+    "SearchOptions",
+]
+
+Scheme = Literal["ss22", "ss23", "ss32", "ss33", "prob", "gn"]
+
+_STRICT = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class SearchOptions(BaseModel):
+    """Where candidates are searched: about the initial fix, a circle or an ellipse across the street."""
+
+    model_config = _STRICT
+
+    radius_m: float = Field(default=30.0, ge=1.0, le=500.0, description="search radius (across the street)")
+    search: Literal["circle", "street"] = "circle"
+    along_radius_m: float | None = Field(
+        default=None, ge=1.0, le=500.0, description="street search: half-length along the street (default radius/3)"
+    )
+    street_axis: Literal["auto", "skymask", "covariance"] = Field(
+        default="auto", description="where the street axis comes from ('auto': covariance if anisotropic, else skymask)"
+    )
+    street_azimuth_deg: float | None = Field(default=None, ge=0.0, lt=360.0, description="a known street axis")
+    height_offset_m: float = Field(
+        default=0.0, ge=-200.0, le=200.0, description="added to candidate heights (model datum → ellipsoidal)"
+    )
+    max_tiles: int = Field(default=64, ge=1, le=4096)
+
+    def along_extent_m(self, radius_m: float | None = None) -> float:
+        """Half-length of a street search along the street [m] (``along_radius_m``, default radius/3)."""
+        r = self.radius_m if radius_m is None else radius_m
+        return self.along_radius_m if self.along_radius_m is not None else r / 3.0
+
+    def reach_m(self, radius_m: float | None = None) -> float:
+        """How far from the search origin candidates can lie [m]: what a client must have cached."""
+        r = self.radius_m if radius_m is None else radius_m
+        return max(r, self.along_extent_m(r)) if self.search == "street" else r
+
+
+class ScoringOptions(BaseModel):
+    """How each candidate is scored against the observation (:mod:`shadowmatch.core.scoring`)."""
+
+    model_config = _STRICT
+
+    scheme: Scheme = Field(default="prob", description="scoring scheme (see shadowmatch.core.matching for the default)")
+    score_matrix: list[list[float]] | None = Field(
+        default=None,
+        description="own discrete matrix (rows: not tracked[/weak]/strong, cols: invisible[/diffracted]/visible); "
+        "overrides the scheme's table (not with 'prob'/'gn')",
+    )
+    cn0_threshold_dbhz: float | Literal["auto"] = Field(
+        default=40.0, description="weak/strong split; 'auto': median C/N0 of the epoch's tracked satellites"
+    )
+    elevation_mask_deg: float = Field(default=10.0, ge=0.0, le=60.0)
+    diffraction_el_deg: float = Field(default=3.0, ge=0.0, le=20.0)
+    diffraction_az_deg: float = Field(default=3.0, ge=0.0, le=20.0)
+    estimator: Literal["auto", "top_mean", "weighted", "max"] = Field(
+        default="auto", description="'auto': top_mean for discrete schemes, weighted for prob/gn"
+    )
+    top_tolerance: float = Field(default=1e-6, ge=0.0, le=100.0, description="scores this close to the top tie")
+    score_temperature: float = Field(
+        default=1.0, gt=0.0, le=100.0, description="discrete schemes: log-likelihood = temperature · score"
+    )
+    # probabilistic scheme (Ng et al. 2021)
+    cn0_model: CN0Model | None = Field(default=None, description="P(LOS | C/N0); default: the shipped smartLoc fit")
+    p_max: float = Field(default=0.85, gt=0.5, lt=1.0, description="P_BB where predicted LOS")
+    p_min: float = Field(default=0.15, gt=0.0, lt=0.5, description="P_BB where predicted blocked")
+    p_diffracted: float | None = Field(default=None, gt=0.0, lt=1.0, description="P_BB in the diffraction zone")
+    p_untracked: float | None = Field(
+        default=0.1, gt=0.0, lt=1.0,
+        description="P_C/N0 of untracked satellites (None: leave them out, as Ng et al. did)",
+    )
+    min_satellites: int = Field(default=4, ge=1, le=100, description="usable satellites needed for a fix")
+
+    @field_validator("cn0_threshold_dbhz")
+    @classmethod
+    def _thr(cls, v: float | str) -> float | str:
+        if isinstance(v, float | int) and not (0.0 <= float(v) <= 70.0):
+            raise ValueError(f"cn0_threshold_dbhz must be in [0, 70] dB-Hz or 'auto', got {v}")
+        return v
+
+    @model_validator(mode="after")
+    def _check_scoring(self) -> ScoringOptions:
+        if self.score_matrix is not None:
+            if self.scheme in ("prob", "gn"):
+                raise ValueError("score_matrix applies to the discrete schemes, not to 'prob' or 'gn'")
+            try:
+                scheme_matrix(None, self.score_matrix)
+            except InputError as exc:
+                raise ValueError(str(exc)) from None
+        if self.p_min >= self.p_max:
+            raise ValueError("p_min must be below p_max")
+        return self
+
+    @property
+    def is_probabilistic(self) -> bool:
+        return self.scheme in ("prob", "gn")
+
+    def resolved_estimator(self) -> Literal["top_mean", "weighted", "max"]:
+        if self.estimator != "auto":
+            return self.estimator
+        return "weighted" if self.is_probabilistic else "top_mean"
+
+    @property
+    def scheme_label(self) -> str:
+        """The scheme's name in results ('custom' for an own score matrix)."""
+        return self.scheme if self.score_matrix is None else "custom"
+
+
+class PriorOptions(BaseModel):
+    """The initial fix as a Gaussian prior over the candidates (its along-street information)."""
+
+    model_config = _STRICT
+
+    prior: Literal["none", "initial"] = Field(
+        default="none", description="'initial': multiply by a Gaussian about the initial fix (along-street info)"
+    )
+    prior_across_sigma_m: float = Field(default=15.0, gt=0.0, le=1000.0)
+    prior_along_sigma_m: float = Field(default=5.0, gt=0.0, le=1000.0)
+
+
+class GaussNewtonOptions(BaseModel):
+    """The Gauss–Newton variant (``scheme='gn'``, Ng et al. 2021)."""
+
+    model_config = _STRICT
+
+    gn_alpha_per_deg: float = Field(default=0.3, gt=0.0, le=10.0, description="tanh steepness α [1/deg]")
+    gn_max_iter: int = Field(default=20, ge=1, le=200)
+    gn_start: Literal["initial", "candidate"] = Field(default="initial", description="start of the iteration")
+
+
+class FilterOptions(BaseModel):
+    """Filtering over epochs (:mod:`shadowmatch.core.filters`)."""
+
+    model_config = _STRICT
+
+    filter: Literal["none", "grid", "particle"] = "none"
+    motion: Literal["static", "walk", "drive"] = Field(default="walk", description="filter motion model")
+    speed_sigma_mps: float | None = Field(
+        default=None, ge=0.0, le=100.0, description="random-walk speed σ (default: static 0.05, walk 1.5, drive 8)"
+    )
+    n_particles: int = Field(default=2000, ge=50, le=100_000)
+    filter_reset_gap_s: float = Field(default=30.0, gt=0.0, description="restart the filter after a longer gap")
+    filter_use_initial: bool = Field(
+        default=True,
+        description="filters: also update with the initial fix as a Gaussian measurement (its along-street "
+        "information; covariance from the fix, else prior_along/across_sigma_m)",
+    )
+    seed: int = 0
+
+    def speed_sigma(self) -> float:
+        if self.speed_sigma_mps is not None:
+            return self.speed_sigma_mps
+        return {"static": 0.05, "walk": 1.5, "drive": 8.0}[self.motion]
+
+
+class MatchConfig(FilterOptions, GaussNewtonOptions, PriorOptions, ScoringOptions, SearchOptions):
+    """Everything that steers matching: the union of :class:`SearchOptions`, :class:`ScoringOptions`,
+    :class:`PriorOptions`, :class:`GaussNewtonOptions` and :class:`FilterOptions` (see each for its
+    fields). Angles [deg], distances [m], C/N0 [dB-Hz], speeds [m/s]."""
+
+    model_config = _STRICT
