@@ -174,10 +174,13 @@ def gather_candidates(
     diffraction_el_deg: float = 3.0,
     diffraction_az_deg: float = 3.0,
     max_tiles: int = 64,
+    antenna_height_m: float | None = None,
 ) -> CandidateSet:
     """The outdoor grid points inside ``area`` about (lat, lon), from every tile the area touches.
 
     Tiles missing from the source are skipped (their points are simply not candidates).
+    ``antenna_height_m``: height above ground to evaluate boundaries and candidate heights at (default:
+    the archive's grid height).
     """
     if not (math.isfinite(area.across_m) and math.isfinite(area.along_m) and area.across_m > 0 and area.along_m > 0):
         raise InputError(f"search area semi-axes must be positive, got {area.across_m}, {area.along_m} m")
@@ -206,10 +209,12 @@ def gather_candidates(
             continue
         k = len(used)
         used.append(t)
-        skies.append(tile_sky(t, diffraction_el_deg, diffraction_az_deg))
+        hag = t.boundaries.height_above_ground_m
+        raise_m = 0.0 if antenna_height_m is None else float(antenna_height_m) - hag
+        skies.append(tile_sky(t, diffraction_el_deg, diffraction_az_deg, raise_m))
         es.append(de[inside])
         ns.append(dn[inside])
-        hs.append(t.ground_h_m[inside] + t.boundaries.height_above_ground_m)
+        hs.append(t.ground_h_m[inside] + hag + raise_m)
         tof.append(np.full(len(inside), k, dtype=np.int64))
         rws.append(inside.astype(np.int64))
         pi = t.point_index[inside]

@@ -1,27 +1,39 @@
-"""Filtering over epochs: a grid Bayes filter and a particle filter on the per-epoch likelihoods.
+"""Matching over time: a causal grid Bayes filter and a particle filter for real time, and a
+forward–backward grid smoother for batch work, all on the per-epoch likelihoods of single-epoch matching
+(:func:`~shadowmatch.core.likelihood.score_epoch`) and the motion model of :mod:`~shadowmatch.core.motion`.
 
-Both use the same per-epoch log-likelihood over candidates as single-epoch matching
-(:func:`~shadowmatch.core.likelihood.score_epoch`, prior included when ``config.prior == 'initial'``) and a random-walk
-motion model whose step σ is ``speed_sigma_mps · dt`` (static receivers: a few cm per epoch); for moving
-receivers the state is first moved by a velocity estimated from the filter's own recent estimates.
+**Grid filter.** The state is a density on the archive's global grid (:class:`~shadowmatch.core.griddensity.
+GridDensity`). Each epoch: move and blur it by the motion step; score the candidates about the initial
+fix (or, without one, about the predicted mean); multiply; estimate the posterior mean and covariance.
+Cells that are not candidates (indoors) get zero probability. The state is bounded: its window keeps only
+cells near the peak, and a density that has spread wider than :data:`~shadowmatch.core.griddensity.
+MAX_CELLS` cells (epochs without candidates: outside the archive, no satellites) is dropped and the
+filter starts again from the next epoch's likelihood.
 
-**Grid filter.** The state is a log-posterior on the archive's global grid (the tile scheme's
-pixels, shared by all tiles, so windows shift by whole cells). Each epoch: predict by a Gaussian
-blur of the posterior (separable, as two small matrix products, padded so that probability can leave
-the old window); score the candidates within the search radius of the predicted mean (or of the
-initial fix when the filter is not converged); update; estimate the posterior mean and covariance.
-Cells that are not candidates (indoors) get zero probability.
+**Recovering from a wrong mode.** The prior of every update is a mixture: with probability
+``1 − filter_outlier_prob`` the predicted density, else uniform over the search area. The mixture's
+uniform part is the filter's own test of its state: the posterior mass it receives is the probability
+that the receiver is *not* where the filter thought (the prediction has little mass where this epoch's
+likelihood is high). When that mass exceeds ½ the filter has detected a wrong mode; it counts it
+(``n_recoveries``) and the update has already moved the state to the epoch's likelihood, so it never
+stays worse than single-epoch matching for long.
 
-**Particle filter.** Particles carry east/north offsets in a fixed local frame; each epoch they are
-moved by the motion model, weighted by the log-likelihood of the candidate cell they fall in
-(indoor cells weigh zero), and resampled (systematic) when the effective sample size drops below
-half. If every particle dies, the filter restarts from the epoch's candidate distribution.
+**Smoother** (``filter='smoother'``, batch): the grid filter forwards over the epochs, then a second grid
+filter backwards over the same likelihoods (each epoch scored once); the smoothed density at epoch k is
+the forward posterior times the backward prediction from epoch k+1 (which excludes epoch k's own
+likelihood, so nothing is counted twice).
+
+**Particle filter.** Particles carry east/north offsets in a fixed local frame; each epoch they are moved
+by the motion model, weighted by the log-likelihood of the candidate cell they fall in (indoor cells
+weigh zero), and resampled (systematic) when the effective sample size drops below half. If every
+particle dies, the filter restarts from the epoch's candidate distribution.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,25 +43,36 @@ from shadowmatch.core.estimates import Estimate
 from shadowmatch.core.fix import Fix
 from shadowmatch.core.fixes import failed_fix, fix_from_estimate
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
+from shadowmatch.core.griddensity import GridDensity
 from shadowmatch.core.likelihood import EpochScores, prior_loglik, score_epoch
+from shadowmatch.core.motion import Step, TrackVelocity, dt_s, step_between
 from shadowmatch.core.observations import Epoch
 from shadowmatch.core.options import MatchConfig
 from shadowmatch.core.uncertainty import weighted_cov
 
-__all__ = ["GridFilter", "ParticleFilter", "run_filter"]
+__all__ = ["GridFilter", "ParticleFilter", "run_filter", "smooth"]
 
 
-def _gauss_matrix(n_in: int, pad: int, sigma_cells: float, shift_cells: float = 0.0) -> F64:
-    """(n_in + 2·pad, n_in) matrix that shifts and blurs a padded axis:
-    out[i] = Σ_j K(i − pad − j − shift) in[j]."""
-    i = np.arange(n_in + 2 * pad)[:, None] - pad
-    j = np.arange(n_in)[None, :]
-    k = np.exp(-0.5 * ((i - j - shift_cells) / sigma_cells) ** 2)
-    k /= k.sum(axis=0, keepdims=True)
-    return np.asarray(k, dtype=np.float64)
+def _score(epoch: Epoch, tiles: TileSource, cfg: MatchConfig,
+           predicted: tuple[float, float, float] | None) -> EpochScores:
+    """Single-epoch scores about the initial fix and the ``predicted`` circle (lat, lon, radius) of a
+    filter (either alone when the other is missing), with the initial fix as a Gaussian measurement when
+    ``filter_use_initial`` (not already the prior, and no ranging: the pseudoranges that made the fix are
+    in the likelihood already)."""
+    if epoch.fix is None:
+        if predicted is None:
+            es = score_epoch(epoch, tiles, cfg)
+        else:
+            es = score_epoch(epoch, tiles, cfg, origin=predicted[:2], radius_m=predicted[2])
+    else:
+        es = score_epoch(epoch, tiles, cfg, also=predicted)
+    ranged = bool(es.sat.get("ranging", np.zeros(0, dtype=bool)).any())
+    if es.ok and cfg.filter_use_initial and cfg.prior != "initial" and epoch.fix is not None and not ranged:
+        es.loglik = es.loglik + prior_loglik(cfg, epoch, es.cands, es.street_azimuth_deg)
+    return es
 
 
-def _weighted_estimate(es: EpochScores, lp: F64) -> Estimate:
+def _estimate(es: EpochScores, lp: F64) -> Estimate:
     w = np.exp(lp - lp.max())
     w /= w.sum()
     c = es.cands
@@ -59,114 +82,148 @@ def _weighted_estimate(es: EpochScores, lp: F64) -> Estimate:
     return Estimate(pe, pn, float(c.h_m[best]), cov, int(np.sum(lp >= lp.max() - 1e-9)), best, float(es.score[best]))
 
 
-def _score(epoch: Epoch, tiles: TileSource, cfg: MatchConfig, origin: tuple[float, float] | None) -> EpochScores:
-    """Single-epoch scores about the initial fix (or ``origin`` when the epoch has none), with the
-    initial fix as a Gaussian measurement when ``filter_use_initial`` (and not already the prior)."""
-    es = score_epoch(epoch, tiles, cfg, origin=origin)
-    if es.ok and cfg.filter_use_initial and cfg.prior != "initial" and epoch.fix is not None:
-        es.loglik = es.loglik + prior_loglik(cfg, epoch, es.cands, es.street_azimuth_deg)
-    return es
+def _logsumexp(x: F64) -> float:
+    m = float(np.max(x))
+    return m + math.log(float(np.sum(np.exp(x - m)))) if math.isfinite(m) else m
 
 
-def _dt_s(prev: Epoch | None, cur: Epoch) -> float:
-    if prev is None or prev.gps_millis is None or cur.gps_millis is None:
-        return 1.0
-    return max(0.0, (cur.gps_millis - prev.gps_millis) / 1000.0)
+@dataclass
+class _Update:
+    """One epoch of a grid pass: its scores, the prior and the posterior at its candidates (log, (n,))."""
 
-
-class _Velocity:
-    """Velocity [m/s] (east, north) estimated from successive filter estimates, exponentially smoothed;
-    zero for static receivers. The prediction moves the state by velocity · dt before blurring, which
-    removes the lag of a pure random walk behind a receiver moving along the street."""
-
-    def __init__(self, config: MatchConfig) -> None:
-        self.on = config.motion != "static"
-        self.v = np.zeros(2)
-        self.last: tuple[float, float, float] | None = None  # (lat, lon, t_s)
-
-    def update(self, fix: Fix, t_s: float | None) -> None:
-        if not self.on or not fix.ok or fix.lat_deg is None or fix.lon_deg is None or t_s is None:
-            return
-        if self.last is not None and t_s > self.last[2]:
-            e, n, _ = geodetic_to_enu(fix.lat_deg, fix.lon_deg, 0.0, self.last[0], self.last[1], 0.0)
-            dt = t_s - self.last[2]
-            vel = np.array([float(e), float(n)]) / dt
-            self.v = 0.7 * self.v + 0.3 * vel
-        self.last = (fix.lat_deg, fix.lon_deg, t_s)
-
-    def step_m(self, dt: float) -> F64:
-        return self.v * dt if self.on else np.zeros(2)
+    es: EpochScores
+    prior: F64
+    posterior: F64
 
 
 class GridFilter:
-    """Grid Bayes filter on the archive's global grid (see the module docstring)."""
+    """Causal grid Bayes filter on the archive's global grid (see the module docstring)."""
+
+    name = "grid"
 
     def __init__(self, tiles: TileSource, config: MatchConfig) -> None:
-        self.vel = _Velocity(config)
         self.tiles = tiles
         self.cfg = config
-        self.lp: F64 | None = None  # log-posterior raster (H, W)
-        self.gx0 = 0
-        self.gy0 = 0
-        self.mean_latlon: tuple[float, float] | None = None
+        self.density: GridDensity | None = None
+        self.spacing_m = 1.0
         self.prev: Epoch | None = None
+        self.track = TrackVelocity()
+        self.n_recoveries = 0
 
-    def _predict(self, dt: float, spacing_m: float) -> None:
-        assert self.lp is not None
-        sig_m = self.cfg.speed_sigma() * dt
-        if sig_m <= 1e-3:
-            return
-        s = sig_m / spacing_m
-        shift = self.vel.step_m(dt) / spacing_m  # cells: +east = +x, +north = −y
-        pad = math.ceil(3 * s + float(np.max(np.abs(shift))))
-        p = np.exp(self.lp - self.lp.max())
-        h, w = p.shape
-        ky = _gauss_matrix(h, pad, s, -float(shift[1]))
-        kx = _gauss_matrix(w, pad, s, float(shift[0]))
-        pb = ky @ p @ kx.T
-        self.lp = np.log(pb + 1e-300)
-        self.gx0 -= pad
-        self.gy0 -= pad
+    # --- the pieces -----------------------------------------------------------------------------
+    def _moved(self, step: Step) -> GridDensity | None:
+        d = self.density
+        if d is None:
+            return None
+        sp = self.spacing_m
+        alt = None if step.alt is None else ((step.alt[0] / sp, -step.alt[1] / sp), step.alt[2] / sp, step.alt[3])
+        moved = d.moved((step.east_m / sp, -step.north_m / sp), step.sigma_m / sp, alt)
+        return None if moved.too_wide else moved
 
-    def step(self, epoch: Epoch) -> Fix:
-        cfg = self.cfg
-        dt = _dt_s(self.prev, epoch)
-        origin = self.mean_latlon if epoch.fix is None else None
-        es = _score(epoch, self.tiles, cfg, origin)
-        if not es.ok:
-            self.prev = epoch
-            if self.lp is not None:
-                self._predict(dt, 1.0)
-            return failed_fix(epoch, es.reason or "no solution", cfg, n_satellites=es.n_satellites, filter_name="grid")
-        c = es.cands
-        if self.lp is not None:
-            self._predict(dt, c.spacing_m)
-            assert self.lp is not None
-            h, w = self.lp.shape
-            ix = c.gx - self.gx0
-            iy = c.gy - self.gy0
-            inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
-            prior = np.full(len(c), -np.inf)
-            prior[inside] = self.lp[iy[inside], ix[inside]]
-            top = float(np.max(prior)) if np.any(np.isfinite(prior)) else 0.0
-            floor = top - 20.0
-            prior = np.maximum(prior, floor)
-            prior -= top
-        else:
-            prior = np.zeros(len(c))
-        lp = prior + es.loglik
-        lp -= lp.max()
-        # store the posterior raster over the candidates' bounding box
-        gx0, gy0 = int(c.gx.min()), int(c.gy.min())
-        raster = np.full((int(c.gy.max()) - gy0 + 1, int(c.gx.max()) - gx0 + 1), -np.inf)
-        raster[c.gy - gy0, c.gx - gx0] = lp
-        self.lp, self.gx0, self.gy0 = raster, gx0, gy0
-        est = _weighted_estimate(es, lp)
-        fix = fix_from_estimate(es, est, cfg, filter_name="grid")
-        self.vel.update(fix, None if epoch.gps_millis is None else epoch.gps_millis / 1000.0)
-        self.mean_latlon = (float(fix.lat_deg or 0.0), float(fix.lon_deg or 0.0))
+    def _predicted_circle(self, d: GridDensity) -> tuple[float, float, float]:
+        """(lat, lon) [deg] of the predicted mean and the radius [m] that holds the prediction: 3σ of its
+        wider axis plus 5 m, within [10 m, max_radius_m]."""
+        w = np.exp(d.lp - d.lp.max())
+        w /= w.sum()
+        h, wd = d.shape
+        wy, wx = w.sum(axis=1), w.sum(axis=0)
+        ys, xs = np.arange(h) + d.gy0 + 0.5, np.arange(wd) + d.gx0 + 0.5
+        py, px = float(wy @ ys), float(wx @ xs)
+        sd = math.sqrt(max(float(wy @ (ys - py) ** 2), float(wx @ (xs - px) ** 2))) * self.spacing_m
+        lon, lat = self.tiles.scheme.pixel_to_lonlat(px, py)
+        return float(lat), float(lon), min(self.cfg.max_radius_m, max(10.0, 3.0 * sd + 5.0))
+
+    def _prior_at(self, pred: GridDensity | None, es: EpochScores) -> F64:
+        """log prior at the candidates: the predicted density's probability of each cell, mixed with a
+        uniform share ``filter_outlier_prob`` over the candidates (the recovery from wrong modes)."""
+        n = len(es.cands)
+        if pred is None:
+            return np.full(n, -math.log(n))
+        lp = pred.at(es.cands.gx, es.cands.gy) - _logsumexp(pred.lp[np.isfinite(pred.lp)])
+        eps = self.cfg.filter_outlier_prob
+        return np.logaddexp(math.log1p(-eps) + lp, math.log(eps / n))
+
+    def _advance(self, epoch: Epoch, step: Step | None, es: EpochScores | None = None) -> _Update | None:
+        """Predict to ``epoch`` by ``step``, score it (unless ``es`` is given), update; None when the epoch
+        has no candidates (the state is then only the prediction)."""
+        pred = self._moved(step) if step is not None else self.density
+        if es is None:
+            circle = self._predicted_circle(pred) if pred is not None else None
+            es = _score(epoch, self.tiles, self.cfg, circle)
         self.prev = epoch
+        if not es.ok:
+            self.density = pred
+            return None
+        self.spacing_m = es.cands.spacing_m
+        prior = self._prior_at(pred, es)
+        ll = self.cfg.filter_loglik_weight * es.loglik
+        post = prior + ll
+        post = post - _logsumexp(post)
+        if pred is not None:
+            n = len(es.cands)
+            unif = math.log(self.cfg.filter_outlier_prob / n) + ll
+            if _logsumexp(unif - _logsumexp(prior + ll)) > math.log(0.5):
+                self.n_recoveries += 1
+        self.density = GridDensity.from_cells(es.cands.gx, es.cands.gy, post).cropped()
+        return _Update(es, prior, post)
+
+    def step_for(self, epoch: Epoch) -> Step | None:
+        if self.prev is None:
+            return None
+        return step_between(self.prev, epoch, self.cfg, self.track.v if self.cfg.motion != "static" else None)
+
+    # --- real time ----------------------------------------------------------------------------------
+    def step(self, epoch: Epoch) -> Fix:
+        """Filter one more epoch and return its fix."""
+        up = self._advance(epoch, self.step_for(epoch))
+        if up is None:
+            reason = "no candidates: the filter only predicted"
+            return failed_fix(epoch, reason, self.cfg, filter_name=self.name)
+        fix = fix_from_estimate(up.es, _estimate(up.es, up.posterior), self.cfg, filter_name=self.name)
+        self.track.update(fix.lat_deg, fix.lon_deg, None if epoch.gps_millis is None else epoch.gps_millis / 1000.0)
         return fix
+
+
+def _failed(e: Epoch, es: EpochScores | None, cfg: MatchConfig, name: str) -> Fix:
+    reason = es.reason if es is not None and es.reason else "no candidates"
+    return failed_fix(e, reason, cfg, n_satellites=es.n_satellites if es is not None else 0, filter_name=name)
+
+
+def smooth(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig) -> list[Fix]:
+    """Forward–backward grid smoothing of one track (time order; see the module docstring)."""
+    eps = list(epochs)
+    fwd = GridFilter(tiles, config)
+    ups: list[_Update | None] = []
+    scores: list[EpochScores | None] = []
+    for e in eps:
+        up = fwd._advance(e, fwd.step_for(e))
+        ups.append(up)
+        scores.append(up.es if up is not None else None)
+        if up is not None:
+            m = _estimate(up.es, up.posterior)
+            lat, lon, _ = enu_to_geodetic(m.east_m, m.north_m, 0.0, up.es.origin_lat_deg, up.es.origin_lon_deg, 0.0)
+            fwd.track.update(float(lat), float(lon), None if e.gps_millis is None else e.gps_millis / 1000.0)
+    bwd = GridFilter(tiles, config)
+    out: list[Fix] = [failed_fix(e, "not smoothed", config) for e in eps]
+    nxt: Epoch | None = None
+    for k in range(len(eps) - 1, -1, -1):
+        e = eps[k]
+        step = None if nxt is None else step_between(e, nxt, config, fwd.track.v).reversed()
+        up = ups[k]
+        pred = bwd._moved(step) if step is not None else bwd.density
+        if up is None:
+            bwd.density = pred
+            out[k] = _failed(e, scores[k], config, "smoother")
+            nxt = e
+            continue
+        bprior = bwd._prior_at(pred, up.es)
+        lp = up.posterior + bprior
+        out[k] = fix_from_estimate(up.es, _estimate(up.es, lp), config, filter_name="smoother")
+        bpost = bprior + config.filter_loglik_weight * up.es.loglik
+        bwd.density = GridDensity.from_cells(up.es.cands.gx, up.es.cands.gy, bpost - _logsumexp(bpost)).cropped()
+        bwd.spacing_m = up.es.cands.spacing_m
+        nxt = e
+    return out
 
 
 class ParticleFilter:
@@ -176,7 +233,7 @@ class ParticleFilter:
         self.tiles = tiles
         self.cfg = config
         self.rng = np.random.default_rng(config.seed)
-        self.vel = _Velocity(config)
+        self.track = TrackVelocity()
         self.frame: tuple[float, float] | None = None  # (lat0, lon0) of the particle frame
         self.xy: F64 | None = None  # (N, 2) east/north [m] in the frame
         self.logw: F64 | None = None
@@ -212,20 +269,25 @@ class ParticleFilter:
 
     def step(self, epoch: Epoch) -> Fix:
         cfg = self.cfg
-        dt = _dt_s(self.prev, epoch)
-        self.prev = epoch
-        origin: tuple[float, float] | None = None
-        if self.xy is not None and self.frame is not None and self.logw is not None:
-            sig = cfg.speed_sigma() * dt
-            self.xy = self.xy + self.vel.step_m(dt)[None, :]
-            if sig > 0:
-                self.xy = self.xy + self.rng.normal(0.0, sig, self.xy.shape)
-            if epoch.fix is None:
-                w = np.exp(self.logw - self.logw.max())
-                m = (w / w.sum()) @ self.xy
-                lat, lon, _ = enu_to_geodetic(m[0], m[1], 0.0, self.frame[0], self.frame[1], 0.0)
-                origin = (float(lat), float(lon))
-        es = _score(epoch, self.tiles, cfg, origin)
+        prev, self.prev = self.prev, epoch
+        predicted: tuple[float, float, float] | None = None
+        if self.xy is not None and self.frame is not None and self.logw is not None and prev is not None:
+            step = step_between(prev, epoch, cfg, self.track.v if cfg.motion != "static" else None)
+            n = len(self.xy)
+            mean = np.tile([step.east_m, step.north_m], (n, 1))
+            sig = np.full(n, step.sigma_m)
+            if step.alt is not None:
+                alt = self.rng.random(n) < step.alt[3]
+                mean[alt] = (step.alt[0], step.alt[1])
+                sig[alt] = step.alt[2]
+            self.xy = self.xy + mean + self.rng.normal(0.0, 1.0, self.xy.shape) * sig[:, None]
+            w = np.exp(self.logw - self.logw.max())
+            w /= w.sum()
+            m = w @ self.xy
+            sd = math.sqrt(float(np.max(w @ (self.xy - m) ** 2)))
+            lat, lon, _ = enu_to_geodetic(m[0], m[1], 0.0, self.frame[0], self.frame[1], 0.0)
+            predicted = (float(lat), float(lon), min(cfg.max_radius_m, max(10.0, 3.0 * sd + 5.0)))
+        es = _score(epoch, self.tiles, cfg, predicted)
         if not es.ok:
             return failed_fix(epoch, es.reason or "no solution", cfg, n_satellites=es.n_satellites,
                               filter_name="particle")
@@ -259,28 +321,31 @@ class ParticleFilter:
         j = es.cands.nearest(pe - oe, pn - on)
         est = Estimate(pe - oe, pn - on, float(es.cands.h_m[j]), cov, 1, j, float(es.score[j]))
         fix = fix_from_estimate(es, est, cfg, filter_name="particle")
-        self.vel.update(fix, None if epoch.gps_millis is None else epoch.gps_millis / 1000.0)
+        self.track.update(fix.lat_deg, fix.lon_deg, None if epoch.gps_millis is None else epoch.gps_millis / 1000.0)
         return fix
 
 
 def run_filter(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig) -> list[Fix]:
-    """Filter the epochs (in the given order) with ``config.filter`` ('grid' or 'particle').
+    """Match the epochs (in the given order) with ``config.filter``: 'grid' or 'particle' (causal) or
+    'smoother' (forward–backward).
 
-    The filter restarts after a gap longer than ``config.filter_reset_gap_s`` or when time runs
+    Each track restarts after a gap longer than ``config.filter_reset_gap_s`` or when time runs
     backwards (a new recording or track in the same input).
     """
-
-    def new() -> GridFilter | ParticleFilter:
-        return GridFilter(tiles, config) if config.filter == "grid" else ParticleFilter(tiles, config)
-
-    f = new()
-    out: list[Fix] = []
+    tracks: list[list[Epoch]] = []
     prev: Epoch | None = None
     for e in epochs:
-        if prev is not None and prev.gps_millis is not None and e.gps_millis is not None:
-            gap_s = (e.gps_millis - prev.gps_millis) / 1000.0
-            if gap_s < 0 or gap_s > config.filter_reset_gap_s:
-                f = new()
-        out.append(f.step(e))
+        if prev is None or (prev.gps_millis is not None and e.gps_millis is not None
+                            and not 0.0 <= dt_s(prev, e) <= config.filter_reset_gap_s):
+            tracks.append([])
+        tracks[-1].append(e)
         prev = e
+    out: list[Fix] = []
+    for track in tracks:
+        if config.filter == "smoother":
+            out.extend(smooth(track, tiles, config))
+            continue
+        f: GridFilter | ParticleFilter = GridFilter(tiles, config) if config.filter == "grid" else ParticleFilter(
+            tiles, config)
+        out.extend(f.step(e) for e in track)
     return out

@@ -11,6 +11,7 @@ variant all start from the :class:`EpochScores` computed here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,17 +19,29 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shadowmatch.core.archive import TileSource
-from shadowmatch.core.arrays import F64
+from shadowmatch.core.arrays import F64, Bool
 from shadowmatch.core.candidates import CandidateSet, SearchArea, gather_candidates
+from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.observations import Epoch
 from shadowmatch.core.options import MatchConfig
+from shadowmatch.core.ranging import (
+    CLOCK_GROUP,
+    RangingData,
+    clock_offsets,
+    log_emg,
+    log_gauss,
+    pr_sigma_m,
+    ranging_residuals,
+)
 from shadowmatch.core.scoring import (
     default_cn0_model,
+    los_probability,
     observation_classes,
     prob_table,
     scheme_matrix,
     score_from_masks,
     table_from_matrix,
+    temper,
 )
 from shadowmatch.core.street import StreetFrame, street_axis_from_cov, street_axis_from_skymask
 from shadowmatch.core.uncertainty import ellipse_from_cov
@@ -64,14 +77,38 @@ class EpochScores:
 
 
 def _sat_arrays(epoch: Epoch) -> dict[str, NDArray[Any]]:
-    """``az_deg``, ``el_deg``, ``cn0_dbhz`` (NaN if unknown) float64 and ``tracked`` bool, each (n_sat,)."""
+    """``az_deg``, ``el_deg``, ``cn0_dbhz`` (NaN if unknown), ``pr_m`` (corrected pseudorange, NaN if none)
+    float64 (n_sat,), ``sat_ecef_m`` (n_sat, 3) (NaN if unknown), ``tracked`` bool and ``constellation``
+    '<U1' (n_sat,)."""
     s = epoch.satellites
+    n = len(s)
     return {
-        "az_deg": np.fromiter((o.az_deg for o in s), dtype=np.float64, count=len(s)),
-        "el_deg": np.fromiter((o.el_deg for o in s), dtype=np.float64, count=len(s)),
-        "cn0_dbhz": np.fromiter((np.nan if o.cn0_dbhz is None else o.cn0_dbhz for o in s), dtype=np.float64, count=len(s)),
-        "tracked": np.fromiter((o.tracked for o in s), dtype=bool, count=len(s)),
+        "az_deg": np.fromiter((o.az_deg for o in s), dtype=np.float64, count=n),
+        "el_deg": np.fromiter((o.el_deg for o in s), dtype=np.float64, count=n),
+        "cn0_dbhz": np.fromiter((np.nan if o.cn0_dbhz is None else o.cn0_dbhz for o in s), dtype=np.float64, count=n),
+        "tracked": np.fromiter((o.tracked for o in s), dtype=bool, count=n),
+        "constellation": np.array([o.constellation.value for o in s], dtype="<U1"),
+        "pr_m": np.fromiter((np.nan if o.pr_corrected_m is None or o.sat_ecef_m is None else o.pr_corrected_m
+                             for o in s), dtype=np.float64, count=n),
+        "sat_ecef_m": np.array([o.sat_ecef_m if o.sat_ecef_m is not None else (np.nan,) * 3 for o in s],
+                               dtype=np.float64).reshape(n, 3),
     }
+
+
+def ranging_data(config: MatchConfig, a: dict[str, NDArray[Any]], use: Bool) -> RangingData | None:
+    """The scored satellites with corrected pseudoranges (:class:`RangingData`; indices into the scored
+    ones), or None when ranging is off or fewer than 4 of them have one."""
+    if config.ranging == "off":
+        return None
+    pr = a["pr_m"][use]
+    ok = np.isfinite(pr) & a["tracked"][use]
+    if ok.sum() < 4:
+        return None
+    idx = np.flatnonzero(ok)
+    const = a["constellation"][use][idx]
+    group = np.array([CLOCK_GROUP.get(str(c), 5) for c in const], dtype=np.int64)
+    sigma = pr_sigma_m(a["el_deg"][use][idx], a["cn0_dbhz"][use][idx], config.pr_sigma0_m, config.pr_cn0_ref_dbhz)
+    return RangingData(idx, a["sat_ecef_m"][use][idx], pr[idx], group, sigma)
 
 
 def _threshold(config: MatchConfig, cn0: F64, tracked: NDArray[np.bool_]) -> float:
@@ -112,6 +149,37 @@ def prior_loglik(config: MatchConfig, epoch: Epoch, cands: CandidateSet, street_
     return np.asarray(-0.5 * (inv[0, 0] * e * e + 2 * inv[0, 1] * e * n + inv[1, 1] * n * n), dtype=np.float64)
 
 
+def _ranging_loglik(
+    cfg: MatchConfig,
+    rd: RangingData,
+    cands: CandidateSet,
+    a_red: Bool,
+    a_full: Bool,
+    lat0: float,
+    lon0: float,
+    p_los: F64 | None,
+) -> F64:
+    """Σ over the ranging satellites of ``log[P_BB P N(d) + (1 − P_BB)(1 − P) EMG(d)]`` per candidate (n,),
+    plus the clock integration factor (:mod:`shadowmatch.core.ranging`); ``p_los`` (m,) the C/N0 evidence
+    (None: the discrete schemes, which use the prediction alone)."""
+    h_ell = cands.h_m + cfg.height_offset_m
+    h0 = float(np.median(h_ell))
+    v = ranging_residuals(rd, lat0, lon0, h0, cands.east_m, cands.north_m, h_ell - h0)
+    vis = a_full[rd.index].T  # (n, m) predicted in line of sight
+    red = a_red[rd.index].T
+    b, log_fac = clock_offsets(v, vis, rd.group, rd.sigma_m)
+    d = v - b
+    pd = cfg.p_min if cfg.p_diffracted is None else cfg.p_diffracted
+    pbb = np.where(vis, cfg.p_max, np.where(red, pd, cfg.p_min))
+    sig = rd.sigma_m[None, :]
+    l_los = np.log(pbb) + log_gauss(d, sig)
+    l_nlos = np.log1p(-pbb) + log_emg(d, sig, cfg.nlos_delay_m)
+    if p_los is not None:
+        l_los = l_los + np.log(p_los)[None, :]
+        l_nlos = l_nlos + np.log1p(-p_los)[None, :]
+    return np.asarray(np.logaddexp(l_los, l_nlos).sum(axis=1) + log_fac, dtype=np.float64)
+
+
 def score_epoch(
     epoch: Epoch,
     tiles: TileSource,
@@ -119,11 +187,14 @@ def score_epoch(
     *,
     origin: tuple[float, float] | None = None,
     radius_m: float | None = None,
+    also: tuple[float, float, float] | None = None,
 ) -> EpochScores:
     """Candidates, scores and log-likelihoods for one epoch.
 
     ``origin``: (lat, lon) [deg] of the search centre (default: the epoch's initial fix);
-    ``radius_m``: overrides the config's search radius (filters widen it when uncertain).
+    ``radius_m``: overrides the search radius (default: from the initial fix's covariance,
+    :meth:`~shadowmatch.core.options.SearchOptions.radius_for`); ``also``: (lat, lon [deg], radius [m]) of
+    a second circle whose candidates join the search (a filter's prediction beside the initial fix).
     """
     cfg = config or MatchConfig()
     a = _sat_arrays(epoch)
@@ -147,13 +218,24 @@ def score_epoch(
             f"{n_sat} usable satellites above the {cfg.elevation_mask_deg:g}° mask, {cfg.min_satellites} needed",
             lat0, lon0, n_sat,
         )
-    r = float(radius_m if radius_m is not None else cfg.radius_m)
+    r = float(radius_m if radius_m is not None else cfg.radius_for(epoch.fix.cov_matrix_m2() if epoch.fix else None))
     along = cfg.along_extent_m(r)
     extent = cfg.reach_m(r)
+    reach = extent
+    ae = an = 0.0
+    if also is not None:
+        ae_a, an_a, _ = geodetic_to_enu(also[0], also[1], 0.0, lat0, lon0, 0.0)
+        ae, an = float(ae_a), float(an_a)
+        reach = max(extent, math.hypot(ae, an) + also[2])
     cands = gather_candidates(
-        tiles, lat0, lon0, SearchArea.circle(extent),
+        tiles, lat0, lon0, SearchArea.circle(reach),
         diffraction_el_deg=cfg.diffraction_el_deg, diffraction_az_deg=cfg.diffraction_az_deg, max_tiles=cfg.max_tiles,
+        antenna_height_m=cfg.antenna_height_for(cfg.motion),
     )
+    if also is not None and len(cands):
+        keep = (cands.east_m**2 + cands.north_m**2 <= extent**2) | (
+            (cands.east_m - ae) ** 2 + (cands.north_m - an) ** 2 <= also[2] ** 2)
+        cands = cands.subset(keep)
     if len(cands) == 0:
         return fail(f"no candidates within {extent:g} m of the initial fix (outside the archive or all indoors)",
                     lat0, lon0, n_sat)
@@ -164,14 +246,26 @@ def score_epoch(
         if len(cands) == 0:
             return fail("no candidates in the street-shaped search area", lat0, lon0, n_sat)
     az, el, cn0, tr = a["az_deg"][use], a["el_deg"][use], a["cn0_dbhz"][use], a["tracked"][use]
+    const = a["constellation"][use]
     a_red, a_full = cands.masks(az, el)
     thr: float | None = None
+    rd = ranging_data(cfg, a, use)
+    a["ranging"] = np.zeros(len(use), dtype=bool)
+    if rd is not None:
+        a["ranging"][np.flatnonzero(use)[rd.index]] = True
     if cfg.is_probabilistic:
         model = cfg.cn0_model or default_cn0_model()
         table, _ = prob_table(
-            cn0, tr, model, p_max=cfg.p_max, p_min=cfg.p_min, p_diffracted=cfg.p_diffracted, p_untracked=cfg.p_untracked
+            cn0, tr, model, p_max=cfg.p_max, p_min=cfg.p_min, p_diffracted=cfg.p_diffracted,
+            p_untracked=cfg.p_untracked, el_deg=el, constellation=const, weight=cfg.shadow_weight,
         )
+        if rd is not None:
+            table[rd.index] = 0.0  # these satellites enter through the joint ranging term below
         score = score_from_masks(table, a_red, a_full)
+        if rd is not None:
+            p, _ = los_probability(cn0, tr, model, p_untracked=cfg.p_untracked, el_deg=el, constellation=const)
+            score = score + _ranging_loglik(cfg, rd, cands, a_red, a_full, lat0, lon0,
+                                            temper(p, cfg.shadow_weight)[rd.index])
         loglik = score.copy()
     else:
         m = scheme_matrix(cfg.scheme, cfg.score_matrix)
@@ -182,6 +276,8 @@ def score_epoch(
         a["obs_class"] = full_oc
         score = score_from_masks(table_from_matrix(m, oc), a_red, a_full)
         loglik = cfg.score_temperature * score
+        if rd is not None:
+            loglik = loglik + _ranging_loglik(cfg, rd, cands, a_red, a_full, lat0, lon0, None)
     if cfg.prior == "initial":
         loglik = loglik + prior_loglik(cfg, epoch, cands, street_az)
     return EpochScores(epoch, lat0, lon0, cands, score, loglik, a, n_sat, street_az, thr)

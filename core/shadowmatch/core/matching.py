@@ -28,6 +28,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
+
 from shadowmatch.core.archive import TileSource
 from shadowmatch.core.errors import InputError, MatchError
 from shadowmatch.core.estimates import Estimate, estimate_position
@@ -55,8 +57,10 @@ def match_scored(es: EpochScores, config: MatchConfig) -> Fix:
     """The single-epoch :class:`Fix` of already scored candidates."""
     if not es.ok:
         return failed_fix(es.epoch, es.reason or "no solution", config, n_satellites=es.n_satellites)
-    ranking = es.loglik if config.prior == "initial" else es.score
-    est = estimate_position(es.cands, ranking, es.loglik, config.resolved_estimator(), top_tolerance=config.top_tolerance)
+    ranged = bool(es.sat.get("ranging", np.zeros(0, dtype=bool)).any())
+    ranking = es.loglik if (config.prior == "initial" or ranged) else es.score
+    estimator = "weighted" if (ranged and config.estimator == "auto") else config.resolved_estimator()
+    est = estimate_position(es.cands, ranking, es.loglik, estimator, top_tolerance=config.top_tolerance)
     if config.scheme == "gn":
         if config.gn_start == "initial":
             start = (0.0, 0.0)

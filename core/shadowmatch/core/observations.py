@@ -102,11 +102,35 @@ class SatelliteObs(BaseModel):
     cn0_dbhz: Annotated[float | None, Field(ge=0.0, le=70.0, description="carrier-to-noise density [dB-Hz]")] = None
     tracked: bool = Field(description="the receiver tracks this signal (has a C/N0)")
     pseudorange_m: Annotated[float | None, Field(gt=0.0, lt=1.0e8, description="pseudorange [m]")] = None
+    # What 3D-mapping-aided ranging needs (RINEX + navigation data give it; see docs/observations.md)
+    pr_corrected_m: Annotated[float | None, Field(gt=0.0, lt=1.0e8, description=(
+        "pseudorange corrected for the satellite clock and group delay, the ionosphere, the troposphere and "
+        "Earth rotation: the geometric range to sat_ecef_m plus the receiver clock, multipath/NLOS delay and "
+        "noise [m]"))] = None
+    sat_ecef_m: tuple[float, float, float] | None = Field(
+        default=None, description="satellite position at signal transmission, ECEF [m]")
+    range_rate_mps: Annotated[float | None, Field(ge=-1.0e4, le=1.0e4, description=(
+        "pseudorange rate from the Doppler shift, corrected for the satellite clock drift [m/s]"))] = None
+    sat_vel_ecef_mps: tuple[float, float, float] | None = Field(
+        default=None, description="satellite velocity, ECEF [m/s]")
 
-    @field_validator("az_deg", "el_deg", "cn0_dbhz", "pseudorange_m")
+    @field_validator("az_deg", "el_deg", "cn0_dbhz", "pseudorange_m", "pr_corrected_m", "range_rate_mps")
     @classmethod
     def _check_finite(cls, v: float | None, info: Any) -> float | None:
         return _finite(v, info.field_name)
+
+    @field_validator("sat_ecef_m", "sat_vel_ecef_mps")
+    @classmethod
+    def _check_vector(cls, v: tuple[float, float, float] | None, info: Any) -> tuple[float, float, float] | None:
+        if v is not None:
+            if not all(math.isfinite(x) for x in v):
+                raise ValueError(f"{info.field_name} must hold finite numbers, got {v}")
+            if info.field_name == "sat_ecef_m" and not 1.0e7 < math.hypot(*v) < 1.0e8:
+                raise ValueError(f"sat_ecef_m must be a satellite position 10,000–100,000 km from the Earth's centre, "
+                                 f"got {math.hypot(*v) / 1000:.0f} km")
+            if info.field_name == "sat_vel_ecef_mps" and math.hypot(*v) > 1.0e4:
+                raise ValueError(f"sat_vel_ecef_mps must be below 10 km/s, got {math.hypot(*v):.0f} m/s")
+        return v
 
     @property
     def sat_id(self) -> str:
@@ -165,12 +189,23 @@ class Epoch(BaseModel):
     gps_millis: float | None = Field(default=None, description="GPS time [ms since 1980-01-06]")
     satellites: list[SatelliteObs] = Field(default_factory=list)
     fix: InitialFix | None = None
+    velocity_enu_mps: tuple[float, float, float] | None = Field(
+        default=None, description="receiver velocity east/north/up [m/s] (Doppler solution, NMEA RMC, Android Fix)")
+    velocity_sigma_mps: Annotated[float | None, Field(gt=0.0, le=100.0, description=(
+        "1-σ of each horizontal velocity component [m/s]"))] = None
     source: str | None = Field(default=None, max_length=64, description="reader and file it came from")
 
     @field_validator("utc")
     @classmethod
     def _utc_aware(cls, v: datetime) -> datetime:
         return v.replace(tzinfo=UTC) if v.tzinfo is None else v.astimezone(UTC)
+
+    @field_validator("velocity_enu_mps")
+    @classmethod
+    def _check_velocity(cls, v: tuple[float, float, float] | None) -> tuple[float, float, float] | None:
+        if v is not None and not (all(math.isfinite(x) for x in v) and math.hypot(*v) <= 200.0):
+            raise ValueError(f"velocity_enu_mps must be finite and below 200 m/s, got {v}")
+        return v
 
     @model_validator(mode="after")
     def _fill_gps_millis(self) -> Epoch:

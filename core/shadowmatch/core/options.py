@@ -18,6 +18,7 @@ __all__ = [
     "GaussNewtonOptions",
     "MatchConfig",
     "PriorOptions",
+    "RangingOptions",
     "Scheme",
     "ScoringOptions",
     "SearchOptions",
@@ -33,7 +34,12 @@ class SearchOptions(BaseModel):
 
     model_config = _STRICT
 
-    radius_m: float = Field(default=30.0, ge=1.0, le=500.0, description="search radius (across the street)")
+    radius_m: float = Field(default=30.0, ge=1.0, le=500.0, description=(
+        "search radius (across the street); with search_sigma_k the smallest radius"))
+    search_sigma_k: float | None = Field(default=3.0, ge=0.5, le=10.0, description=(
+        "size the search from the initial fix's covariance: radius = k·σ of its major axis, at least radius_m "
+        "and at most max_radius_m (None: always radius_m)"))
+    max_radius_m: float = Field(default=60.0, ge=1.0, le=500.0, description="largest search radius from the fix's σ")
     search: Literal["circle", "street"] = "circle"
     along_radius_m: float | None = Field(
         default=None, ge=1.0, le=500.0, description="street search: half-length along the street (default radius/3)"
@@ -46,6 +52,18 @@ class SearchOptions(BaseModel):
         default=0.0, ge=-200.0, le=200.0, description="added to candidate heights (model datum → ellipsoidal)"
     )
     max_tiles: int = Field(default=64, ge=1, le=4096)
+
+    def radius_for(self, cov_en_m2: object | None) -> float:
+        """The search radius [m] for an initial fix with this east/north covariance [m²] (or None)."""
+        if self.search_sigma_k is None or cov_en_m2 is None:
+            return self.radius_m
+        import numpy as np
+
+        c = np.asarray(cov_en_m2, dtype=np.float64)
+        if c.shape != (2, 2) or not np.all(np.isfinite(c)):
+            return self.radius_m
+        s_major = float(np.sqrt(max(0.0, np.linalg.eigvalsh(0.5 * (c + c.T))[-1])))
+        return float(min(max(self.radius_m, self.search_sigma_k * s_major), max(self.radius_m, self.max_radius_m)))
 
     def along_extent_m(self, radius_m: float | None = None) -> float:
         """Half-length of a street search along the street [m] (``along_radius_m``, default radius/3)."""
@@ -128,6 +146,29 @@ class ScoringOptions(BaseModel):
         return self.scheme if self.score_matrix is None else "custom"
 
 
+class RangingOptions(BaseModel):
+    """3D-mapping-aided ranging (:mod:`shadowmatch.core.ranging`) and the receiver's antenna height."""
+
+    model_config = _STRICT
+
+    ranging: Literal["auto", "off"] = Field(
+        default="auto", description="'auto': add the pseudorange likelihood wherever corrected pseudoranges exist")
+    pr_sigma0_m: float = Field(default=0.5, gt=0.0, le=100.0, description="LOS pseudorange σ at zenith, strong signal")
+    pr_cn0_ref_dbhz: float = Field(default=45.0, ge=0.0, le=70.0, description="C/N0 above which σ is not inflated")
+    nlos_delay_m: float = Field(default=40.0, gt=0.0, le=1000.0, description="mean NLOS excess delay λ [m]")
+    shadow_weight: float = Field(default=1.0, ge=0.0, le=10.0, description=(
+        "weight of the C/N0 (shadow-matching) evidence beside the ranging term: its log-odds are scaled by it"))
+    antenna_height_m: float | None = Field(default=None, ge=0.0, le=10.0, description=(
+        "antenna height above ground [m]; None: the archive's grid height, or 1.8 m for motion='drive' (a car "
+        "roof); boundaries are re-evaluated at this height from the tiles' edges"))
+
+    def antenna_height_for(self, motion: str) -> float | None:
+        """The antenna height above ground [m] to match at (None: the archive's grid height)."""
+        if self.antenna_height_m is not None:
+            return self.antenna_height_m
+        return 1.8 if motion == "drive" else None
+
+
 class PriorOptions(BaseModel):
     """The initial fix as a Gaussian prior over the candidates (its along-street information)."""
 
@@ -155,19 +196,27 @@ class FilterOptions(BaseModel):
 
     model_config = _STRICT
 
-    filter: Literal["none", "grid", "particle"] = "none"
+    filter: Literal["none", "grid", "particle", "smoother"] = Field(default="none", description=(
+        "'grid'/'particle': causal filters (real time); 'smoother': forward–backward grid smoother (batch)"))
     motion: Literal["static", "walk", "drive"] = Field(default="walk", description="filter motion model")
     speed_sigma_mps: float | None = Field(
         default=None, ge=0.0, le=100.0, description="random-walk speed σ (default: static 0.05, walk 1.5, drive 8)"
     )
     n_particles: int = Field(default=2000, ge=50, le=100_000)
-    filter_reset_gap_s: float = Field(default=30.0, gt=0.0, description="restart the filter after a longer gap")
+    filter_reset_gap_s: float = Field(default=30.0, gt=0.0, le=86400.0, allow_inf_nan=False,
+                                      description="restart the filter after a longer gap")
     filter_use_initial: bool = Field(
         default=True,
         description="filters: also update with the initial fix as a Gaussian measurement (its along-street "
         "information; covariance from the fix, else prior_along/across_sigma_m)",
     )
-    seed: int = 0
+    filter_outlier_prob: float = Field(default=0.01, gt=0.0, lt=0.5, description=(
+        "probability per epoch that the receiver is anywhere in the search area rather than where the filter "
+        "predicts: how a filter detects and leaves a wrong mode"))
+    filter_loglik_weight: float = Field(default=1.0, gt=0.0, le=1.0, description=(
+        "weight of each epoch's log-likelihood in the filters and the smoother (< 1: errors of successive "
+        "epochs are correlated, so each counts as less than independent evidence)"))
+    seed: int = Field(default=0, ge=0, le=2**63 - 1, description="random seed of the particle filter")
 
     def speed_sigma(self) -> float:
         if self.speed_sigma_mps is not None:
@@ -175,9 +224,9 @@ class FilterOptions(BaseModel):
         return {"static": 0.05, "walk": 1.5, "drive": 8.0}[self.motion]
 
 
-class MatchConfig(FilterOptions, GaussNewtonOptions, PriorOptions, ScoringOptions, SearchOptions):
+class MatchConfig(FilterOptions, GaussNewtonOptions, PriorOptions, RangingOptions, ScoringOptions, SearchOptions):
     """Everything that steers matching: the union of :class:`SearchOptions`, :class:`ScoringOptions`,
-    :class:`PriorOptions`, :class:`GaussNewtonOptions` and :class:`FilterOptions` (see each for its
-    fields). Angles [deg], distances [m], C/N0 [dB-Hz], speeds [m/s]."""
+    :class:`RangingOptions`, :class:`PriorOptions`, :class:`GaussNewtonOptions` and :class:`FilterOptions`
+    (see each for its fields). Angles [deg], distances [m], C/N0 [dB-Hz], speeds [m/s]."""
 
     model_config = _STRICT

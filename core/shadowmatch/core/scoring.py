@@ -27,14 +27,15 @@ The shipped coefficients (:func:`default_cn0_model`) were fitted on the smartLoc
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import resources
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import InputError
@@ -45,11 +46,13 @@ __all__ = [
     "ScoreScheme",
     "default_cn0_model",
     "fit_cn0_model",
+    "los_probability",
     "observation_classes",
     "prob_table",
     "scheme_matrix",
     "score_from_masks",
     "table_from_matrix",
+    "temper",
 ]
 
 
@@ -145,27 +148,62 @@ def score_from_masks(table: F64, above_reduced: NDArray[np.bool_], above_full: N
 
 
 class CN0Model(BaseModel):
-    """P(LOS | C/N0) = a0 + a1·c + a2·c², clipped to [p_floor, 1 − p_floor]; with its provenance."""
+    """P(LOS | C/N0[, elevation, constellation]), with its provenance.
+
+    ``form='polynomial'`` (Ng et al. 2021): ``a0 + a1·c + a2·c² + …`` in the C/N0 ``c`` [dB-Hz], clipped to
+    [p_floor, 1 − p_floor]. ``form='logistic'`` (what self-calibration fits): ``logit P = a0 + a1·c +
+    el_coef_per_deg·el + constellation_offsets[constellation]``, clipped the same way. Elevation and
+    constellation are ignored by the polynomial form, and default to no term when not given.
+    """
 
     model_config = ConfigDict(extra="allow")
 
+    form: Literal["polynomial", "logistic"] = "polynomial"
     coefficients: list[float] = Field(min_length=1, max_length=6, description="a0, a1, a2, … (c in dB-Hz)")
+    el_coef_per_deg: float = Field(default=0.0, ge=-1.0, le=1.0, description="logistic: logit change per degree")
+    constellation_offsets: dict[str, float] = Field(
+        default_factory=dict, description="logistic: logit offset per constellation letter (G, R, E, C, J)")
     p_floor: float = Field(default=0.02, ge=0.0, lt=0.5)
     cn0_range_dbhz: tuple[float, float] = (0.0, 70.0)
     provenance: dict[str, Any] = Field(default_factory=dict)
 
-    def p_los(self, cn0_dbhz: F64) -> F64:
-        """P(LOS) for each C/N0 [dB-Hz] (NaN stays NaN)."""
+    @field_validator("coefficients")
+    @classmethod
+    def _finite_coefficients(cls, v: list[float]) -> list[float]:
+        if not all(math.isfinite(x) for x in v):
+            raise ValueError("coefficients must be finite numbers")
+        return v
+
+    @field_validator("constellation_offsets")
+    @classmethod
+    def _finite_offsets(cls, v: dict[str, float]) -> dict[str, float]:
+        if not all(math.isfinite(x) and abs(x) <= 20.0 for x in v.values()):
+            raise ValueError("constellation_offsets must be finite numbers within ±20")
+        return v
+
+    def p_los(self, cn0_dbhz: F64, el_deg: F64 | None = None, constellation: NDArray[np.str_] | None = None) -> F64:
+        """P(LOS) for each C/N0 [dB-Hz] (NaN stays NaN); ``el_deg`` and ``constellation`` (same shape) feed the
+        logistic form's terms."""
         c = np.clip(np.asarray(cn0_dbhz, dtype=np.float64), *self.cn0_range_dbhz)
-        p = np.zeros_like(c)
+        z = np.zeros_like(c)
+        if self.form == "polynomial":
+            for k, a in enumerate(self.coefficients):
+                z = z + a * c**k
+            return np.clip(z, self.p_floor, 1.0 - self.p_floor)
         for k, a in enumerate(self.coefficients):
-            p = p + a * c**k
-        return np.clip(p, self.p_floor, 1.0 - self.p_floor)
+            z = z + a * c**k
+        if el_deg is not None and self.el_coef_per_deg:
+            z = z + self.el_coef_per_deg * np.asarray(el_deg, dtype=np.float64)
+        if constellation is not None and self.constellation_offsets:
+            z = z + np.array([self.constellation_offsets.get(str(k), 0.0) for k in np.ravel(constellation)]
+                             ).reshape(np.shape(constellation))
+        return np.clip(1.0 / (1.0 + np.exp(-z)), self.p_floor, 1.0 - self.p_floor)
 
     def threshold_dbhz(self) -> float:
-        """The C/N0 [dB-Hz] at which P(LOS) crosses 0.5 (a receiver-specific weak/strong split)."""
+        """The C/N0 [dB-Hz] at which P(LOS) crosses 0.5 (a receiver-specific weak/strong split; the logistic
+        form at 45° elevation and no constellation offset)."""
         c = np.linspace(self.cn0_range_dbhz[0], self.cn0_range_dbhz[1], 1401)
-        p = self.p_los(c)
+        p = self.p_los(c, np.full_like(c, 45.0))
         above = np.flatnonzero(p >= 0.5)
         return float(c[above[0]]) if len(above) else float(c[-1])
 
@@ -226,6 +264,41 @@ def fit_cn0_model(
     return model
 
 
+def temper(p: F64, weight: float) -> F64:
+    """Probabilities with their log-odds scaled by ``weight`` (1: unchanged, 0: all ½): how much the C/N0
+    evidence counts beside other terms of a likelihood."""
+    if weight == 1.0:
+        return p
+    q = np.clip(np.asarray(p, dtype=np.float64), 1e-9, 1.0 - 1e-9)
+    return np.asarray(1.0 / (1.0 + ((1.0 - q) / q) ** weight), dtype=np.float64)
+
+
+def los_probability(
+    cn0_dbhz: F64,
+    tracked: NDArray[np.bool_],
+    model: CN0Model,
+    *,
+    p_untracked: float | None = None,
+    el_deg: F64 | None = None,
+    constellation: NDArray[np.str_] | None = None,
+) -> tuple[F64, NDArray[np.bool_]]:
+    """P(LOS | observation) per satellite (n_sat,) — the model at the C/N0 of tracked satellites,
+    ``p_untracked`` for untracked ones — and which satellites have one (n_sat,) bool."""
+    c = np.asarray(cn0_dbhz, dtype=np.float64)
+    t = np.asarray(tracked, dtype=bool)
+    p = np.full(len(c), 0.5)
+    has = t & np.isfinite(c)
+    p[has] = model.p_los(c[has], None if el_deg is None else np.asarray(el_deg)[has],
+                         None if constellation is None else np.asarray(constellation)[has])
+    use = has.copy()
+    if p_untracked is not None:
+        if not 0.0 < p_untracked < 1.0:
+            raise InputError(f"p_untracked must be in (0, 1), got {p_untracked}")
+        p[~t] = p_untracked
+        use |= ~t
+    return p, use
+
+
 def prob_table(
     cn0_dbhz: F64,
     tracked: NDArray[np.bool_],
@@ -235,28 +308,25 @@ def prob_table(
     p_min: float = 0.15,
     p_diffracted: float | None = None,
     p_untracked: float | None = None,
+    el_deg: F64 | None = None,
+    constellation: NDArray[np.str_] | None = None,
+    weight: float = 1.0,
 ) -> tuple[F64, NDArray[np.bool_]]:
     """Per-satellite log-likelihood table (n_sat, 3) of the probabilistic scheme, and which
     satellites take part (n_sat,) bool (tracked ones with a C/N0, plus untracked ones when
     ``p_untracked`` is given).
 
     Column k holds ``log(P_BB[k]·P_C/N0 + (1 − P_BB[k])(1 − P_C/N0))`` with P_BB = (P_min,
-    p_diffracted or P_min, P_max) for invisible, diffracted, visible.
+    p_diffracted or P_min, P_max) for invisible, diffracted, visible. ``el_deg`` and ``constellation``
+    (n_sat,) feed a logistic model's terms; ``weight`` tempers the C/N0 evidence (:func:`temper`).
     """
     if not (0.0 < p_min < p_max < 1.0):
         raise InputError(f"need 0 < P_min < P_max < 1, got P_min={p_min}, P_max={p_max}")
     pd = p_min if p_diffracted is None else p_diffracted
     c = np.asarray(cn0_dbhz, dtype=np.float64)
     t = np.asarray(tracked, dtype=bool)
-    p = np.full(len(c), 0.5)
-    has = t & np.isfinite(c)
-    p[has] = model.p_los(c[has])
-    use = has.copy()
-    if p_untracked is not None:
-        if not 0.0 < p_untracked < 1.0:
-            raise InputError(f"p_untracked must be in (0, 1), got {p_untracked}")
-        p[~t] = p_untracked
-        use |= ~t
+    p, use = los_probability(c, t, model, p_untracked=p_untracked, el_deg=el_deg, constellation=constellation)
+    p = temper(p, weight)
     bb = np.array([p_min, pd, p_max])
     plos = bb[None, :] * p[:, None] + (1.0 - bb[None, :]) * (1.0 - p[:, None])
     table = np.log(plos)

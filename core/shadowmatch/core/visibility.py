@@ -44,6 +44,7 @@ __all__ = [
     "erode_boundary",
     "predict",
     "predict_masks",
+    "raised_boundary",
     "tile_sky",
     "usable_satellites",
 ]
@@ -118,6 +119,7 @@ class TileSky:
     n_az: int
     diffraction_el_deg: float
     diffraction_az_deg: float
+    raise_m: float = 0.0
 
     @property
     def full_el_deg(self) -> F32:
@@ -138,27 +140,49 @@ class TileSky:
         return np.take(self.full_t[:, lo:hi][bins], r, axis=1), np.take(self.reduced_t[:, lo:hi][bins], r, axis=1)
 
 
-_SKY_CACHE: weakref.WeakKeyDictionary[DecodedTile, dict[tuple[float, float], TileSky]] = (
+_SKY_CACHE: weakref.WeakKeyDictionary[DecodedTile, dict[tuple[float, float, float], TileSky]] = (
     weakref.WeakKeyDictionary()
 )
 _SKY_LOCK = threading.Lock()
 
 
-def tile_sky(tile: DecodedTile, diffraction_el_deg: float = 3.0, diffraction_az_deg: float = 3.0) -> TileSky:
-    """The tile's :class:`TileSky` for these diffraction widths, computed once and cached per tile.
+def raised_boundary(el_deg: NDArray[np.floating], dist_m: NDArray[np.floating], raise_m: float) -> F32:
+    """The boundary seen from ``raise_m`` [m] above the grid points (below: negative), from the same
+    winning edges: ``tan el' = tan el − raise/d`` with ``d`` the edge's horizontal distance (open sky stays
+    open). Exact for each stored edge; where another edge would win at the new height (a far edge hidden
+    behind a near one when the antenna rises) it is not seen, since tiles keep only each bin's winner.
+
+    ``el_deg``, ``dist_m``: (n_points, n_az). Returns (n_points, n_az) float32 [deg] in [0, 90).
+    """
+    el = np.asarray(el_deg, dtype=np.float64)
+    if raise_m == 0.0:
+        return np.ascontiguousarray(el, dtype=np.float32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(np.isfinite(dist_m) & (np.asarray(dist_m) > 0), 1.0 / np.asarray(dist_m, dtype=np.float64), 0.0)
+    t = np.maximum(np.tan(np.radians(el)) - raise_m * inv, 0.0)
+    return np.ascontiguousarray(np.degrees(np.arctan(t)), dtype=np.float32)
+
+
+def tile_sky(tile: DecodedTile, diffraction_el_deg: float = 3.0, diffraction_az_deg: float = 3.0,
+             raise_m: float = 0.0) -> TileSky:
+    """The tile's :class:`TileSky` for these diffraction widths and an antenna ``raise_m`` [m] above the
+    grid height (:func:`raised_boundary`), computed once and cached per tile.
 
     ``diffraction_az_deg`` is rounded to whole azimuth bins of the tile.
     """
-    key = (float(diffraction_el_deg), float(diffraction_az_deg))
+    key = (float(diffraction_el_deg), float(diffraction_az_deg), float(raise_m))
     with _SKY_LOCK:
         hit = _SKY_CACHE.get(tile, {}).get(key)
     if hit is not None:
         return hit
     n_az = tile.n_az
-    full = np.ascontiguousarray(tile.el_deg, dtype=np.float32)
+    if raise_m == 0.0:
+        full = np.ascontiguousarray(tile.el_deg, dtype=np.float32)
+    else:
+        full = raised_boundary(tile.el_deg, tile.dist_m, raise_m)
     w_bins = round(diffraction_az_deg * n_az / 360.0)
     reduced = erode_boundary(full, w_bins, diffraction_el_deg)
-    sky = TileSky(np.ascontiguousarray(full.T), np.ascontiguousarray(reduced.T), n_az, key[0], key[1])
+    sky = TileSky(np.ascontiguousarray(full.T), np.ascontiguousarray(reduced.T), n_az, key[0], key[1], key[2])
     with _SKY_LOCK:
         _SKY_CACHE.setdefault(tile, {})[key] = sky
     return sky

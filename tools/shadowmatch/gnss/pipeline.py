@@ -28,6 +28,7 @@ from shadowmatch.core.observations import (
     SatelliteObs,
     gps_millis_to_utc,
 )
+from shadowmatch.gnss.measurements import RowMeasurements, doppler_velocity, row_measurements
 from shadowmatch.gnss.orbits import OMGE_GPS, sat_pos_clk
 from shadowmatch.gnss.rinex import Nav, ObsTable, read_nav, read_obs
 from shadowmatch.gnss.spp import SppOptions, SppSolution, prepare_rows, spp
@@ -86,6 +87,22 @@ def _sagnac(pos: F64, tau_s: F64 | float) -> F64:
     out = pos.copy()
     out[:, 0] = c * pos[:, 0] + s * pos[:, 1]
     out[:, 1] = -s * pos[:, 0] + c * pos[:, 1]
+    return out
+
+
+def _ranging_fields(meas: RowMeasurements, j: int) -> dict[str, object]:
+    """The ranging fields of row ``j`` for :class:`SatelliteObs` (absent when not all known)."""
+    out: dict[str, object] = {}
+    pos = meas.sat_ecef_m[j]
+    prc = float(meas.pr_corrected_m[j])
+    if math.isfinite(prc) and np.all(np.isfinite(pos)):
+        out["pr_corrected_m"] = prc
+        out["sat_ecef_m"] = (float(pos[0]), float(pos[1]), float(pos[2]))
+    vel = meas.sat_vel_ecef_mps[j]
+    rate = float(meas.range_rate_mps[j])
+    if math.isfinite(rate) and abs(rate) < 1.0e4 and np.all(np.isfinite(vel)):
+        out["range_rate_mps"] = rate
+        out["sat_vel_ecef_mps"] = (float(vel[0]), float(vel[1]), float(vel[2]))
     return out
 
 
@@ -156,6 +173,7 @@ def epochs_from_tables(
         good = np.flatnonzero(np.isfinite(rx_all[:, 0]))
         if good.size:
             rx_all[: good[0]] = rx_all[good[0]]
+    meas = row_measurements(obs, nav, rows, rx_all)
     # Every satellite with an ephemeris, at every epoch, in one vectorised call.
     cat_sys, cat_prn = _catalogue(nav, opts.systems)
     ns = cat_sys.size
@@ -195,6 +213,7 @@ def epochs_from_tables(
                 constellation=Constellation(key[0]), prn=key[1], signal=_SIGNAL.get(str(obs.code[j])),
                 az_deg=s_az, el_deg=s_el, cn0_dbhz=min(cn0, 70.0) if math.isfinite(cn0) and cn0 > 0 else None,
                 tracked=True, pseudorange_m=pr if math.isfinite(pr) and 0 < pr < 1e8 else None,
+                **_ranging_fields(meas, j),
             ))
         if include_untracked:
             for (s, p), (s_az, s_el) in vis.items():
@@ -211,8 +230,13 @@ def epochs_from_tables(
                                  cov_en_m2=cov, source="spp")
             except ValueError:
                 fix = None
+        vel = doppler_velocity(meas.sat_ecef_m[sl], meas.sat_vel_ecef_mps[sl], meas.range_rate_mps[sl],
+                               meas.el_deg[sl], obs.cn0_dbhz[sl], rx_all[k])
+        v_enu, v_sig = (None, None)
+        if vel is not None and math.hypot(*vel[0]) < 200.0:
+            v_enu, v_sig = (float(vel[0][0]), float(vel[0][1]), float(vel[0][2])), min(100.0, vel[1])
         out.append(Epoch(utc=gps_millis_to_utc(t * 1000.0), gps_millis=t * 1000.0, satellites=sats, fix=fix,
-                         source=src))
+                         velocity_enu_mps=v_enu, velocity_sigma_mps=v_sig, source=src))
     if n_nopos:
         stats.skip("epoch_without_position", n_nopos)
     stats.epochs += len(out)

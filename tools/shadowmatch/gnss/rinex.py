@@ -120,7 +120,8 @@ class ObsTable:
 
     ``t_gps_s`` (n_epochs,) epoch times [GPS s]; rows: ``epoch`` (n,) int64 index into ``t_gps_s``,
     ``sys`` (n,) '<U1' RINEX system letter, ``prn`` (n,) int64, ``pr_m`` (n,) pseudorange [m] (NaN if none),
-    ``cn0_dbhz`` (n,) [dB-Hz] (NaN if none), ``code`` (n,) '<U3' observation code used (e.g. 'C1C').
+    ``cn0_dbhz`` (n,) [dB-Hz] (NaN if none), ``doppler_hz`` (n,) Doppler of the same signal [Hz] (NaN if
+    none; positive when the satellite approaches), ``code`` (n,) '<U3' observation code used (e.g. 'C1C').
     ``approx_ecef_m``: header APPROX POSITION XYZ [m] or None.
     """
 
@@ -132,6 +133,7 @@ class ObsTable:
     cn0_dbhz: F64
     code: NDArray[np.str_]
     approx_ecef_m: F64 | None = None
+    doppler_hz: F64 | None = None
     version: float = 3.0
     source: str = ""
     n_skipped: int = 0
@@ -210,15 +212,18 @@ class _ObsRows:
         self.pr: list[int] = []
         self.rng: list[float] = []
         self.cn: list[float] = []
+        self.dop: list[float] = []
         self.cd: list[str] = []
         self.bad = 0
 
-    def add(self, k: int, s: str, prn: int, pr_m: float, cn0_dbhz: float, code: str) -> None:
+    def add(self, k: int, s: str, prn: int, pr_m: float, cn0_dbhz: float, code: str,
+            doppler_hz: float = math.nan) -> None:
         self.ep.append(k)
         self.sy.append(s)
         self.pr.append(prn)
         self.rng.append(pr_m)
         self.cn.append(cn0_dbhz)
+        self.dop.append(doppler_hz)
         self.cd.append(code)
 
     def table(self, p: Path, approx: F64 | None, version: float, no_epoch: str) -> ObsTable:
@@ -228,15 +233,18 @@ class _ObsRows:
             t_gps_s=np.array(self.times), epoch=np.array(self.ep, dtype=np.int64), sys=np.array(self.sy, dtype="<U1"),
             prn=np.array(self.pr, dtype=np.int64), pr_m=np.array(self.rng), cn0_dbhz=np.array(self.cn),
             code=np.array(self.cd, dtype="<U3"), approx_ecef_m=approx, version=version, source=p.name,
-            n_skipped=self.bad,
+            n_skipped=self.bad, doppler_hz=np.array(self.dop),
         )
 
 
-def _choose(types: list[str], prio: tuple[str, ...]) -> tuple[int, int, str] | None:
+def _choose(types: list[str], prio: tuple[str, ...]) -> tuple[int, int, int, str] | None:
+    """(index of the code, of its S (C/N0) and of its D (Doppler) observable or −1, the code) of the first
+    code of ``prio`` present in ``types``."""
     for c in prio:
         if c in types:
             s = "S" + c[1:]
-            return types.index(c), (types.index(s) if s in types else -1), c
+            d = "D" + c[1:]
+            return types.index(c), (types.index(s) if s in types else -1), (types.index(d) if d in types else -1), c
     return None
 
 
@@ -280,12 +288,13 @@ def _read_obs_v3(p: Path, lines: list[str], start: int, types: dict[str, list[st
             except ValueError:
                 out.bad += 1
                 continue
-            ic, isn, code = c
+            ic, isn, idop, code = c
             v = _obs_value(sl, ic, 3)
             snr = _obs_value(sl, isn, 3) if isn >= 0 else math.nan
             if math.isnan(v) and math.isnan(snr):
                 continue
-            out.add(k, s, prn, v, snr, "C2I" if (s == "C" and code == "C1I" and version < 3.03) else code)
+            dop = _obs_value(sl, idop, 3) if idop >= 0 else math.nan
+            out.add(k, s, prn, v, snr, "C2I" if (s == "C" and code == "C1I" and version < 3.03) else code, dop)
         i += nsat
     return out.table(p, approx, version, "RINEX observation file without any epoch ('>' record)")
 
@@ -349,7 +358,7 @@ def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx
             except ValueError:
                 out.bad += 1
                 continue
-            ic, isn, code = c
+            ic, isn, idop, code = c
 
             def val(idx: int, block: list[str] = block) -> float:
                 if idx < 0 or idx // 5 >= len(block):
@@ -359,7 +368,7 @@ def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx
             v, snr = val(ic), val(isn)
             if math.isnan(v) and math.isnan(snr):
                 continue
-            out.add(k, s, prn, v, snr, code)
+            out.add(k, s, prn, v, snr, code, val(idop))
     return out.table(p, approx, version, "RINEX 2 observation file without any epoch")
 
 

@@ -1,0 +1,106 @@
+"""A probability density over the archive's global grid, in a bounded window: the state of the grid
+filter and the smoother.
+
+The grid is the tile scheme's pixels (shared by every tile, so windows move by whole cells): cell
+``(gx, gy)``, x growing east and y growing south. The density is kept as log values on a window
+``[gx0, gx0 + W) × [gy0, gy0 + H)``. The motion step moves and blurs it (separable: two small matrix
+products); the window then keeps only cells within ``CROP_NATS`` of the peak, so the state stays as small
+as the density is wide, and :attr:`GridDensity.too_wide` tells the caller when it has spread beyond what
+a search area could use (then the filter starts again).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shadowmatch.core.arrays import F64, I64
+
+__all__ = ["CROP_NATS", "MAX_CELLS", "GridDensity"]
+
+CROP_NATS = 30.0
+"""Cells more than this far below the peak (log density, nats) are dropped from the window."""
+MAX_CELLS = 400
+"""A window wider or taller than this many cells holds no information a search area can use."""
+
+
+def _blur_matrix(n_in: int, pad: int, sigma_cells: float, shift_cells: float) -> F64:
+    """(n_in + 2·pad, n_in) matrix moving an axis by ``shift_cells`` and blurring it with a Gaussian of
+    ``sigma_cells``: out[i] = Σ_j K(i − pad − j − shift) in[j], each column summing to 1."""
+    i = np.arange(n_in + 2 * pad)[:, None] - pad
+    j = np.arange(n_in)[None, :]
+    k = np.exp(-0.5 * ((i - j - shift_cells) / sigma_cells) ** 2)
+    k /= np.maximum(k.sum(axis=0, keepdims=True), 1e-300)
+    return np.asarray(k, dtype=np.float64)
+
+
+@dataclass
+class GridDensity:
+    """Log density ``lp`` (H, W) on the global cells ``[gx0, gx0 + W) × [gy0, gy0 + H)`` (normalised so that
+    its largest value is 0; cells outside the window have density 0)."""
+
+    lp: F64
+    gx0: int
+    gy0: int
+
+    @classmethod
+    def from_cells(cls, gx: I64, gy: I64, lp: F64) -> GridDensity:
+        """The density with log values ``lp`` (n,) at cells (gx, gy) (n,) and 0 elsewhere."""
+        gx0, gy0 = int(gx.min()), int(gy.min())
+        raster = np.full((int(gy.max()) - gy0 + 1, int(gx.max()) - gx0 + 1), -np.inf)
+        raster[gy - gy0, gx - gx0] = lp - float(np.max(lp))
+        return cls(raster, gx0, gy0)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        h, w = self.lp.shape
+        return int(h), int(w)
+
+    @property
+    def too_wide(self) -> bool:
+        """The window has grown beyond :data:`MAX_CELLS` on a side."""
+        return max(self.shape) > MAX_CELLS
+
+    def at(self, gx: I64, gy: I64) -> F64:
+        """Log density at cells (gx, gy) (n,); −inf outside the window."""
+        h, w = self.shape
+        ix = gx - self.gx0
+        iy = gy - self.gy0
+        inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+        out = np.full(len(gx), -np.inf)
+        out[inside] = self.lp[iy[inside], ix[inside]]
+        return out
+
+    def moved(self, shift_cells: tuple[float, float], sigma_cells: float,
+              alt: tuple[tuple[float, float], float, float] | None = None) -> GridDensity:
+        """The density after a motion step: moved by ``shift_cells`` (x east, y south) and blurred with a
+        Gaussian of ``sigma_cells``; ``alt = (shift, sigma, weight)`` mixes in a second step with that weight
+        (a heavy-tailed motion model: e.g. a plain random walk beside a measured-velocity step)."""
+        steps = [(shift_cells, sigma_cells, 1.0 if alt is None else 1.0 - alt[2])]
+        if alt is not None:
+            steps.append(alt)
+        p = np.exp(self.lp - self.lp.max())
+        h, w = p.shape
+        pad = max(math.ceil(4.0 * s + max(abs(sh[0]), abs(sh[1]))) for sh, s, _ in steps)
+        out = np.zeros((h + 2 * pad, w + 2 * pad))
+        for (sx, sy), s, wt in steps:
+            s = max(float(s), 0.05)
+            ky = _blur_matrix(h, pad, s, sy)
+            kx = _blur_matrix(w, pad, s, sx)
+            out += wt * (ky @ p @ kx.T)
+        with np.errstate(divide="ignore"):
+            lp = np.log(out)
+        return GridDensity(lp - lp.max(), self.gx0 - pad, self.gy0 - pad).cropped()
+
+    def cropped(self, nats: float = CROP_NATS) -> GridDensity:
+        """The same density in the smallest window holding every cell within ``nats`` of the peak."""
+        keep = self.lp >= self.lp.max() - nats
+        rows = np.flatnonzero(keep.any(axis=1))
+        cols = np.flatnonzero(keep.any(axis=0))
+        if len(rows) == 0:
+            return self
+        r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+        lp = np.where(keep[r0:r1, c0:c1], self.lp[r0:r1, c0:c1], -np.inf)
+        return GridDensity(np.ascontiguousarray(lp), self.gx0 + c0, self.gy0 + r0)
