@@ -1,27 +1,41 @@
-"""Accuracy of every scoring scheme side by side (like Wang, Groves & Ziebart 2013, Figures 21/22),
-with the conventional fix on the same epochs.
+"""Accuracy of every method side by side, with the conventional fix on the same epochs.
 
-1. **Simulated**: paired static sites on both footpaths of every street of the worker's synthetic
-   city (away from junctions), ``--sim-epochs`` epochs each, 30 s apart, synthetic GPS/Galileo/BeiDou
-   constellation; initial fixes with σ 8 m across / 3 m along the street; plus a walk along both
-   footpaths of two streets (moving receiver). Targets: |cross| ≤ 5 m ≥ 95 %, ≤ 2 m ≥ 75 %, cross RMS ≤ 2 m.
-2. **Real**: the Tsim Sha Tsui static recording (u-blox, 986 epochs) against the archive built from
-   the TST KML model; initial fixes from our RINEX + SPP (``shadowmatch.gnss``); truth: the static
-   point of ``groundTruth_TST.csv`` (its rows cover the first 157 s; the receiver is static, so the
-   point applies to every epoch). Street axis from the skymask at the truth.
+Datasets (each skips cleanly when its data or the worker is missing):
 
-Archives are built once with the worker (``$SHADOWMATCH_BENCH_CACHE``, default a temp folder) and
-reused. Skips each part cleanly when data or worker dependencies are missing. Writes a JSON and
-PNGs (success bars, a score map and a sky plot of one TST epoch) into ``--out``.
-Run: ``python benchmarks/accuracy.py [--quick]``.
+1. **drive** — the real u-blox drive through Tsim Sha Tsui, 2019 (RINEX 3.03 GPS + BeiDou, HKSC broadcast
+   navigation; ``hk_tst/drive_2019``): the whole drive (1,760 epochs) is matched, errors are counted on the
+   117 epochs with truth (``groundTruth_TST_part1.csv``). Cross-street = across the direction of travel
+   (the truth's heading; while the car stands, the heading of the nearest moving epoch).
+2. **static** — the real u-blox static recording in Tsim Sha Tsui, 2020 (``hk_tst/static_2020``, 986 epochs):
+   one truth point for all epochs; cross-street from the skymask's street axis at the truth.
+3. **sim** — paired static sites on both footpaths of the worker's synthetic city (simulated C/N0 and
+   pseudoranges with NLOS delays; ``shadowmatch.evaluation.simulate``).
+
+Rows: the conventional fix; every scoring scheme on visibility alone (ranging off); the ranging likelihood
+on; self-calibration on and off; the causal filters (grid, particle) and the forward–backward smoother.
+Columns: horizontal RMS (and its ratio to the conventional fix's), cross-street RMS, |cross| ≤ 2 m and
+≤ 5 m, the share of epochs whose 95 % radius holds the truth, the share whose search circle about the
+initial fix holds the truth, and the CPU time per epoch (one core: BLAS threads are set to 1 here; the
+self-calibration's own time is printed under each table, not counted in the rows).
+
+Which data chose each default (docs/matching.md has the figures): ``filter_loglik_weight`` = 0.1 and
+``sigma_floor_m`` = 1.0 on the static recording; ranging's ``pr_sigma0_m``/``nlos_delay_m``/C/N0 model are
+learnt per run by self-calibration (no truth); everything is then reported on the drive and the simulation
+as well, which chose nothing.
+
+Run: ``python benchmarks/accuracy.py [--quick] [--only drive|static|sim] [--out DIR]``.
 """
 
 from __future__ import annotations
 
-import argparse
-import glob
-import json
 import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core (before numpy is imported)
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import json
+import math
 import sys
 import tempfile
 import time
@@ -33,30 +47,37 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.archive import ArchiveReader
+from shadowmatch.core.calibration import calibrate
+from shadowmatch.core.errors import MatchError
 from shadowmatch.core.fix import Fix
+from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.matching import MatchConfig, match_epochs
-from shadowmatch.evaluation.metrics import ErrorSet, error_stats
-from shadowmatch.evaluation.tables import Truth, fix_table, results_table, truth_from_rows
+from shadowmatch.core.observations import Epoch
+from shadowmatch.core.street import StreetFrame
 from shadowmatch.tools.datapaths import shared_data_dir
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = shared_data_dir(Path(__file__).resolve().parents[1])
+DATA = shared_data_dir(REPO)
 CACHE = Path(os.environ.get("SHADOWMATCH_BENCH_CACHE", Path(tempfile.gettempdir()) / "shadowmatch-bench"))
 
-SCHEMES: list[tuple[str, dict[str, Any]]] = [
-    ("ss22", {"scheme": "ss22"}),
-    ("ss23", {"scheme": "ss23"}),
-    ("ss32", {"scheme": "ss32"}),
-    ("ss33", {"scheme": "ss33"}),
-    ("prob", {"scheme": "prob"}),
-    ("prob (Ng: tracked only)", {"scheme": "prob", "p_untracked": None}),
-    ("gn", {"scheme": "gn"}),
-    ("ss33 + prior", {"scheme": "ss33", "prior": "initial"}),
-    ("prob + prior", {"scheme": "prob", "prior": "initial"}),
-    ("ss32 + grid", {"scheme": "ss32", "filter": "grid"}),
-    ("ss33 + grid", {"scheme": "ss33", "filter": "grid"}),
-    ("prob + grid", {"scheme": "prob", "filter": "grid"}),
-    ("prob + particle", {"scheme": "prob", "filter": "particle"}),
+# (label, config overrides, calibrate first)
+METHODS: list[tuple[str, dict[str, Any], bool]] = [
+    ("ss22", {"scheme": "ss22", "ranging": "off"}, False),
+    ("ss23", {"scheme": "ss23", "ranging": "off"}, False),
+    ("ss32", {"scheme": "ss32", "ranging": "off"}, False),
+    ("ss33", {"scheme": "ss33", "ranging": "off"}, False),
+    ("prob", {"scheme": "prob", "ranging": "off"}, False),
+    ("gn", {"scheme": "gn", "ranging": "off"}, False),
+    ("prob + grid (no ranging)", {"ranging": "off", "filter": "grid"}, False),
+    ("prob + smoother (no ranging)", {"ranging": "off", "filter": "smoother"}, False),
+    ("ss33 + ranging", {"scheme": "ss33"}, False),
+    ("prob + ranging", {}, False),
+    ("prob + ranging + cal", {}, True),
+    ("prob + ranging + grid", {"filter": "grid"}, False),
+    ("prob + ranging + cal + grid", {"filter": "grid"}, True),
+    ("prob + ranging + cal + particle", {"filter": "particle"}, True),
+    ("prob + ranging + smoother", {"filter": "smoother"}, False),
+    ("prob + ranging + cal + smoother (default batch)", {"filter": "smoother"}, True),
 ]
 
 
@@ -75,186 +96,225 @@ def _build(name: str, make_model: Any) -> Path | None:
     return path
 
 
-def _stats(truth: Truth, fixes: list[Fix], axis: np.ndarray, init: bool = False) -> dict[str, Any]:
-    """The toolkit's statistics of ``fixes`` (or of their initial fixes), fix ``i`` against truth row ``i``."""
-    ft = fix_table(fixes)
-    lat, lon = (ft.init_lat_deg, ft.init_lon_deg) if init else (ft.lat_deg, ft.lon_deg)
-    return error_stats(ErrorSet.compute(truth, np.arange(len(fixes)), lat, lon, axis))
+def _metrics(fixes: list[Fix], lat: np.ndarray, lon: np.ndarray, axis_deg: np.ndarray, *, init: bool = False) -> dict[str, Any]:
+    """Errors of ``fixes`` (or of their initial fixes) against truth rows (lat, lon) and street axes."""
+    h, cr, cov, ins = [], [], [], []
+    for f, la, lo, ax in zip(fixes, lat, lon, axis_deg, strict=True):
+        plat, plon = (f.init_lat_deg, f.init_lon_deg) if init else (f.lat_deg, f.lon_deg)
+        if plat is None or plon is None or (not init and not f.ok):
+            continue
+        de, dn, _ = geodetic_to_enu(plat, plon, 0.0, la, lo, 0.0)
+        d = math.hypot(float(de), float(dn))
+        h.append(d)
+        cr.append(float(StreetFrame(float(ax)).to_along_across(float(de), float(dn))[1]))
+        if not init and f.radius95_m is not None:
+            cov.append(d <= f.radius95_m)
+        if not init and f.search_radius_m is not None and f.init_lat_deg is not None:
+            ie, inn, _ = geodetic_to_enu(la, lo, 0.0, f.init_lat_deg, f.init_lon_deg, 0.0)
+            ins.append(math.hypot(float(ie), float(inn)) <= f.search_radius_m)
+    h_a, c_a = np.asarray(h), np.abs(np.asarray(cr))
+    n = len(fixes)
+
+    def pct(x: list[bool] | np.ndarray) -> float | None:
+        return float(np.mean(x) * 100.0) if len(x) else None
+
+    return {
+        "n": n, "n_fix": len(h), "h_rms_m": float(np.sqrt(np.mean(h_a**2))) if len(h) else None,
+        "cross_rms_m": float(np.sqrt(np.mean(c_a**2))) if len(h) else None,
+        "le2_cross_pct": pct(c_a <= 2.0), "le5_cross_pct": pct(c_a <= 5.0),
+        "le2_h_pct": pct(h_a <= 2.0), "le5_h_pct": pct(h_a <= 5.0),
+        "cov95_pct": pct(cov), "in_search_pct": pct(ins),
+    }
 
 
-def _run_all(epochs: list[Any], groups: list[list[int]], src: Any, truth: Truth, axis: np.ndarray,
-             base: dict[str, Any], schemes: list[tuple[str, dict[str, Any]]]) -> dict[str, dict[str, Any]]:
-    """Every scheme on every group of epochs (a group: one site's or one walk's epochs)."""
+def _run(name: str, epochs: list[Epoch], tracks: list[list[int]], eval_idx: list[int], src: ArchiveReader,
+         lat: np.ndarray, lon: np.ndarray, axis: np.ndarray, base: dict[str, Any],
+         methods: list[tuple[str, dict[str, Any], bool]]) -> dict[str, dict[str, Any]]:
+    """Every method on ``epochs`` (matched per track), metrics on ``eval_idx`` against truth rows."""
     res: dict[str, dict[str, Any]] = {}
-    timing: dict[str, float] = {}
-    first: list[Fix] | None = None
-    for label, kw in schemes:
-        cfg = MatchConfig(**{**base, **kw})
+    cal_cache: dict[str, Any] = {}
+    for label, kw, cal in methods:
+        cfg = MatchConfig(**{"calibrate": "off", "filter": "none", **base, **kw})
+        t_cpu = time.process_time()
+        note = ""
+        if cal:
+            try:
+                if "cal" not in cal_cache:
+                    cal_cache["cal"] = calibrate(epochs, src, MatchConfig(**{"calibrate": "off", **base}))
+                    cal_cache["cpu"] = time.process_time() - t_cpu
+                    cal_cache["first"] = label
+                cfg = cal_cache["cal"].apply(cfg)
+            except MatchError as exc:
+                note = f"calibration failed: {exc}"
         fixes: list[Fix | None] = [None] * len(epochs)
-        t = time.perf_counter()
-        for g in groups:
-            for i, f in zip(g, match_epochs([epochs[i] for i in g], src, cfg), strict=True):
+        single = cfg.filter == "none"
+        for tr in tracks:
+            idx = [i for i in tr if i in set(eval_idx)] if single else tr
+            for i, f in zip(idx, match_epochs([epochs[i] for i in idx], src, cfg), strict=True):
                 fixes[i] = f
-        timing[label] = (time.perf_counter() - t) / len(epochs) * 1e3
-        done = [f for f in fixes if f is not None]
-        if first is None:
-            first = done
-            res["conventional"] = _stats(truth, done, axis, init=True)
-        res[label] = _stats(truth, done, axis)
-        res[label]["ms_per_epoch"] = timing[label]
+        cpu = time.process_time() - t_cpu - (cal_cache.get("cpu", 0.0) if cal and cal_cache.get("first") == label else 0.0)
+        n_matched = sum(f is not None for f in fixes)
+        sel = [fixes[i] for i in eval_idx]
+        if "conventional" not in res:
+            res["conventional"] = _metrics([f for f in sel if f is not None], lat, lon, axis, init=True)
+        m = _metrics([f for f in sel if f is not None], lat, lon, axis)
+        m["cpu_ms_per_epoch"] = cpu / max(1, n_matched) * 1e3
+        if note:
+            m["note"] = note
+        res[label] = m
+        print(f"  {label}: done ({m['cpu_ms_per_epoch']:.1f} ms/epoch)", flush=True)
+    if "cal" in cal_cache:
+        res["_calibration"] = {"cpu_s": cal_cache["cpu"], **cal_cache["cal"].model_dump(mode="json")}
     return res
 
 
 def _table(title: str, res: dict[str, dict[str, Any]]) -> None:
-    """The toolkit's paper-style table (one column per method), as Markdown."""
-    print()
-    print(results_table(res, caption=title, markdown=True))
+    conv = res.get("conventional", {}).get("h_rms_m")
+    print(f"\n{title}\n")
+    print("| method | h RMS [m] | × conv | cross RMS [m] | ≤2 m cross [%] | ≤5 m cross [%] | ≤2 m h [%] "
+          "| 95 % radius holds truth [%] | truth in search [%] | CPU [ms/epoch] |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+
+    def f(v: Any, fmt: str = "{:.2f}") -> str:
+        return "-" if v is None else fmt.format(v)
+
+    for label, m in res.items():
+        if label.startswith("_"):
+            continue
+        ratio = (m["h_rms_m"] / conv) if (conv and m.get("h_rms_m") is not None) else None
+        print(f"| {label} | {f(m['h_rms_m'])} | {f(ratio)} | {f(m['cross_rms_m'])} | {f(m['le2_cross_pct'], '{:.1f}')} | "
+              f"{f(m['le5_cross_pct'], '{:.1f}')} | {f(m['le2_h_pct'], '{:.1f}')} | {f(m.get('cov95_pct'), '{:.1f}')} | "
+              f"{f(m.get('in_search_pct'), '{:.1f}')} | {f(m.get('cpu_ms_per_epoch'), '{:.1f}')} |")
+    if "_calibration" in res:
+        c = res["_calibration"]
+        print(f"\nself-calibration ({c['cpu_s']:.1f} s CPU): P(LOS)=½ at {c['cn0_model']['provenance'].get('cn0_at_p50_dbhz')} dB-Hz, "
+              f"p_untracked {c['p_untracked']:.2f}, pr_sigma0 {c['pr_sigma0_m']:.2f} m, NLOS delay {c['nlos_delay_m']:.1f} m")
 
 
-def simulated(args: argparse.Namespace, out: dict[str, Any]) -> None:
+def _tst_archive() -> ArchiveReader | None:
+    kml = DATA / "hk_tst" / "model" / "demo_HK_TST_fix.kml"
+    if not kml.exists():
+        print(f"  skipped: data not found under {DATA}")
+        return None
+    try:
+        from shadowmatch.worker.loaders import load_model
+    except ImportError as exc:
+        print(f"  skipped: {exc}")
+        return None
+    path = _build("hk_tst", lambda: load_model(kml))
+    return ArchiveReader(path) if path else None
+
+
+def drive(args: argparse.Namespace, out: dict[str, Any]) -> None:
+    print("\n== real drive, Tsim Sha Tsui 2019 (u-blox, GPS + BeiDou) ==")
+    d = DATA / "hk_tst" / "drive_2019"
+    if not d.is_dir():
+        print(f"  skipped: {d} not found")
+        return
+    src = _tst_archive()
+    if src is None:
+        return
+    from shadowmatch.gnss import read_observations
+
+    epochs = read_observations([d / "COM3_190428_124409.obs"], nav=[d / "hksc1180.19n", d / "hksc1180.19b"])
+    gt = np.loadtxt(d / "groundTruth_TST_part1.csv", delimiter=",")
+    tow = np.array([((e.gps_millis or 0.0) / 1000.0) % 604800.0 for e in epochs])
+    idx = [int(np.argmin(np.abs(tow - r[1]))) for r in gt]
+    keep = [k for k, j in enumerate(idx) if abs(tow[j] - gt[k, 1]) < 0.5]
+    gt = gt[keep]
+    idx = [idx[k] for k in keep]
+    e, n, _ = geodetic_to_enu(gt[:, 2], gt[:, 3], 0.0 * gt[:, 2], gt[0, 2], gt[0, 3], 0.0)
+    de, dn = np.gradient(e), np.gradient(n)
+    moving = np.hypot(de, dn) > 0.3
+    head = np.degrees(np.arctan2(de, dn)) % 180.0
+    mv = np.flatnonzero(moving)
+    axis = np.array([head[mv[np.argmin(np.abs(mv - k))]] for k in range(len(gt))])
+    lo, hi = (idx[0] - 60, idx[-1] + 61) if args.quick else (0, len(epochs))
+    eps = epochs[max(0, lo):hi]
+    off = max(0, lo)
+    print(f"  {len(epochs)} epochs read, {len(eps)} matched, {len(idx)} with truth")
+    res = _run("drive", eps, [list(range(len(eps)))], [i - off for i in idx], src, gt[:, 2], gt[:, 3], axis,
+               {"motion": "drive", "height_offset_m": 2.9}, METHODS)
+    _table(f"real drive, TST 2019: errors on the {len(idx)} epochs with truth (cross = across the direction of travel)", res)
+    out["drive"] = res
+    src.close()
+
+
+def static(args: argparse.Namespace, out: dict[str, Any]) -> None:
+    print("\n== real static, Tsim Sha Tsui 2020 (u-blox) ==")
+    d = DATA / "hk_tst" / "static_2020"
+    if not d.is_dir():
+        print(f"  skipped: {d} not found")
+        return
+    src = _tst_archive()
+    if src is None:
+        return
+    from shadowmatch.core.street import street_axis_from_skymask
+    from shadowmatch.evaluation.simulate import boundary_at
+    from shadowmatch.gnss import read_observations
+
+    epochs = read_observations([d / "2020_06_03_TST_03.obs"], nav=sorted(d.glob("hksc155*.20[nglb]")))
+    if args.quick:
+        epochs = epochs[::5]
+    lat_t, lon_t = 22.299915404, 114.177707462
+    b = boundary_at(src, lat_t, lon_t)
+    ax = street_axis_from_skymask(b[0]) if b is not None else 0.0
+    n = len(epochs)
+    res = _run("static", epochs, [list(range(n))], list(range(n)), src, np.full(n, lat_t), np.full(n, lon_t),
+               np.full(n, ax), {"motion": "static", "height_offset_m": 2.9}, METHODS)
+    _table(f"real static, TST 2020 ({n} epochs)", res)
+    out["static"] = res
+    src.close()
+
+
+def sim(args: argparse.Namespace, out: dict[str, Any]) -> None:
     print("\n== simulated: synthetic city, paired footpath sites ==")
     try:
         from shadowmatch.worker.synthetic import synthetic_city
     except ImportError as exc:
         print(f"  skipped: {exc}")
         return
-    from shadowmatch.evaluation.simulate import simulate, synthetic_footpath_sites, walk_path
+    from shadowmatch.evaluation.simulate import simulate, synthetic_footpath_sites
 
     city = synthetic_city()
     path = _build("synthetic_city", lambda: city.model)
     if path is None:
         return
     src = ArchiveReader(path)
-    sites, axes, sides = synthetic_footpath_sites(city, spacing_m=args.site_spacing_m)
-    n = args.sim_epochs
-    sim = simulate(src, [[s] * n for s in sites], datetime(2024, 5, 1, 2, 0, tzinfo=UTC), 30.0, seed=args.seed,
-                   headings_deg=[[a] * n for a in axes], sides=sides)
-    truth = truth_from_rows(sim.truth)
+    sites, axes, sides = synthetic_footpath_sites(city, spacing_m=35.0)
+    k = 4 if args.quick else 10
+    s = simulate(src, [[p] * k for p in sites], datetime(2024, 5, 1, 2, 0, tzinfo=UTC), 30.0, seed=args.seed,
+                 headings_deg=[[a] * k for a in axes], sides=sides)
     groups: dict[int, list[int]] = defaultdict(list)
-    for i, r in enumerate(sim.truth):
+    for i, r in enumerate(s.truth):
         groups[r.site].append(i)
-    print(f"  {len(groups)} sites ({len(sites) // 2} pairs nominal), {len(sim.epochs)} epochs")
-    res = _run_all(sim.epochs, list(groups.values()), src, truth, truth.street_azimuth_deg,
-                   {"motion": "static"}, SCHEMES)
-    _table(f"simulated static sites ({len(groups)} sites x {n} epochs, 30 s apart)", res)
-    out["simulated_static"] = res
-    # moving: both footpaths of the first two streets, 1.4 m/s
-    tracks, heads = [], []
-    for st in city.streets[:2]:
-        for side in ("left", "right"):
-            fp = st.footpaths_lonlat[side]
-            pts = [(float(fp[0][1]), float(fp[0][0])), (float(fp[1][1]), float(fp[1][0]))]
-            if side == "right":
-                pts = pts[::-1]
-            pos, _ = walk_path(pts, 1.4, 1.0)
-            tracks.append(pos)
-            heads.append([st.axis_az_deg % 180.0] * len(pos))
-    walk = simulate(src, tracks, datetime(2024, 5, 1, 4, 0, tzinfo=UTC), 1.0, seed=args.seed + 1, headings_deg=heads)
-    wt = truth_from_rows(walk.truth)
-    wg: dict[int, list[int]] = defaultdict(list)
-    for i, r in enumerate(walk.truth):
-        wg[r.site].append(i)
-    wres = _run_all(walk.epochs, list(wg.values()), src, wt, wt.street_azimuth_deg, {"motion": "walk"},
-                    [s for s in SCHEMES if "particle" in s[0] or "grid" in s[0] or s[0] in ("ss32", "ss33", "prob")])
-    _table(f"simulated walk (both footpaths of 2 streets, {len(walk.epochs)} epochs at 1 Hz, 1.4 m/s)", wres)
-    out["simulated_walk"] = wres
+    lat = np.array([r.lat_deg for r in s.truth])
+    lon = np.array([r.lon_deg for r in s.truth])
+    ax = np.array([r.street_azimuth_deg for r in s.truth])
+    print(f"  {len(groups)} sites x {k} epochs")
+    res = _run("sim", s.epochs, list(groups.values()), list(range(len(s.epochs))), src, lat, lon, ax,
+               {"motion": "static"}, METHODS)
+    _table(f"simulated paired footpath sites ({len(groups)} sites × {k} epochs, 30 s apart)", res)
+    out["sim"] = res
     src.close()
-
-
-def real_tst(args: argparse.Namespace, out: dict[str, Any]) -> None:
-    print("\n== real: Tsim Sha Tsui static recording (u-blox), TST KML model ==")
-    d = DATA / "hk_tst" / "static_2020"
-    kml = DATA / "hk_tst" / "model" / "demo_HK_TST_fix.kml"
-    if not (d.is_dir() and kml.exists()):
-        print(f"  skipped: data not found under {DATA}")
-        return
-    try:
-        from shadowmatch.worker.loaders import load_model
-    except ImportError as exc:
-        print(f"  skipped: {exc}")
-        return
-    from shadowmatch.evaluation.simulate import boundary_at
-    from shadowmatch.evaluation.tables import read_truth_csv
-    from shadowmatch.gnss import read_observations
-
-    path = _build("hk_tst", lambda: load_model(kml))
-    if path is None:
-        return
-    src = ArchiveReader(path)
-    try:
-        epochs = read_observations([d / "2020_06_03_TST_03.obs"], nav=sorted(glob.glob(str(d / "hksc155*.20[nglb]"))))
-    except Exception as exc:
-        print(f"  skipped: cannot read the RINEX observations ({exc})")
-        return
-    if args.quick:
-        epochs = epochs[::5]
-    gt = read_truth_csv(d / "groundTruth_TST.csv")
-    lat_t, lon_t = float(np.mean(gt.lat_deg)), float(np.mean(gt.lon_deg))
-    b = boundary_at(src, lat_t, lon_t)
-    from shadowmatch.core.street import street_axis_from_skymask
-
-    axis_deg = street_axis_from_skymask(b[0]) if b is not None else float("nan")
-    n = len(epochs)
-    truth = Truth(np.array([(e.gps_millis or 0) / 1000.0 for e in epochs]), np.full(n, lat_t), np.full(n, lon_t),
-                  np.full(n, float(np.mean(gt.h_m))), np.full(n, axis_deg), np.zeros(n, np.int64), np.zeros(n, np.int64))
-    with_fix = [e for e in epochs if e.fix is not None]
-    print(f"  {n} epochs ({len(with_fix)} with an SPP fix), street axis from the skymask {axis_deg:.1f} deg, "
-          f"truth {lat_t:.7f}, {lon_t:.7f}")
-    cn0 = np.array([s.cn0_dbhz for e in epochs for s in e.satellites if s.tracked and s.cn0_dbhz is not None])
-    print(f"  C/N0 of tracked signals: median {np.median(cn0):.0f}, share >= 40 dB-Hz {np.mean(cn0 >= 40) * 100:.0f} %")
-    res = _run_all(epochs, [list(range(n))], src, truth, truth.street_azimuth_deg,
-                   {"motion": "static", "height_offset_m": 2.9}, SCHEMES)
-    _table(f"real TST static ({n} epochs, 1 Hz)", res)
-    out["real_tst"] = res
-    if args.out:
-        _tst_plots(args, epochs, src, (lat_t, lon_t), b)
-    src.close()
-
-
-def _tst_plots(args: argparse.Namespace, epochs: list[Any], src: Any, truth: tuple[float, float], b: Any) -> None:
-    from shadowmatch.core.matching import match_scored, score_epoch
-    from shadowmatch.evaluation.plots import plot_epoch_skyplot, plot_score_map
-
-    ep = epochs[len(epochs) // 2]
-    cfg = MatchConfig(scheme="ss33")
-    es = score_epoch(ep, src, cfg)
-    if es.ok:
-        plot_score_map(es, args.out / "tst_score_map_ss33.png", truth_latlon=truth, fix=match_scored(es, cfg),
-                       title=f"TST {ep.utc:%H:%M:%S}: SS33 candidate scores")
-    if b is not None:
-        plot_epoch_skyplot(ep, b[0], args.out / "tst_skyplot.png", threshold_dbhz=40.0,
-                           title=f"TST boundary at the truth, {ep.utc:%H:%M:%S}; weak < 40 dB-Hz")
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="fewer epochs (every 5th TST epoch, 4 per site)")
-    ap.add_argument("--sim-epochs", type=int, default=None, help="epochs per simulated site (default 10)")
-    ap.add_argument("--site-spacing-m", type=float, default=35.0)
+    ap.add_argument("--quick", action="store_true", help="drive: ±60 s about the truth; static: every 5th epoch")
+    ap.add_argument("--only", choices=("drive", "static", "sim"), default=None)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--out", type=Path, default=None, help="folder for JSON and PNGs")
-    ap.add_argument("--only", choices=("sim", "real"), default=None)
+    ap.add_argument("--out", type=Path, default=None, help="folder for accuracy.json")
     args = ap.parse_args(argv)
-    if args.sim_epochs is None:
-        args.sim_epochs = 4 if args.quick else 10
     out: dict[str, Any] = {}
-    if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
     t = time.perf_counter()
-    if args.only in (None, "sim"):
-        simulated(args, out)
-    if args.only in (None, "real"):
-        real_tst(args, out)
+    for name, fn in (("drive", drive), ("static", static), ("sim", sim)):
+        if args.only in (None, name):
+            fn(args, out)
     if args.out:
-        from shadowmatch.evaluation.plots import plot_success_bars
-
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "accuracy.json").write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
-        for key, res in out.items():
-            keep = {k: v for k, v in res.items() if k in ("conventional", "ss22", "ss23", "ss32", "ss33", "prob", "gn",
-                                                         "ss33 + grid", "prob + grid")}
-            plot_success_bars(keep, args.out / f"success_{key}.png", title=f"cross-street success rates: {key}")
-        print(f"\nwrote {args.out}/accuracy.json and PNGs")
+        print(f"\nwrote {args.out}/accuracy.json")
     print(f"\ntotal {time.perf_counter() - t:.0f} s")
     return 0
 

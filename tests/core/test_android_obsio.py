@@ -92,7 +92,7 @@ def test_jsonl_round_trip(tmp_path) -> None:
     back = read_jsonl(out)
     assert back == eps
     first = json.loads(out.read_text().splitlines()[0])
-    assert set(first) == {"utc", "gps_millis", "satellites", "fix", "source"}
+    assert set(first) == {"utc", "gps_millis", "satellites", "fix", "source", "velocity_enu_mps", "velocity_sigma_mps"}
     assert read_observations(out) == eps
 
 

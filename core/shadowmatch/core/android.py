@@ -23,6 +23,7 @@ Bad lines (wrong field count, unparsable numbers, unknown kinds) are skipped and
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
@@ -151,6 +152,7 @@ def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Ep
     src = f"android:{p.name}"[:64]
     groups: dict[int, dict[tuple[Constellation, int, str | None], SatelliteObs]] = {}
     fixes: list[tuple[int, int, InitialFix]] = []  # (t_ms, provider rank, fix)
+    velocities: dict[int, tuple[tuple[float, float, float], float | None]] = {}  # id(fix) → (v_enu, σ)
     last_t_ms: int | None = None
     n_status = 0
     for kind, d, ln in _iter_records(p, st):
@@ -197,6 +199,9 @@ def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Ep
                     accuracy_m=acc if acc is not None and acc > 0 else None, source="android",
                 )
                 fixes.append((int(t), {"GPS": 0, "FLP": 1}.get(prov, 2), fix))
+                vel = _fix_velocity(d)
+                if vel is not None:
+                    velocities[id(fix)] = vel
                 last_t_ms = int(t)
             elif kind == "Raw":
                 t = _num(d, "utcTimeMillis")
@@ -217,17 +222,39 @@ def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Ep
     out: list[Epoch] = []
     if groups:
         for t_ms in sorted(groups):
+            nf = _nearest_fix(fixes, t_ms)
+            v_enu, v_sig = velocities.get(id(nf), (None, None)) if nf is not None else (None, None)
             out.append(Epoch(utc=datetime.fromtimestamp(t_ms / 1000.0, tz=UTC),
-                             satellites=list(groups[t_ms].values()), fix=_nearest_fix(fixes, t_ms), source=src))
+                             satellites=list(groups[t_ms].values()), fix=nf, source=src,
+                             velocity_enu_mps=v_enu, velocity_sigma_mps=v_sig))
     else:
         log.warning("%s: no Status lines: epochs carry the platform fix only (Raw measurements need "
                     "navigation data for azimuth and elevation)", p)
         best = min(r for _, r, _ in fixes)
         for t_ms, r, fix in fixes:
             if r == best:
-                out.append(Epoch(utc=datetime.fromtimestamp(t_ms / 1000.0, tz=UTC), fix=fix, source=src))
+                v_enu, v_sig = velocities.get(id(fix), (None, None))
+                out.append(Epoch(utc=datetime.fromtimestamp(t_ms / 1000.0, tz=UTC), fix=fix, source=src,
+                                 velocity_enu_mps=v_enu, velocity_sigma_mps=v_sig))
     st.epochs += len(out)
     return out
+
+
+def _fix_velocity(d: dict[str, str]) -> tuple[tuple[float, float, float], float | None] | None:
+    """Horizontal velocity east/north/up [m/s] and its 1-σ per component from a Fix record's speed,
+    bearing and speed accuracy (None when speed or bearing is missing or out of range)."""
+    v = _num(d, "SpeedMps")
+    if v is None or not 0.0 <= v <= 200.0:
+        return None
+    acc = _num(d, "SpeedAccuracyMps")
+    sig = min(acc, 100.0) if acc is not None and 0.0 < acc else None
+    if v == 0.0:
+        return (0.0, 0.0, 0.0), sig
+    b = _num(d, "BearingDegrees")
+    if b is None or not 0.0 <= b <= 360.0:
+        return None
+    t = math.radians(b)
+    return (v * math.sin(t), v * math.cos(t), 0.0), sig
 
 
 def _nearest_fix(fixes: list[tuple[int, int, InitialFix]], t_ms: int) -> InitialFix | None:

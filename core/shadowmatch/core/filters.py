@@ -64,8 +64,16 @@ def _score(epoch: Epoch, tiles: TileSource, cfg: MatchConfig,
             es = score_epoch(epoch, tiles, cfg)
         else:
             es = score_epoch(epoch, tiles, cfg, origin=predicted[:2], radius_m=predicted[2])
+    elif predicted is None:
+        es = score_epoch(epoch, tiles, cfg)
     else:
-        es = score_epoch(epoch, tiles, cfg, also=predicted)
+        de, dn, _ = geodetic_to_enu(predicted[0], predicted[1], 0.0, epoch.fix.lat_deg, epoch.fix.lon_deg, 0.0)
+        if math.hypot(float(de), float(dn)) <= 2.0 * cfg.max_radius_m:
+            es = score_epoch(epoch, tiles, cfg, also=predicted, thin_step=2 if predicted[2] < 30.0 else 1)
+        elif predicted[2] < cfg.max_radius_m:  # a confident prediction far from a fix that jumped away
+            es = score_epoch(epoch, tiles, cfg, origin=predicted[:2], radius_m=predicted[2])
+        else:
+            es = score_epoch(epoch, tiles, cfg)
     ranged = bool(es.sat.get("ranging", np.zeros(0, dtype=bool)).any())
     if es.ok and cfg.filter_use_initial and cfg.prior != "initial" and epoch.fix is not None and not ranged:
         es.loglik = es.loglik + prior_loglik(cfg, epoch, es.cands, es.street_azimuth_deg)

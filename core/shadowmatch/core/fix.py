@@ -54,3 +54,6 @@ class Fix(BaseModel):
     street_azimuth_deg: float | None = Field(
         default=None, description="street axis used by matching [deg, clockwise from north, in [0, 180)]"
     )
+    search_radius_m: float | None = Field(
+        default=None, description="radius of the search circle about the initial fix [m] (sized from its covariance)"
+    )

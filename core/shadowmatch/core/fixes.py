@@ -32,7 +32,7 @@ def fix_from_estimate(
 ) -> Fix:
     """The :class:`Fix` of an estimate (offsets from ``es``'s origin) with its uncertainty."""
     lat, lon, _ = enu_to_geodetic(est.east_m, est.north_m, 0.0, es.origin_lat_deg, es.origin_lon_deg, 0.0)
-    cov = np.asarray(est.cov_en_m2, dtype=np.float64)
+    cov = np.asarray(est.cov_en_m2, dtype=np.float64) + np.eye(2) * config.sigma_floor_m**2
     s1, s2, az = ellipse_from_cov(cov)
     r95 = radius95_m(cov)
     fix = es.epoch.fix
@@ -60,6 +60,7 @@ def fix_from_estimate(
         init_lat_deg=fix.lat_deg if fix is not None else None,
         init_lon_deg=fix.lon_deg if fix is not None else None,
         street_azimuth_deg=es.street_azimuth_deg,
+        search_radius_m=es.search_radius_m,
     )
 
 

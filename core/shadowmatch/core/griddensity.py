@@ -3,8 +3,7 @@ filter and the smoother.
 
 The grid is the tile scheme's pixels (shared by every tile, so windows move by whole cells): cell
 ``(gx, gy)``, x growing east and y growing south. The density is kept as log values on a window
-``[gx0, gx0 + W) × [gy0, gy0 + H)``. The motion step moves and blurs it (separable: two small matrix
-products); the window then keeps only cells within ``CROP_NATS`` of the peak, so the state stays as small
+``[gx0, gx0 + W) × [gy0, gy0 + H)``. The motion step moves and blurs it (one FFT convolution); the window then keeps only cells within ``CROP_NATS`` of the peak, so the state stays as small
 as the density is wide, and :attr:`GridDensity.too_wide` tells the caller when it has spread beyond what
 a search area could use (then the filter starts again).
 """
@@ -26,14 +25,20 @@ MAX_CELLS = 400
 """A window wider or taller than this many cells holds no information a search area can use."""
 
 
-def _blur_matrix(n_in: int, pad: int, sigma_cells: float, shift_cells: float) -> F64:
-    """(n_in + 2·pad, n_in) matrix moving an axis by ``shift_cells`` and blurring it with a Gaussian of
-    ``sigma_cells``: out[i] = Σ_j K(i − pad − j − shift) in[j], each column summing to 1."""
-    i = np.arange(n_in + 2 * pad)[:, None] - pad
-    j = np.arange(n_in)[None, :]
-    k = np.exp(-0.5 * ((i - j - shift_cells) / sigma_cells) ** 2)
-    k /= np.maximum(k.sum(axis=0, keepdims=True), 1e-300)
-    return np.asarray(k, dtype=np.float64)
+def _fft_size(n: int) -> int:
+    """The smallest 2^a·3^b·5^c ≥ n (sizes numpy's FFT is fast at)."""
+    best = 1 << (n - 1).bit_length()
+    f5 = 1
+    while f5 < best:
+        f3 = f5
+        while f3 < best:
+            m = f3
+            while m < n:
+                m *= 2
+            best = min(best, m)
+            f3 *= 3
+        f5 *= 5
+    return best
 
 
 @dataclass
@@ -77,21 +82,27 @@ class GridDensity:
               alt: tuple[tuple[float, float], float, float] | None = None) -> GridDensity:
         """The density after a motion step: moved by ``shift_cells`` (x east, y south) and blurred with a
         Gaussian of ``sigma_cells``; ``alt = (shift, sigma, weight)`` mixes in a second step with that weight
-        (a heavy-tailed motion model: e.g. a plain random walk beside a measured-velocity step)."""
-        steps = [(shift_cells, sigma_cells, 1.0 if alt is None else 1.0 - alt[2])]
+        (a heavy-tailed motion model: e.g. a plain random walk beside a measured-velocity step).
+
+        One FFT convolution with the steps' exact Gaussian transfer functions, on a window padded by
+        4σ + |shift| so that nothing wraps around."""
+        steps = [(shift_cells, max(float(sigma_cells), 0.05), 1.0 if alt is None else 1.0 - alt[2])]
         if alt is not None:
-            steps.append(alt)
+            steps.append((alt[0], max(float(alt[1]), 0.05), alt[2]))
         p = np.exp(self.lp - self.lp.max())
         h, w = p.shape
-        pad = max(math.ceil(4.0 * s + max(abs(sh[0]), abs(sh[1]))) for sh, s, _ in steps)
-        out = np.zeros((h + 2 * pad, w + 2 * pad))
+        pad = max(math.ceil(4.0 * s + max(abs(sh[0]), abs(sh[1]))) + 1 for sh, s, _ in steps)
+        hh, ww = _fft_size(h + 2 * pad), _fft_size(w + 2 * pad)
+        fy = np.fft.fftfreq(hh)[:, None]
+        fx = np.fft.rfftfreq(ww)[None, :]
+        transfer = np.zeros((hh, ww // 2 + 1), dtype=np.complex128)
         for (sx, sy), s, wt in steps:
-            s = max(float(s), 0.05)
-            ky = _blur_matrix(h, pad, s, sy)
-            kx = _blur_matrix(w, pad, s, sx)
-            out += wt * (ky @ p @ kx.T)
-        with np.errstate(divide="ignore"):
-            lp = np.log(out)
+            transfer += wt * np.exp(-2.0 * (math.pi * s) ** 2 * (fx**2 + fy**2) - 2j * math.pi * (fx * sx + fy * sy))
+        grid = np.zeros((hh, ww))
+        grid[pad : pad + h, pad : pad + w] = p
+        out = np.fft.irfft2(np.fft.rfft2(grid) * transfer, s=(hh, ww))[: h + 2 * pad, : w + 2 * pad]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lp = np.log(np.where(out > 1e-13, out, 0.0))
         return GridDensity(lp - lp.max(), self.gx0 - pad, self.gy0 - pad).cropped()
 
     def cropped(self, nats: float = CROP_NATS) -> GridDensity:

@@ -70,6 +70,7 @@ class EpochScores:
     street_azimuth_deg: float | None
     threshold_dbhz: float | None
     reason: str | None = None
+    search_radius_m: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -108,6 +109,8 @@ def ranging_data(config: MatchConfig, a: dict[str, NDArray[Any]], use: Bool) -> 
     const = a["constellation"][use][idx]
     group = np.array([CLOCK_GROUP.get(str(c), 5) for c in const], dtype=np.int64)
     sigma = pr_sigma_m(a["el_deg"][use][idx], a["cn0_dbhz"][use][idx], config.pr_sigma0_m, config.pr_cn0_ref_dbhz)
+    if config.pr_sigma_factors:
+        sigma = sigma * np.array([config.pr_sigma_factors.get(str(c), 1.0) for c in const])
     return RangingData(idx, a["sat_ecef_m"][use][idx], pr[idx], group, sigma)
 
 
@@ -188,13 +191,16 @@ def score_epoch(
     origin: tuple[float, float] | None = None,
     radius_m: float | None = None,
     also: tuple[float, float, float] | None = None,
+    thin_step: int = 1,
 ) -> EpochScores:
     """Candidates, scores and log-likelihoods for one epoch.
 
     ``origin``: (lat, lon) [deg] of the search centre (default: the epoch's initial fix);
     ``radius_m``: overrides the search radius (default: from the initial fix's covariance,
     :meth:`~shadowmatch.core.options.SearchOptions.radius_for`); ``also``: (lat, lon [deg], radius [m]) of
-    a second circle whose candidates join the search (a filter's prediction beside the initial fix).
+    a second circle whose candidates join the search (a filter's prediction beside the initial fix);
+    ``thin_step``: outside that second circle keep only every ``thin_step``-th grid cell east and north (a
+    filter's coarse watch over the rest of the search area, where it would find a lost track again).
     """
     cfg = config or MatchConfig()
     a = _sat_arrays(epoch)
@@ -233,9 +239,11 @@ def score_epoch(
         antenna_height_m=cfg.antenna_height_for(cfg.motion),
     )
     if also is not None and len(cands):
-        keep = (cands.east_m**2 + cands.north_m**2 <= extent**2) | (
-            (cands.east_m - ae) ** 2 + (cands.north_m - an) ** 2 <= also[2] ** 2)
-        cands = cands.subset(keep)
+        focus = (cands.east_m - ae) ** 2 + (cands.north_m - an) ** 2 <= also[2] ** 2
+        outer = cands.east_m**2 + cands.north_m**2 <= extent**2
+        if thin_step > 1:
+            outer &= (cands.gx % thin_step == 0) & (cands.gy % thin_step == 0)
+        cands = cands.subset(focus | outer)
     if len(cands) == 0:
         return fail(f"no candidates within {extent:g} m of the initial fix (outside the archive or all indoors)",
                     lat0, lon0, n_sat)
@@ -280,4 +288,4 @@ def score_epoch(
             loglik = loglik + _ranging_loglik(cfg, rd, cands, a_red, a_full, lat0, lon0, None)
     if cfg.prior == "initial":
         loglik = loglik + prior_loglik(cfg, epoch, cands, street_az)
-    return EpochScores(epoch, lat0, lon0, cands, score, loglik, a, n_sat, street_az, thr)
+    return EpochScores(epoch, lat0, lon0, cands, score, loglik, a, n_sat, street_az, thr, search_radius_m=extent)

@@ -26,11 +26,13 @@ scheme is one option away (``scheme='ss33'``); ``cn0_model`` takes a receiver's 
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 
 import numpy as np
 
 from shadowmatch.core.archive import TileSource
+from shadowmatch.core.calibration import calibrate
 from shadowmatch.core.errors import InputError, MatchError
 from shadowmatch.core.estimates import Estimate, estimate_position
 from shadowmatch.core.filters import run_filter
@@ -41,6 +43,8 @@ from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.likelihood import EpochScores, score_epoch
 from shadowmatch.core.observations import Epoch
 from shadowmatch.core.options import MatchConfig
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "EpochScores",
@@ -92,6 +96,25 @@ def match_epochs(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig
     for e in eps:
         if not isinstance(e, Epoch):
             raise InputError(f"match_epochs needs Epoch objects, got {type(e).__name__}")
+    if cfg.calibrate == "auto" and cfg.cn0_model is None:
+        cfg = _self_calibrated(eps, tiles, cfg)
     if cfg.filter == "none":
         return [match_epoch(e, tiles, cfg) for e in eps]
     return run_filter(eps, tiles, cfg)
+
+
+MIN_CALIBRATION_EPOCHS = 30
+"""Batches with fewer epochs carrying pseudoranges are matched with the shipped receiver model."""
+
+
+def _self_calibrated(epochs: Sequence[Epoch], tiles: TileSource, cfg: MatchConfig) -> MatchConfig:
+    """``cfg`` with the receiver model learnt from ``epochs`` (:func:`~shadowmatch.core.calibration.
+    calibrate`), or unchanged when they are too few or do not calibrate."""
+    n = sum(1 for e in epochs if e.fix is not None and any(s.pr_corrected_m is not None for s in e.satellites))
+    if n < MIN_CALIBRATION_EPOCHS:
+        return cfg
+    try:
+        return calibrate(epochs, tiles, cfg).apply(cfg)
+    except MatchError as exc:
+        log.info("self-calibration skipped: %s", exc)
+        return cfg

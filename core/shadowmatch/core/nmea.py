@@ -66,6 +66,10 @@ NMEA_SIGNALS: dict[Constellation, dict[int, str]] = {
 """NMEA 4.11 GSV signal id → RINEX 3 signal code (band and attribute), per constellation."""
 
 _TIME_SENTENCES = frozenset({"GGA", "RMC", "GNS", "GLL", "ZDA", "GST"})
+KNOT_MPS = 1852.0 / 3600.0
+"""One knot [m/s]."""
+RMC_VELOCITY_SIGMA_MPS = 0.5
+"""1-σ per horizontal component assumed for RMC speed and course [m/s] (NMEA carries no accuracy)."""
 _KNOWN = _TIME_SENTENCES | {"GSV", "GSA", "VTG", "TXT", "GBS", "GRS", "DTM", "THS", "HDT", "VLW"}
 
 
@@ -158,10 +162,12 @@ class _Assembler:
         self.sats: dict[tuple[Constellation, int, str | None], SatelliteObs] = {}
         self.gga: tuple[float, float, float | None, float | None] | None = None
         self.rmc: tuple[float, float] | None = None
+        self.vel: tuple[float, float, float] | None = None
         self.gst: list[list[float]] | None = None
         self.gst_acc: float | None = None
-        # Finished epochs: (date or None, tod, sats, fix)
-        self.done: list[tuple[date | None, float, list[SatelliteObs], InitialFix | None]] = []
+        # Finished epochs: (date or None, tod, sats, fix, velocity east/north/up)
+        self.done: list[tuple[date | None, float, list[SatelliteObs], InitialFix | None,
+                              tuple[float, float, float] | None]] = []
 
     # -- epoch boundaries -------------------------------------------------------------------------
     def at_time(self, tod: float) -> None:
@@ -182,10 +188,11 @@ class _Assembler:
             return  # satellites seen before the first time go into the first epoch
         fix = self._fix()
         if self.sats or fix is not None:
-            self.done.append((self.date, self.tod, list(self.sats.values()), fix))
+            self.done.append((self.date, self.tod, list(self.sats.values()), fix, self.vel))
         self.sats = {}
         self.gga = None
         self.rmc = None
+        self.vel = None
         self.gst = None
         self.gst_acc = None
 
@@ -233,9 +240,17 @@ class _Assembler:
         h = None if alt is None else alt + (sep or 0.0)
         self.gga = (lat, lon, h, hdop)
 
-    def set_rmc(self, valid: bool, lat: float | None, lon: float | None) -> None:
+    def set_rmc(self, valid: bool, lat: float | None, lon: float | None, speed_knots: float | None = None,
+                course_deg: float | None = None) -> None:
         if valid and lat is not None and lon is not None:
             self.rmc = (lat, lon)
+            if speed_knots is not None and 0.0 <= speed_knots <= 388.0:  # ≤ 200 m/s
+                v = speed_knots * KNOT_MPS
+                if v == 0.0:
+                    self.vel = (0.0, 0.0, 0.0)
+                elif course_deg is not None and 0.0 <= course_deg <= 360.0:
+                    t = math.radians(course_deg)
+                    self.vel = (v * math.sin(t), v * math.cos(t), 0.0)
 
     def set_gst(self, smaj: float | None, smin: float | None, orient_deg: float | None,
                 lat_err: float | None, lon_err: float | None) -> None:
@@ -257,7 +272,7 @@ class _Assembler:
         self.flush()
         if not self.done:
             return []
-        d0: date | None = next((d for d, _, _, _ in self.done if d is not None), None)
+        d0: date | None = next((d for d, _, _, _, _ in self.done if d is not None), None)
         if d0 is None:
             d0 = self.date or self.default_date
         if d0 is None:
@@ -266,19 +281,21 @@ class _Assembler:
                 "pass date=YYYY-MM-DD (CLI: --date) to read it"
             )
         out: list[Epoch] = []
-        for d, tod, sats, fix in self.done:
+        for d, tod, sats, fix, vel in self.done:
             if d is None:
                 d = d0
                 if self.first_date_tod is not None and tod > self.first_date_tod + 43200.0:
                     d = d0 - timedelta(days=1)
             utc = datetime.combine(d, time(0), tzinfo=UTC) + timedelta(seconds=tod)
-            out.append(Epoch(utc=utc, satellites=sats, fix=fix, source=self.source))
+            out.append(Epoch(utc=utc, satellites=sats, fix=fix, source=self.source, velocity_enu_mps=vel,
+                             velocity_sigma_mps=RMC_VELOCITY_SIGMA_MPS if vel is not None else None))
         self.stats.epochs += len(out)
         return out
 
 
 _NON_PRINTABLE = re.compile(rb"[^\x20-\x7e]")
 _SAT_FIELDS = frozenset(SatelliteObs.model_fields)
+_SAT_DEFAULTS = {k: f.default for k, f in SatelliteObs.model_fields.items() if not f.is_required()}
 
 
 def _sat(c: Constellation, prn: int, sig: str | None, az: float, el: float, cn0: float | None,
@@ -290,8 +307,9 @@ def _sat(c: Constellation, prn: int, sig: str | None, az: float, el: float, cn0:
     """
     o = SatelliteObs.__new__(SatelliteObs)
     object.__setattr__(o, "__dict__", {
+        **_SAT_DEFAULTS,
         "constellation": c, "prn": prn, "signal": sig, "az_deg": az, "el_deg": el, "cn0_dbhz": cn0,
-        "tracked": tracked, "pseudorange_m": None,
+        "tracked": tracked,
     })
     object.__setattr__(o, "__pydantic_fields_set__", _SAT_FIELDS)
     object.__setattr__(o, "__pydantic_extra__", None)
@@ -386,7 +404,8 @@ def _fast(lines: Iterable[bytes | str], asm: _Assembler, check: bool, stats: Rea
                     asm.at_time(tod)
                     if len(f) > 9 and len(f[9]) == 6:
                         asm.set_date(_ddmmyy(f[9]), tod)
-                    asm.set_rmc(f[2] == "A", _latlon(f[3], f[4], 2), _latlon(f[5], f[6], 3))
+                    asm.set_rmc(f[2] == "A", _latlon(f[3], f[4], 2), _latlon(f[5], f[6], 3),
+                                _f(f[7]) if len(f) > 7 else None, _f(f[8]) if len(f) > 8 else None)
                 elif kind == "GNS":
                     tod = _tod(f[1])
                     asm.at_time(tod)
@@ -466,7 +485,8 @@ def _pynmeagps(lines: Iterable[bytes | str], asm: _Assembler, check: bool, stats
                     d = getattr(msg, "date", None)
                     if isinstance(d, date):
                         asm.set_date(d, tod)
-                    asm.set_rmc(msg.status == "A", num(msg.lat), num(msg.lon))
+                    asm.set_rmc(msg.status == "A", num(msg.lat), num(msg.lon), num(getattr(msg, "spd", None)),
+                                num(getattr(msg, "cog", None)))
                 elif kind == "ZDA":
                     if msg.day and msg.month and msg.year:
                         asm.set_date(date(int(msg.year), int(msg.month), int(msg.day)), tod)

@@ -6,6 +6,7 @@ speeds [m/s].
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -110,6 +111,9 @@ class ScoringOptions(BaseModel):
         description="P_C/N0 of untracked satellites (None: leave them out, as Ng et al. did)",
     )
     min_satellites: int = Field(default=4, ge=1, le=100, description="usable satellites needed for a fix")
+    sigma_floor_m: float = Field(default=1.0, ge=0.0, le=100.0, description=(
+        "σ per axis added to every fix's covariance [m]: the errors the likelihood does not see (biased "
+        "line-of-sight ranges, model errors), so that the 95 % radius holds the truth 95 % of the time"))
 
     @field_validator("cn0_threshold_dbhz")
     @classmethod
@@ -156,6 +160,17 @@ class RangingOptions(BaseModel):
     pr_sigma0_m: float = Field(default=0.5, gt=0.0, le=100.0, description="LOS pseudorange σ at zenith, strong signal")
     pr_cn0_ref_dbhz: float = Field(default=45.0, ge=0.0, le=70.0, description="C/N0 above which σ is not inflated")
     nlos_delay_m: float = Field(default=40.0, gt=0.0, le=1000.0, description="mean NLOS excess delay λ [m]")
+    pr_sigma_factors: dict[str, float] = Field(default_factory=lambda: {"R": 1.5}, description=(
+        "σ factor per constellation letter (GLONASS: FDMA inter-channel biases; self-calibration learns them)"))
+
+    @field_validator("pr_sigma_factors")
+    @classmethod
+    def _factors(cls, v: dict[str, float]) -> dict[str, float]:
+        for k, x in v.items():
+            if k not in "GRECJSI" or len(k) != 1 or not (math.isfinite(x) and 0.1 <= x <= 100.0):
+                raise ValueError(f"pr_sigma_factors: constellation letters G R E C J S I with factors in "
+                                 f"[0.1, 100], got {k!r}: {x}")
+        return v
     shadow_weight: float = Field(default=1.0, ge=0.0, le=10.0, description=(
         "weight of the C/N0 (shadow-matching) evidence beside the ranging term: its log-odds are scaled by it"))
     antenna_height_m: float | None = Field(default=None, ge=0.0, le=10.0, description=(
@@ -196,8 +211,13 @@ class FilterOptions(BaseModel):
 
     model_config = _STRICT
 
-    filter: Literal["none", "grid", "particle", "smoother"] = Field(default="none", description=(
-        "'grid'/'particle': causal filters (real time); 'smoother': forward–backward grid smoother (batch)"))
+    filter: Literal["none", "grid", "particle", "smoother"] = Field(default="smoother", description=(
+        "over several epochs (match_epochs, batch requests): 'smoother' forward–backward grid smoother "
+        "(the default), 'grid'/'particle' causal filters (what a real-time receiver can run), 'none' each "
+        "epoch alone; a single epoch is always matched alone"))
+    calibrate: Literal["auto", "off"] = Field(default="auto", description=(
+        "'auto': batches of at least 30 epochs with pseudoranges self-calibrate the receiver model first "
+        "(unless cn0_model is given; shadowmatch.core.calibration)"))
     motion: Literal["static", "walk", "drive"] = Field(default="walk", description="filter motion model")
     speed_sigma_mps: float | None = Field(
         default=None, ge=0.0, le=100.0, description="random-walk speed σ (default: static 0.05, walk 1.5, drive 8)"
@@ -213,7 +233,7 @@ class FilterOptions(BaseModel):
     filter_outlier_prob: float = Field(default=0.01, gt=0.0, lt=0.5, description=(
         "probability per epoch that the receiver is anywhere in the search area rather than where the filter "
         "predicts: how a filter detects and leaves a wrong mode"))
-    filter_loglik_weight: float = Field(default=1.0, gt=0.0, le=1.0, description=(
+    filter_loglik_weight: float = Field(default=0.1, gt=0.0, le=1.0, description=(
         "weight of each epoch's log-likelihood in the filters and the smoother (< 1: errors of successive "
         "epochs are correlated, so each counts as less than independent evidence)"))
     seed: int = Field(default=0, ge=0, le=2**63 - 1, description="random seed of the particle filter")

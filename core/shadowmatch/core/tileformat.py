@@ -409,6 +409,20 @@ class DecodedTile:
         t *= np.float32(180.0 / np.pi)
         return t
 
+    def el_deg_raised(self, raise_m: float) -> NDArray[np.float32]:
+        """The boundary [deg] (n_outdoor, n_az) seen from ``raise_m`` [m] above the grid points, from the
+        same winning edges: ``tan el' = tan el − raise/d`` (exact for each stored edge; see
+        :func:`shadowmatch.core.visibility.raised_boundary` for what this cannot see)."""
+        if raise_m == 0.0:
+            return self.el_deg
+        t = np.array(self._expand(self._coeffs[0]), dtype=np.float32)
+        inv = self._expand(self._coeffs[1])
+        t -= np.float32(raise_m) * np.maximum(inv, np.float32(0.0))
+        np.maximum(t, np.float32(0.0), out=t)
+        np.arctan(t, out=t)
+        t *= np.float32(180.0 / np.pi)
+        return t
+
     @cached_property
     def dist_m(self) -> NDArray[np.float32]:
         inv = np.ascontiguousarray(self._expand(self._coeffs[1]))

@@ -176,10 +176,7 @@ def tile_sky(tile: DecodedTile, diffraction_el_deg: float = 3.0, diffraction_az_
     if hit is not None:
         return hit
     n_az = tile.n_az
-    if raise_m == 0.0:
-        full = np.ascontiguousarray(tile.el_deg, dtype=np.float32)
-    else:
-        full = raised_boundary(tile.el_deg, tile.dist_m, raise_m)
+    full = np.ascontiguousarray(tile.el_deg_raised(raise_m), dtype=np.float32)
     w_bins = round(diffraction_az_deg * n_az / 360.0)
     reduced = erode_boundary(full, w_bins, diffraction_el_deg)
     sky = TileSky(np.ascontiguousarray(full.T), np.ascontiguousarray(reduced.T), n_az, key[0], key[1], key[2])

@@ -14,6 +14,11 @@ draws what a receiver would report:
   ``reflection_loss_db``; the received power is the sum of the diffracted and reflected parts;
 - **noise**: Gaussian C/N0 noise ``cn0_sigma_db``; a satellite is tracked when C/N0 ≥
   ``tracking_threshold_dbhz``;
+- **pseudoranges** (``pseudoranges=True``): each tracked signal gets a corrected pseudorange
+  (``SatelliteObs.pr_corrected_m``) from a satellite placed on its line of sight at a GPS orbit's range:
+  the geometric range, a receiver clock (an offset drifting ``clock_drift_mps``), Gaussian noise with the
+  core's LOS σ model at ``pr_sigma0_m``, and for a blocked signal an exponential excess delay of mean
+  ``nlos_delay_m`` (reflections) or a small one near an edge (diffraction);
 - **initial fix**: the truth plus an error with σ ``init_across_sigma_m`` across the street and
   ``init_along_sigma_m`` along it (time-correlated, first-order Gauss–Markov with
   ``init_corr_time_s``); the street axis from the truth's skymask (or the walk's heading).
@@ -40,7 +45,7 @@ from shadowmatch.core.archive import TileSource
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.edges import brute_force_bin_edges
 from shadowmatch.core.errors import InputError
-from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
+from shadowmatch.core.geodesy import enu_rotation, enu_to_geodetic, geodetic_to_ecef, geodetic_to_enu
 from shadowmatch.core.observations import (
     Epoch,
     InitialFix,
@@ -48,6 +53,7 @@ from shadowmatch.core.observations import (
     gps_millis_to_utc,
     utc_to_gps_millis,
 )
+from shadowmatch.core.ranging import pr_sigma_m
 from shadowmatch.core.street import StreetFrame, street_axis_from_skymask
 from shadowmatch.core.visibility import azimuth_bins
 from shadowmatch.evaluation.constellation import SkyGeometry, broadcast_sky, synthetic_sky
@@ -85,6 +91,10 @@ class SimParams(BaseModel):
                              description="the initial fix reports 'accuracy' only, or its true 'covariance'")
     elevation_min_deg: float = Field(default=0.0, ge=-5, le=60)
     height_above_ground_m: float = Field(default=1.5, ge=0, le=100)
+    pseudoranges: bool = True
+    pr_sigma0_m: float = Field(default=0.5, gt=0, le=100)
+    nlos_delay_m: float = Field(default=30.0, gt=0, le=1000)
+    clock_drift_mps: float = Field(default=50.0, ge=-1e4, le=1e4)
 
 
 @dataclass(frozen=True)
@@ -142,8 +152,19 @@ def _u01(*key: object) -> float:
     return int.from_bytes(h, "little") / 2.0**64
 
 
+_R_EARTH_M = 6_371_000.0
+_R_ORBIT_M = 26_560_000.0
+
+
+def _ranges(el_deg: F64) -> F64:
+    """Range [m] from the ground to a satellite on a GPS orbit seen at elevation ``el_deg``."""
+    s = np.sin(np.radians(el_deg))
+    return np.asarray(-_R_EARTH_M * s + np.sqrt((_R_EARTH_M * s) ** 2 + _R_ORBIT_M**2 - _R_EARTH_M**2))
+
+
 def _observe(
-    sky: SkyGeometry, b_el: F64, b_dist: F64, p: SimParams, rng: np.random.Generator, t_s: float, site: int, seed: int
+    sky: SkyGeometry, b_el: F64, b_dist: F64, p: SimParams, rng: np.random.Generator, t_s: float, site: int, seed: int,
+    rx: tuple[float, float, float] | None = None,
 ) -> list[SatelliteObs]:
     bins = azimuth_bins(sky.az_deg, len(b_el))
     edge = b_el[bins]
@@ -157,6 +178,18 @@ def _observe(
     blocked = margin_rad <= 0
     out: list[SatelliteObs] = []
     noise = rng.normal(0.0, p.cn0_sigma_db, len(bins))
+    ranging = p.pseudoranges and rx is not None
+    if ranging:
+        assert rx is not None
+        lat, lon, h = rx
+        x0 = np.asarray(geodetic_to_ecef(lat, lon, h), dtype=np.float64).reshape(3)
+        az_r, el_r = np.radians(sky.az_deg), np.radians(sky.el_deg)
+        u_enu = np.stack([np.cos(el_r) * np.sin(az_r), np.cos(el_r) * np.cos(az_r), np.sin(el_r)], axis=1)
+        rng_m = _ranges(sky.el_deg)
+        sat = x0[None, :] + (u_enu @ enu_rotation(lat, lon)) * rng_m[:, None]
+        clock = 1.0e5 + p.clock_drift_mps * (t_s % 1000.0)  # drifting, wrapping every 1000 s
+        pr_noise = rng.normal(0.0, 1.0, len(bins))
+        delay_u = rng.random(len(bins))
     for i in range(len(bins)):
         if sky.el_deg[i] < p.elevation_min_deg:
             continue
@@ -170,10 +203,21 @@ def _observe(
                 power += 10 ** ((los_cn0[i] - loss) / 10.0)
         cn0 = 10.0 * math.log10(power) + noise[i]
         tracked = cn0 >= p.tracking_threshold_dbhz
+        extra: dict[str, Any] = {}
+        if ranging and tracked:
+            sig = float(pr_sigma_m(np.array([sky.el_deg[i]]), np.array([cn0]), p.pr_sigma0_m, 45.0)[0])
+            delay = 0.0
+            if blocked[i]:  # reflected (mean nlos_delay_m) or, if only diffracted, a metre or so
+                strong_reflection = power > 10 ** (direct[i] / 10.0) * 2.0
+                scale = p.nlos_delay_m if strong_reflection else 1.0
+                delay = -scale * math.log(max(1e-12, 1.0 - float(delay_u[i])))
+            extra = {"pr_corrected_m": float(rng_m[i] + clock + sig * pr_noise[i] + delay),
+                     "sat_ecef_m": (float(sat[i, 0]), float(sat[i, 1]), float(sat[i, 2]))}
         out.append(
             SatelliteObs(
                 constellation=sky.system[i], prn=int(sky.prn[i]), az_deg=float(sky.az_deg[i]) % 360.0,
                 el_deg=float(sky.el_deg[i]), cn0_dbhz=float(np.clip(cn0, 0, 70)) if tracked else None, tracked=tracked,
+                **extra,
             )
         )
     return out
@@ -248,7 +292,7 @@ def simulate(
                 axis = float(headings_deg[k][i]) % 180.0
             h = ground + p.height_above_ground_m
             sky = broadcast_sky(nav, gms, lat, lon, h) if nav else synthetic_sky(gms, lat, lon, h)
-            sats = _observe(sky, b_el, b_dist, p, rng, gms / 1000.0, k, seed)
+            sats = _observe(sky, b_el, b_dist, p, rng, gms / 1000.0, k, seed, rx=(lat, lon, h))
             # initial fix error: across/along the street, first-order Gauss–Markov in time
             std = np.array([p.init_across_sigma_m, p.init_along_sigma_m])
             w = rng.normal(0.0, 1.0, 2) * std
