@@ -3,6 +3,7 @@ antenna height."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from datetime import UTC, datetime, timedelta
@@ -89,7 +90,7 @@ def test_filter_recovers_from_a_wrong_mode(canyon) -> None:
     lat, lon, _ = enu_to_geodetic(-8.5, 0.0, 0.0, LAT0, LON0, 0.0)
     err = [math.hypot(*geodetic_to_enu(x.lat_deg, x.lon_deg, 0.0, float(lat), float(lon), 0.0)[:2]) for x in fixes[5:]]
     assert f.n_recoveries >= 1
-    assert err[-1] < 2.5 and all(b <= a + 0.3 for a, b in zip(err, err[1:], strict=False)), err
+    assert err[-1] < 2.5 and all(b <= a + 0.3 for a, b in itertools.pairwise(err)), err
 
 
 def test_smoother_and_filters_run_on_tracks_and_restart_after_gaps(canyon) -> None:
