@@ -18,7 +18,7 @@ Columns: horizontal RMS (and its ratio to the conventional fix's), cross-street 
 initial fix holds the truth, and the CPU time per epoch (one core: BLAS threads are set to 1 here; the
 self-calibration's own time is printed under each table, not counted in the rows).
 
-Which data chose each default (docs/matching.md has the figures): ``filter_loglik_weight`` = 0.1 and
+Which data chose each default (docs/matching.md has the figures): ``filter_error_corr_s`` = 10 s and
 ``sigma_floor_m`` = 1.0 on the static recording; ranging's ``pr_sigma0_m``/``nlos_delay_m``/C/N0 model are
 learnt per run by self-calibration (no truth); everything is then reported on the drive and the simulation
 as well, which chose nothing.
@@ -205,6 +205,26 @@ def _tst_archive() -> ArchiveReader | None:
     return ArchiveReader(path) if path else None
 
 
+def _files(folder: Path) -> tuple[list[Path], list[Path], Path]:
+    """A recording's RINEX observation files, navigation files and ground-truth CSV, found by content and
+    name (``groundTruth*.csv``) so that another recording of the same layout runs unchanged."""
+    from shadowmatch.core.obsio import detect_format
+
+    obs: list[Path] = []
+    navs: list[Path] = []
+    for p in sorted(folder.iterdir()):
+        if p.is_file() and p.suffix.lower() not in (".csv", ".pos", ".md", ".txt"):
+            try:
+                kind = detect_format(p)
+            except Exception:
+                continue
+            (obs if kind == "rinex_obs" else navs if kind == "rinex_nav" else []).append(p)
+    truth = sorted(folder.glob("groundTruth*.csv"))
+    if not obs or not navs or not truth:
+        raise FileNotFoundError(f"{folder}: needs RINEX observation and navigation files and a groundTruth*.csv")
+    return obs, navs, truth[0]
+
+
 def drive(args: argparse.Namespace, out: dict[str, Any]) -> None:
     print("\n== real drive, Tsim Sha Tsui 2019 (u-blox, GPS + BeiDou) ==")
     d = DATA / "hk_tst" / "drive_2019"
@@ -216,8 +236,9 @@ def drive(args: argparse.Namespace, out: dict[str, Any]) -> None:
         return
     from shadowmatch.gnss import read_observations
 
-    epochs = read_observations([d / "COM3_190428_124409.obs"], nav=[d / "hksc1180.19n", d / "hksc1180.19b"])
-    gt = np.loadtxt(d / "groundTruth_TST_part1.csv", delimiter=",")
+    obs, navs, truth = _files(d)
+    epochs = read_observations(obs, nav=navs)
+    gt = np.loadtxt(truth, delimiter=",", ndmin=2)  # GPS week, TOW, lat, lon, h
     tow = np.array([((e.gps_millis or 0.0) / 1000.0) % 604800.0 for e in epochs])
     idx = [int(np.argmin(np.abs(tow - r[1]))) for r in gt]
     keep = [k for k, j in enumerate(idx) if abs(tow[j] - gt[k, 1]) < 0.5]
@@ -253,10 +274,12 @@ def static(args: argparse.Namespace, out: dict[str, Any]) -> None:
     from shadowmatch.evaluation.simulate import boundary_at
     from shadowmatch.gnss import read_observations
 
-    epochs = read_observations([d / "2020_06_03_TST_03.obs"], nav=sorted(d.glob("hksc155*.20[nglb]")))
+    obs, navs, truth = _files(d)
+    epochs = read_observations(obs, nav=navs)
     if args.quick:
         epochs = epochs[::5]
-    lat_t, lon_t = 22.299915404, 114.177707462
+    gt = np.loadtxt(truth, delimiter=",", ndmin=2)  # TOW columns, then lat, lon, h: one static point
+    lat_t, lon_t = float(np.mean(gt[:, 2])), float(np.mean(gt[:, 3]))
     b = boundary_at(src, lat_t, lon_t)
     ax = street_axis_from_skymask(b[0]) if b is not None else 0.0
     n = len(epochs)

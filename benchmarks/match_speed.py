@@ -1,9 +1,13 @@
-"""Speed of matching: scoring 5,000 candidates × 40 satellites, and a whole epoch (tiles in memory).
+"""Speed of matching: scoring 5,000 candidates × 40 satellites, a whole epoch (tiles in memory), and on
+the real drive a batch of 1,000 epochs with the default smoother and one real-time filter epoch.
 
-Targets (issue 5): scoring ≤ 2 ms on one core; observations → fix ≤ 5 ms. Runs on a generated box
-archive (no data needed). The baseline measured in the same run is a plain per-candidate Python
-loop over the same arrays (sampled on 200 candidates and scaled), so the ratio shows what
-vectorising buys. Run: ``python benchmarks/match_speed.py``.
+Targets: scoring ≤ 2 ms on one core; observations → fix ≤ 5 ms (visibility only); a batch of 1,000
+epochs with the smoother ≤ 10 s on one core (self-calibration included); one real-time epoch ≤ 10 ms.
+The first part runs on a generated box archive (no data needed); its baseline, measured in the same run,
+is a plain per-candidate Python loop over the same arrays (sampled on 200 candidates and scaled). The
+drive part (``../shared/data/hk_tst/drive_2019``, skipped without it) quotes single-epoch matching of the
+same epochs, measured in the same run, as its baseline. CPU time, BLAS on one thread.
+Run: ``python benchmarks/match_speed.py [--skip-drive]``.
 """
 
 from __future__ import annotations
@@ -107,6 +111,58 @@ def main() -> None:
         for scheme, n, t in rows:
             print(f"{'epoch obs -> fix, ' + scheme + f' ({n} candidates)':44s} {t:10.3f} {'<= 5':>8s}")
         src.close()
+    if "--skip-drive" not in sys.argv:
+        drive()
+
+
+def drive() -> None:
+    from shadowmatch.core.filters import GridFilter
+    from shadowmatch.core.matching import match_epochs
+    from shadowmatch.tools.datapaths import shared_data_dir
+
+    d = shared_data_dir(Path(__file__).resolve().parents[1]) / "hk_tst"
+    obs = d / "drive_2019" / "COM3_190428_124409.obs"
+    kml = d / "model" / "demo_HK_TST_fix.kml"
+    if not (obs.exists() and kml.exists()):
+        print(f"\nreal drive: skipped ({obs} not found)")
+        return
+    from shadowmatch.gnss import read_observations
+    from shadowmatch.worker.build import build_archive
+    from shadowmatch.worker.loaders import load_model
+
+    cache = Path(os.environ.get("SHADOWMATCH_BENCH_CACHE", Path(tempfile.gettempdir()) / "shadowmatch-bench"))
+    cache.mkdir(parents=True, exist_ok=True)
+    path = cache / "hk_tst.pmtiles"
+    if not path.exists():
+        build_archive(load_model(kml), path, progress=False)
+    epochs = read_observations([obs], nav=[d / "drive_2019" / "hksc1180.19n", d / "drive_2019" / "hksc1180.19b"])
+    batch = epochs[600:1600]  # the part of the drive inside the model
+    base = {"motion": "drive", "height_offset_m": 2.9}
+
+    def cpu(fn) -> float:
+        with ArchiveReader(path) as src:  # a fresh source: tile decoding is part of the cost
+            t = time.process_time()
+            fn(src)
+            return time.process_time() - t
+
+    t_single = cpu(lambda src: match_epochs(batch, src, MatchConfig(**base, filter="none", calibrate="off")))
+    t_smooth = cpu(lambda src: match_epochs(batch, src, MatchConfig(**base)))
+    steps: list[float] = []
+
+    def live(src: ArchiveReader) -> None:
+        f = GridFilter(src, MatchConfig(**base, filter="grid"))
+        for e in batch:
+            t = time.process_time()
+            f.step(e)
+            steps.append(time.process_time() - t)
+
+    cpu(live)
+    print(f"\nreal drive, {len(batch)} epochs inside the TST model (CPU time, one core)")
+    print(f"{'baseline: single-epoch matching of the batch':52s} {t_single:8.2f} s")
+    print(f"{'default batch: self-calibration + smoother':52s} {t_smooth:8.2f} s  (target <= 10 s; "
+          f"x{t_smooth / t_single:.2f} the baseline)")
+    print(f"{'real-time grid filter, one epoch: median / p95':52s} {np.median(steps) * 1e3:8.2f} / "
+          f"{np.percentile(steps, 95) * 1e3:.2f} ms  (target <= 10 ms)")
 
 
 if __name__ == "__main__":

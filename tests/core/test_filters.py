@@ -49,12 +49,12 @@ def test_state_stays_bounded_without_candidates(canyon) -> None:
     f = GridFilter(canyon, cfg)
     fix = f.step(_ep(0, LAT0, LON0))
     assert fix.ok
-    t = time.perf_counter()
+    t = time.process_time()  # CPU time: the machines running the tests are shared
     for k in range(1, 1001):
         out = f.step(_ep(k, LAT0, LON0, sats=False))
         assert not out.ok
         assert f.density is None or max(f.density.shape) <= MAX_CELLS
-    assert time.perf_counter() - t < 1.0
+    assert time.process_time() - t < 1.0
     assert f.density is None  # spread out and dropped: the next good epoch starts afresh
     assert f.step(_ep(1001, LAT0, LON0)).ok
 

@@ -16,7 +16,8 @@ which satellites it could see. Expectation–maximisation over that latent posit
   responsibility-weighted RMS of normalised LOS residuals; the NLOS delay = the weighted mean positive
   residual of the NLOS part.
 
-A few iterations on ~100 epochs suffice (each is one single-epoch scoring per sampled epoch). The result
+A few iterations on ~100 epochs suffice (each is one single-epoch scoring per sampled epoch, on every
+second grid cell each way: the posterior's spread, not its detail, is what the E step needs). The result
 is a :class:`Calibration`: a set of :class:`~shadowmatch.core.options.MatchConfig` fields with its
 provenance, saved as JSON (``shadowmatch fit-cn0 --archive …``) and reusable by the client and the server.
 """
@@ -122,7 +123,7 @@ def calibrate(
         d_num = d_den = 0.0
         n_used = 0
         for ep in sample:
-            es = score_epoch(ep, tiles, cfg)
+            es = score_epoch(ep, tiles, cfg, thin_step=2)
             if not es.ok or len(es.cands) == 0:
                 continue
             n_used += 1

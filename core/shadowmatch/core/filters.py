@@ -31,6 +31,7 @@ particle dies, the filter restarts from the epoch's candidate distribution.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -151,9 +152,9 @@ class GridFilter:
         eps = self.cfg.filter_outlier_prob
         return np.logaddexp(math.log1p(-eps) + lp, math.log(eps / n))
 
-    def _advance(self, epoch: Epoch, step: Step | None, es: EpochScores | None = None) -> _Update | None:
-        """Predict to ``epoch`` by ``step``, score it (unless ``es`` is given), update; None when the epoch
-        has no candidates (the state is then only the prediction)."""
+    def _advance(self, epoch: Epoch, step: Step | None, weight: float, es: EpochScores | None = None) -> _Update | None:
+        """Predict to ``epoch`` by ``step``, score it (unless ``es`` is given), update with its log-likelihood
+        times ``weight``; None when the epoch has no candidates (the state is then only the prediction)."""
         pred = self._moved(step) if step is not None else self.density
         if es is None:
             circle = self._predicted_circle(pred) if pred is not None else None
@@ -164,7 +165,7 @@ class GridFilter:
             return None
         self.spacing_m = es.cands.spacing_m
         prior = self._prior_at(pred, es)
-        ll = self.cfg.filter_loglik_weight * es.loglik
+        ll = weight * es.loglik
         post = prior + ll
         post = post - _logsumexp(post)
         if pred is not None:
@@ -183,7 +184,8 @@ class GridFilter:
     # --- real time ----------------------------------------------------------------------------------
     def step(self, epoch: Epoch) -> Fix:
         """Filter one more epoch and return its fix."""
-        up = self._advance(epoch, self.step_for(epoch))
+        gap = None if self.prev is None else abs(dt_s(self.prev, epoch))
+        up = self._advance(epoch, self.step_for(epoch), self.cfg.epoch_weight(gap))
         if up is None:
             reason = "no candidates: the filter only predicted"
             return failed_fix(epoch, reason, self.cfg, filter_name=self.name)
@@ -200,11 +202,15 @@ def _failed(e: Epoch, es: EpochScores | None, cfg: MatchConfig, name: str) -> Fi
 def smooth(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig) -> list[Fix]:
     """Forward–backward grid smoothing of one track (time order; see the module docstring)."""
     eps = list(epochs)
+    gaps = [abs(dt_s(a, b)) for a, b in itertools.pairwise(eps)]
+    near = [min((g for g in (gaps[k - 1] if k else None, gaps[k] if k < len(gaps) else None) if g is not None),
+                default=None) for k in range(len(eps))]
+    weights = [config.epoch_weight(g) for g in near]
     fwd = GridFilter(tiles, config)
     ups: list[_Update | None] = []
     scores: list[EpochScores | None] = []
-    for e in eps:
-        up = fwd._advance(e, fwd.step_for(e))
+    for e, w in zip(eps, weights, strict=True):
+        up = fwd._advance(e, fwd.step_for(e), w)
         ups.append(up)
         scores.append(up.es if up is not None else None)
         if up is not None:
@@ -227,7 +233,7 @@ def smooth(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig) -> l
         bprior = bwd._prior_at(pred, up.es)
         lp = up.posterior + bprior
         out[k] = fix_from_estimate(up.es, _estimate(up.es, lp), config, filter_name="smoother")
-        bpost = bprior + config.filter_loglik_weight * up.es.loglik
+        bpost = bprior + weights[k] * up.es.loglik
         bwd.density = GridDensity.from_cells(up.es.cands.gx, up.es.cands.gy, bpost - _logsumexp(bpost)).cropped()
         bwd.spacing_m = up.es.cands.spacing_m
         nxt = e

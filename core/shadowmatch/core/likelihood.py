@@ -171,16 +171,22 @@ def _ranging_loglik(
     vis = a_full[rd.index].T  # (n, m) predicted in line of sight
     red = a_red[rd.index].T
     b, log_fac = clock_offsets(v, vis, rd.group, rd.sigma_m)
-    d = v - b
+    d = v
+    d -= b
     pd = cfg.p_min if cfg.p_diffracted is None else cfg.p_diffracted
-    pbb = np.where(vis, cfg.p_max, np.where(red, pd, cfg.p_min))
+    code = vis.astype(np.int8)
+    code += red  # 0 blocked, 1 diffracted, 2 visible
+    bb = np.array([cfg.p_min, pd, cfg.p_max])
     sig = rd.sigma_m[None, :]
-    l_los = np.log(pbb) + log_gauss(d, sig)
-    l_nlos = np.log1p(-pbb) + log_emg(d, sig, cfg.nlos_delay_m)
-    if p_los is not None:
-        l_los = l_los + np.log(p_los)[None, :]
-        l_nlos = l_nlos + np.log1p(-p_los)[None, :]
-    return np.asarray(np.logaddexp(l_los, l_nlos).sum(axis=1) + log_fac, dtype=np.float64)
+    # constant parts per (state, satellite): log P_BB (+ log P_C/N0) and log(1 − P_BB) (+ log(1 − P_C/N0))
+    c_los = np.log(bb)[:, None] + (np.log(p_los)[None, :] if p_los is not None else 0.0)
+    c_nlos = np.log1p(-bb)[:, None] + (np.log1p(-p_los)[None, :] if p_los is not None else 0.0)
+    cols = np.arange(len(rd))[None, :]
+    l_los = log_gauss(d, sig)
+    l_los += c_los[code, cols]
+    l_nlos = log_emg(d, sig, cfg.nlos_delay_m)
+    l_nlos += c_nlos[code, cols]
+    return np.asarray(np.logaddexp(l_los, l_nlos, out=l_los).sum(axis=1) + log_fac, dtype=np.float64)
 
 
 def score_epoch(
@@ -199,8 +205,9 @@ def score_epoch(
     ``radius_m``: overrides the search radius (default: from the initial fix's covariance,
     :meth:`~shadowmatch.core.options.SearchOptions.radius_for`); ``also``: (lat, lon [deg], radius [m]) of
     a second circle whose candidates join the search (a filter's prediction beside the initial fix);
-    ``thin_step``: outside that second circle keep only every ``thin_step``-th grid cell east and north (a
-    filter's coarse watch over the rest of the search area, where it would find a lost track again).
+    ``thin_step``: outside that second circle (or everywhere, without one) keep only every ``thin_step``-th
+    grid cell east and north (a filter's coarse watch over the rest of the search area, where it would find
+    a lost track again; the coarse grid of self-calibration).
     """
     cfg = config or MatchConfig()
     a = _sat_arrays(epoch)
@@ -244,6 +251,8 @@ def score_epoch(
         if thin_step > 1:
             outer &= (cands.gx % thin_step == 0) & (cands.gy % thin_step == 0)
         cands = cands.subset(focus | outer)
+    elif thin_step > 1 and len(cands):
+        cands = cands.subset((cands.gx % thin_step == 0) & (cands.gy % thin_step == 0))
     if len(cands) == 0:
         return fail(f"no candidates within {extent:g} m of the initial fix (outside the archive or all indoors)",
                     lat0, lon0, n_sat)

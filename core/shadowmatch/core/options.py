@@ -233,9 +233,16 @@ class FilterOptions(BaseModel):
     filter_outlier_prob: float = Field(default=0.01, gt=0.0, lt=0.5, description=(
         "probability per epoch that the receiver is anywhere in the search area rather than where the filter "
         "predicts: how a filter detects and leaves a wrong mode"))
-    filter_loglik_weight: float = Field(default=0.1, gt=0.0, le=1.0, description=(
-        "weight of each epoch's log-likelihood in the filters and the smoother (< 1: errors of successive "
-        "epochs are correlated, so each counts as less than independent evidence)"))
+    filter_error_corr_s: float = Field(default=10.0, ge=0.0, le=3600.0, description=(
+        "correlation time of the errors of successive epochs [s] (model errors, multipath): in the filters "
+        "and the smoother an epoch's log-likelihood counts 1 − exp(−Δt/τ), Δt the interval to its nearest "
+        "neighbour (0.095 at 1 Hz for 10 s; 0 s: every epoch counts fully)"))
+
+    def epoch_weight(self, interval_s: float | None) -> float:
+        """The weight of an epoch's log-likelihood for an interval [s] to its neighbour (None: alone, 1)."""
+        if interval_s is None or self.filter_error_corr_s == 0.0:
+            return 1.0
+        return float(-math.expm1(-max(interval_s, 1e-3) / self.filter_error_corr_s))
     seed: int = Field(default=0, ge=0, le=2**63 - 1, description="random seed of the particle filter")
 
     def speed_sigma(self) -> float:

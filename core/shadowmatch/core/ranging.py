@@ -51,34 +51,58 @@ CLOCK_GROUP = {"G": 0, "J": 0, "R": 1, "E": 2, "C": 3, "S": 0, "I": 4}
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
+_ERFCC = (-1.26551223, 1.00002368, 0.37409196, 0.09678418, -0.18628806, 0.27886807, -1.13520398, 1.48851587,
+          -0.82215223, 0.17087277)
+"""Coefficients of Numerical Recipes' erfcc (Chebyshev fit; fractional error < 1.2e-7 everywhere)."""
+
+
 def log_ndtr(x: F64) -> F64:
-    """log Φ(x), the log of the standard normal CDF, elementwise: Φ(x) = erfc(−x/√2)/2 with erfc by the
-    Chebyshev-fitted formula of Numerical Recipes (erfcc: fractional error < 1.2e-7 everywhere), evaluated
-    in log form for the left tail so that it does not underflow."""
+    """log Φ(x), the log of the standard normal CDF, elementwise (absolute error < 2e-7): for x ≤ 0
+    ``log(erfc(|x|/√2)/2)`` with erfc by Numerical Recipes' erfcc evaluated in log form (no underflow in
+    the left tail); for x > 0 ``log1p(−Φ(−x))``; for x > 5 (Φ(−x) < 3e-7) 0 without computing."""
     x = np.asarray(x, dtype=np.float64)
-    z = -x / math.sqrt(2.0)  # Φ(x) = erfc(z) / 2
-    az = np.abs(z)
-    t = 1.0 / (1.0 + 0.5 * az)
-    poly = -az * az - 1.26551223 + t * (1.00002368 + t * (0.37409196 + t * (0.09678418 + t * (
-        -0.18628806 + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))))
-    log_erfc_pos = np.log(t) + poly  # log erfc(|z|)
-    # z ≥ 0 (x ≤ 0): erfc(z) = e^(...) directly; z < 0: erfc(z) = 2 − erfc(|z|)
-    erfc_neg = 2.0 - np.exp(log_erfc_pos)
-    out = np.where(z >= 0.0, log_erfc_pos, np.log(np.maximum(erfc_neg, 1e-300))) - math.log(2.0)
-    return np.asarray(out, dtype=np.float64)
+    out = np.zeros(x.shape, dtype=np.float64)
+    need = x <= 5.0
+    xs = x[need]
+    az = np.abs(xs)
+    az *= 1.0 / math.sqrt(2.0)
+    t = 0.5 * az
+    t += 1.0
+    np.reciprocal(t, out=t)
+    p = np.full_like(t, _ERFCC[9])
+    for c in _ERFCC[8::-1]:
+        p *= t
+        p += c
+    p -= az * az
+    val = np.log(t)
+    val += p
+    val -= math.log(2.0)  # log Φ(−|x|)
+    pos = xs > 0.0
+    if pos.any():
+        val[pos] = np.log1p(-np.exp(val[pos]))
+    out[need] = val
+    return out
 
 
 def log_gauss(d: F64, sigma: F64) -> F64:
     """log N(d; 0, σ²) elementwise [d, σ in m]."""
-    return np.asarray(-0.5 * (d / sigma) ** 2 - np.log(sigma) - _LOG_SQRT_2PI, dtype=np.float64)
+    z = d / sigma
+    z *= z
+    z *= -0.5
+    z -= np.log(sigma) + _LOG_SQRT_2PI
+    return np.asarray(z, dtype=np.float64)
 
 
 def log_emg(d: F64, sigma: F64, scale_m: float | F64) -> F64:
     """log of the exponentially modified Gaussian: a positive delay, exponential with mean ``scale_m``
     [m], plus N(0, σ²) noise, at residual ``d`` [m] (elementwise)."""
     lam = np.asarray(scale_m, dtype=np.float64)
-    return np.asarray(-np.log(lam) + sigma**2 / (2.0 * lam**2) - d / lam + log_ndtr(d / sigma - sigma / lam),
-                      dtype=np.float64)
+    x = d / sigma
+    x -= sigma / lam
+    out = log_ndtr(x)
+    out -= d / lam
+    out += sigma**2 / (2.0 * lam**2) - np.log(lam)
+    return np.asarray(out, dtype=np.float64)
 
 
 def pr_sigma_m(el_deg: F64, cn0_dbhz: F64, sigma0_m: float, cn0_ref_dbhz: float) -> F64:

@@ -25,13 +25,19 @@ def register(sub: Any) -> None:
     p.add_argument("--score-matrix", help="own discrete matrix as JSON, e.g. '[[1,0.5,0],[0,0.5,1]]'")
     p.add_argument("--radius-m", type=float, default=None, help="search radius [m] (default 30)")
     p.add_argument("--search", choices=("circle", "street"), default=None)
-    p.add_argument("--filter", choices=("none", "grid", "particle"), default=None)
+    p.add_argument("--filter", choices=("none", "grid", "particle", "smoother"), default=None,
+                   help="over time (default: the forward–backward smoother; grid/particle: causal filters)")
     p.add_argument("--motion", choices=("static", "walk", "drive"), default=None, help="filter motion model")
     p.add_argument("--cn0-threshold", default=None, help="weak/strong split [dB-Hz] or 'auto'")
     p.add_argument("--elevation-mask-deg", type=float, default=None)
     p.add_argument("--estimator", choices=("auto", "top_mean", "weighted", "max"), default=None)
     p.add_argument("--prior", choices=("none", "initial"), default=None, help="use the initial fix as a prior")
-    p.add_argument("--cn0-model", type=Path, help="P(LOS | C/N0) JSON from `shadowmatch fit-cn0`")
+    p.add_argument("--cn0-model", type=Path, help="P(LOS | C/N0) JSON from `shadowmatch fit-cn0 LABELS.csv`")
+    p.add_argument("--calibration", type=Path,
+                   help="receiver calibration JSON from `shadowmatch fit-cn0 --archive` (default: calibrate on the input)")
+    p.add_argument("--no-calibration", action="store_true", help="use the shipped receiver model as it is")
+    p.add_argument("--no-ranging", action="store_true", help="visibility only: leave pseudoranges out")
+    p.add_argument("--antenna-height-m", type=float, default=None, help="antenna height above ground [m]")
     p.add_argument("--height-offset-m", type=float, default=None, help="added to model heights (MSL → ellipsoid)")
     p.add_argument("--config", type=Path, help="MatchConfig as JSON (options given here override it)")
     p.add_argument("--jsonl", type=Path, help="also write the fixes as JSON Lines")
@@ -52,7 +58,9 @@ def build_config(args: argparse.Namespace) -> Any:
     over = {
         "scheme": args.scheme, "radius_m": args.radius_m, "search": args.search, "filter": args.filter,
         "motion": args.motion, "elevation_mask_deg": args.elevation_mask_deg, "estimator": args.estimator,
-        "prior": args.prior, "height_offset_m": args.height_offset_m,
+        "prior": args.prior, "height_offset_m": args.height_offset_m, "antenna_height_m": args.antenna_height_m,
+        "calibrate": "off" if (args.no_calibration or args.calibration) else None,
+        "ranging": "off" if args.no_ranging else None,
     }
     base.update({k: v for k, v in over.items() if v is not None})
     if args.cn0_threshold is not None:
@@ -68,9 +76,18 @@ def build_config(args: argparse.Namespace) -> Any:
         except (OSError, ValueError) as exc:
             raise InputError(f"cannot read the C/N0 model {args.cn0_model}: {exc}") from None
     try:
-        return MatchConfig.model_validate(base)
+        cfg = MatchConfig.model_validate(base)
     except ValueError as exc:
         raise InputError(f"invalid matching options: {exc}") from None
+    if args.calibration:
+        from shadowmatch.core.calibration import Calibration
+
+        try:
+            cal = Calibration.model_validate_json(args.calibration.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the receiver calibration {args.calibration}: {exc}") from None
+        cfg = cal.apply(cfg)
+    return cfg
 
 
 def run(args: argparse.Namespace) -> int:
