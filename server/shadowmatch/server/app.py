@@ -27,6 +27,13 @@ from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
 
+from shadowmatch.core.wire import (
+    API_KEY_HEADER,
+    ETAG_HEADER,
+    IF_NONE_MATCH_HEADER,
+    REQUEST_ID_HEADER,
+    RETRY_AFTER_HEADER,
+)
 from shadowmatch.server.datasets import DatasetRegistry
 from shadowmatch.server.errors import install_exception_handlers
 from shadowmatch.server.fastpath import TileFastPath
@@ -149,8 +156,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             front,
             allow_origins=settings.cors_origins,
             allow_methods=["GET", "POST", "OPTIONS"],
-            allow_headers=["Content-Type", "If-None-Match", "X-API-Key", "X-Request-ID"],
-            expose_headers=["ETag", "Cache-Control", "Retry-After", "X-Request-ID"],
+            allow_headers=["Content-Type", IF_NONE_MATCH_HEADER, API_KEY_HEADER, REQUEST_ID_HEADER],
+            expose_headers=[ETAG_HEADER, "Cache-Control", RETRY_AFTER_HEADER, REQUEST_ID_HEADER],
             max_age=600,
         )
     app.front = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)

@@ -19,12 +19,9 @@ from shadowmatch.core.tiles import TileId
 from shadowmatch.server.errors import BadRequestError, DatasetNotFoundError
 from shadowmatch.server.settings import ArchiveSpec
 
-__all__ = ["TILE_MEDIA_TYPE", "Dataset", "DatasetRegistry"]
+__all__ = ["Dataset", "DatasetRegistry"]
 
 log = logging.getLogger("shadowmatch.server")
-
-TILE_MEDIA_TYPE = "application/vnd.shadowmatch.tile"
-"""Content-Type of tile payloads (docs/tile-format.md)."""
 
 _MAX_PROBLEMS = 20
 

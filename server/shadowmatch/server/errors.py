@@ -42,6 +42,7 @@ from shadowmatch.core.errors import (
     TileFormatError,
     TileNotFoundError,
 )
+from shadowmatch.core.wire import API_KEY_HEADER, RETRY_AFTER_HEADER
 from shadowmatch.server.context import get_request_id
 
 __all__ = [
@@ -274,9 +275,9 @@ async def _on_shadowmatch(request: Request, exc: Exception) -> JSONResponse:
     status, code = status_of(exc)
     headers: dict[str, str] = {}
     if isinstance(exc, RateLimitedError):
-        headers["Retry-After"] = str(exc.retry_after_s)
+        headers[RETRY_AFTER_HEADER] = str(exc.retry_after_s)
     if isinstance(exc, AuthMissingError):
-        headers["WWW-Authenticate"] = 'ApiKey header="X-API-Key"'
+        headers["WWW-Authenticate"] = f'ApiKey header="{API_KEY_HEADER}"'
     if status >= 500:
         log.error("request failed: %s", exc, exc_info=exc, extra={"request_id": get_request_id()})
     detail = exc.detail if isinstance(exc, FieldError) else None

@@ -15,7 +15,13 @@ import re
 from types import SimpleNamespace
 
 from shadowmatch.core.tiles import TileId
-from shadowmatch.server.datasets import TILE_MEDIA_TYPE
+from shadowmatch.core.wire import (
+    API_KEY_HEADER,
+    IF_NONE_MATCH_HEADER,
+    RETRY_AFTER_HEADER,
+    TILE_MEDIA_TYPE,
+    TILE_PATH,
+)
 from shadowmatch.server.errors import AuthInvalidError, AuthMissingError, RateLimitedError, error_response
 from shadowmatch.server.middleware import ASGIApp, Receive, Scope, Send
 from shadowmatch.server.routes_datasets import etag_matches
@@ -23,9 +29,12 @@ from shadowmatch.server.state import RATE_CHECKED, ServerState
 
 __all__ = ["TileFastPath"]
 
-_TILE_RE = re.compile(r"^/v1/datasets/([^/]{1,64})/tiles/(\d{1,2})/(\d{1,10})/(\d{1,10})$")
-_ROUTE = SimpleNamespace(path_format="/v1/datasets/{dataset}/tiles/{z}/{x}/{y}")
+_TILE_RE = re.compile("^" + TILE_PATH.format(dataset=r"([^/]{1,64})", z=r"(\d{1,2})", x=r"(\d{1,10})",
+                                              y=r"(\d{1,10})") + "$")
+_ROUTE = SimpleNamespace(path_format=TILE_PATH)
 _CT = TILE_MEDIA_TYPE.encode()
+_API_KEY = API_KEY_HEADER.lower().encode()
+_IF_NONE_MATCH = IF_NONE_MATCH_HEADER.lower().encode()
 
 
 class TileFastPath:
@@ -51,9 +60,9 @@ class TileFastPath:
         api_key: str | None = None
         inm: str | None = None
         for k, v in scope.get("headers", ()):
-            if k == b"x-api-key":
+            if k == _API_KEY:
                 api_key = v.decode("latin-1")
-            elif k == b"if-none-match":
+            elif k == _IF_NONE_MATCH:
                 inm = v.decode("latin-1")
         try:
             label = st.keys.check(api_key)
@@ -68,7 +77,7 @@ class TileFastPath:
             except RateLimitedError as exc:
                 st.metrics.rate_limited.inc()
                 scope["route"] = _ROUTE
-                resp = error_response(429, "rate_limited", str(exc), headers={"Retry-After": str(exc.retry_after_s)})
+                resp = error_response(429, "rate_limited", str(exc), headers={RETRY_AFTER_HEADER: str(exc.retry_after_s)})
                 await resp(scope, receive, send)
                 return
             scope[RATE_CHECKED] = True  # a fallback to the route must not spend a second token

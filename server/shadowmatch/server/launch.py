@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from shadowmatch.core.errors import ShadowMatchError
+from shadowmatch.core.wire import READYZ_PATH
 
 __all__ = [
     "LOOPBACK",
@@ -139,7 +140,7 @@ def start_server(
     serve_args: Sequence[str] = (),
     env: Mapping[str, str] | None = None,
     log_path: Path | None = None,
-    ready_path: str = "/readyz",
+    ready_path: str = READYZ_PATH,
     timeout_s: float = 60.0,
     new_session: bool = False,
 ) -> ServerProcess:

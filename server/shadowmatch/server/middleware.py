@@ -14,6 +14,7 @@ import time
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
 
+from shadowmatch.core.wire import REQUEST_ID_HEADER
 from shadowmatch.server.context import REQUEST_ID_RE, new_request_id, request_id_var
 from shadowmatch.server.errors import error_response
 from shadowmatch.server.metrics import Metrics
@@ -25,6 +26,8 @@ Message = MutableMapping[str, Any]
 Receive = Callable[[], Awaitable[Message]]
 Send = Callable[[Message], Awaitable[None]]
 ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
+
+_REQUEST_ID = REQUEST_ID_HEADER.lower().encode()
 
 access_log = logging.getLogger("shadowmatch.server.access")
 log = logging.getLogger("shadowmatch.server")
@@ -47,7 +50,7 @@ class RequestContextMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        raw = _header(scope, b"x-request-id")
+        raw = _header(scope, _REQUEST_ID)
         rid = None
         if raw is not None:
             try:
@@ -67,7 +70,7 @@ class RequestContextMiddleware:
             if message["type"] == "http.response.start":
                 status = message["status"]
                 headers = list(message.get("headers", ()))
-                headers.append((b"x-request-id", rid_b))
+                headers.append((_REQUEST_ID, rid_b))
                 message["headers"] = headers
             await send(message)
 

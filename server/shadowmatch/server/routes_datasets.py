@@ -9,14 +9,23 @@ from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
 
 from shadowmatch.core.errors import GeodesyError, InputError, TileNotFoundError
 from shadowmatch.core.tiles import TileId
-from shadowmatch.server.datasets import TILE_MEDIA_TYPE, Dataset
+from shadowmatch.core.wire import (
+    DATASET_PATH,
+    DATASETS_PATH,
+    ETAG_HEADER,
+    MANIFEST_PATH,
+    TILE_MEDIA_TYPE,
+    TILE_PATH,
+    WEAK_ETAG_PREFIX,
+)
+from shadowmatch.server.datasets import Dataset
 from shadowmatch.server.errors import ERROR_RESPONSES, BadRequestError, ErrorBody, FieldError
 from shadowmatch.server.schemas import DatasetList, DatasetSummary, Manifest, ManifestTile, TileJSON
 from shadowmatch.server.state import ServerState, get_state, guard
 
 __all__ = ["base_url", "etag_matches", "parse_bbox", "router"]
 
-router = APIRouter(prefix="/v1", tags=["datasets"], dependencies=[Depends(guard)])
+router = APIRouter(tags=["datasets"], dependencies=[Depends(guard)])
 
 DatasetId = Annotated[str, Path(max_length=64, description="dataset id (see GET /v1/datasets)")]
 _RESP: dict[int | str, dict[str, Any]] = {k: ERROR_RESPONSES[k] for k in (401, 403, 404, 422, 429)}
@@ -29,25 +38,25 @@ def base_url(request: Request, st: ServerState) -> str:
 
 def _tile_url(base: str, ds: Dataset, z: int | str, x: int | str, y: int | str) -> str:
     q = f"?v={ds.build_id}" if ds.build_id else ""
-    return f"{base}/v1/datasets/{ds.id}/tiles/{z}/{x}/{y}{q}"
+    return f"{base}{TILE_PATH.format(dataset=ds.id, z=z, x=x, y=y)}{q}"
 
 
 def _summary(base: str, ds: Dataset) -> DatasetSummary:
     m = ds.metadata
     return DatasetSummary(
         id=ds.id, name=str(m.get("name", ds.id)), build_id=ds.build_id, n_tiles=len(ds.reader),
-        bounds=[float(v) for v in m["bounds"]], zoom=int(m["zoom"]), tilejson_url=f"{base}/v1/datasets/{ds.id}",
+        bounds=[float(v) for v in m["bounds"]], zoom=int(m["zoom"]), tilejson_url=f"{base}{DATASET_PATH.format(dataset=ds.id)}",
     )
 
 
-@router.get("/datasets", operation_id="list_datasets", response_model=DatasetList,
+@router.get(DATASETS_PATH, operation_id="list_datasets", response_model=DatasetList,
             summary="The datasets (archives) this server serves", responses=_RESP)
 async def list_datasets(request: Request, st: ServerState = Depends(get_state)) -> DatasetList:
     base = base_url(request, st)
     return DatasetList(datasets=[_summary(base, ds) for ds in st.datasets])
 
 
-@router.get("/datasets/{dataset}", operation_id="get_tilejson", response_model=TileJSON,
+@router.get(DATASET_PATH, operation_id="get_tilejson", response_model=TileJSON,
             summary="TileJSON 3.0.0 of one dataset, with shadowmatch's keys", responses=_RESP)
 async def get_tilejson(dataset: DatasetId, request: Request, st: ServerState = Depends(get_state)) -> TileJSON:
     ds = st.datasets.get(dataset)
@@ -75,7 +84,7 @@ async def get_tilejson(dataset: DatasetId, request: Request, st: ServerState = D
         build_time=str(m["build_time"]) if m.get("build_time") is not None else None,
         height_datum=str(m["height_datum"]) if m.get("height_datum") is not None else None,
         model_crs=str(m["model_crs"]) if m.get("model_crs") is not None else None,
-        manifest_url=f"{base}/v1/datasets/{ds.id}/tiles",
+        manifest_url=f"{base}{MANIFEST_PATH.format(dataset=ds.id)}",
     )
 
 
@@ -83,10 +92,10 @@ def etag_matches(if_none_match: str | None, etag: str) -> bool:
     """RFC 9110 §13.1.2: does ``If-None-Match`` list ``etag`` (weak comparison) or ``*``?"""
     if not if_none_match:
         return False
-    want = etag.removeprefix("W/")
+    want = etag.removeprefix(WEAK_ETAG_PREFIX)
     for part in if_none_match.split(","):
         p = part.strip()
-        if p == "*" or p.removeprefix("W/") == want:
+        if p == "*" or p.removeprefix(WEAK_ETAG_PREFIX) == want:
             return True
     return False
 
@@ -103,7 +112,7 @@ _TILE_RESPONSES: dict[int | str, dict[str, Any]] = {
 }
 
 
-@router.get("/datasets/{dataset}/tiles/{z}/{x}/{y}", operation_id="get_tile", response_class=Response,
+@router.get(TILE_PATH, operation_id="get_tile", response_class=Response,
             summary="One tile's payload, as stored in the archive", responses=_TILE_RESPONSES)
 async def get_tile(
     dataset: DatasetId,
@@ -124,7 +133,7 @@ async def get_tile(
     etag = ds.etag(tile, payload)
     assert etag is not None
     headers = {
-        "ETag": etag,
+        ETAG_HEADER: etag,
         "Cache-Control": f"public, max-age={st.settings.tile_max_age_s}, immutable",
     }
     if etag_matches(if_none_match, etag):
@@ -152,7 +161,7 @@ def parse_bbox(text: str) -> tuple[float, float, float, float]:
     return v[0], v[1], v[2], v[3]
 
 
-@router.get("/datasets/{dataset}/tiles", operation_id="get_tile_manifest", response_model=Manifest,
+@router.get(MANIFEST_PATH, operation_id="get_tile_manifest", response_model=Manifest,
             summary="The tiles of a bounding box: ids, sizes, ETags, total bytes",
             responses={400: ERROR_RESPONSES[400], **_RESP})
 async def get_tile_manifest(

@@ -6,6 +6,7 @@ import anyio
 from fastapi import APIRouter, Depends, Response
 from fastapi.responses import JSONResponse
 
+from shadowmatch.core.wire import HEALTHZ_PATH, METRICS_PATH, READYZ_PATH
 from shadowmatch.server.metrics import CONTENT_TYPE
 from shadowmatch.server.schemas import Health, Readiness
 from shadowmatch.server.state import ServerState, get_state
@@ -15,13 +16,13 @@ __all__ = ["router"]
 router = APIRouter(tags=["health"])
 
 
-@router.get("/healthz", operation_id="healthz", response_model=Health, summary="Liveness: the process answers")
+@router.get(HEALTHZ_PATH, operation_id="healthz", response_model=Health, summary="Liveness: the process answers")
 async def healthz() -> Health:
     return Health()
 
 
 @router.get(
-    "/readyz", operation_id="readyz", response_model=Readiness,
+    READYZ_PATH, operation_id="readyz", response_model=Readiness,
     summary="Readiness: archives open and their tiles verified",
     responses={503: {"model": Readiness, "description": "not ready: no archives, or corrupt tiles"}},
 )
@@ -42,7 +43,7 @@ async def readyz(st: ServerState = Depends(get_state)) -> Response:
 
 
 @router.get(
-    "/metrics", operation_id="metrics", summary="Prometheus metrics (text exposition format)",
+    METRICS_PATH, operation_id="metrics", summary="Prometheus metrics (text exposition format)",
     response_class=Response,
     responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}, "description": "metrics"}},
 )

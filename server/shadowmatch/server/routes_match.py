@@ -26,6 +26,7 @@ from shadowmatch.core.fix import Fix
 from shadowmatch.core.matching import MatchConfig
 from shadowmatch.core.nmea import parse_nmea_lines
 from shadowmatch.core.observations import Epoch, ReadStats
+from shadowmatch.core.wire import MATCH_BATCH_PATH, MATCH_PATH
 from shadowmatch.server.datasets import Dataset
 from shadowmatch.server.errors import (
     ERROR_RESPONSES,
@@ -39,7 +40,7 @@ from shadowmatch.server.state import ServerState, get_state, guard
 
 __all__ = ["build_config", "router", "sanitise"]
 
-router = APIRouter(prefix="/v1", tags=["match"], dependencies=[Depends(guard)])
+router = APIRouter(tags=["match"], dependencies=[Depends(guard)])
 
 _RESP: dict[int | str, dict[str, Any]] = {k: ERROR_RESPONSES[k] for k in (400, 401, 403, 404, 413, 422, 429)}
 
@@ -128,7 +129,7 @@ def _parse_batch_json(body: bytes) -> BatchRequest:
 DatasetQuery = Annotated[str | None, Query(max_length=64, description="dataset id (or the body's 'dataset')")]
 
 
-@router.post("/match", operation_id="match_epoch", response_model=Fix, responses=_RESP,
+@router.post(MATCH_PATH, operation_id="match_epoch", response_model=Fix, responses=_RESP,
              summary="Match one epoch: observations in, a fix with uncertainty and quality out")
 async def match_epoch(
     req: MatchRequest, dataset: DatasetQuery = None, st: ServerState = Depends(get_state)
@@ -157,7 +158,7 @@ _BATCH_BODY = {
 }
 
 
-@router.post("/match/batch", operation_id="match_batch", response_model=BatchResponse,
+@router.post(MATCH_BATCH_PATH, operation_id="match_batch", response_model=BatchResponse,
              responses={**_RESP, 415: {"model": ERROR_RESPONSES[400]["model"],
                                        "description": "body neither application/json nor text/plain"}},
              summary="Match many epochs (JSON, or a raw NMEA body), optionally in a time window",

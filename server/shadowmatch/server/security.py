@@ -14,11 +14,10 @@ import threading
 import time
 from collections import OrderedDict
 
+from shadowmatch.core.wire import API_KEY_HEADER
 from shadowmatch.server.errors import AuthInvalidError, AuthMissingError, RateLimitedError
 
 __all__ = ["API_KEY_HEADER", "KeyChecker", "TokenBucketLimiter"]
-
-API_KEY_HEADER = "X-API-Key"
 
 
 class KeyChecker:

@@ -19,10 +19,11 @@ from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from shadowmatch.core.errors import InputError
+from shadowmatch.core.wire import DATASET_ID_PATTERN
 
 __all__ = ["DATASET_ID_RE", "ArchiveSpec", "Settings", "parse_archive_spec"]
 
-DATASET_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+DATASET_ID_RE = re.compile(DATASET_ID_PATTERN)
 """Valid dataset ids: 1 to 64 characters, letters, digits, ``_ . -``, not starting with a dot or dash."""
 
 
