@@ -504,7 +504,7 @@ def test_async_resume_after_failure(app_factory, toy: Toy, tmp_path: Path) -> No
 def test_default_cache_dir_is_the_platforms(monkeypatch) -> None:
     import platformdirs
 
-    from shadowmatch.client.cache import default_cache_dir
+    from shadowmatch.client import default_cache_dir
 
     monkeypatch.delenv("SHADOWMATCH_CACHE_DIR", raising=False)
     assert default_cache_dir() == Path(platformdirs.user_cache_dir("shadowmatch", appauthor=False))

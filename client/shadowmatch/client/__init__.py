@@ -15,8 +15,8 @@ Usage guide: ``docs/client.md``.
 
 from __future__ import annotations
 
+from shadowmatch.client._cache import DEFAULT_MAX_BYTES, CachedTiles, Region, TileCache, default_cache_dir
 from shadowmatch.client.api import RegionDownload, RetryPolicy
-from shadowmatch.client.cache import DEFAULT_MAX_BYTES, CachedTiles, Region, TileCache, default_cache_dir
 from shadowmatch.client.errors import (
     AuthError,
     BadRequestError,

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 
 import httpx
 
-from shadowmatch.client.cache import BBox, CachedTiles, TileCache, check_dataset_id
+from shadowmatch.client._cache import BBox, CachedTiles, TileCache, check_dataset_id
 from shadowmatch.client.errors import (
     ClientError,
     ConnectError,

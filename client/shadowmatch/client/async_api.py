@@ -24,8 +24,8 @@ from typing import TYPE_CHECKING, Any
 import httpx
 
 from shadowmatch.client import api
+from shadowmatch.client._cache import DEFAULT_MAX_BYTES, Region, TileCache
 from shadowmatch.client.api import EpochsIn, ProgressCallback, RegionDownload, RetryPolicy
-from shadowmatch.client.cache import DEFAULT_MAX_BYTES, Region, TileCache
 from shadowmatch.client.errors import (
     CacheError,
     ClientError,

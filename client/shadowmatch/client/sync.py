@@ -26,8 +26,8 @@ from typing import TYPE_CHECKING, Any
 import httpx
 
 from shadowmatch.client import api
+from shadowmatch.client._cache import DEFAULT_MAX_BYTES, Region, TileCache
 from shadowmatch.client.api import EpochsIn, ProgressCallback, RegionDownload, RetryPolicy
-from shadowmatch.client.cache import DEFAULT_MAX_BYTES, Region, TileCache
 from shadowmatch.client.errors import (
     CacheError,
     ClientError,
@@ -51,7 +51,7 @@ class Client:
 
     ``base_url`` the server (e.g. ``"http://127.0.0.1:8000"``); ``api_key`` sent as ``X-API-Key``
     (default ``$SHADOWMATCH_API_KEY``); ``cache_dir`` the tile cache (default: the platform's user
-    cache directory, see :func:`~shadowmatch.client.cache.default_cache_dir`); ``cache_max_bytes`` its
+    cache directory, see :func:`~shadowmatch.client.default_cache_dir`); ``cache_max_bytes`` its
     byte budget; ``transport`` an httpx transport (``httpx.MockTransport`` in tests); ``timeout`` per
     request [s]; ``retry`` the :class:`RetryPolicy`; ``max_workers`` parallel tile downloads.
 
@@ -253,7 +253,7 @@ class Client:
         )
 
     def regions(self) -> list[Region]:
-        """The cached regions (:class:`~shadowmatch.client.cache.Region`)."""
+        """The cached regions (:class:`~shadowmatch.client.Region`)."""
         return self.cache.regions()
 
     def evict(self, region: Any = None, *, dataset: str | None = None, older_than: Any = None) -> int:
