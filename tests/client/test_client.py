@@ -399,10 +399,10 @@ def test_no_retry_on_4xx(tmp_path: Path) -> None:
 
 
 def test_429_honours_retry_after(tmp_path: Path, monkeypatch) -> None:
-    from shadowmatch.client import RateLimitError, sync
+    from shadowmatch.client import RateLimitError, _sync
 
     slept: list[float] = []
-    monkeypatch.setattr(sync.time, "sleep", lambda s: slept.append(s))
+    monkeypatch.setattr(_sync.time, "sleep", lambda s: slept.append(s))
     calls: list[httpx.Request] = []
     t = _scripted([httpx.Response(429, headers={"Retry-After": "2"}), httpx.Response(200, json=OK),
                    httpx.Response(429, headers={"Retry-After": "3600"})], calls)

@@ -9,14 +9,22 @@
         fix = c.match(epoch, "synthetic", offline=True, scheme="SS33")
 
 Thin on purpose: it needs numpy, httpx, zstandard, pydantic and platformdirs only (no FastAPI,
-uvicorn, trimesh or numba), and imports in well under 300 ms. Errors: :mod:`shadowmatch.client.errors`.
-Usage guide: ``docs/client.md``.
+uvicorn, trimesh or numba), and imports in well under 300 ms: asyncio is imported by the first use of
+:class:`AsyncClient`, sqlite3 by the first cache opened.
+Errors: :mod:`shadowmatch.client.errors`. Usage guide: ``docs/client.md``.
+
+The modules are private (``_base``: what both clients share, everything but the I/O; ``_sync`` and
+``_async``: the two clients; ``_cache``: the tile cache; ``_config``, ``_messages``, ``_download``,
+``_ondevice``, ``_progress``: the base's parts); the public names are those re-exported here, and
+:mod:`shadowmatch.client.errors`.
 """
 
 from __future__ import annotations
 
 from shadowmatch.client._cache import DEFAULT_MAX_BYTES, CachedTiles, Region, TileCache, default_cache_dir
-from shadowmatch.client.api import RegionDownload, RetryPolicy
+from shadowmatch.client._config import RetryPolicy
+from shadowmatch.client._download import RegionDownload
+from shadowmatch.client._sync import Client
 from shadowmatch.client.errors import (
     AuthError,
     BadRequestError,
@@ -34,17 +42,16 @@ from shadowmatch.client.errors import (
     TimeoutError,
     TransportError,
 )
-from shadowmatch.client.sync import Client
 
 TYPE_CHECKING = False
 if TYPE_CHECKING:
-    from shadowmatch.client.async_api import AsyncClient
+    from shadowmatch.client._async import AsyncClient
 
 
 def __getattr__(name: str) -> object:
     # AsyncClient is imported on first use: asyncio costs ~20 ms of import time.
     if name == "AsyncClient":
-        from shadowmatch.client.async_api import AsyncClient
+        from shadowmatch.client._async import AsyncClient
 
         return AsyncClient
     raise AttributeError(f"module 'shadowmatch.client' has no attribute {name!r}")

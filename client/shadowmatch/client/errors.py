@@ -52,7 +52,6 @@ __all__ = [
     "ServerError",
     "TimeoutError",
     "TransportError",
-    "error_for_status",
 ]
 
 
@@ -141,25 +140,3 @@ class MissingTilesError(ClientError):
             f"{shown}. Download them with Client.download_region(...) or match with offline=False."
         )
 
-
-def error_for_status(status_code: int, detail: str, url: str, retry_after_s: float | None = None) -> HTTPStatusError:
-    """The :class:`HTTPStatusError` subclass for an error status, with a message that says what to do."""
-    kw: dict[str, Any] = {"status_code": status_code, "detail": detail, "url": url}
-    what = f"{status_code} from {url}" + (f": {detail}" if detail else "")
-    if status_code in (401, 403):
-        hint = (
-            "send a valid API key (Client(..., api_key=KEY) or $SHADOWMATCH_API_KEY)"
-            if status_code == 401
-            else "this API key is not allowed to do this; ask for a key with that permission"
-        )
-        return AuthError(f"{what} ({hint})", **kw)
-    if status_code == 404:
-        return NotFoundError(f"{what} (check the dataset id with Client.datasets())", **kw)
-    if status_code == 429:
-        wait = f"; retry after {retry_after_s:g} s" if retry_after_s is not None else ""
-        return RateLimitError(f"{what} (rate limited{wait})", retry_after_s=retry_after_s, **kw)
-    if status_code >= 500:
-        return ServerError(f"{what} (the server failed; retried with backoff, try again later)", **kw)
-    if status_code in (400, 422):
-        return BadRequestError(f"{what} (the request was invalid; it is not retried)", **kw)
-    return HTTPStatusError(what, **kw)

@@ -240,7 +240,7 @@ def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], err
 
 
 def _build(model: Any, path: Path, name: str, workers: int | None, rebuild: bool, note: list[str]) -> Path:
-    from shadowmatch.client.api import mb
+    from shadowmatch.client._progress import mb
     from shadowmatch.core.archive import ArchiveReader
 
     if path.exists() and not rebuild:
@@ -268,7 +268,7 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     do_tst = bool(tst_kml and tst_kml.exists())
 
     from shadowmatch.client import Client
-    from shadowmatch.client.api import mb
+    from shadowmatch.client._progress import mb
     from shadowmatch.evaluation import simulate
     from shadowmatch.evaluation.tables import results_table, truth_from_rows, write_fixes_csv, write_truth_csv
     from shadowmatch.worker import synthetic

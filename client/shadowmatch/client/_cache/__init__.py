@@ -12,10 +12,11 @@ Guarantees:
   renamed over its final name (an atomic rename on the same file system); only then does the index
   learn about it. A process killed at any moment leaves either the old state or the new one (plus,
   at worst, a stale temporary file that the next open sweeps away).
-- **Every read is verified**: the header and CRC32 of the payload (:func:`~shadowmatch.core.tileformat.verify_tile`), that it is the
-  tile asked for, and its strong ETag (:func:`~shadowmatch.core.archive.etag_of`) against the one recorded when it was stored.
-  A file that fails is deleted and reported as :class:`~shadowmatch.client.CorruptCacheError`; the client's tile source
-  then fetches it again (or, offline, reports it missing).
+- **Every read is verified**: the header and CRC32 of the payload
+  (:func:`~shadowmatch.core.tileformat.verify_tile`), that it is the tile asked for, and its strong ETag
+  (:func:`~shadowmatch.core.archive.etag_of`) against the one recorded when it was stored. A file that
+  fails is deleted and reported as :class:`~shadowmatch.client.CorruptCacheError`; the client's tile
+  source then fetches it again (or, offline, reports it missing).
 - **Byte budget** (``max_bytes``): after a write that takes the cache over its budget, the least
   recently used tiles are evicted (tiles of the download in progress are protected).
 

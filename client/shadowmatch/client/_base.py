@@ -1,0 +1,304 @@
+""":class:`BaseClient`: everything :class:`~shadowmatch.client.Client` and
+:class:`~shadowmatch.client.AsyncClient` share, which is everything but the I/O.
+
+Modelled on encode/httpx (``httpx/_client.py``: a ``BaseClient`` with the configuration and the pure
+logic, ``Client`` and ``AsyncClient`` doing the I/O). Here the two share even the flows of their
+methods, the way httpx's ``Auth.auth_flow`` serves both: each method that talks to the server is
+written once, below, as a generator that *yields* the I/O it needs and is sent back the outcome:
+
+- :class:`Send`: one HTTP request (no retries; the answer is the ``httpx.Response``, a transport
+  failure is thrown back into the flow as its ``httpx.TransportError``);
+- :class:`Sleep`: wait before a retry;
+- :class:`Work`: CPU or disk work (planning a region, storing a tile, matching), which the async client
+  runs in a worker thread so that its event loop stays responsive;
+- :class:`FetchTiles`: download and store tiles concurrently (threads, or tasks on the event loop).
+
+``Client`` drives a flow with blocking calls, ``AsyncClient`` with awaits; neither has any logic of its
+own. Retry decisions, URLs and headers, turning answers into results or errors, region planning, which
+tiles a match needs and matching on the device are the base's (with its helper modules ``_config``,
+``_messages``, ``_download``, ``_ondevice``, ``_progress`` and the cache, ``_cache``).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable, Generator, Sequence
+from dataclasses import dataclass
+from functools import partial
+from typing import TYPE_CHECKING, Any, TypeAlias, TypeVar
+
+import httpx
+
+from shadowmatch.client._cache import DEFAULT_MAX_BYTES, TileCache
+from shadowmatch.client._config import (
+    DEFAULT_MAX_WORKERS,
+    DEFAULT_TIMEOUT_S,
+    RetryPolicy,
+    api_key_from_env,
+    base_headers,
+    make_timeout,
+)
+from shadowmatch.client._download import RegionDownload, bbox_param, check_bbox, plan_region
+from shadowmatch.client._messages import (
+    check_tile_response,
+    dataset_path,
+    datasets_of,
+    json_body,
+    manifest_path,
+    match_body,
+    parse_fix,
+    parse_fixes,
+    status_error,
+    tile_path,
+    tilejson_of,
+    transport_error,
+)
+from shadowmatch.client._ondevice import (
+    EpochsIn,
+    as_epochs,
+    config_overrides,
+    make_config,
+    run_match,
+    search_radius_m,
+    tiles_needed,
+    unknown_tiles,
+)
+from shadowmatch.client._progress import Progress, ProgressCallback
+from shadowmatch.client.errors import ClientError, IntegrityError, MissingTilesError, NotFoundError
+from shadowmatch.core.tiles import TileId
+from shadowmatch.core.wire import DATASETS_PATH, MATCH_BATCH_PATH, MATCH_PATH, TILE_MEDIA_TYPE
+
+if TYPE_CHECKING:
+    from shadowmatch.core.fix import Fix
+
+__all__ = ["BaseClient", "FetchTiles", "Flow", "Op", "Send", "Sleep", "Work"]
+
+log = logging.getLogger("shadowmatch.client")
+
+T = TypeVar("T")
+
+
+# --- the I/O a flow asks for --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Send:
+    """One HTTP request to the server (``path`` relative to the base URL), without retries."""
+
+    method: str
+    path: str
+    options: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Sleep:
+    """Wait ``seconds`` before a retry."""
+
+    seconds: float
+
+
+@dataclass(frozen=True)
+class Work:
+    """CPU or disk work: ``fn()``'s result is sent back (the async client runs it in a thread)."""
+
+    fn: Callable[[], Any]
+
+
+@dataclass(frozen=True)
+class FetchTiles:
+    """Download, verify and store ``tiles`` concurrently (each with :meth:`BaseClient._store_tile_flow`);
+    the tiles done are sent back. ``etags`` the manifest's, where known."""
+
+    dataset: str
+    tiles: Sequence[TileId]
+    etags: dict[TileId, str]
+    progress: Progress | None = None
+
+    def step(self, n_bytes: int) -> None:
+        """One more tile done (``n_bytes`` stored)."""
+        if self.progress is not None:
+            self.progress.step(n_bytes)
+
+
+Op: TypeAlias = Send | Sleep | Work | FetchTiles
+Flow: TypeAlias = Generator[Op, Any, T]
+"""A method's flow: yields the I/O it needs, is sent each outcome, returns the method's result."""
+
+
+# --- the base -----------------------------------------------------------------------------------------
+
+
+class BaseClient:
+    """Configuration, the cache and the flows of a client (see the module docstring).
+
+    ``base_url`` the server (e.g. ``"http://127.0.0.1:8000"``); ``api_key`` sent as ``X-API-Key``
+    (default ``$SHADOWMATCH_API_KEY``); ``cache_dir`` the tile cache (default: the platform's user
+    cache directory, see :func:`~shadowmatch.client.default_cache_dir`); ``cache_max_bytes`` its byte
+    budget; ``transport`` an httpx transport (``httpx.MockTransport`` in tests; an async one for the
+    async client); ``timeout`` per request [s]; ``retry`` the :class:`RetryPolicy`; ``max_workers``
+    parallel tile downloads.
+    """
+
+    def __init__(
+        self,
+        base_url: str,
+        *,
+        api_key: str | None = None,
+        cache_dir: str | os.PathLike[str] | None = None,
+        cache_max_bytes: int | None = DEFAULT_MAX_BYTES,
+        transport: httpx.BaseTransport | httpx.AsyncBaseTransport | None = None,
+        timeout: float | httpx.Timeout | None = DEFAULT_TIMEOUT_S,
+        retry: RetryPolicy | None = None,
+        max_workers: int = DEFAULT_MAX_WORKERS,
+    ) -> None:
+        self.base_url = base_url.rstrip("/")
+        self.retry = retry or RetryPolicy()
+        self.max_workers = max(1, int(max_workers))
+        self._cache_args = (cache_dir, cache_max_bytes)
+        self._cache: TileCache | None = None
+        self._closed = False
+        self._http = self._open_http({
+            "base_url": self.base_url,
+            "headers": base_headers(api_key_from_env(api_key)),
+            "timeout": make_timeout(timeout),
+            "transport": transport,
+            "limits": httpx.Limits(max_connections=max(10, self.max_workers),
+                                   max_keepalive_connections=self.max_workers),
+            "follow_redirects": True,
+        })
+
+    def _open_http(self, options: dict[str, Any]) -> Any:
+        """The httpx client (``httpx.Client`` or ``httpx.AsyncClient``) with these options."""
+        raise NotImplementedError
+
+    @property
+    def cache(self) -> TileCache:
+        """The on-disk tile cache (opened on first use)."""
+        if self._cache is None:
+            self._cache = TileCache(self._cache_args[0], max_bytes=self._cache_args[1])
+        return self._cache
+
+    def _close_cache(self) -> None:
+        if self._cache is not None:
+            self._cache.close()
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.base_url!r})"
+
+    # --- requests with retries ---------------------------------------------------------------------
+    def _request_flow(self, method: str, path: str, options: dict[str, Any]) -> Flow[httpx.Response]:
+        """One API request with retries: a 2xx or 304 response, else our error (:mod:`.errors`)."""
+        retry = 0
+        while True:
+            try:
+                r: httpx.Response = yield Send(method, path, options)
+            except httpx.TransportError as exc:
+                err: ClientError = transport_error(exc, method, f"{self.base_url}{path}")
+            else:
+                status = status_error(r)
+                if status is None:
+                    return r
+                err = status
+            retry += 1
+            delay = self.retry.delay_s(retry, err)
+            if delay is None:
+                raise err
+            log.warning("%s %s: %s; retry %d/%d in %.2f s", method, path, type(err).__name__, retry,
+                        self.retry.max_attempts - 1, delay)
+            yield Sleep(delay)
+
+    def _get_json_flow(self, path: str, what: str, **options: Any) -> Flow[Any]:
+        return json_body((yield from self._request_flow("GET", path, options)), what)
+
+    # --- datasets ----------------------------------------------------------------------------------
+    def _datasets_flow(self) -> Flow[list[dict[str, Any]]]:
+        return datasets_of((yield from self._get_json_flow(DATASETS_PATH, "list datasets")))
+
+    def _dataset_flow(self, dataset: str) -> Flow[dict[str, Any]]:
+        info = tilejson_of(dataset, (yield from self._get_json_flow(dataset_path(dataset), f"dataset {dataset!r}")))
+        self.cache.set_dataset_info(dataset, info)
+        return info
+
+    # --- tiles -------------------------------------------------------------------------------------
+    def _fetch_tile_flow(self, dataset: str, tile: TileId, etag: str | None) -> Flow[bytes | None]:
+        """One verified tile payload (fetched once more if it fails verification); None on 404."""
+        t = TileId(*(int(v) for v in tile))
+        for attempt in (1, 2):
+            try:
+                r = yield from self._request_flow("GET", tile_path(dataset, t), {"headers": {"Accept": TILE_MEDIA_TYPE}})
+            except NotFoundError:
+                return None
+            try:
+                payload, _ = check_tile_response(t, r, etag)
+                return payload
+            except IntegrityError:
+                if attempt == 2:
+                    raise
+                log.warning("tile %s/%s failed verification; fetching it again", dataset, t)
+        return None  # pragma: no cover
+
+    def _store_tile_flow(self, dataset: str, tile: TileId, etag: str | None) -> Flow[int]:
+        """Fetch a tile into the cache (or record it absent); the bytes stored."""
+        payload = yield from self._fetch_tile_flow(dataset, tile, etag)
+        if payload is None:
+            self.cache.mark_absent(dataset, [tile])
+            return 0
+        yield Work(partial(self.cache.put, dataset, tile, payload, etag))
+        return len(payload)
+
+    def _download_flow(self, dataset: str, bbox: Sequence[float], progress: bool | ProgressCallback,
+                       name: str | None, verify_cached: bool) -> Flow[RegionDownload]:
+        t0 = time.perf_counter()
+        b = check_bbox(bbox)
+        yield from self._dataset_flow(dataset)
+        manifest = yield from self._get_json_flow(manifest_path(dataset), f"tile manifest of {dataset!r}",
+                                                  params=bbox_param(b))
+        plan = yield Work(partial(plan_region, self.cache, dataset, b, manifest, verify=verify_cached))
+        plan.check_budget(self.cache.max_bytes)
+        prog = Progress(progress, len(plan.todo), plan.todo_bytes, f"downloading {dataset}")
+        prog.say(plan.summary())
+        self.cache.mark_absent(dataset, plan.absent)
+        fetched = yield FetchTiles(dataset, plan.todo, plan.todo_etags, prog)
+        region = self.cache.add_region(dataset, b, name=name)
+        self.cache.enforce_budget(protect=[(dataset, t) for t in plan.tiles])
+        return RegionDownload(
+            dataset=dataset, bbox=b, region=region, n_tiles=len(plan.tiles), n_fetched=len(fetched),
+            n_skipped=len(plan.tiles) - len(plan.todo), n_absent=len(plan.absent), total_bytes=plan.total_bytes,
+            bytes_fetched=prog.done_bytes, elapsed_s=time.perf_counter() - t0, fetched=fetched,
+        )
+
+    # --- matching ----------------------------------------------------------------------------------
+    def _match_flow(self, epochs: EpochsIn, dataset: str, offline: bool, scheme: str | None,
+                    filter: str | None, config: Any) -> Flow[Fix | list[Fix]]:
+        """Match on the device: fetch what the search needs (offline: name what is missing), then match;
+        tiles the matcher read beyond that are fetched and the match run again (at most 3 runs)."""
+        eps, single = as_epochs(epochs)
+        cfg = make_config(config_overrides(scheme, filter, config))
+        if not offline and self.cache.dataset_info(dataset) is None:
+            yield from self._dataset_flow(dataset)
+        need = tiles_needed(self.cache.scheme(dataset), eps, search_radius_m(cfg))  # CacheError if never cached
+        unknown = unknown_tiles(self.cache, dataset, need)
+        if unknown:
+            if offline:
+                raise MissingTilesError(dataset, unknown)
+            yield FetchTiles(dataset, unknown, {})
+        missing: set[TileId] = set()
+        for _ in range(3):
+            fixes: list[Fix]
+            fixes, missing = yield Work(partial(run_match, self.cache, dataset, eps, cfg))
+            if not missing:
+                return fixes[0] if single else fixes
+            if offline:
+                raise MissingTilesError(dataset, missing)
+            yield FetchTiles(dataset, sorted(missing), {})
+        raise MissingTilesError(dataset, missing)
+
+    def _match_remote_flow(self, epochs: EpochsIn, dataset: str | None, scheme: str | None,
+                           filter: str | None, config: Any) -> Flow[Fix | list[Fix]]:
+        eps, single = as_epochs(epochs)
+        path = MATCH_PATH if single else MATCH_BATCH_PATH
+        body = match_body(dataset, eps, config_overrides(scheme, filter, config), batch=not single)
+        data = json_body((yield from self._request_flow("POST", path, {"json": body})), f"POST {path}")
+        return parse_fix(data, f"POST {path}") if single else parse_fixes(data, f"POST {path}")

@@ -1,0 +1,96 @@
+"""The client's settings: defaults, the API key, headers, timeouts and the retry policy."""
+
+from __future__ import annotations
+
+import os
+import random
+from dataclasses import dataclass
+
+import httpx
+
+from shadowmatch.client.errors import ClientError, HTTPStatusError, RateLimitError, TransportError
+from shadowmatch.core.errors import InputError
+from shadowmatch.core.wire import API_KEY_HEADER
+
+__all__ = [
+    "DEFAULT_MAX_WORKERS",
+    "DEFAULT_TIMEOUT_S",
+    "USER_AGENT",
+    "RetryPolicy",
+    "api_key_from_env",
+    "base_headers",
+    "is_retryable",
+    "make_timeout",
+]
+
+DEFAULT_TIMEOUT_S = 30.0
+"""Default timeout of one request [s] (connecting: at most 10 s)."""
+DEFAULT_MAX_WORKERS = 8
+"""Default number of concurrent tile downloads."""
+USER_AGENT = "shadowmatch-client/0.1"
+
+
+@dataclass(frozen=True)
+class RetryPolicy:
+    """When and how long to wait before trying a request again.
+
+    Retried: connection errors, timeouts, 5xx, and 429 (after ``Retry-After`` seconds if the server
+    sent it, at most ``max_retry_after_s``; a longer wait raises :class:`RateLimitError` at once).
+    Never retried: any other 4xx. ``max_attempts`` counts the first try. The n-th retry waits
+    ``min(backoff_max_s, backoff_s * 2**(n-1))`` scaled by a random factor in ``[1 - jitter, 1]``.
+    """
+
+    max_attempts: int = 4
+    backoff_s: float = 0.25
+    backoff_max_s: float = 8.0
+    jitter: float = 0.5
+    max_retry_after_s: float = 60.0
+
+    def __post_init__(self) -> None:
+        if self.max_attempts < 1:
+            raise InputError(f"max_attempts must be ≥ 1, got {self.max_attempts}")
+        if not (0.0 <= self.jitter <= 1.0):
+            raise InputError(f"jitter must be in [0, 1], got {self.jitter}")
+        if self.backoff_s < 0 or self.backoff_max_s < 0:
+            raise InputError("backoff_s and backoff_max_s must be ≥ 0")
+
+    def delay_s(self, retry: int, error: ClientError) -> float | None:
+        """Seconds to wait before retry number ``retry`` (1, 2, …) after ``error``; None: do not retry."""
+        if retry >= self.max_attempts or not is_retryable(error):
+            return None
+        if isinstance(error, RateLimitError) and error.retry_after_s is not None:
+            if error.retry_after_s > self.max_retry_after_s:
+                return None
+            return max(0.0, error.retry_after_s)
+        base = min(self.backoff_max_s, self.backoff_s * 2.0 ** (retry - 1))
+        return base * (1.0 - self.jitter * random.random())
+
+
+def is_retryable(error: ClientError) -> bool:
+    """Connection errors, timeouts, 5xx and 429 are worth retrying; other errors are not."""
+    if isinstance(error, TransportError):
+        return True
+    if isinstance(error, HTTPStatusError):
+        return error.status_code >= 500 or error.status_code == 429
+    return False
+
+
+def api_key_from_env(api_key: str | None) -> str | None:
+    """``api_key``, else ``$SHADOWMATCH_API_KEY``, else None."""
+    return api_key if api_key is not None else (os.environ.get("SHADOWMATCH_API_KEY") or None)
+
+
+def base_headers(api_key: str | None) -> dict[str, str]:
+    """The headers of every request: user agent, JSON answers, and the API key if there is one."""
+    h = {"User-Agent": USER_AGENT, "Accept": "application/json"}
+    if api_key:
+        h[API_KEY_HEADER] = api_key
+    return h
+
+
+def make_timeout(timeout: float | httpx.Timeout | None) -> httpx.Timeout:
+    """An ``httpx.Timeout``: the one given, or ``timeout`` seconds per request (connecting: at most 10 s)."""
+    if isinstance(timeout, httpx.Timeout):
+        return timeout
+    t = DEFAULT_TIMEOUT_S if timeout is None else float(timeout)
+    return httpx.Timeout(t, connect=min(t, 10.0))
