@@ -288,6 +288,32 @@ def test_offline_match_with_one_tile_missing(live_server, toy: Toy, tmp_path: Pa
         assert c.cache.entry(DATASET, tile) is not None
 
 
+@pytest.mark.parametrize("config", [{}, {"radius_m": 12.0}, {"radius_m": 8.0, "along_radius_m": 40.0},
+                                    {"search": "street", "radius_m": 8.0, "along_radius_m": 40.0},
+                                    {"search": "street", "radius_m": 45.0}])
+def test_tiles_checked_before_matching_are_those_the_core_reads(toy: Toy, epochs, config: dict) -> None:
+    """The tiles offline matching requires (from MatchConfig's search fields) are exactly the tiles the
+    core's search reads: none missed (a late MissingTilesError), none extra (a needless refusal)."""
+    from shadowmatch.client._ondevice import make_config, tiles_needed
+    from shadowmatch.core.matching import match_epoch
+
+    class Recording:
+        def __init__(self, reader: ArchiveReader) -> None:
+            self.reader, self.read = reader, set()
+            self.scheme = reader.scheme
+
+        def get_decoded(self, tile: TileId):
+            self.read.add(tile)
+            return self.reader.get_decoded(tile)
+
+    cfg = make_config(config)
+    with ArchiveReader(toy.path) as r:
+        for e in epochs[:2]:
+            src = Recording(r)
+            match_epoch(e, src, cfg)
+            assert set(tiles_needed(r.scheme, [e], cfg)) == src.read
+
+
 def test_local_and_remote_give_the_same_fix(live_server, toy: Toy, tmp_path: Path, epochs) -> None:
     with Client(live_server.url, cache_dir=tmp_path) as c:
         c.download_region(DATASET, toy.bbox, progress=False)

@@ -61,7 +61,6 @@ from shadowmatch.client._ondevice import (
     config_overrides,
     make_config,
     run_match,
-    search_radius_m,
     tiles_needed,
     unknown_tiles,
 )
@@ -278,7 +277,7 @@ class BaseClient:
         cfg = make_config(config_overrides(scheme, filter, config))
         if not offline and self.cache.dataset_info(dataset) is None:
             yield from self._dataset_flow(dataset)
-        need = tiles_needed(self.cache.scheme(dataset), eps, search_radius_m(cfg))  # CacheError if never cached
+        need = tiles_needed(self.cache.scheme(dataset), eps, cfg)  # CacheError if never cached
         unknown = unknown_tiles(self.cache, dataset, need)
         if unknown:
             if offline:

@@ -6,7 +6,6 @@ the matcher are imported on first use: ~90 ms of import time that only matching 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING, Any, TypeAlias
 
@@ -25,7 +24,7 @@ __all__ = [
     "config_overrides",
     "make_config",
     "run_match",
-    "search_radius_m",
+    "search_reach_m",
     "tiles_needed",
     "unknown_tiles",
 ]
@@ -73,26 +72,29 @@ def make_config(overrides: dict[str, Any]) -> MatchConfig:
         raise InputError(f"invalid matching settings {overrides}: {exc}") from None
 
 
-def search_radius_m(cfg: Any) -> float:
-    """The largest distance from the initial fix the matcher may look at [m] (for prefetching)."""
-    r = 0.0
-    for name in ("radius_m", "along_radius_m", "search_radius_m", "across_radius_m"):
-        v = getattr(cfg, name, None)
-        if isinstance(v, int | float) and math.isfinite(v):
-            r = max(r, float(v))
-    return r if r > 0 else 40.0
+def search_reach_m(cfg: MatchConfig) -> float:
+    """How far from the initial fix the matcher reads tiles [m]: the search area's largest semi-axis
+    (``radius_m``; with ``search="street"`` also ``along_radius_m``, by default ``radius_m / 3``) plus
+    the 1 m that :func:`~shadowmatch.core.positioning.gather_candidates` adds, as
+    :func:`shadowmatch.core.matching.match_epoch` sets it up. A time filter may widen the radius of an
+    uncertain epoch; the tiles it reads beyond this are caught after the run (:func:`run_match`)."""
+    r = float(cfg.radius_m)
+    if cfg.search == "street":
+        r = max(r, float(cfg.along_radius_m) if cfg.along_radius_m is not None else r / 3.0)
+    return r + 1.0
 
 
-def tiles_needed(scheme: TileScheme, epochs: Sequence[Epoch], radius_m: float) -> list[TileId]:
-    """Tiles within ``radius_m`` (plus two grid spacings) of the epochs' initial fixes: what the core's
-    search reads there (:func:`shadowmatch.core.positioning.search_tiles`)."""
+def tiles_needed(scheme: TileScheme, epochs: Sequence[Epoch], cfg: MatchConfig) -> list[TileId]:
+    """The tiles the core's search reads about the epochs' initial fixes, sorted by (y, x)
+    (:func:`shadowmatch.core.positioning.search_tiles`)."""
     from shadowmatch.core.positioning import search_tiles
 
+    reach = search_reach_m(cfg)
     out: set[TileId] = set()
     for e in epochs:
         f = e.fix
         if f is not None:
-            out.update(search_tiles(scheme, f.lat_deg, f.lon_deg, radius_m + 2.0))
+            out.update(search_tiles(scheme, f.lat_deg, f.lon_deg, reach))
     return sorted(out, key=lambda t: (t.y, t.x))
 
 
