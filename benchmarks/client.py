@@ -2,11 +2,12 @@
 
 Prints:
 
-1. **Install size** of the client alone: a fresh venv with ``pip install <repo>`` (no extras); the
-   size of its site-packages [MB], and what the install added to a bare venv (pip, setuptools).
+1. **Install size** of the client alone: a fresh venv with ``pip install core/ client/`` (the thin
+   distributions); the size of its site-packages [MB], and what the install added to a bare venv.
 2. **Import time** of ``shadowmatch.client`` in that venv (median of 7 fresh interpreters; budget
-   ≤ 300 ms), and the time until an ``Epoch`` can be built and matched (pydantic models and the core's
-   matching imported), with ``import numpy, httpx, pydantic`` measured in the same run as the baseline.
+   ≤ 300 ms), the first ``Client(...)`` after it (httpx is imported then, not with the package), and the
+   time until an ``Epoch`` can be built and matched (pydantic models and the core's matching imported),
+   with ``import numpy, httpx, pydantic, zstandard`` measured in the same run as the baseline.
 3. **Cached region size for 1 km²**: the TST model (``$SHADOWMATCH_DATA/hk_tst``, built with the
    worker) or, without the data, the synthetic city: a server serves the archive, the client caches
    the whole model area, and the bytes on disk (tiles and index) are scaled to 1 km² of tile area.
@@ -86,11 +87,12 @@ def bench_install(venv: Path | None) -> dict[str, Any]:
         bare = dir_bytes(site_packages(venv))
         t0 = time.perf_counter()
         src = venv.parent / "src"
-        if not src.exists():
-            shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
-                "build", "dist", ".git", "*.egg-info", "__pycache__", ".venv", "venv", ".*_cache"))
-        subprocess.run([str(py), "-m", "pip", "install", "--quiet", "--disable-pip-version-check", str(src)],
-                       check=True)
+        for part in ("core", "client"):  # clean copies: an in-tree build would leave build/ in the checkout
+            if not (src / part).exists():
+                shutil.copytree(REPO / part, src / part, ignore=shutil.ignore_patterns(
+                    "build", "dist", "*.egg-info", "__pycache__", ".*_cache"))
+        subprocess.run([str(py), "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
+                        str(src / "core"), str(src / "client")], check=True)
         res["install_s"] = time.perf_counter() - t0
         res["bare_venv_mb"] = bare / 1e6
     sp = site_packages(venv)
@@ -104,8 +106,9 @@ def bench_install(venv: Path | None) -> dict[str, Any]:
     res["import_deps_ms"] = time_import(py, "import numpy, httpx, pydantic, zstandard")
     res["import_client_ms"] = time_import(py, "import shadowmatch.client")
     res["import_own_ms"] = time_import(
-        py, "import numpy, httpx, pydantic, zstandard, sqlite3, pmtiles\nt = time.perf_counter()\n"
-            "import shadowmatch.client")
+        py, "import numpy, zstandard, pmtiles\nt = time.perf_counter()\nimport shadowmatch.client")
+    res["first_client_ms"] = time_import(
+        py, "import shadowmatch.client\nt = time.perf_counter()\nshadowmatch.client.Client('http://127.0.0.1:9')")
     res["import_ready_ms"] = time_import(
         py, "import shadowmatch.client, shadowmatch.core.matching, shadowmatch.core.observations\n"
             "from shadowmatch.client import Client")
@@ -261,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_venv:
         inst = bench_install(args.venv)
         results.update(inst)
-        print("thin client install (pip install <repo>, no extras)")
+        print("thin client install (pip install core/ client/)")
         if "install_s" in inst:
             print(f"  install time            {inst['install_s']:8.1f} s")
             print(f"  site-packages           {inst['site_packages_mb']:8.1f} MB   "
@@ -276,7 +279,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  import shadowmatch.client             {c[0]:6.0f} ms ({c[1]:.0f})   (budget 300 ms: {ok}; "
               f"{c[0] / d[0]:.2f}× the baseline)")
         o = inst["import_own_ms"]
-        print(f"  shadowmatch.client on top of its deps {o[0]:6.0f} ms ({o[1]:.0f})   (the SDK's own share)")
+        print(f"  shadowmatch.client on top of its deps {o[0]:6.0f} ms ({o[1]:.0f})   (the SDK's own share; "
+              "deps: numpy, zstandard, pmtiles)")
+        k = inst["first_client_ms"]
+        print(f"  ... then the first Client(...)        {k[0]:6.0f} ms ({k[1]:.0f})   (imports httpx, deferred)")
         print(f"  ... + matching + Epoch models (ready) {r[0]:6.0f} ms ({r[1]:.0f})")
     try:
         rr = bench_region_and_epoch(args.out, args.synthetic)

@@ -9,8 +9,8 @@
         fix = c.match(epoch, "synthetic", offline=True, scheme="SS33")
 
 Thin on purpose: it needs numpy, httpx, zstandard, pydantic and platformdirs only (no FastAPI,
-uvicorn, trimesh or numba), and imports in well under 300 ms: asyncio is imported by the first use of
-:class:`AsyncClient`, sqlite3 by the first cache opened.
+uvicorn, trimesh or numba), and imports in well under 300 ms: httpx is imported by the first client
+constructed, asyncio by the first use of :class:`AsyncClient`, sqlite3 by the first cache opened.
 Errors: :mod:`shadowmatch.client.errors`. Usage guide: ``docs/client.md``.
 
 The modules are private (``_base``: what both clients share, everything but the I/O; ``_sync`` and

@@ -19,8 +19,6 @@ from collections.abc import Sequence
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, TypeVar
 
-import httpx
-
 from shadowmatch.client._base import BaseClient, FetchTiles, Flow, Op, Send, Sleep, Work
 from shadowmatch.client._cache import Region
 from shadowmatch.client._download import RegionDownload
@@ -29,6 +27,8 @@ from shadowmatch.client._progress import ProgressCallback
 from shadowmatch.core.tiles import TileId
 
 if TYPE_CHECKING:
+    import httpx
+
     from shadowmatch.core.fix import Fix
 
 __all__ = ["AsyncClient"]
@@ -44,6 +44,8 @@ class AsyncClient(BaseClient):
     _http: httpx.AsyncClient
 
     def _open_http(self, options: dict[str, Any]) -> httpx.AsyncClient:
+        import httpx
+
         return httpx.AsyncClient(**options)
 
     async def aclose(self) -> None:

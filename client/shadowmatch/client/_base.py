@@ -17,6 +17,9 @@ written once, below, as a generator that *yields* the I/O it needs and is sent b
 own. Retry decisions, URLs and headers, turning answers into results or errors, region planning, which
 tiles a match needs and matching on the device are the base's (with its helper modules ``_config``,
 ``_messages``, ``_download``, ``_ondevice``, ``_progress`` and the cache, ``_cache``).
+
+httpx itself is imported when the first client is constructed, not with :mod:`shadowmatch.client`
+(it costs ~100 ms of import time on top of numpy; ``tests/client/test_thin_install.py`` measures both).
 """
 
 from __future__ import annotations
@@ -28,8 +31,6 @@ from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass
 from functools import partial
 from typing import TYPE_CHECKING, Any, TypeAlias, TypeVar
-
-import httpx
 
 from shadowmatch.client._cache import DEFAULT_MAX_BYTES, TileCache
 from shadowmatch.client._config import (
@@ -70,6 +71,8 @@ from shadowmatch.core.tiles import TileId
 from shadowmatch.core.wire import DATASETS_PATH, MATCH_BATCH_PATH, MATCH_PATH, TILE_MEDIA_TYPE
 
 if TYPE_CHECKING:
+    import httpx
+
     from shadowmatch.core.fix import Fix
 
 __all__ = ["BaseClient", "FetchTiles", "Flow", "Op", "Send", "Sleep", "Work"]
@@ -152,6 +155,8 @@ class BaseClient:
         retry: RetryPolicy | None = None,
         max_workers: int = DEFAULT_MAX_WORKERS,
     ) -> None:
+        import httpx  # deferred to here from the package's import (see the module docstring)
+
         self.base_url = base_url.rstrip("/")
         self.retry = retry or RetryPolicy()
         self.max_workers = max(1, int(max_workers))
@@ -189,6 +194,8 @@ class BaseClient:
     # --- requests with retries ---------------------------------------------------------------------
     def _request_flow(self, method: str, path: str, options: dict[str, Any]) -> Flow[httpx.Response]:
         """One API request with retries: a 2xx or 304 response, else our error (:mod:`.errors`)."""
+        import httpx
+
         retry = 0
         while True:
             try:

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import os
-import random
 from dataclasses import dataclass
-
-import httpx
+from typing import TYPE_CHECKING
 
 from shadowmatch.client.errors import ClientError, HTTPStatusError, RateLimitError, TransportError
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.wire import API_KEY_HEADER
+
+if TYPE_CHECKING:
+    import httpx
 
 __all__ = [
     "DEFAULT_MAX_WORKERS",
@@ -62,6 +63,8 @@ class RetryPolicy:
             if error.retry_after_s > self.max_retry_after_s:
                 return None
             return max(0.0, error.retry_after_s)
+        import random  # only a retry needs it
+
         base = min(self.backoff_max_s, self.backoff_s * 2.0 ** (retry - 1))
         return base * (1.0 - self.jitter * random.random())
 
@@ -90,6 +93,8 @@ def base_headers(api_key: str | None) -> dict[str, str]:
 
 def make_timeout(timeout: float | httpx.Timeout | None) -> httpx.Timeout:
     """An ``httpx.Timeout``: the one given, or ``timeout`` seconds per request (connecting: at most 10 s)."""
+    import httpx  # the client's constructors are the first to need httpx (see shadowmatch.client._base)
+
     if isinstance(timeout, httpx.Timeout):
         return timeout
     t = DEFAULT_TIMEOUT_S if timeout is None else float(timeout)

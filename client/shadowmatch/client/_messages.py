@@ -11,8 +11,6 @@ import math
 import time
 from typing import TYPE_CHECKING, Any
 
-import httpx
-
 from shadowmatch.client._cache import check_dataset_id
 from shadowmatch.client.errors import (
     AuthError,
@@ -42,6 +40,8 @@ from shadowmatch.core.wire import (
 )
 
 if TYPE_CHECKING:
+    import httpx
+
     from shadowmatch.core.fix import Fix
     from shadowmatch.core.observations import Epoch
 
@@ -104,6 +104,8 @@ def parse_retry_after(value: str | None) -> float | None:
 
 def transport_error(exc: httpx.TransportError, method: str, url: str) -> TransportError:
     """Our error for an httpx transport failure."""
+    import httpx
+
     if isinstance(exc, httpx.TimeoutException):
         return TimeoutError(f"{method} {url}: no response within the timeout ({type(exc).__name__})")
     if isinstance(exc, httpx.ConnectError | httpx.NetworkError | httpx.RemoteProtocolError):

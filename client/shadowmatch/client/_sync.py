@@ -8,11 +8,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, TypeVar
-
-import httpx
 
 from shadowmatch.client._base import BaseClient, FetchTiles, Flow, Op, Send, Sleep, Work
 from shadowmatch.client._cache import Region
@@ -22,6 +19,8 @@ from shadowmatch.client._progress import ProgressCallback
 from shadowmatch.core.tiles import TileId
 
 if TYPE_CHECKING:
+    import httpx
+
     from shadowmatch.core.fix import Fix
 
 __all__ = ["Client"]
@@ -55,6 +54,8 @@ class Client(BaseClient):
     _http: httpx.Client
 
     def _open_http(self, options: dict[str, Any]) -> httpx.Client:
+        import httpx
+
         return httpx.Client(**options)
 
     def close(self) -> None:
@@ -107,6 +108,8 @@ class Client(BaseClient):
         done: list[TileId] = []
         if not op.tiles:
             return done
+        from concurrent.futures import ThreadPoolExecutor  # only downloads need it
+
         with ThreadPoolExecutor(max_workers=min(self.max_workers, len(op.tiles)),
                                 thread_name_prefix="shadowmatch-dl") as pool:
             futures = [pool.submit(self._run, self._store_tile_flow(op.dataset, t, op.etags.get(t)))
