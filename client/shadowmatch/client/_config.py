@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import random
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -63,8 +64,6 @@ class RetryPolicy:
             if error.retry_after_s > self.max_retry_after_s:
                 return None
             return max(0.0, error.retry_after_s)
-        import random  # only a retry needs it
-
         base = min(self.backoff_max_s, self.backoff_s * 2.0 ** (retry - 1))
         return base * (1.0 - self.jitter * random.random())
 
