@@ -106,6 +106,11 @@ class Steps:
         return time.perf_counter() - self.t0
 
 
+def mb(n: int) -> str:
+    """Bytes as a short human string (kB below 1 MB)."""
+    return f"{n / 1e6:.1f} MB" if n >= 1e6 else f"{n / 1e3:.1f} kB"
+
+
 def data_dir(explicit: Path | None) -> Path | None:
     """The real-data folder: ``--data``, ``$SHADOWMATCH_DATA``, ``../shared/data`` from the current
     folder or from the repository; None if none exists."""
@@ -240,7 +245,7 @@ def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], err
 
 
 def _build(model: Any, path: Path, name: str, workers: int | None, rebuild: bool, note: list[str]) -> Path:
-    from shadowmatch.client.api import mb
+    from shadowmatch.client._progress import mb
     from shadowmatch.core.archive import ArchiveReader
 
     if path.exists() and not rebuild:
@@ -268,7 +273,6 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     do_tst = bool(tst_kml and tst_kml.exists())
 
     from shadowmatch.client import Client
-    from shadowmatch.client.api import mb
     from shadowmatch.evaluation.simulate import simulate, synthetic_footpath_walks
     from shadowmatch.evaluation.tables import results_table, truth_from_rows, write_fixes_csv, write_truth_csv
     from shadowmatch.worker.synthetic import synthetic_city
