@@ -93,12 +93,12 @@ def test_evaluate_cli_table_json_plots(canyon_path: Path, sim_files: tuple[Path,
     printed = capsys.readouterr().out
     assert "conventional" in printed and "ss33" in printed and "ss32" in printed
     m = json.loads(js.read_text())
-    assert set(m) == {"conventional", "ss33", "ss32"}
+    assert set(m) == {"conventional", "ss33+smoother", "ss32+smoother"}  # batches are smoothed by default
     for v in m.values():
         assert v["availability"] == 1.0 and v["n_epochs"] > 50
         assert set(v["success_cross"]) == {f"le_{k}m" for k in range(1, 6)}
     # shadow matching beats the conventional fix across the street
-    assert m["ss32"]["cross"]["rms_m"] < m["conventional"]["cross"]["rms_m"]
+    assert m["ss32+smoother"]["cross"]["rms_m"] < m["conventional"]["cross"]["rms_m"]
     for name in ("success_rates.png", "score_map.png", "skyplot.png"):
         p = pd / name
         assert p.exists() and p.read_bytes()[:4] == b"\x89PNG"
@@ -107,7 +107,7 @@ def test_evaluate_cli_table_json_plots(canyon_path: Path, sim_files: tuple[Path,
     assert main(["evaluate", "--truth", str(truth), "--est", ests[0], "--street", "skymask", "--archive",
                  str(canyon_path), "--json", str(js2)]) == 0
     m2 = json.loads(js2.read_text())
-    assert m2["ss33"]["cross"]["rms_m"] == pytest.approx(m["ss33"]["cross"]["rms_m"], rel=0.15)
+    assert m2["ss33+smoother"]["cross"]["rms_m"] == pytest.approx(m["ss33+smoother"]["cross"]["rms_m"], rel=0.15)
 
 
 def test_metrics_along_cross_decomposition() -> None:

@@ -26,7 +26,7 @@ def test_demo_quick_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
         assert what in text, what
     res = json.loads((out / "results.json").read_text())
     single = {"conventional", "SS22", "SS23", "SS32", "SS33", "prob", "GN"}
-    labels = single | {"prob+grid", "prob+PF"}  # filtered over time, per walk
+    labels = single | {"prob+grid", "prob+PF", "prob+smoother"}  # filtered over time per walk; the default batch
     assert set(res["summary"]) == labels
     assert res["n_epochs"] > 20
     for name in ("score_map.png", "sky_plot.png", "success_rates.png", "cross_street_cdf.png"):
@@ -41,7 +41,7 @@ def test_demo_quick_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     # shadow matching beats the conventional fix across the street (SS32/SS33 on the simulated walks)
     side = {lab: s[lab]["success_cross"]["le_5m"] for lab in labels}
     assert max(side["SS32"], side["SS33"]) > side["conventional"]
-    assert min(side["prob+grid"], side["prob+PF"]) > side["conventional"]
+    assert min(side["prob+grid"], side["prob+PF"], side["prob+smoother"]) > side["conventional"]
 
     # the CSVs it writes give the same numbers through `shadowmatch evaluate` (one toolkit)
     js = tmp_path / "eval.json"

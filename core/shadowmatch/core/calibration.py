@@ -13,8 +13,9 @@ which satellites it could see. Expectation–maximisation over that latent posit
   through the model-error probabilities ``P_max``/``P_min``.
 - **M step**: a logistic regression of those soft labels on C/N0, elevation and constellation (Newton,
   lightly regularised); ``p_untracked`` = the mean soft label of untracked satellites; the σ scale = the
-  responsibility-weighted RMS of normalised LOS residuals; the NLOS delay = the weighted mean positive
-  residual of the NLOS part.
+  responsibility-weighted RMS of normalised LOS residuals over the posterior, corrected for the degree of
+  freedom each fitted clock takes from them; the NLOS delay = the weighted mean positive residual of the NLOS
+  part.
 
 A few iterations on ~100 epochs suffice (each is one single-epoch scoring per sampled epoch, on every
 second grid cell each way: the posterior's spread, not its detail, is what the E step needs). The result
@@ -120,6 +121,7 @@ def calibrate(
         untracked: list[float] = []
         z2_num: dict[str, float] = {}
         z2_den: dict[str, float] = {}
+        dof_par: dict[str, float] = {}
         d_num = d_den = 0.0
         n_used = 0
         for ep in sample:
@@ -157,6 +159,13 @@ def calibrate(
                 wr = w[:, None] * r
                 zz = np.sum(wr * (d / sig) ** 2, axis=0)
                 ww = np.sum(wr, axis=0)
+                # residuals about a clock fitted per group shrink by one each (the position is averaged over the
+                # posterior, which puts its own spread back): one parameter per group, shared by its satellites
+                cst = const[rd.index]
+                for g in np.unique(rd.group):
+                    in_g = rd.group == g
+                    for c_k in np.unique(cst[in_g]):
+                        dof_par[str(c_k)] = dof_par.get(str(c_k), 0.0) + float(np.mean(cst[in_g] == c_k))
                 for c_k, z_k, w_k in zip(const[rd.index], zz, ww, strict=True):
                     z2_num[str(c_k)] = z2_num.get(str(c_k), 0.0) + float(z_k)
                     z2_den[str(c_k)] = z2_den.get(str(c_k), 0.0) + float(w_k)
@@ -183,13 +192,17 @@ def calibrate(
                          el_coef_per_deg=float(np.clip(e_coef, -1.0, 1.0)), constellation_offsets=offsets,
                          p_floor=0.02, cn0_range_dbhz=(float(np.floor(cn0s.min())), float(np.ceil(cn0s.max()))))
         p_untr = float(np.clip(np.mean(untracked), 0.02, 0.6)) if untracked else (cfg.p_untracked or 0.1)
+        def shrink(obs: float, par: float) -> float:
+            return obs / max(obs - par, 0.25 * obs) if obs > 0 else 1.0
+
         n_all, d_all = sum(z2_num.values()), sum(z2_den.values())
-        scale = math.sqrt(n_all / d_all) if d_all > 1.0 else 1.0
+        scale = math.sqrt(shrink(d_all, sum(dof_par.values())) * n_all / d_all) if d_all > 1.0 else 1.0
         sig0 = cfg.pr_sigma0_m * scale
         factors = dict(cfg.pr_sigma_factors)
         for c_k in z2_num:
             if z2_den[c_k] > 5.0:  # enough satellite-epochs of that constellation
-                f_k = factors.get(c_k, 1.0) * math.sqrt(z2_num[c_k] / z2_den[c_k]) / scale
+                s_k = shrink(z2_den[c_k], dof_par.get(c_k, 0.0))
+                f_k = factors.get(c_k, 1.0) * math.sqrt(s_k * z2_num[c_k] / z2_den[c_k]) / scale
                 factors[c_k] = float(np.clip(f_k, 0.5, 20.0))
         lam = d_num / d_den if d_den > 1.0 else cfg.nlos_delay_m
         sig0 = float(np.clip(sig0, 0.1, 20.0))

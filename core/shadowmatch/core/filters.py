@@ -118,6 +118,7 @@ class GridFilter:
         self.prev: Epoch | None = None
         self.track = TrackVelocity()
         self.n_recoveries = 0
+        self.last_scores: EpochScores | None = None
 
     # --- the pieces -----------------------------------------------------------------------------
     def _moved(self, step: Step) -> GridDensity | None:
@@ -160,6 +161,7 @@ class GridFilter:
             circle = self._predicted_circle(pred) if pred is not None else None
             es = _score(epoch, self.tiles, self.cfg, circle)
         self.prev = epoch
+        self.last_scores = es
         if not es.ok:
             self.density = pred
             return None
@@ -187,14 +189,14 @@ class GridFilter:
         gap = None if self.prev is None else abs(dt_s(self.prev, epoch))
         up = self._advance(epoch, self.step_for(epoch), self.cfg.epoch_weight(gap))
         if up is None:
-            reason = "no candidates: the filter only predicted"
-            return failed_fix(epoch, reason, self.cfg, filter_name=self.name)
+            return _failed(epoch, self.last_scores, self.cfg, self.name)
         fix = fix_from_estimate(up.es, _estimate(up.es, up.posterior), self.cfg, filter_name=self.name)
         self.track.update(fix.lat_deg, fix.lon_deg, None if epoch.gps_millis is None else epoch.gps_millis / 1000.0)
         return fix
 
 
 def _failed(e: Epoch, es: EpochScores | None, cfg: MatchConfig, name: str) -> Fix:
+    """The failed fix of an epoch a filter could only predict through, with its scoring's reason."""
     reason = es.reason if es is not None and es.reason else "no candidates"
     return failed_fix(e, reason, cfg, n_satellites=es.n_satellites if es is not None else 0, filter_name=name)
 
@@ -212,7 +214,7 @@ def smooth(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig) -> l
     for e, w in zip(eps, weights, strict=True):
         up = fwd._advance(e, fwd.step_for(e), w)
         ups.append(up)
-        scores.append(up.es if up is not None else None)
+        scores.append(fwd.last_scores)
         if up is not None:
             m = _estimate(up.es, up.posterior)
             lat, lon, _ = enu_to_geodetic(m.east_m, m.north_m, 0.0, up.es.origin_lat_deg, up.es.origin_lon_deg, 0.0)

@@ -57,6 +57,9 @@ def _f64(a: ArrayLike) -> F64:
 
 def validate_lat_lon(lat_deg: ArrayLike, lon_deg: ArrayLike) -> None:
     """Raise :class:`GeodesyError` unless every latitude is in [-90, 90] and longitude in [-180, 360]."""
+    if isinstance(lat_deg, float | int) and isinstance(lon_deg, float | int):  # the common scalar case, fast
+        if -90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 360.0:
+            return
     lat = _f64(lat_deg)
     lon = _f64(lon_deg)
     if not (np.all(np.isfinite(lat)) and np.all(np.isfinite(lon))):

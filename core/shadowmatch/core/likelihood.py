@@ -179,8 +179,9 @@ def _ranging_loglik(
     bb = np.array([cfg.p_min, pd, cfg.p_max])
     sig = rd.sigma_m[None, :]
     # constant parts per (state, satellite): log P_BB (+ log P_C/N0) and log(1 − P_BB) (+ log(1 − P_C/N0))
-    c_los = np.log(bb)[:, None] + (np.log(p_los)[None, :] if p_los is not None else 0.0)
-    c_nlos = np.log1p(-bb)[:, None] + (np.log1p(-p_los)[None, :] if p_los is not None else 0.0)
+    pc = p_los if p_los is not None else np.full(len(rd), 0.5)  # discrete schemes: no C/N0 evidence here
+    c_los = np.log(bb)[:, None] + np.log(pc)[None, :]
+    c_nlos = np.log1p(-bb)[:, None] + np.log1p(-pc)[None, :]
     cols = np.arange(len(rd))[None, :]
     l_los = log_gauss(d, sig)
     l_los += c_los[code, cols]

@@ -188,8 +188,10 @@ def _observe(
         rng_m = _ranges(sky.el_deg)
         sat = x0[None, :] + (u_enu @ enu_rotation(lat, lon)) * rng_m[:, None]
         clock = 1.0e5 + p.clock_drift_mps * (t_s % 1000.0)  # drifting, wrapping every 1000 s
-        pr_noise = rng.normal(0.0, 1.0, len(bins))
-        delay_u = rng.random(len(bins))
+        # a stream of its own, so that switching pseudoranges on or off leaves every other draw as it was
+        prng = np.random.default_rng([seed, site, round(t_s * 1000.0) % 2**62])
+        pr_noise = prng.normal(0.0, 1.0, len(bins))
+        delay_u = prng.random(len(bins))
     for i in range(len(bins)):
         if sky.el_deg[i] < p.elevation_min_deg:
             continue

@@ -37,9 +37,11 @@ from shadowmatch.core.errors import ShadowMatchError
 __all__ = ["DemoError", "register", "run_demo"]
 
 # Methods: a scoring scheme, alone (single epoch) or "+FILTER" (filtered over time, per walk).
-SCHEMES: tuple[str, ...] = ("ss22", "ss23", "ss32", "ss33", "prob", "gn", "prob+grid", "prob+particle")
+SCHEMES: tuple[str, ...] = ("ss22", "ss23", "ss32", "ss33", "prob", "gn", "prob+grid", "prob+particle",
+                            "prob+smoother")
+"""Single-epoch schemes, the causal filters and the default batch matching (the smoother)."""
 SCHEME_LABELS = {"ss22": "SS22", "ss23": "SS23", "ss32": "SS32", "ss33": "SS33", "prob": "prob", "gn": "GN",
-                 "prob+grid": "prob+grid", "prob+particle": "prob+PF"}
+                 "prob+grid": "prob+grid", "prob+particle": "prob+PF", "prob+smoother": "prob+smoother"}
 RADIUS_M = 30.0
 
 
@@ -158,7 +160,7 @@ def match_all(client: Any, epochs: list[Any], dataset: str, cfg: dict[str, Any])
     for s in SCHEMES:
         scheme, _, filt = s.partition("+")
         t = time.perf_counter()
-        res = client.match(epochs, dataset, offline=True, scheme=scheme, filter=filt or None, config=cfg)
+        res = client.match(epochs, dataset, offline=True, scheme=scheme, filter=filt or "none", config=cfg)
         fixes[s] = res if isinstance(res, list) else [res]
         ms[s] = (time.perf_counter() - t) / max(1, len(epochs)) * 1000.0
     return fixes, ms
@@ -341,10 +343,11 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
 
         with steps.step("checking the server's /v1/match gives the same fixes") as note:
             k = min(5, len(sim.epochs))
-            remote = client.match_remote(sim.epochs[:k], "synthetic", scheme="ss33", config=cfg)
-            assert isinstance(remote, list)
+            remote = client.match_remote(sim.epochs[:k], "synthetic", scheme="ss33", filter="none", config=cfg)
+            device = client.match(sim.epochs[:k], "synthetic", offline=True, scheme="ss33", filter="none", config=cfg)
+            assert isinstance(remote, list) and isinstance(device, list)
             same = sum(
-                1 for a, b in zip(fixes["ss33"][:k], remote, strict=True)
+                1 for a, b in zip(device, remote, strict=True)
                 if a.ok == b.ok and (not a.ok or (abs(a.lat_deg - b.lat_deg) < 1e-9 and abs(a.lon_deg - b.lon_deg) < 1e-9))
             )
             note.append(f"{same}/{k} identical")
