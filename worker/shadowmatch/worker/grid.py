@@ -24,8 +24,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64, I64, Bool
 from shadowmatch.core.errors import InputError, ModelError
 from shadowmatch.core.geodesy import (
     WGS84_A_M,
@@ -47,7 +47,6 @@ __all__ = [
     "tile_points_in_model",
 ]
 
-F64 = NDArray[np.float64]
 
 
 def _radius_m(lat_deg: float) -> float:
@@ -130,11 +129,11 @@ class Footprints:
     def __len__(self) -> int:
         return len(self.geoms)
 
-    def near(self, geom: Any, distance_m: float) -> NDArray[np.int64]:
+    def near(self, geom: Any, distance_m: float) -> I64:
         """Indices of footprints within ``distance_m`` of ``geom``."""
         return np.asarray(self.tree.query(geom, predicate="dwithin", distance=distance_m), dtype=np.int64)
 
-    def indoor(self, e_m: F64, n_m: F64) -> NDArray[np.bool_]:
+    def indoor(self, e_m: F64, n_m: F64) -> Bool:
         """True where a model-frame point lies inside a footprint (boundary counts as outdoor)."""
         import shapely
 
@@ -230,7 +229,7 @@ class TilePoints:
     east_m: F64
     north_m: F64
     ground_h_m: F64
-    outdoor: NDArray[np.bool_]
+    outdoor: Bool
     height_m: float
 
     @property

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.worker.loader_cityjson import pick_lod
 from shadowmatch.worker.loader_common import RawBuilding, RawFile, RawSurface, crs_height_datum, normalise_crs
@@ -70,7 +71,7 @@ def _srs_name(el: Any) -> str | None:
     return None
 
 
-def _ring_coords(lr: Any, path: Path, feature: str, default_dim: int) -> np.ndarray:
+def _ring_coords(lr: Any, path: Path, feature: str, default_dim: int) -> F64:
     """(k, 3) coordinates of a gml:LinearRing (posList, pos, or GML 2 coordinates)."""
     pos_list = [c for c in lr if _local(c.tag) == "posList"]
     try:

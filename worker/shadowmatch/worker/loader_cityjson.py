@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.worker.loader_common import RawBuilding, RawFile, RawSurface, crs_height_datum, normalise_crs
 
@@ -88,7 +89,7 @@ def _load_doc(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     return doc, []
 
 
-def _vertices(path: Path, verts: Any, transform: dict[str, Any] | None, what: str) -> np.ndarray:
+def _vertices(path: Path, verts: Any, transform: dict[str, Any] | None, what: str) -> F64:
     try:
         v = np.asarray(verts, dtype=np.float64)
     except (TypeError, ValueError):
@@ -176,7 +177,7 @@ def read_cityjson(
     tverts = _vertices(path, templates.get("vertices-templates", []), None, "geometry-templates") if templates else None
     tgeoms = templates.get("templates", []) if templates else []
 
-    chunks: list[tuple[dict[str, Any], np.ndarray]] = []
+    chunks: list[tuple[dict[str, Any], F64]] = []
     v = _vertices(path, doc.get("vertices", []), transform, "vertices")
     if doc.get("type") == "CityJSONFeature":
         chunks.append((doc.get("CityObjects", {}), v))

@@ -26,8 +26,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.core.geodesy import geodetic_to_enu
 
@@ -42,7 +42,6 @@ __all__ = [
 
 log = logging.getLogger("shadowmatch.worker.loaders")
 
-F64 = NDArray[np.float64]
 
 GEOGRAPHIC = "EPSG:4326"
 
@@ -78,7 +77,7 @@ class RawBuilding:
     surfaces: list[RawSurface] = field(default_factory=list)
     try_prism: bool = False
     mesh_array: int | None = None
-    mesh_faces: NDArray[np.int64] | None = None
+    mesh_faces: I64 | None = None
     attributes: dict[str, Any] = field(default_factory=dict)
 
 

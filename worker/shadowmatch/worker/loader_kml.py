@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.worker.loader_common import RawBuilding, RawFile
 
@@ -69,7 +70,7 @@ def _read_bytes(path: Path) -> bytes:
     return path.read_bytes()
 
 
-def parse_coordinates(text: str, raw: RawFile, feature: str) -> np.ndarray:
+def parse_coordinates(text: str, raw: RawFile, feature: str) -> F64:
     """KML ``coordinates`` text ("lon,lat[,alt] …") to (k, 3) float64 [deg, deg, m]."""
     out = []
     for tok in text.split():
@@ -98,7 +99,7 @@ def _extrude(el: Any, inherited: bool) -> bool:
     return inherited if t is None else t in ("1", "true")
 
 
-def _rings_of(geom: Any, raw: RawFile, feature: str) -> list[np.ndarray] | None:
+def _rings_of(geom: Any, raw: RawFile, feature: str) -> list[F64] | None:
     """Rings (exterior first) of a Polygon / LinearRing / closed LineString; None if not closed."""
     kind = _local(geom.tag)
     if kind == "Polygon":

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shadowmatch.core.arrays import I64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.core.geodesy import enu_to_geodetic
 from shadowmatch.worker.loader_common import (
@@ -31,7 +32,7 @@ __all__ = ["read_mesh"]
 GROUND_MAX_EXTENT_M = 0.5
 
 
-def _components(faces: np.ndarray, n_vertices: int) -> list[np.ndarray]:
+def _components(faces: I64, n_vertices: int) -> list[I64]:
     """Face index arrays of the connected components (faces sharing a vertex), largest id order."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components

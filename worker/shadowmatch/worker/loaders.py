@@ -25,8 +25,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.worker.loader_common import (
     RawBuilding,
@@ -45,7 +45,6 @@ __all__ = ["MESH_SUFFIXES", "detect_format", "load_model", "triangulate_polygon"
 
 log = logging.getLogger("shadowmatch.worker.loaders")
 
-F64 = NDArray[np.float64]
 
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
 _FORMATS = "KML/KMZ, CityJSON (.json), CityGML (.gml/.xml), GeoJSON (.geojson), GeoPackage (.gpkg), OBJ/PLY/STL/OFF/glTF/GLB"
@@ -135,7 +134,7 @@ def _read_one(path: Path, opts: dict[str, Any]) -> list[RawFile]:
 # geometry after conversion (local metres)
 
 
-def triangulate_polygon(rings: list[F64]) -> NDArray[np.int64]:
+def triangulate_polygon(rings: list[F64]) -> I64:
     """Triangles (t, 3) int64 indexing the concatenated ``rings`` [(k, 3) each, exterior first].
 
     Each planar polygon is projected onto the coordinate plane most parallel to it (dropping the
@@ -154,7 +153,7 @@ def triangulate_polygon(rings: list[F64]) -> NDArray[np.int64]:
     return tri
 
 
-def _footprint_from_triangles(v: F64, f: NDArray[np.int64]) -> Any:
+def _footprint_from_triangles(v: F64, f: I64) -> Any:
     import shapely
 
     tri2 = v[f][:, :, :2]
@@ -241,7 +240,7 @@ def _surface_building(raw: RawFile, rb: RawBuilding, ground_out: list[F64]) -> B
                 return Building(id=rb.id, footprint=fp, base_h_m=zmin, roof_h_m=zmax, attributes=attrs)
     # mesh
     verts: list[F64] = []
-    faces: list[NDArray[np.int64]] = []
+    faces: list[I64] = []
     off = 0
     for rings, _, _ in polys:
         tri = triangulate_polygon(rings)

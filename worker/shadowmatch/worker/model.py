@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+
+from shadowmatch.core.arrays import F64, I64
 
 __all__ = ["Building", "CityModel", "ConstantTerrain", "Terrain"]
 
@@ -24,7 +25,7 @@ __all__ = ["Building", "CityModel", "ConstantTerrain", "Terrain"]
 class Terrain(Protocol):
     """Ground height [m, model datum] at local east/north positions [m]."""
 
-    def height_at(self, east_m: NDArray[np.float64], north_m: NDArray[np.float64]) -> NDArray[np.float64]: ...
+    def height_at(self, east_m: F64, north_m: F64) -> F64: ...
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,7 @@ class ConstantTerrain:
 
     h_m: float = 0.0
 
-    def height_at(self, east_m: NDArray[np.float64], north_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    def height_at(self, east_m: F64, north_m: F64) -> F64:
         return np.full(np.shape(east_m), self.h_m, dtype=np.float64)
 
 
@@ -50,8 +51,8 @@ class Building:
     footprint: Any
     base_h_m: float
     roof_h_m: float | None = None
-    mesh_vertices_m: NDArray[np.float64] | None = None
-    mesh_faces: NDArray[np.int64] | None = None
+    mesh_vertices_m: F64 | None = None
+    mesh_faces: I64 | None = None
     attributes: dict[str, Any] = field(default_factory=dict)
 
     @property

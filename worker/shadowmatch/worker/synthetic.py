@@ -25,15 +25,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import enu_to_geodetic
 from shadowmatch.worker.model import Building, CityModel, ConstantTerrain
 
 __all__ = ["DEFAULT_ORIGIN", "Street", "SyntheticCity", "synthetic_city"]
 
-F64 = NDArray[np.float64]
 
 DEFAULT_ORIGIN = (22.30, 114.17)
 """(lat_deg, lon_deg) of the synthetic city's centre."""

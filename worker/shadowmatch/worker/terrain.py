@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.core.geodesy import enu_to_geodetic
 
@@ -31,7 +31,6 @@ __all__ = ["GridTerrain", "PointTerrain", "read_ascii_grid", "read_dem"]
 
 log = logging.getLogger("shadowmatch.worker.terrain")
 
-F64 = NDArray[np.float64]
 
 
 @dataclass
