@@ -44,3 +44,24 @@ def test_grid_east_wall_has_true_azimuth_shifted_by_convergence():
 def test_unknown_crs_is_a_clear_error():
     with pytest.raises(InputError, match="unknown CRS"):
         to_lonlat("EPSG:99999999", [0.0], [0.0])
+
+
+def test_axis_order_compound_crs_and_strict():
+    x, y = np.array([2683000.0]), np.array([1248000.0])
+    lon, lat = to_lonlat("EPSG:2056", x, y)
+    # a compound CRS (LV95 + LN02 height) converts through its horizontal part
+    lon_c, lat_c = to_lonlat("EPSG:2056+5728", x, y)
+    assert np.array_equal(lon_c, lon) and np.array_equal(lat_c, lat)
+    # the CRS's own axis order: EPSG:4326 is (lat, lon), EPSG:3035 (LAEA Europe) is (northing, easting)
+    lon4, lat4 = to_lonlat("EPSG:4326", lat, lon, axis_order="authority")
+    assert np.allclose(lon4, lon, atol=1e-12) and np.allclose(lat4, lat, atol=1e-12)
+    e, n = to_projected("EPSG:3035", lon, lat)
+    lon5, lat5 = to_lonlat("EPSG:3035", n, e, axis_order="authority")
+    assert np.allclose(lon5, lon, atol=1e-9) and np.allclose(lat5, lat, atol=1e-9)
+    with pytest.raises(InputError, match="axis_order"):
+        to_lonlat("EPSG:2056", x, y, axis_order="yx")
+    # a point that does not convert: an error, or with strict=False a non-finite result
+    with pytest.raises(InputError, match="outside the area"):
+        to_lonlat("EPSG:2056", np.array([np.nan]), y)
+    lon6, _ = to_lonlat("EPSG:2056", np.array([np.nan, x[0]]), np.r_[y, y], strict=False)
+    assert not np.isfinite(lon6[0]) and lon6[1] == lon[0]

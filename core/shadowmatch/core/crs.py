@@ -23,33 +23,61 @@ from shadowmatch.core.errors import InputError
 __all__ = ["convergence_deg", "to_lonlat", "to_projected"]
 
 
+def _horizontal(c: Any) -> Any:
+    """The horizontal part of a pyproj CRS: a compound CRS's non-vertical component, a 3D CRS made 2D."""
+    if c.is_compound:
+        for s in c.sub_crs_list:
+            if not s.is_vertical:
+                return s
+    if len(c.axis_info) == 3 and not c.is_geographic:
+        try:
+            return c.to_2d()
+        except Exception:  # pragma: no cover - pyproj versions without to_2d
+            return c
+    if c.is_geographic and len(c.axis_info) == 3:
+        return c.to_2d()
+    return c
+
+
 @lru_cache(maxsize=32)
-def _transformer(crs: str, inverse: bool) -> Any:
+def _transformer(crs: str, inverse: bool, always_xy: bool = True) -> Any:
     try:
         import pyproj
     except ImportError as exc:  # pragma: no cover - depends on the install
         raise InputError("projected CRSs need pyproj: pip install 'shadowmatch[worker]'") from exc
     try:
-        src = pyproj.CRS.from_user_input(crs)
+        src = _horizontal(pyproj.CRS.from_user_input(crs))
     except pyproj.exceptions.CRSError as exc:
         raise InputError(f"unknown CRS {crs!r}: {exc}") from None
     if inverse:
         return pyproj.Transformer.from_crs("EPSG:4326", src, always_xy=True)
-    return pyproj.Transformer.from_crs(src, "EPSG:4326", always_xy=True)
+    return pyproj.Transformer.from_crs(src, "EPSG:4326", always_xy=always_xy)
 
 
-def to_lonlat(crs: str, x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Projected (x, y) in ``crs`` to (lon, lat) [deg] on WGS84. Horizontal only."""
-    lon, lat = _transformer(crs, False).transform(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+def to_lonlat(
+    crs: str, x: ArrayLike, y: ArrayLike, *, axis_order: str = "xy", strict: bool = True
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(x, y) in ``crs`` to (lon, lat) [deg] on WGS84, vectorised (one pyproj call). Horizontal only: of
+    a compound or 3D CRS its horizontal part is used.
+
+    ``axis_order='xy'``: x is easting/longitude; ``'authority'``: the CRS's own axis order (GML
+    posList). ``strict``: raise :class:`InputError` when a point does not convert (outside the CRS's
+    area, or not finite); with ``strict=False`` such points come back non-finite (inf or NaN).
+    """
+    if axis_order not in ("xy", "authority"):
+        raise InputError(f"axis_order must be 'xy' or 'authority', got {axis_order!r}")
+    tr = _transformer(crs, False, axis_order == "xy")
+    a, b = tr.transform(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+    lon, lat = (a, b) if axis_order == "xy" else (b, a)  # EPSG:4326 authority order is lat, lon
     lon = np.asarray(lon, dtype=np.float64)
     lat = np.asarray(lat, dtype=np.float64)
-    if not (np.all(np.isfinite(lon)) and np.all(np.isfinite(lat))):
+    if strict and not (np.all(np.isfinite(lon)) and np.all(np.isfinite(lat))):
         raise InputError(f"coordinates are outside the area of CRS {crs}")
     return lon, lat
 
 
 def to_projected(crs: str, lon_deg: ArrayLike, lat_deg: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(lon, lat) [deg] on WGS84 to projected (x, y) in ``crs``."""
+    """(lon, lat) [deg] on WGS84 to (x, y) in ``crs`` (its horizontal part), x = easting/longitude."""
     x, y = _transformer(crs, True).transform(np.asarray(lon_deg, dtype=np.float64), np.asarray(lat_deg, dtype=np.float64))
     return np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
 

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.arrays import F64, I64
+from shadowmatch.core.crs import to_lonlat
 from shadowmatch.core.errors import ModelError
 from shadowmatch.core.geodesy import geodetic_to_enu
 
@@ -37,7 +38,6 @@ __all__ = [
     "RawSurface",
     "crs_height_datum",
     "normalise_crs",
-    "to_lonlat",
 ]
 
 log = logging.getLogger("shadowmatch.worker.loaders")
@@ -172,42 +172,6 @@ def crs_height_datum(crs: str) -> tuple[str, str]:
     return "unknown", f"{crs}: a 2D CRS; it does not say which height datum z is in (usually national MSL-like)"
 
 
-def _horizontal(crs: str) -> Any:
-    from pyproj import CRS
-
-    c = CRS.from_user_input(crs)
-    if c.is_compound:
-        for s in c.sub_crs_list:
-            if not s.is_vertical:
-                return s
-    if len(c.axis_info) == 3 and not c.is_geographic:
-        try:
-            return c.to_2d()
-        except Exception:  # pragma: no cover - pyproj versions without to_2d
-            return c
-    if c.is_geographic and len(c.axis_info) == 3:
-        return c.to_2d()
-    return c
-
-
-def to_lonlat(x: F64, y: F64, crs: str, axis_order: str = "xy") -> tuple[F64, F64]:
-    """Horizontal coordinates in ``crs`` to (lon, lat) [deg] WGS84, vectorised (one pyproj call).
-
-    ``axis_order='xy'``: x is easting/longitude; ``'authority'``: the CRS's own axis order (GML posList).
-    """
-    from pyproj import CRS, Transformer
-
-    src = _horizontal(crs)
-    dst = CRS.from_epsg(4326)
-    if axis_order == "xy":
-        tr = Transformer.from_crs(src, dst, always_xy=True)
-        lon, lat = tr.transform(x, y)
-    else:
-        tr = Transformer.from_crs(src, dst, always_xy=False)
-        lat, lon = tr.transform(x, y)  # EPSG:4326 authority order is lat, lon
-    return np.asarray(lon, dtype=np.float64), np.asarray(lat, dtype=np.float64)
-
-
 def is_geographic(crs: str) -> bool:
     from pyproj import CRS
 
@@ -229,7 +193,7 @@ def file_to_lonlat(raw: RawFile) -> None:
         lon, lat = allp[:, 0], allp[:, 1]
     else:
         with np.errstate(invalid="ignore"):
-            lon, lat = to_lonlat(allp[:, 0], allp[:, 1], crs, raw.axis_order)
+            lon, lat = to_lonlat(crs, allp[:, 0], allp[:, 1], axis_order=raw.axis_order, strict=False)
     bad = ~(np.isfinite(lon) & np.isfinite(lat))
     lon = np.where(bad, np.nan, lon)
     lat = np.where(bad, np.nan, lat)

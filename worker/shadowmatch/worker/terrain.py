@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.arrays import F64
+from shadowmatch.core.crs import to_projected
 from shadowmatch.core.errors import ModelError
 from shadowmatch.core.geodesy import enu_to_geodetic
 
@@ -127,8 +128,6 @@ class GridTerrain:
 
     def height_at(self, east_m: F64, north_m: F64) -> F64:
         """Ground height [m] at (east, north) [m] of the local frame (bilinear; clamped at the edges)."""
-        from pyproj import Transformer
-
         e = np.asarray(east_m, dtype=np.float64)
         n = np.asarray(north_m, dtype=np.float64)
         e, n = np.broadcast_arrays(e, n)
@@ -136,10 +135,7 @@ class GridTerrain:
         if self.crs in ("EPSG:4326", "OGC:CRS84"):
             x, y = lon, lat
         else:
-            from shadowmatch.worker.loader_common import _horizontal
-
-            tr = Transformer.from_crs("EPSG:4326", _horizontal(self.crs), always_xy=True)
-            x, y = tr.transform(lon, lat)
+            x, y = to_projected(self.crs, lon, lat)
         nrows, ncols = self.h_m.shape
         fj = (np.asarray(x) - self.x0) / self.dx - 0.5
         fi = (self.y_top - np.asarray(y)) / self.dy - 0.5
