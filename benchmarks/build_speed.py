@@ -84,7 +84,8 @@ def run_build(label: str, model, workers: int) -> dict:
 _COMPILE = """
 import time, numpy as np
 t0 = time.perf_counter()
-from shadowmatch.worker.kernels import EdgeSet, skymask
+from shadowmatch.worker.edgesets import EdgeSet
+from shadowmatch.worker.skymask import skymask
 t1 = time.perf_counter()
 es = EdgeSet(np.array([[1.0, -1.0, 5.0, 1.0, 1.0, 5.0]]), np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1, bool))
 skymask(np.zeros(1), np.zeros(1), np.zeros(1), es, 8)
@@ -111,8 +112,9 @@ def baseline_ratio(model, n_points: int = 150) -> tuple[float, float]:
     import numpy as np
 
     from shadowmatch.core.edges import brute_force_bin_edges
+    from shadowmatch.worker.edgesets import model_edges
     from shadowmatch.worker.grid import Footprints, edges_to_ecef, edges_to_tile, plan_tiles, tile_points
-    from shadowmatch.worker.kernels import model_edges, skymask
+    from shadowmatch.worker.skymask import skymask
 
     fps = Footprints(model)
     scheme, tiles = plan_tiles(model, 1.0, footprints=fps)

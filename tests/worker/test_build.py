@@ -16,8 +16,8 @@ import pytest
 from shadowmatch.core.archive import ArchiveReader
 from shadowmatch.core.edges import brute_force_bin_edges
 from shadowmatch.worker.build import build_archive
+from shadowmatch.worker.edgesets import model_edges
 from shadowmatch.worker.grid import edges_to_ecef, edges_to_tile
-from shadowmatch.worker.kernels import model_edges
 from tests.conftest import REPO
 from tests.worker.skymask_models import prism_model
 
@@ -185,10 +185,10 @@ def test_cli_register_is_light() -> None:
 def test_build_is_byte_identical_with_culling_on_and_off(tmp_path: Path, monkeypatch) -> None:
     """The kernel's culls are exact: forcing them on (with a fine grid, so they do skip work) or off
     gives the same archive bytes."""
-    import shadowmatch.worker.kernels as kernels
+    import shadowmatch.worker.skymask as driver
 
     model = prism_model(seed=3, n=40, extent_m=150.0, ground_h_m=0.0)
-    real = kernels.skymask
+    real = driver.skymask
     stats: dict[bool, list[dict[str, int]]] = {True: [], False: []}
     out = {}
     for cull in (True, False):
@@ -198,7 +198,7 @@ def test_build_is_byte_identical_with_culling_on_and_off(tmp_path: Path, monkeyp
             stats[cull].append(res.stats)
             return res
 
-        monkeypatch.setattr(kernels, "skymask", forced)
+        monkeypatch.setattr(driver, "skymask", forced)
         path = tmp_path / f"cull-{cull}" / "city.pmtiles"
         path.parent.mkdir()
         build_archive(model, path, workers=1, progress=False)  # in-process: the patch applies

@@ -9,6 +9,7 @@ import shapely
 from shadowmatch.core.errors import InputError, ModelError
 from shadowmatch.core.geodesy import ecef_to_geodetic, geodetic_to_enu
 from shadowmatch.core.tiles import TileScheme
+from shadowmatch.worker.edgesets import model_edges
 from shadowmatch.worker.grid import (
     Footprints,
     ecef_to_tile,
@@ -20,7 +21,6 @@ from shadowmatch.worker.grid import (
     tile_points,
     tile_points_in_model,
 )
-from shadowmatch.worker.kernels import model_edges
 from shadowmatch.worker.model import Building, CityModel, ConstantTerrain
 from tests.worker.skymask_models import ORIGIN, prism_model
 

@@ -9,15 +9,9 @@ import pytest
 import shapely
 
 from shadowmatch.core.edges import bin_centers_deg, brute_force_bin_edges
-from shadowmatch.worker.kernels import (
-    EdgeSet,
-    mesh_edges,
-    model_edges,
-    model_triangles,
-    prism_edges,
-    raycast_reference,
-    skymask,
-)
+from shadowmatch.worker.edgesets import EdgeSet, mesh_edges, model_edges, prism_edges
+from shadowmatch.worker.raycast import model_triangles, raycast_reference
+from shadowmatch.worker.skymask import skymask
 from tests.conftest import require
 from tests.worker.skymask_models import gable_meshes, outdoor_points, random_boxes, special_polygons
 

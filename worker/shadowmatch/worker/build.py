@@ -5,7 +5,7 @@
     build_archive(model, "city.pmtiles", spacing_m=1.0, workers=2)
 
 **Tasks.** One task per tile (sorted by (y, x)). A task computes the tile's points, runs the kernel
-(:func:`shadowmatch.worker.kernels.skymask`) on its outdoor points against all the model's edges in
+(:func:`shadowmatch.worker.skymask.skymask`) on its outdoor points against all the model's edges in
 the tile frame, encodes the tile (:func:`shadowmatch.core.tileformat.encode_tile`) and writes the
 payload to the **staging area** (default ``OUT.pmtiles.staging/``, any fsspec URL), as
 ``{z}-{x}-{y}.{key}.tile`` where ``key`` is a hash of everything the result depends on (the
@@ -296,7 +296,7 @@ def _init_worker(job: _Job) -> None:
 def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes, int, int]:
     """(payload or b"" when the tile has no outdoor point, grid points, outdoor points)."""
     from shadowmatch.worker.grid import edges_to_tile, tile_points
-    from shadowmatch.worker.kernels import skymask
+    from shadowmatch.worker.skymask import skymask
 
     p = job.params
     tp = tile_points(job.model, job.scheme, tile, height_m=p.height_m, footprints=footprints)
@@ -446,8 +446,8 @@ def build_archive(
     Dask scheduler address; ``staging``: the staging URL (default ``OUT.staging``); ``build_time``:
     see the module docstring; ``max_tiles``: refuse larger builds. Returns a :class:`BuildReport`.
     """
+    from shadowmatch.worker.edgesets import model_edges
     from shadowmatch.worker.grid import Footprints, edges_to_ecef, plan_tiles
-    from shadowmatch.worker.kernels import model_edges
 
     t0 = time.perf_counter()
     params = BuildParams(spacing_m, height_m, int(n_az), margin_m, bbox, cell_m, 64, zstd_level)
@@ -592,7 +592,8 @@ def build_archive(
 
 def _warm_up() -> None:
     """Load (or compile) the numba kernel in the parent so forked workers inherit it."""
-    from shadowmatch.worker.kernels import EdgeSet, skymask
+    from shadowmatch.worker.edgesets import EdgeSet
+    from shadowmatch.worker.skymask import skymask
 
     es = EdgeSet(np.array([[1.0, -1.0, 5.0, 1.0, 1.0, 5.0]]), np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1, bool))
     skymask(np.zeros(1), np.zeros(1), np.zeros(1), es, 8)

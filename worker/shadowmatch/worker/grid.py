@@ -1,6 +1,6 @@
 """Terrain, grid and indoor test: which tiles a model covers and which of their points are outdoors.
 
-Frames (see also :mod:`shadowmatch.worker.kernels`):
+Frames (see also :mod:`shadowmatch.worker.skymask`):
 
 - the **model frame** (:class:`~shadowmatch.worker.model.CityModel`): east/north [m] of the
   tangent-plane projection about the model origin (``geodetic_to_enu`` at height 0) and the height in
@@ -261,9 +261,9 @@ def tile_points(
 
 
 def edges_to_ecef(edges: Any, lat0_deg: float, lon0_deg: float) -> Any:
-    """A model-frame :class:`~shadowmatch.worker.kernels.EdgeSet` in ECEF [m] (endpoints exact through
+    """A model-frame :class:`~shadowmatch.worker.edgesets.EdgeSet` in ECEF [m] (endpoints exact through
     :func:`model_to_ecef`; the silhouette normals rotated with the origin's axes)."""
-    from shadowmatch.worker.kernels import EdgeSet
+    from shadowmatch.worker.edgesets import EdgeSet
 
     e = edges.edges_m
     ax, ay, az = model_to_ecef(e[:, 0], e[:, 1], e[:, 2], lat0_deg, lon0_deg)
