@@ -171,6 +171,85 @@ def _may_beat(x0, y0, z0, cx, cy, r, zmax, best, sec_min, dirty, n_az, step):  #
     return _span_may_beat(k0, k1, ub, best, sec_min, dirty, n_az)
 
 
+@njit(cache=True, inline="always")
+def _reset(best, idx, sec_min, dirty):  # pragma: no cover - compiled
+    """Open sky in every bin: the boundary before the first edge."""
+    for k in range(best.shape[0]):
+        best[k] = 0.0
+        idx[k] = -1
+    for q in range(sec_min.shape[0]):
+        sec_min[q] = 0.0
+        dirty[q] = False
+
+
+@njit(cache=True, inline="always")
+def _grazes(N1, N2, e, ax, ay, ha):  # pragma: no cover - compiled
+    """Silhouette test: do edge e's two faces lie on the same side of the plane through the point and
+    the edge? (A − P = (ax, ay, ha); see :mod:`shadowmatch.worker.edgesets`.)"""
+    s1 = N1[e, 0] * ax + N1[e, 1] * ay + N1[e, 2] * ha
+    s2 = N2[e, 0] * ax + N2[e, 1] * ay + N2[e, 2] * ha
+    return not s1 * s2 < 0.0
+
+
+@njit(cache=True, inline="always")
+def _bin_span(ax, ay, bx, by, fast, eps, step):  # pragma: no cover - compiled
+    """The bins k0..k1 whose centre azimuth lies within the azimuths of A and B seen from the point
+    (A − P = (ax, ay), B − P = (bx, by)), widened by ``eps`` [rad]: unwrapped (k0 may be negative, k1
+    beyond n_az; callers walk them modulo n_az), k1 < k0 if none."""
+    if fast:
+        pa = _fast_atan2(ax, ay)
+        pb = _fast_atan2(bx, by)
+    else:
+        pa = math.atan2(ax, ay)
+        pb = math.atan2(bx, by)
+    dphi = pb - pa
+    if dphi > math.pi:
+        dphi -= 2.0 * math.pi
+    elif dphi < -math.pi:
+        dphi += 2.0 * math.pi
+    if dphi < 0.0:
+        lo = pb
+        span = -dphi
+    else:
+        lo = pa
+        span = dphi
+    return math.ceil((lo - eps) / step - 0.5), math.floor((lo + span + eps) / step - 0.5)
+
+
+@njit(cache=True, inline="always")
+def _edge_bound(ax, ay, ex, ey, ha, hb):  # pragma: no cover - compiled
+    """Upper bound of the tan(el) of the segment A→B seen from the point (A − P = (ax, ay, ha), B − A =
+    (ex, ey, ·), B's height hb): its highest end over its nearest distance, with ``BOUND_SLACK``; inf
+    when it passes within 1 nm of the point."""
+    ee = ex * ex + ey * ey
+    tt = min(1.0, max(0.0, -(ax * ex + ay * ey) / ee))
+    qx = ax + tt * ex
+    qy = ay + tt * ey
+    dmin = math.sqrt(qx * qx + qy * qy)
+    if not dmin > 1e-9:
+        return math.inf
+    return max(ha, hb) / dmin * BOUND_SLACK
+
+
+@njit(cache=True, inline="always")
+def _winner_values(p, x0, y0, E, best, idx, sin_c, cos_c, out_el, out_dist):  # pragma: no cover - compiled
+    """Elevation [deg] and horizontal distance [m] of point p's winners (open sky: 0 and inf)."""
+    for k in range(best.shape[0]):
+        e = idx[k]
+        if e < 0:
+            out_el[p, k] = 0.0
+            out_dist[p, k] = np.inf
+            continue
+        out_el[p, k] = math.degrees(math.atan(best[k]))
+        ax = E[e, 0] - x0
+        ay = E[e, 1] - y0
+        ex = E[e, 3] - E[e, 0]
+        ey = E[e, 4] - E[e, 1]
+        cross = ax * ey - ay * ex
+        g = (ey * sin_c[k] - ex * cos_c[k]) / cross
+        out_dist[p, k] = 1.0 / g if g > 0.0 else np.inf
+
+
 @njit(cache=True)
 def project_points(  # pragma: no cover - compiled
     px, py, pz, E, N1, N2, always,
@@ -178,8 +257,17 @@ def project_points(  # pragma: no cover - compiled
     blk_start, blk_cx, blk_cy, blk_r, blk_zmax, blk_dc,
     n_az, sin_c, cos_c, out_idx, out_el, out_dist, use_cull, want_values, stats,
 ):
+    """The boundary of every point (``px``, ``py``, ``pz``): winning edge per bin into ``out_idx``
+    and, with ``want_values``, elevation and distance into ``out_el``, ``out_dist``.
+
+    Edges ``E`` (E, 6) with normals ``N1``, ``N2`` and ``always`` sorted by cell, cells by block
+    (``cell_start``, ``blk_start``: first edge of each cell, first cell of each block), with each cell's
+    and block's bounding circle and top (``*_cx``, ``*_cy``, ``*_r``, ``*_zmax``) and each block's
+    centre distance ``blk_dc``; ``sin_c``, ``cos_c`` of the bin-centre azimuths. ``stats`` counts the
+    work (:data:`shadowmatch.worker.skymask.STAT_NAMES`).
+    """
     step = 2.0 * math.pi / n_az
-    # Fast azimuths (error <= FAST_ATAN2_ERR) with exact trimming, unless bins are too fine for it.
+    # Fast azimuths (error < 2.1e-4 rad) with exact trimming, unless bins are too fine for it.
     fast = step > 20.0 * FAST_EPS
     eps = FAST_EPS if fast else 0.0
     n_blk = blk_cx.shape[0]
@@ -200,12 +288,7 @@ def project_points(  # pragma: no cover - compiled
         y0 = py[p]
         z0 = pz[p]
         rho = math.sqrt(x0 * x0 + y0 * y0)
-        for k in range(n_az):
-            best[k] = 0.0
-            idx[k] = -1
-        for q in range(n_sec):
-            sec_min[q] = 0.0
-            dirty[q] = False
+        _reset(best, idx, sec_min, dirty)
         min_best = 0.0
         changed = False
         for b in range(n_blk):
@@ -237,12 +320,9 @@ def project_points(  # pragma: no cover - compiled
                     by = E[e, 4] - y0
                     hb = E[e, 5] - z0
                     if ha <= 0.0 and hb <= 0.0:
+                        continue  # entirely below the point
+                    if not always[e] and not _grazes(N1, N2, e, ax, ay, ha):
                         continue
-                    if not always[e]:
-                        s1 = N1[e, 0] * ax + N1[e, 1] * ay + N1[e, 2] * ha
-                        s2 = N2[e, 0] * ax + N2[e, 1] * ay + N2[e, 2] * ha
-                        if s1 * s2 < 0.0:
-                            continue
                     ex = bx - ax
                     ey = by - ay
                     dz = hb - ha
@@ -250,25 +330,7 @@ def project_points(  # pragma: no cover - compiled
                     if abs(cross) <= 1e-12 * (ex * ex + ey * ey):
                         continue  # the edge's line passes through the point: seen edge-on
                     stats[3] += 1
-                    if fast:
-                        pa = _fast_atan2(ax, ay)
-                        pb = _fast_atan2(bx, by)
-                    else:
-                        pa = math.atan2(ax, ay)
-                        pb = math.atan2(bx, by)
-                    dphi = pb - pa
-                    if dphi > math.pi:
-                        dphi -= 2.0 * math.pi
-                    elif dphi < -math.pi:
-                        dphi += 2.0 * math.pi
-                    if dphi < 0.0:
-                        lo = pb
-                        span = -dphi
-                    else:
-                        lo = pa
-                        span = dphi
-                    k0 = math.ceil((lo - eps) / step - 0.5)
-                    k1 = math.floor((lo + span + eps) / step - 0.5)
+                    k0, k1 = _bin_span(ax, ay, bx, by, fast, eps, step)
                     if fast:
                         # The approximate angles widened the range by eps: trim each end exactly
                         # (the ray at the bin centre must meet the segment: d > 0 and 0 <= s <= 1).
@@ -278,20 +340,17 @@ def project_points(  # pragma: no cover - compiled
                             k1 -= 1
                     if k1 < k0:
                         continue
-                    if use_cull and k1 - k0 >= SECTOR:
-                        # Upper bound of the edge's tan(el): its highest end over its nearest distance.
-                        ee = ex * ex + ey * ey
-                        tt = min(1.0, max(0.0, -(ax * ex + ay * ey) / ee))
-                        qx = ax + tt * ex
-                        qy = ay + tt * ey
-                        dmin = math.sqrt(qx * qx + qy * qy)
-                        if dmin > 1e-9 and not _span_may_beat(k0, k1, max(ha, hb) / dmin * BOUND_SLACK, best, sec_min, dirty, n_az):
+                    if use_cull and k1 - k0 >= SECTOR:  # wide: worth its own cull
+                        ub = _edge_bound(ax, ay, ex, ey, ha, hb)
+                        if ub < math.inf and not _span_may_beat(k0, k1, ub, best, sec_min, dirty, n_az):
                             continue
                     inv = 1.0 / cross
                     alpha = (ha * ey - dz * ay) * inv
                     beta = (dz * ax - ha * ex) * inv
                     stats[4] += 1
                     stats[5] += k1 - k0 + 1
+                    # Every bin of the span takes the edge where its tan(el) = α sin θ + β cos θ is higher.
+                    # (Inline: a helper taking the boundary arrays costs 5-10 % here.)
                     kk = k0 % n_az
                     if kk < 0:
                         kk += n_az
@@ -307,20 +366,5 @@ def project_points(  # pragma: no cover - compiled
                             kk = 0
         for k in range(n_az):
             out_idx[p, k] = idx[k]
-        if not want_values:
-            continue
-        # Elevation and distance of the winners.
-        for k in range(n_az):
-            e = idx[k]
-            if e < 0:
-                out_el[p, k] = 0.0
-                out_dist[p, k] = np.inf
-                continue
-            out_el[p, k] = math.degrees(math.atan(best[k]))
-            ax = E[e, 0] - x0
-            ay = E[e, 1] - y0
-            ex = E[e, 3] - E[e, 0]
-            ey = E[e, 4] - E[e, 1]
-            cross = ax * ey - ay * ex
-            g = (ey * sin_c[k] - ex * cos_c[k]) / cross
-            out_dist[p, k] = 1.0 / g if g > 0.0 else np.inf
+        if want_values:
+            _winner_values(p, x0, y0, E, best, idx, sin_c, cos_c, out_el, out_dist)
