@@ -446,9 +446,6 @@ def build_archive(
     Dask scheduler address; ``staging``: the staging URL (default ``OUT.staging``); ``build_time``:
     see the module docstring; ``max_tiles``: refuse larger builds. Returns a :class:`BuildReport`.
     """
-    from shadowmatch.worker.edgesets import model_edges
-    from shadowmatch.worker.grid import Footprints, edges_to_ecef, plan_tiles
-
     t0 = time.perf_counter()
     params = BuildParams(spacing_m, height_m, int(n_az), margin_m, bbox, cell_m, 64, zstd_level)
     params.check()
@@ -459,32 +456,78 @@ def build_archive(
     if workers < 1:
         raise InputError(f"workers must be >= 1, got {workers}")
 
+    job, tiles = _plan(model, params, staging_url, max_tiles)
+    stage = Staging(staging_url)
+    results = _run(job, tiles, workers, scheduler, progress, on_result, t0)
+    built = [t for t in sorted(tiles) if results[t].n_bytes > 0]
+    if not built:
+        raise InputError("every tile is indoors: no outdoor grid point to build (check footprints and bbox)")
+    metadata = _metadata(job, built, results, name or Path(out_url.rstrip("/")).stem, attribution, build_time)
+    archive_bytes, payload_bytes = _pack(stage, job.build_key, built, metadata, out_url)
+    if not keep_staging:
+        stage.remove()
+    seconds = time.perf_counter() - t0
+    n_side = job.scheme.points_per_side
+    rep = BuildReport(
+        out_url, len(built), len(tiles) * n_side * n_side, metadata["outdoor_points"], archive_bytes,
+        payload_bytes, seconds, sum(r.cached for r in results.values()), job.build_key[:32], metadata,
+    )
+    log.info(
+        "built %s: %d tiles, %d outdoor points, %.1f s (%.0f outdoor points/s), %.1f B per boundary",
+        out_url, rep.n_tiles, rep.n_outdoor, seconds, rep.outdoor_per_s, rep.bytes_per_boundary,
+        extra={"event": "build_done", "tiles": rep.n_tiles, "outdoor": rep.n_outdoor, "seconds": round(seconds, 3),
+               "archive_bytes": archive_bytes, "cached_tiles": rep.cached_tiles, "build_id": rep.build_id},
+    )
+    return rep
+
+
+def _params_dict(params: BuildParams) -> dict[str, Any]:
+    """The build parameters as JSON values (in the build key and the metadata)."""
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(params).items()}
+
+
+def _plan(model: Any, params: BuildParams, staging_url: str, max_tiles: int | None) -> tuple[_Job, list[TileId]]:
+    """The job and its tasks: the tiles to build, the model's edges in ECEF, and the build key (a hash of
+    everything the tiles depend on: the model, the parameters, the tile scheme, the format and kernel
+    versions)."""
+    from shadowmatch.worker.edgesets import model_edges
+    from shadowmatch.worker.grid import Footprints, edges_to_ecef, plan_tiles
+
     fps = Footprints(model)
-    scheme, tiles = plan_tiles(model, spacing_m, margin_m=margin_m, bbox=bbox, footprints=fps)
+    scheme, tiles = plan_tiles(model, params.spacing_m, margin_m=params.margin_m, bbox=params.bbox, footprints=fps)
     if not tiles:
         raise InputError("no tiles to build: no building footprint within the margin of the bbox")
     if max_tiles is not None and len(tiles) > max_tiles:
         raise InputError(f"the build covers {len(tiles)} tiles, more than the limit of {max_tiles}")
-    lat0, lon0 = float(model.origin_lat_deg), float(model.origin_lon_deg)
-    edges_ecef = edges_to_ecef(model_edges(model), lat0, lon0)
-    digest = model_digest(model)
-    pdict = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(params).items()}
+    edges_ecef = edges_to_ecef(model_edges(model), float(model.origin_lat_deg), float(model.origin_lon_deg))
     build_key = hashlib.sha256(
         json.dumps(
-            {"model": digest, "params": pdict, "zoom": scheme.zoom, "n": scheme.points_per_side,
-             "format": FORMAT_VERSION, "kernel": KERNEL_VERSION},
+            {"model": model_digest(model), "params": _params_dict(params), "zoom": scheme.zoom,
+             "n": scheme.points_per_side, "format": FORMAT_VERSION, "kernel": KERNEL_VERSION},
             sort_keys=True,
         ).encode()
     ).hexdigest()
-    job = _Job(model, edges_ecef, scheme, params, staging_url, build_key)
-    stage = Staging(staging_url)
+    return _Job(model, edges_ecef, scheme, params, staging_url, build_key), tiles
+
+
+def _run(
+    job: _Job,
+    tiles: list[TileId],
+    workers: int,
+    scheduler: str | None,
+    progress: bool,
+    on_result: Callable[[TileResult], None] | None,
+    t0: float,
+) -> dict[TileId, TileResult]:
+    """Run every task (processes, or Dask with ``scheduler``) with a progress bar and a log record per
+    tile; ``t0``: the build's start (``time.perf_counter``) for the rate shown."""
+    scheme = job.scheme
     n_side = scheme.points_per_side
-    total_pts = len(tiles) * n_side * n_side
     log.info(
         "build: %d tiles (zoom %d, %d×%d points), %d edges, staging %s",
-        len(tiles), scheme.zoom, n_side, n_side, len(edges_ecef), staging_url,
+        len(tiles), scheme.zoom, n_side, n_side, len(job.edges_ecef), job.staging_url,
         extra={"event": "build_start", "tiles": len(tiles), "zoom": scheme.zoom, "points_per_side": n_side,
-               "edges": len(edges_ecef), "build_id": build_key[:16], "workers": workers,
+               "edges": len(job.edges_ecef), "build_id": job.build_key[:16], "workers": workers,
                "scheduler": scheduler or "processes"},
     )
     if scheduler is None and workers > 1:
@@ -499,7 +542,7 @@ def build_archive(
 
     results: dict[TileId, TileResult] = {}
     n_out_done = 0
-    with tqdm(total=total_pts, unit="pt", unit_scale=True, file=sys.stderr, disable=not progress,
+    with tqdm(total=len(tiles) * n_side * n_side, unit="pt", unit_scale=True, file=sys.stderr, disable=not progress,
               desc="skymask", dynamic_ncols=True, smoothing=0.1) as bar:
         for r in runner:
             results[r.tile] = r
@@ -515,24 +558,30 @@ def build_archive(
             )
             if on_result is not None:
                 on_result(r)
+    return results
 
-    # --- pack ---------------------------------------------------------------------------------
-    from shadowmatch.core.archive import ArchiveWriter
 
+def _metadata(
+    job: _Job,
+    built: list[TileId],
+    results: dict[TileId, TileResult],
+    name: str,
+    attribution: str,
+    build_time: str | float | None,
+) -> dict[str, Any]:
+    """The archive's metadata: ``core.archive.REQUIRED_METADATA`` and the build's own (docs/worker.md)."""
+    model, scheme, params = job.model, job.scheme, job.params
     sources = [os.path.basename(str(s)) for s in getattr(model, "sources", [])]
-    built = [t for t in sorted(tiles) if results[t].n_bytes > 0]
-    if not built:
-        raise InputError("every tile is indoors: no outdoor grid point to build (check footprints and bbox)")
     b0 = [scheme.tile_bounds(t) for t in built]
     bounds = [min(b[0] for b in b0), min(b[1] for b in b0), max(b[2] for b in b0), max(b[3] for b in b0)]
     ew, ns = scheme.spacing_m(built[len(built) // 2])
-    metadata: dict[str, Any] = {
-        "name": name or Path(out_url.rstrip("/")).stem,
+    return {
+        "name": name,
         "attribution": attribution,
         "description": "shadowmatch building-boundary (skymask) tiles",
         "bounds": bounds,
         "zoom": scheme.zoom,
-        "points_per_side": n_side,
+        "points_per_side": scheme.points_per_side,
         "grid_spacing_m": round(0.5 * (ew + ns), 6),
         "height_above_ground_m": params.height_m,
         "n_az": params.n_az,
@@ -542,14 +591,21 @@ def build_archive(
         "model_sources": sources,
         "model_crs": str(getattr(model, "crs", "")),
         "height_datum": str(getattr(model, "height_datum", "unknown")),
-        "model_origin": [lon0, lat0],
-        "build_params": pdict,
+        "model_origin": [float(model.origin_lon_deg), float(model.origin_lat_deg)],
+        "build_params": _params_dict(params),
         "build_time": _build_time(model, build_time),
-        "build_id": build_key[:32],
+        "build_id": job.build_key[:32],
         "tiles": len(built),
         "outdoor_points": int(sum(results[t].n_outdoor for t in built)),
         "kernel_version": KERNEL_VERSION,
     }
+
+
+def _pack(stage: Staging, build_key: str, built: list[TileId], metadata: dict[str, Any], out_url: str) -> tuple[int, int]:
+    """Write the staged tiles, in tile-id order, into the archive at ``out_url`` (a local path, or a
+    temporary file then uploaded through fsspec). Returns (archive bytes, payload bytes)."""
+    from shadowmatch.core.archive import ArchiveWriter
+
     local_out = out_url if _is_local(out_url) else None
     tmp_dir = None
     if local_out is None:
@@ -562,7 +618,7 @@ def build_archive(
         for t in built:
             data = stage.read(_tile_name(t, _task_key(build_key, t)))
             if not _staged_ok(data, t) or not data:
-                raise ArchiveError(f"staged tile {t} vanished or is corrupt in {staging_url}; rerun the build")
+                raise ArchiveError(f"staged tile {t} vanished or is corrupt in {stage.url}; rerun the build")
             payload_bytes += len(data)
             w.add_tile(t, data)
     archive_bytes = os.path.getsize(local_out)
@@ -574,20 +630,7 @@ def build_archive(
         with contextlib.suppress(OSError):
             os.unlink(local_out)
             os.rmdir(tmp_dir)
-    if not keep_staging:
-        stage.remove()
-    seconds = time.perf_counter() - t0
-    rep = BuildReport(
-        out_url, len(built), len(tiles) * n_side * n_side, metadata["outdoor_points"], archive_bytes,
-        payload_bytes, seconds, sum(r.cached for r in results.values()), build_key[:32], metadata,
-    )
-    log.info(
-        "built %s: %d tiles, %d outdoor points, %.1f s (%.0f outdoor points/s), %.1f B per boundary",
-        out_url, rep.n_tiles, rep.n_outdoor, seconds, rep.outdoor_per_s, rep.bytes_per_boundary,
-        extra={"event": "build_done", "tiles": rep.n_tiles, "outdoor": rep.n_outdoor, "seconds": round(seconds, 3),
-               "archive_bytes": archive_bytes, "cached_tiles": rep.cached_tiles, "build_id": rep.build_id},
-    )
-    return rep
+    return archive_bytes, payload_bytes
 
 
 def _warm_up() -> None:
