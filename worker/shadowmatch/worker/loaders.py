@@ -26,22 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from shadowmatch.core.arrays import F64, I64
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
-from shadowmatch.worker.loader_common import (
-    RawBuilding,
-    RawFile,
-    drop_closing,
-    file_to_local,
-    file_to_lonlat,
-    lonlat_bbox,
-    newell_normal,
-    polygon2d,
-    ring_problem,
-)
+from shadowmatch.worker.loader_buildings import mesh_building, prism_building, surface_building
+from shadowmatch.worker.loader_common import RawFile, file_to_local, file_to_lonlat, lonlat_bbox
 from shadowmatch.worker.model import Building, CityModel, ConstantTerrain, Terrain
 
-__all__ = ["MESH_SUFFIXES", "detect_format", "load_model", "triangulate_polygon"]
+__all__ = ["MESH_SUFFIXES", "detect_format", "load_model"]
 
 log = logging.getLogger("shadowmatch.worker.loaders")
 
@@ -130,219 +121,6 @@ def _read_one(path: Path, opts: dict[str, Any]) -> list[RawFile]:
     return [read_mesh(path, crs=opts["crs"], mesh_origin=opts["mesh_origin"], up=opts["up"])]
 
 
-# --------------------------------------------------------------------------------------------------
-# geometry after conversion (local metres)
-
-
-def triangulate_polygon(rings: list[F64]) -> I64:
-    """Triangles (t, 3) int64 indexing the concatenated ``rings`` [(k, 3) each, exterior first].
-
-    Each planar polygon is projected onto the coordinate plane most parallel to it (dropping the
-    dominant component of its Newell normal) and triangulated with mapbox-earcut, holes included.
-    """
-    import mapbox_earcut
-
-    allv = np.concatenate(rings, axis=0)
-    nrm = newell_normal(rings[0])
-    drop = int(np.argmax(np.abs(nrm)))
-    keep = [i for i in range(3) if i != drop]
-    v2 = np.ascontiguousarray(allv[:, keep], dtype=np.float64)
-    v2 = v2 - v2.mean(axis=0)
-    ends = np.cumsum([len(r) for r in rings]).astype(np.uint32)
-    tri = np.asarray(mapbox_earcut.triangulate_float64(v2, ends), dtype=np.int64).reshape(-1, 3)
-    return tri
-
-
-def _footprint_from_triangles(v: F64, f: I64) -> Any:
-    import shapely
-
-    tri2 = v[f][:, :, :2]
-    a = 0.5 * np.abs(
-        (tri2[:, 1, 0] - tri2[:, 0, 0]) * (tri2[:, 2, 1] - tri2[:, 0, 1])
-        - (tri2[:, 2, 0] - tri2[:, 0, 0]) * (tri2[:, 1, 1] - tri2[:, 0, 1])
-    )
-    tri2 = tri2[a > 1e-6]
-    if len(tri2) == 0:
-        return None
-    u = shapely.union_all(shapely.polygons(tri2), grid_size=1e-3)
-    if u.is_empty or u.area <= 1e-6:
-        return None
-    return u
-
-
-def _clean_rings(raw: RawFile, idx: list[int], feature: str) -> list[F64] | None:
-    """Rings (local metres) of one polygon without closing vertices; None (and counted) if degenerate."""
-    rings = [drop_closing(raw.arrays[i]) for i in idx]
-    prob = ring_problem(rings[0]) if len(rings[0]) else "fewer than 3 distinct vertices"
-    if prob:
-        raw.skip(prob, feature)
-        return None
-    good = [rings[0]]
-    for r in rings[1:]:
-        if len(r) == 0 or ring_problem(r):
-            raw.skip(f"inner ring: {ring_problem(r) if len(r) else 'empty'}", feature)
-            continue
-        good.append(r)
-    return good
-
-
-def _surface_building(raw: RawFile, rb: RawBuilding, ground_out: list[F64]) -> Building | None:
-    import shapely
-
-    feature = f"{rb.id!r}"
-    polys: list[tuple[list[F64], str | None, F64]] = []
-    for s in rb.surfaces:
-        rings = _clean_rings(raw, s.rings, feature)
-        if rings is None:
-            continue
-        nrm = newell_normal(rings[0])
-        area = 0.5 * float(np.linalg.norm(nrm))
-        if area < 1e-4:
-            raw.skip("zero area", feature)
-            continue
-        polys.append((rings, s.semantic, nrm / (2.0 * area)))
-    if not polys:
-        raw.skip("building without a valid surface", feature)
-        return None
-    allv = np.concatenate([r for rings, _, _ in polys for r in rings], axis=0)
-    zmin, zmax = float(allv[:, 2].min()), float(allv[:, 2].max())
-    ground_polys = [rings for rings, sem, _ in polys if sem == "GroundSurface"]
-    for rings in ground_polys:
-        ground_out.append(rings[0])
-    if not ground_polys:  # the building's base ring(s) as terrain samples
-        low = allv[np.abs(allv[:, 2] - zmin) < 0.05]
-        ground_out.append(low)
-    attrs = dict(rb.attributes)
-    # LoD1 prism?
-    if rb.try_prism and zmax - zmin > 0.01:
-        prism = True
-        tops: list[Any] = []
-        for rings, _, unit in polys:
-            nz = abs(float(unit[2]))
-            z = rings[0][:, 2]
-            if nz > 0.999:
-                if np.ptp(z) > 0.05:
-                    prism = False
-                    break
-                if abs(float(z.mean()) - zmax) < 0.05:
-                    p = polygon2d(rings)
-                    if p is not None:
-                        tops.append(p)
-                elif abs(float(z.mean()) - zmin) >= 0.05:
-                    prism = False
-                    break
-            elif nz > 0.02:
-                prism = False
-                break
-        if prism and tops:
-            fp = tops[0] if len(tops) == 1 else shapely.union_all(tops, grid_size=1e-3)
-            if not fp.is_empty and fp.area > 1e-6:
-                return Building(id=rb.id, footprint=fp, base_h_m=zmin, roof_h_m=zmax, attributes=attrs)
-    # mesh
-    verts: list[F64] = []
-    faces: list[I64] = []
-    off = 0
-    for rings, _, _ in polys:
-        tri = triangulate_polygon(rings)
-        n = sum(len(r) for r in rings)
-        if len(tri):
-            verts.append(np.concatenate(rings, axis=0))
-            faces.append(tri + off)
-            off += n
-        else:
-            raw.skip("polygon that does not triangulate", feature)
-    if not faces:
-        raw.skip("building without a valid surface", feature)
-        return None
-    v = np.concatenate(verts, axis=0)
-    f = np.concatenate(faces, axis=0)
-    fp = None
-    if ground_polys:
-        gp = [p for p in (polygon2d(r) for r in ground_polys) if p is not None]
-        if gp:
-            fp = shapely.union_all(gp, grid_size=1e-3)
-            if fp.is_empty:
-                fp = None
-    if fp is None:
-        fp = _footprint_from_triangles(v, f)
-    if fp is None:
-        raw.skip("zero footprint area (vertical surfaces only)", feature)
-        return None
-    return Building(
-        id=rb.id, footprint=fp, base_h_m=zmin, roof_h_m=None, mesh_vertices_m=v, mesh_faces=f, attributes=attrs
-    )
-
-
-def _mesh_building(raw: RawFile, rb: RawBuilding, ground_out: list[F64]) -> Building | None:
-    assert rb.mesh_array is not None and rb.mesh_faces is not None
-    v = raw.arrays[rb.mesh_array]
-    feature = f"{rb.id!r}"
-    if not np.all(np.isfinite(v)):
-        raw.skip("NaN or infinite coordinate", feature)
-        return None
-    f = rb.mesh_faces
-    fp = _footprint_from_triangles(v, f)
-    if fp is None:
-        raw.skip("zero footprint area (vertical surfaces only)", feature)
-        return None
-    zmin = float(v[:, 2].min())
-    low = v[np.abs(v[:, 2] - zmin) < 0.05]
-    ground_out.append(low)
-    return Building(
-        id=rb.id, footprint=fp, base_h_m=zmin, mesh_vertices_m=np.ascontiguousarray(v), mesh_faces=f,
-        attributes=dict(rb.attributes),
-    )
-
-
-def _prism_building(raw: RawFile, rb: RawBuilding, terrain: Terrain) -> Building | None:
-    import shapely
-
-    feature = f"{rb.id!r}"
-    polys = []
-    for idx in rb.footprints:
-        rings = _clean_rings(raw, idx, feature)
-        if rings is None:
-            continue
-        p = polygon2d(rings)
-        if p is None:
-            raw.skip("zero area", feature)
-            continue
-        if not shapely.Polygon(rings[0][:, :2]).is_valid:
-            raw.notes.append(f"{raw.path.name}: {feature}: self-intersecting footprint repaired (make_valid)")
-        polys.append(p)
-    if not polys:
-        return None
-    fp = polys[0] if len(polys) == 1 else shapely.union_all(polys, grid_size=1e-3)
-    # terrain under the footprint: at its outer vertices (closing vertices dropped) and an inner point
-    exteriors = [p.exterior for p in getattr(fp, "geoms", [fp])]
-    ext = np.concatenate(
-        [np.asarray(r.coords)[:-1, :2] for r in exteriors] + [np.asarray(fp.representative_point().coords)[:, :2]]
-    )
-    g = terrain.height_at(ext[:, 0], ext[:, 1])
-    ground_min, ground_mean = float(np.min(g)), float(np.mean(g))
-    if rb.base_abs_m is not None:
-        base = rb.base_abs_m
-    else:
-        base = ground_min + rb.base_rel_m
-    if rb.roof_abs_m is not None:
-        roof = rb.roof_abs_m
-    elif rb.roof_rel_m is not None:
-        roof = ground_mean + rb.roof_rel_m
-    else:
-        raw.skip("no roof height", feature)
-        return None
-    if not (np.isfinite(roof) and np.isfinite(base)):
-        raw.skip("NaN or infinite coordinate", feature)
-        return None
-    if roof <= base + 1e-3:
-        raw.skip("roof not above its base", feature)
-        return None
-    return Building(id=rb.id, footprint=fp, base_h_m=float(base), roof_h_m=float(roof), attributes=dict(rb.attributes))
-
-
-# --------------------------------------------------------------------------------------------------
-
-
 def _merge_datum(files: list[RawFile]) -> str:
     known = {f.height_datum for f in files if f.height_datum != "unknown"}
     if len(known) > 1:
@@ -402,6 +180,38 @@ def load_model(
     files: list[RawFile] = []
     for p in plist:
         files.extend(_read_one(p, opts))
+    lat0, lon0 = _to_local(files, plist, origin)
+    datum = _merge_datum(files)
+    ground: list[F64] = []
+    built = _buildings_with_heights(files, ground)
+    terrain, notes = _terrain(files, ground, lat0, lon0, ground_h_m=ground_h_m, dem=dem, dem_crs=dem_crs)
+    buildings, skipped = _place_and_merge(files, built, terrain, notes)
+    if not buildings:
+        detail = "; ".join(f"{n} × {p}" for p, n in sorted(skipped.items())) or "no building geometry found"
+        raise ModelError(f"{', '.join(str(p) for p in plist)}: no usable buildings ({detail})")
+    crs_list = list(dict.fromkeys(raw.crs for raw in files))
+    model = CityModel(
+        origin_lat_deg=lat0,
+        origin_lon_deg=lon0,
+        buildings=buildings,
+        terrain=terrain,
+        height_datum=datum,
+        crs=",".join(crs_list),
+        sources=[str(p) for p in plist],
+        skipped=dict(skipped),
+        notes=notes,
+    )
+    log.info(
+        "loaded %d buildings (%d prisms, %d meshes) from %d file(s) in %.2f s; origin %.6f, %.6f; heights %s",
+        len(buildings), sum(b.is_prism for b in buildings), sum(not b.is_prism for b in buildings), len(plist),
+        time.perf_counter() - t0, lat0, lon0, datum,
+    )
+    return model
+
+
+def _to_local(files: list[RawFile], plist: list[Path], origin: tuple[float, float] | None) -> tuple[float, float]:
+    """Convert every file's coordinates to the local frame, in place; returns the frame's origin (lat, lon)
+    [deg]: ``origin``, or the centre of the lon/lat bounding box of all the data."""
     for raw in files:
         file_to_lonlat(raw)
     if origin is None:
@@ -417,25 +227,41 @@ def load_model(
             raise ModelError(f"origin {origin!r} is not a valid (lat_deg, lon_deg)")
     for raw in files:
         file_to_local(raw, lat0, lon0)
-    datum = _merge_datum(files)
+    return lat0, lon0
 
-    # 1. buildings that carry their own heights (surfaces, meshes) and the ground points
-    ground: list[F64] = []
-    built: dict[int, list[Building | None]] = {}
-    for fi, raw in enumerate(files):
+
+def _buildings_with_heights(files: list[RawFile], ground: list[F64]) -> list[list[Building | None]]:
+    """Per file and raw building: the buildings that carry their own heights (surfaces, meshes; None for
+    the others, prisms, which stand on the terrain). Appends the ground points the model carries to
+    ``ground`` (building bases, ground surfaces, terrain objects)."""
+    built: list[list[Building | None]] = []
+    for raw in files:
         out: list[Building | None] = []
         for rb in raw.buildings:
             if rb.kind == "surfaces":
-                out.append(_surface_building(raw, rb, ground))
+                out.append(surface_building(raw, rb, ground))
             elif rb.kind == "mesh":
-                out.append(_mesh_building(raw, rb, ground))
+                out.append(mesh_building(raw, rb, ground))
             else:
                 out.append(None)
         for gi in raw.ground_arrays:
             ground.append(raw.arrays[gi])
-        built[fi] = out
+        built.append(out)
+    return built
 
-    # 2. terrain
+
+def _terrain(
+    files: list[RawFile],
+    ground: list[F64],
+    lat0: float,
+    lon0: float,
+    *,
+    ground_h_m: float | None,
+    dem: str | Path | None,
+    dem_crs: str | None,
+) -> tuple[Terrain, list[str]]:
+    """The terrain, in the order of preference of :mod:`shadowmatch.worker.terrain` (a DEM, a constant,
+    the model's ground points, flat 0 m), and the notes saying which."""
     notes: list[str] = []
     terrain: Terrain
     if dem is not None:
@@ -466,26 +292,26 @@ def load_model(
                 )
                 log.info(msg)
                 notes.append(msg)
+    return terrain, notes
 
-    # 3. prisms on the terrain, merge
+
+def _place_and_merge(
+    files: list[RawFile], built: list[list[Building | None]], terrain: Terrain, notes: list[str]
+) -> tuple[list[Building], Counter[str]]:
+    """Every file's buildings in one list: prisms placed on the terrain, ids made unique across files, the
+    skipped features counted and reported per file. Appends the files' notes to ``notes``."""
     buildings: list[Building] = []
     skipped: Counter[str] = Counter()
     seen: set[str] = set()
     multi = len(files) > 1
-    for fi, raw in enumerate(files):
-        for rb, b in zip(raw.buildings, built[fi], strict=True):
+    for raw, file_built in zip(files, built, strict=True):
+        for rb, b in zip(raw.buildings, file_built, strict=True):
             if rb.kind == "prism":
-                b = _prism_building(raw, rb, terrain)
+                b = prism_building(raw, rb, terrain)
             if b is None:
                 continue
             b.attributes.setdefault("source", raw.path.name)
-            if b.id in seen:
-                b.id = f"{raw.path.stem}:{b.id}" if multi else f"{b.id}#dup"
-                k = 2
-                base_id = b.id
-                while b.id in seen:
-                    b.id = f"{base_id}{k}"
-                    k += 1
+            b.id = _unique_id(b.id, raw, seen, multi)
             seen.add(b.id)
             buildings.append(b)
         if raw.skipped:
@@ -497,24 +323,18 @@ def load_model(
         if raw.ignored:
             log.info("%s: ignored non-building objects: %s", raw.path.name, dict(raw.ignored))
         notes.extend(raw.notes)
-    if not buildings:
-        detail = "; ".join(f"{n} × {p}" for p, n in sorted(skipped.items())) or "no building geometry found"
-        raise ModelError(f"{', '.join(str(p) for p in plist)}: no usable buildings ({detail})")
-    crs_list = list(dict.fromkeys(raw.crs for raw in files))
-    model = CityModel(
-        origin_lat_deg=lat0,
-        origin_lon_deg=lon0,
-        buildings=buildings,
-        terrain=terrain,
-        height_datum=datum,
-        crs=",".join(crs_list),
-        sources=[str(p) for p in plist],
-        skipped=dict(skipped),
-        notes=notes,
-    )
-    log.info(
-        "loaded %d buildings (%d prisms, %d meshes) from %d file(s) in %.2f s; origin %.6f, %.6f; heights %s",
-        len(buildings), sum(b.is_prism for b in buildings), sum(not b.is_prism for b in buildings), len(plist),
-        time.perf_counter() - t0, lat0, lon0, datum,
-    )
-    return model
+    return buildings, skipped
+
+
+def _unique_id(bid: str, raw: RawFile, seen: set[str], multi: bool) -> str:
+    """``bid``, or when it is taken: prefixed with the file's stem (several files) or suffixed ``#dup``,
+    then numbered until it is free."""
+    if bid not in seen:
+        return bid
+    bid = f"{raw.path.stem}:{bid}" if multi else f"{bid}#dup"
+    k = 2
+    base_id = bid
+    while bid in seen:
+        bid = f"{base_id}{k}"
+        k += 1
+    return bid
