@@ -120,6 +120,18 @@ def _rot(e: F64, n: F64, rot_deg: float) -> tuple[F64, F64]:
     return e * np.cos(r) + n * np.sin(r), -e * np.sin(r) + n * np.cos(r)
 
 
+def _rotated(pts: F64, rot_deg: float) -> F64:
+    """(k, 2) east/north [m] of the unrotated layout turned clockwise by ``rot_deg``."""
+    e, n = _rot(pts[:, 0], pts[:, 1], rot_deg)
+    return np.column_stack([e, n])
+
+
+def _lonlat(pts: F64, lat0: float, lon0: float, h_m: float) -> F64:
+    """(k, 2) east/north [m] about (lat0, lon0) to (k, 2) lon/lat [deg]."""
+    lat, lon, _ = enu_to_geodetic(pts[:, 0], pts[:, 1], h_m, lat0, lon0, 0.0)
+    return np.column_stack([lon, lat])
+
+
 def synthetic_city(
     seed: int = 0,
     size_m: float = 400.0,
@@ -145,128 +157,26 @@ def synthetic_city(
     if not (30.0 <= block_m <= 200.0):
         raise InputError(f"block size {block_m!r} m must be in [30, 200] m")
     rng = np.random.default_rng(seed)
-    lo_w, hi_w = STREET_WIDTH_RANGE_M
-    n_per_axis = max(2, round((size_m - 20.0) / (block_m + 20.0)))
-    n_total = 2 * n_per_axis
-    widths = list(np.round(np.linspace(lo_w, hi_w, n_total) * 2) / 2)
-    widths = [float(w) for w in rng.permutation(widths)]
-    x_blocks, x_streets = _axis_layout(rng, size_m, widths[:n_per_axis])  # NS streets: ranges in east
-    y_blocks, y_streets = _axis_layout(rng, size_m, widths[n_per_axis:])  # EW streets: ranges in north
-
-    nx, ny = len(x_blocks), len(y_blocks)
-    interior = [(i, j) for i in range(1, nx - 1) for j in range(1, ny - 1)] or [(i, j) for i in range(nx) for j in range(ny)]
-    pick = rng.choice(len(interior), size=2, replace=False)
-    square_ij = interior[int(pick[0])]
-    plaza_ij = interior[int(pick[1])]
-
-    polys: list[tuple[str, F64, float, dict[str, Any]]] = []  # id, ring (k,2) unrotated, height, attrs
-
-    def lot_height() -> float:
-        if rng.random() < 0.7:
-            return float(np.round(rng.uniform(10.0, 60.0)))
-        return float(np.round(rng.uniform(60.0, 120.0)))
-
-    # chamfered corner: a block with a junction at its north-east corner
-    cand = [(i, j) for i in range(nx - 1) for j in range(ny - 1) if (i, j) not in (square_ij, plaza_ij)]
-    chamfer_ij = cand[int(rng.integers(len(cand)))]
-    chamfer_m = 6.0
-
-    for i, (x0, x1) in enumerate(x_blocks):
-        for j, (y0, y1) in enumerate(y_blocks):
-            if (i, j) == square_ij:
-                continue
-            if (i, j) == plaza_ij:
-                cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-                rad = min(12.0, 0.3 * min(x1 - x0, y1 - y0))
-                ang = np.radians(22.5 + 45.0 * np.arange(8))
-                ring = np.column_stack([cx + rad * np.cos(ang), cy + rad * np.sin(ang)])
-                polys.append((f"B{i}_{j}_tower", ring, 60.0, {"kind": "octagonal tower"}))
-                continue
-            wx, wy = x1 - x0, y1 - y0
-            along_x = wx >= wy  # lots along the longer side
-            length, depth = (wx, wy) if along_x else (wy, wx)
-            rows = 2 if depth > 45.0 else 1
-            cuts = [0.0]
-            while length - cuts[-1] > 35.0:
-                w = float(np.round(rng.uniform(12.0, 35.0)))
-                if length - (cuts[-1] + w) < 8.0:
-                    break
-                cuts.append(cuts[-1] + w)
-            cuts.append(length)
-            row_cuts = [0.0, depth] if rows == 1 else [0.0, float(np.round(depth * rng.uniform(0.4, 0.6), 1)), depth]
-            k = 0
-            for r in range(rows):
-                for c in range(len(cuts) - 1):
-                    a0, a1 = cuts[c], cuts[c + 1]
-                    b0, b1 = row_cuts[r], row_cuts[r + 1]
-                    if along_x:
-                        lx0, lx1, ly0, ly1 = x0 + a0, x0 + a1, y0 + b0, y0 + b1
-                    else:
-                        lx0, lx1, ly0, ly1 = x0 + b0, x0 + b1, y0 + a0, y0 + a1
-                    ring = np.array([[lx0, ly0], [lx1, ly0], [lx1, ly1], [lx0, ly1]])
-                    attrs: dict[str, Any] = {"block": (i, j), "lot": k}
-                    if (i, j) == chamfer_ij and abs(lx1 - x1) < 1e-9 and abs(ly1 - y1) < 1e-9:
-                        c_m = min(chamfer_m, 0.4 * (lx1 - lx0), 0.4 * (ly1 - ly0))
-                        ring = np.array([[lx0, ly0], [lx1, ly0], [lx1, ly1 - c_m], [lx1 - c_m, ly1], [lx0, ly1]])
-                        attrs["kind"] = "chamfered corner"
-                    polys.append((f"B{i}_{j}_L{k}", ring, lot_height(), attrs))
-                    k += 1
-    # the extremes of the height range always occur: the tallest lot becomes 120 m, the lowest 10 m
-    lot_idx = [q for q, p in enumerate(polys) if "tower" not in p[0]]
-    hs = np.array([polys[q][2] for q in lot_idx])
-    q_hi = lot_idx[int(np.argmax(hs))]
-    q_lo = lot_idx[int(np.argmin(hs))]
-    polys[q_hi] = (*polys[q_hi][:2], HEIGHT_RANGE_M[1], polys[q_hi][3])
-    polys[q_lo] = (*polys[q_lo][:2], HEIGHT_RANGE_M[0], polys[q_lo][3])
+    x_blocks, x_streets, y_blocks, y_streets = _street_grid(rng, size_m, block_m)
+    square_ij, plaza_ij, chamfer_ij = _special_blocks(rng, len(x_blocks), len(y_blocks))
+    lots = _lots(rng, x_blocks, y_blocks, square_ij, plaza_ij, chamfer_ij)
+    _force_height_extremes(lots)
 
     from shapely.geometry import Polygon, box
 
     lat0, lon0 = float(origin[0]), float(origin[1])
-    buildings = []
-    for bid, ring, h, attrs in polys:
-        e, n = _rot(ring[:, 0], ring[:, 1], rotation_deg)
-        attrs = dict(attrs, height_m=h)
-        buildings.append(
-            Building(id=bid, footprint=Polygon(np.column_stack([e, n])), base_h_m=ground_h_m, roof_h_m=ground_h_m + h, attributes=attrs)
-        )
+    buildings = [
+        Building(id=bid, footprint=Polygon(_rotated(ring, rotation_deg)), base_h_m=ground_h_m,
+                 roof_h_m=ground_h_m + h, attributes=dict(attrs, height_m=h))
+        for bid, ring, h, attrs in lots
+    ]
+    streets = _streets(x_streets, y_streets, size_m, footpath_offset_m, rotation_deg, (lat0, lon0, ground_h_m))
+    junc = _rotated(np.array([[(a + b) / 2, (c + d) / 2] for a, b in x_streets for c, d in y_streets]), rotation_deg)
 
-    def lonlat(pts: F64) -> F64:
-        lat, lon, _ = enu_to_geodetic(pts[:, 0], pts[:, 1], ground_h_m, lat0, lon0, 0.0)
-        return np.column_stack([lon, lat])
-
-    def rotpts(pts: F64) -> F64:
-        e, n = _rot(pts[:, 0], pts[:, 1], rotation_deg)
-        return np.column_stack([e, n])
-
-    half = size_m / 2
-    streets = []
-    for k, (s0, s1) in enumerate(y_streets):  # east-west streets, run west -> east: left = north
-        yc = (s0 + s1) / 2
-        cl = rotpts(np.array([[-half, yc], [half, yc]]))
-        fps = {
-            "left": rotpts(np.array([[-half, s1 - footpath_offset_m], [half, s1 - footpath_offset_m]])),
-            "right": rotpts(np.array([[-half, s0 + footpath_offset_m], [half, s0 + footpath_offset_m]])),
-        }
-        streets.append(
-            Street(f"EW{k + 1}", float((90.0 + rotation_deg) % 360.0), float(s1 - s0), footpath_offset_m, cl, fps,
-                   lonlat(cl), {s: lonlat(p) for s, p in fps.items()})
-        )
-    for k, (s0, s1) in enumerate(x_streets):  # north-south streets, run south -> north: left = west
-        xc = (s0 + s1) / 2
-        cl = rotpts(np.array([[xc, -half], [xc, half]]))
-        fps = {
-            "left": rotpts(np.array([[s0 + footpath_offset_m, -half], [s0 + footpath_offset_m, half]])),
-            "right": rotpts(np.array([[s1 - footpath_offset_m, -half], [s1 - footpath_offset_m, half]])),
-        }
-        streets.append(
-            Street(f"NS{k + 1}", float(rotation_deg % 360.0), float(s1 - s0), footpath_offset_m, cl, fps,
-                   lonlat(cl), {s: lonlat(p) for s, p in fps.items()})
-        )
-    junc = rotpts(np.array([[(a + b) / 2, (c + d) / 2] for a, b in x_streets for c, d in y_streets]))
-
-    def rot_poly(i: int, j: int) -> Any:
+    def block_polygon(ij: tuple[int, int]) -> Any:
+        i, j = ij
         r = np.asarray(box(x_blocks[i][0], y_blocks[j][0], x_blocks[i][1], y_blocks[j][1]).exterior.coords)
-        return Polygon(rotpts(r))
+        return Polygon(_rotated(r, rotation_deg))
 
     model = CityModel(
         origin_lat_deg=lat0,
@@ -281,11 +191,169 @@ def synthetic_city(
     return SyntheticCity(
         model=model,
         streets=streets,
-        squares=[rot_poly(*square_ij)],
-        plazas=[rot_poly(*plaza_ij)],
+        squares=[block_polygon(square_ij)],
+        plazas=[block_polygon(plaza_ij)],
         junctions_m=junc,
-        junctions_lonlat=lonlat(junc),
+        junctions_lonlat=_lonlat(junc, lat0, lon0, ground_h_m),
         seed=seed,
         size_m=size_m,
         params={"rotation_deg": rotation_deg, "ground_h_m": ground_h_m, "footpath_offset_m": footpath_offset_m, "block_m": block_m, "origin": (lat0, lon0)},
     )
+
+
+_Span = tuple[float, float]
+"""(start, end) [m] along one axis of the unrotated layout."""
+
+_Lot = tuple[str, F64, float, dict[str, Any]]
+"""A building of the layout: id, footprint ring (k, 2) [m] unrotated, height [m], attributes."""
+
+CHAMFER_M = 6.0
+"""The chamfer of the one chamfered corner lot [m] (at most 40 % of the lot's sides)."""
+
+
+def _street_grid(rng: np.random.Generator, size_m: float, block_m: float) -> tuple[list[_Span], list[_Span], list[_Span], list[_Span]]:
+    """The block and street spans across east (north–south streets) and north (east–west streets):
+    (x_blocks, x_streets, y_blocks, y_streets). Street widths are spread evenly over
+    ``STREET_WIDTH_RANGE_M`` across all streets and shuffled."""
+    lo_w, hi_w = STREET_WIDTH_RANGE_M
+    n_per_axis = max(2, round((size_m - 20.0) / (block_m + 20.0)))
+    n_total = 2 * n_per_axis
+    widths = list(np.round(np.linspace(lo_w, hi_w, n_total) * 2) / 2)
+    widths = [float(w) for w in rng.permutation(widths)]
+    x_blocks, x_streets = _axis_layout(rng, size_m, widths[:n_per_axis])  # NS streets: ranges in east
+    y_blocks, y_streets = _axis_layout(rng, size_m, widths[n_per_axis:])  # EW streets: ranges in north
+    return x_blocks, x_streets, y_blocks, y_streets
+
+
+def _special_blocks(rng: np.random.Generator, nx: int, ny: int) -> tuple[tuple[int, int], tuple[int, int], tuple[int, int]]:
+    """(i, j) of the open square and of the plaza (two interior blocks), and of the block whose
+    north-east corner lot is chamfered (a block with a junction at that corner)."""
+    interior = [(i, j) for i in range(1, nx - 1) for j in range(1, ny - 1)] or [(i, j) for i in range(nx) for j in range(ny)]
+    pick = rng.choice(len(interior), size=2, replace=False)
+    square_ij = interior[int(pick[0])]
+    plaza_ij = interior[int(pick[1])]
+    cand = [(i, j) for i in range(nx - 1) for j in range(ny - 1) if (i, j) not in (square_ij, plaza_ij)]
+    chamfer_ij = cand[int(rng.integers(len(cand)))]
+    return square_ij, plaza_ij, chamfer_ij
+
+
+def _lots(
+    rng: np.random.Generator,
+    x_blocks: list[_Span],
+    y_blocks: list[_Span],
+    square_ij: tuple[int, int],
+    plaza_ij: tuple[int, int],
+    chamfer_ij: tuple[int, int],
+) -> list[_Lot]:
+    """Every building, block by block: none on the square, the tower on the plaza, lots elsewhere."""
+    lots: list[_Lot] = []
+    for i, (x0, x1) in enumerate(x_blocks):
+        for j, (y0, y1) in enumerate(y_blocks):
+            if (i, j) == square_ij:
+                continue
+            if (i, j) == plaza_ij:
+                lots.append(_tower(i, j, x0, x1, y0, y1))
+                continue
+            lots.extend(_block_lots(rng, i, j, x0, x1, y0, y1, chamfer=(i, j) == chamfer_ij))
+    return lots
+
+
+def _tower(i: int, j: int, x0: float, x1: float, y0: float, y1: float) -> _Lot:
+    """The plaza's octagonal tower (60 m) in the middle of block (i, j)."""
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    rad = min(12.0, 0.3 * min(x1 - x0, y1 - y0))
+    ang = np.radians(22.5 + 45.0 * np.arange(8))
+    ring = np.column_stack([cx + rad * np.cos(ang), cy + rad * np.sin(ang)])
+    return (f"B{i}_{j}_tower", ring, 60.0, {"kind": "octagonal tower"})
+
+
+def _block_lots(
+    rng: np.random.Generator, i: int, j: int, x0: float, x1: float, y0: float, y1: float, *, chamfer: bool
+) -> list[_Lot]:
+    """Block (i, j) cut into lots along its longer side (12–35 m frontage, two rows when deeper than 45 m),
+    flush with the streets; with ``chamfer`` its north-east corner lot has a chamfered corner."""
+    wx, wy = x1 - x0, y1 - y0
+    along_x = wx >= wy  # lots along the longer side
+    length, depth = (wx, wy) if along_x else (wy, wx)
+    rows = 2 if depth > 45.0 else 1
+    cuts = [0.0]
+    while length - cuts[-1] > 35.0:
+        w = float(np.round(rng.uniform(12.0, 35.0)))
+        if length - (cuts[-1] + w) < 8.0:
+            break
+        cuts.append(cuts[-1] + w)
+    cuts.append(length)
+    row_cuts = [0.0, depth] if rows == 1 else [0.0, float(np.round(depth * rng.uniform(0.4, 0.6), 1)), depth]
+    lots: list[_Lot] = []
+    k = 0
+    for r in range(rows):
+        for c in range(len(cuts) - 1):
+            a0, a1 = cuts[c], cuts[c + 1]
+            b0, b1 = row_cuts[r], row_cuts[r + 1]
+            if along_x:
+                lx0, lx1, ly0, ly1 = x0 + a0, x0 + a1, y0 + b0, y0 + b1
+            else:
+                lx0, lx1, ly0, ly1 = x0 + b0, x0 + b1, y0 + a0, y0 + a1
+            ring = np.array([[lx0, ly0], [lx1, ly0], [lx1, ly1], [lx0, ly1]])
+            attrs: dict[str, Any] = {"block": (i, j), "lot": k}
+            if chamfer and abs(lx1 - x1) < 1e-9 and abs(ly1 - y1) < 1e-9:
+                c_m = min(CHAMFER_M, 0.4 * (lx1 - lx0), 0.4 * (ly1 - ly0))
+                ring = np.array([[lx0, ly0], [lx1, ly0], [lx1, ly1 - c_m], [lx1 - c_m, ly1], [lx0, ly1]])
+                attrs["kind"] = "chamfered corner"
+            lots.append((f"B{i}_{j}_L{k}", ring, _lot_height(rng), attrs))
+            k += 1
+    return lots
+
+
+def _lot_height(rng: np.random.Generator) -> float:
+    """A lot's height [m]: 10–60 m (70 %) or 60–120 m, whole metres."""
+    if rng.random() < 0.7:
+        return float(np.round(rng.uniform(10.0, 60.0)))
+    return float(np.round(rng.uniform(60.0, 120.0)))
+
+
+def _force_height_extremes(lots: list[_Lot]) -> None:
+    """The extremes of ``HEIGHT_RANGE_M`` always occur: the tallest lot becomes 120 m, the lowest 10 m."""
+    lot_idx = [q for q, p in enumerate(lots) if "tower" not in p[0]]
+    hs = np.array([lots[q][2] for q in lot_idx])
+    q_hi = lot_idx[int(np.argmax(hs))]
+    q_lo = lot_idx[int(np.argmin(hs))]
+    lots[q_hi] = (*lots[q_hi][:2], HEIGHT_RANGE_M[1], lots[q_hi][3])
+    lots[q_lo] = (*lots[q_lo][:2], HEIGHT_RANGE_M[0], lots[q_lo][3])
+
+
+def _streets(
+    x_streets: list[_Span],
+    y_streets: list[_Span],
+    size_m: float,
+    offset_m: float,
+    rotation_deg: float,
+    origin: tuple[float, float, float],
+) -> list[Street]:
+    """The streets as data: east–west ones (EW1…, run west → east, left = north), then north–south ones
+    (NS1…, run south → north, left = west), each across the whole city; ``origin``: (lat, lon, ground
+    height) of the frame."""
+    half = size_m / 2
+
+    def street(sid: str, axis_az_deg: float, width_m: float, cl: F64, fps: dict[str, F64]) -> Street:
+        return Street(sid, axis_az_deg, width_m, offset_m, cl, fps, _lonlat(cl, *origin),
+                      {s: _lonlat(p, *origin) for s, p in fps.items()})
+
+    streets = []
+    for k, (s0, s1) in enumerate(y_streets):
+        yc = (s0 + s1) / 2
+        cl = _rotated(np.array([[-half, yc], [half, yc]]), rotation_deg)
+        fps = {
+            "left": _rotated(np.array([[-half, s1 - offset_m], [half, s1 - offset_m]]), rotation_deg),
+            "right": _rotated(np.array([[-half, s0 + offset_m], [half, s0 + offset_m]]), rotation_deg),
+        }
+        streets.append(street(f"EW{k + 1}", float((90.0 + rotation_deg) % 360.0), float(s1 - s0), cl, fps))
+    for k, (s0, s1) in enumerate(x_streets):
+        xc = (s0 + s1) / 2
+        cl = _rotated(np.array([[xc, -half], [xc, half]]), rotation_deg)
+        fps = {
+            "left": _rotated(np.array([[s0 + offset_m, -half], [s0 + offset_m, half]]), rotation_deg),
+            "right": _rotated(np.array([[s1 - offset_m, -half], [s1 - offset_m, half]]), rotation_deg),
+        }
+        streets.append(street(f"NS{k + 1}", float(rotation_deg % 360.0), float(s1 - s0), cl, fps))
+    return streets
