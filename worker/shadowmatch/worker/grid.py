@@ -31,6 +31,7 @@ from shadowmatch.core.geodesy import (
     WGS84_A_M,
     WGS84_E2,
     ecef_to_enu,
+    enu_rotation,
     enu_to_geodetic,
     geodetic_to_ecef,
     geodetic_to_enu,
@@ -89,19 +90,12 @@ def ecef_to_tile(x: F64, y: F64, z: F64, scheme: TileScheme, tile: TileId) -> tu
 def ecef_rotation_to_tile(scheme: TileScheme, tile: TileId) -> F64:
     """(3, 3) rotation taking ECEF vectors to tile-frame vectors (rows: east, north, up)."""
     lon_c, lat_c = scheme.tile_center(tile)
-    lat = math.radians(lat_c)
-    lon = math.radians(lon_c)
-    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
-    return np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
+    return enu_rotation(lat_c, lon_c)
 
 
 def model_rotation_to_ecef(lat0_deg: float, lon0_deg: float) -> F64:
     """(3, 3) rotation taking model-frame vectors (east, north, up at the origin) to ECEF."""
-    lat = math.radians(lat0_deg)
-    lon = math.radians(lon0_deg)
-    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
-    r = np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
-    return r.T
+    return enu_rotation(lat0_deg, lon0_deg).T
 
 
 # --------------------------------------------------------------------------------------------------

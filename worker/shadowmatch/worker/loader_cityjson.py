@@ -27,7 +27,14 @@ import numpy as np
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
-from shadowmatch.worker.loader_common import RawBuilding, RawFile, RawSurface, crs_height_datum, normalise_crs
+from shadowmatch.worker.loader_common import (
+    RawBuilding,
+    RawFile,
+    RawSurface,
+    crs_height_datum,
+    normalise_crs,
+    parse_json,
+)
 
 __all__ = ["pick_lod", "read_cityjson"]
 
@@ -77,12 +84,7 @@ def _load_doc(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         else:
             if docs and isinstance(docs[0], dict) and docs[0].get("type") == "CityJSON" and len(docs) > 1:
                 return docs[0], docs[1:]
-    try:
-        doc = json.loads(data)
-    except json.JSONDecodeError as exc:
-        raise ModelError(f"{path}: not valid JSON (truncated or corrupt?): {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ModelError(f"{path}: not UTF-8 text: {exc}") from None
+    doc = parse_json(path, data)
     if not isinstance(doc, dict) or doc.get("type") not in ("CityJSON", "CityJSONFeature"):
         t = doc.get("type") if isinstance(doc, dict) else type(doc).__name__
         raise ModelError(f"{path}: not a CityJSON document (type {t!r}, expected 'CityJSON')")

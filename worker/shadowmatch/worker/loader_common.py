@@ -18,9 +18,11 @@ the point lies in the model.
 
 from __future__ import annotations
 
+import json
 import logging
 import re
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,10 +40,10 @@ __all__ = [
     "RawSurface",
     "crs_height_datum",
     "normalise_crs",
+    "parse_json",
 ]
 
 log = logging.getLogger("shadowmatch.worker.loaders")
-
 
 GEOGRAPHIC = "EPSG:4326"
 
@@ -172,6 +174,17 @@ def crs_height_datum(crs: str) -> tuple[str, str]:
     return "unknown", f"{crs}: a 2D CRS; it does not say which height datum z is in (usually national MSL-like)"
 
 
+def parse_json(path: Path, data: bytes) -> Any:
+    """The JSON document ``data`` read from ``path``; :class:`ModelError` naming the file when it is not
+    JSON."""
+    try:
+        return json.loads(data)
+    except json.JSONDecodeError as exc:
+        raise ModelError(f"{path}: not valid JSON (truncated or corrupt?): {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ModelError(f"{path}: not UTF-8 text: {exc}") from None
+
+
 def is_geographic(crs: str) -> bool:
     from pyproj import CRS
 
@@ -182,23 +195,31 @@ def is_geographic(crs: str) -> bool:
 # conversion to the local frame
 
 
-def file_to_lonlat(raw: RawFile) -> None:
-    """Replace every array's x/y by lon/lat [deg] in place (z untouched), one pyproj call per file."""
+def _map_vertices(raw: RawFile, fn: Callable[[F64], F64]) -> None:
+    """Replace every array of ``raw`` by ``fn`` of it, applied to all of the file's vertices at once
+    ((n, 3) → (n, 3): one vectorised call per file)."""
     if not raw.arrays:
         return
     lens = [len(a) for a in raw.arrays]
-    allp = np.concatenate(raw.arrays, axis=0)
-    crs = raw.crs
-    if crs in ("EPSG:4326", "OGC:CRS84") and raw.axis_order == "xy":
-        lon, lat = allp[:, 0], allp[:, 1]
-    else:
-        with np.errstate(invalid="ignore"):
-            lon, lat = to_lonlat(crs, allp[:, 0], allp[:, 1], axis_order=raw.axis_order, strict=False)
-    bad = ~(np.isfinite(lon) & np.isfinite(lat))
-    lon = np.where(bad, np.nan, lon)
-    lat = np.where(bad, np.nan, lat)
-    allp = np.column_stack([lon, lat, allp[:, 2]])
+    allp = fn(np.concatenate(raw.arrays, axis=0))
     raw.arrays = list(np.split(allp, np.cumsum(lens)[:-1]))
+
+
+def file_to_lonlat(raw: RawFile) -> None:
+    """Replace every array's x/y by lon/lat [deg] in place (z untouched), one pyproj call per file."""
+
+    def convert(allp: F64) -> F64:
+        if raw.crs in ("EPSG:4326", "OGC:CRS84") and raw.axis_order == "xy":
+            lon, lat = allp[:, 0], allp[:, 1]
+        else:
+            with np.errstate(invalid="ignore"):
+                lon, lat = to_lonlat(raw.crs, allp[:, 0], allp[:, 1], axis_order=raw.axis_order, strict=False)
+        bad = ~(np.isfinite(lon) & np.isfinite(lat))
+        lon = np.where(bad, np.nan, lon)
+        lat = np.where(bad, np.nan, lat)
+        return np.column_stack([lon, lat, allp[:, 2]])
+
+    _map_vertices(raw, convert)
 
 
 def lonlat_bbox(files: list[RawFile]) -> tuple[float, float, float, float] | None:
@@ -217,24 +238,23 @@ def lonlat_bbox(files: list[RawFile]) -> tuple[float, float, float, float] | Non
 
 def file_to_local(raw: RawFile, lat0_deg: float, lon0_deg: float) -> None:
     """Replace lon/lat by local east/north [m] about (lat0, lon0) in place; z stays the datum height."""
-    if not raw.arrays:
-        return
-    lens = [len(a) for a in raw.arrays]
-    allp = np.concatenate(raw.arrays, axis=0)
-    ok = np.isfinite(allp[:, 0]) & np.isfinite(allp[:, 1])
-    if np.any(ok & (np.abs(allp[:, 1]) > 90.0)):
-        raise ModelError(
-            f"{raw.path}: latitudes outside [-90, 90] after converting from {raw.crs}: the file's coordinates "
-            "are probably not in that CRS (pass the right one with --crs)"
-        )
-    e = np.full(len(allp), np.nan)
-    n = np.full(len(allp), np.nan)
-    if ok.any():
-        ee, nn, _ = geodetic_to_enu(allp[ok, 1], allp[ok, 0], 0.0, lat0_deg, lon0_deg, 0.0)
-        e[ok] = ee
-        n[ok] = nn
-    allp = np.column_stack([e, n, allp[:, 2]])
-    raw.arrays = list(np.split(allp, np.cumsum(lens)[:-1]))
+
+    def convert(allp: F64) -> F64:
+        ok = np.isfinite(allp[:, 0]) & np.isfinite(allp[:, 1])
+        if np.any(ok & (np.abs(allp[:, 1]) > 90.0)):
+            raise ModelError(
+                f"{raw.path}: latitudes outside [-90, 90] after converting from {raw.crs}: the file's coordinates "
+                "are probably not in that CRS (pass the right one with --crs)"
+            )
+        e = np.full(len(allp), np.nan)
+        n = np.full(len(allp), np.nan)
+        if ok.any():
+            ee, nn, _ = geodetic_to_enu(allp[ok, 1], allp[ok, 0], 0.0, lat0_deg, lon0_deg, 0.0)
+            e[ok] = ee
+            n[ok] = nn
+        return np.column_stack([e, n, allp[:, 2]])
+
+    _map_vertices(raw, convert)
 
 
 # --------------------------------------------------------------------------------------------------

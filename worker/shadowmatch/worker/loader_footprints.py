@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.errors import ModelError
-from shadowmatch.worker.loader_common import RawBuilding, RawFile, normalise_crs
+from shadowmatch.worker.loader_common import RawBuilding, RawFile, normalise_crs, parse_json
 
 __all__ = ["feature_height_m", "read_footprints"]
 
@@ -45,32 +45,26 @@ def _num(v: Any, raw: RawFile, feature: str, key: str) -> float | None:
 
 def feature_height_m(props: dict[str, Any], storey_h_m: float, raw: RawFile, feature: str) -> tuple[float | None, float]:
     """(height above ground [m] or None, base above ground [m]) from a feature's properties."""
-    h = None
-    for key in ("height", "measuredHeight", "building:height"):
-        if key in props:
-            h = _num(props[key], raw, feature, key)
-            if h is not None:
-                break
+    h = _first_number(props, ("height", "measuredHeight", "building:height"), raw, feature)
     if h is None:
-        for key in ("building:levels", "levels"):
-            if key in props:
-                lv = _num(props[key], raw, feature, key)
-                if lv is not None:
-                    h = lv * storey_h_m
-                    break
-    base = 0.0
-    for key in ("min_height", "building:min_height", "base_height"):
-        if key in props:
-            b = _num(props[key], raw, feature, key)
-            if b is not None:
-                base = b
-                break
-    else:
-        if "building:min_level" in props:
-            b = _num(props["building:min_level"], raw, feature, "building:min_level")
-            if b is not None:
-                base = b * storey_h_m
+        levels = _first_number(props, ("building:levels", "levels"), raw, feature)
+        if levels is not None:
+            h = levels * storey_h_m
+    base = _first_number(props, ("min_height", "building:min_height", "base_height"), raw, feature)
+    if base is None:
+        min_level = _first_number(props, ("building:min_level",), raw, feature)
+        base = 0.0 if min_level is None else min_level * storey_h_m
     return h, base
+
+
+def _first_number(props: dict[str, Any], keys: tuple[str, ...], raw: RawFile, feature: str) -> float | None:
+    """The value [m] of the first of ``keys`` present in ``props`` with a value, or None."""
+    for key in keys:
+        if key in props:
+            v = _num(props[key], raw, feature, key)
+            if v is not None:
+                return v
+    return None
 
 
 def _add_polygon(raw: RawFile, coords: Any, feature: str) -> list[int]:
@@ -92,12 +86,7 @@ def _add_polygon(raw: RawFile, coords: Any, feature: str) -> list[int]:
 
 
 def _features_geojson(path: Path) -> tuple[list[tuple[Any, dict[str, Any], str]], str | None]:
-    try:
-        doc = json.loads(path.read_bytes())
-    except json.JSONDecodeError as exc:
-        raise ModelError(f"{path}: not valid JSON (truncated or corrupt?): {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ModelError(f"{path}: not UTF-8 text: {exc}") from None
+    doc = parse_json(path, path.read_bytes())
     if not isinstance(doc, dict):
         raise ModelError(f"{path}: not a GeoJSON object")
     crs_name = None

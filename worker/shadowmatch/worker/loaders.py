@@ -16,7 +16,6 @@ Degenerate polygons (NaN, fewer than 3 distinct vertices, zero area) are skipped
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections import Counter
@@ -29,7 +28,7 @@ import numpy as np
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.worker.loader_buildings import mesh_building, prism_building, surface_building
-from shadowmatch.worker.loader_common import RawFile, file_to_local, file_to_lonlat, lonlat_bbox
+from shadowmatch.worker.loader_common import RawFile, file_to_local, file_to_lonlat, lonlat_bbox, parse_json
 from shadowmatch.worker.model import Building, CityModel, ConstantTerrain, Terrain
 
 __all__ = ["MESH_SUFFIXES", "detect_format", "load_model"]
@@ -89,17 +88,7 @@ def _read_one(path: Path, opts: dict[str, Any]) -> list[RawFile]:
         raise ModelError(f"{path}: is a directory; pass the model files themselves")
     fmt = detect_format(path)
     if fmt == "json":
-        try:
-            doc = json.loads(path.read_bytes())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ModelError(f"{path}: not valid JSON: {exc}") from None
-        t = doc.get("type") if isinstance(doc, dict) else None
-        if t in ("CityJSON", "CityJSONFeature"):
-            fmt = "cityjson"
-        elif t in ("FeatureCollection", "Feature"):
-            fmt = "geojson"
-        else:
-            raise ModelError(f"{path}: JSON of type {t!r}: neither CityJSON nor GeoJSON (valid: {_FORMATS})")
+        fmt = _json_format(path)
     if fmt == "kml":
         from shadowmatch.worker.loader_kml import read_kml
 
@@ -119,6 +108,17 @@ def _read_one(path: Path, opts: dict[str, Any]) -> list[RawFile]:
     from shadowmatch.worker.loader_mesh import read_mesh
 
     return [read_mesh(path, crs=opts["crs"], mesh_origin=opts["mesh_origin"], up=opts["up"])]
+
+
+def _json_format(path: Path) -> str:
+    """'cityjson' or 'geojson' for a JSON file whose first bytes did not say: by its top-level type."""
+    doc = parse_json(path, path.read_bytes())
+    t = doc.get("type") if isinstance(doc, dict) else None
+    if t in ("CityJSON", "CityJSONFeature"):
+        return "cityjson"
+    if t in ("FeatureCollection", "Feature"):
+        return "geojson"
+    raise ModelError(f"{path}: JSON of type {t!r}: neither CityJSON nor GeoJSON (valid: {_FORMATS})")
 
 
 def _merge_datum(files: list[RawFile]) -> str:
