@@ -62,15 +62,6 @@ def _srs_dim(el: Any) -> int | None:
     return None
 
 
-def _srs_name(el: Any) -> str | None:
-    while el is not None:
-        s = el.get("srsName")
-        if s:
-            return str(s)
-        el = el.getparent()
-    return None
-
-
 def _ring_coords(lr: Any, path: Path, feature: str, default_dim: int) -> F64:
     """(k, 3) coordinates of a gml:LinearRing (posList, pos, or GML 2 coordinates)."""
     pos_list = [c for c in lr if _local(c.tag) == "posList"]

@@ -45,8 +45,6 @@ __all__ = [
 
 log = logging.getLogger("shadowmatch.worker.loaders")
 
-GEOGRAPHIC = "EPSG:4326"
-
 
 @dataclass
 class RawSurface:
