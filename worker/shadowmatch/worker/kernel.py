@@ -23,7 +23,8 @@ into the two-level grid of :func:`shadowmatch.worker.skymask._grid_index`; the d
    bit-identical winners (the visiting order is the same either way).
 
 One thread (parallelism is over tiles); every helper is ``inline="always"`` so the compiled loop is
-one function.
+one function. Helpers that take the boundary arrays cost time in the innermost (per edge, per bin)
+loop, so the per-bin update stays in :func:`project_points` (docs/worker.md, "Named parts, same speed").
 """
 
 from __future__ import annotations
