@@ -52,16 +52,16 @@ from typing import Any
 
 import numpy as np
 
-from shadowmatch.core.errors import ArchiveError, InputError, TileFormatError
+from shadowmatch.core.errors import ArchiveError, InputError
 from shadowmatch.core.tileformat import (
     DEFAULT_QUANTUM_M,
     FORMAT_VERSION,
     TileBoundaries,
     encode_tile,
     read_header,
-    verify_tile,
 )
 from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.worker.staging import Staging, staged_ok, task_key, tile_name
 
 __all__ = ["BuildParams", "BuildReport", "TileResult", "build_archive", "model_digest"]
 
@@ -181,75 +181,6 @@ def model_digest(model: Any) -> str:
 
 
 # --------------------------------------------------------------------------------------------------
-# Staging (fsspec)
-# --------------------------------------------------------------------------------------------------
-
-
-class Staging:
-    """The staging area: one file per tile result under an fsspec URL or a local path."""
-
-    def __init__(self, url: str) -> None:
-        import fsspec.core
-
-        self.url = str(url)
-        self.fs, self.root = fsspec.core.url_to_fs(self.url)
-        self.local = "file" in (self.fs.protocol if isinstance(self.fs.protocol, tuple) else (self.fs.protocol,))
-        self.fs.makedirs(self.root, exist_ok=True)
-
-    def path(self, name: str) -> str:
-        return f"{self.root.rstrip('/')}/{name}"
-
-    def write(self, name: str, data: bytes) -> None:
-        """Write atomically (temp + rename locally; one put on object stores). Idempotent."""
-        target = self.path(name)
-        if self.local:
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=self.root)
-            try:
-                with os.fdopen(fd, "wb") as f:
-                    f.write(data)
-                os.replace(tmp, target)
-            except BaseException:
-                with contextlib.suppress(OSError):
-                    os.unlink(tmp)
-                raise
-        else:
-            self.fs.pipe_file(target, data)
-
-    def read(self, name: str) -> bytes | None:
-        try:
-            if self.local:
-                with open(self.path(name), "rb") as f:
-                    return f.read()
-            return bytes(self.fs.cat_file(self.path(name)))
-        except FileNotFoundError:
-            return None
-
-    def remove(self) -> None:
-        with contextlib.suppress(FileNotFoundError):
-            self.fs.rm(self.root, recursive=True)
-
-
-def _tile_name(tile: TileId, key: str) -> str:
-    return f"{tile.z}-{tile.x}-{tile.y}.{key}.tile"
-
-
-def _task_key(build_key: str, tile: TileId) -> str:
-    return hashlib.sha256(f"{build_key}/{tile}".encode()).hexdigest()[:20]
-
-
-def _staged_ok(payload: bytes | None, tile: TileId) -> bool:
-    if payload is None:
-        return False
-    if len(payload) == 0:
-        return True
-    try:
-        verify_tile(payload, expect=tile)
-    except TileFormatError:
-        return False
-    return True
-
-
-# --------------------------------------------------------------------------------------------------
 # The job shipped to every worker, and the per-tile task
 # --------------------------------------------------------------------------------------------------
 
@@ -318,10 +249,10 @@ def _run_tile(job: _Job, tile: TileId) -> TileResult:
     t0 = time.perf_counter()
     prep = _prepare(job)
     tile = TileId(*tile)
-    name = _tile_name(tile, _task_key(job.build_key, tile))
+    name = tile_name(tile, task_key(job.build_key, tile))
     n_side = job.scheme.points_per_side
     staged = prep.staging.read(name)
-    if _staged_ok(staged, tile):
+    if staged_ok(staged, tile):
         assert staged is not None
         n_out = read_header(staged).n_outdoor if staged else 0
         return TileResult(tile, n_side * n_side, n_out, len(staged), time.perf_counter() - t0, True)
@@ -616,8 +547,8 @@ def _pack(stage: Staging, build_key: str, built: list[TileId], metadata: dict[st
     payload_bytes = 0
     with ArchiveWriter(local_out, metadata) as w:
         for t in built:
-            data = stage.read(_tile_name(t, _task_key(build_key, t)))
-            if not _staged_ok(data, t) or not data:
+            data = stage.read(tile_name(t, task_key(build_key, t)))
+            if not staged_ok(data, t) or not data:
                 raise ArchiveError(f"staged tile {t} vanished or is corrupt in {stage.url}; rerun the build")
             payload_bytes += len(data)
             w.add_tile(t, data)
