@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,8 @@ from shadowmatch.worker.loader_common import (
 )
 
 __all__ = ["pick_lod", "read_cityjson"]
+
+log = logging.getLogger("shadowmatch.worker.loaders")
 
 _SOLIDS = ("Solid",)
 _MULTISOLIDS = ("MultiSolid", "CompositeSolid")
@@ -148,25 +151,8 @@ def read_cityjson(
     path: Path, *, crs: str | None = None, lod: str | None = None, types: tuple[str, ...] = ("Building", "BuildingPart")
 ) -> RawFile:
     """Parse a CityJSON file into a :class:`RawFile` (coordinates in its CRS)."""
-    import logging
-
-    log = logging.getLogger("shadowmatch.worker.loaders")
     doc, features = _load_doc(path)
-    declared = None
-    md: dict[str, Any] = doc["metadata"] if isinstance(doc.get("metadata"), dict) else {}
-    if md.get("referenceSystem"):
-        declared = normalise_crs(md["referenceSystem"], path=path, what="metadata.referenceSystem")
-    if crs is not None:
-        use = normalise_crs(crs, path=path, what="--crs")
-        if declared and declared != use:
-            log.warning("%s: declares CRS %s; using %s as requested", path, declared, use)
-    elif declared:
-        use = declared
-    else:
-        raise ModelError(
-            f"{path}: the CityJSON file declares no CRS (metadata.referenceSystem is missing); pass one with "
-            "--crs / crs=, e.g. EPSG:28992 (Dutch RD New) or EPSG:7415 (RD New + NAP height)"
-        )
+    use = _file_crs(path, doc, crs)
     datum, note = crs_height_datum(use)
     raw = RawFile(path=path, crs=use, height_datum=datum)
     raw.notes.append(f"{path.name}: {note}")
@@ -178,7 +164,39 @@ def read_cityjson(
     templates = doc.get("geometry-templates") or {}
     tverts = _vertices(path, templates.get("vertices-templates", []), None, "geometry-templates") if templates else None
     tgeoms = templates.get("templates", []) if templates else []
+    n_fallback = 0
+    for objs, verts in _object_chunks(path, doc, features, transform):
+        for oid, obj in objs.items():
+            n_fallback += _read_object(raw, path, oid, obj, verts, (tverts, tgeoms), lod, types)
+    if n_fallback:
+        raw.notes.append(f"{path.name}: {n_fallback} objects have no LoD ≤ {lod}: used their lowest")
+    return raw
 
+
+def _file_crs(path: Path, doc: dict[str, Any], crs: str | None) -> str:
+    """The CRS to read the file in: ``crs`` (a warning when the file declares another), else its
+    ``metadata.referenceSystem``; :class:`ModelError` without either."""
+    declared = None
+    md: dict[str, Any] = doc["metadata"] if isinstance(doc.get("metadata"), dict) else {}
+    if md.get("referenceSystem"):
+        declared = normalise_crs(md["referenceSystem"], path=path, what="metadata.referenceSystem")
+    if crs is not None:
+        use = normalise_crs(crs, path=path, what="--crs")
+        if declared and declared != use:
+            log.warning("%s: declares CRS %s; using %s as requested", path, declared, use)
+        return use
+    if declared:
+        return declared
+    raise ModelError(
+        f"{path}: the CityJSON file declares no CRS (metadata.referenceSystem is missing); pass one with "
+        "--crs / crs=, e.g. EPSG:28992 (Dutch RD New) or EPSG:7415 (RD New + NAP height)"
+    )
+
+
+def _object_chunks(
+    path: Path, doc: dict[str, Any], features: list[dict[str, Any]], transform: Any
+) -> list[tuple[dict[str, Any], F64]]:
+    """(CityObjects, their vertices) of the document and of every CityJSON Lines feature after it."""
     chunks: list[tuple[dict[str, Any], F64]] = []
     v = _vertices(path, doc.get("vertices", []), transform, "vertices")
     if doc.get("type") == "CityJSONFeature":
@@ -191,77 +209,105 @@ def read_cityjson(
         if not isinstance(feat, dict) or not isinstance(feat.get("CityObjects"), dict):
             raise ModelError(f"{path}: line {k + 2}: not a CityJSONFeature with 'CityObjects'")
         chunks.append((feat["CityObjects"], _vertices(path, feat.get("vertices", []), transform, f"line {k + 2}")))
+    return chunks
 
-    n_fallback = 0
-    for objs, verts in chunks:
-        for oid, obj in objs.items():
-            feature = f"CityObject {oid!r}"
-            if not isinstance(obj, dict):
-                raise ModelError(f"{path}: {feature}: not a JSON object")
-            otype = obj.get("type", "?")
-            geoms = [g for g in (obj.get("geometry") or []) if isinstance(g, dict)]
-            is_relief = otype == "TINRelief"
-            if otype not in types and not is_relief:
-                raw.ignored[str(otype)] += 1
-                continue
-            if not geoms:
-                continue  # e.g. a Building whose parts carry the geometry
-            li, fb = pick_lod([_lod_value(g) for g in geoms], lod)
-            n_fallback += fb
-            geom = geoms[li]
-            surf_sem: list[dict[str, Any]] = (geom.get("semantics") or {}).get("surfaces") or []
+
+def _read_object(
+    raw: RawFile,
+    path: Path,
+    oid: str,
+    obj: Any,
+    verts: F64,
+    templates: tuple[F64 | None, list[Any]],
+    lod: str | None,
+    types: tuple[str, ...],
+) -> bool:
+    """Add one CityObject to ``raw``: a building of ``types`` (its geometry at the chosen LoD), terrain
+    points of a ``TINRelief``, or an ignored object (counted). True if it had no LoD ≤ ``lod`` (its
+    lowest was used)."""
+    feature = f"CityObject {oid!r}"
+    if not isinstance(obj, dict):
+        raise ModelError(f"{path}: {feature}: not a JSON object")
+    otype = obj.get("type", "?")
+    geoms = [g for g in (obj.get("geometry") or []) if isinstance(g, dict)]
+    is_relief = otype == "TINRelief"
+    if otype not in types and not is_relief:
+        raw.ignored[str(otype)] += 1
+        return False
+    if not geoms:
+        return False  # e.g. a Building whose parts carry the geometry
+    li, fb = pick_lod([_lod_value(g) for g in geoms], lod)
+    geom = geoms[li]
+    vv, surfaces, surf_sem, lod_used = _geometry(path, feature, geom, verts, templates)
+    rsurfs = _raw_surfaces(raw, path, feature, surfaces, vv, surf_sem)
+    if is_relief:
+        raw.ground_arrays.extend(i for s in rsurfs for i in s.rings)
+        return fb
+    attrs: dict[str, Any] = {"type": otype, "lod": geom.get("lod") if geom.get("type") != "GeometryInstance" else lod_used}
+    if obj.get("parents"):
+        attrs["parent"] = obj["parents"][0]
+    a = obj.get("attributes")
+    if isinstance(a, dict):
+        for key in ("measuredHeight", "roofType", "storeysAboveGround", "yearOfConstruction"):
+            if key in a:
+                attrs[key] = a[key]
+    raw.buildings.append(
+        RawBuilding(id=str(oid), kind="surfaces", surfaces=rsurfs, try_prism=lod_used < 2.0, attributes=attrs)
+    )
+    return fb
+
+
+def _geometry(
+    path: Path, feature: str, geom: dict[str, Any], verts: F64, templates: tuple[F64 | None, list[Any]]
+) -> tuple[F64, list[tuple[list[list[int]], Any]], list[Any], float]:
+    """(vertices, surfaces, semantic surfaces, LoD) of one geometry; a GeometryInstance is its template's
+    vertices × ``transformationMatrix`` + the reference point."""
+    tverts, tgeoms = templates
+    surf_sem: list[dict[str, Any]] = (geom.get("semantics") or {}).get("surfaces") or []
+    try:
+        if geom.get("type") == "GeometryInstance":
+            ti = int(geom["template"])
+            if tverts is None or not (0 <= ti < len(tgeoms)):
+                raise ValueError(f"template {ti} does not exist (the file has {len(tgeoms)} geometry templates)")
+            m = np.asarray(geom.get("transformationMatrix", np.eye(4).ravel()), dtype=np.float64).reshape(4, 4)
+            ref = verts[int(geom["boundaries"][0])]
+            tg = tgeoms[ti]
+            vv = (np.column_stack([tverts, np.ones(len(tverts))]) @ m.T)[:, :3] + ref
+            surfaces = _surfaces_of(tg)
+            surf_sem = (tg.get("semantics") or {}).get("surfaces") or []
+            lod_used = _lod_value(tg)
+        else:
+            vv = verts
+            surfaces = _surfaces_of(geom)
+            lod_used = _lod_value(geom)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise ModelError(f"{path}: {feature}: bad geometry: {exc}") from None
+    return vv, surfaces, surf_sem, lod_used
+
+
+def _raw_surfaces(
+    raw: RawFile, path: Path, feature: str, surfaces: list[tuple[list[list[int]], Any]], vv: F64, surf_sem: list[Any]
+) -> list[RawSurface]:
+    """The surfaces' rings registered in ``raw`` (empty surfaces skipped and counted), with their semantic
+    type ('RoofSurface', …) when the geometry has one."""
+    rsurfs: list[RawSurface] = []
+    for rings, si in surfaces:
+        if not isinstance(rings, list) or not rings:
+            raw.skip("empty surface", feature)
+            continue
+        idxs = []
+        for ring in rings:
             try:
-                if geom.get("type") == "GeometryInstance":
-                    ti = int(geom["template"])
-                    if tverts is None or not (0 <= ti < len(tgeoms)):
-                        raise ValueError(f"template {ti} does not exist (the file has {len(tgeoms)} geometry templates)")
-                    m = np.asarray(geom.get("transformationMatrix", np.eye(4).ravel()), dtype=np.float64).reshape(4, 4)
-                    ref = verts[int(geom["boundaries"][0])]
-                    tg = tgeoms[ti]
-                    vv = (np.column_stack([tverts, np.ones(len(tverts))]) @ m.T)[:, :3] + ref
-                    surfaces = _surfaces_of(tg)
-                    surf_sem = (tg.get("semantics") or {}).get("surfaces") or []
-                    lod_used = _lod_value(tg)
-                else:
-                    vv = verts
-                    surfaces = _surfaces_of(geom)
-                    lod_used = _lod_value(geom)
-            except (KeyError, TypeError, ValueError, IndexError) as exc:
-                raise ModelError(f"{path}: {feature}: bad geometry: {exc}") from None
-            rsurfs: list[RawSurface] = []
-            for rings, si in surfaces:
-                if not isinstance(rings, list) or not rings:
-                    raw.skip("empty surface", feature)
-                    continue
-                idxs = []
-                for ring in rings:
-                    try:
-                        ia = np.asarray(ring, dtype=np.int64).reshape(-1)
-                    except (TypeError, ValueError):
-                        raise ModelError(f"{path}: {feature}: a ring is not a list of vertex indices: {str(ring)[:60]}") from None
-                    if ia.size and (ia.min() < 0 or ia.max() >= len(vv)):
-                        raise ModelError(
-                            f"{path}: {feature}: vertex index {int(ia.max())} out of range (the file has {len(vv)} vertices)"
-                        )
-                    idxs.append(raw.add(vv[ia]))
-                semantic = None
-                if isinstance(si, int) and 0 <= si < len(surf_sem) and isinstance(surf_sem[si], dict):
-                    semantic = surf_sem[si].get("type")
-                rsurfs.append(RawSurface(rings=idxs, semantic=semantic))
-            if is_relief:
-                raw.ground_arrays.extend(i for s in rsurfs for i in s.rings)
-                continue
-            attrs: dict[str, Any] = {"type": otype, "lod": geom.get("lod") if geom.get("type") != "GeometryInstance" else lod_used}
-            if obj.get("parents"):
-                attrs["parent"] = obj["parents"][0]
-            a = obj.get("attributes")
-            if isinstance(a, dict):
-                for key in ("measuredHeight", "roofType", "storeysAboveGround", "yearOfConstruction"):
-                    if key in a:
-                        attrs[key] = a[key]
-            raw.buildings.append(
-                RawBuilding(id=str(oid), kind="surfaces", surfaces=rsurfs, try_prism=lod_used < 2.0, attributes=attrs)
-            )
-    if n_fallback:
-        raw.notes.append(f"{path.name}: {n_fallback} objects have no LoD ≤ {lod}: used their lowest")
-    return raw
+                ia = np.asarray(ring, dtype=np.int64).reshape(-1)
+            except (TypeError, ValueError):
+                raise ModelError(f"{path}: {feature}: a ring is not a list of vertex indices: {str(ring)[:60]}") from None
+            if ia.size and (ia.min() < 0 or ia.max() >= len(vv)):
+                raise ModelError(
+                    f"{path}: {feature}: vertex index {int(ia.max())} out of range (the file has {len(vv)} vertices)"
+                )
+            idxs.append(raw.add(vv[ia]))
+        semantic = None
+        if isinstance(si, int) and 0 <= si < len(surf_sem) and isinstance(surf_sem[si], dict):
+            semantic = surf_sem[si].get("type")
+        rsurfs.append(RawSurface(rings=idxs, semantic=semantic))
+    return rsurfs
