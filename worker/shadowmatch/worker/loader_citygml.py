@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import logging
 import re
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,8 @@ from shadowmatch.worker.loader_cityjson import pick_lod
 from shadowmatch.worker.loader_common import RawBuilding, RawFile, RawSurface, crs_height_datum, normalise_crs
 
 __all__ = ["read_citygml"]
+
+log = logging.getLogger("shadowmatch.worker.loaders")
 
 _GML_ID = "{http://www.opengis.net/gml}id"
 _XLINK = "{http://www.w3.org/1999/xlink}href"
@@ -143,20 +146,7 @@ def _semantic(poly: Any, building: Any) -> str | None:
 
 def read_citygml(path: Path, *, crs: str | None = None, lod: str | None = None) -> RawFile:
     """Parse a CityGML file into a :class:`RawFile` (coordinates in its CRS)."""
-    import logging
-
-    from lxml import etree
-
-    log = logging.getLogger("shadowmatch.worker.loaders")
-    try:
-        tree = etree.parse(str(path), parser=etree.XMLParser(resolve_entities=False, huge_tree=True, no_network=True))
-    except etree.XMLSyntaxError as exc:
-        raise ModelError(f"{path}: not well-formed XML (CityGML): {exc}") from None
-    except OSError as exc:
-        raise ModelError(f"{path}: cannot read: {exc}") from None
-    root = tree.getroot()
-    if _local(root.tag) != "CityModel":
-        raise ModelError(f"{path}: root element is <{_local(root.tag)}>, expected <CityModel> (CityGML 1.0/2.0)")
+    root = _parse(path)
     ids: dict[str, Any] = {}
     srs_seen: set[str] = set()
     for el in root.iter():
@@ -168,7 +158,38 @@ def read_citygml(path: Path, *, crs: str | None = None, lod: str | None = None) 
         s = el.get("srsName")
         if s:
             srs_seen.add(s)
-    env_dim = 3
+    use, axis = _file_crs(path, srs_seen, crs)
+    datum, note = crs_height_datum(use)
+    raw = RawFile(path=path, crs=use, height_datum=datum, axis_order=axis)
+    raw.notes.append(f"{path.name}: {note}")
+
+    buildings = [el for el in root.iter() if isinstance(el.tag, str) and _is_building(el)]
+    if not buildings:
+        raw.ignored["no bldg:Building in file"] += 1
+    for index, b in enumerate(buildings):
+        _read_building(raw, path, b, _gml_id(b) or f"#{index}", ids, lod)
+    return raw
+
+
+def _parse(path: Path) -> Any:
+    """The document's root element, a ``CityModel``."""
+    from lxml import etree
+
+    try:
+        tree = etree.parse(str(path), parser=etree.XMLParser(resolve_entities=False, huge_tree=True, no_network=True))
+    except etree.XMLSyntaxError as exc:
+        raise ModelError(f"{path}: not well-formed XML (CityGML): {exc}") from None
+    except OSError as exc:
+        raise ModelError(f"{path}: cannot read: {exc}") from None
+    root = tree.getroot()
+    if _local(root.tag) != "CityModel":
+        raise ModelError(f"{path}: root element is <{_local(root.tag)}>, expected <CityModel> (CityGML 1.0/2.0)")
+    return root
+
+
+def _file_crs(path: Path, srs_seen: set[str], crs: str | None) -> tuple[str, str]:
+    """(CRS, axis order) to read the file in: ``crs`` in x/y order (a warning when the file declares
+    another), else the file's one ``srsName``, in the CRS's own axis order when given as a URN or URL."""
     declared_text = None
     if srs_seen:
         if len(srs_seen) > 1:
@@ -178,94 +199,94 @@ def read_citygml(path: Path, *, crs: str | None = None, lod: str | None = None) 
         declared_text = sorted(srs_seen)[0]
     if crs is not None:
         use = normalise_crs(crs, path=path, what="--crs")
-        axis = "xy"
         if declared_text and normalise_crs(declared_text, path=path) != use:
             log.warning("%s: declares CRS %s; using %s as requested", path, declared_text, use)
-    elif declared_text:
+        return use, "xy"
+    if declared_text:
         use = normalise_crs(declared_text, path=path, what="srsName")
-        axis = "authority" if declared_text.lower().startswith(("urn:", "http")) else "xy"
-    else:
-        raise ModelError(
-            f"{path}: the CityGML file declares no CRS (no srsName); pass one with --crs / crs=, e.g. EPSG:25832"
-        )
-    datum, note = crs_height_datum(use)
-    raw = RawFile(path=path, crs=use, height_datum=datum, axis_order=axis)
-    raw.notes.append(f"{path.name}: {note}")
+        return use, "authority" if declared_text.lower().startswith(("urn:", "http")) else "xy"
+    raise ModelError(
+        f"{path}: the CityGML file declares no CRS (no srsName); pass one with --crs / crs=, e.g. EPSG:25832"
+    )
 
-    buildings = [el for el in root.iter() if isinstance(el.tag, str) and _is_building(el)]
-    if not buildings:
-        raw.ignored["no bldg:Building in file"] += 1
-    for index, b in enumerate(buildings):
-        bid = _gml_id(b) or f"#{index}"
-        feature = f"{_local(b.tag)} {bid!r}"
-        by_lod: dict[int, list[Any]] = {}
-        measured = None
-        for el in _own_iter(b):
-            ln = _local(el.tag)
-            if ln == "measuredHeight":
-                try:
-                    measured = float((el.text or "").strip())
-                except ValueError:
-                    raise ModelError(f"{path}: {feature}: measuredHeight {el.text!r} is not a number") from None
-                continue
-            m = _LOD_RE.match(ln)
-            if not m:
-                continue
-            level = int(m.group(1))
-            polys = by_lod.setdefault(level, [])
-            for sub in el.iter():
-                if not isinstance(sub.tag, str):
-                    continue
-                sl = _local(sub.tag)
-                if sl in ("Polygon", "Triangle"):
-                    polys.append(sub)
-                href = sub.get(_XLINK)
-                if href:
-                    target = ids.get(href.lstrip("#"))
-                    if target is None:
-                        raise ModelError(f"{path}: {feature}: xlink:href {href!r} points to no element with that gml:id")
-                    if _local(target.tag) in ("Polygon", "Triangle"):
-                        polys.append(target)
-                    else:
-                        polys.extend(t for t in target.iter() if _local(t.tag) in ("Polygon", "Triangle"))
-        by_lod = {k: v for k, v in by_lod.items() if v}
-        if not by_lod:
-            raw.skip("building without geometry", feature)
+
+def _polygons_by_lod(path: Path, feature: str, b: Any, ids: dict[str, Any]) -> tuple[dict[int, list[Any]], float | None]:
+    """The building's own polygons per LoD (``lodN…`` elements, xlink:href references followed) and its
+    measuredHeight."""
+    by_lod: dict[int, list[Any]] = {}
+    measured = None
+    for el in _own_iter(b):
+        ln = _local(el.tag)
+        if ln == "measuredHeight":
+            try:
+                measured = float((el.text or "").strip())
+            except ValueError:
+                raise ModelError(f"{path}: {feature}: measuredHeight {el.text!r} is not a number") from None
             continue
-        levels = sorted(by_lod)
-        if levels == [0] and measured is None:
-            raw.skip("LoD0 footprint without measuredHeight", feature)
+        m = _LOD_RE.match(ln)
+        if not m:
             continue
-        cand = [lv for lv in levels if lv > 0 or measured is not None]
-        li, _fb = pick_lod([float(x) for x in cand], lod)
-        level = cand[li]
-        seen: set[int] = set()
-        dim_default = _srs_dim(b) or env_dim
-        surfaces: list[RawSurface] = []
-        for poly in by_lod[level]:
-            if id(poly) in seen:
+        level = int(m.group(1))
+        polys = by_lod.setdefault(level, [])
+        for sub in el.iter():
+            if not isinstance(sub.tag, str):
                 continue
-            seen.add(id(poly))
-            rings = [_ring_coords(lr, path, feature, dim_default) for lr in _polygon_rings(poly)]
-            if not rings:
-                raw.skip("polygon without exterior ring", feature)
-                continue
-            surfaces.append(RawSurface(rings=[raw.add(r) for r in rings], semantic=_semantic(poly, b)))
-        attrs: dict[str, Any] = {"type": _local(b.tag), "lod": str(level)}
-        parent = b.getparent()
-        while parent is not None and not _is_building(parent):
-            parent = parent.getparent()
-        if parent is not None:
-            attrs["parent"] = _gml_id(parent) or "?"
-        if measured is not None:
-            attrs["measuredHeight"] = measured
-        if level == 0:
-            fps = [s.rings for s in surfaces]
-            base = min(float(np.nanmin(raw.arrays[s.rings[0]][:, 2])) for s in surfaces)
-            rb = RawBuilding(id=bid, kind="prism", footprints=fps, attributes=attrs)
-            rb.base_abs_m = base
-            rb.roof_abs_m = base + float(measured or 0.0)
-            raw.buildings.append(rb)
-        else:
-            raw.buildings.append(RawBuilding(id=bid, kind="surfaces", surfaces=surfaces, try_prism=level < 2, attributes=attrs))
-    return raw
+            sl = _local(sub.tag)
+            if sl in ("Polygon", "Triangle"):
+                polys.append(sub)
+            href = sub.get(_XLINK)
+            if href:
+                target = ids.get(href.lstrip("#"))
+                if target is None:
+                    raise ModelError(f"{path}: {feature}: xlink:href {href!r} points to no element with that gml:id")
+                if _local(target.tag) in ("Polygon", "Triangle"):
+                    polys.append(target)
+                else:
+                    polys.extend(t for t in target.iter() if _local(t.tag) in ("Polygon", "Triangle"))
+    return {k: v for k, v in by_lod.items() if v}, measured
+
+
+def _read_building(raw: RawFile, path: Path, b: Any, bid: str, ids: dict[str, Any], lod: str | None) -> None:
+    """Add one bldg:Building or BuildingPart to ``raw``, at the chosen LoD: an LoD0 footprint with its
+    measuredHeight as a prism, higher LoDs as surfaces (skipped and counted without geometry)."""
+    feature = f"{_local(b.tag)} {bid!r}"
+    by_lod, measured = _polygons_by_lod(path, feature, b, ids)
+    if not by_lod:
+        raw.skip("building without geometry", feature)
+        return
+    levels = sorted(by_lod)
+    if levels == [0] and measured is None:
+        raw.skip("LoD0 footprint without measuredHeight", feature)
+        return
+    cand = [lv for lv in levels if lv > 0 or measured is not None]
+    li, _fb = pick_lod([float(x) for x in cand], lod)
+    level = cand[li]
+    seen: set[int] = set()
+    dim_default = _srs_dim(b) or 3
+    surfaces: list[RawSurface] = []
+    for poly in by_lod[level]:
+        if id(poly) in seen:
+            continue
+        seen.add(id(poly))
+        rings = [_ring_coords(lr, path, feature, dim_default) for lr in _polygon_rings(poly)]
+        if not rings:
+            raw.skip("polygon without exterior ring", feature)
+            continue
+        surfaces.append(RawSurface(rings=[raw.add(r) for r in rings], semantic=_semantic(poly, b)))
+    attrs: dict[str, Any] = {"type": _local(b.tag), "lod": str(level)}
+    parent = b.getparent()
+    while parent is not None and not _is_building(parent):
+        parent = parent.getparent()
+    if parent is not None:
+        attrs["parent"] = _gml_id(parent) or "?"
+    if measured is not None:
+        attrs["measuredHeight"] = measured
+    if level == 0:
+        fps = [s.rings for s in surfaces]
+        base = min(float(np.nanmin(raw.arrays[s.rings[0]][:, 2])) for s in surfaces)
+        rb = RawBuilding(id=bid, kind="prism", footprints=fps, attributes=attrs)
+        rb.base_abs_m = base
+        rb.roof_abs_m = base + float(measured or 0.0)
+        raw.buildings.append(rb)
+    else:
+        raw.buildings.append(RawBuilding(id=bid, kind="surfaces", surfaces=surfaces, try_prism=level < 2, attributes=attrs))
