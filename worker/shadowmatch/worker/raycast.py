@@ -11,6 +11,7 @@ compare the two (docs/worker.md, "Ray-cast reference").
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -171,25 +172,7 @@ def raycast_reference(
     az_r = np.tile(az, n_p)
     if len(f) == 0 or n_p == 0:
         return np.zeros((n_p, n_az))
-    if engine == "auto":
-        try:
-            import embreex  # noqa: F401
-
-            engine = "embree"
-        except ImportError:
-            engine = "numpy"
-    if engine == "embree":
-        import trimesh
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-
-        rmi = RayMeshIntersector(trimesh.Trimesh(v, f, process=False))
-
-        def any_hit(sel: I64, d: F64) -> Bool:
-            return np.asarray(rmi.intersects_any(origins[sel], d), dtype=bool)
-    elif engine == "numpy":
-        any_hit = _NumpyRays(v, f, origins, az_r).any_hit
-    else:
-        raise InputError(f"engine must be 'auto', 'embree' or 'numpy', got {engine!r}")
+    any_hit = _any_hit_tester(engine, v, f, origins, az_r)
 
     def hit(el_rad: F64, sel: I64) -> Bool:
         if len(sel) == 0:
@@ -206,13 +189,7 @@ def raycast_reference(
         np.arange(0.0, low, low_scan_deg), np.arange(low, max_el_deg, scan_deg), [max_el_deg]
     ]))
     samples = np.radians(samples_deg)
-    top = np.full(n_r, -1, dtype=np.int64)
-    for j in range(len(samples) - 1, -1, -1):
-        sel = np.flatnonzero(top < 0)
-        if len(sel) == 0:
-            break
-        h = hit(np.full(len(sel), samples[j]), sel)
-        top[sel[h]] = j
+    top = _highest_hit(hit, samples, n_r)
     # 2. Binary search between the highest hitting sample and the next one.
     found = top >= 0
     if probe_el_deg is not None:
@@ -242,3 +219,41 @@ def raycast_reference(
         hi[active[~h]] = mid[~h]
     el = np.where(found, np.degrees(0.5 * (lo + hi)), 0.0)
     return el.reshape(n_p, n_az)
+
+
+def _any_hit_tester(engine: str, v: F64, f: I64, origins: F64, az_r: F64) -> Callable[[I64, F64], Bool]:
+    """``any_hit(sel, d)``: whether rays ``sel`` (from ``origins``, at azimuths ``az_r``) with unit
+    directions ``d`` hit any triangle; ``engine`` "embree", "numpy" or "auto" (embree when installed)."""
+    if engine == "auto":
+        try:
+            import embreex  # noqa: F401
+
+            engine = "embree"
+        except ImportError:
+            engine = "numpy"
+    if engine == "embree":
+        import trimesh
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+        rmi = RayMeshIntersector(trimesh.Trimesh(v, f, process=False))
+
+        def any_hit(sel: I64, d: F64) -> Bool:
+            return np.asarray(rmi.intersects_any(origins[sel], d), dtype=bool)
+
+        return any_hit
+    if engine == "numpy":
+        return _NumpyRays(v, f, origins, az_r).any_hit
+    raise InputError(f"engine must be 'auto', 'embree' or 'numpy', got {engine!r}")
+
+
+def _highest_hit(hit: Callable[[F64, I64], Bool], samples: F64, n_r: int) -> I64:
+    """Per ray, the index of the highest elevation of ``samples`` [rad] (ascending) whose ray hits, −1
+    for none: scanning down, each ray stops at its first hit."""
+    top = np.full(n_r, -1, dtype=np.int64)
+    for j in range(len(samples) - 1, -1, -1):
+        sel = np.flatnonzero(top < 0)
+        if len(sel) == 0:
+            break
+        h = hit(np.full(len(sel), samples[j]), sel)
+        top[sel[h]] = j
+    return top
