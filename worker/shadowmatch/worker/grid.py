@@ -1,6 +1,6 @@
 """Terrain, grid and indoor test: which tiles a model covers and which of their points are outdoors.
 
-Frames (see also :mod:`shadowmatch.worker.kernels`):
+Frames (see also :mod:`shadowmatch.worker.skymask`):
 
 - the **model frame** (:class:`~shadowmatch.worker.model.CityModel`): east/north [m] of the
   tangent-plane projection about the model origin (``geodetic_to_enu`` at height 0) and the height in
@@ -24,13 +24,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64, I64, Bool
 from shadowmatch.core.errors import InputError, ModelError
 from shadowmatch.core.geodesy import (
     WGS84_A_M,
     WGS84_E2,
     ecef_to_enu,
+    enu_rotation,
     enu_to_geodetic,
     geodetic_to_ecef,
     geodetic_to_enu,
@@ -47,7 +48,6 @@ __all__ = [
     "tile_points_in_model",
 ]
 
-F64 = NDArray[np.float64]
 
 
 def _radius_m(lat_deg: float) -> float:
@@ -90,19 +90,12 @@ def ecef_to_tile(x: F64, y: F64, z: F64, scheme: TileScheme, tile: TileId) -> tu
 def ecef_rotation_to_tile(scheme: TileScheme, tile: TileId) -> F64:
     """(3, 3) rotation taking ECEF vectors to tile-frame vectors (rows: east, north, up)."""
     lon_c, lat_c = scheme.tile_center(tile)
-    lat = math.radians(lat_c)
-    lon = math.radians(lon_c)
-    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
-    return np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
+    return enu_rotation(lat_c, lon_c)
 
 
 def model_rotation_to_ecef(lat0_deg: float, lon0_deg: float) -> F64:
     """(3, 3) rotation taking model-frame vectors (east, north, up at the origin) to ECEF."""
-    lat = math.radians(lat0_deg)
-    lon = math.radians(lon0_deg)
-    sl, cl, so, co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
-    r = np.array([[-so, co, 0.0], [-sl * co, -sl * so, cl], [cl * co, cl * so, sl]])
-    return r.T
+    return enu_rotation(lat0_deg, lon0_deg).T
 
 
 # --------------------------------------------------------------------------------------------------
@@ -130,11 +123,11 @@ class Footprints:
     def __len__(self) -> int:
         return len(self.geoms)
 
-    def near(self, geom: Any, distance_m: float) -> NDArray[np.int64]:
+    def near(self, geom: Any, distance_m: float) -> I64:
         """Indices of footprints within ``distance_m`` of ``geom``."""
         return np.asarray(self.tree.query(geom, predicate="dwithin", distance=distance_m), dtype=np.int64)
 
-    def indoor(self, e_m: F64, n_m: F64) -> NDArray[np.bool_]:
+    def indoor(self, e_m: F64, n_m: F64) -> Bool:
         """True where a model-frame point lies inside a footprint (boundary counts as outdoor)."""
         import shapely
 
@@ -230,7 +223,7 @@ class TilePoints:
     east_m: F64
     north_m: F64
     ground_h_m: F64
-    outdoor: NDArray[np.bool_]
+    outdoor: Bool
     height_m: float
 
     @property
@@ -262,9 +255,9 @@ def tile_points(
 
 
 def edges_to_ecef(edges: Any, lat0_deg: float, lon0_deg: float) -> Any:
-    """A model-frame :class:`~shadowmatch.worker.kernels.EdgeSet` in ECEF [m] (endpoints exact through
+    """A model-frame :class:`~shadowmatch.worker.edgesets.EdgeSet` in ECEF [m] (endpoints exact through
     :func:`model_to_ecef`; the silhouette normals rotated with the origin's axes)."""
-    from shadowmatch.worker.kernels import EdgeSet
+    from shadowmatch.worker.edgesets import EdgeSet
 
     e = edges.edges_m
     ax, ay, az = model_to_ecef(e[:, 0], e[:, 1], e[:, 2], lat0_deg, lon0_deg)

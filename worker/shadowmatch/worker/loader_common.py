@@ -18,16 +18,19 @@ the point lies in the model.
 
 from __future__ import annotations
 
+import json
 import logging
 import re
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from shadowmatch.core.arrays import F64, I64
+from shadowmatch.core.crs import to_lonlat
 from shadowmatch.core.errors import ModelError
 from shadowmatch.core.geodesy import geodetic_to_enu
 
@@ -37,14 +40,10 @@ __all__ = [
     "RawSurface",
     "crs_height_datum",
     "normalise_crs",
-    "to_lonlat",
+    "parse_json",
 ]
 
 log = logging.getLogger("shadowmatch.worker.loaders")
-
-F64 = NDArray[np.float64]
-
-GEOGRAPHIC = "EPSG:4326"
 
 
 @dataclass
@@ -78,7 +77,7 @@ class RawBuilding:
     surfaces: list[RawSurface] = field(default_factory=list)
     try_prism: bool = False
     mesh_array: int | None = None
-    mesh_faces: NDArray[np.int64] | None = None
+    mesh_faces: I64 | None = None
     attributes: dict[str, Any] = field(default_factory=dict)
 
 
@@ -173,40 +172,15 @@ def crs_height_datum(crs: str) -> tuple[str, str]:
     return "unknown", f"{crs}: a 2D CRS; it does not say which height datum z is in (usually national MSL-like)"
 
 
-def _horizontal(crs: str) -> Any:
-    from pyproj import CRS
-
-    c = CRS.from_user_input(crs)
-    if c.is_compound:
-        for s in c.sub_crs_list:
-            if not s.is_vertical:
-                return s
-    if len(c.axis_info) == 3 and not c.is_geographic:
-        try:
-            return c.to_2d()
-        except Exception:  # pragma: no cover - pyproj versions without to_2d
-            return c
-    if c.is_geographic and len(c.axis_info) == 3:
-        return c.to_2d()
-    return c
-
-
-def to_lonlat(x: F64, y: F64, crs: str, axis_order: str = "xy") -> tuple[F64, F64]:
-    """Horizontal coordinates in ``crs`` to (lon, lat) [deg] WGS84, vectorised (one pyproj call).
-
-    ``axis_order='xy'``: x is easting/longitude; ``'authority'``: the CRS's own axis order (GML posList).
-    """
-    from pyproj import CRS, Transformer
-
-    src = _horizontal(crs)
-    dst = CRS.from_epsg(4326)
-    if axis_order == "xy":
-        tr = Transformer.from_crs(src, dst, always_xy=True)
-        lon, lat = tr.transform(x, y)
-    else:
-        tr = Transformer.from_crs(src, dst, always_xy=False)
-        lat, lon = tr.transform(x, y)  # EPSG:4326 authority order is lat, lon
-    return np.asarray(lon, dtype=np.float64), np.asarray(lat, dtype=np.float64)
+def parse_json(path: Path, data: bytes) -> Any:
+    """The JSON document ``data`` read from ``path``; :class:`ModelError` naming the file when it is not
+    JSON."""
+    try:
+        return json.loads(data)
+    except json.JSONDecodeError as exc:
+        raise ModelError(f"{path}: not valid JSON (truncated or corrupt?): {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ModelError(f"{path}: not UTF-8 text: {exc}") from None
 
 
 def is_geographic(crs: str) -> bool:
@@ -219,23 +193,31 @@ def is_geographic(crs: str) -> bool:
 # conversion to the local frame
 
 
-def file_to_lonlat(raw: RawFile) -> None:
-    """Replace every array's x/y by lon/lat [deg] in place (z untouched), one pyproj call per file."""
+def _map_vertices(raw: RawFile, fn: Callable[[F64], F64]) -> None:
+    """Replace every array of ``raw`` by ``fn`` of it, applied to all of the file's vertices at once
+    ((n, 3) → (n, 3): one vectorised call per file)."""
     if not raw.arrays:
         return
     lens = [len(a) for a in raw.arrays]
-    allp = np.concatenate(raw.arrays, axis=0)
-    crs = raw.crs
-    if crs in ("EPSG:4326", "OGC:CRS84") and raw.axis_order == "xy":
-        lon, lat = allp[:, 0], allp[:, 1]
-    else:
-        with np.errstate(invalid="ignore"):
-            lon, lat = to_lonlat(allp[:, 0], allp[:, 1], crs, raw.axis_order)
-    bad = ~(np.isfinite(lon) & np.isfinite(lat))
-    lon = np.where(bad, np.nan, lon)
-    lat = np.where(bad, np.nan, lat)
-    allp = np.column_stack([lon, lat, allp[:, 2]])
+    allp = fn(np.concatenate(raw.arrays, axis=0))
     raw.arrays = list(np.split(allp, np.cumsum(lens)[:-1]))
+
+
+def file_to_lonlat(raw: RawFile) -> None:
+    """Replace every array's x/y by lon/lat [deg] in place (z untouched), one pyproj call per file."""
+
+    def convert(allp: F64) -> F64:
+        if raw.crs in ("EPSG:4326", "OGC:CRS84") and raw.axis_order == "xy":
+            lon, lat = allp[:, 0], allp[:, 1]
+        else:
+            with np.errstate(invalid="ignore"):
+                lon, lat = to_lonlat(raw.crs, allp[:, 0], allp[:, 1], axis_order=raw.axis_order, strict=False)
+        bad = ~(np.isfinite(lon) & np.isfinite(lat))
+        lon = np.where(bad, np.nan, lon)
+        lat = np.where(bad, np.nan, lat)
+        return np.column_stack([lon, lat, allp[:, 2]])
+
+    _map_vertices(raw, convert)
 
 
 def lonlat_bbox(files: list[RawFile]) -> tuple[float, float, float, float] | None:
@@ -254,24 +236,23 @@ def lonlat_bbox(files: list[RawFile]) -> tuple[float, float, float, float] | Non
 
 def file_to_local(raw: RawFile, lat0_deg: float, lon0_deg: float) -> None:
     """Replace lon/lat by local east/north [m] about (lat0, lon0) in place; z stays the datum height."""
-    if not raw.arrays:
-        return
-    lens = [len(a) for a in raw.arrays]
-    allp = np.concatenate(raw.arrays, axis=0)
-    ok = np.isfinite(allp[:, 0]) & np.isfinite(allp[:, 1])
-    if np.any(ok & (np.abs(allp[:, 1]) > 90.0)):
-        raise ModelError(
-            f"{raw.path}: latitudes outside [-90, 90] after converting from {raw.crs}: the file's coordinates "
-            "are probably not in that CRS (pass the right one with --crs)"
-        )
-    e = np.full(len(allp), np.nan)
-    n = np.full(len(allp), np.nan)
-    if ok.any():
-        ee, nn, _ = geodetic_to_enu(allp[ok, 1], allp[ok, 0], 0.0, lat0_deg, lon0_deg, 0.0)
-        e[ok] = ee
-        n[ok] = nn
-    allp = np.column_stack([e, n, allp[:, 2]])
-    raw.arrays = list(np.split(allp, np.cumsum(lens)[:-1]))
+
+    def convert(allp: F64) -> F64:
+        ok = np.isfinite(allp[:, 0]) & np.isfinite(allp[:, 1])
+        if np.any(ok & (np.abs(allp[:, 1]) > 90.0)):
+            raise ModelError(
+                f"{raw.path}: latitudes outside [-90, 90] after converting from {raw.crs}: the file's coordinates "
+                "are probably not in that CRS (pass the right one with --crs)"
+            )
+        e = np.full(len(allp), np.nan)
+        n = np.full(len(allp), np.nan)
+        if ok.any():
+            ee, nn, _ = geodetic_to_enu(allp[ok, 1], allp[ok, 0], 0.0, lat0_deg, lon0_deg, 0.0)
+            e[ok] = ee
+            n[ok] = nn
+        return np.column_stack([e, n, allp[:, 2]])
+
+    _map_vertices(raw, convert)
 
 
 # --------------------------------------------------------------------------------------------------
