@@ -252,3 +252,30 @@ def test_heavy_dependencies_stay_out_of_the_thin_parts() -> None:
             used[_part_of(m) or ""] |= THIRD[m]
     # heavy packages may appear only behind lazy imports inside functions of the core (pyproj in crs.py)
     assert not (used["client"] & heavy), used["client"] & heavy
+
+
+TEST_MAY_IMPORT = {
+    "core": {"core"},
+    "client": {"client", "core", "server"},  # a live server is the client's test dependency
+    "server": {"server", "core"},
+    "worker": {"worker", "core"},
+    "tools": set(PARTS),
+}
+
+
+@pytest.mark.parametrize("part", PARTS)
+def test_each_parts_tests_run_on_its_own_install(part: str) -> None:
+    """tests/<part> (and the tests/support modules it uses) import only what that part's install and its
+    test extra bring."""
+    files = sorted((REPO / "tests" / part).rglob("*.py")) + sorted((REPO / "tests" / "support").rglob("*.py"))
+    bad = []
+    for f in files:
+        tree = ast.parse(f.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            for n in names:
+                dst = _part_of(n)
+                if dst is not None and dst not in TEST_MAY_IMPORT[part]:
+                    bad.append(f"{f.relative_to(REPO)}: {n}")
+    assert not bad, "\n".join(bad)

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import json
-from datetime import date
 
 import pytest
 
-from shadowmatch.cli import main
 from shadowmatch.core.android import read_android, read_android_raw
 from shadowmatch.core.errors import ObservationError
 from shadowmatch.core.nmea import read_nmea
@@ -115,16 +113,3 @@ def test_unknown_and_missing_files(tmp_path) -> None:
         read_observations(tmp_path / "nope.nmea")
     with pytest.raises(ObservationError, match="unknown format"):
         read_observations(p, format="ubx")
-
-
-def test_cli_obs_convert_nmea(tmp_path, capsys) -> None:
-    src = require(DATA / "nmea" / "pynmeagps" / "pygpsdata-nmea4.log")
-    out = tmp_path / "o.jsonl"
-    assert main(["obs", "convert", str(src), "-o", str(out)]) == 0
-    assert "wrote 1 epochs" in capsys.readouterr().out
-    assert len(read_jsonl(out)) == 1
-    gga = require(DATA / "nmea" / "pynmeagps" / "pygpsdata-mixed.log")
-    assert main(["obs", "convert", str(gga), "-o", str(out)]) == 1
-    assert "no date" in capsys.readouterr().err
-    assert main(["obs", "convert", str(gga), "-o", str(out), "--date", "2021-03-06"]) == 0
-    assert read_jsonl(out)[0].utc.date() == date(2021, 3, 6)

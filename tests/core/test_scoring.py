@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
@@ -19,7 +17,6 @@ from shadowmatch.core.scoring import (
     score_from_masks,
     table_from_matrix,
 )
-from tests.conftest import require
 
 # Wang, Groves & Ziebart 2013, Figures 8–11 (docs/matching.md), rows: observation, columns: invisible, diffracted, visible ("–" = no diffracted column)
 PAPER_TABLES = {
@@ -124,16 +121,3 @@ def test_shipped_model_has_provenance_and_is_increasing() -> None:
     assert pv["n_samples"] == 542
     p = m.p_los(np.arange(25.0, 51.0))
     assert np.all(np.diff(p) >= -1e-12) and p[-1] > 0.8 and p[0] < 0.2
-
-
-@pytest.mark.shared_data
-def test_fit_on_smartloc_matches_shipped(shared_data, tmp_path) -> None:
-    from shadowmatch.cli import main
-
-    src = require(shared_data / "smartloc" / "tu_chemnitz_berlin_1_raw.csv")
-    out = tmp_path / "coeffs.json"
-    assert main(["fit-cn0", str(src), "-o", str(out)]) == 0
-    fitted = CN0Model.model_validate(json.loads(out.read_text()))
-    assert fitted.provenance["n_los"] == 279 and fitted.provenance["n_nlos"] == 263
-    assert np.allclose(fitted.coefficients, default_cn0_model().coefficients, rtol=1e-9)
-    assert 35.0 < fitted.threshold_dbhz() < 42.0
