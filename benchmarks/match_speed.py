@@ -41,10 +41,10 @@ def _best_ms(fn, repeat: int = 200) -> float:
     for _ in range(10):
         fn()
     ts = []
-    for _ in range(repeat):
-        t = time.perf_counter()
+    for _ in range(repeat):  # CPU time: the machines running benchmarks are shared
+        t = time.process_time()
         fn()
-        ts.append(time.perf_counter() - t)
+        ts.append(time.process_time() - t)
     return float(np.median(ts) * 1e3)
 
 

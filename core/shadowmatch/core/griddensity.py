@@ -93,11 +93,14 @@ class GridDensity:
         h, w = p.shape
         pad = max(math.ceil(4.0 * s + max(abs(sh[0]), abs(sh[1]))) + 1 for sh, s, _ in steps)
         hh, ww = _fft_size(h + 2 * pad), _fft_size(w + 2 * pad)
-        fy = np.fft.fftfreq(hh)[:, None]
-        fx = np.fft.rfftfreq(ww)[None, :]
+        fy = np.fft.fftfreq(hh)
+        fx = np.fft.rfftfreq(ww)
         transfer = np.zeros((hh, ww // 2 + 1), dtype=np.complex128)
-        for (sx, sy), s, wt in steps:
-            transfer += wt * np.exp(-2.0 * (math.pi * s) ** 2 * (fx**2 + fy**2) - 2j * math.pi * (fx * sx + fy * sy))
+        for (sx, sy), s, wt in steps:  # a Gaussian's transfer function is separable: an outer product
+            a = -2.0 * (math.pi * s) ** 2
+            ty = np.exp(a * fy * fy - 2j * math.pi * fy * sy)
+            tx = np.exp(a * fx * fx - 2j * math.pi * fx * sx)
+            transfer += np.multiply.outer(wt * ty, tx)
         grid = np.zeros((hh, ww))
         grid[pad : pad + h, pad : pad + w] = p
         out = np.fft.irfft2(np.fft.rfft2(grid) * transfer, s=(hh, ww))[: h + 2 * pad, : w + 2 * pad]

@@ -171,23 +171,23 @@ def _ranging_loglik(
     vis = a_full[rd.index].T  # (n, m) predicted in line of sight
     red = a_red[rd.index].T
     b, log_fac = clock_offsets(v, vis, rd.group, rd.sigma_m)
-    d = v
-    d -= b
+    d = (v - b).astype(np.float32)  # residuals of tens of metres: float32 is exact enough, and twice as fast
     pd = cfg.p_min if cfg.p_diffracted is None else cfg.p_diffracted
     code = vis.astype(np.int8)
     code += red  # 0 blocked, 1 diffracted, 2 visible
     bb = np.array([cfg.p_min, pd, cfg.p_max])
-    sig = rd.sigma_m[None, :]
+    sig = rd.sigma_m.astype(np.float32)[None, :]
     # constant parts per (state, satellite): log P_BB (+ log P_C/N0) and log(1 − P_BB) (+ log(1 − P_C/N0))
     pc = p_los if p_los is not None else np.full(len(rd), 0.5)  # discrete schemes: no C/N0 evidence here
     c_los = np.log(bb)[:, None] + np.log(pc)[None, :]
     c_nlos = np.log1p(-bb)[:, None] + np.log1p(-pc)[None, :]
     cols = np.arange(len(rd))[None, :]
     l_los = log_gauss(d, sig)
-    l_los += c_los[code, cols]
+    l_los += c_los.astype(np.float32)[code, cols]
     l_nlos = log_emg(d, sig, cfg.nlos_delay_m)
-    l_nlos += c_nlos[code, cols]
-    return np.asarray(np.logaddexp(l_los, l_nlos, out=l_los).sum(axis=1) + log_fac, dtype=np.float64)
+    l_nlos += c_nlos.astype(np.float32)[code, cols]
+    total = np.logaddexp(l_los, l_nlos, out=l_los).sum(axis=1, dtype=np.float64)
+    return np.asarray(total + log_fac, dtype=np.float64)
 
 
 def score_epoch(

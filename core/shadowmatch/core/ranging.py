@@ -28,8 +28,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from shadowmatch.core.arrays import F64, I64, Bool
 from shadowmatch.core.geodesy import enu_rotation, geodetic_to_ecef
@@ -50,18 +52,23 @@ CLOCK_GROUP = {"G": 0, "J": 0, "R": 1, "E": 2, "C": 3, "S": 0, "I": 4}
 
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
+Floats = NDArray[np.floating[Any]]
+"""float32 or float64 arrays: the densities compute in their input's precision."""
+
 
 _ERFCC = (-1.26551223, 1.00002368, 0.37409196, 0.09678418, -0.18628806, 0.27886807, -1.13520398, 1.48851587,
           -0.82215223, 0.17087277)
 """Coefficients of Numerical Recipes' erfcc (Chebyshev fit; fractional error < 1.2e-7 everywhere)."""
 
 
-def log_ndtr(x: F64) -> F64:
+def log_ndtr(x: Floats) -> Floats:
     """log Φ(x), the log of the standard normal CDF, elementwise (absolute error < 2e-7): for x ≤ 0
     ``log(erfc(|x|/√2)/2)`` with erfc by Numerical Recipes' erfcc evaluated in log form (no underflow in
     the left tail); for x > 0 ``log1p(−Φ(−x))``; for x > 5 (Φ(−x) < 3e-7) 0 without computing."""
-    x = np.asarray(x, dtype=np.float64)
-    out = np.zeros(x.shape, dtype=np.float64)
+    x = np.asarray(x)
+    if x.dtype != np.float32:
+        x = x.astype(np.float64, copy=False)
+    out = np.zeros(x.shape, dtype=x.dtype)
     need = x <= 5.0
     xs = x[need]
     az = np.abs(xs)
@@ -69,14 +76,14 @@ def log_ndtr(x: F64) -> F64:
     t = 0.5 * az
     t += 1.0
     np.reciprocal(t, out=t)
-    p = np.full_like(t, _ERFCC[9])
+    p = np.full_like(t, _ERFCC[9])  # float32 in, float32 arithmetic: ~1e-6 relative, plenty for likelihoods
     for c in _ERFCC[8::-1]:
         p *= t
         p += c
     p -= az * az
     val = np.log(t)
     val += p
-    val -= math.log(2.0)  # log Φ(−|x|)
+    val -= np.asarray(math.log(2.0), dtype=val.dtype)  # log Φ(−|x|)
     pos = xs > 0.0
     if pos.any():
         val[pos] = np.log1p(-np.exp(val[pos]))
@@ -84,25 +91,25 @@ def log_ndtr(x: F64) -> F64:
     return out
 
 
-def log_gauss(d: F64, sigma: F64) -> F64:
-    """log N(d; 0, σ²) elementwise [d, σ in m]."""
+def log_gauss(d: Floats, sigma: Floats) -> Floats:
+    """log N(d; 0, σ²) elementwise [d, σ in m] (in ``d``'s float precision)."""
     z = d / sigma
     z *= z
     z *= -0.5
     z -= np.log(sigma) + _LOG_SQRT_2PI
-    return np.asarray(z, dtype=np.float64)
+    return z
 
 
-def log_emg(d: F64, sigma: F64, scale_m: float | F64) -> F64:
+def log_emg(d: Floats, sigma: Floats, scale_m: float | Floats) -> Floats:
     """log of the exponentially modified Gaussian: a positive delay, exponential with mean ``scale_m``
-    [m], plus N(0, σ²) noise, at residual ``d`` [m] (elementwise)."""
-    lam = np.asarray(scale_m, dtype=np.float64)
+    [m], plus N(0, σ²) noise, at residual ``d`` [m] (elementwise, in ``d``'s float precision)."""
+    lam = np.asarray(scale_m, dtype=d.dtype)
     x = d / sigma
     x -= sigma / lam
     out = log_ndtr(x)
     out -= d / lam
     out += sigma**2 / (2.0 * lam**2) - np.log(lam)
-    return np.asarray(out, dtype=np.float64)
+    return out
 
 
 def pr_sigma_m(el_deg: F64, cn0_dbhz: F64, sigma0_m: float, cn0_ref_dbhz: float) -> F64:
