@@ -32,3 +32,18 @@ def require(path: Path) -> Path:
     if not path.exists():
         pytest.skip(f"missing data file {path}")
     return path
+
+
+@pytest.fixture(scope="session")
+def canyon_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A generated north–south street canyon archive (tests/support/canyon.py): no shared data needed."""
+    from tests.support.canyon import build_canyon_archive
+
+    return build_canyon_archive(tmp_path_factory.mktemp("arch"))
+
+
+@pytest.fixture(scope="session")
+def canyon(canyon_path: Path):
+    from shadowmatch.core.archive import ArchiveReader
+
+    return ArchiveReader(canyon_path)

@@ -10,23 +10,17 @@ import pytest
 
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.fix import Fix
-from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
+from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.matching import MatchConfig, match_epoch, match_epochs
 from shadowmatch.core.observations import Epoch, InitialFix
 from shadowmatch.evaluation.simulate import SimParams, simulate
-from tests.support.canyon import LAT0, LON0
+from tests.support.canyon import LAT0, LON0, canyon_cross_m, canyon_latlon
 
 T0 = datetime(2024, 5, 1, 3, 0, tzinfo=UTC)
 
 
-def _ll(e: float, n: float) -> tuple[float, float]:
-    lat, lon, _ = enu_to_geodetic(e, n, 0.0, LAT0, LON0, 0.0)
-    return float(lat), float(lon)
-
-
-def _cross(fix: Fix, lat: float, lon: float) -> float:
-    de, _, _ = geodetic_to_enu(fix.lat_deg, fix.lon_deg, 0.0, lat, lon, 0.0)
-    return float(de)  # the canyon runs north: cross-street = east
+_ll = canyon_latlon
+_cross = canyon_cross_m
 
 
 @pytest.fixture(scope="module")
