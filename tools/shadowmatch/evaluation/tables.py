@@ -53,7 +53,7 @@ FIX_COLUMNS: tuple[str, ...] = (
     "utc", "gps_millis", "lat_deg", "lon_deg", "h_m", "sigma_east_m", "sigma_north_m",
     "ellipse_semi_major_m", "ellipse_semi_minor_m", "ellipse_azimuth_deg", "radius95_m",
     "init_lat_deg", "init_lon_deg", "quality", "n_candidates", "n_top", "n_satellites", "score",
-    "scheme", "filter", "street_azimuth_deg", "reason",
+    "scheme", "filter", "street_azimuth_deg", "search_radius_m", "reason",
 )
 
 
