@@ -1,0 +1,490 @@
+// Decoder of shadowmatch skymask tiles, format version 1 (docs/tile-format.md is the spec;
+// core/shadowmatch/core/tileformat.py is the reference codec). Bytes in, typed arrays out; no I/O.
+//
+//   import { decodeTile } from "@shadowmatch/tileformat";
+//   const tile = decodeTile(new Uint8Array(await (await fetch(url)).arrayBuffer()));
+//   tile.elDeg        // Float32Array, nOutdoor × nAz, row-major: boundary elevation [deg]
+//   tile.boundary(k)  // { elDeg, distM } of outdoor point k only (cheap: one point's runs)
+//
+// Errors are thrown as TileFormatError subclasses with a `kind` the shared test vectors name:
+// "truncated", "bad_magic", "unsupported_version", "checksum", "format".
+
+import { decompress } from "fzstd";
+
+export const MAGIC = "SMSK";
+export const FORMAT_VERSION = 1;
+export const HEADER_SIZE = 52;
+const CRC_SIZE = 4;
+const MAX_RAW = 256 * 1024 * 1024;
+
+// --- errors ---------------------------------------------------------------------------------------
+
+export class TileFormatError extends Error {
+  constructor(message, kind = "format") {
+    super(message);
+    this.name = "TileFormatError";
+    this.kind = kind;
+  }
+}
+export class TruncatedTileError extends TileFormatError {
+  constructor(message) { super(message, "truncated"); this.name = "TruncatedTileError"; }
+}
+export class BadMagicError extends TileFormatError {
+  constructor(message) { super(message, "bad_magic"); this.name = "BadMagicError"; }
+}
+export class UnsupportedVersionError extends TileFormatError {
+  constructor(message) { super(message, "unsupported_version"); this.name = "UnsupportedVersionError"; }
+}
+export class ChecksumError extends TileFormatError {
+  constructor(message) { super(message, "checksum"); this.name = "ChecksumError"; }
+}
+
+// --- CRC-32 (ISO-HDLC, as zlib's crc32) -------------------------------------------------------------
+
+const CRC_TABLE = (() => {
+  const t = new Uint32Array(256);
+  for (let n = 0; n < 256; n++) {
+    let c = n;
+    for (let k = 0; k < 8; k++) c = c & 1 ? 0xedb88320 ^ (c >>> 1) : c >>> 1;
+    t[n] = c >>> 0;
+  }
+  return t;
+})();
+
+/** CRC-32 of bytes[start, end) as an unsigned 32-bit number. */
+export function crc32(bytes, start = 0, end = bytes.length) {
+  let c = 0xffffffff;
+  for (let i = start; i < end; i++) c = CRC_TABLE[(c ^ bytes[i]) & 0xff] ^ (c >>> 8);
+  return (c ^ 0xffffffff) >>> 0;
+}
+
+// --- header ---------------------------------------------------------------------------------------
+
+function asBytes(payload) {
+  if (payload instanceof Uint8Array) return payload;
+  if (payload instanceof ArrayBuffer) return new Uint8Array(payload);
+  if (ArrayBuffer.isView(payload)) return new Uint8Array(payload.buffer, payload.byteOffset, payload.byteLength);
+  throw new TypeError("a tile payload must be a Uint8Array, an ArrayBuffer or a typed-array view");
+}
+
+function rawLength(nSide, nOutdoor, nEdges, nRuns) {
+  return Math.ceil((nSide * nSide) / 8) + 4 * nOutdoor + 24 * nEdges + 2 * nOutdoor + 4 * nRuns;
+}
+
+/**
+ * Parse and check a payload's header and checksum (docs/tile-format.md §4, steps 1-4), in the order the
+ * spec gives, without decompressing the body.
+ */
+export function readHeader(payload) {
+  const b = asBytes(payload);
+  if (b.length < 6) throw new TruncatedTileError(`payload of ${b.length} bytes is too short for a tile header`);
+  const magic = String.fromCharCode(b[0], b[1], b[2], b[3]);
+  if (magic !== MAGIC) throw new BadMagicError(`not a shadowmatch tile: magic is ${JSON.stringify(magic)}, expected "SMSK"`);
+  const v = new DataView(b.buffer, b.byteOffset, b.byteLength);
+  const version = v.getUint16(4, true);
+  if (version !== FORMAT_VERSION) {
+    throw new UnsupportedVersionError(
+      `tile format version ${version} is not supported (this code reads version ${FORMAT_VERSION})`);
+  }
+  if (b.length < HEADER_SIZE + CRC_SIZE) {
+    throw new TruncatedTileError(`payload of ${b.length} bytes is shorter than the ${HEADER_SIZE}-byte header`);
+  }
+  const h = {
+    version,
+    flags: v.getUint16(6, true),
+    z: v.getUint8(8),
+    x: v.getUint32(12, true),
+    y: v.getUint32(16, true),
+    pointsPerSide: v.getUint16(20, true),
+    nAz: v.getUint16(22, true),
+    quantumUm: v.getUint32(24, true),
+    heightAboveGroundQ: v.getInt32(28, true),
+    nOutdoor: v.getUint32(32, true),
+    nEdges: v.getUint32(36, true),
+    nRuns: v.getUint32(40, true),
+    bodyLen: v.getUint32(44, true),
+    rawLen: v.getUint32(48, true),
+  };
+  const expected = HEADER_SIZE + h.bodyLen + CRC_SIZE;
+  if (b.length < expected) throw new TruncatedTileError(`payload is ${b.length} bytes but its header says ${expected}`);
+  if (b.length > expected) throw new TileFormatError(`payload has ${b.length - expected} trailing bytes after the checksum`);
+  const tileName = `${h.z}/${h.x}/${h.y}`;
+  if (crc32(b, 0, expected - CRC_SIZE) !== v.getUint32(expected - CRC_SIZE, true)) {
+    throw new ChecksumError(`tile ${tileName}: checksum mismatch, the payload is corrupt`);
+  }
+  if (h.flags !== 0) throw new UnsupportedVersionError(`tile flags 0x${h.flags.toString(16)} are not supported by format version 1`);
+  const lim = 2 ** h.z;
+  if (h.z > 30 || h.x >= lim || h.y >= lim || h.pointsPerSide < 2 || h.nAz < 1 || h.quantumUm < 1) {
+    throw new TileFormatError(`header values out of range (z=${h.z}, x=${h.x}, y=${h.y}, N=${h.pointsPerSide}, n_az=${h.nAz})`);
+  }
+  if (h.nOutdoor > h.pointsPerSide * h.pointsPerSide || h.rawLen > MAX_RAW
+      || h.rawLen !== rawLength(h.pointsPerSide, h.nOutdoor, h.nEdges, h.nRuns)) {
+    throw new TileFormatError("header counts are inconsistent with each other");
+  }
+  h.quantumM = h.quantumUm * 1e-6;
+  h.heightAboveGroundM = h.heightAboveGroundQ * h.quantumM;
+  return h;
+}
+
+/** Header and checksum check; with `expect` ({z, x, y}), also that the payload is that tile. */
+export function verifyTile(payload, expect) {
+  const h = readHeader(payload);
+  if (expect && (h.z !== expect.z || h.x !== expect.x || h.y !== expect.y)) {
+    throw new TileFormatError(`payload is for tile ${h.z}/${h.x}/${h.y}, not ${expect.z}/${expect.x}/${expect.y}`);
+  }
+  return h;
+}
+
+// --- body -----------------------------------------------------------------------------------------
+
+// Planes of `width`-byte unsigned little-endian values: all lowest bytes first, then the next, ...
+function unplanes2(raw, off, count, out) {
+  for (let i = 0; i < count; i++) out[i] = raw[off + i] | (raw[off + count + i] << 8);
+  return out;
+}
+
+// Planes of 4-byte values, each a zigzag-coded delta: returns the running sums times `scale`.
+function unplanesDeltaZigzag(raw, off, count, scale, out, stride = 1, col = 0) {
+  const c2 = 2 * count;
+  const c3 = 3 * count;
+  let acc = 0;
+  for (let i = 0; i < count; i++) {
+    const o = off + i;
+    const u = (raw[o] | (raw[o + count] << 8) | (raw[o + c2] << 16) | (raw[o + c3] << 24)) >>> 0;
+    acc += (u >>> 1) ^ -(u & 1);
+    out[i * stride + col] = acc * scale;
+  }
+  return out;
+}
+
+/**
+ * The stored arrays of a tile: outdoor mask, ground heights, edge table and runs, checked for
+ * consistency (spec §4 steps 5-6). Edge indices are 0-based, -1 for open sky.
+ */
+export function readBoundaries(payload) {
+  const b = asBytes(payload);
+  const h = readHeader(b);
+  const name = `${h.z}/${h.x}/${h.y}`;
+  let raw;
+  try {
+    raw = decompress(b.subarray(HEADER_SIZE, HEADER_SIZE + h.bodyLen), new Uint8Array(h.rawLen));
+  } catch (exc) {
+    throw new TileFormatError(`tile ${name}: compressed body does not decode: ${exc && exc.message}`);
+  }
+  if (raw.length !== h.rawLen) {
+    throw new TileFormatError(`tile ${name}: body decodes to ${raw.length} bytes, header says ${h.rawLen}`);
+  }
+  const n = h.pointsPerSide;
+  const nPoints = n * n;
+  const outdoor = new Uint8Array(nPoints);
+  const pointIndex = new Int32Array(h.nOutdoor);
+  let nOut = 0;
+  for (let i = 0; i < nPoints; i++) {
+    const bit = (raw[i >> 3] >> (7 - (i & 7))) & 1; // most significant bit first
+    outdoor[i] = bit;
+    if (bit) {
+      if (nOut < h.nOutdoor) pointIndex[nOut] = i;
+      nOut++;
+    }
+  }
+  if (nOut !== h.nOutdoor) {
+    throw new TileFormatError(`tile ${name}: inconsistent contents: outdoor mask has ${nOut} points, header says ${h.nOutdoor}`);
+  }
+  const q = h.quantumM;
+  let off = Math.ceil(nPoints / 8);
+  const groundHM = unplanesDeltaZigzag(raw, off, h.nOutdoor, q, new Float64Array(h.nOutdoor));
+  off += 4 * h.nOutdoor;
+  const edgesM = new Float64Array(6 * h.nEdges); // row-major (nEdges, 6): x1 y1 z1 x2 y2 z2
+  for (let c = 0; c < 6; c++) {
+    unplanesDeltaZigzag(raw, off, h.nEdges, q, edgesM, 6, c);
+    off += 4 * h.nEdges;
+  }
+  const runCounts = unplanes2(raw, off, h.nOutdoor, new Int32Array(h.nOutdoor));
+  off += 2 * h.nOutdoor;
+  const runLengths = unplanes2(raw, off, h.nRuns, new Int32Array(h.nRuns));
+  off += 2 * h.nRuns;
+  const runEdges = unplanes2(raw, off, h.nRuns, new Int32Array(h.nRuns));
+  // consistency: counts sum to nRuns, each point's runs cover nAz bins, edge ids within the table
+  const runStart = new Int32Array(h.nOutdoor + 1);
+  let r = 0;
+  for (let k = 0; k < h.nOutdoor; k++) {
+    const cnt = runCounts[k];
+    if (cnt < 1) throw new TileFormatError(`tile ${name}: inconsistent contents: outdoor point ${k} has no run`);
+    runStart[k] = r;
+    if (r + cnt > h.nRuns) throw new TileFormatError(`tile ${name}: inconsistent contents: run counts add up to more than ${h.nRuns}`);
+    let bins = 0;
+    for (let j = r; j < r + cnt; j++) {
+      if (runLengths[j] < 1) throw new TileFormatError(`tile ${name}: inconsistent contents: a run of 0 bins`);
+      bins += runLengths[j];
+      const e = runEdges[j] - 1;
+      if (e >= h.nEdges) throw new TileFormatError(`tile ${name}: inconsistent contents: edge ${e} beyond the table of ${h.nEdges}`);
+      runEdges[j] = e;
+    }
+    if (bins !== h.nAz) {
+      throw new TileFormatError(`tile ${name}: inconsistent contents: point ${k}'s runs cover ${bins} bins, not n_az = ${h.nAz}`);
+    }
+    r += cnt;
+  }
+  runStart[h.nOutdoor] = r;
+  if (r !== h.nRuns) throw new TileFormatError(`tile ${name}: inconsistent contents: run counts add up to ${r}, header says ${h.nRuns}`);
+  return { header: h, outdoor, pointIndex, groundHM, edgesM, runCounts, runLengths, runEdges, runStart };
+}
+
+// --- geodesy and the tile grid (core/geodesy.py, core/tiles.py) ------------------------------------
+
+const WGS84_A_M = 6378137.0;
+const WGS84_F = 1.0 / 298.257223563;
+const WGS84_E2 = WGS84_F * (2.0 - WGS84_F);
+const DEG = Math.PI / 180.0;
+const RAD = 180.0 / Math.PI;
+
+function geodeticToEcef(latDeg, lonDeg, hM) {
+  const lat = latDeg * DEG;
+  const lon = lonDeg * DEG;
+  const sl = Math.sin(lat);
+  const cl = Math.cos(lat);
+  const n = WGS84_A_M / Math.sqrt(1.0 - WGS84_E2 * sl * sl);
+  return [(n + hM) * cl * Math.cos(lon), (n + hM) * cl * Math.sin(lon), (n * (1.0 - WGS84_E2) + hM) * sl];
+}
+
+/** East, north, up [m] of a geodetic point about the origin (lat0, lon0, h0). */
+export function geodeticToEnu(latDeg, lonDeg, hM, lat0Deg, lon0Deg, h0M) {
+  const [x, y, z] = geodeticToEcef(latDeg, lonDeg, hM);
+  const [x0, y0, z0] = geodeticToEcef(lat0Deg, lon0Deg, h0M);
+  const lat = lat0Deg * DEG;
+  const lon = lon0Deg * DEG;
+  const sl = Math.sin(lat), cl = Math.cos(lat), so = Math.sin(lon), co = Math.cos(lon);
+  const dx = x - x0, dy = y - y0, dz = z - z0;
+  return [
+    -so * dx + co * dy,
+    -sl * co * dx + -sl * so * dy + cl * dz,
+    cl * co * dx + cl * so * dy + sl * dz,
+  ];
+}
+
+/** The grid of one archive: Web Mercator `zoom`, `pointsPerSide` points per tile side (core/tiles.py). */
+export class TileScheme {
+  constructor(zoom, pointsPerSide) {
+    this.zoom = zoom;
+    this.pointsPerSide = pointsPerSide;
+    this.worldPixels = 2 ** zoom * pointsPerSide;
+  }
+
+  lonlatToPixel(lonDeg, latDeg) {
+    const w = this.worldPixels;
+    const lat = latDeg * DEG;
+    return [((lonDeg + 180.0) / 360.0) * w, ((1.0 - Math.log(Math.tan(lat) + 1.0 / Math.cos(lat)) / Math.PI) / 2.0) * w];
+  }
+
+  pixelToLonlat(px, py) {
+    const w = this.worldPixels;
+    const t = Math.PI * (1.0 - (2.0 * py) / w);
+    return [(px / w) * 360.0 - 180.0, Math.atan(Math.sinh(t)) * RAD];
+  }
+
+  /** [minLon, minLat, maxLon, maxLat] of tile (x, y). */
+  tileBounds(x, y) {
+    const n = this.pointsPerSide;
+    const [lon0, lat1] = this.pixelToLonlat(x * n, y * n);
+    const [lon1, lat0] = this.pixelToLonlat((x + 1) * n, (y + 1) * n);
+    return [lon0, lat0, lon1, lat1];
+  }
+
+  /** [lon, lat] of the tile's centre: the origin of its local frame. */
+  tileCenter(x, y) {
+    const n = this.pointsPerSide;
+    return this.pixelToLonlat((x + 0.5) * n, (y + 0.5) * n);
+  }
+
+  /** Tiles [x, y] whose area intersects the box, sorted by (y, x). */
+  tilesForBbox(minLon, minLat, maxLon, maxLat) {
+    const n = this.pointsPerSide;
+    const last = 2 ** this.zoom - 1;
+    const [px0, py0] = this.lonlatToPixel(minLon, maxLat);
+    const [px1, py1] = this.lonlatToPixel(maxLon, minLat);
+    const x0 = Math.min(last, Math.floor(px0 / n)), x1 = Math.min(last, Math.floor(px1 / n));
+    const y0 = Math.min(last, Math.floor(py0 / n)), y1 = Math.min(last, Math.floor(py1 / n));
+    const out = [];
+    for (let y = y0; y <= y1; y++) for (let x = x0; x <= x1; x++) out.push([x, y]);
+    return out;
+  }
+
+  /** Lon, lat [deg] and east, north [m] in the tile frame of every grid point (row-major from the NW). */
+  pointPositions(x, y) {
+    const n = this.pointsPerSide;
+    const count = n * n;
+    const lon = new Float64Array(count), lat = new Float64Array(count);
+    const east = new Float64Array(count), north = new Float64Array(count);
+    const [lonC, latC] = this.tileCenter(x, y);
+    for (let row = 0; row < n; row++) {
+      for (let col = 0; col < n; col++) {
+        const i = row * n + col;
+        const [lo, la] = this.pixelToLonlat(x * n + col + 0.5, y * n + row + 0.5);
+        lon[i] = lo;
+        lat[i] = la;
+        const [e, nn] = geodeticToEnu(la, lo, 0.0, latC, lonC, 0.0);
+        east[i] = e;
+        north[i] = nn;
+      }
+    }
+    return { lon, lat, east, north };
+  }
+
+  /** The tile and the row-major point index of the grid point nearest to (lon, lat). */
+  nearestPoint(lonDeg, latDeg) {
+    const [px, py] = this.lonlatToPixel(lonDeg, latDeg);
+    const n = this.pointsPerSide;
+    const last = this.worldPixels - 1;
+    const gx = Math.min(last, Math.floor(px));
+    const gy = Math.min(last, Math.floor(py));
+    return { z: this.zoom, x: Math.floor(gx / n), y: Math.floor(gy / n), index: (gy % n) * n + (gx % n) };
+  }
+}
+
+/** Centre azimuths [deg] of the nAz bins: (k + 1/2)·360/nAz. */
+export function binCentersDeg(nAz) {
+  const out = new Float64Array(nAz);
+  for (let k = 0; k < nAz; k++) out[k] = (k + 0.5) * (360.0 / nAz);
+  return out;
+}
+
+// --- evaluation (core/edges.py run_coefficients, tileformat.py DecodedTile) ------------------------
+
+// Per run: tan el = α sin θ + β cos θ, 1/d = γ sin θ + δ cos θ. Zeros for open sky and edge-on edges.
+function runCoefficients(tb, east, north) {
+  const { header: h, pointIndex, groundHM, edgesM, runCounts, runEdges } = tb;
+  const coef = new Float64Array(4 * h.nRuns);
+  const hag = h.heightAboveGroundM;
+  let r = 0;
+  for (let k = 0; k < h.nOutdoor; k++) {
+    const i = pointIndex[k];
+    const px = east[i], py = north[i], pz = groundHM[k] + hag;
+    for (let j = 0; j < runCounts[k]; j++, r++) {
+      const e = runEdges[r];
+      if (e < 0) continue;
+      const o = 6 * e;
+      const ex = edgesM[o + 3] - edgesM[o];
+      const ey = edgesM[o + 4] - edgesM[o + 1];
+      const dz = edgesM[o + 5] - edgesM[o + 2];
+      const ax = edgesM[o] - px;
+      const ay = edgesM[o + 1] - py;
+      const ha = edgesM[o + 2] - pz;
+      const cross = ax * ey - ay * ex;
+      if (Math.abs(cross) < 1e-12) continue;
+      const inv = 1.0 / cross;
+      const gamma = ey * inv;
+      const delta = -(ex * inv);
+      coef[4 * r] = ha * gamma - dz * ay * inv;
+      coef[4 * r + 1] = dz * ax * inv + ha * delta;
+      coef[4 * r + 2] = gamma;
+      coef[4 * r + 3] = delta;
+    }
+  }
+  return coef;
+}
+
+class DecodedTile {
+  constructor(tb, positions) {
+    const h = tb.header;
+    this.header = h;
+    this.boundaries = tb;
+    this.z = h.z;
+    this.x = h.x;
+    this.y = h.y;
+    this.nAz = h.nAz;
+    this.nOutdoor = h.nOutdoor;
+    this.pointsPerSide = h.pointsPerSide;
+    this.pointIndex = tb.pointIndex;
+    this.groundHM = tb.groundHM;
+    const pick = (a) => { const o = new Float64Array(h.nOutdoor); for (let k = 0; k < h.nOutdoor; k++) o[k] = a[tb.pointIndex[k]]; return o; };
+    this.lonDeg = pick(positions.lon);
+    this.latDeg = pick(positions.lat);
+    this.eastM = pick(positions.east);
+    this.northM = pick(positions.north);
+    this._coef = runCoefficients(tb, positions.east, positions.north);
+    const th = binCentersDeg(h.nAz);
+    this._sin = new Float64Array(h.nAz);
+    this._cos = new Float64Array(h.nAz);
+    for (let k = 0; k < h.nAz; k++) { this._sin[k] = Math.sin(th[k] * DEG); this._cos[k] = Math.cos(th[k] * DEG); }
+    this._el = null;
+    this._dist = null;
+  }
+
+  // Fill el (and/or dist) rows [k0, k1) of outdoor points into `el`/`dist` at row offset `base`.
+  _evaluate(k0, k1, el, dist, base) {
+    const { runLengths, runStart } = this.boundaries;
+    const coef = this._coef, s = this._sin, c = this._cos, nAz = this.nAz;
+    for (let k = k0; k < k1; k++) {
+      let bin = 0;
+      const row = (k - base) * nAz;
+      for (let r = runStart[k]; r < runStart[k + 1]; r++) {
+        const end = bin + runLengths[r];
+        const a = coef[4 * r], b = coef[4 * r + 1], g = coef[4 * r + 2], d = coef[4 * r + 3];
+        if (el) {
+          if (a === 0 && b === 0) el.fill(0, row + bin, row + end);
+          else for (let q = bin; q < end; q++) { const t = a * s[q] + b * c[q]; el[row + q] = t > 0 ? Math.atan(t) * RAD : 0; }
+        }
+        if (dist) {
+          for (let q = bin; q < end; q++) { const inv = g * s[q] + d * c[q]; dist[row + q] = inv > 0 ? 1.0 / inv : Infinity; }
+        }
+        bin = end;
+      }
+    }
+  }
+
+  /** Boundary elevation [deg], Float32Array of nOutdoor × nAz (row k = outdoor point k), computed once. */
+  get elDeg() {
+    if (!this._el) { this._el = new Float32Array(this.nOutdoor * this.nAz); this._evaluate(0, this.nOutdoor, this._el, null, 0); }
+    return this._el;
+  }
+
+  /** Horizontal distance [m] to the boundary's edge (Infinity for open sky), nOutdoor × nAz, computed once. */
+  get distM() {
+    if (!this._dist) { this._dist = new Float32Array(this.nOutdoor * this.nAz); this._evaluate(0, this.nOutdoor, null, this._dist, 0); }
+    return this._dist;
+  }
+
+  /** { elDeg, distM } (Float32Array of nAz each) of outdoor point k: evaluates that point only. */
+  boundary(k) {
+    if (!(k >= 0 && k < this.nOutdoor)) throw new RangeError(`outdoor point ${k} is not in [0, ${this.nOutdoor})`);
+    const el = new Float32Array(this.nAz), dist = new Float32Array(this.nAz);
+    this._evaluate(k, k + 1, el, dist, k);
+    return { elDeg: el, distM: dist };
+  }
+
+  /** Outdoor index k of row-major grid index `gridIndex`, or -1 for an indoor point. */
+  outdoorIndex(gridIndex) {
+    const pi = this.pointIndex;
+    let lo = 0, hi = pi.length - 1;
+    while (lo <= hi) {
+      const mid = (lo + hi) >> 1;
+      if (pi[mid] === gridIndex) return mid;
+      if (pi[mid] < gridIndex) lo = mid + 1; else hi = mid - 1;
+    }
+    return -1;
+  }
+
+  /** Outdoor index of the outdoor point nearest to (lon, lat) by local east/north distance, and that distance [m]. */
+  nearestOutdoor(lonDeg, latDeg) {
+    if (this.nOutdoor === 0) return { k: -1, distanceM: Infinity };
+    const [lonC, latC] = new TileScheme(this.z, this.pointsPerSide).tileCenter(this.x, this.y);
+    const [e, n] = geodeticToEnu(latDeg, lonDeg, 0.0, latC, lonC, 0.0);
+    let best = -1, bestD = Infinity;
+    for (let k = 0; k < this.nOutdoor; k++) {
+      const d = Math.hypot(this.eastM[k] - e, this.northM[k] - n);
+      if (d < bestD) { bestD = d; best = k; }
+    }
+    return { k: best, distanceM: bestD };
+  }
+}
+
+/**
+ * Decode a payload: checks everything the spec lists (§4) and throws a TileFormatError subclass on the
+ * first problem; elevations and distances are evaluated on first access of `elDeg` / `distM`.
+ */
+export function decodeTile(payload) {
+  const tb = readBoundaries(payload);
+  const h = tb.header;
+  const positions = new TileScheme(h.z, h.pointsPerSide).pointPositions(h.x, h.y);
+  return new DecodedTile(tb, positions);
+}

@@ -1,0 +1,297 @@
+"""Shared test vectors of the tile format (docs/tile-format.md, docs/decoders.md): written by the Python codec,
+checked by every decoder (pytest: tests/core/test_vectors.py; node: js/tileformat/test/vectors.test.js).
+
+    python -m tests.support.make_vectors            # (re)write tests/vectors/
+    python -m tests.support.make_vectors --check    # exit 1 if tests/vectors/ differs from what this makes now
+
+``tests/vectors/manifest.json`` lists:
+
+* **golden** payloads (``NAME.smsk``) with their decoded contents in ``NAME.json``: the header, the stored
+  arrays (outdoor mask, ground heights, edge table, runs) and the evaluated arrays (``el_deg``, ``dist_m``
+  with ``null`` for +∞, one row per outdoor point, and the points' ``lon_deg``/``lat_deg``/``east_m``/``north_m``);
+* **corrupt** payloads with the error ``kind`` a decoder must raise: ``truncated``, ``bad_magic``,
+  ``unsupported_version``, ``checksum`` or ``format`` (any other inconsistency).
+
+Deterministic: fixed geometry, fixed zstd level. The corrupt payloads are made from the golden payload's
+bytes, so they stay consistent with it. Floats are written as the shortest decimal that reads back to the
+same float32 (evaluated arrays) or float64 (inputs); decoders compare evaluated values within
+``manifest["tolerance"]`` (float32 evaluation differs in the last bits between implementations).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import struct
+import sys
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zstandard
+
+from shadowmatch.core.edges import OPEN_SKY, brute_force_bin_edges
+from shadowmatch.core.tileformat import HEADER_SIZE, TileBoundaries, decode_tile, encode_tile, read_header
+from shadowmatch.core.tiles import TileId, TileScheme
+
+__all__ = ["VECTORS_DIR", "corrupt_payloads", "expected_contents", "golden_tiles", "make_vectors", "main"]
+
+VECTORS_DIR = Path(__file__).resolve().parents[1] / "vectors"
+ZSTD_LEVEL = 19
+TOLERANCE = {"el_deg_abs": 1e-4, "dist_m_rel": 1e-5, "position_m_abs": 1e-6, "lonlat_deg_abs": 1e-9}
+"""What a decoder must meet against the golden ``el_deg``/``dist_m``/positions (and exactly equal integers)."""
+
+
+def _street() -> TileBoundaries:
+    """A 6 × 6 tile of a street canyon running north-south (24 bins): two rows of flat-roofed blocks of
+    different heights, a sloped edge across the north end, points inside the blocks indoors, ground
+    heights from −1.2 to 3.4 m. Boundaries from the reference kernel."""
+    tile = TileId(19, 428425, 228811)  # Tsim Sha Tsui, 22.3° N
+    n_side, n_az = 6, 24
+    scheme = TileScheme(tile.z, n_side)
+    e, n = scheme.point_enu(tile)
+    edges = []
+    heights = [18.0, 42.5, 27.25, 60.0, 33.0, 12.5]
+    for side, x0 in enumerate((-9.0, 9.0)):
+        for k in range(3):
+            h = heights[3 * side + k]
+            y0, y1 = -30.0 + 20.0 * k, -12.0 + 20.0 * k
+            edges.append([x0, y0, h, x0, y1, h])
+            edges.append([x0, y1, h, x0 + (-15.0 if x0 < 0 else 15.0), y1, h])
+    edges.append([-25.0, 38.0, 20.0, 25.0, 41.0, 31.5])  # sloped, across the north end
+    edges_m = np.array(edges)
+    outdoor = np.abs(e) < 9.0
+    outdoor[[0, 35]] = False  # two corner points indoors whatever the spacing
+    idx = np.flatnonzero(outdoor)
+    ground = np.linspace(-1.2, 3.4, len(idx)).round(3)
+    bin_edge, _, _ = brute_force_bin_edges(e[idx], n[idx], ground + 1.5, edges_m, n_az)
+    return TileBoundaries.from_bin_edges(tile, n_side, 1.5, outdoor, ground, edges_m, bin_edge)
+
+
+def _handmade() -> TileBoundaries:
+    """Runs assigned by hand on a 2 × 2 tile at 60° N, zoom 16 (8 bins, quantum 0.5 mm, points 2 m above
+    the ground), to reach the evaluation's corners: an edge seen from below the point (elevation clamped to
+    0), a vertical edge (no horizontal extent: zero coefficients, 0° and +∞), an edge behind the ray (1/d ≤ 0: +∞), a sloped edge,
+    open sky, and one point with a single run."""
+    tile = TileId(16, 40960, 18924)
+    scheme = TileScheme(tile.z, 2)
+    e, n = scheme.point_enu(tile)
+    edges_m = np.array([
+        [e[0] - 5.0, n[0] + 8.0, 30.0, e[0] + 5.0, n[0] + 8.0, 30.0],    # 0: north of point 0, high
+        [e[0] - 5.0, n[0] - 8.0, -4.0, e[0] + 5.0, n[0] - 8.0, -4.0],    # 1: below point 0's eye
+        [e[1] + 4.0, n[1] + 4.0, 0.0, e[1] + 4.0, n[1] + 4.0, 20.0],    # 2: vertical: a × e = 0
+        [e[1] + 3.0, n[1] - 6.0, 9.0, e[1] + 10.0, n[1] + 6.0, 21.0],    # 3: sloped, east of point 1
+    ])
+    outdoor = np.array([True, True, False, True])
+    ground = np.array([0.25, -0.75, 4.5])
+    run_counts = np.array([4, 3, 1])
+    run_lengths = np.array([2, 2, 1, 3, 1, 3, 4, 8])
+    run_edges = np.array([0, OPEN_SKY, 1, 0, 2, 3, OPEN_SKY, OPEN_SKY])
+    return TileBoundaries(tile=tile, points_per_side=2, n_az=8, height_above_ground_m=2.0, outdoor=outdoor,
+                          ground_h_m=ground, edges_m=edges_m, run_counts=run_counts, run_lengths=run_lengths,
+                          run_edges=run_edges, quantum_m=0.0005)
+
+
+def _open_sky() -> TileBoundaries:
+    """3 × 3 points, all outdoor, no edge at all (an empty edge table), 4 bins, southern hemisphere."""
+    tile = TileId(18, 123456, 150000)
+    nn = 9
+    return TileBoundaries(tile=tile, points_per_side=3, n_az=4, height_above_ground_m=1.5,
+                          outdoor=np.ones(nn, dtype=bool), ground_h_m=np.arange(nn) * 0.125,
+                          edges_m=np.zeros((0, 6)), run_counts=np.ones(nn, dtype=np.int64),
+                          run_lengths=np.full(nn, 4, dtype=np.int64), run_edges=np.full(nn, OPEN_SKY))
+
+
+def _all_indoor() -> TileBoundaries:
+    """4 × 4 points, none outdoor: a tile of zero boundaries (empty sections)."""
+    tile = TileId(19, 428426, 228811)
+    z = np.zeros(0, dtype=np.int64)
+    return TileBoundaries(tile=tile, points_per_side=4, n_az=36, height_above_ground_m=1.5,
+                          outdoor=np.zeros(16, dtype=bool), ground_h_m=np.zeros(0), edges_m=np.zeros((0, 6)),
+                          run_counts=z, run_lengths=z, run_edges=z)
+
+
+_GOLDEN = {"street": _street, "handmade": _handmade, "open_sky": _open_sky, "all_indoor": _all_indoor}
+
+
+def golden_tiles() -> dict[str, TileBoundaries]:
+    """The golden tiles by name (each function's docstring says what it exercises)."""
+    return {name: make() for name, make in _GOLDEN.items()}
+
+
+def _f32(a: Any) -> list[Any]:
+    """float32 values as the shortest decimals that read back to them; +inf as None."""
+    out: list[Any] = []
+    for v in np.asarray(a, dtype=np.float32).ravel():
+        out.append(None if math.isinf(v) else float(np.format_float_positional(v, unique=True, trim="0")))
+    return out
+
+
+def _f64(a: Any) -> list[float]:
+    return [float(v) for v in np.asarray(a, dtype=np.float64).ravel()]
+
+
+def _rows(flat: list[Any], width: int) -> list[list[Any]]:
+    return [flat[i:i + width] for i in range(0, len(flat), width)]
+
+
+def expected_contents(payload: bytes) -> dict[str, Any]:
+    """What the Python decoder reads from ``payload``, in the vectors' JSON form."""
+    h = read_header(payload)
+    d = decode_tile(payload)
+    tb = d.boundaries
+    n_az = tb.n_az
+    return {
+        "header": {
+            "version": h.version, "flags": h.flags, "z": h.tile.z, "x": h.tile.x, "y": h.tile.y,
+            "points_per_side": h.points_per_side, "n_az": h.n_az, "quantum_um": h.quantum_um,
+            "height_above_ground_q": h.height_above_ground_q, "n_outdoor": h.n_outdoor, "n_edges": h.n_edges,
+            "n_runs": h.n_runs, "body_len": h.body_len, "raw_len": h.raw_len,
+        },
+        "outdoor": "".join("1" if v else "0" for v in tb.outdoor),
+        "point_index": [int(v) for v in d.point_index],
+        "ground_h_m": _f64(tb.ground_h_m),
+        "edges_m": _rows(_f64(tb.edges_m), 6),
+        "run_counts": [int(v) for v in tb.run_counts],
+        "run_lengths": [int(v) for v in tb.run_lengths],
+        "run_edges": [int(v) for v in tb.run_edges],
+        "lon_deg": _f64(d.lon_deg),
+        "lat_deg": _f64(d.lat_deg),
+        "east_m": _f64(d.east_m),
+        "north_m": _f64(d.north_m),
+        "el_deg": _rows(_f32(d.el_deg), n_az),
+        "dist_m": _rows(_f32(d.dist_m), n_az),
+    }
+
+
+def _with_crc(blob: bytes) -> bytes:
+    """``blob`` (header ‖ body ‖ old crc) with its checksum recomputed."""
+    body = blob[:-4]
+    return body + struct.pack("<I", zlib.crc32(body))
+
+
+def _patch(payload: bytes, offset: int, fmt: str, value: int, *, fix_crc: bool) -> bytes:
+    b = bytearray(payload)
+    struct.pack_into(fmt, b, offset, value)
+    return _with_crc(bytes(b)) if fix_crc else bytes(b)
+
+
+def _reencode_raw(payload: bytes, raw: bytes) -> bytes:
+    """``payload`` with its body replaced by ``raw`` (compressed; body_len, raw_len and crc updated)."""
+    body = zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_content_size=True).compress(raw)
+    head = bytearray(payload[:HEADER_SIZE])
+    struct.pack_into("<II", head, 44, len(body), len(raw))
+    return _with_crc(bytes(head) + body + b"\0\0\0\0")
+
+
+def corrupt_payloads(golden: bytes) -> list[tuple[str, str, str, bytes]]:
+    """(name, error kind, what is wrong, payload) made from the golden ``street`` payload's bytes."""
+    h = read_header(golden)
+    raw = zstandard.ZstdDecompressor().decompress(golden[HEADER_SIZE:-4])
+    n = h.points_per_side
+    # the run lengths section: after mask, ground, edges and run counts
+    off_lengths = (n * n + 7) // 8 + 4 * h.n_outdoor + 24 * h.n_edges + 2 * h.n_outdoor
+    bad_len = bytearray(raw)
+    bad_len[off_lengths] += 1  # the first point's first run one bin longer: its runs no longer sum to n_az
+    off_ids = off_lengths + 2 * h.n_runs
+    bad_id = bytearray(raw)
+    bad_id[off_ids + h.n_runs] = 0xFF  # high byte of the first run's edge id: beyond the table
+    bad_mask = bytearray(raw)
+    bad_mask[0] ^= 0x80 if not raw[0] & 0x80 else 0x40  # one more outdoor point than the header says
+    flipped_body = bytearray(golden)
+    flipped_body[HEADER_SIZE + 5] ^= 0x01
+    flipped_crc = bytearray(golden)
+    flipped_crc[-1] ^= 0x10
+    garbage_body = bytearray(golden)
+    for i in range(HEADER_SIZE, len(golden) - 4):
+        garbage_body[i] = (i * 37 + 11) & 0xFF
+    return [
+        ("truncated_5_bytes", "truncated", "5 bytes: shorter than magic + version", golden[:5]),
+        ("truncated_header", "truncated", "40 bytes: the header cut short", golden[:40]),
+        ("truncated_body", "truncated", "the last 10 bytes missing", golden[:-10]),
+        ("empty", "truncated", "no bytes at all", b""),
+        ("bad_magic", "bad_magic", "magic 'XMSK'", b"X" + golden[1:]),
+        ("gzip_magic", "bad_magic", "a gzip stream, not a tile", bytes.fromhex("1f8b0800000000000003") + golden[10:40]),
+        ("version_2", "unsupported_version", "version 2 (checksum left stale: version comes first)",
+         _patch(golden, 4, "<H", 2, fix_crc=False)),
+        ("flags_1", "unsupported_version", "flags 1, checksum recomputed", _patch(golden, 6, "<H", 1, fix_crc=True)),
+        ("body_bit_flip", "checksum", "one bit of the body flipped", bytes(flipped_body)),
+        ("crc_bit_flip", "checksum", "one bit of the stored checksum flipped", bytes(flipped_crc)),
+        ("trailing_byte", "format", "one byte after the checksum", golden + b"\0"),
+        ("x_out_of_range", "format", "x ≥ 2^z, checksum recomputed", _patch(golden, 12, "<I", 1 << 19, fix_crc=True)),
+        ("counts_inconsistent", "format", "n_outdoor + 1 (raw_len no longer matches), checksum recomputed",
+         _patch(golden, 32, "<I", h.n_outdoor + 1, fix_crc=True)),
+        ("zstd_garbage", "format", "a body that is not zstd, checksum recomputed", _with_crc(bytes(garbage_body))),
+        ("runs_not_n_az", "format", "a point's runs add up to n_az + 1 bins", _reencode_raw(golden, bytes(bad_len))),
+        ("edge_beyond_table", "format", "a run's edge id beyond the edge table", _reencode_raw(golden, bytes(bad_id))),
+        ("mask_population", "format", "outdoor mask with one point more than n_outdoor",
+         _reencode_raw(golden, bytes(bad_mask))),
+    ]
+
+
+def _json_text(obj: dict[str, Any]) -> str:
+    """One key per line, arrays compact (2-D arrays one row per line): small and diff-friendly."""
+    lines = []
+    for k, v in obj.items():
+        if isinstance(v, list) and v and isinstance(v[0], list):
+            inner = ",\n  ".join(json.dumps(r, separators=(",", ":")) for r in v)
+            lines.append(f' {json.dumps(k)}: [\n  {inner}\n ]')
+        else:
+            lines.append(f" {json.dumps(k)}: {json.dumps(v, separators=(',', ':'), ensure_ascii=False)}")
+    return "{\n" + ",\n".join(lines) + "\n}\n"
+
+
+def make_vectors(golden_payloads: dict[str, bytes] | None = None) -> dict[str, bytes]:
+    """File name → contents of the whole vectors folder.
+
+    ``golden_payloads`` (name → bytes) replaces the freshly encoded golden payloads (the up-to-date test
+    passes the committed ones, so that a zstd release that compresses differently does not count as a change).
+    """
+    files: dict[str, bytes] = {}
+    manifest: dict[str, Any] = {
+        "format_version": 1,
+        "generator": "python -m tests.support.make_vectors",
+        "tolerance": TOLERANCE,
+        "golden": [],
+        "corrupt": [],
+    }
+    for name, tb in golden_tiles().items():
+        payload = (golden_payloads or {}).get(name) or encode_tile(tb, level=ZSTD_LEVEL)
+        files[f"{name}.smsk"] = payload
+        files[f"{name}.json"] = _json_text(expected_contents(payload)).encode()
+        manifest["golden"].append({"name": name, "payload": f"{name}.smsk", "expected": f"{name}.json",
+                                   "about": " ".join((_GOLDEN[name].__doc__ or "").split())})
+    for name, kind, about, payload in corrupt_payloads(files["street.smsk"]):
+        files[f"corrupt_{name}.smsk"] = payload
+        manifest["corrupt"].append({"name": name, "payload": f"corrupt_{name}.smsk", "error": kind, "about": about})
+    files["manifest.json"] = (json.dumps(manifest, indent=1, ensure_ascii=False) + "\n").encode()
+    return files
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, default=VECTORS_DIR, help="folder to write (default tests/vectors)")
+    ap.add_argument("--check", action="store_true", help="compare with the folder instead of writing it")
+    args = ap.parse_args(argv)
+    files = make_vectors()
+    if args.check:
+        existing = {p.name for p in args.out.glob("*")} if args.out.is_dir() else set()
+        bad = sorted(n for n, data in files.items() if not (args.out / n).is_file() or (args.out / n).read_bytes() != data)
+        bad += sorted(existing - set(files))
+        for n in bad:
+            print(f"differs: {args.out / n}", file=sys.stderr)
+        return 1 if bad else 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    for old in args.out.glob("*"):
+        if old.name not in files:
+            old.unlink()
+    for n, data in files.items():
+        (args.out / n).write_bytes(data)
+    print(f"wrote {len(files)} files ({sum(map(len, files.values())):,} bytes) to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
