@@ -167,7 +167,8 @@ export function readBoundaries(payload) {
   const name = `${h.z}/${h.x}/${h.y}`;
   let raw;
   try {
-    raw = decompress(b.subarray(HEADER_SIZE, HEADER_SIZE + h.bodyLen), new Uint8Array(h.rawLen));
+    // (fzstd allocates the output from the frame's content size; passing a buffer of rawLen is slower)
+    raw = decompress(b.subarray(HEADER_SIZE, HEADER_SIZE + h.bodyLen));
   } catch (exc) {
     throw new TileFormatError(`tile ${name}: compressed body does not decode: ${exc && exc.message}`);
   }
@@ -247,19 +248,26 @@ function geodeticToEcef(latDeg, lonDeg, hM) {
   return [(n + hM) * cl * Math.cos(lon), (n + hM) * cl * Math.sin(lon), (n * (1.0 - WGS84_E2) + hM) * sl];
 }
 
-/** East, north, up [m] of a geodetic point about the origin (lat0, lon0, h0). */
-export function geodeticToEnu(latDeg, lonDeg, hM, lat0Deg, lon0Deg, h0M) {
-  const [x, y, z] = geodeticToEcef(latDeg, lonDeg, hM);
+// ECEF → ENU about (lat0, lon0, h0): returns (lat, lon, h) → [e, n, u] (core/geodesy.py ecef_to_enu).
+function enuFrame(lat0Deg, lon0Deg, h0M) {
   const [x0, y0, z0] = geodeticToEcef(lat0Deg, lon0Deg, h0M);
   const lat = lat0Deg * DEG;
   const lon = lon0Deg * DEG;
   const sl = Math.sin(lat), cl = Math.cos(lat), so = Math.sin(lon), co = Math.cos(lon);
-  const dx = x - x0, dy = y - y0, dz = z - z0;
-  return [
-    -so * dx + co * dy,
-    -sl * co * dx + -sl * so * dy + cl * dz,
-    cl * co * dx + cl * so * dy + sl * dz,
-  ];
+  return (latDeg, lonDeg, hM) => {
+    const [x, y, z] = geodeticToEcef(latDeg, lonDeg, hM);
+    const dx = x - x0, dy = y - y0, dz = z - z0;
+    return [
+      -so * dx + co * dy,
+      -sl * co * dx + -sl * so * dy + cl * dz,
+      cl * co * dx + cl * so * dy + sl * dz,
+    ];
+  };
+}
+
+/** East, north, up [m] of a geodetic point about the origin (lat0, lon0, h0). */
+export function geodeticToEnu(latDeg, lonDeg, hM, lat0Deg, lon0Deg, h0M) {
+  return enuFrame(lat0Deg, lon0Deg, h0M)(latDeg, lonDeg, hM);
 }
 
 /** The grid of one archive: Web Mercator `zoom`, `pointsPerSide` points per tile side (core/tiles.py). */
@@ -316,13 +324,14 @@ export class TileScheme {
     const lon = new Float64Array(count), lat = new Float64Array(count);
     const east = new Float64Array(count), north = new Float64Array(count);
     const [lonC, latC] = this.tileCenter(x, y);
+    const toEnu = enuFrame(latC, lonC, 0.0);
     for (let row = 0; row < n; row++) {
       for (let col = 0; col < n; col++) {
         const i = row * n + col;
         const [lo, la] = this.pixelToLonlat(x * n + col + 0.5, y * n + row + 0.5);
         lon[i] = lo;
         lat[i] = la;
-        const [e, nn] = geodeticToEnu(la, lo, 0.0, latC, lonC, 0.0);
+        const [e, nn] = toEnu(la, lo, 0.0);
         east[i] = e;
         north[i] = nn;
       }
@@ -383,6 +392,24 @@ function runCoefficients(tb, east, north) {
   return coef;
 }
 
+// One run's bins [b0, b1): tan el = a·sin θ + b·cos θ (0 below the horizon), written from out[pos].
+function evalElevations(a, b, s, c, b0, b1, out, pos) {
+  if (a === 0 && b === 0) { out.fill(0, pos, pos + b1 - b0); return; }
+  for (let q = b0; q < b1; q++, pos++) {
+    const t = a * s[q] + b * c[q];
+    out[pos] = t > 0 ? Math.atan(t) * RAD : 0;
+  }
+}
+
+// One run's bins: 1/d = g·sin θ + d·cos θ, +Infinity where that is ≤ 0.
+function evalDistances(g, d, s, c, b0, b1, out, pos) {
+  if (g === 0 && d === 0) { out.fill(Infinity, pos, pos + b1 - b0); return; }
+  for (let q = b0; q < b1; q++, pos++) {
+    const inv = g * s[q] + d * c[q];
+    out[pos] = inv > 0 ? 1.0 / inv : Infinity;
+  }
+}
+
 class DecodedTile {
   constructor(tb, positions) {
     const h = tb.header;
@@ -410,37 +437,31 @@ class DecodedTile {
     this._dist = null;
   }
 
-  // Fill el (and/or dist) rows [k0, k1) of outdoor points into `el`/`dist` at row offset `base`.
-  _evaluate(k0, k1, el, dist, base) {
+  // Rows [k0, k1) of outdoor points into `out` (row k at (k - k0)·nAz): elevations, or distances.
+  _evaluate(k0, k1, out, distances) {
     const { runLengths, runStart } = this.boundaries;
     const coef = this._coef, s = this._sin, c = this._cos, nAz = this.nAz;
-    for (let k = k0; k < k1; k++) {
-      let bin = 0;
-      const row = (k - base) * nAz;
-      for (let r = runStart[k]; r < runStart[k + 1]; r++) {
-        const end = bin + runLengths[r];
-        const a = coef[4 * r], b = coef[4 * r + 1], g = coef[4 * r + 2], d = coef[4 * r + 3];
-        if (el) {
-          if (a === 0 && b === 0) el.fill(0, row + bin, row + end);
-          else for (let q = bin; q < end; q++) { const t = a * s[q] + b * c[q]; el[row + q] = t > 0 ? Math.atan(t) * RAD : 0; }
-        }
-        if (dist) {
-          for (let q = bin; q < end; q++) { const inv = g * s[q] + d * c[q]; dist[row + q] = inv > 0 ? 1.0 / inv : Infinity; }
-        }
-        bin = end;
-      }
+    let pos = 0;
+    for (let r = runStart[k0], rEnd = runStart[k1], bin = 0; r < rEnd; r++) {
+      const len = runLengths[r];
+      const o = 4 * r + (distances ? 2 : 0);
+      if (distances) evalDistances(coef[o], coef[o + 1], s, c, bin, bin + len, out, pos);
+      else evalElevations(coef[o], coef[o + 1], s, c, bin, bin + len, out, pos);
+      pos += len;
+      bin += len;
+      if (bin === nAz) bin = 0;
     }
   }
 
   /** Boundary elevation [deg], Float32Array of nOutdoor × nAz (row k = outdoor point k), computed once. */
   get elDeg() {
-    if (!this._el) { this._el = new Float32Array(this.nOutdoor * this.nAz); this._evaluate(0, this.nOutdoor, this._el, null, 0); }
+    if (!this._el) { this._el = new Float32Array(this.nOutdoor * this.nAz); this._evaluate(0, this.nOutdoor, this._el, false); }
     return this._el;
   }
 
   /** Horizontal distance [m] to the boundary's edge (Infinity for open sky), nOutdoor × nAz, computed once. */
   get distM() {
-    if (!this._dist) { this._dist = new Float32Array(this.nOutdoor * this.nAz); this._evaluate(0, this.nOutdoor, null, this._dist, 0); }
+    if (!this._dist) { this._dist = new Float32Array(this.nOutdoor * this.nAz); this._evaluate(0, this.nOutdoor, this._dist, true); }
     return this._dist;
   }
 
@@ -448,7 +469,8 @@ class DecodedTile {
   boundary(k) {
     if (!(k >= 0 && k < this.nOutdoor)) throw new RangeError(`outdoor point ${k} is not in [0, ${this.nOutdoor})`);
     const el = new Float32Array(this.nAz), dist = new Float32Array(this.nAz);
-    this._evaluate(k, k + 1, el, dist, k);
+    this._evaluate(k, k + 1, el, false);
+    this._evaluate(k, k + 1, dist, true);
     return { elDeg: el, distM: dist };
   }
 

@@ -1,0 +1,89 @@
+"""Decode speed of the JavaScript tile decoder (js/tileformat) beside the Python one, same tiles, same run.
+
+Usage: python benchmarks/decode_js.py [--source canyon|synthetic|tst] [--tiles K] [--reps R]
+
+Encodes the tiles of ``--source`` (as benchmarks/tile_size.py makes them) to format v1, writes the payloads
+to a temporary folder, decodes them with ``shadowmatch.core.tileformat.decode_tile`` here and with
+``node js/tileformat/bench/decode.mjs`` there, and prints outdoor boundaries per second on one core (CPU
+time of each process, best of R, after a warm-up) for elevations only and elevations + distances, and the
+ratio JS / Python. Needs node and ``npm ci --prefix js``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from tile_size import DATA, canyon_tiles, worker_tiles  # noqa: E402
+
+from shadowmatch.core.tileformat import decode_tile, encode_tile  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+BENCH = REPO / "js" / "tileformat" / "bench" / "decode.mjs"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--source", choices=["canyon", "synthetic", "tst"], default="canyon")
+    ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
+    ap.add_argument("--reps", type=int, default=5)
+    args = ap.parse_args()
+    node = shutil.which("node")
+    if node is None or not (REPO / "js" / "node_modules" / "fzstd").is_dir():
+        print("skip: needs node and `npm ci --prefix js`")
+        return 0
+    if args.source == "canyon":
+        tbs = canyon_tiles()
+    elif args.source == "synthetic":
+        tbs = worker_tiles(None, args.tiles)
+    else:
+        kml = DATA / "hk_tst" / "model" / "demo_HK_TST_fix.kml"
+        if not kml.exists():
+            print(f"skip: {kml} not found (set SHADOWMATCH_DATA)")
+            return 0
+        tbs = worker_tiles([kml], args.tiles)
+    payloads = [encode_tile(t) for t in tbs]
+    n_out = sum(t.n_outdoor for t in tbs)
+    n_az = tbs[0].n_az
+    print(f"source {args.source}: {len(payloads)} tiles, {n_out:,} outdoor boundaries of {n_az} bins, "
+          f"{sum(map(len, payloads)) / n_out:.1f} B each")
+
+    clock = time.process_time
+
+    def rate(fn) -> float:
+        fn()
+        best = float("inf")
+        for _ in range(args.reps):
+            t = clock()
+            fn()
+            best = min(best, clock() - t)
+        return n_out / best
+
+    py_el = rate(lambda: [decode_tile(p).el_deg for p in payloads])
+    py_all = rate(lambda: [(lambda d: (d.el_deg, d.dist_m))(decode_tile(p)) for p in payloads])
+    with tempfile.TemporaryDirectory() as td:
+        for i, p in enumerate(payloads):
+            (Path(td) / f"{i:04d}.smsk").write_bytes(p)
+        out = subprocess.run([node, str(BENCH), td, str(args.reps)], capture_output=True, text=True, check=True)
+    js = json.loads(out.stdout.strip().splitlines()[-1])
+    assert js["boundaries"] == n_out
+    print(f"\none core, CPU time, best of {args.reps} (Python {sys.version.split()[0]}, numpy; node {js['node']}):")
+    print(f"{'':34s} {'Python':>14s} {'JavaScript':>14s} {'JS / Python':>12s}")
+    print(f"{'decode, elevations':34s} {py_el:14,.0f} {js['el_per_s']:14,.0f} {js['el_per_s'] / py_el:11.2f}×")
+    print(f"{'decode, elevations + distances':34s} {py_all:14,.0f} {js['el_dist_per_s']:14,.0f} "
+          f"{js['el_dist_per_s'] / py_all:11.2f}×")
+    print(f"{'JS, one point at a time (viewer)':34s} {'':14s} {js['per_point_per_s']:14,.0f}")
+    print("(boundaries/s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
