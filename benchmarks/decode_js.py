@@ -22,9 +22,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from tile_size import DATA, canyon_tiles, worker_tiles  # noqa: E402
-
-from shadowmatch.core.tileformat import decode_tile, encode_tile  # noqa: E402
+from shadowmatch.core.tileformat import decode_tile, encode_tile
+from tile_size import DATA, canyon_tiles, worker_tiles
 
 REPO = Path(__file__).resolve().parents[1]
 BENCH = REPO / "js" / "tileformat" / "bench" / "decode.mjs"

@@ -36,7 +36,7 @@ from shadowmatch.core.edges import OPEN_SKY, brute_force_bin_edges
 from shadowmatch.core.tileformat import HEADER_SIZE, TileBoundaries, decode_tile, encode_tile, read_header
 from shadowmatch.core.tiles import TileId, TileScheme
 
-__all__ = ["VECTORS_DIR", "corrupt_payloads", "expected_contents", "golden_tiles", "make_vectors", "main"]
+__all__ = ["VECTORS_DIR", "corrupt_payloads", "expected_contents", "golden_tiles", "main", "make_vectors"]
 
 VECTORS_DIR = Path(__file__).resolve().parents[1] / "vectors"
 ZSTD_LEVEL = 19

@@ -11,7 +11,8 @@
 Archives are opened (memory-mapped) when the app is made, and verified then unless
 ``verify='lazy'`` (first ``/readyz``) or ``'off'``. Middleware, outermost first: request context
 (request id, access log, request metrics), CORS (when origins are configured), the tile fast path
-(:mod:`shadowmatch.server.fastpath`), the body-size limit.
+(:mod:`shadowmatch.server.fastpath`), the body-size limit. The viewer (``/``) and ``/docs`` are served from
+built static files (:mod:`shadowmatch.server.routes_viewer`).
 No compression middleware: tile payloads are compressed already and go out as stored.
 """
 
@@ -133,17 +134,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=API_VERSION,
         description="GNSS shadow matching: skymask tiles for devices, and matching on the server. See docs/api.md.",
         lifespan=lifespan,
-        docs_url="/docs",
+        docs_url=None,  # /docs: Swagger UI from the built static files (routes_viewer), no CDN
         redoc_url=None,
     )
     app.state.shadowmatch = state
     install_exception_handlers(app)
 
-    from shadowmatch.server import routes_datasets, routes_health, routes_match
+    from shadowmatch.server import routes_datasets, routes_health, routes_match, routes_viewer
 
     app.include_router(routes_datasets.router)
     app.include_router(routes_match.router)
     app.include_router(routes_health.router)
+    routes_viewer.install_viewer(app, routes_viewer.static_dir(settings.static_dir))
     app.openapi = _custom_openapi(app, state.keys.enabled)  # type: ignore[method-assign]
 
     # Our middleware runs in front of Starlette's stack (see ShadowMatchAPI), so a tile GET answered by

@@ -110,6 +110,9 @@ class Settings(BaseSettings):
     port: int = Field(default=8000, ge=0, le=65535)
     workers: int = Field(default=1, ge=1, le=64)
     server: Literal["uvicorn", "granian"] = Field(default="uvicorn", description="ASGI server for shadowmatch serve")
+    static_dir: Path | None = Field(
+        default=None, description="built viewer and /docs assets (js/viewer/build.mjs); default: the package's static/"
+    )
 
     @field_validator("archives", "api_keys", "cors_origins", mode="before")
     @classmethod
