@@ -31,7 +31,8 @@ services:
       SHADOWMATCH_API_KEYS: ${SHADOWMATCH_API_KEYS:-}
       SHADOWMATCH_RATE_LIMIT_PER_S: "50"
       SHADOWMATCH_RATE_LIMIT_BURST: "100"
-      SHADOWMATCH_WORKERS: "2"
+      # one server process per container (docs/deploy.md): run more api containers for more throughput
+      SHADOWMATCH_WORKERS: "1"
     ports:
       - "127.0.0.1:8000:8000"
     volumes:

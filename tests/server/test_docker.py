@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -89,25 +90,67 @@ def test_hadolint_passes() -> None:
     assert r.returncode == 0, r.stdout + r.stderr
 
 
+def global_args(text: str) -> dict[str, str]:
+    """``ARG NAME=default`` lines before the first FROM."""
+    out: dict[str, str] = {}
+    for line in logical_lines(text):
+        instr, _, rest = line.partition(" ")
+        if instr.upper() == "FROM":
+            break
+        if instr.upper() == "ARG":
+            k, _, v = rest.strip().partition("=")
+            out[k] = v
+    return out
+
+
 def test_dockerfile_shape(dockerfile: dict[str, list[tuple[str, str]]]) -> None:
     names = list(dockerfile)
-    assert names == ["builder", "worker", "api"], names  # api last: the default target
+    assert names == ["viewer", "builder", "worker", "api"], names  # api last: the default target
+    args = global_args(DOCKERFILE.read_text())
+    # the bases users get are pinned by digest; CI passes its own (.ci/container)
+    assert re.fullmatch(r"python:3\.11-slim@sha256:[0-9a-f]{64}", args["BASE"]), args
+    assert re.fullmatch(r"node:20-bookworm-slim@sha256:[0-9a-f]{64}", args["NODE_BASE"]), args
+    assert one(dockerfile["viewer"], "FROM").split()[0] == "${NODE_BASE}"
+    for name in ("builder", "worker", "api"):
+        assert one(dockerfile[name], "FROM").split()[0] == "${BASE}"
     for name in ("worker", "api"):
         st = dockerfile[name]
-        assert one(st, "FROM").split()[0] == "python:3.11-slim"
         user = one(st, "USER")
         assert user.split(":")[0] not in ("0", "root"), user
         assert any(i == "COPY" and "--from=builder" in r for i, r in st)
+        assert "/opt/venv/bin" in env_of(st)["PATH"]
     api = dockerfile["api"]
     cmd = json.loads(one(api, "CMD"))  # exec form: a JSON array
     assert cmd[:2] == ["shadowmatch", "serve"]
     hc = one(api, "HEALTHCHECK")
     assert "/healthz" in hc and "CMD [" in hc
     json.loads(hc[hc.index("CMD") + 3:].strip())
-    # the pinned version is the project's
+    # the pinned version is the project's; the api installs the server distribution (core + server only)
     version = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
     pins = [r for i, r in api + dockerfile["worker"] if i == "RUN" and "pip install" in r]
     assert pins and all(f"=={version}" in p for p in pins)
+    assert any(f'"shadowmatch-server=={version}"' in p for p in pins)
+    # the api's wheels are built from core/ and server/ only: no worker dependency can reach the image
+    builder_runs = " ".join(r for i, r in dockerfile["builder"] if i == "RUN")
+    assert "--wheel-dir /wheels/api ./core ./server &&" in builder_runs
+    assert any(i == "COPY" and r.startswith("--from=builder /wheels/api ") for i, r in api)
+    assert any(i == "COPY" and r.startswith("--from=viewer /static ") for i, r in dockerfile["builder"])
+
+
+def test_dockerignore_keeps_local_builds_out() -> None:
+    ignored = (REPO / ".dockerignore").read_text().split()
+    for pattern in ("**/node_modules", "**/.venv", "server/shadowmatch/server/static", ".git"):
+        assert pattern in ignored
+
+
+def test_one_worker_per_container_everywhere(dockerfile: dict[str, list[tuple[str, str]]]) -> None:
+    """The image, compose and docs/deploy.md agree: one server worker process per container."""
+    yaml = pytest.importorskip("yaml")
+    assert env_of(dockerfile["api"])["SHADOWMATCH_WORKERS"] == "1"
+    api = yaml.safe_load(COMPOSE.read_text())["services"]["api"]
+    assert str(api["environment"].get("SHADOWMATCH_WORKERS", "1")) == "1"
+    deploy = (REPO / "docs" / "deploy.md").read_text()
+    assert "`SHADOWMATCH_WORKERS=1`" in deploy and "one uvicorn worker per container" in deploy.lower()
 
 
 def test_worker_and_compose_commands_parse(dockerfile: dict[str, list[tuple[str, str]]]) -> None:
@@ -147,7 +190,7 @@ def test_container_command_runs(dockerfile: dict[str, list[tuple[str, str]]], ar
     hc_cmd = json.loads(hc[hc.index("CMD") + 3:].strip())
     port = free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("SHADOWMATCH_")}
-    env.update(env_of(api))
+    env.update({k: v for k, v in env_of(api).items() if k != "PATH"})  # PATH: this machine's venv instead
     # only what differs between the container and this machine: where the archive is, and loopback + a free port
     env.update({"SHADOWMATCH_ARCHIVES": str(archive_path), "SHADOWMATCH_HOST": "127.0.0.1",
                 "SHADOWMATCH_PORT": str(port)})
