@@ -1,12 +1,13 @@
 """Decode speed of the JavaScript tile decoder (js/tileformat) beside the Python one, same tiles, same run.
 
-Usage: python benchmarks/decode_js.py [--source canyon|synthetic|tst] [--tiles K] [--reps R]
+Usage: python benchmarks/decode_js.py [--source canyon|synthetic|tst] [--tiles K] [--reps R] [--rounds N]
 
 Encodes the tiles of ``--source`` (as benchmarks/tile_size.py makes them) to format v1, writes the payloads
 to a temporary folder, decodes them with ``shadowmatch.core.tileformat.decode_tile`` here and with
 ``node js/tileformat/bench/decode.mjs`` there, and prints outdoor boundaries per second on one core (CPU
 time of each process, best of R, after a warm-up) for elevations only and elevations + distances, and the
-ratio JS / Python. Needs node and ``npm ci --prefix js``.
+ratio JS / Python. The two decoders take turns N times (rounds) and each keeps its best, so that a burst of load
+on a shared machine does not land on one of them only. Needs node and ``npm ci --prefix js``.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ def main() -> int:
     ap.add_argument("--source", choices=["canyon", "synthetic", "tst"], default="canyon")
     ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
     ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
     node = shutil.which("node")
     if node is None or not (REPO / "js" / "node_modules" / "fzstd").is_dir():
@@ -66,15 +68,19 @@ def main() -> int:
             best = min(best, clock() - t)
         return n_out / best
 
-    py_el = rate(lambda: [decode_tile(p).el_deg for p in payloads])
-    py_all = rate(lambda: [(lambda d: (d.el_deg, d.dist_m))(decode_tile(p)) for p in payloads])
+    py_el = py_all = 0.0
+    js: dict = {}
     with tempfile.TemporaryDirectory() as td:
         for i, p in enumerate(payloads):
             (Path(td) / f"{i:04d}.smsk").write_bytes(p)
-        out = subprocess.run([node, str(BENCH), td, str(args.reps)], capture_output=True, text=True, check=True)
-    js = json.loads(out.stdout.strip().splitlines()[-1])
+        for _ in range(args.rounds):
+            py_el = max(py_el, rate(lambda: [decode_tile(p).el_deg for p in payloads]))
+            py_all = max(py_all, rate(lambda: [(lambda d: (d.el_deg, d.dist_m))(decode_tile(p)) for p in payloads]))
+            out = subprocess.run([node, str(BENCH), td, str(args.reps)], capture_output=True, text=True, check=True)
+            r = json.loads(out.stdout.strip().splitlines()[-1])
+            js = r if not js else {k: max(v, r[k]) if k.endswith("_per_s") else v for k, v in js.items()}
     assert js["boundaries"] == n_out
-    print(f"\none core, CPU time, best of {args.reps} (Python {sys.version.split()[0]}, numpy; node {js['node']}):")
+    print(f"\none core, CPU time, best of {args.reps} × {args.rounds} rounds (Python {sys.version.split()[0]}, numpy; node {js['node']}):")
     print(f"{'':34s} {'Python':>14s} {'JavaScript':>14s} {'JS / Python':>12s}")
     print(f"{'decode, elevations':34s} {py_el:14,.0f} {js['el_per_s']:14,.0f} {js['el_per_s'] / py_el:11.2f}×")
     print(f"{'decode, elevations + distances':34s} {py_all:14,.0f} {js['el_dist_per_s']:14,.0f} "

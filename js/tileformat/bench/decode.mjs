@@ -17,20 +17,26 @@ function cpuSeconds() {
   return (u.user + u.system) / 1e6;
 }
 
-function rate(fn) {
-  fn(); // warm-up: let V8 compile the hot loops first
-  let best = Infinity;
+function best(fn) {
+  let b = Infinity;
   for (let r = 0; r < reps; r++) {
     const t = cpuSeconds();
     fn();
-    best = Math.min(best, cpuSeconds() - t);
+    b = Math.min(b, cpuSeconds() - t);
   }
-  return nOut / best;
+  return nOut / b;
 }
 
 let sink = 0;
-const el = rate(() => { for (const p of payloads) sink += decodeTile(p).elDeg[0]; });
-const all = rate(() => { for (const p of payloads) { const d = decodeTile(p); sink += d.elDeg[0] + d.distM[0]; } });
-const one = rate(() => { for (const p of payloads) { const d = decodeTile(p); for (let k = 0; k < d.nOutdoor; k++) sink += d.boundary(k).elDeg[0]; } });
+const fns = {
+  el: () => { for (const p of payloads) sink += decodeTile(p).elDeg[0]; },
+  all: () => { for (const p of payloads) { const d = decodeTile(p); sink += d.elDeg[0] + d.distM[0]; } },
+  one: () => { for (const p of payloads) { const d = decodeTile(p); for (let k = 0; k < d.nOutdoor; k++) sink += d.boundary(k).elDeg[0]; } },
+};
+// warm-up of every path first: V8 compiles and optimises the shared hot loops before any is timed
+for (let w = 0; w < 3; w++) for (const fn of Object.values(fns)) fn();
+const el = best(fns.el);
+const all = best(fns.all);
+const one = best(fns.one);
 console.log(JSON.stringify({ tiles: payloads.length, boundaries: nOut, el_per_s: el, el_dist_per_s: all, per_point_per_s: one,
   node: process.version, sink: Number.isFinite(sink) }));
