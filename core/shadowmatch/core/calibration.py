@@ -17,7 +17,7 @@ which satellites it could see. Expectation–maximisation over that latent posit
   freedom each fitted clock takes from them; the NLOS delay = the weighted mean positive residual of the NLOS
   part.
 
-Three iterations on 60 epochs spread over the batch suffice (each is one single-epoch scoring per sampled epoch, on every
+Three iterations on 150 epochs spread over the batch suffice (1–2 s) (each is one single-epoch scoring per sampled epoch, on every
 second grid cell each way: the posterior's spread, not its detail, is what the E step needs). The result
 is a :class:`Calibration`: a set of :class:`~shadowmatch.core.options.MatchConfig` fields with its
 provenance, saved as JSON (``shadowmatch fit-cn0 --archive …``) and reusable by the client and the server.
@@ -102,7 +102,7 @@ def calibrate(
     tiles: TileSource,
     config: MatchConfig | None = None,
     *,
-    max_epochs: int = 60,
+    max_epochs: int = 150,
     iterations: int = 3,
     min_samples: int = 60,
 ) -> Calibration:

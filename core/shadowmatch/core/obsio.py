@@ -127,7 +127,9 @@ def detect_format(path: str | Path) -> str:
         kind = first[20:21].upper()
         if kind == b"O":
             return "rinex_obs"
-        if kind in (b"N", b"G", b"H", b"L", b"B", b"C", b"E", b"J", b"Q", b"I", b"M") or b"NAV" in first.upper():
+        if b"METEOROLOGICAL" in first.upper():
+            kind = b"meteorological"
+        elif kind in (b"N", b"G", b"H", b"L", b"B", b"C", b"E", b"J", b"Q", b"I", b"M") or b"NAV" in first.upper():
             return "rinex_nav"
         raise ObservationError(f"{p}: a RINEX file of type {kind.decode(errors='replace')!r} (meteorological or "
                                "clock?): only observation and navigation files are read")
