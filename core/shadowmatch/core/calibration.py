@@ -17,8 +17,9 @@ which satellites it could see. Expectation–maximisation over that latent posit
   freedom each fitted clock takes from them; the NLOS delay = the weighted mean positive residual of the NLOS
   part.
 
-Three iterations on 150 epochs spread over the batch suffice (1–2 s) (each is one single-epoch scoring per sampled epoch, on every
-second grid cell each way: the posterior's spread, not its detail, is what the E step needs). The result
+Three iterations on 150 epochs spread over the batch suffice, 1–2 s (each is one single-epoch scoring
+per sampled epoch, on every second grid cell each way: the posterior's spread, not its detail, is what
+the E step needs). The result
 is a :class:`Calibration`: a set of :class:`~shadowmatch.core.options.MatchConfig` fields with its
 provenance, saved as JSON (``shadowmatch fit-cn0 --archive …``) and reusable by the client and the server.
 """
