@@ -198,7 +198,12 @@ class Epoch(BaseModel):
     @field_validator("utc")
     @classmethod
     def _utc_aware(cls, v: datetime) -> datetime:
-        return v.replace(tzinfo=UTC) if v.tzinfo is None else v.astimezone(UTC)
+        if v.tzinfo is None:
+            return v.replace(tzinfo=UTC)
+        try:
+            return v.astimezone(UTC)
+        except OverflowError:  # 0001-01-01T00:00:00+01:00: a ValueError, so that pydantic names the field
+            raise ValueError(f"{v.isoformat()} is outside the years 1 to 9999 in UTC") from None
 
     @field_validator("velocity_enu_mps")
     @classmethod

@@ -86,6 +86,14 @@ SCHEMES: dict[str, ScoreScheme] = {
 """The four schemes of the 2013 paper (its Figures 8–11), as docs/matching.md tabulates them."""
 
 
+MAX_SCORE = 1e6
+"""Largest magnitude of a score-matrix entry: a candidate's score sums one entry per satellite, and the
+sum must stay finite (and exact enough to compare) for any number of satellites."""
+MAX_CN0_COEFFICIENT = 1e6
+"""Largest magnitude of a C/N0-model coefficient: every term stays finite over 0–70 dB-Hz (70⁵ · 1e6 ≈ 2e15),
+so P(LOS) is never ∞ − ∞ = NaN."""
+
+
 def scheme_matrix(name: str | None, matrix: list[list[float]] | F64 | None = None) -> F64:
     """The (n_obs_classes, 3) matrix of a named scheme, or a user's own matrix.
 
@@ -100,8 +108,9 @@ def scheme_matrix(name: str | None, matrix: list[list[float]] | F64 | None = Non
                 f"a score matrix must have 2 or 3 rows (observation: not tracked[/weak]/strong) and 2 or 3 "
                 f"columns (prediction: invisible[/diffracted]/visible), got shape {m.shape}"
             )
-        if not np.all(np.isfinite(m)):
-            raise InputError("a score matrix must hold finite numbers")
+        if not np.all(np.isfinite(m)) or np.any(np.abs(m) > MAX_SCORE):
+            # finite but huge entries overflow once summed over the satellites (1e308 + 1e308 = inf)
+            raise InputError(f"a score matrix must hold finite numbers within ±{MAX_SCORE:g}")
         if m.shape[1] == 2:
             m = np.stack([m[:, 0], m[:, 0], m[:, 1]], axis=1)
         return m
@@ -170,8 +179,15 @@ class CN0Model(BaseModel):
     @field_validator("coefficients")
     @classmethod
     def _finite_coefficients(cls, v: list[float]) -> list[float]:
-        if not all(math.isfinite(x) for x in v):
-            raise ValueError("coefficients must be finite numbers")
+        if not all(math.isfinite(x) and abs(x) <= MAX_CN0_COEFFICIENT for x in v):
+            raise ValueError(f"coefficients must be finite numbers within ±{MAX_CN0_COEFFICIENT:g}")
+        return v
+
+    @field_validator("cn0_range_dbhz")
+    @classmethod
+    def _range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not (math.isfinite(v[0]) and math.isfinite(v[1]) and v[0] <= v[1]):
+            raise ValueError(f"cn0_range_dbhz must be two finite numbers, low ≤ high, got {list(v)}")
         return v
 
     @field_validator("constellation_offsets")

@@ -46,7 +46,7 @@ from shadowmatch.server.middleware import (
     Scope,
     Send,
 )
-from shadowmatch.server.schemas import BatchRequest
+from shadowmatch.server.schemas import BatchRequest, MatchRequest
 from shadowmatch.server.security import KeyChecker, TokenBucketLimiter
 from shadowmatch.server.settings import Settings
 from shadowmatch.server.state import ServerState
@@ -65,12 +65,14 @@ def _custom_openapi(app: FastAPI, auth_enabled: bool) -> Any:
         schema = get_openapi(
             title=app.title, version=app.version, description=app.description, routes=app.routes,
         )
-        # /v1/match/batch reads its body by hand (JSON or NMEA text): add the BatchRequest schema it names.
+        # /v1/match and /v1/match/batch read their bodies through shadowmatch.server.inputs (JSON, or NMEA
+        # text): add the schemas their requestBody names.
         comps = schema.setdefault("components", {}).setdefault("schemas", {})
-        extra = BatchRequest.model_json_schema(ref_template="#/components/schemas/{model}")
-        for name, sub in extra.pop("$defs", {}).items():
-            comps.setdefault(name, sub)
-        comps["BatchRequest"] = extra
+        for model in (MatchRequest, BatchRequest):
+            extra = model.model_json_schema(ref_template="#/components/schemas/{model}")
+            for name, sub in extra.pop("$defs", {}).items():
+                comps.setdefault(name, sub)
+            comps[model.__name__] = extra
         if not auth_enabled:  # no keys configured: the schema must not claim that a key is needed
             schema["components"].pop("securitySchemes", None)
             for item in schema.get("paths", {}).values():

@@ -22,6 +22,7 @@ first class of its MRO found in the map. Error body: ``{"error", "message", "det
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 from collections.abc import Sequence
@@ -47,6 +48,7 @@ from shadowmatch.server.context import get_request_id
 
 __all__ = [
     "EXCEPTION_STATUS",
+    "LOGGED",
     "AuthInvalidError",
     "AuthMissingError",
     "BadRequestError",
@@ -146,7 +148,7 @@ EXCEPTION_STATUS: dict[type[BaseException], tuple[int, str]] = {
 
 _HTTP_CODES = {
     400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "not_found", 405: "method_not_allowed",
-    406: "not_acceptable", 413: "payload_too_large", 415: "unsupported_media_type", 422: "validation_error",
+    406: "not_acceptable", 408: "request_timeout", 413: "payload_too_large", 415: "unsupported_media_type", 422: "validation_error",
     429: "rate_limited", 500: "internal_error", 503: "not_ready",
 }
 
@@ -295,8 +297,15 @@ async def _on_http(request: Request, exc: Exception) -> JSONResponse:
     return error_response(exc.status_code, code, message, headers=dict(exc.headers or {}) or None)
 
 
+LOGGED = "_shadowmatch_logged"
+"""Attribute set on an exception once it has been logged, so that the request middleware (which sees it
+again: Starlette re-raises after answering) does not log it a second time."""
+
+
 async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
     log.error("unhandled error: %r", exc, exc_info=exc, extra={"request_id": get_request_id()})
+    with contextlib.suppress(AttributeError, TypeError):
+        setattr(exc, LOGGED, True)
     return error_response(500, "internal_error", "internal server error")
 
 

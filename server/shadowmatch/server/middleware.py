@@ -16,7 +16,7 @@ from typing import Any
 
 from shadowmatch.core.wire import REQUEST_ID_HEADER
 from shadowmatch.server.context import REQUEST_ID_RE, new_request_id, request_id_var
-from shadowmatch.server.errors import error_response
+from shadowmatch.server.errors import LOGGED, error_response
 from shadowmatch.server.metrics import Metrics
 
 __all__ = ["BodyLimitMiddleware", "RequestContextMiddleware"]
@@ -77,7 +77,8 @@ class RequestContextMiddleware:
         try:
             await self.app(scope, receive, send_wrapper)
         except Exception as exc:  # the app's handlers turn errors into JSON; this is the last resort
-            log.error("unhandled error: %r", exc, exc_info=exc, extra={"request_id": rid})
+            if not getattr(exc, LOGGED, False):  # Starlette re-raises what its handler already logged
+                log.error("unhandled error: %r", exc, exc_info=exc, extra={"request_id": rid})
             if status == 0:
                 resp = error_response(500, "internal_error", "internal server error")
                 await resp(scope, receive, send_wrapper)

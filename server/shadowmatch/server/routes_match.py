@@ -8,17 +8,14 @@ bounded LRU of decoded tiles.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
-from datetime import UTC, datetime
 from functools import partial
 from typing import Annotated, Any
 
 import anyio
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import JSONResponse
-from pydantic import ValidationError
 
 from shadowmatch.core import matching
 from shadowmatch.core.errors import ObservationError
@@ -33,9 +30,16 @@ from shadowmatch.server.errors import (
     BadRequestError,
     FieldError,
     UnsupportedMediaTypeError,
-    field_errors_from_pydantic,
 )
-from shadowmatch.server.schemas import BatchRequest, BatchResponse, IsoDate, IsoDatetime, MatchRequest
+from shadowmatch.server.inputs import read_model
+from shadowmatch.server.schemas import (
+    BatchRequest,
+    BatchResponse,
+    IsoDate,
+    IsoDatetime,
+    MatchRequest,
+    nmea_example,
+)
 from shadowmatch.server.state import ServerState, get_state, guard
 
 __all__ = ["build_config", "router", "sanitise"]
@@ -81,13 +85,7 @@ def build_config(st: ServerState, config: MatchConfig | None, field: str = "conf
 def _config_from_query(text: str | None) -> MatchConfig | None:
     if text is None:
         return None
-    try:
-        return MatchConfig.model_validate_json(text)
-    except ValidationError as exc:
-        errs = exc.errors()
-        if errs and errs[0].get("type") == "json_invalid":
-            raise FieldError.one("query.config", "must be a JSON object of MatchConfig fields") from None
-        raise FieldError(field_errors_from_pydantic(errs, prefix=("query", "config"))) from None
+    return read_model(MatchConfig, text, field="query.config", prefix=("query", "config"))
 
 
 def _pick_dataset(st: ServerState, query: str | None, body: str | None) -> Dataset:
@@ -109,31 +107,51 @@ def _check_satellites(st: ServerState, epochs: list[Epoch], prefix: str) -> None
         raise FieldError(bad[:20])
 
 
-def _utc(d: datetime | None) -> datetime | None:
-    if d is None:
-        return None
-    return d.replace(tzinfo=UTC) if d.tzinfo is None else d.astimezone(UTC)
+def _is_json(request: Request) -> bool:
+    ctype = _content_type(request)
+    return ctype in ("application/json", "") or ctype.endswith("+json")
 
 
-def _parse_batch_json(body: bytes) -> BatchRequest:
-    try:
-        raw = json.loads(body)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FieldError.one("body", f"is not valid JSON: {exc}") from None
-    try:
-        return BatchRequest.model_validate(raw)
-    except ValidationError as exc:
-        raise FieldError(field_errors_from_pydantic(exc.errors())) from None
+def _content_type(request: Request) -> str:
+    return request.headers.get("content-type", "").split(";")[0].strip().lower()
+
+
+_INLINE_BYTES = 64 * 1024
+"""Bodies up to this size are parsed on the event loop; larger ones (up to SHADOWMATCH_MAX_BODY_BYTES) in a
+worker thread, so that parsing never stalls other requests."""
+
+
+async def _read_json_body(request: Request, model: type[Any], st: ServerState) -> Any:
+    """The request's JSON body as ``model``, through the one input door (:func:`read_model`)."""
+    body = await request.body()
+    if len(body) <= _INLINE_BYTES:
+        return read_model(model, body)
+    return await anyio.to_thread.run_sync(read_model, model, body, limiter=st.match_limiter)
+
+
+def _json_body_doc(model: str, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The OpenAPI ``requestBody`` of a route that reads its body itself (schemas added in ``app.py``)."""
+    content: dict[str, Any] = {"application/json": {"schema": {"$ref": f"#/components/schemas/{model}"}}}
+    content.update(extra or {})
+    return {"requestBody": {"required": True, "content": content}}
 
 
 DatasetQuery = Annotated[str | None, Query(max_length=64, description="dataset id (or the body's 'dataset')")]
 
 
-@router.post(MATCH_PATH, operation_id="match_epoch", response_model=Fix, responses=_RESP,
-             summary="Match one epoch: observations in, a fix with uncertainty and quality out")
+_UNSUPPORTED = {415: {"model": ERROR_RESPONSES[400]["model"], "description": "body not of a media type read here"}}
+
+
+@router.post(MATCH_PATH, operation_id="match_epoch", response_model=Fix, responses={**_RESP, **_UNSUPPORTED},
+             summary="Match one epoch: observations in, a fix with uncertainty and quality out",
+             openapi_extra=_json_body_doc("MatchRequest"))
 async def match_epoch(
-    req: MatchRequest, dataset: DatasetQuery = None, st: ServerState = Depends(get_state)
+    request: Request, dataset: DatasetQuery = None, st: ServerState = Depends(get_state)
 ) -> JSONResponse:
+    if not _is_json(request):
+        raise UnsupportedMediaTypeError(
+            f"Content-Type {_content_type(request)!r} is not read here; send application/json (a MatchRequest)")
+    req: MatchRequest = await _read_json_body(request, MatchRequest, st)
     ds = _pick_dataset(st, dataset, req.dataset)
     _check_satellites(st, [req.epoch], "epoch")
     config = build_config(st, req.config)
@@ -146,21 +164,13 @@ async def match_epoch(
     return JSONResponse(_fix_json(fix))
 
 
-_BATCH_BODY = {
-    "requestBody": {
-        "required": True,
-        "description": "a BatchRequest as JSON, or a raw NMEA 0183 log as text/plain (options then as query parameters)",
-        "content": {
-            "application/json": {"schema": {"$ref": "#/components/schemas/BatchRequest"}},
-            "text/plain": {"schema": {"type": "string"}, "example": "$GPGGA,023000.00,2217.85,N,11410.32,E,1,08,0.9,5.0,M,2.0,M,,*47\n"},
-        },
-    }
-}
+_BATCH_BODY = _json_body_doc("BatchRequest", {"text/plain": {"schema": {"type": "string"}, "example": nmea_example()}})
+_BATCH_BODY["requestBody"]["description"] = (
+    "a BatchRequest as JSON, or a raw NMEA 0183 log as text/plain (options then as query parameters)")
 
 
 @router.post(MATCH_BATCH_PATH, operation_id="match_batch", response_model=BatchResponse,
-             responses={**_RESP, 415: {"model": ERROR_RESPONSES[400]["model"],
-                                       "description": "body neither application/json nor text/plain"}},
+             responses={**_RESP, **_UNSUPPORTED},
              summary="Match many epochs (JSON, or a raw NMEA body), optionally in a time window",
              openapi_extra=_BATCH_BODY)
 async def match_batch(
@@ -173,20 +183,19 @@ async def match_batch(
                                           description="NMEA body: MatchConfig fields as a JSON object")] = None,
     st: ServerState = Depends(get_state),
 ) -> JSONResponse:
-    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
-    body = await request.body()
+    ctype = _content_type(request)
     stats: ReadStats | None = None
     config_over: MatchConfig | None = None
     body_dataset: str | None = None
-    if ctype in ("application/json", "") or ctype.endswith("+json"):
-        # a batch body is up to SHADOWMATCH_MAX_BODY_BYTES: parse it off the event loop too
-        breq = await anyio.to_thread.run_sync(_parse_batch_json, body, limiter=st.match_limiter)
+    if _is_json(request):
+        breq: BatchRequest = await _read_json_body(request, BatchRequest, st)
         epochs = breq.epochs
         config_over = breq.config
         body_dataset = breq.dataset
-        start = _utc(breq.start_utc or start_utc)
-        end = _utc(breq.end_utc or end_utc)
+        start = breq.start_utc or start_utc
+        end = breq.end_utc or end_utc
     elif ctype == "text/plain":
+        body = await request.body()
         stats = ReadStats()
         epochs = await anyio.to_thread.run_sync(
             partial(parse_nmea_lines, body.splitlines(), source="nmea:request", date=date_utc, stats=stats),
@@ -194,7 +203,7 @@ async def match_batch(
         )
         if not epochs:
             raise ObservationError(f"the NMEA body holds no epochs ({stats.summary()})")
-        start, end = _utc(start_utc), _utc(end_utc)
+        start, end = start_utc, end_utc
         config_over = _config_from_query(config_q)
     else:
         raise UnsupportedMediaTypeError(

@@ -7,10 +7,10 @@ The observation model (:class:`~shadowmatch.core.observations.Epoch`) and the re
 from __future__ import annotations
 
 import re
-from datetime import date, datetime
+from datetime import UTC, date, datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
 
 from shadowmatch.core.fix import Fix
 from shadowmatch.core.matching import MatchConfig
@@ -30,6 +30,7 @@ __all__ = [
     "MatchRequest",
     "Readiness",
     "TileJSON",
+    "nmea_example",
 ]
 
 _ISO_DT_RE = re.compile(r"^\d{4}-\d{2}-\d{2}([T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?)?(Z|z|[+-]\d{2}:?\d{2})?$")
@@ -42,14 +43,25 @@ def _iso_datetime(v: Any) -> Any:
     return v
 
 
+def _as_utc(v: datetime) -> datetime:
+    """The instant in UTC (a naive time is taken as UTC); ValueError, not OverflowError, for one whose UTC
+    date falls outside years 1–9999 (``0001-01-01T00:00:00+01:00``)."""
+    if v.tzinfo is None:
+        return v.replace(tzinfo=UTC)
+    try:
+        return v.astimezone(UTC)
+    except OverflowError:
+        raise ValueError(f"{v.isoformat()} is outside the years 1 to 9999 in UTC") from None
+
+
 def _iso_date(v: Any) -> Any:
     if not isinstance(v, date) and not (isinstance(v, str) and _ISO_D_RE.match(v)):
         raise ValueError(f"must be an ISO 8601 date such as 2021-05-19, got {str(v)[:40]!r}")
     return v
 
 
-IsoDatetime = Annotated[datetime, BeforeValidator(_iso_datetime)]
-"""A date-time given as an ISO 8601 string (no Unix-time numbers, which pydantic would take)."""
+IsoDatetime = Annotated[datetime, BeforeValidator(_iso_datetime), AfterValidator(_as_utc)]
+"""A date-time given as an ISO 8601 string (no Unix-time numbers, which pydantic would take), in UTC."""
 IsoDate = Annotated[date, BeforeValidator(_iso_date)]
 """A date given as ``YYYY-MM-DD``."""
 
@@ -170,3 +182,22 @@ class Readiness(BaseModel):
     status: Literal["ready", "not_ready"]
     datasets: list[DatasetStatus]
     message: str | None = None
+
+
+def _nmea_sentence(body: str) -> str:
+    """``$body*hh`` with its checksum (XOR of the characters between ``$`` and ``*``)."""
+    c = 0
+    for ch in body:
+        c ^= ord(ch)
+    return f"${body}*{c:02X}"
+
+
+def nmea_example() -> str:
+    """A small NMEA log that ``POST /v1/match/batch`` reads as one epoch (the OpenAPI example of the
+    ``text/plain`` body): checksums computed, never typed by hand."""
+    return "\r\n".join(_nmea_sentence(s) for s in (
+        "GPGGA,023000.00,2217.8500,N,11410.3200,E,1,08,0.9,5.0,M,2.0,M,,",
+        "GPRMC,023000.00,A,2217.8500,N,11410.3200,E,0.0,0.0,190521,,,A",
+        "GPGSV,2,1,08,01,45,120,42,05,30,200,35,09,60,300,40,12,20,030,",
+        "GPGSV,2,2,08,15,70,090,45,17,15,250,28,20,40,010,38,23,25,160,",
+    )) + "\r\n"
