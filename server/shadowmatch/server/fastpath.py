@@ -22,15 +22,21 @@ from shadowmatch.core.wire import (
     TILE_MEDIA_TYPE,
     TILE_PATH,
 )
-from shadowmatch.server.errors import AuthInvalidError, AuthMissingError, RateLimitedError, error_response
+from shadowmatch.server.errors import (
+    AuthInvalidError,
+    AuthMissingError,
+    FieldError,
+    RateLimitedError,
+    error_response,
+)
 from shadowmatch.server.middleware import ASGIApp, Receive, Scope, Send
-from shadowmatch.server.routes_datasets import etag_matches
+from shadowmatch.server.routes_datasets import COORD_PATTERN, MAX_ZOOM, etag_matches, if_none_match_of
 from shadowmatch.server.state import RATE_CHECKED, ServerState
 
 __all__ = ["TileFastPath"]
 
-_TILE_RE = re.compile("^" + TILE_PATH.format(dataset=r"([^/]{1,64})", z=r"(\d{1,2})", x=r"(\d{1,10})",
-                                              y=r"(\d{1,10})") + "$")
+_TILE_RE = re.compile("^" + TILE_PATH.format(dataset=r"([^/]{1,64})", z=f"({COORD_PATTERN})", x=f"({COORD_PATTERN})",
+                                              y=f"({COORD_PATTERN})") + "$")
 _ROUTE = SimpleNamespace(path_format=TILE_PATH)
 _CT = TILE_MEDIA_TYPE.encode()
 _API_KEY = API_KEY_HEADER.lower().encode()
@@ -54,20 +60,22 @@ class TileFastPath:
         st = self.st
         ds = st.datasets.find(m.group(1))
         z, x, y = int(m.group(2)), int(m.group(3)), int(m.group(4))
-        if ds is None or z > 30 or x >= (1 << z) or y >= (1 << z):
+        if ds is None or z > MAX_ZOOM or x >= (1 << z) or y >= (1 << z):
             await self.app(scope, receive, send)
             return
-        api_key: str | None = None
-        inm: str | None = None
+        api_keys: list[str] = []
+        inms: list[str] = []
         for k, v in scope.get("headers", ()):
             if k == _API_KEY:
-                api_key = v.decode("latin-1")
+                api_keys.append(v.decode("latin-1"))
             elif k == _IF_NONE_MATCH:
-                inm = v.decode("latin-1")
+                inms.append(v.decode("latin-1"))
+        # the route's own rules (one definition, routes_datasets / security): what they refuse, the route answers
         try:
-            label = st.keys.check(api_key)
-        except (AuthMissingError, AuthInvalidError):
-            await self.app(scope, receive, send)  # the route answers 401/403 in the usual shape
+            label = st.keys.check_all(api_keys)
+            inm = if_none_match_of(inms)
+        except (AuthMissingError, AuthInvalidError, FieldError):
+            await self.app(scope, receive, send)  # the route answers 401/403/422 in the usual shape
             return
         if st.limiter.enabled:
             client = scope.get("client")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
@@ -13,6 +14,7 @@ from shadowmatch.core.wire import (
     DATASET_PATH,
     DATASETS_PATH,
     ETAG_HEADER,
+    IF_NONE_MATCH_HEADER,
     MANIFEST_PATH,
     TILE_MEDIA_TYPE,
     TILE_PATH,
@@ -23,7 +25,16 @@ from shadowmatch.server.errors import ERROR_RESPONSES, BadRequestError, ErrorBod
 from shadowmatch.server.schemas import DatasetList, DatasetSummary, Manifest, ManifestTile, TileJSON
 from shadowmatch.server.state import ServerState, get_state, guard
 
-__all__ = ["base_url", "etag_matches", "parse_bbox", "router"]
+__all__ = [
+    "COORD_PATTERN",
+    "MAX_IF_NONE_MATCH_CHARS",
+    "MAX_ZOOM",
+    "base_url",
+    "etag_matches",
+    "if_none_match_of",
+    "parse_bbox",
+    "router",
+]
 
 router = APIRouter(tags=["datasets"], dependencies=[Depends(guard)])
 
@@ -88,6 +99,29 @@ async def get_tilejson(dataset: DatasetId, request: Request, st: ServerState = D
     )
 
 
+# --- what a valid tile request is: the one definition, used by the route and the fast path ----------------
+
+MAX_ZOOM = 30
+"""Largest zoom of a tile request (``z > 30`` is a 422)."""
+COORD_PATTERN = "[0-9]{1,10}"
+"""A z, x or y the fast path reads itself: ASCII digits only (``\\d`` would take Arabic-Indic and other
+digits, which the route refuses with 422). Anything else is left to the route."""
+MAX_IF_NONE_MATCH_CHARS = 2048
+"""Longest ``If-None-Match`` (all its field lines together) answered; longer is a 422."""
+
+
+def if_none_match_of(values: Sequence[str]) -> str | None:
+    """The request's ``If-None-Match``: its field lines combined into one list (RFC 9110 §5.3), None without
+    one; :class:`FieldError` (422) beyond :data:`MAX_IF_NONE_MATCH_CHARS` characters."""
+    if not values:
+        return None
+    value = ", ".join(values)
+    if len(value) > MAX_IF_NONE_MATCH_CHARS:
+        raise FieldError.one("header.if-none-match",
+                             f"must have at most {MAX_IF_NONE_MATCH_CHARS} characters, got {len(value)}")
+    return value
+
+
 def etag_matches(if_none_match: str | None, etag: str) -> bool:
     """RFC 9110 §13.1.2: does ``If-None-Match`` list ``etag`` (weak comparison) or ``*``?"""
     if not if_none_match:
@@ -116,12 +150,15 @@ _TILE_RESPONSES: dict[int | str, dict[str, Any]] = {
             summary="One tile's payload, as stored in the archive", responses=_TILE_RESPONSES)
 async def get_tile(
     dataset: DatasetId,
-    z: Annotated[int, Path(ge=0, le=30, description="zoom")],
-    x: Annotated[int, Path(ge=0, le=(1 << 30) - 1, description="column from the west, < 2**z")],
-    y: Annotated[int, Path(ge=0, le=(1 << 30) - 1, description="row from the north, < 2**z")],
+    z: Annotated[int, Path(ge=0, le=MAX_ZOOM, description="zoom")],
+    x: Annotated[int, Path(ge=0, le=(1 << MAX_ZOOM) - 1, description="column from the west, < 2**z")],
+    y: Annotated[int, Path(ge=0, le=(1 << MAX_ZOOM) - 1, description="row from the north, < 2**z")],
+    request: Request,
     st: ServerState = Depends(get_state),
-    if_none_match: Annotated[str | None, Header(max_length=2048)] = None,
+    if_none_match: Annotated[str | None, Header(max_length=MAX_IF_NONE_MATCH_CHARS)] = None,
 ) -> Response:
+    # every field line (the parameter above holds the first, and documents the header)
+    if_none_match = if_none_match_of(request.headers.getlist(IF_NONE_MATCH_HEADER))
     ds = st.datasets.get(dataset)
     tile = TileId.checked(z, x, y)
     payload = ds.payload(tile)

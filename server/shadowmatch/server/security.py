@@ -13,6 +13,7 @@ import math
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Sequence
 
 from shadowmatch.core.wire import API_KEY_HEADER
 from shadowmatch.server.errors import AuthInvalidError, AuthMissingError, RateLimitedError
@@ -29,6 +30,16 @@ class KeyChecker:
     @property
     def enabled(self) -> bool:
         return bool(self._keys)
+
+    def check_all(self, presented: Sequence[str]) -> str | None:
+        """:meth:`check` for every ``X-API-Key`` field line of a request, as both the routes and the tile
+        fast path read them: none is a missing key (401), more than one is refused (403: a singleton header
+        given twice is ambiguous, and which copy a proxy or a framework picks differs)."""
+        if not self._keys:
+            return None
+        if len(presented) > 1:
+            raise AuthInvalidError(f"send one {API_KEY_HEADER} header, not {len(presented)}")
+        return self.check(presented[0] if presented else None)
 
     def check(self, presented: str | None) -> str | None:
         """The caller's key label (``'key0'``, …), None when auth is off.

@@ -46,7 +46,9 @@ _api_key = APIKeyHeader(
 async def guard(request: Request, api_key: str | None = Security(_api_key)) -> None:
     """Router dependency of every /v1 route: API key check, then the per-key rate limit."""
     st: ServerState = request.app.state.shadowmatch
-    label = st.keys.check(api_key)
+    # every field line, as the tile fast path reads them (``api_key`` above is only the first: it declares
+    # the security scheme in the OpenAPI schema)
+    label = st.keys.check_all(request.headers.getlist(API_KEY_HEADER))
     if st.limiter.enabled and not request.scope.get(RATE_CHECKED):
         caller = label or (request.client.host if request.client else "unknown")
         try:
