@@ -122,3 +122,99 @@ def test_etag_is_strong_and_content_addressed():
     a = etag_of(b"abc")
     assert a.startswith('"') and a.endswith('"') and not a.startswith('W/')
     assert a == etag_of(b"abc") != etag_of(b"abd")
+
+
+# --- damaged archives: the archive error naming the file and the part (reliability issue, item 3) -------
+
+
+def _sections(path):
+    from pmtiles.tile import deserialize_header
+
+    h = deserialize_header(path.read_bytes()[:127])
+    return {"root directory": (h["root_offset"], h["root_length"]),
+            "metadata": (h["metadata_offset"], h["metadata_length"])}
+
+
+@pytest.mark.parametrize("part", ["root directory", "metadata"])
+def test_flipped_bit_in_directory_or_metadata_is_an_archive_error(tmp_path, part, capsys):
+    """A flip inside the gzip stream used to escape as a raw zlib.error from inspect, skymask and serve."""
+    path = tmp_path / "a.pmtiles"
+    write_sample_archive(path)
+    off, n = _sections(path)[part]
+    data = bytearray(path.read_bytes())
+    data[off + n // 2] ^= 0x10
+    path.write_bytes(bytes(data))
+    with pytest.raises(ArchiveError) as ei:
+        ArchiveReader(path)
+    msg = str(ei.value)
+    assert str(path) in msg and part in msg, msg
+    from shadowmatch.cli import main
+
+    assert main(["inspect", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and part in err and str(path) in err
+
+
+@pytest.mark.parametrize("cut", [100, 130, -10])
+def test_truncated_archive_names_the_part(tmp_path, cut):
+    path = tmp_path / "a.pmtiles"
+    write_sample_archive(path)
+    data = path.read_bytes()
+    path.write_bytes(data[:cut])
+    with pytest.raises(ArchiveError, match="header") as ei:
+        ArchiveReader(path)
+    assert str(path) in str(ei.value)
+
+
+@pytest.mark.parametrize("key, value, needle", [
+    ("zoom", "19", "zoom must be an integer"), ("points_per_side", 0, "points_per_side"),
+    ("bounds", [0, 0, 1, 100], "bounds"), ("bounds", [10, 0, 5, 1], "bounds"),
+    ("grid_spacing_m", -1.0, "grid_spacing_m"), ("format_version", 2, "version 2 is not supported"),
+    ("build_id", 7, "build_id"),
+])
+def test_metadata_of_the_wrong_type_is_an_archive_error(tmp_path, key, value, needle):
+    meta = sample_metadata(TileScheme(19, 8), (114.17, 22.29, 114.18, 22.30))
+    path = tmp_path / "a.pmtiles"
+    w = ArchiveWriter(path, meta)
+    w.add_tile(TileId(19, 428425, 228811), encode_tile(canyon_tile()))
+    w.metadata[key] = value  # as a foreign or damaged writer might have left it
+    w.close()
+    with pytest.raises(ArchiveError, match="metadata") as ei:
+        ArchiveReader(path)
+    assert needle in str(ei.value) and str(path) in str(ei.value)
+
+
+def test_directory_entries_are_checked(tmp_path):
+    """Entries outside the tile data or at another zoom, and runs beyond any archive, are refused at open."""
+    from pmtiles.tile import Entry, serialize_directory
+
+    from shadowmatch.core.archive import _Corrupt, _directory_entries
+
+    data = gzip_decompress(serialize_directory([Entry(5, 0, 10, 1), Entry(9, 10, 10, 1)]))
+    assert _directory_entries(data, "root directory") == [(5, 0, 10, 1), (9, 10, 10, 1)]
+    with pytest.raises(_Corrupt, match="ends"):
+        _directory_entries(data[:-1], "root directory")
+    with pytest.raises(_Corrupt, match="claims"):
+        _directory_entries(bytes([0xFF, 0x7F]), "root directory")
+    path = tmp_path / "a.pmtiles"
+    write_sample_archive(path)
+    h_off, h_len = _sections(path)["root directory"]
+    raw = bytearray(path.read_bytes())
+    # a run of 2**40 tiles in the root directory: refused, not expanded
+    entries = _directory_entries(gzip_decompress(bytes(raw[h_off:h_off + h_len])), "root directory")
+    big = serialize_directory([Entry(t, o, n, (1 << 40) if i == 0 else r) for i, (t, o, n, r) in enumerate(entries)])
+    patched = _with_root(bytes(raw), big)
+    path.write_bytes(patched)
+    with pytest.raises(ArchiveError, match=r"root directory.*(not at the metadata's zoom|more than)"):
+        ArchiveReader(path)
+
+
+def gzip_decompress(b):
+    import gzip
+
+    return gzip.decompress(b)
+
+
+def _with_root(data: bytes, root: bytes) -> bytes:
+    """The archive with another root directory appended at its end and the header pointing to it."""
+    return data[:8] + (len(data)).to_bytes(8, "little") + len(root).to_bytes(8, "little") + data[24:] + root

@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import gzip
 import hashlib
 import json
+import math
 import mmap
 import os
 import tempfile
 import threading
+import zlib
 from collections import OrderedDict
 from collections.abc import Iterator
 from pathlib import Path
@@ -29,7 +30,6 @@ from typing import IO, Any, Protocol
 from pmtiles.tile import (
     Compression,
     TileType,
-    deserialize_directory,
     deserialize_header,
     tileid_to_zxy,
     zxy_to_tileid,
@@ -41,6 +41,9 @@ from shadowmatch.core.tileformat import FORMAT_VERSION, DecodedTile, decode_tile
 from shadowmatch.core.tiles import TileId, TileScheme
 
 __all__ = [
+    "MAX_ADDRESSED_TILES",
+    "MAX_DIRECTORY_BYTES",
+    "MAX_METADATA_BYTES",
     "REQUIRED_METADATA",
     "ArchiveReader",
     "ArchiveWriter",
@@ -183,10 +186,141 @@ class ArchiveWriter:
             self.abort()
 
 
+MAX_DIRECTORY_BYTES = 1 << 28
+"""Largest decompressed directory (root or leaf) read: 256 MiB, some 30 million tiles."""
+MAX_METADATA_BYTES = 1 << 24
+"""Largest decompressed metadata read: 16 MiB."""
+MAX_ADDRESSED_TILES = 1 << 26
+"""Most tiles a directory may address (runs expanded): 67 million."""
+
+_SECTIONS = (("root directory", "root_offset", "root_length"), ("metadata", "metadata_offset", "metadata_length"),
+             ("leaf directories", "leaf_directory_offset", "leaf_directory_length"),
+             ("tile data", "tile_data_offset", "tile_data_length"))
+
+
+class _Corrupt(Exception):
+    """A part of the archive that cannot be read; becomes the :class:`ArchiveError` naming file and part."""
+
+    def __init__(self, part: str, problem: str) -> None:
+        super().__init__(f"{part}: {problem}")
+        self.part = part
+        self.problem = problem
+
+
+def _inflate(buf: bytes, compression: Compression, part: str, limit: int) -> bytes:
+    """A section's bytes, decompressed (gzip or none) to at most ``limit`` bytes; :class:`_Corrupt` otherwise."""
+    if compression == Compression.NONE:
+        return bytes(buf)
+    if compression != Compression.GZIP:
+        raise _Corrupt(part, f"internal compression {compression.name} is not read here (gzip or none)")
+    d = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS)  # gzip wrapper: its CRC-32 and length are checked
+    try:
+        out = d.decompress(buf, limit)
+    except zlib.error as exc:
+        raise _Corrupt(part, f"gzip data does not decompress ({exc})") from None
+    if d.unconsumed_tail:
+        raise _Corrupt(part, f"decompresses to more than {limit} bytes")
+    if not d.eof:
+        raise _Corrupt(part, "gzip data is truncated")
+    return out
+
+
+def _varints(data: bytes, part: str) -> Iterator[int]:
+    """The unsigned LEB128 varints of ``data`` (at most 64 bits each)."""
+    value = shift = 0
+    for b in data:
+        value |= (b & 0x7F) << shift
+        if b & 0x80:
+            shift += 7
+            if shift >= 64:
+                raise _Corrupt(part, "a varint longer than 64 bits")
+        else:
+            yield value
+            value = shift = 0
+    if shift:
+        raise _Corrupt(part, "ends inside a varint")
+
+
+def _directory_entries(data: bytes, part: str) -> list[tuple[int, int, int, int]]:
+    """PMTiles v3 directory → (tile_id, offset, length, run_length) entries, each field checked for shape."""
+    it = _varints(data, part)
+
+    def take() -> int:
+        try:
+            return next(it)
+        except StopIteration:
+            raise _Corrupt(part, "ends before its entries do") from None
+
+    n = take()
+    if n > len(data):  # every entry takes at least four bytes
+        raise _Corrupt(part, f"claims {n} entries in {len(data)} bytes")
+    ids: list[int] = []
+    last = 0
+    for _ in range(n):
+        last += take()
+        ids.append(last)
+    runs = [take() for _ in range(n)]
+    lengths = [take() for _ in range(n)]
+    offsets: list[int] = []
+    for i in range(n):
+        v = take()
+        if i > 0 and v == 0:
+            offsets.append(offsets[i - 1] + lengths[i - 1])
+        elif v == 0:
+            raise _Corrupt(part, "the first entry has no offset")
+        else:
+            offsets.append(v - 1)
+    if next(it, None) is not None:
+        raise _Corrupt(part, "has bytes after its last entry")
+    return list(zip(ids, offsets, lengths, runs, strict=True))
+
+
+def _check_metadata(meta: Any) -> None:
+    """The keys the project reads from an archive's metadata, with their types (``_Corrupt`` otherwise)."""
+    part = "metadata"
+    if not isinstance(meta, dict):
+        raise _Corrupt(part, f"is a JSON {type(meta).__name__}, not an object")
+    missing = [k for k in REQUIRED_METADATA if k not in meta]
+    if missing:
+        raise _Corrupt(part, f"lacks {', '.join(missing)}: not a shadowmatch archive")
+
+    def integer(key: str, lo: int, hi: int) -> None:
+        v = meta[key]
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise _Corrupt(part, f"{key} must be an integer in [{lo}, {hi}], got {str(v)[:40]!r}")
+
+    integer("format_version", 0, 1 << 16)
+    if meta["format_version"] != FORMAT_VERSION:
+        raise _Corrupt(part, f"tile format version {meta['format_version']} is not supported "
+                             f"(this code reads version {FORMAT_VERSION})")
+    integer("zoom", 0, 30)
+    integer("points_per_side", 2, 1 << 16)
+    integer("n_az", 1, 1 << 16)
+    g = meta["grid_spacing_m"]
+    if isinstance(g, bool) or not isinstance(g, int | float) or not (math.isfinite(g) and g > 0):
+        raise _Corrupt(part, f"grid_spacing_m must be a positive number, got {str(g)[:40]!r}")
+    b = meta["bounds"]
+    if not (isinstance(b, list) and len(b) == 4 and all(isinstance(v, int | float) and not isinstance(v, bool)
+                                                       and math.isfinite(v) for v in b)
+            and -180 <= b[0] <= b[2] <= 180 and -90 <= b[1] <= b[3] <= 90):
+        raise _Corrupt(part, f"bounds must be [min_lon, min_lat, max_lon, max_lat] in degrees, got {str(b)[:80]}")
+    for key in ("name", "build_id"):
+        if not isinstance(meta[key], str):
+            raise _Corrupt(part, f"{key} must be a string, got {str(meta[key])[:40]!r}")
+
+
 class ArchiveReader:
     """Read an archive through a memory map; decoded tiles are kept in a bounded LRU (thread-safe).
 
     ``cache_tiles``: how many decoded tiles to keep (each about 10 MB for 5,000 outdoor points).
+
+    Opening checks everything but the tile payloads: the header and that its sections lie inside the
+    file, the metadata (JSON, the keys and types the project reads), every directory entry (at the
+    metadata's zoom, inside the tile data, runs bounded, the count the header gives). A file that fails
+    raises :class:`ArchiveError` naming the file and the part (``header``, ``root directory``, ``leaf
+    directory at …``, ``metadata``); no other exception escapes. Tile payloads are checked when read
+    (:func:`~shadowmatch.core.tileformat.verify_tile`, :func:`~shadowmatch.core.tileformat.decode_tile`:
+    :class:`TileFormatError`).
     """
 
     def __init__(self, path: str | os.PathLike[str], *, cache_tiles: int = 64) -> None:
@@ -197,35 +331,17 @@ class ArchiveReader:
             raise ArchiveError(f"cannot open archive {self.path}: {exc.strerror}") from None
         try:
             self._map = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
-        except ValueError:
+        except (ValueError, OSError):
             self._file.close()
             raise ArchiveError(f"{self.path} is empty, not a PMTiles archive") from None
         try:
-            self.header = deserialize_header(self._map[:127])
-        except Exception:
+            self._open()
+        except _Corrupt as exc:
             self.close()
-            raise ArchiveError(f"{self.path} is not a PMTiles v3 archive") from None
-        h = self.header
-        try:
-            meta_raw = self._map[h["metadata_offset"] : h["metadata_offset"] + h["metadata_length"]]
-            if h["internal_compression"] == Compression.GZIP:
-                meta_raw = gzip.decompress(meta_raw)
-            self.metadata: dict[str, Any] = json.loads(meta_raw)
-            self._dir: dict[int, tuple[int, int]] = {}
-            self._read_directory(h["root_offset"], h["root_length"], 0)
-        except (OSError, ValueError, EOFError, IndexError) as exc:
+            raise ArchiveError(f"{self.path}: corrupt PMTiles {exc.part}: {exc.problem}") from None
+        except Exception as exc:  # the last resort: whatever a damaged file trips, name it
             self.close()
-            raise ArchiveError(f"{self.path}: corrupt PMTiles directory or metadata ({exc})") from None
-        missing = [k for k in REQUIRED_METADATA if k not in self.metadata]
-        if missing:
-            self.close()
-            raise ArchiveError(f"{self.path} is not a shadowmatch archive (metadata lacks {', '.join(missing)})")
-        if int(self.metadata["format_version"]) != FORMAT_VERSION:
-            self.close()
-            raise ArchiveError(
-                f"{self.path}: tile format version {self.metadata['format_version']} is not supported "
-                f"(this code reads version {FORMAT_VERSION})"
-            )
+            raise ArchiveError(f"{self.path}: cannot read the archive ({type(exc).__name__}: {exc})") from None
         self._scheme = TileScheme(int(self.metadata["zoom"]), int(self.metadata["points_per_side"]))
         self._cache: OrderedDict[TileId, DecodedTile] = OrderedDict()
         self._cache_tiles = max(1, cache_tiles)
@@ -233,16 +349,61 @@ class ArchiveReader:
         self.cache_hits = 0
         self.cache_misses = 0
 
-    def _read_directory(self, offset: int, length: int, depth: int) -> None:
-        if depth > 3:
-            raise ValueError("directory nesting deeper than 3")
+    def _open(self) -> None:
+        size = len(self._map)
+        if size < 127 or self._map[:7] != b"PMTiles":
+            raise _Corrupt("header", "not a PMTiles archive (no PMTiles magic in its first 127 bytes)")
+        try:
+            self.header = deserialize_header(self._map[:127])
+        except Exception as exc:  # pmtiles' own errors, ValueError for unknown enums
+            raise _Corrupt("header", f"not a PMTiles v3 header ({type(exc).__name__}: {exc})") from None
         h = self.header
-        for e in deserialize_directory(self._map[offset : offset + length]):
-            if e.run_length == 0:
-                self._read_directory(h["leaf_directory_offset"] + e.offset, e.length, depth + 1)
-            else:
-                for i in range(e.run_length):
-                    self._dir[e.tile_id + i] = (h["tile_data_offset"] + e.offset, e.length)
+        for name, off_key, len_key in _SECTIONS:
+            off, n = int(h[off_key]), int(h[len_key])  # type: ignore[literal-required]
+            if off + n > size:
+                raise _Corrupt("header", f"its {name} section (bytes {off}..{off + n}) lies beyond the end of "
+                                         f"the file ({size} bytes): truncated or corrupt")
+        meta_raw = _inflate(self._map[h["metadata_offset"]: h["metadata_offset"] + h["metadata_length"]],
+                            h["internal_compression"], "metadata", MAX_METADATA_BYTES)
+        try:
+            meta = json.loads(meta_raw.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+            raise _Corrupt("metadata", f"is not JSON ({type(exc).__name__}: {str(exc)[:120]})") from None
+        _check_metadata(meta)
+        self.metadata: dict[str, Any] = meta
+        zoom = int(meta["zoom"])
+        self._first_id = zxy_to_tileid(zoom, 0, 0)
+        self._end_id = zxy_to_tileid(zoom + 1, 0, 0)
+        self._dir: dict[int, tuple[int, int]] = {}
+        self._read_directory(h["root_offset"], h["root_length"], 0, "root directory")
+        want = int(h["addressed_tiles_count"])
+        if want and want != len(self._dir):
+            raise _Corrupt("header", f"addresses {want} tiles, its directories {len(self._dir)}")
+
+    def _read_directory(self, offset: int, length: int, depth: int, part: str) -> None:
+        if depth > 3:
+            raise _Corrupt(part, "directories nest deeper than 3 levels")
+        h = self.header
+        data = _inflate(self._map[offset: offset + length], h["internal_compression"], part, MAX_DIRECTORY_BYTES)
+        leaf_end, tiles_end = h["leaf_directory_length"], h["tile_data_length"]
+        for tile_id, off, n, run in _directory_entries(data, part):
+            if run == 0:  # a leaf directory
+                if off + n > leaf_end:
+                    raise _Corrupt(part, f"a leaf directory at {off}..{off + n} lies outside the leaf section "
+                                         f"({leaf_end} bytes)")
+                self._read_directory(h["leaf_directory_offset"] + off, n, depth + 1,
+                                     f"leaf directory at byte {h['leaf_directory_offset'] + off}")
+                continue
+            if off + n > tiles_end:
+                raise _Corrupt(part, f"tile id {tile_id}: bytes {off}..{off + n} lie outside the tile data "
+                                     f"({tiles_end} bytes)")
+            if not (self._first_id <= tile_id and tile_id + run <= self._end_id):
+                raise _Corrupt(part, f"tile id {tile_id} (run of {run}) is not at the metadata's zoom "
+                                     f"{self.metadata['zoom']}")
+            if len(self._dir) + run > MAX_ADDRESSED_TILES:
+                raise _Corrupt(part, f"addresses more than {MAX_ADDRESSED_TILES} tiles")
+            for i in range(run):
+                self._dir[tile_id + i] = (h["tile_data_offset"] + off, n)
 
     @property
     def scheme(self) -> TileScheme:

@@ -82,7 +82,7 @@ class Dataset:
                 except TileFormatError as exc:
                     n_bad += 1
                     if len(problems) < _MAX_PROBLEMS:
-                        problems.append(f"tile {tile}: {exc}")
+                        problems.append(str(exc) if str(tile) in str(exc) else f"tile {tile}: {exc}")
                     continue
                 self._info[tile] = (len(payload), etag_of(payload))
             self.n_corrupt = n_bad
