@@ -46,7 +46,7 @@ class AsyncClient(BaseClient):
     def _open_http(self, options: dict[str, Any]) -> httpx.AsyncClient:
         import httpx
 
-        return httpx.AsyncClient(**options)
+        return httpx.AsyncClient(**options, event_hooks={"request": [self._credentials.apply_async]})
 
     async def aclose(self) -> None:
         """Close connections and the cache index."""

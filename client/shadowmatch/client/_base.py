@@ -36,6 +36,7 @@ from shadowmatch.client._cache import DEFAULT_MAX_BYTES, TileCache
 from shadowmatch.client._config import (
     DEFAULT_MAX_WORKERS,
     DEFAULT_TIMEOUT_S,
+    Credentials,
     RetryPolicy,
     api_key_from_env,
     base_headers,
@@ -163,9 +164,10 @@ class BaseClient:
         self._cache_args = (cache_dir, cache_max_bytes)
         self._cache: TileCache | None = None
         self._closed = False
+        self._credentials = Credentials(api_key_from_env(api_key), self.base_url)
         self._http = self._open_http({
             "base_url": self.base_url,
-            "headers": base_headers(api_key_from_env(api_key)),
+            "headers": base_headers(),
             "timeout": make_timeout(timeout),
             "transport": transport,
             "limits": httpx.Limits(max_connections=max(10, self.max_workers),
@@ -174,7 +176,8 @@ class BaseClient:
         })
 
     def _open_http(self, options: dict[str, Any]) -> Any:
-        """The httpx client (``httpx.Client`` or ``httpx.AsyncClient``) with these options."""
+        """The httpx client (``httpx.Client`` or ``httpx.AsyncClient``) with these options, and
+        ``self._credentials`` as its request hook (the API key for the server's origin only)."""
         raise NotImplementedError
 
     @property

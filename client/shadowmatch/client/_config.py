@@ -18,6 +18,7 @@ __all__ = [
     "DEFAULT_MAX_WORKERS",
     "DEFAULT_TIMEOUT_S",
     "USER_AGENT",
+    "Credentials",
     "RetryPolicy",
     "api_key_from_env",
     "base_headers",
@@ -82,12 +83,45 @@ def api_key_from_env(api_key: str | None) -> str | None:
     return api_key if api_key is not None else (os.environ.get("SHADOWMATCH_API_KEY") or None)
 
 
-def base_headers(api_key: str | None) -> dict[str, str]:
-    """The headers of every request: user agent, JSON answers, and the API key if there is one."""
-    h = {"User-Agent": USER_AGENT, "Accept": "application/json"}
-    if api_key:
-        h[API_KEY_HEADER] = api_key
-    return h
+def base_headers() -> dict[str, str]:
+    """The headers of every request: user agent and JSON answers. The API key is not among them: it is
+    added request by request, for the server's origin only (:class:`Credentials`)."""
+    return {"User-Agent": USER_AGENT, "Accept": "application/json"}
+
+
+_DEFAULT_PORTS = {"http": 80, "https": 443}
+
+
+def _origin(url: httpx.URL) -> tuple[str, str, int | None]:
+    scheme = url.scheme.lower()
+    return scheme, url.host.lower(), url.port or _DEFAULT_PORTS.get(scheme)
+
+
+class Credentials:
+    """The API key, sent to the server's origin (scheme, host and port of ``base_url``) and nowhere else.
+
+    :meth:`apply` runs as an httpx request hook, on every request the client sends, redirects included
+    (httpx itself strips only ``Authorization`` when a redirect leaves the origin, not ``X-API-Key``): it
+    sets ``X-API-Key`` on a request to the origin and removes it from any other, so a redirect to another
+    host, port or scheme (``https`` → ``http`` too) never carries the key, and neither does a request for an
+    absolute URL elsewhere.
+    """
+
+    def __init__(self, api_key: str | None, base_url: str) -> None:
+        import httpx
+
+        self._key = api_key or None
+        self._origin = _origin(httpx.URL(base_url))
+
+    def apply(self, request: httpx.Request) -> None:
+        if self._key is not None and _origin(request.url) == self._origin:
+            request.headers[API_KEY_HEADER] = self._key
+        else:
+            request.headers.pop(API_KEY_HEADER, None)
+
+    async def apply_async(self, request: httpx.Request) -> None:
+        """:meth:`apply` for ``httpx.AsyncClient`` (whose hooks are awaited)."""
+        self.apply(request)
 
 
 def make_timeout(timeout: float | httpx.Timeout | None) -> httpx.Timeout:

@@ -56,7 +56,7 @@ class Client(BaseClient):
     def _open_http(self, options: dict[str, Any]) -> httpx.Client:
         import httpx
 
-        return httpx.Client(**options)
+        return httpx.Client(**options, event_hooks={"request": [self._credentials.apply]})
 
     def close(self) -> None:
         """Close connections and the cache index."""
