@@ -219,6 +219,8 @@ def test_byte_budget_evicts_least_recently_used(tmp_path: Path, toy: Toy) -> Non
         cache.get_payload(DATASET, items[0][0])  # tile 0 is now the most recently used
         for t, p in items[4:]:
             cache.put(DATASET, t, p)
+        cache.checkpoint()
+        cache.max_bytes = budget + cache.index_bytes()  # the budget counts the index too
         freed = cache.enforce_budget()
         assert freed > 0 and cache.total_bytes() <= budget
         left = set(cache.entries(DATASET))

@@ -265,13 +265,14 @@ class BaseClient:
         manifest = yield from self._get_json_flow(manifest_path(dataset), f"tile manifest of {dataset!r}",
                                                   params=bbox_param(b))
         plan = yield Work(partial(plan_region, self.cache, dataset, b, manifest, verify=verify_cached))
-        plan.check_budget(self.cache.max_bytes)
+        plan.check_budget(self.cache.payload_budget())
         prog = Progress(progress, len(plan.todo), plan.todo_bytes, f"downloading {dataset}")
         prog.say(plan.summary())
         self.cache.mark_absent(dataset, plan.absent)
         fetched = yield FetchTiles(dataset, plan.todo, plan.todo_etags, prog)
         region = self.cache.add_region(dataset, b, name=name)
-        self.cache.enforce_budget(protect=[(dataset, t) for t in plan.tiles])
+        yield Work(partial(self.cache.enforce_budget, protect=[(dataset, t) for t in plan.tiles]))
+        yield Work(self.cache.checkpoint)
         return RegionDownload(
             dataset=dataset, bbox=b, region=region, n_tiles=len(plan.tiles), n_fetched=len(fetched),
             n_skipped=len(plan.tiles) - len(plan.todo), n_absent=len(plan.absent), total_bytes=plan.total_bytes,

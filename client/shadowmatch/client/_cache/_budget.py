@@ -18,24 +18,34 @@ log = logging.getLogger("shadowmatch.client.cache")
 
 
 def enforce_budget(cache: TileStore, protect: Iterable[tuple[str, TileId]]) -> int:
-    """Evict least-recently-used tiles until the cache fits its ``max_bytes``, keeping the ``(dataset,
-    tile)`` pairs in ``protect``; returns the bytes freed."""
+    """Evict least-recently-used tiles until the cache — payloads and index (:meth:`TileStore.disk_bytes`)
+    — fits its ``max_bytes``, keeping the ``(dataset, tile)`` pairs in ``protect``; returns the bytes freed."""
     if cache.max_bytes is None:
         return 0
-    cache.flush()
+    cache.checkpoint()  # the index counts as it will stay: its WAL emptied
+    budget = cache.payload_budget()
+    assert budget is not None
     total = cache.total_bytes()
-    if total <= cache.max_bytes:
+    if total <= budget:
         return 0
     keep = {(d, int(t[0]), int(t[1]), int(t[2])) for d, t in protect}
-    freed = 0
+    sizes = {}
+    victims: list[tuple[str, TileId]] = []
+    over = total - budget
     for d, t in cache.index.present_by_last_access():
-        if total - freed <= cache.max_bytes:
+        if over <= 0:
             break
         if (d, *t) in keep:
             continue
-        freed += cache.delete(d, t)
-        with cache.lock:
-            cache.stats.evicted += 1
+        if d not in sizes:
+            sizes[d] = cache.entries(d)
+        e = sizes[d].get(t)
+        over -= e[2] if e else 0
+        victims.append((d, t))
+    freed = cache.delete_many(victims)
+    cache.checkpoint()
+    with cache.lock:
+        cache.stats.evicted += len(victims)
     if freed:
         log.info("cache over its budget of %d bytes: evicted %d bytes of least recently used tiles",
                  cache.max_bytes, freed)
@@ -53,17 +63,15 @@ def evict(cache: TileStore, region: Region | str | None, dataset: str | None,
     if region is not None:
         name = region.name if isinstance(region, Region) else str(region)
         d, tiles = tiles_only_in(cache, name)
-        for t in tiles:
-            freed += cache.delete(d, t)
+        freed += cache.delete_many((d, t) for t in tiles)
         cache.index.delete_region(name)
     if dataset is not None:
-        for t in cache.entries(dataset):
-            freed += cache.delete(dataset, t)
+        freed += cache.delete_many((dataset, t) for t in cache.entries(dataset))
         cache.index.delete_dataset(dataset)
     if older_than is not None:
         age_s = older_than.total_seconds() if isinstance(older_than, timedelta) else float(older_than)
-        for d, t in cache.index.used_before(time.time() - age_s):
-            freed += cache.delete(d, t)
+        freed += cache.delete_many(cache.index.used_before(time.time() - age_s))
+    cache.checkpoint()
     return freed
 
 

@@ -3,6 +3,13 @@
 Tables: ``tiles`` (state ``present`` or ``absent``, ETag, size, when added, last access), ``datasets``
 (each dataset's TileJSON) and ``regions`` (name, dataset, bbox). WAL mode, so several processes can share
 one cache directory. Imported when a cache is opened (``sqlite3`` costs ~10 ms of import time).
+
+The write-ahead log is kept small: every write of many rows (absent tiles, last-access times, evictions)
+is one transaction (in autocommit each row was its own, ~12 KB of WAL a row: 532 absent marks wrote a
+4 MB WAL); SQLite checkpoints after :data:`WAL_AUTOCHECKPOINT_PAGES` pages and truncates the log to
+:data:`WAL_SIZE_LIMIT_BYTES`; :meth:`TileIndex.checkpoint` empties it (after a download, an eviction, on
+close). :meth:`TileIndex.disk_bytes` is what the index takes on disk, WAL included (the budget counts it).
+A stored tile stays one transaction of its own, so that the index never lags its file by more than one.
 """
 
 from __future__ import annotations
@@ -39,6 +46,11 @@ CREATE TABLE IF NOT EXISTS regions (
 
 _TILE_KEY = "dataset=? AND z=? AND x=? AND y=?"
 
+WAL_AUTOCHECKPOINT_PAGES = 64
+"""SQLite checkpoints the WAL into the database after this many pages (of 4 KiB): 256 KiB, not 4 MiB."""
+WAL_SIZE_LIMIT_BYTES = 256 * 1024
+"""After a checkpoint the WAL file is truncated to at most this size (``journal_size_limit``)."""
+
 
 def _key(dataset: str, tile: TileId) -> tuple[str, int, int, int]:
     return dataset, int(tile[0]), int(tile[1]), int(tile[2])
@@ -54,6 +66,8 @@ class TileIndex:
             self._db = sqlite3.connect(path, timeout=30.0, check_same_thread=False, isolation_level=None)
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=NORMAL")
+            self._db.execute(f"PRAGMA wal_autocheckpoint={WAL_AUTOCHECKPOINT_PAGES}")
+            self._db.execute(f"PRAGMA journal_size_limit={WAL_SIZE_LIMIT_BYTES}")
             self._db.executescript(_SCHEMA)
         except sqlite3.Error as exc:
             raise CacheError(f"cannot open the tile cache at {root}: {exc}") from None
@@ -67,7 +81,38 @@ class TileIndex:
             except sqlite3.Error as exc:
                 raise CacheError(f"tile cache index {self.path}: {exc}") from None
 
+    def executemany(self, sql: str, rows: Sequence[Sequence[Any]]) -> None:
+        """Run one statement for many rows, in one transaction (all or none)."""
+        if not rows:
+            return
+        with self.lock:
+            try:
+                self._db.execute("BEGIN IMMEDIATE")
+                try:
+                    self._db.executemany(sql, rows)
+                except BaseException:
+                    self._db.execute("ROLLBACK")
+                    raise
+                self._db.execute("COMMIT")
+            except sqlite3.Error as exc:
+                raise CacheError(f"tile cache index {self.path}: {exc}") from None
+
+    def checkpoint(self) -> None:
+        """Move the WAL into the database and truncate it to 0 bytes (best effort: another process reading
+        the cache may hold it; SQLite's own checkpoints still bound it)."""
+        with self.lock, contextlib.suppress(sqlite3.Error):
+            self._db.execute("PRAGMA wal_checkpoint(TRUNCATE)").fetchall()
+
+    def disk_bytes(self) -> int:
+        """Bytes the index takes on disk: the database, its WAL and its shared-memory file."""
+        total = 0
+        for suffix in ("", "-wal", "-shm"):
+            with contextlib.suppress(OSError):
+                total += self.path.with_name(self.path.name + suffix).stat().st_size
+        return total
+
     def close(self) -> None:
+        self.checkpoint()
         with self.lock, contextlib.suppress(sqlite3.Error):
             self._db.close()
 
@@ -88,28 +133,23 @@ class TileIndex:
         )
 
     def put_absent(self, dataset: str, tiles: Iterable[TileId], now: float) -> None:
-        rows = [(*_key(dataset, t), now, now) for t in tiles]
-        if not rows:
-            return
-        with self.lock:
-            try:
-                self._db.executemany(
-                    "INSERT OR REPLACE INTO tiles (dataset, z, x, y, state, etag, size, added, last_access) "
-                    "VALUES (?, ?, ?, ?, 'absent', NULL, 0, ?, ?)",
-                    rows,
-                )
-            except sqlite3.Error as exc:
-                raise CacheError(f"tile cache index: {exc}") from None
+        self.executemany(
+            "INSERT OR REPLACE INTO tiles (dataset, z, x, y, state, etag, size, added, last_access) "
+            "VALUES (?, ?, ?, ?, 'absent', NULL, 0, ?, ?)",
+            [(*_key(dataset, t), now, now) for t in tiles],
+        )
 
     def delete_tile(self, dataset: str, tile: TileId) -> None:
         self.execute(f"DELETE FROM tiles WHERE {_TILE_KEY}", _key(dataset, tile))
 
+    def delete_tiles(self, items: Iterable[tuple[str, TileId]]) -> None:
+        """Forget many tiles in one transaction."""
+        self.executemany(f"DELETE FROM tiles WHERE {_TILE_KEY}", [_key(d, t) for d, t in items])
+
     def touch(self, times: dict[tuple[str, int, int, int], float]) -> None:
-        """Record last-access times (best effort: a busy index keeps the old ones)."""
-        with self.lock, contextlib.suppress(sqlite3.Error):
-            self._db.executemany(
-                f"UPDATE tiles SET last_access=? WHERE {_TILE_KEY}", [(t, *k) for k, t in times.items()]
-            )
+        """Record last-access times in one transaction (best effort: a busy index keeps the old ones)."""
+        with contextlib.suppress(CacheError):
+            self.executemany(f"UPDATE tiles SET last_access=? WHERE {_TILE_KEY}", [(t, *k) for k, t in times.items()])
 
     def total_bytes(self, dataset: str | None = None) -> int:
         if dataset is None:

@@ -215,6 +215,40 @@ class TileStore:
             with contextlib.suppress(OSError):
                 self.files.remove(dataset, t)
 
+    def delete_many(self, items: Iterable[tuple[str, TileId]]) -> int:
+        """Remove many tiles: their files, then their index rows in one transaction; returns the bytes freed."""
+        todo = [(d, TileId(*(int(v) for v in t))) for d, t in items]
+        if not todo:
+            return 0
+        freed = 0
+        by_dataset: dict[str, dict[TileId, Entry]] = {}
+        for d, t in todo:
+            e = (by_dataset[d] if d in by_dataset else by_dataset.setdefault(d, self.entries(d))).get(t)
+            freed += e[2] if e else 0
+            self.files.remove(d, t)
+            with self.lock:
+                self._mem.pop((d, t), None)
+                self.stats.touched.pop((d, t.z, t.x, t.y), None)
+        self.index.delete_tiles(todo)
+        return freed
+
+    def checkpoint(self) -> None:
+        """Empty the index's write-ahead log into the database (after a download or an eviction)."""
+        self.flush()
+        self.index.checkpoint()
+
+    def index_bytes(self) -> int:
+        """Bytes the index takes on disk (with its WAL): part of the byte budget."""
+        return self.index.disk_bytes()
+
+    def disk_bytes(self) -> int:
+        """Bytes the cache takes on disk as its budget counts them: the payloads and the index."""
+        return self.total_bytes() + self.index_bytes()
+
+    def payload_budget(self) -> int | None:
+        """Bytes left for tile payloads under ``max_bytes`` once the index is counted (None: no limit)."""
+        return None if self.max_bytes is None else max(0, self.max_bytes - self.index_bytes())
+
     def delete(self, dataset: str, tile: TileId) -> int:
         """Remove one tile (file first, then its index row); returns the bytes freed."""
         t = TileId(*(int(v) for v in tile))
