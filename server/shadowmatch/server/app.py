@@ -150,7 +150,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     # Our middleware runs in front of Starlette's stack (see ShadowMatchAPI), so a tile GET answered by
     # the fast path skips FastAPI's layers entirely.
-    front: ASGIApp = BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes)
+    front: ASGIApp = BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes,
+                                         read_timeout_s=settings.read_timeout_s)
     if settings.tile_fast_path:
         front = TileFastPath(front, state=state)
     if settings.cors_origins:

@@ -85,6 +85,7 @@ def _serve(args: argparse.Namespace) -> int:
         "SHADOWMATCH_VERIFY": settings.verify,
         "SHADOWMATCH_LOG_FORMAT": settings.log_format,
         "SHADOWMATCH_ACCESS_LOG": "true" if settings.access_log else "false",
+        "SHADOWMATCH_READ_TIMEOUT_S": repr(settings.read_timeout_s),
     }
     if "api_keys" in overrides:
         env["SHADOWMATCH_API_KEYS"] = json.dumps(overrides["api_keys"])
@@ -97,16 +98,24 @@ def _serve(args: argparse.Namespace) -> int:
         if args.proxy_headers:
             logging.getLogger("shadowmatch.server").warning("--proxy-headers is a uvicorn option; granian ignores it")
         os.environ.update(env)  # each granian worker builds its app from the environment
+        from granian.http import HTTP1Settings
+
         Granian(
             "shadowmatch.server.app:app_from_env", address=settings.host, port=settings.port,
             interface=Interfaces.ASGI, workers=settings.workers, factory=True, log_enabled=False,
             log_access=False, workers_kill_timeout=10,
+            http1_settings=HTTP1Settings(header_read_timeout=max(1, round(settings.read_timeout_s * 1000))),
         ).serve()
         return 0
 
     import uvicorn
 
+    from shadowmatch.server import protocol
+
+    os.environ["SHADOWMATCH_READ_TIMEOUT_S"] = env["SHADOWMATCH_READ_TIMEOUT_S"]  # for worker processes
+    protocol.ReadTimeoutHttpToolsProtocol.read_timeout_s = settings.read_timeout_s  # for this one
     common: dict[str, Any] = {
+        "http": protocol.PROTOCOL_PATH,  # a read timeout on request headers (uvicorn has none)
         "host": settings.host,
         "port": settings.port,
         "log_config": None,  # keep our logging set-up

@@ -14,6 +14,8 @@ import time
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
 
+import anyio
+
 from shadowmatch.core.wire import REQUEST_ID_HEADER
 from shadowmatch.server.context import REQUEST_ID_RE, new_request_id, request_id_var
 from shadowmatch.server.errors import LOGGED, error_response
@@ -99,11 +101,14 @@ class RequestContextMiddleware:
 
 
 class BodyLimitMiddleware:
-    """413 for request bodies over ``max_body_bytes`` (checked against Content-Length and counted)."""
+    """413 for request bodies over ``max_body_bytes`` (checked against Content-Length and counted); 408
+    (and the connection closed) when a part of the body does not arrive within ``read_timeout_s`` of the
+    last (a half-sent body no longer holds a connection open for as long as its sender likes)."""
 
-    def __init__(self, app: ASGIApp, *, max_body_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, *, max_body_bytes: int, read_timeout_s: float = 10.0) -> None:
         self.app = app
         self.max_body_bytes = max_body_bytes
+        self.read_timeout_s = read_timeout_s
 
     async def _refuse(self, scope: Scope, receive: Receive, send: Send, size: str) -> None:
         resp = error_response(
@@ -129,7 +134,17 @@ class BodyLimitMiddleware:
         chunks: list[bytes] = []
         total = 0
         while True:
-            message = await receive()
+            try:
+                with anyio.fail_after(self.read_timeout_s):
+                    message = await receive()
+            except TimeoutError:
+                resp = error_response(
+                    408, "request_timeout",
+                    f"the request body stalled: no data for {self.read_timeout_s:g} s after {total} bytes",
+                    headers={"Connection": "close"},
+                )
+                await resp(scope, receive, send)
+                return
             if message["type"] == "http.disconnect":
                 return
             body = message.get("body", b"")

@@ -101,6 +101,8 @@ class Settings(BaseSettings):
     cache_tiles: int = Field(default=64, ge=1, le=100_000, description="decoded tiles kept per archive")
     match_threads: int = Field(default=4, ge=1, le=256, description="matching threads running at once")
     tile_max_age_s: int = Field(default=86400, ge=0)
+    read_timeout_s: float = Field(default=10.0, gt=0.0, le=3600.0, allow_inf_nan=False, description=(
+        "a request's headers must arrive within this time, and each part of its body within it after the last"))
     tile_fast_path: bool = Field(default=True, description="serve successful tile GETs without FastAPI routing")
     verify: Literal["startup", "lazy", "off"] = "startup"
     public_url: str | None = Field(default=None, description="base URL for TileJSON/manifest links, e.g. a CDN")
