@@ -422,12 +422,20 @@ class ArchiveReader:
         z, x, y = (int(v) for v in tile)
         return 0 <= z <= 30 and 0 <= x < (1 << z) and 0 <= y < (1 << z) and _tile_key(z, x, y) in self._dir
 
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`close` was called: reads then raise :class:`ArchiveError`."""
+        return bool(self._map.closed)
+
     def get_payload(self, tile: TileId) -> bytes | None:
-        """The tile's stored bytes, or None if the archive has no such tile."""
+        """The tile's stored bytes, or None if the archive has no such tile (:class:`ArchiveError` once closed)."""
         if tile not in self:
             return None
         off, n = self._dir[_tile_key(*tile)]
-        return self._map[off : off + n]
+        try:
+            return self._map[off : off + n]
+        except ValueError:  # mmap closed
+            raise ArchiveError(f"{self.path}: the archive is closed") from None
 
     def get_decoded(self, tile: TileId) -> DecodedTile | None:
         """The decoded tile (from the LRU when it is there), or None if absent.

@@ -124,6 +124,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        datasets.reopen()  # a no-op the first time; after a shutdown, the archives it closed
         log.info("serving %d datasets: %s", len(datasets), ", ".join(datasets.ids()) or "none")
         try:
             yield

@@ -109,6 +109,7 @@ class DatasetRegistry:
 
     def __init__(self, specs: list[ArchiveSpec], *, cache_tiles: int = 64) -> None:
         self._by_id: dict[str, Dataset] = {}
+        self._cache_tiles = cache_tiles
         try:
             for spec in specs:
                 reader = ArchiveReader(spec.path, cache_tiles=cache_tiles)
@@ -150,6 +151,13 @@ class DatasetRegistry:
             f"name the dataset (?dataset= or the body's 'dataset'); this server serves {len(self._by_id)}: "
             + (", ".join(self._by_id) or "none")
         )
+
+    def reopen(self) -> None:
+        """Open again the archives :meth:`close` closed (an app whose lifespan starts a second time, as test
+        clients do); verification results are kept."""
+        for d in self._by_id.values():
+            if d.reader.closed:
+                d.reader = ArchiveReader(d.path, cache_tiles=self._cache_tiles)
 
     def close(self) -> None:
         for d in self._by_id.values():
