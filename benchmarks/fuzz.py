@@ -22,7 +22,7 @@ Sections:
   brackets inserted, bytes flipped). Failures: ``5xx``, ``no_error_body`` (a 4xx without the project's JSON
   error), ``disagree`` (fast path and route on tile requests).
 - ``archives``: PMTiles mutants (bit flips, truncations) of two archives through the reader,
-  ``shadowmatch inspect --verify`` and the server (``tests/support/archive_fuzz.py``). Failures:
+  ``shadowmatch inspect --verify`` and the server (``tests/server/archive_fuzz.py``). Failures:
   ``exception`` (anything but the project's own error), ``wrong``, ``hang`` (over 5 s).
 
 Makes its own data; needs the dev install (schemathesis, hypothesis).
@@ -66,9 +66,10 @@ class FuzzResult:
 
 
 def _apps(tmp: Path, **settings: Any) -> tuple[dict[bool, Any], Path]:
+    from tests.server.conftest import make_test_archive
+
     from shadowmatch.server.app import create_app
     from shadowmatch.server.settings import Settings
-    from tests.server.conftest import make_test_archive
 
     path = make_test_archive(tmp / "street.pmtiles")
     return {fast: create_app(Settings(archives=[f"street={path}"], access_log=False, tile_fast_path=fast, **settings))
@@ -85,7 +86,6 @@ def fuzz_http(scale: int) -> FuzzResult:
     from schemathesis.config import GenerationConfig
     from schemathesis.generation import GenerationMode
     from schemathesis.specs.openapi.checks import positive_data_acceptance
-
     from tests.server.test_schemathesis import comparable
 
     res = FuzzResult("http", note="schemathesis (valid, invalid and coverage cases), every operation, "
@@ -186,9 +186,9 @@ def _mutate(text: str, rng: random.Random) -> str:
 
 def fuzz_http_hostile(scale: int) -> FuzzResult:
     import httpx
+    from tests.server.test_app import _comparable
 
     from shadowmatch.core.archive import ArchiveReader
-    from tests.server.test_app import _comparable
 
     res = FuzzResult("http-hostile", note="the issue's inputs, mutated match bodies, odd tile requests")
     rng = random.Random(20261217)
@@ -212,7 +212,7 @@ def fuzz_http_hostile(scale: int) -> FuzzResult:
                     res.inputs += 1
                     _judge(res, r, f"POST {url} {body[:200]!r}")
                 digits = ["{}", "0{}", "+{}", "{}.0", " {}", "１２", "١٢", "१२", "99999999999", "-1", "1_0", ""]
-                for i in range(200 * scale):
+                for _ in range(200 * scale):
                     zxy = [rng.choice(digits).format(v) if rng.random() < 0.4 else str(v) for v in t]
                     headers = [("X-API-Key", k) for k in rng.choice([["good"], ["good"], ["bad", "good"], [], ["x"]])]
                     headers += [("If-None-Match", rng.choice(['"x"', "*", "x" * rng.choice([10, 2048, 2049, 5000])]))
@@ -249,8 +249,8 @@ def _judge(res: FuzzResult, r: Any, what: str) -> None:
 
 
 def fuzz_archives(scale: int) -> FuzzResult:
+    from tests.server.archive_fuzz import run_corpus
     from tests.server.conftest import make_test_archive
-    from tests.support.archive_fuzz import run_corpus
 
     res = FuzzResult("archives", note="bit flips and truncations; reader, inspect --verify, serve")
     outcomes: Counter[str] = Counter()

@@ -1,7 +1,7 @@
 """Fuzzing archives: a PMTiles mutation corpus (bit flips in the header, directories, metadata and tiles;
 truncations) through the reader, ``shadowmatch inspect --verify`` and the server. Each mutant gives a clean
 result or the project's own error, never a raw traceback, never a hang over 5 s
-(``tests/support/archive_fuzz.py``; ``benchmarks/fuzz.py`` runs a larger corpus).
+(``tests/server/archive_fuzz.py``; ``benchmarks/fuzz.py`` runs a larger corpus).
 
 Bounded for CI: 150 flips and 30 truncations with a fixed seed (~10 s); inspect and the server on every
 third mutant (they cost ~50 ms each, the reader ~7 ms).
@@ -13,8 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.support.archive_fuzz import run_corpus
-
+from .archive_fuzz import run_corpus
 from .conftest import make_test_archive
 
 

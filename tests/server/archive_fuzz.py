@@ -4,7 +4,7 @@ inspect --verify`` and by the server, it gives a clean result or the project's o
 from ``/readyz``, a 500 ``archive_error``), never another exception and never a hang over
 :data:`TIME_LIMIT_S`.
 
-Used by ``tests/core/test_archive_fuzz.py`` (a bounded corpus, fixed seed) and ``benchmarks/fuzz.py``
+Used by ``tests/server/test_archive_fuzz.py`` (a bounded corpus, fixed seed) and ``benchmarks/fuzz.py``
 (a larger one): :func:`run_corpus` returns the counts by outcome and the failures.
 """
 
