@@ -36,6 +36,7 @@ from shadowmatch.client._cache import DEFAULT_MAX_BYTES, TileCache
 from shadowmatch.client._config import (
     DEFAULT_MAX_WORKERS,
     DEFAULT_TIMEOUT_S,
+    Credentials,
     RetryPolicy,
     api_key_from_env,
     base_headers,
@@ -163,9 +164,10 @@ class BaseClient:
         self._cache_args = (cache_dir, cache_max_bytes)
         self._cache: TileCache | None = None
         self._closed = False
+        self._credentials = Credentials(api_key_from_env(api_key), self.base_url)
         self._http = self._open_http({
             "base_url": self.base_url,
-            "headers": base_headers(api_key_from_env(api_key)),
+            "headers": base_headers(),
             "timeout": make_timeout(timeout),
             "transport": transport,
             "limits": httpx.Limits(max_connections=max(10, self.max_workers),
@@ -174,7 +176,8 @@ class BaseClient:
         })
 
     def _open_http(self, options: dict[str, Any]) -> Any:
-        """The httpx client (``httpx.Client`` or ``httpx.AsyncClient``) with these options."""
+        """The httpx client (``httpx.Client`` or ``httpx.AsyncClient``) with these options, and
+        ``self._credentials`` as its request hook (the API key for the server's origin only)."""
         raise NotImplementedError
 
     @property
@@ -262,13 +265,14 @@ class BaseClient:
         manifest = yield from self._get_json_flow(manifest_path(dataset), f"tile manifest of {dataset!r}",
                                                   params=bbox_param(b))
         plan = yield Work(partial(plan_region, self.cache, dataset, b, manifest, verify=verify_cached))
-        plan.check_budget(self.cache.max_bytes)
+        plan.check_budget(self.cache.payload_budget())
         prog = Progress(progress, len(plan.todo), plan.todo_bytes, f"downloading {dataset}")
         prog.say(plan.summary())
         self.cache.mark_absent(dataset, plan.absent)
         fetched = yield FetchTiles(dataset, plan.todo, plan.todo_etags, prog)
         region = self.cache.add_region(dataset, b, name=name)
-        self.cache.enforce_budget(protect=[(dataset, t) for t in plan.tiles])
+        yield Work(partial(self.cache.enforce_budget, protect=[(dataset, t) for t in plan.tiles]))
+        yield Work(self.cache.checkpoint)
         return RegionDownload(
             dataset=dataset, bbox=b, region=region, n_tiles=len(plan.tiles), n_fetched=len(fetched),
             n_skipped=len(plan.tiles) - len(plan.todo), n_absent=len(plan.absent), total_bytes=plan.total_bytes,
