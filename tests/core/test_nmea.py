@@ -176,3 +176,26 @@ def test_span_gga_truth_needs_date_and_no_checksum() -> None:
         read_nmea(path)
     eps = read_nmea(path, date=date(2020, 2, 7), check_checksum=False)
     assert len(eps) > 1000 and all(e.fix is not None for e in eps)
+
+
+def test_reordered_sentences_give_one_epoch_per_instant() -> None:
+    """Regression: sentences out of order (a late RMC after the next second's GGA, a shuffled block)
+    used to open a second epoch with the same UTC; now they join the first epoch of that instant."""
+    second = [ln.replace("120000.00", "120001.00") for ln in GOOD[:2]]
+    second = [_ck(ln[1:-3]) for ln in second]
+    lines = [GOOD[1], *GOOD[2:], second[1], GOOD[0], second[0]]  # RMC of 12:00:00 arrives after 12:00:01's GGA
+    st_ = ReadStats()
+    eps = parse_nmea_lines(lines, stats=st_)
+    utcs = [e.utc for e in eps]
+    assert len(utcs) == len(set(utcs)) == 2
+    first = eps[0]
+    assert first.utc == datetime(2020, 6, 3, 12, 0, tzinfo=UTC)
+    assert first.fix is not None and first.fix.accuracy_m == pytest.approx(6.0)  # GGA's fix kept
+    assert {s.sat_id for s in first.satellites} >= {"G01", "R01", "C27"}
+    assert st_.skipped.get("out_of_order") == 2  # 12:00:00 and 12:00:01 each reopened once
+    rng = random.Random(7)
+    for _ in range(50):
+        block = [*GOOD, *second, *GOOD[2:]]
+        rng.shuffle(block)
+        eps = parse_nmea_lines(block, date=date(2020, 6, 3))
+        assert len({e.utc for e in eps}) == len(eps)

@@ -280,14 +280,30 @@ class _Assembler:
                 f"{self.source}: {len(self.done)} NMEA epochs but no date (no RMC or ZDA sentence); "
                 "pass date=YYYY-MM-DD (CLI: --date) to read it"
             )
-        out: list[Epoch] = []
+        # One epoch per instant: sentences out of order (a late RMC after the next GGA, a shuffled or
+        # repeated block) reopen an instant already seen; their contents join the first epoch of that
+        # instant (its fix and velocity first, satellites added) instead of making a second one.
+        merged: dict[datetime, tuple[dict[tuple[Constellation, int, str | None], SatelliteObs], InitialFix | None,
+                                     tuple[float, float, float] | None]] = {}
         for d, tod, sats, fix, vel in self.done:
             if d is None:
                 d = d0
                 if self.first_date_tod is not None and tod > self.first_date_tod + 43200.0:
                     d = d0 - timedelta(days=1)
-            utc = datetime.combine(d, time(0), tzinfo=UTC) + timedelta(seconds=tod)
-            out.append(Epoch(utc=utc, satellites=sats, fix=fix, source=self.source, velocity_enu_mps=vel,
+            utc = datetime.combine(d, time(0), tzinfo=UTC) + timedelta(seconds=round(tod, 3))
+            got = merged.get(utc)
+            if got is None:
+                merged[utc] = ({(s.constellation, s.prn, s.signal): s for s in sats}, fix, vel)
+                continue
+            self.stats.skip("out_of_order")
+            have, f0, v0 = got
+            for s in sats:
+                have.setdefault((s.constellation, s.prn, s.signal), s)
+            merged[utc] = (have, f0 if f0 is not None else fix, v0 if v0 is not None else vel)
+        out: list[Epoch] = []
+        for utc, (sat_map, fix, vel) in merged.items():
+            out.append(Epoch(utc=utc, satellites=list(sat_map.values()), fix=fix, source=self.source,
+                             velocity_enu_mps=vel,
                              velocity_sigma_mps=RMC_VELOCITY_SIGMA_MPS if vel is not None else None))
         self.stats.epochs += len(out)
         return out
