@@ -76,6 +76,24 @@ def test_android_status_versions(tmp_path) -> None:
     assert st.skipped == {"sat_without_position": 1, "unknown_record": 1}
 
 
+def test_android_absurd_times_and_repeated_fixes(tmp_path) -> None:
+    """Regression: an infinite or out-of-range time raised a raw OverflowError (int(inf),
+    datetime.fromtimestamp(1e20)); a repeated Fix line of a fix-only log made two epochs with one UTC."""
+    p = tmp_path / "gnss_log.txt"
+    p.write_text(
+        "Status,inf,1,0,1,5,1575420030,40.0,120.0,45.0,1,1,1\n"
+        "Status,1e20,1,0,1,5,1575420030,40.0,120.0,45.0,1,1,1\n"
+        "Fix,GPS,22.3,114.17,10.0,0,3.5,0,-1e30,0,0\n"
+        "Fix,GPS,22.3,114.17,10.0,0,3.5,0,1600000000500,0,0\n"
+        "Fix,GPS,22.3,114.17,10.0,0,3.5,0,1600000000500,0,0\n"
+        "Fix,GPS,22.3,114.17,10.0,0,3.5,0,1600000001500,0,0\n"
+    )
+    st = ReadStats()
+    eps = read_android(p, stats=st)
+    assert len(eps) == 2 and len({e.utc for e in eps}) == 2
+    assert st.skipped == {"bad_field": 3, "repeated_fix": 1}
+
+
 def test_android_without_records_is_rejected(tmp_path) -> None:
     p = tmp_path / "empty_log.txt"
     p.write_text("# Header Description:\n# Version: v3.0\nAccel,1,2,3,4,5\n")

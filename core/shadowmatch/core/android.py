@@ -134,10 +134,30 @@ def _iter_records(path: Path, stats: ReadStats) -> Iterator[tuple[str, dict[str,
 
 
 def _num(d: dict[str, str], k: str) -> float | None:
+    """The number in column ``k`` (None when empty or NaN); ValueError when it is not a finite number."""
     v = d.get(k, "")
     if v == "" or v.lower() == "nan":
         return None
-    return float(v)
+    x = float(v)
+    if not math.isfinite(x):
+        raise ValueError(f"{k} is not a finite number: {v!r}")
+    return x
+
+
+_MIN_UNIX_MS = 315_964_800_000
+"""1980-01-06 (the start of GPS time) [ms since 1970]."""
+_MAX_UNIX_MS = 4_102_444_800_000
+"""2100-01-01 [ms since 1970]."""
+
+
+def _time_ms(d: dict[str, str], k: str) -> int | None:
+    """The Unix time in column ``k`` [ms] (None when empty); ValueError outside 1980–2100 (a corrupt field)."""
+    t = _num(d, k)
+    if t is None:
+        return None
+    if not _MIN_UNIX_MS <= t <= _MAX_UNIX_MS:
+        raise ValueError(f"{k} {t:.0f} ms is not a time between 1980 and 2100")
+    return int(t)
 
 
 def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Epoch]:
@@ -158,14 +178,14 @@ def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Ep
     for kind, d, ln in _iter_records(p, st):
         try:
             if kind == "Status":
-                t = _num(d, "UnixTimeMillis")
+                t = _time_ms(d, "UnixTimeMillis")
                 if t is None:
                     if last_t_ms is None:
                         st.skip("status_without_time")
                         continue
                     t_ms = last_t_ms
                 else:
-                    t_ms = int(t)
+                    t_ms = t
                 ct = int(d["ConstellationType"])
                 c = ANDROID_CONSTELLATIONS.get(ct)
                 if c is None:
@@ -188,7 +208,7 @@ def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Ep
                 n_status += 1
             elif kind == "Fix":
                 lat, lon = _num(d, "LatitudeDegrees"), _num(d, "LongitudeDegrees")
-                t = _num(d, "UnixTimeMillis")
+                t = _time_ms(d, "UnixTimeMillis")
                 if lat is None or lon is None or t is None:
                     st.skip("bad_field")
                     continue
@@ -198,15 +218,15 @@ def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Ep
                     lat_deg=lat, lon_deg=lon, h_m=_num(d, "AltitudeMeters"),
                     accuracy_m=acc if acc is not None and acc > 0 else None, source="android",
                 )
-                fixes.append((int(t), {"GPS": 0, "FLP": 1}.get(prov, 2), fix))
+                fixes.append((t, {"GPS": 0, "FLP": 1}.get(prov, 2), fix))
                 vel = _fix_velocity(d)
                 if vel is not None:
                     velocities[id(fix)] = vel
-                last_t_ms = int(t)
+                last_t_ms = t
             elif kind == "Raw":
-                t = _num(d, "utcTimeMillis")
+                t = _time_ms(d, "utcTimeMillis")
                 if t is not None:
-                    last_t_ms = int(t)
+                    last_t_ms = t
             else:
                 continue
             st.records += 1
@@ -231,8 +251,12 @@ def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Ep
         log.warning("%s: no Status lines: epochs carry the platform fix only (Raw measurements need "
                     "navigation data for azimuth and elevation)", p)
         best = min(r for _, r, _ in fixes)
+        seen: set[int] = set()
         for t_ms, r, fix in fixes:
-            if r == best:
+            if r == best and t_ms in seen:
+                st.skip("repeated_fix")  # one epoch per instant: the first Fix of that millisecond
+            elif r == best:
+                seen.add(t_ms)
                 v_enu, v_sig = velocities.get(id(fix), (None, None))
                 out.append(Epoch(utc=datetime.fromtimestamp(t_ms / 1000.0, tz=UTC), fix=fix, source=src,
                                  velocity_enu_mps=v_enu, velocity_sigma_mps=v_sig))
