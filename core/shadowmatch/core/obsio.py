@@ -120,7 +120,8 @@ def detect_format(path: str | Path) -> str:
     ``'rinex_nav'``. Raises :class:`ObservationError` when it is none of them."""
     p = Path(path)
     head = _head(p)
-    first = head.split(b"\n", 1)[0]
+    # the first non-blank line (blank lines before a RINEX header are tolerated)
+    first = next((ln for ln in head.split(b"\n") if ln.strip()), b"")
     if b"RINEX VERSION / TYPE" in first or b"CRINEX VERS" in first:
         if b"CRINEX" in first:
             return "rinex_obs"

@@ -140,9 +140,15 @@ def epochs_from_tables(
     """:func:`rinex_epochs` on tables already read."""
     stats.lines += obs.prn.size
     stats.records += obs.prn.size
-    if obs.n_skipped:
-        stats.skip("bad_record", obs.n_skipped)
-    present = set(np.unique(obs.sys).tolist()) & set("GRECJ")
+    for reason, n in (obs.skipped or ({"bad_record": obs.n_skipped} if obs.n_skipped else {})).items():
+        stats.skip(reason, n)
+    found = set(np.unique(obs.sys).tolist())
+    present = found & set("GRECJ")
+    if not present:
+        raise ObservationError(
+            f"{obs.source}: no GPS, GLONASS, Galileo, BeiDou or QZSS observation in the observation file "
+            f"(systems found: {''.join(sorted(found)) or 'none'}): nothing to position with"
+        )
     if not present & nav.systems():
         raise ObservationError(
             f"{obs.source}: the navigation files ({', '.join(nav.sources)}) have no ephemeris for the observed "

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import gzip
 import math
+import re
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -93,7 +94,23 @@ def read_text(path: str | Path) -> list[str]:
             raw = hatanaka.decompress(raw)
         except Exception as exc:
             raise ObservationError(f"{p}: Hatanaka-compressed RINEX that cannot be decompressed: {exc}") from exc
-    return raw.decode("latin-1").splitlines()
+    lines = _undouble(raw.decode("latin-1").splitlines())
+    k = 0
+    while k < len(lines) and not lines[k].strip():
+        k += 1  # blank lines before the header (padding) are dropped
+    return lines[k:]
+
+
+def _undouble(lines: list[str]) -> list[str]:
+    """The lines of a double-spaced file (a blank line after every line: CRLF files sent through a text
+    mode transfer end lines with ``\\r\\r\\n``) without the inserted blank lines; other files unchanged.
+
+    RINEX has no blank header lines and at most a few blank observation lines, so a file whose every
+    second line is blank is recognised safely."""
+    odd = lines[1::2]
+    if len(odd) >= 10 and sum(1 for ln in odd if not ln.strip()) >= 0.99 * len(odd):
+        return lines[0::2]
+    return lines
 
 
 # ------------------------------------------------------------------------------------------------------
@@ -122,7 +139,9 @@ class ObsTable:
     ``sys`` (n,) '<U1' RINEX system letter, ``prn`` (n,) int64, ``pr_m`` (n,) pseudorange [m] (NaN if none),
     ``cn0_dbhz`` (n,) [dB-Hz] (NaN if none), ``doppler_hz`` (n,) Doppler of the same signal [Hz] (NaN if
     none; positive when the satellite approaches), ``code`` (n,) '<U3' observation code used (e.g. 'C1C').
-    ``approx_ecef_m``: header APPROX POSITION XYZ [m] or None.
+    ``approx_ecef_m``: header APPROX POSITION XYZ [m] or None. ``skipped``: what the reader skipped, by
+    reason (``bad_line``, ``sat_count_mismatch``, ``duplicate_satellite``, ``bad_satellite_line``,
+    ``bad_epoch_time``, ``duplicate_epoch``, ``misaligned_record``, …), ``n_skipped`` their total.
     """
 
     t_gps_s: F64
@@ -137,6 +156,8 @@ class ObsTable:
     version: float = 3.0
     source: str = ""
     n_skipped: int = 0
+    skipped: dict[str, int] = field(default_factory=dict)
+    """Skipped lines or epoch records by reason (``n_skipped`` is their sum)."""
 
     @property
     def n_epochs(self) -> int:
@@ -214,7 +235,21 @@ class _ObsRows:
         self.cn: list[float] = []
         self.dop: list[float] = []
         self.cd: list[str] = []
-        self.bad = 0
+        self.skipped: dict[str, int] = {}
+        self._seen_t: set[float] = set()
+
+    def skip(self, reason: str, n: int = 1) -> None:
+        self.skipped[reason] = self.skipped.get(reason, 0) + n
+
+    def new_epoch(self, t: float) -> int | None:
+        """Index of a new epoch at ``t`` [GPS s], or None (counted) when an epoch at that time exists."""
+        key = round(t, 6)
+        if key in self._seen_t:
+            self.skip("duplicate_epoch")
+            return None
+        self._seen_t.add(key)
+        self.times.append(t)
+        return len(self.times) - 1
 
     def add(self, k: int, s: str, prn: int, pr_m: float, cn0_dbhz: float, code: str,
             doppler_hz: float = math.nan) -> None:
@@ -227,13 +262,19 @@ class _ObsRows:
         self.cd.append(code)
 
     def table(self, p: Path, approx: F64 | None, version: float, no_epoch: str) -> ObsTable:
+        why = "; skipped: " + ", ".join(f"{k} {v}" for k, v in sorted(self.skipped.items())) if self.skipped else ""
         if not self.times:
-            raise ObservationError(f"{p}: {no_epoch}")
+            raise ObservationError(f"{p}: {no_epoch}{why}")
+        if not self.ep:
+            raise ObservationError(
+                f"{p}: {len(self.times)} epochs but no observation of a supported signal (an L1/E1/B1I-band code "
+                f"or its C/N0 per the header's observation types){why}"
+            )
         return ObsTable(
             t_gps_s=np.array(self.times), epoch=np.array(self.ep, dtype=np.int64), sys=np.array(self.sy, dtype="<U1"),
             prn=np.array(self.pr, dtype=np.int64), pr_m=np.array(self.rng), cn0_dbhz=np.array(self.cn),
             code=np.array(self.cd, dtype="<U3"), approx_ecef_m=approx, version=version, source=p.name,
-            n_skipped=self.bad, doppler_hz=np.array(self.dop),
+            n_skipped=sum(self.skipped.values()), skipped=dict(self.skipped), doppler_hz=np.array(self.dop),
         )
 
 
@@ -248,8 +289,16 @@ def _choose(types: list[str], prio: tuple[str, ...]) -> tuple[int, int, int, str
     return None
 
 
+_SAT_LINE_V3 = re.compile(r"[GRECJSI][ 0-9][0-9]")
+
+
 def _read_obs_v3(p: Path, lines: list[str], start: int, types: dict[str, list[str]], approx: F64 | None,
                  version: float) -> ObsTable:
+    """RINEX 3 observation records. An epoch record is its ``>`` line and the satellite lines up to the next
+    ``>`` line (blank lines ignored); it is used only when it holds exactly the epoch line's number of
+    satellites, each once, each line starting with a system letter and a PRN. Anything else (a corrupted
+    count would otherwise pull in the next epoch's lines, and with them duplicate PRNs and pseudoranges of
+    another instant) skips that record, counted by reason, and reading resumes at the next ``>`` line."""
     chosen = {s: _choose(t, _CODE_PRIORITY_V3.get(s, ())) for s, t in types.items()}
     out = _ObsRows()
     i = start
@@ -259,35 +308,44 @@ def _read_obs_v3(p: Path, lines: list[str], start: int, types: dict[str, list[st
         i += 1
         if not ln.startswith(">"):
             if ln.strip():
-                out.bad += 1
+                out.skip("bad_line")
             continue
+        j = i
+        while j < n and not lines[j].startswith(">"):
+            j += 1
+        body = [sl for sl in lines[i:j] if sl.strip()]
+        i = j
         try:
             flag = int(ln[31:32] or 0)
             nsat = int(ln[32:35])
         except ValueError:
-            out.bad += 1
+            out.skip("bad_epoch_line", 1 + len(body))
             continue
         if flag > 1:
-            i += nsat  # event records: that many header lines follow
+            continue  # event records: special lines, up to the next epoch
+        if len(body) != nsat:
+            out.skip("sat_count_mismatch", 1 + len(body))
+            continue
+        if not all(_SAT_LINE_V3.match(sl) for sl in body):
+            out.skip("bad_satellite_line", 1 + len(body))
+            continue
+        if len({sl[:3] for sl in body}) != len(body):
+            out.skip("duplicate_satellite", 1 + len(body))
             continue
         try:
             t = _gps_s(int(ln[2:6]), int(ln[7:9]), int(ln[10:12]), int(ln[13:15]), int(ln[16:18]), float(ln[18:29]))
-        except ValueError:
-            out.bad += 1 + nsat
-            i += nsat
+        except (ValueError, OverflowError):
+            out.skip("bad_epoch_time", 1 + len(body))
             continue
-        k = len(out.times)
-        out.times.append(t)
-        for sl in lines[i : i + nsat]:
+        k = out.new_epoch(t)
+        if k is None:
+            continue
+        for sl in body:
             s = sl[0:1]
             c = chosen.get(s)
             if c is None:
                 continue
-            try:
-                prn = int(sl[1:3])
-            except ValueError:
-                out.bad += 1
-                continue
+            prn = int(sl[1:3])
             ic, isn, idop, code = c
             v = _obs_value(sl, ic, 3)
             snr = _obs_value(sl, isn, 3) if isn >= 0 else math.nan
@@ -295,12 +353,22 @@ def _read_obs_v3(p: Path, lines: list[str], start: int, types: dict[str, list[st
                 continue
             dop = _obs_value(sl, idop, 3) if idop >= 0 else math.nan
             out.add(k, s, prn, v, snr, "C2I" if (s == "C" and code == "C1I" and version < 3.03) else code, dop)
-        i += nsat
     return out.table(p, approx, version, "RINEX observation file without any epoch ('>' record)")
+
+
+_EPOCH_LINE_V2 = re.compile(r" [ 0-9][0-9] [ 0-9][0-9] [ 0-9][0-9] [ 0-9][0-9] [ 0-9][0-9] [ 0-9]{2}\.[0-9]{7}  [0-6][ 0-9]{3}")
+_EVENT_LINE_V2 = re.compile(r" {26}  [2-5][ 0-9]{3}")
+"""An event record without an epoch (flags 2–5 may leave the date blank)."""
+_SAT_ID_V2 = re.compile(r"[GRECJSI ][ 0-9][0-9]")
 
 
 def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx: F64 | None,
                  version: float) -> ObsTable:
+    """RINEX 2 observation records. RINEX 2 has no record marker, so a record is checked three ways: its
+    epoch line has the fixed layout, it lists exactly its number of satellites (continuation lines blank
+    before column 33), and the line after its observation lines is the next epoch line (or the end; blank
+    padding lines between records are skipped). A record failing a check is skipped and counted, and
+    reading resumes at the next line with the epoch-line layout."""
     if not types:
         raise ObservationError(f"{p}: RINEX 2 header has no '# / TYPES OF OBSERV'")
     chosen = {s: _choose(types, prio) for s, prio in _CODE_PRIORITY_V2.items()}
@@ -308,56 +376,69 @@ def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx
     out = _ObsRows()
     i = start
     n = len(lines)
+
+    def is_epoch(k: int) -> bool:
+        return _EPOCH_LINE_V2.match(lines[k]) is not None or _EVENT_LINE_V2.match(lines[k]) is not None
+
+    def resync(k: int) -> int:
+        while k < n and not is_epoch(k):
+            k += 1
+        return k
+
     while i < n:
         ln = lines[i]
-        i += 1
-        if len(ln) < 32 or not ln[28:29].isdigit():
+        if not is_epoch(i):
             if ln.strip():
-                out.bad += 1
+                out.skip("bad_line")
+            i += 1
             continue
-        try:
-            flag = int(ln[28:29])
-            nsat = int(ln[29:32] or 0)
-        except ValueError:
-            out.bad += 1
-            continue
+        flag = int(ln[28:29])
+        nsat = int(ln[29:32].strip() or 0)
+        i += 1
         if flag > 1:
             i += nsat  # event: that many special records follow
             continue
-        if not ln[1:3].strip().isdigit():
-            out.bad += 1
-            continue
-        sats: list[str] = []
-        row = ln
-        while True:
-            body = row[32:68]
-            sats.extend(body[j : j + 3] for j in range(0, len(body), 3) if body[j : j + 3].strip())
-            if len(sats) >= nsat or i >= n:
-                break
-            row = lines[i]
+        sats = [ln[32 + j : 35 + j] for j in range(0, 36, 3)]
+        while len(sats) < nsat and i < n and not lines[i][:32].strip() and lines[i][32:].strip():
+            sats.extend(lines[i][32 + j : 35 + j] for j in range(0, 36, 3))
             i += 1
-        sats = sats[:nsat]
+        listed = [x for x in sats[:nsat] if x.strip()]
+        extra = [x for x in sats[nsat:] if x.strip()]
+        end = i + nsat * nlines_per_sat
+        nxt = end
+        while nxt < n and not lines[nxt].strip():
+            nxt += 1
+        if len(listed) != nsat or extra or not all(_SAT_ID_V2.fullmatch(x) for x in listed):
+            out.skip("sat_count_mismatch")
+            i = resync(i)
+            continue
+        if end > n or (nxt < n and not is_epoch(nxt)):
+            out.skip("misaligned_record")
+            i = resync(i)
+            continue
+        if len({("G" if x[0] == " " else x[0]) + x[1:] for x in listed}) != nsat:
+            out.skip("duplicate_satellite")
+            i = nxt
+            continue
         try:
             t = _gps_s(_year4(int(ln[1:3])), int(ln[4:6]), int(ln[7:9]), int(ln[10:12]),
                        int(ln[13:15]), float(ln[15:26]))
-        except ValueError:
-            out.bad += 1
-            i += nsat * nlines_per_sat
+        except (ValueError, OverflowError):
+            out.skip("bad_epoch_time")
+            i = nxt
             continue
-        k = len(out.times)
-        out.times.append(t)
-        for sid in sats:
+        k = out.new_epoch(t)
+        if k is None:
+            i = nxt
+            continue
+        for sid in listed:
             block = lines[i : i + nlines_per_sat]
             i += nlines_per_sat
             s = sid[0] if sid[0] != " " else "G"
             c = chosen.get(s)
             if c is None:
                 continue
-            try:
-                prn = int(sid[1:3])
-            except ValueError:
-                out.bad += 1
-                continue
+            prn = int(sid[1:3])
             ic, isn, idop, code = c
 
             def val(idx: int, block: list[str] = block) -> float:
@@ -369,6 +450,7 @@ def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx
             if math.isnan(v) and math.isnan(snr):
                 continue
             out.add(k, s, prn, v, snr, code, val(idop))
+        i = nxt
     return out.table(p, approx, version, "RINEX 2 observation file without any epoch")
 
 
