@@ -20,6 +20,14 @@ from shadowmatch.worker.loader_common import (
     ring_problem,
 )
 from shadowmatch.worker.model import Building, Terrain
+from shadowmatch.worker.plausible import (
+    MAX_FOOTPRINT_WIDTH_M,
+    SKIP_FOOTPRINT,
+    SKIP_TANGLE,
+    TangledRingError,
+    footprint_width_m,
+    height_problem,
+)
 
 __all__ = ["mesh_building", "prism_building", "surface_building", "triangulate_polygon"]
 
@@ -35,7 +43,11 @@ def prism_building(raw: RawFile, rb: RawBuilding, terrain: Terrain) -> Building 
         rings = _clean_rings(raw, idx, feature)
         if rings is None:
             continue
-        p = polygon2d(rings)
+        try:
+            p = polygon2d(rings)
+        except TangledRingError:
+            raw.skip(SKIP_TANGLE, feature)
+            continue
         if p is None:
             raw.skip("zero area", feature)
             continue
@@ -45,6 +57,9 @@ def prism_building(raw: RawFile, rb: RawBuilding, terrain: Terrain) -> Building 
     if not polys:
         return None
     fp = polys[0] if len(polys) == 1 else shapely.union_all(polys, grid_size=1e-3)
+    if footprint_width_m(fp) > MAX_FOOTPRINT_WIDTH_M:
+        raw.skip(SKIP_FOOTPRINT, feature)
+        return None
     # terrain under the footprint: at its outer vertices (closing vertices dropped) and an inner point
     exteriors = [p.exterior for p in getattr(fp, "geoms", [fp])]
     ext = np.concatenate(
@@ -63,8 +78,9 @@ def prism_building(raw: RawFile, rb: RawBuilding, terrain: Terrain) -> Building 
     else:
         raw.skip("no roof height", feature)
         return None
-    if not (np.isfinite(roof) and np.isfinite(base)):
-        raw.skip("NaN or infinite coordinate", feature)
+    problem = height_problem(float(base), float(roof))
+    if problem:
+        raw.skip(problem, feature)
         return None
     if roof <= base + 1e-3:
         raw.skip("roof not above its base", feature)
@@ -84,6 +100,12 @@ def surface_building(raw: RawFile, rb: RawBuilding, ground_out: list[F64]) -> Bu
         return None
     allv = np.concatenate([r for rings, _, _ in polys for r in rings], axis=0)
     zmin, zmax = float(allv[:, 2].min()), float(allv[:, 2].max())
+    problem = height_problem(zmin, zmax)
+    if problem is None and footprint_width_m_xy(allv) > MAX_FOOTPRINT_WIDTH_M:
+        problem = SKIP_FOOTPRINT
+    if problem:
+        raw.skip(problem, feature)
+        return None
     ground_polys = [rings for rings, sem, _ in polys if sem == "GroundSurface"]
     for rings in ground_polys:
         ground_out.append(rings[0])
@@ -132,6 +154,14 @@ def _planar_polygons(raw: RawFile, rb: RawBuilding, feature: str) -> list[_Polyg
     return polys
 
 
+def footprint_width_m_xy(v_m: F64) -> float:
+    """East/north extent [m] (the larger) of (k, ≥2) local points."""
+    if len(v_m) == 0:
+        return 0.0
+    ext = v_m[:, :2].max(axis=0) - v_m[:, :2].min(axis=0)
+    return float(ext.max())
+
+
 def _prism_footprint(polys: list[_Polygon3], zmin: float, zmax: float) -> Any:
     """The footprint when the surfaces are an extruded footprint (horizontal roofs at ``zmax``, floors at
     ``zmin``, vertical walls: an LoD1 prism), else None."""
@@ -145,7 +175,7 @@ def _prism_footprint(polys: list[_Polygon3], zmin: float, zmax: float) -> Any:
             if np.ptp(z) > 0.05:
                 return None
             if abs(float(z.mean()) - zmax) < 0.05:
-                p = polygon2d(rings)
+                p = _polygon_or_none(rings)
                 if p is not None:
                     tops.append(p)
             elif abs(float(z.mean()) - zmin) >= 0.05:
@@ -179,13 +209,21 @@ def _triangulated(raw: RawFile, polys: list[_Polygon3], feature: str) -> tuple[F
     return np.concatenate(verts, axis=0), np.concatenate(faces, axis=0)
 
 
+def _polygon_or_none(rings: list[F64]) -> Any:
+    """:func:`polygon2d`, None also for a ring too tangled to repair."""
+    try:
+        return polygon2d(rings)
+    except TangledRingError:
+        return None
+
+
 def _union_footprint(ground_polys: list[list[F64]]) -> Any:
     """The union of the ground surfaces as a footprint, None without any (or when it is empty)."""
     import shapely
 
     if not ground_polys:
         return None
-    gp = [p for p in (polygon2d(r) for r in ground_polys) if p is not None]
+    gp = [p for p in (_polygon_or_none(r) for r in ground_polys) if p is not None]
     if not gp:
         return None
     fp = shapely.union_all(gp, grid_size=1e-3)
@@ -200,6 +238,12 @@ def mesh_building(raw: RawFile, rb: RawBuilding, ground_out: list[F64]) -> Build
     feature = f"{rb.id!r}"
     if not np.all(np.isfinite(v)):
         raw.skip("NaN or infinite coordinate", feature)
+        return None
+    problem = height_problem(float(v[:, 2].min()), float(v[:, 2].max())) if len(v) else None
+    if problem is None and footprint_width_m_xy(v) > MAX_FOOTPRINT_WIDTH_M:
+        problem = SKIP_FOOTPRINT
+    if problem:
+        raw.skip(problem, feature)
         return None
     f = rb.mesh_faces
     fp = _footprint_from_triangles(v, f)

@@ -285,6 +285,22 @@ def _geometry(
     return vv, surfaces, surf_sem, lod_used
 
 
+def _ring_indices(ring: Any, n_vertices: int, path: Path, feature: str) -> Any:
+    """A ring's vertex indices as int64, checked: a list of integers (not booleans, floats or strings)
+    each in 0 … ``n_vertices`` − 1; else a :class:`ModelError` naming the file, object and value."""
+    if not isinstance(ring, list):
+        raise ModelError(f"{path}: {feature}: a ring is not a list of vertex indices: {str(ring)[:60]}")
+    for i in ring:
+        if type(i) is not int:
+            raise ModelError(f"{path}: {feature}: vertex index {str(i)[:40]!r} is not an integer")
+    if ring and (min(ring) < 0 or max(ring) >= n_vertices):
+        bad = next(i for i in ring if not 0 <= i < n_vertices)
+        raise ModelError(
+            f"{path}: {feature}: vertex index {str(bad)[:40]} out of range (the file has {n_vertices} vertices)"
+        )
+    return np.asarray(ring, dtype=np.int64)
+
+
 def _raw_surfaces(
     raw: RawFile, path: Path, feature: str, surfaces: list[tuple[list[list[int]], Any]], vv: F64, surf_sem: list[Any]
 ) -> list[RawSurface]:
@@ -297,15 +313,7 @@ def _raw_surfaces(
             continue
         idxs = []
         for ring in rings:
-            try:
-                ia = np.asarray(ring, dtype=np.int64).reshape(-1)
-            except (TypeError, ValueError):
-                raise ModelError(f"{path}: {feature}: a ring is not a list of vertex indices: {str(ring)[:60]}") from None
-            if ia.size and (ia.min() < 0 or ia.max() >= len(vv)):
-                raise ModelError(
-                    f"{path}: {feature}: vertex index {int(ia.max())} out of range (the file has {len(vv)} vertices)"
-                )
-            idxs.append(raw.add(vv[ia]))
+            idxs.append(raw.add(vv[_ring_indices(ring, len(vv), path, feature)]))
         semantic = None
         if isinstance(si, int) and 0 <= si < len(surf_sem) and isinstance(surf_sem[si], dict):
             semantic = surf_sem[si].get("type")

@@ -33,6 +33,15 @@ from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.crs import to_lonlat
 from shadowmatch.core.errors import ModelError
 from shadowmatch.core.geodesy import geodetic_to_enu
+from shadowmatch.worker.plausible import (
+    MAX_FOOTPRINT_WIDTH_M,
+    MAX_REPAIR_CROSSINGS,
+    SKIP_COORDINATE,
+    SKIP_FOOTPRINT,
+    TangledRingError,
+    crossings_exceed,
+    lonlat_width_m,
+)
 
 __all__ = [
     "RawBuilding",
@@ -220,6 +229,50 @@ def file_to_lonlat(raw: RawFile) -> None:
     _map_vertices(raw, convert)
 
 
+def building_arrays(rb: RawBuilding) -> list[int]:
+    """Indices (into ``RawFile.arrays``) of every coordinate array a raw building uses."""
+    out = [i for poly in rb.footprints for i in poly]
+    out += [i for s in rb.surfaces for i in s.rings]
+    if rb.mesh_array is not None:
+        out.append(rb.mesh_array)
+    return out
+
+
+def drop_implausible_lonlat(raw: RawFile) -> None:
+    """After :func:`file_to_lonlat`: buildings with a vertex outside the valid lon/lat range, or wider
+    than :data:`~shadowmatch.worker.plausible.MAX_FOOTPRINT_WIDTH_M`, are skipped and counted (a wrong
+    digit in one vertex), and their vertices blanked so that they do not move the frame's origin. When
+    most of the file's vertices are out of range, the file is in another CRS: a :class:`ModelError`."""
+    if not raw.arrays:
+        return
+    allp = np.concatenate(raw.arrays, axis=0)
+    fin = np.isfinite(allp[:, 0]) & np.isfinite(allp[:, 1])
+    out = fin & ((np.abs(allp[:, 1]) > 90.0) | (np.abs(allp[:, 0]) > 180.0))
+    n_out, n_fin = int(out.sum()), int(fin.sum())
+    if n_out and 2 * n_out > n_fin:
+        raise ModelError(
+            f"{raw.path}: {n_out} of {n_fin} vertices are outside the valid lon/lat range after converting "
+            f"from {raw.crs}: the file's coordinates are probably not in that CRS (pass the right one with --crs)"
+        )
+    keep: list[RawBuilding] = []
+    for rb in raw.buildings:
+        idx = building_arrays(rb)
+        pts = np.concatenate([raw.arrays[i] for i in idx], axis=0) if idx else np.zeros((0, 3))
+        pts = pts[np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1])]
+        problem = None
+        if len(pts) and ((np.abs(pts[:, 1]) > 90.0).any() or (np.abs(pts[:, 0]) > 180.0).any()):
+            problem = SKIP_COORDINATE
+        elif lonlat_width_m(pts) > MAX_FOOTPRINT_WIDTH_M:
+            problem = SKIP_FOOTPRINT
+        if problem is None:
+            keep.append(rb)
+            continue
+        raw.skip(problem, f"{rb.id!r}")
+        for i in idx:
+            raw.arrays[i] = np.full_like(raw.arrays[i], np.nan)
+    raw.buildings = keep
+
+
 def lonlat_bbox(files: list[RawFile]) -> tuple[float, float, float, float] | None:
     """(lon_min, lat_min, lon_max, lat_max) over every finite vertex, or None."""
     arrs = [a[:, :2] for raw in files for a in raw.arrays]
@@ -274,6 +327,11 @@ def newell_normal(ring: F64) -> F64:
         return np.zeros(3)
     c = ring - ring[0]
     a, b = c[:-1], c[1:]
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd coordinates give a non-finite normal
+        return _newell(a, b)
+
+
+def _newell(a: F64, b: F64) -> F64:
     return np.array(
         [
             float(np.dot(a[:, 1], b[:, 2]) - np.dot(a[:, 2], b[:, 1])),
@@ -296,7 +354,9 @@ def drop_closing(ring: F64) -> F64:
 
 
 def polygon2d(rings: list[F64]) -> Any:
-    """A shapely polygon (or the polygonal part of its repair) from (k, ≥2) rings [m]; None if empty."""
+    """A shapely polygon (or the polygonal part of its repair) from (k, ≥2) rings [m]; None if empty.
+    :class:`~shadowmatch.worker.plausible.TangledRingError` when an invalid ring crosses itself too often
+    to repair at a bounded cost."""
     import shapely
     from shapely.geometry import MultiPolygon, Polygon
 
@@ -304,6 +364,8 @@ def polygon2d(rings: list[F64]) -> Any:
     holes = [r[:, :2] for r in rings[1:] if len(r) >= 3]
     poly = Polygon(ext, holes)
     if not poly.is_valid:
+        if any(crossings_exceed(r) for r in rings):
+            raise TangledRingError(f"a ring crosses itself more than {MAX_REPAIR_CROSSINGS} times")
         poly = shapely.make_valid(poly)
         parts = [g for g in getattr(poly, "geoms", [poly]) if isinstance(g, Polygon | MultiPolygon)]
         if not parts:

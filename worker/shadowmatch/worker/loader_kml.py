@@ -118,10 +118,11 @@ def _rings_of(geom: Any, raw: RawFile, feature: str) -> list[F64] | None:
     # an author who forgot the closing vertex; closed here, with a warning)
     if len(coords) >= 3 and np.all(np.isfinite(coords)):
         kx = 111_320.0 * np.cos(np.radians(float(coords[0, 1])))
-        d = np.diff(coords[:, :2], axis=0) * [kx, 110_574.0]
-        length_m = float(np.hypot(d[:, 0], d[:, 1]).sum())
-        gap = (coords[-1, :2] - coords[0, :2]) * [kx, 110_574.0]
-        gap_m = float(np.hypot(gap[0], gap[1]))
+        with np.errstate(over="ignore", invalid="ignore"):  # absurd coordinates: checked after conversion
+            d = np.diff(coords[:, :2], axis=0) * [kx, 110_574.0]
+            length_m = float(np.hypot(d[:, 0], d[:, 1]).sum())
+            gap = (coords[-1, :2] - coords[0, :2]) * [kx, 110_574.0]
+            gap_m = float(np.hypot(gap[0], gap[1]))
         if gap_m <= 0.5:
             return [coords]
         if gap_m <= 0.25 * length_m:
@@ -133,16 +134,26 @@ def _rings_of(geom: Any, raw: RawFile, feature: str) -> list[F64] | None:
     return None
 
 
-def _walk(geom: Any, mode: str, extrude: bool, out: list[tuple[Any, str, bool]]) -> None:
+MAX_NESTING = 32
+"""Deepest MultiGeometry nesting read; deeper is a corrupt (or hostile) file, skipped and counted."""
+
+
+def _walk(geom: Any, mode: str, extrude: bool, out: list[tuple[Any, str, bool]], depth: int = 0) -> bool:
+    """Collect (geometry, altitude mode, extrude) of ``geom`` and what it nests; False (nothing
+    collected below) where MultiGeometry nests deeper than :data:`MAX_NESTING`."""
     kind = _local(geom.tag)
     mode = _mode(geom, mode)
     extrude = _extrude(geom, extrude)
     if kind == "MultiGeometry":
+        if depth >= MAX_NESTING:
+            return False
+        ok = True
         for g in geom:
             if _local(g.tag) in ("Polygon", "LineString", "LinearRing", "MultiGeometry", "Point", "Model"):
-                _walk(g, mode, extrude, out)
-        return
+                ok = _walk(g, mode, extrude, out, depth + 1) and ok
+        return ok
     out.append((geom, mode, extrude))
+    return True
 
 
 def read_kml(path: Path) -> RawFile:
@@ -164,9 +175,13 @@ def read_kml(path: Path) -> RawFile:
         name = _child_text(pm, "name") or pm.get("id") or f"#{index}"
         feature = f"Placemark {name!r} (#{index})"
         geoms: list[tuple[Any, str, bool]] = []
+        too_deep = False
         for g in pm:
             if _local(g.tag) in ("Polygon", "LineString", "LinearRing", "MultiGeometry", "Point", "Model"):
-                _walk(g, "clampToGround", False, geoms)
+                too_deep = not _walk(g, "clampToGround", False, geoms) or too_deep
+        if too_deep:
+            raw.skip(f"MultiGeometry nested more than {MAX_NESTING} deep", feature)
+            continue
         if not geoms:
             raw.ignored["Placemark without geometry"] += 1
         # group polygons by (mode, roof) so that a MultiGeometry of equal-height parts stays one building

@@ -28,8 +28,16 @@ import numpy as np
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.worker.loader_buildings import mesh_building, prism_building, surface_building
-from shadowmatch.worker.loader_common import RawFile, file_to_local, file_to_lonlat, lonlat_bbox, parse_json
+from shadowmatch.worker.loader_common import (
+    RawFile,
+    drop_implausible_lonlat,
+    file_to_local,
+    file_to_lonlat,
+    lonlat_bbox,
+    parse_json,
+)
 from shadowmatch.worker.model import Building, CityModel, ConstantTerrain, Terrain
+from shadowmatch.worker.plausible import MAX_HEIGHT_M, MIN_HEIGHT_M
 
 __all__ = ["MESH_SUFFIXES", "detect_format", "load_model"]
 
@@ -214,8 +222,15 @@ def _to_local(files: list[RawFile], plist: list[Path], origin: tuple[float, floa
     [deg]: ``origin``, or the centre of the lon/lat bounding box of all the data."""
     for raw in files:
         file_to_lonlat(raw)
+        drop_implausible_lonlat(raw)
     if origin is None:
         bb = lonlat_bbox(files)
+        skipped = Counter[str]()
+        for raw in files:
+            skipped.update(raw.skipped)
+        if bb is None and skipped:
+            detail = "; ".join(f"{n} × {p}" for p, n in sorted(skipped.items()))
+            raise ModelError(f"{', '.join(str(p) for p in plist)}: no usable buildings ({detail})")
         if bb is None:
             raise ModelError(
                 "no coordinates in " + ", ".join(str(p) for p in plist) + " (no buildings with finite vertices)"
@@ -272,6 +287,10 @@ def _terrain(
     elif ground_h_m is not None:
         if not np.isfinite(ground_h_m):
             raise ModelError(f"ground height {ground_h_m!r} m must be a finite number")
+        if not MIN_HEIGHT_M <= ground_h_m <= MAX_HEIGHT_M:
+            raise ModelError(
+                f"ground height {ground_h_m!r} m is outside {MIN_HEIGHT_M:.0f} to {MAX_HEIGHT_M:.0f} m (a typo?)"
+            )
         terrain = ConstantTerrain(float(ground_h_m))
         notes.append(f"terrain: constant {float(ground_h_m):g} m")
     else:
@@ -281,6 +300,10 @@ def _terrain(
 
             allg = np.concatenate(pts, axis=0)
             allg = allg[np.all(np.isfinite(allg), axis=1)]
+            n_all = len(allg)
+            allg = allg[(allg[:, 2] >= MIN_HEIGHT_M) & (allg[:, 2] <= MAX_HEIGHT_M)]
+            if len(allg) < n_all:
+                notes.append(f"terrain: {n_all - len(allg)} ground points with implausible heights ignored")
             terrain = PointTerrain(allg) if len(allg) else ConstantTerrain(0.0)
             notes.append(f"terrain: TIN over {len(allg)} ground points of the model")
         else:

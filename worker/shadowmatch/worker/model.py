@@ -18,6 +18,13 @@ from typing import Any, Protocol
 import numpy as np
 
 from shadowmatch.core.arrays import F64, I64
+from shadowmatch.core.errors import ModelError
+from shadowmatch.worker.plausible import (
+    MAX_FOOTPRINT_WIDTH_M,
+    SKIP_FOOTPRINT,
+    footprint_width_m,
+    height_problem,
+)
 
 __all__ = ["Building", "CityModel", "ConstantTerrain", "Terrain"]
 
@@ -45,6 +52,7 @@ class Building:
     ``footprint``: a shapely Polygon or MultiPolygon in the local frame [m].
     LoD1 prism: ``roof_h_m`` (absolute, model datum) and ``base_h_m``.
     Mesh: ``mesh_vertices_m`` (n, 3) float64 local east/north/up [m] and ``mesh_faces`` (m, 3) int64.
+    Implausible geometry (:mod:`shadowmatch.worker.plausible`) raises :class:`ModelError`.
     """
 
     id: str
@@ -54,6 +62,14 @@ class Building:
     mesh_vertices_m: F64 | None = None
     mesh_faces: I64 | None = None
     attributes: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        z = None if self.mesh_vertices_m is None else np.asarray(self.mesh_vertices_m)[:, 2]
+        problem = height_problem(float(self.base_h_m), None if self.roof_h_m is None else float(self.roof_h_m), z)
+        if problem is None and self.footprint is not None and footprint_width_m(self.footprint) > MAX_FOOTPRINT_WIDTH_M:
+            problem = SKIP_FOOTPRINT
+        if problem:
+            raise ModelError(f"building {self.id!r}: {problem}")
 
     @property
     def is_prism(self) -> bool:
