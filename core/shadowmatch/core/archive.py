@@ -12,6 +12,7 @@ leaves a file that looks valid.
 from __future__ import annotations
 
 import contextlib
+import errno
 import functools
 import hashlib
 import json
@@ -89,6 +90,15 @@ class TileSource(Protocol):
     def get_decoded(self, tile: TileId) -> DecodedTile | None: ...
 
 
+def _write_error(path: Path, doing: str, exc: OSError) -> ArchiveError:
+    """The archive error for an OS failure while writing ``path`` (a full disk says so); nothing of the
+    archive is left behind when it is raised."""
+    why = exc.strerror or str(exc)
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        why += " (the disk is full: free space or write elsewhere, then run again)"
+    return ArchiveError(f"{path}: cannot write the archive ({doing}): {why}; no archive was written")
+
+
 class ArchiveWriter:
     """Write an archive atomically. Tiles may be added in any order; they are stored sorted by id.
 
@@ -120,7 +130,11 @@ class ArchiveWriter:
         tid = zxy_to_tileid(t.z, t.x, t.y)
         if tid in self._entries:
             raise ArchiveError(f"tile {t} added twice")
-        self._spool.write(payload)
+        try:
+            self._spool.write(payload)
+        except OSError as exc:
+            self.abort()
+            raise _write_error(self.path, "spooling its tiles", exc) from None
         self._entries[tid] = (self._offset, len(payload))
         self._offset += len(payload)
 
@@ -162,6 +176,10 @@ class ArchiveWriter:
                 f.flush()
                 os.fsync(f.fileno())
             os.replace(tmp, self.path)
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise _write_error(self.path, "writing it", exc) from None
         except BaseException:
             with contextlib.suppress(OSError):
                 tmp.unlink()

@@ -10,11 +10,12 @@ can be reused (resume).
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import os
 import tempfile
 
-from shadowmatch.core.errors import TileFormatError
+from shadowmatch.core.errors import ArchiveError, TileFormatError
 from shadowmatch.core.tileformat import verify_tile
 from shadowmatch.core.tiles import TileId
 
@@ -44,12 +45,19 @@ class Staging:
                 with os.fdopen(fd, "wb") as f:
                     f.write(data)
                 os.replace(tmp, target)
+            except OSError as exc:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+                raise _staging_error(self.url, name, exc) from None
             except BaseException:
                 with contextlib.suppress(OSError):
                     os.unlink(tmp)
                 raise
         else:
-            self.fs.pipe_file(target, data)
+            try:
+                self.fs.pipe_file(target, data)
+            except OSError as exc:
+                raise _staging_error(self.url, name, exc) from None
 
     def read(self, name: str) -> bytes | None:
         try:
@@ -63,6 +71,15 @@ class Staging:
     def remove(self) -> None:
         with contextlib.suppress(FileNotFoundError):
             self.fs.rm(self.root, recursive=True)
+
+
+def _staging_error(url: str, name: str, exc: OSError) -> ArchiveError:
+    """The error for an OS failure while staging a tile result: the build stops, every tile staged so
+    far stays valid (writes are atomic) and a rerun resumes from them."""
+    why = exc.strerror or str(exc)
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        why += " (the disk is full: free space, then run the build again; it resumes from the staged tiles)"
+    return ArchiveError(f"{url}: cannot stage tile result {name}: {why}")
 
 
 def tile_name(tile: TileId, key: str) -> str:
