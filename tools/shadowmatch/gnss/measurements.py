@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.geodesy import ecef_point_to_geodetic, enu_rotation
 from shadowmatch.gnss.corrections import klobuchar_m, sagnac_m, tropo_saastamoinen_m
-from shadowmatch.gnss.orbits import CLIGHT_MPS, sat_pos_clk
+from shadowmatch.gnss.orbits import CLIGHT_MPS, MAX_SAT_SPEED_MPS, sat_pos_clk
 from shadowmatch.gnss.rinex import Nav, ObsTable
 from shadowmatch.gnss.spp import SatRows
 
@@ -68,6 +68,9 @@ def row_measurements(obs: ObsTable, nav: Nav, rows: SatRows, rx_ecef_m: F64) -> 
     p_lo, c_lo, _, ok_lo = sat_pos_clk(nav, sys, obs.prn, t_tx - _DT_S)
     ok_v = valid & ok_hi & ok_lo
     vel = np.where(ok_v[:, None], (p_hi - p_lo) / (2 * _DT_S), np.nan)
+    with np.errstate(invalid="ignore"):
+        ok_v &= np.sqrt(np.einsum("ij,ij->i", vel, vel)) < MAX_SAT_SPEED_MPS  # a corrupt record
+    vel[~ok_v] = np.nan
     ddts = np.where(ok_v, (c_hi - c_lo) / (2 * _DT_S), np.nan)
     f_scale = (1575.42e6 / rows.freq_hz) ** 2
     ion = nav.ion_gps

@@ -208,6 +208,12 @@ def broadcast_clock_poly(nav: Nav, sys: str, idx: I64, t_gps_s: F64) -> F64:
     return _clock_poly(af0, af1, af2, dt)
 
 
+SAT_RADIUS_M = (1.0e7, 1.0e8)
+"""Distances [m] from the Earth's centre a computed satellite position must lie between."""
+MAX_SAT_SPEED_MPS = 1.0e4
+"""Fastest plausible satellite velocity [m/s] (ECEF; GNSS orbits: about 4 km/s)."""
+
+
 def sat_pos_clk(nav: Nav, sys: NDArray[np.str_], prn: I64, t_gps_s: F64,
                 eph_idx: dict[str, I64] | None = None) -> tuple[F64, F64, F64, NDArray[np.bool_]]:
     """Positions [m] (n, 3), clocks [s] (n,), variances [m²] (n,) and a validity mask (n,) for mixed rows.
@@ -242,4 +248,11 @@ def sat_pos_clk(nav: Nav, sys: NDArray[np.str_], prn: I64, t_gps_s: F64,
             p, c, v = kepler_pos_clk(nav, s, idx[ok][healthy], t_gps_s[rr])
             pos[rr], dts[rr], var[rr] = p, c, v
     valid = np.isfinite(dts) & np.all(np.isfinite(pos), axis=1)
+    # a corrupt record (a flipped digit in √a or Δn) can still compute: positions off any GNSS orbit
+    # (10,000–100,000 km from the Earth's centre) and clocks off by a second are not satellites
+    with np.errstate(invalid="ignore", over="ignore"):
+        r_m = np.sqrt(np.einsum("ij,ij->i", pos, pos))
+        valid &= (r_m > SAT_RADIUS_M[0]) & (r_m < SAT_RADIUS_M[1]) & (np.abs(dts) < 1.0)
+    pos[~valid] = np.nan
+    dts[~valid] = np.nan
     return pos, dts, var, valid
