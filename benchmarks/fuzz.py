@@ -7,8 +7,8 @@
     python benchmarks/fuzz.py --scale 4           # four times the inputs
 
 One function per corpus, each returning a :class:`FuzzResult`; :data:`SECTIONS` lists them and
-:func:`print_table` prints the common table. To add a corpus (the file formats of observations and city
-models come next), write ``def fuzz_NAME(scale: int) -> FuzzResult`` and add it to :data:`SECTIONS`.
+:func:`print_table` prints the common table. To add a corpus, write ``def fuzz_NAME(scale: int) ->
+FuzzResult`` and add it to :data:`SECTIONS`.
 
 Sections:
 
@@ -25,7 +25,11 @@ Sections:
   ``shadowmatch inspect --verify`` and the server (``tests/server/archive_fuzz.py``). Failures:
   ``exception`` (anything but the project's own error), ``wrong``, ``hang`` (over 5 s).
 
-Makes its own data; needs the dev install (schemathesis, hypothesis).
+- ``nmea``, ``android``, ``rinex_obs``, ``rinex_nav``, ``kml``, ``cityjson``, ``citygml``: mutants of
+  the real files in ``../shared/data`` (500 each at scale 1) through their readers, SPP and the model
+  loader (:data:`INPUT_SECTIONS`); the sections are empty when the data is absent.
+
+The HTTP and archive sections make their own data; needs the dev install (schemathesis, hypothesis).
 """
 
 from __future__ import annotations
@@ -271,10 +275,44 @@ def fuzz_archives(scale: int) -> FuzzResult:
     return res
 
 
+# --- input files: observations and city models -----------------------------------------------------------
+
+
+def _input_fuzzers() -> dict[str, Callable[..., Any]]:
+    from tests.support.fuzzing import FUZZERS as CORE
+    from tests.tools.fuzz_rinex import FUZZERS as TOOLS
+    from tests.worker.fuzz_models import FUZZERS as WORKER
+
+    return {**CORE, **TOOLS, **WORKER}
+
+
+def _input_section(name: str) -> Callable[[int], FuzzResult]:
+    def run(scale: int) -> FuzzResult:
+        tally = _input_fuzzers()[name](n=500 * scale)
+        res = FuzzResult(name, inputs=tally.tried, note=(
+            "outcomes " + ", ".join(f"{k} {tally.kinds[k]}" for k in ("ok", "skip", "error") if tally.kinds[k])
+            + f"; slowest {tally.slowest_s:.2f} s"))
+        for kind, n in tally.failures.items():
+            res.failures[kind] += n
+            if kind in tally.examples and len(res.examples) < 5:
+                res.examples.append(f"{kind}: {tally.examples[kind][:300]}")
+        return res
+
+    run.__doc__ = f"{name} mutants (bit flips, truncation, line shuffles, absurd numbers, ...) through its reader"
+    return run
+
+
+INPUT_SECTIONS = ("nmea", "android", "rinex_obs", "rinex_nav", "kml", "cityjson", "citygml")
+"""Input-file corpora built from ``../shared/data`` (``tests/support/fuzzing.py``). Failures: ``raw:*`` (an
+exception other than the project's own error), ``slow`` (over 5 s), ``dup_utc`` (two epochs at one instant),
+``km_off`` (an SPP fix moved by over 1 km that claims a quarter of that), ``implausible`` (a building
+outside the plausible bounds)."""
+
 SECTIONS: dict[str, Callable[[int], FuzzResult]] = {
     "http": fuzz_http,
     "http-hostile": fuzz_http_hostile,
     "archives": fuzz_archives,
+    **{name: _input_section(name) for name in INPUT_SECTIONS},
 }
 """Every corpus, in the order run. Add new ones here (one function per corpus)."""
 

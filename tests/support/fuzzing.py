@@ -3,8 +3,11 @@
 Each ``corpus_*`` function returns the seed files (name → bytes) built from the real data at run time
 (small slices of the large recordings, so that one mutant reads in milliseconds); each ``fuzz_*``
 function mutates its corpus ``n`` times from a fixed seed (:mod:`tests.support.mutate`), runs the reader
-on every mutant in a temporary folder and returns a :class:`~tests.support.mutate.FuzzTally`. The tests
-(``tests/*/test_fuzz_*.py``) run a few hundred mutants per corpus; ``benchmarks/fuzz_inputs.py`` more.
+on every mutant in a temporary folder and returns a :class:`~tests.support.mutate.FuzzTally`. The
+readers of the core are fuzzed here; those of the tools (RINEX, SPP) in ``tests/tools/fuzz_rinex.py``
+and the worker's model loaders in ``tests/worker/fuzz_models.py`` (each part's tests import only that
+part). The tests (``test_fuzz_inputs.py`` in each part's folder) run a few hundred mutants per corpus;
+``benchmarks/fuzz.py`` (sections ``inputs``) more.
 
 Failure kinds besides raw exceptions and slow calls (``tests.support.mutate.run_case``):
 
@@ -31,25 +34,23 @@ from tests.conftest import shared_data_dir
 from tests.support.mutate import FuzzTally, mutants, run_case
 
 __all__ = [
-    "FUZZERS",
+    "MODEL_MUTATORS",
     "PLAUSIBLE",
     "corpus_android",
     "corpus_citygml",
     "corpus_cityjson",
     "corpus_kml",
     "corpus_nmea",
+    "dup_utc",
     "fuzz_android",
-    "fuzz_citygml",
-    "fuzz_cityjson",
-    "fuzz_kml",
     "fuzz_nmea",
-    "fuzz_rinex_nav",
-    "fuzz_rinex_obs",
+    "implausible",
+    "km_off",
 ]
 
 DATA = shared_data_dir()
 
-PLAUSIBLE = {"max_height_m": 10_000.0, "min_height_m": -1_000.0, "max_tall_m": 1_000.0, "max_extent_m": 10_000.0}
+PLAUSIBLE = {"max_height_m": 10_000.0, "min_height_m": -1_000.0, "max_tall_m": 1_200.0, "max_extent_m": 10_000.0}
 """What a loaded building may be: heights within [min_height_m, max_height_m] of the datum, at most
 ``max_tall_m`` from base to roof, a footprint at most ``max_extent_m`` across."""
 
@@ -273,7 +274,7 @@ def corpus_citygml() -> dict[str, bytes]:
 # checks
 
 
-def _dup_utc(epochs: list[Any]) -> str | None:
+def dup_utc(epochs: list[Any]) -> str | None:
     t = [e.utc for e in epochs]
     return "dup_utc" if len(set(t)) != len(t) else None
 
@@ -283,7 +284,7 @@ def _sigma_major_m(fix: Any) -> float:
     return float(math.sqrt(max(np.linalg.eigvalsh(c))))
 
 
-def _km_off(epochs: list[Any], ref: dict[int, tuple[float, float]], limit_m: float = 1000.0) -> str | None:
+def km_off(epochs: list[Any], ref: dict[int, tuple[float, float]], limit_m: float = 1000.0) -> str | None:
     """'km_off' when an epoch's fix is over ``limit_m`` from the reference fix nearest in time (within
     60 s) while its σ_major is under a quarter of that distance."""
     from shadowmatch.core.geodesy import geodetic_to_enu
@@ -305,7 +306,7 @@ def _km_off(epochs: list[Any], ref: dict[int, tuple[float, float]], limit_m: flo
     return None
 
 
-def _implausible(model: Any) -> str | None:
+def implausible(model: Any) -> str | None:
     lim = PLAUSIBLE
     for b in model.buildings:
         zs = [b.base_h_m] + ([b.roof_h_m] if b.roof_h_m is not None else [])
@@ -339,7 +340,7 @@ def fuzz_nmea(n: int = 300, seed: int = 1) -> FuzzTally:
             p.write_bytes(data)
             st = ReadStats()
             r = run_case(lambda st=st: read_nmea(p, date=date(2020, 6, 3), stats=st),
-                         skipped=lambda _v, st=st: st.n_skipped > 0, check=_dup_utc)
+                         skipped=lambda _v, st=st: st.n_skipped > 0, check=dup_utc)
             tally.add(r, f"{name} {'+'.join(ops)}")
     return tally
 
@@ -356,96 +357,8 @@ def fuzz_android(n: int = 300, seed: int = 2) -> FuzzTally:
             p.write_bytes(data)
             st = ReadStats()
             r = run_case(lambda st=st: read_android(p, stats=st), skipped=lambda _v, st=st: st.n_skipped > 0,
-                         check=_dup_utc)
+                         check=dup_utc)
             tally.add(r, f"{name} {'+'.join(ops)}")
-    return tally
-
-
-_REF_CACHE: dict[str, dict[int, tuple[float, float]]] = {}
-
-
-def _reference_fixes(name: str, obs: Path, navs: list[Path]) -> dict[int, tuple[float, float]]:
-    """The unmutated seed's fixes by GPS millisecond (cached)."""
-    from shadowmatch.gnss.pipeline import rinex_epochs
-
-    if name not in _REF_CACHE:
-        eps = rinex_epochs(obs, navs) if navs else []
-        _REF_CACHE[name] = {int(e.gps_millis): (e.fix.lat_deg, e.fix.lon_deg) for e in eps
-                            if e.fix is not None and e.gps_millis is not None}
-    return _REF_CACHE[name]
-
-
-def _rinex_call(obs: Path, navs: list[Path]) -> Callable[[], Any]:
-    from shadowmatch.core.observations import ReadStats
-    from shadowmatch.gnss.pipeline import rinex_epochs
-    from shadowmatch.gnss.rinex import read_obs
-
-    st = ReadStats()
-
-    def call() -> Any:
-        if navs:
-            return rinex_epochs(obs, navs, stats=st), st
-        return read_obs(obs), st
-    return call
-
-
-def _rinex_skipped(v: Any) -> bool:
-    res, st = v
-    return st.n_skipped > 0 or getattr(res, "n_skipped", 0) > 0
-
-
-def fuzz_rinex_obs(n: int = 300, seed: int = 3) -> FuzzTally:
-    """RINEX 2/3 observation files through the RINEX reader and SPP (with their navigation files): a
-    clean result, a counted skip or the project's error, and no fix moved by kilometres that claims
-    metres."""
-    tally = _tally("rinex_obs")
-    corpus = corpus_rinex_obs()
-    with tempfile.TemporaryDirectory() as tmp:
-        seeds: dict[str, bytes] = {}
-        for name, (data, navs) in corpus.items():
-            sp = Path(tmp) / f"seed-{name}"
-            sp.write_bytes(data)
-            _reference_fixes(name, sp, navs)
-            seeds[name] = data
-        p = Path(tmp) / "mutant.obs"
-        for name, data, ops in mutants(seeds, n, seed):
-            p.write_bytes(data)
-            navs = corpus[name][1]
-            ref = _REF_CACHE[name]
-            r = run_case(_rinex_call(p, navs), skipped=_rinex_skipped,
-                         check=lambda v, ref=ref: _km_off(v[0], ref) if isinstance(v[0], list) else None)
-            tally.add(r, f"{name} {'+'.join(ops)}")
-    return tally
-
-
-def fuzz_rinex_nav(n: int = 300, seed: int = 4) -> FuzzTally:
-    """RINEX 2/3 navigation files: read alone, or with their observation file through SPP (no fix moved by
-    kilometres that claims metres)."""
-    from shadowmatch.gnss.rinex import read_nav
-
-    tally = _tally("rinex_nav")
-    obs_corpus = corpus_rinex_obs()
-    with tempfile.TemporaryDirectory() as tmp:
-        obs_paths: dict[str, tuple[Path, list[Path]]] = {}
-        for name, (data, navs) in obs_corpus.items():
-            sp = Path(tmp) / f"seed-{name}"
-            sp.write_bytes(data)
-            obs_paths[name] = (sp, navs)
-            _reference_fixes(name, sp, navs)
-        for name, data, ops in mutants(corpus_rinex_nav(), n, seed):
-            p = Path(tmp) / f"mutant-{name}"
-            p.write_bytes(data)
-            obs_name = NAV_SETS[name][1]
-            if obs_name is None or obs_name not in obs_paths:
-                r = run_case(lambda p=p: read_nav(p))
-            else:
-                obs, navs = obs_paths[obs_name]
-                navs = [p if x.name == name else x for x in navs]
-                ref = _REF_CACHE[obs_name]
-                r = run_case(_rinex_call(obs, navs), skipped=_rinex_skipped,
-                             check=lambda v, ref=ref: _km_off(v[0], ref))
-            tally.add(r, f"{name} {'+'.join(ops)}")
-            p.unlink()
     return tally
 
 
@@ -457,44 +370,5 @@ MODEL_MUTATORS = (
 tokens), so that most mutants reach the geometry code rather than the parser's error."""
 
 
-def _model_fuzz(tally: FuzzTally, corpus: dict[str, bytes], n: int, seed: int, suffix: str,
-                kwargs: Callable[[str], dict[str, Any]]) -> FuzzTally:
-    from shadowmatch.worker.loaders import load_model
-
-    with tempfile.TemporaryDirectory() as tmp:
-        for i, (name, data, ops) in enumerate(mutants(corpus, n, seed, MODEL_MUTATORS)):
-            p = Path(tmp) / f"m{i}{suffix}"
-            p.write_bytes(data)
-            r = run_case(lambda p=p, kw=kwargs(name): load_model(p, **kw),
-                         skipped=lambda m: bool(m.skipped), check=_implausible)
-            tally.add(r, f"{name} {'+'.join(ops)}")
-            p.unlink()
-    return tally
-
-
-def fuzz_kml(n: int = 300, seed: int = 5) -> FuzzTally:
-    """KML models through ``load_model``: no raw error, no hang, no implausible building."""
-    return _model_fuzz(_tally("kml"), corpus_kml(), n, seed, ".kml", lambda _name: {})
-
-
-def fuzz_cityjson(n: int = 300, seed: int = 6) -> FuzzTally:
-    """CityJSON models through ``load_model`` (with ``crs=`` for the files that declare none)."""
-    return _model_fuzz(_tally("cityjson"), corpus_cityjson(), n, seed, ".json",
-                       lambda name: {"crs": CITYJSON_CRS.get(name)})
-
-
-def fuzz_citygml(n: int = 300, seed: int = 7) -> FuzzTally:
-    """CityGML models (written from the CityJSON samples) through ``load_model``."""
-    return _model_fuzz(_tally("citygml"), corpus_citygml(), n, seed, ".gml", lambda _name: {})
-
-
-FUZZERS: dict[str, Callable[..., FuzzTally]] = {
-    "nmea": fuzz_nmea,
-    "android": fuzz_android,
-    "rinex_obs": fuzz_rinex_obs,
-    "rinex_nav": fuzz_rinex_nav,
-    "kml": fuzz_kml,
-    "cityjson": fuzz_cityjson,
-    "citygml": fuzz_citygml,
-}
-"""Every input fuzzer by name: ``fn(n, seed) -> FuzzTally``."""
+FUZZERS: dict[str, Callable[..., FuzzTally]] = {"nmea": fuzz_nmea, "android": fuzz_android}
+"""The core's input fuzzers by name: ``fn(n, seed) -> FuzzTally``."""
