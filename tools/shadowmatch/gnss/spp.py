@@ -13,7 +13,18 @@ Algorithm (``docs/gnss.md``):
    weighted residual sum fails a χ² test at ``1 − p_fa`` and the redundancy is ≥ 2, drop the satellite with
    the largest normalised (w-test) residual — the NLOS-like outlier — and re-solve; at most
    ``max_exclude_frac`` of the satellites are dropped.
-5. Covariance: ``(HᵀWH)⁻¹`` scaled by the a-posteriori variance factor (≥ 1), rotated to east/north.
+5. Integrity: a fix needs a well-conditioned normal matrix and a height a receiver can have; else there
+   is no fix. A fix whose residuals still fail the χ² test after the exclusions, or that has no
+   redundancy to test (as many satellites as unknowns), is kept, its covariance scaled by the misfit
+   (step 6), and flagged (``SppSolution.consistent`` False).
+6. Covariance, calibrated: ``(HᵀWH)⁻¹ · s²`` with ``s = cov_scale · max(cov_min_factor, χ²/dof) ·
+   (1 + cov_per_exclusion · n_excluded)``, rotated to east/north. The formal ``(HᵀWH)⁻¹`` alone holds
+   the truth in 54–64 % of urban epochs within its 95 % radius: what remains after the exclusions is
+   multipath and NLOS bias that the noise model does not describe. Its size follows the misfit left
+   (χ²/dof, here scaling σ, not σ²) and how many satellites had to be excluded (how contaminated the
+   sky is). ``cov_scale`` and ``cov_per_exclusion`` were fitted so that the 95 % radius holds the truth
+   in 95 % of the epochs of the TST static and Tokyo drive recordings; on the TST drive (held out) it
+   holds 96.6 % (``benchmarks/spp.py``, ``docs/gnss.md``).
 """
 
 from __future__ import annotations
@@ -65,6 +76,16 @@ class SppOptions:
     max_iter: int = 10
     glonass_weight: float = 1.5
     """σ factor for GLONASS (RTKLIB's EFACT_GLO)."""
+    cov_scale: float = 0.96
+    """Covariance calibration: σ factor at χ²/dof = 1 and no exclusion (fitted, see the module docstring)."""
+    cov_min_factor: float = 0.3
+    """Covariance calibration: the smallest misfit factor (χ²/dof below it counts as this)."""
+    cov_per_exclusion: float = 0.7
+    """Covariance calibration: σ grows by this fraction per excluded satellite (fitted)."""
+    calibrate_cov: bool = True
+    """False: the formal covariance (HᵀWH)⁻¹ · max(1, χ²/dof) of earlier versions."""
+    max_condition: float = 1.0e10
+    """Normal matrices worse conditioned than this are degenerate geometry: no fix."""
 
 
 @dataclass
@@ -87,6 +108,11 @@ class SppSolution:
     excluded: list[str] = field(default_factory=list)
     residuals_m: F64 = field(default_factory=lambda: np.zeros(0))
     chi2: float = math.nan
+    dof: int = 0
+    consistent: bool = False
+    """The residuals pass the χ² consistency test (after the exclusions)."""
+    sigma_scale: float = math.nan
+    """The σ factor applied to the formal covariance (HᵀWH)⁻¹ (calibration and misfit)."""
     message: str = ""
 
 
@@ -281,9 +307,24 @@ def solve_epoch(
         worst = int(np.flatnonzero(use)[int(np.argmax(wt))])
         active[worst] = False
         excluded.append(str(sat_ids[worst]))
+    sol.chi2, sol.dof, sol.n_used, sol.excluded = chi2, dof, nu, excluded
+    cond = float(np.linalg.cond(nmat))
+    if not math.isfinite(cond) or cond > opts.max_condition:
+        sol.message = f"degenerate geometry (condition number {cond:.3g})"
+        return sol
     lat, lon, h = _geodetic(x)
-    s0 = max(1.0, chi2 / dof) if dof > 0 else 1.0
-    c3 = cov[:3, :3] * s0
+    if not -1000.0 <= h <= 20000.0:
+        sol.message = f"implausible height {h:.0f} m (inconsistent measurements)"
+        return sol
+    # without redundancy nothing checks the fix: kept (it seeds matching), flagged, its σ as at χ²/dof = 1
+    s0 = chi2 / dof if dof > 0 else 1.0
+    sol.consistent = bool(dof > 0 and chi2 <= _chi2_thr(dof, opts.p_fa))
+    if opts.calibrate_cov:
+        scale = opts.cov_scale * max(opts.cov_min_factor, s0) * (1.0 + opts.cov_per_exclusion * len(excluded))
+    else:
+        scale = math.sqrt(max(1.0, s0))
+    sol.sigma_scale = scale
+    c3 = cov[:3, :3] * scale**2
     rot = enu_rotation(lat, lon)
     cen = rot @ c3 @ rot.T
     clock = np.full(4, np.nan)
@@ -295,11 +336,8 @@ def solve_epoch(
     sol.cov_ecef_m2 = c3
     sol.cov_en_m2 = cen[:2, :2]
     sol.clock_m = clock
-    sol.n_used = nu
     sol.used = use
-    sol.excluded = excluded
     sol.residuals_m = v
-    sol.chi2 = chi2
     return sol
 
 
