@@ -54,6 +54,7 @@ from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.matching import MatchConfig, match_epochs
 from shadowmatch.core.observations import Epoch
 from shadowmatch.core.street import StreetFrame
+from shadowmatch.core.uncertainty import radius95_m
 from shadowmatch.tools.datapaths import shared_data_dir
 
 REPO = Path(__file__).resolve().parents[1]
@@ -96,10 +97,13 @@ def _build(name: str, make_model: Any) -> Path | None:
     return path
 
 
-def _metrics(fixes: list[Fix], lat: np.ndarray, lon: np.ndarray, axis_deg: np.ndarray, *, init: bool = False) -> dict[str, Any]:
-    """Errors of ``fixes`` (or of their initial fixes) against truth rows (lat, lon) and street axes."""
+def _metrics(fixes: list[Fix], lat: np.ndarray, lon: np.ndarray, axis_deg: np.ndarray, *, init: bool = False,
+             init_r95_m: list[float | None] | None = None) -> dict[str, Any]:
+    """Errors of ``fixes`` (or of their initial fixes, whose 95 % radii are ``init_r95_m``) against truth
+    rows (lat, lon) and street axes."""
     h, cr, cov, ins = [], [], [], []
-    for f, la, lo, ax in zip(fixes, lat, lon, axis_deg, strict=True):
+    r95s = init_r95_m if init_r95_m is not None else [None] * len(fixes)
+    for f, la, lo, ax, r95 in zip(fixes, lat, lon, axis_deg, r95s, strict=True):
         plat, plon = (f.init_lat_deg, f.init_lon_deg) if init else (f.lat_deg, f.lon_deg)
         if plat is None or plon is None or (not init and not f.ok):
             continue
@@ -109,6 +113,8 @@ def _metrics(fixes: list[Fix], lat: np.ndarray, lon: np.ndarray, axis_deg: np.nd
         cr.append(float(StreetFrame(float(ax)).to_along_across(float(de), float(dn))[1]))
         if not init and f.radius95_m is not None:
             cov.append(d <= f.radius95_m)
+        if init and r95 is not None:
+            cov.append(d <= r95)
         if not init and f.search_radius_m is not None and f.init_lat_deg is not None:
             ie, inn, _ = geodetic_to_enu(la, lo, 0.0, f.init_lat_deg, f.init_lon_deg, 0.0)
             ins.append(math.hypot(float(ie), float(inn)) <= f.search_radius_m)
@@ -156,7 +162,10 @@ def _run(name: str, epochs: list[Epoch], tracks: list[list[int]], eval_idx: list
         n_matched = sum(f is not None for f in fixes)
         sel = [fixes[i] for i in eval_idx]
         if "conventional" not in res:
-            res["conventional"] = _metrics([f for f in sel if f is not None], lat, lon, axis, init=True)
+            conv = [i for i in eval_idx if fixes[i] is not None]
+            r95 = [radius95_m(np.asarray(epochs[i].fix.cov_matrix_m2())[:2, :2]) if epochs[i].fix is not None
+                   else None for i in conv]
+            res["conventional"] = _metrics([fixes[i] for i in conv], lat, lon, axis, init=True, init_r95_m=r95)
         m = _metrics([f for f in sel if f is not None], lat, lon, axis)
         m["cpu_ms_per_epoch"] = cpu / max(1, n_matched) * 1e3
         if note:
