@@ -258,7 +258,9 @@ def drop_implausible_lonlat(raw: RawFile) -> None:
     for rb in raw.buildings:
         idx = building_arrays(rb)
         pts = np.concatenate([raw.arrays[i] for i in idx], axis=0) if idx else np.zeros((0, 3))
-        pts = pts[np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1])]
+        if not np.isfinite(pts[:, :2]).all():
+            keep.append(rb)  # reported as "NaN or infinite coordinate" after conversion
+            continue
         problem = None
         if len(pts) and ((np.abs(pts[:, 1]) > 90.0).any() or (np.abs(pts[:, 0]) > 180.0).any()):
             problem = SKIP_COORDINATE
