@@ -570,8 +570,8 @@ def test_openapi_documents_every_route(app: Any) -> None:
     assert {"200", "304", "404"} <= set(tile["responses"])
     for path, item in spec["paths"].items():
         for op in item.values():
-            if path.startswith("/v1"):
-                assert "422" in op["responses"] and "404" in op["responses"], path
+            if path.startswith("/v1"):  # each route lists the errors it can give (test_conventions checks them)
+                assert "429" in op["responses"], path
 
 
 def _comparable(r: httpx.Response) -> tuple[int, dict[str, str], bytes]:

@@ -22,6 +22,7 @@ __all__ = [
     "MATCH_BATCH_PATH",
     "MATCH_PATH",
     "METRICS_PATH",
+    "RATELIMIT_HEADERS",
     "READYZ_PATH",
     "REQUEST_ID_HEADER",
     "RETRY_AFTER_HEADER",
@@ -74,3 +75,7 @@ WEAK_ETAG_PREFIX = "W/"
 """Prefix of a weak ETag; comparisons ignore it (RFC 9110 §13.1.2: weak comparison)."""
 RETRY_AFTER_HEADER = "Retry-After"
 """Seconds to wait, on 429 answers (and, from other servers, possibly an HTTP date)."""
+RATELIMIT_HEADERS = ("RateLimit-Limit", "RateLimit-Remaining", "RateLimit-Reset", "RateLimit-Policy")
+"""The caller's quota on every ``/v1`` answer when a rate limit is set (draft-ietf-httpapi-ratelimit-headers,
+separate fields): requests per window, requests left, seconds until one more is allowed (0: full),
+``<limit>;w=<window seconds>``."""

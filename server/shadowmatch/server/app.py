@@ -10,10 +10,11 @@
 
 Archives are opened (memory-mapped) when the app is made, and verified then unless
 ``verify='lazy'`` (first ``/readyz``) or ``'off'``. Middleware, outermost first: request context
-(request id, access log, request metrics), CORS (when origins are configured), the tile fast path
-(:mod:`shadowmatch.server.fastpath`), the body-size limit. The viewer (``/``) and ``/docs`` are served from
-built static files (:mod:`shadowmatch.server.routes_viewer`).
-No compression middleware: tile payloads are compressed already and go out as stored.
+(request id, access log, request metrics), the HTTP conventions (HEAD, ``RateLimit-*``, ``Vary``:
+:mod:`shadowmatch.server.conventions`), CORS (when origins are configured), the tile fast path
+(:mod:`shadowmatch.server.fastpath`), gzip for JSON answers, the body-size limit. The viewer (``/``) and
+``/docs`` are served from built static files (:mod:`shadowmatch.server.routes_viewer`).
+Tile payloads are never compressed by the server: they are compressed already and go out as stored.
 """
 
 from __future__ import annotations
@@ -21,20 +22,20 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from typing import Any
 
 from anyio import CapacityLimiter
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.openapi.utils import get_openapi
 
 from shadowmatch.core.wire import (
     API_KEY_HEADER,
     ETAG_HEADER,
     IF_NONE_MATCH_HEADER,
+    RATELIMIT_HEADERS,
     REQUEST_ID_HEADER,
     RETRY_AFTER_HEADER,
 )
+from shadowmatch.server.conventions import HttpConventions, JsonGzip
 from shadowmatch.server.datasets import DatasetRegistry
 from shadowmatch.server.errors import install_exception_handlers
 from shadowmatch.server.fastpath import TileFastPath
@@ -47,8 +48,8 @@ from shadowmatch.server.middleware import (
     Scope,
     Send,
 )
-from shadowmatch.server.schemas import BatchRequest
-from shadowmatch.server.security import KeyChecker, TokenBucketLimiter
+from shadowmatch.server.openapi import DESCRIPTION, custom_openapi
+from shadowmatch.server.security import KeyChecker, make_limiter
 from shadowmatch.server.settings import Settings
 from shadowmatch.server.state import ServerState
 
@@ -57,32 +58,6 @@ __all__ = ["ShadowMatchAPI", "app_from_env", "create_app"]
 log = logging.getLogger("shadowmatch.server")
 
 API_VERSION = "1.0.0"
-
-
-def _custom_openapi(app: FastAPI, auth_enabled: bool) -> Any:
-    def openapi() -> dict[str, Any]:
-        if app.openapi_schema:
-            return app.openapi_schema
-        schema = get_openapi(
-            title=app.title, version=app.version, description=app.description, routes=app.routes,
-        )
-        # /v1/match/batch reads its body by hand (JSON or NMEA text): add the BatchRequest schema it names.
-        comps = schema.setdefault("components", {}).setdefault("schemas", {})
-        extra = BatchRequest.model_json_schema(ref_template="#/components/schemas/{model}")
-        for name, sub in extra.pop("$defs", {}).items():
-            comps.setdefault(name, sub)
-        comps["BatchRequest"] = extra
-        if not auth_enabled:  # no keys configured: the schema must not claim that a key is needed
-            schema["components"].pop("securitySchemes", None)
-            for item in schema.get("paths", {}).values():
-                for op in item.values():
-                    op.pop("security", None)
-                    for code in ("401", "403"):
-                        op.get("responses", {}).pop(code, None)
-        app.openapi_schema = schema
-        return schema
-
-    return openapi
 
 
 class ShadowMatchAPI(FastAPI):
@@ -117,7 +92,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         datasets=datasets,
         metrics=metrics,
         keys=KeyChecker(settings.key_bytes()),
-        limiter=TokenBucketLimiter(settings.rate_limit_per_s, settings.rate_limit_burst),
+        limiter=make_limiter(settings.rate_limit_per_s, settings.rate_limit_burst, settings.rate_limit_storage),
         match_limiter=CapacityLimiter(settings.match_threads),
     )
 
@@ -132,7 +107,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = ShadowMatchAPI(
         title="shadowmatch",
         version=API_VERSION,
-        description="GNSS shadow matching: skymask tiles for devices, and matching on the server. See docs/api.md.",
+        description=DESCRIPTION,
         lifespan=lifespan,
         docs_url=None,  # /docs: Swagger UI from the built static files (routes_viewer), no CDN
         redoc_url=None,
@@ -146,22 +121,24 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(routes_match.router)
     app.include_router(routes_health.router)
     routes_viewer.install_viewer(app, routes_viewer.static_dir(settings.static_dir))
-    app.openapi = _custom_openapi(app, state.keys.enabled)  # type: ignore[method-assign]
+    app.openapi = custom_openapi(  # type: ignore[method-assign]
+        app, auth_enabled=state.keys.enabled, rate_limited=state.limiter.enabled)
 
     # Our middleware runs in front of Starlette's stack (see ShadowMatchAPI), so a tile GET answered by
     # the fast path skips FastAPI's layers entirely.
-    front: ASGIApp = BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes)
+    front: ASGIApp = JsonGzip(BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes))
     if settings.tile_fast_path:
         front = TileFastPath(front, state=state)
     if settings.cors_origins:
         front = CORSMiddleware(
             front,
             allow_origins=settings.cors_origins,
-            allow_methods=["GET", "POST", "OPTIONS"],
+            allow_methods=["GET", "HEAD", "POST", "OPTIONS"],
             allow_headers=["Content-Type", IF_NONE_MATCH_HEADER, API_KEY_HEADER, REQUEST_ID_HEADER],
-            expose_headers=[ETAG_HEADER, "Cache-Control", RETRY_AFTER_HEADER, REQUEST_ID_HEADER],
+            expose_headers=[ETAG_HEADER, "Cache-Control", RETRY_AFTER_HEADER, REQUEST_ID_HEADER, *RATELIMIT_HEADERS],
             max_age=600,
         )
+    front = HttpConventions(front, keys_enabled=state.keys.enabled)
     app.front = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
     return app
 

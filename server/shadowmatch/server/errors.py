@@ -107,9 +107,10 @@ class AuthInvalidError(HttpError):
 class RateLimitedError(HttpError):
     """Too many requests for this key; retry after ``retry_after_s`` seconds."""
 
-    def __init__(self, message: str, retry_after_s: int) -> None:
+    def __init__(self, message: str, retry_after_s: int, state: Any = None) -> None:
         super().__init__(message)
         self.retry_after_s = retry_after_s
+        self.state = state  # the caller's quota (security.RateState), for the RateLimit-* headers
 
 
 class PayloadTooLargeError(HttpError):

@@ -6,7 +6,8 @@ itself when the dataset and tile exist and the key (if keys are configured) is v
 headers, body, metrics and rate limit as the FastAPI route (``routes_datasets.get_tile``, which stays
 the documented route and the fallback). Everything else — other routes, a missing tile, a bad key,
 bad coordinates — goes on to the app, so error handling stays in one place. A test checks that both
-paths give identical responses. ``SHADOWMATCH_TILE_FAST_PATH=false`` turns it off.
+paths give identical responses. ``SHADOWMATCH_TILE_FAST_PATH=false`` turns it off. ``HEAD``, ``Vary`` and
+the ``RateLimit-*`` headers are added around it, for both paths alike (:mod:`shadowmatch.server.conventions`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from shadowmatch.core.wire import (
 from shadowmatch.server.errors import AuthInvalidError, AuthMissingError, RateLimitedError, error_response
 from shadowmatch.server.middleware import ASGIApp, Receive, Scope, Send
 from shadowmatch.server.routes_datasets import etag_matches
-from shadowmatch.server.state import RATE_CHECKED, ServerState
+from shadowmatch.server.state import RATE_CHECKED, RATE_STATE, ServerState
 
 __all__ = ["TileFastPath"]
 
@@ -73,8 +74,9 @@ class TileFastPath:
             client = scope.get("client")
             caller = label or (client[0] if client else "unknown")
             try:
-                st.limiter.take(caller)
+                scope[RATE_STATE] = st.limiter.take(caller)  # RateLimit-* headers: HttpConventions
             except RateLimitedError as exc:
+                scope[RATE_STATE] = exc.state
                 st.metrics.rate_limited.inc()
                 scope["route"] = _ROUTE
                 resp = error_response(429, "rate_limited", str(exc), headers={RETRY_AFTER_HEADER: str(exc.retry_after_s)})

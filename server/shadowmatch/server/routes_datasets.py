@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
 
@@ -18,17 +18,18 @@ from shadowmatch.core.wire import (
     TILE_PATH,
     WEAK_ETAG_PREFIX,
 )
+from shadowmatch.server.conventions import cached_json
 from shadowmatch.server.datasets import Dataset
-from shadowmatch.server.errors import ERROR_RESPONSES, BadRequestError, ErrorBody, FieldError
+from shadowmatch.server.errors import BadRequestError, FieldError
+from shadowmatch.server.openapi import responses
 from shadowmatch.server.schemas import DatasetList, DatasetSummary, Manifest, ManifestTile, TileJSON
 from shadowmatch.server.state import ServerState, get_state, guard
 
-__all__ = ["base_url", "etag_matches", "parse_bbox", "router"]
+__all__ = ["base_url", "etag_matches", "parse_bbox", "router", "tilejson"]
 
 router = APIRouter(tags=["datasets"], dependencies=[Depends(guard)])
 
 DatasetId = Annotated[str, Path(max_length=64, description="dataset id (see GET /v1/datasets)")]
-_RESP: dict[int | str, dict[str, Any]] = {k: ERROR_RESPONSES[k] for k in (401, 403, 404, 422, 429)}
 
 
 def base_url(request: Request, st: ServerState) -> str:
@@ -50,18 +51,25 @@ def _summary(base: str, ds: Dataset) -> DatasetSummary:
 
 
 @router.get(DATASETS_PATH, operation_id="list_datasets", response_model=DatasetList,
-            summary="The datasets (archives) this server serves", responses=_RESP)
-async def list_datasets(request: Request, st: ServerState = Depends(get_state)) -> DatasetList:
+            summary="The datasets (archives) this server serves", responses=responses("list_datasets"))
+async def list_datasets(request: Request, st: ServerState = Depends(get_state)) -> Response:
     base = base_url(request, st)
-    return DatasetList(datasets=[_summary(base, ds) for ds in st.datasets])
+    body = DatasetList(datasets=[_summary(base, ds) for ds in st.datasets])
+    return cached_json(request, body.model_dump(mode="json"), max_age_s=st.settings.metadata_max_age_s)
 
 
 @router.get(DATASET_PATH, operation_id="get_tilejson", response_model=TileJSON,
-            summary="TileJSON 3.0.0 of one dataset, with shadowmatch's keys", responses=_RESP)
-async def get_tilejson(dataset: DatasetId, request: Request, st: ServerState = Depends(get_state)) -> TileJSON:
-    ds = st.datasets.get(dataset)
+            summary="TileJSON 3.0.0 of one dataset, with shadowmatch's keys", responses=responses("get_tilejson"))
+async def get_tilejson(dataset: DatasetId, request: Request, st: ServerState = Depends(get_state)) -> Response:
+    body = tilejson(st.datasets.get(dataset), base_url(request, st))
+    # TileJSON's attribution is a string when present: leave it out rather than send null
+    out = body.model_dump(mode="json", exclude={"attribution"} if body.attribution is None else None)
+    return cached_json(request, out, max_age_s=st.settings.metadata_max_age_s)
+
+
+def tilejson(ds: Dataset, base: str) -> TileJSON:
+    """The TileJSON 3.0.0 of a dataset, its links under ``base``."""
     m = ds.metadata
-    base = base_url(request, st)
     bounds = [float(v) for v in m["bounds"]]
     zoom = int(m["zoom"])
     return TileJSON(
@@ -100,20 +108,8 @@ def etag_matches(if_none_match: str | None, etag: str) -> bool:
     return False
 
 
-_TILE_RESPONSES: dict[int | str, dict[str, Any]] = {
-    200: {
-        "content": {TILE_MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}},
-        "description": "the tile payload as stored (docs/tile-format.md); strong ETag, immutable caching",
-    },
-    304: {"description": "not modified: If-None-Match lists the tile's ETag"},
-    400: ERROR_RESPONSES[400],
-    404: {"model": ErrorBody, "description": "no such dataset, or the archive holds no such tile"},
-    **{k: ERROR_RESPONSES[k] for k in (401, 403, 422, 429)},
-}
-
-
 @router.get(TILE_PATH, operation_id="get_tile", response_class=Response,
-            summary="One tile's payload, as stored in the archive", responses=_TILE_RESPONSES)
+            summary="One tile's payload, as stored in the archive", responses=responses("get_tile"))
 async def get_tile(
     dataset: DatasetId,
     z: Annotated[int, Path(ge=0, le=30, description="zoom")],
@@ -163,14 +159,14 @@ def parse_bbox(text: str) -> tuple[float, float, float, float]:
 
 @router.get(MANIFEST_PATH, operation_id="get_tile_manifest", response_model=Manifest,
             summary="The tiles of a bounding box: ids, sizes, ETags, total bytes",
-            responses={400: ERROR_RESPONSES[400], **_RESP})
+            responses=responses("get_tile_manifest"))
 async def get_tile_manifest(
     dataset: DatasetId,
     request: Request,
     bbox: Annotated[str, Query(max_length=200, description="min_lon,min_lat,max_lon,max_lat [deg]",
                                examples=["114.171,22.297,114.172,22.298"])],
     st: ServerState = Depends(get_state),
-) -> Manifest:
+) -> Response:
     ds = st.datasets.get(dataset)
     box = parse_bbox(bbox)
     cap = st.settings.max_manifest_tiles
@@ -191,7 +187,8 @@ async def get_tile_manifest(
         size, etag = info
         tiles.append(ManifestTile(z=t.z, x=t.x, y=t.y, size_bytes=size, etag=etag, url=_tile_url(base, ds, *t)))
         total += size
-    return Manifest(
+    body = Manifest(
         dataset=ds.id, build_id=ds.build_id, bbox=list(box), zoom=ds.reader.scheme.zoom, n_covered=len(covered),
         n_tiles=len(tiles), total_bytes=total, tiles=tiles,
     )
+    return cached_json(request, body.model_dump(mode="json"), max_age_s=st.settings.metadata_max_age_s)

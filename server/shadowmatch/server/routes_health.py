@@ -8,6 +8,7 @@ from fastapi.responses import JSONResponse
 
 from shadowmatch.core.wire import HEALTHZ_PATH, METRICS_PATH, READYZ_PATH
 from shadowmatch.server.metrics import CONTENT_TYPE
+from shadowmatch.server.openapi import responses
 from shadowmatch.server.schemas import Health, Readiness
 from shadowmatch.server.state import ServerState, get_state
 
@@ -16,7 +17,8 @@ __all__ = ["router"]
 router = APIRouter(tags=["health"])
 
 
-@router.get(HEALTHZ_PATH, operation_id="healthz", response_model=Health, summary="Liveness: the process answers")
+@router.get(HEALTHZ_PATH, operation_id="healthz", response_model=Health, summary="Liveness: the process answers",
+            responses=responses("healthz"))
 async def healthz() -> Health:
     return Health()
 
@@ -24,7 +26,7 @@ async def healthz() -> Health:
 @router.get(
     READYZ_PATH, operation_id="readyz", response_model=Readiness,
     summary="Readiness: archives open and their tiles verified",
-    responses={503: {"model": Readiness, "description": "not ready: no archives, or corrupt tiles"}},
+    responses={**responses("readyz"), 503: {**responses("readyz")[503], "model": Readiness}},
 )
 async def readyz(st: ServerState = Depends(get_state)) -> Response:
     datasets = list(st.datasets)
@@ -45,7 +47,8 @@ async def readyz(st: ServerState = Depends(get_state)) -> Response:
 @router.get(
     METRICS_PATH, operation_id="metrics", summary="Prometheus metrics (text exposition format)",
     response_class=Response,
-    responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}, "description": "metrics"}},
+    responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}},
+                     "description": responses("metrics")[200]["description"]}},
 )
 async def metrics(st: ServerState = Depends(get_state)) -> Response:
     return Response(content=st.metrics.render(), media_type=CONTENT_TYPE)

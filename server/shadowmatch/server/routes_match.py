@@ -29,12 +29,12 @@ from shadowmatch.core.observations import Epoch, ReadStats
 from shadowmatch.core.wire import MATCH_BATCH_PATH, MATCH_PATH
 from shadowmatch.server.datasets import Dataset
 from shadowmatch.server.errors import (
-    ERROR_RESPONSES,
     BadRequestError,
     FieldError,
     UnsupportedMediaTypeError,
     field_errors_from_pydantic,
 )
+from shadowmatch.server.openapi import responses
 from shadowmatch.server.schemas import BatchRequest, BatchResponse, IsoDate, IsoDatetime, MatchRequest
 from shadowmatch.server.state import ServerState, get_state, guard
 
@@ -42,7 +42,6 @@ __all__ = ["build_config", "router", "sanitise"]
 
 router = APIRouter(tags=["match"], dependencies=[Depends(guard)])
 
-_RESP: dict[int | str, dict[str, Any]] = {k: ERROR_RESPONSES[k] for k in (400, 401, 403, 404, 413, 422, 429)}
 
 
 def sanitise(v: Any) -> Any:
@@ -129,7 +128,7 @@ def _parse_batch_json(body: bytes) -> BatchRequest:
 DatasetQuery = Annotated[str | None, Query(max_length=64, description="dataset id (or the body's 'dataset')")]
 
 
-@router.post(MATCH_PATH, operation_id="match_epoch", response_model=Fix, responses=_RESP,
+@router.post(MATCH_PATH, operation_id="match_epoch", response_model=Fix, responses=responses("match_epoch"),
              summary="Match one epoch: observations in, a fix with uncertainty and quality out")
 async def match_epoch(
     req: MatchRequest, dataset: DatasetQuery = None, st: ServerState = Depends(get_state)
@@ -159,8 +158,7 @@ _BATCH_BODY = {
 
 
 @router.post(MATCH_BATCH_PATH, operation_id="match_batch", response_model=BatchResponse,
-             responses={**_RESP, 415: {"model": ERROR_RESPONSES[400]["model"],
-                                       "description": "body neither application/json nor text/plain"}},
+             responses=responses("match_batch"),
              summary="Match many epochs (JSON, or a raw NMEA body), optionally in a time window",
              openapi_extra=_BATCH_BODY)
 async def match_batch(

@@ -76,7 +76,13 @@ class DatasetList(BaseModel):
 
 
 class TileJSON(BaseModel):
-    """TileJSON 3.0.0, plus shadowmatch's keys (TileJSON allows extra keys)."""
+    """TileJSON 3.0.0, plus shadowmatch's keys (TileJSON allows extra keys).
+
+    ``vector_layers`` is always ``[]``: the tiles are not vector tiles and have no layers. The spec's text
+    does not require the key for tiles without a layer concept, but its ``schema.json`` requires it for
+    every TileJSON, so it is sent empty: validators pass, and a map library finds no layer to style.
+    ``attribution`` is left out when the archive has none (the schema wants a string when it is there).
+    """
 
     model_config = ConfigDict(extra="allow")
 
@@ -85,6 +91,10 @@ class TileJSON(BaseModel):
     attribution: str | None = None
     scheme: Literal["xyz"] = "xyz"
     tiles: list[str]
+    vector_layers: list[dict[str, Any]] = Field(
+        default_factory=list,
+        description="always empty: skymask tiles are not vector tiles (the key is required by TileJSON's schema)",
+    )
     minzoom: int
     maxzoom: int
     bounds: list[float]

@@ -98,9 +98,16 @@ class Settings(BaseSettings):
     max_body_bytes: int = Field(default=4 * 1024 * 1024, ge=1024)
     rate_limit_per_s: float = Field(default=0.0, ge=0.0, description="per key; 0 = no rate limit")
     rate_limit_burst: int = Field(default=20, ge=1)
+    rate_limit_storage: str | None = Field(
+        default=None,
+        description="a limits storage URI shared by the replicas (redis://host:6379, memcached://host:11211, "
+        "memory://); none: token buckets in each process",
+    )
     cache_tiles: int = Field(default=64, ge=1, le=100_000, description="decoded tiles kept per archive")
     match_threads: int = Field(default=4, ge=1, le=256, description="matching threads running at once")
     tile_max_age_s: int = Field(default=86400, ge=0)
+    metadata_max_age_s: int = Field(default=60, ge=0, description="Cache-Control max-age of TileJSON, manifests "
+                                    "and the dataset list (revalidated with their ETags)")
     tile_fast_path: bool = Field(default=True, description="serve successful tile GETs without FastAPI routing")
     verify: Literal["startup", "lazy", "off"] = "startup"
     public_url: str | None = Field(default=None, description="base URL for TileJSON/manifest links, e.g. a CDN")
@@ -132,6 +139,16 @@ class Settings(BaseSettings):
                 raise ValueError(f"dataset id {a.id!r} is used by both {seen[a.id]!r} and {spec!r}; use id=path")
             seen[a.id] = spec
         return v
+
+    @field_validator("rate_limit_storage")
+    @classmethod
+    def _storage_uri(cls, v: str | None) -> str | None:
+        if v is None or not v.strip():
+            return None
+        if "://" not in v:
+            raise ValueError(f"must be a storage URI such as redis://127.0.0.1:6379 or memcached://127.0.0.1:11211, "
+                             f"got {v[:60]!r}")
+        return v.strip()
 
     @field_validator("public_url")
     @classmethod

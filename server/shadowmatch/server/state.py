@@ -9,14 +9,18 @@ from fastapi import Request, Security
 from fastapi.security import APIKeyHeader
 
 from shadowmatch.server.datasets import DatasetRegistry
+from shadowmatch.server.errors import RateLimitedError
 from shadowmatch.server.metrics import Metrics
-from shadowmatch.server.security import API_KEY_HEADER, KeyChecker, TokenBucketLimiter
+from shadowmatch.server.security import API_KEY_HEADER, KeyChecker, RateLimiter
 from shadowmatch.server.settings import Settings
 
-__all__ = ["RATE_CHECKED", "ServerState", "get_state", "guard"]
+__all__ = ["RATE_CHECKED", "RATE_STATE", "ServerState", "get_state", "guard"]
 
 RATE_CHECKED = "shadowmatch.rate_checked"
 """Scope key set when a request's rate-limit token was already taken (by the tile fast path)."""
+RATE_STATE = "shadowmatch.rate_state"
+"""Scope key of the caller's quota after this request (:class:`~shadowmatch.server.security.RateState`),
+which :class:`~shadowmatch.server.conventions.HttpConventions` turns into ``RateLimit-*`` headers."""
 
 
 @dataclass
@@ -25,7 +29,7 @@ class ServerState:
     datasets: DatasetRegistry
     metrics: Metrics
     keys: KeyChecker
-    limiter: TokenBucketLimiter
+    limiter: RateLimiter
     match_limiter: CapacityLimiter
 
 
@@ -50,7 +54,8 @@ async def guard(request: Request, api_key: str | None = Security(_api_key)) -> N
     if st.limiter.enabled and not request.scope.get(RATE_CHECKED):
         caller = label or (request.client.host if request.client else "unknown")
         try:
-            st.limiter.take(caller)
-        except Exception:
+            request.scope[RATE_STATE] = st.limiter.take(caller)
+        except RateLimitedError as exc:
+            request.scope[RATE_STATE] = exc.state
             st.metrics.rate_limited.inc()
             raise
