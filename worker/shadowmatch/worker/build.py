@@ -63,12 +63,23 @@ from shadowmatch.core.tileformat import (
 from shadowmatch.core.tiles import TileId, TileScheme
 from shadowmatch.worker.staging import Staging, staged_ok, task_key, tile_name
 
-__all__ = ["BuildParams", "BuildReport", "TileResult", "build_archive", "model_digest"]
+__all__ = ["BuildParams", "BuildReport", "TileResult", "build_archive", "model_digest", "quantisation_metadata"]
 
 log = logging.getLogger("shadowmatch.worker.build")
 
 KERNEL_VERSION = 1
 """Bumped whenever a change in the kernels or the grid changes results (part of every task key)."""
+
+
+def quantisation_metadata(quantum_m: float = DEFAULT_QUANTUM_M) -> dict[str, float]:
+    """The archive metadata's ``quantisation``: the coordinate quantum and the elevation error bound it gives
+    (docs/tile-format.md §5: ≤ 0.25° for every edge at least 0.3 m from the point at a 1 mm quantum; the
+    bound grows linearly with the quantum; ``test_elevation_error_within_stated_bound`` checks it)."""
+    return {
+        "coordinate_quantum_m": quantum_m,
+        "elevation_error_max_deg": round(0.25 * quantum_m / 0.001, 9),
+        "elevation_error_min_distance_m": 0.3,
+    }
 
 
 @dataclass(frozen=True)
@@ -517,7 +528,7 @@ def _metadata(
         "height_above_ground_m": params.height_m,
         "n_az": params.n_az,
         "bin_value": "bin k holds the highest edge at the bin-centre azimuth (k+0.5)*360/n_az",
-        "quantisation": {"coordinate_quantum_m": DEFAULT_QUANTUM_M},
+        "quantisation": quantisation_metadata(DEFAULT_QUANTUM_M),
         "format_version": FORMAT_VERSION,
         "model_sources": sources,
         "model_crs": str(getattr(model, "crs", "")),
