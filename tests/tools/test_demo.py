@@ -18,8 +18,10 @@ from shadowmatch.cli import main
 @pytest.mark.timeout(300)
 def test_demo_quick_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "demo"
-    assert main(["demo", "--quick", "--out", str(out)]) == 0
-    text = " ".join(capsys.readouterr().out.split())  # the table's caption wraps with the table's width
+    assert main(["demo", "--quick", "--out", str(out), "--json"]) == 0
+    cap = capsys.readouterr()
+    text = " ".join(cap.err.split())  # --json: the steps and tables on stderr (the caption wraps with the table)
+    assert json.loads(cap.out) == json.loads((out / "results.json").read_text())  # the results on stdout
     for what in ("[1/7] building the synthetic city", "starting the server", "caching the regions",
                  "simulating walks", "matching", "5/5 identical", "counts with its conventional fix",
                  "|cross| ≤ 5 m (correct side) [%]", "fell back to conventional [n]", str(out / "plots")):

@@ -140,13 +140,19 @@ def test_resume_after_sigkill_is_byte_identical(tmp_path: Path) -> None:
     assert not staging.exists()
 
 
-def test_cli_build_and_skymask(tmp_path: Path) -> None:
+def test_cli_build_and_skymask(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from shadowmatch.cli import main
 
     out = tmp_path / "syn.pmtiles"
-    # A few tiles at the synthetic city's centre.
-    assert main(["build", "--synthetic", "--bbox", "114.1695,22.2995,114.1705,22.3005", "-o", str(out),
-                 "--workers", "1", "--no-progress"]) == 0
+    # A few tiles at the synthetic city's centre; --json: the report; progress asked for but stderr is no terminal
+    assert main(["-v", "build", "--synthetic", "--bbox", "114.1695,22.2995,114.1705,22.3005", "-o", str(out),
+                 "--workers", "1", "--json"]) == 0
+    cap = capsys.readouterr()
+    rep = json.loads(cap.out)
+    assert rep["out_path"] == str(out) and rep["n_tiles"] >= 1 and rep["metadata"]["quantisation"] == {
+        "coordinate_quantum_m": 0.001, "elevation_error_max_deg": 0.25, "elevation_error_min_distance_m": 0.3}
+    assert "\r" not in cap.err and "skymask:" not in cap.err  # no tqdm frames off a terminal
+    assert "build: 1/1 tiles" in cap.err or "tiles, " in cap.err  # progress as INFO log lines instead
     assert out.exists()
     from shadowmatch.worker.cli_build import nearest_boundary
 
@@ -167,6 +173,17 @@ def test_cli_build_and_skymask(tmp_path: Path) -> None:
     with contextlib.redirect_stdout(buf):
         assert main(["skymask", str(out), "--lat", "22.3", "--lon", "114.17"]) == 0
     assert "az_deg" in buf.getvalue() and len(buf.getvalue().splitlines()) == 362
+    # '-': the archive from standard input, the PNG to standard output
+    png_out = io.BytesIO()
+    saved = sys.stdin, sys.stdout
+    fake_in, fake_out = io.TextIOWrapper(io.BytesIO(out.read_bytes())), io.TextIOWrapper(png_out, write_through=True)
+    sys.stdin, sys.stdout = fake_in, fake_out
+    try:
+        assert main(["skymask", "-", "--lat", "22.3", "--lon", "114.17", "--plot", "-"]) == 0
+        png = png_out.getvalue()
+    finally:
+        sys.stdin, sys.stdout = saved
+    assert png[:4] == b"\x89PNG" and len(png) > 5000
     # Far away from the archive: a clear error, exit status 1.
     assert main(["skymask", str(out), "--lat", "22.5", "--lon", "114.5"]) == 1
 

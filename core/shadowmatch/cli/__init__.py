@@ -7,6 +7,13 @@ So ``shadowmatch build`` exists when the worker is installed and ``shadowmatch s
 is; this frame ships with the core and knows none of them by name. Subcommand modules are imported
 when the parser is built, so they import heavy dependencies (numba, FastAPI, matplotlib, …) inside
 their handlers only.
+
+Conventions every subcommand shares (:mod:`shadowmatch.cli.stdio` has the helpers): ``--version``;
+``-q/--quiet`` (before or after the subcommand: no progress, no informational lines, errors only in the
+log); ``-`` for standard input or output wherever a FILE is read or written whole; ``--json`` on every
+command that prints a result; progress bars only on a terminal; errors (also usage errors) in the chosen log
+format: with ``--log-format json`` (or ``--log-json``, or ``SHADOWMATCH_LOG_FORMAT=json``) one JSON object
+on stderr, as the logs are.
 """
 
 from __future__ import annotations
@@ -15,12 +22,13 @@ import argparse
 import logging
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from importlib.metadata import EntryPoint, entry_points
+from typing import NoReturn
 
 from shadowmatch.core.errors import ShadowMatchError
 
-__all__ = ["COMMAND_GROUP", "build_parser", "main"]
+__all__ = ["COMMAND_GROUP", "build_parser", "main", "report_error", "version_text"]
 
 COMMAND_GROUP = "shadowmatch.commands"
 """Entry-point group of subcommand modules (each with a ``register(subparsers)`` function)."""
@@ -53,48 +61,158 @@ def _command_entry_points() -> list[EntryPoint]:
     return [seen[k] for k in sorted(seen)]
 
 
+def version_text() -> str:
+    """``shadowmatch 0.1.0 (core, client, server, worker, tools; Python 3.11.2)``: the version and the parts
+    installed here."""
+    import importlib.util
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    v = "unknown"
+    for dist in ("shadowmatch-core", "shadowmatch"):
+        try:
+            v = version(dist)
+            break
+        except PackageNotFoundError:
+            continue
+    parts = []
+    for pkg in ("shadowmatch.core", "shadowmatch.client", "shadowmatch.server", "shadowmatch.worker",
+                "shadowmatch.tools"):
+        try:
+            if importlib.util.find_spec(pkg) is not None:
+                parts.append(pkg.rsplit(".", 1)[1])
+        except (ImportError, ValueError):
+            continue
+    return f"shadowmatch {v} ({', '.join(parts)}; Python {platform.python_version()})"
+
+
+_JSON_ERRORS = False
+"""Set by :func:`main` before parsing: usage errors go out as JSON too."""
+
+
+def _json_chosen(args: argparse.Namespace | None, argv: Sequence[str]) -> bool:
+    if args is not None:
+        fmt = getattr(args, "cli_log_format", None) or getattr(args, "log_format", None)
+        if getattr(args, "log_json", False) or fmt == "json":
+            return True
+        if fmt == "text":
+            return False
+    argv = list(argv)
+    if "--log-json" in argv or "--log-format=json" in argv:
+        return True
+    for i, a in enumerate(argv[:-1]):
+        if a == "--log-format":
+            return argv[i + 1] == "json"
+    return os.environ.get("SHADOWMATCH_LOG_FORMAT", "").strip().lower() == "json"
+
+
+def report_error(args: argparse.Namespace | None, message: str, *, exc: BaseException | None = None,
+                 exit_code: int = 1) -> None:
+    """An error on stderr, in the chosen log format: ``shadowmatch CMD: error: …`` or one JSON object
+    (``level``, ``logger``, ``msg``, ``command``, ``error``, ``exit_code``; ``exc`` with a traceback)."""
+    command = getattr(args, "command", None) if args is not None else None
+    if _JSON_ERRORS or (args is not None and _json_chosen(args, ())):
+        from shadowmatch.core.logs import JsonFormatter
+
+        rec = logging.LogRecord("shadowmatch.cli", logging.ERROR, __file__, 0, message, (),
+                                (type(exc), exc, exc.__traceback__) if exc is not None and exit_code == 1
+                                and not isinstance(exc, ShadowMatchError | ImportError) else None)
+        rec.command = command
+        rec.error = type(exc).__name__ if exc is not None else "UsageError"
+        rec.exit_code = exit_code
+        print(JsonFormatter().format(rec), file=sys.stderr, flush=True)
+    else:
+        print(f"shadowmatch{' ' + command if command else ''}: error: {message}", file=sys.stderr, flush=True)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with usage errors in the chosen log format."""
+
+    def error(self, message: str) -> NoReturn:
+        if _JSON_ERRORS:
+            report_error(None, f"{self.prog}: {message}", exit_code=2)
+            raise SystemExit(2)
+        super().error(message)
+
+
+def _add_quiet(parser: argparse.ArgumentParser, default: object) -> None:
+    parser.add_argument("-q", "--quiet", action="store_true", default=default,
+                        help="only errors: no progress, no informational lines")
+
+
+def _leaf_parsers(parser: argparse.ArgumentParser) -> Iterator[argparse.ArgumentParser]:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in dict.fromkeys(action.choices.values()):  # aliases map to the same parser
+                yield sub
+                yield from _leaf_parsers(sub)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="shadowmatch",
         description="GNSS shadow matching: build skymask archives from 3D city models, serve them, match. "
         "Subcommands come from the installed distributions (core: inspect; worker: build, skymask; "
-        "server: serve; tools: obs, match, evaluate, simulate, fit-cn0, demo).",
+        "server: serve; tools: obs, match, evaluate, simulate, fit-cn0, demo). A FILE argument given as '-' "
+        "is standard input or output; --json prints a command's result as JSON.",
     )
+    parser.add_argument("--version", action="version", version=version_text())
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
-    parser.add_argument("--log-json", action="store_true", help="structured JSON logs on stderr")
+    _add_quiet(parser, False)
+    parser.add_argument("--log-format", dest="cli_log_format", choices=["text", "json"], default=None,
+                        help="log and error lines as text (default) or one JSON object each "
+                        "(default from $SHADOWMATCH_LOG_FORMAT)")
+    parser.add_argument("--log-json", action="store_true", help="same as --log-format json")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for ep in _command_entry_points():
         ep.load()(sub)
+    for p in _leaf_parsers(parser):  # -q after the subcommand too (SUPPRESS: it must not reset a global -q)
+        if not any("-q" in a.option_strings for a in p._actions):
+            _add_quiet(p, argparse.SUPPRESS)
     return parser
 
 
-def _setup_logging(verbose: int, as_json: bool) -> None:
+def _setup_logging(verbose: int, quiet: bool, as_json: bool) -> None:
     from shadowmatch.core.logs import configure_logging
 
-    configure_logging(level=logging.WARNING - 10 * min(verbose + 1, 2), as_json=as_json)
+    level = logging.ERROR if quiet else logging.WARNING - 10 * min(verbose + 1, 2)
+    configure_logging(level=level, as_json=as_json)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    global _JSON_ERRORS
+    argv = list(sys.argv[1:] if argv is None else argv)
+    _JSON_ERRORS = _json_chosen(None, argv)
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    finally:
+        _JSON_ERRORS = False
     if not getattr(args, "handler", None):
         parser.print_help()
         return 2
-    _setup_logging(args.verbose, args.log_json)
+    as_json = _json_chosen(args, argv)
+    args.log_json = as_json
+    _setup_logging(args.verbose, bool(getattr(args, "quiet", False)), as_json)
     try:
         return int(args.handler(args) or 0)
     except ShadowMatchError as exc:
-        print(f"shadowmatch {args.command}: error: {exc}", file=sys.stderr)
+        report_error(args, str(exc), exc=exc)
         return 1
     except ImportError as exc:  # a broken install: say what is missing, not a traceback
-        print(f"shadowmatch {args.command}: error: {_missing_module_message(exc)}", file=sys.stderr)
+        report_error(args, _missing_module_message(exc), exc=exc)
         return 1
     except BrokenPipeError:  # output piped into `head` and the like: not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except KeyboardInterrupt:
-        print(f"shadowmatch {args.command}: interrupted", file=sys.stderr)
+        report_error(args, "interrupted", exit_code=130)
         return 130
+    except Exception as exc:
+        if not as_json:
+            raise  # a bug: the traceback, as Python prints it
+        report_error(args, f"unexpected error: {exc!r}", exc=exc)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

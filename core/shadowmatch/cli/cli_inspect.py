@@ -1,4 +1,6 @@
-"""``shadowmatch inspect ARCHIVE [--json] [--verify]``: what an archive holds, and whether it is intact."""
+"""``shadowmatch inspect ARCHIVE [--json] [--verify]``: what an archive holds, and whether it is intact.
+
+``ARCHIVE`` may be ``-`` (the archive on standard input)."""
 
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ def register(sub: Any) -> None:
         help="show an archive's metadata and sizes; --verify decodes every tile",
         description="Show an archive's metadata, tile count, outdoor points and bytes per boundary.",
     )
-    p.add_argument("archive", help="a .pmtiles archive written by `shadowmatch build`")
+    p.add_argument("archive", help="a .pmtiles archive written by `shadowmatch build` ('-': standard input)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument("--verify", action="store_true", help="decode every tile and check its checksum and contents")
     p.set_defaults(handler=run)
@@ -63,7 +65,11 @@ def inspect_archive(path: str, verify: bool = False) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    info = inspect_archive(args.archive, verify=args.verify)
+    from shadowmatch.cli.stdio import input_path
+
+    info = inspect_archive(str(input_path(args.archive, suffix=".pmtiles")), verify=args.verify)
+    if args.archive == "-":
+        info["archive"] = "-"
     if args.json:
         print(json.dumps(info, indent=2, default=str))
     else:

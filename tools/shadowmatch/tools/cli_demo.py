@@ -26,11 +26,12 @@ import argparse
 import contextlib
 import json
 import os
+import sys
 import time
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from shadowmatch.core.errors import ShadowMatchError
 
@@ -65,6 +66,8 @@ def register(sub: Any) -> None:
                    help="real data folder (default: $SHADOWMATCH_DATA, else ../shared/data)")
     p.add_argument("--workers", type=int, default=None, help="build processes (default: CPU count)")
     p.add_argument("--rebuild", action="store_true", help="rebuild archives even if --out holds them")
+    p.add_argument("--json", action="store_true",
+                   help="print the results (results.json) on stdout; the step lines and tables go to stderr")
     p.set_defaults(handler=run)
 
 
@@ -74,8 +77,13 @@ def run(args: argparse.Namespace) -> int:
     if not args.verbose:  # one line per step; the HTTP client's per-request lines only with -v
         for name in ("httpx", "matplotlib", "shadowmatch"):
             logging.getLogger(name).setLevel(logging.WARNING)
-    run_demo(out=args.out, quick=args.quick, tst=not args.no_tst, data=args.data, workers=args.workers,
-             rebuild=args.rebuild)
+    import sys
+
+    stream = None if args.quiet else (sys.stderr if args.json else sys.stdout)
+    results = run_demo(out=args.out, quick=args.quick, tst=not args.no_tst, data=args.data, workers=args.workers,
+                       rebuild=args.rebuild, stream=stream)
+    if args.json:
+        print(json.dumps(results, default=str))
     return 0
 
 
@@ -85,24 +93,29 @@ def run(args: argparse.Namespace) -> int:
 class Steps:
     """One line per step: ``[3/7] caching the region with the client ... 0.4 s  (16 tiles, 116 kB)``."""
 
-    def __init__(self, total: int) -> None:
+    def __init__(self, total: int, stream: IO[str] | None = None) -> None:
         self.total = total
         self.n = 0
         self.t0 = time.perf_counter()
+        self.stream = stream  # None: silent (-q)
+
+    def print(self, *parts: Any, end: str = "\n") -> None:
+        if self.stream is not None:
+            print(*parts, end=end, file=self.stream, flush=True)
 
     @contextlib.contextmanager
     def step(self, what: str) -> Iterator[list[str]]:
         self.n += 1
-        print(f"[{self.n}/{self.total}] {what} ...", end="", flush=True)
+        self.print(f"[{self.n}/{self.total}] {what} ...", end="")
         t = time.perf_counter()
         note: list[str] = []
         try:
             yield note
         except BaseException:
-            print(f" failed after {time.perf_counter() - t:.1f} s", flush=True)
+            self.print(f" failed after {time.perf_counter() - t:.1f} s")
             raise
         extra = f"  ({'; '.join(note)})" if note else ""
-        print(f" {time.perf_counter() - t:.1f} s{extra}", flush=True)
+        self.print(f" {time.perf_counter() - t:.1f} s{extra}")
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
@@ -231,15 +244,18 @@ def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], err
     k = int(np.nanargmax(gain)) if np.isfinite(gain).any() else 0
     ep, tr = sim.epochs[k], sim.truth[k]
     es = score_epoch(ep, src, MatchConfig(scheme="ss33", **cfg))
-    out = [plot_score_map(es, plots / "score_map.png", truth_latlon=(tr.lat_deg, tr.lon_deg), fix=fixes["ss33"][k],
-                          title=f"SS33 scores, {ep.source}, {ep.utc:%H:%M:%S} UTC (indoor points blank)")]
+    out = [plots / "score_map.png"]
+    plot_score_map(es, out[-1], truth_latlon=(tr.lat_deg, tr.lon_deg), fix=fixes["ss33"][k],
+                   title=f"SS33 scores, {ep.source}, {ep.utc:%H:%M:%S} UTC (indoor points blank)")
     b = boundary_at(src, tr.lat_deg, tr.lon_deg)
     if b is not None:
-        out.append(plot_epoch_skyplot(ep, b[0], plots / "sky_plot.png", threshold_dbhz=es.threshold_dbhz,
-                                      title=f"sky at the truth, {ep.source}, {ep.utc:%H:%M:%S} UTC"))
-    out.append(plot_success_bars(stats, plots / "success_rates.png",
-                                 title="cross-street success rates, simulated walks on both footpaths"))
-    out.append(plot_cross_cdf(errors, plots / "cross_street_cdf.png", bold=("conventional", "SS33")))
+        out.append(plots / "sky_plot.png")
+        plot_epoch_skyplot(ep, b[0], out[-1], threshold_dbhz=es.threshold_dbhz,
+                           title=f"sky at the truth, {ep.source}, {ep.utc:%H:%M:%S} UTC")
+    out.append(plots / "success_rates.png")
+    plot_success_bars(stats, out[-1], title="cross-street success rates, simulated walks on both footpaths")
+    out.append(plots / "cross_street_cdf.png")
+    plot_cross_cdf(errors, out[-1], bold=("conventional", "SS33"))
     return out
 
 
@@ -266,8 +282,9 @@ def _build(model: Any, path: Path, name: str, workers: int | None, rebuild: bool
 
 
 def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | None = None,
-             workers: int | None = None, rebuild: bool = False) -> dict[str, Any]:
-    """Run the demo; returns the results (also written to ``out/results.json``)."""
+             workers: int | None = None, rebuild: bool = False, stream: IO[str] | None = sys.stdout) -> dict[str, Any]:
+    """Run the demo; returns the results (also written to ``out/results.json``). The step lines and tables go
+    to ``stream`` (None: nothing)."""
     t_start = time.perf_counter()
     out = out.resolve()
     ddir = data_dir(data) if (tst and not quick) else None
@@ -281,10 +298,11 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
 
     for sub in ("archives", "plots"):
         (out / sub).mkdir(parents=True, exist_ok=True)
-    steps = Steps(7 + 2 * int(do_tst))
-    print(f"shadowmatch demo → {out}" + ("  (quick)" if quick else ""))
+    steps = Steps(7 + 2 * int(do_tst), stream)
+    say = steps.print  # every line of the demo goes to the chosen stream
+    say(f"shadowmatch demo → {out}" + ("  (quick)" if quick else ""))
     if not do_tst and tst and not quick:
-        print("    (the real TST model is not here: set SHADOWMATCH_DATA to the data folder to include it)")
+        say("    (the real TST model is not here: set SHADOWMATCH_DATA to the data folder to include it)")
 
     size_m = 250.0 if quick else 400.0
     with steps.step(f"building the synthetic city's archive ({size_m:.0f} m × {size_m:.0f} m, 1 m grid)") as note:
@@ -387,13 +405,13 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
              "SS33 cross-street mean 1.61 m, RMS 2.86 m, correct side 89.3 %, ≤ 2 m 63.6 %.")
     real_caption = (f"Real data: the 2020 Tsim Sha Tsui static recording (u-blox), {n_real} epochs, SPP initial fixes, "
                     f"{RADIUS_M:.0f} m radius; cross-street across the skymask's street axis at the static truth.")
-    print()
-    print(results_table(summary, caption=caption))
-    print()
-    print(paper)
+    say()
+    say(results_table(summary, caption=caption))
+    say()
+    say(paper)
     if real is not None:
-        print()
-        print(results_table(real, caption=real_caption))
+        say()
+        say(results_table(real, caption=real_caption))
     results = {
         "out": str(out),
         "archives": {k: str(v) for k, v in archives.items()},
@@ -411,8 +429,8 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     if real is not None:
         md += "\n" + results_table(real, caption=real_caption, markdown=True) + "\n"
     (out / "table.md").write_text(md)
-    print()
-    print(f"done in {results['elapsed_s']:.0f} s. Plots: {out / 'plots'}  "
+    say()
+    say(f"done in {results['elapsed_s']:.0f} s. Plots: {out / 'plots'}  "
           f"({', '.join(p.name for p in plots)}); numbers: {out / 'results.json'}, {out / 'table.md'}; "
           f"CSVs for `shadowmatch evaluate`: {out / 'truth.csv'}, {out / 'fixes_*.csv'}")
     return results

@@ -16,8 +16,8 @@ def register(sub: Any) -> None:
         "simulate`, or GPS TOW,TOW,lat,lon,h rows). Prints a table (also for the initial, conventional fix), "
         "writes JSON and PNG plots.",
     )
-    p.add_argument("--truth", required=True, type=Path, help="truth CSV")
-    p.add_argument("--est", required=True, nargs="+", type=Path, help="fix CSVs (one per scheme)")
+    p.add_argument("--truth", required=True, help="truth CSV ('-': standard input)")
+    p.add_argument("--est", required=True, nargs="+", help="fix CSVs (one per scheme; one of them may be '-')")
     p.add_argument("--label", nargs="*", help="labels for the fix CSVs (default: scheme[+filter])")
     p.add_argument("--street", choices=("auto", "given", "truth", "heading", "skymask", "est"), default="auto",
                    help="where the street direction comes from (default: truth column, heading, skymask, est)")
@@ -27,7 +27,9 @@ def register(sub: Any) -> None:
     p.add_argument("--static", action="store_true",
                    help="the receiver did not move: the truth's mean position applies to every fix (also outside "
                    "the truth file's time span)")
-    p.add_argument("--json", type=Path, help="write the metrics as JSON")
+    p.add_argument("--json", nargs="?", const="-", default=None, metavar="FILE",
+                   help="the metrics as JSON: on standard output instead of the table (--json or --json -), or "
+                   "into FILE beside the table")
     p.add_argument("--plot-dir", type=Path, help="write PNG plots here (success bars; with --obs and --archive: "
                    "score map and sky plot of one epoch)")
     p.add_argument("--obs", type=Path, help="the observations (JSON Lines) for the score map and sky plot")
@@ -57,32 +59,42 @@ def evaluate_files(truth_path: Path, est_paths: list[Path], labels: list[str] | 
 
 
 def run(args: argparse.Namespace) -> int:
+    from shadowmatch.cli.stdio import input_path, is_stdio, say
     from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.errors import InputError
     from shadowmatch.evaluation.tables import results_table
 
+    if sum(is_stdio(p) for p in [args.truth, *args.est]) > 1:
+        raise InputError("only one of --truth and --est can be '-' (standard input)")
+    json_stdout = args.json is not None and is_stdio(args.json)
     src = ArchiveReader(args.archive) if args.archive else None
     try:
-        res = evaluate_files(args.truth, args.est, args.label, street=args.street,
+        res = evaluate_files(input_path(args.truth), [input_path(p) for p in args.est], args.label, street=args.street,
                              street_azimuth_deg=args.street_azimuth_deg, tiles=src, max_dt_s=args.max_dt_s,
                              static=args.static)
-        print(results_table(res, caption=f"Fixes against {args.truth}."))
-        if args.json:
-            args.json.write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
+        if json_stdout:
+            print(json.dumps(res, indent=2))
+        else:
+            print(results_table(res, caption=f"Fixes against {args.truth}."))
+            if args.json:
+                Path(args.json).write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
         if args.plot_dir:
-            _plots(args, res, src)
+            _plots(args, res, src, say=lambda text: say(args, text, stdout_is_data=json_stdout))
     finally:
         if src is not None:
             src.close()
     return 0
 
 
-def _plots(args: argparse.Namespace, res: dict[str, dict[str, Any]], src: Any) -> None:
+def _plots(args: argparse.Namespace, res: dict[str, dict[str, Any]], src: Any, say: Any = print) -> None:
 
     from shadowmatch.evaluation.plots import plot_epoch_skyplot, plot_score_map, plot_success_bars
 
     args.plot_dir.mkdir(parents=True, exist_ok=True)
-    written = [plot_success_bars(res, args.plot_dir / "success_rates.png")]
+    written = [args.plot_dir / "success_rates.png"]
+    plot_success_bars(res, written[-1])
     if args.obs and src is not None:
+        from shadowmatch.cli.stdio import input_path
         from shadowmatch.core.errors import InputError
         from shadowmatch.core.matching import MatchConfig, match_scored, score_epoch
         from shadowmatch.evaluation.metrics import nearest_truth
@@ -90,22 +102,24 @@ def _plots(args: argparse.Namespace, res: dict[str, dict[str, Any]], src: Any) -
         from shadowmatch.evaluation.tables import read_truth_csv
         from shadowmatch.gnss import read_observations
 
-        epochs = read_observations([args.obs])
+        epochs = read_observations([input_path(args.obs)])
         if not 0 <= args.epoch < len(epochs):
             raise InputError(f"--epoch must be in [0, {len(epochs) - 1}]")
         ep = epochs[args.epoch]
-        truth = read_truth_csv(args.truth)
+        truth = read_truth_csv(input_path(args.truth))
         j = int(nearest_truth(truth, [ep.gps_millis or 0.0])[0][0])
         tl = (float(truth.lat_deg[j]), float(truth.lon_deg[j]))
         cfg = MatchConfig(scheme=args.scheme)
         es = score_epoch(ep, src, cfg)
         if es.ok:
             fix = match_scored(es, cfg)
-            written.append(plot_score_map(es, args.plot_dir / "score_map.png", truth_latlon=tl, fix=fix,
-                                          title=f"{args.scheme} scores, epoch {args.epoch} ({ep.utc:%H:%M:%S})"))
+            written.append(args.plot_dir / "score_map.png")
+            plot_score_map(es, written[-1], truth_latlon=tl, fix=fix,
+                           title=f"{args.scheme} scores, epoch {args.epoch} ({ep.utc:%H:%M:%S})")
         b = boundary_at(src, *tl)
         if b is not None:
             thr = es.threshold_dbhz or 40.0
-            written.append(plot_epoch_skyplot(ep, b[0], args.plot_dir / "skyplot.png", threshold_dbhz=thr,
-                                              title=f"boundary at truth, epoch {args.epoch}; weak < {thr:.0f} dB-Hz"))
-    print("plots: " + ", ".join(str(w) for w in written))
+            written.append(args.plot_dir / "skyplot.png")
+            plot_epoch_skyplot(ep, b[0], written[-1], threshold_dbhz=thr,
+                               title=f"boundary at truth, epoch {args.epoch}; weak < {thr:.0f} dB-Hz")
+    say("plots: " + ", ".join(str(w) for w in written))

@@ -20,9 +20,9 @@ def register(sub: Any) -> None:
         "P(LOS | not tracked), the pseudorange σ and the NLOS delay; use the JSON with `shadowmatch match "
         "--calibration`, or pass its fields as the `config` of the server's /v1/match and the client's match.",
     )
-    p.add_argument("inputs", nargs="+", type=Path, metavar="FILE",
-                   help="LABELS.csv, or with --archive: observation files (any mix, as for `match`)")
-    p.add_argument("-o", "--output", type=Path, required=True, help="where to write the model (JSON)")
+    p.add_argument("inputs", nargs="+", metavar="FILE",
+                   help="LABELS.csv, or with --archive: observation files (any mix, as for `match`); '-': standard input")
+    p.add_argument("-o", "--output", required=True, help="where to write the model (JSON; '-': standard output)")
     p.add_argument("--archive", type=Path, help="skymask archive: self-calibrate on unlabelled observations")
     p.add_argument("--nav", nargs="*", type=Path, default=[], help="RINEX navigation files (with --archive)")
     p.add_argument("--motion", choices=("static", "walk", "drive"), default="walk", help="with --archive")
@@ -32,6 +32,7 @@ def register(sub: Any) -> None:
     p.add_argument("--label-column", help="labels: name of the label column (default: detected; names with "
                    "'nlos' mean 1 = NLOS)")
     p.add_argument("--dataset", help="labels: dataset name recorded in the provenance (default: the file name)")
+    p.add_argument("--json", action="store_true", help="print the summary, with the fitted model, as JSON")
     p.set_defaults(handler=run)
 
 
@@ -43,31 +44,43 @@ def run(args: argparse.Namespace) -> int:
 
     if len(args.inputs) != 1:
         raise InputError("fitting on labels takes one LABELS.csv (for observation files add --archive ARCHIVE)")
+    from shadowmatch.cli.stdio import claim_stdout, emit, input_path, output
+
+    to_stdout = claim_stdout(args, args.output)
     model = fit_labels_file(
-        args.inputs[0], degree=args.degree, dataset=args.dataset, cn0_column=args.cn0_column,
+        input_path(args.inputs[0], suffix=".csv"), degree=args.degree,
+        dataset=args.dataset or (None if args.inputs[0] != "-" else "stdin"), cn0_column=args.cn0_column,
         label_column=args.label_column,
     )
-    args.output.write_text(json.dumps(model.model_dump(mode="json"), indent=2) + "\n", encoding="utf-8")
+    doc = model.model_dump(mode="json")
+    with output(args.output) as f:
+        f.write(json.dumps(doc, indent=2) + "\n")
     pv = model.provenance
     coef = ", ".join(f"{a:.6g}" for a in model.coefficients)
-    print(f"fitted on {pv['n_samples']} samples ({pv['n_los']} LOS, {pv['n_nlos']} NLOS): coefficients [{coef}]; "
-          f"P(LOS) = 0.5 at {pv['cn0_at_p50_dbhz']} dB-Hz -> {args.output}")
+    emit(args, {"output": args.output, "model": doc},
+         f"fitted on {pv['n_samples']} samples ({pv['n_los']} LOS, {pv['n_nlos']} NLOS): coefficients [{coef}]; "
+         f"P(LOS) = 0.5 at {pv['cn0_at_p50_dbhz']} dB-Hz -> {args.output}", stdout_is_data=to_stdout)
     return 0
 
 
 def _self_calibrate(args: argparse.Namespace) -> int:
+    from shadowmatch.cli.stdio import claim_stdout, emit, input_path, output
     from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.core.calibration import calibrate
     from shadowmatch.core.matching import MatchConfig
     from shadowmatch.gnss import read_observations
 
-    epochs = read_observations(args.inputs, nav=args.nav)
+    to_stdout = claim_stdout(args, args.output)
+    epochs = read_observations([input_path(p) for p in args.inputs], nav=args.nav)
     with ArchiveReader(args.archive) as tiles:
         cal = calibrate(epochs, tiles, MatchConfig(motion=args.motion, height_offset_m=args.height_offset_m))
-    cal.provenance["inputs"] = [p.name for p in args.inputs]
+    cal.provenance["inputs"] = [Path(p).name for p in args.inputs]
     cal.provenance["archive"] = args.archive.name
-    args.output.write_text(cal.model_dump_json(indent=2) + "\n", encoding="utf-8")
-    print(f"self-calibrated on {cal.provenance['n_epochs']} epochs: P(LOS) = 0.5 at "
-          f"{cal.cn0_model.threshold_dbhz():.1f} dB-Hz (45° elevation), P(LOS | not tracked) {cal.p_untracked:.2f}, "
-          f"pseudorange σ0 {cal.pr_sigma0_m:.2f} m, NLOS delay {cal.nlos_delay_m:.0f} m -> {args.output}")
+    with output(args.output) as f:
+        f.write(cal.model_dump_json(indent=2) + "\n")
+    emit(args, {"output": args.output, "calibration": cal.model_dump(mode="json")},
+         f"self-calibrated on {cal.provenance['n_epochs']} epochs: P(LOS) = 0.5 at "
+         f"{cal.cn0_model.threshold_dbhz():.1f} dB-Hz (45° elevation), P(LOS | not tracked) {cal.p_untracked:.2f}, "
+         f"pseudorange σ0 {cal.pr_sigma0_m:.2f} m, NLOS delay {cal.nlos_delay_m:.0f} m -> {args.output}",
+         stdout_is_data=to_stdout)
     return 0

@@ -1,4 +1,7 @@
-"""``shadowmatch match --archive ARCHIVE INPUT… -o OUT.csv``: shadow-match observation files."""
+"""``shadowmatch match --archive ARCHIVE INPUT… -o OUT.csv``: shadow-match observation files.
+
+``-`` as an INPUT reads standard input; ``-o -`` (or ``--jsonl -``) writes to standard output; ``--json``
+prints the summary as JSON."""
 
 from __future__ import annotations
 
@@ -16,9 +19,9 @@ def register(sub: Any) -> None:
         "shadow-match every epoch against ARCHIVE and write OUT.csv (utc, lat_deg, lon_deg, h_m, uncertainty, "
         "init_lat_deg, init_lon_deg, quality, counts, reason).",
     )
-    p.add_argument("inputs", nargs="+", type=Path, metavar="INPUT", help="observation files (any mix)")
+    p.add_argument("inputs", nargs="+", metavar="INPUT", help="observation files (any mix; '-': standard input)")
     p.add_argument("--archive", required=True, type=Path, help="skymask archive (.pmtiles)")
-    p.add_argument("-o", "--output", required=True, type=Path, help="output CSV")
+    p.add_argument("-o", "--output", required=True, help="output CSV ('-': standard output)")
     p.add_argument("--nav", nargs="*", type=Path, default=[], help="RINEX navigation files for RINEX observations")
     p.add_argument("--format", choices=("jsonl", "nmea", "android", "rinex"), help="force the input format")
     p.add_argument("--scheme", choices=("ss22", "ss23", "ss32", "ss33", "prob", "gn"), default=None)
@@ -40,7 +43,8 @@ def register(sub: Any) -> None:
     p.add_argument("--antenna-height-m", type=float, default=None, help="antenna height above ground [m]")
     p.add_argument("--height-offset-m", type=float, default=None, help="added to model heights (MSL → ellipsoid)")
     p.add_argument("--config", type=Path, help="MatchConfig as JSON (options given here override it)")
-    p.add_argument("--jsonl", type=Path, help="also write the fixes as JSON Lines")
+    p.add_argument("--jsonl", help="also write the fixes as JSON Lines ('-': standard output)")
+    p.add_argument("--json", action="store_true", help="print the summary (counts, settings, no-fix reasons) as JSON")
     p.set_defaults(handler=run)
 
 
@@ -91,20 +95,23 @@ def build_config(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
+    from shadowmatch.cli.stdio import claim_stdout, emit, input_path, output, output_path
     from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.core.matching import match_epochs
     from shadowmatch.core.observations import ReadStats
     from shadowmatch.evaluation.tables import write_fixes_csv
     from shadowmatch.gnss import read_observations
 
+    to_stdout = claim_stdout(args, args.output, args.jsonl)
     cfg = build_config(args)
     stats = ReadStats()
-    epochs = read_observations(args.inputs, args.format, nav=args.nav, stats=stats)
+    epochs = read_observations([input_path(p) for p in args.inputs], args.format, nav=args.nav, stats=stats)
     with ArchiveReader(args.archive) as src:
         fixes = match_epochs(epochs, src, cfg)
-    write_fixes_csv(fixes, args.output)
+    with output_path(args.output, suffix=".csv") as out_csv:
+        write_fixes_csv(fixes, out_csv)
     if args.jsonl:
-        with open(args.jsonl, "w", encoding="utf-8") as out:
+        with output(args.jsonl) as out:
             for fx in fixes:
                 out.write(fx.model_dump_json() + "\n")
     n_ok = sum(f.ok for f in fixes)
@@ -116,5 +123,7 @@ def run(args: argparse.Namespace) -> int:
     msg = f"{len(fixes)} epochs, {n_ok} fixes ({cfg.scheme}, filter {cfg.filter}) -> {args.output}"
     if reasons:
         msg += "; no fix: " + ", ".join(f"{k} ({v})" for k, v in sorted(reasons.items()))
-    print(msg)
+    emit(args, {"epochs": len(fixes), "fixes": n_ok, "scheme": cfg.scheme, "filter": cfg.filter,
+                "output": args.output, "jsonl": args.jsonl, "no_fix": reasons, "reader": stats.summary()},
+         msg, stdout_is_data=to_stdout)
     return 0

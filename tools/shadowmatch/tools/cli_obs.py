@@ -1,4 +1,7 @@
-"""``shadowmatch obs convert INPUT... -o epochs.jsonl``: any observation files → JSON Lines epochs."""
+"""``shadowmatch obs convert INPUT... -o epochs.jsonl``: any observation files → JSON Lines epochs.
+
+``-`` as an INPUT reads standard input, ``-o -`` writes the epochs to standard output (the summary then
+goes to stderr); ``--json`` prints the summary as JSON."""
 
 from __future__ import annotations
 
@@ -19,13 +22,15 @@ def register(subparsers: Any) -> None:
         "files and write one Epoch per line. RINEX observation files need --nav (or navigation files "
         "among the inputs).",
     )
-    c.add_argument("inputs", nargs="+", metavar="INPUT", help="observation files (and optionally RINEX nav files)")
-    c.add_argument("-o", "--output", required=True, help="output JSON Lines file")
+    c.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="observation files (and optionally RINEX nav files); '-': standard input")
+    c.add_argument("-o", "--output", required=True, help="output JSON Lines file ('-': standard output)")
     c.add_argument("--format", choices=["nmea", "android", "rinex", "jsonl"], default=None,
                    help="force the input format (default: detect from content)")
     c.add_argument("--nav", nargs="+", default=[], metavar="NAVFILE", help="RINEX navigation files")
     c.add_argument("--date", default=None, help="UTC date YYYY-MM-DD for NMEA logs without RMC/ZDA")
     c.add_argument("--el-mask-deg", type=float, default=15.0, help="SPP elevation mask [deg] (RINEX)")
+    c.add_argument("--json", action="store_true", help="print the summary (epochs written, reader counts) as JSON")
     c.set_defaults(handler=_convert)
     p.set_defaults(handler=lambda args: (p.print_help(), 2)[1])
 
@@ -50,7 +55,15 @@ def _convert(args: argparse.Namespace) -> int:
         from shadowmatch.gnss.spp import SppOptions
 
         kwargs["opts"] = SppOptions(el_mask_deg=args.el_mask_deg)
-    epochs = read_observations(args.inputs, args.format, nav=args.nav, date=d, stats=st, **kwargs)
-    n = write_jsonl(epochs, args.output)
-    print(f"wrote {n} epochs to {args.output} ({st.summary()})")
+    from dataclasses import asdict
+
+    from shadowmatch.cli.stdio import claim_stdout, emit, input_path, output_path
+
+    to_stdout = claim_stdout(args, args.output)
+    inputs = [input_path(p) for p in args.inputs]
+    epochs = read_observations(inputs, args.format, nav=args.nav, date=d, stats=st, **kwargs)
+    with output_path(args.output, suffix=".jsonl") as out:
+        n = write_jsonl(epochs, out)
+    emit(args, {"epochs": n, "output": args.output, "stats": asdict(st)},
+         f"wrote {n} epochs to {args.output} ({st.summary()})", stdout_is_data=to_stdout)
     return 0

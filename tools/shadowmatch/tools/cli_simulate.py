@@ -54,8 +54,9 @@ def register(sub: Any) -> None:
     p.add_argument("--cn0-sigma-db", type=float, default=None)
     p.add_argument("--tracking-threshold-dbhz", type=float, default=None)
     p.add_argument("--report-covariance", action="store_true", help="initial fixes carry their true covariance")
-    p.add_argument("-o", "--output", type=Path, required=True, help="epochs as JSON Lines")
-    p.add_argument("--truth", type=Path, required=True, help="truth CSV")
+    p.add_argument("-o", "--output", required=True, help="epochs as JSON Lines ('-': standard output)")
+    p.add_argument("--truth", required=True, help="truth CSV ('-': standard output)")
+    p.add_argument("--json", action="store_true", help="print the summary (epochs, tracks, satellites) as JSON")
     p.set_defaults(handler=run)
 
 
@@ -79,12 +80,14 @@ def _footpath_tracks(a: tuple[float, float], b: tuple[float, float], width_m: fl
 
 
 def run(args: argparse.Namespace) -> int:
+    from shadowmatch.cli.stdio import claim_stdout, emit, output_path
     from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.core.errors import InputError
     from shadowmatch.core.obsio import write_jsonl
     from shadowmatch.evaluation.simulate import SimParams, simulate, synthetic_footpath_sites, walk_path
     from shadowmatch.evaluation.tables import write_truth_csv
 
+    to_stdout = claim_stdout(args, args.output, args.truth)
     try:
         start = datetime.fromisoformat(args.start.replace("Z", "+00:00"))
     except ValueError:
@@ -155,10 +158,14 @@ def run(args: argparse.Namespace) -> int:
         tmp.cleanup()
     if not res.epochs:
         raise InputError("no epochs simulated: every position is indoors or outside the archive")
-    write_jsonl(res.epochs, args.output)
-    write_truth_csv(res.truth, args.truth)
+    with output_path(args.output, suffix=".jsonl") as out:
+        write_jsonl(res.epochs, out)
+    with output_path(args.truth, suffix=".csv") as out:
+        write_truth_csv(res.truth, out)
     n_sat = sum(len(e.satellites) for e in res.epochs) / len(res.epochs)
     n_trk = sum(sum(s.tracked for s in e.satellites) for e in res.epochs) / len(res.epochs)
-    print(f"{len(res.epochs)} epochs on {len(tracks)} tracks ({n_sat:.1f} satellites, {n_trk:.1f} tracked per epoch) "
-          f"-> {args.output}, truth -> {args.truth}")
+    emit(args, {"epochs": len(res.epochs), "tracks": len(tracks), "satellites_per_epoch": round(n_sat, 2),
+                "tracked_per_epoch": round(n_trk, 2), "output": args.output, "truth": args.truth},
+         f"{len(res.epochs)} epochs on {len(tracks)} tracks ({n_sat:.1f} satellites, {n_trk:.1f} tracked per epoch) "
+         f"-> {args.output}, truth -> {args.truth}", stdout_is_data=to_stdout)
     return 0

@@ -484,14 +484,21 @@ def _run(
 
     results: dict[TileId, TileResult] = {}
     n_out_done = 0
-    with tqdm(total=len(tiles) * n_side * n_side, unit="pt", unit_scale=True, file=sys.stderr, disable=not progress,
-              desc="skymask", dynamic_ncols=True, smoothing=0.1) as bar:
+    # The bar only on a terminal (tqdm's disable=None): in a log file its carriage-return frames are noise.
+    # Without one, progress is an INFO record at every tenth of the tiles.
+    drawn = progress and sys.stderr.isatty()
+    next_log = max(1, len(tiles) // 10)
+    with tqdm(total=len(tiles) * n_side * n_side, unit="pt", unit_scale=True, file=sys.stderr,
+              disable=None if progress else True, desc="skymask", dynamic_ncols=True, smoothing=0.1) as bar:
         for r in runner:
             results[r.tile] = r
             n_out_done += r.n_outdoor
             bar.update(r.n_points)
             el = max(1e-9, time.perf_counter() - t0)
             bar.set_postfix_str(f"{n_out_done / el:,.0f} outdoor pt/s, {len(results)}/{len(tiles)} tiles", refresh=False)
+            if not drawn and (len(results) % next_log == 0 or len(results) == len(tiles)):
+                log.info("build: %d/%d tiles, %.0f outdoor points/s", len(results), len(tiles), n_out_done / el,
+                         extra={"event": "build_progress", "tiles_done": len(results), "tiles": len(tiles)})
             log.debug(
                 "tile %s: %d outdoor points, %d bytes, %.2f s%s", r.tile, r.n_outdoor, r.n_bytes, r.seconds,
                 " (staged)" if r.cached else "",

@@ -53,7 +53,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--keep-staging", action="store_true", help="keep the staging area after packing")
     p.add_argument("--name", help="archive name in the metadata (default: the output file's stem)")
     p.add_argument("--attribution", default="", help="attribution text for the metadata (model licence/source)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (there is none off a terminal, or with -q)")
+    p.add_argument("--json", action="store_true", help="print the build report as one JSON object")
     p.set_defaults(handler=_build)
 
     s = subparsers.add_parser(
@@ -62,11 +63,12 @@ def register(subparsers: Any) -> None:
         description="The boundary at the outdoor grid point nearest to --lat/--lon: per azimuth bin the "
         "elevation and horizontal distance of the highest building edge.",
     )
-    s.add_argument("archive", metavar="ARCHIVE", help="a skymask archive (.pmtiles)")
+    s.add_argument("archive", metavar="ARCHIVE", help="a skymask archive (.pmtiles; '-': standard input)")
     s.add_argument("--lat", type=float, required=True, help="latitude [deg]")
     s.add_argument("--lon", type=float, required=True, help="longitude [deg]")
     s.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    s.add_argument("--plot", metavar="FILE.png", help="write a polar sky plot (centre = zenith, north up)")
+    s.add_argument("--plot", metavar="FILE.png",
+                   help="write a polar sky plot (centre = zenith, north up); '-': the PNG on standard output")
     s.set_defaults(handler=_skymask)
 
 
@@ -108,17 +110,22 @@ def _build(args: argparse.Namespace) -> int:
             kw["mesh_origin"] = (x, y, z)
         model = load_model(args.models, **kw)
     bbox = parse_bbox(args.bbox) if args.bbox else None
+    from dataclasses import asdict
+
+    from shadowmatch.cli.stdio import emit, show_progress
+
     rep = build_archive(
         model, args.output, spacing_m=args.spacing_m, height_m=args.height_m, n_az=args.n_az, bbox=bbox,
-        margin_m=args.margin_m, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress,
+        margin_m=args.margin_m, workers=args.workers, scheduler=args.scheduler,
+        progress=show_progress(args, not args.no_progress),
         staging=args.staging, keep_staging=args.keep_staging, name=args.name, attribution=args.attribution,
     )
-    print(
-        f"{rep.out_path}: {rep.n_tiles} tiles, {rep.n_points:,} grid points, {rep.n_outdoor:,} outdoor, "
-        f"{rep.archive_bytes:,} bytes ({rep.bytes_per_boundary:.1f} B per boundary), {rep.seconds:.1f} s "
-        f"({rep.outdoor_per_s:,.0f} outdoor points/s)"
-        + (f", {rep.cached_tiles} tiles resumed from staging" if rep.cached_tiles else "")
-    )
+    result = {**asdict(rep), "bytes_per_boundary": rep.bytes_per_boundary, "outdoor_per_s": rep.outdoor_per_s}
+    emit(args, result,
+         f"{rep.out_path}: {rep.n_tiles} tiles, {rep.n_points:,} grid points, {rep.n_outdoor:,} outdoor, "
+         f"{rep.archive_bytes:,} bytes ({rep.bytes_per_boundary:.1f} B per boundary), {rep.seconds:.1f} s "
+         f"({rep.outdoor_per_s:,.0f} outdoor points/s)"
+         + (f", {rep.cached_tiles} tiles resumed from staging" if rep.cached_tiles else ""))
     return 0
 
 
@@ -183,13 +190,13 @@ def nearest_boundary(archive_path: str, lat_deg: float, lon_deg: float) -> dict[
         }
 
 
-def sky_plot(result: dict[str, Any], path: str) -> None:
+def sky_plot(result: dict[str, Any], path: Any = None, *, ax: Any = None) -> Any:
     """A polar sky plot of a boundary (Wang, Groves & Ziebart 2013, Fig. 5 style): centre = zenith,
-    the horizon at the rim, north up, azimuth clockwise; buildings shaded grey."""
-    import matplotlib
+    the horizon at the rim, north up, azimuth clockwise; buildings shaded grey.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Draws into ``ax`` (a polar Axes) when given, else into a new figure (matplotlib's ``Figure``, not pyplot:
+    no backend is chosen or forced); writes PNG to ``path`` (a path or a binary stream) when given. Returns
+    the figure."""
     import numpy as np
 
     n = int(result["n_az"])
@@ -199,8 +206,13 @@ def sky_plot(result: dict[str, Any], path: str) -> None:
     edges_deg = np.arange(n + 1) * step
     th = np.radians(np.repeat(edges_deg, 2)[1:-1])
     r = 90.0 - np.repeat(el, 2)
-    fig = plt.figure(figsize=(5.5, 5.5))
-    ax = fig.add_subplot(projection="polar")
+    if ax is None:
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(5.5, 5.5))
+        ax = fig.add_subplot(projection="polar")
+    else:
+        fig = ax.figure
     ax.set_theta_zero_location("N")
     ax.set_theta_direction(-1)
     th_c = np.append(th, th[0])
@@ -217,15 +229,22 @@ def sky_plot(result: dict[str, Any], path: str) -> None:
         f"{result['height_above_ground_m']:.1f} m above ground (centre = zenith)",
         fontsize=9,
     )
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    if path is not None:
+        fig.tight_layout()
+        fig.savefig(path, dpi=120, format="png")
+    return fig
 
 
 def _skymask(args: argparse.Namespace) -> int:
-    res = nearest_boundary(args.archive, args.lat, args.lon)
+    from shadowmatch.cli.stdio import claim_stdout, input_path, output
+
+    plot_to_stdout = claim_stdout(args, args.plot)
+    res = nearest_boundary(str(input_path(args.archive, suffix=".pmtiles")), args.lat, args.lon)
     if args.plot:
-        sky_plot(res, args.plot)
+        with output(args.plot, "wb") as f:
+            sky_plot(res, f)
+    if plot_to_stdout:  # the PNG is the output
+        return 0
     if args.json:
         json.dump(res, sys.stdout)
         sys.stdout.write("\n")
@@ -239,6 +258,6 @@ def _skymask(args: argparse.Namespace) -> int:
     out.write(f"{'az_deg':>8} {'el_deg':>8} {'dist_m':>10}\n")
     for a, e, d in zip(res["az_deg"], res["el_deg"], res["dist_m"], strict=True):
         out.write(f"{a:8.2f} {e:8.3f} {'open sky' if d is None else f'{d:10.2f}':>10}\n")
-    if args.plot:
+    if args.plot and not getattr(args, "quiet", False):
         out.write(f"sky plot written to {os.path.abspath(args.plot)}\n")
     return 0
