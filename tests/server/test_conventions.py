@@ -271,6 +271,16 @@ def _bodies() -> dict[str, Any]:
     return {"epoch": {"epoch": epoch_json()}, "batch": {"epochs": [epoch_json()]}}
 
 
+READ_TIMEOUT_S = 0.5
+
+
+async def _stalled_body() -> Any:
+    """A body whose second part never comes (within the apps' read timeout)."""
+    yield b'{"epoch":'
+    await asyncio.sleep(30 * READ_TIMEOUT_S)
+    yield b"{}}"
+
+
 def _cases(t: TileId, etags: dict[str, str]) -> list[tuple[str, int, str, str, dict[str, Any]]]:
     """(operation, status, method, url, httpx kwargs) for every declared answer that a request can cause."""
     tile = f"/v1/datasets/street/tiles/{t.z}/{t.x}/{t.y}"
@@ -306,8 +316,10 @@ def _cases(t: TileId, etags: dict[str, str]) -> list[tuple[str, int, str, str, d
                                         {**epoch_json()["satellites"][0], "az_deg": 400.0}]}}}),
             (op, 429, "POST", url, {"json": {**body, "dataset": "street"}}),
         ]
+        out.append((op, 408, "POST", url, {"content": _stalled_body(), "headers": {"Content-Type": "application/json"}}))
     out.append(("match_batch", 415, "POST", "/v1/match/batch", {"content": b"<x/>",
                                                                 "headers": {"Content-Type": "application/xml"}}))
+    out.append(("match_epoch", 415, "POST", "/v1/match", {"content": b"$GPGGA", "headers": {"Content-Type": "text/plain"}}))
     out += [("healthz", 200, "GET", "/healthz", {}), ("readyz", 200, "GET", "/readyz", {}),
             ("metrics", 200, "GET", "/metrics", {})]
     return out
@@ -323,7 +335,7 @@ def test_every_declared_answer_is_real(make_settings: Any, archive_path: Path, t
     declared required headers and a body that validates against the declared schema."""
     keys = ["k"] + [f"t{i}" for i in range(40)]
     settings = dict(archives=[f"street={archive_path}", f"other={archive_path}"], api_keys=keys,
-                    max_body_bytes=64 * 1024, max_manifest_tiles=100)
+                    max_body_bytes=64 * 1024, max_manifest_tiles=100, read_timeout_s=READ_TIMEOUT_S)
     app = create_app(make_settings(**settings, rate_limit_per_s=1000, rate_limit_burst=1000))
     tight = create_app(make_settings(**settings, rate_limit_per_s=0.001, rate_limit_burst=1))
     spec = call(app, "GET", "/openapi.json", headers=KEY).json()

@@ -120,14 +120,17 @@ def detect_format(path: str | Path) -> str:
     ``'rinex_nav'``. Raises :class:`ObservationError` when it is none of them."""
     p = Path(path)
     head = _head(p)
-    first = head.split(b"\n", 1)[0]
+    # the first non-blank line (blank lines before a RINEX header are tolerated)
+    first = next((ln for ln in head.split(b"\n") if ln.strip()), b"")
     if b"RINEX VERSION / TYPE" in first or b"CRINEX VERS" in first:
         if b"CRINEX" in first:
             return "rinex_obs"
         kind = first[20:21].upper()
         if kind == b"O":
             return "rinex_obs"
-        if kind in (b"N", b"G", b"H", b"L", b"B", b"C", b"E", b"J", b"Q", b"I", b"M") or b"NAV" in first.upper():
+        if b"METEOROLOGICAL" in first.upper():
+            kind = b"meteorological"
+        elif kind in (b"N", b"G", b"H", b"L", b"B", b"C", b"E", b"J", b"Q", b"I", b"M") or b"NAV" in first.upper():
             return "rinex_nav"
         raise ObservationError(f"{p}: a RINEX file of type {kind.decode(errors='replace')!r} (meteorological or "
                                "clock?): only observation and navigation files are read")

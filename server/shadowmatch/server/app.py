@@ -98,6 +98,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        datasets.reopen()  # a no-op the first time; after a shutdown, the archives it closed
         log.info("serving %d datasets: %s", len(datasets), ", ".join(datasets.ids()) or "none")
         try:
             yield
@@ -126,7 +127,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     # Our middleware runs in front of Starlette's stack (see ShadowMatchAPI), so a tile GET answered by
     # the fast path skips FastAPI's layers entirely.
-    front: ASGIApp = JsonGzip(BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes))
+    front: ASGIApp = JsonGzip(BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes,
+                                                  read_timeout_s=settings.read_timeout_s))
     if settings.tile_fast_path:
         front = TileFastPath(front, state=state)
     if settings.cors_origins:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import gzip
 import hashlib
 import json
+from collections.abc import Sequence
 from typing import Any
 
 from fastapi import Request, Response
@@ -31,10 +32,21 @@ from shadowmatch.core.wire import (
     IF_NONE_MATCH_HEADER,
     WEAK_ETAG_PREFIX,
 )
+from shadowmatch.server.errors import FieldError
 from shadowmatch.server.middleware import ASGIApp, Message, Receive, Scope, Send
 from shadowmatch.server.state import RATE_STATE
 
-__all__ = ["GZIP_MIN_BYTES", "HttpConventions", "JsonGzip", "accepts_gzip", "cached_json", "json_etag"]
+__all__ = [
+    "GZIP_MIN_BYTES",
+    "MAX_IF_NONE_MATCH_CHARS",
+    "HttpConventions",
+    "JsonGzip",
+    "accepts_gzip",
+    "cached_json",
+    "etag_matches",
+    "if_none_match_of",
+    "json_etag",
+]
 
 GZIP_MIN_BYTES = 512
 """JSON bodies shorter than this go out uncompressed (gzip's header and the work cost more than they save)."""
@@ -194,6 +206,34 @@ class JsonGzip:
         await self.app(scope, receive, send_wrapper)
 
 
+MAX_IF_NONE_MATCH_CHARS = 2048
+"""Longest ``If-None-Match`` (all its field lines together) answered; longer is a 422."""
+
+
+def if_none_match_of(values: Sequence[str]) -> str | None:
+    """The request's ``If-None-Match``: its field lines combined into one list (RFC 9110 §5.3), None without
+    one; :class:`FieldError` (422) beyond :data:`MAX_IF_NONE_MATCH_CHARS` characters."""
+    if not values:
+        return None
+    value = ", ".join(values)
+    if len(value) > MAX_IF_NONE_MATCH_CHARS:
+        raise FieldError.one("header.if-none-match",
+                             f"must have at most {MAX_IF_NONE_MATCH_CHARS} characters, got {len(value)}")
+    return value
+
+
+def etag_matches(if_none_match: str | None, etag: str) -> bool:
+    """RFC 9110 §13.1.2: does ``If-None-Match`` list ``etag`` (weak comparison) or ``*``?"""
+    if not if_none_match:
+        return False
+    want = etag.removeprefix(WEAK_ETAG_PREFIX)
+    for part in if_none_match.split(","):
+        p = part.strip()
+        if p == "*" or p.removeprefix(WEAK_ETAG_PREFIX) == want:
+            return True
+    return False
+
+
 def json_etag(body: bytes) -> str:
     """Weak ETag of a JSON body: ``W/"<32 hex>"`` (first 128 bits of its SHA-256)."""
     return f'{WEAK_ETAG_PREFIX}"{hashlib.sha256(body).hexdigest()[:32]}"'
@@ -202,11 +242,9 @@ def json_etag(body: bytes) -> str:
 def cached_json(request: Request, content: Any, *, max_age_s: int) -> Response:
     """``content`` as JSON with ``ETag``, ``Cache-Control: public, max-age=…`` and ``Vary: Accept-Encoding``;
     ``304`` (no body, the same headers) when the request's ``If-None-Match`` lists the ETag."""
-    from shadowmatch.server.routes_datasets import etag_matches  # the one If-None-Match comparison
-
     body = json.dumps(content, ensure_ascii=False, allow_nan=False, separators=(",", ":")).encode("utf-8")
     etag = json_etag(body)
     headers = {ETAG_HEADER: etag, "Cache-Control": f"public, max-age={max_age_s}", "Vary": "Accept-Encoding"}
-    if etag_matches(request.headers.get(IF_NONE_MATCH_HEADER), etag):
+    if etag_matches(if_none_match_of(request.headers.getlist(IF_NONE_MATCH_HEADER)), etag):
         return Response(status_code=304, headers=headers)
     return Response(content=body, media_type="application/json", headers=headers)

@@ -26,7 +26,7 @@ from shadowmatch.core.wire import (
     TILE_MEDIA_TYPE,
 )
 from shadowmatch.server.errors import ErrorBody
-from shadowmatch.server.schemas import BatchRequest
+from shadowmatch.server.schemas import BatchRequest, MatchRequest
 
 __all__ = ["OPERATIONS", "Operation", "custom_openapi", "responses"]
 
@@ -121,6 +121,8 @@ _E429 = ("rate_limited", "rate limited: wait Retry-After seconds",
 _E404_DS = ("not_found", "no such dataset", "no dataset 'nope'; served datasets: hk-tst")
 _E413 = ("payload_too_large", "request body over SHADOWMATCH_MAX_BODY_BYTES",
          "request body of 5000000 bytes is over the limit of 4194304 bytes")
+_E408 = ("request_timeout", "the body stalled: no data for SHADOWMATCH_READ_TIMEOUT_S (the connection is closed)",
+         "the request body stalled: no data for 10 s after 1024 bytes")
 _E500 = ("archive_error", "a tile of the archive could not be read (corrupt archive)", "tile 19/428710/228901: CRC mismatch")
 
 
@@ -182,7 +184,9 @@ OPERATIONS: dict[str, Operation] = {
         {**_AUTH,
          400: ("bad_request", "the dataset is ambiguous: given twice and different, or not given to a server "
                "serving several", "dataset given twice and different: ?dataset='a', body 'b'"),
-         404: _E404_DS, 413: _E413,
+         404: _E404_DS, 408: _E408, 413: _E413,
+         415: ("unsupported_media_type", "a body not application/json",
+               "Content-Type 'text/plain' is not read here; send application/json (a MatchRequest)"),
          422: _field("epoch.satellites[3].az_deg", "must be < 360, got 400.0"),
          500: _E500},
     ),
@@ -190,7 +194,7 @@ OPERATIONS: dict[str, Operation] = {
         "one Fix per epoch in the window, in time order", EXAMPLE_BATCH, {},
         {**_AUTH,
          400: ("bad_request", "the dataset is ambiguous", "dataset given twice and different: ?dataset='a', body 'b'"),
-         404: _E404_DS, 413: _E413,
+         404: _E404_DS, 408: _E408, 413: _E413,
          415: ("unsupported_media_type", "a body neither application/json nor text/plain",
                "Content-Type 'application/xml' is not read here; send application/json (a BatchRequest) or "
                "text/plain (NMEA)"),
@@ -263,12 +267,14 @@ def custom_openapi(app: FastAPI, *, auth_enabled: bool, rate_limited: bool) -> A
         # deep copy: FastAPI copies the routes' response dicts shallowly, and they are shared by every app
         schema = copy.deepcopy(get_openapi(title=app.title, version=app.version, description=DESCRIPTION,
                                            routes=app.routes))
-        # /v1/match/batch reads its body by hand (JSON or NMEA text): add the BatchRequest schema it names.
+        # /v1/match and /v1/match/batch read their bodies through shadowmatch.server.inputs (JSON, or NMEA
+        # text): add the schemas their requestBody names.
         comps = schema.setdefault("components", {}).setdefault("schemas", {})
-        extra = BatchRequest.model_json_schema(ref_template="#/components/schemas/{model}")
-        for name, sub in extra.pop("$defs", {}).items():
-            comps.setdefault(name, sub)
-        comps["BatchRequest"] = extra
+        for model in (MatchRequest, BatchRequest):
+            extra = model.model_json_schema(ref_template="#/components/schemas/{model}")
+            for name, sub in extra.pop("$defs", {}).items():
+                comps.setdefault(name, sub)
+            comps[model.__name__] = extra
         if not auth_enabled:  # no keys configured: the schema must not claim that a key is needed
             schema["components"].pop("securitySchemes", None)
         for item in schema.get("paths", {}).values():

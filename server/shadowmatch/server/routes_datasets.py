@@ -13,19 +13,31 @@ from shadowmatch.core.wire import (
     DATASET_PATH,
     DATASETS_PATH,
     ETAG_HEADER,
+    IF_NONE_MATCH_HEADER,
     MANIFEST_PATH,
     TILE_MEDIA_TYPE,
     TILE_PATH,
-    WEAK_ETAG_PREFIX,
 )
-from shadowmatch.server.conventions import cached_json
+from shadowmatch.server.conventions import (
+    MAX_IF_NONE_MATCH_CHARS,
+    cached_json,
+    etag_matches,
+    if_none_match_of,
+)
 from shadowmatch.server.datasets import Dataset
 from shadowmatch.server.errors import BadRequestError, FieldError
 from shadowmatch.server.openapi import responses
 from shadowmatch.server.schemas import DatasetList, DatasetSummary, Manifest, ManifestTile, TileJSON
 from shadowmatch.server.state import ServerState, get_state, guard
 
-__all__ = ["base_url", "etag_matches", "parse_bbox", "router", "tilejson"]
+__all__ = [
+    "COORD_PATTERN",
+    "MAX_ZOOM",
+    "base_url",
+    "parse_bbox",
+    "router",
+    "tilejson",
+]
 
 router = APIRouter(tags=["datasets"], dependencies=[Depends(guard)])
 
@@ -96,28 +108,27 @@ def tilejson(ds: Dataset, base: str) -> TileJSON:
     )
 
 
-def etag_matches(if_none_match: str | None, etag: str) -> bool:
-    """RFC 9110 §13.1.2: does ``If-None-Match`` list ``etag`` (weak comparison) or ``*``?"""
-    if not if_none_match:
-        return False
-    want = etag.removeprefix(WEAK_ETAG_PREFIX)
-    for part in if_none_match.split(","):
-        p = part.strip()
-        if p == "*" or p.removeprefix(WEAK_ETAG_PREFIX) == want:
-            return True
-    return False
+# --- what a valid tile request is: the one definition, used by the route and the fast path ----------------
+# (If-None-Match, for tiles and the JSON answers alike: conventions.if_none_match_of and etag_matches)
 
-
+MAX_ZOOM = 30
+"""Largest zoom of a tile request (``z > 30`` is a 422)."""
+COORD_PATTERN = "[0-9]{1,10}"
+"""A z, x or y the fast path reads itself: ASCII digits only (``\\d`` would take Arabic-Indic and other
+digits, which the route refuses with 422). Anything else is left to the route."""
 @router.get(TILE_PATH, operation_id="get_tile", response_class=Response,
             summary="One tile's payload, as stored in the archive", responses=responses("get_tile"))
 async def get_tile(
     dataset: DatasetId,
-    z: Annotated[int, Path(ge=0, le=30, description="zoom")],
-    x: Annotated[int, Path(ge=0, le=(1 << 30) - 1, description="column from the west, < 2**z")],
-    y: Annotated[int, Path(ge=0, le=(1 << 30) - 1, description="row from the north, < 2**z")],
+    z: Annotated[int, Path(ge=0, le=MAX_ZOOM, description="zoom")],
+    x: Annotated[int, Path(ge=0, le=(1 << MAX_ZOOM) - 1, description="column from the west, < 2**z")],
+    y: Annotated[int, Path(ge=0, le=(1 << MAX_ZOOM) - 1, description="row from the north, < 2**z")],
+    request: Request,
     st: ServerState = Depends(get_state),
-    if_none_match: Annotated[str | None, Header(max_length=2048)] = None,
+    if_none_match: Annotated[str | None, Header(max_length=MAX_IF_NONE_MATCH_CHARS)] = None,
 ) -> Response:
+    # every field line (the parameter above holds the first, and documents the header)
+    if_none_match = if_none_match_of(request.headers.getlist(IF_NONE_MATCH_HEADER))
     ds = st.datasets.get(dataset)
     tile = TileId.checked(z, x, y)
     payload = ds.payload(tile)

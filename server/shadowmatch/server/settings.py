@@ -108,6 +108,8 @@ class Settings(BaseSettings):
     tile_max_age_s: int = Field(default=86400, ge=0)
     metadata_max_age_s: int = Field(default=60, ge=0, description="Cache-Control max-age of TileJSON, manifests "
                                     "and the dataset list (revalidated with their ETags)")
+    read_timeout_s: float = Field(default=10.0, gt=0.0, le=3600.0, allow_inf_nan=False, description=(
+        "a request's headers must arrive within this time, and each part of its body within it after the last"))
     tile_fast_path: bool = Field(default=True, description="serve successful tile GETs without FastAPI routing")
     verify: Literal["startup", "lazy", "off"] = "startup"
     public_url: str | None = Field(default=None, description="base URL for TileJSON/manifest links, e.g. a CDN")
