@@ -8,6 +8,14 @@
   them (:func:`shadowmatch.core.scoring.observation_classes`);
 - :func:`plot_success_bars`: success rates |cross| ≤ 1…5 m per scheme (the paper's Figure 22);
 - :func:`plot_cross_cdf`: the cumulative distribution of |cross-street error| per scheme.
+
+For notebooks and scripts alike: each function draws into ``ax`` when given (a polar Axes for the sky
+plots), else into a new ``matplotlib.figure.Figure`` (not pyplot: no backend is chosen, none is forced, no
+figure is left open in pyplot's registry), writes it to ``path`` when one is given (a file name or a binary
+stream; the format from the name, PNG otherwise), and returns the figure — which a notebook shows inline::
+
+    fig, axs = plt.subplots(1, 2, figsize=(10, 4))
+    plot_success_bars(results, ax=axs[0]); plot_cross_cdf(errors, ax=axs[1])
 """
 
 from __future__ import annotations
@@ -24,31 +32,34 @@ from shadowmatch.core.geodesy import geodetic_to_enu
 __all__ = ["plot_cross_cdf", "plot_epoch_skyplot", "plot_score_map", "plot_skyplot", "plot_success_bars"]
 
 
-def _plt() -> Any:
-    import matplotlib
+def _figure(ax: Any, figsize: tuple[float, float], *, polar: bool = False) -> tuple[Any, Any, bool]:
+    """(figure, axes, made here): ``ax`` and its figure, or a new pyplot-free figure with one axes."""
+    if ax is not None:
+        return ax.figure, ax, False
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(plt: Any, fig: Any, path: str | Path) -> Path:
-    """Lay out, write and close a figure; returns the path."""
-    out = Path(path)
-    fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    fig = Figure(figsize=figsize, dpi=110)
+    return fig, (fig.add_subplot(projection="polar") if polar else fig.add_subplot()), True
 
 
-def plot_score_map(es: Any, path: str | Path, *, truth_latlon: tuple[float, float] | None = None,
-                   fix: Any = None, title: str | None = None) -> Path:
+def _finish(fig: Any, path: str | Path | Any | None, own: bool) -> Any:
+    """Lay out a figure made here and write it to ``path`` (when given); returns the figure."""
+    if own:
+        fig.tight_layout()
+    if path is not None:
+        if isinstance(path, str | Path):
+            fig.savefig(Path(path))
+        else:
+            fig.savefig(path, format="png")
+    return fig
+
+
+def plot_score_map(es: Any, path: str | Path | None = None, *, truth_latlon: tuple[float, float] | None = None,
+                   fix: Any = None, title: str | None = None, ax: Any = None) -> Any:
     """Candidates of one epoch (``matching.EpochScores``) coloured by score, in metres about the
-    search origin; the truth (star), the fix (cross) and the initial fix (circle)."""
-    plt = _plt()
+    search origin; the truth (star), the fix (cross) and the initial fix (circle). Returns the figure."""
     c = es.cands
-    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=110)
+    fig, ax, own = _figure(ax, (6.4, 5.6))
     sc = ax.scatter(c.east_m, c.north_m, c=es.score, s=6, cmap="viridis", marker="s", linewidths=0)
     fig.colorbar(sc, ax=ax, label="score")
     top = es.score >= es.score.max() - 1e-6
@@ -69,20 +80,19 @@ def plot_score_map(es: Any, path: str | Path, *, truth_latlon: tuple[float, floa
     ax.set_ylabel("north [m]")
     ax.set_title(title or "candidate scores")
     ax.legend(loc="lower right", fontsize=7)
-    return _save(plt, fig, path)
+    return _finish(fig, path, own)
 
 
 def plot_skyplot(boundary_el_deg: NDArray[np.floating], sat_az_deg: NDArray[np.floating],
-                 sat_el_deg: NDArray[np.floating], state: NDArray[np.integer], path: str | Path, *,
-                 title: str | None = None, labels: list[str] | None = None) -> Path:
+                 sat_el_deg: NDArray[np.floating], state: NDArray[np.integer], path: str | Path | None = None, *,
+                 title: str | None = None, labels: list[str] | None = None, ax: Any = None) -> Any:
     """Polar sky plot: the boundary (filled buildings) and satellites coloured by observed state
-    (0 not tracked, 1 weak, 2 strong). Zenith in the centre, north up, azimuth clockwise."""
-    plt = _plt()
+    (0 not tracked, 1 weak, 2 strong). Zenith in the centre, north up, azimuth clockwise. ``ax``: a polar
+    Axes. Returns the figure."""
     b = np.asarray(boundary_el_deg, dtype=np.float64)
     n_az = len(b)
     th = np.radians((np.arange(n_az) + 0.5) * 360.0 / n_az)
-    fig = plt.figure(figsize=(5.6, 5.6), dpi=110)
-    ax = fig.add_subplot(projection="polar")
+    fig, ax, own = _figure(ax, (5.6, 5.6), polar=True)
     ax.set_theta_zero_location("N")
     ax.set_theta_direction(-1)
     r_b = 90.0 - b
@@ -103,11 +113,11 @@ def plot_skyplot(boundary_el_deg: NDArray[np.floating], sat_az_deg: NDArray[np.f
     ax.set_rlabel_position(112.5)
     ax.set_title(title or "sky plot", pad=16)
     ax.legend(loc="lower left", bbox_to_anchor=(-0.12, -0.12), fontsize=7)
-    return _save(plt, fig, path)
+    return _finish(fig, path, own)
 
 
-def plot_epoch_skyplot(epoch: Any, boundary_el_deg: NDArray[np.floating], path: str | Path, *,
-                       threshold_dbhz: float | None = None, title: str | None = None) -> Path:
+def plot_epoch_skyplot(epoch: Any, boundary_el_deg: NDArray[np.floating], path: str | Path | None = None, *,
+                       threshold_dbhz: float | None = None, title: str | None = None, ax: Any = None) -> Any:
     """:func:`plot_skyplot` of one epoch (an :class:`~shadowmatch.core.observations.Epoch`) under a
     boundary (n_az,) [deg]: satellites not tracked / weak (C/N0 < ``threshold_dbhz``) / strong, as the
     matcher's 3-class schemes class them (default threshold 40 dB-Hz), labelled with their ids."""
@@ -117,16 +127,15 @@ def plot_epoch_skyplot(epoch: Any, boundary_el_deg: NDArray[np.floating], path: 
     thr = 40.0 if threshold_dbhz is None else float(threshold_dbhz)
     state = observation_classes(a["tracked"], a["cn0_dbhz"], 3, thr)
     return plot_skyplot(boundary_el_deg, a["az_deg"], a["el_deg"], state, path,
-                        title=title or f"sky plot; weak < {thr:.0f} dB-Hz", labels=list(a["sat_id"]))
+                        title=title or f"sky plot; weak < {thr:.0f} dB-Hz", labels=list(a["sat_id"]), ax=ax)
 
 
-def plot_cross_cdf(errors: Mapping[str, Any], path: str | Path, *, title: str | None = None,
-                   max_m: float = 25.0, bold: tuple[str, ...] = ()) -> Path:
+def plot_cross_cdf(errors: Mapping[str, Any], path: str | Path | None = None, *, title: str | None = None,
+                   max_m: float = 25.0, bold: tuple[str, ...] = (), ax: Any = None) -> Any:
     """Cumulative share of epochs [%] against |cross-street error| [m], one line per label of
     ``errors`` ({label: :class:`~shadowmatch.evaluation.metrics.ErrorSet`}), with the paper's 2 m
-    (footpath vs lane) and 5 m (correct side) marks; labels in ``bold`` drawn thicker."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7.0, 4.5), dpi=110)
+    (footpath vs lane) and 5 m (correct side) marks; labels in ``bold`` drawn thicker. Returns the figure."""
+    fig, ax, own = _figure(ax, (7.0, 4.5))
     for lab, es in errors.items():
         v = np.sort(np.abs(np.asarray(es.cross_m)[np.isfinite(es.cross_m)]))
         if len(v):
@@ -141,15 +150,16 @@ def plot_cross_cdf(errors: Mapping[str, Any], path: str | Path, *, title: str | 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     ax.set_title(title or "cross-street error, cumulative")
-    return _save(plt, fig, path)
+    return _finish(fig, path, own)
 
 
-def plot_success_bars(results: Mapping[str, Mapping[str, Any]], path: str | Path, *, title: str | None = None) -> Path:
-    """Grouped bars: for each label (scheme) the share of fixes with |cross| ≤ 1…5 m (Figure 22)."""
-    plt = _plt()
+def plot_success_bars(results: Mapping[str, Mapping[str, Any]], path: str | Path | None = None, *,
+                      title: str | None = None, ax: Any = None) -> Any:
+    """Grouped bars: for each label (scheme) the share of fixes with |cross| ≤ 1…5 m (Figure 22). Returns the
+    figure."""
     labels = list(results)
     ks = [1, 2, 3, 4, 5]
-    fig, ax = plt.subplots(figsize=(7.5, 4.2), dpi=110)
+    fig, ax, own = _figure(ax, (7.5, 4.2))
     w = 0.8 / max(1, len(labels))
     for i, lab in enumerate(labels):
         sc = results[lab].get("success_cross", {})
@@ -162,4 +172,4 @@ def plot_success_bars(results: Mapping[str, Mapping[str, Any]], path: str | Path
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=7, ncol=min(4, len(labels)))
     ax.set_title(title or "cross-street success rates")
-    return _save(plt, fig, path)
+    return _finish(fig, path, own)
