@@ -149,13 +149,21 @@ class ErrorSet:
     """Errors of one estimate series against the truth: ``horizontal_m``, ``along_m``, ``cross_m``
     (signed), each (n_matched,) with NaN where the estimate has no fix (and no fallback);
     ``n_epochs``; ``fallback`` (n_matched,) bool, True where the error is the fallback position's
-    because the estimate had no fix (None: no fallback was given)."""
+    because the estimate had no fix (None: no fallback was given). From :meth:`compute` also, per pair, the
+    positions compared: ``t_s`` (the truth's time [s]), ``lat_deg``/``lon_deg`` (the estimate, or its fallback;
+    NaN without either) and ``truth_lat_deg``/``truth_lon_deg``, for :mod:`shadowmatch.evaluation.frames`
+    (DataFrames, GeoJSON)."""
 
     horizontal_m: F64
     along_m: F64
     cross_m: F64
     n_epochs: int
     fallback: NDArray[np.bool_] | None = None
+    t_s: F64 | None = None
+    lat_deg: F64 | None = None
+    lon_deg: F64 | None = None
+    truth_lat_deg: F64 | None = None
+    truth_lon_deg: F64 | None = None
 
     @classmethod
     def compute(cls, truth: Truth, ti: NDArray[np.int64], lat: F64, lon: F64, axis_deg: F64, *,
@@ -188,7 +196,9 @@ class ErrorSet:
             if math.isfinite(axis_deg[j]):
                 a_m, c_m = StreetFrame(float(axis_deg[j])).to_along_across(float(de), float(dn))
                 al[j], cr[j] = float(a_m), float(c_m)
-        return cls(hz, al, cr, n, fb)
+        ti = np.asarray(ti, dtype=np.int64)
+        return cls(hz, al, cr, n, fb, truth.t_s[ti].astype(np.float64), lat, lon,
+                   truth.lat_deg[ti].astype(np.float64), truth.lon_deg[ti].astype(np.float64))
 
 
 def _stats(v: F64) -> dict[str, float | None]:
