@@ -170,12 +170,21 @@ def test_f9k_log() -> None:
     assert all(b.gps_millis > a.gps_millis for a, b in itertools.pairwise(eps))
 
 
-def test_span_gga_truth_needs_date_and_no_checksum() -> None:
+def test_span_log_rmc_checksums_are_wrong() -> None:
+    """The SPAN truth log alternates GGA and RMC; the GGA checksums are valid, every RMC checksum is wrong:
+    by default the RMCs (and the date they carry) are skipped, so the log has no date (docs/gnss.md)."""
     path = require(DATA / "nmea" / "MTV.Local1.SPAN.20200206-181434.gga")
     with pytest.raises(ObservationError, match="no date"):
         read_nmea(path)
-    eps = read_nmea(path, date=date(2020, 2, 7), check_checksum=False)
-    assert len(eps) > 1000 and all(e.fix is not None for e in eps)
+    stats = ReadStats()
+    by_date = read_nmea(path, date=date(2020, 2, 7), stats=stats)  # the GGAs alone, with the date given
+    assert stats.skipped == {"bad_checksum": 1748} and stats.records == 1748
+    stats = ReadStats()
+    unchecked = read_nmea(path, check_checksum=False, stats=stats)  # the RMCs read: their date is used
+    assert stats.skipped == {} and stats.records == 3496
+    assert len(by_date) == len(unchecked) == 1748 and all(e.fix is not None for e in unchecked)
+    assert [e.utc for e in by_date] == [e.utc for e in unchecked]
+    assert unchecked[0].utc.date() == date(2020, 2, 7)
 
 
 def test_reordered_sentences_give_one_epoch_per_instant() -> None:
