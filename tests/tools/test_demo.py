@@ -17,8 +17,13 @@ from shadowmatch.cli import main
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_demo_quick_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import logging
+
     out = tmp_path / "demo"
+    levels = {n: logging.getLogger(n).level for n in ("httpx", "matplotlib", "shadowmatch")}
     assert main(["demo", "--quick", "--out", str(out), "--json"]) == 0
+    # the demo quiets those loggers while it runs and puts them back (a later command in this process logs)
+    assert {n: logging.getLogger(n).level for n in levels} == levels
     cap = capsys.readouterr()
     text = " ".join(cap.err.split())  # --json: the steps and tables on stderr (the caption wraps with the table)
     assert json.loads(cap.out) == json.loads((out / "results.json").read_text())  # the results on stdout

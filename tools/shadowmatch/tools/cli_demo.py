@@ -73,15 +73,21 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import logging
-
-    if not args.verbose:  # one line per step; the HTTP client's per-request lines only with -v
-        for name in ("httpx", "matplotlib", "shadowmatch"):
-            logging.getLogger(name).setLevel(logging.WARNING)
     import sys
 
+    # one line per step; the HTTP client's per-request lines only with -v (the levels are put back after, so
+    # that a process which runs the demo, a test session say, keeps its own logging)
+    quieted = [] if args.verbose else [logging.getLogger(n) for n in ("httpx", "matplotlib", "shadowmatch")]
+    before = [lg.level for lg in quieted]
+    for lg in quieted:
+        lg.setLevel(logging.WARNING)
     stream = None if args.quiet else (sys.stderr if args.json else sys.stdout)
-    results = run_demo(out=args.out, quick=args.quick, tst=not args.no_tst, data=args.data, workers=args.workers,
-                       rebuild=args.rebuild, stream=stream)
+    try:
+        results = run_demo(out=args.out, quick=args.quick, tst=not args.no_tst, data=args.data,
+                           workers=args.workers, rebuild=args.rebuild, stream=stream)
+    finally:
+        for lg, level in zip(quieted, before, strict=True):
+            lg.setLevel(level)
     if args.json:
         print(json.dumps(results, default=str))
     return 0
