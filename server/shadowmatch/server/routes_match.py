@@ -26,12 +26,12 @@ from shadowmatch.core.observations import Epoch, ReadStats
 from shadowmatch.core.wire import MATCH_BATCH_PATH, MATCH_PATH
 from shadowmatch.server.datasets import Dataset
 from shadowmatch.server.errors import (
-    ERROR_RESPONSES,
     BadRequestError,
     FieldError,
     UnsupportedMediaTypeError,
 )
 from shadowmatch.server.inputs import read_model
+from shadowmatch.server.openapi import responses
 from shadowmatch.server.schemas import (
     BatchRequest,
     BatchResponse,
@@ -46,7 +46,6 @@ __all__ = ["build_config", "router", "sanitise"]
 
 router = APIRouter(tags=["match"], dependencies=[Depends(guard)])
 
-_RESP: dict[int | str, dict[str, Any]] = {k: ERROR_RESPONSES[k] for k in (400, 401, 403, 404, 413, 422, 429)}
 
 
 def sanitise(v: Any) -> Any:
@@ -139,10 +138,7 @@ def _json_body_doc(model: str, extra: dict[str, Any] | None = None) -> dict[str,
 DatasetQuery = Annotated[str | None, Query(max_length=64, description="dataset id (or the body's 'dataset')")]
 
 
-_UNSUPPORTED = {415: {"model": ERROR_RESPONSES[400]["model"], "description": "body not of a media type read here"}}
-
-
-@router.post(MATCH_PATH, operation_id="match_epoch", response_model=Fix, responses={**_RESP, **_UNSUPPORTED},
+@router.post(MATCH_PATH, operation_id="match_epoch", response_model=Fix, responses=responses("match_epoch"),
              summary="Match one epoch: observations in, a fix with uncertainty and quality out",
              openapi_extra=_json_body_doc("MatchRequest"))
 async def match_epoch(
@@ -170,7 +166,7 @@ _BATCH_BODY["requestBody"]["description"] = (
 
 
 @router.post(MATCH_BATCH_PATH, operation_id="match_batch", response_model=BatchResponse,
-             responses={**_RESP, **_UNSUPPORTED},
+             responses=responses("match_batch"),
              summary="Match many epochs (JSON, or a raw NMEA body), optionally in a time window",
              openapi_extra=_BATCH_BODY)
 async def match_batch(
