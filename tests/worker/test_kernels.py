@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import shapely
 
-from shadowmatch.core.edges import bin_centers_deg, brute_force_bin_edges
+from shadowmatch.core.edges import bin_centers_deg, brute_force_bin_edges, runs_from_bin_edges
 from shadowmatch.worker.edgesets import EdgeSet, mesh_edges, model_edges, prism_edges
 from shadowmatch.worker.raycast import model_triangles, raycast_reference
-from shadowmatch.worker.skymask import skymask
+from shadowmatch.worker.skymask import candidate_edges, serpentine, skymask
 from tests.conftest import require
 from tests.worker.skymask_models import gable_meshes, outdoor_points, random_boxes, special_polygons
 
@@ -51,9 +51,75 @@ def test_culling_changes_nothing(n_az: int) -> None:
     a = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, cull=True, cell_m=32.0, block_cells=2)
     b = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, cull=False)
     same = a.bin_edge == b.bin_edge
-    assert same.mean() > 0.999
+    assert same.all()  # ties go to the lowest edge number whatever the visiting order
     assert np.max(np.abs(a.el_deg - b.el_deg)) < 1e-6
     assert a.stats["edges_tested"] < b.stats["edges_tested"]  # the culls did skip work
+
+
+def _clustered_scene(seed: int) -> tuple[EdgeSet, np.ndarray]:
+    """A 600 m district and points in one 40 m patch of it (as a tile's points are): the tile cull and
+    the grid culls both skip work there."""
+    boxes = random_boxes(seed, 90, 300.0)
+    es = EdgeSet.concat([prism_edges(fp, h) for fp, h in boxes])
+    pts = outdoor_points([fp for fp, _ in boxes], seed + 20, 400, 20.0)
+    return es, pts
+
+
+@pytest.mark.parametrize(("seed", "n_az"), [(3, 360), (4, 90), (5, 100)])
+def test_every_shortcut_gives_bit_identical_winners(seed: int, n_az: int) -> None:
+    """The grid culls, the warm start, the tile cull and the visiting order only skip edges that cannot
+    beat the boundary, and ties go to the lowest edge number: every combination gives exactly the
+    winners of visiting every edge, and the kernel's runs are those of its winners."""
+    es, pts = _clustered_scene(seed)
+    pz = np.full(len(pts), 1.5)
+    ref = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, cull=False)
+    rng = np.random.default_rng(seed)
+    variants = {
+        "grid culls": dict(cull=True, warm=False, tile_cull=False),
+        "warm start": dict(cull=True, warm=True, tile_cull=False),
+        "tile cull": dict(cull=True, warm=False, tile_cull=True),
+        "all, fine grid": dict(cull=True, cell_m=8.0, block_cells=2),
+        "all, shuffled": dict(cull=True, visit=rng.permutation(len(pts))),
+        "no cull, warm, tile cull": dict(cull=False, warm=True, tile_cull=True),
+    }
+    counts, lengths, edges = runs_from_bin_edges(ref.bin_edge)
+    for name, kw in variants.items():
+        res = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, **kw)
+        assert np.array_equal(res.bin_edge, ref.bin_edge), name
+        assert np.array_equal(res.el_deg, ref.el_deg), name
+        assert np.array_equal(res.dist_m, ref.dist_m), name
+        assert np.array_equal(res.run_counts, counts), name
+        assert np.array_equal(res.run_lengths, lengths), name
+        assert np.array_equal(res.run_edges, edges), name
+    runs_only = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, bins=False, values=False)
+    assert runs_only.bin_edge.shape == (0, n_az) and runs_only.el_deg.shape == (0, n_az)
+    assert np.array_equal(runs_only.run_lengths, lengths) and np.array_equal(runs_only.run_edges, edges)
+    full = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, cull=True)
+    assert full.stats["tile_culled"] > 0 and full.stats["warm_edges"] > 0  # the shortcuts did act
+    assert full.stats["edges_tested"] < ref.stats["edges_tested"]
+
+
+def test_tile_cull_drops_only_edges_that_never_pass_the_per_point_tests() -> None:
+    """An edge :func:`candidate_edges` drops never wins a bin at any of the points, with every edge
+    visited, and the edges it drops include back faces (not only edges below the points)."""
+    es, pts = _clustered_scene(6)
+    pz = np.full(len(pts), 1.5)
+    keep = candidate_edges(pts[:, 0], pts[:, 1], pz, es)
+    ref = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cull=False, tile_cull=False)
+    won = np.unique(ref.bin_edge[ref.bin_edge >= 0])
+    assert keep[won].all()
+    dropped = ~keep
+    above = np.maximum(es.edges_m[:, 2], es.edges_m[:, 5]) > 1.5
+    assert (dropped & above).sum() > 0.2 * len(es)  # back faces of the district, seen from the patch
+
+
+def test_serpentine_visits_every_outdoor_point_once_neighbour_after_neighbour() -> None:
+    outdoor = np.ones(16, dtype=bool)
+    outdoor[[5, 10]] = False
+    v = serpentine(outdoor, 4)
+    assert sorted(v.tolist()) == list(range(14))
+    # rows 0 and 2 west to east, rows 1 and 3 east to west (outdoor numbering: row-major)
+    assert v.tolist() == [0, 1, 2, 3, 6, 5, 4, 7, 8, 9, 13, 12, 11, 10]
 
 
 def test_wrap_around_north_and_values() -> None:

@@ -94,3 +94,16 @@ def test_size_and_bad_arguments() -> None:
     m = synthetic_city().model
     assert m.height_datum == "msl" and m.terrain.height_at(np.array([1.0]), np.array([2.0]))[0] == 0.0
     assert (m.origin_lat_deg, m.origin_lon_deg) == (22.30, 114.17)
+
+
+def test_street_width_range_makes_the_dense_district() -> None:
+    """``street_width_m`` sets the narrowest and widest street; the default stays 10-30 m (same city)."""
+    dense = synthetic_city(seed=0, size_m=400, block_m=60.0, street_width_m=(10.0, 20.0))
+    widths = np.array([s.width_m for s in dense.streets])
+    assert widths.min() == 10.0 and widths.max() == 20.0
+    assert dense.params["street_width_m"] == (10.0, 20.0)
+    assert _geometry(synthetic_city(seed=0, street_width_m=(10.0, 30.0))) == _geometry(synthetic_city(seed=0))
+    with pytest.raises(InputError, match="street widths"):
+        synthetic_city(street_width_m=(20.0, 10.0))
+    with pytest.raises(InputError, match="footpath offset"):
+        synthetic_city(street_width_m=(6.0, 20.0), footpath_offset_m=3.5)

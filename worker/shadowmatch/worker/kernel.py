@@ -52,6 +52,17 @@ def _cull_min(best):  # pragma: no cover - compiled
     return m
 
 
+@njit(cache=True, inline="always")
+def _wrap(k, n_az):  # pragma: no cover - compiled
+    """k modulo n_az for the unwrapped bin numbers of a span (within a few n_az of the range): no integer
+    division (a 64-bit modulo costs ~40 cycles, several times a projection's arithmetic)."""
+    while k < 0:
+        k += n_az
+    while k >= n_az:
+        k -= n_az
+    return k
+
+
 SECTOR = 8
 """Bins per sector: the culls compare bounds against per-sector minima of the current boundary
 (spans shorter than 4 sectors are checked bin by bin, which is both cheaper and tighter)."""
@@ -79,9 +90,7 @@ def _sec_min(best, sec_min, dirty, q, n_az):  # pragma: no cover - compiled
 def _span_may_beat(k0, k1, ub, best, sec_min, dirty, n_az):  # pragma: no cover - compiled
     """True if some bin k0..k1 (wrapping) has a boundary below ``ub``."""
     if k1 - k0 < 4 * SECTOR:
-        kk = k0 % n_az
-        if kk < 0:
-            kk += n_az
+        kk = _wrap(k0, n_az)
         for _ in range(k1 - k0 + 1):
             if best[kk] < ub:
                 return True
@@ -90,9 +99,7 @@ def _span_may_beat(k0, k1, ub, best, sec_min, dirty, n_az):  # pragma: no cover 
                 kk = 0
         return False
     n_sec = sec_min.shape[0]
-    kk = k0 % n_az
-    if kk < 0:
-        kk += n_az
+    kk = _wrap(k0, n_az)
     q = kk // SECTOR
     n_q = (k1 - k0 + (kk % SECTOR)) // SECTOR + 1
     if n_az % SECTOR:
@@ -136,21 +143,21 @@ FAST_EPS = 5e-4
 def _ray_meets(k, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):  # pragma: no cover - compiled
     """Does the ray at bin k's centre meet the segment a + s·e (s in [0, 1]) at d > 0? (as in
     :func:`shadowmatch.core.edges.brute_force_bin_edges`)"""
-    kk = k % n_az
-    if kk < 0:
-        kk += n_az
+    kk = _wrap(k, n_az)
     ux = sin_c[kk]
     uy = cos_c[kk]
     uxe = ux * ey - uy * ex
     if abs(uxe) <= 1e-12:
         return False
-    d = cross / uxe
-    sp = (ax * uy - ay * ux) / uxe
-    return d > 1e-9 and sp >= 0.0 and sp <= 1.0
+    # d = cross / uxe > 1e-9 and 0 <= s = (a × u) / uxe <= 1, without the divisions
+    sn = ax * uy - ay * ux
+    if uxe > 0.0:
+        return cross > 1e-9 * uxe and sn >= 0.0 and sn <= uxe
+    return cross < 1e-9 * uxe and sn <= 0.0 and sn >= uxe
 
 
 @njit(cache=True, inline="always")
-def _may_beat(x0, y0, z0, cx, cy, r, zmax, best, sec_min, dirty, n_az, step):  # pragma: no cover - compiled
+def _may_beat(x0, y0, z0, cx, cy, r, zmax, best, sec_min, dirty, n_az, inv_step):  # pragma: no cover - compiled
     """False only if nothing within the circle (cx, cy, r) up to height zmax can beat the boundary."""
     zc = zmax - z0
     if zc <= 0.0:
@@ -165,11 +172,92 @@ def _may_beat(x0, y0, z0, cx, cy, r, zmax, best, sec_min, dirty, n_az, step):  #
     # half-width: asin(r/d) <= atan(r / sqrt(d² − r²)) <= r / sqrt(d² − r²); plus margin for the fast atan2
     half = r / math.sqrt(d2 - r * r) + FAST_EPS
     phic = _fast_atan2(dx, dy)
-    k0 = math.ceil((phic - half) / step - 0.5)
-    k1 = math.floor((phic + half) / step - 0.5)
+    k0 = math.ceil((phic - half) * inv_step - 0.5)
+    k1 = math.floor((phic + half) * inv_step - 0.5)
     if k1 < k0:
         return False
     return _span_may_beat(k0, k1, ub, best, sec_min, dirty, n_az)
+
+
+BOX_EPS = 1e-6
+"""Margin [m] around the boxes of the culling grid: a ray counts as missing a box only if it misses
+the box grown by this much (the kernel's own ray–segment test rounds)."""
+
+
+@njit(cache=True, inline="always")
+def _box_bin_may_beat(kk, bx0, bx1, by0, by1, zcs, best, inv_s, inv_c):  # pragma: no cover - compiled
+    """Can something in the box (relative to the point: [bx0, bx1] × [by0, by1]) up to ``zcs`` above the
+    point beat the boundary at bin ``kk``? Only if the bin's centre ray enters the box, at a distance
+    ``t_in`` with ``zcs / t_in`` above the boundary."""
+    tx0 = bx0 * inv_s[kk]
+    tx1 = bx1 * inv_s[kk]
+    ty0 = by0 * inv_c[kk]
+    ty1 = by1 * inv_c[kk]
+    t_in = max(min(tx0, tx1), min(ty0, ty1))
+    t_out = min(max(tx0, tx1), max(ty0, ty1))
+    if t_out < t_in or t_out < 0.0:
+        return False  # the ray misses the box
+    return t_in <= 0.0 or best[kk] * t_in < zcs
+
+
+@njit(cache=True, inline="always")
+def _node_may_beat(x0, y0, z0, cx, cy, r, x_lo, y_lo, x_hi, y_hi, zmax, best, sec_min, dirty, inv_s, inv_c,
+                   n_az, inv_step):  # pragma: no cover - compiled
+    """False only if nothing in a cell or block of the culling grid can beat the boundary: its edges lie
+    in the box [x_lo, x_hi] × [y_lo, y_hi] and the circle (cx, cy, r), up to height ``zmax``.
+
+    Over the circle's angular span, a bin is examined only where the boundary is below the circle's
+    bound ``(zmax − z0) / (D − r)`` (bin by bin, or by sectors for wide spans), and there only if its
+    centre ray enters the box at a distance ``t_in`` with ``(zmax − z0) / t_in`` above the boundary."""
+    zc = zmax - z0
+    if zc <= 0.0:
+        return False
+    bx0 = x_lo - BOX_EPS - x0
+    bx1 = x_hi + BOX_EPS - x0
+    by0 = y_lo - BOX_EPS - y0
+    by1 = y_hi + BOX_EPS - y0
+    if bx0 <= 0.0 <= bx1 and by0 <= 0.0 <= by1:
+        return True  # the point is in the box
+    dx = cx - x0
+    dy = cy - y0
+    d2 = dx * dx + dy * dy
+    if d2 <= 2.0 * r * r:
+        return True  # too near for the circle's angular span: just process it
+    dd = math.sqrt(d2)
+    zcs = zc * BOUND_SLACK
+    ub = zcs / (dd - r)
+    # the circle's span (a superset of the box's): asin(r/d) <= r / sqrt(d² − r²), plus the fast atan2 margin
+    half = r / math.sqrt(d2 - r * r) + FAST_EPS
+    phic = _fast_atan2(dx, dy)
+    k0 = math.ceil((phic - half) * inv_step - 0.5)
+    k1 = math.floor((phic + half) * inv_step - 0.5)
+    if k1 < k0:
+        return False
+    n = min(k1 - k0 + 1, n_az)
+    kk = _wrap(k0, n_az)
+    if n < 4 * SECTOR:
+        for _ in range(n):
+            if best[kk] < ub and _box_bin_may_beat(kk, bx0, bx1, by0, by1, zcs, best, inv_s, inv_c):
+                return True
+            kk += 1
+            if kk == n_az:
+                kk = 0
+        return False
+    # wide: sector by sector, bins only in the sectors whose minimum is below the circle's bound
+    done = 0
+    while done < n:
+        q = kk // SECTOR
+        q_end = min((q + 1) * SECTOR, n_az)
+        m = min(q_end - kk, n - done)
+        if _sec_min(best, sec_min, dirty, q, n_az) < ub:
+            for j in range(kk, kk + m):
+                if best[j] < ub and _box_bin_may_beat(j, bx0, bx1, by0, by1, zcs, best, inv_s, inv_c):
+                    return True
+        done += m
+        kk += m
+        if kk == n_az:
+            kk = 0
+    return False
 
 
 @njit(cache=True, inline="always")
@@ -193,7 +281,7 @@ def _grazes(N1, N2, e, ax, ay, ha):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _bin_span(ax, ay, bx, by, fast, eps, step):  # pragma: no cover - compiled
+def _bin_span(ax, ay, bx, by, fast, eps, inv_step):  # pragma: no cover - compiled
     """The bins k0..k1 whose centre azimuth lies within the azimuths of A and B seen from the point
     (A − P = (ax, ay), B − P = (bx, by)), widened by ``eps`` [rad]: unwrapped (k0 may be negative, k1
     beyond n_az; callers walk them modulo n_az), k1 < k0 if none."""
@@ -214,7 +302,7 @@ def _bin_span(ax, ay, bx, by, fast, eps, step):  # pragma: no cover - compiled
     else:
         lo = pa
         span = dphi
-    return math.ceil((lo - eps) / step - 0.5), math.floor((lo + span + eps) / step - 0.5)
+    return math.ceil((lo - eps) * inv_step - 0.5), math.floor((lo + span + eps) * inv_step - 0.5)
 
 
 @njit(cache=True, inline="always")
@@ -253,25 +341,43 @@ def _winner_values(p, x0, y0, E, best, idx, sin_c, cos_c, out_el, out_dist):  # 
 
 @njit(cache=True)
 def project_points(  # pragma: no cover - compiled
-    px, py, pz, E, N1, N2, always,
-    cell_start, cell_cx, cell_cy, cell_r, cell_zmax,
-    blk_start, blk_cx, blk_cy, blk_r, blk_zmax, blk_dc,
-    n_az, sin_c, cos_c, out_idx, out_el, out_dist, use_cull, want_values, stats,
+    px, py, pz, visit, E, N1, N2, always, eid,
+    cell_start, cell_cx, cell_cy, cell_r, cell_zmax, cell_box,
+    blk_start, blk_cx, blk_cy, blk_r, blk_zmax, blk_dc, blk_box,
+    n_az, sin_c, cos_c, inv_s, inv_c, out_idx, out_el, out_dist, use_cull, warm, want_bins, want_values, stats,
 ):
-    """The boundary of every point (``px``, ``py``, ``pz``): winning edge per bin into ``out_idx``
-    and, with ``want_values``, elevation and distance into ``out_el``, ``out_dist``.
+    """The boundary of every point (``px``, ``py``, ``pz``): with ``want_bins`` the winning edge per
+    bin into ``out_idx`` (the caller's edge numbers ``eid``, −1 for open sky), with ``want_values``
+    elevation and distance into ``out_el``, ``out_dist``; always the runs of bins won by one edge.
 
-    Edges ``E`` (E, 6) with normals ``N1``, ``N2`` and ``always`` sorted by cell, cells by block
-    (``cell_start``, ``blk_start``: first edge of each cell, first cell of each block), with each cell's
-    and block's bounding circle and top (``*_cx``, ``*_cy``, ``*_r``, ``*_zmax``) and each block's
-    centre distance ``blk_dc``; ``sin_c``, ``cos_c`` of the bin-centre azimuths. ``stats`` counts the
-    work (:data:`shadowmatch.worker.skymask.STAT_NAMES`).
+    Returns ``(run_start, run_count, run_edge, run_len)``: point ``p``'s runs are
+    ``run_edge[run_start[p] : run_start[p] + run_count[p]]`` (caller's numbers, −1 open sky) and their
+    lengths in bins, starting at bin 0 (points are stored in ``visit`` order).
+
+    Edges ``E`` (E, 6) with normals ``N1``, ``N2``, ``always`` and their caller's numbers ``eid``,
+    sorted by cell, cells by block (``cell_start``, ``blk_start``: first edge of each cell, first cell
+    of each block), with each cell's and block's bounding circle and top (``*_cx``, ``*_cy``, ``*_r``,
+    ``*_zmax``) and each block's centre distance ``blk_dc``; ``sin_c``, ``cos_c`` of the bin-centre
+    azimuths. Points are processed in the order ``visit`` (a permutation; neighbours one after the
+    other make the warm start effective). ``stats`` counts the work
+    (:data:`shadowmatch.worker.skymask.STAT_NAMES`).
+
+    **The winner of a bin** is the edge with the highest tan(el) there, and among equal values the
+    lowest ``eid``: a total order, so the result does not depend on the order in which edges are
+    visited, and every shortcut (the culls, the warm start) that only skips edges which cannot beat
+    the boundary leaves the winners bit-identical.
+
+    **Warm start** (``warm``): each point first projects the edges that won a bin of the previous
+    point in ``visit`` (a neighbour: mostly the same edges win), so the boundary is nearly final before
+    the grid is visited and the culls skip more.
     """
     step = 2.0 * math.pi / n_az
+    inv_step = n_az / (2.0 * math.pi)
     # Fast azimuths (error < 2.1e-4 rad) with exact trimming, unless bins are too fine for it.
     fast = step > 20.0 * FAST_EPS
     eps = FAST_EPS if fast else 0.0
     n_blk = blk_cx.shape[0]
+    n_e = E.shape[0]
     zmax_all = -1e300
     rmax = 0.0
     for b in range(n_blk):
@@ -284,7 +390,19 @@ def project_points(  # pragma: no cover - compiled
     n_sec = (n_az + SECTOR - 1) // SECTOR
     sec_min = np.zeros(n_sec)
     dirty = np.zeros(n_sec, np.bool_)
-    for p in range(px.shape[0]):
+    seen = np.full(n_e, -1, np.int64)  # seen[e] == q: edge e was already projected for the q-th point
+    won = np.full(n_e, -1, np.int64)
+    wl = np.zeros(n_az, np.int64)  # the previous point's winners (distinct edges)
+    nw = 0
+    n_p = visit.shape[0]
+    run_start = np.zeros(n_p, np.int64)
+    run_count = np.zeros(n_p, np.int64)
+    cap = max(64, 32 * n_p)
+    run_edge = np.empty(cap, np.int64)
+    run_len = np.empty(cap, np.int64)
+    m = 0
+    for q in range(visit.shape[0]):
+        p = visit[q]
         x0 = px[p]
         y0 = py[p]
         z0 = pz[p]
@@ -292,6 +410,49 @@ def project_points(  # pragma: no cover - compiled
         _reset(best, idx, sec_min, dirty)
         min_best = 0.0
         changed = False
+        for j in range(nw if warm else 0):
+            e = wl[j]
+            seen[e] = q
+            stats[6] += 1
+            # The same projection as below (kept inline: a helper taking the arrays costs 5-10x here).
+            ax = E[e, 0] - x0
+            ay = E[e, 1] - y0
+            ha = E[e, 2] - z0
+            bx = E[e, 3] - x0
+            by = E[e, 4] - y0
+            hb = E[e, 5] - z0
+            if ha <= 0.0 and hb <= 0.0:
+                continue
+            if not always[e] and not _grazes(N1, N2, e, ax, ay, ha):
+                continue
+            ex = bx - ax
+            ey = by - ay
+            dz = hb - ha
+            cross = ax * ey - ay * ex
+            if abs(cross) <= 1e-12 * (ex * ex + ey * ey):
+                continue
+            k0, k1 = _bin_span(ax, ay, bx, by, fast, eps, inv_step)
+            if fast:
+                if k1 >= k0 and not _ray_meets(k0, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):
+                    k0 += 1
+                if k1 >= k0 and not _ray_meets(k1, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):
+                    k1 -= 1
+            if k1 < k0:
+                continue
+            inv = 1.0 / cross
+            alpha = (ha * ey - dz * ay) * inv
+            beta = (dz * ax - ha * ex) * inv
+            kk = _wrap(k0, n_az)
+            for _ in range(k1 - k0 + 1):
+                t = alpha * sin_c[kk] + beta * cos_c[kk]
+                if t > best[kk] or (t == best[kk] and idx[kk] >= 0 and eid[e] < eid[idx[kk]]):
+                    best[kk] = t
+                    idx[kk] = e
+                    dirty[kk // SECTOR] = True
+                    changed = True
+                kk += 1
+                if kk == n_az:
+                    kk = 0
         for b in range(n_blk):
             if use_cull:
                 # Stop: no remaining block (sorted by centre distance) can beat the lowest bin.
@@ -303,17 +464,21 @@ def project_points(  # pragma: no cover - compiled
                     if (zmax_all - z0) * BOUND_SLACK <= min_best * dlow:
                         break
                 stats[0] += 1
-                if not _may_beat(x0, y0, z0, blk_cx[b], blk_cy[b], blk_r[b], blk_zmax[b],
-                                 best, sec_min, dirty, n_az, step):
+                if not _node_may_beat(x0, y0, z0, blk_cx[b], blk_cy[b], blk_r[b], blk_box[b, 0], blk_box[b, 1],
+                                      blk_box[b, 2], blk_box[b, 3], blk_zmax[b], best, sec_min, dirty, inv_s, inv_c,
+                                      n_az, inv_step):
                     continue
             for c in range(blk_start[b], blk_start[b + 1]):
                 if use_cull:
                     stats[1] += 1
-                    if not _may_beat(x0, y0, z0, cell_cx[c], cell_cy[c], cell_r[c], cell_zmax[c],
-                                     best, sec_min, dirty, n_az, step):
+                    if not _node_may_beat(x0, y0, z0, cell_cx[c], cell_cy[c], cell_r[c], cell_box[c, 0],
+                                          cell_box[c, 1], cell_box[c, 2], cell_box[c, 3], cell_zmax[c], best, sec_min,
+                                          dirty, inv_s, inv_c, n_az, inv_step):
                         continue
                 stats[2] += cell_start[c + 1] - cell_start[c]
                 for e in range(cell_start[c], cell_start[c + 1]):
+                    if seen[e] == q:
+                        continue  # projected by the warm start
                     ax = E[e, 0] - x0
                     ay = E[e, 1] - y0
                     ha = E[e, 2] - z0
@@ -331,7 +496,7 @@ def project_points(  # pragma: no cover - compiled
                     if abs(cross) <= 1e-12 * (ex * ex + ey * ey):
                         continue  # the edge's line passes through the point: seen edge-on
                     stats[3] += 1
-                    k0, k1 = _bin_span(ax, ay, bx, by, fast, eps, step)
+                    k0, k1 = _bin_span(ax, ay, bx, by, fast, eps, inv_step)
                     if fast:
                         # The approximate angles widened the range by eps: trim each end exactly
                         # (the ray at the bin centre must meet the segment: d > 0 and 0 <= s <= 1).
@@ -350,14 +515,12 @@ def project_points(  # pragma: no cover - compiled
                     beta = (dz * ax - ha * ex) * inv
                     stats[4] += 1
                     stats[5] += k1 - k0 + 1
-                    # Every bin of the span takes the edge where its tan(el) = α sin θ + β cos θ is higher.
-                    # (Inline: a helper taking the boundary arrays costs 5-10 % here.)
-                    kk = k0 % n_az
-                    if kk < 0:
-                        kk += n_az
+                    # Every bin of the span takes the edge where its tan(el) = α sin θ + β cos θ is higher
+                    # (ties: the lower eid). (Inline: a helper taking the boundary arrays costs 5-10 % here.)
+                    kk = _wrap(k0, n_az)
                     for _ in range(k1 - k0 + 1):
                         t = alpha * sin_c[kk] + beta * cos_c[kk]
-                        if t > best[kk]:
+                        if t > best[kk] or (t == best[kk] and idx[kk] >= 0 and eid[e] < eid[idx[kk]]):
                             best[kk] = t
                             idx[kk] = e
                             dirty[kk // SECTOR] = True
@@ -365,7 +528,34 @@ def project_points(  # pragma: no cover - compiled
                         kk += 1
                         if kk == n_az:
                             kk = 0
+        # Output: the runs (and bins) in the caller's edge numbers; this point's winners for the next.
+        if m + n_az > cap:
+            cap = 2 * cap + n_az
+            grown = np.empty(cap, np.int64)
+            grown[:m] = run_edge[:m]
+            run_edge = grown
+            grown = np.empty(cap, np.int64)
+            grown[:m] = run_len[:m]
+            run_len = grown
+        run_start[p] = m
+        nw = 0
+        prev = -2
         for k in range(n_az):
-            out_idx[p, k] = idx[k]
+            e = idx[k]
+            if e != prev:
+                run_edge[m] = eid[e] if e >= 0 else -1
+                run_len[m] = 1
+                m += 1
+                prev = e
+                if e >= 0 and won[e] != q:
+                    won[e] = q
+                    wl[nw] = e
+                    nw += 1
+            else:
+                run_len[m - 1] += 1
+            if want_bins:
+                out_idx[p, k] = eid[e] if e >= 0 else -1
+        run_count[p] = m - run_start[p]
         if want_values:
             _winner_values(p, x0, y0, E, best, idx, sin_c, cos_c, out_el, out_dist)
+    return run_start, run_count, run_edge[:m], run_len[:m]

@@ -23,27 +23,34 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shadowmatch.core.arrays import F32, F64, I64
+from shadowmatch.core.arrays import F32, F64, I64, Bool
 from shadowmatch.core.edges import OPEN_SKY, bin_centers_deg
 from shadowmatch.core.errors import InputError
 from shadowmatch.worker.edgesets import EdgeSet
 from shadowmatch.worker.kernel import project_points
 
-__all__ = ["CULL_MIN_EDGES", "STAT_NAMES", "SkymaskResult", "skymask"]
+__all__ = ["CULL_MIN_EDGES", "STAT_NAMES", "SkymaskResult", "candidate_edges", "serpentine", "skymask"]
 
 
 @dataclass(frozen=True, eq=False)
 class SkymaskResult:
     """Kernel output for P points: ``bin_edge`` (P, n_az) int64 index into the edge set (−1 open
-    sky), ``el_deg`` (P, n_az) float32 [deg], ``dist_m`` (P, n_az) float32 horizontal distance [m]."""
+    sky), ``el_deg`` (P, n_az) float32 [deg], ``dist_m`` (P, n_az) float32 horizontal distance [m]
+    (with ``bins=False``/``values=False``: empty (0, n_az) arrays); the runs of bins won by one edge,
+    points in order, each point's runs from bin 0: ``run_counts`` (P,), ``run_lengths`` and
+    ``run_edges`` (n_runs,) (as :func:`shadowmatch.core.edges.runs_from_bin_edges` of ``bin_edge``)."""
 
     bin_edge: I64
     el_deg: F32
     dist_m: F32
     stats: dict[str, int] = field(default_factory=dict)
+    run_counts: I64 = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    run_lengths: I64 = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    run_edges: I64 = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
-STAT_NAMES = ("blocks_checked", "cells_checked", "edges_tested", "edges_projected", "edges_binned", "bin_updates")
+STAT_NAMES = ("blocks_checked", "cells_checked", "edges_tested", "edges_projected", "edges_binned", "bin_updates",
+              "warm_edges", "tile_culled")
 """Work counters of :func:`skymask` (totals over all points), reported in ``SkymaskResult.stats``."""
 
 
@@ -88,7 +95,58 @@ def _grid_index(edges_m: F64, cell_m: float, block_cells: int) -> tuple[I64, lis
     blk_r = np.maximum.reduceat(rb, bs)
     blk_z = np.maximum.reduceat(cell_z, bs)
     blk_dc = np.hypot(blk_cx, blk_cy)
-    return order, [cell_start, cell_cx, cell_cy, cell_r, cell_z, blk_start, blk_cx, blk_cy, blk_r, blk_z, blk_dc]
+    lo = np.minimum(e[:, [0, 1]], e[:, [3, 4]])
+    hi = np.maximum(e[:, [0, 1]], e[:, [3, 4]])
+    cell_box = np.column_stack([np.minimum.reduceat(lo[:, 0], cs), np.minimum.reduceat(lo[:, 1], cs),
+                                np.maximum.reduceat(hi[:, 0], cs), np.maximum.reduceat(hi[:, 1], cs)])
+    blk_box = np.column_stack([np.minimum.reduceat(cell_box[:, 0], bs), np.minimum.reduceat(cell_box[:, 1], bs),
+                               np.maximum.reduceat(cell_box[:, 2], bs), np.maximum.reduceat(cell_box[:, 3], bs)])
+    return order, [cell_start, cell_cx, cell_cy, cell_r, cell_z, cell_box, blk_start, blk_cx, blk_cy, blk_r, blk_z,
+                   blk_dc, blk_box]
+
+
+def serpentine(outdoor: Bool, points_per_side: int) -> I64:
+    """A visiting order for a tile's outdoor points (numbered in row-major order of the ``outdoor`` grid
+    mask): row by row, alternately west to east and east to west, so consecutive points are neighbours."""
+    n = int(points_per_side)
+    grid = np.full(n * n, -1, dtype=np.int64)
+    grid[np.asarray(outdoor, dtype=bool)] = np.arange(int(np.count_nonzero(outdoor)), dtype=np.int64)
+    g = grid.reshape(n, n).copy()
+    g[1::2] = g[1::2, ::-1]
+    v = g.ravel()
+    return v[v >= 0]
+
+
+def candidate_edges(px: F64, py: F64, pz: F64, edges: EdgeSet) -> Bool:
+    """Edges that may pass the kernel's per-point tests for some point of the set (an exact, conservative
+    tile-level cull): False only for edges entirely below every point, or whose silhouette test fails
+    for every point of the points' bounding box (both of its signs fixed over the box, opposite).
+
+    The silhouette test's two signs ``Ni·(A − P)`` are linear in P, so over the box they are extreme at
+    its 8 corners; a sign counts as fixed only with a margin far above rounding (1e-9 of the terms'
+    size), so wherever this says "fails", the kernel's own floating-point test fails too.
+    """
+    e = edges.edges_m
+    zmin = float(np.min(pz))
+    below = np.maximum(e[:, 2], e[:, 5]) <= zmin
+    cx = np.array([px.min(), px.max()])
+    cy = np.array([py.min(), py.max()])
+    cz = np.array([zmin, float(np.max(pz))])
+    corners = np.array([(x, y, z) for x in cx for y in cy for z in cz])  # (8, 3)
+    a = e[:, None, :3] - corners[None, :, :]  # (E, 8, 3): A − P at each corner
+    scale = np.abs(a).max(axis=(1, 2)) + 1.0
+
+    def fixed_sign(n: F64) -> I64:
+        s = np.einsum("ec,ekc->ek", n, a)
+        tol = 1e-9 * scale * (np.abs(n).sum(axis=1) + 1e-300)
+        pos = np.all(s > tol[:, None], axis=1)
+        neg = np.all(s < -tol[:, None], axis=1)
+        return pos.astype(np.int64) - neg.astype(np.int64)
+
+    s1 = fixed_sign(edges.n1)
+    s2 = fixed_sign(edges.n2)
+    back = (s1 * s2 < 0) & ~edges.always
+    return ~(below | back)
 
 
 CULL_MIN_EDGES = 400
@@ -107,6 +165,10 @@ def skymask(
     block_cells: int = 4,
     cull: bool | None = None,
     values: bool = True,
+    bins: bool = True,
+    warm: bool | None = None,
+    tile_cull: bool | None = None,
+    visit: I64 | None = None,
 ) -> SkymaskResult:
     """The building boundary of each point from an edge set, exact at bin centres.
 
@@ -115,9 +177,12 @@ def skymask(
     ``edges``: candidate edges in that frame; ``n_az``: azimuth bins; ``cell_m``: culling grid cell
     size [m], grouped in blocks of ``block_cells``² cells; ``cull``: use the culls (default: when
     there are more than :data:`CULL_MIN_EDGES` edges; below that they cost more than they save),
-    ``False`` visits every edge (for checks); ``values=False`` skips ``el_deg``/``dist_m``
-    (left 0/inf: the build only needs ``bin_edge``). Returns a :class:`SkymaskResult` whose
-    ``bin_edge`` indexes ``edges``.
+    ``False`` visits every edge (for checks); ``values=False`` skips ``el_deg``/``dist_m`` and
+    ``bins=False`` ``bin_edge`` (the build only needs the runs); ``warm`` (default: with the culls)
+    the warm start, ``tile_cull`` (default: with the culls) :func:`candidate_edges`; ``visit`` the
+    order in which points are processed (a permutation; results do not depend on it, speed does:
+    :func:`serpentine` for a tile). Returns a :class:`SkymaskResult` whose ``bin_edge`` and
+    ``run_edges`` index ``edges``.
     """
     if not 1 <= n_az <= 65535:
         raise InputError(f"n_az must be in [1, 65535], got {n_az}")
@@ -127,26 +192,69 @@ def skymask(
     py = np.ascontiguousarray(py_m, dtype=np.float64)
     pz = np.ascontiguousarray(np.broadcast_to(np.asarray(pz_m, dtype=np.float64), px.shape))
     n_p = len(px)
-    out_idx = np.full((n_p, n_az), OPEN_SKY, dtype=np.int64)
-    out_el = np.zeros((n_p, n_az), dtype=np.float32)
-    out_dist = np.full((n_p, n_az), np.inf, dtype=np.float32)
+    out_idx = np.full((n_p if bins else 0, n_az), OPEN_SKY, dtype=np.int64)
+    out_el = np.zeros((n_p if values else 0, n_az), dtype=np.float32)
+    out_dist = np.full((n_p if values else 0, n_az), np.inf, dtype=np.float32)
     if n_p == 0 or len(edges) == 0:
-        return SkymaskResult(out_idx, out_el, out_dist)
+        return _all_sky(out_idx, out_el, out_dist, n_p, n_az, {})
     if cull is None:
         cull = len(edges) > CULL_MIN_EDGES
+    if warm is None:
+        warm = bool(cull)
+    if tile_cull is None:
+        tile_cull = bool(cull)
     stats = np.zeros(8, dtype=np.int64)
-    order, grid = _grid_index(edges.edges_m, cell_m, max(1, int(block_cells)))
+    keep = np.arange(len(edges), dtype=np.int64)
+    if tile_cull:
+        keep = np.flatnonzero(candidate_edges(px, py, pz, edges))
+        stats[7] = len(edges) - len(keep)
+        if len(keep) == 0:
+            return _all_sky(out_idx, out_el, out_dist, n_p, n_az, _stats(stats))
+    sub = edges.subset(keep) if len(keep) < len(edges) else edges
+    order, grid = _grid_index(sub.edges_m, cell_m, max(1, int(block_cells)))
     th = np.radians(bin_centers_deg(n_az))
-    project_points(
-        px, py, pz,
+    if visit is None:
+        visit = np.arange(n_p, dtype=np.int64)
+    visit = np.ascontiguousarray(visit, dtype=np.int64)
+    if visit.shape != (n_p,) or not np.array_equal(np.sort(visit), np.arange(n_p)):
+        raise InputError("visit must be a permutation of the points")
+    order = keep[order]
+    dummy = np.zeros((1, 1), dtype=np.float32)
+    start, count, r_edge, r_len = project_points(
+        px, py, pz, visit,
         np.ascontiguousarray(edges.edges_m[order]),
         np.ascontiguousarray(edges.n1[order]),
         np.ascontiguousarray(edges.n2[order]),
         np.ascontiguousarray(edges.always[order]),
-        *grid, n_az, np.sin(th), np.cos(th),
-        out_idx, out_el, out_dist, bool(cull), bool(values), stats,
+        order,
+        *grid, n_az, np.sin(th), np.cos(th), *_inverse_directions(th),
+        out_idx if bins else np.zeros((1, 1), dtype=np.int64), out_el if values else dummy,
+        out_dist if values else dummy, bool(cull), bool(warm), bool(bins), bool(values), stats,
     )
-    # Back to the caller's edge numbering.
-    hit = out_idx >= 0
-    out_idx[hit] = order[out_idx[hit]]
-    return SkymaskResult(out_idx, out_el, out_dist, dict(zip(STAT_NAMES, (int(v) for v in stats), strict=False)))
+    # The runs in point order (the kernel wrote them in visiting order).
+    if np.array_equal(visit, np.arange(n_p)):
+        counts, r_edges, r_lens = count, r_edge, r_len
+    else:
+        counts = count
+        sel = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+        r_edges, r_lens = r_edge[sel], r_len[sel]
+    return SkymaskResult(out_idx, out_el, out_dist, _stats(stats), counts, r_lens, r_edges)
+
+
+def _inverse_directions(th: F64) -> tuple[F64, F64]:
+    """1 / sin θ and 1 / cos θ of the bin-centre azimuths, ±1e300 where the ray is parallel to an axis."""
+    s, c = np.sin(th), np.cos(th)
+    with np.errstate(divide="ignore"):
+        inv_s = np.where(np.abs(s) > 1e-12, 1.0 / s, 1e300)
+        inv_c = np.where(np.abs(c) > 1e-12, 1.0 / c, 1e300)
+    return inv_s, inv_c
+
+
+def _stats(stats: I64) -> dict[str, int]:
+    return dict(zip(STAT_NAMES, (int(v) for v in stats), strict=False))
+
+
+def _all_sky(out_idx: I64, out_el: F32, out_dist: F32, n_p: int, n_az: int, stats: dict[str, int]) -> SkymaskResult:
+    """Open sky at every point (no edge can be seen)."""
+    return SkymaskResult(out_idx, out_el, out_dist, stats, np.ones(n_p, dtype=np.int64),
+                         np.full(n_p, n_az, dtype=np.int64), np.full(n_p, OPEN_SKY, dtype=np.int64))

@@ -141,6 +141,7 @@ def synthetic_city(
     ground_h_m: float = 0.0,
     footpath_offset_m: float = 2.5,
     block_m: float = 70.0,
+    street_width_m: tuple[float, float] = STREET_WIDTH_RANGE_M,
 ) -> SyntheticCity:
     """Generate the synthetic city (deterministic in all arguments).
 
@@ -148,16 +149,20 @@ def synthetic_city(
     lon_deg) of its centre; ``rotation_deg``: the street grid turned clockwise by this azimuth [deg]
     (0: streets run exactly east–west and north–south); ``ground_h_m``: flat ground height [m, MSL];
     ``footpath_offset_m``: footpath distance from the building faces [m] (< 5, half the narrowest
-    street); ``block_m``: typical block size [m].
+    street); ``block_m``: typical block size [m]; ``street_width_m``: (narrowest, widest) street,
+    face to face [m] (default 10–30 m; (10, 20) gives the dense district of the benchmarks).
     """
     if not (np.isfinite(size_m) and size_m >= 150.0):
         raise InputError(f"synthetic city size {size_m!r} m is too small (valid: ≥ 150 m)")
-    if not (0.5 <= footpath_offset_m < STREET_WIDTH_RANGE_M[0] / 2):
+    lo_w, hi_w = (float(v) for v in street_width_m)
+    if not (5.0 <= lo_w <= hi_w <= 100.0):
+        raise InputError(f"street widths {street_width_m!r} m must satisfy 5 <= narrowest <= widest <= 100")
+    if not (0.5 <= footpath_offset_m < lo_w / 2):
         raise InputError(f"footpath offset {footpath_offset_m!r} m must be in [0.5, 5) m")
     if not (30.0 <= block_m <= 200.0):
         raise InputError(f"block size {block_m!r} m must be in [30, 200] m")
     rng = np.random.default_rng(seed)
-    x_blocks, x_streets, y_blocks, y_streets = _street_grid(rng, size_m, block_m)
+    x_blocks, x_streets, y_blocks, y_streets = _street_grid(rng, size_m, block_m, (lo_w, hi_w))
     square_ij, plaza_ij, chamfer_ij = _special_blocks(rng, len(x_blocks), len(y_blocks))
     lots = _lots(rng, x_blocks, y_blocks, square_ij, plaza_ij, chamfer_ij)
     _force_height_extremes(lots)
@@ -197,7 +202,7 @@ def synthetic_city(
         junctions_lonlat=_lonlat(junc, lat0, lon0, ground_h_m),
         seed=seed,
         size_m=size_m,
-        params={"rotation_deg": rotation_deg, "ground_h_m": ground_h_m, "footpath_offset_m": footpath_offset_m, "block_m": block_m, "origin": (lat0, lon0)},
+        params={"rotation_deg": rotation_deg, "ground_h_m": ground_h_m, "footpath_offset_m": footpath_offset_m, "block_m": block_m, "origin": (lat0, lon0), "street_width_m": (lo_w, hi_w)},
     )
 
 
@@ -211,11 +216,13 @@ CHAMFER_M = 6.0
 """The chamfer of the one chamfered corner lot [m] (at most 40 % of the lot's sides)."""
 
 
-def _street_grid(rng: np.random.Generator, size_m: float, block_m: float) -> tuple[list[_Span], list[_Span], list[_Span], list[_Span]]:
+def _street_grid(
+    rng: np.random.Generator, size_m: float, block_m: float, widths_m: tuple[float, float] = STREET_WIDTH_RANGE_M
+) -> tuple[list[_Span], list[_Span], list[_Span], list[_Span]]:
     """The block and street spans across east (north–south streets) and north (east–west streets):
-    (x_blocks, x_streets, y_blocks, y_streets). Street widths are spread evenly over
-    ``STREET_WIDTH_RANGE_M`` across all streets and shuffled."""
-    lo_w, hi_w = STREET_WIDTH_RANGE_M
+    (x_blocks, x_streets, y_blocks, y_streets). Street widths are spread evenly over ``widths_m``
+    (narrowest, widest) across all streets and shuffled."""
+    lo_w, hi_w = widths_m
     n_per_axis = max(2, round((size_m - 20.0) / (block_m + 20.0)))
     n_total = 2 * n_per_axis
     widths = list(np.round(np.linspace(lo_w, hi_w, n_total) * 2) / 2)
