@@ -1,6 +1,6 @@
 """Tile size and codec speed: bytes per outdoor boundary, encode/decode boundaries/s, alternatives.
 
-Usage: python benchmarks/tile_size.py [--source canyon|tst|synthetic] [--tiles K]
+Usage: python benchmarks/tile_size.py [--source canyon|tst|synthetic|dense] [--tiles K]
 
 Sources:
   canyon     a generated street canyon (brute-force kernel; needs nothing else)
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import os
 import sys
 import tempfile
 import time
@@ -97,6 +98,45 @@ def worker_tiles(model_paths: list[Path] | None, max_tiles: int) -> list[TileBou
     return tbs[:max_tiles]
 
 
+def sampled_tiles(model, k: int) -> list[TileBoundaries]:
+    """``k`` tiles spread over the model's build order, computed directly with the kernel (no archive)."""
+    from shadowmatch.worker.edgesets import model_edges  # type: ignore[import-not-found]
+    from shadowmatch.worker.grid import (  # type: ignore[import-not-found]
+        Footprints,
+        edges_to_ecef,
+        edges_to_tile,
+        plan_tiles,
+        tile_points,
+    )
+    from shadowmatch.worker.skymask import skymask  # type: ignore[import-not-found]
+
+    fps = Footprints(model)
+    scheme, tiles = plan_tiles(model, 1.0, footprints=fps)
+    ecef = edges_to_ecef(model_edges(model), model.origin_lat_deg, model.origin_lon_deg)
+    pick = [tiles[i] for i in np.unique(np.linspace(0, len(tiles) - 1, k).round().astype(int))]
+    out = []
+    for t in pick:
+        tp = tile_points(model, scheme, t, footprints=fps)
+        o = tp.outdoor
+        if not o.any():
+            continue
+        r = skymask(tp.east_m[o], tp.north_m[o], tp.z_m[o], edges_to_tile(ecef, scheme, t), 360, values=False,
+                    bins=False)
+        out.append(TileBoundaries(tile=t, points_per_side=scheme.points_per_side, n_az=360,
+                                  height_above_ground_m=1.5, outdoor=o, ground_h_m=tp.ground_h_m[o],
+                                  edges_m=edges_to_tile(ecef, scheme, t).edges_m, run_counts=r.run_counts,
+                                  run_lengths=r.run_lengths, run_edges=r.run_edges))
+    return out
+
+
+def dense_district():
+    """The dense stand-in for a real LoD1 district (benchmarks/build_profile.py): the synthetic city at
+    1.2 km with 10-20 m canyons and 60 m blocks."""
+    from shadowmatch.worker.synthetic import synthetic_city  # type: ignore[import-not-found]
+
+    return synthetic_city(seed=0, size_m=1200.0, block_m=60.0, street_width_m=(10.0, 20.0)).model
+
+
 def per_azimuth_sizes(decoded: list) -> dict[str, int]:
     """Sizes of the per-azimuth alternatives, over all tiles."""
     cctx = zstandard.ZstdCompressor(level=19)
@@ -117,7 +157,7 @@ def per_azimuth_sizes(decoded: list) -> dict[str, int]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--source", choices=["canyon", "synthetic", "tst"], default="canyon")
+    ap.add_argument("--source", choices=["canyon", "synthetic", "tst", "dense"], default="canyon")
     ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
     args = ap.parse_args()
 
@@ -126,6 +166,8 @@ def main() -> int:
         tbs = canyon_tiles()
     elif args.source == "synthetic":
         tbs = worker_tiles(None, args.tiles)
+    elif args.source == "dense":
+        tbs = sampled_tiles(dense_district(), args.tiles)
     else:
         kml = DATA / "hk_tst" / "model" / "demo_HK_TST_fix.kml"
         if not kml.exists():
@@ -141,6 +183,9 @@ def main() -> int:
     payloads = [encode_tile(t) for t in tbs]
     decoded = [decode_tile(p) for p in payloads]
     v1 = sum(len(p) for p in payloads)
+    from shadowmatch.worker.build import BUILD_ZSTD_LEVEL  # type: ignore[import-not-found]
+
+    v1_build = sum(len(encode_tile(t, level=BUILD_ZSTD_LEVEL)) for t in tbs)
     alt = per_azimuth_sizes(decoded)
     print()
     print(f"{'encoding':52s} {'B/boundary':>10s} {'× vs raw':>9s}  distances")
@@ -150,6 +195,7 @@ def main() -> int:
         ("per-azimuth 0.5° uint8, delta + zstd-19", alt["el_delta_zstd"], "no"),
         ("per-azimuth el + 0.1 m dist, delta + zstd-19", alt["el_dist_delta_zstd"], "yes (0.1 m)"),
         ("v1: runs of winning edges + edge table (zstd-19)", v1, "yes (exact)"),
+        (f"v1, zstd-{BUILD_ZSTD_LEVEL} (the build's level)", v1_build, "yes (exact)"),
     ]
     for name, size, dist in rows:
         print(f"{name:52s} {size / n_out:10.2f} {alt['raw'] / size:8.1f}×  {dist}")
@@ -168,6 +214,7 @@ def main() -> int:
         return n_out / best
 
     enc = rate(lambda: [encode_tile(tb) for tb in tbs])
+    enc_build = rate(lambda: [encode_tile(tb, level=BUILD_ZSTD_LEVEL) for tb in tbs])
     cctx = zstandard.ZstdCompressor(level=19)
     base_blobs = []
     for d in decoded:
@@ -187,10 +234,14 @@ def main() -> int:
     print()
     print("speed on one core (CPU time, best of 3):")
     print(f"encode v1 (zstd-19)                 {enc:12,.0f} boundaries/s")
+    print(f"encode v1 (zstd-{BUILD_ZSTD_LEVEL}, the build's)    {enc_build:12,.0f} boundaries/s   "
+          f"({enc_build / enc:.1f}× zstd-19)")
     print(f"decode baseline: per-azimuth zstd   {base:12,.0f} boundaries/s   (elevations only, 0.5° steps)")
     print(f"decode v1, elevations               {dec_el:12,.0f} boundaries/s   ({dec_el / base:.2f}× baseline; target ≥ 200,000)")
     print(f"decode v1, elevations + distances   {dec_all:12,.0f} boundaries/s   ({dec_all / base:.2f}× baseline)")
-    print(f"v1 bytes per outdoor boundary  {v1 / n_out:12.2f}            (target ≤ 18, incl. distances)")
+    print(f"v1 bytes per outdoor boundary  {v1 / n_out:12.2f}            (zstd-19; "
+          f"{v1_build / n_out:.2f} at the build's zstd-{BUILD_ZSTD_LEVEL}; target ≤ 18, incl. distances)")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
 
 

@@ -63,12 +63,19 @@ from shadowmatch.core.tileformat import (
 from shadowmatch.core.tiles import TileId, TileScheme
 from shadowmatch.worker.staging import Staging, staged_ok, task_key, tile_name
 
-__all__ = ["BuildParams", "BuildReport", "TileResult", "build_archive", "model_digest"]
+__all__ = ["BUILD_ZSTD_LEVEL", "BuildParams", "BuildReport", "TileResult", "build_archive", "model_digest"]
 
 log = logging.getLogger("shadowmatch.worker.build")
 
-KERNEL_VERSION = 1
-"""Bumped whenever a change in the kernels or the grid changes results (part of every task key)."""
+KERNEL_VERSION = 2
+"""2: ties between edges go to the lowest edge number (was: the first visited). Bumped whenever a change in the kernels or the grid changes results (part of every task key)."""
+
+
+BUILD_ZSTD_LEVEL = 9
+"""The tiles' zstd level, chosen by measured bytes and CPU per boundary (``benchmarks/build_profile.py
+--levels``, docs/worker.md): level 9 encodes 8-9x faster than level 19 (about 3.5 against 30 µs per
+outdoor point, well below the kernel's 15-40 µs) for tiles 10-16 % larger (TST 9.4 against 8.1 B per
+boundary, the dense district 13.3 against 12.1); between 9 and 15 the bytes barely fall."""
 
 
 @dataclass(frozen=True)
@@ -85,7 +92,7 @@ class BuildParams:
     bbox: tuple[float, float, float, float] | None = None
     cell_m: float = 64.0
     target_points: int = 64
-    zstd_level: int = 19
+    zstd_level: int = BUILD_ZSTD_LEVEL
 
     def check(self) -> None:
         if not (math.isfinite(self.height_m) and 0.0 <= self.height_m <= 1000.0):
@@ -237,10 +244,14 @@ def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes
     if n_out == 0:
         return b"", n_pts, 0
     edges = edges_to_tile(job.edges_ecef, job.scheme, tile)
-    res = skymask(tp.east_m[out], tp.north_m[out], tp.z_m[out], edges, p.n_az, cell_m=p.cell_m, values=False)
-    tb = TileBoundaries.from_bin_edges(
-        tile, job.scheme.points_per_side, p.height_m, out, tp.ground_h_m[out], edges.edges_m, res.bin_edge,
-        quantum_m=DEFAULT_QUANTUM_M,
+    res = skymask(tp.east_m[out], tp.north_m[out], tp.z_m[out], edges, p.n_az, cell_m=p.cell_m, values=False,
+                  bins=False)
+    # The kernel's runs (as TileBoundaries.from_bin_edges would make them from its winning edges per bin).
+    tb = TileBoundaries(
+        tile=tile, points_per_side=job.scheme.points_per_side, n_az=int(p.n_az), height_above_ground_m=float(p.height_m),
+        outdoor=np.asarray(out, dtype=bool), ground_h_m=np.asarray(tp.ground_h_m[out], dtype=np.float64),
+        edges_m=edges.edges_m, run_counts=res.run_counts,
+        run_lengths=res.run_lengths, run_edges=res.run_edges, quantum_m=DEFAULT_QUANTUM_M,
     )
     return encode_tile(tb, level=p.zstd_level), n_pts, n_out
 
@@ -364,7 +375,7 @@ def build_archive(
     attribution: str = "",
     build_time: str | float | None = None,
     cell_m: float = 64.0,
-    zstd_level: int = 19,
+    zstd_level: int = BUILD_ZSTD_LEVEL,
     max_tiles: int | None = None,
     on_result: Callable[[TileResult], None] | None = None,
 ) -> BuildReport:

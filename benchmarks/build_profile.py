@@ -1,0 +1,172 @@
+"""Where a build's time goes: per sampled tile, CPU µs per outdoor point in each stage of a task.
+
+Stages (one core, ``time.process_time``): points (grid, terrain, indoor test), edges (model → tile
+frame), kernel (``skymask`` as the build runs it), runs (the kernel's runs into ``TileBoundaries``),
+encode (``encode_tile`` at the build's zstd level); beside them, in the same run, the kernel without the
+warm start and the tile cull and zstd level 19 (the build before this change), and the CPU ratios the
+targets name (10× area ≤ 1.2×, dense ≤ 1.5× TST); plus the kernel's work counters per point (cells checked, edges tested, projected,
+binned, bin updates) and the number of distinct edges that win a bin of the point.
+
+Usage: ``python benchmarks/build_profile.py [--models tst,syn400,syn1265,dense] [--tiles 12]``.
+Models: ``tst`` (the TST KML), ``syn400``/``syn1265`` (the synthetic city at 400 m and 1,265 m:
+area × 10), ``dense`` (:func:`dense_district`: 1.2 km × 1.2 km, 10–20 m canyons, 1,389 buildings).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def dense_district() -> Any:
+    """The dense stand-in for a real LoD1 district: the synthetic city at 1.2 km with 10–20 m canyons."""
+    from shadowmatch.worker.synthetic import synthetic_city
+
+    return synthetic_city(seed=0, size_m=1200.0, block_m=60.0, street_width_m=(10.0, 20.0)).model
+
+
+def load(name: str) -> Any:
+    """A benchmark model by name (see the module docstring); None when its data is missing."""
+    from shadowmatch.worker.synthetic import synthetic_city
+
+    if name == "tst":
+        from shadowmatch.tools.datapaths import shared_data_dir
+        from shadowmatch.worker.loaders import load_model
+
+        p = shared_data_dir(REPO) / "hk_tst/model/demo_HK_TST_fix.kml"
+        return load_model(p) if p.exists() else None
+    if name.startswith("syn"):
+        return synthetic_city(seed=0, size_m=float(name[3:])).model
+    if name == "dense":
+        return dense_district()
+    raise SystemExit(f"unknown model {name!r}")
+
+
+def sample_tiles(tiles: list, k: int) -> list:
+    """``k`` tiles spread evenly over the build order (deterministic)."""
+    if len(tiles) <= k:
+        return list(tiles)
+    return [tiles[i] for i in np.linspace(0, len(tiles) - 1, k).round().astype(int)]
+
+
+def profile_model(model: Any, n_tiles: int, level: int = 19, **skymask_kw: Any) -> dict[str, float]:
+    """Stage times [µs per outdoor point] and kernel counters [per point] over ``n_tiles`` sampled tiles.
+
+    The kernel runs twice on every tile, in the same run: ``kernel0`` with the warm start and the tile
+    cull off (the grid culls only: the kernel before this branch) and ``kernel`` as the build runs it;
+    both must give the same winners. ``encode`` is zstd at the build's level, ``encode19`` at ``level``.
+    """
+    from shadowmatch.core.tileformat import TileBoundaries, encode_tile
+    from shadowmatch.worker.build import BUILD_ZSTD_LEVEL
+    from shadowmatch.worker.edgesets import model_edges
+    from shadowmatch.worker.grid import Footprints, edges_to_ecef, edges_to_tile, plan_tiles, tile_points
+    from shadowmatch.worker.skymask import skymask
+
+    fps = Footprints(model)
+    scheme, tiles = plan_tiles(model, 1.0, footprints=fps)
+    ecef = edges_to_ecef(model_edges(model), model.origin_lat_deg, model.origin_lon_deg)
+    clock = time.process_time
+    tot: dict[str, float] = {}
+    n_out = 0
+    n_bytes = n_bytes19 = 0
+    for t in sample_tiles(tiles, n_tiles):
+        c0 = clock()
+        tp = tile_points(model, scheme, t, footprints=fps)
+        c1 = clock()
+        es = edges_to_tile(ecef, scheme, t)
+        c2 = clock()
+        o = tp.outdoor
+        if not o.any():
+            continue
+        args = (tp.east_m[o], tp.north_m[o], tp.z_m[o], es, 360)
+        base = skymask(*args, values=False, warm=False, tile_cull=False, **skymask_kw)
+        c3 = clock()
+        res = skymask(*args, values=False, **skymask_kw)
+        c4 = clock()
+        if not np.array_equal(base.bin_edge, res.bin_edge):
+            raise SystemExit(f"tile {t}: the shortcuts changed the winners")
+        tb = TileBoundaries(tile=t, points_per_side=scheme.points_per_side, n_az=360, height_above_ground_m=1.5,
+                            outdoor=o, ground_h_m=tp.ground_h_m[o], edges_m=es.edges_m, run_counts=res.run_counts,
+                            run_lengths=res.run_lengths, run_edges=res.run_edges)
+        c5 = clock()
+        payload = encode_tile(tb, level=BUILD_ZSTD_LEVEL)
+        c6 = clock()
+        n_bytes19 += len(encode_tile(tb, level=level))
+        c7 = clock()
+        n = int(o.sum())
+        n_out += n
+        n_bytes += len(payload)
+        for key, v in (("points", c1 - c0), ("edges", c2 - c1), ("kernel0", c3 - c2), ("kernel", c4 - c3),
+                       ("runs", c5 - c4), ("encode", c6 - c5), ("encode19", c7 - c6)):
+            tot[key] = tot.get(key, 0.0) + v
+        for key, v in res.stats.items():
+            tot[key] = tot.get(key, 0.0) + v
+        tot["edges_tested0"] = tot.get("edges_tested0", 0.0) + base.stats["edges_tested"]
+        be = res.bin_edge
+        s = np.sort(be, axis=1)
+        distinct = (s[:, 1:] != s[:, :-1]).sum(axis=1) + 1 - (s[:, 0] < 0)
+        tot["winners"] = tot.get("winners", 0.0) + float(distinct.sum())
+        tot["runs_n"] = tot.get("runs_n", 0.0) + float(len(tb.run_lengths))
+    timed = ("points", "edges", "kernel0", "kernel", "runs", "encode", "encode19")
+    out = {k: (v * 1e6 if k in timed else v) / n_out for k, v in tot.items()}
+    out["outdoor"] = n_out
+    out["B_per_boundary"] = n_bytes / n_out
+    out["B_per_boundary19"] = n_bytes19 / n_out
+    out["edges_total"] = len(ecef)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--models", default="tst,syn400,syn1265,dense")
+    ap.add_argument("--tiles", type=int, default=12)
+    ap.add_argument("--level", type=int, default=19)
+    args = ap.parse_args()
+    print(f"build_profile: {args.tiles} sampled tiles per model, one core, CPU time; load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    # compile / load the kernel first
+    from shadowmatch.worker.build import _warm_up
+
+    _warm_up()
+    from shadowmatch.worker.build import BUILD_ZSTD_LEVEL
+
+    stages = ("points", "edges", "kernel", "runs", "encode")
+    print(f"{'model':9s} {'edges':>6s} {'outdoor':>8s} " + " ".join(f"{s:>7s}" for s in stages)
+          + f" {'total':>7s}  µs/pt (encode: zstd-{BUILD_ZSTD_LEVEL}) | same run, before: kernel without warm "
+          f"start and tile cull, zstd-{args.level}, total | per point: cells, tested (before), projected, "
+          f"binned, won; runs; B/boundary (zstd-{args.level})")
+    totals: dict[str, tuple[float, float]] = {}
+    for name in args.models.split(","):
+        model = load(name)
+        if model is None:
+            print(f"{name}: data not found, skipped")
+            continue
+        r = profile_model(model, args.tiles, args.level)
+        total = sum(r[s] for s in stages)
+        before = r["points"] + r["edges"] + r["kernel0"] + r["runs"] + r["encode19"]
+        totals[name] = (total, before)
+        print(f"{name:9s} {r['edges_total']:6d} {r['outdoor']:8.0f} " + " ".join(f"{r[s]:7.1f}" for s in stages)
+              + f" {total:7.1f}        | {r['kernel0']:7.1f} {r['encode19']:7.1f} {before:7.1f} | "
+              f"{r['cells_checked']:.0f}, {r['edges_tested']:.0f} ({r['edges_tested0']:.0f}), "
+              f"{r['edges_projected']:.0f}, {r['edges_binned']:.0f}, {r['winners']:.1f}; {r['runs_n']:.1f}; "
+              f"{r['B_per_boundary']:.1f} ({r['B_per_boundary19']:.1f})", flush=True)
+    for a, b, target in (("syn1265", "syn400", 1.2), ("dense", "tst", 1.5)):
+        if a in totals and b in totals:
+            print(f"CPU per outdoor point {a} / {b}: {totals[a][0] / totals[b][0]:.2f} now, "
+                  f"{totals[a][1] / totals[b][1]:.2f} before (target ≤ {target})")
+    print(f"load average at the end {os.getloadavg()[0]:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
