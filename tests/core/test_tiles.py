@@ -90,3 +90,19 @@ def test_pixel_round_trip(lon, lat):
     lon2, lat2 = SCHEME.pixel_to_lonlat(px, py)
     assume(np.isfinite(lon2))
     assert abs(lon2 - lon) < 1e-9 and abs(lat2 - lat) < 1e-9
+
+
+@pytest.mark.parametrize(("z", "n", "x", "y"), [(16, 64, 53550, 28600), (19, 6, 428425, 228811),
+                                                (12, 33, 100, 4000), (16, 2, 0, 65535), (3, 5, 7, 0)])
+def test_point_positions_separable_is_bit_identical_to_per_point(z: int, n: int, x: int, y: int) -> None:
+    """point_positions evaluates lon per column and lat per row; the result is bit for bit the per-point
+    evaluation (point_lonlat and geodetic_to_enu over all N² points), which the worker and decoders share."""
+    sc = TileScheme(z, n)
+    t = TileId(z, x, y)
+    lon, lat = sc.point_lonlat(t)
+    lon_c, lat_c = sc.tile_center(t)
+    e, nn, _ = geodetic_to_enu(lat, lon, 0.0, lat_c, lon_c, 0.0)
+    got = sc.point_positions(t)
+    for g, w in zip(got, (lon, lat, e, nn), strict=True):
+        assert g.shape == (n * n,) and g.dtype == np.float64
+        assert np.array_equal(g, w)

@@ -34,6 +34,7 @@ from shadowmatch.core.errors import (
     TruncatedTileError,
     UnsupportedVersionError,
 )
+from shadowmatch.core.fastatan import atan_deg_inplace
 from shadowmatch.core.tiles import TileId, TileScheme
 
 __all__ = [
@@ -405,9 +406,7 @@ class DecodedTile:
     @cached_property
     def el_deg(self) -> NDArray[np.float32]:
         t = np.maximum(self._expand(self._coeffs[0]), np.float32(0.0))
-        np.arctan(t, out=t)
-        t *= np.float32(180.0 / np.pi)
-        return t
+        return atan_deg_inplace(t)  # within ATAN_MAX_ERROR_DEG of the exact arctangent, 3.4x numpy's
 
     def el_deg_raised(self, raise_m: float) -> NDArray[np.float32]:
         """The boundary [deg] (n_outdoor, n_az) seen from ``raise_m`` [m] above the grid points, from the
@@ -419,9 +418,7 @@ class DecodedTile:
         inv = self._expand(self._coeffs[1])
         t -= np.float32(raise_m) * np.maximum(inv, np.float32(0.0))
         np.maximum(t, np.float32(0.0), out=t)
-        np.arctan(t, out=t)
-        t *= np.float32(180.0 / np.pi)
-        return t
+        return atan_deg_inplace(t)
 
     @cached_property
     def dist_m(self) -> NDArray[np.float32]:
