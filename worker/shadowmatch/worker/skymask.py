@@ -179,7 +179,8 @@ def skymask(
     there are more than :data:`CULL_MIN_EDGES` edges; below that they cost more than they save),
     ``False`` visits every edge (for checks); ``values=False`` skips ``el_deg``/``dist_m`` and
     ``bins=False`` ``bin_edge`` (the build only needs the runs); ``warm`` (default: with the culls)
-    the warm start, ``tile_cull`` (default: with the culls) :func:`candidate_edges`; ``visit`` the
+    the warm start, ``tile_cull`` :func:`candidate_edges` (default: on, or as ``cull`` when that is
+    given: ``cull=False`` alone visits every edge); ``visit`` the
     order in which points are processed (a permutation; results do not depend on it, speed does:
     :func:`serpentine` for a tile). Returns a :class:`SkymaskResult` whose ``bin_edge`` and
     ``run_edges`` index ``edges``.
@@ -197,12 +198,13 @@ def skymask(
     out_dist = np.full((n_p if values else 0, n_az), np.inf, dtype=np.float32)
     if n_p == 0 or len(edges) == 0:
         return _all_sky(out_idx, out_el, out_dist, n_p, n_az, {})
+    explicit = cull is not None
     if cull is None:
         cull = len(edges) > CULL_MIN_EDGES
     if warm is None:
         warm = bool(cull)
-    if tile_cull is None:
-        tile_cull = bool(cull)
+    if tile_cull is None:  # cheap at any size (TST, 274 edges, grid culls off: 11 % less kernel time)
+        tile_cull = bool(cull) if explicit else True
     stats = np.zeros(8, dtype=np.int64)
     keep = np.arange(len(edges), dtype=np.int64)
     if tile_cull:
