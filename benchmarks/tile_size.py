@@ -231,6 +231,14 @@ def main() -> int:
     base = rate(base_decode)
     dec_el = rate(lambda: [decode_tile(p).el_deg for p in payloads])
     dec_all = rate(lambda: [(lambda d: (d.el_deg, d.dist_m))(decode_tile(p)) for p in payloads])
+
+    def numpy_atan_el(d) -> np.ndarray:  # the decoder's elevations before the fast arctangent
+        t = np.maximum(d._expand(d._coeffs[0]), np.float32(0.0))
+        np.arctan(t, out=t)
+        t *= np.float32(180.0 / np.pi)
+        return t
+
+    dec_np = rate(lambda: [numpy_atan_el(decode_tile(p)) for p in payloads])
     print()
     print("speed on one core (CPU time, best of 3):")
     print(f"encode v1 (zstd-19)                 {enc:12,.0f} boundaries/s")
@@ -239,6 +247,8 @@ def main() -> int:
     print(f"decode baseline: per-azimuth zstd   {base:12,.0f} boundaries/s   (elevations only, 0.5° steps)")
     print(f"decode v1, elevations               {dec_el:12,.0f} boundaries/s   ({dec_el / base:.2f}× baseline; target ≥ 200,000)")
     print(f"decode v1, elevations + distances   {dec_all:12,.0f} boundaries/s   ({dec_all / base:.2f}× baseline)")
+    print(f"decode v1, elevations, numpy arctan {dec_np:12,.0f} boundaries/s   ({dec_np / base:.2f}× baseline; "
+          f"the fast arctangent: {dec_el / dec_np:.2f}×)")
     print(f"v1 bytes per outdoor boundary  {v1 / n_out:12.2f}            (zstd-19; "
           f"{v1_build / n_out:.2f} at the build's zstd-{BUILD_ZSTD_LEVEL}; target ≤ 18, incl. distances)")
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
