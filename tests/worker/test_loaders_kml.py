@@ -178,7 +178,7 @@ def test_only_nan_polygons_is_an_error_listing_what_was_skipped(tmp_path: Path) 
     p = tmp_path / "nan.kml"
     p.write_text(
         KML_HEAD + "<Placemark><name>n</name><Polygon><extrude>1</extrude><altitudeMode>absolute</altitudeMode>"
-        "<outerBoundaryIs><LinearRing><coordinates>114.0,22.0,5 nan,22.1,5 114.1,22.1,5 114.0,22.0,5</coordinates>"
+        "<outerBoundaryIs><LinearRing><coordinates>114.0,22.0,5 nan,22.0001,5 114.0001,22.0001,5 114.0,22.0,5</coordinates>"
         "</LinearRing></outerBoundaryIs></Polygon></Placemark>"
         f"<Placemark><name>ok</name><Polygon><extrude>1</extrude><altitudeMode>absolute</altitudeMode><outerBoundaryIs><LinearRing><coordinates>{_square(114.0, 22.0, 0.0001, 9)}</coordinates></LinearRing></outerBoundaryIs></Polygon></Placemark>"
         + KML_TAIL
@@ -188,7 +188,7 @@ def test_only_nan_polygons_is_an_error_listing_what_was_skipped(tmp_path: Path) 
     p2 = tmp_path / "allnan.kml"
     p2.write_text(
         KML_HEAD + "<Placemark><name>n</name><Polygon><extrude>1</extrude><altitudeMode>absolute</altitudeMode>"
-        "<outerBoundaryIs><LinearRing><coordinates>114.0,22.0,5 nan,22.1,5 114.1,22.1,5 114.0,22.0,5</coordinates>"
+        "<outerBoundaryIs><LinearRing><coordinates>114.0,22.0,5 nan,22.0001,5 114.0001,22.0001,5 114.0,22.0,5</coordinates>"
         "</LinearRing></outerBoundaryIs></Polygon></Placemark>" + KML_TAIL
     )
     with pytest.raises(ModelError, match=r"allnan\.kml: no usable buildings \(1 × NaN"):
