@@ -10,7 +10,7 @@ Anchor (Wang, Groves & Ziebart 2013): 500 m × 500 m at 1 m spacing estimated at
 and under 4 days optimised on a 2.67 GHz CPU. Targets here (2 cores): TST ≤ 10 s wall (exact LoD1
 kernel), meshes ≥ 2,000 outdoor points/s, peak memory ≤ 2 GB, 10× area ≈ ≤ 10× time.
 
-Usage: ``python benchmarks/build_speed.py [--workers 2] [--skip-scaling]``; data from
+Usage: ``python benchmarks/build_speed.py [--workers 2] [--skip-scaling] [--baseline-level 19]``; data from
 ``$SHADOWMATCH_DATA`` (default ``../shared/data`` beside the repo); skips cleanly without it.
 """
 
@@ -48,14 +48,16 @@ def cpu_s() -> float:
     return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
 
-def run_build(label: str, model, workers: int) -> dict:
-    from shadowmatch.worker.build import build_archive
+def run_build(label: str, model, workers: int, zstd_level: int | None = None) -> dict:
+    from shadowmatch.worker.build import BUILD_ZSTD_LEVEL, build_archive
+
+    zstd_level = BUILD_ZSTD_LEVEL if zstd_level is None else zstd_level
 
     with tempfile.TemporaryDirectory(prefix="sm-bench-") as d:
         out = Path(d) / "bench.pmtiles"
         c0 = cpu_s()
         t0 = time.perf_counter()
-        rep = build_archive(model, out, workers=workers, progress=False)
+        rep = build_archive(model, out, workers=workers, progress=False, zstd_level=zstd_level)
         wall = time.perf_counter() - t0
         cpu = cpu_s() - c0
     row = {
@@ -71,7 +73,7 @@ def run_build(label: str, model, workers: int) -> dict:
         "cpu_s": cpu,
     }
     print(
-        f"{label:<28} tiles {row['tiles']:5d}  grid {row['grid_points']:>10,}  outdoor {row['outdoor_points']:>10,}  "
+        f"{label:<28} zstd-{zstd_level} tiles {row['tiles']:5d}  grid {row['grid_points']:>10,}  outdoor {row['outdoor_points']:>10,}  "
         f"wall {wall:7.2f} s  {row['outdoor_per_s']:>9,.0f} outdoor pt/s  {row['bytes_per_boundary']:5.1f} B/boundary  "
         f"archive {row['archive_mb']:6.2f} MB  peak mem {row['peak_mb']:6.0f} MB\n"
         f"{'':<28} CPU {cpu:7.2f} s (self + workers): {rep.n_outdoor / cpu:,.0f} outdoor pt per CPU-second; "
@@ -137,12 +139,15 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--skip-scaling", action="store_true")
+    ap.add_argument("--baseline-level", type=int, default=19,
+                    help="also build TST at this zstd level first (the level before BUILD_ZSTD_LEVEL; 0: skip)")
     ap.add_argument("--scale-sizes", default="400,1265", help="synthetic city sides [m] (default: area × 10)")
     args = ap.parse_args()
     d = data_dir()
     tst = d / "hk_tst/model/demo_HK_TST_fix.kml"
     zurich = d / "cityjson/zurich_subset_lod2.json"
-    print(f"build_speed: {args.workers} workers, {os.cpu_count()} CPUs, data {d}")
+    print(f"build_speed: {args.workers} workers, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}, "
+          f"data {d}")
     cold, warm = compile_times()
     print(f"numba kernel: first result after {cold:.2f} s cold (empty cache), {warm:.2f} s warm (cache=True)")
 
@@ -151,6 +156,8 @@ def main() -> int:
     rows = []
     if tst.exists():
         model = load_model(tst)
+        if args.baseline_level:  # the same build at the former zstd level, in the same run
+            run_build(f"TST KML, zstd-{args.baseline_level} (before)", model, args.workers, args.baseline_level)
         rows.append(run_build("TST KML LoD1 (exact prisms)", model, args.workers))
         k, b = baseline_ratio(model)
         print(f"  kernel {k:,.0f} outdoor pt/s on one core vs brute-force numpy reference {b:,.0f} pt/s: "
