@@ -74,7 +74,7 @@ KERNEL_VERSION = 2
 BUILD_ZSTD_LEVEL = 9
 """The tiles' zstd level, chosen by measured bytes and CPU per boundary (``benchmarks/build_profile.py
 --levels``, docs/worker.md): level 9 encodes 8-9x faster than level 19 (about 3.5 against 30 µs per
-outdoor point, well below the kernel's 15-40 µs) for tiles 10-16 % larger (TST 9.4 against 8.1 B per
+outdoor point, well below the kernel's 15-40 µs) for tiles 10-19 % larger (TST 9.4 against 8.1 B per
 boundary, the dense district 13.3 against 12.1); between 9 and 15 the bytes barely fall."""
 
 
