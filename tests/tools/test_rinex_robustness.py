@@ -14,7 +14,7 @@ from shadowmatch.gnss.pipeline import rinex_epochs
 from shadowmatch.gnss.rinex import read_obs
 from tests.conftest import require
 from tests.support.datafiles import DATA
-from tests.support.fuzzing import _rinex3_epochs
+from tests.tools.fuzzing import _rinex3_epochs
 
 TST = DATA / "hk_tst" / "static_2020"
 GEO = DATA / "rinex" / "georinex"
