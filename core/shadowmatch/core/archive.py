@@ -16,7 +16,6 @@ import functools
 import hashlib
 import json
 import math
-import mmap
 import os
 import tempfile
 import threading
@@ -36,18 +35,22 @@ from pmtiles.tile import (
 )
 from pmtiles.writer import Writer
 
+from shadowmatch.core.bytesource import ByteSource, FileSource
 from shadowmatch.core.errors import ArchiveError, TileFormatError
 from shadowmatch.core.tileformat import FORMAT_VERSION, DecodedTile, decode_tile, verify_tile
 from shadowmatch.core.tiles import TileId, TileScheme
 
 __all__ = [
+    "EXPANDED_PLANES",
     "MAX_ADDRESSED_TILES",
     "MAX_DIRECTORY_BYTES",
     "MAX_METADATA_BYTES",
     "REQUIRED_METADATA",
     "ArchiveReader",
     "ArchiveWriter",
+    "ByteSource",
     "TileSource",
+    "decoded_tile_bytes",
     "etag_of",
 ]
 
@@ -87,6 +90,23 @@ class TileSource(Protocol):
     def scheme(self) -> TileScheme: ...
 
     def get_decoded(self, tile: TileId) -> DecodedTile | None: ...
+
+
+EXPANDED_PLANES = 4
+"""(n_outdoor, n_az) float32 arrays a decoded tile may grow once matching uses it: its boundary and edge
+distances (``DecodedTile.el_deg``, ``dist_m``) and its sky's boundary and reduced boundary
+(:class:`~shadowmatch.core.visibility.TileSky`)."""
+
+
+def decoded_tile_bytes(tile: DecodedTile) -> int:
+    """What a decoded tile holds at most once matching has used it [bytes]: its compact arrays (runs, their
+    coefficients, point positions) plus :data:`EXPANDED_PLANES` expanded (n_outdoor, n_az) float32 arrays.
+    The reader's LRU counts this against its byte budget."""
+    tb = tile.boundaries
+    compact = sum(a.nbytes for a in (tb.outdoor, tb.ground_h_m, tb.edges_m, tb.run_counts, tb.run_lengths,
+                                     tb.run_edges, tile.point_index, tile.east_m, tile.north_m, tile.lon_deg,
+                                     tile.lat_deg, *tile._coeffs))
+    return compact + EXPANDED_PLANES * 4 * len(tile.point_index) * tb.n_az
 
 
 class ArchiveWriter:
@@ -312,7 +332,12 @@ def _check_metadata(meta: Any) -> None:
 class ArchiveReader:
     """Read an archive through a memory map; decoded tiles are kept in a bounded LRU (thread-safe).
 
-    ``cache_tiles``: how many decoded tiles to keep (each about 10 MB for 5,000 outdoor points).
+    ``source``: a path (memory-mapped, :class:`~shadowmatch.core.bytesource.FileSource`) or any
+    :class:`~shadowmatch.core.bytesource.ByteSource` (e.g. the server's HTTP range reader).
+    ``cache_tiles``: how many decoded tiles to keep; ``cache_bytes``: what they may hold at most
+    (:func:`decoded_tile_bytes`: ~29 MB once matched for 5,000 outdoor points × 360 bins; None: no byte
+    bound). Whichever is reached first evicts the least recently used tile (the last one used is always
+    kept); an evicted tile is decoded again from its payload when next asked for.
 
     Opening checks everything but the tile payloads: the header and that its sections lie inside the
     file, the metadata (JSON, the keys and types the project reads), every directory entry (at the
@@ -323,38 +348,50 @@ class ArchiveReader:
     :class:`TileFormatError`).
     """
 
-    def __init__(self, path: str | os.PathLike[str], *, cache_tiles: int = 64) -> None:
-        self.path = Path(path)
-        try:
-            self._file = open(self.path, "rb")
-        except OSError as exc:
-            raise ArchiveError(f"cannot open archive {self.path}: {exc.strerror}") from None
-        try:
-            self._map = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
-        except (ValueError, OSError):
-            self._file.close()
-            raise ArchiveError(f"{self.path} is empty, not a PMTiles archive") from None
+    def __init__(self, source: str | os.PathLike[str] | ByteSource, *, cache_tiles: int = 64,
+                 cache_bytes: int | None = None) -> None:
+        self.path: Path | str  # a local path, or the URL of a remote source
+        if isinstance(source, ByteSource):
+            self._src: ByteSource = source
+            self.path = Path(source.name) if "://" not in source.name else source.name
+        else:
+            self._src = FileSource(source)
+            self.path = Path(source)
         try:
             self._open()
         except _Corrupt as exc:
             self.close()
             raise ArchiveError(f"{self.path}: corrupt PMTiles {exc.part}: {exc.problem}") from None
+        except ArchiveError:  # the source's own (a network failure, a closed source): already says what
+            self.close()
+            raise
         except Exception as exc:  # the last resort: whatever a damaged file trips, name it
             self.close()
             raise ArchiveError(f"{self.path}: cannot read the archive ({type(exc).__name__}: {exc})") from None
         self._scheme = TileScheme(int(self.metadata["zoom"]), int(self.metadata["points_per_side"]))
-        self._cache: OrderedDict[TileId, DecodedTile] = OrderedDict()
+        self._cache: OrderedDict[TileId, tuple[DecodedTile, int]] = OrderedDict()
         self._cache_tiles = max(1, cache_tiles)
+        self._cache_bytes_max = cache_bytes
+        self._cache_bytes = 0
         self._lock = threading.Lock()
         self.cache_hits = 0
         self.cache_misses = 0
 
+    @property
+    def source(self) -> ByteSource:
+        """Where the bytes come from (:mod:`shadowmatch.core.bytesource`)."""
+        return self._src
+
+    def _read(self, offset: int, length: int) -> bytes:
+        return self._src.read(offset, length)
+
     def _open(self) -> None:
-        size = len(self._map)
-        if size < 127 or self._map[:7] != b"PMTiles":
+        size = self._src.size
+        head = self._read(0, min(size, 16384))  # the header, and with it (usually) the root directory
+        if size < 127 or head[:7] != b"PMTiles":
             raise _Corrupt("header", "not a PMTiles archive (no PMTiles magic in its first 127 bytes)")
         try:
-            self.header = deserialize_header(self._map[:127])
+            self.header = deserialize_header(head[:127])
         except Exception as exc:  # pmtiles' own errors, ValueError for unknown enums
             raise _Corrupt("header", f"not a PMTiles v3 header ({type(exc).__name__}: {exc})") from None
         h = self.header
@@ -363,7 +400,7 @@ class ArchiveReader:
             if off + n > size:
                 raise _Corrupt("header", f"its {name} section (bytes {off}..{off + n}) lies beyond the end of "
                                          f"the file ({size} bytes): truncated or corrupt")
-        meta_raw = _inflate(self._map[h["metadata_offset"]: h["metadata_offset"] + h["metadata_length"]],
+        meta_raw = _inflate(self._section(head, h["metadata_offset"], h["metadata_length"]),
                             h["internal_compression"], "metadata", MAX_METADATA_BYTES)
         try:
             meta = json.loads(meta_raw.decode("utf-8"))
@@ -375,16 +412,25 @@ class ArchiveReader:
         self._first_id = zxy_to_tileid(zoom, 0, 0)
         self._end_id = zxy_to_tileid(zoom + 1, 0, 0)
         self._dir: dict[int, tuple[int, int]] = {}
+        self._head = head
         self._read_directory(h["root_offset"], h["root_length"], 0, "root directory")
+        del self._head
         want = int(h["addressed_tiles_count"])
         if want and want != len(self._dir):
             raise _Corrupt("header", f"addresses {want} tiles, its directories {len(self._dir)}")
+
+    def _section(self, head: bytes, offset: int, length: int) -> bytes:
+        """Bytes ``offset..offset + length``: from the first read when it holds them, else read."""
+        if offset + length <= len(head):
+            return head[offset : offset + length]
+        return self._read(offset, length)
 
     def _read_directory(self, offset: int, length: int, depth: int, part: str) -> None:
         if depth > 3:
             raise _Corrupt(part, "directories nest deeper than 3 levels")
         h = self.header
-        data = _inflate(self._map[offset: offset + length], h["internal_compression"], part, MAX_DIRECTORY_BYTES)
+        data = _inflate(self._section(self._head, offset, length), h["internal_compression"], part,
+                        MAX_DIRECTORY_BYTES)
         leaf_end, tiles_end = h["leaf_directory_length"], h["tile_data_length"]
         for tile_id, off, n, run in _directory_entries(data, part):
             if run == 0:  # a leaf directory
@@ -425,17 +471,23 @@ class ArchiveReader:
     @property
     def closed(self) -> bool:
         """True once :meth:`close` was called: reads then raise :class:`ArchiveError`."""
-        return bool(self._map.closed)
+        return bool(self._src.closed)
+
+    def payload_span(self, tile: TileId) -> tuple[int, int] | None:
+        """(offset, length) [bytes] of the tile's payload in the archive, or None if it holds no such tile."""
+        if not isinstance(tile, tuple) or len(tile) != 3:
+            return None
+        z, x, y = tile
+        if not (type(z) is int and type(x) is int and type(y) is int):
+            z, x, y = int(z), int(x), int(y)
+        if not (0 <= z <= 30 and 0 <= x < (1 << z) and 0 <= y < (1 << z)):
+            return None
+        return self._dir.get(_tile_key(z, x, y))
 
     def get_payload(self, tile: TileId) -> bytes | None:
         """The tile's stored bytes, or None if the archive has no such tile (:class:`ArchiveError` once closed)."""
-        if tile not in self:
-            return None
-        off, n = self._dir[_tile_key(*tile)]
-        try:
-            return self._map[off : off + n]
-        except ValueError:  # mmap closed
-            raise ArchiveError(f"{self.path}: the archive is closed") from None
+        span = self.payload_span(tile)
+        return None if span is None else self._src.read(*span)
 
     def get_decoded(self, tile: TileId) -> DecodedTile | None:
         """The decoded tile (from the LRU when it is there), or None if absent.
@@ -448,17 +500,35 @@ class ArchiveReader:
             if hit is not None:
                 self._cache.move_to_end(t)
                 self.cache_hits += 1
-                return hit
+                return hit[0]
         payload = self.get_payload(t)
         if payload is None:
             return None
         decoded = decode_tile(payload, scheme=self._scheme)
+        cost = decoded_tile_bytes(decoded)
         with self._lock:
             self.cache_misses += 1
-            self._cache[t] = decoded
-            while len(self._cache) > self._cache_tiles:
-                self._cache.popitem(last=False)
+            old = self._cache.pop(t, None)
+            if old is not None:
+                self._cache_bytes -= old[1]
+            self._cache[t] = (decoded, cost)
+            self._cache_bytes += cost
+            limit = self._cache_bytes_max
+            while len(self._cache) > 1 and (len(self._cache) > self._cache_tiles
+                                            or (limit is not None and self._cache_bytes > limit)):
+                _, (_, c) = self._cache.popitem(last=False)
+                self._cache_bytes -= c
         return decoded
+
+    @property
+    def cache_bytes(self) -> int:
+        """What the decoded tiles in the LRU may hold at most [bytes] (:func:`decoded_tile_bytes` each)."""
+        return self._cache_bytes
+
+    @property
+    def cache_len(self) -> int:
+        """Decoded tiles in the LRU."""
+        return len(self._cache)
 
     def iter_payloads(self) -> Iterator[tuple[TileId, bytes]]:
         """(tile, payload) for every tile, in tile-id order."""
@@ -469,8 +539,7 @@ class ArchiveReader:
 
     def close(self) -> None:
         with contextlib.suppress(Exception):
-            self._map.close()
-        self._file.close()
+            self._src.close()
 
     def __enter__(self) -> ArchiveReader:
         return self

@@ -13,6 +13,8 @@
     │   ├── UnsupportedVersionError a version this code does not read (e.g. from the future)
     │   └── ChecksumError          the checksum does not match: the bytes are corrupt
     ├── ArchiveError               an archive that cannot be opened, read or written
+    │   ├── ArchiveSourceError     its bytes cannot be fetched from where it is kept (server down, 404,
+    │   │                          Range ignored, a truncated answer, the file changed since it was opened)
     │   └── TileNotFoundError      the archive has no such tile
     └── MatchError                 matching cannot produce a fix (no candidates, no satellites)
 
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 __all__ = [
     "ArchiveError",
+    "ArchiveSourceError",
     "BadMagicError",
     "ChecksumError",
     "GeodesyError",
@@ -80,6 +83,11 @@ class ChecksumError(TileFormatError):
 
 class ArchiveError(ShadowMatchError):
     """An archive that cannot be opened, read or written."""
+
+
+class ArchiveSourceError(ArchiveError):
+    """An archive's bytes cannot be fetched from where it is kept: a remote server down or answering an
+    error, ignoring ``Range``, answering short, or the file changed since it was opened (its ETag)."""
 
 
 class TileNotFoundError(ArchiveError, KeyError):

@@ -18,8 +18,9 @@ No compression middleware: tile payloads are compressed already and go out as st
 
 from __future__ import annotations
 
+import functools
 import logging
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -34,6 +35,7 @@ from shadowmatch.core.wire import (
     IF_NONE_MATCH_HEADER,
     REQUEST_ID_HEADER,
     RETRY_AFTER_HEADER,
+    TILE_PATH,
 )
 from shadowmatch.server.datasets import DatasetRegistry
 from shadowmatch.server.errors import install_exception_handlers
@@ -55,6 +57,9 @@ from shadowmatch.server.state import ServerState
 __all__ = ["ShadowMatchAPI", "app_from_env", "create_app"]
 
 log = logging.getLogger("shadowmatch.server")
+
+RawGet = Callable[[str, list[tuple[bytes, bytes]]], tuple[int, list[tuple[bytes, bytes]], bytes] | None]
+"""``raw_get(path, headers) -> (status, headers, body) | None``: a GET answered without ASGI, or None."""
 
 API_VERSION = "1.0.0"
 
@@ -95,6 +100,8 @@ class ShadowMatchAPI(FastAPI):
     """
 
     front: ASGIApp | None = None
+    raw_get: RawGet | None = None
+    """The tile fast path without ASGI, for :mod:`shadowmatch.server.protocol` (None: off)."""
 
     async def asgi_core(self, scope: Scope, receive: Receive, send: Send) -> None:
         await super().__call__(scope, receive, send)
@@ -109,7 +116,7 @@ class ShadowMatchAPI(FastAPI):
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A configured app. Opens (and, by default, verifies) every archive in ``settings.archives``."""
     settings = settings if settings is not None else Settings()
-    datasets = DatasetRegistry(settings.archive_specs(), cache_tiles=settings.cache_tiles)
+    datasets = DatasetRegistry(settings.archive_specs(), cache_tiles=settings.cache_tiles, settings=settings)
     if settings.verify == "startup":
         for ds in datasets:
             ds.verify()
@@ -155,8 +162,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # the fast path skips FastAPI's layers entirely.
     front: ASGIApp = BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes,
                                          read_timeout_s=settings.read_timeout_s)
-    if settings.tile_fast_path:
-        front = TileFastPath(front, state=state)
+    fast = TileFastPath(front, state=state) if settings.tile_fast_path else None
+    if fast is not None:
+        front = fast
     if settings.cors_origins:
         front = CORSMiddleware(
             front,
@@ -166,7 +174,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             expose_headers=[ETAG_HEADER, "Cache-Control", RETRY_AFTER_HEADER, REQUEST_ID_HEADER],
             max_age=600,
         )
-    app.front = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
+    ctx = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
+    app.front = ctx
+    if fast is not None and settings.tile_raw_path:
+        app.raw_get = functools.partial(ctx.raw_get, answer=fast.raw, template=TILE_PATH)
     return app
 
 

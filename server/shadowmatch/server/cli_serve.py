@@ -76,7 +76,7 @@ def _serve(args: argparse.Namespace) -> int:
     if not settings.archives:
         raise InputError("no archives to serve: give ARCHIVE paths or set SHADOWMATCH_ARCHIVES")
     for spec in settings.archive_specs():
-        if not spec.path.is_file():
+        if not spec.is_url and not spec.path.is_file():
             raise InputError(f"archive {spec.path} (dataset {spec.id!r}) does not exist")
 
     configure_logging(level=logging.INFO, as_json=settings.log_format == "json")

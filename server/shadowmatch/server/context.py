@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import random
 import re
-import secrets
 from contextvars import ContextVar
 
 __all__ = ["REQUEST_ID_RE", "get_request_id", "new_request_id", "request_id_var"]
@@ -19,6 +20,12 @@ def get_request_id() -> str | None:
     return request_id_var.get()
 
 
+_ids = random.Random(os.urandom(16))
+os.register_at_fork(after_in_child=lambda: _ids.seed(os.urandom(16)))  # a forked worker: its own sequence
+
+
 def new_request_id() -> str:
-    """A fresh random id: 16 hex characters."""
-    return secrets.token_hex(8)
+    """A fresh random id: 16 hex characters (64 bits from a generator seeded per process from the OS's
+    randomness: no system call per request, as ``secrets`` makes; ids are for telling requests apart, not
+    secrets)."""
+    return f"{_ids.getrandbits(64):016x}"

@@ -1,4 +1,5 @@
-"""The served datasets: archives opened once (memory-mapped), looked up by id in a dict.
+"""The served datasets: archives opened once (memory-mapped, or by URL through :mod:`shadowmatch.server.remote`),
+looked up by id in a dict.
 
 Dataset ids come only from the configuration (file stem or ``id=path``); a request's id is a dict key
 and is never joined into a path, so no request can reach a file outside the configured archives.
@@ -12,12 +13,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import anyio
+
 from shadowmatch.core.archive import ArchiveReader, etag_of
+from shadowmatch.core.bytesource import FileSource
 from shadowmatch.core.errors import TileFormatError
 from shadowmatch.core.tileformat import verify_tile
 from shadowmatch.core.tiles import TileId
 from shadowmatch.server.errors import BadRequestError, DatasetNotFoundError
-from shadowmatch.server.settings import ArchiveSpec
+from shadowmatch.server.remote import open_source
+from shadowmatch.server.settings import ArchiveSpec, Settings
 
 __all__ = ["Dataset", "DatasetRegistry"]
 
@@ -31,7 +36,7 @@ class Dataset:
     """One served archive. ``etag(tile)`` is computed once per tile and kept."""
 
     id: str
-    path: Path
+    path: Path | str
     reader: ArchiveReader
     verified: bool = False
     n_corrupt: int = 0
@@ -47,9 +52,35 @@ class Dataset:
     def build_id(self) -> str:
         return str(self.metadata.get("build_id", ""))
 
+    @property
+    def is_local(self) -> bool:
+        """True for a memory-mapped local file: reading a payload never waits on the network."""
+        return isinstance(self.reader.source, FileSource)
+
     def payload(self, tile: TileId) -> bytes | None:
-        """The stored payload, or None when the archive has no such tile."""
+        """The stored payload, or None when the archive has no such tile (may read the network: not on the
+        event loop for a remote archive, see :meth:`payload_nowait`)."""
         return self.reader.get_payload(tile)
+
+    def payload_nowait(self, tile: TileId) -> bytes | bool | None:
+        """The payload if it can be had without waiting on the network (a local file, or a remote archive's
+        block cache holding it), None when the archive has no such tile, False when it needs a fetch."""
+        if self.is_local:
+            return self.reader.get_payload(tile)
+        span = self.reader.payload_span(tile)
+        if span is None:
+            return None
+        peek = getattr(self.reader.source, "read_cached", None)
+        hit = peek(*span) if peek is not None else None
+        return hit if hit is not None else False
+
+    async def payload_async(self, tile: TileId) -> bytes | None:
+        """:meth:`payload` for async code: a fetch from a remote archive runs in a worker thread."""
+        p = self.payload_nowait(tile)
+        if p is False:
+            return await anyio.to_thread.run_sync(self.payload, tile)
+        assert p is None or isinstance(p, bytes)
+        return p
 
     def info(self, tile: TileId, payload: bytes | None = None) -> tuple[int, str] | None:
         """(size [bytes], strong ETag (:func:`etag_of`)) of a tile, cached; None when absent."""
@@ -107,15 +138,28 @@ class Dataset:
 class DatasetRegistry:
     """Opens the configured archives; ``get(id)`` looks one up (404 for an unknown id)."""
 
-    def __init__(self, specs: list[ArchiveSpec], *, cache_tiles: int = 64) -> None:
+    def __init__(self, specs: list[ArchiveSpec], *, cache_tiles: int = 64, settings: Settings | None = None) -> None:
         self._by_id: dict[str, Dataset] = {}
         self._cache_tiles = cache_tiles
+        self._settings = settings
         try:
             for spec in specs:
-                reader = ArchiveReader(spec.path, cache_tiles=cache_tiles)
-                self._by_id[spec.id] = Dataset(spec.id, spec.path.resolve(), reader)
+                where: Path | str = spec.location if spec.is_url else spec.path.resolve()
+                self._by_id[spec.id] = Dataset(spec.id, where, self._open(where))
         except BaseException:
             self.close()
+            raise
+
+    def _open(self, where: Path | str) -> ArchiveReader:
+        st = self._settings
+        if st is None:
+            return ArchiveReader(where, cache_tiles=self._cache_tiles)
+        source = open_source(str(where), block_bytes=st.remote_block_kib * 1024,
+                             cache_bytes=round(st.remote_cache_mb * 2**20), timeout_s=st.remote_timeout_s)
+        try:
+            return ArchiveReader(source, cache_tiles=self._cache_tiles, cache_bytes=round(st.cache_mb * 2**20))
+        except BaseException:
+            source.close()
             raise
 
     def __iter__(self):  # type: ignore[no-untyped-def]
@@ -157,7 +201,7 @@ class DatasetRegistry:
         clients do); verification results are kept."""
         for d in self._by_id.values():
             if d.reader.closed:
-                d.reader = ArchiveReader(d.path, cache_tiles=self._cache_tiles)
+                d.reader = self._open(d.path)
 
     def close(self) -> None:
         for d in self._by_id.values():

@@ -36,6 +36,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from shadowmatch.core.errors import (
     ArchiveError,
+    ArchiveSourceError,
     InputError,
     MatchError,
     ObservationError,
@@ -140,6 +141,7 @@ EXCEPTION_STATUS: dict[type[BaseException], tuple[int, str]] = {
     PayloadTooLargeError: (413, "payload_too_large"),
     UnsupportedMediaTypeError: (415, "unsupported_media_type"),
     NotReadyError: (503, "not_ready"),
+    ArchiveSourceError: (503, "archive_unavailable"),
     TileFormatError: (500, "archive_error"),
     ArchiveError: (500, "archive_error"),
     ShadowMatchError: (500, "internal_error"),
@@ -280,7 +282,9 @@ async def _on_shadowmatch(request: Request, exc: Exception) -> JSONResponse:
         headers[RETRY_AFTER_HEADER] = str(exc.retry_after_s)
     if isinstance(exc, AuthMissingError):
         headers["WWW-Authenticate"] = f'ApiKey header="{API_KEY_HEADER}"'
-    if status >= 500:
+    if isinstance(exc, ArchiveSourceError):  # not a bug here: where the archive is kept failed; say what, once
+        log.error("archive unavailable: %s", exc, extra={"request_id": get_request_id()})
+    elif status >= 500:
         log.error("request failed: %s", exc, exc_info=exc, extra={"request_id": get_request_id()})
     detail = exc.detail if isinstance(exc, FieldError) else None
     return error_response(status, code, str(exc), detail, headers or None)

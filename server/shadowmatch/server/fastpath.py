@@ -12,8 +12,10 @@ paths give identical responses. ``SHADOWMATCH_TILE_FAST_PATH=false`` turns it of
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from types import SimpleNamespace
 
+from shadowmatch.core.errors import ShadowMatchError
 from shadowmatch.core.tiles import TileId
 from shadowmatch.core.wire import (
     API_KEY_HEADER,
@@ -22,6 +24,7 @@ from shadowmatch.core.wire import (
     TILE_MEDIA_TYPE,
     TILE_PATH,
 )
+from shadowmatch.server.datasets import Dataset
 from shadowmatch.server.errors import (
     AuthInvalidError,
     AuthMissingError,
@@ -39,6 +42,8 @@ _TILE_RE = re.compile("^" + TILE_PATH.format(dataset=r"([^/]{1,64})", z=f"({COOR
                                               y=f"({COORD_PATTERN})") + "$")
 _ROUTE = SimpleNamespace(path_format=TILE_PATH)
 _CT = TILE_MEDIA_TYPE.encode()
+_MAX_MEMO = 1 << 16
+"""Tile paths and tiles' header blocks remembered (each memo is emptied when it reaches this size)."""
 _API_KEY = API_KEY_HEADER.lower().encode()
 _IF_NONE_MATCH = IF_NONE_MATCH_HEADER.lower().encode()
 
@@ -48,24 +53,39 @@ class TileFastPath:
         self.app = app
         self.st = state
         self._cache_control = f"public, max-age={state.settings.tile_max_age_s}, immutable".encode()
+        self._targets: dict[str, tuple[Dataset, TileId] | None] = {}
+        self._headers: dict[tuple[str, TileId], tuple[str, list[tuple[bytes, bytes]], list[tuple[bytes, bytes]]]] = {}
 
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope.get("method") != "GET":
-            await self.app(scope, receive, send)
-            return
-        m = _TILE_RE.match(scope.get("path", ""))
-        if m is None:
-            await self.app(scope, receive, send)
-            return
+    def _target(self, path: str) -> tuple[Dataset, TileId] | None:
+        """The dataset and tile a tile path names, if it is one the fast path may answer (memoised)."""
+        try:
+            return self._targets[path]
+        except KeyError:
+            pass
+        m = _TILE_RE.match(path)
+        out: tuple[Dataset, TileId] | None = None
+        if m is not None:
+            ds = self.st.datasets.find(m.group(1))
+            z, x, y = int(m.group(2)), int(m.group(3)), int(m.group(4))
+            if ds is not None and z <= MAX_ZOOM and x < (1 << z) and y < (1 << z):
+                out = (ds, TileId(z, x, y))
+        if len(self._targets) >= _MAX_MEMO:
+            self._targets.clear()
+        self._targets[path] = out
+        return out
+
+    def plan(self, path: str, headers: Iterable[tuple[bytes, bytes]]) -> tuple[Dataset, TileId, str | None, str | None] | None:
+        """(dataset, tile, If-None-Match, key label) when this is a tile GET the fast path may answer, else
+        None (the route answers: other paths, unknown datasets, coordinates out of range, bad keys, a bad
+        If-None-Match)."""
+        target = self._target(path)
+        if target is None:
+            return None
         st = self.st
-        ds = st.datasets.find(m.group(1))
-        z, x, y = int(m.group(2)), int(m.group(3)), int(m.group(4))
-        if ds is None or z > MAX_ZOOM or x >= (1 << z) or y >= (1 << z):
-            await self.app(scope, receive, send)
-            return
+        ds, tile = target
         api_keys: list[str] = []
         inms: list[str] = []
-        for k, v in scope.get("headers", ()):
+        for k, v in headers:
             if k == _API_KEY:
                 api_keys.append(v.decode("latin-1"))
             elif k == _IF_NONE_MATCH:
@@ -75,8 +95,40 @@ class TileFastPath:
             label = st.keys.check_all(api_keys)
             inm = if_none_match_of(inms)
         except (AuthMissingError, AuthInvalidError, FieldError):
-            await self.app(scope, receive, send)  # the route answers 401/403/422 in the usual shape
+            return None
+        return ds, tile, inm, label
+
+    def answer(self, ds: Dataset, tile: TileId, payload: bytes, inm: str | None) -> tuple[int, list[tuple[bytes, bytes]], bytes]:
+        """(status, headers, body) of a tile the archive holds (200, or 304 for a matching If-None-Match),
+        counted in the metrics."""
+        key = (ds.id, tile)
+        hit = self._headers.get(key)
+        if hit is None:
+            info = ds.info(tile, payload)
+            assert info is not None
+            h304 = [(b"etag", info[1].encode()), (b"cache-control", self._cache_control)]
+            h200 = [*h304, (b"content-length", str(len(payload)).encode()), (b"content-type", _CT)]
+            hit = (info[1], h200, h304)
+            if len(self._headers) >= _MAX_MEMO:
+                self._headers.clear()
+            self._headers[key] = hit
+        etag, h200, h304 = hit
+        if inm is not None and etag_matches(inm, etag):
+            self.st.metrics.tile_served(ds.id, "304")
+            return 304, list(h304), b""
+        self.st.metrics.tile_served(ds.id, "200", len(payload))
+        return 200, list(h200), payload
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope.get("method") != "GET":
+            await self.app(scope, receive, send)
             return
+        plan = self.plan(scope.get("path", ""), scope.get("headers", ()))
+        if plan is None:
+            await self.app(scope, receive, send)  # the route answers 401/403/404/422 in the usual shape
+            return
+        ds, tile, inm, label = plan
+        st = self.st
         if st.limiter.enabled:
             client = scope.get("client")
             caller = label or (client[0] if client else "unknown")
@@ -89,23 +141,42 @@ class TileFastPath:
                 await resp(scope, receive, send)
                 return
             scope[RATE_CHECKED] = True  # a fallback to the route must not spend a second token
-        tile = TileId(z, x, y)
-        payload = ds.payload(tile)
-        if payload is None:
+        payload = ds.payload_nowait(tile)
+        if payload is False:  # a remote archive's bytes not in its block cache: fetch them off the event loop
+            try:
+                payload = await ds.payload_async(tile)
+            except ShadowMatchError:
+                await self.app(scope, receive, send)  # the route fails the same way, in the usual shape
+                return
+        if payload is None or payload is False:
             await self.app(scope, receive, send)  # 404 from the route
             return
-        info = ds.info(tile, payload)
-        assert info is not None
-        etag = info[1]
+        status, headers, body = self.answer(ds, tile, payload, inm)
         scope["route"] = _ROUTE
-        headers: list[tuple[bytes, bytes]] = [(b"etag", etag.encode()), (b"cache-control", self._cache_control)]
-        if etag_matches(inm, etag):
-            st.metrics.tile_served(ds.id, "304")
-            await send({"type": "http.response.start", "status": 304, "headers": headers})
-            await send({"type": "http.response.body", "body": b""})
-            return
-        st.metrics.tile_served(ds.id, "200", len(payload))
-        headers += [(b"content-length", str(len(payload)).encode()), (b"content-type", _CT)]
-        await send({"type": "http.response.start", "status": 200, "headers": headers})
-        await send({"type": "http.response.body", "body": payload})
+        await send({"type": "http.response.start", "status": status, "headers": headers})
+        await send({"type": "http.response.body", "body": body})
 
+    def raw(self, path: str, headers: list[tuple[bytes, bytes]]) -> tuple[int, list[tuple[bytes, bytes]], bytes] | None:
+        """The answer for the HTTP protocol's raw path (:mod:`shadowmatch.server.protocol`), without ASGI:
+        (status, headers, body), or None when the ASGI app must answer (anything :meth:`plan` refuses, a rate
+        limit configured, CORS configured and an ``Origin`` sent, a remote payload not yet cached, no such tile)."""
+        st = self.st
+        if st.limiter.enabled:
+            return None
+        if self._cors:
+            for k, _ in headers:
+                if k == b"origin":
+                    return None
+        plan = self.plan(path, headers)
+        if plan is None:
+            return None
+        ds, tile, inm, _ = plan
+        payload = ds.payload_nowait(tile)
+        if payload is None or payload is False:
+            return None
+        assert isinstance(payload, bytes)
+        return self.answer(ds, tile, payload, inm)
+
+    @property
+    def _cors(self) -> bool:
+        return bool(self.st.settings.cors_origins)

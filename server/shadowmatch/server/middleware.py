@@ -36,10 +36,7 @@ log = logging.getLogger("shadowmatch.server")
 
 
 def _header(scope: Scope, name: bytes) -> bytes | None:
-    for k, v in scope.get("headers", ()):
-        if k == name:
-            return bytes(v)
-    return None
+    return _header_in(scope.get("headers", ()), name)
 
 
 class RequestContextMiddleware:
@@ -52,15 +49,7 @@ class RequestContextMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        raw = _header(scope, _REQUEST_ID)
-        rid = None
-        if raw is not None:
-            try:
-                text = raw.decode("ascii")
-                rid = text if REQUEST_ID_RE.match(text) else None
-            except UnicodeDecodeError:
-                rid = None
-        rid = rid or new_request_id()
+        rid = _request_id(_header(scope, _REQUEST_ID))
         rid_b = rid.encode("ascii")
         token = request_id_var.set(rid)
         scope.setdefault("state", {})["request_id"] = rid
@@ -86,18 +75,55 @@ class RequestContextMiddleware:
                 await resp(scope, receive, send_wrapper)
             status = status or 500
         finally:
-            dt_s = time.perf_counter() - t0
             route = scope.get("route")
             template = getattr(route, "path_format", None) or getattr(route, "path", None) or "unmatched"
-            method = scope.get("method", "")
-            self.metrics.request_done(method, template, status, dt_s)
-            if self.access_log_enabled:
-                access_log.info(
-                    "%s %s %d %.1f ms", method, scope.get("path", ""), status, dt_s * 1e3,
-                    extra={"request_id": rid, "method": method, "path": scope.get("path", ""), "route": template,
-                           "status": status, "duration_ms": round(dt_s * 1e3, 3)},
-                )
+            self._done(scope.get("method", ""), scope.get("path", ""), template, status, time.perf_counter() - t0, rid)
             request_id_var.reset(token)
+
+    def _done(self, method: str, path: str, template: str, status: int, dt_s: float, rid: str) -> None:
+        """The request's metrics and access-log line (both paths: ASGI, and the raw tile path)."""
+        self.metrics.request_done(method, template, status, dt_s)
+        if self.access_log_enabled:
+            access_log.info(
+                "%s %s %d %.1f ms", method, path, status, dt_s * 1e3,
+                extra={"request_id": rid, "method": method, "path": path, "route": template,
+                       "status": status, "duration_ms": round(dt_s * 1e3, 3)},
+            )
+
+    def raw_get(self, path: str, headers: list[tuple[bytes, bytes]],
+                answer: Callable[[str, list[tuple[bytes, bytes]]], tuple[int, list[tuple[bytes, bytes]], bytes] | None],
+                template: str) -> tuple[int, list[tuple[bytes, bytes]], bytes] | None:
+        """A GET answered without ASGI by ``answer(path, headers)`` (the tile fast path's raw form), with what
+        this middleware adds to every response: the request id header, the metrics, the access-log line.
+        None when ``answer`` declines (the ASGI app then gets the request as usual)."""
+        t0 = time.perf_counter()
+        out = answer(path, headers)
+        if out is None:
+            return None
+        rid = _request_id(_header_in(headers, _REQUEST_ID))
+        status, hdrs, body = out
+        hdrs.append((_REQUEST_ID, rid.encode("ascii")))
+        self._done("GET", path, template, status, time.perf_counter() - t0, rid)
+        return status, hdrs, body
+
+
+def _request_id(raw: bytes | None) -> str:
+    """The client's X-Request-ID when it is a valid one, else a new id."""
+    if raw is not None:
+        try:
+            text = raw.decode("ascii")
+        except UnicodeDecodeError:
+            return new_request_id()
+        if REQUEST_ID_RE.match(text):
+            return text
+    return new_request_id()
+
+
+def _header_in(headers: list[tuple[bytes, bytes]], name: bytes) -> bytes | None:
+    for k, v in headers:
+        if k == name:
+            return bytes(v)
+    return None
 
 
 class BodyLimitMiddleware:

@@ -9,6 +9,14 @@ request on a kept-alive connection) to the end of the headers; past that it answ
 the connection. The body has its own timeout in the app (:class:`~shadowmatch.server.middleware.
 BodyLimitMiddleware`: each part within the same time, else a JSON 408), so it holds with any server.
 
+It also holds the **raw tile path**: a ``GET`` that the app's tile fast path can answer (the app's
+``raw_get``, :meth:`shadowmatch.server.fastpath.TileFastPath.raw`) is answered right here, when the headers
+are in, without an ASGI task, scope or message: the same status, headers and body as the ASGI path (the
+request id, metrics and access log of :class:`~shadowmatch.server.middleware.RequestContextMiddleware`
+included), at a fraction of uvicorn's per-request cost. Everything else — another path or method, a body,
+HTTP/1.0 or ``Connection: close``, an earlier request still being answered on the connection (pipelining),
+a paused transport, anything ``raw_get`` declines or fails on — goes through uvicorn's ASGI cycle as before.
+
 ``shadowmatch serve`` runs uvicorn with this protocol (``http="shadowmatch.server.protocol:…"``; granian
 gets its own ``header_read_timeout``). The timeout is ``SHADOWMATCH_READ_TIMEOUT_S`` (default 10 s),
 read when this module is imported (each worker process imports it).
@@ -17,10 +25,15 @@ read when this module is imported (each worker process imports it).
 from __future__ import annotations
 
 import asyncio
+import http
+import logging
 import os
+import time
 from typing import Any
 
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+
+log = logging.getLogger("shadowmatch.server")
 
 __all__ = ["PROTOCOL_PATH", "READ_TIMEOUT_S", "ReadTimeoutHttpToolsProtocol"]
 
@@ -41,6 +54,39 @@ READ_TIMEOUT_S = _timeout_from_env()
 
 _408 = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\nconnection: close\r\n"
         b"content-length: %d\r\n\r\n%s")
+
+
+_STATUS_LINES = {code: b"HTTP/1.1 %d %s\r\n" % (code, http.HTTPStatus(code).phrase.encode()) for code in (200, 304)}
+
+
+class _Answered:
+    """Stands in for uvicorn's request cycle after a raw answer: complete, nothing to wait for."""
+
+    response_started = True
+    response_complete = True
+    disconnected = False
+    keep_alive = True
+
+    class _Event:
+        def set(self) -> None:
+            pass
+
+    message_event = _Event()
+
+
+_ANSWERED = _Answered()
+
+
+def _raw_get_of(app: Any) -> Any:
+    """The ``raw_get`` of the shadowmatch app under uvicorn's wrappers (proxy headers, …), or None."""
+    for _ in range(8):
+        if app is None:
+            return None
+        raw = getattr(app, "raw_get", None)
+        if raw is not None:
+            return raw
+        app = getattr(app, "app", None)
+    return None
 
 
 class ReadTimeoutHttpToolsProtocol(HttpToolsProtocol):
@@ -85,7 +131,57 @@ class ReadTimeoutHttpToolsProtocol(HttpToolsProtocol):
     def on_headers_complete(self) -> None:
         self._disarm()
         self._header_started = False
-        super().on_headers_complete()
+        if not self._answer_raw():
+            super().on_headers_complete()
+
+    def _answer_raw(self) -> bool:
+        """Answer a tile GET here (see the module docstring); False to let uvicorn's cycle do it."""
+        raw_get = self._raw_get
+        if raw_get is None:
+            return False
+        parser = self.parser
+        if (parser.get_method() != b"GET" or parser.get_http_version() != "1.1" or not parser.should_keep_alive()
+                or parser.should_upgrade() or self.pipeline or self.flow.write_paused
+                or (self.cycle is not None and not self.cycle.response_complete)
+                or time.monotonic() >= self.deadline):
+            return False
+        url = self.url
+        path_b = url.split(b"?", 1)[0]
+        if b"%" in path_b or not path_b.startswith(b"/") or self.root_path:
+            return False
+        headers = self.headers
+        for k, v in headers:
+            if (k == b"content-length" and v.strip() != b"0") or k == b"transfer-encoding":
+                return False
+        try:
+            out = raw_get(path_b.decode("ascii"), headers)
+        except Exception as exc:  # decline: the ASGI path answers (and reports) whatever this was
+            log.debug("raw tile path declined after %r", exc)
+            return False
+        if out is None:
+            return False
+        status, hdrs, body = out
+        parts = [_STATUS_LINES[status]]
+        for name, value in self.server_state.default_headers:
+            parts += [name, b": ", value, b"\r\n"]
+        for name, value in hdrs:
+            parts += [name, b": ", value, b"\r\n"]
+        parts.append(b"\r\n")
+        if body:
+            parts.append(body)
+        self.transport.write(b"".join(parts))
+        self.cycle = _ANSWERED  # type: ignore[assignment]
+        self.on_response_complete()
+        return True
+
+    @property
+    def _raw_get(self) -> Any:
+        try:
+            return self.__dict__["_raw_get_cached"]
+        except KeyError:
+            raw = _raw_get_of(self.app)
+            self.__dict__["_raw_get_cached"] = raw
+            return raw
 
     def connection_lost(self, exc: Exception | None) -> None:
         self._disarm()

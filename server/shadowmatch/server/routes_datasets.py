@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 from typing import Annotated, Any
 
+import anyio
 from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
 
 from shadowmatch.core.errors import GeodesyError, InputError, TileNotFoundError
@@ -161,7 +162,7 @@ async def get_tile(
     if_none_match = if_none_match_of(request.headers.getlist(IF_NONE_MATCH_HEADER))
     ds = st.datasets.get(dataset)
     tile = TileId.checked(z, x, y)
-    payload = ds.payload(tile)
+    payload = await ds.payload_async(tile)
     if payload is None:
         st.metrics.tile_served(ds.id, "404")
         zoom = ds.reader.scheme.zoom
@@ -218,14 +219,20 @@ async def get_tile_manifest(
     except InputError as exc:
         raise BadRequestError(f"{exc}; ask for a smaller bbox (SHADOWMATCH_MAX_MANIFEST_TILES = {cap})") from None
     base = base_url(request, st)
+
+    def infos() -> list[tuple[TileId, tuple[int, str]]]:
+        out = []
+        for t in covered:
+            info = ds.info(t) if t in ds.reader else None
+            if info is not None:
+                out.append((t, info))
+        return out
+
+    # an ETag not yet known is a payload read: from a remote archive, off the event loop
+    listed = infos() if ds.is_local else await anyio.to_thread.run_sync(infos)
     tiles: list[ManifestTile] = []
     total = 0
-    for t in covered:
-        if t not in ds.reader:
-            continue
-        info = ds.info(t)
-        assert info is not None
-        size, etag = info
+    for t, (size, etag) in listed:
         tiles.append(ManifestTile(z=t.z, x=t.x, y=t.y, size_bytes=size, etag=etag, url=_tile_url(base, ds, *t)))
         total += size
     return Manifest(

@@ -41,8 +41,11 @@ def _split_list(v: Any) -> Any:
     return v
 
 
-class ArchiveSpec(tuple[str, Path]):
-    """(dataset id, archive path)."""
+_URL_RE = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
+
+
+class ArchiveSpec(tuple[str, Path | str]):
+    """(dataset id, archive location): a local :class:`Path`, or a URL string (``https://…``, ``s3://…``)."""
 
     __slots__ = ()
 
@@ -51,8 +54,25 @@ class ArchiveSpec(tuple[str, Path]):
         return self[0]
 
     @property
+    def is_url(self) -> bool:
+        return isinstance(self[1], str)
+
+    @property
+    def location(self) -> str:
+        """The path or URL, as text."""
+        return str(self[1])
+
+    @property
     def path(self) -> Path:
+        """The local path (:class:`InputError` for an archive given by URL)."""
+        if isinstance(self[1], str):
+            raise InputError(f"archive {self[1]} is a URL, not a local path")
         return self[1]
+
+
+def _url_stem(url: str) -> str:
+    name = url.split("?", 1)[0].split("#", 1)[0].rstrip("/").rsplit("/", 1)[-1]
+    return name.rsplit(".", 1)[0] if "." in name else name
 
 
 def parse_archive_spec(spec: str) -> ArchiveSpec:
@@ -61,7 +81,15 @@ def parse_archive_spec(spec: str) -> ArchiveSpec:
     Raises :class:`InputError` for an id outside :data:`DATASET_ID_RE`.
     """
     text = spec.strip()
+    if _URL_RE.match(text):  # a URL alone: the id is the stem of its last path segment
+        ident = _url_stem(text)
+        if not DATASET_ID_RE.match(ident):
+            raise InputError(f"archive {spec!r}: dataset id {ident!r} (the URL's file stem) is not valid; name it "
+                             "as id=URL with an id of 1-64 of A-Z a-z 0-9 _ . -")
+        return ArchiveSpec((ident, text))
     ident, sep, rest = text.partition("=")
+    if sep and DATASET_ID_RE.match(ident) and _URL_RE.match(rest):
+        return ArchiveSpec((ident, rest))
     if sep and DATASET_ID_RE.match(ident) and rest:
         path = Path(rest)
     elif sep and not ("/" in ident or "\\" in ident):
@@ -99,11 +127,22 @@ class Settings(BaseSettings):
     rate_limit_per_s: float = Field(default=0.0, ge=0.0, description="per key; 0 = no rate limit")
     rate_limit_burst: int = Field(default=20, ge=1)
     cache_tiles: int = Field(default=64, ge=1, le=100_000, description="decoded tiles kept per archive")
+    cache_mb: float = Field(default=128.0, gt=0.0, le=1_000_000.0, allow_inf_nan=False, description=(
+        "what the decoded tiles of one archive may hold [MiB] (each counted at its expanded size); the least "
+        "recently used beyond it are dropped and decoded again from their payload when needed"))
+    remote_cache_mb: float = Field(default=32.0, ge=0.0, le=1_000_000.0, allow_inf_nan=False,
+                                   description="block cache per archive opened by URL [MiB]")
+    remote_block_kib: int = Field(default=64, ge=1, le=65536, description="block size of that cache [KiB]")
+    remote_timeout_s: float = Field(default=10.0, gt=0.0, le=600.0, allow_inf_nan=False,
+                                    description="timeout of one read from an archive opened by URL [s]")
     match_threads: int = Field(default=4, ge=1, le=256, description="matching threads running at once")
     tile_max_age_s: int = Field(default=86400, ge=0)
     read_timeout_s: float = Field(default=10.0, gt=0.0, le=3600.0, allow_inf_nan=False, description=(
         "a request's headers must arrive within this time, and each part of its body within it after the last"))
     tile_fast_path: bool = Field(default=True, description="serve successful tile GETs without FastAPI routing")
+    tile_raw_path: bool = Field(default=True, description=(
+        "with the fast path on uvicorn (shadowmatch serve), answer those GETs in the HTTP protocol itself, "
+        "without ASGI"))
     verify: Literal["startup", "lazy", "off"] = "startup"
     public_url: str | None = Field(default=None, description="base URL for TileJSON/manifest links, e.g. a CDN")
     log_format: Literal["json", "text"] = "json"
