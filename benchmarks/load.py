@@ -18,8 +18,10 @@ What runs, all on 127.0.0.1, bounded in time:
    overhead then dominates: compare ratios only).
 
 Phases: tile GETs against nginx and against a bare ASGI app in uvicorn (the Python floor), then for each
-server tile GETs and /v1/match (30 satellites, 30 m search radius at 1 m spacing: ~1,500 candidates). Targets on 2 cores: tile GETs ≥ 40 % of
-nginx's req/s; /match ≥ 200 req/s with p99 ≤ 50 ms; RSS flat.
+server tile GETs, /v1/match with a few connections (closed loop: its capacity) and /v1/match at a fixed
+rate (``--match-rate``, default 200 req/s, open loop: latency from when each request was due), all with 30
+satellites, 30 m search radius at 1 m spacing (~3,600 candidates over the 4 tiles). Targets on 2 cores: tile
+GETs ≥ 50 % of nginx's req/s; /match p99 ≤ 50 ms at 200 req/s; RSS flat; each worker's RSS printed.
 
 This benchmark makes its own data and needs no ``$SHADOWMATCH_DATA``.
 """
@@ -296,6 +298,69 @@ print(json.dumps({"rps": len(lat) / el, "p50_ms": q(0.5), "p99_ms": q(0.99), "ba
 '''
 
 
+_RATE_GEN = r'''
+import asyncio, json, sys, time
+import httpx
+url, body, rate, duration, conns = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
+lat = []
+bad = 0
+late = 0
+async def main():
+    global bad, late
+    q = asyncio.Queue()
+    async def worker():
+        global bad
+        async with httpx.AsyncClient(base_url=url, timeout=30, limits=httpx.Limits(max_connections=1)) as c:
+            while True:
+                due = await q.get()
+                if due is None:
+                    return
+                r = await c.post("/v1/match", content=body, headers={"content-type": "application/json"})
+                lat.append(time.perf_counter() - due)  # from when it was due: no coordinated omission
+                bad += r.status_code >= 400
+    tasks = [asyncio.create_task(worker()) for _ in range(conns)]
+    t0 = time.perf_counter()
+    n = int(rate * duration)
+    for i in range(n):
+        due = t0 + i / rate
+        d = due - time.perf_counter()
+        if d > 0:
+            await asyncio.sleep(d)
+        elif d < -0.005:
+            late += 1
+        q.put_nowait(due)
+    for _ in tasks:
+        q.put_nowait(None)
+    await asyncio.gather(*tasks)
+    return time.perf_counter() - t0
+el = asyncio.run(main())
+lat.sort()
+qq = lambda p: lat[min(len(lat) - 1, int(p * len(lat)))] * 1e3
+print(json.dumps({"rps": len(lat) / el, "p50_ms": qq(0.5), "p99_ms": qq(0.99), "bad": bad,
+                  "errors": f"{late} sent late" if late else "", "n": len(lat)}))
+'''
+
+
+def run_rate(url: str, body: str, rate_per_s: float, duration_s: int, conns: int = 32) -> dict[str, Any]:
+    """POST /v1/match at a fixed rate (open loop: latency counted from when each request was due), from a
+    Python asyncio generator in its own process."""
+    out = subprocess.run([sys.executable, "-c", _RATE_GEN, url, body, str(rate_per_s), str(duration_s), str(conns)],
+                         capture_output=True, text=True, timeout=duration_s + 120)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def worker_rss_mb(pid: int) -> list[float]:
+    """Resident memory of each worker process (the children of ``pid``; the process itself if it has none) [MiB]."""
+    import psutil
+
+    try:
+        p = psutil.Process(pid)
+        kids = p.children(recursive=True) or [p]
+        return [q.memory_info().rss / 2**20 for q in kids]
+    except psutil.NoSuchProcess:
+        return []
+
+
 def run_py(url: str, mode: str, payload: str, duration_s: int, conns: int) -> dict[str, Any]:
     out = subprocess.run([sys.executable, "-c", _PY_GEN, url, mode, payload, str(duration_s), str(conns)],
                          capture_output=True, text=True, timeout=duration_s + 60)
@@ -320,6 +385,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tile-conns", type=int, default=32, help="connections for tile GETs (default 32)")
     ap.add_argument("--match-conns", type=int, default=4, help="connections for /match (default 4)")
     ap.add_argument("--match-threads", type=int, default=2, help="matching threads per worker (default 2)")
+    ap.add_argument("--match-rate", type=float, default=200.0,
+                    help="/match requests per second of the open-loop phase (default 200; 0: skip it)")
     ap.add_argument("--rounds", type=int, default=1,
                     help="run every phase this many times, interleaved; the best round of each is reported "
                     "(use 2-3 on a shared machine; default 1)")
@@ -353,6 +420,7 @@ def main(argv: list[str] | None = None) -> int:
 
     results: dict[str, dict[str, Any]] = {}
     rss: dict[str, tuple[float, float]] = {}
+    per_worker: dict[str, list[float]] = {}
     procs: dict[str, subprocess.Popen[bytes] | None] = {}
     running: dict[str, ServerProcess] = {}
     with tempfile.TemporaryDirectory(prefix="shadowmatch-load-") as tmp:
@@ -416,18 +484,25 @@ def main(argv: list[str] | None = None) -> int:
                     phases.append((f"{name} tiles", name, "get"))
             for name in servers:
                 phases += [(f"shadowmatch/{name} tiles", name, "get"), (f"shadowmatch/{name} /match", name, "post")]
+                if args.match_rate > 0:
+                    phases.append((f"shadowmatch/{name} /match @{args.match_rate:g}/s", name, "rate"))
             start_rss = {name: tree_rss_mb(running[name].proc.pid) for name in servers}
             rounds: dict[str, list[dict[str, Any]]] = {label: [] for label, _, _ in phases}
             for _ in range(args.rounds):
                 for label, name, mode in phases:
+                    if mode == "rate":
+                        rounds[label].append(run_rate(f"http://127.0.0.1:{ports[name]}", body, args.match_rate,
+                                                      args.duration))
+                        continue
                     conns = args.tile_conns if mode == "get" else args.match_conns
                     rounds[label].append(load(ports[name], mode, conns))
             for label, rs in rounds.items():
-                best = max(rs, key=lambda r: r["rps"])
+                best = (min(rs, key=lambda r: r["p99_ms"]) if "@" in label else max(rs, key=lambda r: r["rps"]))
                 best["all_rps"] = [round(r["rps"]) for r in rs]
                 results[label] = best
             for name in servers:
                 rss[name] = (start_rss[name], tree_rss_mb(running[name].proc.pid))
+                per_worker[name] = worker_rss_mb(running[name].proc.pid)
         finally:
             for proc in procs.values():
                 stop(proc)
@@ -438,7 +513,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"best of {args.rounds} round(s) per phase")
     print(f"{'phase':<30}{'conns':>6}{'req/s':>10}{'p50 ms':>9}{'p99 ms':>9}{'requests':>10}{'non-2xx':>9}  rounds")
     for label, r in results.items():
-        conns = args.match_conns if "/match" in label else args.tile_conns
+        conns = (32 if "@" in label else args.match_conns) if "/match" in label else args.tile_conns
         print(f"{label:<30}{conns:>6}{r['rps']:>10.0f}{r['p50_ms']:>9.2f}{r['p99_ms']:>9.2f}{r['n']:>10}{r['bad']:>9}"
               f"  {r['all_rps']}" + (f"  {r['errors']}" if r["errors"] else ""))
     print()
@@ -449,16 +524,20 @@ def main(argv: list[str] | None = None) -> int:
                   "req/s in uvicorn (the Python floor)")
         if "nginx tiles" in results:
             ratio = tiles["rps"] / results["nginx tiles"]["rps"]
-            print(f"{name}: tile GETs {ratio:.0%} of nginx's req/s (target ≥ 40 %): {'PASS' if ratio >= 0.4 else 'FAIL'}")
+            print(f"{name}: tile GETs {ratio:.0%} of nginx's req/s (target ≥ 50 %): {'PASS' if ratio >= 0.5 else 'FAIL'}")
         else:
             print(f"{name}: nginx not available, no anchor for tile GETs (apt-get install nginx-light)")
         m = results[f"shadowmatch/{name} /match"]
-        ok = m["rps"] >= 200 and m["p99_ms"] <= 50
-        print(f"{name}: /match {m['rps']:.0f} req/s, p99 {m['p99_ms']:.1f} ms (target ≥ 200 req/s, p99 ≤ 50 ms): "
-              f"{'PASS' if ok else 'FAIL'}")
+        print(f"{name}: /match closed loop ({args.match_conns} connections) {m['rps']:.0f} req/s, p99 {m['p99_ms']:.1f} ms")
+        mr = results.get(f"shadowmatch/{name} /match @{args.match_rate:g}/s")
+        if mr is not None:
+            ok = mr["rps"] >= 0.95 * args.match_rate and mr["p99_ms"] <= 50
+            print(f"{name}: /match open loop at {args.match_rate:g} req/s: {mr['rps']:.0f} req/s answered, p99 "
+                  f"{mr['p99_ms']:.1f} ms from when due (target p99 ≤ 50 ms at 200 req/s): {'PASS' if ok else 'FAIL'}")
         a, b = rss[name]
         print(f"{name}: server RSS (all processes) start {a:.0f} MiB, end {b:.0f} MiB ({b - a:+.0f} MiB over "
-              f"{2 * args.rounds * args.duration} s of its load)")
+              f"{3 * args.rounds * args.duration} s of its load); per worker "
+              + ", ".join(f"{v:.0f}" for v in per_worker.get(name, [])) + " MiB")
     return 0
 
 
