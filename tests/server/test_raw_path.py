@@ -137,3 +137,24 @@ def test_cors_and_rate_limits_go_through_the_app(archive: Path, tile: tuple[str,
         out = same(sps, get(path, "Origin: https://app.example") * 4, 4)
         assert [s for s, _, _ in out] == ["HTTP/1.1 200 OK"] * 2 + ["HTTP/1.1 429 Too Many Requests"] * 2
         assert ("access-control-allow-origin", "https://app.example") in out[0][1]
+
+
+def test_batched_metrics_add_up_like_single_observations() -> None:
+    from prometheus_client import CollectorRegistry, Histogram, generate_latest
+
+    from shadowmatch.server.metrics import _LATENCY_BUCKETS_S, Metrics
+
+    m = Metrics(lambda: [])
+    ref = Histogram("ref_seconds", "reference", buckets=_LATENCY_BUCKETS_S, registry=(reg := CollectorRegistry()))
+    durations = [0.0001 * (i % 37) ** 2 for i in range(1300)] + [0.0005, 0.001, 20.0]  # bounds and beyond
+    for d in durations:
+        m.request_done("GET", "/r", 200, d)
+        m.tile_served("ds", "200", 10)
+        ref.observe(d)
+    text = m.render().decode()
+    mine = re.findall(r'shadowmatch_http_request_duration_seconds_bucket\{le="([^"]+)",method="GET",route="/r"\} (\S+)',
+                      text)
+    theirs = re.findall(r'ref_seconds_bucket\{le="([^"]+)"\} (\S+)', generate_latest(reg).decode())
+    assert mine and mine == theirs
+    assert f'shadowmatch_http_requests_total{{method="GET",route="/r",status="200"}} {len(durations)}.0' in text
+    assert f'shadowmatch_tile_bytes_served_total{{dataset="ds"}} {10.0 * len(durations)}' in text

@@ -44,6 +44,8 @@ _ROUTE = SimpleNamespace(path_format=TILE_PATH)
 _CT = TILE_MEDIA_TYPE.encode()
 _MAX_MEMO = 1 << 16
 """Tile paths and tiles' header blocks remembered (each memo is emptied when it reaches this size)."""
+_MAX_PAYLOAD_MEMO_BYTES = 8 << 20
+"""Payloads the raw path keeps as bytes objects [bytes] (emptied when full; archives are immutable)."""
 _API_KEY = API_KEY_HEADER.lower().encode()
 _IF_NONE_MATCH = IF_NONE_MATCH_HEADER.lower().encode()
 
@@ -55,6 +57,8 @@ class TileFastPath:
         self._cache_control = f"public, max-age={state.settings.tile_max_age_s}, immutable".encode()
         self._targets: dict[str, tuple[Dataset, TileId] | None] = {}
         self._headers: dict[tuple[str, TileId], tuple[str, list[tuple[bytes, bytes]], list[tuple[bytes, bytes]]]] = {}
+        self._payloads: dict[tuple[str, TileId], bytes] = {}  # the raw path's recent payloads (no copy per GET)
+        self._payload_bytes = 0
 
     def _target(self, path: str) -> tuple[Dataset, TileId] | None:
         """The dataset and tile a tile path names, if it is one the fast path may answer (memoised)."""
@@ -171,10 +175,19 @@ class TileFastPath:
         if plan is None:
             return None
         ds, tile, inm, _ = plan
-        payload = ds.payload_nowait(tile)
-        if payload is None or payload is False:
-            return None
-        assert isinstance(payload, bytes)
+        key = (ds.id, tile)
+        payload = self._payloads.get(key)
+        if payload is None:
+            got = ds.payload_nowait(tile)
+            if got is None or got is False:
+                return None
+            assert isinstance(got, bytes)
+            payload = got
+            if self._payload_bytes + len(payload) > _MAX_PAYLOAD_MEMO_BYTES:
+                self._payloads.clear()
+                self._payload_bytes = 0
+            self._payloads[key] = payload
+            self._payload_bytes += len(payload)
         return self.answer(ds, tile, payload, inm)
 
     @property

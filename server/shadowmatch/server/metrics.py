@@ -5,6 +5,8 @@ Series are listed in ``docs/api.md`` §/metrics.
 
 from __future__ import annotations
 
+import bisect
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
@@ -16,6 +18,8 @@ __all__ = ["CONTENT_TYPE", "Metrics"]
 
 CONTENT_TYPE = "text/plain; version=0.0.4; charset=utf-8"
 
+_FLUSH_EVERY = 512
+"""Requests counted between two flushes into the prometheus series (besides the flush before each scrape)."""
 _LATENCY_BUCKETS_S = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
 
 
@@ -70,28 +74,74 @@ class Metrics:
 
         self._req_children: dict[tuple[str, str, int], tuple[Any, Any]] = {}
         self._tile_children: dict[tuple[str, str], tuple[Any, Any]] = {}
+        # Per-request series are counted in plain numbers and added to the prometheus series in batches (every
+        # _FLUSH_EVERY requests, and before every scrape): a prometheus inc/observe takes a lock each, and
+        # five of them cost as much as the rest of a tile GET's raw path.
+        self._lock = threading.Lock()
+        self._req_pending: dict[tuple[str, str, int], list[Any]] = {}
+        self._tile_pending: dict[tuple[str, str], list[int]] = {}
+        self._n_pending = 0
 
     def request_done(self, method: str, route: str, status: int, duration_s: float) -> None:
-        """Count one request and observe its latency (label children cached: ``labels()`` is slow)."""
+        """Count one request and observe its latency."""
+        b = bisect.bisect_left(_LATENCY_BUCKETS_S, duration_s)  # the bucket whose upper bound holds it (le)
         key = (method, route, status)
-        c = self._req_children.get(key)
-        if c is None:
-            c = (self.requests.labels(method, route, str(status)), self.latency.labels(method, route))
-            self._req_children[key] = c
-        c[0].inc()
-        c[1].observe(duration_s)
+        with self._lock:
+            p = self._req_pending.get(key)
+            if p is None:
+                p = self._req_pending[key] = [0, 0.0, [0] * (len(_LATENCY_BUCKETS_S) + 1)]
+            p[0] += 1
+            p[1] += duration_s
+            p[2][b] += 1
+            self._n_pending += 1
+            full = self._n_pending >= _FLUSH_EVERY
+        if full:
+            self.flush()
 
     def tile_served(self, dataset: str, result: str, n_bytes: int = 0) -> None:
         """Count one tile GET (``result``: '200', '304', '404') and the bytes sent."""
         key = (dataset, result)
-        c = self._tile_children.get(key)
-        if c is None:
-            c = (self.tiles_served.labels(dataset, result), self.tile_bytes.labels(dataset))
-            self._tile_children[key] = c
-        c[0].inc()
-        if n_bytes:
-            c[1].inc(n_bytes)
+        with self._lock:
+            p = self._tile_pending.get(key)
+            if p is None:
+                p = self._tile_pending[key] = [0, 0]
+            p[0] += 1
+            p[1] += n_bytes
+
+    def flush(self) -> None:
+        """Add the counts kept since the last flush to the prometheus series."""
+        with self._lock:
+            reqs, self._req_pending = self._req_pending, {}
+            tiles, self._tile_pending = self._tile_pending, {}
+            self._n_pending = 0
+        for key, (n, total_s, buckets) in reqs.items():
+            c = self._req_children.get(key)
+            if c is None:
+                method, route, status = key
+                c = (self.requests.labels(method, route, str(status)), self.latency.labels(method, route))
+                self._req_children[key] = c
+            c[0].inc(n)
+            hist = c[1]
+            if hasattr(hist, "_buckets") and hasattr(hist, "_sum") and len(hist._buckets) == len(buckets):
+                hist._sum.inc(total_s)
+                for i, k in enumerate(buckets):
+                    if k:
+                        hist._buckets[i].inc(k)
+            else:  # another prometheus_client inside: one observation per request, at the bucket's bound
+                bounds = (*_LATENCY_BUCKETS_S, float("inf"))
+                for i, k in enumerate(buckets):
+                    for _ in range(k):
+                        hist.observe(min(bounds[i], total_s / n))
+        for key, (n, n_bytes) in tiles.items():
+            t = self._tile_children.get(key)
+            if t is None:
+                t = (self.tiles_served.labels(*key), self.tile_bytes.labels(key[0]))
+                self._tile_children[key] = t
+            t[0].inc(n)
+            if n_bytes:
+                t[1].inc(n_bytes)
 
     def render(self) -> bytes:
-        """The Prometheus text exposition of this app's registry."""
+        """The Prometheus text exposition of this app's registry (pending counts flushed first)."""
+        self.flush()
         return generate_latest(self.registry)

@@ -167,9 +167,10 @@ class ReadTimeoutHttpToolsProtocol(HttpToolsProtocol):
         for name, value in hdrs:
             parts += [name, b": ", value, b"\r\n"]
         parts.append(b"\r\n")
-        if body:
-            parts.append(body)
-        self.transport.write(b"".join(parts))
+        if body:  # the header block and the payload as they are (one writev, no copy of the payload)
+            self.transport.writelines((b"".join(parts), body))
+        else:
+            self.transport.write(b"".join(parts))
         self.cycle = _ANSWERED  # type: ignore[assignment]
         self.on_response_complete()
         return True
