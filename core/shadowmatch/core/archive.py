@@ -335,7 +335,7 @@ class ArchiveReader:
     ``source``: a path (memory-mapped, :class:`~shadowmatch.core.bytesource.FileSource`) or any
     :class:`~shadowmatch.core.bytesource.ByteSource` (e.g. the server's HTTP range reader).
     ``cache_tiles``: how many decoded tiles to keep; ``cache_bytes``: what they may hold at most
-    (:func:`decoded_tile_bytes`: ~29 MB once matched for 5,000 outdoor points × 360 bins; None: no byte
+    (:func:`decoded_tile_bytes`: ~30 MB once matched for 5,000 outdoor points × 360 bins; None: no byte
     bound). Whichever is reached first evicts the least recently used tile (the last one used is always
     kept); an evicted tile is decoded again from its payload when next asked for.
 
