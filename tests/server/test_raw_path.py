@@ -109,6 +109,29 @@ def test_same_answers_with_and_without_the_raw_path(servers: dict[bool, ServerPr
         same(servers, bad)
 
 
+def test_odd_requests_answer_alike(servers: dict[bool, ServerProcess], tile: tuple[str, str]) -> None:
+    """What the whole-request reader (a chunk that is one plain GET, read without httptools) must leave to
+    the parser, or read the same way."""
+    path, _ = tile
+    key = "X-API-Key: good"
+    odd = [
+        f"GET {path} HTTP/1.1\r\nHost : x\r\n{key}\r\n\r\n",  # space before the colon
+        f"GET {path} HTTP/1.1\r\nHost: x\r\nX-A: a\r\n b\r\n{key}\r\n\r\n",  # obs-fold
+        f"get {path} HTTP/1.1\r\nHost: x\r\n{key}\r\n\r\n",
+        f"GET {path}  HTTP/1.1\r\nHost: x\r\n{key}\r\n\r\n",
+        f"GET {path} HTTP/1.1\r\nHost: x\r\nConnection: keep-alive\r\n{key}   \r\n\r\n",
+        f"GET {path} HTTP/1.1\r\nHost: x\r\nConnection: Upgrade\r\nUpgrade: websocket\r\n{key}\r\n\r\n",
+        f"GET {path} HTTP/1.1\r\nHost: x\r\nExpect: 100-continue\r\n{key}\r\n\r\n",
+        f"GET {path} HTTP/1.1\nHost: x\n{key}\n\n",
+        f"GET http://x{path} HTTP/1.1\r\nHost: x\r\n{key}\r\n\r\n",
+        f"GET {path}?v=1#frag HTTP/1.1\r\nHost: x\r\n{key}\r\n\r\n",
+    ]
+    for text in odd:
+        same(servers, text.encode())
+    same(servers, get(path, key, "X-Note: caf\xe9").replace(b"caf\\xe9", b"caf\xe9"))  # obs-text in a value
+    assert same(servers, get(path, "x-api-key:good"))[0][0] == "HTTP/1.1 200 OK"
+
+
 def test_pipelined_requests_keep_their_order(servers: dict[bool, ServerProcess], tile: tuple[str, str]) -> None:
     path, _ = tile
     key = "X-API-Key: good"

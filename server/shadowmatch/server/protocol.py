@@ -13,7 +13,9 @@ It also holds the **raw tile path**: a ``GET`` that the app's tile fast path can
 ``raw_get``, :meth:`shadowmatch.server.fastpath.TileFastPath.raw`) is answered right here, when the headers
 are in, without an ASGI task, scope or message: the same status, headers and body as the ASGI path (the
 request id, metrics and access log of :class:`~shadowmatch.server.middleware.RequestContextMiddleware`
-included), at a fraction of uvicorn's per-request cost. Everything else — another path or method, a body,
+included), at a fraction of uvicorn's per-request cost. A chunk that is exactly one plain ``GET … HTTP/1.1``
+(token header names, visible-ASCII values, no body, ``Connection`` at most ``keep-alive``) is read without
+httptools' callbacks at all; anything less plain is fed to the parser untouched. Everything else — another path or method, a body,
 HTTP/1.0 or ``Connection: close``, an earlier request still being answered on the connection (pipelining),
 a paused transport, anything ``raw_get`` declines or fails on — goes through uvicorn's ASGI cycle as before.
 
@@ -28,6 +30,7 @@ import asyncio
 import http
 import logging
 import os
+import re
 import time
 from typing import Any
 
@@ -55,6 +58,10 @@ READ_TIMEOUT_S = _timeout_from_env()
 _408 = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\nconnection: close\r\n"
         b"content-length: %d\r\n\r\n%s")
 
+
+_TOKEN = re.compile(rb"[!#$%&'*+.^_`|~0-9A-Za-z-]+")
+_PLAIN_VALUE = re.compile(rb"[\x20-\x7e\t]*")
+_NOT_PLAIN = frozenset((b"content-length", b"transfer-encoding", b"connection", b"upgrade", b"expect"))
 
 _STATUS_LINES = {code: b"HTTP/1.1 %d %s\r\n" % (code, http.HTTPStatus(code).phrase.encode()) for code in (200, 304)}
 
@@ -99,6 +106,64 @@ class ReadTimeoutHttpToolsProtocol(HttpToolsProtocol):
         super().__init__(*args, **kwargs)
         self._header_timer: asyncio.TimerHandle | None = None
         self._header_started = False
+        self._idle = True  # no part of a request is in the parser: a chunk may be read as a whole request
+
+    def data_received(self, data: bytes) -> None:
+        # A chunk that is exactly one plain GET (the common case of a tile GET on a kept-alive connection) is
+        # read here, without httptools' callbacks; whatever is not plainly that goes to the parser untouched.
+        if self._idle and data[:5] == b"GET /" and data[-4:] == b"\r\n\r\n" and self._whole_get(data):
+            return
+        super().data_received(data)
+
+    def on_message_complete(self) -> None:
+        super().on_message_complete()
+        self._idle = True
+
+    def _whole_get(self, data: bytes) -> bool:
+        """Answer ``data`` if it is one whole, plain ``GET … HTTP/1.1`` the raw path takes; else False (and
+        nothing consumed). Plain: a request line of three parts, header names that are tokens, values of
+        visible ASCII, no body, upgrade, expectation or ``Connection`` other than keep-alive."""
+        if self._raw_get is None:
+            return False
+        head = data[:-4]
+        if b"\r\n\r\n" in head or b"\n\n" in head:
+            return False
+        lines = head.split(b"\r\n")
+        req = lines[0].split(b" ")
+        if len(req) != 3 or req[2] != b"HTTP/1.1":
+            return False
+        headers: list[tuple[bytes, bytes]] = []
+        for ln in lines[1:]:
+            name, sep, value = ln.partition(b":")
+            if not sep or _TOKEN.fullmatch(name) is None:
+                return False
+            value = value.strip(b" \t")
+            if _PLAIN_VALUE.fullmatch(value) is None:
+                return False
+            lname = name.lower()
+            if lname in _NOT_PLAIN and not (lname == b"connection" and value.lower() == b"keep-alive"):
+                return False
+            headers.append((lname, value))
+        self._unset_keepalive_if_required()
+        if not self._answer(req[1], headers):
+            return False
+        self._disarm()
+        return True
+
+    def on_message_begin(self) -> None:
+        self._idle = False
+        super().on_message_begin()
+        self._header_started = True
+        self._arm()  # the first request keeps the deadline from the connection; a later one gets its own
+
+    def on_headers_complete(self) -> None:
+        self._disarm()
+        self._header_started = False
+        parser = self.parser
+        if (parser.get_method() == b"GET" and parser.get_http_version() == "1.1" and parser.should_keep_alive()
+                and not parser.should_upgrade() and self._answer(self.url, self.headers)):
+            return
+        super().on_headers_complete()
 
     def _arm(self) -> None:
         if self._header_timer is None:
@@ -123,33 +188,17 @@ class ReadTimeoutHttpToolsProtocol(HttpToolsProtocol):
         super().connection_made(transport)
         self._arm()  # a connection that never sends a request is closed too
 
-    def on_message_begin(self) -> None:
-        super().on_message_begin()
-        self._header_started = True
-        self._arm()  # the first request keeps the deadline from the connection; a later one gets its own
-
-    def on_headers_complete(self) -> None:
-        self._disarm()
-        self._header_started = False
-        if not self._answer_raw():
-            super().on_headers_complete()
-
-    def _answer_raw(self) -> bool:
-        """Answer a tile GET here (see the module docstring); False to let uvicorn's cycle do it."""
+    def _answer(self, url: bytes, headers: list[tuple[bytes, bytes]]) -> bool:
+        """Answer a keep-alive HTTP/1.1 GET of ``url`` here (see the module docstring); False to let uvicorn's
+        cycle do it."""
         raw_get = self._raw_get
-        if raw_get is None:
-            return False
-        parser = self.parser
-        if (parser.get_method() != b"GET" or parser.get_http_version() != "1.1" or not parser.should_keep_alive()
-                or parser.should_upgrade() or self.pipeline or self.flow.write_paused
+        if (raw_get is None or self.pipeline or self.flow.write_paused
                 or (self.cycle is not None and not self.cycle.response_complete)
                 or time.monotonic() >= self.deadline):
             return False
-        url = self.url
         path_b = url.split(b"?", 1)[0]
         if b"%" in path_b or not path_b.startswith(b"/") or self.root_path:
             return False
-        headers = self.headers
         for k, v in headers:
             if (k == b"content-length" and v.strip() != b"0") or k == b"transfer-encoding":
                 return False
