@@ -152,12 +152,14 @@ class DatasetRegistry:
 
     def _open(self, where: Path | str) -> ArchiveReader:
         st = self._settings
-        if st is None:
-            return ArchiveReader(where, cache_tiles=self._cache_tiles)
-        source = open_source(str(where), block_bytes=st.remote_block_kib * 1024,
-                             cache_bytes=round(st.remote_cache_mb * 2**20), timeout_s=st.remote_timeout_s)
+        if st is None:  # no settings: the remote defaults, and no byte budget for decoded tiles
+            source, budget = open_source(str(where)), None
+        else:
+            source = open_source(str(where), block_bytes=st.remote_block_kib * 1024,
+                                 cache_bytes=round(st.remote_cache_mb * 2**20), timeout_s=st.remote_timeout_s)
+            budget = round(st.cache_mb * 2**20)
         try:
-            return ArchiveReader(source, cache_tiles=self._cache_tiles, cache_bytes=round(st.cache_mb * 2**20))
+            return ArchiveReader(source, cache_tiles=self._cache_tiles, cache_bytes=budget)
         except BaseException:
             source.close()
             raise
