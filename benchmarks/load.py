@@ -151,6 +151,9 @@ def start_server(archive: Path, workers: int, match_threads: int, server: str = 
     returns once /readyz answers."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("SHADOWMATCH_")}
     env["SHADOWMATCH_MATCH_THREADS"] = str(match_threads)
+    if server == "uvicorn-asgi":  # the same code with the raw tile path off: the ASGI fast path's baseline
+        env["SHADOWMATCH_TILE_RAW_PATH"] = "false"
+        server = "uvicorn"
     return launch({"bench": archive}, env=env, new_session=True, timeout_s=60.0, serve_args=[
         "--workers", str(workers), "--no-access-log", "--log-format", "text", "--server", server])
 
@@ -300,24 +303,39 @@ print(json.dumps({"rps": len(lat) / el, "p50_ms": q(0.5), "p99_ms": q(0.99), "ba
 
 _RATE_GEN = r'''
 import asyncio, json, sys, time
-import httpx
+from urllib.parse import urlsplit
 url, body, rate, duration, conns = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
+u = urlsplit(url)
+data = body.encode()
+req = (b"POST /v1/match HTTP/1.1\r\nHost: %s\r\nContent-Type: application/json\r\nContent-Length: %d\r\n\r\n"
+       % (u.netloc.encode(), len(data))) + data
 lat = []
 bad = 0
 late = 0
+async def read_response(r):
+    head = await r.readuntil(b"\r\n\r\n")
+    status = int(head.split(b" ", 2)[1])
+    n = 0
+    for line in head.split(b"\r\n"):
+        if line[:15].lower() == b"content-length:":
+            n = int(line[15:])
+    await r.readexactly(n)
+    return status
 async def main():
-    global bad, late
+    global late
     q = asyncio.Queue()
     async def worker():
         global bad
-        async with httpx.AsyncClient(base_url=url, timeout=30, limits=httpx.Limits(max_connections=1)) as c:
-            while True:
-                due = await q.get()
-                if due is None:
-                    return
-                r = await c.post("/v1/match", content=body, headers={"content-type": "application/json"})
-                lat.append(time.perf_counter() - due)  # from when it was due: no coordinated omission
-                bad += r.status_code >= 400
+        r, w = await asyncio.open_connection(u.hostname, u.port)
+        while True:
+            due = await q.get()
+            if due is None:
+                w.close()
+                return
+            w.write(req)
+            status = await read_response(r)
+            lat.append(time.perf_counter() - due)  # from when it was due: no coordinated omission
+            bad += status >= 400
     tasks = [asyncio.create_task(worker()) for _ in range(conns)]
     t0 = time.perf_counter()
     n = int(rate * duration)
@@ -343,7 +361,8 @@ print(json.dumps({"rps": len(lat) / el, "p50_ms": qq(0.5), "p99_ms": qq(0.99), "
 
 def run_rate(url: str, body: str, rate_per_s: float, duration_s: int, conns: int = 32) -> dict[str, Any]:
     """POST /v1/match at a fixed rate (open loop: latency counted from when each request was due), from a
-    Python asyncio generator in its own process."""
+    small asyncio generator on plain sockets in its own process (prebuilt request bytes: an HTTP client
+    library's own CPU would compete with the server on the 2 cores)."""
     out = subprocess.run([sys.executable, "-c", _RATE_GEN, url, body, str(rate_per_s), str(duration_s), str(conns)],
                          capture_output=True, text=True, timeout=duration_s + 120)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -380,8 +399,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=int, default=10, help="seconds per phase (default 10)")
     ap.add_argument("--workers", type=int, default=2, help="server and nginx worker processes (default 2)")
     ap.add_argument("--servers", default=_default_servers(),
-                    help="ASGI servers to run shadowmatch on, comma separated (default: uvicorn, and granian "
-                    "when installed)")
+                    help="ASGI servers to run shadowmatch on, comma separated: uvicorn, uvicorn-asgi (uvicorn with "
+                    "the raw tile path off), granian (default: uvicorn, and granian when installed)")
     ap.add_argument("--tile-conns", type=int, default=32, help="connections for tile GETs (default 32)")
     ap.add_argument("--match-conns", type=int, default=4, help="connections for /match (default 4)")
     ap.add_argument("--match-threads", type=int, default=2, help="matching threads per worker (default 2)")
@@ -399,8 +418,8 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= args.rounds <= 10:
         ap.error("--rounds must be in [1, 10]")
     servers = [x.strip() for x in args.servers.split(",") if x.strip()]
-    if not servers or any(x not in ("uvicorn", "granian") for x in servers):
-        ap.error("--servers takes uvicorn and/or granian")
+    if not servers or any(x not in ("uvicorn", "uvicorn-asgi", "granian") for x in servers):
+        ap.error("--servers takes uvicorn, uvicorn-asgi (raw tile path off) and/or granian")
 
     use_wrk = args.generator == "wrk" or (args.generator == "auto" and shutil.which("wrk"))
     if args.generator == "wrk" and not shutil.which("wrk"):
