@@ -19,8 +19,9 @@ Tile payloads are never compressed by the server: they are compressed already an
 
 from __future__ import annotations
 
+import functools
 import logging
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 
 from anyio import CapacityLimiter
@@ -34,6 +35,7 @@ from shadowmatch.core.wire import (
     RATELIMIT_HEADERS,
     REQUEST_ID_HEADER,
     RETRY_AFTER_HEADER,
+    TILE_PATH,
 )
 from shadowmatch.server.conventions import HttpConventions, JsonGzip
 from shadowmatch.server.datasets import DatasetRegistry
@@ -57,6 +59,9 @@ __all__ = ["ShadowMatchAPI", "app_from_env", "create_app"]
 
 log = logging.getLogger("shadowmatch.server")
 
+RawGet = Callable[[str, list[tuple[bytes, bytes]]], tuple[int, list[tuple[bytes, bytes]], bytes] | None]
+"""``raw_get(path, headers) -> (status, headers, body) | None``: a GET answered without ASGI, or None."""
+
 API_VERSION = "1.0.0"
 
 
@@ -68,6 +73,8 @@ class ShadowMatchAPI(FastAPI):
     """
 
     front: ASGIApp | None = None
+    raw_get: RawGet | None = None
+    """The tile fast path without ASGI, for :mod:`shadowmatch.server.protocol` (None: off)."""
 
     async def asgi_core(self, scope: Scope, receive: Receive, send: Send) -> None:
         await super().__call__(scope, receive, send)
@@ -82,7 +89,7 @@ class ShadowMatchAPI(FastAPI):
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A configured app. Opens (and, by default, verifies) every archive in ``settings.archives``."""
     settings = settings if settings is not None else Settings()
-    datasets = DatasetRegistry(settings.archive_specs(), cache_tiles=settings.cache_tiles)
+    datasets = DatasetRegistry(settings.archive_specs(), cache_tiles=settings.cache_tiles, settings=settings)
     if settings.verify == "startup":
         for ds in datasets:
             ds.verify()
@@ -129,8 +136,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # the fast path skips FastAPI's layers entirely.
     front: ASGIApp = JsonGzip(BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes,
                                                   read_timeout_s=settings.read_timeout_s))
-    if settings.tile_fast_path:
-        front = TileFastPath(front, state=state)
+    fast = TileFastPath(front, state=state) if settings.tile_fast_path else None
+    if fast is not None:
+        front = fast
     if settings.cors_origins:
         front = CORSMiddleware(
             front,
@@ -141,7 +149,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             max_age=600,
         )
     front = HttpConventions(front, keys_enabled=state.keys.enabled)
-    app.front = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
+    ctx = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
+    app.front = ctx
+    if fast is not None and settings.tile_raw_path:
+        # successful plain tile GETs answered inside the HTTP protocol; the answer carries what
+        # HttpConventions would add (Vary: X-API-Key with keys; rate limits and CORS fall back to ASGI)
+        app.raw_get = functools.partial(ctx.raw_get, answer=fast.raw, template=TILE_PATH)
     return app
 
 
