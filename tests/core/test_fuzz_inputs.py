@@ -9,16 +9,12 @@ import logging
 import pytest
 
 from tests.support.fuzzing import FUZZERS, corpus_android, corpus_nmea
+from tests.support.mutate import check_fuzzer
 
 CORPORA = {"nmea": corpus_nmea, "android": corpus_android}
 
 
 @pytest.mark.parametrize("name", sorted(FUZZERS))
 def test_mutated_logs_fail_cleanly(name: str, caplog: pytest.LogCaptureFixture) -> None:
-    if not CORPORA[name]():
-        pytest.skip(f"no {name} recordings in the shared data")
     caplog.set_level(logging.ERROR)
-    tally = FUZZERS[name](n=250)
-    assert tally.tried == 250
-    assert tally.failures == {}, tally.summary()
-    assert tally.kinds["ok"] + tally.kinds["skip"] > 0, tally.summary()  # the corpus reaches the reader
+    check_fuzzer(name, FUZZERS[name], CORPORA[name], n=250)

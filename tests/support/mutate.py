@@ -310,3 +310,18 @@ class FuzzTally:
         bad = ", ".join(f"{k} {v}" for k, v in self.failures.items()) or "none"
         ex = "".join(f"\n    {k}: {v}" for k, v in self.examples.items())
         return f"{self.name}: {self.tried} inputs ({ok}); failures: {bad}; {self.seconds:.1f} s{ex}"
+
+
+def check_fuzzer(name: str, fuzz: Callable[..., FuzzTally], corpus: Callable[[], Any], n: int,
+                 reached: tuple[str, ...] = ("ok", "skip")) -> FuzzTally:
+    """Run one fuzzer of ``n`` mutants in a test: skip when its ``corpus`` is absent (no shared data), else
+    assert no failure of any kind and that some mutants reached the reader (outcomes ``reached``)."""
+    import pytest
+
+    if not corpus():
+        pytest.skip(f"no {name} files in the shared data")
+    tally = fuzz(n=n)
+    assert tally.tried == n
+    assert tally.failures == {}, tally.summary()
+    assert sum(tally.kinds[k] for k in reached) > 0, tally.summary()
+    return tally

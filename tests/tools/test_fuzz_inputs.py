@@ -9,6 +9,7 @@ import logging
 import pytest
 
 from tests.support.fuzzing import corpus_rinex_nav, corpus_rinex_obs
+from tests.support.mutate import check_fuzzer
 from tests.tools.fuzz_rinex import FUZZERS
 
 CORPORA = {"rinex_obs": corpus_rinex_obs, "rinex_nav": corpus_rinex_nav}
@@ -16,10 +17,5 @@ CORPORA = {"rinex_obs": corpus_rinex_obs, "rinex_nav": corpus_rinex_nav}
 
 @pytest.mark.parametrize("name", sorted(FUZZERS))
 def test_mutated_rinex_fails_cleanly(name: str, caplog: pytest.LogCaptureFixture) -> None:
-    if not CORPORA[name]():
-        pytest.skip(f"no {name} files in the shared data")
     caplog.set_level(logging.ERROR)
-    tally = FUZZERS[name](n=120)
-    assert tally.tried == 120
-    assert tally.failures == {}, tally.summary()
-    assert tally.kinds["ok"] > 0, tally.summary()
+    check_fuzzer(name, FUZZERS[name], CORPORA[name], n=120, reached=("ok",))

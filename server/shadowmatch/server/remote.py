@@ -159,7 +159,38 @@ def _slice(parts: list[bytes], start: int, length: int) -> bytes:
     return b"".join(parts)[start : start + length]
 
 
-class HttpRangeSource:
+class _CachedSource:
+    """What the remote byte sources share: the ByteSource interface over a :class:`BlockCache` (``url``,
+    ``_size``, ``_closed`` and ``cache`` set by the subclass)."""
+
+    url: str
+    _size: int
+    _closed: bool
+    cache: BlockCache
+
+    @property
+    def name(self) -> str:
+        return self.url
+
+    @property
+    def size(self) -> int:
+        return self._size
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def read(self, offset: int, length: int) -> bytes:
+        if self._closed:
+            raise ArchiveError(f"{self.url}: the archive is closed")
+        return self.cache.read(offset, length)
+
+    def read_cached(self, offset: int, length: int) -> bytes | None:
+        """The bytes when the block cache holds them all (no I/O: safe on an event loop), else None."""
+        return None if self._closed else self.cache.peek(offset, length)
+
+
+class HttpRangeSource(_CachedSource):
     """An archive on an HTTP(S) server, read with ``Range`` requests through a :class:`BlockCache`.
 
     Opening fetches the first block (the PMTiles header and, usually, the root directory) and records the
@@ -197,30 +228,6 @@ class HttpRangeSource:
                 if len(blk) == block_bytes or k + len(blk) == self._size:
                     self.cache._blocks[k // block_bytes] = blk
                     self.cache._held += len(blk)
-
-    # -- ByteSource ---------------------------------------------------------------------------------
-    @property
-    def name(self) -> str:
-        return self.url
-
-    @property
-    def size(self) -> int:
-        return self._size
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def read(self, offset: int, length: int) -> bytes:
-        if self._closed:
-            raise ArchiveError(f"{self.url}: the archive is closed")
-        return self.cache.read(offset, length)
-
-    def read_cached(self, offset: int, length: int) -> bytes | None:
-        """The bytes when the block cache holds them all (no I/O: safe on an event loop), else None."""
-        if self._closed:
-            return None
-        return self.cache.peek(offset, length)
 
     def close(self) -> None:
         self._closed = True
@@ -335,7 +342,7 @@ class HttpRangeSource:
         return body
 
 
-class FsspecSource:
+class FsspecSource(_CachedSource):
     """An archive at any URL fsspec opens (``s3://``, ``gs://``, ``memory://``…), through a :class:`BlockCache`.
 
     Needs fsspec and the filesystem's own package (s3fs for ``s3://``): ``pip install 'shadowmatch-server[remote]'``.
@@ -368,26 +375,6 @@ class FsspecSource:
         if self._size <= 0:
             raise ArchiveError(f"{url} is empty, not a PMTiles archive")
         self.cache = BlockCache(self._fetch, self._size, block_bytes=block_bytes, cache_bytes=cache_bytes)
-
-    @property
-    def name(self) -> str:
-        return self.url
-
-    @property
-    def size(self) -> int:
-        return self._size
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
-    def read(self, offset: int, length: int) -> bytes:
-        if self._closed:
-            raise ArchiveError(f"{self.url}: the archive is closed")
-        return self.cache.read(offset, length)
-
-    def read_cached(self, offset: int, length: int) -> bytes | None:
-        return None if self._closed else self.cache.peek(offset, length)
 
     def close(self) -> None:
         self._closed = True
