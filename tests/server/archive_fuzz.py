@@ -14,7 +14,6 @@ import asyncio
 import contextlib
 import io
 import random
-import signal
 import tempfile
 import time
 import traceback
@@ -24,30 +23,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tests.support.mutate import Hang, time_limit
+
 __all__ = ["TIME_LIMIT_S", "CorpusResult", "mutants", "run_corpus"]
 
 TIME_LIMIT_S = 5.0
 """Longest any one check of one mutant may take."""
-
-
-class _Hang(Exception):
-    pass
-
-
-@contextlib.contextmanager
-def _time_limit(seconds: float) -> Iterator[None]:
-    """Raise :class:`_Hang` in this (main) thread after ``seconds``: a Python-level hang shows as a failure."""
-
-    def on_alarm(_sig: int, _frame: Any) -> None:
-        raise _Hang(f"still running after {seconds:g} s")
-
-    old = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
 
 
 def _sections(data: bytes) -> list[tuple[int, int]]:
@@ -217,9 +198,9 @@ def run_corpus(archive: Path, *, n_flips: int, n_truncations: int, seed: int = 0
                     continue
                 t0 = time.perf_counter()
                 try:
-                    with _time_limit(TIME_LIMIT_S):
+                    with time_limit(TIME_LIMIT_S):
                         res.outcomes[name][CHECKS[name](path)] += 1
-                except _Hang as exc:
+                except Hang as exc:
                     res.failures.append((label, name, "hang", str(exc)))
                 except AssertionError as exc:
                     res.failures.append((label, name, "wrong", str(exc)[:300]))

@@ -45,10 +45,13 @@ __all__ = [
     "MUTATORS",
     "CaseResult",
     "FuzzTally",
+    "Hang",
     "Mutator",
+    "check_fuzzer",
     "mutants",
     "mutate",
     "run_case",
+    "time_limit",
 ]
 
 Mutator = Callable[[bytes, random.Random], bytes]
@@ -225,19 +228,20 @@ class CaseResult:
         return self.kind not in ("ok", "skip", "error")
 
 
-class _Hang(BaseException):
-    """Raised by the alarm in :func:`run_case` (a BaseException so that readers cannot swallow it)."""
+class Hang(BaseException):
+    """Raised by :func:`time_limit` (a BaseException so that readers cannot swallow it)."""
 
 
 @contextlib.contextmanager
-def _alarm(seconds: float) -> Iterator[None]:
-    """Interrupt the block after ``seconds`` (main thread only; elsewhere: no limit but the measure)."""
+def time_limit(seconds: float) -> Iterator[None]:
+    """Raise :class:`Hang` in the block after ``seconds``, so that a Python-level hang shows as a failure
+    (main thread only; elsewhere: no limit but the measure)."""
     if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
         yield
         return
 
     def on_alarm(signum: int, frame: Any) -> None:
-        raise _Hang()
+        raise Hang(f"still running after {seconds:g} s")
 
     old = signal.signal(signal.SIGALRM, on_alarm)
     signal.setitimer(signal.ITIMER_REAL, seconds)
@@ -261,9 +265,9 @@ def run_case(fn: Callable[[], Any], *, limit_s: float = 5.0, abort_s: float = 30
 
     t0 = time.perf_counter()
     try:
-        with _alarm(abort_s):
+        with time_limit(abort_s):
             value = fn()
-    except _Hang:
+    except Hang:
         return CaseResult("slow", None, f"interrupted after {abort_s:.0f} s", time.perf_counter() - t0)
     except ShadowMatchError as exc:
         dt = time.perf_counter() - t0
