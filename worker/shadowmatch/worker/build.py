@@ -341,9 +341,18 @@ def _run_dask(job: _Job, tiles: list[TileId], scheduler: str, workers: int) -> I
         client = Client(scheduler)
     try:
         job_f = client.scatter(job, broadcast=True, hash=False)
-        futs = client.map(_run_tile_dask, [tuple(t) for t in tiles], job=job_f, pure=False)
-        for f in as_completed(futs):
-            yield f.result()
+        # as_completed on this client's own event loop: by default it takes the *default* client's loop, and
+        # when the submitting process has another Client (a notebook's, a test's) a future reset by a lost
+        # worker is then awaited on two loops ("bound to a different event loop").
+        done = as_completed(
+            client.map(_run_tile_dask, [tuple(t) for t in tiles], job=job_f, pure=False), loop=client.loop
+        )
+        # No list of the futures is kept: each is released once its (small) result is read, so neither the
+        # workers nor the scheduler hold results for the whole city; the payloads are in the staging area.
+        for f in done:
+            r = f.result()
+            f.release()
+            yield r
     finally:
         client.close()
         if cluster is not None:
