@@ -1,4 +1,5 @@
-"""A Dask build survives losing a worker process mid-build: SIGKILL one worker once tiles are staged."""
+"""A Dask build survives losing a worker process mid-build (SIGKILL a busy worker once tiles are staged), and a
+rerun on Dask resumes from the staging area."""
 
 from __future__ import annotations
 
@@ -44,12 +45,18 @@ def test_dask_build_survives_a_killed_worker(tmp_path: Path) -> None:
 
         rep = build_archive(
             model, on_dask, scheduler=cluster.scheduler_address, progress=False, staging=str(staging),
-            on_result=on_result,
+            on_result=on_result, keep_staging=True,
         )
         assert len(killed) == 1 and killed[0][1] >= 1, killed
         # The nanny restarted the killed worker: a new process took its place, and the lost tasks were rerun.
         assert killed[0][0] not in client.run(os.getpid).values()
+        # A rerun on Dask (as after the whole build died) takes every tile from the staging area.
+        again = build_archive(model, tmp_path / "dask" / "again.pmtiles", scheduler=cluster.scheduler_address,
+                              progress=False, staging=str(staging), name="city")
+        assert again.cached_tiles == 41
     assert len(seen) == 41 and len({r.tile for r in seen}) == 41  # every tile reported once
-    assert rep.cached_tiles == 0
+    # A lost task whose tile the dead worker had staged but not reported is read back, not recomputed.
+    assert rep.cached_tiles < 41
     assert on_dask.read_bytes() == local.read_bytes()
+    assert (tmp_path / "dask" / "again.pmtiles").read_bytes() == local.read_bytes()
     assert not staging.exists()
