@@ -24,7 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from shadowmatch.core.tileformat import decode_tile, encode_tile
-from tile_size import DATA, canyon_tiles, worker_tiles
+from tile_size import SOURCES, tiles_for_source
 
 REPO = Path(__file__).resolve().parents[1]
 BENCH = REPO / "js" / "tileformat" / "bench" / "decode.mjs"
@@ -32,7 +32,7 @@ BENCH = REPO / "js" / "tileformat" / "bench" / "decode.mjs"
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--source", choices=["canyon", "synthetic", "tst"], default="canyon")
+    ap.add_argument("--source", choices=SOURCES, default="canyon")
     ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=3)
@@ -41,16 +41,9 @@ def main() -> int:
     if node is None or not (REPO / "js" / "node_modules" / "fzstd").is_dir():
         print("skip: needs node and `npm ci --prefix js`")
         return 0
-    if args.source == "canyon":
-        tbs = canyon_tiles()
-    elif args.source == "synthetic":
-        tbs = worker_tiles(None, args.tiles)
-    else:
-        kml = DATA / "hk_tst" / "model" / "demo_HK_TST_fix.kml"
-        if not kml.exists():
-            print(f"skip: {kml} not found (set SHADOWMATCH_DATA)")
-            return 0
-        tbs = worker_tiles([kml], args.tiles)
+    tbs = tiles_for_source(args.source, args.tiles)
+    if tbs is None:
+        return 0
     payloads = [encode_tile(t) for t in tbs]
     n_out = sum(t.n_outdoor for t in tbs)
     n_az = tbs[0].n_az

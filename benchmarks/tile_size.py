@@ -155,25 +155,35 @@ def per_azimuth_sizes(decoded: list) -> dict[str, int]:
     return {"raw": raw, "el_zstd": el_nodelta, "el_delta_zstd": el_only, "el_dist_delta_zstd": el_dist}
 
 
+SOURCES = ("canyon", "synthetic", "tst", "dense")
+"""The tile sources of ``--source`` (this benchmark and ``decode_js.py``)."""
+
+
+def tiles_for_source(source: str, max_tiles: int) -> list[TileBoundaries] | None:
+    """The tiles of one ``--source``; None (and a message) when its data is absent."""
+    if source == "canyon":
+        return canyon_tiles()
+    if source == "synthetic":
+        return worker_tiles(None, max_tiles)
+    if source == "dense":
+        return sampled_tiles(dense_district(), max_tiles)
+    kml = DATA / "hk_tst" / "model" / "demo_HK_TST_fix.kml"
+    if not kml.exists():
+        print(f"skip: {kml} not found (set SHADOWMATCH_DATA)")
+        return None
+    return worker_tiles([kml], max_tiles)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--source", choices=["canyon", "synthetic", "tst", "dense"], default="canyon")
+    ap.add_argument("--source", choices=SOURCES, default="canyon")
     ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
     args = ap.parse_args()
 
     t0 = time.perf_counter()
-    if args.source == "canyon":
-        tbs = canyon_tiles()
-    elif args.source == "synthetic":
-        tbs = worker_tiles(None, args.tiles)
-    elif args.source == "dense":
-        tbs = sampled_tiles(dense_district(), args.tiles)
-    else:
-        kml = DATA / "hk_tst" / "model" / "demo_HK_TST_fix.kml"
-        if not kml.exists():
-            print(f"skip: {kml} not found (set SHADOWMATCH_DATA)")
-            return 0
-        tbs = worker_tiles([kml], args.tiles)
+    tbs = tiles_for_source(args.source, args.tiles)
+    if tbs is None:
+        return 0
     n_out = sum(t.n_outdoor for t in tbs)
     print(f"source {args.source}: {len(tbs)} tiles, {n_out} outdoor boundaries, "
           f"{sum(len(t.run_lengths) for t in tbs) / n_out:.1f} runs per boundary, "

@@ -324,42 +324,37 @@ def implausible(model: Any) -> str | None:
 # fuzzers
 
 
-def _tally(name: str) -> FuzzTally:
-    return FuzzTally(name)
+def _fuzz_log(name: str, corpus: dict[str, bytes], filename: str, read: Callable[..., Any], n: int,
+              seed: int) -> FuzzTally:
+    """Mutants of a log ``corpus`` written to ``filename`` and read by ``read(path, stats=...)``: clean,
+    a counted skip (the reader's ``ReadStats``) or the project's error, never two epochs at one instant."""
+    from shadowmatch.core.observations import ReadStats
+
+    tally = FuzzTally(name)
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / filename
+        for seed_name, data, ops in mutants(corpus, n, seed):
+            p.write_bytes(data)
+            st = ReadStats()
+            r = run_case(lambda st=st: read(p, stats=st), skipped=lambda _v, st=st: st.n_skipped > 0,
+                         check=dup_utc)
+            tally.add(r, f"{seed_name} {'+'.join(ops)}")
+    return tally
 
 
 def fuzz_nmea(n: int = 300, seed: int = 1) -> FuzzTally:
     """NMEA logs through the core's reader (file → epochs), date given."""
     from shadowmatch.core.nmea import read_nmea
-    from shadowmatch.core.observations import ReadStats
 
-    tally = _tally("nmea")
-    with tempfile.TemporaryDirectory() as tmp:
-        p = Path(tmp) / "log.nmea"
-        for name, data, ops in mutants(corpus_nmea(), n, seed):
-            p.write_bytes(data)
-            st = ReadStats()
-            r = run_case(lambda st=st: read_nmea(p, date=date(2020, 6, 3), stats=st),
-                         skipped=lambda _v, st=st: st.n_skipped > 0, check=dup_utc)
-            tally.add(r, f"{name} {'+'.join(ops)}")
-    return tally
+    return _fuzz_log("nmea", corpus_nmea(), "log.nmea",
+                     lambda p, stats: read_nmea(p, date=date(2020, 6, 3), stats=stats), n, seed)
 
 
 def fuzz_android(n: int = 300, seed: int = 2) -> FuzzTally:
     """GnssLogger logs through the core's reader."""
     from shadowmatch.core.android import read_android
-    from shadowmatch.core.observations import ReadStats
 
-    tally = _tally("android")
-    with tempfile.TemporaryDirectory() as tmp:
-        p = Path(tmp) / "gnss_log.txt"
-        for name, data, ops in mutants(corpus_android(), n, seed):
-            p.write_bytes(data)
-            st = ReadStats()
-            r = run_case(lambda st=st: read_android(p, stats=st), skipped=lambda _v, st=st: st.n_skipped > 0,
-                         check=dup_utc)
-            tally.add(r, f"{name} {'+'.join(ops)}")
-    return tally
+    return _fuzz_log("android", corpus_android(), "gnss_log.txt", read_android, n, seed)
 
 
 MODEL_MUTATORS = (
