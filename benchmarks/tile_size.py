@@ -243,7 +243,7 @@ def main() -> int:
     dec_all = rate(lambda: [(lambda d: (d.el_deg, d.dist_m))(decode_tile(p)) for p in payloads])
 
     def numpy_atan_el(d) -> np.ndarray:  # the decoder's elevations before the fast arctangent
-        t = np.maximum(d._expand(d._coeffs[0]), np.float32(0.0))
+        t = np.maximum(d._expand(d._el_pair), np.float32(0.0))
         np.arctan(t, out=t)
         t *= np.float32(180.0 / np.pi)
         return t

@@ -110,13 +110,14 @@ distances (``DecodedTile.el_deg``, ``dist_m``) and its sky's boundary and reduce
 
 def decoded_tile_bytes(tile: DecodedTile) -> int:
     """What a decoded tile holds at most once matching has used it [bytes]: its compact arrays (runs, their
-    coefficients, point positions) plus :data:`EXPANDED_PLANES` expanded (n_outdoor, n_az) float32 arrays.
-    The reader's LRU counts this against its byte budget."""
+    coefficients for elevations and, once asked for, for distances, point positions) plus
+    :data:`EXPANDED_PLANES` expanded (n_outdoor, n_az) float32 arrays. The reader's LRU counts this against
+    its byte budget."""
     tb = tile.boundaries
     compact = sum(a.nbytes for a in (tb.outdoor, tb.ground_h_m, tb.edges_m, tb.run_counts, tb.run_lengths,
                                      tb.run_edges, tile.point_index, tile.east_m, tile.north_m, tile.lon_deg,
-                                     tile.lat_deg, *tile._coeffs))
-    return compact + EXPANDED_PLANES * 4 * len(tile.point_index) * tb.n_az
+                                     tile.lat_deg, tile._el_pair))
+    return compact + tile._el_pair.nbytes + EXPANDED_PLANES * 4 * len(tile.point_index) * tb.n_az
 
 
 class ArchiveWriter:

@@ -31,6 +31,8 @@ __all__ = [
     "bin_centers_deg",
     "brute_force_bin_edges",
     "run_coefficients",
+    "run_dist_coefficients",
+    "run_el_coefficients",
     "runs_from_bin_edges",
 ]
 
@@ -44,6 +46,72 @@ def bin_centers_deg(n_az: int) -> F64:
     return (np.arange(n_az, dtype=np.float64) + 0.5) * (360.0 / n_az)
 
 
+def _edge_table(edges_m: F64, rows: str) -> F64:
+    """Per-edge constants for the per-run coefficients, one row each of ``rows`` (letters below), plus a
+    last column for open sky whose cross product is +inf (so its coefficients come out 0).
+
+    With A = (x1, y1, z1), e = (ex, ey, dz) = B − A, the cross product of the run's point P is
+    ``a × e = C − px·ey + py·ex`` with ``C = x1·ey − y1·ex`` (c), and the numerators of α and β are
+    ``(z1·ey − dz·y1) − pz·ey + dz·py`` (α: row ``a``) and ``(dz·x1 − z1·ex) − dz·px + pz·ex`` (``b``): the
+    terms that depend on the edge alone are computed once per edge, not once per run.
+    """
+    e = np.asarray(edges_m, dtype=np.float64)
+    ex = e[:, 3] - e[:, 0]
+    ey = e[:, 4] - e[:, 1]
+    dz = e[:, 5] - e[:, 2]
+    x1, y1, z1 = e[:, 0], e[:, 1], e[:, 2]
+    cols = {"x": ex, "y": ey, "z": dz, "c": x1 * ey - y1 * ex, "a": z1 * ey - dz * y1, "b": dz * x1 - z1 * ex}
+    tab = np.zeros((len(rows), len(e) + 1))
+    for i, r in enumerate(rows):
+        tab[i, :-1] = cols[r]
+    tab[rows.index("c"), -1] = np.inf
+    return tab
+
+
+def _inverse_cross(c: F64, ey: F64, ex: F64, px_m: F64, py_m: F64) -> F64:
+    """1 / (a × e) per run (0 for open sky and for edges seen edge-on, |a × e| < 1e-12); overwrites ``c``."""
+    cross = c
+    cross -= px_m * ey
+    cross += py_m * ex
+    cross[np.abs(cross) < 1e-12] = np.inf
+    return np.divide(1.0, cross, out=cross)
+
+
+def run_el_coefficients(px_m: F64, py_m: F64, pz_m: F64, edges_m: F64, edge_idx: I64) -> tuple[F64, F64]:
+    """(α, β) of each run, tan el = α sin θ + β cos θ (see the module docstring); zeros for open sky and
+    edge-on edges. Arguments as for :func:`run_coefficients`."""
+    n_runs = len(edge_idx)
+    if len(edges_m) == 0 or n_runs == 0:
+        return np.zeros(n_runs), np.zeros(n_runs)
+    k = np.where(edge_idx < 0, len(edges_m), edge_idx)
+    ey, ex, c, a, dz, b = np.take(_edge_table(edges_m, "yxcazb"), k, axis=1)
+    inv = _inverse_cross(c, ey, ex, px_m, py_m)
+    alpha = a
+    alpha -= pz_m * ey
+    alpha += dz * py_m
+    alpha *= inv
+    beta = b
+    beta -= dz * px_m
+    beta += pz_m * ex
+    beta *= inv
+    return alpha, beta
+
+
+def run_dist_coefficients(px_m: F64, py_m: F64, edges_m: F64, edge_idx: I64) -> tuple[F64, F64]:
+    """(γ, δ) of each run, 1 / d = γ sin θ + δ cos θ (see the module docstring); zeros for open sky and
+    edge-on edges. Arguments as for :func:`run_coefficients` (heights do not matter here)."""
+    n_runs = len(edge_idx)
+    if len(edges_m) == 0 or n_runs == 0:
+        return np.zeros(n_runs), np.zeros(n_runs)
+    k = np.where(edge_idx < 0, len(edges_m), edge_idx)
+    ey, ex, c = np.take(_edge_table(edges_m, "yxc"), k, axis=1)
+    inv = _inverse_cross(c, ey, ex, px_m, py_m)
+    gamma = ey * inv
+    delta = ex * inv
+    np.negative(delta, out=delta)
+    return gamma, delta
+
+
 def run_coefficients(
     px_m: F64, py_m: F64, pz_m: F64, edges_m: F64, edge_idx: I64
 ) -> tuple[F64, F64, F64, F64]:
@@ -51,37 +119,11 @@ def run_coefficients(
 
     ``px_m, py_m, pz_m``: (n_runs,) position of each run's point in the tile frame [m];
     ``edges_m``: (n_edges, 6) x1, y1, z1, x2, y2, z2 [m]; ``edge_idx``: (n_runs,) index into
-    ``edges_m`` or :data:`OPEN_SKY`.
+    ``edges_m`` or :data:`OPEN_SKY`. (The decoder evaluates the two pairs separately and the distance
+    pair only when asked: :func:`run_el_coefficients`, :func:`run_dist_coefficients`.)
     """
-    sky = edge_idx < 0
-    n_runs = len(edge_idx)
-    if len(edges_m) == 0 or n_runs == 0:
-        z = np.zeros(n_runs)
-        return z, z.copy(), z.copy(), z.copy()
-    e = np.asarray(edges_m, dtype=np.float64)
-    # per-edge columns, contiguous, then one gather each
-    ex_e = e[:, 3] - e[:, 0]
-    ey_e = e[:, 4] - e[:, 1]
-    dz_e = e[:, 5] - e[:, 2]
-    k = np.where(sky, 0, edge_idx)
-    ex = ex_e[k]
-    ey = ey_e[k]
-    dz = dz_e[k]
-    ax = e[:, 0][k] - px_m
-    ay = e[:, 1][k] - py_m
-    ha = e[:, 2][k] - pz_m
-    cross = ax * ey
-    cross -= ay * ex
-    bad = sky | (np.abs(cross) < 1e-12)
-    cross[bad] = np.inf  # 1 / inf = 0: open sky and edge-on edges get zero coefficients
-    inv = 1.0 / cross
-    gamma = ey * inv
-    delta = ex * inv
-    np.negative(delta, out=delta)
-    alpha = ha * gamma
-    alpha -= dz * ay * inv
-    beta = dz * ax * inv
-    beta += ha * delta
+    alpha, beta = run_el_coefficients(px_m, py_m, pz_m, edges_m, edge_idx)
+    gamma, delta = run_dist_coefficients(px_m, py_m, edges_m, edge_idx)
     return alpha, beta, gamma, delta
 
 

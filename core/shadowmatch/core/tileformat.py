@@ -15,6 +15,7 @@ Typical use::
 
 from __future__ import annotations
 
+import functools
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -25,7 +26,13 @@ import zstandard
 from numpy.typing import NDArray
 
 from shadowmatch.core.arrays import F64, I64
-from shadowmatch.core.edges import OPEN_SKY, bin_centers_deg, run_coefficients, runs_from_bin_edges
+from shadowmatch.core.edges import (
+    OPEN_SKY,
+    bin_centers_deg,
+    run_dist_coefficients,
+    run_el_coefficients,
+    runs_from_bin_edges,
+)
 from shadowmatch.core.errors import (
     BadMagicError,
     ChecksumError,
@@ -189,9 +196,14 @@ def _planes(values: NDArray[np.uint64], width: int) -> bytes:
 
 
 def _unplanes(buf: memoryview, count: int, width: int) -> NDArray[np.int64]:
-    dt = {1: "<u1", 2: "<u2", 4: "<u4"}[width]
+    """The inverse of :func:`_planes`, as int64: the planes combined by shifts (contiguous passes; a
+    transposing copy of the byte planes moves one byte at a time and is about 6x slower)."""
     b = np.frombuffer(buf, dtype=np.uint8, count=count * width).reshape(width, count)
-    return np.ascontiguousarray(b.T).view(dt).reshape(count).astype(np.int64)
+    v: NDArray[np.int64] = b[width - 1].astype(np.int64)
+    for i in range(width - 2, -1, -1):
+        v <<= 8
+        v |= b[i]
+    return v
 
 
 def _zigzag(v: I64) -> NDArray[np.uint64]:
@@ -375,7 +387,7 @@ class DecodedTile:
     north_m: F64
     lon_deg: F64
     lat_deg: F64
-    _coeffs: tuple[NDArray[np.complex64], NDArray[np.complex64]] = field(repr=False)
+    _el_pair: NDArray[np.complex64] = field(repr=False)
 
     @property
     def tile(self) -> TileId:
@@ -389,6 +401,14 @@ class DecodedTile:
     def ground_h_m(self) -> F64:
         return self.boundaries.ground_h_m
 
+    @cached_property
+    def _dist_pair(self) -> NDArray[np.complex64]:
+        """Per run ``γ + iδ`` (1 / d = γ sin θ + δ cos θ): computed on the first use of the distances."""
+        tb = self.boundaries
+        per_run = np.repeat(np.arange(len(self.point_index)), tb.run_counts)
+        gamma, delta = run_dist_coefficients(self.east_m[per_run], self.north_m[per_run], tb.edges_m, tb.run_edges)
+        return _pair(gamma, delta)
+
     def _expand(self, pair: NDArray[np.complex64]) -> NDArray[np.float32]:
         """``a·sin θ + b·cos θ`` per (outdoor point, bin) from per-run pairs ``a + ib``.
 
@@ -397,15 +417,13 @@ class DecodedTile:
         does the same work on two float32 arrays). Returns a (n_outdoor, n_az) view.
         """
         tb = self.boundaries
-        th = np.radians(bin_centers_deg(tb.n_az))
-        w = (np.sin(th) - 1j * np.cos(th)).astype(np.complex64)
         z = np.repeat(pair, tb.run_lengths).reshape(len(self.point_index), tb.n_az)
-        z *= w
+        z *= _bin_rotor(tb.n_az)
         return z.real
 
     @cached_property
     def el_deg(self) -> NDArray[np.float32]:
-        t = np.maximum(self._expand(self._coeffs[0]), np.float32(0.0))
+        t = np.maximum(self._expand(self._el_pair), np.float32(0.0))
         return atan_deg_inplace(t)  # within ATAN_MAX_ERROR_DEG of the exact arctangent, 3.4x numpy's
 
     def el_deg_raised(self, raise_m: float) -> NDArray[np.float32]:
@@ -414,19 +432,34 @@ class DecodedTile:
         :func:`shadowmatch.core.visibility.raised_boundary` for what this cannot see)."""
         if raise_m == 0.0:
             return self.el_deg
-        t = np.array(self._expand(self._coeffs[0]), dtype=np.float32)
-        inv = self._expand(self._coeffs[1])
+        t = np.array(self._expand(self._el_pair), dtype=np.float32)
+        inv = self._expand(self._dist_pair)
         t -= np.float32(raise_m) * np.maximum(inv, np.float32(0.0))
         np.maximum(t, np.float32(0.0), out=t)
         return atan_deg_inplace(t)
 
     @cached_property
     def dist_m(self) -> NDArray[np.float32]:
-        inv = np.ascontiguousarray(self._expand(self._coeffs[1]))
+        inv = np.ascontiguousarray(self._expand(self._dist_pair))
         with np.errstate(divide="ignore"):
             d = np.float32(1.0) / inv
         d[~(inv > 0)] = np.inf
         return d
+
+
+@functools.lru_cache(maxsize=8)
+def _bin_rotor(n_az: int) -> NDArray[np.complex64]:
+    """``sin θ − i·cos θ`` at the bin centres (read-only)."""
+    th = np.radians(bin_centers_deg(n_az))
+    w = (np.sin(th) - 1j * np.cos(th)).astype(np.complex64)
+    w.flags.writeable = False
+    return w
+
+
+def _pair(re: F64, im: F64) -> NDArray[np.complex64]:
+    out = np.empty(len(re), dtype=np.complex64)
+    out.real, out.imag = re, im
+    return out
 
 
 def decode_tile(payload: bytes | memoryview, *, scheme: TileScheme | None = None) -> DecodedTile:
@@ -442,11 +475,5 @@ def decode_tile(payload: bytes | memoryview, *, scheme: TileScheme | None = None
     idx = tb.point_index()
     pz = tb.ground_h_m + tb.height_above_ground_m
     per_run = np.repeat(np.arange(len(idx)), tb.run_counts)
-    alpha, beta, gamma, delta = run_coefficients(
-        east[idx][per_run], north[idx][per_run], pz[per_run], tb.edges_m, tb.run_edges
-    )
-    el_pair = np.empty(len(alpha), dtype=np.complex64)
-    el_pair.real, el_pair.imag = alpha, beta
-    dist_pair = np.empty(len(alpha), dtype=np.complex64)
-    dist_pair.real, dist_pair.imag = gamma, delta
-    return DecodedTile(tb, idx, east[idx], north[idx], lon[idx], lat[idx], (el_pair, dist_pair))
+    alpha, beta = run_el_coefficients(east[idx][per_run], north[idx][per_run], pz[per_run], tb.edges_m, tb.run_edges)
+    return DecodedTile(tb, idx, east[idx], north[idx], lon[idx], lat[idx], _pair(alpha, beta))
