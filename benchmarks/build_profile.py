@@ -7,7 +7,7 @@ warm start and the tile cull and zstd level 19 (the build before this change), a
 targets name (10× area ≤ 1.2×, dense ≤ 1.5× TST); plus the kernel's work counters per point (cells checked, edges tested, projected,
 binned, bin updates) and the number of distinct edges that win a bin of the point.
 
-Usage: ``python benchmarks/build_profile.py [--models tst,syn400,syn1265,dense] [--tiles 12]``.
+Usage: ``python benchmarks/build_profile.py [--models tst,syn400,syn1265,dense] [--tiles 12] [--far]``.
 Models: ``tst`` (the TST KML), ``syn400``/``syn1265`` (the synthetic city at 400 m and 1,265 m:
 area × 10), ``dense`` (:func:`dense_district`: 1.2 km × 1.2 km, 10–20 m canyons, 1,389 buildings).
 """
@@ -59,12 +59,15 @@ def sample_tiles(tiles: list, k: int) -> list:
     return [tiles[i] for i in np.linspace(0, len(tiles) - 1, k).round().astype(int)]
 
 
-def profile_model(model: Any, n_tiles: int, level: int = 19, **skymask_kw: Any) -> dict[str, float]:
+def profile_model(model: Any, n_tiles: int, level: int = 19, far: bool = False,
+                  **skymask_kw: Any) -> dict[str, float]:
     """Stage times [µs per outdoor point] and kernel counters [per point] over ``n_tiles`` sampled tiles.
 
     The kernel runs twice on every tile, in the same run: ``kernel0`` with the warm start and the tile
     cull off (the grid culls only: the kernel before this branch) and ``kernel`` as the build runs it;
     both must give the same winners. ``encode`` is zstd at the build's level, ``encode19`` at ``level``.
+    ``open_bins``: the share of bins with open sky (per point, ×360 bins); with ``far``, also the share of
+    bins won by an edge beyond 200 m (``far_bins``) and the distinct winners within 200 m (``near_winners``).
     """
     from shadowmatch.core.tileformat import TileBoundaries, encode_tile
     from shadowmatch.worker.build import BUILD_ZSTD_LEVEL
@@ -117,6 +120,14 @@ def profile_model(model: Any, n_tiles: int, level: int = 19, **skymask_kw: Any) 
         distinct = (s[:, 1:] != s[:, :-1]).sum(axis=1) + 1 - (s[:, 0] < 0)
         tot["winners"] = tot.get("winners", 0.0) + float(distinct.sum())
         tot["runs_n"] = tot.get("runs_n", 0.0) + float(len(tb.run_lengths))
+        tot["open_bins"] = tot.get("open_bins", 0.0) + float(tb.run_lengths[tb.run_edges < 0].sum()) / 360.0
+        if far:  # where the winners are: bins won beyond 200 m, distinct winners within 200 m
+            dist = skymask(*args, bins=False, **skymask_kw).dist_m
+            tot["far_bins"] = tot.get("far_bins", 0.0) + float((dist > 200.0).sum() - np.isinf(dist).sum()) / 360.0
+            near = np.where(dist <= 200.0, be, -1)
+            s = np.sort(near, axis=1)
+            tot["near_winners"] = tot.get("near_winners", 0.0) + float(
+                ((s[:, 1:] != s[:, :-1]) & (s[:, 1:] >= 0)).sum() + (s[:, 0] >= 0).sum())
     timed = ("points", "edges", "kernel0", "kernel", "runs", "encode", "encode19")
     out = {k: (v * 1e6 if k in timed else v) / n_out for k, v in tot.items()}
     out["outdoor"] = n_out
@@ -131,6 +142,8 @@ def main() -> int:
     ap.add_argument("--models", default="tst,syn400,syn1265,dense")
     ap.add_argument("--tiles", type=int, default=12)
     ap.add_argument("--level", type=int, default=19)
+    ap.add_argument("--far", action="store_true",
+                    help="also where the winners are (bins won beyond 200 m, winners within 200 m; one more kernel run)")
     args = ap.parse_args()
     print(f"build_profile: {args.tiles} sampled tiles per model, one core, CPU time; load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
@@ -144,14 +157,14 @@ def main() -> int:
     print(f"{'model':9s} {'edges':>6s} {'outdoor':>8s} " + " ".join(f"{s:>7s}" for s in stages)
           + f" {'total':>7s}  µs/pt (encode: zstd-{BUILD_ZSTD_LEVEL}) | same run, before: kernel without warm "
           f"start and tile cull, zstd-{args.level}, total | per point: cells, tested (before), projected, "
-          f"binned, won; runs; B/boundary (zstd-{args.level})")
+          f"binned, won; runs; B/boundary (zstd-{args.level}); open-sky bins")
     totals: dict[str, tuple[float, float]] = {}
     for name in args.models.split(","):
         model = load(name)
         if model is None:
             print(f"{name}: data not found, skipped")
             continue
-        r = profile_model(model, args.tiles, args.level)
+        r = profile_model(model, args.tiles, args.level, far=args.far)
         total = sum(r[s] for s in stages)
         before = r["points"] + r["edges"] + r["kernel0"] + r["runs"] + r["encode19"]
         totals[name] = (total, before)
@@ -159,7 +172,9 @@ def main() -> int:
               + f" {total:7.1f}        | {r['kernel0']:7.1f} {r['encode19']:7.1f} {before:7.1f} | "
               f"{r['cells_checked']:.0f}, {r['edges_tested']:.0f} ({r['edges_tested0']:.0f}), "
               f"{r['edges_projected']:.0f}, {r['edges_binned']:.0f}, {r['winners']:.1f}; {r['runs_n']:.1f}; "
-              f"{r['B_per_boundary']:.1f} ({r['B_per_boundary19']:.1f})", flush=True)
+              f"{r['B_per_boundary']:.1f} ({r['B_per_boundary19']:.1f}); open sky {100 * r['open_bins']:.1f} % of bins"
+              + (f"; won beyond 200 m {100 * r['far_bins']:.1f} % of bins, winners within 200 m {r['near_winners']:.1f}"
+                 if args.far else ""), flush=True)
     for a, b, target in (("syn1265", "syn400", 1.2), ("dense", "tst", 1.5)):
         if a in totals and b in totals:
             print(f"CPU per outdoor point {a} / {b}: {totals[a][0] / totals[b][0]:.2f} now, "

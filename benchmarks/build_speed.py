@@ -4,13 +4,14 @@ Prints, per build: grid points, outdoor points, wall time, outdoor points/s, pea
 and its worker processes, ``resource.getrusage``), bytes per outdoor boundary, and the CPU seconds
 (self + workers: on a shared machine wall time depends on the load, CPU time much less); the numba compile time
 (cold: empty cache, vs warm: cached); the speed of the brute-force numpy reference on the same points
-as a baseline ratio; and the time ratio of the synthetic city at two sizes (area × 10).
+as a baseline ratio; the time ratio of the synthetic city at two sizes (area × 10); and the dense district
+(:func:`build_profile.dense_district`) against TST's CPU per point.
 
 Anchor (Wang, Groves & Ziebart 2013): 500 m × 500 m at 1 m spacing estimated at 53 days unoptimised
 and under 4 days optimised on a 2.67 GHz CPU. Targets here (2 cores): TST ≤ 10 s wall (exact LoD1
 kernel), meshes ≥ 2,000 outdoor points/s, peak memory ≤ 2 GB, 10× area ≈ ≤ 10× time.
 
-Usage: ``python benchmarks/build_speed.py [--workers 2] [--skip-scaling] [--baseline-level 19]``; data from
+Usage: ``python benchmarks/build_speed.py [--workers 2] [--skip-scaling] [--skip-dense] [--baseline-level 19]``; data from
 ``$SHADOWMATCH_DATA`` (default ``../shared/data`` beside the repo); skips cleanly without it.
 """
 
@@ -142,6 +143,7 @@ def main() -> int:
     ap.add_argument("--baseline-level", type=int, default=19,
                     help="also build TST at this zstd level first (the level before BUILD_ZSTD_LEVEL; 0: skip)")
     ap.add_argument("--scale-sizes", default="400,1265", help="synthetic city sides [m] (default: area × 10)")
+    ap.add_argument("--skip-dense", action="store_true", help="skip the dense district (1.2 km, 10–20 m canyons)")
     args = ap.parse_args()
     d = data_dir()
     tst = d / "hk_tst/model/demo_HK_TST_fix.kml"
@@ -184,6 +186,17 @@ def main() -> int:
             f"time × {b['wall_s'] / a['wall_s']:.1f} (CPU × {b['cpu_s'] / a['cpu_s']:.1f}), CPU per outdoor point × "
             f"{(b['cpu_s'] / b['outdoor_points']) / (a['cpu_s'] / a['outdoor_points']):.2f}"
         )
+    if not args.skip_dense:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from build_profile import dense_district
+
+        drow = run_build("dense district 1.2 km", dense_district(), args.workers)
+        tst_rows = [r for r in rows if r["label"].startswith("TST KML LoD1")]
+        per_pt = drow["cpu_s"] / drow["outdoor_points"]
+        vs = (f"; CPU per outdoor point {per_pt / (tst_rows[0]['cpu_s'] / tst_rows[0]['outdoor_points']):.2f}× TST's "
+              f"(target ≤ 1.5)" if tst_rows else "")
+        print(f"dense district: wall {drow['wall_s']:.1f} s on {args.workers} workers (target ≤ 60 s), "
+              f"≈ {drow['cpu_s'] / args.workers:.1f} s on {args.workers} uncontended cores{vs}")
     print(f"peak memory (self or children) {peak_rss_mb():.0f} MB")
     return 0
 
