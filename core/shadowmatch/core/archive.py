@@ -117,7 +117,8 @@ def decoded_tile_bytes(tile: DecodedTile) -> int:
     compact = sum(a.nbytes for a in (tb.outdoor, tb.ground_h_m, tb.edges_m, tb.run_counts, tb.run_lengths,
                                      tb.run_edges, tile.point_index, tile.east_m, tile.north_m, tile.lon_deg,
                                      tile.lat_deg, tile._el_pair))
-    return compact + tile._el_pair.nbytes + EXPANDED_PLANES * 4 * len(tile.point_index) * tb.n_az
+    dist_pair = tile._el_pair.nbytes  # the distances' per-run pair, the same size, once asked for
+    return compact + dist_pair + EXPANDED_PLANES * 4 * len(tile.point_index) * tb.n_az
 
 
 class ArchiveWriter:

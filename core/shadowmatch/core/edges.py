@@ -68,6 +68,14 @@ def _edge_table(edges_m: F64, rows: str) -> F64:
     return tab
 
 
+def _per_run(edges_m: F64, edge_idx: I64, rows: str) -> F64:
+    """The :func:`_edge_table` rows ``rows`` of each run's edge (open-sky runs take the open-sky column):
+    (len(rows), n_runs), one gather."""
+    k = np.where(edge_idx < 0, len(edges_m), edge_idx)
+    out: F64 = np.take(_edge_table(edges_m, rows), k, axis=1)
+    return out
+
+
 def _inverse_cross(c: F64, ey: F64, ex: F64, px_m: F64, py_m: F64) -> F64:
     """1 / (a × e) per run (0 for open sky and for edges seen edge-on, |a × e| < 1e-12); overwrites ``c``."""
     cross = c
@@ -80,11 +88,9 @@ def _inverse_cross(c: F64, ey: F64, ex: F64, px_m: F64, py_m: F64) -> F64:
 def run_el_coefficients(px_m: F64, py_m: F64, pz_m: F64, edges_m: F64, edge_idx: I64) -> tuple[F64, F64]:
     """(α, β) of each run, tan el = α sin θ + β cos θ (see the module docstring); zeros for open sky and
     edge-on edges. Arguments as for :func:`run_coefficients`."""
-    n_runs = len(edge_idx)
-    if len(edges_m) == 0 or n_runs == 0:
-        return np.zeros(n_runs), np.zeros(n_runs)
-    k = np.where(edge_idx < 0, len(edges_m), edge_idx)
-    ey, ex, c, a, dz, b = np.take(_edge_table(edges_m, "yxcazb"), k, axis=1)
+    if len(edges_m) == 0 or len(edge_idx) == 0:
+        return np.zeros(len(edge_idx)), np.zeros(len(edge_idx))
+    ey, ex, c, a, dz, b = _per_run(edges_m, edge_idx, "yxcazb")
     inv = _inverse_cross(c, ey, ex, px_m, py_m)
     alpha = a
     alpha -= pz_m * ey
@@ -100,11 +106,9 @@ def run_el_coefficients(px_m: F64, py_m: F64, pz_m: F64, edges_m: F64, edge_idx:
 def run_dist_coefficients(px_m: F64, py_m: F64, edges_m: F64, edge_idx: I64) -> tuple[F64, F64]:
     """(γ, δ) of each run, 1 / d = γ sin θ + δ cos θ (see the module docstring); zeros for open sky and
     edge-on edges. Arguments as for :func:`run_coefficients` (heights do not matter here)."""
-    n_runs = len(edge_idx)
-    if len(edges_m) == 0 or n_runs == 0:
-        return np.zeros(n_runs), np.zeros(n_runs)
-    k = np.where(edge_idx < 0, len(edges_m), edge_idx)
-    ey, ex, c = np.take(_edge_table(edges_m, "yxc"), k, axis=1)
+    if len(edges_m) == 0 or len(edge_idx) == 0:
+        return np.zeros(len(edge_idx)), np.zeros(len(edge_idx))
+    ey, ex, c = _per_run(edges_m, edge_idx, "yxc")
     inv = _inverse_cross(c, ey, ex, px_m, py_m)
     gamma = ey * inv
     delta = ex * inv

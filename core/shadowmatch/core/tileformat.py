@@ -405,8 +405,8 @@ class DecodedTile:
     def _dist_pair(self) -> NDArray[np.complex64]:
         """Per run ``γ + iδ`` (1 / d = γ sin θ + δ cos θ): computed on the first use of the distances."""
         tb = self.boundaries
-        per_run = np.repeat(np.arange(len(self.point_index)), tb.run_counts)
-        gamma, delta = run_dist_coefficients(self.east_m[per_run], self.north_m[per_run], tb.edges_m, tb.run_edges)
+        gamma, delta = run_dist_coefficients(np.repeat(self.east_m, tb.run_counts), np.repeat(self.north_m, tb.run_counts),
+                                             tb.edges_m, tb.run_edges)
         return _pair(gamma, delta)
 
     def _expand(self, pair: NDArray[np.complex64]) -> NDArray[np.float32]:
@@ -473,7 +473,11 @@ def decode_tile(payload: bytes | memoryview, *, scheme: TileScheme | None = None
         scheme = TileScheme(tb.tile.z, tb.points_per_side)
     lon, lat, east, north = scheme.point_positions(tb.tile)
     idx = tb.point_index()
+    east, north = east[idx], north[idx]
     pz = tb.ground_h_m + tb.height_above_ground_m
-    per_run = np.repeat(np.arange(len(idx)), tb.run_counts)
-    alpha, beta = run_el_coefficients(east[idx][per_run], north[idx][per_run], pz[per_run], tb.edges_m, tb.run_edges)
-    return DecodedTile(tb, idx, east[idx], north[idx], lon[idx], lat[idx], _pair(alpha, beta))
+
+    def per_run(v: F64) -> F64:  # each point's value once per run of the point
+        return np.repeat(v, tb.run_counts)
+
+    alpha, beta = run_el_coefficients(per_run(east), per_run(north), per_run(pz), tb.edges_m, tb.run_edges)
+    return DecodedTile(tb, idx, east, north, lon[idx], lat[idx], _pair(alpha, beta))
