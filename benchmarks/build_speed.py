@@ -4,14 +4,16 @@ Prints, per build: grid points, outdoor points, wall time, outdoor points/s, pea
 and its worker processes, ``resource.getrusage``), bytes per outdoor boundary, and the CPU seconds
 (self + workers: on a shared machine wall time depends on the load, CPU time much less); the numba compile time
 (cold: empty cache, vs warm: cached); the speed of the brute-force numpy reference on the same points
-as a baseline ratio; the time ratio of the synthetic city at two sizes (area × 10); and the dense district
-(:func:`build_profile.dense_district`) against TST's CPU per point.
+as a baseline ratio; the time ratio of the synthetic city at two sizes (area × 10); the dense district
+(:func:`build_profile.dense_district`) against TST's CPU per point; and Zurich once more on the former fixed
+64 m culling grid (the same-run baseline of the grid chosen per tile; tiles must be byte-identical).
 
 Anchor (Wang, Groves & Ziebart 2013): 500 m × 500 m at 1 m spacing estimated at 53 days unoptimised
 and under 4 days optimised on a 2.67 GHz CPU. Targets here (2 cores): TST ≤ 10 s wall (exact LoD1
 kernel), meshes ≥ 2,000 outdoor points/s, peak memory ≤ 2 GB, 10× area ≈ ≤ 10× time.
 
-Usage: ``python benchmarks/build_speed.py [--workers 2] [--skip-scaling] [--skip-dense] [--baseline-level 19]``; data from
+Usage: ``python benchmarks/build_speed.py [--workers 2] [--skip-scaling] [--skip-dense] [--skip-grid-baseline]
+[--baseline-level 19]``; data from
 ``$SHADOWMATCH_DATA`` (default ``../shared/data`` beside the repo); skips cleanly without it.
 """
 
@@ -49,7 +51,12 @@ def cpu_s() -> float:
     return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
 
-def run_build(label: str, model, workers: int, zstd_level: int | None = None) -> dict:
+def run_build(label: str, model, workers: int, zstd_level: int | None = None, cell_m: float | None = None) -> dict:
+    """One whole build in a temporary folder; ``cell_m`` forces the culling grid (None: the build's own
+    choice). The row holds a digest of every tile payload (``tiles_sha256``) to compare builds."""
+    import hashlib
+
+    from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.worker.build import BUILD_ZSTD_LEVEL, build_archive
 
     zstd_level = BUILD_ZSTD_LEVEL if zstd_level is None else zstd_level
@@ -58,9 +65,15 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None) ->
         out = Path(d) / "bench.pmtiles"
         c0 = cpu_s()
         t0 = time.perf_counter()
-        rep = build_archive(model, out, workers=workers, progress=False, zstd_level=zstd_level)
+        rep = build_archive(model, out, workers=workers, progress=False, zstd_level=zstd_level, cell_m=cell_m)
         wall = time.perf_counter() - t0
         cpu = cpu_s() - c0
+        digest = hashlib.sha256()
+        reader = ArchiveReader(out)
+        for tile, payload in sorted(reader.iter_payloads(), key=lambda tp: (tp[0].z, tp[0].x, tp[0].y)):
+            digest.update(f"{tile.z}/{tile.x}/{tile.y}".encode())
+            digest.update(payload)
+        reader.close()
     row = {
         "label": label,
         "tiles": rep.n_tiles,
@@ -72,6 +85,7 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None) ->
         "archive_mb": rep.archive_bytes / 1e6,
         "peak_mb": peak_rss_mb(),
         "cpu_s": cpu,
+        "tiles_sha256": digest.hexdigest(),
     }
     print(
         f"{label:<28} zstd-{zstd_level} tiles {row['tiles']:5d}  grid {row['grid_points']:>10,}  outdoor {row['outdoor_points']:>10,}  "
@@ -144,6 +158,8 @@ def main() -> int:
                     help="also build TST at this zstd level first (the level before BUILD_ZSTD_LEVEL; 0: skip)")
     ap.add_argument("--scale-sizes", default="400,1265", help="synthetic city sides [m] (default: area × 10)")
     ap.add_argument("--skip-dense", action="store_true", help="skip the dense district (1.2 km, 10–20 m canyons)")
+    ap.add_argument("--skip-grid-baseline", action="store_true",
+                    help="skip the Zurich build on the former fixed 64 m culling grid (the same-run baseline)")
     args = ap.parse_args()
     d = data_dir()
     tst = d / "hk_tst/model/demo_HK_TST_fix.kml"
@@ -171,7 +187,14 @@ def main() -> int:
     else:
         print(f"skip TST: {tst} not found")
     if zurich.exists():
-        rows.append(run_build("Zurich CityJSON LoD2 (mesh)", load_model(zurich), args.workers))
+        zmodel = load_model(zurich)
+        if not args.skip_grid_baseline:  # the same build on the former fixed 64 m grid, in the same run
+            zb = run_build("Zurich, the former 64 m grid", zmodel, args.workers, cell_m=64.0)
+        rows.append(run_build("Zurich CityJSON LoD2 (mesh)", zmodel, args.workers))
+        if not args.skip_grid_baseline:
+            z = rows[-1]
+            print(f"  Zurich: CPU {z['cpu_s'] / zb['cpu_s']:.2f}× the 64 m grid's, wall {z['wall_s'] / zb['wall_s']:.2f}×; "
+                  f"tiles {'byte-identical' if z['tiles_sha256'] == zb['tiles_sha256'] else 'DIFFERENT'}")
     else:
         print(f"skip Zurich: {zurich} not found")
     if not args.skip_scaling:

@@ -11,7 +11,7 @@ import shapely
 from shadowmatch.core.edges import bin_centers_deg, brute_force_bin_edges, runs_from_bin_edges
 from shadowmatch.worker.edgesets import EdgeSet, mesh_edges, model_edges, prism_edges
 from shadowmatch.worker.raycast import model_triangles, raycast_reference
-from shadowmatch.worker.skymask import candidate_edges, serpentine, skymask
+from shadowmatch.worker.skymask import COARSE_GRID, FINE_GRID, candidate_edges, grid_for, serpentine, skymask
 from tests.conftest import require
 from tests.worker.skymask_models import gable_meshes, outdoor_points, random_boxes, special_polygons
 
@@ -156,6 +156,42 @@ def test_mesh_kernel_matches_brute_force_over_all_triangle_edges() -> None:
     res = skymask(pts[:, 0], pts[:, 1], pz, es, 360)
     _, el, _ = brute_force_bin_edges(pts[:, 0], pts[:, 1], pz, all_edges, 360)
     assert np.max(np.abs(res.el_deg - el)) < 1e-4
+
+
+def _fine_mesh_scene() -> tuple[EdgeSet, np.ndarray]:
+    """Gable houses subdivided twice (edges of a few metres, as in LoD2 meshes) and points in a 40 m patch."""
+    import trimesh
+
+    v, f, fps = gable_meshes(seed=5, n=40, extent_m=150.0)
+    m = trimesh.Trimesh(v, f, process=False).subdivide().subdivide()
+    es = mesh_edges(np.asarray(m.vertices), np.asarray(m.faces))
+    pts = outdoor_points(fps, 11, 300, 20.0)
+    return es, pts
+
+
+def test_grid_for_picks_the_fine_grid_for_short_mesh_edges_only() -> None:
+    prisms = EdgeSet.concat([prism_edges(fp, h) for fp, h in random_boxes(3, 60, 400.0)])
+    assert grid_for(prisms.edges_m) == COARSE_GRID
+    es, _ = _fine_mesh_scene()
+    assert np.median(np.hypot(es.edges_m[:, 3] - es.edges_m[:, 0], es.edges_m[:, 4] - es.edges_m[:, 1])) < 15.0
+    assert grid_for(es.edges_m) == FINE_GRID
+    assert grid_for(np.zeros((0, 6))) == COARSE_GRID
+
+
+def test_fine_grid_on_a_mesh_gives_bit_identical_winners_with_less_work() -> None:
+    """The default grid for short mesh edges (8 m cells) against every edge visited and against the coarse
+    grid: the same winners, values and runs; and fewer edges tested than with 64 m cells (why it is chosen)."""
+    es, pts = _fine_mesh_scene()
+    assert len(es) > 400  # the culls are on by default
+    pz = np.full(len(pts), 1.5)
+    ref = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cull=False)
+    auto = skymask(pts[:, 0], pts[:, 1], pz, es, 360)
+    coarse = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cell_m=COARSE_GRID[0], block_cells=COARSE_GRID[1])
+    for res in (auto, coarse):
+        assert np.array_equal(res.bin_edge, ref.bin_edge)
+        assert np.array_equal(res.el_deg, ref.el_deg) and np.array_equal(res.dist_m, ref.dist_m)
+        assert np.array_equal(res.run_edges, ref.run_edges) and np.array_equal(res.run_lengths, ref.run_lengths)
+    assert auto.stats["edges_tested"] < coarse.stats["edges_tested"]
 
 
 def test_mesh_edges_welds_and_culls_coplanar_diagonals() -> None:

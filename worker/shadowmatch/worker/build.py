@@ -101,7 +101,8 @@ def quantisation_metadata(quantum_m: float = DEFAULT_QUANTUM_M) -> dict[str, flo
 class BuildParams:
     """What a build computes. ``spacing_m`` grid spacing [m]; ``height_m`` point height above the
     terrain [m]; ``n_az`` azimuth bins; ``margin_m`` tiles within this distance of a footprint [m];
-    ``bbox`` (min_lon, min_lat, max_lon, max_lat) [deg] or None; ``cell_m`` culling cell [m];
+    ``bbox`` (min_lon, min_lat, max_lon, max_lat) [deg] or None; ``cell_m`` culling cell [m] (None: chosen
+    per tile from the edges' lengths, :func:`shadowmatch.worker.skymask.grid_for`);
     ``target_points`` points per tile side (about); ``zstd_level`` tile compression level."""
 
     spacing_m: float = 1.0
@@ -109,7 +110,7 @@ class BuildParams:
     n_az: int = 360
     margin_m: float = 20.0
     bbox: tuple[float, float, float, float] | None = None
-    cell_m: float = 64.0
+    cell_m: float | None = None
     target_points: int = 64
     zstd_level: int = BUILD_ZSTD_LEVEL
 
@@ -118,7 +119,7 @@ class BuildParams:
             raise InputError(f"height above ground must be in [0, 1000] m, got {self.height_m!r}")
         if not 1 <= int(self.n_az) <= 65535:
             raise InputError(f"n_az must be in [1, 65535], got {self.n_az!r}")
-        if not (math.isfinite(self.cell_m) and self.cell_m > 0):
+        if self.cell_m is not None and not (math.isfinite(self.cell_m) and self.cell_m > 0):
             raise InputError(f"cell_m must be positive, got {self.cell_m!r}")
         if not 1 <= int(self.zstd_level) <= 22:
             raise InputError(f"zstd_level must be in [1, 22], got {self.zstd_level!r}")
@@ -402,7 +403,7 @@ def build_archive(
     name: str | None = None,
     attribution: str = "",
     build_time: str | float | None = None,
-    cell_m: float = 64.0,
+    cell_m: float | None = None,
     zstd_level: int = BUILD_ZSTD_LEVEL,
     max_tiles: int | None = None,
     on_result: Callable[[TileResult], None] | None = None,

@@ -7,7 +7,7 @@ the building edge that point lies on. Not the maximum over the bin. Open sky (no
 point's horizontal plane) is elevation 0, distance +inf, edge −1.
 
 :func:`skymask` sorts the edges into a **two-level uniform grid** (:func:`_grid_index`): square cells
-(``cell_m``, default 64 m) by edge midpoint, cells into blocks of ``block_cells``² cells, each with a
+(``cell_m``) by edge midpoint, cells into blocks of ``block_cells``² cells, each with a
 bounding circle and a maximum height, and runs the numba kernel
 (:func:`shadowmatch.worker.kernel.project_points`, which explains the silhouette test, the projection
 and the culls) over them.
@@ -29,7 +29,8 @@ from shadowmatch.core.errors import InputError
 from shadowmatch.worker.edgesets import EdgeSet
 from shadowmatch.worker.kernel import project_points
 
-__all__ = ["CULL_MIN_EDGES", "STAT_NAMES", "SkymaskResult", "candidate_edges", "serpentine", "skymask"]
+__all__ = ["COARSE_GRID", "CULL_MIN_EDGES", "FINE_GRID", "FINE_GRID_MAX_EDGE_M", "STAT_NAMES", "SkymaskResult",
+           "candidate_edges", "grid_for", "serpentine", "skymask"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,6 +154,36 @@ CULL_MIN_EDGES = 400
 """Below this many edges :func:`skymask` visits every edge by default (measured: the culls only pay
 off for larger models)."""
 
+COARSE_GRID = (64.0, 4)
+"""Culling grid (cell [m], cells per block side) for models of long edges (LoD1 prisms: walls of tens
+of metres)."""
+
+FINE_GRID = (8.0, 8)
+"""Culling grid for models of short edges (LoD2 and other meshes: roofs and walls in triangles; footprints
+digitised in short segments)."""
+
+FINE_GRID_MAX_EDGE_M = 15.0
+""":func:`grid_for` takes :data:`FINE_GRID` when the median horizontal edge length is below this [m].
+
+Chosen on the Zurich LoD2 sample (8 tiles, median edge 0.7–11.8 m: the 8 m grid 15–27 % faster per tile
+than the 64 m one) and the synthetic cities (median 24–29 m: the 64 m grid 1.3–1.8× faster than the 8 m
+one); checked on the Delft and Rotterdam samples, which it was not chosen on (see the worker's docs)."""
+
+
+def grid_for(edges_m: F64) -> tuple[float, int]:
+    """The culling grid (cell size [m], cells per block side) for an edge set: :data:`FINE_GRID` for
+    short edges (median horizontal length below :data:`FINE_GRID_MAX_EDGE_M`), else :data:`COARSE_GRID`.
+
+    Near a point a cell is processed whole (its angular span is too wide to test), so with meshes a 64 m
+    cell means testing hundreds of short edges per point; with long edges small cells only multiply the
+    cells to check (an edge's cell circle must reach both its ends). Any grid gives the same winners.
+    """
+    e = np.asarray(edges_m, dtype=np.float64)
+    if len(e) == 0:
+        return COARSE_GRID
+    length_m = np.hypot(e[:, 3] - e[:, 0], e[:, 4] - e[:, 1])
+    return FINE_GRID if float(np.median(length_m)) < FINE_GRID_MAX_EDGE_M else COARSE_GRID
+
 
 def skymask(
     px_m: F64,
@@ -161,8 +192,8 @@ def skymask(
     edges: EdgeSet,
     n_az: int = 360,
     *,
-    cell_m: float = 64.0,
-    block_cells: int = 4,
+    cell_m: float | None = None,
+    block_cells: int | None = None,
     cull: bool | None = None,
     values: bool = True,
     bins: bool = True,
@@ -175,7 +206,9 @@ def skymask(
     ``px_m, py_m, pz_m``: (P,) point positions [m] in the edge set's frame (the kernel's spatial
     grid is centred on the frame origin, so use a frame near the points: the tile frame);
     ``edges``: candidate edges in that frame; ``n_az``: azimuth bins; ``cell_m``: culling grid cell
-    size [m], grouped in blocks of ``block_cells``² cells; ``cull``: use the culls (default: when
+    size [m], grouped in blocks of ``block_cells``² cells (default: :func:`grid_for` the candidate
+    edges; ``block_cells`` alone defaults to 4; results do not depend on the grid, speed does);
+    ``cull``: use the culls (default: when
     there are more than :data:`CULL_MIN_EDGES` edges; below that they cost more than they save),
     ``False`` visits every edge (for checks); ``values=False`` skips ``el_deg``/``dist_m`` and
     ``bins=False`` ``bin_edge`` (the build only needs the runs); ``warm`` (default: with the culls)
@@ -187,7 +220,7 @@ def skymask(
     """
     if not 1 <= n_az <= 65535:
         raise InputError(f"n_az must be in [1, 65535], got {n_az}")
-    if not cell_m > 0:
+    if cell_m is not None and not cell_m > 0:
         raise InputError(f"cell_m must be positive, got {cell_m}")
     px = np.ascontiguousarray(px_m, dtype=np.float64)
     py = np.ascontiguousarray(py_m, dtype=np.float64)
@@ -213,7 +246,10 @@ def skymask(
         if len(keep) == 0:
             return _all_sky(out_idx, out_el, out_dist, n_p, n_az, _stats(stats))
     sub = edges.subset(keep) if len(keep) < len(edges) else edges
-    order, grid = _grid_index(sub.edges_m, cell_m, max(1, int(block_cells)))
+    if cell_m is None:
+        cell_m, auto_block = grid_for(sub.edges_m)
+        block_cells = auto_block if block_cells is None else block_cells
+    order, grid = _grid_index(sub.edges_m, cell_m, max(1, int(4 if block_cells is None else block_cells)))
     th = np.radians(bin_centers_deg(n_az))
     if visit is None:
         visit = np.arange(n_p, dtype=np.int64)
