@@ -9,7 +9,8 @@ binned, bin updates) and the number of distinct edges that win a bin of the poin
 
 Usage: ``python benchmarks/build_profile.py [--models tst,syn400,syn1265,dense] [--tiles 12] [--far] [--near 150,300]``.
 Models: ``tst`` (the TST KML), ``syn400``/``syn1265`` (the synthetic city at 400 m and 1,265 m:
-area × 10), ``dense`` (:func:`dense_district`: 1.2 km × 1.2 km, 10–20 m canyons, 1,389 buildings).
+area × 10), ``dense`` (:func:`dense_district`: 1.2 km × 1.2 km, 10–20 m canyons, 1,389 buildings),
+``zurich`` and ``delft`` (the CityJSON samples: LoD2 meshes; LoD1 with finely digitised footprints).
 """
 
 from __future__ import annotations
@@ -45,6 +46,12 @@ def load(name: str) -> Any:
         from shadowmatch.worker.loaders import load_model
 
         p = shared_data_dir(REPO) / "hk_tst/model/demo_HK_TST_fix.kml"
+        return load_model(p) if p.exists() else None
+    if name in ("zurich", "delft"):  # real CityJSON samples: LoD2 meshes, LoD1 with finely digitised footprints
+        from shadowmatch.tools.datapaths import shared_data_dir
+        from shadowmatch.worker.loaders import load_model
+
+        p = shared_data_dir(REPO) / {"zurich": "cityjson/zurich_subset_lod2.json", "delft": "cityjson/delft.json"}[name]
         return load_model(p) if p.exists() else None
     if name.startswith("syn"):
         return synthetic_city(seed=0, size_m=float(name[3:])).model
