@@ -166,8 +166,8 @@ FINE_GRID_MAX_EDGE_M = 15.0
 """:func:`grid_for` takes :data:`FINE_GRID` when the median horizontal edge length is below this [m].
 
 Chosen on the Zurich LoD2 sample (8 tiles, median edge 0.7–11.8 m: the 8 m grid 15–27 % faster per tile
-than the 64 m one) and the synthetic cities (median 24–29 m: the 64 m grid 1.3–1.8× faster than the 8 m
-one); checked on the Delft and Rotterdam samples, which it was not chosen on (see the worker's docs)."""
+than the 64 m one) and the synthetic dense district (median 24–29 m: the 8 m grid 1.6–2.1× slower per
+tile); checked on the Delft and Rotterdam samples, which it was not chosen on (see the worker's docs)."""
 
 
 def grid_for(edges_m: F64) -> tuple[float, int]:
