@@ -246,10 +246,10 @@ def skymask(
         if len(keep) == 0:
             return _all_sky(out_idx, out_el, out_dist, n_p, n_az, _stats(stats))
     sub = edges.subset(keep) if len(keep) < len(edges) else edges
-    if cell_m is None:
-        cell_m, auto_block = grid_for(sub.edges_m)
-        block_cells = auto_block if block_cells is None else block_cells
-    order, grid = _grid_index(sub.edges_m, cell_m, max(1, int(4 if block_cells is None else block_cells)))
+    grid_cell_m, grid_block = grid_for(sub.edges_m) if cell_m is None else (cell_m, COARSE_GRID[1])
+    if block_cells is not None:
+        grid_block = block_cells
+    order, grid = _grid_index(sub.edges_m, grid_cell_m, max(1, int(grid_block)))
     th = np.radians(bin_centers_deg(n_az))
     if visit is None:
         visit = np.arange(n_p, dtype=np.int64)
