@@ -70,7 +70,7 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
         cpu = cpu_s() - c0
         digest = hashlib.sha256()
         reader = ArchiveReader(out)
-        for tile, payload in sorted(reader.iter_payloads(), key=lambda tp: (tp[0].z, tp[0].x, tp[0].y)):
+        for tile, payload in sorted(reader.iter_payloads(), key=lambda tp: tp[0]):
             digest.update(f"{tile.z}/{tile.x}/{tile.y}".encode())
             digest.update(payload)
         reader.close()
