@@ -43,8 +43,8 @@ def test_density_moves_by_the_step_and_keeps_its_mass() -> None:
 
 
 def test_state_stays_bounded_without_candidates(canyon) -> None:
-    """1,000 epochs without candidates (no satellites) after one good one: the window never exceeds
-    MAX_CELLS and the run takes well under a second."""
+    """1,000 epochs without candidates (no satellites) after one good one: each is the conventional fix,
+    flagged so; the window never exceeds MAX_CELLS and the run takes well under a second."""
     cfg = MatchConfig(filter="grid", motion="drive", calibrate="off")
     f = GridFilter(canyon, cfg)
     fix = f.step(_ep(0, LAT0, LON0))
@@ -52,7 +52,8 @@ def test_state_stays_bounded_without_candidates(canyon) -> None:
     t = time.process_time()  # CPU time: the machines running the tests are shared
     for k in range(1, 1001):
         out = f.step(_ep(k, LAT0, LON0, sats=False))
-        assert not out.ok
+        assert out.ok and out.quality == "conventional" and (out.lat_deg, out.lon_deg) == (LAT0, LON0)
+        assert out.reason is not None and "usable satellites" in out.reason
         assert f.density is None or max(f.density.shape) <= MAX_CELLS
     assert time.process_time() - t < 1.0
     assert f.density is None  # spread out and dropped: the next good epoch starts afresh

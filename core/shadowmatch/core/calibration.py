@@ -126,7 +126,7 @@ def calibrate(
         d_num = d_den = 0.0
         n_used = 0
         for ep in sample:
-            es = score_epoch(ep, tiles, cfg, thin_step=2)
+            es = score_epoch(ep, tiles, cfg, thin_step=2, uncovered=False)
             if not es.ok or len(es.cands) == 0:
                 continue
             n_used += 1

@@ -12,14 +12,19 @@ from pydantic import BaseModel, ConfigDict, Field
 
 __all__ = ["Fix", "Quality"]
 
-Quality = Literal["good", "fair", "poor", "none"]
+Quality = Literal["good", "fair", "poor", "conventional", "none"]
+"""What a fix promises (:mod:`shadowmatch.core.integrity`, measured in docs/matching.md): ``good`` and ``fair``
+passed every consistency test (95 % radius ≤ 5 m and ≥ 6 satellites, ≤ 15 m); ``poor`` failed one (its
+covariance is widened to hold the other estimate) or is wider; ``conventional`` is the conventional fix where
+shadow matching had no evidence (outside the archive's coverage); ``none``: no fix."""
 
 
 class Fix(BaseModel):
     """A shadow-matching fix for one epoch.
 
-    When ``ok`` is false the coordinates are None and ``reason`` says why (no candidates, no
-    satellites above the mask, no initial fix, …).
+    When ``ok`` is false the coordinates are None and ``reason`` says why (no satellites above the mask, no
+    initial fix, …). A ``conventional`` fix is the initial fix itself, with ``reason`` saying why shadow matching
+    had none; a ``poor`` fix's ``reason`` names the consistency test it failed.
     """
 
     model_config = ConfigDict(extra="forbid")

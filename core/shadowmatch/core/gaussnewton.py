@@ -30,7 +30,7 @@ def gauss_newton_refine(es: EpochScores, config: MatchConfig, start_en: tuple[fl
     that distance when moving from the grid point p to x (``u``: unit vector towards the satellite's
     azimuth). Open-sky azimuths give P_BB = P_max. Returns (east, north, covariance (2, 2), iterations).
     """
-    cands = es.cands
+    cands = es.cands.covered_only()  # the boundary model lives on covered cells only
     a = es.sat
     use = a["use"]
     az = a["az_deg"][use]

@@ -11,7 +11,6 @@ variant all start from the :class:`EpochScores` computed here.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,7 +19,7 @@ from numpy.typing import NDArray
 
 from shadowmatch.core.archive import TileSource
 from shadowmatch.core.arrays import F64, Bool
-from shadowmatch.core.candidates import CandidateSet, SearchArea, gather_candidates
+from shadowmatch.core.candidates import CandidateSet, Region, SearchArea, gather_regions
 from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.observations import Epoch
 from shadowmatch.core.options import MatchConfig
@@ -152,6 +151,31 @@ def prior_loglik(config: MatchConfig, epoch: Epoch, cands: CandidateSet, street_
     return np.asarray(-0.5 * (inv[0, 0] * e * e + 2 * inv[0, 1] * e * n + inv[1, 1] * n * n), dtype=np.float64)
 
 
+def _ranging_terms(cfg: MatchConfig, rd: RangingData, v: F64, los_clock: Bool, pbb: NDArray[np.float32],
+                   p_los: F64 | None) -> F64:
+    """Σ over the ranging satellites of ``log[P_BB P N(d) + (1 − P_BB)(1 − P) EMG(d)]`` per candidate (n,),
+    plus the clock integration factor, from residuals ``v`` (n, m), the satellites each candidate takes as
+    line of sight for its clock ``los_clock`` (n, m) and ``pbb`` (n, m) or (1, m) float32."""
+    b, log_fac = clock_offsets(v, los_clock, rd.group, rd.sigma_m)
+    d = (v - b).astype(np.float32)  # residuals of tens of metres: float32 is exact enough, and twice as fast
+    sig = rd.sigma_m.astype(np.float32)[None, :]
+    pc = (p_los if p_los is not None else np.full(len(rd), 0.5)).astype(np.float32)[None, :]
+    l_los = log_gauss(d, sig)
+    l_los += np.log(pbb * pc)
+    l_nlos = log_emg(d, sig, cfg.nlos_delay_m)
+    l_nlos += np.log((1.0 - pbb) * (1.0 - pc))
+    total = np.logaddexp(l_los, l_nlos, out=l_los).sum(axis=1, dtype=np.float64)
+    return np.asarray(total + log_fac, dtype=np.float64)
+
+
+def _residuals(cfg: MatchConfig, rd: RangingData, c: CandidateSet, rows: slice, h_model_m: F64, lat0: float,
+               lon0: float) -> F64:
+    """Ranging residuals (n, m) at candidates ``rows`` of ``c`` with model-datum heights ``h_model_m`` (n,)."""
+    h_ell = h_model_m + (cfg.height_offset_m or 0.0)
+    h0 = float(np.median(h_ell)) if len(h_ell) else 0.0
+    return ranging_residuals(rd, lat0, lon0, h0, c.east_m[rows], c.north_m[rows], h_ell - h0)
+
+
 def _ranging_loglik(
     cfg: MatchConfig,
     rd: RangingData,
@@ -162,32 +186,41 @@ def _ranging_loglik(
     lon0: float,
     p_los: F64 | None,
 ) -> F64:
-    """Σ over the ranging satellites of ``log[P_BB P N(d) + (1 − P_BB)(1 − P) EMG(d)]`` per candidate (n,),
-    plus the clock integration factor (:mod:`shadowmatch.core.ranging`); ``p_los`` (m,) the C/N0 evidence
-    (None: the discrete schemes, which use the prediction alone)."""
-    h_ell = cands.h_m + cfg.height_offset_m
-    h0 = float(np.median(h_ell))
-    v = ranging_residuals(rd, lat0, lon0, h0, cands.east_m, cands.north_m, h_ell - h0)
-    vis = a_full[rd.index].T  # (n, m) predicted in line of sight
-    red = a_red[rd.index].T
-    b, log_fac = clock_offsets(v, vis, rd.group, rd.sigma_m)
-    d = (v - b).astype(np.float32)  # residuals of tens of metres: float32 is exact enough, and twice as fast
+    """Σ over the ranging satellites of ``log[P_BB P N(d) + (1 − P_BB)(1 − P) EMG(d)]`` per covered candidate
+    (n_covered,), plus the clock integration factor (:mod:`shadowmatch.core.ranging`); ``p_los`` (m,) the C/N0
+    evidence (None: the discrete schemes, which use the prediction alone)."""
+    nc = cands.n_covered
+    v = _residuals(cfg, rd, cands, slice(0, nc), cands.h_m[:nc], lat0, lon0)
+    vis = a_full[rd.index, :nc].T  # (n, m) predicted in line of sight
+    red = a_red[rd.index, :nc].T
     pd = cfg.p_min if cfg.p_diffracted is None else cfg.p_diffracted
     code = vis.astype(np.int8)
     code += red  # 0 blocked, 1 diffracted, 2 visible
-    bb = np.array([cfg.p_min, pd, cfg.p_max])
-    sig = rd.sigma_m.astype(np.float32)[None, :]
-    # constant parts per (state, satellite): log P_BB (+ log P_C/N0) and log(1 − P_BB) (+ log(1 − P_C/N0))
-    pc = p_los if p_los is not None else np.full(len(rd), 0.5)  # discrete schemes: no C/N0 evidence here
-    c_los = np.log(bb)[:, None] + np.log(pc)[None, :]
-    c_nlos = np.log1p(-bb)[:, None] + np.log1p(-pc)[None, :]
-    cols = np.arange(len(rd))[None, :]
-    l_los = log_gauss(d, sig)
-    l_los += c_los.astype(np.float32)[code, cols]
-    l_nlos = log_emg(d, sig, cfg.nlos_delay_m)
-    l_nlos += c_nlos.astype(np.float32)[code, cols]
-    total = np.logaddexp(l_los, l_nlos, out=l_los).sum(axis=1, dtype=np.float64)
-    return np.asarray(total + log_fac, dtype=np.float64)
+    bb = np.array([cfg.p_min, pd, cfg.p_max], dtype=np.float32)
+    return _ranging_terms(cfg, rd, v, vis, bb[code], p_los)
+
+
+def _state_shares(a_red: Bool, a_full: Bool, n_covered: int) -> F64:
+    """(n_sat, 3): the share of the covered candidates that predict each satellite blocked, diffracted, visible
+    (½, 0, ½ without covered candidates): the sky an uncovered cell is given, the area's average."""
+    if n_covered == 0:
+        out = np.zeros((a_full.shape[0], 3))
+        out[:, 0] = out[:, 2] = 0.5
+        return out
+    vis = a_full[:, :n_covered].mean(axis=1, dtype=np.float64)
+    red = a_red[:, :n_covered].mean(axis=1, dtype=np.float64)
+    return np.stack([1.0 - red, red - vis, vis], axis=1)
+
+
+def uncovered_height_m(cfg: MatchConfig, epoch: Epoch, cands: CandidateSet) -> float:
+    """The model-datum height [m] given to uncovered cells (no model there): the covered candidates' median,
+    else the initial fix's ellipsoidal height brought into the model datum, else the antenna height."""
+    nc = cands.n_covered
+    if nc:
+        return float(np.median(cands.h_m[:nc]))
+    if epoch.fix is not None and epoch.fix.h_m is not None:
+        return float(epoch.fix.h_m) - (cfg.height_offset_m or 0.0)
+    return float(cfg.antenna_height_for(cfg.motion) or 1.5)
 
 
 def score_epoch(
@@ -199,16 +232,18 @@ def score_epoch(
     radius_m: float | None = None,
     also: tuple[float, float, float] | None = None,
     thin_step: int = 1,
+    uncovered: bool | None = None,
 ) -> EpochScores:
     """Candidates, scores and log-likelihoods for one epoch.
 
     ``origin``: (lat, lon) [deg] of the search centre (default: the epoch's initial fix);
     ``radius_m``: overrides the search radius (default: from the initial fix's covariance,
     :meth:`~shadowmatch.core.options.SearchOptions.radius_for`); ``also``: (lat, lon [deg], radius [m]) of
-    a second circle whose candidates join the search (a filter's prediction beside the initial fix);
-    ``thin_step``: outside that second circle (or everywhere, without one) keep only every ``thin_step``-th
-    grid cell east and north (a filter's coarse watch over the rest of the search area, where it would find
-    a lost track again; the coarse grid of self-calibration).
+    a second circle whose candidates join the search, however far away (a filter's prediction beside the
+    initial fix); ``thin_step``: outside that second circle (or everywhere, without one) keep only every
+    ``thin_step``-th grid cell east and north (a filter's coarse watch over the rest of the search area, where
+    it would find a lost track again; the coarse grid of self-calibration); ``uncovered``: also score the cells
+    of tiles the archive does not hold (default: ``config.uncovered_cells``), with the area's average sky.
     """
     cfg = config or MatchConfig()
     a = _sat_arrays(epoch)
@@ -232,45 +267,44 @@ def score_epoch(
             f"{n_sat} usable satellites above the {cfg.elevation_mask_deg:g}° mask, {cfg.min_satellites} needed",
             lat0, lon0, n_sat,
         )
+    with_uncovered = cfg.uncovered_cells if uncovered is None else uncovered
     r = float(radius_m if radius_m is not None else cfg.radius_for(epoch.fix.cov_matrix_m2() if epoch.fix else None))
     along = cfg.along_extent_m(r)
     extent = cfg.reach_m(r)
-    reach = extent
-    ae = an = 0.0
+    regions = [Region(lat0, lon0, SearchArea.circle(extent), thin_step)]
     if also is not None:
-        ae_a, an_a, _ = geodetic_to_enu(also[0], also[1], 0.0, lat0, lon0, 0.0)
-        ae, an = float(ae_a), float(an_a)
-        reach = max(extent, math.hypot(ae, an) + also[2])
-    cands = gather_candidates(
-        tiles, lat0, lon0, SearchArea.circle(reach),
+        regions.append(Region(float(also[0]), float(also[1]), SearchArea.circle(float(also[2]))))
+    cands = gather_regions(
+        tiles, lat0, lon0, regions,
         diffraction_el_deg=cfg.diffraction_el_deg, diffraction_az_deg=cfg.diffraction_az_deg, max_tiles=cfg.max_tiles,
-        antenna_height_m=cfg.antenna_height_for(cfg.motion),
+        antenna_height_m=cfg.antenna_height_for(cfg.motion), uncovered=with_uncovered,
     )
-    if also is not None and len(cands):
-        focus = (cands.east_m - ae) ** 2 + (cands.north_m - an) ** 2 <= also[2] ** 2
-        outer = cands.east_m**2 + cands.north_m**2 <= extent**2
-        if thin_step > 1:
-            outer &= (cands.gx % thin_step == 0) & (cands.gy % thin_step == 0)
-        cands = cands.subset(focus | outer)
-    elif thin_step > 1 and len(cands):
-        cands = cands.subset((cands.gx % thin_step == 0) & (cands.gy % thin_step == 0))
     if len(cands) == 0:
         return fail(f"no candidates within {extent:g} m of the initial fix (outside the archive or all indoors)",
                     lat0, lon0, n_sat)
-    street_az = _street_axis(cfg, epoch, cands, (0.0, 0.0))
+    street_az = _street_axis(cfg, epoch, cands.covered_only(), (0.0, 0.0))
     if cfg.search == "street":
         area = SearchArea(r, along, street_az if street_az is not None else 0.0)
-        cands = cands.subset(area.contains(cands.east_m, cands.north_m))
+        keep = area.contains(cands.east_m, cands.north_m)
+        if also is not None:
+            ae, an, _ = geodetic_to_enu(also[0], also[1], 0.0, lat0, lon0, 0.0)
+            keep |= (cands.east_m - float(ae)) ** 2 + (cands.north_m - float(an)) ** 2 <= also[2] ** 2
+        cands = cands.subset(keep)
         if len(cands) == 0:
             return fail("no candidates in the street-shaped search area", lat0, lon0, n_sat)
+    nc = cands.n_covered
+    if nc < len(cands):
+        cands.h_m[nc:] = uncovered_height_m(cfg, epoch, cands)
     az, el, cn0, tr = a["az_deg"][use], a["el_deg"][use], a["cn0_dbhz"][use], a["tracked"][use]
     const = a["constellation"][use]
     a_red, a_full = cands.masks(az, el)
+    shares = _state_shares(a_red, a_full, nc) if nc < len(cands) else None
     thr: float | None = None
     rd = ranging_data(cfg, a, use)
     a["ranging"] = np.zeros(len(use), dtype=bool)
     if rd is not None:
         a["ranging"][np.flatnonzero(use)[rd.index]] = True
+    p_rd: F64 | None = None
     if cfg.is_probabilistic:
         model = cfg.cn0_model or default_cn0_model()
         table, _ = prob_table(
@@ -279,12 +313,11 @@ def score_epoch(
         )
         if rd is not None:
             table[rd.index] = 0.0  # these satellites enter through the joint ranging term below
-        score = score_from_masks(table, a_red, a_full)
-        if rd is not None:
             p, _ = los_probability(cn0, tr, model, p_untracked=cfg.p_untracked, el_deg=el, constellation=const)
-            score = score + _ranging_loglik(cfg, rd, cands, a_red, a_full, lat0, lon0,
-                                            temper(p, cfg.shadow_weight)[rd.index])
-        loglik = score.copy()
+            p_rd = temper(p, cfg.shadow_weight)[rd.index]
+        score = score_from_masks(table, a_red, a_full)
+        if shares is not None:  # the mixture of the area's predictions
+            score[nc:] = float(np.sum(np.log(np.sum(shares * np.exp(table), axis=1))))
     else:
         m = scheme_matrix(cfg.scheme, cfg.score_matrix)
         thr = _threshold(cfg, cn0, tr) if m.shape[0] == 3 else None
@@ -292,10 +325,20 @@ def score_epoch(
         full_oc = np.full(len(use), -1, dtype=np.int64)
         full_oc[use] = oc
         a["obs_class"] = full_oc
-        score = score_from_masks(table_from_matrix(m, oc), a_red, a_full)
-        loglik = cfg.score_temperature * score
-        if rd is not None:
-            loglik = loglik + _ranging_loglik(cfg, rd, cands, a_red, a_full, lat0, lon0, None)
+        table = table_from_matrix(m, oc)
+        score = score_from_masks(table, a_red, a_full)
+        if shares is not None:  # the expected score under the area's predictions
+            score[nc:] = float(np.sum(shares * table))
+    loglik = score.copy() if cfg.is_probabilistic else cfg.score_temperature * score
+    if rd is not None:
+        loglik[:nc] += _ranging_loglik(cfg, rd, cands, a_red, a_full, lat0, lon0, p_rd)
+        if shares is not None:
+            pd = cfg.p_min if cfg.p_diffracted is None else cfg.p_diffracted
+            pbb = (shares[rd.index] @ np.array([cfg.p_min, pd, cfg.p_max])).astype(np.float32)[None, :]
+            pc = p_rd if p_rd is not None else np.full(len(rd), 0.5)
+            los = np.broadcast_to(pbb * pc >= (1.0 - pbb) * (1.0 - pc), (len(cands) - nc, len(rd)))
+            v = _residuals(cfg, rd, cands, slice(nc, None), cands.h_m[nc:], lat0, lon0)
+            loglik[nc:] += _ranging_terms(cfg, rd, v, np.ascontiguousarray(los), pbb, p_rd)
     if cfg.prior == "initial":
         loglik = loglik + prior_loglik(cfg, epoch, cands, street_az)
     return EpochScores(epoch, lat0, lon0, cands, score, loglik, a, n_sat, street_az, thr, search_radius_m=extent)

@@ -37,7 +37,13 @@ from shadowmatch.core.errors import InputError, MatchError
 from shadowmatch.core.estimates import Estimate, estimate_position
 from shadowmatch.core.filters import run_filter
 from shadowmatch.core.fix import Fix
-from shadowmatch.core.fixes import failed_fix, fix_from_estimate
+from shadowmatch.core.fixes import (
+    conventional_fix,
+    fix_from_estimate,
+    no_evidence_fix,
+    outside_coverage,
+    uncovered_share,
+)
 from shadowmatch.core.gaussnewton import gauss_newton_refine
 from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.likelihood import EpochScores, score_epoch
@@ -53,6 +59,7 @@ __all__ = [
     "match_epoch",
     "match_epochs",
     "match_scored",
+    "no_evidence_fix",
     "score_epoch",
 ]
 
@@ -60,11 +67,16 @@ __all__ = [
 def match_scored(es: EpochScores, config: MatchConfig) -> Fix:
     """The single-epoch :class:`Fix` of already scored candidates."""
     if not es.ok:
-        return failed_fix(es.epoch, es.reason or "no solution", config, n_satellites=es.n_satellites)
+        return no_evidence_fix(es, config)
     ranged = bool(es.sat.get("ranging", np.zeros(0, dtype=bool)).any())
+    lp = es.loglik + es.cands.area_log
+    outside = outside_coverage(es, lp)
+    if outside is not None:
+        return conventional_fix(es.epoch, outside, config, n_satellites=es.n_satellites)
     ranking = es.loglik if (config.prior == "initial" or ranged) else es.score
     estimator = "weighted" if (ranged and config.estimator == "auto") else config.resolved_estimator()
-    est = estimate_position(es.cands, ranking, es.loglik, estimator, top_tolerance=config.top_tolerance)
+    share = uncovered_share(es, lp)
+    est = estimate_position(es.cands, ranking, lp, estimator, top_tolerance=config.top_tolerance)
     if config.scheme == "gn":
         if config.gn_start == "initial":
             start = (0.0, 0.0)
@@ -78,7 +90,7 @@ def match_scored(es: EpochScores, config: MatchConfig) -> Fix:
         e, n, cov, _ = gauss_newton_refine(es, config, start)
         j = es.cands.nearest(e, n)
         est = Estimate(e, n, float(es.cands.h_m[j]), cov, 1, j, float(es.score[j]))
-    return fix_from_estimate(es, est, config)
+    return fix_from_estimate(es, est, config, outside_share=share)
 
 
 def match_epoch(epoch: Epoch, tiles: TileSource, config: MatchConfig | None = None) -> Fix:

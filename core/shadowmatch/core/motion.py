@@ -21,7 +21,8 @@ from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.observations import Epoch
 from shadowmatch.core.options import FilterOptions
 
-__all__ = ["MIN_VELOCITY_SIGMA_MPS", "STEP_FLOOR_M", "VELOCITY_OUTLIER_PROB", "Step", "TrackVelocity", "step_between"]
+__all__ = ["MIN_VELOCITY_SIGMA_MPS", "STEP_FLOOR_M", "VELOCITY_BIAS_SIGMA_MPS", "VELOCITY_OUTLIER_PROB", "Step",
+           "TrackVelocity", "step_between"]
 
 MIN_VELOCITY_SIGMA_MPS = 0.3
 """Smallest σ of a measured horizontal velocity component [m/s]."""
@@ -29,6 +30,10 @@ STEP_FLOOR_M = 0.3
 """σ added to every measured-velocity step [m]: the grid's own quantisation and timing."""
 VELOCITY_OUTLIER_PROB = 0.1
 """Share of the motion model that ignores the measured velocity (heavy tails)."""
+VELOCITY_BIAS_SIGMA_MPS = 0.5
+"""σ of a velocity bias that persists while a filter only predicts [m/s] (Doppler from reflected signals, a
+heading error): the displacement it causes grows with the time T since the last update, so each
+predict-only step adds σ_b·√(T₁² − T₀²) of blur and a gap of T seconds has widened the state by σ_b·T."""
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,10 @@ class SearchOptions(BaseModel):
         default=0.0, ge=-200.0, le=200.0, description="added to candidate heights (model datum → ellipsoidal)"
     )
     max_tiles: int = Field(default=64, ge=1, le=4096)
+    uncovered_cells: bool = Field(default=True, description=(
+        "the cells of tiles the archive does not hold are candidates too, with the search area's average sky: "
+        "the receiver may be outside the model's coverage, where the fix is the conventional one (False: only "
+        "covered cells, so that every fix is a shadow-matching fix, even one forced to the archive's edge)"))
 
     def radius_for(self, cov_en_m2: object | None) -> float:
         """The search radius [m] for an initial fix with this east/north covariance [m²] (or None)."""
