@@ -15,7 +15,13 @@ which satellites it could see. Expectation–maximisation over that latent posit
   lightly regularised); ``p_untracked`` = the mean soft label of untracked satellites; the σ scale = the
   responsibility-weighted RMS of normalised LOS residuals over the posterior, corrected for the degree of
   freedom each fitted clock takes from them; the NLOS delay = the weighted mean positive residual of the NLOS
-  part.
+  part; and, when the height datum is to be estimated (``estimate_height``), the offset from the model's
+  heights to ellipsoidal ones: first the median of the conventional fixes' heights against their candidates'
+  (a model's ground need not be its datum's zero: flat terrain at 0 m, heights above ground), then the weighted
+  least-squares shift δh of every candidate's height that best explains the LOS residuals, each satellite's
+  residual changing by (sin el − its clock group's weighted mean sin el)·δh once the clock is refitted. That
+  shift also takes up what else has that elevation pattern (an ionosphere model's error at night): the offset is
+  the one the ranging likelihood fits best, not necessarily the geometric one.
 
 Three iterations on 150 epochs spread over the batch suffice, 1–2 s (each is one single-epoch scoring
 per sampled epoch, on every second grid cell each way: the posterior's spread, not its detail, is what
@@ -40,13 +46,17 @@ from shadowmatch.core.errors import MatchError
 from shadowmatch.core.likelihood import ranging_data, score_epoch
 from shadowmatch.core.observations import Epoch
 from shadowmatch.core.options import MatchConfig
-from shadowmatch.core.ranging import clock_offsets, log_emg, log_gauss, ranging_residuals
+from shadowmatch.core.ranging import clock_offsets, log_emg, log_gauss, ranging_residuals, up_components
 from shadowmatch.core.scoring import CN0Model, default_cn0_model, los_probability
 
 __all__ = ["CALIBRATED_FIELDS", "Calibration", "calibrate"]
 
 CALIBRATED_FIELDS = ("cn0_model", "p_untracked", "pr_sigma0_m", "pr_sigma_factors", "nlos_delay_m")
-"""The :class:`MatchConfig` fields a calibration sets."""
+"""The :class:`MatchConfig` fields a calibration sets (and ``height_offset_m`` when it estimated one)."""
+MAX_HEIGHT_STEP_M = 20.0
+"""Largest change of the height offset per EM iteration [m]."""
+MIN_HEIGHT_EPOCHS = 10
+"""Fewest sampled epochs with candidates (and, for its start, conventional heights) to estimate the height."""
 
 _CN0_CENTRE_DBHZ = 35.0
 _EL_CENTRE_DEG = 40.0
@@ -62,11 +72,18 @@ class Calibration(BaseModel):
     pr_sigma0_m: float = Field(gt=0.0, le=100.0)
     pr_sigma_factors: dict[str, float] = Field(default_factory=dict)
     nlos_delay_m: float = Field(gt=0.0, le=1000.0)
+    height_offset_m: float | None = Field(default=None, ge=-200.0, le=200.0, description=(
+        "the estimated offset from the archive's heights to ellipsoidal ones [m] (None: not estimated); it "
+        "belongs to the archive as much as to the receiver"))
     provenance: dict[str, Any] = Field(default_factory=dict)
 
     def apply(self, config: MatchConfig) -> MatchConfig:
-        """``config`` with the calibrated fields set."""
-        return config.model_copy(update={k: getattr(self, k) for k in CALIBRATED_FIELDS})
+        """``config`` with the calibrated fields set; the height offset only where ``config`` leaves it
+        automatic (None)."""
+        update = {k: getattr(self, k) for k in CALIBRATED_FIELDS}
+        if self.height_offset_m is not None and config.height_offset_m is None:
+            update["height_offset_m"] = self.height_offset_m
+        return config.model_copy(update=update)
 
 
 def _fit_logistic(x: F64, y: F64, ridge: float = 1.0, iters: int = 25) -> F64:
@@ -106,17 +123,21 @@ def calibrate(
     max_epochs: int = 150,
     iterations: int = 3,
     min_samples: int = 60,
+    estimate_height: bool = False,
 ) -> Calibration:
-    """Self-calibrate on ``epochs`` (see the module docstring). Raises :class:`MatchError` when the epochs
-    hold too few usable satellites near the archive (``min_samples`` tracked satellite-epochs)."""
+    """Self-calibrate on ``epochs`` (see the module docstring), from ``config.height_offset_m`` (0 if None)
+    and, with ``estimate_height``, estimating it too. Raises :class:`MatchError` when the epochs hold too few
+    usable satellites near the archive (``min_samples`` tracked satellite-epochs)."""
     cfg = (config or MatchConfig()).model_copy(update={"filter": "none", "prior": "none"})
+    if cfg.height_offset_m is None:
+        cfg = cfg.model_copy(update={"height_offset_m": 0.0})
     if cfg.cn0_model is None:
         cfg = cfg.model_copy(update={"cn0_model": default_cn0_model()})
     sample = _sample(epochs, max_epochs)
     consts = sorted({s.constellation.value for e in sample for s in e.satellites if s.tracked})
     history: list[dict[str, Any]] = []
     n_used = 0
-    for _ in range(iterations):
+    for it in range(iterations):
         feats: list[list[float]] = []
         labels: list[float] = []
         untracked: list[float] = []
@@ -124,12 +145,17 @@ def calibrate(
         z2_den: dict[str, float] = {}
         dof_par: dict[str, float] = {}
         d_num = d_den = 0.0
+        h_num = h_den = 0.0
+        n_height = 0
+        spp_h: list[float] = []
         n_used = 0
         for ep in sample:
             es = score_epoch(ep, tiles, cfg, thin_step=2, uncovered=False)
             if not es.ok or len(es.cands) == 0:
                 continue
             n_used += 1
+            if estimate_height and it == 0 and ep.fix is not None and ep.fix.h_m is not None:
+                spp_h.append(float(ep.fix.h_m) - float(np.median(es.cands.h_m)))
             w = np.exp(es.loglik - es.loglik.max())
             w /= w.sum()
             a = es.sat
@@ -142,7 +168,8 @@ def calibrate(
             rd = ranging_data(cfg, a, use)
             if rd is not None:
                 c = es.cands
-                h_ell = c.h_m + cfg.height_offset_m
+                h_off = cfg.height_offset_m or 0.0
+                h_ell = c.h_m + h_off
                 h0 = float(np.median(h_ell))
                 v = ranging_residuals(rd, es.origin_lat_deg, es.origin_lon_deg, h0, c.east_m, c.north_m, h_ell - h0)
                 vis = a_full[rd.index].T
@@ -173,6 +200,18 @@ def calibrate(
                 wn = w[:, None] * (1.0 - r)
                 d_num += float(np.sum(wn * np.maximum(d, 0.0)))
                 d_den += float(np.sum(wn))
+                if estimate_height:
+                    up = up_components(rd, es.origin_lat_deg, es.origin_lon_deg, h0)
+                    ws = np.sum(wr, axis=0) / rd.sigma_m**2  # (m,) LOS weight of each satellite
+                    ds = np.sum(wr * d, axis=0) / rd.sigma_m**2
+                    a_s = up.copy()
+                    for g in np.unique(rd.group):
+                        in_g = rd.group == g
+                        if ws[in_g].sum() > 0:
+                            a_s[in_g] -= float(ws[in_g] @ up[in_g]) / float(ws[in_g].sum())
+                    h_num += float(a_s @ ds)
+                    h_den += float((a_s * a_s) @ ws)
+                    n_height += 1
             for k in np.flatnonzero(tr & np.isfinite(cn0)):
                 row = [1.0, (cn0[k] - _CN0_CENTRE_DBHZ) / 10.0, (el[k] - _EL_CENTRE_DEG) / 30.0]
                 row += [1.0 if const[k] == g else 0.0 for g in consts[1:]]
@@ -208,11 +247,18 @@ def calibrate(
         lam = d_num / d_den if d_den > 1.0 else cfg.nlos_delay_m
         sig0 = float(np.clip(sig0, 0.1, 20.0))
         lam = float(np.clip(lam, 2.0, 300.0))
+        h_new = cfg.height_offset_m or 0.0
+        if estimate_height and it == 0 and len(spp_h) >= MIN_HEIGHT_EPOCHS:
+            h_new = float(np.clip(np.median(spp_h), -200.0, 200.0))  # the conventional fixes' median height
+        elif estimate_height and h_den > 0.0 and n_height >= MIN_HEIGHT_EPOCHS:
+            h_new = float(np.clip(h_new - float(np.clip(h_num / h_den, -MAX_HEIGHT_STEP_M, MAX_HEIGHT_STEP_M)),
+                                  -200.0, 200.0))
         cfg = cfg.model_copy(update={"cn0_model": model, "p_untracked": p_untr, "pr_sigma0_m": sig0,
-                                     "pr_sigma_factors": factors, "nlos_delay_m": lam})
+                                     "pr_sigma_factors": factors, "nlos_delay_m": lam, "height_offset_m": h_new})
         history.append({"cn0_at_p50_dbhz": round(model.threshold_dbhz(), 2), "p_untracked": round(p_untr, 4),
                         "pr_sigma0_m": round(sig0, 3), "nlos_delay_m": round(lam, 2),
-                        "pr_sigma_factors": {k: round(v, 2) for k, v in factors.items()}})
+                        "pr_sigma_factors": {k: round(v, 2) for k, v in factors.items()},
+                        "height_offset_m": round(h_new, 2)})
     assert cfg.cn0_model is not None and cfg.p_untracked is not None
     prov = {
         "method": "EM over the 3D model's visibility predictions about the conventional fixes (no truth)",
@@ -223,4 +269,5 @@ def calibrate(
     }
     cfg.cn0_model.provenance = {**prov, "cn0_at_p50_dbhz": round(cfg.cn0_model.threshold_dbhz(), 2)}
     return Calibration(cn0_model=cfg.cn0_model, p_untracked=cfg.p_untracked, pr_sigma0_m=cfg.pr_sigma0_m,
-                       pr_sigma_factors=cfg.pr_sigma_factors, nlos_delay_m=cfg.nlos_delay_m, provenance=prov)
+                       pr_sigma_factors=cfg.pr_sigma_factors, nlos_delay_m=cfg.nlos_delay_m,
+                       height_offset_m=cfg.height_offset_m if estimate_height else None, provenance=prov)

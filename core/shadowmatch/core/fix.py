@@ -37,8 +37,9 @@ class Fix(BaseModel):
     lon_deg: float | None = None
     h_m: float | None = Field(
         default=None,
-        description="height of the candidate [m]: the archive's vertical datum (its `height_datum`, usually MSL) "
-        "plus MatchConfig.height_offset_m (set that to the geoid undulation for ellipsoidal heights)",
+        description="height [m]: the candidate's height in the archive's vertical datum plus the height offset "
+        "matching used (MatchConfig.height_offset_m, automatic by default: shadowmatch.core.datum), i.e. ellipsoidal; "
+        "a conventional fix's own height",
     )
     cov_en_m2: list[list[float]] | None = Field(default=None, description="2×2 east/north covariance [m²]")
     sigma_east_m: float | None = None

@@ -104,7 +104,7 @@ def fix_from_estimate(
         ok=True,
         lat_deg=float(lat),
         lon_deg=float(lon),
-        h_m=float(est.h_m + config.height_offset_m),
+        h_m=float(est.h_m + (config.height_offset_m or 0.0)),
         cov_en_m2=[[float(cov[0, 0]), float(cov[0, 1])], [float(cov[1, 0]), float(cov[1, 1])]],
         sigma_east_m=math.sqrt(max(cov[0, 0], 0.0)),
         sigma_north_m=math.sqrt(max(cov[1, 1], 0.0)),

@@ -279,9 +279,9 @@ def score_epoch(
         diffraction_el_deg=cfg.diffraction_el_deg, diffraction_az_deg=cfg.diffraction_az_deg, max_tiles=cfg.max_tiles,
         antenna_height_m=cfg.antenna_height_for(cfg.motion), uncovered=with_uncovered,
     )
-    if len(cands) == 0:
-        return fail(f"no candidates within {extent:g} m of the initial fix (outside the archive or all indoors)",
-                    lat0, lon0, n_sat)
+    if cands.n_covered == 0:
+        why = "outside the archive's coverage" if len(cands) else "outside the archive's coverage or all indoors"
+        return fail(f"no candidates in the search area about the initial fix ({why})", lat0, lon0, n_sat)
     street_az = _street_axis(cfg, epoch, cands.covered_only(), (0.0, 0.0))
     if cfg.search == "street":
         area = SearchArea(r, along, street_az if street_az is not None else 0.0)

@@ -33,6 +33,7 @@ import numpy as np
 
 from shadowmatch.core.archive import TileSource
 from shadowmatch.core.calibration import calibrate
+from shadowmatch.core.datum import with_height_offset
 from shadowmatch.core.errors import InputError, MatchError
 from shadowmatch.core.estimates import Estimate, estimate_position
 from shadowmatch.core.filters import run_filter
@@ -94,22 +95,28 @@ def match_scored(es: EpochScores, config: MatchConfig) -> Fix:
 
 
 def match_epoch(epoch: Epoch, tiles: TileSource, config: MatchConfig | None = None) -> Fix:
-    """Shadow-match one epoch against a tile source. Never raises for bad luck (see module doc)."""
-    cfg = config or MatchConfig()
+    """Shadow-match one epoch against a tile source. Never raises for bad luck (see module doc). An automatic
+    height offset is the prior of :mod:`~shadowmatch.core.datum` (one epoch cannot estimate it)."""
     if not isinstance(epoch, Epoch):
         raise InputError(f"match_epoch needs an Epoch, got {type(epoch).__name__}")
+    cfg, _ = with_height_offset(config or MatchConfig(), tiles, [epoch])
     return match_scored(score_epoch(epoch, tiles, cfg), cfg)
 
 
 def match_epochs(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig | None = None) -> list[Fix]:
     """Match a sequence of epochs (time order); with ``config.filter`` ≠ 'none', filter over time."""
-    cfg = config or MatchConfig()
     eps = list(epochs)
     for e in eps:
         if not isinstance(e, Epoch):
             raise InputError(f"match_epochs needs Epoch objects, got {type(e).__name__}")
-    if cfg.calibrate == "auto" and cfg.cn0_model is None:
-        cfg = _self_calibrated(eps, tiles, cfg)
+    given = config or MatchConfig()
+    cfg, ho = with_height_offset(given, tiles, eps)
+    story = f"{ho.offset_m:+.2f} m from {ho.source}"
+    if given.calibrate == "auto" and given.cn0_model is None:
+        cfg, est = _self_calibrated(eps, tiles, cfg, estimate_height=given.height_offset_m is None and ho.estimable)
+        if est is not None:
+            story = f"{est:+.2f} m estimated from the data by self-calibration (its prior: {story})"
+    log.info("height offset (model heights → ellipsoidal): %s", story)
     if cfg.filter == "none":
         return [match_epoch(e, tiles, cfg) for e in eps]
     return run_filter(eps, tiles, cfg)
@@ -119,14 +126,20 @@ MIN_CALIBRATION_EPOCHS = 30
 """Batches with fewer epochs carrying pseudoranges are matched with the shipped receiver model."""
 
 
-def _self_calibrated(epochs: Sequence[Epoch], tiles: TileSource, cfg: MatchConfig) -> MatchConfig:
-    """``cfg`` with the receiver model learnt from ``epochs`` (:func:`~shadowmatch.core.calibration.
-    calibrate`), or unchanged when they are too few or do not calibrate."""
+def _self_calibrated(epochs: Sequence[Epoch], tiles: TileSource, cfg: MatchConfig, *,
+                     estimate_height: bool) -> tuple[MatchConfig, float | None]:
+    """``cfg`` with the receiver model (and, with ``estimate_height``, the height offset) learnt from
+    ``epochs`` (:func:`~shadowmatch.core.calibration.calibrate`), or unchanged when they are too few or do not
+    calibrate; and the estimated offset (None if not estimated)."""
     n = sum(1 for e in epochs if e.fix is not None and any(s.pr_corrected_m is not None for s in e.satellites))
     if n < MIN_CALIBRATION_EPOCHS:
-        return cfg
+        return cfg, None
     try:
-        return calibrate(epochs, tiles, cfg).apply(cfg)
+        cal = calibrate(epochs, tiles, cfg, estimate_height=estimate_height)
     except MatchError as exc:
         log.info("self-calibration skipped: %s", exc)
-        return cfg
+        return cfg, None
+    out = cal.apply(cfg)
+    if cal.height_offset_m is not None:
+        out = out.model_copy(update={"height_offset_m": cal.height_offset_m})
+    return out, cal.height_offset_m

@@ -49,9 +49,11 @@ class SearchOptions(BaseModel):
         default="auto", description="where the street axis comes from ('auto': covariance if anisotropic, else skymask)"
     )
     street_azimuth_deg: float | None = Field(default=None, ge=0.0, lt=360.0, description="a known street axis")
-    height_offset_m: float = Field(
-        default=0.0, ge=-200.0, le=200.0, description="added to candidate heights (model datum → ellipsoidal)"
-    )
+    height_offset_m: float | None = Field(
+        default=None, ge=-200.0, le=200.0, allow_inf_nan=False, description=(
+            "added to candidate heights (model datum → ellipsoidal) [m]; None: automatic — the archive's "
+            "recorded offset, else the EGM96 geoid for its datum, refined from the data by self-calibration "
+            "(shadowmatch.core.datum)"))
     max_tiles: int = Field(default=64, ge=1, le=4096)
     uncovered_cells: bool = Field(default=True, description=(
         "the cells of tiles the archive does not hold are candidates too, with the search area's average sky: "
@@ -237,16 +239,24 @@ class FilterOptions(BaseModel):
     filter_outlier_prob: float = Field(default=0.01, gt=0.0, lt=0.5, description=(
         "probability per epoch that the receiver is anywhere in the search area rather than where the filter "
         "predicts: how a filter detects and leaves a wrong mode"))
-    filter_error_corr_s: float = Field(default=10.0, ge=0.0, le=3600.0, description=(
+    filter_error_corr_s: float | None = Field(default=None, ge=0.0, le=3600.0, description=(
         "correlation time of the errors of successive epochs [s] (model errors, multipath): in the filters "
         "and the smoother an epoch's log-likelihood counts 1 − exp(−Δt/τ), Δt the interval to its nearest "
-        "neighbour (0.095 at 1 Hz for 10 s; 0 s: every epoch counts fully)"))
+        "neighbour (0 s: every epoch counts fully). None: 10 s for the smoother (0.095 at 1 Hz), 5 s for the "
+        "causal grid and particle filters, whose memory costs them lag where the smoother has the future"))
+
+    def error_corr_s(self) -> float:
+        """The correlation time τ [s] in use (``filter_error_corr_s``, else the filter's default)."""
+        if self.filter_error_corr_s is not None:
+            return self.filter_error_corr_s
+        return 10.0 if self.filter in ("smoother", "none") else 5.0
 
     def epoch_weight(self, interval_s: float | None) -> float:
         """The weight of an epoch's log-likelihood for an interval [s] to its neighbour (None: alone, 1)."""
-        if interval_s is None or self.filter_error_corr_s == 0.0:
+        tau = self.error_corr_s()
+        if interval_s is None or tau == 0.0:
             return 1.0
-        return float(-math.expm1(-max(interval_s, 1e-3) / self.filter_error_corr_s))
+        return float(-math.expm1(-max(interval_s, 1e-3) / tau))
     seed: int = Field(default=0, ge=0, le=2**63 - 1, description="random seed of the particle filter")
 
     def speed_sigma(self) -> float:

@@ -45,6 +45,7 @@ __all__ = [
     "log_ndtr",
     "pr_sigma_m",
     "ranging_residuals",
+    "up_components",
 ]
 
 CLOCK_GROUP = {"G": 0, "J": 0, "R": 1, "E": 2, "C": 3, "S": 0, "I": 4}
@@ -156,6 +157,15 @@ def ranging_residuals(
     enu = np.stack([np.asarray(east_m, dtype=np.float64), np.asarray(north_m, dtype=np.float64),
                     np.asarray(up_m, dtype=np.float64)], axis=1)
     return np.asarray(v0[None, :] + enu @ u.T, dtype=np.float64)
+
+
+def up_components(data: RangingData, lat0_deg: float, lon0_deg: float, h0_m: float) -> F64:
+    """The up component of each satellite's unit line-of-sight vector from (lat0, lon0, h0) (m,): how much
+    its residual grows per metre the receiver is raised (sin of the elevation, seen from there)."""
+    x0 = np.asarray(geodetic_to_ecef(lat0_deg, lon0_deg, h0_m), dtype=np.float64).reshape(3)
+    d = data.sat_ecef_m - x0
+    u = d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
+    return np.asarray(u @ enu_rotation(lat0_deg, lon0_deg)[2], dtype=np.float64)
 
 
 def clock_offsets(v: F64, los: Bool, group: I64, sigma_m: F64) -> tuple[F64, F64]:
