@@ -1,117 +1,54 @@
-"""RINEX 2.11 / 3.x observation and navigation files → numpy tables.
+"""RINEX 2.11 / 3.x observation files → :class:`ObsTable`; navigation files through the core.
 
-Our own column readers, not georinex, for two measured reasons (``docs/gnss.md``): georinex 1.16.2 takes
+Our own column reader, not georinex, for two measured reasons (``docs/gnss.md``): georinex 1.16.2 takes
 38 s for the 986-epoch TST observation file (this reader: about 0.3 s) and returns no values for the HKSC
 BeiDou navigation file ``hksc155c.20b``. georinex stays the independent reference the tests compare the
 observation tables against. Compression: gzip (``.gz``), Unix compress (``.Z``, via ``unlzw3``) and Hatanaka
 (``.crx``/``.??d``, via ``hatanaka``) are recognised from content.
+
+The navigation reader, :class:`Nav` and :class:`ObsTable` live in the core
+(:mod:`shadowmatch.core.navdata`, :mod:`shadowmatch.core.obstable`), since the server and the client need
+them for phones' raw measurements; they are re-exported here under their old names.
 
 Times are GPS seconds since 1980-01-06 (``t_gps_s``, float64: 0.24 µs resolution, 1 mm of satellite motion).
 """
 
 from __future__ import annotations
 
-import gzip
 import math
 import re
-from dataclasses import dataclass, field
-from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
-from shadowmatch.core.arrays import F64, I64
+from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.observations import GPS_EPOCH, SECONDS_PER_WEEK, utc_to_gps_millis
+from shadowmatch.core.navdata import (
+    BDT_MINUS_GPST_S,
+    BDT_WEEK_OFFSET,
+    KEPLER_FIELDS,
+    SYSTEMS,
+    Nav,
+    read_nav,
+    read_text,
+)
+from shadowmatch.core.navdata import gps_seconds as _gps_s
+from shadowmatch.core.navdata import header_end as _header_end
+from shadowmatch.core.navdata import rinex_version as _rinex_version
+from shadowmatch.core.navdata import year4 as _year4
+from shadowmatch.core.obstable import ObsTable
 
 __all__ = [
+    "BDT_MINUS_GPST_S",
+    "BDT_WEEK_OFFSET",
     "KEPLER_FIELDS",
+    "SYSTEMS",
     "Nav",
     "ObsTable",
     "read_nav",
     "read_obs",
     "read_text",
 ]
-
-
-BDT_MINUS_GPST_S = -14.0
-"""BeiDou time minus GPS time [s] (BDT started 2006-01-01 00:00:00 UTC, 14 leap seconds after GPST)."""
-BDT_WEEK_OFFSET = 1356
-"""GPS week number of BDT week 0."""
-
-KEPLER_FIELDS: tuple[str, ...] = (
-    "af0", "af1", "af2", "iode", "crs", "dn", "m0", "cuc", "e", "cus", "sqrta", "toe_sow", "cic", "omg0",
-    "cis", "i0", "crc", "omg", "omgd", "idot", "codes", "week", "l2p", "sva", "svh", "tgd", "tgd2", "ttr", "fit",
-)
-"""Columns of a Keplerian record (GPS, Galileo, BeiDou, QZSS), in RINEX order; ``tgd`` is GPS/QZSS TGD,
-Galileo BGD E5a/E1 or BeiDou TGD1 (B1/B3) [s]; ``codes`` is Galileo's data-source bit field."""
-
-SYSTEMS = "GRECJSI"
-
-
-def _gps_s(y: int, mo: int, d: int, h: int, mi: int, s: float) -> float:
-    """GPS-time seconds of a calendar epoch read as GPS time (no leap seconds) [s]."""
-    dt = datetime(y, mo, d, h, mi, 0, tzinfo=UTC)
-    return (dt - GPS_EPOCH).total_seconds() + s
-
-
-def _year4(yy: int) -> int:
-    """A RINEX 2 two-digit year as four digits (80–99 → 19xx, 00–79 → 20xx)."""
-    return yy + (2000 if yy < 80 else 1900)
-
-
-def _rinex_version(lines: list[str], p: Path) -> float:
-    """The RINEX version of a file's first line; :class:`ObservationError` if it is not a RINEX file."""
-    if not lines or "RINEX VERSION / TYPE" not in lines[0]:
-        raise ObservationError(f"{p} line 1: not a RINEX file (no 'RINEX VERSION / TYPE' label)")
-    try:
-        return float(lines[0][:9])
-    except ValueError as exc:
-        raise ObservationError(f"{p} line 1: unreadable RINEX version {lines[0][:9]!r}") from exc
-
-
-def read_text(path: str | Path) -> list[str]:
-    """The lines of a RINEX file, decompressing gzip, Unix compress and Hatanaka from content."""
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ObservationError(f"{p}: cannot read: {exc}") from exc
-    try:
-        if raw[:2] == b"\x1f\x8b":
-            raw = gzip.decompress(raw)
-        elif raw[:2] == b"\x1f\x9d":
-            import unlzw3
-
-            raw = bytes(unlzw3.unlzw(raw))
-    except Exception as exc:
-        raise ObservationError(f"{p}: compressed file that cannot be decompressed: {exc}") from exc
-    if b"CRINEX VERS" in raw[:80]:
-        try:
-            import hatanaka
-
-            raw = hatanaka.decompress(raw)
-        except Exception as exc:
-            raise ObservationError(f"{p}: Hatanaka-compressed RINEX that cannot be decompressed: {exc}") from exc
-    lines = _undouble(raw.decode("latin-1").splitlines())
-    k = 0
-    while k < len(lines) and not lines[k].strip():
-        k += 1  # blank lines before the header (padding) are dropped
-    return lines[k:]
-
-
-def _undouble(lines: list[str]) -> list[str]:
-    """The lines of a double-spaced file (a blank line after every line: CRLF files sent through a text
-    mode transfer end lines with ``\\r\\r\\n``) without the inserted blank lines; other files unchanged.
-
-    RINEX has no blank header lines and at most a few blank observation lines, so a file whose every
-    second line is blank is recognised safely."""
-    odd = lines[1::2]
-    if len(odd) >= 10 and sum(1 for ln in odd if not ln.strip()) >= 0.99 * len(odd):
-        return lines[0::2]
-    return lines
-
 
 # ------------------------------------------------------------------------------------------------------
 # Observations
@@ -131,44 +68,6 @@ _CODE_PRIORITY_V2: dict[str, tuple[str, ...]] = {
 }
 
 
-@dataclass
-class ObsTable:
-    """Pseudoranges and C/N0 of one signal per satellite (the L1/E1/B1I-band civil code), one row each.
-
-    ``t_gps_s`` (n_epochs,) epoch times [GPS s]; rows: ``epoch`` (n,) int64 index into ``t_gps_s``,
-    ``sys`` (n,) '<U1' RINEX system letter, ``prn`` (n,) int64, ``pr_m`` (n,) pseudorange [m] (NaN if none),
-    ``cn0_dbhz`` (n,) [dB-Hz] (NaN if none), ``doppler_hz`` (n,) Doppler of the same signal [Hz] (NaN if
-    none; positive when the satellite approaches), ``code`` (n,) '<U3' observation code used (e.g. 'C1C').
-    ``approx_ecef_m``: header APPROX POSITION XYZ [m] or None. ``skipped``: what the reader skipped, by
-    reason (``bad_line``, ``sat_count_mismatch``, ``duplicate_satellite``, ``bad_satellite_line``,
-    ``bad_epoch_time``, ``duplicate_epoch``, ``misaligned_record``, …), ``n_skipped`` their total.
-    """
-
-    t_gps_s: F64
-    epoch: I64
-    sys: NDArray[np.str_]
-    prn: I64
-    pr_m: F64
-    cn0_dbhz: F64
-    code: NDArray[np.str_]
-    approx_ecef_m: F64 | None = None
-    doppler_hz: F64 | None = None
-    version: float = 3.0
-    source: str = ""
-    n_skipped: int = 0
-    skipped: dict[str, int] = field(default_factory=dict)
-    """Skipped lines or epoch records by reason (``n_skipped`` is their sum)."""
-
-    @property
-    def n_epochs(self) -> int:
-        return int(self.t_gps_s.size)
-
-    def epoch_slices(self) -> list[slice]:
-        """Row ranges of each epoch (rows are sorted by epoch)."""
-        b = np.searchsorted(self.epoch, np.arange(self.n_epochs + 1))
-        return [slice(int(b[i]), int(b[i + 1])) for i in range(self.n_epochs)]
-
-
 def _obs_value(line: str, k: int, start: int) -> float:
     s = line[start + 16 * k : start + 16 * k + 14]
     if not s.strip():
@@ -177,13 +76,6 @@ def _obs_value(line: str, k: int, start: int) -> float:
         return float(s)
     except ValueError:
         return math.nan
-
-
-def _header_end(lines: list[str], p: Path) -> int:
-    for i, ln in enumerate(lines):
-        if ln[60:73] == "END OF HEADER":
-            return i + 1
-    raise ObservationError(f"{p}: RINEX header has no END OF HEADER line")
 
 
 def read_obs(path: str | Path) -> ObsTable:
@@ -454,183 +346,3 @@ def _read_obs_v2(p: Path, lines: list[str], start: int, types: list[str], approx
     return out.table(p, approx, version, "RINEX 2 observation file without any epoch")
 
 
-# ------------------------------------------------------------------------------------------------------
-# Navigation
-# ------------------------------------------------------------------------------------------------------
-
-@dataclass
-class Nav:
-    """Broadcast ephemerides and ionosphere parameters.
-
-    ``kepler[sys]``: dict of column → (m,) float64 arrays (:data:`KEPLER_FIELDS` plus ``prn``, ``toc`` and
-    ``toe`` as GPS seconds [s]) for systems G, E, C, J. ``glonass``: dict with ``prn``, ``toe`` [GPS s],
-    ``taun`` (= −TauN from RINEX, [s]), ``gamn`` [-], ``pos_m``/``vel_mps``/``acc_mps2`` (m, 3), ``health``,
-    ``freq_num``. ``ion_gps``: Klobuchar α0..α3, β0..β3 or None.
-    """
-
-    kepler: dict[str, dict[str, F64]] = field(default_factory=dict)
-    glonass: dict[str, F64] = field(default_factory=dict)
-    ion_gps: F64 | None = None
-    ion_bds: F64 | None = None
-    leap_s: int | None = None
-    sources: list[str] = field(default_factory=list)
-
-    def systems(self) -> set[str]:
-        s = {k for k, v in self.kepler.items() if v["prn"].size}
-        if self.glonass and self.glonass["prn"].size:
-            s.add("R")
-        return s
-
-
-def _nav_floats(text: str, n: int) -> list[float]:
-    out = []
-    for j in range(n):
-        s = text[19 * j : 19 * j + 19].strip().replace("D", "E").replace("d", "e")
-        out.append(float(s) if s else math.nan)
-    return out
-
-
-def read_nav(paths: str | Path | list[str | Path] | tuple[str | Path, ...]) -> Nav:
-    """Read RINEX 2/3 navigation files (GPS, GLONASS, Galileo, BeiDou, QZSS, mixed) into one :class:`Nav`.
-
-    Duplicate records (same satellite, same toe and data source) are dropped. Unreadable records are
-    skipped; a file with no usable record raises :class:`ObservationError`.
-    """
-    plist = [paths] if isinstance(paths, str | Path) else list(paths)
-    kep: dict[str, list[list[float]]] = {s: [] for s in "GECJ"}
-    glo: list[list[float]] = []
-    nav = Nav()
-    for path in plist:
-        p = Path(path)
-        lines = read_text(p)
-        version = _rinex_version(lines, p)
-        ftype = lines[0][20:21].upper()
-        if ftype == "O" or "METEOROLOGICAL" in lines[0]:
-            raise ObservationError(f"{p} line 1: not a navigation file")
-        default_sys = {"N": "G", "G": "R", "E": "E", "L": "E", "J": "J", "C": "C", "H": "S"}.get(ftype, "G")
-        if version >= 3:
-            default_sys = lines[0][40:41] if lines[0][40:41] in SYSTEMS else default_sys
-        h_end = _header_end(lines, p)
-        for ln in lines[: h_end - 1]:
-            label = ln[60:].strip()
-            try:
-                if label == "IONOSPHERIC CORR":
-                    vals = [float(ln[5 + 12 * j : 17 + 12 * j].replace("D", "E")) for j in range(4)]
-                    if ln.startswith("GPSA"):
-                        nav.ion_gps = np.array(vals + list(nav.ion_gps[4:] if nav.ion_gps is not None else [0] * 4))
-                    elif ln.startswith("GPSB"):
-                        a = list(nav.ion_gps[:4]) if nav.ion_gps is not None else [0.0] * 4
-                        nav.ion_gps = np.array(a + vals)
-                    elif ln.startswith("BDSA"):
-                        nav.ion_bds = np.array(vals + [0.0] * 4)
-                    elif ln.startswith("BDSB") and nav.ion_bds is not None:
-                        nav.ion_bds[4:] = vals
-                elif label in ("ION ALPHA", "ION BETA"):
-                    vals = [float(ln[2 + 12 * j : 14 + 12 * j].replace("D", "E")) for j in range(4)]
-                    cur = nav.ion_gps if nav.ion_gps is not None else np.zeros(8)
-                    if label == "ION ALPHA":
-                        cur[:4] = vals
-                    else:
-                        cur[4:] = vals
-                    nav.ion_gps = cur
-                elif label == "LEAP SECONDS":
-                    nav.leap_s = int(ln[0:6])
-            except ValueError:
-                pass
-        nav.sources.append(p.name)
-        _parse_nav_body(lines, h_end, version, default_sys, kep, glo, nav.leap_s)
-    for s, rows in kep.items():
-        nav.kepler[s] = _kepler_table(s, rows)
-    nav.glonass = _glonass_table(glo)
-    if not nav.systems():
-        raise ObservationError(
-            f"{', '.join(str(x) for x in plist)}: no usable ephemeris record (read: GPS, GLONASS, Galileo, "
-            "BeiDou and QZSS broadcast records; SBAS and NavIC navigation records are not used)"
-        )
-    return nav
-
-
-def _parse_nav_body(lines: list[str], start: int, version: float, default_sys: str,
-                    kep: dict[str, list[list[float]]], glo: list[list[float]], leap: int | None) -> None:
-    v3 = version >= 3
-    off = 4 if v3 else 3
-    i = start
-    n = len(lines)
-    while i < n:
-        ln = lines[i]
-        if not ln.strip():
-            i += 1
-            continue
-        s = ln[0] if v3 else default_sys
-        if s not in SYSTEMS:
-            i += 1
-            continue
-        nlines = 4 if s in "RS" else 8
-        rec = lines[i : i + nlines]
-        i += nlines
-        try:
-            if v3:
-                prn = int(rec[0][1:3])
-                t = _gps_s(int(rec[0][4:8]), int(rec[0][9:11]), int(rec[0][12:14]), int(rec[0][15:17]),
-                           int(rec[0][18:20]), float(rec[0][21:23]))
-                vals = _nav_floats(rec[0][23:], 3)
-            else:
-                prn = int(rec[0][0:2])
-                t = _gps_s(_year4(int(rec[0][3:5])), int(rec[0][6:8]), int(rec[0][9:11]),
-                           int(rec[0][12:14]), int(rec[0][15:17]), float(rec[0][17:22]))
-                vals = _nav_floats(rec[0][22:], 3)
-            for r in rec[1:]:
-                vals.extend(_nav_floats(r[off:], 4))
-        except (ValueError, IndexError):
-            continue
-        if s in "GECJ":
-            if s == "C":
-                t -= BDT_MINUS_GPST_S  # toc in BDT → GPST
-            kep[s].append([float(prn), t, *vals[:29]])
-        elif s == "R":
-            # toc is UTC(SU): GPST = UTC + leap seconds
-            if leap is None:
-                dt = GPS_EPOCH + timedelta(seconds=t)
-                leap_s = utc_to_gps_millis(dt) / 1000.0 - t
-            else:
-                leap_s = float(leap)
-            glo.append([float(prn), t + leap_s, *vals[:15]])
-
-
-def _kepler_table(s: str, rows: list[list[float]]) -> dict[str, F64]:
-    cols = ("prn", "toc", *KEPLER_FIELDS)
-    if not rows:
-        return {c: np.zeros(0) for c in (*cols, "toe")}
-    a = np.array([r + [math.nan] * (len(cols) - len(r)) for r in rows], dtype=np.float64)
-    d = {c: a[:, j] for j, c in enumerate(cols)}
-    # Absolute toe [GPS s]: the toe seconds-of-week nearest toc (immune to week-number conventions).
-    toc_sow_sys = np.mod(d["toc"] + (BDT_MINUS_GPST_S if s == "C" else 0.0), SECONDS_PER_WEEK)
-    dsow = d["toe_sow"] - toc_sow_sys
-    dsow = dsow - SECONDS_PER_WEEK * np.round(dsow / SECONDS_PER_WEEK)
-    d["toe"] = d["toc"] + dsow
-    ok = np.isfinite(d["sqrta"]) & (d["sqrta"] > 1000.0) & np.isfinite(d["toe"])
-    # Drop exact duplicates (same sat, toe, data source, IODE).
-    key = np.stack([d["prn"], d["toe"], np.nan_to_num(d["codes"]), np.nan_to_num(d["iode"])], axis=1)
-    _, first = np.unique(key[ok], axis=0, return_index=True)
-    idx = np.flatnonzero(ok)[np.sort(first)]
-    order = idx[np.lexsort((d["toe"][idx], d["prn"][idx]))]
-    return {c: v[order] for c, v in d.items()}
-
-
-def _glonass_table(rows: list[list[float]]) -> dict[str, F64]:
-    if not rows:
-        return {"prn": np.zeros(0), "toe": np.zeros(0)}
-    a = np.array([r + [math.nan] * (17 - len(r)) for r in rows], dtype=np.float64)
-    # vals: -TauN, GammaN, tk, X, Xd, Xa, health, Y, Yd, Ya, freq, Z, Zd, Za, age
-    key = np.stack([a[:, 0], a[:, 1]], axis=1)
-    _, first = np.unique(key, axis=0, return_index=True)
-    a = a[np.sort(first)]
-    a = a[np.lexsort((a[:, 1], a[:, 0]))]
-    v = a[:, 2:]
-    return {
-        "prn": a[:, 0], "toe": a[:, 1], "taun": v[:, 0], "gamn": v[:, 1],
-        "pos_m": np.stack([v[:, 3], v[:, 7], v[:, 11]], axis=1) * 1e3,
-        "vel_mps": np.stack([v[:, 4], v[:, 8], v[:, 12]], axis=1) * 1e3,
-        "acc_mps2": np.stack([v[:, 5], v[:, 9], v[:, 13]], axis=1) * 1e3,
-        "health": v[:, 6], "freq_num": v[:, 10],
-    }
