@@ -12,9 +12,15 @@ names and falls back to the v2/v3 order when a header is missing.
 - ``Fix`` lines (providers GPS, FLP, NLP) give the platform's fix: the one nearest each epoch in time
   (within ``FIX_MAX_DT_S``, GPS provider preferred) becomes the epoch's :class:`InitialFix`
   (``accuracy_m`` = Android's 68 % horizontal radius; ``h_m`` = altitude above the WGS84 ellipsoid).
-- ``Raw`` lines (GnssMeasurement) carry no azimuth or elevation: :func:`read_android_raw` returns them as
-  rows so that ``shadowmatch.gnss`` can form pseudoranges and compute az/el from navigation data. A log
-  with no Status lines yields epochs that carry the platform fix only.
+- ``Raw`` lines (GnssClock + GnssMeasurement, one line per signal) carry no azimuth or elevation:
+  :func:`read_android_raw_epochs` groups them into :class:`~shadowmatch.core.rawgnss.RawEpoch` objects,
+  whose pseudoranges :mod:`shadowmatch.core.rawgnss` forms. With broadcast navigation data
+  (``read_android(path, nav=…)``, CLI ``--nav``) the epochs come from the Raw lines: satellite positions,
+  azimuth and elevation, corrected pseudoranges and our SPP fix, exactly as from a RINEX file (the
+  platform's Fix where SPP has none). Without navigation data the epochs come from the Status lines, and a
+  Status satellite takes the pseudorange of the Raw measurement of the same signal within
+  ``RAW_MAX_DT_S``. A log with neither Status lines nor navigation data yields epochs that carry the
+  platform fix only.
 - ``NMEA`` lines are NMEA sentences: :func:`android_nmea_lines` extracts them for the NMEA reader.
 
 Bad lines (wrong field count, unparsable numbers, unknown kinds) are skipped and counted in ``ReadStats``.
@@ -27,9 +33,23 @@ import math
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from pydantic import ValidationError
 
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.observations import Constellation, Epoch, InitialFix, ReadStats, SatelliteObs
+from shadowmatch.core.observations import (
+    Constellation,
+    Epoch,
+    InitialFix,
+    ReadStats,
+    SatelliteObs,
+    utc_to_gps_millis,
+)
+from shadowmatch.core.rawgnss import GnssClock, GnssMeasurement, RawEpoch, raw_pseudoranges
+
+if TYPE_CHECKING:
+    from shadowmatch.core.navdata import Nav
 
 __all__ = [
     "ANDROID_CONSTELLATIONS",
@@ -39,12 +59,15 @@ __all__ = [
     "looks_like_android",
     "read_android",
     "read_android_raw",
+    "read_android_raw_epochs",
 ]
 
 log = logging.getLogger(__name__)
 
 FIX_MAX_DT_S = 1.5
 """Largest time difference between an epoch and the Fix attached to it [s]."""
+RAW_MAX_DT_S = 0.5
+"""Largest time difference between a Status epoch and the Raw epoch whose pseudoranges it takes [s]."""
 
 ANDROID_CONSTELLATIONS: dict[int, Constellation] = {
     1: Constellation.GPS, 2: Constellation.SBAS, 3: Constellation.GLONASS, 4: Constellation.QZSS,
@@ -160,16 +183,20 @@ def _time_ms(d: dict[str, str], k: str) -> int | None:
     return int(t)
 
 
-def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Epoch]:
-    """Epochs from a GnssLogger text log: one per group of Status lines, each with the nearest Fix.
+def read_android(path: str | Path, *, stats: ReadStats | None = None, nav: Nav | None = None) -> list[Epoch]:
+    """Epochs from a GnssLogger text log (see the module docstring).
 
-    A log without Status lines gives one epoch per GPS-provider Fix (else per Fix) with no satellites
-    (its Raw measurements need navigation data: see ``shadowmatch.gnss``). Raises
-    :class:`ObservationError` when the file has neither Status nor Fix records.
+    With ``nav`` (broadcast navigation data, :func:`shadowmatch.core.navdata.read_nav`) and Raw lines: one
+    epoch per Raw epoch, built by :func:`shadowmatch.core.rawgnss.raw_epochs_to_epochs`. Otherwise one per
+    group of Status lines, each with the nearest Fix and the pseudoranges of the Raw epoch at the same
+    time; a log without Status lines gives one epoch per GPS-provider Fix (else per Fix) with no
+    satellites. Raises :class:`ObservationError` when the file has neither Status, Fix nor (with ``nav``)
+    Raw records.
     """
     p = Path(path)
     st = stats if stats is not None else ReadStats()
     src = f"android:{p.name}"[:64]
+    raw_rows: list[dict[str, str]] = []
     groups: dict[int, dict[tuple[Constellation, int, str | None], SatelliteObs]] = {}
     fixes: list[tuple[int, int, InitialFix]] = []  # (t_ms, provider rank, fix)
     velocities: dict[int, tuple[tuple[float, float, float], float | None]] = {}  # id(fix) → (v_enu, σ)
@@ -227,20 +254,27 @@ def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Ep
                 t = _time_ms(d, "utcTimeMillis")
                 if t is not None:
                     last_t_ms = t
+                raw_rows.append(d)
             else:
                 continue
             st.records += 1
         except (ValueError, KeyError) as exc:
             st.skip("bad_field")
             log.debug("%s line %d: %s record skipped: %s", p, ln, kind, exc)
+    fixes.sort(key=lambda x: (x[0], x[1]))
+    raw = _raw_epochs(raw_rows, st) if raw_rows else []
+    if nav is not None and raw:
+        return _raw_path(raw, nav, fixes, st, src)
+    if nav is not None:
+        log.warning("%s: navigation data given but no usable Raw lines: epochs from the Status/Fix lines", p)
     if not groups and not fixes:
         raise ObservationError(
             f"{p}: no Status or Fix records (an Android GnssLogger log needs Status lines for azimuth, "
-            "elevation and C/N0, or Fix lines for the platform fix)"
+            "elevation and C/N0, or Fix lines for the platform fix, or Raw lines with navigation data)"
         )
-    fixes.sort(key=lambda x: (x[0], x[1]))
     out: list[Epoch] = []
     if groups:
+        _add_raw_pseudoranges(groups, raw)
         for t_ms in sorted(groups):
             nf = _nearest_fix(fixes, t_ms)
             v_enu, v_sig = velocities.get(id(nf), (None, None)) if nf is not None else (None, None)
@@ -249,7 +283,7 @@ def read_android(path: str | Path, *, stats: ReadStats | None = None) -> list[Ep
                              velocity_enu_mps=v_enu, velocity_sigma_mps=v_sig))
     else:
         log.warning("%s: no Status lines: epochs carry the platform fix only (Raw measurements need "
-                    "navigation data for azimuth and elevation)", p)
+                    "navigation data for azimuth and elevation: --nav)", p)
         best = min(r for _, r, _ in fixes)
         seen: set[int] = set()
         for t_ms, r, fix in fixes:
@@ -288,6 +322,115 @@ def _nearest_fix(fixes: list[tuple[int, int, InitialFix]], t_ms: int) -> Initial
         if dt <= FIX_MAX_DT_S and (best is None or (rank, dt) < (best[0], best[1])):
             best = (rank, dt, fix)
     return None if best is None else best[2]
+
+
+_CLOCK_INT = ("TimeNanos", "FullBiasNanos", "HardwareClockDiscontinuityCount", "LeapSecond", "ElapsedRealtimeNanos")
+_MEAS_INT = ("Svid", "ConstellationType", "State", "ReceivedSvTimeNanos", "AccumulatedDeltaRangeState",
+             "MultipathIndicator", "CarrierCycles")
+_CLOCK_FIELDS = tuple(GnssClock.model_fields)
+_MEAS_FIELDS = tuple(GnssMeasurement.model_fields)
+
+
+def _raw_value(k: str, v: str, ints: tuple[str, ...]) -> Any:
+    """A Raw column's value as the model takes it (None when empty); ValueError when unparsable."""
+    if v == "" or v.lower() == "nan":
+        return None
+    if k == "CodeType" or k == "ReferenceCodeTypeForIsb":
+        return v
+    if k in ints:
+        try:
+            return int(v)
+        except ValueError:
+            x = float(v)
+            if not math.isfinite(x) or x != int(x):
+                raise ValueError(f"{k} is not an integer: {v!r}") from None
+            return int(x)
+    return float(v)
+
+
+def _raw_epochs(rows: list[dict[str, str]], st: ReadStats) -> list[RawEpoch]:
+    """Raw records grouped into epochs (consecutive lines of one TimeNanos and bias): clock from the first
+    line, one measurement per line. Lines or epochs that do not validate are skipped and counted."""
+    out: list[RawEpoch] = []
+    i = 0
+    while i < len(rows):
+        key = (rows[i].get("TimeNanos"), rows[i].get("FullBiasNanos"), rows[i].get("BiasNanos"))
+        j = i
+        while j < len(rows) and (rows[j].get("TimeNanos"), rows[j].get("FullBiasNanos"), rows[j].get("BiasNanos")) == key:
+            j += 1
+        group, i = rows[i:j], j
+        try:
+            cvals = {k: _raw_value(k, group[0][k], _CLOCK_INT) for k in _CLOCK_FIELDS if k in group[0]}
+            if cvals.get("FullBiasNanos") is None:
+                st.skip("raw_without_full_bias", len(group))
+                continue
+            clock = GnssClock.model_validate({k: v for k, v in cvals.items() if v is not None})
+        except (ValueError, ValidationError):
+            st.skip("raw_bad_clock", len(group))
+            continue
+        meas: list[GnssMeasurement] = []
+        for d in group:
+            try:
+                mv = {k: _raw_value(k, d[k], _MEAS_INT) for k in _MEAS_FIELDS if k in d}
+                meas.append(GnssMeasurement.model_validate({k: v for k, v in mv.items() if v is not None}))
+            except (ValueError, ValidationError):
+                st.skip("raw_bad_measurement")
+        if meas:
+            out.append(RawEpoch(clock=clock, measurements=meas))
+    return out
+
+
+def _raw_path(raw: list[RawEpoch], nav: Nav, fixes: list[tuple[int, int, InitialFix]], st: ReadStats,
+              src: str) -> list[Epoch]:
+    """Epochs from the Raw epochs and navigation data; the platform fix nearest each is the fallback."""
+    from shadowmatch.core.rawgnss import raw_epochs_to_epochs
+
+    fb = []
+    for e in raw:
+        t_ms = int(e.clock.utc().timestamp() * 1000.0)
+        fb.append(_nearest_fix(fixes, t_ms))
+    rst = ReadStats()
+    out = raw_epochs_to_epochs(raw, nav, stats=rst, source=src, fallback_fixes=fb, keep_empty=False)
+    for k, v in rst.skipped.items():
+        st.skip(k, v)
+    st.epochs += len(out)
+    return out
+
+
+def _add_raw_pseudoranges(groups: dict[int, dict[tuple[Constellation, int, str | None], SatelliteObs]],
+                          raw: list[RawEpoch]) -> None:
+    """Give each Status satellite the pseudorange of the same signal in the Raw epoch within
+    :data:`RAW_MAX_DT_S` of its epoch (in place)."""
+    if not raw:
+        return
+    times = [e.clock.utc() for e in raw]
+    t_ms = [utc_to_gps_millis(t) for t in times]
+    prs = raw_pseudoranges(raw)
+    for t_status, sats in groups.items():
+        g_ms = utc_to_gps_millis(datetime.fromtimestamp(t_status / 1000.0, tz=UTC))
+        k = min(range(len(raw)), key=lambda i: abs(t_ms[i] - g_ms))
+        if abs(t_ms[k] - g_ms) > RAW_MAX_DT_S * 1000.0:
+            continue
+        by_signal = {(r.sys, r.prn, r.code[1:2]): r.pr_m for r in prs[k] if r.reason is None}
+        for key, sat in sats.items():
+            band = (sat.signal or "1")[:1]
+            pr = by_signal.get((sat.constellation.value, sat.prn, band))
+            if pr is not None:
+                sats[key] = sat.model_copy(update={"pseudorange_m": pr})
+
+
+def read_android_raw_epochs(path: str | Path, *, stats: ReadStats | None = None) -> list[RawEpoch]:
+    """The Raw lines of a GnssLogger log as :class:`~shadowmatch.core.rawgnss.RawEpoch` objects, in file
+    order (lines that do not validate are skipped and counted in ``stats``)."""
+    st = stats if stats is not None else ReadStats()
+    rows = []
+    for kind, d, _ln in _iter_records(Path(path), st):
+        if kind == "Raw":
+            rows.append(d)
+            st.records += 1
+    out = _raw_epochs(rows, st)
+    st.epochs += len(out)
+    return out
 
 
 def read_android_raw(path: str | Path, *, stats: ReadStats | None = None) -> list[dict[str, float | None]]:
