@@ -34,6 +34,7 @@ __all__ = [
     "decode_text",
     "gps_seconds",
     "header_end",
+    "merge_navs",
     "nav_from_text",
     "read_nav",
     "read_text",
@@ -208,6 +209,40 @@ def nav_from_text(text: str | bytes, name: str = "navigation data") -> Nav:
     Unix-compressed); ``name`` is for messages."""
     raw = text.encode("latin-1", errors="replace") if isinstance(text, str) else bytes(text)
     return _nav_from_lines([(name, name, decode_text(raw, name))])
+
+
+def merge_navs(navs: Sequence[Nav]) -> Nav:
+    """One :class:`Nav` holding every record of ``navs`` (duplicates — same satellite, toe, data source and
+    issue — once), sorted by satellite and toe; ionosphere parameters and leap seconds from the first that
+    has them."""
+    navs = [n for n in navs if n is not None]
+    if len(navs) == 1:
+        return navs[0]
+    out = Nav(sources=[s for n in navs for s in n.sources])
+    for s in "GECJ":
+        tabs = [n.kepler[s] for n in navs if s in n.kepler and n.kepler[s]["prn"].size]
+        if not tabs:
+            out.kepler[s] = _kepler_table(s, [])
+            continue
+        cat = {c: np.concatenate([t[c] for t in tabs]) for c in tabs[0]}
+        key = np.stack([cat["prn"], cat["toe"], np.nan_to_num(cat["codes"]), np.nan_to_num(cat["iode"])], axis=1)
+        _, first = np.unique(key, axis=0, return_index=True)
+        idx = np.sort(first)
+        order = idx[np.lexsort((cat["toe"][idx], cat["prn"][idx]))]
+        out.kepler[s] = {c: v[order] for c, v in cat.items()}
+    gtabs = [n.glonass for n in navs if n.glonass and n.glonass["prn"].size]
+    if gtabs:
+        cat = {c: np.concatenate([t[c] for t in gtabs]) for c in gtabs[0]}
+        _, first = np.unique(np.stack([cat["prn"], cat["toe"]], axis=1), axis=0, return_index=True)
+        idx = np.sort(first)
+        order = idx[np.lexsort((cat["toe"][idx], cat["prn"][idx]))]
+        out.glonass = {c: v[order] for c, v in cat.items()}
+    else:
+        out.glonass = _glonass_table([])
+    out.ion_gps = next((n.ion_gps for n in navs if n.ion_gps is not None), None)
+    out.ion_bds = next((n.ion_bds for n in navs if n.ion_bds is not None), None)
+    out.leap_s = next((n.leap_s for n in navs if n.leap_s is not None), None)
+    return out
 
 
 def _nav_from_lines(files: list[tuple[str, str, list[str]]]) -> Nav:

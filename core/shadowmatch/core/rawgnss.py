@@ -32,10 +32,12 @@ compare against it. Field names are Android's, as ``GnssLogger`` writes them in 
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
+from importlib import resources
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -64,6 +66,7 @@ __all__ = [
     "RawEpoch",
     "RawPseudorange",
     "ephemeris_gaps",
+    "pixel4_example",
     "raw_epochs_to_epochs",
     "raw_pseudoranges",
     "raw_table",
@@ -205,11 +208,24 @@ class GnssMeasurement(BaseModel):
         return _finite(v, info.field_name)
 
 
+def pixel4_example() -> dict[str, Any]:
+    """A real raw epoch as JSON: the Pixel 4's ``Raw`` epoch of 2020-05-14 22:10:45 UTC in Mountain View
+    (Google Smartphone Decimeter Challenge 2021, via gnss_lib_py's test data, MIT licence): 29 signals of
+    GPS L1/L5, GLONASS G1 and Galileo E1/E5a. The OpenAPI example of :class:`RawEpoch`."""
+    text = resources.files("shadowmatch.core").joinpath("pixel4_raw_epoch.json").read_text(encoding="utf-8")
+    ex: dict[str, Any] = json.loads(text)["epoch"]
+    return ex
+
+
+def _schema_examples(schema: dict[str, Any]) -> None:
+    schema["examples"] = [pixel4_example()]
+
+
 class RawEpoch(BaseModel):
     """One epoch of Android raw measurements: the clock, its measurements, optionally the phone's own fix
     (used where our SPP finds none)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_schema_examples)
 
     clock: GnssClock
     measurements: Annotated[list[GnssMeasurement], Field(min_length=1, max_length=1000)]
@@ -228,6 +244,12 @@ class RawPseudorange:
     t_rx_gps_s: float
     freq_hz: float
     reason: str | None = None
+
+
+_TRACKED_WITHOUT_PR = frozenset({"state_no_tow", "state_no_tod", "state_msec_ambiguous", "sv_time_uncertain",
+                                 "pr_out_of_range"})
+"""Reasons a measurement has no pseudorange while its signal is tracked: it stays in the table (C/N0, no
+pseudorange), as a RINEX row with C/N0 and no code observation does."""
 
 
 def _prn(sys: str, svid: int) -> int | None:
@@ -390,13 +412,15 @@ def raw_table(
         for m, r in zip(ep.measurements, prl, strict=True):
             if r.reason is not None:
                 st.skip(r.reason)
-                continue
+                if r.reason not in _TRACKED_WITHOUT_PR or m.Cn0DbHz is None or m.Cn0DbHz <= 0:
+                    continue  # a signal without a pseudorange still counts as tracked (its C/N0)
             key = (r.sys, r.prn, r.code[:2])
             if key in seen:
                 st.skip("duplicate_signal")
                 continue
             seen.add(key)
-            st.records += 1
+            if r.reason is None:
+                st.records += 1
             ep_i.append(k)
             sy.append(r.sys)
             pn.append(r.prn)
@@ -428,19 +452,22 @@ def raw_epochs_to_epochs(
     fallback_fixes: Sequence[InitialFix | None] | None = None,
     solutions: list[SppSolution] | None = None,
     keep_empty: bool = True,
+    table: ObsTable | None = None,
 ) -> list[Epoch]:
     """Epochs for matching from raw measurements and broadcast navigation data: one per raw epoch (in
     order, ``keep_empty``), with azimuth, elevation, C/N0, pseudoranges, corrected pseudoranges, satellite
     positions and range rates, the SPP fix as initial fix (else the epoch's own ``fix``, else
     ``fallback_fixes``) and the Doppler velocity (:func:`~shadowmatch.core.gnssepochs.epochs_from_tables`).
 
-    Raises :class:`ObservationError` when no measurement is usable or the navigation data covers none.
+    ``table``: :func:`raw_table` of ``epochs`` already made (with the same ``bias``). Raises
+    :class:`ObservationError` when no measurement is usable or the navigation data covers none.
     """
     from shadowmatch.core.gnssepochs import epochs_from_tables
 
     st = stats if stats is not None else ReadStats()
-    table = raw_table(epochs, bias=bias, source=source, stats=st)
-    if table.prn.size == 0:
+    if table is None:
+        table = raw_table(epochs, bias=bias, source=source, stats=st)
+    if not np.isfinite(table.pr_m).any():
         raise ObservationError(
             f"{source}: no measurement gives a pseudorange ({st.summary()}): a measurement needs code lock and "
             "its time of week decoded (State bits; GLONASS: time of day), a known constellation and band"

@@ -94,6 +94,9 @@ class SppOptions:
     """False: the formal covariance (HᵀWH)⁻¹ · max(1, χ²/dof) of earlier versions."""
     max_condition: float = 1.0e10
     """Normal matrices worse conditioned than this are degenerate geometry: no fix."""
+    atmosphere: bool = True
+    """False: the pseudoranges come corrected for the ionosphere and the troposphere already (e.g. Google's
+    derived corrected pseudoranges): the models set the weights only."""
 
 
 @dataclass
@@ -281,8 +284,8 @@ def solve_epoch(
             if opts.cn0_mask_dbhz > 0:
                 use &= ~(cn0 < opts.cn0_mask_dbhz)
             sag = OMGE_GPS * (sat_ecef_m[:, 0] * x[1] - sat_ecef_m[:, 1] * x[0]) / CLIGHT_MPS
-            iono = iono_l1 * f_scale
-            model = r + sag + clk[gcol] - CLIGHT_MPS * dts_s + iono + trop
+            iono = iono_l1 * f_scale if opts.atmosphere else 0.0
+            model = r + sag + clk[gcol] - CLIGHT_MPS * dts_s + iono + (trop if opts.atmosphere else 0.0)
             v = pr_m - model
             gu = np.unique(gcol[use])
             if use.sum() < 3 + gu.size:
@@ -317,7 +320,8 @@ def solve_epoch(
         d = sat_ecef_m - x
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
         sag = OMGE_GPS * (sat_ecef_m[:, 0] * x[1] - sat_ecef_m[:, 1] * x[0]) / CLIGHT_MPS
-        v = pr_m - (r + sag + clk[gcol] - CLIGHT_MPS * dts_s + iono_l1 * f_scale + trop)
+        atm = iono_l1 * f_scale + trop if opts.atmosphere else 0.0
+        v = pr_m - (r + sag + clk[gcol] - CLIGHT_MPS * dts_s + atm)
         nu = int(use.sum())
         dof = nu - hm.shape[1]
         chi2 = float(np.sum(w[use] * v[use] ** 2))

@@ -22,6 +22,8 @@ __all__ = [
     "MATCH_BATCH_PATH",
     "MATCH_PATH",
     "METRICS_PATH",
+    "NAV_FILE_PATH",
+    "NAV_PATH",
     "RATELIMIT_HEADERS",
     "READYZ_PATH",
     "REQUEST_ID_HEADER",
@@ -48,6 +50,10 @@ MATCH_PATH = f"{API_PREFIX}/match"
 """``POST``: one epoch → one fix."""
 MATCH_BATCH_PATH = f"{MATCH_PATH}/batch"
 """``POST``: many epochs (JSON, or a raw NMEA body) → fixes."""
+NAV_PATH = f"{API_PREFIX}/nav"
+"""``GET``: the broadcast navigation files the server holds (for raw measurements; the SDK caches them)."""
+NAV_FILE_PATH = f"{NAV_PATH}/{{name}}"
+"""``GET``: one of those files, as stored."""
 HEALTHZ_PATH = "/healthz"
 """``GET``: liveness (no API key)."""
 READYZ_PATH = "/readyz"

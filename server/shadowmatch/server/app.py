@@ -50,6 +50,7 @@ from shadowmatch.server.middleware import (
     Scope,
     Send,
 )
+from shadowmatch.server.navstore import NavStore
 from shadowmatch.server.openapi import DESCRIPTION, custom_openapi
 from shadowmatch.server.security import KeyChecker, make_limiter
 from shadowmatch.server.settings import Settings
@@ -121,12 +122,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         redoc_url=None,
     )
     app.state.shadowmatch = state
+    app.state.navstore = NavStore(settings.nav, rescan_s=settings.nav_rescan_s, max_files=settings.nav_max_files)
     install_exception_handlers(app)
 
-    from shadowmatch.server import routes_datasets, routes_health, routes_match, routes_viewer
+    from shadowmatch.server import routes_datasets, routes_health, routes_match, routes_nav, routes_viewer
 
     app.include_router(routes_datasets.router)
     app.include_router(routes_match.router)
+    app.include_router(routes_nav.router)
     app.include_router(routes_health.router)
     routes_viewer.install_viewer(app, routes_viewer.static_dir(settings.static_dir))
     app.openapi = custom_openapi(  # type: ignore[method-assign]

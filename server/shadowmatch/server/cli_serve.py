@@ -41,6 +41,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-access-log", action="store_true", help="no log line per request")
     p.add_argument("--server", choices=["uvicorn", "granian"], default=None,
                    help="ASGI server (default $SHADOWMATCH_SERVER or uvicorn; granian needs the granian package)")
+    p.add_argument("--nav", action="append", default=None, metavar="PATH",
+                   help="RINEX navigation file or directory (watched for new daily files) for raw measurements; "
+                   "repeatable (default $SHADOWMATCH_NAV)")
     p.add_argument("--proxy-headers", action="store_true",
                    help="trust X-Forwarded-For/Proto from $FORWARDED_ALLOW_IPS (behind a load balancer)")
     p.set_defaults(handler=_serve)
@@ -61,6 +64,8 @@ def _serve(args: argparse.Namespace) -> int:
             overrides[name] = getattr(args, name)
     if args.no_access_log:
         overrides["access_log"] = False
+    if args.nav:
+        overrides["nav"] = list(args.nav)
     if args.api_key_file:
         try:
             with open(args.api_key_file, encoding="utf-8") as f:
@@ -78,6 +83,9 @@ def _serve(args: argparse.Namespace) -> int:
     for spec in settings.archive_specs():
         if not spec.is_url and not spec.path.is_file():
             raise InputError(f"archive {spec.path} (dataset {spec.id!r}) does not exist")
+    for nav in settings.nav:
+        if not os.path.exists(nav):
+            raise InputError(f"--nav {nav}: no such file or directory")
 
     configure_logging(level=logging.INFO, as_json=settings.log_format == "json")
     env = {
@@ -86,6 +94,7 @@ def _serve(args: argparse.Namespace) -> int:
         "SHADOWMATCH_LOG_FORMAT": settings.log_format,
         "SHADOWMATCH_ACCESS_LOG": "true" if settings.access_log else "false",
         "SHADOWMATCH_READ_TIMEOUT_S": repr(settings.read_timeout_s),
+        "SHADOWMATCH_NAV": json.dumps(settings.nav),
     }
     if "api_keys" in overrides:
         env["SHADOWMATCH_API_KEYS"] = json.dumps(overrides["api_keys"])

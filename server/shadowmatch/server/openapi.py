@@ -107,6 +107,11 @@ EXAMPLE_BATCH_REQUEST = {"dataset": "hk-tst", "epochs": [EXAMPLE_EPOCH], "config
                          "start_utc": "2021-05-19T02:30:00Z", "end_utc": "2021-05-19T02:40:00Z"}
 EXAMPLE_BATCH = {"dataset": "hk-tst", "n_epochs": 1, "n_ok": 1, "fixes": [EXAMPLE_FIX],
                  "nmea_stats": {"lines": 12, "records": 11, "epochs": 1, "skipped": {"bad_checksum": 1}}}
+EXAMPLE_NAV_LIST = {
+    "files": [{"name": "hksc1180.19n", "size_bytes": 126000, "systems": "G", "first_toe_utc": "2019-04-28T00:00:00Z",
+               "last_toe_utc": "2019-04-28T23:59:44Z", "url": f"{_BASE}/v1/nav/hksc1180.19n"}],
+    "coverage": "GPS ephemerides from 2019-04-28 00:00 to 2019-04-28 23:59 UTC",
+}
 EXAMPLE_READY = {"status": "ready", "message": None,
                  "datasets": [{"id": "hk-tst", "n_tiles": 42, "verified": True, "n_corrupt": 0, "problems": []}]}
 EXAMPLE_NOT_READY = {"status": "not_ready", "message": "corrupt tiles: hk-tst has 1",
@@ -201,6 +206,18 @@ OPERATIONS: dict[str, Operation] = {
          422: _field("epochs", "at most 3600 epochs per batch, got 4000"),
          500: _E500},
     ),
+    "list_nav": Operation(
+        "the navigation files (name, systems, span of times of ephemeris, URL) and what they cover together",
+        EXAMPLE_NAV_LIST, _JSON_CACHED, {**_AUTH},
+        not_modified={ETAG_HEADER: H_ETAG_JSON, "Cache-Control": H_CACHE_JSON, "Vary": H_VARY_JSON},
+    ),
+    "get_nav_file": Operation(
+        "the file's bytes as stored (RINEX 2/3 navigation; gzip or Unix compress when stored so)", None,
+        {ETAG_HEADER: H_ETAG_TILE, "Cache-Control": H_CACHE_JSON},
+        {**_AUTH, 404: ("not_found", "no navigation file of that name",
+                        "no navigation file 'brdc0010.24n'; this server holds: hksc1180.19n, hksc1180.19b")},
+        not_modified={ETAG_HEADER: H_ETAG_TILE, "Cache-Control": H_CACHE_JSON},
+    ),
     "healthz": Operation("the process answers", {"status": "ok"}, v1=False),
     "readyz": Operation("every archive open and its tiles verified", EXAMPLE_READY, v1=False),
     "metrics": Operation("Prometheus text exposition (version 0.0.4)", None, v1=False),
@@ -233,6 +250,8 @@ def responses(op_id: str) -> dict[int | str, dict[str, Any]]:
         ok["content"] = {"application/json": {"example": op.ok_example}}
     if op_id == "get_tile":
         ok["content"] = {TILE_MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}}
+    if op_id == "get_nav_file":
+        ok["content"] = {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}
     if op.ok_headers:
         ok["headers"] = dict(op.ok_headers)
     out: dict[int | str, dict[str, Any]] = {200: ok}

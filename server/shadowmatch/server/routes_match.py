@@ -1,4 +1,5 @@
-"""Matching on the server: one epoch, or a batch (JSON or a raw NMEA body).
+"""Matching on the server: one epoch, or a batch (JSON or a raw NMEA body); epochs as observations or as
+Android raw measurements (:mod:`shadowmatch.server.rawinput`).
 
 Scoring runs in worker threads (``anyio.to_thread.run_sync`` with a capacity limiter of
 ``SHADOWMATCH_MATCH_THREADS``), never on the event loop. Tiles come from the archive's shared,
@@ -32,6 +33,7 @@ from shadowmatch.server.errors import (
 )
 from shadowmatch.server.inputs import read_model
 from shadowmatch.server.openapi import responses
+from shadowmatch.server.rawinput import nav_store, raw_to_epochs
 from shadowmatch.server.schemas import (
     BatchRequest,
     BatchResponse,
@@ -106,6 +108,27 @@ def _check_satellites(st: ServerState, epochs: list[Epoch], prefix: str) -> None
         raise FieldError(bad[:20])
 
 
+def _check_measurements(st: ServerState, raw: list[Any], prefix: str) -> None:
+    cap = st.settings.max_satellites
+    bad = [{"field": f"{prefix}[{i}].measurements" if prefix != "raw" else "raw.measurements",
+            "message": f"at most {cap} measurements per epoch, got {len(r.measurements)}"}
+           for i, r in enumerate(raw) if len(r.measurements) > cap]
+    if bad:
+        raise FieldError(bad[:20])
+
+
+async def _epochs_from_raw(st: ServerState, request: Request, raw: list[Any], nav_text: str | None, field: str,
+                           indices: list[int] | None = None) -> list[Epoch]:
+    """Raw measurements → epochs in a worker thread (:func:`raw_to_epochs`)."""
+    _check_measurements(st, raw, field)
+    epochs: list[Epoch] = await anyio.to_thread.run_sync(
+        partial(raw_to_epochs, raw, nav_store(request), nav_text, field=field, indices=indices,
+                max_nav_bytes=st.settings.max_nav_request_bytes),
+        limiter=st.match_limiter,
+    )
+    return epochs
+
+
 def _is_json(request: Request) -> bool:
     ctype = _content_type(request)
     return ctype in ("application/json", "") or ctype.endswith("+json")
@@ -149,11 +172,16 @@ async def match_epoch(
             f"Content-Type {_content_type(request)!r} is not read here; send application/json (a MatchRequest)")
     req: MatchRequest = await _read_json_body(request, MatchRequest, st)
     ds = _pick_dataset(st, dataset, req.dataset)
-    _check_satellites(st, [req.epoch], "epoch")
     config = build_config(st, req.config)
+    if req.raw is not None:
+        (epoch,) = await _epochs_from_raw(st, request, [req.raw], req.nav_rinex, "raw")
+    else:
+        assert req.epoch is not None  # MatchRequest holds exactly one of them
+        epoch = req.epoch
+    _check_satellites(st, [epoch], "epoch")
     t0 = time.perf_counter()
     fix: Fix = await anyio.to_thread.run_sync(
-        partial(matching.match_epoch, req.epoch, ds.reader, config), limiter=st.match_limiter
+        partial(matching.match_epoch, epoch, ds.reader, config), limiter=st.match_limiter
     )
     st.metrics.match_latency.labels("single").observe(time.perf_counter() - t0)
     st.metrics.match_epochs.labels("ok" if fix.ok else "no_fix").inc()
@@ -183,9 +211,12 @@ async def match_batch(
     stats: ReadStats | None = None
     config_over: MatchConfig | None = None
     body_dataset: str | None = None
+    raw: list[Any] | None = None
+    nav_text: str | None = None
     if _is_json(request):
         breq: BatchRequest = await _read_json_body(request, BatchRequest, st)
-        epochs = breq.epochs
+        epochs = breq.epochs or []
+        raw, nav_text = breq.raw_epochs, breq.nav_rinex
         config_over = breq.config
         body_dataset = breq.dataset
         start = breq.start_utc or start_utc
@@ -208,9 +239,16 @@ async def match_batch(
     ds = _pick_dataset(st, dataset, body_dataset)
     if start is not None and end is not None and start > end:
         raise FieldError.one("start_utc", f"must not be after end_utc ({start.isoformat()} > {end.isoformat()})")
-    if start is not None or end is not None:
-        epochs = [e for e in epochs if (start is None or e.utc >= start) and (end is None or e.utc <= end)]
     cap = st.settings.max_batch_epochs
+    if raw is not None:
+        keep = [i for i, r in enumerate(raw) if (start is None or r.clock.utc() >= start)
+                and (end is None or r.clock.utc() <= end)]
+        if len(keep) > cap:
+            raise FieldError.one("raw_epochs", f"at most {cap} epochs per batch, got {len(keep)}")
+        epochs = await _epochs_from_raw(st, request, [raw[i] for i in keep], nav_text, "raw_epochs",
+                                        keep) if keep else []
+    elif start is not None or end is not None:
+        epochs = [e for e in epochs if (start is None or e.utc >= start) and (end is None or e.utc <= end)]
     if len(epochs) > cap:
         raise FieldError.one("epochs", f"at most {cap} epochs per batch, got {len(epochs)}")
     _check_satellites(st, epochs, "epochs")

@@ -10,11 +10,12 @@ import re
 from datetime import UTC, date, datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
 from shadowmatch.core.fix import Fix
 from shadowmatch.core.matching import MatchConfig
 from shadowmatch.core.observations import Epoch
+from shadowmatch.core.rawgnss import RawEpoch
 
 __all__ = [
     "BatchRequest",
@@ -28,6 +29,8 @@ __all__ = [
     "Manifest",
     "ManifestTile",
     "MatchRequest",
+    "NavFileInfo",
+    "NavList",
     "Readiness",
     "TileJSON",
     "nmea_example",
@@ -146,26 +149,71 @@ class Manifest(BaseModel):
     tiles: list[ManifestTile]
 
 
+_NAV_RINEX = Field(None, description=(
+    "broadcast navigation data for raw measurements, as the text of a RINEX 2/3 navigation file (merged with "
+    "the server's own, SHADOWMATCH_NAV; at most SHADOWMATCH_MAX_NAV_REQUEST_BYTES)"))
+
+
 class MatchRequest(BaseModel):
-    """One epoch to match."""
+    """One epoch to match: observations (``epoch``) or Android raw measurements (``raw``), not both."""
 
     model_config = ConfigDict(extra="forbid")
 
-    epoch: Epoch
+    epoch: Epoch | None = Field(None, description="satellites seen (azimuth, elevation, C/N0, …) and an initial fix")
+    raw: RawEpoch | None = Field(None, description=(
+        "Android raw measurements (GnssClock + GnssMeasurement, names as Android spells them): the server forms "
+        "pseudoranges, satellite positions and our SPP fix from broadcast navigation data"))
+    nav_rinex: str | None = _NAV_RINEX
     dataset: str | None = _DATASET
     config: MatchConfig | None = _CONFIG
 
+    @model_validator(mode="after")
+    def _one_input(self) -> MatchRequest:
+        if (self.epoch is None) == (self.raw is None):
+            raise ValueError("give exactly one of 'epoch' (observations) and 'raw' (Android raw measurements)")
+        if self.nav_rinex is not None and self.raw is None:
+            raise ValueError("'nav_rinex' goes with 'raw' (raw measurements need it; observations do not)")
+        return self
+
 
 class BatchRequest(BaseModel):
-    """Epochs to match, in time order, optionally restricted to a time window."""
+    """Epochs to match, in time order, optionally restricted to a time window: observations (``epochs``) or
+    Android raw measurements (``raw_epochs``), not both."""
 
     model_config = ConfigDict(extra="forbid")
 
-    epochs: list[Epoch] = Field(description="at most SHADOWMATCH_MAX_BATCH_EPOCHS after the window is applied")
+    epochs: list[Epoch] | None = Field(None, description="at most SHADOWMATCH_MAX_BATCH_EPOCHS after the window is applied")
+    raw_epochs: list[RawEpoch] | None = Field(None, description=(
+        "Android raw measurements, one item per epoch (at most SHADOWMATCH_MAX_BATCH_EPOCHS after the window)"))
+    nav_rinex: str | None = _NAV_RINEX
     dataset: str | None = _DATASET
     config: MatchConfig | None = _CONFIG
     start_utc: IsoDatetime | None = Field(None, description="keep epochs at or after this instant")
     end_utc: IsoDatetime | None = Field(None, description="keep epochs at or before this instant")
+
+    @model_validator(mode="after")
+    def _one_input(self) -> BatchRequest:
+        if (self.epochs is None) == (self.raw_epochs is None):
+            raise ValueError("give exactly one of 'epochs' (observations) and 'raw_epochs' (Android raw measurements)")
+        if self.nav_rinex is not None and self.raw_epochs is None:
+            raise ValueError("'nav_rinex' goes with 'raw_epochs' (raw measurements need it; observations do not)")
+        return self
+
+
+class NavFileInfo(BaseModel):
+    name: str
+    size_bytes: int
+    systems: str = Field(description="RINEX letters of the systems with ephemerides, e.g. 'GRECJ'")
+    first_toe_utc: str = Field(description="earliest time of ephemeris, ISO 8601")
+    last_toe_utc: str = Field(description="latest time of ephemeris, ISO 8601")
+    url: str
+
+
+class NavList(BaseModel):
+    """The broadcast navigation files the server matches raw measurements with."""
+
+    files: list[NavFileInfo]
+    coverage: str = Field(description="what they hold, e.g. 'GPS, BeiDou ephemerides from … to … UTC'")
 
 
 class BatchResponse(BaseModel):

@@ -158,11 +158,18 @@ class Settings(BaseSettings):
     port: int = Field(default=8000, ge=0, le=65535)
     workers: int = Field(default=1, ge=1, le=64)
     server: Literal["uvicorn", "granian"] = Field(default="uvicorn", description="ASGI server for shadowmatch serve")
+    nav: Annotated[list[str], NoDecode] = Field(default_factory=list, description=(
+        "RINEX navigation files and directories (watched for new files) for raw measurements"))
+    nav_rescan_s: float = Field(default=60.0, ge=0.0, le=86400.0, allow_inf_nan=False,
+                                description="how often the navigation directories are looked at again [s]")
+    nav_max_files: int = Field(default=64, ge=1, le=10_000, description="newest files kept from those directories")
+    max_nav_request_bytes: int = Field(default=2 * 1024 * 1024, ge=0, description=(
+        "largest nav_rinex a request may carry [bytes] (0: requests may not carry navigation data)"))
     static_dir: Path | None = Field(
         default=None, description="built viewer and /docs assets (js/viewer/build.mjs); default: the package's static/"
     )
 
-    @field_validator("archives", "api_keys", "cors_origins", mode="before")
+    @field_validator("archives", "api_keys", "cors_origins", "nav", mode="before")
     @classmethod
     def _lists(cls, v: Any) -> Any:
         return _split_list(v)
