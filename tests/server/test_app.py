@@ -561,7 +561,7 @@ def test_openapi_documents_every_route(app: Any) -> None:
     spec = call(app, "GET", "/openapi.json").json()
     ops = {op["operationId"]: (path, method) for path, item in spec["paths"].items() for method, op in item.items()}
     assert set(ops) == {"list_datasets", "get_tilejson", "get_tile", "get_tile_manifest", "match_epoch",
-                        "match_batch", "healthz", "readyz", "metrics"}
+                        "match_batch", "list_nav", "get_nav_file", "healthz", "readyz", "metrics"}
     assert ops["get_tile"] == ("/v1/datasets/{dataset}/tiles/{z}/{x}/{y}", "get")
     batch = spec["paths"]["/v1/match/batch"]["post"]
     assert set(batch["requestBody"]["content"]) == {"application/json", "text/plain"}

@@ -19,6 +19,7 @@ from shadowmatch.core.tiles import TileId
 from shadowmatch.server.app import create_app
 from shadowmatch.server.conventions import accepts_gzip
 from shadowmatch.server.openapi import OPERATIONS
+from tests.support.navfile import write_gps_nav
 
 from .test_app import call, epoch_json
 
@@ -289,7 +290,8 @@ def _cases(t: TileId, etags: dict[str, str]) -> list[tuple[str, int, str, str, d
     big = {"epoch": epoch_json(), "pad": "x" * 70_000}
     out: list[tuple[str, int, str, str, dict[str, Any]]] = []
     for op, url in (("list_datasets", "/v1/datasets"), ("get_tilejson", "/v1/datasets/street"),
-                    ("get_tile", tile), ("get_tile_manifest", manifest)):
+                    ("get_tile", tile), ("get_tile_manifest", manifest), ("list_nav", "/v1/nav"),
+                    ("get_nav_file", "/v1/nav/test.nav")):
         out += [(op, 200, "GET", url, {}), (op, 304, "GET", url, {"headers": {"If-None-Match": etags[url]}}),
                 (op, 401, "GET", url, {"headers": {"X-API-Key": None}}),
                 (op, 403, "GET", url, {"headers": {"X-API-Key": "wrong"}}), (op, 429, "GET", url, {})]
@@ -302,6 +304,8 @@ def _cases(t: TileId, etags: dict[str, str]) -> list[tuple[str, int, str, str, d
         ("get_tile_manifest", 400, "GET", "/v1/datasets/street/tiles?bbox=100,10,120,30", {}),
         ("get_tile_manifest", 404, "GET", "/v1/datasets/nope/tiles?bbox=1,2,3,4", {}),
         ("get_tile_manifest", 422, "GET", "/v1/datasets/street/tiles?bbox=1,2,3", {}),
+        ("get_nav_file", 404, "GET", "/v1/nav/nope.nav", {}),
+        ("get_nav_file", 422, "GET", "/v1/nav/" + "n" * 256, {}),
     ]
     for op, url, body in (("match_epoch", "/v1/match", e["epoch"]), ("match_batch", "/v1/match/batch", e["batch"])):
         out += [
@@ -330,11 +334,15 @@ NOT_DRIVEN = {("match_epoch", 500), ("match_batch", 500), ("readyz", 503)}
 /readyz (test_app.test_readyz_verification covers that one)."""
 
 
-def test_every_declared_answer_is_real(make_settings: Any, archive_path: Path, tiles: list[TileId]) -> None:
+def test_every_declared_answer_is_real(make_settings: Any, archive_path: Path, tiles: list[TileId],
+                                      tmp_path: Path) -> None:
     """Each operation's declared statuses are exactly those a request can cause; each real answer has the
     declared required headers and a body that validates against the declared schema."""
+    from datetime import UTC, datetime
+
     keys = ["k"] + [f"t{i}" for i in range(40)]
-    settings = dict(archives=[f"street={archive_path}", f"other={archive_path}"], api_keys=keys,
+    nav = write_gps_nav(tmp_path / "test.nav", datetime(2021, 5, 19, 2, 0, tzinfo=UTC))
+    settings = dict(archives=[f"street={archive_path}", f"other={archive_path}"], api_keys=keys, nav=[str(nav)],
                     max_body_bytes=64 * 1024, max_manifest_tiles=100, read_timeout_s=READ_TIMEOUT_S)
     app = create_app(make_settings(**settings, rate_limit_per_s=1000, rate_limit_burst=1000))
     tight = create_app(make_settings(**settings, rate_limit_per_s=0.001, rate_limit_burst=1))
@@ -343,7 +351,7 @@ def test_every_declared_answer_is_real(make_settings: Any, archive_path: Path, t
     t = tiles[0]
     etags = {u: call(app, "GET", u, headers=KEY).headers["etag"] for u in (
         "/v1/datasets", "/v1/datasets/street", f"/v1/datasets/street/tiles/{t.z}/{t.x}/{t.y}",
-        "/v1/datasets/street/tiles?bbox=114.171,22.297,114.172,22.298")}
+        "/v1/datasets/street/tiles?bbox=114.171,22.297,114.172,22.298", "/v1/nav", "/v1/nav/test.nav")}
     seen: set[tuple[str, int]] = set()
     for i, (op_id, status, method, url, kw) in enumerate(_cases(t, etags)):
         headers = {**KEY, **kw.pop("headers", {})}

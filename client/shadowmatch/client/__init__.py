@@ -24,6 +24,7 @@ from __future__ import annotations
 from shadowmatch.client._cache import DEFAULT_MAX_BYTES, CachedTiles, Region, TileCache, default_cache_dir
 from shadowmatch.client._config import RetryPolicy
 from shadowmatch.client._download import RegionDownload
+from shadowmatch.client._nav import NavDownload
 from shadowmatch.client._sync import Client
 from shadowmatch.client.errors import (
     AuthError,
@@ -34,6 +35,7 @@ from shadowmatch.client.errors import (
     CorruptCacheError,
     HTTPStatusError,
     IntegrityError,
+    MissingNavError,
     MissingTilesError,
     NotFoundError,
     ProtocolError,
@@ -69,7 +71,9 @@ __all__ = [
     "CorruptCacheError",
     "HTTPStatusError",
     "IntegrityError",
+    "MissingNavError",
     "MissingTilesError",
+    "NavDownload",
     "NotFoundError",
     "ProtocolError",
     "RateLimitError",

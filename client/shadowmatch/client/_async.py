@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from shadowmatch.client._base import BaseClient, FetchTiles, Flow, Op, Send, Sleep, Work
 from shadowmatch.client._cache import Region
 from shadowmatch.client._download import RegionDownload
+from shadowmatch.client._nav import NavDownload
 from shadowmatch.client._ondevice import EpochsIn
 from shadowmatch.client._progress import ProgressCallback
 from shadowmatch.core.tiles import TileId
@@ -133,9 +134,13 @@ class AsyncClient(BaseClient):
         return await self._run(self._fetch_tile_flow(dataset, tile, etag))
 
     async def download_region(self, dataset: str, bbox: Sequence[float], *, progress: bool | ProgressCallback = True,
-                              name: str | None = None, verify_cached: bool = True) -> RegionDownload:
+                              name: str | None = None, verify_cached: bool = True, nav: bool = False) -> RegionDownload:
         """Cache every tile of ``dataset`` in ``bbox`` (see :meth:`Client.download_region`)."""
-        return await self._run(self._download_flow(dataset, bbox, progress, name, verify_cached))
+        return await self._run(self._download_flow(dataset, bbox, progress, name, verify_cached, nav))
+
+    async def download_nav(self, region: str | None = None) -> NavDownload:
+        """Cache the server's broadcast navigation files (see :meth:`Client.download_nav`)."""
+        return await self._run(self._download_nav_flow(region))
 
     async def regions(self) -> list[Region]:
         """The cached regions."""

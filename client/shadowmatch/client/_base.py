@@ -57,6 +57,15 @@ from shadowmatch.client._messages import (
     tilejson_of,
     transport_error,
 )
+from shadowmatch.client._nav import (
+    NavCache,
+    NavDownload,
+    as_raw_epochs,
+    epochs_from_raw,
+    is_raw_input,
+    raw_match_body,
+    uncovered,
+)
 from shadowmatch.client._ondevice import (
     EpochsIn,
     as_epochs,
@@ -67,9 +76,22 @@ from shadowmatch.client._ondevice import (
     unknown_tiles,
 )
 from shadowmatch.client._progress import Progress, ProgressCallback
-from shadowmatch.client.errors import ClientError, IntegrityError, MissingTilesError, NotFoundError
+from shadowmatch.client.errors import (
+    ClientError,
+    IntegrityError,
+    MissingNavError,
+    MissingTilesError,
+    NotFoundError,
+)
 from shadowmatch.core.tiles import TileId
-from shadowmatch.core.wire import DATASETS_PATH, MATCH_BATCH_PATH, MATCH_PATH, TILE_MEDIA_TYPE
+from shadowmatch.core.wire import (
+    DATASETS_PATH,
+    MATCH_BATCH_PATH,
+    MATCH_PATH,
+    NAV_FILE_PATH,
+    NAV_PATH,
+    TILE_MEDIA_TYPE,
+)
 
 if TYPE_CHECKING:
     import httpx
@@ -187,6 +209,11 @@ class BaseClient:
             self._cache = TileCache(self._cache_args[0], max_bytes=self._cache_args[1])
         return self._cache
 
+    @property
+    def nav_cache(self) -> NavCache:
+        """The cached broadcast navigation files (beside the tiles, ``<cache>/nav``)."""
+        return NavCache(self.cache.root)
+
     def _close_cache(self) -> None:
         if self._cache is not None:
             self._cache.close()
@@ -257,8 +284,52 @@ class BaseClient:
         yield Work(partial(self.cache.put, dataset, tile, payload, etag))
         return len(payload)
 
+    # --- navigation data ------------------------------------------------------------------------------
+    def _download_nav_flow(self, region: str | None) -> Flow[NavDownload]:
+        """Cache the server's navigation files (those not cached with the same ETag), for ``region``."""
+        listing = yield from self._get_json_flow(NAV_PATH, "list navigation files")
+        files = listing.get("files") if isinstance(listing, dict) else None
+        if not isinstance(files, list):
+            raise IntegrityError(f"GET {NAV_PATH}: the answer has no list of files")
+        cache = self.nav_cache
+        fetched = 0
+        n_bytes = 0
+        names = []
+        for f in files:
+            name = str(f.get("name", "")) if isinstance(f, dict) else ""
+            old = cache.entries().get(name, {}).get("etag")
+            headers = {"If-None-Match": old} if old and cache.has(name, old) else {}
+            r = yield from self._request_flow("GET", NAV_FILE_PATH.format(name=name), {"headers": headers})
+            etag = r.headers.get("etag")
+            names.append(name)
+            if r.status_code == 304 or cache.has(name, etag):
+                continue
+            yield Work(partial(cache.put, name, r.content, etag=etag, info=f, region=region))
+            fetched += 1
+            n_bytes += len(r.content)
+        yield Work(partial(cache.tag, names, region))
+        nav = yield Work(cache.nav)
+        return NavDownload(n_files=len(files), n_fetched=fetched, bytes_fetched=n_bytes,
+                           coverage=nav.span_text() if nav is not None else "no ephemerides", names=tuple(names))
+
+    def _raw_flow(self, epochs: Any, offline: bool) -> Flow[tuple[list[Any], bool]]:
+        """Raw measurements → epochs with the cached navigation data (fetched first when online and the
+        cache does not cover them)."""
+        raw, single = as_raw_epochs(epochs)
+        cache = self.nav_cache
+        nav = yield Work(cache.nav)
+        gaps = yield Work(partial(uncovered, raw, nav))
+        if gaps and not offline:
+            yield from self._download_nav_flow(None)
+            nav = yield Work(cache.nav)
+            gaps = yield Work(partial(uncovered, raw, nav))
+        if gaps or nav is None:
+            raise MissingNavError(gaps, nav.span_text() if nav is not None else "no navigation data")
+        eps = yield Work(partial(epochs_from_raw, raw, nav))
+        return eps, single
+
     def _download_flow(self, dataset: str, bbox: Sequence[float], progress: bool | ProgressCallback,
-                       name: str | None, verify_cached: bool) -> Flow[RegionDownload]:
+                       name: str | None, verify_cached: bool, nav: bool = False) -> Flow[RegionDownload]:
         t0 = time.perf_counter()
         b = check_bbox(bbox)
         yield from self._dataset_flow(dataset)
@@ -273,6 +344,8 @@ class BaseClient:
         region = self.cache.add_region(dataset, b, name=name)
         yield Work(partial(self.cache.enforce_budget, protect=[(dataset, t) for t in plan.tiles]))
         yield Work(self.cache.checkpoint)
+        if nav:
+            yield from self._download_nav_flow(name or dataset)
         return RegionDownload(
             dataset=dataset, bbox=b, region=region, n_tiles=len(plan.tiles), n_fetched=len(fetched),
             n_skipped=len(plan.tiles) - len(plan.todo), n_absent=len(plan.absent), total_bytes=plan.total_bytes,
@@ -285,7 +358,10 @@ class BaseClient:
         """Match on the device: fetch what the search needs (offline: name what is missing), then match;
         tiles the matcher read beyond that are fetched and the match run again (at most 3 runs; offline they
         count as absent)."""
-        eps, single = as_epochs(epochs)
+        if is_raw_input(epochs):
+            eps, single = yield from self._raw_flow(epochs, offline)
+        else:
+            eps, single = as_epochs(epochs)
         cfg = make_config(config_overrides(scheme, filter, config))
         if not offline and self.cache.dataset_info(dataset) is None:
             yield from self._dataset_flow(dataset)
@@ -310,8 +386,12 @@ class BaseClient:
 
     def _match_remote_flow(self, epochs: EpochsIn, dataset: str | None, scheme: str | None,
                            filter: str | None, config: Any) -> Flow[Fix | list[Fix]]:
-        eps, single = as_epochs(epochs)
+        if is_raw_input(epochs):
+            raw, single = as_raw_epochs(epochs)
+            body = raw_match_body(dataset, raw, config_overrides(scheme, filter, config), batch=not single)
+        else:
+            eps, single = as_epochs(epochs)
+            body = match_body(dataset, eps, config_overrides(scheme, filter, config), batch=not single)
         path = MATCH_PATH if single else MATCH_BATCH_PATH
-        body = match_body(dataset, eps, config_overrides(scheme, filter, config), batch=not single)
         data = json_body((yield from self._request_flow("POST", path, {"json": body})), f"POST {path}")
         return parse_fix(data, f"POST {path}") if single else parse_fixes(data, f"POST {path}")

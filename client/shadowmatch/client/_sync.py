@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from shadowmatch.client._base import BaseClient, FetchTiles, Flow, Op, Send, Sleep, Work
 from shadowmatch.client._cache import Region
 from shadowmatch.client._download import RegionDownload
+from shadowmatch.client._nav import NavDownload
 from shadowmatch.client._ondevice import EpochsIn
 from shadowmatch.client._progress import ProgressCallback
 from shadowmatch.core.tiles import TileId
@@ -154,6 +155,7 @@ class Client(BaseClient):
         progress: bool | ProgressCallback = True,
         name: str | None = None,
         verify_cached: bool = True,
+        nav: bool = False,
     ) -> RegionDownload:
         """Cache every tile of ``dataset`` in ``bbox`` = (min_lon, min_lat, max_lon, max_lat) [deg].
 
@@ -162,9 +164,16 @@ class Client(BaseClient):
         missing or changed tiles concurrently and verifies each (checksum and ETag). Resumable: a
         rerun fetches only what is missing or changed (``verify_cached`` re-reads cached tiles to
         check them, deleting and refetching any that are corrupt). Raises :class:`CacheError` if the
-        region does not fit the cache's byte budget.
+        region does not fit the cache's byte budget. ``nav=True`` also caches the server's broadcast
+        navigation files for the region (:meth:`download_nav`), for matching raw measurements offline.
         """
-        return self._run(self._download_flow(dataset, bbox, progress, name, verify_cached))
+        return self._run(self._download_flow(dataset, bbox, progress, name, verify_cached, nav))
+
+    def download_nav(self, region: str | None = None) -> NavDownload:
+        """Cache the server's broadcast navigation files (``GET /v1/nav``; a file already cached with the
+        same ETag is not fetched again), recorded for ``region``. Needed to match Android raw measurements
+        on the device (``match(raw_epochs, dataset, offline=True)``)."""
+        return self._run(self._download_nav_flow(region))
 
     def regions(self) -> list[Region]:
         """The cached regions (:class:`~shadowmatch.client.Region`)."""

@@ -21,7 +21,8 @@ payloads, matching failures) keep their own classes from :mod:`shadowmatch.core.
         │   └── IntegrityError          a downloaded tile fails its checksum or its ETag
         ├── CacheError                  the on-disk cache cannot be read or written, or is over budget
         │   └── CorruptCacheError       a cached tile fails verification (the file has been deleted)
-        └── MissingTilesError           offline matching needs tiles that are not in the cache (.tiles)
+        ├── MissingTilesError           offline matching needs tiles that are not in the cache (.tiles)
+        └── MissingNavError             raw measurements of times no cached ephemeris covers (.times)
 
 Retries: connection errors, timeouts, 5xx and 429 are retried with exponential backoff and jitter
 (429 waits for ``Retry-After``); any other 4xx fails at once. Every message says what was wrong and
@@ -45,6 +46,7 @@ __all__ = [
     "CorruptCacheError",
     "HTTPStatusError",
     "IntegrityError",
+    "MissingNavError",
     "MissingTilesError",
     "NotFoundError",
     "ProtocolError",
@@ -140,3 +142,16 @@ class MissingTilesError(ClientError):
             f"{shown}. Download them with Client.download_region(...) or match with offline=False."
         )
 
+
+class MissingNavError(ClientError):
+    """Matching raw measurements on the device needs broadcast navigation data for their times, and the
+    cache holds none that covers them (``times``: the UTC instants); ``download_nav()`` fetches the
+    server's."""
+
+    def __init__(self, times: Iterable[Any], coverage: str) -> None:
+        self.times = list(times)
+        shown = ", ".join(f"{t:%Y-%m-%dT%H:%M:%SZ}" for t in self.times[:5])
+        more = f" and {len(self.times) - 5} more" if len(self.times) > 5 else ""
+        super().__init__(
+            f"no cached broadcast ephemeris covers {len(self.times)} raw epoch(s) ({shown}{more}); the cache holds "
+            f"{coverage}: call download_nav() (or download_region(..., nav=True)) while online")

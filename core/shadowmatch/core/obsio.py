@@ -4,9 +4,11 @@
 - :func:`detect_format`: ``'jsonl'``, ``'nmea'``, ``'android'``, ``'rinex_obs'``, ``'rinex_nav'`` from the
   first bytes of a file (gzip and Hatanaka-compressed RINEX included), never from its name.
 - :func:`read_observations`: reads any mix of JSON Lines, NMEA and Android files into epochs sorted by
-  time (:func:`classify_paths` and :func:`read_file` are its two steps). RINEX observation files need
-  navigation data and orbit computation: ``shadowmatch.gnss.read_observations`` (distribution
-  ``shadowmatch-tools``) reads every format, RINEX included, with the same two steps.
+  time (:func:`classify_paths` and :func:`read_file` are its two steps); with ``nav=`` (RINEX navigation
+  files) Android logs' ``Raw`` lines become epochs with pseudoranges and our SPP fix
+  (:mod:`shadowmatch.core.rawgnss`). RINEX observation files are read by
+  ``shadowmatch.gnss.read_observations`` (distribution ``shadowmatch-tools``), which reads every format,
+  RINEX included, with the same two steps.
 
 This module imports only numpy, pydantic and pynmeagps (through the NMEA reader).
 """
@@ -25,6 +27,7 @@ from pydantic import ValidationError
 
 from shadowmatch.core.android import looks_like_android, read_android
 from shadowmatch.core.errors import ObservationError
+from shadowmatch.core.navdata import Nav, read_nav
 from shadowmatch.core.nmea import looks_like_nmea, read_nmea
 from shadowmatch.core.observations import Epoch, ReadStats
 
@@ -182,8 +185,10 @@ def classify_paths(
     return kinds, nav_paths
 
 
-def read_file(path: Path, kind: str, *, date: date | None = None, stats: ReadStats | None = None) -> list[Epoch]:
-    """Epochs from one file of a format the core reads (``'jsonl'``, ``'nmea'``, ``'android'``).
+def read_file(path: Path, kind: str, *, date: date | None = None, stats: ReadStats | None = None,
+              nav: Nav | None = None) -> list[Epoch]:
+    """Epochs from one file of a format the core reads (``'jsonl'``, ``'nmea'``, ``'android'``; with
+    ``nav``, an Android log's Raw lines are used, :func:`shadowmatch.core.android.read_android`).
 
     RINEX observation files need orbits from navigation files: ``shadowmatch.gnss.read_observations``
     (distribution ``shadowmatch-tools``) reads them; here they raise :class:`ObservationError` saying so.
@@ -194,7 +199,7 @@ def read_file(path: Path, kind: str, *, date: date | None = None, stats: ReadSta
     if kind == "nmea":
         return read_nmea(path, date=date, stats=st)
     if kind == "android":
-        return read_android(path, stats=st)
+        return read_android(path, stats=st, nav=nav)
     if kind == "rinex_obs":
         raise ObservationError(
             f"{path}: a RINEX observation file needs satellite orbits from navigation files: read it with "
@@ -210,19 +215,23 @@ def read_observations(
     *,
     date: date | None = None,
     stats: ReadStats | None = None,
+    nav: Sequence[str | Path] = (),
 ) -> list[Epoch]:
     """Epochs from any mix of JSON Lines, NMEA and Android GnssLogger files, sorted by time.
 
     ``format``: force one of :data:`FORMATS` for every path (default: detect each file's format).
-    ``date``: the UTC date for NMEA logs without RMC/ZDA. Counts go to ``stats``. RINEX observation files
-    are read by ``shadowmatch.gnss.read_observations``, which takes the same arguments plus ``nav=``.
+    ``date``: the UTC date for NMEA logs without RMC/ZDA. ``nav``: RINEX navigation files (navigation files
+    among ``paths`` are used too) for Android logs' Raw lines. Counts go to ``stats``. RINEX observation
+    files are read by ``shadowmatch.gnss.read_observations``, which takes the same arguments.
     """
-    kinds, _ = classify_paths(paths, format)
+    kinds, found_nav = classify_paths(paths, format)
+    nav_paths = [Path(x) for x in nav] + found_nav
+    navdata = read_nav(nav_paths) if nav_paths and any(k == "android" for _, k in kinds) else None
     st = stats if stats is not None else ReadStats()
     out: list[Epoch] = []
     for p, k in kinds:
         fst = ReadStats()
-        out.extend(read_file(p, k, date=date, stats=fst))
+        out.extend(read_file(p, k, date=date, stats=fst, nav=navdata))
         log.info("%s (%s): %s", p, k, fst.summary())
         st.merge(fst)
     out.sort(key=lambda e: e.gps_millis or 0.0)

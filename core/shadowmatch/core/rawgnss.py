@@ -228,7 +228,8 @@ class RawEpoch(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra=_schema_examples)
 
     clock: GnssClock
-    measurements: Annotated[list[GnssMeasurement], Field(min_length=1, max_length=1000)]
+    measurements: Annotated[list[GnssMeasurement], Field(min_length=1, description=(
+        "one per signal (the server takes at most SHADOWMATCH_MAX_SATELLITES)"))]
     fix: InitialFix | None = Field(default=None, description="the phone's fix (Location), used when SPP has none")
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from shadowmatch.core.errors import ObservationError
+from shadowmatch.core.navdata import read_nav
 from shadowmatch.core.observations import Epoch, ReadStats
 from shadowmatch.core.obsio import classify_paths, read_file
 
@@ -29,8 +30,8 @@ def read_observations(
     """Epochs from any mix of observation files, sorted by time.
 
     ``format``: force one of :data:`shadowmatch.core.obsio.FORMATS` for every path (default: detect each
-    file's format). ``nav``: RINEX navigation files for RINEX observation files (navigation files found
-    among ``paths`` are used too). ``date``: the UTC date for NMEA logs without RMC/ZDA.
+    file's format). ``nav``: RINEX navigation files for RINEX observation files and Android logs' Raw lines
+    (navigation files found among ``paths`` are used too). ``date``: the UTC date for NMEA logs without RMC/ZDA.
     ``rinex_options`` go to :func:`shadowmatch.gnss.pipeline.rinex_epochs` (e.g. ``min_el_deg``). Counts
     go to ``stats``.
     """
@@ -40,9 +41,12 @@ def read_observations(
     nav_paths = [Path(x) for x in nav] + found_nav
     st = stats if stats is not None else ReadStats()
     out: list[Epoch] = []
+    android_nav = read_nav(nav_paths) if nav_paths and any(k == "android" for _, k in kinds) else None
     for p, k in kinds:
         fst = ReadStats()
-        if k == "rinex_obs":
+        if k == "android":
+            out.extend(read_file(p, k, date=date, stats=fst, nav=android_nav))
+        elif k == "rinex_obs":
             if not nav_paths:
                 raise ObservationError(
                     f"{p}: a RINEX observation file needs navigation data for satellite positions: "
