@@ -97,7 +97,9 @@ _NS_DAY = 86_400 * 10**9
 _NS_100MS = 100_000_000
 _NS_BDT_MINUS_GPST = -14 * 10**9
 _NS_GLOT_MINUS_UTC = 3 * 3600 * 10**9
-_L5_HZ = 1176.45e6
+_NS_2000 = 630_720_013 * 10**9
+"""2000-01-01 in GPS time [ns since 1980-01-06]."""
+_NS_2100 = 3_786_480_000 * 10**9
 _MAX_I64 = 2**63 - 1
 
 _DEFAULT_ATTRIBUTE: dict[tuple[str, str], str] = {
@@ -122,8 +124,9 @@ class GnssClock(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    TimeNanos: Annotated[int, Field(ge=0, le=_MAX_I64, description=f"receiver hardware clock {_NS}")]
-    FullBiasNanos: Annotated[int, Field(ge=-_MAX_I64, lt=0, description=(
+    TimeNanos: Annotated[int, Field(strict=True, ge=0, le=_MAX_I64, description=(
+        f"receiver hardware clock {_NS} (a JSON integer)"))]
+    FullBiasNanos: Annotated[int, Field(strict=True, ge=-_MAX_I64, lt=0, description=(
         f"hardware clock minus GPS time since 1980-01-06, whole nanoseconds (negative) {_NS}; send it as a "
         "JSON integer: it is beyond what a double holds exactly"))]
     BiasNanos: Annotated[float, Field(ge=-1.0e9, le=1.0e9, description=f"sub-nanosecond part of the bias {_NS}")] = 0.0
@@ -148,8 +151,9 @@ class GnssClock(BaseModel):
     @model_validator(mode="after")
     def _check_time(self) -> GnssClock:
         t_ns = self.TimeNanos - self.FullBiasNanos
-        if not 0 < t_ns < 120 * 365 * 86400 * 10**9:
-            raise ValueError(f"TimeNanos − FullBiasNanos = {t_ns} ns is not a GPS time between 1980 and 2100")
+        if not _NS_2000 <= t_ns < _NS_2100:
+            raise ValueError(f"TimeNanos − FullBiasNanos = {t_ns} ns is not a GPS time between 2000 and 2100 "
+                             "(GPS time = TimeNanos − FullBiasNanos, ns since 1980-01-06)")
         return self
 
     def gps_time_ns(self) -> int:
@@ -170,8 +174,8 @@ class GnssMeasurement(BaseModel):
     ConstellationType: Annotated[int, Field(ge=0, le=7, description=(
         "1 GPS, 2 SBAS, 3 GLONASS, 4 QZSS, 5 BeiDou, 6 Galileo, 7 NavIC (0 unknown)"))]
     State: Annotated[int, Field(ge=0, le=2**31 - 1, description="STATE_* bits (code lock, TOW decoded, …)")]
-    ReceivedSvTimeNanos: Annotated[int, Field(ge=0, le=_NS_WEEK, description=(
-        f"transmit time in the constellation's time scale: time of week (GLONASS: of day) {_NS}"))]
+    ReceivedSvTimeNanos: Annotated[int, Field(strict=True, ge=0, le=_NS_WEEK, description=(
+        f"transmit time in the constellation's time scale: time of week (GLONASS: of day) {_NS} (a JSON integer)"))]
     TimeOffsetNanos: Annotated[float, Field(ge=-1.0e9, le=1.0e9, description=f"measurement time − TimeNanos {_NS}")] = 0.0
     ReceivedSvTimeUncertaintyNanos: Annotated[float | None, Field(ge=0.0, le=1.0e18, description=_NS)] = None
     Cn0DbHz: Annotated[float | None, Field(ge=0.0, le=100.0, description="[dB-Hz]")] = None
