@@ -317,10 +317,10 @@ def _travel_ns(sys: str, m: GnssMeasurement, t_rx_ns: int, leap_s: int) -> tuple
 
 
 def _measurement_pr(
-    clock: GnssClock, m: GnssMeasurement, ref: tuple[int, float]
+    clock: GnssClock, m: GnssMeasurement, ref: tuple[int, float], isb: bool = True
 ) -> RawPseudorange:
     """The pseudorange of one measurement with the receive-time reference ``ref`` = (FullBiasNanos,
-    BiasNanos) used."""
+    BiasNanos) used; ``isb``: remove ``FullInterSignalBiasNanos`` when given."""
     sys = ANDROID_CONSTELLATION_LETTER.get(m.ConstellationType, "")
     f_hz = m.CarrierFrequencyHz if m.CarrierFrequencyHz is not None else _default_freq_hz(sys)
     t_rx_int = clock.TimeNanos - ref[0]
@@ -347,7 +347,7 @@ def _measurement_pr(
     if travel is None:
         return bad(reason or "state", prn, code)
     travel_ns = travel + t_rx_frac
-    if m.FullInterSignalBiasNanos is not None:
+    if isb and m.FullInterSignalBiasNanos is not None:
         travel_ns -= m.FullInterSignalBiasNanos
     pr = travel_ns * 1e-9 * CLIGHT_MPS
     if not 1.0e7 < pr < 6.0e7:
@@ -374,10 +374,12 @@ def _references(epochs: Sequence[RawEpoch], bias: Literal["epoch", "first"]) -> 
 
 
 def raw_pseudoranges(
-    epochs: Sequence[RawEpoch], *, bias: Literal["epoch", "first"] = "epoch"
+    epochs: Sequence[RawEpoch], *, bias: Literal["epoch", "first"] = "epoch", inter_signal_bias: bool = True
 ) -> list[list[RawPseudorange]]:
-    """Per epoch, per measurement (in order), the pseudorange it gives (see the module docstring)."""
-    return [[_measurement_pr(ep.clock, m, ref) for m in ep.measurements]
+    """Per epoch, per measurement (in order), the pseudorange it gives (see the module docstring).
+    ``inter_signal_bias=False`` leaves ``FullInterSignalBiasNanos`` in (the raw pseudorange, as GnssLogger's
+    RINEX writer and gnss_lib_py give it)."""
+    return [[_measurement_pr(ep.clock, m, ref, inter_signal_bias) for m in ep.measurements]
             for ep, ref in zip(epochs, _references(epochs, bias), strict=True)]
 
 
