@@ -76,6 +76,12 @@ def _self_calibrate(args: argparse.Namespace) -> int:
         cal = calibrate(epochs, tiles, MatchConfig(motion=args.motion, height_offset_m=args.height_offset_m))
     cal.provenance["inputs"] = [Path(p).name for p in args.inputs]
     cal.provenance["archive"] = args.archive.name
+    from shadowmatch.core.signalnoise import signal_noise
+
+    # the receiver's pseudorange noise per signal, from SPP's residuals (the matcher's σ is per constellation)
+    cal.provenance["pr_sigma_per_signal_m"] = {k: {"n": v.n, "sigma0_m": round(v.sigma0_m, 3), "p68_m": round(v.p68_m, 3),
+                                                   "cn0_median_dbhz": round(v.cn0_median_dbhz, 1)}
+                                               for k, v in signal_noise(epochs).items()}
     with output(args.output) as f:
         f.write(cal.model_dump_json(indent=2) + "\n")
     emit(args, {"output": args.output, "calibration": cal.model_dump(mode="json")},
