@@ -1,7 +1,7 @@
 """Outside tools some tests use (node, the JS packages, the built viewer, Chromium, podman) and how they skip.
 
 A test that needs one calls :func:`need`: without the tool it skips with the reason, unless the tool's name
-is in ``$SHADOWMATCH_REQUIRE`` (comma separated; ``.ci/run`` sets ``node,browser,viewer,redis,nginx``; ``.ci/container`` sets ``container``), where a missing
+is in ``$SHADOWMATCH_REQUIRE`` (comma separated; ``.ci/run`` sets ``node,browser,viewer,redis,nginx,gnsslib``; ``.ci/container`` sets ``container``), where a missing
 tool is a failure, so CI cannot go green by skipping what it was meant to run.
 """
 
