@@ -15,14 +15,16 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "match",
         help="shadow-match observation files against a skymask archive; write one CSV row per epoch",
-        description="Read observation files (NMEA, Android GnssLogger, RINEX obs + nav, or JSON Lines epochs), "
+        description="Read observation files (NMEA, Android GnssLogger — its Raw lines with --nav —, RINEX obs + nav, "
+        "or JSON Lines epochs), "
         "shadow-match every epoch against ARCHIVE and write OUT.csv (utc, lat_deg, lon_deg, h_m, uncertainty, "
         "init_lat_deg, init_lon_deg, quality, counts, reason).",
     )
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="observation files (any mix; '-': standard input)")
     p.add_argument("--archive", required=True, type=Path, help="skymask archive (.pmtiles)")
     p.add_argument("-o", "--output", required=True, help="output CSV ('-': standard output)")
-    p.add_argument("--nav", nargs="*", type=Path, default=[], help="RINEX navigation files for RINEX observations")
+    p.add_argument("--nav", nargs="*", type=Path, default=[],
+                   help="RINEX navigation files for RINEX observations and Android GnssLogger Raw lines")
     p.add_argument("--format", choices=("jsonl", "nmea", "android", "rinex"), help="force the input format")
     p.add_argument("--scheme", choices=("ss22", "ss23", "ss32", "ss33", "prob", "gn"), default=None)
     p.add_argument("--score-matrix", help="own discrete matrix as JSON, e.g. '[[1,0.5,0],[0,0.5,1]]'")
