@@ -13,6 +13,16 @@ Datasets (each skips cleanly when its data or the worker is missing):
 
 Rows: the conventional fix; every scoring scheme on visibility alone (ranging off); the ranging likelihood
 on; self-calibration on and off; the causal filters (grid, particle) and the forward–backward smoother.
+
+**Integrity, on every epoch** (``--only integrity``, also part of the full run): every real recording matched
+whole with ``shadowmatch match``'s defaults (no height option: the datum is automatic) and with the real-time
+grid filter — the drive, the static point, and the Tokyo drive, whose model we do not have (matched against
+the Tsim Sha Tsui archive, where every epoch is outside the coverage, and its conventional fix checked
+against its truth). Truth-free: fixes per quality level; each fix's distance to its own conventional fix
+(median, p95, max); ``good``/``fair`` fixes beyond 60 m and 100 m from it; the longest run of epochs whose fix
+and conventional fix have disjoint 95 % disks ("away from the evidence"); availability inside the archive
+(epochs whose conventional fix lies in a tile of the archive that got a shadow-matching fix). With truth,
+per quality level: epochs, cross-street RMS, ≤ 5 m across, and how often the 95 % radius holds the truth.
 Columns: horizontal RMS (and its ratio to the conventional fix's), cross-street RMS, |cross| ≤ 2 m and
 ≤ 5 m, the share of epochs whose 95 % radius holds the truth, the share whose search circle about the
 initial fix holds the truth, and the CPU time per epoch (one core: BLAS threads are set to 1 here; the
@@ -331,16 +341,203 @@ def sim(args: argparse.Namespace, out: dict[str, Any]) -> None:
     src.close()
 
 
+def _dist_m(lat_a: float, lon_a: float, lat_b: float, lon_b: float) -> float:
+    de, dn, _ = geodetic_to_enu(lat_b, lon_b, 0.0, lat_a, lon_a, 0.0)
+    return math.hypot(float(de), float(dn))
+
+
+def truth_free(epochs: list[Epoch], fixes: list[Fix], src: ArchiveReader) -> dict[str, Any]:
+    """The truth-free integrity figures of one matched recording (see the module docstring)."""
+    levels: dict[str, int] = defaultdict(int)
+    dist: list[float] = []
+    far60 = far100 = 0
+    run = longest = 0
+    inside = inside_fixed = 0
+    scheme = src.scheme
+    for e, f in zip(epochs, fixes, strict=True):
+        levels[f.quality if f.ok else "none"] += 1
+        shadow = f.ok and f.quality in ("good", "fair", "poor")
+        if e.fix is not None:
+            tid, _ = scheme.nearest_point(e.fix.lon_deg, e.fix.lat_deg)
+            if tid in src:
+                inside += 1
+                inside_fixed += shadow
+        away = False
+        if shadow and e.fix is not None and f.lat_deg is not None and f.lon_deg is not None:
+            d = _dist_m(e.fix.lat_deg, e.fix.lon_deg, f.lat_deg, f.lon_deg)
+            dist.append(d)
+            if f.quality in ("good", "fair"):
+                far60 += d > 60.0
+                far100 += d > 100.0
+            r_spp = radius95_m(np.asarray(e.fix.cov_matrix_m2()))
+            away = d > (f.radius95_m or 0.0) + r_spp
+        run = run + 1 if away else 0
+        longest = max(longest, run)
+    da = np.asarray(dist)
+    return {
+        "epochs": len(fixes), "levels": dict(levels),
+        "dist_to_conventional_m": {"median": float(np.median(da)) if len(da) else None,
+                                   "p95": float(np.percentile(da, 95)) if len(da) else None,
+                                   "max": float(da.max()) if len(da) else None},
+        "good_fair_beyond_60_m": far60, "good_fair_beyond_100_m": far100,
+        "longest_run_away_from_evidence": longest,
+        "inside_archive_epochs": inside,
+        "availability_inside_pct": 100.0 * inside_fixed / inside if inside else None,
+    }
+
+
+def by_quality(fixes: list[Fix], rows: list[int], lat: np.ndarray, lon: np.ndarray,
+               axis_deg: np.ndarray) -> dict[str, dict[str, Any]]:
+    """Per quality level, the fixes of the truth ``rows`` (indices into ``fixes``) against the truth."""
+    out: dict[str, dict[str, Any]] = {}
+    groups: dict[str, list[tuple[float, bool]]] = defaultdict(list)
+    for k, i in enumerate(rows):
+        f = fixes[i]
+        if not f.ok or f.lat_deg is None or f.lon_deg is None:
+            groups["none"].append((math.nan, False))
+            continue
+        de, dn, _ = geodetic_to_enu(f.lat_deg, f.lon_deg, 0.0, lat[k], lon[k], 0.0)
+        cross = float(StreetFrame(float(axis_deg[k])).to_along_across(float(de), float(dn))[1])
+        holds = math.hypot(float(de), float(dn)) <= (f.radius95_m or 0.0)
+        groups[f.quality].append((cross, holds))
+    for q, v in groups.items():
+        c = np.array([x[0] for x in v])
+        ok = np.isfinite(c)
+        out[q] = {"n": len(v),
+                  "cross_rms_m": float(np.sqrt(np.mean(c[ok] ** 2))) if ok.any() else None,
+                  "le5_cross_pct": float(np.mean(np.abs(c[ok]) <= 5.0) * 100) if ok.any() else None,
+                  "r95_holds_pct": float(np.mean([x[1] for x in v]) * 100) if ok.any() else None}
+    return out
+
+
+def _integrity_table(title: str, rows: dict[str, dict[str, Any]]) -> None:
+    print(f"\n{title}\n")
+    print("| recording, method | epochs | good / fair / poor / conventional / none | to conventional fix: median / p95 / max "
+          "[m] | good+fair > 60 m / > 100 m | longest run away | availability inside [%] |")
+    print("|---|---:|---|---|---|---:|---:|")
+    for label, r in rows.items():
+        lv = r["levels"]
+        d = r["dist_to_conventional_m"]
+
+        def m(v: float | None) -> str:
+            return "-" if v is None else f"{v:.1f}"
+
+        av = r["availability_inside_pct"]
+        print(f"| {label} | {r['epochs']} | {lv.get('good', 0)} / {lv.get('fair', 0)} / {lv.get('poor', 0)} / "
+              f"{lv.get('conventional', 0)} / {lv.get('none', 0)} | {m(d['median'])} / {m(d['p95'])} / {m(d['max'])} | "
+              f"{r['good_fair_beyond_60_m']} / {r['good_fair_beyond_100_m']} | {r['longest_run_away_from_evidence']} | "
+              f"{'-' if av is None else f'{av:.1f}'} ({r['inside_archive_epochs']} epochs) |")
+
+
+def _quality_table(title: str, rows: dict[str, dict[str, dict[str, Any]]]) -> None:
+    print(f"\n{title}\n")
+    print("| recording, method | quality | epochs with truth | cross RMS [m] | ≤ 5 m across [%] | 95 % radius holds truth [%] |")
+    print("|---|---|---:|---:|---:|---:|")
+    for label, per in rows.items():
+        for q in ("good", "fair", "poor", "conventional", "none"):
+            if q in per:
+                r = per[q]
+
+                def m(v: float | None, fmt: str = "{:.2f}") -> str:
+                    return "-" if v is None else fmt.format(v)
+
+                print(f"| {label} | {q} | {r['n']} | {m(r['cross_rms_m'])} | {m(r['le5_cross_pct'], '{:.1f}')} | "
+                      f"{m(r['r95_holds_pct'], '{:.1f}')} |")
+
+
+def _drive_truth(epochs: list[Epoch], truth: Path) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of the drive's epochs with truth, the truth's lat/lon and the street axis (direction of travel)."""
+    gt = np.loadtxt(truth, delimiter=",", ndmin=2)  # GPS week, TOW, lat, lon, h
+    tow = np.array([((e.gps_millis or 0.0) / 1000.0) % 604800.0 for e in epochs])
+    idx = [int(np.argmin(np.abs(tow - r[1]))) for r in gt]
+    keep = [k for k, j in enumerate(idx) if abs(tow[j] - gt[k, 1]) < 0.5]
+    gt = gt[keep]
+    idx = [idx[k] for k in keep]
+    e, n, _ = geodetic_to_enu(gt[:, 2], gt[:, 3], 0.0 * gt[:, 2], gt[0, 2], gt[0, 3], 0.0)
+    de, dn = np.gradient(e), np.gradient(n)
+    mv = np.flatnonzero(np.hypot(de, dn) > 0.3)
+    head = np.degrees(np.arctan2(de, dn)) % 180.0
+    axis = np.array([head[mv[np.argmin(np.abs(mv - k))]] for k in range(len(gt))])
+    return idx, gt[:, 2], gt[:, 3], axis
+
+
+def integrity(args: argparse.Namespace, out: dict[str, Any]) -> None:
+    """Every real recording matched whole with the defaults: truth-free integrity and, where there is truth,
+    the figures per quality level (see the module docstring)."""
+    print("\n== integrity: every epoch of every real recording, defaults (no height option) ==")
+    src = _tst_archive()
+    if src is None:
+        return
+    from shadowmatch.core.street import street_axis_from_skymask
+    from shadowmatch.evaluation.simulate import boundary_at
+    from shadowmatch.gnss import read_observations
+
+    tf: dict[str, dict[str, Any]] = {}
+    tq: dict[str, dict[str, dict[str, Any]]] = {}
+    recs: list[tuple[str, Path, str]] = [("TST drive 2019", DATA / "hk_tst" / "drive_2019", "walk"),
+                                         ("TST static 2020", DATA / "hk_tst" / "static_2020", "walk")]
+    for name, folder, _ in recs:
+        if not folder.is_dir():
+            print(f"  {name}: skipped, {folder} not found")
+            continue
+        obs, navs, truth = _files(folder)
+        epochs = read_observations(obs, nav=navs)
+        if name.startswith("TST drive"):
+            rows, lat, lon, axis = _drive_truth(epochs, truth)
+        else:
+            gt = np.loadtxt(truth, delimiter=",", ndmin=2)
+            lt, ln = float(np.mean(gt[:, 2])), float(np.mean(gt[:, 3]))
+            b = boundary_at(src, lt, ln)
+            ax = street_axis_from_skymask(b[0]) if b is not None else 0.0
+            rows = list(range(len(epochs)))
+            lat, lon, axis = np.full(len(rows), lt), np.full(len(rows), ln), np.full(len(rows), ax)
+        for method, kw in (("defaults (smoother)", {}), ("real-time grid filter", {"filter": "grid"}),
+                           ("defaults, motion static", {"motion": "static"}) if "static" in name else (None, None)):
+            if method is None or kw is None:
+                continue
+            t = time.process_time()
+            fixes = match_epochs(epochs, src, MatchConfig(**kw))
+            label = f"{name}, {method}"
+            tf[label] = truth_free(epochs, fixes, src)
+            tq[label] = by_quality(fixes, rows, lat, lon, axis)
+            print(f"  {label}: {len(epochs)} epochs in {time.process_time() - t:.1f} s CPU", flush=True)
+    tokyo = DATA / "tokyo_marunouchi" / "kinematic"
+    if (tokyo / "rover.obs").exists():
+        epochs = read_observations([tokyo / "rover.obs"], nav=[tokyo / "rover.nav"])
+        fixes = match_epochs(epochs, src, MatchConfig())
+        label = "Tokyo drive 2023 (no model: against the TST archive)"
+        tf[label] = truth_free(epochs, fixes, src)
+        ref = np.loadtxt(tokyo / "reference.csv", delimiter=",", skiprows=1)
+        tow = np.array([((e.gps_millis or 0.0) / 1000.0) % 604800.0 for e in epochs])
+        errs, holds = [], []
+        for e in epochs:
+            k = int(np.argmin(np.abs(ref[:, 0] - ((e.gps_millis or 0.0) / 1000.0) % 604800.0)))
+            if e.fix is None or abs(ref[k, 0] - tow[epochs.index(e)]) > 0.5:
+                continue
+            d = _dist_m(ref[k, 2], ref[k, 3], e.fix.lat_deg, e.fix.lon_deg)
+            errs.append(d)
+            holds.append(d <= radius95_m(np.asarray(e.fix.cov_matrix_m2())))
+        tf[label]["conventional_vs_truth"] = {"n": len(errs), "h_rms_m": float(np.sqrt(np.mean(np.square(errs)))),
+                                              "r95_holds_pct": float(np.mean(holds) * 100)}
+        print(f"  {label}: conventional fix against its truth: {len(errs)} epochs, h RMS "
+              f"{tf[label]['conventional_vs_truth']['h_rms_m']:.2f} m, its 95 % radius holds the truth in "
+              f"{tf[label]['conventional_vs_truth']['r95_holds_pct']:.1f} %")
+    _integrity_table("integrity on every epoch (truth-free)", tf)
+    _quality_table("per quality level, on the epochs with truth", tq)
+    out["integrity"] = {"truth_free": tf, "by_quality": tq}
+    src.close()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="drive: ±60 s about the truth; static: every 5th epoch")
-    ap.add_argument("--only", choices=("drive", "static", "sim"), default=None)
+    ap.add_argument("--only", choices=("drive", "static", "sim", "integrity"), default=None)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="folder for accuracy.json")
     args = ap.parse_args(argv)
     out: dict[str, Any] = {}
     t = time.perf_counter()
-    for name, fn in (("drive", drive), ("static", static), ("sim", sim)):
+    for name, fn in (("integrity", integrity), ("drive", drive), ("static", static), ("sim", sim)):
         if args.only in (None, name):
             fn(args, out)
     if args.out:

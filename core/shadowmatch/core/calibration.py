@@ -42,6 +42,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from shadowmatch.core.archive import TileSource
 from shadowmatch.core.arrays import F64
+from shadowmatch.core.candidates import SearchArea, gather_candidates
 from shadowmatch.core.errors import MatchError
 from shadowmatch.core.likelihood import ranging_data, score_epoch
 from shadowmatch.core.observations import Epoch
@@ -115,6 +116,23 @@ def _sample(epochs: Sequence[Epoch], n: int) -> list[Epoch]:
     return [with_fix[i] for i in idx]
 
 
+def _conventional_height_offset(sample: Sequence[Epoch], tiles: TileSource, cfg: MatchConfig) -> float | None:
+    """The median over ``sample`` of the conventional fix's ellipsoidal height less the median model height of
+    the candidates about it (None with fewer than :data:`MIN_HEIGHT_EPOCHS` such epochs): where a self-calibrated
+    height offset starts, whatever the datum's prior."""
+    d: list[float] = []
+    for ep in sample:
+        f = ep.fix
+        if f is None or f.h_m is None:
+            continue
+        c = gather_candidates(tiles, f.lat_deg, f.lon_deg, SearchArea.circle(cfg.radius_m),
+                              diffraction_el_deg=cfg.diffraction_el_deg, diffraction_az_deg=cfg.diffraction_az_deg,
+                              max_tiles=cfg.max_tiles, antenna_height_m=cfg.antenna_height_for(cfg.motion))
+        if len(c):
+            d.append(float(f.h_m) - float(np.median(c.h_m)))
+    return float(np.clip(np.median(d), -200.0, 200.0)) if len(d) >= MIN_HEIGHT_EPOCHS else None
+
+
 def calibrate(
     epochs: Sequence[Epoch],
     tiles: TileSource,
@@ -134,10 +152,14 @@ def calibrate(
     if cfg.cn0_model is None:
         cfg = cfg.model_copy(update={"cn0_model": default_cn0_model()})
     sample = _sample(epochs, max_epochs)
+    if estimate_height:
+        start = _conventional_height_offset(sample, tiles, cfg)
+        if start is not None:
+            cfg = cfg.model_copy(update={"height_offset_m": start})
     consts = sorted({s.constellation.value for e in sample for s in e.satellites if s.tracked})
     history: list[dict[str, Any]] = []
     n_used = 0
-    for it in range(iterations):
+    for _ in range(iterations):
         feats: list[list[float]] = []
         labels: list[float] = []
         untracked: list[float] = []
@@ -147,15 +169,13 @@ def calibrate(
         d_num = d_den = 0.0
         h_num = h_den = 0.0
         n_height = 0
-        spp_h: list[float] = []
+
         n_used = 0
         for ep in sample:
             es = score_epoch(ep, tiles, cfg, thin_step=2, uncovered=False)
             if not es.ok or len(es.cands) == 0:
                 continue
             n_used += 1
-            if estimate_height and it == 0 and ep.fix is not None and ep.fix.h_m is not None:
-                spp_h.append(float(ep.fix.h_m) - float(np.median(es.cands.h_m)))
             w = np.exp(es.loglik - es.loglik.max())
             w /= w.sum()
             a = es.sat
@@ -248,9 +268,7 @@ def calibrate(
         sig0 = float(np.clip(sig0, 0.1, 20.0))
         lam = float(np.clip(lam, 2.0, 300.0))
         h_new = cfg.height_offset_m or 0.0
-        if estimate_height and it == 0 and len(spp_h) >= MIN_HEIGHT_EPOCHS:
-            h_new = float(np.clip(np.median(spp_h), -200.0, 200.0))  # the conventional fixes' median height
-        elif estimate_height and h_den > 0.0 and n_height >= MIN_HEIGHT_EPOCHS:
+        if estimate_height and h_den > 0.0 and n_height >= MIN_HEIGHT_EPOCHS:
             h_new = float(np.clip(h_new - float(np.clip(h_num / h_den, -MAX_HEIGHT_STEP_M, MAX_HEIGHT_STEP_M)),
                                   -200.0, 200.0))
         cfg = cfg.model_copy(update={"cn0_model": model, "p_untracked": p_untr, "pr_sigma0_m": sig0,
