@@ -17,7 +17,7 @@ from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.matching import MatchConfig, match_epochs
 from shadowmatch.core.observations import Epoch
 from shadowmatch.core.street import StreetFrame
-from tests.tools.test_real_streets import _truth_velocity, drive, tst_archive  # noqa: F401  (fixtures)
+from tests.tools.test_real_streets import _truth_velocity
 
 # when the car is outside the archive (single-epoch matching has no candidates), UTC
 GAPS = (("13:00:42", "13:01:17"), ("13:02:24", "13:03:39"))
@@ -47,13 +47,13 @@ def _cross_m(drive: dict, fixes: list[Fix]) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.fixture(scope="module")
-def default_fixes(drive: dict, tst_archive: ArchiveReader) -> list[Fix]:  # noqa: F811
+def default_fixes(drive: dict, tst_archive: ArchiveReader) -> list[Fix]:
     return match_epochs(drive["epochs"], tst_archive, MatchConfig())
 
 
 @pytest.mark.slow
 @pytest.mark.shared_data
-def test_the_drive_is_never_confidently_wrong(drive: dict, tst_archive: ArchiveReader,  # noqa: F811
+def test_the_drive_is_never_confidently_wrong(drive: dict, tst_archive: ArchiveReader,
                                               default_fixes: list[Fix]) -> None:
     """No good or fair fix lies more than 100 m from its own conventional fix (before: 401 of 946); while the
     car is outside the archive every fix is its conventional fix, flagged so; inside, ≥ 95 % of the epochs have
@@ -87,7 +87,7 @@ def test_the_drive_keeps_its_accuracy_where_there_is_truth(drive: dict, default_
 
 @pytest.mark.slow
 @pytest.mark.shared_data
-def test_the_real_time_grid_filter_is_within_1_3x_of_the_smoother(drive: dict, tst_archive: ArchiveReader,  # noqa: F811
+def test_the_real_time_grid_filter_is_within_1_3x_of_the_smoother(drive: dict, tst_archive: ArchiveReader,
                                                                   default_fixes: list[Fix]) -> None:
     grid = match_epochs(drive["epochs"], tst_archive, MatchConfig(filter="grid"))
     eps = drive["epochs"]
@@ -101,7 +101,7 @@ def test_the_real_time_grid_filter_is_within_1_3x_of_the_smoother(drive: dict, t
 
 @pytest.mark.slow
 @pytest.mark.shared_data
-def test_the_height_offset_is_estimated_from_the_data(drive: dict, tst_archive: ArchiveReader,  # noqa: F811
+def test_the_height_offset_is_estimated_from_the_data(drive: dict, tst_archive: ArchiveReader,
                                                       default_fixes: list[Fix],
                                                       caplog: pytest.LogCaptureFixture) -> None:
     """Whatever the prior (the archive's MSL datum: the geoid, −2.1 m; or a datum 37 m off, as if the model were

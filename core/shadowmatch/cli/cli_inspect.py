@@ -59,9 +59,26 @@ def inspect_archive(path: str, verify: bool = False) -> dict[str, Any]:
         "payload_bytes": payload_bytes,
         "bytes_per_outdoor_boundary": payload_bytes / n_outdoor if n_outdoor else None,
         "verified": verify,
+        "datum": _datum(meta),
         "failures": failures,
         "seconds": round(time.perf_counter() - t0, 3),
     }
+
+
+def _datum(meta: dict[str, Any]) -> dict[str, Any]:
+    """The archive's vertical datum and the height offset matching starts from at its centre (its prior:
+    :func:`shadowmatch.core.datum.height_offset_prior`), with the EGM96 geoid there."""
+    from shadowmatch.core.datum import height_offset_prior
+    from shadowmatch.core.geoid import geoid_undulation_m
+
+    b = meta.get("bounds")
+    if not (isinstance(b, list) and len(b) == 4):
+        return {"height_datum": meta.get("height_datum")}
+    lon, lat = 0.5 * (float(b[0]) + float(b[2])), 0.5 * (float(b[1]) + float(b[3]))
+    prior = height_offset_prior(meta, lat, lon)
+    return {"height_datum": meta.get("height_datum"), "geoid_undulation_m": round(float(geoid_undulation_m(lat, lon)), 2),
+            "height_offset_prior_m": round(prior.offset_m, 2), "height_offset_source": prior.source,
+            "estimated_by_matching": prior.estimable}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -81,6 +98,11 @@ def run(args: argparse.Namespace) -> int:
               f"{m.get('grid_spacing_m')} m spacing, {m.get('n_az')} azimuth bins")
         print(f"model        {', '.join(map(str, m.get('model_sources', [])))} ({m.get('model_crs')}, "
               f"heights {m.get('height_datum')})")
+        d = info["datum"]
+        if "height_offset_prior_m" in d:
+            print(f"datum        heights {d['height_datum']}; EGM96 geoid {d['geoid_undulation_m']:+.2f} m at the centre; "
+                  f"matching starts from {d['height_offset_prior_m']:+.2f} m ({d['height_offset_source']})"
+                  + ("; a batch with pseudoranges estimates it" if d["estimated_by_matching"] else ""))
         print(f"tiles        {info['tiles']}")
         print(f"points       {info['grid_points']} grid, {info['outdoor_points']} outdoor")
         bpb = info["bytes_per_outdoor_boundary"]

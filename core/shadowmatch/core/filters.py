@@ -501,8 +501,8 @@ class ParticleFilter:
         else:
             self.logw = np.log(np.maximum(w, 1e-300))
         if share_out > OUTSIDE_SHARE:
-            return conventional_fix(epoch, f"outside the archive's coverage ({share_out:.0%} of the particles lie "
-                                    "where the archive has no tiles): the conventional fix", cfg,
+            return conventional_fix(epoch, f"outside the archive's coverage: {share_out:.0%} of the particles lie "
+                                    "where the archive has no tiles, the conventional fix stands", cfg,
                                     n_satellites=es.n_satellites, filter_name="particle")
         est = Estimate(pe - oe, pn - on, float(es.cands.h_m[j]), cov, 1, j, float(es.score[j]))
         fix = fix_from_estimate(es, est, cfg, filter_name="particle", outside_share=share_out)

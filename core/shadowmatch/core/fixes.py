@@ -50,8 +50,8 @@ def outside_coverage(es: EpochScores, log_post: F64) -> str | None:
     share = uncovered_share(es, log_post)
     if share <= OUTSIDE_SHARE:
         return None
-    return (f"outside the archive's coverage ({share:.0%} of the posterior lies where the archive has no tiles): "
-            "the conventional fix")
+    return (f"outside the archive's coverage: {share:.0%} of the posterior lies where the archive has no tiles, "
+            "the conventional fix stands")
 
 
 def _quality(r95: float, n_sat: int, n_cand: int, consistent: bool) -> Quality:
@@ -94,7 +94,7 @@ def fix_from_estimate(
         cov = widened(cov, failed)
     notes = [c.describe() for c in failed]
     if outside_share > PARTLY_OUTSIDE_SHARE:
-        notes.append(f"partly outside the archive's coverage ({outside_share:.0%} of the posterior)")
+        notes.append(f"partly outside the archive's coverage: {outside_share:.0%} of the posterior")
     s1, s2, az = ellipse_from_cov(cov)
     r95 = radius95_m(cov)
     fix = es.epoch.fix

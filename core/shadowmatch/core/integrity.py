@@ -64,7 +64,7 @@ class Check:
         return self.d2 <= CONSISTENCY_D2
 
     def describe(self) -> str:
-        return f"inconsistent with {self.name} ({math.sqrt(self.d2):.1f}σ, {math.hypot(*self.delta_en_m):.0f} m apart)"
+        return f"inconsistent with {self.name}: {math.sqrt(self.d2):.1f}σ, {math.hypot(*self.delta_en_m):.0f} m apart"
 
 
 def consistency(name: str, a_en_m: tuple[float, float], cov_a_m2: F64, b_en_m: tuple[float, float],

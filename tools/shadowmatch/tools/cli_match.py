@@ -122,10 +122,14 @@ def run(args: argparse.Namespace) -> int:
         if not f.ok:
             key = (f.reason or "?").split(":")[0]
             reasons[key] = reasons.get(key, 0) + 1
-    msg = f"{len(fixes)} epochs, {n_ok} fixes ({cfg.scheme}, filter {cfg.filter}) -> {args.output}"
+    quality: dict[str, int] = {}
+    for f in fixes:
+        quality[f.quality] = quality.get(f.quality, 0) + 1
+    levels = ", ".join(f"{k} {quality[k]}" for k in ("good", "fair", "poor", "conventional", "none") if k in quality)
+    msg = f"{len(fixes)} epochs, {n_ok} fixes ({levels}; {cfg.scheme}, filter {cfg.filter}) -> {args.output}"
     if reasons:
         msg += "; no fix: " + ", ".join(f"{k} ({v})" for k, v in sorted(reasons.items()))
-    emit(args, {"epochs": len(fixes), "fixes": n_ok, "scheme": cfg.scheme, "filter": cfg.filter,
+    emit(args, {"epochs": len(fixes), "fixes": n_ok, "quality": quality, "scheme": cfg.scheme, "filter": cfg.filter,
                 "output": args.output, "jsonl": args.jsonl, "no_fix": reasons, "reader": stats.summary()},
          msg, stdout_is_data=to_stdout)
     return 0
