@@ -102,6 +102,10 @@ def _write_error(path: Path, doing: str, exc: OSError) -> ArchiveError:
     return ArchiveError(f"{path}: cannot write the archive ({doing}): {why}; no archive was written")
 
 
+DEFAULT_CACHE_BYTES = 256 * 2**20
+"""What an :class:`ArchiveReader`'s decoded tiles may hold by default [bytes]: a search area's tiles (≤ 9 of
+~25 MB once matched) with room to spare, so that a long batch's memory stays bounded."""
+
 EXPANDED_PLANES = 4
 """(n_outdoor, n_az) float32 arrays a decoded tile may grow once matching uses it: its boundary and edge
 distances (``DecodedTile.el_deg``, ``dist_m``) and its sky's boundary and reduced boundary
@@ -355,8 +359,8 @@ class ArchiveReader:
     ``source``: a path (memory-mapped, :class:`~shadowmatch.core.bytesource.FileSource`) or any
     :class:`~shadowmatch.core.bytesource.ByteSource` (e.g. the server's HTTP range reader).
     ``cache_tiles``: how many decoded tiles to keep; ``cache_bytes``: what they may hold at most
-    (:func:`decoded_tile_bytes`: ~30 MB once matched for 5,000 outdoor points × 360 bins; None: no byte
-    bound). Whichever is reached first evicts the least recently used tile (the last one used is always
+    (:func:`decoded_tile_bytes`: ~30 MB once matched for 5,000 outdoor points × 360 bins; default
+    :data:`DEFAULT_CACHE_BYTES`; None: no byte bound). Whichever is reached first evicts the least recently used tile (the last one used is always
     kept); an evicted tile is decoded again from its payload when next asked for.
 
     Opening checks everything but the tile payloads: the header and that its sections lie inside the
@@ -369,7 +373,7 @@ class ArchiveReader:
     """
 
     def __init__(self, source: str | os.PathLike[str] | ByteSource, *, cache_tiles: int = 64,
-                 cache_bytes: int | None = None) -> None:
+                 cache_bytes: int | None = DEFAULT_CACHE_BYTES) -> None:
         self.path: Path | str  # a local path, or the URL of a remote source
         if isinstance(source, ByteSource):
             self._src: ByteSource = source

@@ -104,6 +104,7 @@ def tilejson(ds: Dataset, base: str) -> TileJSON:
         build_id=ds.build_id,
         build_time=str(m["build_time"]) if m.get("build_time") is not None else None,
         height_datum=str(m["height_datum"]) if m.get("height_datum") is not None else None,
+        height_offset_m=float(m["height_offset_m"]) if isinstance(m.get("height_offset_m"), int | float) else None,
         model_crs=str(m["model_crs"]) if m.get("model_crs") is not None else None,
         manifest_url=f"{base}{MANIFEST_PATH.format(dataset=ds.id)}",
     )

@@ -124,7 +124,11 @@ class TileJSON(BaseModel):
     format_version: int
     build_id: str
     build_time: str | None = None
-    height_datum: str | None = None
+    height_datum: str | None = Field(default=None, description=(
+        "the model's vertical datum ('msl', 'ellipsoidal', 'unknown'): where matching's automatic height offset "
+        "starts"))
+    height_offset_m: float | None = Field(default=None, description=(
+        "an offset from the model's heights to ellipsoidal ones recorded at build time [m], if any"))
     model_crs: str | None = None
     manifest_url: str
 

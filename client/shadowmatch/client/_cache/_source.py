@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 from shadowmatch.client._cache._files import check_dataset_id
 from shadowmatch.client._cache._store import TileStore
@@ -33,6 +34,12 @@ class CachedTiles:
     @property
     def scheme(self) -> TileScheme:
         return self._scheme
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        """The dataset's stored metadata (its TileJSON: ``height_datum``, ``bounds``, …), so that matching on the
+        device resolves the height datum as the server does."""
+        return dict(self.cache.dataset_info(self.dataset) or {})
 
     def get_decoded(self, tile: TileId) -> DecodedTile | None:
         t = TileId(*(int(v) for v in tile))
