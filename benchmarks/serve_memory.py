@@ -1,9 +1,18 @@
-"""A server worker's memory with its decoded-tile cache full: unbounded (as before) vs the byte budget.
+"""A server worker's memory with its decoded-tile cache full: unbounded (as before) vs the byte budget; and
+the memory and time of ``/v1/match/batch`` with the defaults (smoother + self-calibration) for batches of 60,
+300 and 3,600 epochs.
 
 ::
 
     python benchmarks/serve_memory.py                    # 8 × 8 tiles, SHADOWMATCH_CACHE_MB default and unbounded
     python benchmarks/serve_memory.py --cache-mb 64,128  # other budgets
+    python benchmarks/serve_memory.py --batch 60,300,3600   # batches of the real drive (needs ../shared/data)
+
+Batches: the real Tsim Sha Tsui drive (``hk_tst/drive_2019``) as a phone sending NMEA would give it (azimuth,
+elevation, C/N0, the receiver's fix and velocity: no pseudoranges), from the epoch the car enters the archive;
+3,600 epochs repeat the drive (the batch limit). One worker, ``SHADOWMATCH_CACHE_MB`` at its default; printed:
+the worker's peak RSS (VmHWM) after each batch, the request's wall time, the fixes per quality level. Targets
+(the bounded-service issue): 60 epochs ≤ 500 MB and ≤ 10 s; 3,600 epochs ≤ 1 GB.
 
 An 8 × 8-tile archive at 1 m spacing (71 × 71 points, 360 azimuth bins: the tiles of ``benchmarks/load.py``
 repeated over the grid), cached in the temp folder. For each setting, ``shadowmatch serve`` runs one worker (one process, so its RSS
@@ -126,11 +135,88 @@ def run(archive: Path, cache_mb: float, centres: list[tuple[float, float]]) -> d
             "p99_rand": q(lat_rand, 0.99), "p50_all": q(lat_first, 0.5), "hits": hits, "misses": miss}
 
 
+def drive_batches(cache: Path, lengths: list[int]) -> tuple[Path, dict[int, str]] | None:
+    """The TST archive and, per length, the JSON body of a batch of the drive's epochs without pseudoranges."""
+    from datetime import timedelta
+
+    from shadowmatch.tools.datapaths import shared_data_dir
+
+    data = shared_data_dir(REPO)
+    d = data / "hk_tst" / "drive_2019"
+    kml = data / "hk_tst" / "model" / "demo_HK_TST_fix.kml"
+    if not (d / "COM3_190428_124409.obs").exists() or not kml.exists():
+        print(f"skipped: the drive or the TST model is not under {data}")
+        return None
+    from shadowmatch.gnss import read_observations
+    from shadowmatch.worker.build import build_archive
+    from shadowmatch.worker.loaders import load_model
+
+    archive = cache / "hk_tst.pmtiles"
+    if not archive.exists():
+        build_archive(load_model(kml), archive, progress=False)
+    eps = read_observations([d / "COM3_190428_124409.obs"], nav=[d / "hksc1180.19n", d / "hksc1180.19b"])
+    start = next(i for i, e in enumerate(eps) if e.utc.strftime("%H:%M:%S") >= "12:56:51")  # enters the archive
+    eps = eps[start:]
+    nmea_like = [e.model_copy(update={"satellites": [s.model_copy(update={
+        "pseudorange_m": None, "pr_corrected_m": None, "sat_ecef_m": None, "range_rate_mps": None,
+        "sat_vel_ecef_mps": None}) for s in e.satellites]}) for e in eps]
+    span = (nmea_like[-1].utc - nmea_like[0].utc).total_seconds() + 1.0
+    bodies = {}
+    for n in lengths:
+        out = []
+        k = 0
+        while len(out) < n:
+            for e in nmea_like:
+                if len(out) == n:
+                    break
+                shift = timedelta(seconds=span * k)
+                out.append(e.model_copy(update={"utc": e.utc + shift, "gps_millis": (e.gps_millis or 0.0)
+                                                + span * k * 1000.0}))
+            k += 1
+        bodies[n] = json.dumps({"epochs": [json.loads(e.model_dump_json(exclude_none=True)) for e in out]})
+    return archive, bodies
+
+
+def run_batches(archive: Path, bodies: dict[int, str]) -> None:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("SHADOWMATCH_")}
+    sp = start_server({"tst": archive}, env=env, new_session=True, timeout_s=120.0,
+                      serve_args=["--workers", "1", "--no-access-log", "--log-format", "text"])
+    try:
+        start, _ = rss_mb(sp.proc.pid)
+        print(f"\nworker RSS after start-up {start:.0f} MiB; load average {os.getloadavg()[0]:.1f}")
+        print(f"{'epochs':>7}{'body KB':>9}{'wall s':>8}{'peak RSS MiB':>14}{'RSS after':>11}   quality of the fixes")
+        with httpx.Client(base_url=sp.url, timeout=1200) as c:
+            for n, body in bodies.items():
+                t0 = time.perf_counter()
+                r = c.post("/v1/match/batch", content=body, headers={"content-type": "application/json"})
+                wall = time.perf_counter() - t0
+                now, peak = rss_mb(sp.proc.pid)
+                if r.status_code != 200:
+                    print(f"{n:>7}{len(body) / 1024:>9.0f}{wall:>8.1f}{peak:>14.0f}{now:>11.0f}   HTTP {r.status_code}: "
+                          f"{r.text[:200]}")
+                    continue
+                levels: dict[str, int] = {}
+                for f in r.json()["fixes"]:
+                    levels[f["quality"]] = levels.get(f["quality"], 0) + 1
+                print(f"{n:>7}{len(body) / 1024:>9.0f}{wall:>8.1f}{peak:>14.0f}{now:>11.0f}   "
+                      + ", ".join(f"{k} {v}" for k, v in sorted(levels.items())), flush=True)
+    finally:
+        sp.stop(timeout_s=20)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tiles-per-side", type=int, default=8, help="archive of N × N tiles (default 8: 64 tiles)")
     ap.add_argument("--cache-mb", default="128", help="budgets to measure [MiB], comma separated (default 128)")
+    ap.add_argument("--batch", default=None, help="batch lengths of the real drive instead, e.g. 60,300,3600")
     args = ap.parse_args(argv)
+    if args.batch:
+        cache = Path(tempfile.gettempdir()) / "shadowmatch-bench"
+        cache.mkdir(exist_ok=True)
+        got = drive_batches(cache, [int(v) for v in args.batch.split(",")])
+        if got is not None:
+            run_batches(*got)
+        return 0
     cache = Path(tempfile.gettempdir()) / "shadowmatch-bench"
     cache.mkdir(exist_ok=True)
     archive = build_archive(cache, args.tiles_per_side)

@@ -322,3 +322,28 @@ def test_griddensity_from_cells_keeps_the_mass_of_thinned_cells() -> None:
     m = d.moved((0.0, 0.0), 1.0)
     p = np.exp(m.lp)
     assert p.sum() > 0 and (p[:, : p.shape[1] // 2].sum() < p[:, p.shape[1] // 2:].sum())
+
+
+def test_the_reader_counts_what_a_tile_holds_once_matched(canyon_path) -> None:
+    """A tile grows when matching expands it (its sky); the reader measures it again at each use, so its byte
+    budget bounds what the decoded tiles really hold."""
+    from shadowmatch.core.archive import ArchiveReader, decoded_tile_bytes
+    from shadowmatch.core.visibility import tile_sky
+
+    with ArchiveReader(canyon_path, cache_bytes=None) as r:
+        t0 = r.tile_ids()[0]
+        tile = r.get_decoded(t0)
+        assert tile is not None
+        before = r.cache_bytes
+        sky = tile_sky(tile)
+        assert decoded_tile_bytes(tile) == before + sky.full_t.nbytes + sky.reduced_t.nbytes
+        assert r.get_decoded(t0) is tile and r.cache_bytes == decoded_tile_bytes(tile)
+        assert "el_deg" not in tile.__dict__  # the sky's azimuth-major copy is the only expanded boundary
+    with ArchiveReader(canyon_path, cache_bytes=decoded_tile_bytes(tile) + 1) as r:
+        ids = r.tile_ids()
+        for t in ids:
+            d = r.get_decoded(t)
+            assert d is not None
+            tile_sky(d)
+            r.get_decoded(t)  # counted again, now expanded
+        assert r.cache_len <= 2 and r.cache_bytes <= 2 * decoded_tile_bytes(tile)

@@ -42,7 +42,6 @@ from shadowmatch.core.tileformat import FORMAT_VERSION, DecodedTile, decode_tile
 from shadowmatch.core.tiles import TileId, TileScheme
 
 __all__ = [
-    "EXPANDED_PLANES",
     "MAX_ADDRESSED_TILES",
     "MAX_DIRECTORY_BYTES",
     "MAX_METADATA_BYTES",
@@ -102,27 +101,21 @@ def _write_error(path: Path, doing: str, exc: OSError) -> ArchiveError:
     return ArchiveError(f"{path}: cannot write the archive ({doing}): {why}; no archive was written")
 
 
-DEFAULT_CACHE_BYTES = 256 * 2**20
-"""What an :class:`ArchiveReader`'s decoded tiles may hold by default [bytes]: a search area's tiles (≤ 9 of
-~25 MB once matched) with room to spare, so that a long batch's memory stays bounded."""
-
-EXPANDED_PLANES = 4
-"""(n_outdoor, n_az) float32 arrays a decoded tile may grow once matching uses it: its boundary and edge
-distances (``DecodedTile.el_deg``, ``dist_m``) and its sky's boundary and reduced boundary
-(:class:`~shadowmatch.core.visibility.TileSky`)."""
-
+DEFAULT_CACHE_BYTES = 128 * 2**20
+"""What an :class:`ArchiveReader`'s decoded tiles may hold by default [bytes], as the server's
+``SHADOWMATCH_CACHE_MB``: a search area's tiles (up to 9 of ~11 MB once matched, for 3,700 outdoor points ×
+360 bins), so that a long batch's memory stays bounded."""
 
 def decoded_tile_bytes(tile: DecodedTile) -> int:
-    """What a decoded tile holds at most once matching has used it [bytes]: its compact arrays (runs, their
-    coefficients for elevations and, once asked for, for distances, point positions) plus
-    :data:`EXPANDED_PLANES` expanded (n_outdoor, n_az) float32 arrays. The reader's LRU counts this against
-    its byte budget."""
+    """What a decoded tile holds now [bytes]: its compact arrays (runs, their coefficients, point positions) plus
+    whatever it has expanded since (:meth:`~shadowmatch.core.tileformat.DecodedTile.expanded_bytes`: boundary and
+    distance planes, the matcher's skies). The reader's LRU counts this against its byte budget, measured again
+    each time the tile is used (a tile grows once matching expands it)."""
     tb = tile.boundaries
     compact = sum(a.nbytes for a in (tb.outdoor, tb.ground_h_m, tb.edges_m, tb.run_counts, tb.run_lengths,
                                      tb.run_edges, tile.point_index, tile.east_m, tile.north_m, tile.lon_deg,
                                      tile.lat_deg, tile._el_pair))
-    dist_pair = tile._el_pair.nbytes  # the distances' per-run pair, the same size, once asked for
-    return compact + dist_pair + EXPANDED_PLANES * 4 * len(tile.point_index) * tb.n_az
+    return int(compact) + tile.expanded_bytes()
 
 
 class ArchiveWriter:
@@ -359,8 +352,8 @@ class ArchiveReader:
     ``source``: a path (memory-mapped, :class:`~shadowmatch.core.bytesource.FileSource`) or any
     :class:`~shadowmatch.core.bytesource.ByteSource` (e.g. the server's HTTP range reader).
     ``cache_tiles``: how many decoded tiles to keep; ``cache_bytes``: what they may hold at most
-    (:func:`decoded_tile_bytes`: ~30 MB once matched for 5,000 outdoor points × 360 bins; default
-    :data:`DEFAULT_CACHE_BYTES`; None: no byte bound). Whichever is reached first evicts the least recently used tile (the last one used is always
+    (:func:`decoded_tile_bytes`, measured again at each use: ~15 MB once matched for 5,000 outdoor points × 360
+    bins; default :data:`DEFAULT_CACHE_BYTES`; None: no byte bound). Whichever is reached first evicts the least recently used tile (the last one used is always
     kept); an evicted tile is decoded again from its payload when next asked for.
 
     Opening checks everything but the tile payloads: the header and that its sections lie inside the
@@ -524,6 +517,11 @@ class ArchiveReader:
             if hit is not None:
                 self._cache.move_to_end(t)
                 self.cache_hits += 1
+                cost = decoded_tile_bytes(hit[0])  # it may have grown since it was last counted
+                if cost != hit[1]:
+                    self._cache[t] = (hit[0], cost)
+                    self._cache_bytes += cost - hit[1]
+                    self._evict()
                 return hit[0]
         payload = self.get_payload(t)
         if payload is None:
@@ -537,12 +535,17 @@ class ArchiveReader:
                 self._cache_bytes -= old[1]
             self._cache[t] = (decoded, cost)
             self._cache_bytes += cost
-            limit = self._cache_bytes_max
-            while len(self._cache) > 1 and (len(self._cache) > self._cache_tiles
-                                            or (limit is not None and self._cache_bytes > limit)):
-                _, (_, c) = self._cache.popitem(last=False)
-                self._cache_bytes -= c
+            self._evict()
         return decoded
+
+    def _evict(self) -> None:
+        """Drop least recently used tiles (never the last one used) until the count and the bytes fit (with the
+        lock held)."""
+        limit = self._cache_bytes_max
+        while len(self._cache) > 1 and (len(self._cache) > self._cache_tiles
+                                        or (limit is not None and self._cache_bytes > limit)):
+            _, (_, c) = self._cache.popitem(last=False)
+            self._cache_bytes -= c
 
     @property
     def cache_bytes(self) -> int:

@@ -393,6 +393,16 @@ class DecodedTile:
     def tile(self) -> TileId:
         return self.boundaries.tile
 
+    def expanded_bytes(self) -> int:
+        """What the tile holds beyond its compact arrays [bytes]: the planes it has expanded so far (``el_deg``,
+        ``dist_m``, the distances' per-run pair) and the matcher's skies attached to it (``_skies``,
+        :func:`shadowmatch.core.visibility.tile_sky`)."""
+        d = self.__dict__
+        n = sum(int(d[k].nbytes) for k in ("el_deg", "dist_m", "_dist_pair") if k in d)
+        for sky in list(d.get("_skies", {}).values()):
+            n += int(sky.full_t.nbytes) + int(sky.reduced_t.nbytes)
+        return n
+
     @property
     def n_az(self) -> int:
         return self.boundaries.n_az
@@ -423,17 +433,19 @@ class DecodedTile:
 
     @cached_property
     def el_deg(self) -> NDArray[np.float32]:
-        t = np.maximum(self._expand(self._el_pair), np.float32(0.0))
-        return atan_deg_inplace(t)  # within ATAN_MAX_ERROR_DEG of the exact arctangent, 3.4x numpy's
+        return self.el_deg_raised(0.0)
 
     def el_deg_raised(self, raise_m: float) -> NDArray[np.float32]:
         """The boundary [deg] (n_outdoor, n_az) seen from ``raise_m`` [m] above the grid points, from the
         same winning edges: ``tan el' = tan el − raise/d`` (exact for each stored edge; see
-        :func:`shadowmatch.core.visibility.raised_boundary` for what this cannot see)."""
+        :func:`shadowmatch.core.visibility.raised_boundary` for what this cannot see). A new array each call
+        (``el_deg`` caches the unraised one): matching's sky keeps its own azimuth-major copy, so the tile
+        need not keep this one too."""
         if raise_m == 0.0:
-            return self.el_deg
+            t = np.maximum(self._expand(self._el_pair), np.float32(0.0))
+            return atan_deg_inplace(t)  # within ATAN_MAX_ERROR_DEG of the exact arctangent, 3.4x numpy's
         t = np.array(self._expand(self._el_pair), dtype=np.float32)
-        inv = self._expand(self._dist_pair)
+        inv = self._expand(self._dist_pair)  # the per-run distance pair is kept (compact); no distance plane
         t -= np.float32(raise_m) * np.maximum(inv, np.float32(0.0))
         np.maximum(t, np.float32(0.0), out=t)
         return atan_deg_inplace(t)

@@ -17,7 +17,8 @@ Those matrices are satellite-major, (n_sat, n_cand): boundaries are stored azimu
 gathering a satellite's bin for many candidates reads one contiguous row.
 
 The reduced boundary is precomputed once per decoded tile and parameter pair and cached
-(:func:`tile_sky`), keyed by the tile object, so it lives as long as the tile source keeps the tile.
+(:func:`tile_sky`), kept on the tile object, so it lives as long as the tile source keeps the tile and counts
+in the bytes the tile holds.
 Satellites below the elevation mask are not scored at all; that is the scoring module's job
 (:func:`usable_satellites`).
 """
@@ -25,7 +26,6 @@ Satellites below the elevation mask are not scored at all; that is the scoring m
 from __future__ import annotations
 
 import threading
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,9 +140,6 @@ class TileSky:
         return np.take(self.full_t[:, lo:hi][bins], r, axis=1), np.take(self.reduced_t[:, lo:hi][bins], r, axis=1)
 
 
-_SKY_CACHE: weakref.WeakKeyDictionary[DecodedTile, dict[tuple[float, float, float], TileSky]] = (
-    weakref.WeakKeyDictionary()
-)
 _SKY_LOCK = threading.Lock()
 
 
@@ -171,8 +168,9 @@ def tile_sky(tile: DecodedTile, diffraction_el_deg: float = 3.0, diffraction_az_
     ``diffraction_az_deg`` is rounded to whole azimuth bins of the tile.
     """
     key = (float(diffraction_el_deg), float(diffraction_az_deg), float(raise_m))
-    with _SKY_LOCK:
-        hit = _SKY_CACHE.get(tile, {}).get(key)
+    with _SKY_LOCK:  # the skies live on the tile (its __dict__): they go when the tile goes, and count in its bytes
+        skies: dict[tuple[float, float, float], TileSky] = tile.__dict__.setdefault("_skies", {})
+        hit = skies.get(key)
     if hit is not None:
         return hit
     n_az = tile.n_az
@@ -181,7 +179,7 @@ def tile_sky(tile: DecodedTile, diffraction_el_deg: float = 3.0, diffraction_az_
     reduced = erode_boundary(full, w_bins, diffraction_el_deg)
     sky = TileSky(np.ascontiguousarray(full.T), np.ascontiguousarray(reduced.T), n_az, key[0], key[1], key[2])
     with _SKY_LOCK:
-        _SKY_CACHE.setdefault(tile, {})[key] = sky
+        skies[key] = sky
     return sky
 
 
