@@ -117,15 +117,16 @@ def test_request_shapes_are_checked(make_settings: Any, tmp_path: Path) -> None:
 
 @pytest.mark.shared_data
 def test_raw_epoch_is_matched_with_the_servers_or_the_requests_navigation_data(make_settings: Any) -> None:
-    """The Pixel 4's epoch (Mountain View; the test archive is in Hong Kong): 200, a fix that is not ok for
-    want of candidates, searched about our SPP fix of the phone — from the server's nav or the request's."""
+    """The Pixel 4's epoch (Mountain View; the test archive is in Hong Kong): 200, the conventional fix (our SPP
+    fix of the phone) flagged outside the archive's coverage — from the server's nav or the request's."""
     brdc = require(BRDC)
     for app, extra in ((create_app(make_settings(nav=[str(brdc)])), {}),
                        (create_app(make_settings()), {"nav_rinex": brdc.read_text(encoding="latin-1")})):
         r = call(app, "POST", "/v1/match", json={"raw": _raw(), **extra})
         assert r.status_code == 200, r.text[:300]
         f = r.json()
-        assert f["ok"] is False and "no candidates" in f["reason"]
+        assert f["ok"] is True and f["quality"] == "conventional" and "coverage" in f["reason"]
+        assert (f["lat_deg"], f["lon_deg"]) == (f["init_lat_deg"], f["init_lon_deg"])
         assert abs(f["init_lat_deg"] - 37.42358) < 2e-4 and abs(f["init_lon_deg"] + 122.09413) < 2e-4
     # a batch with a time window: the epoch is inside one and outside the other
     app = create_app(make_settings(nav=[str(brdc)]))

@@ -52,13 +52,14 @@ def test_bad_luck_gives_reasons_not_exceptions(canyon, sites_sim) -> None:
     f = match_epoch(no_fix, canyon)
     assert not f.ok and "initial fix" in f.reason and f.lat_deg is None
     few = ep.model_copy(update={"satellites": ep.satellites[:2]})
-    f = match_epoch(few, canyon)
-    assert not f.ok and "usable satellites" in f.reason
+    f = match_epoch(few, canyon)  # no shadow-matching evidence: the conventional fix, flagged, with the reason
+    assert f.ok and f.quality == "conventional" and "usable satellites" in f.reason
+    assert (f.lat_deg, f.lon_deg) == (few.fix.lat_deg, few.fix.lon_deg)
     far = ep.model_copy(update={"fix": InitialFix(lat_deg=LAT0 + 0.02, lon_deg=LON0)})
     f = match_epoch(far, canyon)
-    assert not f.ok and "no candidates" in f.reason
+    assert f.ok and f.quality == "conventional" and "coverage" in f.reason
     masked = match_epoch(ep, canyon, MatchConfig(elevation_mask_deg=60.0, min_satellites=30))
-    assert not masked.ok
+    assert masked.quality == "conventional" and "usable satellites" in masked.reason
     with pytest.raises(InputError):
         match_epoch("not an epoch", canyon)  # type: ignore[arg-type]
 
