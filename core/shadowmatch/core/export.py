@@ -22,7 +22,7 @@ from typing import Any
 
 from shadowmatch.core.fix import Fix
 
-__all__ = ["ELLIPSE95_SCALE", "fix_records", "fixes_geojson"]
+__all__ = ["ELLIPSE95_SCALE", "ellipse_ring", "fix_records", "fixes_geojson"]
 
 ELLIPSE95_SCALE = math.sqrt(-2.0 * math.log(0.05))
 """√χ²₂(0.95): the 1-σ ellipse of a 2-D normal scaled to hold 95 % of the probability (2.4477)."""
@@ -46,7 +46,9 @@ def fix_records(fixes: Iterable[Fix], *, json_safe: bool = False) -> list[dict[s
     return [f.model_dump() for f in fixes]
 
 
-def _ellipse_ring(fix: Fix, n: int = 48) -> list[list[float]] | None:
+def ellipse_ring(fix: Fix, n: int = 48) -> list[list[float]] | None:
+    """The closed ring ``[[lon, lat], …]`` (n + 1 points, counterclockwise) of the fix's 95 % ellipse; None
+    without a position or an ellipse."""
     a, b, az = fix.ellipse_semi_major_m, fix.ellipse_semi_minor_m, fix.ellipse_azimuth_deg
     if (fix.lat_deg is None or fix.lon_deg is None or a is None or b is None or az is None
             or not all(math.isfinite(v) for v in (a, b, az))):
@@ -80,7 +82,7 @@ def fixes_geojson(fixes: Iterable[Fix], *, ellipses: bool = False) -> dict[str, 
             geom = {"type": "Point", "coordinates": coords}
         features.append({"type": "Feature", "geometry": geom, "properties": {"index": i, "kind": "fix", **props}})
         if ellipses:
-            ring = _ellipse_ring(f)
+            ring = ellipse_ring(f)
             if ring is not None:
                 features.append({
                     "type": "Feature", "geometry": {"type": "Polygon", "coordinates": [ring]},

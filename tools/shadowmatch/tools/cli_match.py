@@ -1,7 +1,9 @@
-"""``shadowmatch match --archive ARCHIVE INPUT… -o OUT.csv``: shadow-match observation files.
+"""``shadowmatch match --archive ARCHIVE INPUT… -o OUT.{csv,jsonl,geojson,gpx,kml,nmea,pos}``: shadow-match
+observation files.
 
-``-`` as an INPUT reads standard input; ``-o -`` (or ``--jsonl -``) writes to standard output; ``--json``
-prints the summary as JSON."""
+The output's format comes from ``--format`` or the extension of ``-o`` (:mod:`shadowmatch.core.fixformats`);
+``-`` as an INPUT reads standard input; ``-o -`` (CSV unless ``--format``) or ``--jsonl -`` writes to standard
+output; ``--json`` prints the summary as JSON."""
 
 from __future__ import annotations
 
@@ -10,20 +12,28 @@ import json
 from pathlib import Path
 from typing import Any
 
+from shadowmatch.core.fixformats import FORMATS
+
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
         "match",
-        help="shadow-match observation files against a skymask archive; write one CSV row per epoch",
+        help="shadow-match observation files against a skymask archive; write the fixes (CSV, GPX, KML, NMEA, …)",
         description="Read observation files (NMEA, Android GnssLogger, RINEX obs + nav, or JSON Lines epochs), "
-        "shadow-match every epoch against ARCHIVE and write OUT.csv (utc, lat_deg, lon_deg, h_m, uncertainty, "
-        "init_lat_deg, init_lon_deg, quality, counts, reason).",
+        "shadow-match every epoch against ARCHIVE and write the fixes with their uncertainty to OUT: CSV (utc, "
+        "lat_deg, lon_deg, h_m, uncertainty, init_lat_deg, init_lon_deg, quality, counts, reason), JSON Lines, "
+        "GeoJSON, GPX, KML, NMEA (GGA/RMC/GST) or RTKLIB .pos, by its extension or --format.",
     )
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="observation files (any mix; '-': standard input)")
     p.add_argument("--archive", required=True, type=Path, help="skymask archive (.pmtiles)")
-    p.add_argument("-o", "--output", required=True, help="output CSV ('-': standard output)")
+    p.add_argument("-o", "--output", required=True,
+                   help="output file ('-': standard output); its extension names the format: "
+                   ".csv .jsonl .geojson .gpx .kml .nmea .pos")
+    p.add_argument("--format", choices=FORMATS, default=None,
+                   help="output format (default: from the extension of -o; csv for '-')")
     p.add_argument("--nav", nargs="*", type=Path, default=[], help="RINEX navigation files for RINEX observations")
-    p.add_argument("--format", choices=("jsonl", "nmea", "android", "rinex"), help="force the input format")
+    p.add_argument("--input-format", choices=("jsonl", "nmea", "android", "rinex"),
+                   help="force the input format (default: from each file's content)")
     p.add_argument("--scheme", choices=("ss22", "ss23", "ss32", "ss33", "prob", "gn"), default=None)
     p.add_argument("--score-matrix", help="own discrete matrix as JSON, e.g. '[[1,0.5,0],[0,0.5,1]]'")
     p.add_argument("--radius-m", type=float, default=None, help="search radius [m] (default 30)")
@@ -95,35 +105,39 @@ def build_config(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from shadowmatch.cli.stdio import claim_stdout, emit, input_path, output, output_path
+    from shadowmatch.cli.stdio import claim_stdout, emit, input_path, is_stdio, output, output_path
     from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.fixformats import format_for, write_fixes
     from shadowmatch.core.matching import match_epochs
     from shadowmatch.core.observations import ReadStats
     from shadowmatch.evaluation.tables import write_fixes_csv
     from shadowmatch.gnss import read_observations
+    from shadowmatch.tools.nofix import group_reasons
 
     to_stdout = claim_stdout(args, args.output, args.jsonl)
+    out_format = format_for(args.output, args.format or ("csv" if is_stdio(args.output) else None))
     cfg = build_config(args)
     stats = ReadStats()
-    epochs = read_observations([input_path(p) for p in args.inputs], args.format, nav=args.nav, stats=stats)
+    epochs = read_observations([input_path(p) for p in args.inputs], args.input_format, nav=args.nav, stats=stats)
     with ArchiveReader(args.archive) as src:
         fixes = match_epochs(epochs, src, cfg)
-    with output_path(args.output, suffix=".csv") as out_csv:
-        write_fixes_csv(fixes, out_csv)
+        height_datum = src.metadata.get("height_datum")
+    if out_format == "csv":
+        with output_path(args.output, suffix=".csv") as out_csv:
+            write_fixes_csv(fixes, out_csv)
+    else:
+        with output(args.output) as out_stream:
+            write_fixes(fixes, out_stream, out_format, height_datum=height_datum)
     if args.jsonl:
         with output(args.jsonl) as out:
             for fx in fixes:
                 out.write(fx.model_dump_json() + "\n")
     n_ok = sum(f.ok for f in fixes)
-    reasons: dict[str, int] = {}
-    for f in fixes:
-        if not f.ok:
-            key = (f.reason or "?").split(":")[0]
-            reasons[key] = reasons.get(key, 0) + 1
-    msg = f"{len(fixes)} epochs, {n_ok} fixes ({cfg.scheme}, filter {cfg.filter}) -> {args.output}"
+    reasons = group_reasons(f.reason for f in fixes if not f.ok)
+    msg = f"{len(fixes)} epochs, {n_ok} fixes ({cfg.scheme}, filter {cfg.filter}) -> {args.output} ({out_format})"
     if reasons:
         msg += "; no fix: " + ", ".join(f"{k} ({v})" for k, v in sorted(reasons.items()))
     emit(args, {"epochs": len(fixes), "fixes": n_ok, "scheme": cfg.scheme, "filter": cfg.filter,
-                "output": args.output, "jsonl": args.jsonl, "no_fix": reasons, "reader": stats.summary()},
+                "output": args.output, "format": out_format, "jsonl": args.jsonl, "no_fix": reasons, "reader": stats.summary()},
          msg, stdout_is_data=to_stdout)
     return 0
