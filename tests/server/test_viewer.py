@@ -363,6 +363,12 @@ def test_viewer_in_headless_chromium(browser: Any, built_static: Path, viewer_ar
         # 4. NMEA pasted and matched: conventional fixes drawn, the NMEA statistics shown
         b.paste("#obs-input", _nmea_log(truth[0] + 6.0 / 103_000, truth[1], epochs[0], 2))
         b.wait_for("document.getElementById('obs-kind').textContent.startsWith('NMEA')", 10)
+        # its GSV satellites are drawn on the sky plot, in their classes (GPS only: the log has GPGSV only)
+        sky = b.wait_for(f"{st}.epochs.length === 2 && {st}.sky.satellites.length === 8 && {st}.sky", 10)
+        gps = [s for s in epochs[0]["satellites"] if s["constellation"] == "G"]
+        assert sorted(s["id"] for s in sky["satellites"]) == sorted(f"G{s['prn']:02d}" for s in gps)
+        assert sum(sky["drawn"][k] for k in ("strong", "weak", "not_tracked")) == 8
+        assert sky["drawn"]["not_tracked"] == sum(not s["tracked"] for s in gps)
         b.click_element("#match-btn")
         b.wait_for(f"{st}.match && {st}.match.nmea_stats", 60)
         assert b.evaluate(f"{st}.match.n_epochs") == 2
@@ -376,7 +382,7 @@ def test_viewer_in_headless_chromium(browser: Any, built_static: Path, viewer_ar
         res = b.evaluate(f"{st}.match")
         drawn = b.evaluate(f"{st}.drawnFixes")
         assert res["dataset"] == "fine" and res["n_epochs"] == 3 and res["n_ok"] >= 1, res
-        assert drawn == {"conventional": 3, "matched": res["n_ok"], "ellipses": res["n_ok"]}, drawn
+        assert drawn == {"conventional": 3, "matched": res["n_ok"], "ellipses": res["n_ok"], "track": res["n_ok"]}, drawn
         rows = b.evaluate("document.querySelectorAll('#fix-rows tr').length")
         assert rows == 3
         b.wait_for("window.shadowmatchViewer.map.loaded()", 20)

@@ -1,10 +1,13 @@
 // The shadowmatch viewer (served at / by `shadowmatch serve`; docs/viewer.md). Everything it loads comes
-// from the server that serves it: no basemap, no CDN. It
-//  * draws each dataset's coverage (its tiles, from the TileJSON and the tile manifest) on a plain map,
+// from the server that serves it, no CDN; a basemap only when one is configured (viewer.json). It
+//  * draws each dataset's coverage (its tiles, from the TileJSON and the tile manifest) on the map, and the
+//    buildings' outlines from the tiles' own edge tables when zoomed in (outlines.js),
 //  * on a click, fetches that tile from the tile route, decodes it here (@shadowmatch/tileformat) and draws
 //    the sky plot of the nearest outdoor grid point, with the satellites of the chosen pasted epoch,
 //  * matches pasted NMEA or JSON epochs with POST /v1/match/batch and draws conventional fixes, matched
 //    fixes and their 95 % ellipses,
+//  * draws the satellites of pasted JSON epochs or NMEA GSV sentences on the sky plot,
+//  * exports the matched track as GeoJSON or GPX (trackexport.js),
 //  * opens a local .pmtiles archive in the browser (the pmtiles library) and reads its tiles from the file.
 // State for tests and curious users: window.shadowmatchViewer.
 
@@ -13,14 +16,24 @@ import "./style.css";
 
 import { decodeTile, TileScheme } from "@shadowmatch/tileformat";
 import * as maplibregl from "maplibre-gl";
-import { FileSource, PMTiles } from "pmtiles";
+import { FileSource, PMTiles, Protocol } from "pmtiles";
 
-import { parseObservations, satelliteId } from "./observations.js";
+import { parseNmeaEpochs, parseObservations, satelliteId } from "./observations.js";
+import { outlineFeatures, tileEdgeLines } from "./outlines.js";
 import { drawSkyplot, satelliteClass } from "./skyplot.js";
+import { download, trackGeoJSON, trackGPX } from "./trackexport.js";
 
 const PALETTE = ["#1f77b4", "#9467bd", "#8c564b", "#17becf", "#e377c2", "#bcbd22"];
 const ELLIPSE_95 = Math.sqrt(-2 * Math.log(0.05)); // 1-σ → 95 % for a 2-D Gaussian: 2.448
 const EARTH_R_M = 6378137.0;
+const OUTLINE_MAX_TILES = 64; // building outlines are drawn when the view holds at most this many tiles
+const OUTLINE_MIN_ZOOM_BELOW = 4; // … and the map zoom is at least the tiles' zoom minus this
+
+/** Colours of everything drawn on the map (the legend is made from this too). */
+export const MAP_COLORS = {
+  buildings: "#5b3a29", conventional: "#e4002b", matched: "#0050ff", track: "#0a2a80", link: "#555555",
+  ellipse: "#0050ff", outdoor: "#333333", indoor: "#bbbbbb", selected: "#ffd400",
+};
 
 const $ = (id) => document.getElementById(id);
 
@@ -33,8 +46,13 @@ const state = {
   match: null,
   errors: [],
   requests: [],
+  config: {},
+  basemap: null,
+  outlines: { tiles: 0, edges: 0, note: "" },
+  cursor: null,
+  ellipsesVisible: true,
 };
-window.shadowmatchViewer = { state, selectPoint, decodeTile };
+window.shadowmatchViewer = { state, selectPoint, decodeTile, exportTrack, refreshOutlines };
 
 function apiHeaders(extra = {}) {
   const key = $("api-key").value.trim();
@@ -46,7 +64,7 @@ async function api(path, init = {}) {
   const r = await fetch(path, { ...init, headers: apiHeaders(init.headers || {}) });
   if (!r.ok) {
     let msg = `${r.status}`;
-    try { const b = await r.json(); msg = `${r.status} ${b.error}: ${b.message}`; } catch { /* not JSON */ }
+    try { const b = await r.json(); msg = `${r.status} ${b.error || b.title}: ${b.detail || b.message}`; } catch { /* not JSON */ }
     throw new Error(`${path.split("?")[0]}: ${msg}`);
   }
   return r;
@@ -68,23 +86,64 @@ function setStatus(text) {
 // --- map ---------------------------------------------------------------------------------------------
 
 maplibregl.setWorkerUrl(new URL("maplibre-gl-worker.mjs", import.meta.url).href);
+const pmtilesProtocol = new Protocol();
+maplibregl.addProtocol("pmtiles", pmtilesProtocol.tile);
 
-const map = new maplibregl.Map({
-  container: "map",
-  style: {
-    version: 8,
-    sources: {},
-    layers: [{ id: "background", type: "background", paint: { "background-color": "#f3f1ec" } }],
-  },
-  center: [0, 0],
-  zoom: 1,
-  attributionControl: false,
-  fadeDuration: 0,
-  preserveDrawingBuffer: true, // screenshots of the canvas (tests) see what is drawn
-});
-map.addControl(new maplibregl.NavigationControl({ showCompass: false }), "top-right");
-map.addControl(new maplibregl.ScaleControl({ unit: "metric" }), "bottom-left");
-window.shadowmatchViewer.map = map;
+let map = null;
+
+/**
+ * The map's style: a plain background, or the configured basemap (viewer.json's `basemap`, or `?basemap=` in
+ * the page's URL): a MapLibre style URL (*.json; its sources may be pmtiles:// archives), a raster tile URL
+ * template ({z}/{x}/{y}), or a raster PMTiles archive (pmtiles://URL or *.pmtiles).
+ */
+function baseStyle(basemap, attribution) {
+  const plain = { version: 8, sources: {}, layers: [{ id: "background", type: "background", paint: { "background-color": "#f3f1ec" } }] };
+  if (!basemap) return { style: plain, kind: "none" };
+  const abs = (u) => new URL(u, location.href).href;
+  if (/\.json(\?|$)/i.test(basemap)) return { style: abs(basemap), kind: "style" };
+  const src = { type: "raster", tileSize: 256, attribution: attribution || undefined, maxzoom: 22 };
+  if (/^pmtiles:\/\//i.test(basemap) || /\.pmtiles(\?|$)/i.test(basemap)) {
+    src.url = basemap.startsWith("pmtiles://") ? basemap : `pmtiles://${abs(basemap)}`;
+  } else if (basemap.includes("{z}")) {
+    src.tiles = [basemap.startsWith("http") ? basemap : decodeURI(abs(basemap))];
+  } else {
+    throw new Error(`basemap ${basemap}: not a style (*.json), a tile URL template ({z}/{x}/{y}) or a PMTiles archive`);
+  }
+  return { style: { ...plain, sources: { basemap: src }, layers: [...plain.layers, { id: "basemap", type: "raster", source: "basemap" }] }, kind: src.url ? "pmtiles" : "raster" };
+}
+
+function createMap(cfg) {
+  const basemap = new URLSearchParams(location.search).get("basemap") || cfg.basemap || null;
+  let chosen;
+  try {
+    chosen = baseStyle(basemap, cfg.basemap_attribution);
+  } catch (exc) {
+    report("basemap", exc);
+    chosen = baseStyle(null);
+  }
+  state.basemap = basemap ? { url: basemap, kind: chosen.kind } : null;
+  map = new maplibregl.Map({
+    container: "map",
+    style: chosen.style,
+    center: [0, 0],
+    zoom: 1,
+    attributionControl: false,
+    fadeDuration: 0,
+    preserveDrawingBuffer: true, // screenshots of the canvas (tests) see what is drawn
+  });
+  map.addControl(new maplibregl.NavigationControl({ showCompass: false }), "top-right");
+  map.addControl(new maplibregl.ScaleControl({ unit: "metric" }), "bottom-left");
+  if (basemap) map.addControl(new maplibregl.AttributionControl({ compact: true, customAttribution: cfg.basemap_attribution || undefined }), "bottom-right");
+  map.on("error", (e) => { if (basemap) report("basemap", e.error || e); });
+  map.on("mousemove", (e) => showCursor(e.lngLat.lng, e.lngLat.lat));
+  map.getCanvas().addEventListener("mouseleave", () => { $("cursor").textContent = ""; });
+  window.shadowmatchViewer.map = map;
+}
+
+function showCursor(lon, lat) {
+  state.cursor = [lon, lat];
+  $("cursor").textContent = `${lat.toFixed(6)}, ${lon.toFixed(6)}`;
+}
 
 const emptyFC = () => ({ type: "FeatureCollection", features: [] });
 
@@ -99,27 +158,84 @@ function setData(id, fc) {
 }
 
 function addOverlayLayers() {
+  const C = MAP_COLORS;
   map.addSource("coverage", { type: "geojson", data: emptyFC() });
   map.addLayer({ id: "coverage-fill", type: "fill", source: "coverage", paint: { "fill-color": ["get", "color"], "fill-opacity": 0.16 } });
   map.addLayer({ id: "coverage-line", type: "line", source: "coverage", paint: { "line-color": ["get", "color"], "line-width": 1 } });
   map.addSource("bounds", { type: "geojson", data: emptyFC() });
   map.addLayer({ id: "bounds-line", type: "line", source: "bounds", paint: { "line-color": ["get", "color"], "line-width": 2, "line-dasharray": [3, 2] } });
+  map.addSource("buildings", { type: "geojson", data: emptyFC() });
+  map.addLayer({ id: "buildings", type: "line", source: "buildings", paint: { "line-color": C.buildings, "line-width": 2 } });
   map.addSource("grid-points", { type: "geojson", data: emptyFC() });
   map.addLayer({
     id: "grid-points", type: "circle", source: "grid-points",
-    paint: { "circle-radius": 2, "circle-color": ["case", ["get", "outdoor"], "#333333", "#bbbbbb"] },
+    paint: { "circle-radius": 2, "circle-color": ["case", ["get", "outdoor"], C.outdoor, C.indoor] },
   });
-  map.addSource("selected", { type: "geojson", data: emptyFC() });
-  map.addLayer({ id: "selected", type: "circle", source: "selected", paint: { "circle-radius": 7, "circle-color": "#ffd400", "circle-stroke-color": "#000000", "circle-stroke-width": 1.5 } });
   map.addSource("fix-links", { type: "geojson", data: emptyFC() });
-  map.addLayer({ id: "fix-links", type: "line", source: "fix-links", paint: { "line-color": "#555555", "line-width": 1 } });
+  map.addLayer({ id: "fix-links", type: "line", source: "fix-links", paint: { "line-color": C.link, "line-width": 1 } });
   map.addSource("ellipses", { type: "geojson", data: emptyFC() });
-  map.addLayer({ id: "ellipses-fill", type: "fill", source: "ellipses", paint: { "fill-color": "#0050ff", "fill-opacity": 0.12 } });
-  map.addLayer({ id: "ellipses-line", type: "line", source: "ellipses", paint: { "line-color": "#0050ff", "line-width": 1.5 } });
+  map.addLayer({ id: "ellipses-fill", type: "fill", source: "ellipses", paint: { "fill-color": C.ellipse, "fill-opacity": 0.12 } });
+  map.addLayer({ id: "ellipses-line", type: "line", source: "ellipses", paint: { "line-color": C.ellipse, "line-width": 1.5 } });
+  map.addSource("track", { type: "geojson", data: emptyFC() });
+  map.addLayer({ id: "track", type: "line", source: "track", paint: { "line-color": C.track, "line-width": 2.5 } });
   map.addSource("conventional", { type: "geojson", data: emptyFC() });
-  map.addLayer({ id: "conventional", type: "circle", source: "conventional", paint: { "circle-radius": 5, "circle-color": "#e4002b", "circle-stroke-color": "#ffffff", "circle-stroke-width": 1 } });
+  map.addLayer({ id: "conventional", type: "circle", source: "conventional", paint: { "circle-radius": 5, "circle-color": C.conventional, "circle-stroke-color": "#ffffff", "circle-stroke-width": 1 } });
   map.addSource("matched", { type: "geojson", data: emptyFC() });
-  map.addLayer({ id: "matched", type: "circle", source: "matched", paint: { "circle-radius": 5, "circle-color": "#0050ff", "circle-stroke-color": "#ffffff", "circle-stroke-width": 1 } });
+  map.addLayer({ id: "matched", type: "circle", source: "matched", paint: { "circle-radius": 5, "circle-color": C.matched, "circle-stroke-color": "#ffffff", "circle-stroke-width": 1 } });
+  map.addSource("selected", { type: "geojson", data: emptyFC() });
+  map.addLayer({ id: "selected", type: "circle", source: "selected", paint: { "circle-radius": 7, "circle-color": C.selected, "circle-stroke-color": "#000000", "circle-stroke-width": 1.5 } });
+}
+
+function setEllipsesVisible(on) {
+  state.ellipsesVisible = on;
+  for (const id of ["ellipses-fill", "ellipses-line"]) map.setLayoutProperty(id, "visibility", on ? "visible" : "none");
+}
+
+// --- building outlines from the tiles in view ----------------------------------------------------------
+
+const outlineLines = new Map(); // dataset/z/x/y → plan-view segments of that tile's edge table
+let outlineRun = 0;
+
+/** Fetch (once) and decode the tiles in view, and draw their edge tables' outlines. Resolves when drawn. */
+async function refreshOutlines() {
+  if (!map || !map.getSource("buildings")) return state.outlines;
+  const run = ++outlineRun;
+  const b = map.getBounds();
+  const view = [b.getWest(), b.getSouth(), b.getEast(), b.getNorth()];
+  const wanted = [];
+  let tooMany = false;
+  for (const ds of state.datasets) {
+    if (map.getZoom() < ds.zoom - OUTLINE_MIN_ZOOM_BELOW) { tooMany = true; continue; }
+    const scheme = new TileScheme(ds.zoom, ds.pointsPerSide);
+    const inView = scheme.tilesForBbox(Math.max(view[0], ds.bounds[0]), Math.max(view[1], ds.bounds[1]),
+      Math.min(view[2], ds.bounds[2]), Math.min(view[3], ds.bounds[3]));
+    const present = view[0] < ds.bounds[2] && view[2] > ds.bounds[0] && view[1] < ds.bounds[3] && view[3] > ds.bounds[1]
+      ? inView.filter(([x, y]) => ds.tiles.has(`${x}/${y}`)) : [];
+    if (wanted.length + present.length > OUTLINE_MAX_TILES) { tooMany = true; continue; }
+    for (const [x, y] of present) wanted.push([ds, x, y]);
+  }
+  await Promise.all(wanted.map(async ([ds, x, y]) => {
+    const k = `${ds.id}/${ds.zoom}/${x}/${y}`;
+    if (outlineLines.has(k)) return;
+    try {
+      outlineLines.set(k, tileEdgeLines(await fetchTile(ds, ds.zoom, x, y)));
+    } catch (exc) {
+      outlineLines.set(k, []);
+      report(`outlines of tile ${k}`, exc);
+    }
+  }));
+  if (run !== outlineRun) return state.outlines; // a newer view superseded this one
+  const fc = outlineFeatures(wanted.map(([ds, x, y]) => outlineLines.get(`${ds.id}/${ds.zoom}/${x}/${y}`) || []));
+  setData("buildings", fc);
+  state.outlines = { tiles: wanted.length, edges: fc.features.length, note: tooMany ? "zoom in to see the building outlines of every dataset" : "" };
+  $("outline-note").textContent = state.outlines.note;
+  return state.outlines;
+}
+
+let outlineTimer = null;
+function scheduleOutlines() {
+  clearTimeout(outlineTimer);
+  outlineTimer = setTimeout(() => refreshOutlines().catch((exc) => report("outlines", exc)), 150);
 }
 
 function redrawCoverage() {
@@ -308,7 +424,7 @@ function drawSky(elDeg) {
   state.sky = { boundary: !!elDeg, satellites: sats.map((s) => ({ id: s.id, az_deg: s.az_deg, el_deg: s.el_deg, class: satelliteClass(s, thr) })), drawn };
   $("sky-legend-counts").textContent = ep
     ? `epoch ${state.epochIndex + 1}/${state.epochs.length} ${ep.utc || ""}: ${drawn.strong} strong, ${drawn.weak} weak, ${drawn.not_tracked} not tracked`
-    : "paste a JSON epoch to see its satellites";
+    : "paste JSON epochs or an NMEA log (GSV) to see their satellites";
 }
 
 // --- observations and matching ------------------------------------------------------------------------
@@ -324,7 +440,9 @@ function onObservationsChanged() {
     return;
   }
   state.parsed = parsed;
-  state.epochs = parsed.kind === "json" ? parsed.epochs : [];
+  let nmea = null;
+  if (parsed.kind === "nmea") nmea = parseNmeaEpochs(parsed.text);
+  state.epochs = parsed.kind === "json" ? parsed.epochs : nmea ? nmea.epochs : [];
   state.epochIndex = 0;
   const first = state.epochs.find((e) => e.fix && Number.isFinite(e.fix.lat_deg) && Number.isFinite(e.fix.lon_deg));
   if (first) {
@@ -333,7 +451,9 @@ function onObservationsChanged() {
   }
   const sel = $("epoch-select");
   sel.replaceChildren(...state.epochs.map((e, i) => new Option(`${i + 1}: ${e.utc || "?"} (${e.satellites.length} satellites)`, String(i))));
-  $("obs-kind").textContent = parsed.kind === "nmea" ? `NMEA log, ${parsed.text.split("\n").filter((l) => l.startsWith("$")).length} sentences (satellites are drawn for JSON epochs only)`
+  $("obs-kind").textContent = parsed.kind === "nmea"
+    ? `NMEA log, ${nmea.sentences} sentences, ${state.epochs.length} epoch(s) with satellites from GSV` +
+      (nmea.skipped ? ` (${nmea.skipped} with a bad checksum skipped)` : "")
     : parsed.kind === "json" ? `${state.epochs.length} JSON epoch(s)` : "";
   drawSky(state.selection && state.selection.elDeg);
 }
@@ -404,13 +524,14 @@ async function runMatch() {
 }
 
 function drawFixes(fixes) {
-  const conv = [], matched = [], links = [], ellipses = [], boxes = [];
+  const conv = [], matched = [], links = [], ellipses = [], boxes = [], line = [];
   const rows = [];
   fixes.forEach((f, i) => {
     const hasInit = Number.isFinite(f.init_lat_deg) && Number.isFinite(f.init_lon_deg);
     if (hasInit) conv.push({ type: "Feature", properties: { i }, geometry: { type: "Point", coordinates: [f.init_lon_deg, f.init_lat_deg] } });
     if (f.ok && Number.isFinite(f.lat_deg)) {
       matched.push({ type: "Feature", properties: { i }, geometry: { type: "Point", coordinates: [f.lon_deg, f.lat_deg] } });
+      line.push([f.lon_deg, f.lat_deg]);
       const ring = ellipseRing(f.lon_deg, f.lat_deg, f);
       if (ring) ellipses.push({ type: "Feature", properties: { i }, geometry: { type: "Polygon", coordinates: [ring] } });
       if (hasInit) links.push({ type: "Feature", properties: { i }, geometry: { type: "LineString", coordinates: [[f.init_lon_deg, f.init_lat_deg], [f.lon_deg, f.lat_deg]] } });
@@ -428,7 +549,8 @@ function drawFixes(fixes) {
     ];
     for (const c of cells) { const td = document.createElement("td"); td.textContent = c; tr.append(td); }
     tr.addEventListener("click", async () => {
-      if (state.epochs.length > i) { state.epochIndex = i; $("epoch-select").value = String(i); }
+      const k = epochIndexFor(f, i);
+      if (k >= 0) { state.epochIndex = k; $("epoch-select").value = String(k); }
       if (f.ok) await selectPoint(f.lon_deg, f.lat_deg).catch((exc) => report("sky plot", exc));
     });
     rows.push(tr);
@@ -438,14 +560,65 @@ function drawFixes(fixes) {
   setData("matched", { type: "FeatureCollection", features: matched });
   setData("fix-links", { type: "FeatureCollection", features: links });
   setData("ellipses", { type: "FeatureCollection", features: ellipses });
-  state.drawnFixes = { conventional: conv.length, matched: matched.length, ellipses: ellipses.length };
+  setData("track", { type: "FeatureCollection", features: line.length >= 2 ? [{ type: "Feature", properties: {}, geometry: { type: "LineString", coordinates: line } }] : [] });
+  state.drawnFixes = { conventional: conv.length, matched: matched.length, ellipses: ellipses.length, track: line.length };
+  for (const id of ["export-geojson", "export-gpx"]) $(id).disabled = matched.length === 0;
   if (boxes.length) {
     for (const e of ellipses) for (const [x, y] of e.geometry.coordinates[0]) boxes.push([x, y, x, y]);
     fitTo(boxes, 80);
   }
 }
 
+/** The pasted epoch of a fix: the same index when its time agrees (or has none), else the one with its time. */
+function epochIndexFor(fix, i) {
+  const hms = (u) => (u || "").replace(/^.*T/, "").slice(0, 8);
+  const t = hms(fix.utc);
+  const e = state.epochs[i];
+  if (e && (!e.utc || !t || hms(e.utc) === t)) return i;
+  return t ? state.epochs.findIndex((x) => hms(x.utc) === t) : -1;
+}
+
+/** The matched track as text ("geojson" or "gpx"); `save` also offers it as a download. */
+function exportTrack(fmt, save = false) {
+  const fixes = (state.match && state.match.fixes) || [];
+  const name = `shadowmatch-${(state.match && state.match.dataset) || "track"}`;
+  const ring = (f) => { const r = ellipseRing(f.lon_deg, f.lat_deg, f); return r; };
+  const text = fmt === "gpx" ? trackGPX(fixes, name) : trackGeoJSON(fixes, ring);
+  if (save) download(text, `${name}.${fmt}`, fmt === "gpx" ? "application/gpx+xml" : "application/geo+json");
+  return text;
+}
+
+function drawLegend() {
+  const C = MAP_COLORS;
+  const items = [
+    ["line", C.buildings, "building outlines (the tiles' edges)"],
+    ["fill", "#1f77b4", "a dataset's tiles (its colour in the list)"],
+    ["dash", "#1f77b4", "a dataset's bounds"],
+    ["dot", C.outdoor, "grid point, outdoor"], ["dot", C.indoor, "grid point, indoor"],
+    ["dot", C.selected, "sky plot point"],
+    ["dot", C.conventional, "conventional fix"], ["dot", C.matched, "shadow-matching fix"],
+    ["line", C.track, "matched track"], ["line", C.link, "conventional → matched"],
+    ["ring", C.ellipse, "95 % ellipse"],
+  ];
+  $("map-legend-items").replaceChildren(...items.map(([kind, color, label]) => {
+    const li = document.createElement("li");
+    const sw = document.createElement("i");
+    sw.className = `sw ${kind}`;
+    sw.style.setProperty("--c", color);
+    li.append(sw, label);
+    return li;
+  }));
+}
+
 // --- start ---------------------------------------------------------------------------------------------
+
+async function loadConfig() {
+  try {
+    const r = await fetch("viewer.json");
+    if (r.ok) return await r.json();
+  } catch { /* an older server: no configuration */ }
+  return {};
+}
 
 async function start() {
   $("obs-input").addEventListener("input", onObservationsChanged);
@@ -453,18 +626,26 @@ async function start() {
   $("cn0-threshold").addEventListener("change", () => drawSky(state.selection && state.selection.elDeg));
   $("match-btn").addEventListener("click", runMatch);
   $("reload-btn").addEventListener("click", () => location.reload());
+  $("show-ellipses").addEventListener("change", (e) => setEllipsesVisible(e.target.checked));
+  $("export-geojson").addEventListener("click", () => exportTrack("geojson", true));
+  $("export-gpx").addEventListener("click", () => exportTrack("gpx", true));
   $("pmtiles-file").addEventListener("change", async (e) => {
     const f = e.target.files && e.target.files[0];
-    if (f) await openLocalArchive(f).catch((exc) => report("local archive", exc));
+    if (f) await openLocalArchive(f).then(() => refreshOutlines()).catch((exc) => report("local archive", exc));
   });
+  drawLegend();
   drawSky(null);
+  state.config = await loadConfig();
+  createMap(state.config);
   await new Promise((resolve) => (map.loaded() ? resolve() : map.once("load", resolve)));
   addOverlayLayers();
   map.on("click", (e) => selectPoint(e.lngLat.lng, e.lngLat.lat).catch((exc) => report("sky plot", exc)));
+  map.on("moveend", scheduleOutlines);
   try {
     await loadServerDatasets();
     redrawCoverage();
     fitTo(state.datasets.map((d) => d.bounds));
+    await refreshOutlines();
     setStatus(state.datasets.length ? `${state.datasets.length} dataset(s); click the map for a sky plot` : "this server serves no dataset");
   } catch (exc) {
     report("datasets", exc);

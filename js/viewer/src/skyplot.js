@@ -22,6 +22,9 @@ export function satelliteClass(sat, thresholdDbhz) {
   return c < thresholdDbhz ? "weak" : "strong";
 }
 
+/** Elevations [deg] whose rings are labelled (0° is the horizon circle, 90° the zenith). */
+export const RING_LABELS_DEG = [0, 30, 60];
+
 const CLASS_COLOR = { strong: COLORS.strong, weak: COLORS.weak, not_tracked: COLORS.notTracked };
 
 /** Canvas position of (azimuth, elevation) [deg]. */
@@ -75,7 +78,7 @@ export function drawSkyplot(canvas, elDeg, satellites, thresholdDbhz) {
   // grid: elevation rings every 30°, spokes every 30°, cardinal labels
   ctx.strokeStyle = COLORS.grid;
   ctx.lineWidth = 0.8;
-  for (const el of [0, 30, 60]) {
+  for (const el of RING_LABELS_DEG) {
     ctx.beginPath();
     ctx.arc(cx, cy, (radius * (90 - el)) / 90, 0, 2 * Math.PI);
     ctx.stroke();
@@ -94,6 +97,16 @@ export function drawSkyplot(canvas, elDeg, satellites, thresholdDbhz) {
   for (const [az, label] of [[0, "N"], [90, "E"], [180, "S"], [270, "W"]]) {
     const a = (az * Math.PI) / 180;
     ctx.fillText(label, cx + (radius + 12) * Math.sin(a), cy - (radius + 12) * Math.cos(a));
+  }
+  // elevation labels on the rings, between the spokes at 15° azimuth (a white halo keeps them legible on grey)
+  ctx.font = "10px sans-serif";
+  ctx.lineWidth = 3;
+  ctx.strokeStyle = "rgba(255,255,255,0.85)";
+  for (const el of RING_LABELS_DEG) {
+    const [x, y] = skyXY(g, 15, el);
+    const text = `${el}°`;
+    ctx.strokeText(text, x, y);
+    ctx.fillText(text, x, y);
   }
 
   const drawn = { strong: 0, weak: 0, not_tracked: 0, below_horizon: 0 };

@@ -128,7 +128,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(routes_datasets.router)
     app.include_router(routes_match.router)
     app.include_router(routes_health.router)
-    routes_viewer.install_viewer(app, routes_viewer.static_dir(settings.static_dir))
+    routes_viewer.install_viewer(app, routes_viewer.static_dir(settings.static_dir),
+                                 config=routes_viewer.viewer_config(settings))
     app.openapi = custom_openapi(  # type: ignore[method-assign]
         app, auth_enabled=state.keys.enabled, rate_limited=state.limiter.enabled)
 

@@ -41,6 +41,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-access-log", action="store_true", help="no log line per request")
     p.add_argument("--server", choices=["uvicorn", "granian"], default=None,
                    help="ASGI server (default $SHADOWMATCH_SERVER or uvicorn; granian needs the granian package)")
+    p.add_argument("--basemap", default=None, metavar="URL",
+                   help="the viewer's basemap: a MapLibre style URL (*.json), a raster tile URL ({z}/{x}/{y}) or "
+                   "a PMTiles archive URL (default $SHADOWMATCH_BASEMAP; none: nothing from a CDN)")
     p.add_argument("--proxy-headers", action="store_true",
                    help="trust X-Forwarded-For/Proto from $FORWARDED_ALLOW_IPS (behind a load balancer)")
     p.set_defaults(handler=_serve)
@@ -56,7 +59,7 @@ def _serve(args: argparse.Namespace) -> int:
     overrides: dict[str, Any] = {}
     if args.archives:
         overrides["archives"] = list(args.archives)
-    for name in ("host", "port", "workers", "verify", "log_format", "server"):  # options given: Settings fields
+    for name in ("host", "port", "workers", "verify", "log_format", "server", "basemap"):  # options given: Settings fields
         if getattr(args, name) is not None:
             overrides[name] = getattr(args, name)
     if args.no_access_log:
@@ -87,6 +90,8 @@ def _serve(args: argparse.Namespace) -> int:
         "SHADOWMATCH_ACCESS_LOG": "true" if settings.access_log else "false",
         "SHADOWMATCH_READ_TIMEOUT_S": repr(settings.read_timeout_s),
     }
+    if settings.basemap:
+        env["SHADOWMATCH_BASEMAP"] = settings.basemap
     if "api_keys" in overrides:
         env["SHADOWMATCH_API_KEYS"] = json.dumps(overrides["api_keys"])
     if settings.server == "granian":

@@ -9,7 +9,8 @@ and what the server's wheel carries when it was built after the viewer)::
     static/docs/swagger-ui-bundle.js, swagger-ui.css, favicon-32x32.png
     static/build.json                      (package versions and file hashes of the build)
 
-They are served under ``/static/``. When a part is missing, ``/`` (or ``/docs``) answers 404 with a page (or,
+They are served under ``/static/``, and ``/viewer.json`` tells the viewer its configuration (the basemap:
+``SHADOWMATCH_BASEMAP``, none by default). When a part is missing, ``/`` (or ``/docs``) answers 404 with a page (or,
 for a client that does not ask for HTML, the usual JSON error) saying how to build it; the API itself
 works without them. These routes need no API key (they hold no data; the viewer sends the key the user
 types to ``/v1``).
@@ -19,16 +20,17 @@ from __future__ import annotations
 
 import html
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.openapi.docs import get_swagger_ui_html
-from fastapi.responses import FileResponse, HTMLResponse, Response
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.types import Scope
 
 from shadowmatch.server.errors import error_response
 
-__all__ = ["BUILD_COMMAND", "DEFAULT_STATIC_DIR", "install_viewer", "static_dir"]
+__all__ = ["BUILD_COMMAND", "DEFAULT_STATIC_DIR", "install_viewer", "static_dir", "viewer_config"]
 
 DEFAULT_STATIC_DIR = Path(__file__).resolve().parent / "static"
 BUILD_COMMAND = "npm ci --prefix js && npm run build --prefix js"
@@ -40,6 +42,11 @@ DOCS_FILES = ("docs/swagger-ui-bundle.js", "docs/swagger-ui.css", "docs/favicon-
 def static_dir(configured: Path | None) -> Path:
     """The static folder: the configured one, else the package's ``static/``."""
     return Path(configured) if configured is not None else DEFAULT_STATIC_DIR
+
+
+def viewer_config(settings: Any) -> dict[str, Any]:
+    """What ``/viewer.json`` tells the viewer: the basemap and its attribution (None: a plain background)."""
+    return {"basemap": settings.basemap, "basemap_attribution": settings.basemap_attribution}
 
 
 def _missing(folder: Path, files: tuple[str, ...]) -> list[str]:
@@ -68,8 +75,13 @@ def _not_built(request: Request, what: str, folder: Path, missing: list[str]) ->
     return HTMLResponse(page, status_code=404)
 
 
-def install_viewer(app: FastAPI, folder: Path) -> None:
-    """Add ``/``, ``/docs`` and ``/static/`` to ``app``, serving the built files in ``folder``."""
+def install_viewer(app: FastAPI, folder: Path, config: dict[str, Any] | None = None) -> None:
+    """Add ``/``, ``/viewer.json``, ``/docs`` and ``/static/`` to ``app``, serving the built files in ``folder``."""
+    viewer_json = dict(config or {"basemap": None, "basemap_attribution": None})
+
+    @app.get("/viewer.json", include_in_schema=False)
+    async def viewer_settings() -> Response:
+        return JSONResponse(viewer_json, headers={"Cache-Control": "no-cache"})
 
     @app.get("/", include_in_schema=False)
     async def viewer(request: Request) -> Response:

@@ -161,6 +161,10 @@ class Settings(BaseSettings):
     static_dir: Path | None = Field(
         default=None, description="built viewer and /docs assets (js/viewer/build.mjs); default: the package's static/"
     )
+    basemap: str | None = Field(default=None, description=(
+        "the viewer's basemap: a MapLibre style URL (*.json), a raster tile URL template ({z}/{x}/{y}) or a "
+        "raster PMTiles archive (pmtiles://URL or *.pmtiles); none by default (nothing is loaded from a CDN)"))
+    basemap_attribution: str | None = Field(default=None, description="attribution shown with the basemap")
 
     @field_validator("archives", "api_keys", "cors_origins", mode="before")
     @classmethod
