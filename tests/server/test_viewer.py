@@ -160,6 +160,54 @@ def test_build_is_reproducible(tmp_path: Path) -> None:
     assert set(manifest["packages"]) >= {"maplibre-gl", "pmtiles", "swagger-ui-dist", "fzstd", "esbuild"}
 
 
+def test_committed_bundle_is_a_fresh_build(tmp_path: Path) -> None:
+    """The package's static folder is committed (so a checkout and the wheel serve / and /docs without Node):
+    a fresh build of the sources and lock file gives exactly its bytes."""
+    need("viewer", node() is not None and js_installed(), f"needs node and `npm ci --prefix {JS_DIR}`")
+    out = tmp_path / "fresh"
+    _build(out)
+    fresh = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
+    committed = sorted(p.relative_to(DEFAULT_STATIC_DIR).as_posix() for p in DEFAULT_STATIC_DIR.rglob("*") if p.is_file())
+    assert committed == fresh, "the committed static folder has other files than a fresh build"
+    for rel in fresh:
+        assert (out / rel).read_bytes() == (DEFAULT_STATIC_DIR / rel).read_bytes(), (
+            f"{rel} differs from a fresh build: run `{BUILD_COMMAND}` and commit server/shadowmatch/server/static")
+
+
+def test_git_tracks_the_bundle() -> None:
+    """What the README's two commands rely on: the built files are in git, not ignored."""
+    git = shutil.which("git")
+    if git is None or not (REPO / ".git").exists():
+        pytest.skip("not a git checkout")
+    tracked = subprocess.run([git, "ls-files", "server/shadowmatch/server/static"], cwd=REPO, capture_output=True,
+                             text=True, check=True).stdout.split()
+    assert {f"server/shadowmatch/server/static/{f}" for f in (*VIEWER_FILES, *DOCS_FILES, "build.json")} <= set(tracked)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_server_wheel_serves_the_viewer_and_docs(archive_path: Path, tmp_path: Path) -> None:
+    """``pip wheel server/``: the wheel carries the static folder, and an app serving from it answers / and /docs."""
+    import sys
+    import zipfile
+
+    src = tmp_path / "src"
+    shutil.copytree(REPO / "server", src / "server", ignore=shutil.ignore_patterns("build", "*.egg-info", "__pycache__"))
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--disable-pip-version-check",
+                        "-w", str(tmp_path / "dist"), str(src / "server")], capture_output=True, text=True, timeout=540)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    (wheel,) = (tmp_path / "dist").glob("shadowmatch_server-*.whl")
+    with zipfile.ZipFile(wheel) as z:
+        names = set(z.namelist())
+        for f in (*VIEWER_FILES, *DOCS_FILES, "build.json"):
+            assert f"shadowmatch/server/static/{f}" in names, f
+            assert z.read(f"shadowmatch/server/static/{f}") == (DEFAULT_STATIC_DIR / f).read_bytes(), f
+        z.extractall(tmp_path / "site")
+    c = _client(archive_path, tmp_path / "site" / "shadowmatch" / "server" / "static")
+    assert {"/static/viewer/viewer.js", "/static/viewer/viewer.css"} <= set(_same_origin_refs(c, "/"))
+    assert "/static/docs/swagger-ui-bundle.js" in _same_origin_refs(c, "/docs")
+
+
 # --- in a browser ------------------------------------------------------------------------------------
 
 FINE_LON = CENTER_LON_DEG + 0.0015  # east of the 'street' dataset: the two do not overlap

@@ -1,8 +1,11 @@
 """Shared test vectors of the tile format (docs/tile-format.md, docs/decoders.md): written by the Python codec,
 checked by every decoder (pytest: tests/core/test_vectors.py; node: js/tileformat/test/vectors.test.js).
 
-    python -m tests.support.make_vectors            # (re)write tests/vectors/
+    python -m tests.support.make_vectors            # (re)write tests/vectors/ and js/tileformat/test/vectors/
     python -m tests.support.make_vectors --check    # exit 1 if tests/vectors/ differs from what this makes now
+
+The JavaScript package keeps its own copy (``js/tileformat/test/vectors/``, so that its tests run from the
+package alone); ``tests/core/test_js_package.py`` checks that the copy equals ``tests/vectors/``.
 
 ``tests/vectors/manifest.json`` lists:
 
@@ -39,6 +42,8 @@ from shadowmatch.core.tiles import TileId, TileScheme
 __all__ = ["VECTORS_DIR", "corrupt_payloads", "expected_contents", "golden_tiles", "main", "make_vectors"]
 
 VECTORS_DIR = Path(__file__).resolve().parents[1] / "vectors"
+JS_VECTORS_DIR = Path(__file__).resolve().parents[2] / "js" / "tileformat" / "test" / "vectors"
+"""The JavaScript package's copy of the vectors (written with the default ``--out``)."""
 ZSTD_LEVEL = 19
 TOLERANCE = {"el_deg_abs": 1e-4, "dist_m_rel": 1e-5, "position_m_abs": 1e-6, "lonlat_deg_abs": 1e-9}
 """What a decoder must meet against the golden ``el_deg``/``dist_m``/positions (and exactly equal integers)."""
@@ -283,13 +288,15 @@ def main(argv: list[str] | None = None) -> int:
         for n in bad:
             print(f"differs: {args.out / n}", file=sys.stderr)
         return 1 if bad else 0
-    args.out.mkdir(parents=True, exist_ok=True)
-    for old in args.out.glob("*"):
-        if old.name not in files:
-            old.unlink()
-    for n, data in files.items():
-        (args.out / n).write_bytes(data)
-    print(f"wrote {len(files)} files ({sum(map(len, files.values())):,} bytes) to {args.out}")
+    outs = [args.out, JS_VECTORS_DIR] if args.out == VECTORS_DIR else [args.out]
+    for out in outs:
+        out.mkdir(parents=True, exist_ok=True)
+        for old in out.glob("*"):
+            if old.name not in files:
+                old.unlink()
+        for n, data in files.items():
+            (out / n).write_bytes(data)
+        print(f"wrote {len(files)} files ({sum(map(len, files.values())):,} bytes) to {out}")
     return 0
 
 

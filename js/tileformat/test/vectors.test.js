@@ -1,4 +1,5 @@
-// The shared test vectors (tests/vectors/, written by `python -m tests.support.make_vectors`): every golden
+// The shared test vectors (this package's copy in test/vectors/ of the repository's tests/vectors/, both written
+// by `python -m tests.support.make_vectors`): every golden
 // payload decodes to its expected arrays, every corrupt payload throws the error kind the manifest names.
 // Run: `node --test test/` here (pytest runs it too: tests/core/test_vectors.py). $SHADOWMATCH_VECTORS
 // points at another vectors folder.
@@ -15,7 +16,7 @@ import {
 } from "../src/index.js";
 
 const here = dirname(fileURLToPath(import.meta.url));
-const dir = process.env.SHADOWMATCH_VECTORS || resolve(here, "../../../tests/vectors");
+const dir = process.env.SHADOWMATCH_VECTORS || resolve(here, "vectors");
 const manifest = JSON.parse(readFileSync(join(dir, "manifest.json"), "utf8"));
 const tol = manifest.tolerance;
 const bytes = (name) => new Uint8Array(readFileSync(join(dir, name)));

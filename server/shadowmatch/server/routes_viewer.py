@@ -2,8 +2,9 @@
 
 ``js/viewer/build.mjs`` (``npm ci --prefix js && npm run build --prefix js``) bundles the viewer (MapLibre GL
 JS, the ``pmtiles`` library and the JS tile decoder) and copies the Swagger UI assets into the *static
-folder*: ``SHADOWMATCH_STATIC_DIR``, else the package's own ``static/`` (where the build writes by default,
-and what the server's wheel carries when it was built after the viewer)::
+folder*: ``SHADOWMATCH_STATIC_DIR``, else the package's own ``static/``. The package's folder is committed
+(CI checks that a fresh build gives the same bytes), so a checkout and the server's wheel serve the viewer
+without Node.js::
 
     static/viewer/index.html, viewer.js, viewer.css, maplibre-gl-worker.mjs
     static/docs/swagger-ui-bundle.js, swagger-ui.css, favicon-32x32.png
@@ -34,7 +35,8 @@ __all__ = ["BUILD_COMMAND", "DEFAULT_STATIC_DIR", "install_viewer", "static_dir"
 
 DEFAULT_STATIC_DIR = Path(__file__).resolve().parent / "static"
 BUILD_COMMAND = "npm ci --prefix js && npm run build --prefix js"
-"""Run from the repository root (Node.js ≥ 18); writes ``DEFAULT_STATIC_DIR``."""
+"""Run from the repository root (Node.js ≥ 18); writes ``DEFAULT_STATIC_DIR`` (committed: only needed after a
+change to ``js/``, or for a ``SHADOWMATCH_STATIC_DIR`` of one's own)."""
 VIEWER_FILES = ("viewer/index.html", "viewer/viewer.js", "viewer/viewer.css", "viewer/maplibre-gl-worker.mjs")
 DOCS_FILES = ("docs/swagger-ui-bundle.js", "docs/swagger-ui.css", "docs/favicon-32x32.png")
 
