@@ -93,3 +93,73 @@ def test_demo_names_a_missing_piece(tmp_path: Path) -> None:
     assert "pip install shadowmatch-worker" in r.stderr
     assert "Traceback" not in r.stderr
     assert not out.exists()  # reported before any work: nothing built, no folder made
+
+
+def test_demo_table_markdown_renders_every_row_in_its_columns() -> None:
+    """Labels such as ``|cross| ≤ 5 m`` hold pipes: escaped, every row has as many cells as the header
+    (checked with markdown-it-py, the CommonMark/GFM parser)."""
+    from markdown_it import MarkdownIt
+
+    from shadowmatch.evaluation.tables import results_table
+
+    stats = {"n_epochs": 10, "n_fixes": 9, "n_fallback": 1, "with_fallback": True, "availability": 0.9,
+             "horizontal": {"mean_abs_m": 1.0, "rms_m": 1.2, "p50_m": 0.9, "p95_m": 2.0},
+             "along": {"mean_abs_m": 1.0, "rms_m": 1.2, "p50_m": 0.9, "p95_m": 2.0},
+             "cross": {"mean_abs_m": 1.0, "rms_m": 1.2, "p50_m": 0.9, "p95_m": 2.0},
+             "success_cross": {f"le_{k}m": 0.5 for k in range(1, 6)}, "ms_per_epoch": 3.0}
+    md = results_table({"conventional": stats, "SS33": stats, "prob+smoother": stats}, caption="c", markdown=True)
+    tokens = MarkdownIt("commonmark").enable("table").parse(md)
+    rows: list[int] = []
+    for t in tokens:
+        if t.type == "tr_open":
+            rows.append(0)
+        elif t.type in ("th_open", "td_open"):
+            rows[-1] += 1
+    assert len(rows) > 10 and set(rows) == {4}, rows  # metric + 3 methods in every row
+    cells = [t.content for t in tokens if t.type == "inline"]
+    assert any(c.startswith("|cross| ≤ 5 m") for c in cells), cells
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_demo_serve_keeps_the_viewer_up(tmp_path: Path) -> None:
+    """``demo --quick --serve``: after the table, the printed viewer URL answers with the viewer and the API,
+    until SIGTERM stops it cleanly."""
+    import re
+    import signal
+    import time
+
+    import httpx
+
+    out = tmp_path / "demo"
+    proc = subprocess.Popen([sys.executable, "-m", "shadowmatch.cli", "demo", "--quick", "--no-tst", "--out",
+                             str(out), "--serve"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines: list[str] = []
+        url = None
+        deadline = time.monotonic() + 240
+        assert proc.stdout is not None
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            m = re.search(r"the viewer at (http://127\.0\.0\.1:\d+/\?dataset=synthetic)", line)
+            if m:
+                url = m.group(1)
+                break
+        assert url is not None, "".join(lines[-20:])
+        text = "".join(lines)
+        assert "viewer at http://127.0.0.1:" in text and "--serve keeps it" in text  # the step line says so too
+        r = httpx.get(url, headers={"Accept": "text/html"}, timeout=10)
+        assert r.status_code == 200 and "viewer.js" in r.text
+        base = url.split("/?")[0]
+        assert [d["id"] for d in httpx.get(f"{base}/v1/datasets", timeout=10).json()["datasets"]] == ["synthetic"]
+        assert httpx.get(f"{base}/docs", timeout=10).status_code == 200
+        proc.send_signal(signal.SIGTERM)
+        rest, _ = proc.communicate(timeout=60)
+        assert proc.returncode == 0 and "server stopped" in rest
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()

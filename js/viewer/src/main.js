@@ -644,7 +644,10 @@ async function start() {
   try {
     await loadServerDatasets();
     redrawCoverage();
-    fitTo(state.datasets.map((d) => d.bounds));
+    const wanted = new URLSearchParams(location.search).get("dataset");
+    const only = state.datasets.filter((d) => d.id === wanted);
+    if (wanted && !only.length) report("dataset", new Error(`no dataset ${wanted} here; this server has ${state.datasets.map((d) => d.id).join(", ")}`));
+    fitTo((only.length ? only : state.datasets).map((d) => d.bounds));
     await refreshOutlines();
     setStatus(state.datasets.length ? `${state.datasets.length} dataset(s); click the map for a sky plot` : "this server serves no dataset");
   } catch (exc) {

@@ -313,8 +313,8 @@ def results_table(results: Mapping[str, Mapping[str, Any]], *, caption: str = ""
     labels = list(results)
     rows = _table_rows(results)
     if markdown:
-        out = [cap, "", "| metric | " + " | ".join(labels) + " |", "|---|" + "---:|" * len(labels)]
-        out += [f"| {name} | " + " | ".join(cells) + " |" for name, cells in rows]
+        out = [cap, "", "| metric | " + " | ".join(map(_md_cell, labels)) + " |", "|---|" + "---:|" * len(labels)]
+        out += [f"| {_md_cell(name)} | " + " | ".join(map(_md_cell, cells)) + " |" for name, cells in rows]
         return "\n".join(out)
     w0 = max(len(name) for name, _ in rows) + 1
     widths = [max(8, len(lab), *(len(c[i]) for _, c in rows)) + 2 for i, lab in enumerate(labels)]
@@ -322,6 +322,11 @@ def results_table(results: Mapping[str, Mapping[str, Any]], *, caption: str = ""
     out = [*_wrap(cap, len(head)), "", head, "-" * len(head)]
     out += [f"{name:{w0}s}" + "".join(f"{c:>{w}s}" for c, w in zip(cells, widths, strict=True)) for name, cells in rows]
     return "\n".join(out)
+
+
+def _md_cell(text: str) -> str:
+    """A Markdown table cell: ``|`` escaped (``|e|`` would otherwise end the cell and shift the row)."""
+    return str(text).replace("|", "\\|")
 
 
 def _wrap(text: str, width: int) -> list[str]:

@@ -68,6 +68,9 @@ def register(sub: Any) -> None:
     p.add_argument("--rebuild", action="store_true", help="rebuild archives even if --out holds them")
     p.add_argument("--json", action="store_true",
                    help="print the results (results.json) on stdout; the step lines and tables go to stderr")
+    p.add_argument("--serve", action="store_true",
+                   help="at the end, keep serving the archives (the viewer at the printed URL) until Ctrl-C")
+    p.add_argument("--port", type=int, default=None, help="with --serve: the port (default: a free one)")
     p.set_defaults(handler=run)
 
 
@@ -85,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         results = run_demo(out=args.out, quick=args.quick, tst=not args.no_tst, data=args.data,
                            workers=args.workers, rebuild=args.rebuild, stream=stream)
+        if args.serve:
+            serve_until_interrupted(results, stream or sys.stderr, port=args.port)
     finally:
         for lg, level in zip(quieted, before, strict=True):
             lg.setLevel(level)
@@ -143,7 +148,37 @@ def data_dir(explicit: Path | None) -> Path | None:
 # --- the server ----------------------------------------------------------------------------------------
 
 
-def start_server(archives: dict[str, Path], log_path: Path, timeout_s: float = 90.0) -> Any:
+def viewer_url(server_url: str, dataset: str) -> str:
+    """The viewer's page showing ``dataset`` (docs/viewer.md: ``?dataset=ID`` fits the map to it)."""
+    return f"{server_url}/?dataset={dataset}"
+
+
+def serve_until_interrupted(results: dict[str, Any], stream: IO[str], port: int | None = None) -> None:
+    """``--serve``: serve the demo's archives again until Ctrl-C (or SIGTERM), printing the viewer's URL."""
+    import signal
+
+    archives = {k: Path(v) for k, v in results["archives"].items()}
+    server = start_server(archives, Path(results["out"]) / "server.log", port=port)
+    stop = {"now": False}
+
+    def _stop(*_: Any) -> None:
+        stop["now"] = True
+
+    old = signal.signal(signal.SIGTERM, _stop)
+    try:
+        print(f"serving {', '.join(archives)} at {server.url}: the viewer at {viewer_url(server.url, 'synthetic')}, "
+              f"the API docs at {server.url}/docs; Ctrl-C stops", file=stream, flush=True)
+        while not stop["now"] and server.proc.poll() is None:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        server.stop()
+    print("server stopped", file=stream, flush=True)
+
+
+def start_server(archives: dict[str, Path], log_path: Path, timeout_s: float = 90.0, port: int | None = None) -> Any:
     """``shadowmatch serve`` of ``archives`` ({id: path}) on 127.0.0.1 and a free port, without API keys,
     logging to ``log_path``; waits for /readyz. Returns a :class:`shadowmatch.server.launch.ServerProcess`
     (``.url``, ``.stop()``)."""
@@ -154,7 +189,9 @@ def start_server(archives: dict[str, Path], log_path: Path, timeout_s: float = 9
     env.setdefault("SHADOWMATCH_LOG_FORMAT", "text")
     env.pop("SHADOWMATCH_API_KEYS", None)
     try:
-        return launch(archives, env=env, log_path=log_path, timeout_s=timeout_s)
+        # a --port given last wins over the free one the launcher picks
+        return launch(archives, env=env, log_path=log_path, timeout_s=timeout_s,
+                      serve_args=["--port", str(port)] if port is not None else ())
     except ServerStartError as exc:
         raise DemoError(f"the demo's server did not start: {exc}") from None
 
@@ -331,7 +368,8 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     try:
         with steps.step("starting the server (uvicorn on 127.0.0.1)") as note:
             server = start_server(archives, out / "server.log")
-            note.append(f"{server.url}, datasets: {', '.join(archives)}")
+            note.append(f"{server.url}, datasets: {', '.join(archives)}; viewer at {viewer_url(server.url, 'synthetic')}"
+                        " while the demo runs (--serve keeps it)")
 
         client = stack.enter_context(Client(server.url, cache_dir=out / "cache"))
         with steps.step("caching the regions with the client SDK") as note:
@@ -409,6 +447,14 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
                f"search radius {RADIUS_M:.0f} m about the conventional fix; cross-street across each street's axis.")
     paper = ("Paper (Wang, Groves & Ziebart 2013, 22 London sites, survey receivers, 20 m circle about the truth): "
              "SS33 cross-street mean 1.61 m, RMS 2.86 m, correct side 89.3 %, ≤ 2 m 63.6 %.")
+    if "prob+smoother" in summary:
+        caption += " The default of `shadowmatch match` is prob+smoother (the prob scheme, smoothed over each walk)."
+    gn, conv = summary.get("GN"), summary.get("conventional")
+    gn_rms = ((gn or {}).get("cross") or {}).get("rms_m")
+    conv_rms = ((conv or {}).get("cross") or {}).get("rms_m")
+    if gn_rms is not None and conv_rms is not None and gn_rms > conv_rms:
+        caption += (" GN (Gauss–Newton on the smoothed boundary) does worse than the conventional fix here: it "
+                    "starts at that fix and stops in local minima, as Ng et al. (2021) report for it too.")
     real_caption = (f"Real data: the 2020 Tsim Sha Tsui static recording (u-blox), {n_real} epochs, SPP initial fixes, "
                     f"{RADIUS_M:.0f} m radius; cross-street across the skymask's street axis at the static truth.")
     say()
@@ -436,6 +482,8 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
         md += "\n" + results_table(real, caption=real_caption, markdown=True) + "\n"
     (out / "table.md").write_text(md)
     say()
+    say(f"look at it in the viewer: shadowmatch serve {' '.join(str(p) for p in archives.values())}, then open "
+        f"http://127.0.0.1:8000/?dataset=synthetic (or run the demo with --serve)")
     say(f"done in {results['elapsed_s']:.0f} s. Plots: {out / 'plots'}  "
           f"({', '.join(p.name for p in plots)}); numbers: {out / 'results.json'}, {out / 'table.md'}; "
           f"CSVs for `shadowmatch evaluate`: {out / 'truth.csv'}, {out / 'fixes_*.csv'}")
