@@ -211,7 +211,7 @@ def test_api_json_examples_have_the_real_keys(archive: Path) -> None:
         answer_example = examples[-1]  # request examples come first
         _keys(answer_example, answer, heading)
         if heading == "## Errors":
-            assert answer_example["error"] == answer["error"] and answer["detail"][0]["field"] == "epoch.satellites[0].az_deg"
+            assert answer_example["error"] == answer["error"] and answer["errors"][0]["field"] == "epoch.satellites[0].az_deg"
     # the request examples parse as what they claim to be
     from shadowmatch.server.schemas import MatchRequest
 

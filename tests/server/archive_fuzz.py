@@ -141,7 +141,7 @@ def check_serve(path: Path) -> str:
             reqs.append(("POST", "/v1/match", {"epoch": _epoch_near(bounds), "config": {"radius_m": 10}}))
             for method, url, body in reqs:
                 r = await c.request(method, url, json=body)
-                j = r.json() if r.headers.get("content-type") == "application/json" else None
+                j = r.json() if r.headers.get("content-type") in ("application/json", "application/problem+json") else None
                 out.append((url, r.status_code, j))
         return out
 

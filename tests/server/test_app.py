@@ -140,7 +140,7 @@ def test_tile_bytes_etag_and_304(app: Any, archive_path: Path, tiles: list[TileI
 def test_missing_tile_and_bad_coordinates(app: Any, tiles: list[TileId]) -> None:
     t = tiles[0]
     r = call(app, "GET", f"/v1/datasets/street/tiles/19/{t.x + 100}/{t.y}")
-    assert r.status_code == 404 and r.headers["content-type"] == "application/json"
+    assert r.status_code == 404 and r.headers["content-type"] == "application/problem+json"
     assert r.json()["error"] == "not_found" and "no tile" in r.json()["message"]
     r = call(app, "GET", f"/v1/datasets/street/tiles/18/{t.x // 2}/{t.y // 2}")
     assert r.status_code == 404 and "zoom 19" in r.json()["message"]
@@ -148,9 +148,9 @@ def test_missing_tile_and_bad_coordinates(app: Any, tiles: list[TileId]) -> None
     assert r.status_code == 400 and "[0, 7]" in r.json()["message"]
     r = call(app, "GET", "/v1/datasets/street/tiles/31/0/0")
     assert r.status_code == 422
-    assert r.json()["detail"][0]["field"] == "path.z" and "30" in r.json()["detail"][0]["message"]
+    assert r.json()["errors"][0]["field"] == "path.z" and "30" in r.json()["errors"][0]["message"]
     r = call(app, "GET", "/v1/datasets/street/tiles/19/-1/0")
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "path.x"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "path.x"
 
 
 def test_manifest_and_cap(app: Any, make_settings: Any, archive_path: Path) -> None:
@@ -183,13 +183,13 @@ def test_bad_bbox_names_the_field(app: Any, bbox: str, needle: str) -> None:
     r = call(app, "GET", "/v1/datasets/street/tiles", params={"bbox": bbox})
     assert r.status_code == 422, r.text
     body = r.json()
-    assert body["detail"][0]["field"] == "query.bbox"
-    assert needle in body["detail"][0]["message"]
+    assert body["errors"][0]["field"] == "query.bbox"
+    assert needle in body["errors"][0]["message"]
 
 
 def test_missing_bbox(app: Any) -> None:
     r = call(app, "GET", "/v1/datasets/street/tiles")
-    assert r.status_code == 422 and r.json()["detail"] == [{"field": "query.bbox", "message": "is required"}]
+    assert r.status_code == 422 and r.json()["errors"] == [{"field": "query.bbox", "message": "is required"}]
 
 
 def test_path_traversal_never_reaches_files(app: Any, archive_path: Path) -> None:
@@ -248,7 +248,7 @@ def test_match_validation_names_field_and_range(app: Any, mutate: Any, field: st
     assert r.status_code == 422, r.text
     body = r.json()
     assert body["error"] == "validation_error"
-    fields = {d["field"]: d["message"] for d in body["detail"]}
+    fields = {d["field"]: d["message"] for d in body["errors"]}
     assert field in fields, fields
     assert needle in fields[field]
     assert field in body["message"]
@@ -261,32 +261,32 @@ def test_non_finite_numbers_rejected(app: Any, literal: str) -> None:
     assert literal in text
     r = call(app, "POST", "/v1/match", content=text, headers={"content-type": "application/json"})
     assert r.status_code == 422, r.text
-    assert r.json()["detail"][0]["field"] == "epoch.satellites[0].az_deg"
+    assert r.json()["errors"][0]["field"] == "epoch.satellites[0].az_deg"
     text = json.dumps({"epoch": e}).replace(f'"lat_deg": {CENTER_LAT_DEG}', f'"lat_deg": {literal}')
     r = call(app, "POST", "/v1/match", content=text, headers={"content-type": "application/json"})
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "epoch.fix.lat_deg"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "epoch.fix.lat_deg"
 
 
 def test_satellite_and_batch_caps(app: Any, make_settings: Any) -> None:
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(201)})
     assert r.status_code == 422
-    assert r.json()["detail"] == [{"field": "epoch.satellites", "message": "at most 200 satellites per epoch, got 201"}]
+    assert r.json()["errors"] == [{"field": "epoch.satellites", "message": "at most 200 satellites per epoch, got 201"}]
     small = create_app(make_settings(max_batch_epochs=3))
     r = call(small, "POST", "/v1/match/batch", json={"epochs": [epoch_json(4)] * 4})
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "epochs"
-    assert "at most 3 epochs" in r.json()["detail"][0]["message"]
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "epochs"
+    assert "at most 3 epochs" in r.json()["errors"][0]["message"]
     r = call(small, "POST", "/v1/match/batch", json={"epochs": [epoch_json(4), epoch_json(201)]})
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "epochs[1].satellites"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "epochs[1].satellites"
 
 
 def test_config_overrides_validated(app: Any) -> None:
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"radius_m": 0.5, "nope": 1}})
     assert r.status_code == 422
-    fields = {d["field"]: d["message"] for d in r.json()["detail"]}
+    fields = {d["field"]: d["message"] for d in r.json()["errors"]}
     assert "≥ 1" in fields["config.radius_m"] and "config.nope" in fields
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"max_tiles": 4096}})
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "config.max_tiles"
-    assert "≤ 64" in r.json()["detail"][0]["message"]
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "config.max_tiles"
+    assert "≤ 64" in r.json()["errors"][0]["message"]
 
 
 def test_small_tile_cache_lowers_the_default_max_tiles(make_settings: Any) -> None:
@@ -298,7 +298,7 @@ def test_small_tile_cache_lowers_the_default_max_tiles(make_settings: Any) -> No
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json()})
     assert r.status_code == 200, r.text
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"max_tiles": 9}})
-    assert r.status_code == 422 and "≤ 8" in r.json()["detail"][0]["message"]
+    assert r.status_code == 422 and "≤ 8" in r.json()["errors"][0]["message"]
 
 
 def test_dataset_choice(make_settings: Any, archive_path: Path) -> None:
@@ -327,11 +327,11 @@ def test_batch_json_window_and_filter(fine_archive_path: Path) -> None:
     assert r.status_code == 200 and all(f["filter"] == "grid" for f in r.json()["fixes"])
     r = call(app, "POST", "/v1/match/batch", json={"epochs": eps, "start_utc": "2021-05-19T03:00:00Z",
                                                   "end_utc": "2021-05-19T02:00:00Z"})
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "start_utc"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "start_utc"
     r = call(app, "POST", "/v1/match/batch", json={"epochs": [{"utc": "2021-05-19T02:30:00Z",
                                                               "satellites": [{"az_deg": 1}]}]})
     assert r.status_code == 422
-    assert any(d["field"] == "epochs[0].satellites[0].constellation" for d in r.json()["detail"])
+    assert any(d["field"] == "epochs[0].satellites[0].constellation" for d in r.json()["errors"])
 
 
 def _nmea(sentence: str) -> str:
@@ -371,13 +371,13 @@ def test_batch_nmea_body(fine_archive_path: Path) -> None:
     assert r.status_code == 200 and r.json()["n_epochs"] == 2
     r = call(app, "POST", "/v1/match/batch?config=%7B%22radius_m%22%3A%200%7D", content=text,
              headers={"content-type": "text/plain"})
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "query.config.radius_m"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "query.config.radius_m"
     r = call(app, "POST", "/v1/match/batch", content="not nmea", headers={"content-type": "text/plain"})
     assert r.status_code == 422 and r.json()["error"] == "unprocessable"
     r = call(app, "POST", "/v1/match/batch", content=b"\x89PNG", headers={"content-type": "image/png"})
     assert r.status_code == 415
     r = call(app, "POST", "/v1/match/batch", content=b"{not json", headers={"content-type": "application/json"})
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "body"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "body"
 
 
 # --- limits, security, metrics, request ids ----------------------------------------------------------
@@ -577,7 +577,7 @@ def test_openapi_documents_every_route(app: Any) -> None:
 def _comparable(r: httpx.Response) -> tuple[int, dict[str, str], bytes]:
     h = {k: v for k, v in r.headers.items() if k not in ("x-request-id", "date")}
     body = r.content
-    if r.headers.get("content-type") == "application/json":
+    if r.headers.get("content-type") in ("application/json", "application/problem+json"):
         j = r.json()
         j.pop("request_id", None)
         body = json.dumps(j, sort_keys=True).encode()

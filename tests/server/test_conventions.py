@@ -360,7 +360,7 @@ def test_every_declared_answer_is_real(make_settings: Any, archive_path: Path, t
             if h.get("required"):
                 assert name.lower() in r.headers, (op_id, status, name)
         for media, content in declared.get("content", {}).items():
-            if media == "application/json" and "schema" in content:
+            if media in ("application/json", "application/problem+json") and "schema" in content:
                 _validator(spec, content["schema"]).validate(r.json())
                 if status >= 400:
                     assert r.json()["error"] == content["example"]["error"], (op_id, status)

@@ -40,7 +40,7 @@ def match_and_batch(app: Any, epoch_text: str, config_text: str = "null") -> lis
 def fields(r: Any) -> dict[str, str]:
     body = r.json()
     assert set(body) >= {"error", "message", "request_id"}, body
-    return {d["field"]: d["message"] for d in body.get("detail") or []}
+    return {d["field"]: d["message"] for d in body.get("errors") or []}
 
 
 @pytest.mark.parametrize("utc", ["0001-01-01T00:00:00+01:00", "9999-12-31T23:30:00-01:00"])

@@ -78,7 +78,7 @@ def test_match_and_batch_over_http(server: Any) -> None:
         assert r.json()["ok"] is True
         r = c.post("/v1/match?dataset=fine", json={"epoch": epoch_json(n_sat=3, satellites=[
             {"constellation": "G", "prn": 1, "az_deg": 10, "el_deg": 500, "tracked": True}])})
-        assert r.status_code == 422 and r.json()["detail"][0]["field"] == "epoch.satellites[0].el_deg"
+        assert r.status_code == 422 and r.json()["errors"][0]["field"] == "epoch.satellites[0].el_deg"
         r = c.post("/v1/match/batch?dataset=fine", content=nmea_log(4), headers={"content-type": "text/plain"})
         assert r.status_code == 200 and r.json()["n_epochs"] == 4
 

@@ -67,7 +67,7 @@ class _Tiles(http.server.BaseHTTPRequestHandler):
 
     png = b""
 
-    def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+    def do_GET(self) -> None:
         self.send_response(200)
         self.send_header("Content-Type", "image/png")
         self.send_header("Access-Control-Allow-Origin", "*")

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import re
 import sys
 from collections.abc import Iterator, Sequence
 from importlib.metadata import EntryPoint, entry_points
@@ -125,10 +126,28 @@ def report_error(args: argparse.Namespace | None, message: str, *, exc: BaseExce
         print(f"shadowmatch{' ' + command if command else ''}: error: {message}", file=sys.stderr, flush=True)
 
 
+COMMAND_PARTS: dict[str, str] = {
+    "inspect": "core", "build": "worker", "skymask": "worker", "serve": "server", "obs": "tools", "match": "tools",
+    "evaluate": "tools", "simulate": "tools", "fit-cn0": "tools", "demo": "tools",
+}
+"""Each subcommand and the part (distribution ``shadowmatch-PART``) that brings it."""
+
+
+def _missing_command_hint(message: str) -> str:
+    """For argparse's "invalid choice: 'match'", the part that brings that command."""
+    m = re.search(r"invalid choice: '([^']+)'", message)
+    part = COMMAND_PARTS.get(m.group(1)) if m else None
+    if m is None or part is None:
+        return message
+    return (f"{message}. `{m.group(1)}` comes with the {part} part: pip install shadowmatch-{part} "
+            f"(or the repository's development install, pip install -e '.[all]')")
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse, with usage errors in the chosen log format."""
+    """argparse, with usage errors in the chosen log format (and a hint for a command of a part not installed)."""
 
     def error(self, message: str) -> NoReturn:
+        message = _missing_command_hint(message)
         if _JSON_ERRORS:
             report_error(None, f"{self.prog}: {message}", exit_code=2)
             raise SystemExit(2)
@@ -160,8 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
     _add_quiet(parser, False)
     parser.add_argument("--log-format", dest="cli_log_format", choices=["text", "json"], default=None,
-                        help="log and error lines as text (default) or one JSON object each "
-                        "(default from $SHADOWMATCH_LOG_FORMAT)")
+                        help="log and error lines as text or one JSON object each (default: "
+                        "$SHADOWMATCH_LOG_FORMAT, else text; `serve` logs JSON unless told text)")
     parser.add_argument("--log-json", action="store_true", help="same as --log-format json")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for ep in _command_entry_points():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import sys
 import time
 from typing import Any
@@ -11,6 +12,9 @@ from typing import Any
 __all__ = ["JsonFormatter", "configure_logging"]
 
 _STD = set(vars(logging.LogRecord("", 0, "", 0, "", (), None)).keys()) | {"message", "asctime"}
+_DROPPED = {"color_message"}
+"""``extra`` fields left out of JSON lines: uvicorn's copy of the message with terminal colour codes."""
+_ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
 
 
 class JsonFormatter(logging.Formatter):
@@ -21,11 +25,11 @@ class JsonFormatter(logging.Formatter):
             "ts": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(record.created)) + f".{int(record.msecs):03d}Z",
             "level": record.levelname.lower(),
             "logger": record.name,
-            "msg": record.getMessage(),
+            "msg": _ANSI.sub("", record.getMessage()),
         }
         for k, v in vars(record).items():
-            if k not in _STD and not k.startswith("_"):
-                out[k] = v
+            if k not in _STD and k not in _DROPPED and not k.startswith("_"):
+                out[k] = _ANSI.sub("", v) if isinstance(v, str) else v
         if record.exc_info:
             out["exc"] = self.formatException(record.exc_info)
         return json.dumps(out, default=str)

@@ -11,7 +11,8 @@
 Archives are opened (memory-mapped) when the app is made, and verified then unless
 ``verify='lazy'`` (first ``/readyz``) or ``'off'``. Middleware, outermost first: request context
 (request id, access log, request metrics), the HTTP conventions (HEAD, ``RateLimit-*``, ``Vary``:
-:mod:`shadowmatch.server.conventions`), CORS (when origins are configured), the tile fast path
+:mod:`shadowmatch.server.conventions`), CORS (for the configured origins; without any, GET and HEAD from
+every origin), the tile fast path
 (:mod:`shadowmatch.server.fastpath`), gzip for JSON answers, the body-size limit. The viewer (``/``) and
 ``/docs`` are served from built static files (:mod:`shadowmatch.server.routes_viewer`).
 Tile payloads are never compressed by the server: they are compressed already and go out as stored.
@@ -45,6 +46,7 @@ from shadowmatch.server.metrics import Metrics
 from shadowmatch.server.middleware import (
     ASGIApp,
     BodyLimitMiddleware,
+    PublicReadCors,
     Receive,
     RequestContextMiddleware,
     Scope,
@@ -149,6 +151,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             expose_headers=[ETAG_HEADER, "Cache-Control", RETRY_AFTER_HEADER, REQUEST_ID_HEADER, *RATELIMIT_HEADERS],
             max_age=600,
         )
+    elif settings.cors_public_reads:
+        front = PublicReadCors(
+            front, allow_headers=[IF_NONE_MATCH_HEADER, API_KEY_HEADER, REQUEST_ID_HEADER],
+            expose_headers=[ETAG_HEADER, "Cache-Control", RETRY_AFTER_HEADER, REQUEST_ID_HEADER, *RATELIMIT_HEADERS])
     front = HttpConventions(front, keys_enabled=state.keys.enabled)
     ctx = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
     app.front = ctx

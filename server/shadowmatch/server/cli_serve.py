@@ -37,7 +37,9 @@ def register(subparsers: Any) -> None:
                    help="file with one accepted API key per line (else $SHADOWMATCH_API_KEYS; none: no auth)")
     p.add_argument("--verify", choices=["startup", "lazy", "off"], default=None,
                    help="verify every tile's checksum at start-up (default), on the first /readyz, or never")
-    p.add_argument("--log-format", choices=["json", "text"], default=None, help="log format (default json)")
+    p.add_argument("--log-format", choices=["text", "json"], default=None,
+                   help="the server's log lines: one JSON object each (the default for serve, as a service's logs "
+                   "are read by machines; $SHADOWMATCH_LOG_FORMAT) or text. The other commands default to text")
     p.add_argument("--no-access-log", action="store_true", help="no log line per request")
     p.add_argument("--server", choices=["uvicorn", "granian"], default=None,
                    help="ASGI server (default $SHADOWMATCH_SERVER or uvicorn; granian needs the granian package)")

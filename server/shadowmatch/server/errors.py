@@ -17,7 +17,13 @@ Server-only errors extend the core's tree (:mod:`shadowmatch.core.errors`)::
         └── NotReadyError              503
 
 :data:`EXCEPTION_STATUS` maps each class to (status, error code); an exception takes the entry of the
-first class of its MRO found in the map. Error body: ``{"error", "message", "detail"?, "request_id"}``.
+first class of its MRO found in the map.
+
+Error bodies are RFC 9457 problem details (``application/problem+json``): ``type``
+(``urn:shadowmatch:problem:CODE``), ``title``, ``status``, ``detail`` (what was wrong and what is valid) and
+``instance`` (the request path), with the extension members ``error`` (the short code), ``message`` (the same
+text as ``detail``, for clients of the earlier body), ``errors`` (validation errors: one ``{"field",
+"message"}`` per invalid field) and ``request_id``.
 """
 
 from __future__ import annotations
@@ -50,6 +56,7 @@ from shadowmatch.server.context import get_request_id
 __all__ = [
     "EXCEPTION_STATUS",
     "LOGGED",
+    "PROBLEM_JSON",
     "AuthInvalidError",
     "AuthMissingError",
     "BadRequestError",
@@ -68,6 +75,11 @@ __all__ = [
 ]
 
 log = logging.getLogger("shadowmatch.server")
+
+PROBLEM_JSON = "application/problem+json"
+"""The media type of every error body (RFC 9457)."""
+PROBLEM_TYPE = "urn:shadowmatch:problem:"
+"""Prefix of the problem ``type`` URI; the error code follows."""
 
 
 class BadRequestError(InputError):
@@ -171,23 +183,53 @@ class FieldProblem(BaseModel):
 
 
 class ErrorBody(BaseModel):
-    """The body of every error response."""
+    """The body of every error response: an RFC 9457 problem details object (``application/problem+json``)."""
 
+    type: str = Field(description="URI of the problem type: urn:shadowmatch:problem:<error>")
+    title: str = Field(description="the HTTP status' reason phrase")
+    status: int = Field(description="the HTTP status code")
+    detail: str = Field(description="what was wrong and what is valid")
+    instance: str | None = Field(None, description="the request path")
     error: str = Field(description="short code: validation_error, bad_request, not_found, …")
-    message: str = Field(description="what was wrong and what is valid")
-    detail: list[FieldProblem] | None = Field(None, description="one entry per invalid field (validation errors)")
+    message: str = Field(description="the same text as detail (kept for clients of the earlier error body)")
+    errors: list[FieldProblem] | None = Field(None, description="one entry per invalid field (validation errors)")
     request_id: str | None = None
+
+
+def _title(status: int) -> str:
+    from http import HTTPStatus
+
+    try:
+        return HTTPStatus(status).phrase
+    except ValueError:
+        return "Error"
+
+
+class ProblemResponse(JSONResponse):
+    media_type = PROBLEM_JSON
+
+
+def problem_body(status: int, code: str, message: str, detail: list[dict[str, str]] | None = None,
+                 instance: str | None = None) -> dict[str, Any]:
+    """The problem details object of an error (see the module)."""
+    body: dict[str, Any] = {"type": PROBLEM_TYPE + code, "title": _title(status), "status": status,
+                            "detail": message}
+    if instance:
+        body["instance"] = instance
+    body["error"] = code
+    body["message"] = message
+    if detail is not None:
+        body["errors"] = detail
+    body["request_id"] = get_request_id()
+    return body
 
 
 def error_response(
     status: int, code: str, message: str, detail: list[dict[str, str]] | None = None,
-    headers: dict[str, str] | None = None,
+    headers: dict[str, str] | None = None, instance: str | None = None,
 ) -> JSONResponse:
-    body: dict[str, Any] = {"error": code, "message": message}
-    if detail is not None:
-        body["detail"] = detail
-    body["request_id"] = get_request_id()
-    return JSONResponse(body, status_code=status, headers=headers)
+    """An ``application/problem+json`` answer (``detail``: the per-field errors, sent as ``errors``)."""
+    return ProblemResponse(problem_body(status, code, message, detail, instance), status_code=status, headers=headers)
 
 
 # --- pydantic errors → compact field messages --------------------------------------------------------
@@ -273,7 +315,7 @@ async def _on_validation(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError | ValidationError)
     detail = field_errors_from_pydantic(exc.errors())
     fe = FieldError(detail)
-    return error_response(422, "validation_error", str(fe), detail)
+    return error_response(422, "validation_error", str(fe), detail, instance=request.url.path)
 
 
 async def _on_shadowmatch(request: Request, exc: Exception) -> JSONResponse:
@@ -288,7 +330,7 @@ async def _on_shadowmatch(request: Request, exc: Exception) -> JSONResponse:
     elif status >= 500:
         log.error("request failed: %s", exc, exc_info=exc, extra={"request_id": get_request_id()})
     detail = exc.detail if isinstance(exc, FieldError) else None
-    return error_response(status, code, str(exc), detail, headers or None)
+    return error_response(status, code, str(exc), detail, headers or None, instance=request.url.path)
 
 
 async def _on_http(request: Request, exc: Exception) -> JSONResponse:
@@ -299,7 +341,8 @@ async def _on_http(request: Request, exc: Exception) -> JSONResponse:
         message = f"no endpoint at {request.url.path}; see /docs for the API"
     if exc.status_code == 405:
         message = f"method {request.method} is not allowed on {request.url.path}"
-    return error_response(exc.status_code, code, message, headers=dict(exc.headers or {}) or None)
+    return error_response(exc.status_code, code, message, headers=dict(exc.headers or {}) or None,
+                          instance=request.url.path)
 
 
 LOGGED = "_shadowmatch_logged"
@@ -311,7 +354,7 @@ async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
     log.error("unhandled error: %r", exc, exc_info=exc, extra={"request_id": get_request_id()})
     with contextlib.suppress(AttributeError, TypeError):
         setattr(exc, LOGGED, True)
-    return error_response(500, "internal_error", "internal server error")
+    return error_response(500, "internal_error", "internal server error", instance=request.url.path)
 
 
 def install_exception_handlers(app: FastAPI) -> None:

@@ -199,4 +199,4 @@ class TileFastPath:
 
     @property
     def _cors(self) -> bool:
-        return bool(self.st.settings.cors_origins)
+        return bool(self.st.settings.cors_origins) or self.st.settings.cors_public_reads

@@ -10,7 +10,16 @@ import threading
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-from prometheus_client import CollectorRegistry, Counter, Histogram, generate_latest
+from prometheus_client import (
+    GC_COLLECTOR,
+    PLATFORM_COLLECTOR,
+    PROCESS_COLLECTOR,
+    CollectorRegistry,
+    Counter,
+    Histogram,
+    Info,
+    generate_latest,
+)
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.registry import Collector
 
@@ -43,6 +52,28 @@ class _CacheCollector(Collector):
         yield n_tiles
 
 
+def _build_info() -> dict[str, str]:
+    import platform
+    from importlib import metadata
+
+    parts = []
+    for part in ("core", "client", "server", "worker", "tools"):
+        try:
+            metadata.version(f"shadowmatch-{part}")
+            parts.append(part)
+        except metadata.PackageNotFoundError:
+            pass
+    try:
+        version = metadata.version("shadowmatch-server")
+    except metadata.PackageNotFoundError:
+        try:
+            version = metadata.version("shadowmatch")  # the development install of every part
+            parts = parts or ["all"]
+        except metadata.PackageNotFoundError:
+            version = "unknown"
+    return {"version": version, "parts": ",".join(parts), "python": platform.python_version()}
+
+
 class Metrics:
     """The app's metrics. ``datasets`` gives (id, ArchiveReader) pairs for the cache collector."""
 
@@ -71,6 +102,12 @@ class Metrics:
         )
         self.rate_limited = Counter("shadowmatch_rate_limited", "requests refused by the rate limit", registry=r)
         r.register(_CacheCollector(datasets))
+        # the process (CPU, resident and virtual memory, open files, start time), the Python runtime and its
+        # garbage collector, from prometheus_client's own collectors; and what is running (build info)
+        for collector in (PROCESS_COLLECTOR, PLATFORM_COLLECTOR, GC_COLLECTOR):
+            r.register(collector)
+        Info("shadowmatch_build", "the running shadowmatch: version, installed parts, Python", registry=r).info(
+            _build_info())
 
         self._req_children: dict[tuple[str, str, int], tuple[Any, Any]] = {}
         self._tile_children: dict[tuple[str, str], tuple[Any, Any]] = {}

@@ -5,6 +5,9 @@
   escapes the app.
 - :class:`BodyLimitMiddleware`: refuses request bodies over a byte limit with 413, counting the bytes
   actually received (a missing or lying ``Content-Length`` does not get around it).
+- :class:`PublicReadCors`: the default CORS when no origins are configured: GET and HEAD (tiles, TileJSON,
+  manifests, the dataset list) readable from any origin, as martin and tileserver-gl do; other methods get
+  no CORS headers (``SHADOWMATCH_CORS_ORIGINS`` configures Starlette's CORSMiddleware for them instead).
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from shadowmatch.server.context import REQUEST_ID_RE, new_request_id, request_id
 from shadowmatch.server.errors import LOGGED, error_response
 from shadowmatch.server.metrics import Metrics
 
-__all__ = ["BodyLimitMiddleware", "RequestContextMiddleware"]
+__all__ = ["BodyLimitMiddleware", "PublicReadCors", "RequestContextMiddleware"]
 
 Scope = MutableMapping[str, Any]
 Message = MutableMapping[str, Any]
@@ -191,3 +194,44 @@ class BodyLimitMiddleware:
             return await receive()
 
         await self.app(scope, replay, send)
+
+
+class PublicReadCors:
+    """``Access-Control-Allow-Origin: *`` on GET and HEAD answers to a request with an ``Origin``, and the
+    preflight of such reads (``OPTIONS`` with ``Access-Control-Request-Method: GET`` or ``HEAD``) answered 204.
+    No credentials (``*`` forbids them); an API key travels as a header, which the preflight allows."""
+
+    READ_METHODS = ("GET", "HEAD")
+
+    def __init__(self, app: ASGIApp, *, allow_headers: list[str], expose_headers: list[str], max_age_s: int = 600) -> None:
+        self.app = app
+        self._allow_headers = ", ".join(allow_headers).encode()
+        self._expose = ", ".join(expose_headers).encode()
+        self._max_age = str(max_age_s).encode()
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or _header(scope, b"origin") is None:
+            await self.app(scope, receive, send)
+            return
+        method = scope["method"]
+        if method == "OPTIONS":
+            wanted = (_header(scope, b"access-control-request-method") or b"").decode("latin-1").upper()
+            if wanted in self.READ_METHODS:
+                await send({"type": "http.response.start", "status": 204, "headers": [
+                    (b"access-control-allow-origin", b"*"), (b"access-control-allow-methods", b"GET, HEAD"),
+                    (b"access-control-allow-headers", self._allow_headers), (b"access-control-max-age", self._max_age),
+                    (b"content-length", b"0")]})
+                await send({"type": "http.response.body", "body": b""})
+                return
+        if method not in self.READ_METHODS:
+            await self.app(scope, receive, send)
+            return
+
+        async def send_cors(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                message = dict(message)
+                message["headers"] = [*message.get("headers", []), (b"access-control-allow-origin", b"*"),
+                                      (b"access-control-expose-headers", self._expose)]
+            await send(message)
+
+        await self.app(scope, receive, send_cors)

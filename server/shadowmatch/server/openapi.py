@@ -209,9 +209,14 @@ OPERATIONS: dict[str, Operation] = {
 
 def _error_response(op_id: str, status: int, spec: tuple[Any, ...]) -> dict[str, Any]:
     code, description, message = spec[:3]
-    example: dict[str, Any] = {"error": code, "message": message}
+    from http import HTTPStatus
+
+    from shadowmatch.server.errors import PROBLEM_TYPE
+
+    example: dict[str, Any] = {"type": PROBLEM_TYPE + code, "title": HTTPStatus(status).phrase, "status": status,
+                               "detail": message, "error": code, "message": message}
     if len(spec) > 3:
-        example["detail"] = spec[3]
+        example["errors"] = spec[3]
     example["request_id"] = "5f0c3a1e9b7d4c2a"
     headers: dict[str, Any] = {}
     if status == 429:
@@ -219,7 +224,7 @@ def _error_response(op_id: str, status: int, spec: tuple[Any, ...]) -> dict[str,
     if status == 401:
         headers["WWW-Authenticate"] = H_AUTHENTICATE
     out: dict[str, Any] = {"model": ErrorBody, "description": f"`{code}`: {description}",
-                           "content": {"application/json": {"example": example}}}
+                           "content": {"application/problem+json": {"example": example}}}
     if headers:
         out["headers"] = headers
     return out
@@ -256,7 +261,8 @@ Conventions: HEAD is answered wherever GET is (same status and headers, no body)
 the request accepts gzip. TileJSON, manifests and the dataset list carry a weak ETag and Cache-Control
 (If-None-Match gets 304); tiles a strong ETag and immutable caching. With API keys configured, /v1 answers say
 Vary: X-API-Key. With a rate limit, /v1 answers carry RateLimit-Limit, -Remaining, -Reset and -Policy, and a
-429 Retry-After. Every answer carries X-Request-ID; every error is an ErrorBody."""
+429 Retry-After. Every answer carries X-Request-ID; every error is an ErrorBody, an RFC 9457 problem details
+object (application/problem+json)."""
 
 
 def custom_openapi(app: FastAPI, *, auth_enabled: bool, rate_limited: bool) -> Any:
@@ -289,6 +295,10 @@ def custom_openapi(app: FastAPI, *, auth_enabled: bool, rate_limited: bool) -> A
                 if example is not None and body is not None:
                     body["example"] = example
                 for status, resp in op.get("responses", {}).items():
+                    content = resp.get("content", {})
+                    if "application/problem+json" in content and "application/json" in content:
+                        # errors are RFC 9457 problem details: their schema goes with that media type
+                        content["application/problem+json"].setdefault("schema", content.pop("application/json").get("schema"))
                     headers = resp.setdefault("headers", {})
                     headers[REQUEST_ID_HEADER] = H_REQUEST_ID
                     if spec is None or not spec.v1:

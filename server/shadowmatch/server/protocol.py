@@ -55,7 +55,7 @@ def _timeout_from_env() -> float:
 READ_TIMEOUT_S = _timeout_from_env()
 """Seconds a request's headers may take to arrive (``SHADOWMATCH_READ_TIMEOUT_S``)."""
 
-_408 = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\nconnection: close\r\n"
+_408 = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/problem+json\r\nconnection: close\r\n"
         b"content-length: %d\r\n\r\n%s")
 
 
@@ -179,8 +179,9 @@ class ReadTimeoutHttpToolsProtocol(HttpToolsProtocol):
         if self.transport is None or self.transport.is_closing():
             return
         if self._header_started:
-            body = (b'{"error": "request_timeout", "message": "the request headers did not arrive within %g s"}'
-                    % self.read_timeout_s)
+            msg = b"the request headers did not arrive within %g s" % self.read_timeout_s
+            body = (b'{"type": "urn:shadowmatch:problem:request_timeout", "title": "Request Timeout", "status": 408, '
+                    b'"detail": "%s", "error": "request_timeout", "message": "%s"}' % (msg, msg))
             self.transport.write(_408 % (len(body), body))
         self.transport.close()
 

@@ -87,7 +87,7 @@ def tilejson(ds: Dataset, base: str) -> TileJSON:
     zoom = int(m["zoom"])
     return TileJSON(
         name=str(m.get("name", ds.id)),
-        attribution=str(m["attribution"]) if m.get("attribution") is not None else None,
+        attribution=str(m["attribution"]) if m.get("attribution") not in (None, "") else None,  # "" is none too
         tiles=[_tile_url(base, ds, "{z}", "{x}", "{y}")],
         minzoom=zoom,
         maxzoom=zoom,

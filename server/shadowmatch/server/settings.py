@@ -120,6 +120,8 @@ class Settings(BaseSettings):
         default_factory=list, description="accepted X-API-Key values; empty: no authentication"
     )
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    cors_public_reads: bool = Field(default=True, description=(
+        "without cors_origins: GET and HEAD readable from any origin (Access-Control-Allow-Origin: *)"))
     max_manifest_tiles: int = Field(default=4096, ge=1, le=1_000_000)
     max_satellites: int = Field(default=200, ge=1, le=10_000)
     max_batch_epochs: int = Field(default=3600, ge=1, le=1_000_000)

@@ -67,6 +67,11 @@ def register(subparsers: Any) -> None:
     s.add_argument("--lat", type=float, required=True, help="latitude [deg]")
     s.add_argument("--lon", type=float, required=True, help="longitude [deg]")
     s.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    s.add_argument("--format", choices=("table", "csv"), default="table",
+                   help="table (for reading; left out with -q) or csv: az_deg,el_deg,dist_m, one row per azimuth "
+                   "bin, dist_m empty for open sky (a horizon mask for QGIS, RTK base stations, …)")
+    s.add_argument("-o", "--output", default="-", metavar="FILE",
+                   help="where the table or CSV goes (default '-': standard output)")
     s.add_argument("--plot", metavar="FILE.png",
                    help="write a polar sky plot (centre = zenith, north up); '-': the PNG on standard output")
     s.set_defaults(handler=_skymask)
@@ -238,7 +243,8 @@ def sky_plot(result: dict[str, Any], path: Any = None, *, ax: Any = None) -> Any
 def _skymask(args: argparse.Namespace) -> int:
     from shadowmatch.cli.stdio import claim_stdout, input_path, output
 
-    plot_to_stdout = claim_stdout(args, args.plot)
+    claim_stdout(args, args.plot, args.output if args.format == "csv" else None)  # refuses two outputs on stdout
+    plot_to_stdout = args.plot is not None and args.plot == "-"
     res = nearest_boundary(str(input_path(args.archive, suffix=".pmtiles")), args.lat, args.lon)
     if args.plot:
         with output(args.plot, "wb") as f:
@@ -249,15 +255,24 @@ def _skymask(args: argparse.Namespace) -> int:
         json.dump(res, sys.stdout)
         sys.stdout.write("\n")
         return 0
-    out = sys.stdout
-    out.write(
-        f"grid point {res['lat_deg']:.7f}, {res['lon_deg']:.7f} (tile {res['tile']}, point {res['point_index']}, "
-        f"{res['query_dist_m']:.2f} m from the query), ground {res['ground_h_m']:.2f} m, "
-        f"{res['height_above_ground_m']:.2f} m above it\n"
-    )
-    out.write(f"{'az_deg':>8} {'el_deg':>8} {'dist_m':>10}\n")
-    for a, e, d in zip(res["az_deg"], res["el_deg"], res["dist_m"], strict=True):
-        out.write(f"{a:8.2f} {e:8.3f} {'open sky' if d is None else f'{d:10.2f}':>10}\n")
-    if args.plot and not getattr(args, "quiet", False):
-        out.write(f"sky plot written to {os.path.abspath(args.plot)}\n")
+    quiet = bool(getattr(args, "quiet", False))
+    where = (f"grid point {res['lat_deg']:.7f}, {res['lon_deg']:.7f} (tile {res['tile']}, point {res['point_index']}, "
+             f"{res['query_dist_m']:.2f} m from the query), ground {res['ground_h_m']:.2f} m, "
+             f"{res['height_above_ground_m']:.2f} m above it")
+    rows = list(zip(res["az_deg"], res["el_deg"], res["dist_m"], strict=True))
+    if args.format == "csv":  # data: written even with -q; what it is goes to stderr
+        with output(args.output) as out:
+            out.write("az_deg,el_deg,dist_m\n")
+            for a, e, d in rows:
+                out.write(f"{a:.4f},{e:.4f},{'' if d is None else f'{d:.3f}'}\n")
+        if not quiet:
+            print(f"{where}; {len(rows)} azimuth bins", file=sys.stderr)
+    elif not quiet or args.output != "-":  # the table is for reading: -q leaves it out on the terminal
+        with output(args.output) as out:
+            out.write(where + "\n")
+            out.write(f"{'az_deg':>8} {'el_deg':>8} {'dist_m':>10}\n")
+            for a, e, d in rows:
+                out.write(f"{a:8.2f} {e:8.3f} {'open sky' if d is None else f'{d:10.2f}':>10}\n")
+    if args.plot and not quiet:
+        print(f"sky plot written to {os.path.abspath(args.plot)}", file=sys.stderr if args.output == "-" else sys.stdout)
     return 0
