@@ -18,6 +18,7 @@ Screenshots: ``test-artifacts/viewer/street-landing.png``, ``street-drive.png``,
 from __future__ import annotations
 
 import http.server
+import itertools
 import io
 import json
 import math
@@ -286,7 +287,7 @@ def _ring_wall_crossings(fixes: list[Fix]) -> list[tuple[float, float]]:
         if ring is None:
             continue
         enu = [geodetic_to_enu(la, lo, 0.0, LAT0, LON0, 0.0)[:2] for lo, la in ring]
-        for (e1, n1), (e2, n2) in zip(enu, enu[1:], strict=False):
+        for (e1, n1), (e2, n2) in itertools.pairwise(enu):
             for wall_e, n_lo, n_hi in spans:
                 if (e1 - wall_e) * (e2 - wall_e) < 0:
                     t = (wall_e - e1) / (e2 - e1)
