@@ -18,8 +18,8 @@ Screenshots: ``test-artifacts/viewer/street-landing.png``, ``street-drive.png``,
 from __future__ import annotations
 
 import http.server
-import itertools
 import io
+import itertools
 import json
 import math
 import os
