@@ -2,27 +2,20 @@
 # shadowmatch images. Build from the repository root:
 #   docker build -f docker/Dockerfile --target api -t shadowmatch-api .
 #   docker build -f docker/Dockerfile --target worker -t shadowmatch-worker .
-# Stages: viewer (npm: the web viewer and the /docs assets), builder (wheels: the api's from core/ + server/, the
-# worker's from core/ + worker/), worker (builds archives), api (serves them; last stage, so the default target).
-# Runtime stages install from the builder's wheels only (no compilers, no index) into /opt/venv, then drop pip; the
-# api image holds no worker dependency (numba, trimesh, shapely, dask, scipy, ...).
+# Stages: builder (wheels: the api's from core/ + server/, the worker's from core/ + worker/), worker (builds
+# archives), api (serves them; last stage, so the default target). The viewer and /docs assets are committed in
+# the server's package (server/shadowmatch/server/static, docs/viewer.md): no Node.js stage. Runtime stages
+# install from the builder's wheels only (no compilers, no index) into /opt/venv through a bind mount of the
+# builder's wheel folder (no layer keeps the wheels), then drop pip; the api image holds no worker dependency
+# (numba, trimesh, shapely, dask, scipy, ...).
 #
-# Bases are pinned by digest (docs/deploy.md says how to refresh the pins). CI, which cannot pull from a
-# registry, builds Debian bookworm bases with mmdebstrap and passes them in (.ci/container):
-#   podman build --build-arg BASE=localhost/shadowmatch-base:bookworm --build-arg NODE_BASE=... .
-# Any base works that has python3 with venv (BASE) or node >= 18 with npm (NODE_BASE), useradd and groupadd.
+# The base is pinned by digest (docs/deploy.md says how to refresh and check the pin). CI, which cannot pull from
+# a registry, builds a Debian bookworm base with mmdebstrap and passes it in (.ci/container):
+#   podman build --build-arg BASE=localhost/shadowmatch-base:bookworm --build-arg REVISION=$(git rev-parse HEAD) .
+# Any base works that has python3 with venv, useradd and groupadd.
 ARG BASE=python:3.11-slim@sha256:a630a63cdb314e2d138a2fca3e375e319e8568346ffafac5b980f888630ac4f1
-ARG NODE_BASE=node:20-bookworm-slim@sha256:2cf067cfed83d5ea958367df9f966191a942351a2df77d6f0193e162b5febfc0
-
-FROM ${NODE_BASE} AS viewer
-WORKDIR /src/js
-COPY js/package.json js/package-lock.json ./
-COPY js/tileformat/package.json tileformat/
-COPY js/viewer/package.json viewer/
-# --ignore-scripts: nothing the build needs runs at install (esbuild's binary comes as a package)
-RUN npm ci --ignore-scripts --no-audit --no-fund
-COPY js/ ./
-RUN node viewer/build.mjs --out /static
+ARG VERSION=0.1.0
+ARG REVISION=unknown
 
 FROM ${BASE} AS builder
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 \
@@ -31,12 +24,23 @@ WORKDIR /src
 COPY core ./core
 COPY server ./server
 COPY worker ./worker
-COPY --from=viewer /static ./server/shadowmatch/server/static
-RUN python3 -m venv /opt/build \
+RUN test -f server/shadowmatch/server/static/viewer/viewer.js \
+    && python3 -m venv /opt/build \
     && /opt/build/bin/pip wheel --wheel-dir /wheels/api ./core ./server \
     && /opt/build/bin/pip wheel --wheel-dir /wheels/worker "./core[crs]" ./worker
 
 FROM ${BASE} AS worker
+ARG BASE
+ARG VERSION
+ARG REVISION
+LABEL org.opencontainers.image.title="shadowmatch-worker" \
+      org.opencontainers.image.description="GNSS shadow matching: builds skymask archives (PMTiles) from 3D city models" \
+      org.opencontainers.image.version="${VERSION}" \
+      org.opencontainers.image.revision="${REVISION}" \
+      org.opencontainers.image.licenses="Apache-2.0" \
+      org.opencontainers.image.vendor="shadowmatch developers" \
+      org.opencontainers.image.documentation="https://example.invalid/shadowmatch/docs" \
+      org.opencontainers.image.base.name="${BASE}"
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
@@ -46,16 +50,26 @@ RUN groupadd --system --gid 10001 shadowmatch \
        --shell /usr/sbin/nologin shadowmatch \
     && mkdir /data \
     && chown shadowmatch:shadowmatch /data
-COPY --from=builder /wheels/worker /wheels
-RUN python3 -m venv /opt/venv \
+RUN --mount=type=bind,from=builder,source=/wheels/worker,target=/wheels \
+    python3 -m venv /opt/venv \
     && /opt/venv/bin/pip install --no-cache-dir --no-index --find-links=/wheels "shadowmatch-worker==0.1.0" \
-    && /opt/venv/bin/pip uninstall --yes --quiet pip \
-    && rm -rf /wheels
+    && /opt/venv/bin/pip uninstall --yes --quiet pip
 WORKDIR /data
 USER 10001:10001
 CMD ["shadowmatch", "build", "--synthetic", "--no-progress", "-o", "/data/city.pmtiles"]
 
 FROM ${BASE} AS api
+ARG BASE
+ARG VERSION
+ARG REVISION
+LABEL org.opencontainers.image.title="shadowmatch-api" \
+      org.opencontainers.image.description="GNSS shadow matching: serves skymask tiles, the viewer and /v1/match over HTTP" \
+      org.opencontainers.image.version="${VERSION}" \
+      org.opencontainers.image.revision="${REVISION}" \
+      org.opencontainers.image.licenses="Apache-2.0" \
+      org.opencontainers.image.vendor="shadowmatch developers" \
+      org.opencontainers.image.documentation="https://example.invalid/shadowmatch/docs" \
+      org.opencontainers.image.base.name="${BASE}"
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
@@ -65,11 +79,10 @@ RUN groupadd --system --gid 10001 shadowmatch \
        --shell /usr/sbin/nologin shadowmatch \
     && mkdir /data \
     && chown shadowmatch:shadowmatch /data
-COPY --from=builder /wheels/api /wheels
-RUN python3 -m venv /opt/venv \
+RUN --mount=type=bind,from=builder,source=/wheels/api,target=/wheels \
+    python3 -m venv /opt/venv \
     && /opt/venv/bin/pip install --no-cache-dir --no-index --find-links=/wheels "shadowmatch-server==0.1.0" \
-    && /opt/venv/bin/pip uninstall --yes --quiet pip setuptools \
-    && rm -rf /wheels
+    && /opt/venv/bin/pip uninstall --yes --quiet pip setuptools
 # Settings (docs/api.md): archives, bind address and port; override at run time with -e. One worker process
 # per container (docs/deploy.md): scale containers, not processes.
 ENV SHADOWMATCH_ARCHIVES=/data/city.pmtiles \

@@ -198,3 +198,19 @@ def test_worker_image_has_the_builder(worker_image: Mounted, capsys: pytest.Capt
     assert r.returncode == 0 and "--synthetic" in r.stdout, r.stderr
     with capsys.disabled():
         print(f"\nworker image {worker_image.image}: {worker_image.size_bytes / 1e6:.1f} MB, {len(dists)} distributions")
+
+
+def test_images_keep_no_wheel_layer_and_carry_oci_labels(api_image: Mounted, worker_image: Mounted) -> None:
+    """The wheels came in through a bind mount (no layer holds them, none is left in the filesystem), and the
+    OCI labels are set."""
+    for img, title in ((api_image, "shadowmatch-api"), (worker_image, "shadowmatch-worker")):
+        history = json.loads(_podman("history", "--format", "json", img.image))
+        created = [str(h.get("CreatedBy") or h.get("created_by") or "") for h in history]
+        assert not any("COPY" in c and "/wheels" in c for c in created), created
+        assert not (img.root / "wheels").exists() or not any((img.root / "wheels").iterdir())
+        labels = img.config.get("Labels") or {}
+        assert labels.get("org.opencontainers.image.title") == title, labels
+        assert labels.get("org.opencontainers.image.licenses") == "Apache-2.0"
+        assert labels.get("org.opencontainers.image.version") == "0.1.0"
+        assert labels.get("org.opencontainers.image.revision") not in (None, "")
+        assert labels.get("org.opencontainers.image.base.name")

@@ -105,20 +105,25 @@ def global_args(text: str) -> dict[str, str]:
 
 def test_dockerfile_shape(dockerfile: dict[str, list[tuple[str, str]]]) -> None:
     names = list(dockerfile)
-    assert names == ["viewer", "builder", "worker", "api"], names  # api last: the default target
+    assert names == ["builder", "worker", "api"], names  # api last: the default target; no Node.js stage
     args = global_args(DOCKERFILE.read_text())
-    # the bases users get are pinned by digest; CI passes its own (.ci/container)
+    # the base users get is pinned by digest; CI passes its own (.ci/container)
     assert re.fullmatch(r"python:3\.11-slim@sha256:[0-9a-f]{64}", args["BASE"]), args
-    assert re.fullmatch(r"node:20-bookworm-slim@sha256:[0-9a-f]{64}", args["NODE_BASE"]), args
-    assert one(dockerfile["viewer"], "FROM").split()[0] == "${NODE_BASE}"
+    assert "NODE_BASE" not in args
     for name in ("builder", "worker", "api"):
         assert one(dockerfile[name], "FROM").split()[0] == "${BASE}"
     for name in ("worker", "api"):
         st = dockerfile[name]
         user = one(st, "USER")
         assert user.split(":")[0] not in ("0", "root"), user
-        assert any(i == "COPY" and "--from=builder" in r for i, r in st)
+        # the wheels come in through a bind mount of the builder's folder: no COPY layer keeps them in the image
+        installs = [r for i, r in st if i == "RUN" and "pip install" in r]
+        assert installs and all(r.startswith("--mount=type=bind,from=builder,source=/wheels/") for r in installs)
+        assert not any(i == "COPY" and "--from=builder" in r and "/wheels" in r for i, r in st)
         assert "/opt/venv/bin" in env_of(st)["PATH"]
+        labels = " ".join(r for i, r in st if i == "LABEL")
+        for key in ("title", "description", "version", "revision", "licenses", "base.name"):
+            assert f"org.opencontainers.image.{key}=" in labels, key
     api = dockerfile["api"]
     cmd = json.loads(one(api, "CMD"))  # exec form: a JSON array
     assert cmd[:2] == ["shadowmatch", "serve"]
@@ -133,14 +138,16 @@ def test_dockerfile_shape(dockerfile: dict[str, list[tuple[str, str]]]) -> None:
     # the api's wheels are built from core/ and server/ only: no worker dependency can reach the image
     builder_runs = " ".join(r for i, r in dockerfile["builder"] if i == "RUN")
     assert "--wheel-dir /wheels/api ./core ./server &&" in builder_runs
-    assert any(i == "COPY" and r.startswith("--from=builder /wheels/api ") for i, r in api)
-    assert any(i == "COPY" and r.startswith("--from=viewer /static ") for i, r in dockerfile["builder"])
+    assert any(i == "RUN" and r.startswith("--mount=type=bind,from=builder,source=/wheels/api,") for i, r in api)
+    # the viewer's committed build goes into the server's wheel (checked in the builder)
+    assert "server/shadowmatch/server/static/viewer/viewer.js" in builder_runs
 
 
 def test_dockerignore_keeps_local_builds_out() -> None:
     ignored = (REPO / ".dockerignore").read_text().split()
-    for pattern in ("**/node_modules", "**/.venv", "server/shadowmatch/server/static", ".git"):
+    for pattern in ("**/node_modules", "**/.venv", ".git"):
         assert pattern in ignored
+    assert "server/shadowmatch/server/static" not in ignored  # the committed viewer build is a source
 
 
 def test_one_worker_per_container_everywhere(dockerfile: dict[str, list[tuple[str, str]]]) -> None:

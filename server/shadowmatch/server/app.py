@@ -39,7 +39,7 @@ from shadowmatch.core.wire import (
     TILE_PATH,
 )
 from shadowmatch.server.conventions import HttpConventions, JsonGzip
-from shadowmatch.server.datasets import DatasetRegistry
+from shadowmatch.server.datasets import ArchiveWatcher, DatasetRegistry
 from shadowmatch.server.errors import install_exception_handlers
 from shadowmatch.server.fastpath import TileFastPath
 from shadowmatch.server.metrics import Metrics
@@ -88,6 +88,28 @@ class ShadowMatchAPI(FastAPI):
             await self.front(scope, receive, send)
 
 
+def _on_sighup(datasets: DatasetRegistry) -> Callable[[], None] | None:
+    """Reload the archives on SIGHUP (in a thread: verifying a replaced archive takes a while). Only where the
+    event loop runs in the main thread (uvicorn, granian's workers); returns the function that removes it."""
+    import asyncio
+    import signal
+    import threading
+
+    if not hasattr(signal, "SIGHUP") or threading.current_thread() is not threading.main_thread():
+        return None
+    loop = asyncio.get_running_loop()
+
+    def on_hup() -> None:
+        log.info("SIGHUP: reloading the archives")
+        loop.run_in_executor(None, datasets.reload)
+
+    try:
+        loop.add_signal_handler(signal.SIGHUP, on_hup)
+    except (NotImplementedError, RuntimeError, ValueError):
+        return None
+    return lambda: loop.remove_signal_handler(signal.SIGHUP)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A configured app. Opens (and, by default, verifies) every archive in ``settings.archives``."""
     settings = settings if settings is not None else Settings()
@@ -95,7 +117,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     if settings.verify == "startup":
         for ds in datasets:
             ds.verify()
-    metrics = Metrics(datasets.readers)
+    metrics = Metrics(datasets.readers, reloads=lambda: datasets.reloads)
     state = ServerState(
         settings=settings,
         datasets=datasets,
@@ -109,9 +131,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         datasets.reopen()  # a no-op the first time; after a shutdown, the archives it closed
         log.info("serving %d datasets: %s", len(datasets), ", ".join(datasets.ids()) or "none")
+        watcher = ArchiveWatcher(datasets, settings.reload_interval_s).start()
+        hup = _on_sighup(datasets)
         try:
             yield
         finally:
+            if hup is not None:
+                hup()
+            watcher.stop()
             datasets.close()
 
     app = ShadowMatchAPI(

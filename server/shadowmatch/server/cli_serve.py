@@ -26,8 +26,10 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "serve",
         help="serve archives over HTTP (tiles, TileJSON, /v1/match)",
-        description="Serve skymask archives over HTTP. ARCHIVE is a path (dataset id = file stem) or id=path; "
-        "without any, SHADOWMATCH_ARCHIVES is used. Other settings: SHADOWMATCH_* variables (docs/api.md).",
+        description="Serve skymask archives over HTTP. ARCHIVE is a path (dataset id = file stem), id=path, a "
+        "folder (every *.pmtiles in it) or a URL; without any, SHADOWMATCH_ARCHIVES is used. A replaced or added "
+        "archive is picked up without a restart (SIGHUP, and a look at the files every --reload-interval-s). "
+        "Other settings: SHADOWMATCH_* variables (docs/api.md).",
     )
     p.add_argument("archives", nargs="*", metavar="ARCHIVE", help="archive path or id=path")
     p.add_argument("--host", default=None, help="address to bind (default $SHADOWMATCH_HOST or 127.0.0.1)")
@@ -43,6 +45,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-access-log", action="store_true", help="no log line per request")
     p.add_argument("--server", choices=["uvicorn", "granian"], default=None,
                    help="ASGI server (default $SHADOWMATCH_SERVER or uvicorn; granian needs the granian package)")
+    p.add_argument("--reload-interval-s", type=float, default=None,
+                   help="look for replaced or added archives every this many seconds (default 2; 0: on SIGHUP only)")
     p.add_argument("--basemap", default=None, metavar="URL",
                    help="the viewer's basemap: a MapLibre style URL (*.json), a raster tile URL ({z}/{x}/{y}) or "
                    "a PMTiles archive URL (default $SHADOWMATCH_BASEMAP; none: nothing from a CDN)")
@@ -61,7 +65,7 @@ def _serve(args: argparse.Namespace) -> int:
     overrides: dict[str, Any] = {}
     if args.archives:
         overrides["archives"] = list(args.archives)
-    for name in ("host", "port", "workers", "verify", "log_format", "server", "basemap"):  # options given: Settings fields
+    for name in ("host", "port", "workers", "verify", "log_format", "server", "basemap", "reload_interval_s"):  # options given: Settings fields
         if getattr(args, name) is not None:
             overrides[name] = getattr(args, name)
     if args.no_access_log:
@@ -81,8 +85,9 @@ def _serve(args: argparse.Namespace) -> int:
     if not settings.archives:
         raise InputError("no archives to serve: give ARCHIVE paths or set SHADOWMATCH_ARCHIVES")
     for spec in settings.archive_specs():
-        if not spec.is_url and not spec.path.is_file():
-            raise InputError(f"archive {spec.path} (dataset {spec.id!r}) does not exist")
+        if not spec.is_url and not (spec.path.is_file() or spec.path.is_dir()):
+            raise InputError(f"archive {spec.path} (dataset {spec.id!r}) does not exist (give a .pmtiles file, "
+                             "a folder of them, or a URL)")
 
     configure_logging(level=logging.INFO, as_json=settings.log_format == "json")
     env = {
@@ -91,6 +96,7 @@ def _serve(args: argparse.Namespace) -> int:
         "SHADOWMATCH_LOG_FORMAT": settings.log_format,
         "SHADOWMATCH_ACCESS_LOG": "true" if settings.access_log else "false",
         "SHADOWMATCH_READ_TIMEOUT_S": repr(settings.read_timeout_s),
+        "SHADOWMATCH_RELOAD_INTERVAL_S": repr(settings.reload_interval_s),
     }
     if settings.basemap:
         env["SHADOWMATCH_BASEMAP"] = settings.basemap

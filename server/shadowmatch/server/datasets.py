@@ -1,14 +1,26 @@
 """The served datasets: archives opened once (memory-mapped, or by URL through :mod:`shadowmatch.server.remote`),
 looked up by id in a dict.
 
-Dataset ids come only from the configuration (file stem or ``id=path``); a request's id is a dict key
-and is never joined into a path, so no request can reach a file outside the configured archives.
+Dataset ids come only from the configuration (file stem or ``id=path``; for a configured *folder*, the stems
+of the ``*.pmtiles`` files in it); a request's id is a dict key and is never joined into a path, so no request
+can reach a file outside the configured archives.
+
+**Hot reload** (:meth:`DatasetRegistry.reload`, called on ``SIGHUP`` and by :class:`ArchiveWatcher` every
+``SHADOWMATCH_RELOAD_INTERVAL_S``): an archive file that was replaced (another inode, size or mtime) is opened
+and verified anew and swapped in; a ``*.pmtiles`` file new in a configured folder is added, one gone from it
+removed. A replacement that does not open or has corrupt tiles is refused (the old archive goes on being served,
+and the failure is logged and counted). Tile ETags are content hashes and TileJSON carries the new ``build_id``,
+so every ETag of a replaced archive changes. Replace archives by renaming a finished file over the old one
+(``mv``, ``os.replace``): an archive is memory-mapped, and a file truncated and rewritten in place under a
+running server can fail its reads. Readers swapped out are closed after :data:`RETIRE_AFTER_S`, when no request
+can still be reading them.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,11 +36,24 @@ from shadowmatch.server.errors import BadRequestError, DatasetNotFoundError
 from shadowmatch.server.remote import open_source
 from shadowmatch.server.settings import ArchiveSpec, Settings
 
-__all__ = ["Dataset", "DatasetRegistry"]
+__all__ = ["RETIRE_AFTER_S", "ArchiveWatcher", "Dataset", "DatasetRegistry"]
 
 log = logging.getLogger("shadowmatch.server")
 
 _MAX_PROBLEMS = 20
+RETIRE_AFTER_S = 120.0
+"""A reader replaced by a reload is closed this long after (requests in flight may still read it)."""
+
+StatKey = tuple[int, int, int]
+
+
+def _stat_key(path: Path) -> StatKey | None:
+    """(inode, size, mtime [ns]) of a file, None if it is not there."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_ino, st.st_size, st.st_mtime_ns)
 
 
 @dataclass
@@ -41,6 +66,10 @@ class Dataset:
     verified: bool = False
     n_corrupt: int = 0
     problems: list[str] = field(default_factory=list)
+    stat_key: StatKey | None = None
+    """The file's (inode, size, mtime) when it was opened (None for a URL): a change means it was replaced."""
+    folder: Path | None = None
+    """The configured folder it was found in (None: configured by its own path or URL)."""
     _info: dict[TileId, tuple[int, str]] = field(default_factory=dict, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
@@ -136,19 +165,40 @@ class Dataset:
 
 
 class DatasetRegistry:
-    """Opens the configured archives; ``get(id)`` looks one up (404 for an unknown id)."""
+    """Opens the configured archives; ``get(id)`` looks one up (404 for an unknown id); :meth:`reload` picks up
+    replaced, added and removed archives (see the module)."""
 
     def __init__(self, specs: list[ArchiveSpec], *, cache_tiles: int = 64, settings: Settings | None = None) -> None:
         self._by_id: dict[str, Dataset] = {}
         self._cache_tiles = cache_tiles
         self._settings = settings
+        self._folders: list[Path] = []
+        self._retired: list[tuple[float, ArchiveReader]] = []
+        self._reload_lock = threading.Lock()
+        self._refused: dict[str, StatKey | None] = {}
+        self.generation = 0
+        """Incremented by every reload that changed something (caches keyed by dataset id compare it)."""
+        self.reloads: dict[str, int] = {"added": 0, "replaced": 0, "removed": 0, "refused": 0}
         try:
             for spec in specs:
+                if not spec.is_url and spec.path.is_dir():
+                    folder = spec.path.resolve()
+                    self._folders.append(folder)
+                    for f in sorted(folder.glob("*.pmtiles")):
+                        if f.stem in self._by_id:
+                            log.warning("%s: dataset id %r is served already; this file is left out", f, f.stem)
+                            continue
+                        self._by_id[f.stem] = self._dataset(f.stem, f.resolve(), folder)
+                    continue
                 where: Path | str = spec.location if spec.is_url else spec.path.resolve()
-                self._by_id[spec.id] = Dataset(spec.id, where, self._open(where))
+                self._by_id[spec.id] = self._dataset(spec.id, where, None)
         except BaseException:
             self.close()
             raise
+
+    def _dataset(self, ident: str, where: Path | str, folder: Path | None) -> Dataset:
+        key = _stat_key(where) if isinstance(where, Path) else None
+        return Dataset(ident, where, self._open(where), stat_key=key, folder=folder)
 
     def _open(self, where: Path | str) -> ArchiveReader:
         st = self._settings
@@ -198,6 +248,95 @@ class DatasetRegistry:
             + (", ".join(self._by_id) or "none")
         )
 
+    @property
+    def folders(self) -> list[Path]:
+        """The configured folders whose ``*.pmtiles`` files are served."""
+        return list(self._folders)
+
+    def _candidate(self, ident: str, path: Path, folder: Path | None) -> Dataset | None:
+        """A freshly opened (and, with ``verify='startup'``, verified) dataset, or None when it does not open
+        or has corrupt tiles (logged once per version of the file)."""
+        key = _stat_key(path)
+        if self._refused.get(ident) == key:
+            return None
+        try:
+            ds = self._dataset(ident, path, folder)
+        except Exception as exc:  # a half-written or foreign file: keep what is served
+            log.error("reload: %s (dataset %s) does not open: %s; still serving the previous one", path, ident, exc)
+            self._refused[ident] = key
+            return None
+        if self._settings is None or self._settings.verify == "startup":
+            ds.verify()
+            if ds.n_corrupt:
+                log.error("reload: %s (dataset %s) has %d corrupt tiles; still serving the previous one",
+                          path, ident, ds.n_corrupt)
+                ds.reader.close()
+                self._refused[ident] = key
+                return None
+        self._refused.pop(ident, None)
+        return ds
+
+    def _retire(self, reader: ArchiveReader) -> None:
+        self._retired.append((time.monotonic(), reader))
+
+    def _close_retired(self, older_than_s: float = RETIRE_AFTER_S) -> None:
+        now = time.monotonic()
+        keep = []
+        for t, reader in self._retired:
+            if now - t >= older_than_s:
+                reader.close()
+            else:
+                keep.append((t, reader))
+        self._retired = keep
+
+    def reload(self) -> dict[str, list[str]]:
+        """Look at the files again: replaced archives reopened, new files of the configured folders added, files
+        gone from them removed. Returns the ids per change (``added``, ``replaced``, ``removed``, ``refused``).
+        Thread-safe; requests keep being answered meanwhile (the dict is swapped whole)."""
+        with self._reload_lock:
+            self._close_retired()
+            changes: dict[str, list[str]] = {"added": [], "replaced": [], "removed": [], "refused": []}
+            by_id = dict(self._by_id)
+            for ds in list(by_id.values()):
+                if not isinstance(ds.path, Path):
+                    continue  # by URL: nothing to watch
+                key = _stat_key(ds.path)
+                if key == ds.stat_key:
+                    continue
+                if key is None:
+                    if ds.folder is not None:  # gone from its folder: no longer served
+                        del by_id[ds.id]
+                        self._retire(ds.reader)
+                        changes["removed"].append(ds.id)
+                    continue  # a configured file that vanished: the open one goes on being served
+                if self._refused.get(ds.id) == key:
+                    continue  # refused already (and logged): wait for the next version of the file
+                new = self._candidate(ds.id, ds.path, ds.folder)
+                if new is None:
+                    changes["refused"].append(ds.id)
+                    continue
+                by_id[ds.id] = new
+                self._retire(ds.reader)
+                changes["replaced"].append(ds.id)
+            for folder in self._folders:
+                for f in sorted(folder.glob("*.pmtiles")):
+                    if f.stem in by_id or self._refused.get(f.stem, ()) == _stat_key(f):
+                        continue
+                    new = self._candidate(f.stem, f.resolve(), folder)
+                    if new is None:
+                        changes["refused"].append(f.stem)
+                        continue
+                    by_id[f.stem] = new
+                    changes["added"].append(f.stem)
+            changed = changes["added"] or changes["replaced"] or changes["removed"]
+            if changed:
+                self._by_id = by_id
+                self.generation += 1
+                log.info("archives reloaded: %s", "; ".join(f"{k} {', '.join(v)}" for k, v in changes.items() if v))
+            for k, v in changes.items():
+                self.reloads[k] += len(v)
+            return changes
+
     def reopen(self) -> None:
         """Open again the archives :meth:`close` closed (an app whose lifespan starts a second time, as test
         clients do); verification results are kept."""
@@ -208,3 +347,34 @@ class DatasetRegistry:
     def close(self) -> None:
         for d in self._by_id.values():
             d.reader.close()
+        self._close_retired(older_than_s=0.0)
+
+
+class ArchiveWatcher:
+    """Calls :meth:`DatasetRegistry.reload` every ``interval_s`` in a daemon thread (a directory watch by
+    polling: it works on every file system, network mounts included, and costs a few ``stat`` calls)."""
+
+    def __init__(self, registry: DatasetRegistry, interval_s: float) -> None:
+        self.registry = registry
+        self.interval_s = interval_s
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> ArchiveWatcher:
+        if self.interval_s > 0 and self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="shadowmatch-archive-watch", daemon=True)
+            self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            try:
+                self.registry.reload()
+            except Exception:  # never let the watch die: log and go on
+                log.exception("archive reload failed")
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+            self._thread = None

@@ -60,10 +60,17 @@ class TileFastPath:
         self._targets: dict[str, tuple[Dataset, TileId] | None] = {}
         self._headers: dict[tuple[str, TileId], tuple[str, list[tuple[bytes, bytes]], list[tuple[bytes, bytes]]]] = {}
         self._payloads: dict[tuple[str, TileId], bytes] = {}  # the raw path's recent payloads (no copy per GET)
+        self._generation = 0  # the datasets' generation the memo belongs to
         self._payload_bytes = 0
 
     def _target(self, path: str) -> tuple[Dataset, TileId] | None:
         """The dataset and tile a tile path names, if it is one the fast path may answer (memoised)."""
+        if self._generation != self.st.datasets.generation:  # archives reloaded: every memo may be stale
+            self._targets.clear()
+            self._headers.clear()
+            self._payloads.clear()
+            self._payload_bytes = 0
+            self._generation = self.st.datasets.generation
         try:
             return self._targets[path]
         except KeyError:

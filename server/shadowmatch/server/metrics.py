@@ -52,6 +52,20 @@ class _CacheCollector(Collector):
         yield n_tiles
 
 
+class _ReloadCollector(Collector):
+    """Archives added, replaced, removed and refused by hot reloads (``DatasetRegistry.reloads``)."""
+
+    def __init__(self, source: Callable[[], dict[str, int]]) -> None:
+        self._source = source
+
+    def collect(self) -> Iterator[Any]:
+        c = CounterMetricFamily("shadowmatch_archive_reloads", "archives changed by hot reloads, by change",
+                                labels=["change"])
+        for change, n in sorted(self._source().items()):
+            c.add_metric([change], float(n))
+        yield c
+
+
 def _build_info() -> dict[str, str]:
     import platform
     from importlib import metadata
@@ -77,7 +91,8 @@ def _build_info() -> dict[str, str]:
 class Metrics:
     """The app's metrics. ``datasets`` gives (id, ArchiveReader) pairs for the cache collector."""
 
-    def __init__(self, datasets: Callable[[], Iterable[tuple[str, Any]]]) -> None:
+    def __init__(self, datasets: Callable[[], Iterable[tuple[str, Any]]],
+                 reloads: Callable[[], dict[str, int]] | None = None) -> None:
         r = self.registry = CollectorRegistry(auto_describe=True)
         self.requests = Counter(
             "shadowmatch_http_requests", "HTTP requests by route template and status",
@@ -102,6 +117,8 @@ class Metrics:
         )
         self.rate_limited = Counter("shadowmatch_rate_limited", "requests refused by the rate limit", registry=r)
         r.register(_CacheCollector(datasets))
+        if reloads is not None:
+            r.register(_ReloadCollector(reloads))
         # the process (CPU, resident and virtual memory, open files, start time), the Python runtime and its
         # garbage collector, from prometheus_client's own collectors; and what is running (build info)
         for collector in (PROCESS_COLLECTOR, PLATFORM_COLLECTOR, GC_COLLECTOR):

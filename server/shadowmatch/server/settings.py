@@ -163,6 +163,9 @@ class Settings(BaseSettings):
     static_dir: Path | None = Field(
         default=None, description="built viewer and /docs assets (js/viewer/build.mjs); default: the package's static/"
     )
+    reload_interval_s: float = Field(default=2.0, ge=0.0, le=86400.0, allow_inf_nan=False, description=(
+        "how often the archives' files and folders are looked at for replaced, added or removed archives [s]; "
+        "0: only on SIGHUP"))
     basemap: str | None = Field(default=None, description=(
         "the viewer's basemap: a MapLibre style URL (*.json), a raster tile URL template ({z}/{x}/{y}) or a "
         "raster PMTiles archive (pmtiles://URL or *.pmtiles); none by default (nothing is loaded from a CDN)"))
