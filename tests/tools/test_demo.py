@@ -163,3 +163,19 @@ def test_demo_serve_keeps_the_viewer_up(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
+
+
+def test_text_table_fits_a_terminal() -> None:
+    """Ten methods side by side were 150 characters wide: the text table comes in blocks of ≤ 100."""
+    from shadowmatch.evaluation.tables import TEXT_WIDTH, results_table
+
+    stats = {"n_epochs": 10, "n_fixes": 9, "n_fallback": 1, "with_fallback": True, "availability": 0.9,
+             "horizontal": {"mean_abs_m": 1.0, "rms_m": 1.2, "p50_m": 0.9, "p95_m": 2.0},
+             "along": {"mean_abs_m": 1.0, "rms_m": 1.2, "p50_m": 0.9, "p95_m": 2.0},
+             "cross": {"mean_abs_m": 1.0, "rms_m": 1.2, "p50_m": 0.9, "p95_m": 2.0},
+             "success_cross": {f"le_{k}m": 0.5 for k in range(1, 6)}, "ms_per_epoch": 3.0}
+    labels = ["conventional", "SS22", "SS23", "SS32", "SS33", "prob", "GN", "prob+grid", "prob+PF", "prob+smoother"]
+    text = results_table({lab: stats for lab in labels}, caption="c")
+    assert max(len(line) for line in text.splitlines()) <= TEXT_WIDTH
+    assert all(lab in text for lab in labels)
+    assert text.count("|cross| ≤ 5 m (correct side) [%]") == 2  # two blocks, each with every metric

@@ -148,7 +148,7 @@ def plot_cross_cdf(errors: Mapping[str, Any], path: str | Path | None = None, *,
     ax.set_xlabel("|cross-street error| [m]")
     ax.set_ylabel("epochs within [%]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # off the curves
     ax.set_title(title or "cross-street error, cumulative")
     return _finish(fig, path, own)
 
@@ -170,6 +170,7 @@ def plot_success_bars(results: Mapping[str, Mapping[str, Any]], path: str | Path
     ax.set_ylabel("epochs with |cross-street error| within [%]")
     ax.set_ylim(0, 100)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=7, ncol=min(4, len(labels)))
+    # the legend beside the axes, where no bar can be under it
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.set_title(title or "cross-street success rates")
     return _finish(fig, path, own)

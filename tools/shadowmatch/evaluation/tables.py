@@ -318,10 +318,23 @@ def results_table(results: Mapping[str, Mapping[str, Any]], *, caption: str = ""
         return "\n".join(out)
     w0 = max(len(name) for name, _ in rows) + 1
     widths = [max(8, len(lab), *(len(c[i]) for _, c in rows)) + 2 for i, lab in enumerate(labels)]
-    head = " " * w0 + "".join(f"{lab:>{w}s}" for lab, w in zip(labels, widths, strict=True))
-    out = [*_wrap(cap, len(head)), "", head, "-" * len(head)]
-    out += [f"{name:{w0}s}" + "".join(f"{c:>{w}s}" for c, w in zip(cells, widths, strict=True)) for name, cells in rows]
+    # columns in blocks that fit TEXT_WIDTH (a terminal), the metric names repeated in each block
+    blocks: list[list[int]] = [[]]
+    for i, w in enumerate(widths):
+        if blocks[-1] and w0 + sum(widths[j] for j in blocks[-1]) + w > TEXT_WIDTH:
+            blocks.append([])
+        blocks[-1].append(i)
+    width = max(w0 + sum(widths[j] for j in b) for b in blocks)
+    out = _wrap(cap, width)
+    for b in blocks:
+        head = " " * w0 + "".join(f"{labels[j]:>{widths[j]}s}" for j in b)
+        out += ["", head, "-" * len(head)]
+        out += [f"{name:{w0}s}" + "".join(f"{cells[j]:>{widths[j]}s}" for j in b) for name, cells in rows]
     return "\n".join(out)
+
+
+TEXT_WIDTH = 100
+"""The text table's width [characters]: wider tables are split into blocks of columns."""
 
 
 def _md_cell(text: str) -> str:
