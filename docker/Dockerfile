@@ -2,11 +2,11 @@
 # shadowmatch images. Build from the repository root:
 #   docker build -f docker/Dockerfile --target api -t shadowmatch-api .
 #   docker build -f docker/Dockerfile --target worker -t shadowmatch-worker .
-# Stages: builder (wheels: the api's from core/ + server/, the worker's from core/ + worker/), worker (builds
-# archives), api (serves them; last stage, so the default target). The viewer and /docs assets are committed in
-# the server's package (server/shadowmatch/server/static, docs/viewer.md): no Node.js stage. Runtime stages
-# install from the builder's wheels only (no compilers, no index) into /opt/venv through a bind mount of the
-# builder's wheel folder (no layer keeps the wheels), then drop pip; the api image holds no worker dependency
+# Stages: builder (wheels: the api's from core/ + server/, the worker's from core/ + worker/), worker-venv and
+# api-venv (each installs its wheels into /opt/venv from the builder's wheels only: no compilers, no index; then
+# drops pip), worker (builds archives) and api (serves them; last stage, so the default target), which copy only
+# /opt/venv: no layer of theirs holds a wheel. The viewer and /docs assets are committed in the server's package
+# (server/shadowmatch/server/static, docs/viewer.md): no Node.js stage. The api image holds no worker dependency
 # (numba, trimesh, shapely, dask, scipy, ...).
 #
 # The base is pinned by digest (docs/deploy.md says how to refresh and check the pin). CI, which cannot pull from
@@ -29,6 +29,18 @@ RUN test -f server/shadowmatch/server/static/viewer/viewer.js \
     && /opt/build/bin/pip wheel --wheel-dir /wheels/api ./core ./server \
     && /opt/build/bin/pip wheel --wheel-dir /wheels/worker "./core[crs]" ./worker
 
+FROM ${BASE} AS worker-venv
+COPY --from=builder /wheels/worker /wheels
+RUN python3 -m venv /opt/venv \
+    && /opt/venv/bin/pip install --no-cache-dir --no-index --find-links=/wheels "shadowmatch-worker==0.1.0" \
+    && /opt/venv/bin/pip uninstall --yes --quiet pip
+
+FROM ${BASE} AS api-venv
+COPY --from=builder /wheels/api /wheels
+RUN python3 -m venv /opt/venv \
+    && /opt/venv/bin/pip install --no-cache-dir --no-index --find-links=/wheels "shadowmatch-server==0.1.0" \
+    && /opt/venv/bin/pip uninstall --yes --quiet pip setuptools
+
 FROM ${BASE} AS worker
 ARG BASE
 ARG VERSION
@@ -50,10 +62,7 @@ RUN groupadd --system --gid 10001 shadowmatch \
        --shell /usr/sbin/nologin shadowmatch \
     && mkdir /data \
     && chown shadowmatch:shadowmatch /data
-RUN --mount=type=bind,from=builder,source=/wheels/worker,target=/wheels \
-    python3 -m venv /opt/venv \
-    && /opt/venv/bin/pip install --no-cache-dir --no-index --find-links=/wheels "shadowmatch-worker==0.1.0" \
-    && /opt/venv/bin/pip uninstall --yes --quiet pip
+COPY --from=worker-venv /opt/venv /opt/venv
 WORKDIR /data
 USER 10001:10001
 CMD ["shadowmatch", "build", "--synthetic", "--no-progress", "-o", "/data/city.pmtiles"]
@@ -79,10 +88,7 @@ RUN groupadd --system --gid 10001 shadowmatch \
        --shell /usr/sbin/nologin shadowmatch \
     && mkdir /data \
     && chown shadowmatch:shadowmatch /data
-RUN --mount=type=bind,from=builder,source=/wheels/api,target=/wheels \
-    python3 -m venv /opt/venv \
-    && /opt/venv/bin/pip install --no-cache-dir --no-index --find-links=/wheels "shadowmatch-server==0.1.0" \
-    && /opt/venv/bin/pip uninstall --yes --quiet pip setuptools
+COPY --from=api-venv /opt/venv /opt/venv
 # Settings (docs/api.md): archives, bind address and port; override at run time with -e. One worker process
 # per container (docs/deploy.md): scale containers, not processes.
 ENV SHADOWMATCH_ARCHIVES=/data/city.pmtiles \

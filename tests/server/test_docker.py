@@ -105,21 +105,21 @@ def global_args(text: str) -> dict[str, str]:
 
 def test_dockerfile_shape(dockerfile: dict[str, list[tuple[str, str]]]) -> None:
     names = list(dockerfile)
-    assert names == ["builder", "worker", "api"], names  # api last: the default target; no Node.js stage
+    # api last: the default target; no Node.js stage; the venvs are made in stages of their own
+    assert names == ["builder", "worker-venv", "api-venv", "worker", "api"], names
     args = global_args(DOCKERFILE.read_text())
     # the base users get is pinned by digest; CI passes its own (.ci/container)
     assert re.fullmatch(r"python:3\.11-slim@sha256:[0-9a-f]{64}", args["BASE"]), args
     assert "NODE_BASE" not in args
-    for name in ("builder", "worker", "api"):
+    for name in names:
         assert one(dockerfile[name], "FROM").split()[0] == "${BASE}"
     for name in ("worker", "api"):
         st = dockerfile[name]
         user = one(st, "USER")
         assert user.split(":")[0] not in ("0", "root"), user
-        # the wheels come in through a bind mount of the builder's folder: no COPY layer keeps them in the image
-        installs = [r for i, r in st if i == "RUN" and "pip install" in r]
-        assert installs and all(r.startswith("--mount=type=bind,from=builder,source=/wheels/") for r in installs)
-        assert not any(i == "COPY" and "--from=builder" in r and "/wheels" in r for i, r in st)
+        # the runtime stages copy the finished venv only: no layer of theirs holds a wheel
+        assert [r for i, r in st if i == "COPY"] == [f"--from={name}-venv /opt/venv /opt/venv"]
+        assert not any(i == "RUN" and "pip" in r for i, r in st)
         assert "/opt/venv/bin" in env_of(st)["PATH"]
         labels = " ".join(r for i, r in st if i == "LABEL")
         for key in ("title", "description", "version", "revision", "licenses", "base.name"):
@@ -132,13 +132,13 @@ def test_dockerfile_shape(dockerfile: dict[str, list[tuple[str, str]]]) -> None:
     json.loads(hc[hc.index("CMD") + 3:].strip())
     # the pinned version is the project's; the api installs the server distribution (core + server only)
     version = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
-    pins = [r for i, r in api + dockerfile["worker"] if i == "RUN" and "pip install" in r]
+    pins = [r for i, r in dockerfile["api-venv"] + dockerfile["worker-venv"] if i == "RUN" and "pip install" in r]
     assert pins and all(f"=={version}" in p for p in pins)
     assert any(f'"shadowmatch-server=={version}"' in p for p in pins)
     # the api's wheels are built from core/ and server/ only: no worker dependency can reach the image
     builder_runs = " ".join(r for i, r in dockerfile["builder"] if i == "RUN")
     assert "--wheel-dir /wheels/api ./core ./server &&" in builder_runs
-    assert any(i == "RUN" and r.startswith("--mount=type=bind,from=builder,source=/wheels/api,") for i, r in api)
+    assert ("COPY", "--from=builder /wheels/api /wheels") in dockerfile["api-venv"]
     # the viewer's committed build goes into the server's wheel (checked in the builder)
     assert "server/shadowmatch/server/static/viewer/viewer.js" in builder_runs
 

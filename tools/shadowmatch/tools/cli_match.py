@@ -8,7 +8,9 @@ output; ``--json`` prints the summary as JSON."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +27,11 @@ def register(sub: Any) -> None:
         "GeoJSON, GPX, KML, NMEA (GGA/RMC/GST) or RTKLIB .pos, by its extension or --format.",
     )
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="observation files (any mix; '-': standard input)")
-    p.add_argument("--archive", required=True, type=Path, help="skymask archive (.pmtiles)")
+    p.add_argument("--archive", type=Path, help="skymask archive (.pmtiles)")
+    p.add_argument("--skymask", type=Path, metavar="TABLE.csv",
+                   help="instead of an archive: a horizon mask (az_deg, el_deg[, dist_m] per row, as `shadowmatch "
+                   "skymask --format csv` writes it) for a receiver without a 3D model, at its initial fixes' median")
+    p.add_argument("--skymask-at", metavar="LAT,LON", help="with --skymask: where the mask was taken [deg]")
     p.add_argument("-o", "--output", required=True,
                    help="output file ('-': standard output); its extension names the format: "
                    ".csv .jsonl .geojson .gpx .kml .nmea .pos")
@@ -104,6 +110,33 @@ def build_config(args: argparse.Namespace) -> Any:
     return cfg
 
 
+def skymask_archive(args: argparse.Namespace, epochs: list[Any], cfg: Any, folder: Path) -> Path:
+    """``--skymask``: the horizon mask as an archive about the mask's place (:mod:`shadowmatch.tools.maskarchive`)."""
+    from shadowmatch.core.errors import InputError
+    from shadowmatch.tools.maskarchive import MAX_SPREAD_M, archive_from_skymask, mask_place, read_skymask_csv
+
+    try:
+        table = read_skymask_csv(args.skymask.read_text(encoding="utf-8"), source=str(args.skymask))
+    except OSError as exc:
+        raise InputError(f"cannot read the skymask table {args.skymask}: {exc.strerror}") from None
+    fixed = [e.fix for e in epochs if e.fix is not None]
+    if args.skymask_at:
+        try:
+            lat, lon = (float(v) for v in args.skymask_at.split(","))
+        except ValueError:
+            raise InputError(f"--skymask-at must be LAT,LON in degrees, got {args.skymask_at!r}") from None
+        spread = mask_place([f.lat_deg for f in fixed] or [lat], [f.lon_deg for f in fixed] or [lon])[2]
+    else:
+        lat, lon, spread = mask_place([f.lat_deg for f in fixed], [f.lon_deg for f in fixed])
+    if spread > MAX_SPREAD_M:
+        raise InputError(f"the initial fixes spread {spread:.0f} m: a horizon mask describes one place (at most "
+                         f"{MAX_SPREAD_M:.0f} m); split the recording, or use an archive of a 3D model")
+    search_m = max(float(cfg.radius_m), float(getattr(cfg, "max_radius_m", None) or 0.0))
+    extent_m = max(60.0, spread + search_m + 10.0)
+    return archive_from_skymask(table, lat, lon, folder / "skymask.pmtiles", extent_m=extent_m,
+                                name=f"horizon mask {args.skymask.name}")
+
+
 def run(args: argparse.Namespace) -> int:
     from shadowmatch.cli.stdio import claim_stdout, emit, input_path, is_stdio, output, output_path
     from shadowmatch.core.archive import ArchiveReader
@@ -115,11 +148,20 @@ def run(args: argparse.Namespace) -> int:
     from shadowmatch.tools.nofix import group_reasons
 
     to_stdout = claim_stdout(args, args.output, args.jsonl)
+    if (args.archive is None) == (args.skymask is None):
+        from shadowmatch.core.errors import InputError
+
+        raise InputError("give --archive ARCHIVE.pmtiles (a 3D model's skymask tiles) or --skymask TABLE.csv "
+                         "(a horizon mask)")
     out_format = format_for(args.output, args.format or ("csv" if is_stdio(args.output) else None))
     cfg = build_config(args)
     stats = ReadStats()
     epochs = read_observations([input_path(p) for p in args.inputs], args.input_format, nav=args.nav, stats=stats)
-    with ArchiveReader(args.archive) as src:
+    with contextlib.ExitStack() as stack:
+        archive = args.archive
+        if args.skymask is not None:  # a receiver without a model: its horizon mask as an archive
+            archive = skymask_archive(args, epochs, cfg, Path(stack.enter_context(tempfile.TemporaryDirectory())))
+        src = stack.enter_context(ArchiveReader(archive))
         fixes = match_epochs(epochs, src, cfg)
         height_datum = src.metadata.get("height_datum")
     if out_format == "csv":
