@@ -46,8 +46,9 @@ def comparable(r: Any, path: str) -> tuple[int, dict[str, str], Any]:
     if path == "/metrics":
         return r.status_code, {}, None
     body: Any = r.content
-    if headers.get("content-type", [""])[0].startswith("application/json") if isinstance(
-            headers.get("content-type"), list) else str(headers.get("content-type", "")).startswith("application/json"):
+    ctype = headers.get("content-type", "")
+    ctype = ctype[0] if isinstance(ctype, list) and ctype else str(ctype)
+    if ctype.startswith(("application/json", "application/problem+json")):
         body = json.loads(r.content)
         if isinstance(body, dict):
             body.pop("request_id", None)

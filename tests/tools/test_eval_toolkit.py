@@ -101,7 +101,7 @@ def test_fallback_counts_the_conventional_fix_and_says_so() -> None:
     row = next(ln for ln in table.splitlines() if ln.startswith("fell back"))
     assert row.split()[-2:] == ["0", "2"]
     md = results_table(res, caption="Toy.", markdown=True)
-    assert "| metric | conventional | SS33 |" in md and "| |cross| ≤ 5 m (correct side) [%] | 0.0 | 50.0 |" in md
+    assert "| metric | conventional | SS33 |" in md and "| \\|cross\\| ≤ 5 m (correct side) [%] | 0.0 | 50.0 |" in md  # pipes escaped
     no_fb = results_table({k: error_stats(v) for k, v in compare(truth, {"SS33": est}, street="truth").items()})
     assert " ".join(NO_FALLBACK_NOTE.split()) in " ".join(no_fb.split()) and "fell back" not in no_fb
     with pytest.raises(InputError):
