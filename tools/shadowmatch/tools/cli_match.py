@@ -178,7 +178,7 @@ def run(args: argparse.Namespace) -> int:
     reasons = group_reasons(f.reason for f in fixes if not f.ok)
     msg = f"{len(fixes)} epochs, {n_ok} fixes ({cfg.scheme}, filter {cfg.filter}) -> {args.output} ({out_format})"
     if reasons:
-        msg += "; no fix: " + ", ".join(f"{k} ({v})" for k, v in sorted(reasons.items()))
+        msg += "; no fix: " + ", ".join(f"{k} ({v})" for k, v in reasons.items())  # most frequent first
     emit(args, {"epochs": len(fixes), "fixes": n_ok, "scheme": cfg.scheme, "filter": cfg.filter,
                 "output": args.output, "format": out_format, "jsonl": args.jsonl, "no_fix": reasons, "reader": stats.summary()},
          msg, stdout_is_data=to_stdout)
