@@ -11,7 +11,8 @@
 Archives are opened (memory-mapped) when the app is made, and verified then unless
 ``verify='lazy'`` (first ``/readyz``) or ``'off'``. Middleware, outermost first: request context
 (request id, access log, request metrics), the HTTP conventions (HEAD, ``RateLimit-*``, ``Vary``:
-:mod:`shadowmatch.server.conventions`), CORS (when origins are configured), the tile fast path
+:mod:`shadowmatch.server.conventions`), CORS (for the configured origins; without any, GET and HEAD from
+every origin), the tile fast path
 (:mod:`shadowmatch.server.fastpath`), gzip for JSON answers, the body-size limit. The viewer (``/``) and
 ``/docs`` are served from built static files (:mod:`shadowmatch.server.routes_viewer`).
 Tile payloads are never compressed by the server: they are compressed already and go out as stored.
@@ -38,13 +39,14 @@ from shadowmatch.core.wire import (
     TILE_PATH,
 )
 from shadowmatch.server.conventions import HttpConventions, JsonGzip
-from shadowmatch.server.datasets import DatasetRegistry
+from shadowmatch.server.datasets import ArchiveWatcher, DatasetRegistry
 from shadowmatch.server.errors import install_exception_handlers
 from shadowmatch.server.fastpath import TileFastPath
 from shadowmatch.server.metrics import Metrics
 from shadowmatch.server.middleware import (
     ASGIApp,
     BodyLimitMiddleware,
+    PublicReadCors,
     Receive,
     RequestContextMiddleware,
     Scope,
@@ -87,6 +89,28 @@ class ShadowMatchAPI(FastAPI):
             await self.front(scope, receive, send)
 
 
+def _on_sighup(datasets: DatasetRegistry) -> Callable[[], None] | None:
+    """Reload the archives on SIGHUP (in a thread: verifying a replaced archive takes a while). Only where the
+    event loop runs in the main thread (uvicorn, granian's workers); returns the function that removes it."""
+    import asyncio
+    import signal
+    import threading
+
+    if not hasattr(signal, "SIGHUP") or threading.current_thread() is not threading.main_thread():
+        return None
+    loop = asyncio.get_running_loop()
+
+    def on_hup() -> None:
+        log.info("SIGHUP: reloading the archives")
+        loop.run_in_executor(None, datasets.reload)
+
+    try:
+        loop.add_signal_handler(signal.SIGHUP, on_hup)
+    except (NotImplementedError, RuntimeError, ValueError):
+        return None
+    return lambda: loop.remove_signal_handler(signal.SIGHUP)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A configured app. Opens (and, by default, verifies) every archive in ``settings.archives``."""
     settings = settings if settings is not None else Settings()
@@ -94,7 +118,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     if settings.verify == "startup":
         for ds in datasets:
             ds.verify()
-    metrics = Metrics(datasets.readers)
+    metrics = Metrics(datasets.readers, reloads=lambda: datasets.reloads)
     state = ServerState(
         settings=settings,
         datasets=datasets,
@@ -108,9 +132,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         datasets.reopen()  # a no-op the first time; after a shutdown, the archives it closed
         log.info("serving %d datasets: %s", len(datasets), ", ".join(datasets.ids()) or "none")
+        watcher = ArchiveWatcher(datasets, settings.reload_interval_s).start()
+        hup = _on_sighup(datasets)
         try:
             yield
         finally:
+            if hup is not None:
+                hup()
+            watcher.stop()
             datasets.close()
 
     app = ShadowMatchAPI(
@@ -131,7 +160,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(routes_match.router)
     app.include_router(routes_nav.router)
     app.include_router(routes_health.router)
-    routes_viewer.install_viewer(app, routes_viewer.static_dir(settings.static_dir))
+    routes_viewer.install_viewer(app, routes_viewer.static_dir(settings.static_dir),
+                                 config=routes_viewer.viewer_config(settings))
     app.openapi = custom_openapi(  # type: ignore[method-assign]
         app, auth_enabled=state.keys.enabled, rate_limited=state.limiter.enabled)
 
@@ -151,6 +181,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             expose_headers=[ETAG_HEADER, "Cache-Control", RETRY_AFTER_HEADER, REQUEST_ID_HEADER, *RATELIMIT_HEADERS],
             max_age=600,
         )
+    elif settings.cors_public_reads:
+        front = PublicReadCors(
+            front, allow_headers=[IF_NONE_MATCH_HEADER, API_KEY_HEADER, REQUEST_ID_HEADER],
+            expose_headers=[ETAG_HEADER, "Cache-Control", RETRY_AFTER_HEADER, REQUEST_ID_HEADER, *RATELIMIT_HEADERS])
     front = HttpConventions(front, keys_enabled=state.keys.enabled)
     ctx = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
     app.front = ctx

@@ -26,8 +26,10 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "serve",
         help="serve archives over HTTP (tiles, TileJSON, /v1/match)",
-        description="Serve skymask archives over HTTP. ARCHIVE is a path (dataset id = file stem) or id=path; "
-        "without any, SHADOWMATCH_ARCHIVES is used. Other settings: SHADOWMATCH_* variables (docs/api.md).",
+        description="Serve skymask archives over HTTP. ARCHIVE is a path (dataset id = file stem), id=path, a "
+        "folder (every *.pmtiles in it) or a URL; without any, SHADOWMATCH_ARCHIVES is used. A replaced or added "
+        "archive is picked up without a restart (SIGHUP, and a look at the files every --reload-interval-s). "
+        "Other settings: SHADOWMATCH_* variables (docs/api.md).",
     )
     p.add_argument("archives", nargs="*", metavar="ARCHIVE", help="archive path or id=path")
     p.add_argument("--host", default=None, help="address to bind (default $SHADOWMATCH_HOST or 127.0.0.1)")
@@ -37,13 +39,20 @@ def register(subparsers: Any) -> None:
                    help="file with one accepted API key per line (else $SHADOWMATCH_API_KEYS; none: no auth)")
     p.add_argument("--verify", choices=["startup", "lazy", "off"], default=None,
                    help="verify every tile's checksum at start-up (default), on the first /readyz, or never")
-    p.add_argument("--log-format", choices=["json", "text"], default=None, help="log format (default json)")
+    p.add_argument("--log-format", choices=["text", "json"], default=None,
+                   help="the server's log lines: one JSON object each (the default for serve, as a service's logs "
+                   "are read by machines; $SHADOWMATCH_LOG_FORMAT) or text. The other commands default to text")
     p.add_argument("--no-access-log", action="store_true", help="no log line per request")
     p.add_argument("--server", choices=["uvicorn", "granian"], default=None,
                    help="ASGI server (default $SHADOWMATCH_SERVER or uvicorn; granian needs the granian package)")
     p.add_argument("--nav", action="append", default=None, metavar="PATH",
                    help="RINEX navigation file or directory (watched for new daily files) for raw measurements; "
                    "repeatable (default $SHADOWMATCH_NAV)")
+    p.add_argument("--reload-interval-s", type=float, default=None,
+                   help="look for replaced or added archives every this many seconds (default 2; 0: on SIGHUP only)")
+    p.add_argument("--basemap", default=None, metavar="URL",
+                   help="the viewer's basemap: a MapLibre style URL (*.json), a raster tile URL ({z}/{x}/{y}) or "
+                   "a PMTiles archive URL (default $SHADOWMATCH_BASEMAP; none: nothing from a CDN)")
     p.add_argument("--proxy-headers", action="store_true",
                    help="trust X-Forwarded-For/Proto from $FORWARDED_ALLOW_IPS (behind a load balancer)")
     p.set_defaults(handler=_serve)
@@ -59,7 +68,7 @@ def _serve(args: argparse.Namespace) -> int:
     overrides: dict[str, Any] = {}
     if args.archives:
         overrides["archives"] = list(args.archives)
-    for name in ("host", "port", "workers", "verify", "log_format", "server"):  # options given: Settings fields
+    for name in ("host", "port", "workers", "verify", "log_format", "server", "basemap", "reload_interval_s"):  # options given: Settings fields
         if getattr(args, name) is not None:
             overrides[name] = getattr(args, name)
     if args.no_access_log:
@@ -81,8 +90,9 @@ def _serve(args: argparse.Namespace) -> int:
     if not settings.archives:
         raise InputError("no archives to serve: give ARCHIVE paths or set SHADOWMATCH_ARCHIVES")
     for spec in settings.archive_specs():
-        if not spec.is_url and not spec.path.is_file():
-            raise InputError(f"archive {spec.path} (dataset {spec.id!r}) does not exist")
+        if not spec.is_url and not (spec.path.is_file() or spec.path.is_dir()):
+            raise InputError(f"archive {spec.path} (dataset {spec.id!r}) does not exist (give a .pmtiles file, "
+                             "a folder of them, or a URL)")
     for nav in settings.nav:
         if not os.path.exists(nav):
             raise InputError(f"--nav {nav}: no such file or directory")
@@ -95,7 +105,10 @@ def _serve(args: argparse.Namespace) -> int:
         "SHADOWMATCH_ACCESS_LOG": "true" if settings.access_log else "false",
         "SHADOWMATCH_READ_TIMEOUT_S": repr(settings.read_timeout_s),
         "SHADOWMATCH_NAV": json.dumps(settings.nav),
+        "SHADOWMATCH_RELOAD_INTERVAL_S": repr(settings.reload_interval_s),
     }
+    if settings.basemap:
+        env["SHADOWMATCH_BASEMAP"] = settings.basemap
     if "api_keys" in overrides:
         env["SHADOWMATCH_API_KEYS"] = json.dumps(overrides["api_keys"])
     if settings.server == "granian":

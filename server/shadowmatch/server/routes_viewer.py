@@ -2,14 +2,16 @@
 
 ``js/viewer/build.mjs`` (``npm ci --prefix js && npm run build --prefix js``) bundles the viewer (MapLibre GL
 JS, the ``pmtiles`` library and the JS tile decoder) and copies the Swagger UI assets into the *static
-folder*: ``SHADOWMATCH_STATIC_DIR``, else the package's own ``static/`` (where the build writes by default,
-and what the server's wheel carries when it was built after the viewer)::
+folder*: ``SHADOWMATCH_STATIC_DIR``, else the package's own ``static/``. The package's folder is committed
+(CI checks that a fresh build gives the same bytes), so a checkout and the server's wheel serve the viewer
+without Node.js::
 
     static/viewer/index.html, viewer.js, viewer.css, maplibre-gl-worker.mjs
     static/docs/swagger-ui-bundle.js, swagger-ui.css, favicon-32x32.png
     static/build.json                      (package versions and file hashes of the build)
 
-They are served under ``/static/``. When a part is missing, ``/`` (or ``/docs``) answers 404 with a page (or,
+They are served under ``/static/``, and ``/viewer.json`` tells the viewer its configuration (the basemap:
+``SHADOWMATCH_BASEMAP``, none by default). When a part is missing, ``/`` (or ``/docs``) answers 404 with a page (or,
 for a client that does not ask for HTML, the usual JSON error) saying how to build it; the API itself
 works without them. These routes need no API key (they hold no data; the viewer sends the key the user
 types to ``/v1``).
@@ -19,20 +21,22 @@ from __future__ import annotations
 
 import html
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.openapi.docs import get_swagger_ui_html
-from fastapi.responses import FileResponse, HTMLResponse, Response
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.types import Scope
 
 from shadowmatch.server.errors import error_response
 
-__all__ = ["BUILD_COMMAND", "DEFAULT_STATIC_DIR", "install_viewer", "static_dir"]
+__all__ = ["BUILD_COMMAND", "DEFAULT_STATIC_DIR", "install_viewer", "static_dir", "viewer_config"]
 
 DEFAULT_STATIC_DIR = Path(__file__).resolve().parent / "static"
 BUILD_COMMAND = "npm ci --prefix js && npm run build --prefix js"
-"""Run from the repository root (Node.js ≥ 18); writes ``DEFAULT_STATIC_DIR``."""
+"""Run from the repository root (Node.js ≥ 18); writes ``DEFAULT_STATIC_DIR`` (committed: only needed after a
+change to ``js/``, or for a ``SHADOWMATCH_STATIC_DIR`` of one's own)."""
 VIEWER_FILES = ("viewer/index.html", "viewer/viewer.js", "viewer/viewer.css", "viewer/maplibre-gl-worker.mjs")
 DOCS_FILES = ("docs/swagger-ui-bundle.js", "docs/swagger-ui.css", "docs/favicon-32x32.png")
 
@@ -40,6 +44,11 @@ DOCS_FILES = ("docs/swagger-ui-bundle.js", "docs/swagger-ui.css", "docs/favicon-
 def static_dir(configured: Path | None) -> Path:
     """The static folder: the configured one, else the package's ``static/``."""
     return Path(configured) if configured is not None else DEFAULT_STATIC_DIR
+
+
+def viewer_config(settings: Any) -> dict[str, Any]:
+    """What ``/viewer.json`` tells the viewer: the basemap and its attribution (None: a plain background)."""
+    return {"basemap": settings.basemap, "basemap_attribution": settings.basemap_attribution}
 
 
 def _missing(folder: Path, files: tuple[str, ...]) -> list[str]:
@@ -68,8 +77,13 @@ def _not_built(request: Request, what: str, folder: Path, missing: list[str]) ->
     return HTMLResponse(page, status_code=404)
 
 
-def install_viewer(app: FastAPI, folder: Path) -> None:
-    """Add ``/``, ``/docs`` and ``/static/`` to ``app``, serving the built files in ``folder``."""
+def install_viewer(app: FastAPI, folder: Path, config: dict[str, Any] | None = None) -> None:
+    """Add ``/``, ``/viewer.json``, ``/docs`` and ``/static/`` to ``app``, serving the built files in ``folder``."""
+    viewer_json = dict(config or {"basemap": None, "basemap_attribution": None})
+
+    @app.get("/viewer.json", include_in_schema=False)
+    async def viewer_settings() -> Response:
+        return JSONResponse(viewer_json, headers={"Cache-Control": "no-cache"})
 
     @app.get("/", include_in_schema=False)
     async def viewer(request: Request) -> Response:

@@ -120,6 +120,8 @@ class Settings(BaseSettings):
         default_factory=list, description="accepted X-API-Key values; empty: no authentication"
     )
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    cors_public_reads: bool = Field(default=True, description=(
+        "without cors_origins: GET and HEAD readable from any origin (Access-Control-Allow-Origin: *)"))
     max_manifest_tiles: int = Field(default=4096, ge=1, le=1_000_000)
     max_satellites: int = Field(default=200, ge=1, le=10_000)
     max_batch_epochs: int = Field(default=3600, ge=1, le=1_000_000)
@@ -168,6 +170,13 @@ class Settings(BaseSettings):
     static_dir: Path | None = Field(
         default=None, description="built viewer and /docs assets (js/viewer/build.mjs); default: the package's static/"
     )
+    reload_interval_s: float = Field(default=2.0, ge=0.0, le=86400.0, allow_inf_nan=False, description=(
+        "how often the archives' files and folders are looked at for replaced, added or removed archives [s]; "
+        "0: only on SIGHUP"))
+    basemap: str | None = Field(default=None, description=(
+        "the viewer's basemap: a MapLibre style URL (*.json), a raster tile URL template ({z}/{x}/{y}) or a "
+        "raster PMTiles archive (pmtiles://URL or *.pmtiles); none by default (nothing is loaded from a CDN)"))
+    basemap_attribution: str | None = Field(default=None, description="attribution shown with the basemap")
 
     @field_validator("archives", "api_keys", "cors_origins", "nav", mode="before")
     @classmethod
