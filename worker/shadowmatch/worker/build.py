@@ -196,11 +196,18 @@ def model_digest(model: Any) -> str:
 
     h = hashlib.sha256()
     _hash_value(h, (float(model.origin_lat_deg), float(model.origin_lon_deg), str(model.height_datum)))
-    for b in model.buildings:
-        _hash_value(h, (str(b.id), float(b.base_h_m), None if b.roof_h_m is None else float(b.roof_h_m)))
-        fp = b.footprint
-        h.update(b"" if fp is None else shapely.to_wkb(fp, hex=False, output_dimension=2, byte_order=1))
+    fps = np.empty(len(model.buildings), dtype=object)
+    fps[:] = [b.footprint for b in model.buildings]
+    wkb = shapely.to_wkb(fps, hex=False, output_dimension=2, byte_order=1)  # one call for every footprint
+    blds = model.buildings
+    _hash_value(h, "\0".join(str(b.id) for b in blds))
+    _hash_value(h, np.array([float(b.base_h_m) for b in blds]))
+    _hash_value(h, np.array([np.nan if b.roof_h_m is None else float(b.roof_h_m) for b in blds]))
+    _hash_value(h, np.array([0 if w is None else len(w) for w in wkb], dtype=np.int64))
+    h.update(b"".join(w for w in wkb if w is not None))
+    for i, b in enumerate(blds):
         if b.mesh_vertices_m is not None:
+            _hash_value(h, i)
             _hash_value(h, np.asarray(b.mesh_vertices_m, dtype=np.float64))
             _hash_value(h, np.asarray(b.mesh_faces, dtype=np.int64))
     _hash_value(h, model.terrain)

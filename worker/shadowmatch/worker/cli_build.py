@@ -27,7 +27,8 @@ def register(subparsers: Any) -> None:
         "boundary and write the tiles into one PMTiles archive. Resumable: rerun the same command after an "
         "interruption and it continues from OUT.staging/.",
     )
-    p.add_argument("models", nargs="*", metavar="MODEL", help="model files (KML/KMZ, CityJSON, CityGML, GeoJSON, GPKG, OBJ/PLY/glTF)")
+    p.add_argument("models", nargs="*", metavar="MODEL", help="model files (KML/KMZ, CityJSON, CityGML, GeoJSON, GPKG, FlatGeobuf, GeoParquet, OBJ/PLY/glTF) "
+                   "or vector tiles (a Z/X/Y.pbf folder, .mbtiles, .pmtiles)")
     p.add_argument("-o", "--output", required=True, metavar="ARCHIVE.pmtiles", help="output archive (path or fsspec URL)")
     p.add_argument("--synthetic", action="store_true", help="build the embedded synthetic city instead of MODEL files")
     p.add_argument("--synthetic-size-m", type=float, default=400.0, help="side of the synthetic city [m] (default 400)")
@@ -42,6 +43,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--up", choices=["z", "y"], default="z", help="meshes: the up axis (glTF is usually y)")
     p.add_argument("--storey-h-m", type=float, default=3.0,
                    help="footprints: height of one storey for building:levels [m] (default 3)")
+    p.add_argument("--layer", help="vector tiles: the building layer (default: building, buildings or bldg)")
+    p.add_argument("--zoom", type=int, help="vector tiles: the zoom to read (default: the highest)")
     p.add_argument("--spacing-m", type=float, default=1.0, help="grid spacing [m] (default 1)")
     p.add_argument("--height-m", type=float, default=1.5, help="candidate points above the terrain [m] (default 1.5)")
     p.add_argument("--n-az", type=int, default=360, help="azimuth bins (default 360: 1°)")
@@ -98,7 +101,7 @@ def _build(args: argparse.Namespace) -> int:
         from shadowmatch.worker.loaders import load_model
 
         kw: dict[str, Any] = {"crs": args.crs, "ground_h_m": args.ground_h_m, "lod": args.lod, "up": args.up,
-                              "storey_h_m": args.storey_h_m}
+                              "storey_h_m": args.storey_h_m, "layer": args.layer, "zoom": args.zoom}
         if args.dem:
             kw["dem"] = args.dem
             kw["dem_crs"] = args.dem_crs

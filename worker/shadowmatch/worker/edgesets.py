@@ -119,6 +119,56 @@ def prism_edges(footprint: object, roof_h_m: float) -> EdgeSet:
     return EdgeSet.concat(parts)
 
 
+def prisms_edges(footprints: object, roof_h_m: F64) -> tuple[EdgeSet, I64]:
+    """:func:`prism_edges` of many prisms at once, vectorised (shapely 2 array functions and numpy):
+    ``footprints`` (n,) shapely Polygons/MultiPolygons [m], ``roof_h_m`` (n,) [m]. Returns the edges, in the
+    order :func:`prism_edges` gives them prism after prism, and the prism each edge belongs to."""
+    import shapely
+
+    fps = np.asarray(footprints, dtype=object)
+    roof = np.asarray(roof_h_m, dtype=np.float64)
+    if len(fps) == 0:
+        return EdgeSet.empty(), np.zeros(0, dtype=np.int64)
+    parts, part_of = shapely.get_parts(fps, return_index=True)
+    poly = shapely.get_type_id(parts) == 3
+    parts, part_of = parts[poly], part_of[poly]
+    rings, ring_part = shapely.get_rings(parts, return_index=True)
+    # exterior first in each polygon: get_rings returns them in that order
+    is_ext = np.r_[True, ring_part[1:] != ring_part[:-1]]
+    xy, vr = shapely.get_coordinates(rings, return_index=True)
+    n_v = np.bincount(vr, minlength=len(rings))
+    start = np.r_[0, np.cumsum(n_v)[:-1]]
+    # orient as shapely's orient(sign=1): exteriors counter-clockwise, interiors clockwise (signed area, shoelace)
+    nxt = np.minimum(np.arange(len(xy)) + 1, len(xy) - 1)
+    cross = xy[:, 0] * xy[nxt, 1] - xy[nxt, 0] * xy[:, 1]
+    last = start + n_v - 1
+    cross[last] = 0.0  # the closing vertex repeats the first: no term from it to the next ring
+    area2 = np.add.reduceat(cross, start) if len(start) else np.zeros(0)
+    flip = np.where(is_ext, area2 < 0, area2 > 0)
+    # reversed rings: the closed coordinate list read backwards (shapely's orient reverses it the same way)
+    pos = np.arange(len(xy)) - np.repeat(start, n_v)
+    src = np.where(np.repeat(flip, n_v), np.repeat(start + n_v - 1, n_v) - pos, np.arange(len(xy)))
+    xy = xy[src]
+    # edges: consecutive vertices of each closed ring; rings of fewer than 3 distinct vertices give none
+    ok_ring = n_v - 1 >= 3
+    a_idx = np.flatnonzero(np.repeat(ok_ring, n_v) & (pos < np.repeat(n_v - 1, n_v)))
+    a = xy[a_idx]
+    b = xy[a_idx + 1]
+    ex = b[:, 0] - a[:, 0]
+    ey = b[:, 1] - a[:, 1]
+    length = np.hypot(ex, ey)
+    keep = length > 1e-6
+    a, b, ex, ey, length, a_idx = a[keep], b[keep], ex[keep], ey[keep], length[keep], a_idx[keep]
+    owner = part_of[ring_part[vr[a_idx]]]
+    n = len(a)
+    z = roof[owner]
+    edges = np.column_stack([a[:, 0], a[:, 1], z, b[:, 0], b[:, 1], z])
+    e3 = np.column_stack([ex, ey, np.zeros(n)])
+    down = np.tile([0.0, 0.0, -1.0], (n, 1))
+    left = np.column_stack([-ey, ex, np.zeros(n)]) / length[:, None]  # towards the roof
+    return EdgeSet(edges, np.cross(e3, down), np.cross(e3, left), np.zeros(n, dtype=bool)), owner
+
+
 def mesh_edges(vertices_m: F64, faces: I64) -> EdgeSet:
     """The deduplicated triangle edges of a mesh with their silhouette normals.
 
@@ -170,11 +220,19 @@ def mesh_edges(vertices_m: F64, faces: I64) -> EdgeSet:
 
 
 def model_edges(model: object) -> EdgeSet:
-    """Every candidate edge of a :class:`~shadowmatch.worker.model.CityModel` in its local frame."""
-    parts = []
-    for b in model.buildings:  # type: ignore[attr-defined]
+    """Every candidate edge of a :class:`~shadowmatch.worker.model.CityModel` in its local frame, building
+    after building (the prisms' all at once: :func:`prisms_edges`)."""
+    blds = model.buildings  # type: ignore[attr-defined]
+    prisms = [i for i, b in enumerate(blds) if b.mesh_vertices_m is None and b.roof_h_m is not None]
+    pe, p_owner = prisms_edges([blds[i].footprint for i in prisms], np.array([float(blds[i].roof_h_m) for i in prisms]))
+    parts: list[EdgeSet] = [pe]
+    owner: list[I64] = [np.asarray(prisms, dtype=np.int64)[p_owner]]
+    for i, b in enumerate(blds):
         if b.mesh_vertices_m is not None and b.mesh_faces is not None:
-            parts.append(mesh_edges(b.mesh_vertices_m, b.mesh_faces))
-        elif b.roof_h_m is not None:
-            parts.append(prism_edges(b.footprint, float(b.roof_h_m)))
-    return EdgeSet.concat(parts)
+            me = mesh_edges(b.mesh_vertices_m, b.mesh_faces)
+            parts.append(me)
+            owner.append(np.full(len(me), i, dtype=np.int64))
+    allset = EdgeSet.concat(parts)
+    if len(parts) == 1 or not len(allset):
+        return allset
+    return allset.subset(np.argsort(np.concatenate(owner), kind="stable"))

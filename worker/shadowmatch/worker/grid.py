@@ -109,15 +109,14 @@ class Footprints:
     def __init__(self, model: Any) -> None:
         import shapely
 
-        geoms = []
-        for b in model.buildings:
-            fp = b.footprint
-            if fp is None or fp.is_empty:
-                continue
-            if not fp.is_valid:
-                fp = shapely.make_valid(fp)
-            geoms.append(fp)
-        self.geoms = np.array(geoms, dtype=object)
+        geoms = np.empty(len(model.buildings), dtype=object)
+        geoms[:] = [b.footprint for b in model.buildings]
+        geoms = geoms[~shapely.is_missing(geoms)]
+        geoms = geoms[~shapely.is_empty(geoms)]
+        bad = ~shapely.is_valid(geoms)
+        if bad.any():
+            geoms[bad] = shapely.make_valid(geoms[bad])
+        self.geoms = geoms
         self.tree = shapely.STRtree(self.geoms)
 
     def __len__(self) -> int:

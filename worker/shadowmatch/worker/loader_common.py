@@ -105,6 +105,7 @@ class RawFile:
     notes: list[str] = field(default_factory=list)
     ignored: Counter[str] = field(default_factory=Counter)  # non-building objects, by type
     examples: dict[str, str] = field(default_factory=dict)  # problem -> first feature it hit
+    prisms: Any = None  # a loader_prisms.PrismTable: flat footprints with heights, as arrays (or None)
 
     def add(self, xyz: Any) -> int:
         """Register a (k, 3) (or (k, 2), z = NaN-free 0) coordinate array; return its index."""
@@ -205,6 +206,13 @@ def is_geographic(crs: str) -> bool:
 def _map_vertices(raw: RawFile, fn: Callable[[F64], F64]) -> None:
     """Replace every array of ``raw`` by ``fn`` of it, applied to all of the file's vertices at once
     ((n, 3) → (n, 3): one vectorised call per file)."""
+    if raw.prisms is not None and len(raw.prisms):
+        import shapely
+
+        def fn2(xy: F64) -> F64:
+            return fn(np.column_stack([xy, np.zeros(len(xy))]))[:, :2]
+
+        raw.prisms.geoms = shapely.transform(raw.prisms.geoms, fn2)  # one call for all the table's vertices
     if not raw.arrays:
         return
     lens = [len(a) for a in raw.arrays]
@@ -243,6 +251,7 @@ def drop_implausible_lonlat(raw: RawFile) -> None:
     than :data:`~shadowmatch.worker.plausible.MAX_FOOTPRINT_WIDTH_M`, are skipped and counted (a wrong
     digit in one vertex), and their vertices blanked so that they do not move the frame's origin. When
     most of the file's vertices are out of range, the file is in another CRS: a :class:`ModelError`."""
+    _drop_implausible_table(raw)
     if not raw.arrays:
         return
     allp = np.concatenate(raw.arrays, axis=0)
@@ -275,9 +284,49 @@ def drop_implausible_lonlat(raw: RawFile) -> None:
     raw.buildings = keep
 
 
+def _drop_implausible_table(raw: RawFile) -> None:
+    """:func:`drop_implausible_lonlat` for the rows of ``raw.prisms`` (by their bounds, vectorised)."""
+    t = raw.prisms
+    if t is None or not len(t):
+        return
+    import shapely
+
+    b = np.full((len(t), 4), np.nan)
+    has = ~shapely.is_missing(t.geoms)
+    b[has] = shapely.bounds(t.geoms[has])
+    fin = np.isfinite(b).all(axis=1)
+    out = fin & ((np.abs(b[:, [1, 3]]) > 90.0).any(axis=1) | (np.abs(b[:, [0, 2]]) > 180.0).any(axis=1))
+    n_out, n_fin = int(out.sum()), int(fin.sum())
+    if n_out and 2 * n_out > n_fin:
+        raise ModelError(
+            f"{raw.path}: {n_out} of {n_fin} footprints are outside the valid lon/lat range after converting "
+            f"from {raw.crs}: the file's coordinates are probably not in that CRS (pass the right one with --crs)"
+        )
+    lat_m = 111_195.0 * (b[:, 3] - b[:, 1])
+    with np.errstate(invalid="ignore"):
+        cos_lat = np.maximum(np.cos(np.radians(np.minimum(np.abs(b[:, 1]), np.abs(b[:, 3])))), 1e-6)
+    wide = fin & ~out & (np.maximum(lat_m, 111_195.0 * (b[:, 2] - b[:, 0]) * cos_lat) > MAX_FOOTPRINT_WIDTH_M)
+    drop = out | wide
+    for why, mask in ((SKIP_COORDINATE, out), (SKIP_FOOTPRINT, wide)):
+        if mask.any():
+            raw.skipped[why] += int(mask.sum())
+            raw.examples.setdefault(why, f"feature {t.names[int(np.argmax(mask))]}")
+    if drop.any():
+        raw.prisms = t.take(~drop)
+
+
 def lonlat_bbox(files: list[RawFile]) -> tuple[float, float, float, float] | None:
     """(lon_min, lat_min, lon_max, lat_max) over every finite vertex, or None."""
+    import shapely
+
     arrs = [a[:, :2] for raw in files for a in raw.arrays]
+    for raw in files:
+        if raw.prisms is not None and len(raw.prisms):
+            g = raw.prisms.geoms[~shapely.is_missing(raw.prisms.geoms)]
+            b = shapely.bounds(g)
+            b = b[np.isfinite(b).all(axis=1)]
+            if len(b):
+                arrs.append(np.concatenate([b[:, :2], b[:, 2:]]))
     if not arrs:
         return None
     allp = np.concatenate(arrs, axis=0)

@@ -157,7 +157,7 @@ def read_footprints(path: Path, *, crs: str | None = None, storey_h_m: float = 3
         use = default
     else:
         raise ModelError(f"{path}: the file declares no CRS; pass one with --crs / crs=, e.g. EPSG:28992")
-    raw = RawFile(path=path, crs=use, height_datum="unknown")
+    raw = RawFile(path=path, crs=use, height_datum="ground")
     raw.notes.append(
         f"{path.name}: footprint heights are above the terrain; absolute heights follow the terrain's datum"
     )

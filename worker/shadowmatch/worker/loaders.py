@@ -45,13 +45,19 @@ log = logging.getLogger("shadowmatch.worker.loaders")
 
 
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
-_FORMATS = "KML/KMZ, CityJSON (.json), CityGML (.gml/.xml), GeoJSON (.geojson), GeoPackage (.gpkg), OBJ/PLY/STL/OFF/glTF/GLB"
+_FORMATS = ("KML/KMZ, CityJSON (.json), CityGML (.gml/.xml), GeoJSON (.geojson), GeoPackage (.gpkg), FlatGeobuf (.fgb), "
+            "GeoParquet (.parquet), vector tiles (a Z/X/Y.pbf folder, .mbtiles, .pmtiles), OBJ/PLY/STL/OFF/glTF/GLB")
 
 
 def detect_format(path: Path) -> str:
-    """'kml', 'cityjson', 'citygml', 'geojson', 'ogr' (GeoPackage, shapefile) or 'mesh'."""
+    """'kml', 'cityjson', 'citygml', 'geojson', 'ogr' (GeoPackage, FlatGeobuf, shapefile), 'geoparquet',
+    'mvt' (vector tiles: a tile folder, MBTiles, PMTiles, one Z/X/Y.pbf) or 'mesh'."""
     suf = path.suffix.lower()
     name = path.name.lower()
+    if path.is_dir() or suf in (".mbtiles", ".pmtiles", ".pbf", ".mvt"):
+        return "mvt"
+    if suf in (".parquet", ".geoparquet"):
+        return "geoparquet"
     if suf in (".kml", ".kmz"):
         return "kml"
     if suf in MESH_SUFFIXES:
@@ -93,7 +99,11 @@ def _read_one(path: Path, opts: dict[str, Any]) -> list[RawFile]:
     if not path.exists():
         raise ModelError(f"{path}: model file does not exist")
     if path.is_dir():
-        raise ModelError(f"{path}: is a directory; pass the model files themselves")
+        from shadowmatch.worker.loader_vectortiles import is_tile_folder
+
+        if not is_tile_folder(path):
+            raise ModelError(f"{path}: is a directory but not a vector-tile folder (Z/X/Y.pbf); pass the model "
+                             "files themselves")
     fmt = detect_format(path)
     if fmt == "json":
         fmt = _json_format(path)
@@ -109,6 +119,14 @@ def _read_one(path: Path, opts: dict[str, Any]) -> list[RawFile]:
         from shadowmatch.worker.loader_citygml import read_citygml
 
         return [read_citygml(path, crs=opts["crs"], lod=opts["lod"])]
+    if fmt == "mvt":
+        from shadowmatch.worker.loader_vectortiles import read_vector_tiles
+
+        return [read_vector_tiles(path, layer=opts["layer"], zoom=opts["zoom"], storey_h_m=opts["storey_h_m"])]
+    if fmt == "geoparquet":
+        from shadowmatch.worker.loader_geoparquet import read_geoparquet
+
+        return [read_geoparquet(path, crs=opts["crs"], storey_h_m=opts["storey_h_m"])]
     if fmt in ("geojson", "ogr"):
         from shadowmatch.worker.loader_footprints import read_footprints
 
@@ -130,7 +148,10 @@ def _json_format(path: Path) -> str:
 
 
 def _merge_datum(files: list[RawFile]) -> str:
-    known = {f.height_datum for f in files if f.height_datum != "unknown"}
+    """The model's height datum from its files': one known datum ('msl', 'ellipsoidal'), else 'unknown'
+    when a file's datum is unknown, else 'ground' (every file gives heights above the ground: footprints,
+    vector tiles). Files of different known datums cannot be merged."""
+    known = {f.height_datum for f in files if f.height_datum not in ("unknown", "ground")}
     if len(known) > 1:
         names = ", ".join(f"{f.path.name}: {f.height_datum}" for f in files)
         raise ModelError(
@@ -142,6 +163,8 @@ def _merge_datum(files: list[RawFile]) -> str:
         if any(f.height_datum == "unknown" for f in files):
             log.warning("some model files declare no height datum; assuming %s like the others", d)
         return d
+    if files and all(f.height_datum == "ground" for f in files):
+        return "ground"
     return "unknown"
 
 
@@ -158,6 +181,8 @@ def load_model(
     up: str = "z",
     storey_h_m: float = 3.0,
     types: Sequence[str] = ("Building", "BuildingPart"),
+    layer: str | None = None,
+    zoom: int | None = None,
 ) -> CityModel:
     """Read and merge model files into one :class:`CityModel` in a local east/north/height frame.
 
@@ -172,7 +197,8 @@ def load_model(
     (x, y, z) in ``crs`` of a mesh's local coordinates (a geographic ``crs`` means the mesh is in
     metres east/north/up about (lon, lat, h) = ``mesh_origin``); ``up``: 'z' or 'y' (y-up glTF).
     ``storey_h_m``: height per ``building:levels`` of footprints [m]. ``types``: CityJSON object types
-    read as buildings.
+    read as buildings. ``layer``: the building layer of vector tiles (default: the first of
+    ``building``, ``buildings``, ``bldg``); ``zoom``: the zoom of vector tiles to read (default: the highest).
     """
     t0 = time.perf_counter()
     if isinstance(paths, str | Path):
@@ -184,7 +210,8 @@ def load_model(
         raise ModelError(f"up axis {up!r} is not valid (valid: 'z' or 'y')")
     if not (storey_h_m > 0):
         raise ModelError(f"storey height {storey_h_m!r} m must be positive")
-    opts = {"crs": crs, "lod": lod, "types": tuple(types), "storey_h_m": storey_h_m, "mesh_origin": mesh_origin, "up": up}
+    opts = {"crs": crs, "lod": lod, "types": tuple(types), "storey_h_m": storey_h_m, "mesh_origin": mesh_origin, "up": up,
+            "layer": layer, "zoom": zoom}
     files: list[RawFile] = []
     for p in plist:
         files.extend(_read_one(p, opts))
@@ -193,6 +220,8 @@ def load_model(
     ground: list[F64] = []
     built = _buildings_with_heights(files, ground)
     terrain, notes = _terrain(files, ground, lat0, lon0, ground_h_m=ground_h_m, dem=dem, dem_crs=dem_crs)
+    if datum == "ground" and (dem is not None or ground_h_m is not None):
+        datum = "unknown"  # heights above a DEM or a given ground height: that terrain's datum, not declared
     buildings, skipped = _place_and_merge(files, built, terrain, notes)
     if not buildings:
         detail = "; ".join(f"{n} × {p}" for p, n in sorted(skipped.items())) or "no building geometry found"
@@ -308,7 +337,8 @@ def _terrain(
             notes.append(f"terrain: TIN over {len(allg)} ground points of the model")
         else:
             terrain = ConstantTerrain(0.0)
-            if any(rb.kind == "prism" for raw in files for rb in raw.buildings):
+            if any(rb.kind == "prism" for raw in files for rb in raw.buildings) or any(
+                    raw.prisms is not None and len(raw.prisms) for raw in files):
                 msg = (
                     "terrain: the model carries no ground heights; building bases and the grid use a flat "
                     "ground at 0 m of the model datum (pass ground_h_m / --ground-h-m or a DEM to change it)"
@@ -337,6 +367,14 @@ def _place_and_merge(
             b.id = _unique_id(b.id, raw, seen, multi)
             seen.add(b.id)
             buildings.append(b)
+        if raw.prisms is not None:
+            from shadowmatch.worker.loader_prisms import table_buildings
+
+            for b in table_buildings(raw, terrain):
+                b.attributes["source"] = raw.path.name
+                b.id = _unique_id(b.id, raw, seen, multi)
+                seen.add(b.id)
+                buildings.append(b)
         if raw.skipped:
             detail = "; ".join(
                 f"{n} × {prob} (first: {raw.examples.get(prob, '?')})" for prob, n in sorted(raw.skipped.items())

@@ -20,7 +20,10 @@ import numpy as np
 from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.worker.plausible import (
+    MAX_BUILDING_HEIGHT_M,
     MAX_FOOTPRINT_WIDTH_M,
+    MAX_HEIGHT_M,
+    MIN_HEIGHT_M,
     SKIP_FOOTPRINT,
     footprint_width_m,
     height_problem,
@@ -70,6 +73,36 @@ class Building:
             problem = SKIP_FOOTPRINT
         if problem:
             raise ModelError(f"building {self.id!r}: {problem}")
+
+    @classmethod
+    def prisms(cls, ids: list[str], footprints: Any, base_h_m: F64, roof_h_m: F64, height_m: F64) -> list[Building]:
+        """Many prisms at once, checked with array operations (the same bounds as one ``Building``'s):
+        ``footprints`` (n,) shapely polygons [m], ``base_h_m``, ``roof_h_m`` (n,) absolute [m], ``height_m``
+        (n,) the height above the ground each came with (kept in ``attributes['height_m']``)."""
+        import shapely
+
+        base = np.asarray(base_h_m, dtype=np.float64)
+        roof = np.asarray(roof_h_m, dtype=np.float64)
+        fps = np.asarray(footprints, dtype=object)
+        hi = np.maximum(base, roof)
+        with np.errstate(invalid="ignore"):
+            fail = ~(np.isfinite(base) & np.isfinite(roof)) | (np.minimum(base, roof) < MIN_HEIGHT_M)
+            fail |= (hi > MAX_HEIGHT_M) | (hi - base > MAX_BUILDING_HEIGHT_M)
+        if len(fps):
+            bb = shapely.bounds(fps)
+            fail |= ~(np.maximum(bb[:, 2] - bb[:, 0], bb[:, 3] - bb[:, 1]) <= MAX_FOOTPRINT_WIDTH_M)
+        if fail.any():  # the first one raises, with the message of the one-by-one check
+            i = int(np.argmax(fail))
+            cls(id=ids[i], footprint=fps[i], base_h_m=float(base[i]), roof_h_m=float(roof[i]))
+        out = []
+        for i, bid in enumerate(ids):  # the objects only: every check above is done on the arrays
+            b_ = object.__new__(cls)
+            b_.id, b_.footprint, b_.base_h_m, b_.roof_h_m = str(bid), fps[i], float(base[i]), float(roof[i])
+            b_.mesh_vertices_m = None
+            b_.mesh_faces = None
+            b_.attributes = {"height_m": float(height_m[i])}
+            out.append(b_)
+        return out
 
     @property
     def is_prism(self) -> bool:
