@@ -1,89 +1,43 @@
-"""Building footprints with heights: GeoJSON (stdlib json) and GeoPackage / shapefile (pyogrio).
+"""Building footprints with heights: GeoJSON (stdlib json) and GeoPackage / FlatGeobuf / shapefile (pyogrio).
 
-Each Polygon or MultiPolygon feature becomes one LoD1 prism standing on the terrain:
+Each Polygon or MultiPolygon feature becomes one LoD1 prism standing on the terrain, through the vectorised
+prism table of :mod:`shadowmatch.worker.loader_prisms` (per feature only the parsing of its JSON values,
+or none at all for the column-wise OGR formats):
 
-* height above the ground [m] from the first property present of ``height``, ``measuredHeight``,
-  ``building:height``; else ``building:levels`` (or ``levels``) × ``storey_h_m`` (default 3 m);
-  values like ``"12 m"`` are read; a feature without any of them is skipped and counted;
-* ``min_height`` (or ``building:min_height``, ``base_height``) lifts the base above the ground
-  (elevated parts, bridges between towers); ``building:min_level`` × storey height likewise;
+* height above the ground [m] from the first property present of
+  :data:`~shadowmatch.worker.loader_prisms.HEIGHT_KEYS` (``height``, ``render_height``, ``measuredHeight``,
+  ``building:height``, ``z``); else a storey count (``building:levels``, ``levels``, ``num_floors``) ×
+  ``storey_h_m`` (default 3 m); values like ``"12 m"`` are read; a feature without any is skipped and counted;
+* ``min_height`` (or ``render_min_height``, ``building:min_height``, ``base_height``) lifts the base above
+  the ground (elevated parts, bridges between towers); ``building:min_level`` / ``min_floor`` × storey height
+  likewise;
 * roof = terrain under the footprint (mean over its outer vertices and an inner point) + height; base = terrain (minimum) +
-  min_height; the height datum is that of the terrain (``ground_h_m`` / DEM).
-* CRS: GeoJSON (RFC 7946) is WGS84 lon/lat unless a legacy ``crs`` member names another; a GeoPackage
-  declares its own; ``crs=`` overrides either.
+  min_height; the height datum is that of the terrain (``ground_h_m`` / DEM), ``ground`` on the default flat one.
+* CRS: GeoJSON (RFC 7946) is WGS84 lon/lat unless a legacy ``crs`` member names another; a GeoPackage or
+  FlatGeobuf declares its own; ``crs=`` overrides either.
 """
 
 from __future__ import annotations
 
-import json
-import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from shadowmatch.core.errors import ModelError
-from shadowmatch.worker.loader_common import RawBuilding, RawFile, normalise_crs, parse_json
+from shadowmatch.worker.loader_common import RawFile, drop_closing, normalise_crs, parse_json
+from shadowmatch.worker.loader_geoparquet import table_from_columns
+from shadowmatch.worker.loader_prisms import (
+    HEIGHT_KEYS,
+    LEVEL_KEYS,
+    MIN_HEIGHT_KEYS,
+    MIN_LEVEL_KEYS,
+    PrismTable,
+    assemble_features,
+    heights_from_columns,
+)
 
-__all__ = ["feature_height_m", "read_footprints"]
-
-_NUM = re.compile(r"^\s*([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)\s*(m|meter|meters|metre|metres)?\s*$")
-
-
-def _num(v: Any, raw: RawFile, feature: str, key: str) -> float | None:
-    if v is None or v == "":
-        return None
-    if isinstance(v, bool):
-        raise raw.error(feature, f"property {key!r} is a boolean, expected a number of metres")
-    if isinstance(v, int | float):
-        return float(v)
-    m = _NUM.match(str(v))
-    if not m:
-        raise raw.error(feature, f"property {key!r} = {v!r} is not a number (valid: 12, 12.5, '12 m')")
-    return float(m.group(1))
-
-
-def feature_height_m(props: dict[str, Any], storey_h_m: float, raw: RawFile, feature: str) -> tuple[float | None, float]:
-    """(height above ground [m] or None, base above ground [m]) from a feature's properties."""
-    h = _first_number(props, ("height", "measuredHeight", "building:height"), raw, feature)
-    if h is None:
-        levels = _first_number(props, ("building:levels", "levels"), raw, feature)
-        if levels is not None:
-            h = levels * storey_h_m
-    base = _first_number(props, ("min_height", "building:min_height", "base_height"), raw, feature)
-    if base is None:
-        min_level = _first_number(props, ("building:min_level",), raw, feature)
-        base = 0.0 if min_level is None else min_level * storey_h_m
-    return h, base
-
-
-def _first_number(props: dict[str, Any], keys: tuple[str, ...], raw: RawFile, feature: str) -> float | None:
-    """The value [m] of the first of ``keys`` present in ``props`` with a value, or None."""
-    for key in keys:
-        if key in props:
-            v = _num(props[key], raw, feature, key)
-            if v is not None:
-                return v
-    return None
-
-
-def _add_polygon(raw: RawFile, coords: Any, feature: str) -> list[int]:
-    if not isinstance(coords, list) or not coords:
-        raise raw.error(feature, "Polygon coordinates must be a list of rings ([[[x, y], …], …])")
-    rings = []
-    for ring in coords:
-        try:
-            a = np.asarray(ring, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise raw.error(feature, "a ring is not a list of [x, y] or [x, y, z] numbers") from None
-        if a.ndim != 2 or a.shape[1] not in (2, 3):
-            if a.size == 0:
-                a = np.zeros((0, 2))
-            else:
-                raise raw.error(feature, f"a ring has shape {a.shape}, expected (k, 2) or (k, 3) positions")
-        rings.append(raw.add(a[:, :2] if len(a) else np.zeros((0, 2))))
-    return rings
-
+__all__ = ["read_footprints"]
 
 def _features_geojson(path: Path) -> tuple[list[tuple[Any, dict[str, Any], str]], str | None]:
     doc = parse_json(path, path.read_bytes())
@@ -112,55 +66,36 @@ def _features_geojson(path: Path) -> tuple[list[tuple[Any, dict[str, Any], str]]
     return out, crs_name
 
 
-def _features_ogr(path: Path) -> tuple[list[tuple[Any, dict[str, Any], str]], str | None]:
-    try:
-        import pyogrio.raw
-        import shapely
-    except ImportError:
-        raise ModelError(
-            f"{path}: reading GeoPackage/shapefile footprints needs pyogrio (pip install pyogrio); "
-            "or convert the file to GeoJSON, which needs nothing"
-        ) from None
-    try:
-        meta, fids, geoms, fields = pyogrio.raw.read(path)
-    except Exception as exc:
-        raise ModelError(f"{path}: cannot read it with GDAL/pyogrio: {exc}") from None
-    names = list(meta.get("fields", []))
-    out = []
-    for i in range(len(geoms)):
-        props = {n: (fields[k][i].item() if hasattr(fields[k][i], "item") else fields[k][i]) for k, n in enumerate(names)}
-        g = geoms[i]
-        gj = None
-        if g is not None:
-            try:
-                gj = json.loads(shapely.to_geojson(shapely.from_wkb(g)))
-            except Exception as exc:
-                raise ModelError(f"{path}: feature #{i} (fid {fids[i] if fids is not None else i}): bad geometry: {exc}") from None
-        fid = fids[i] if fids is not None else i
-        out.append((gj, props, f"#{i} (fid {fid})"))
-    return out, meta.get("crs")
+def _rings(raw: RawFile, coords: Any, feature: str) -> list[Any]:
+    """The rings of one Polygon's coordinates as (k, 2) arrays (checked: a list of rings of positions)."""
+    if not isinstance(coords, list) or not coords:
+        raise raw.error(feature, "Polygon coordinates must be a list of rings ([[[x, y], …], …])")
+    rings = []
+    for ring in coords:
+        try:
+            a = np.asarray(ring, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise raw.error(feature, "a ring is not a list of [x, y] or [x, y, z] numbers") from None
+        if a.size == 0:
+            a = np.zeros((0, 2))
+        elif a.ndim != 2 or a.shape[1] not in (2, 3):
+            raise raw.error(feature, f"a ring has shape {a.shape}, expected (k, 2) or (k, 3) positions")
+        rings.append(a[:, :2])
+    return rings
 
 
-def read_footprints(path: Path, *, crs: str | None = None, storey_h_m: float = 3.0) -> RawFile:
-    """Parse GeoJSON / GeoPackage footprints into prisms (heights above the terrain)."""
-    if path.suffix.lower() in (".gpkg", ".shp", ".fgb"):
-        feats, declared = _features_ogr(path)
-        default = None
-    else:
-        feats, declared = _features_geojson(path)
-        default = "OGC:CRS84"
-    if crs is not None:
-        use = normalise_crs(crs, path=path, what="--crs")
-    elif declared:
-        use = normalise_crs(declared, path=path, what="CRS")
-    elif default:
-        use = default
-    else:
-        raise ModelError(f"{path}: the file declares no CRS; pass one with --crs / crs=, e.g. EPSG:28992")
-    raw = RawFile(path=path, crs=use, height_datum="ground")
-    raw.notes.append(
-        f"{path.name}: footprint heights are above the terrain; absolute heights follow the terrain's datum"
-    )
+def _table_geojson(path: Path, raw: RawFile, storey_h_m: float) -> str | None:
+    """The GeoJSON features as a prism table: per feature only the parsing of its JSON values; the
+    polygons are made all at once (:func:`~shadowmatch.worker.loader_prisms.assemble_features`)."""
+    feats, declared = _features_geojson(path)
+    ring_xy: list[Any] = []
+    ring_poly: list[int] = []
+    poly_feat: list[int] = []
+    n_poly = 0
+    rows: list[int] = []
+    props_all: list[dict[str, Any]] = []
+    names: list[str] = []
+    ids: list[str] = []
     for geom, props, name in feats:
         feature = f"feature {name}"
         if not isinstance(geom, dict):
@@ -177,16 +112,84 @@ def read_footprints(path: Path, *, crs: str | None = None, storey_h_m: float = 3
         else:
             raw.skip(f"non-polygon geometry ({gtype})", feature)
             continue
-        h, base = feature_height_m(props, storey_h_m, raw, feature)
-        if h is None:
-            raw.skip("no height property (height, measuredHeight, building:levels)", feature)
+        fi = len(rows)
+        got = False
+        for pc in polys:
+            rings = _rings(raw, pc, feature)
+            if len(drop_closing(rings[0])) < 3:
+                continue
+            for r in rings:
+                if len(drop_closing(r)) >= 3:
+                    ring_xy.append(r)
+                    ring_poly.append(n_poly)
+            poly_feat.append(fi)
+            n_poly += 1
+            got = True
+        if not got:
+            raw.skip("fewer than 3 distinct vertices", feature)
             continue
-        if not np.isfinite(h) or h <= 0:
-            raw.skip("height not positive", feature)
-            continue
-        fps = [_add_polygon(raw, p, feature) for p in polys]
-        fid = props.get("id") or props.get("osm_id") or name.split(" ")[0]
-        raw.buildings.append(
-            RawBuilding(id=str(fid), kind="prism", footprints=fps, roof_rel_m=h, base_rel_m=base, attributes={"height_m": h})
-        )
+        rows.append(fi)
+        props_all.append(props)
+        names.append(feature)
+        ids.append(str(props.get("id") or props.get("osm_id") or name.split(" ")[0]))
+    n = len(rows)
+    geoms = assemble_features(ring_xy, ring_poly, poly_feat, n)
+    name_arr = np.array(names, dtype=object)
+    keys = {k for p in props_all for k in p} & set(HEIGHT_KEYS + MIN_HEIGHT_KEYS + LEVEL_KEYS + MIN_LEVEL_KEYS)
+    cols = {k: np.array([p.get(k) for p in props_all], dtype=object) for k in keys}
+    roof, base = heights_from_columns(cols, n, storey_h_m, name_arr, raw)
+    raw.prisms = PrismTable(geoms, roof, base, np.array(ids, dtype=object), name_arr)
+    return str(declared) if declared else None
+
+
+def _table_ogr(path: Path, raw: RawFile, storey_h_m: float) -> str | None:
+    """GeoPackage / FlatGeobuf / shapefile features as a prism table, read column-wise with pyogrio (WKB
+    decoded by one shapely call); returns the CRS the file declares."""
+    try:
+        import pyogrio.raw
+        import shapely
+    except ImportError:
+        raise ModelError(
+            f"{path}: reading GeoPackage/FlatGeobuf/shapefile footprints needs pyogrio (pip install pyogrio); "
+            "or convert the file to GeoJSON, which needs nothing"
+        ) from None
+    try:
+        meta, fids, geoms, fields = pyogrio.raw.read(path)
+    except Exception as exc:
+        raise ModelError(f"{path}: cannot read it with GDAL/pyogrio: {exc}") from None
+    try:
+        g = shapely.from_wkb(np.asarray(geoms, dtype=object), on_invalid="raise")
+    except Exception as exc:
+        raise ModelError(f"{path}: bad geometry: {exc}") from None
+    names = list(meta.get("fields", []))
+    cols = {n: fields[k] for k, n in enumerate(names)}
+    ids = cols.get("id", cols.get("osm_id", fids if fids is not None else None))
+    raw.prisms = table_from_columns(raw, g, cols, storey_h_m, ids=ids)
+    crs = meta.get("crs")
+    return str(crs) if crs else None
+
+
+def read_footprints(path: Path, *, crs: str | None = None, storey_h_m: float = 3.0) -> RawFile:
+    """Parse GeoJSON / GeoPackage / FlatGeobuf / shapefile footprints into prisms (heights above the
+    terrain), as a prism table (:mod:`shadowmatch.worker.loader_prisms`)."""
+    ogr = path.suffix.lower() in (".gpkg", ".shp", ".fgb")
+    raw = RawFile(path=path, crs="OGC:CRS84", height_datum="ground")
+    if ogr:
+        declared = _table_ogr(path, raw, storey_h_m)
+        default = None
+    else:
+        declared = _table_geojson(path, raw, storey_h_m)
+        default = "OGC:CRS84"
+    if crs is not None:
+        use = normalise_crs(crs, path=path, what="--crs")
+    elif declared:
+        use = normalise_crs(declared, path=path, what="CRS")
+    elif default:
+        use = default
+    else:
+        raise ModelError(f"{path}: the file declares no CRS; pass one with --crs / crs=, e.g. EPSG:28992")
+    raw.crs = use
+    raw.notes.append(
+        f"{path.name}: footprint heights are above the terrain; absolute heights follow the terrain's datum"
+    )
     return raw

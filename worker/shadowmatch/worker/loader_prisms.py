@@ -45,6 +45,7 @@ __all__ = [
     "MIN_HEIGHT_KEYS",
     "MIN_LEVEL_KEYS",
     "PrismTable",
+    "assemble_features",
     "heights_from_columns",
     "polygonal",
     "table_buildings",
@@ -172,6 +173,54 @@ def polygonal(geoms: NDArray[np.object_]) -> NDArray[np.object_]:
     return out
 
 
+def assemble_features(ring_xy: list[F64], ring_poly: list[int], poly_feat: list[int], n_feat: int) -> NDArray[np.object_]:
+    """One footprint per feature from flat rings: ``ring_xy`` the rings' (k, 2) coordinates (each closed or
+    not), ``ring_poly`` the polygon of each ring (its first ring is the shell, the others holes),
+    ``poly_feat`` the feature of each polygon (non-decreasing). A feature with several polygons gets a
+    MultiPolygon, one without any None; invalid ones are repaired (``make_valid``, polygonal part kept)."""
+    import shapely
+
+    out = np.full(n_feat, None, dtype=object)
+    if not ring_xy:
+        return out
+    lens = np.array([len(r) for r in ring_xy])
+    rings = shapely.linearrings(np.concatenate(ring_xy), indices=np.repeat(np.arange(len(lens)), lens))
+    polys = shapely.polygons(rings, indices=np.asarray(ring_poly))
+    pf = np.asarray(poly_feat, dtype=np.int64)
+    counts = np.bincount(pf, minlength=n_feat)
+    first = np.searchsorted(pf, np.arange(n_feat))
+    single = counts == 1
+    out[single] = polys[first[single]]
+    multi = counts > 1
+    if multi.any():
+        many = np.isin(pf, np.flatnonzero(multi))
+        out[multi] = shapely.multipolygons(polys[many], indices=np.unique(pf[many], return_inverse=True)[1])
+    return out
+
+
+def repair(geoms: NDArray[np.object_]) -> tuple[NDArray[np.object_], NDArray[np.bool_], int]:
+    """The geometries with the invalid ones repaired (``make_valid``, polygonal part kept), unless a ring
+    crosses itself more than :data:`~shadowmatch.worker.plausible.MAX_REPAIR_CROSSINGS` times (the repair's
+    cost grows with the square of the crossings): (geometries, tangled (n,) bool: left as they were,
+    number repaired). Only the invalid ones (a few per cent) are looked at one by one."""
+    import shapely
+
+    geoms = np.asarray(geoms, dtype=object).copy()
+    tangled = np.zeros(len(geoms), dtype=bool)
+    has = ~shapely.is_missing(geoms)
+    bad = np.flatnonzero(has)
+    bad = bad[~shapely.is_valid(geoms[bad])]
+    if not len(bad):
+        return geoms, tangled, 0
+    for i in bad:
+        rings = shapely.get_rings(shapely.get_parts(geoms[i]))
+        tangled[i] = any(crossings_exceed(np.asarray(shapely.get_coordinates(r))[:-1]) for r in rings)
+    fix = bad[~tangled[bad]]
+    if len(fix):
+        geoms[fix] = polygonal(shapely.make_valid(geoms[fix]))
+    return geoms, tangled, len(fix)
+
+
 def _exterior_vertices(geoms: NDArray[np.object_]) -> tuple[F64, I64]:
     """The outer-ring vertices of each footprint (closing vertex dropped) and the row each belongs to."""
     import shapely
@@ -206,26 +255,18 @@ def table_buildings(raw: Any, terrain: Any) -> list[Any]:
     geoms = t.geoms
     flag(shapely.is_missing(geoms), "feature without geometry")
     ok = problem == None  # noqa: E711
+    xy, at = shapely.get_coordinates(geoms[ok], return_index=True)
+    nonfinite = np.zeros(n, dtype=bool)
+    nonfinite[np.flatnonzero(ok)[np.unique(at[~np.isfinite(xy).all(axis=1)])]] = True
+    flag(nonfinite, "NaN or infinite coordinate")
     b = np.full((n, 4), np.nan)
-    b[ok] = shapely.bounds(geoms[ok])
-    flag(ok & ~np.isfinite(b).all(axis=1), "NaN or infinite coordinate")
     flag(~np.isfinite(t.roof_rel_m), "no height property (height, measuredHeight, building:levels)")
     flag(t.roof_rel_m <= 0, "height not positive")
     # validity: repair the invalid ones (make_valid) unless a ring is too tangled to repair at a bounded cost
     ok = problem == None  # noqa: E711
-    bad = np.flatnonzero(ok & ~shapely.is_valid(np.where(ok, geoms, None)))
-    geoms = geoms.copy()
-    repaired = 0
-    if len(bad):
-        tangled = np.zeros(len(bad), dtype=bool)
-        for j, i in enumerate(bad):  # only the invalid ones, a few per cent: the crossings' budget is per ring
-            rings = shapely.get_rings(shapely.get_parts(geoms[i]))
-            tangled[j] = any(crossings_exceed(np.asarray(shapely.get_coordinates(r))[:-1]) for r in rings)
-        flag(np.isin(np.arange(n), bad[tangled]), SKIP_TANGLE)
-        fix = bad[~tangled]
-        if len(fix):
-            geoms[fix] = polygonal(shapely.make_valid(geoms[fix]))
-            repaired = len(fix)
+    geoms = np.where(ok, geoms, None)
+    geoms, tangled, repaired = repair(geoms)
+    flag(tangled, SKIP_TANGLE)
     ok = problem == None  # noqa: E711
     flag(ok & shapely.is_missing(geoms), "zero area")
     ok = problem == None  # noqa: E711

@@ -41,11 +41,14 @@ from shadowmatch.worker.loader_prisms import (
     MIN_HEIGHT_KEYS,
     MIN_LEVEL_KEYS,
     PrismTable,
+    assemble_features,
     polygonal,
+    repair,
 )
 from shadowmatch.worker.loader_prisms import heights_from_columns as _heights
+from shadowmatch.worker.plausible import SKIP_TANGLE
 
-__all__ = ["DEFAULT_LAYERS", "MAX_TILE_BYTES", "is_tile_folder", "read_vector_tiles"]
+__all__ = ["DEFAULT_LAYERS", "MAX_TILE_BYTES", "SEAM_VERTEX_TOLERANCE", "is_tile_folder", "read_vector_tiles"]
 
 DEFAULT_LAYERS = ("building", "buildings", "bldg")
 """Building layers tried in order when no ``layer`` is given: OpenMapTiles and Overture (``building``),
@@ -53,6 +56,10 @@ Protomaps basemaps (``buildings``), PLATEAU (``bldg``)."""
 
 MAX_TILE_BYTES = 64 * 1024 * 1024
 """Largest decompressed tile [bytes]: a bigger one is refused (a decompression bomb), not read."""
+
+SEAM_VERTEX_TOLERANCE = 1e-6
+"""Pixels (of a 4096 tile, 1.5e-7 m at zoom 16): vertices of a united footprint this close to the straight
+line through their neighbours are dropped (the seam crossings the cuts made)."""
 
 _PROPS = HEIGHT_KEYS + MIN_HEIGHT_KEYS + LEVEL_KEYS + MIN_LEVEL_KEYS
 _SUFFIXES = (".pbf", ".mvt")
@@ -343,39 +350,6 @@ def _decode_all(path: Path, raw: RawFile, layer: str | None,
     return z, pieces, origin or (0, 0), loaded, scale, chosen
 
 
-def _polygons(p: _Pieces) -> tuple[Any, I64]:
-    """One shapely polygon per decoded polygon (holes included), and the feature it belongs to."""
-    import shapely
-
-    if not p.xy:
-        return np.zeros(0, dtype=object), np.zeros(0, dtype=np.int64)
-    lens = np.array([len(r) for r in p.xy])
-    xy = np.concatenate(p.xy)
-    rings = shapely.linearrings(xy, indices=np.repeat(np.arange(len(lens)), lens))
-    polys = shapely.polygons(rings, indices=np.asarray(p.ring_poly))
-    return polys, np.asarray(p.poly_feat, dtype=np.int64)
-
-
-def _features(polys: Any, poly_feat: I64, n_feat: int) -> Any:
-    """One footprint per feature (its polygons as a MultiPolygon when it has several), repaired when
-    invalid (MVT polygons often touch themselves)."""
-    import shapely
-
-
-    counts = np.bincount(poly_feat, minlength=n_feat)
-    out = np.empty(n_feat, dtype=object)
-    single = counts == 1
-    first = np.searchsorted(poly_feat, np.arange(n_feat))
-    out[single] = polys[first[single]]
-    if (~single).any():
-        many = np.isin(poly_feat, np.flatnonzero(~single))
-        out[~single] = shapely.multipolygons(polys[many], indices=np.unique(poly_feat[many], return_inverse=True)[1])
-    bad = ~shapely.is_valid(out)
-    if bad.any():
-        out[bad] = polygonal(shapely.make_valid(out[bad]))
-    return out
-
-
 def _clip_boxes(tiles: list[tuple[int, int]], loaded: set[tuple[int, int]], origin: tuple[int, int], scale: float) -> F64:
     """Per tile, the box its pieces keep: the tile, opened (to ±inf) on each side with no loaded neighbour."""
     big = 1e12
@@ -439,9 +413,14 @@ def read_vector_tiles(path: Path, *, layer: str | None = None, zoom: int | None 
 
     raw = RawFile(path=path, crs="OGC:CRS84", height_datum="ground")
     z, p, origin, loaded, scale, lname = _decode_all(path, raw, layer, zoom)
-    polys, poly_feat = _polygons(p)
     n_feat = len(p.feat_tile)
-    feats = _features(polys, poly_feat, n_feat)
+    feats, tangled, n_fixed = repair(assemble_features(p.xy, p.ring_poly, p.poly_feat, n_feat))
+    if tangled.any():
+        raw.skipped[SKIP_TANGLE] += int(tangled.sum())
+        raw.examples.setdefault(SKIP_TANGLE, f"feature {p.feat_name[int(np.argmax(tangled))]}")
+        feats[tangled] = None
+    if n_fixed:
+        raw.notes.append(f"{path.name}: {n_fixed} self-intersecting polygons repaired (make_valid)")
     names = np.array(p.feat_name, dtype=object)
     cols = {k: np.array(v, dtype=object) for k, v in p.props.items() if any(x is not None for x in v)}
     roof, base = _heights(cols, n_feat, storey_h_m, names, raw)
@@ -465,6 +444,12 @@ def read_vector_tiles(path: Path, *, layer: str | None = None, zoom: int | None 
     geoms, first = _unite(feats[idx], grp)
     rows = idx[first]
     n_merged = len(idx) - len(rows)
+    united = np.bincount(grp)[np.sort(np.unique(grp))] > 1
+    if united.any():
+        # The cuts left a vertex where the outline crossed the seam, on the straight edge between two of the
+        # building's own vertices (to rounding): drop it, so that the outline is the building's, whatever
+        # the tiling (a straight line in the tiles' Mercator grid is not straight in the local frame).
+        geoms[united] = shapely.simplify(geoms[united], SEAM_VERTEX_TOLERANCE)
     if n_merged:
         raw.notes.append(f"{path.name}: {n_merged} pieces of buildings cut by tile edges united with their other parts")
     geoms = polygonal(geoms)
