@@ -75,8 +75,10 @@ __all__ = [
 
 log = logging.getLogger("shadowmatch.worker.build")
 
-KERNEL_VERSION = 2
-"""2: ties between edges go to the lowest edge number (was: the first visited). Bumped whenever a change in the kernels or the grid changes results (part of every task key)."""
+KERNEL_VERSION = 3
+"""2: ties between edges go to the lowest edge number (was: the first visited); 3: the edges mapped to the tile
+frame by compiled code (the last bit of a coordinate may differ). Bumped whenever a change in the kernels or the
+grid changes results (part of every task key)."""
 
 
 BUILD_ZSTD_LEVEL = 9
@@ -260,7 +262,7 @@ def _init_worker(job: _Job) -> None:
 
 def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes, int, int]:
     """(payload or b"" when the tile has no outdoor point, grid points, outdoor points)."""
-    from shadowmatch.worker.grid import edges_to_tile, tile_points
+    from shadowmatch.worker.grid import tile_edges, tile_points
     from shadowmatch.worker.skymask import skymask
 
     p = job.params
@@ -270,9 +272,9 @@ def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes
     n_out = int(out.sum())
     if n_out == 0:
         return b"", n_pts, 0
-    edges = edges_to_tile(job.edges_ecef, job.scheme, tile)
-    res = skymask(tp.east_m[out], tp.north_m[out], tp.z_m[out], edges, p.n_az, cell_m=p.cell_m, values=False,
-                  bins=False)
+    px, py, pz = tp.east_m[out], tp.north_m[out], tp.z_m[out]
+    edges = tile_edges(job.edges_ecef, job.scheme, tile, px, py, pz)  # the tile cull done with the transform
+    res = skymask(px, py, pz, edges, p.n_az, cell_m=p.cell_m, values=False, bins=False, tile_cull=False)
     # The kernel's runs (as TileBoundaries.from_bin_edges would make them from its winning edges per bin).
     tb = TileBoundaries(
         tile=tile, points_per_side=job.scheme.points_per_side, n_az=int(p.n_az), height_above_ground_m=float(p.height_m),

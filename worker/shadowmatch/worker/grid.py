@@ -44,6 +44,8 @@ __all__ = [
     "model_to_ecef",
     "parse_bbox",
     "plan_tiles",
+    "tile_affine",
+    "tile_edges",
     "tile_points",
     "tile_points_in_model",
 ]
@@ -265,10 +267,23 @@ def edges_to_ecef(edges: Any, lat0_deg: float, lon0_deg: float) -> Any:
     return EdgeSet(np.column_stack([ax, ay, az, bx, by, bz]), edges.n1 @ r.T, edges.n2 @ r.T, edges.always)
 
 
-def edges_to_tile(edges_ecef: Any, scheme: TileScheme, tile: TileId) -> Any:
-    """An ECEF edge set in the tile frame [m] (an exact rigid motion)."""
+def tile_affine(scheme: TileScheme, tile: TileId) -> F64:
+    """(3, 4) [R | t]: the rigid motion taking ECEF [m] to the tile frame [m]."""
     lon_c, lat_c = scheme.tile_center(tile)
     r = ecef_rotation_to_tile(scheme, tile)
     ox, oy, oz = geodetic_to_ecef(lat_c, lon_c, 0.0)
     t = -r @ np.array([float(ox), float(oy), float(oz)])
-    return edges_ecef.transformed(np.column_stack([r, t]))
+    return np.column_stack([r, t])
+
+
+def edges_to_tile(edges_ecef: Any, scheme: TileScheme, tile: TileId) -> Any:
+    """An ECEF edge set in the tile frame [m] (an exact rigid motion)."""
+    return edges_ecef.transformed(tile_affine(scheme, tile))
+
+
+def tile_edges(edges_ecef: Any, scheme: TileScheme, tile: TileId, px_m: F64, py_m: F64, pz_m: F64) -> Any:
+    """The ECEF edges that may be seen from the points (tile frame [m]), in the tile frame: the transform and
+    the exact tile cull in one compiled pass (:func:`shadowmatch.worker.skymask.tile_candidates`)."""
+    from shadowmatch.worker.skymask import tile_candidates
+
+    return tile_candidates(px_m, py_m, pz_m, edges_ecef, tile_affine(scheme, tile))

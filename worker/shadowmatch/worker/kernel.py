@@ -559,3 +559,72 @@ def project_points(  # pragma: no cover - compiled
         if want_values:
             _winner_values(p, x0, y0, E, best, idx, sin_c, cos_c, out_el, out_dist)
     return run_start, run_count, run_edge[:m], run_len[:m]
+
+
+@njit(cache=True)
+def transform_and_cull(E, N1, N2, always, rot, shift, corners, zmin, transform):  # pragma: no cover - compiled
+    """The tile cull of :func:`shadowmatch.worker.skymask.candidate_edges` for every edge, after mapping the
+    edges by the rigid motion ``x → rot·x + shift`` (normals by ``rot``) when ``transform``: one pass over the
+    model's edges per tile (the numpy version built (E, 8, 3) arrays and transformed every edge first).
+
+    ``corners`` (8, 3): the corners of the points' bounding box in the output frame; ``zmin`` the lowest
+    point. Returns the indices of the edges kept and their coordinates and normals in the output frame."""
+    n = E.shape[0]
+    keep = np.empty(n, np.int64)
+    outE = np.empty((n, 6))
+    out1 = np.empty((n, 3))
+    out2 = np.empty((n, 3))
+    m = 0
+    e6 = np.empty(6)
+    a1 = np.empty(3)
+    a2 = np.empty(3)
+    for i in range(n):
+        if transform:
+            for j in range(2):
+                x = E[i, 3 * j]
+                y = E[i, 3 * j + 1]
+                z = E[i, 3 * j + 2]
+                for r in range(3):
+                    e6[3 * j + r] = rot[r, 0] * x + rot[r, 1] * y + rot[r, 2] * z + shift[r]
+            for r in range(3):
+                a1[r] = rot[r, 0] * N1[i, 0] + rot[r, 1] * N1[i, 1] + rot[r, 2] * N1[i, 2]
+                a2[r] = rot[r, 0] * N2[i, 0] + rot[r, 1] * N2[i, 1] + rot[r, 2] * N2[i, 2]
+        else:
+            for r in range(6):
+                e6[r] = E[i, r]
+            for r in range(3):
+                a1[r] = N1[i, r]
+                a2[r] = N2[i, r]
+        if max(e6[2], e6[5]) <= zmin:
+            continue  # entirely below every point
+        if not always[i]:
+            scale = 0.0
+            for k in range(8):
+                for r in range(3):
+                    scale = max(scale, abs(e6[r] - corners[k, r]))
+            scale += 1.0
+            t1 = 1e-9 * scale * (abs(a1[0]) + abs(a1[1]) + abs(a1[2]) + 1e-300)
+            t2 = 1e-9 * scale * (abs(a2[0]) + abs(a2[1]) + abs(a2[2]) + 1e-300)
+            pos1 = neg1 = pos2 = neg2 = True
+            for k in range(8):
+                ax = e6[0] - corners[k, 0]
+                ay = e6[1] - corners[k, 1]
+                az = e6[2] - corners[k, 2]
+                s1 = a1[0] * ax + a1[1] * ay + a1[2] * az
+                s2 = a2[0] * ax + a2[1] * ay + a2[2] * az
+                pos1 = pos1 and s1 > t1
+                neg1 = neg1 and s1 < -t1
+                pos2 = pos2 and s2 > t2
+                neg2 = neg2 and s2 < -t2
+            sg1 = int(pos1) - int(neg1)
+            sg2 = int(pos2) - int(neg2)
+            if sg1 * sg2 < 0:
+                continue  # the silhouette test fails for every point of the box
+        keep[m] = i
+        for r in range(6):
+            outE[m, r] = e6[r]
+        for r in range(3):
+            out1[m, r] = a1[r]
+            out2[m, r] = a2[r]
+        m += 1
+    return keep[:m], outE[:m], out1[:m], out2[:m]

@@ -27,10 +27,10 @@ from shadowmatch.core.arrays import F32, F64, I64, Bool
 from shadowmatch.core.edges import OPEN_SKY, bin_centers_deg
 from shadowmatch.core.errors import InputError
 from shadowmatch.worker.edgesets import EdgeSet
-from shadowmatch.worker.kernel import project_points
+from shadowmatch.worker.kernel import project_points, transform_and_cull
 
 __all__ = ["COARSE_GRID", "CULL_MIN_EDGES", "FINE_GRID", "FINE_GRID_MAX_EDGE_M", "STAT_NAMES", "SkymaskResult",
-           "candidate_edges", "grid_for", "serpentine", "skymask"]
+           "candidate_edges", "grid_for", "serpentine", "skymask", "tile_candidates"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,27 +127,38 @@ def candidate_edges(px: F64, py: F64, pz: F64, edges: EdgeSet) -> Bool:
     its 8 corners; a sign counts as fixed only with a margin far above rounding (1e-9 of the terms'
     size), so wherever this says "fails", the kernel's own floating-point test fails too.
     """
-    e = edges.edges_m
+    keep, _ = _box_cull(px, py, pz, edges, None)
+    mask = np.zeros(len(edges), dtype=bool)
+    mask[keep] = True
+    return mask
+
+
+def _box_corners(px: F64, py: F64, pz: F64) -> tuple[F64, float]:
     zmin = float(np.min(pz))
-    below = np.maximum(e[:, 2], e[:, 5]) <= zmin
-    cx = np.array([px.min(), px.max()])
-    cy = np.array([py.min(), py.max()])
-    cz = np.array([zmin, float(np.max(pz))])
-    corners = np.array([(x, y, z) for x in cx for y in cy for z in cz])  # (8, 3)
-    a = e[:, None, :3] - corners[None, :, :]  # (E, 8, 3): A − P at each corner
-    scale = np.abs(a).max(axis=(1, 2)) + 1.0
+    cx = (float(np.min(px)), float(np.max(px)))
+    cy = (float(np.min(py)), float(np.max(py)))
+    cz = (zmin, float(np.max(pz)))
+    return np.array([(x, y, z) for x in cx for y in cy for z in cz]), zmin
 
-    def fixed_sign(n: F64) -> I64:
-        s = np.einsum("ec,ekc->ek", n, a)
-        tol = 1e-9 * scale * (np.abs(n).sum(axis=1) + 1e-300)
-        pos = np.all(s > tol[:, None], axis=1)
-        neg = np.all(s < -tol[:, None], axis=1)
-        return pos.astype(np.int64) - neg.astype(np.int64)
 
-    s1 = fixed_sign(edges.n1)
-    s2 = fixed_sign(edges.n2)
-    back = (s1 * s2 < 0) & ~edges.always
-    return ~(below | back)
+def _box_cull(px: F64, py: F64, pz: F64, edges: EdgeSet, affine: F64 | None) -> tuple[I64, EdgeSet]:
+    """(indices kept by :func:`candidate_edges`, those edges) for the points ``px, py, pz`` given in the
+    frame that ``affine`` (3, 4) [R | t] maps the edges to (None: the edges' own frame)."""
+    corners, zmin = _box_corners(px, py, pz)
+    rot = np.eye(3) if affine is None else np.ascontiguousarray(affine[:, :3])
+    shift = np.zeros(3) if affine is None else np.ascontiguousarray(affine[:, 3])
+    keep, e, n1, n2 = transform_and_cull(
+        np.ascontiguousarray(edges.edges_m), np.ascontiguousarray(edges.n1), np.ascontiguousarray(edges.n2),
+        np.ascontiguousarray(edges.always), rot, shift, corners, zmin, affine is not None)
+    return keep, EdgeSet(e, n1, n2, edges.always[keep])
+
+
+def tile_candidates(px_m: F64, py_m: F64, pz_m: F64, edges: EdgeSet, affine: F64) -> EdgeSet:
+    """The edges mapped by ``affine`` (3, 4) [R | t] (an exact rigid motion: ECEF → tile frame) that
+    :func:`candidate_edges` keeps for the points (given in the output frame), in their order: the transform
+    and the tile cull in one compiled pass over the model's edges (the build runs it once per tile)."""
+    return _box_cull(np.asarray(px_m, dtype=np.float64), np.asarray(py_m, dtype=np.float64),
+                     np.asarray(pz_m, dtype=np.float64), edges, np.asarray(affine, dtype=np.float64))[1]
 
 
 CULL_MIN_EDGES = 400
