@@ -81,6 +81,10 @@ def test_every_shortcut_gives_bit_identical_winners(seed: int, n_az: int) -> Non
         "all, fine grid": dict(cull=True, cell_m=8.0, block_cells=2),
         "all, shuffled": dict(cull=True, visit=rng.permutation(len(pts))),
         "no cull, warm, tile cull": dict(cull=False, warm=True, tile_cull=True),
+        "no far field": dict(cull=True, far_field=False),
+        "far field beyond 20 m, fine grid": dict(cull=True, near_m=20.0, cell_m=8.0, block_cells=2),
+        "far field beyond 60 m, shuffled": dict(cull=True, near_m=60.0, visit=rng.permutation(len(pts))),
+        "all far field": dict(cull=True, near_m=-1.0, cell_m=16.0, block_cells=2),
     }
     counts, lengths, edges = runs_from_bin_edges(ref.bin_edge)
     for name, kw in variants.items():
@@ -97,6 +101,8 @@ def test_every_shortcut_gives_bit_identical_winners(seed: int, n_az: int) -> Non
     full = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, cull=True)
     assert full.stats["tile_culled"] > 0 and full.stats["warm_edges"] > 0  # the shortcuts did act
     assert full.stats["edges_tested"] < ref.stats["edges_tested"]
+    far = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, cull=True, near_m=20.0, cell_m=8.0, block_cells=2)
+    assert far.stats["far_cells_checked"] > 0 and far.stats["far_cells_opened"] > 0  # the far field did act
 
 
 def test_tile_cull_drops_only_edges_that_never_pass_the_per_point_tests() -> None:
@@ -302,3 +308,29 @@ def test_mesh_kernel_vs_raycast_on_zurich_lod2(shared_data) -> None:
     d = _real_check(model, 3, 20, probe=True)
     assert d.mean() <= 0.05
     assert np.percentile(d, 99.9) <= 0.5
+
+
+@pytest.mark.shared_data
+@pytest.mark.slow
+def test_real_lod2_tile_every_shortcut_bit_identical(shared_data) -> None:  # type: ignore[no-untyped-def]
+    """On a real dense LoD2 tile (Shinjuku, 75,000 candidate edges): the far field, the culls and the warm
+    start give exactly the winners of visiting every edge."""
+    pytest.importorskip("mapbox_vector_tile")
+    from shadowmatch.worker.edgesets import model_edges
+    from shadowmatch.worker.grid import Footprints, edges_to_ecef, plan_tiles, tile_edges, tile_points
+    from shadowmatch.worker.loaders import load_model
+    from tests.conftest import require
+
+    m = load_model(require(shared_data / "tokyo_plateau" / "shinjuku_lod2_mvt"))
+    fps = Footprints(m)
+    scheme, tiles = plan_tiles(m, 1.0, footprints=fps)
+    t = tiles[len(tiles) // 2]
+    tp = tile_points(m, scheme, t, footprints=fps)
+    o = np.flatnonzero(tp.outdoor)[::12]
+    px, py, pz = tp.east_m[o], tp.north_m[o], tp.z_m[o]
+    es = tile_edges(edges_to_ecef(model_edges(m), m.origin_lat_deg, m.origin_lon_deg), scheme, t, px, py, pz)
+    ref = skymask(px, py, pz, es, 360, cull=False, values=False)
+    for kw in (dict(cull=True), dict(cull=True, far_field=False), dict(cull=True, near_m=40.0)):
+        res = skymask(px, py, pz, es, 360, values=False, **kw)
+        assert np.array_equal(res.bin_edge, ref.bin_edge), kw
+    assert res.stats["far_cells_opened"] > 0

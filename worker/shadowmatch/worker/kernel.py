@@ -345,6 +345,7 @@ def project_points(  # pragma: no cover - compiled
     cell_start, cell_cx, cell_cy, cell_r, cell_zmax, cell_box,
     blk_start, blk_cx, blk_cy, blk_r, blk_zmax, blk_dc, blk_box,
     n_az, sin_c, cos_c, inv_s, inv_c, out_idx, out_el, out_dist, use_cull, warm, want_bins, want_values, stats,
+    n_near, use_far, far_start, far_cell, far_ub, far_level,
 ):
     """The boundary of every point (``px``, ``py``, ``pz``): with ``want_bins`` the winning edge per
     bin into ``out_idx`` (the caller's edge numbers ``eid``, −1 for open sky), with ``want_values``
@@ -391,6 +392,7 @@ def project_points(  # pragma: no cover - compiled
     sec_min = np.zeros(n_sec)
     dirty = np.zeros(n_sec, np.bool_)
     seen = np.full(n_e, -1, np.int64)  # seen[e] == q: edge e was already projected for the q-th point
+    cell_seen = np.full(cell_cx.shape[0], -1, np.int64)  # cell_seen[c] == q: far cell c looked at for point q
     won = np.full(n_e, -1, np.int64)
     wl = np.zeros(n_az, np.int64)  # the previous point's winners (distinct edges)
     nw = 0
@@ -453,81 +455,131 @@ def project_points(  # pragma: no cover - compiled
                 kk += 1
                 if kk == n_az:
                     kk = 0
-        for b in range(n_blk):
-            if use_cull:
-                # Stop: no remaining block (sorted by centre distance) can beat the lowest bin.
-                dlow = blk_dc[b] - rho - rmax
-                if dlow > 0.0:
-                    if changed:
-                        min_best = _cull_min(best)
-                        changed = False
-                    if (zmax_all - z0) * BOUND_SLACK <= min_best * dlow:
-                        break
-                stats[0] += 1
-                if not _node_may_beat(x0, y0, z0, blk_cx[b], blk_cy[b], blk_r[b], blk_box[b, 0], blk_box[b, 1],
-                                      blk_box[b, 2], blk_box[b, 3], blk_zmax[b], best, sec_min, dirty, inv_s, inv_c,
-                                      n_az, inv_step):
-                    continue
-            for c in range(blk_start[b], blk_start[b + 1]):
-                if use_cull:
-                    stats[1] += 1
-                    if not _node_may_beat(x0, y0, z0, cell_cx[c], cell_cy[c], cell_r[c], cell_box[c, 0],
-                                          cell_box[c, 1], cell_box[c, 2], cell_box[c, 3], cell_zmax[c], best, sec_min,
-                                          dirty, inv_s, inv_c, n_az, inv_step):
-                        continue
-                stats[2] += cell_start[c + 1] - cell_start[c]
-                for e in range(cell_start[c], cell_start[c + 1]):
-                    if seen[e] == q:
-                        continue  # projected by the warm start
-                    ax = E[e, 0] - x0
-                    ay = E[e, 1] - y0
-                    ha = E[e, 2] - z0
-                    bx = E[e, 3] - x0
-                    by = E[e, 4] - y0
-                    hb = E[e, 5] - z0
-                    if ha <= 0.0 and hb <= 0.0:
-                        continue  # entirely below the point
-                    if not always[e] and not _grazes(N1, N2, e, ax, ay, ha):
-                        continue
-                    ex = bx - ax
-                    ey = by - ay
-                    dz = hb - ha
-                    cross = ax * ey - ay * ex
-                    if abs(cross) <= 1e-12 * (ex * ex + ey * ey):
-                        continue  # the edge's line passes through the point: seen edge-on
-                    stats[3] += 1
-                    k0, k1 = _bin_span(ax, ay, bx, by, fast, eps, inv_step)
-                    if fast:
-                        # The approximate angles widened the range by eps: trim each end exactly
-                        # (the ray at the bin centre must meet the segment: d > 0 and 0 <= s <= 1).
-                        if k1 >= k0 and not _ray_meets(k0, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):
-                            k0 += 1
-                        if k1 >= k0 and not _ray_meets(k1, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):
-                            k1 -= 1
-                    if k1 < k0:
-                        continue
-                    if use_cull and k1 - k0 >= SECTOR:  # wide: worth its own cull
-                        ub = _edge_bound(ax, ay, ex, ey, ha, hb)
-                        if ub < math.inf and not _span_may_beat(k0, k1, ub, best, sec_min, dirty, n_az):
+        # The cells to examine: first those of the near blocks (blocks by centre distance, cells within a
+        # block likewise: phase 0), then the far cells bin by bin, each bin's in decreasing order of the bound
+        # they have over the whole tile (phase 1: a bin is done as soon as its boundary reaches the next
+        # bound, so far cells that nothing can show are never looked at). One copy of the edge loop below.
+        phase = 0
+        b = 0
+        c = 0
+        c_end = 0
+        k = 0
+        j = 0
+        cc = 0
+        while True:
+            if phase == 0:
+                if c < c_end:
+                    cc = c
+                    c += 1
+                    if use_cull:
+                        stats[1] += 1
+                        if not _node_may_beat(x0, y0, z0, cell_cx[cc], cell_cy[cc], cell_r[cc], cell_box[cc, 0],
+                                              cell_box[cc, 1], cell_box[cc, 2], cell_box[cc, 3], cell_zmax[cc], best,
+                                              sec_min, dirty, inv_s, inv_c, n_az, inv_step):
                             continue
-                    inv = 1.0 / cross
-                    alpha = (ha * ey - dz * ay) * inv
-                    beta = (dz * ax - ha * ex) * inv
-                    stats[4] += 1
-                    stats[5] += k1 - k0 + 1
-                    # Every bin of the span takes the edge where its tan(el) = α sin θ + β cos θ is higher
-                    # (ties: the lower eid). (Inline: a helper taking the boundary arrays costs 5-10 % here.)
-                    kk = _wrap(k0, n_az)
-                    for _ in range(k1 - k0 + 1):
-                        t = alpha * sin_c[kk] + beta * cos_c[kk]
-                        if t > best[kk] or (t == best[kk] and idx[kk] >= 0 and eid[e] < eid[idx[kk]]):
-                            best[kk] = t
-                            idx[kk] = e
-                            dirty[kk // SECTOR] = True
-                            changed = True
-                        kk += 1
-                        if kk == n_az:
-                            kk = 0
+                else:
+                    if b >= n_near:
+                        if use_far and n_near < n_blk:
+                            phase = 1
+                            k = 0
+                            j = far_start[0]
+                        else:
+                            break
+                        continue
+                    if use_cull:
+                        # Stop: no remaining block (sorted by centre distance) can beat the lowest bin.
+                        dlow = blk_dc[b] - rho - rmax
+                        if dlow > 0.0:
+                            if changed:
+                                min_best = _cull_min(best)
+                                changed = False
+                            if (zmax_all - z0) * BOUND_SLACK <= min_best * dlow:
+                                break
+                        stats[0] += 1
+                        if not _node_may_beat(x0, y0, z0, blk_cx[b], blk_cy[b], blk_r[b], blk_box[b, 0], blk_box[b, 1],
+                                              blk_box[b, 2], blk_box[b, 3], blk_zmax[b], best, sec_min, dirty, inv_s,
+                                              inv_c, n_az, inv_step):
+                            b += 1
+                            continue
+                    c = blk_start[b]
+                    c_end = blk_start[b + 1]
+                    b += 1
+                    continue
+            else:
+                found = False
+                while k < n_az:
+                    if j >= far_start[k + 1] or far_level[j] <= best[k]:
+                        k += 1  # this bin is done: no far cell left in it can beat its boundary
+                        if k < n_az:
+                            j = far_start[k]
+                        continue
+                    cc = far_cell[j]
+                    j += 1
+                    if cell_seen[cc] == q or far_ub[j - 1] <= best[k]:
+                        continue
+                    cell_seen[cc] = q
+                    stats[8] += 1
+                    if _node_may_beat(x0, y0, z0, cell_cx[cc], cell_cy[cc], cell_r[cc], cell_box[cc, 0],
+                                      cell_box[cc, 1], cell_box[cc, 2], cell_box[cc, 3], cell_zmax[cc], best, sec_min,
+                                      dirty, inv_s, inv_c, n_az, inv_step):
+                        found = True
+                        break
+                if not found:
+                    break
+                stats[9] += 1
+            stats[2] += cell_start[cc + 1] - cell_start[cc]
+            for e in range(cell_start[cc], cell_start[cc + 1]):
+                if seen[e] == q:
+                    continue  # projected by the warm start
+                ax = E[e, 0] - x0
+                ay = E[e, 1] - y0
+                ha = E[e, 2] - z0
+                bx = E[e, 3] - x0
+                by = E[e, 4] - y0
+                hb = E[e, 5] - z0
+                if ha <= 0.0 and hb <= 0.0:
+                    continue  # entirely below the point
+                if not always[e] and not _grazes(N1, N2, e, ax, ay, ha):
+                    continue
+                ex = bx - ax
+                ey = by - ay
+                dz = hb - ha
+                cross = ax * ey - ay * ex
+                if abs(cross) <= 1e-12 * (ex * ex + ey * ey):
+                    continue  # the edge's line passes through the point: seen edge-on
+                stats[3] += 1
+                k0, k1 = _bin_span(ax, ay, bx, by, fast, eps, inv_step)
+                if fast:
+                    # The approximate angles widened the range by eps: trim each end exactly
+                    # (the ray at the bin centre must meet the segment: d > 0 and 0 <= s <= 1).
+                    if k1 >= k0 and not _ray_meets(k0, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):
+                        k0 += 1
+                    if k1 >= k0 and not _ray_meets(k1, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):
+                        k1 -= 1
+                if k1 < k0:
+                    continue
+                if use_cull and k1 - k0 >= SECTOR:  # wide: worth its own cull
+                    ub = _edge_bound(ax, ay, ex, ey, ha, hb)
+                    if ub < math.inf and not _span_may_beat(k0, k1, ub, best, sec_min, dirty, n_az):
+                        continue
+                inv = 1.0 / cross
+                alpha = (ha * ey - dz * ay) * inv
+                beta = (dz * ax - ha * ex) * inv
+                stats[4] += 1
+                stats[5] += k1 - k0 + 1
+                # Every bin of the span takes the edge where its tan(el) = α sin θ + β cos θ is higher
+                # (ties: the lower eid). (Inline: a helper taking the boundary arrays costs 5-10 % here.)
+                kk = _wrap(k0, n_az)
+                for _ in range(k1 - k0 + 1):
+                    t = alpha * sin_c[kk] + beta * cos_c[kk]
+                    if t > best[kk] or (t == best[kk] and idx[kk] >= 0 and eid[e] < eid[idx[kk]]):
+                        best[kk] = t
+                        idx[kk] = e
+                        dirty[kk // SECTOR] = True
+                        changed = True
+                    kk += 1
+                    if kk == n_az:
+                        kk = 0
         # Output: the runs (and bins) in the caller's edge numbers; this point's winners for the next.
         if m + n_az > cap:
             cap = 2 * cap + n_az
@@ -628,3 +680,85 @@ def transform_and_cull(E, N1, N2, always, rot, shift, corners, zmin, transform):
             out2[m, r] = a2[r]
         m += 1
     return keep[:m], outE[:m], out1[:m], out2[:m]
+
+
+@njit(cache=True)
+def far_lists(cell_cx, cell_cy, cell_r, cell_zmax, first_far, tx, ty, rho, zmin, n_az):  # pragma: no cover - compiled
+    """Per bin, the far cells (``first_far`` onwards) that some point of the tile may see in it, in decreasing
+    order of a bound of their tan(elevation) valid for every point of the tile.
+
+    The tile's points lie within ``rho`` of (``tx``, ``ty``), none below ``zmin``. A cell's circle (centre c,
+    radius r) is seen from any of them within ``asin((r + rho) / D)`` of the azimuth of c from (tx, ty)
+    (D = |c − (tx, ty)|: every direction from a point to the circle is that of c − (tx, ty) plus an offset of
+    length at most r + rho), and below ``(zmax − zmin) / (D − r − rho)``; a cell nearer than r + rho gets
+    every bin and no bound. Bounds carry ``BOUND_SLACK``; entries are sorted by bin, then by whole degrees
+    of their bound, downwards (a counting sort). Returns ``(start (n_az + 1,), cell, ub, level)``: bin k's
+    entries are ``start[k]:start[k + 1]``, ``ub`` each entry's bound, ``level`` a bound of every entry from
+    there to the end of its bin."""
+    n_c = cell_cx.shape[0]
+    step = 2.0 * math.pi / n_az
+    inv_step = 1.0 / step
+    n_lvl = 91
+    lvl_tan = np.empty(n_lvl)
+    for v in range(n_lvl - 1):
+        lvl_tan[v] = math.tan(math.radians(v + 1.0)) * BOUND_SLACK
+    lvl_tan[n_lvl - 1] = math.inf
+    k0s = np.empty(n_c, np.int64)
+    k1s = np.empty(n_c, np.int64)
+    ubs = np.empty(n_c)
+    lvls = np.empty(n_c, np.int64)
+    counts = np.zeros(n_az * n_lvl + 1, np.int64)
+    for c in range(first_far, n_c):
+        k0s[c] = 0
+        k1s[c] = -1
+        zc = cell_zmax[c] - zmin
+        if zc <= 0.0:
+            continue  # below every point
+        dx = cell_cx[c] - tx
+        dy = cell_cy[c] - ty
+        dd = math.sqrt(dx * dx + dy * dy)
+        rr = cell_r[c] + rho
+        if dd <= rr * (1.0 + 1e-9) + 1e-6:
+            k0 = 0
+            k1 = n_az - 1
+            ub = math.inf
+        else:
+            h = math.asin(min(1.0, rr / dd)) + 1e-9
+            phi = math.atan2(dx, dy)
+            k0 = math.ceil((phi - h) * inv_step - 0.5)
+            k1 = math.floor((phi + h) * inv_step - 0.5)
+            if k1 - k0 + 1 >= n_az:
+                k0 = 0
+                k1 = n_az - 1
+            ub = zc / (dd - rr) * BOUND_SLACK
+        lv = n_lvl - 1
+        if ub < math.inf:
+            lv = min(n_lvl - 2, max(0, int(math.degrees(math.atan(ub)))))
+            while lv < n_lvl - 1 and lvl_tan[lv] < ub:
+                lv += 1  # the level's bound must not be below the entry's
+        k0s[c] = k0
+        k1s[c] = k1
+        ubs[c] = ub
+        lvls[c] = lv
+        for kk in range(k0, k1 + 1):
+            counts[_wrap(kk, n_az) * n_lvl + (n_lvl - 1 - lv) + 1] += 1
+    for i in range(1, counts.shape[0]):
+        counts[i] += counts[i - 1]
+    n_ent = counts[-1]
+    cell = np.empty(n_ent, np.int64)
+    ub_out = np.empty(n_ent)
+    level = np.empty(n_ent)
+    pos = counts[:-1].copy()
+    for c in range(first_far, n_c):
+        for kk in range(k0s[c], k1s[c] + 1):
+            key = _wrap(kk, n_az) * n_lvl + (n_lvl - 1 - lvls[c])
+            i = pos[key]
+            pos[key] += 1
+            cell[i] = c
+            ub_out[i] = ubs[c]
+            level[i] = lvl_tan[lvls[c]]
+    start = np.empty(n_az + 1, np.int64)
+    for kk in range(n_az):
+        start[kk] = counts[kk * n_lvl]
+    start[n_az] = n_ent
+    return start, cell, ub_out, level

@@ -27,7 +27,7 @@ from shadowmatch.core.arrays import F32, F64, I64, Bool
 from shadowmatch.core.edges import OPEN_SKY, bin_centers_deg
 from shadowmatch.core.errors import InputError
 from shadowmatch.worker.edgesets import EdgeSet
-from shadowmatch.worker.kernel import project_points, transform_and_cull
+from shadowmatch.worker.kernel import far_lists, project_points, transform_and_cull
 
 __all__ = ["COARSE_GRID", "CULL_MIN_EDGES", "FINE_GRID", "FINE_GRID_MAX_EDGE_M", "STAT_NAMES", "SkymaskResult",
            "candidate_edges", "grid_for", "serpentine", "skymask", "tile_candidates"]
@@ -51,7 +51,7 @@ class SkymaskResult:
 
 
 STAT_NAMES = ("blocks_checked", "cells_checked", "edges_tested", "edges_projected", "edges_binned", "bin_updates",
-              "warm_edges", "tile_culled")
+              "warm_edges", "tile_culled", "far_cells_checked", "far_cells_opened")
 """Work counters of :func:`skymask` (totals over all points), reported in ``SkymaskResult.stats``."""
 
 
@@ -161,6 +161,12 @@ def tile_candidates(px_m: F64, py_m: F64, pz_m: F64, edges: EdgeSet, affine: F64
                      np.asarray(pz_m, dtype=np.float64), edges, np.asarray(affine, dtype=np.float64))[1]
 
 
+NEAR_M = 150.0
+"""Blocks of the culling grid whose centre is within this distance [m] of the frame origin (the tile centre)
+are visited block by block for every point; the cells of the others go into the far field's per-bin lists
+(``far_field=True``, with the culls): looked at only in the bins where their bound over the whole tile is above
+the point's boundary (docs/worker.md, "The far field")."""
+
 CULL_MIN_EDGES = 400
 """Below this many edges :func:`skymask` visits every edge by default (measured: the culls only pay
 off for larger models)."""
@@ -211,6 +217,8 @@ def skymask(
     warm: bool | None = None,
     tile_cull: bool | None = None,
     visit: I64 | None = None,
+    far_field: bool = True,
+    near_m: float | None = None,
 ) -> SkymaskResult:
     """The building boundary of each point from an edge set, exact at bin centres.
 
@@ -249,7 +257,7 @@ def skymask(
         warm = bool(cull)
     if tile_cull is None:  # cheap at any size (TST, 274 edges, grid culls off: 11 % less kernel time)
         tile_cull = bool(cull) if explicit else True
-    stats = np.zeros(8, dtype=np.int64)
+    stats = np.zeros(len(STAT_NAMES), dtype=np.int64)
     keep = np.arange(len(edges), dtype=np.int64)
     if tile_cull:
         keep = np.flatnonzero(candidate_edges(px, py, pz, edges))
@@ -269,6 +277,7 @@ def skymask(
         raise InputError("visit must be a permutation of the points")
     order = keep[order]
     dummy = np.zeros((1, 1), dtype=np.float32)
+    far = _far_field(px, py, pz, grid, n_az, bool(cull) and far_field, NEAR_M if near_m is None else near_m)
     start, count, r_edge, r_len = project_points(
         px, py, pz, visit,
         np.ascontiguousarray(edges.edges_m[order]),
@@ -278,7 +287,7 @@ def skymask(
         order,
         *grid, n_az, np.sin(th), np.cos(th), *_inverse_directions(th),
         out_idx if bins else np.zeros((1, 1), dtype=np.int64), out_el if values else dummy,
-        out_dist if values else dummy, bool(cull), bool(warm), bool(bins), bool(values), stats,
+        out_dist if values else dummy, bool(cull), bool(warm), bool(bins), bool(values), stats, *far,
     )
     # The runs in point order (the kernel wrote them in visiting order).
     if np.array_equal(visit, np.arange(n_p)):
@@ -288,6 +297,24 @@ def skymask(
         sel = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
         r_edges, r_lens = r_edge[sel], r_len[sel]
     return SkymaskResult(out_idx, out_el, out_dist, _stats(stats), counts, r_lens, r_edges)
+
+
+def _far_field(px: F64, py: F64, pz: F64, grid: list[F64 | I64], n_az: int, on: bool,
+               near_m: float) -> tuple[int, bool, I64, I64, F64, F64]:
+    """The kernel's far-field arguments: blocks whose centre is within ``near_m`` of the frame origin are near
+    (visited block by block), the cells of the others are put in per-bin lists
+    (:func:`shadowmatch.worker.kernel.far_lists`) against the points' bounding circle."""
+    blk_start, blk_dc = grid[6], grid[11]
+    n_blk = len(blk_dc)
+    n_near = int(np.searchsorted(blk_dc, near_m, side="right")) if on else n_blk
+    if n_near >= n_blk:
+        z = np.zeros(1, dtype=np.int64)
+        return n_blk, False, np.zeros(n_az + 1, dtype=np.int64), z, np.zeros(1), np.zeros(1)
+    tx, ty = 0.5 * (float(px.min()) + float(px.max())), 0.5 * (float(py.min()) + float(py.max()))
+    rho = float(np.max(np.hypot(px - tx, py - ty))) * (1.0 + 1e-12) + 1e-9
+    start, cell, ub, level = far_lists(grid[1], grid[2], grid[3], grid[4], int(blk_start[n_near]), tx, ty, rho,
+                                       float(np.min(pz)), n_az)
+    return n_near, True, start, cell, ub, level
 
 
 def _inverse_directions(th: F64) -> tuple[F64, F64]:
