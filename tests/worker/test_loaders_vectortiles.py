@@ -185,7 +185,8 @@ def test_shinjuku_tiles_load(shared_data: Path) -> None:
     src = require(shared_data / SHINJUKU)
     m = load_model(src)
     h = np.array([b.roof_h_m for b in m.buildings])
-    assert 25_000 < len(m.buildings) < 27_611  # 27,611 pieces, those of one roof across seams united
+    # 27,611 pieces: those of one roof across seams united (611), touching roof parts of one height united (1,312)
+    assert 23_500 < len(m.buildings) < 25_000
     assert h.max() == pytest.approx(261.66, abs=0.01) and 19 < np.median(h) < 22
     assert m.height_datum == "ground" and m.skipped == {}
     assert any("united" in n for n in m.notes)
@@ -221,7 +222,7 @@ def _reference_pieces(src: Path, origin: tuple[float, float], tmp: Path):
                               "geometry": json.loads(shapely.to_geojson(ll))})
     p = tmp / "ref.geojson"
     p.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
-    return load_model(p, origin=origin)
+    return load_model(p, origin=origin, merge_coplanar=False)
 
 
 def _seam_lines(m) -> tuple[list[float], list[float], Any]:
@@ -263,8 +264,8 @@ def _seam_lines(m) -> tuple[list[float], list[float], Any]:
 @pytest.mark.shared_data
 @pytest.mark.slow
 def test_shinjuku_seams_do_not_change_skymasks(shared_data: Path, tmp_path: Path) -> None:
-    """United buildings see what the tiles' pieces see (no skymask changes at seams), without their walls
-    along the seams."""
+    """United buildings (across seams, and touching roof parts of one height) see what the tiles' pieces see
+    (no skymask changes at seams), without their walls along the seams."""
     from shadowmatch.worker.edgesets import model_edges
     from shadowmatch.worker.grid import Footprints
 

@@ -233,11 +233,12 @@ def _exterior_vertices(geoms: NDArray[np.object_]) -> tuple[F64, I64]:
     return xy[~last], pidx[ridx[~last]]
 
 
-def table_buildings(raw: Any, terrain: Any) -> list[Any]:
+def table_buildings(raw: Any, terrain: Any, *, merge: bool = True) -> list[Any]:
     """The buildings of ``raw.prisms`` (local metres) standing on ``terrain``, skipped features counted in
     ``raw.skipped``: base at the lowest ground under the footprint (outer vertices and an inner point) plus
     the base height, roof at their mean plus the roof height (as :func:`~shadowmatch.worker.loader_buildings.
-    prism_building`)."""
+    prism_building`); with ``merge``, touching footprints of the same base and roof united
+    (:func:`merge_coplanar`)."""
     import shapely
 
     from shadowmatch.worker.model import Building, ConstantTerrain
@@ -309,4 +310,48 @@ def table_buildings(raw: Any, terrain: Any) -> list[Any]:
     if repaired:
         raw.notes.append(f"{raw.path.name}: {repaired} self-intersecting footprints repaired (make_valid)")
     keep = np.flatnonzero(ok)
-    return Building.prisms(t.ids[keep].tolist(), geoms[keep], base[keep], roof[keep], t.roof_rel_m[keep])
+    fps, rows = merge_coplanar(geoms[keep], base[keep], roof[keep]) if merge else (geoms[keep], np.arange(len(keep)))
+    if len(rows) < len(keep):
+        raw.notes.append(f"{raw.path.name}: {len(keep) - len(rows)} footprints united with touching ones of the same "
+                         "base and roof height (coplanar roof parts: no skymask bin changes)")
+    keep = keep[rows]
+    return Building.prisms(t.ids[keep].tolist(), fps, base[keep], roof[keep], t.roof_rel_m[keep])
+
+
+def unite_groups(geoms: NDArray[np.object_], groups: I64) -> tuple[NDArray[np.object_], I64]:
+    """The union of the geometries of each group (``groups`` (n,) group numbers): (one geometry per group, in
+    group order; the first row of each group). United pairwise, rank by rank (vectorised)."""
+    import shapely
+
+    order = np.argsort(groups, kind="stable")
+    g = groups[order]
+    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    counts = np.diff(np.r_[starts, len(g)])
+    acc = geoms[order[starts]].copy()
+    for r in range(1, int(counts.max(initial=1))):
+        has = np.flatnonzero(counts > r)
+        acc[has] = shapely.union(acc[has], geoms[order[starts[has] + r]])
+    return acc, order[starts]
+
+
+def merge_coplanar(geoms: NDArray[np.object_], base_h_m: F64, roof_h_m: F64) -> tuple[NDArray[np.object_], I64]:
+    """Prisms that touch or overlap and have exactly the same base and roof heights, united (connected
+    components): (footprints, the first row of each). Exact: over a flat roof the highest point of a ray is
+    where it enters the united footprint, so an edge between two such parts never holds a bin (and points
+    on it are indoor either way); the union's outline is made of the parts' own edges."""
+    import shapely
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(geoms)
+    if n < 2:
+        return geoms, np.arange(n, dtype=np.int64)
+    a, b = shapely.STRtree(geoms).query(geoms, predicate="intersects")
+    same = (a < b) & (roof_h_m[a] == roof_h_m[b]) & (base_h_m[a] == base_h_m[b])
+    a, b = a[same], b[same]
+    if not len(a):
+        return geoms, np.arange(n, dtype=np.int64)
+    _, grp = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n)), directed=False)
+    united, first = unite_groups(geoms, grp.astype(np.int64))
+    order = np.argsort(first, kind="stable")  # keep the rows' order
+    return polygonal(united[order]), first[order]

@@ -44,6 +44,7 @@ from shadowmatch.worker.loader_prisms import (
     assemble_features,
     polygonal,
     repair,
+    unite_groups,
 )
 from shadowmatch.worker.loader_prisms import heights_from_columns as _heights
 from shadowmatch.worker.plausible import SKIP_TANGLE
@@ -366,22 +367,6 @@ def _clip_boxes(tiles: list[tuple[int, int]], loaded: set[tuple[int, int]], orig
     return out
 
 
-def _unite(geoms: Any, groups: I64) -> tuple[Any, I64]:
-    """The union of the geometries of each group (``groups`` (n,) group numbers): (one geometry per group,
-    in group order; the first row of each group). Groups are united pairwise, rank by rank (vectorised)."""
-    import shapely
-
-    order = np.argsort(groups, kind="stable")
-    g = groups[order]
-    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
-    counts = np.diff(np.r_[starts, len(g)])
-    acc = geoms[order[starts]].copy()
-    for r in range(1, int(counts.max(initial=1))):
-        has = np.flatnonzero(counts > r)
-        acc[has] = shapely.union(acc[has], geoms[order[starts[has] + r]])
-    return acc, order[starts]
-
-
 def _merge_seams(geoms: Any, tiles: I64, heights: F64, ids: list[Any], tile_of: list[tuple[int, int]]) -> I64:
     """Group numbers uniting the pieces of one feature across tiles: by id when the ids are unique within
     every tile, else pieces that touch across tiles with the same heights (connected components)."""
@@ -441,7 +426,7 @@ def read_vector_tiles(path: Path, *, layer: str | None = None, zoom: int | None 
     idx = np.flatnonzero(keep)
     grp = _merge_seams(feats[idx], tiles[idx], np.column_stack([roof[idx], base[idx]]), [p.feat_id[i] for i in idx],
                        p.feat_tile)
-    geoms, first = _unite(feats[idx], grp)
+    geoms, first = unite_groups(feats[idx], grp)
     rows = idx[first]
     n_merged = len(idx) - len(rows)
     united = np.bincount(grp)[np.sort(np.unique(grp))] > 1

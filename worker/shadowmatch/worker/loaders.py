@@ -183,6 +183,7 @@ def load_model(
     types: Sequence[str] = ("Building", "BuildingPart"),
     layer: str | None = None,
     zoom: int | None = None,
+    merge_coplanar: bool = True,
 ) -> CityModel:
     """Read and merge model files into one :class:`CityModel` in a local east/north/height frame.
 
@@ -199,6 +200,8 @@ def load_model(
     ``storey_h_m``: height per ``building:levels`` of footprints [m]. ``types``: CityJSON object types
     read as buildings. ``layer``: the building layer of vector tiles (default: the first of
     ``building``, ``buildings``, ``bldg``); ``zoom``: the zoom of vector tiles to read (default: the highest).
+    ``merge_coplanar``: unite touching footprints of one base and roof height (vector tiles, GeoParquet,
+    FlatGeobuf, GeoPackage, GeoJSON; exact: no skymask bin changes).
     """
     t0 = time.perf_counter()
     if isinstance(paths, str | Path):
@@ -222,7 +225,7 @@ def load_model(
     terrain, notes = _terrain(files, ground, lat0, lon0, ground_h_m=ground_h_m, dem=dem, dem_crs=dem_crs)
     if datum == "ground" and (dem is not None or ground_h_m is not None):
         datum = "unknown"  # heights above a DEM or a given ground height: that terrain's datum, not declared
-    buildings, skipped = _place_and_merge(files, built, terrain, notes)
+    buildings, skipped = _place_and_merge(files, built, terrain, notes, merge_coplanar)
     if not buildings:
         detail = "; ".join(f"{n} × {p}" for p, n in sorted(skipped.items())) or "no building geometry found"
         raise ModelError(f"{', '.join(str(p) for p in plist)}: no usable buildings ({detail})")
@@ -349,7 +352,7 @@ def _terrain(
 
 
 def _place_and_merge(
-    files: list[RawFile], built: list[list[Building | None]], terrain: Terrain, notes: list[str]
+    files: list[RawFile], built: list[list[Building | None]], terrain: Terrain, notes: list[str], merge: bool = True
 ) -> tuple[list[Building], Counter[str]]:
     """Every file's buildings in one list: prisms placed on the terrain, ids made unique across files, the
     skipped features counted and reported per file. Appends the files' notes to ``notes``."""
@@ -370,7 +373,7 @@ def _place_and_merge(
         if raw.prisms is not None:
             from shadowmatch.worker.loader_prisms import table_buildings
 
-            for b in table_buildings(raw, terrain):
+            for b in table_buildings(raw, terrain, merge=merge):
                 b.attributes["source"] = raw.path.name
                 b.id = _unique_id(b.id, raw, seen, multi)
                 seen.add(b.id)
