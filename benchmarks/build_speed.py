@@ -12,8 +12,13 @@ Anchor (Wang, Groves & Ziebart 2013): 500 m × 500 m at 1 m spacing estimated at
 and under 4 days optimised on a 2.67 GHz CPU. Targets here (2 cores): TST ≤ 10 s wall (exact LoD1
 kernel), meshes ≥ 2,000 outdoor points/s, peak memory ≤ 2 GB, 10× area ≈ ≤ 10× time.
 
-Usage: ``python benchmarks/build_speed.py [--workers 2] [--skip-scaling] [--skip-dense] [--skip-grid-baseline]
-[--baseline-level 19]``; data from
+Real models (``--source``, default ``tst,zurich,delft,shinjuku``): each is loaded (its CPU timed apart) and
+built, and the summary prints for each its CPU per outdoor point and bytes per boundary **against TST's, measured
+in the same run**, and the loading's share of load + build CPU (Shinjuku: the nine PLATEAU LoD2 tiles,
+``tokyo_plateau/shinjuku_lod2_mvt``).
+
+Usage: ``python benchmarks/build_speed.py [--workers 2] [--source tst,zurich,delft,shinjuku] [--skip-scaling]
+[--skip-dense] [--skip-grid-baseline] [--baseline-level 19]``; data from
 ``$SHADOWMATCH_DATA`` (default ``../shared/data`` beside the repo); skips cleanly without it.
 """
 
@@ -154,6 +159,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--skip-scaling", action="store_true")
+    ap.add_argument("--source", default="tst,zurich,delft,shinjuku",
+                    help="real models to build, comma-separated: tst, zurich, delft, shinjuku (TST always: the baseline)")
     ap.add_argument("--baseline-level", type=int, default=19,
                     help="also build TST at this zstd level first (the level before BUILD_ZSTD_LEVEL; 0: skip)")
     ap.add_argument("--scale-sizes", default="400,1265", help="synthetic city sides [m] (default: area × 10)")
@@ -171,32 +178,65 @@ def main() -> int:
 
     from shadowmatch.worker.loaders import load_model
 
+    sources = [v for v in args.source.split(",") if v]
+    paths = {"tst": tst, "zurich": zurich, "delft": d / "cityjson/delft.json",
+             "shinjuku": d / "tokyo_plateau/shinjuku_lod2_mvt"}
+    labels = {"tst": "TST KML LoD1 (exact prisms)", "zurich": "Zurich CityJSON LoD2 (mesh)",
+              "delft": "Delft CityJSON LoD1", "shinjuku": "Shinjuku PLATEAU LoD2 MVT, 9 tiles"}
+    bad = [v for v in sources if v not in paths]
+    if bad:
+        raise SystemExit(f"unknown --source {bad} (valid: {', '.join(paths)})")
+    if "tst" not in sources:
+        sources.insert(0, "tst")  # the baseline of every ratio, measured in the same run
+    import shapely  # noqa: F401 - imported before the loads are timed
+
+    import shadowmatch.worker.loader_vectortiles  # noqa: F401
+
     rows = []
-    if tst.exists():
-        model = load_model(tst)
-        if args.baseline_level:  # the same build at the former zstd level, in the same run
+    real: dict[str, dict] = {}
+    for name in sources:
+        path = paths[name]
+        if not path.exists():
+            print(f"skip {name}: {path} not found")
+            continue
+        c0 = cpu_s()
+        model = load_model(path)
+        load_cpu = cpu_s() - c0
+        if name == "tst" and args.baseline_level:  # the same build at the former zstd level, in the same run
             run_build(f"TST KML, zstd-{args.baseline_level} (before)", model, args.workers, args.baseline_level)
-        rows.append(run_build("TST KML LoD1 (exact prisms)", model, args.workers))
-        k, b = baseline_ratio(model)
-        print(f"  kernel {k:,.0f} outdoor pt/s on one core vs brute-force numpy reference {b:,.0f} pt/s: "
-              f"{k / b:,.0f}× faster")
-        share = rows[-1]["outdoor_points"] / rows[-1]["grid_points"]
-        per_500 = 250_000 * share / rows[-1]["outdoor_per_s"]
-        print(f"  2013 anchor: 500 m × 500 m at 1 m (~{250_000 * share:,.0f} outdoor points at TST's outdoor share) "
-              f"≈ {per_500:.1f} s here vs 53 days unoptimised / < 4 days optimised (2013)")
-    else:
-        print(f"skip TST: {tst} not found")
-    if zurich.exists():
-        zmodel = load_model(zurich)
-        if not args.skip_grid_baseline:  # the same build on the former fixed 64 m grid, in the same run
-            zb = run_build("Zurich, the former 64 m grid", zmodel, args.workers, cell_m=64.0)
-        rows.append(run_build("Zurich CityJSON LoD2 (mesh)", zmodel, args.workers))
-        if not args.skip_grid_baseline:
-            z = rows[-1]
-            print(f"  Zurich: CPU {z['cpu_s'] / zb['cpu_s']:.2f}× the 64 m grid's, wall {z['wall_s'] / zb['wall_s']:.2f}×; "
-                  f"tiles {'byte-identical' if z['tiles_sha256'] == zb['tiles_sha256'] else 'DIFFERENT'}")
-    else:
-        print(f"skip Zurich: {zurich} not found")
+        if name == "zurich" and not args.skip_grid_baseline:  # the former fixed 64 m grid, in the same run
+            zb = run_build("Zurich, the former 64 m grid", model, args.workers, cell_m=64.0)
+        row = run_build(labels[name], model, args.workers)
+        row["load_cpu_s"] = load_cpu
+        rows.append(row)
+        real[name] = row
+        print(f"  loading: {load_cpu:.2f} CPU-s, {100 * load_cpu / (load_cpu + row['cpu_s']):.1f} % of load + build",
+              flush=True)
+        if name == "zurich" and not args.skip_grid_baseline:
+            print(f"  Zurich: CPU {row['cpu_s'] / zb['cpu_s']:.2f}× the 64 m grid's, wall {row['wall_s'] / zb['wall_s']:.2f}×; "
+                  f"tiles {'byte-identical' if row['tiles_sha256'] == zb['tiles_sha256'] else 'DIFFERENT'}")
+        if name == "tst":
+            k, b = baseline_ratio(model)
+            print(f"  kernel {k:,.0f} outdoor pt/s on one core vs brute-force numpy reference {b:,.0f} pt/s: "
+                  f"{k / b:,.0f}× faster")
+            share = row["outdoor_points"] / row["grid_points"]
+            per_500 = 250_000 * share / row["outdoor_per_s"]
+            print(f"  2013 anchor: 500 m × 500 m at 1 m (~{250_000 * share:,.0f} outdoor points at TST's outdoor share) "
+                  f"≈ {per_500:.1f} s here vs 53 days unoptimised / < 4 days optimised (2013)")
+    if "tst" in real:
+        t = real["tst"]
+        t_pt = t["cpu_s"] / t["outdoor_points"]
+        print(f"\nreal models against TST in this run (load average {os.getloadavg()[0]:.1f}; CPU = user + sys of the "
+              f"whole build, self + workers):")
+        print(f"{'model':36s} {'outdoor':>10s} {'CPU µs/pt':>10s} {'× TST':>7s} {'B/boundary':>11s} {'× TST':>7s} "
+              f"{'wall s':>8s} {'load % CPU':>10s}")
+        for name, r in real.items():
+            pt = r["cpu_s"] / r["outdoor_points"]
+            print(f"{labels[name]:36s} {r['outdoor_points']:10,d} {1e6 * pt:10.1f} {pt / t_pt:7.2f} "
+                  f"{r['bytes_per_boundary']:11.1f} {r['bytes_per_boundary'] / t['bytes_per_boundary']:7.2f} "
+                  f"{r['wall_s']:8.1f} {100 * r['load_cpu_s'] / (r['load_cpu_s'] + r['cpu_s']):10.1f}")
+        print("targets: Shinjuku CPU per point ≤ 3.0× TST (goal 1.5×), bytes per boundary ≤ 20 (goal 14) on every "
+              "real model, loading ≤ 10 % of the build's CPU on Shinjuku")
     if not args.skip_scaling:
         from shadowmatch.worker.synthetic import synthetic_city
 
