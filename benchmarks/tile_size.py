@@ -1,16 +1,20 @@
 """Tile size and codec speed: bytes per outdoor boundary, encode/decode boundaries/s, alternatives.
 
-Usage: python benchmarks/tile_size.py [--source canyon|tst|synthetic|dense] [--tiles K]
+Usage: python benchmarks/tile_size.py [--source canyon|tst|synthetic|dense|delft|zurich|shinjuku] [--tiles K]
 
 Sources:
   canyon     a generated street canyon (brute-force kernel; needs nothing else)
   synthetic  the worker's synthetic city (needs shadowmatch[worker])
   tst        the worker's build of ../shared/data/hk_tst/model/demo_HK_TST_fix.kml (or $SHADOWMATCH_DATA)
+  delft, zurich, shinjuku   K tiles spread over the real model, computed as the build does (Shinjuku: the
+             nine PLATEAU LoD2 vector tiles)
 
 Prints, for the same boundaries encoded several ways, bytes per outdoor boundary and the ratio to
 the 360 bytes of a raw 1°-resolution uint8 boundary, then encode and decode speed of format v1
 (one core), decode both with and without the distances. Targets: ≤ 18 B per outdoor boundary
-including edge distances; decode ≥ 200,000 boundaries/s.
+including edge distances (issue 22: ≤ 20 B on every real model, goal 14); decode ≥ 300,000 boundaries/s
+(elevations, one core). ``--v2-candidates`` also prints the sizes of three neighbour-predicted codings of the runs
+(the format v2 ideas, measured, not adopted: docs/tile-format.md §6).
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import zstandard
 
-from shadowmatch.core.edges import brute_force_bin_edges
+from shadowmatch.core.edges import brute_force_bin_edges, runs_from_bin_edges
 from shadowmatch.core.tileformat import TileBoundaries, decode_tile, encode_tile
 from shadowmatch.core.tiles import TileId, TileScheme
 from shadowmatch.tools.datapaths import shared_data_dir
@@ -104,8 +108,8 @@ def sampled_tiles(model, k: int) -> list[TileBoundaries]:
     from shadowmatch.worker.grid import (  # type: ignore[import-not-found]
         Footprints,
         edges_to_ecef,
-        edges_to_tile,
         plan_tiles,
+        tile_edges,
         tile_points,
     )
     from shadowmatch.worker.skymask import skymask  # type: ignore[import-not-found]
@@ -120,13 +124,19 @@ def sampled_tiles(model, k: int) -> list[TileBoundaries]:
         o = tp.outdoor
         if not o.any():
             continue
-        r = skymask(tp.east_m[o], tp.north_m[o], tp.z_m[o], edges_to_tile(ecef, scheme, t), 360, values=False,
-                    bins=False)
+        px, py, pz = tp.east_m[o], tp.north_m[o], tp.z_m[o]
+        es = tile_edges(ecef, scheme, t, px, py, pz)  # as the build computes a tile
+        r = skymask(px, py, pz, es, 360, values=False, bins=False, tile_cull=False)
         out.append(TileBoundaries(tile=t, points_per_side=scheme.points_per_side, n_az=360,
                                   height_above_ground_m=1.5, outdoor=o, ground_h_m=tp.ground_h_m[o],
-                                  edges_m=edges_to_tile(ecef, scheme, t).edges_m, run_counts=r.run_counts,
+                                  edges_m=es.edges_m, run_counts=r.run_counts,
                                   run_lengths=r.run_lengths, run_edges=r.run_edges))
     return out
+
+
+REAL = {"delft": "cityjson/delft.json", "zurich": "cityjson/zurich_subset_lod2.json",
+        "shinjuku": "tokyo_plateau/shinjuku_lod2_mvt"}
+"""The real models besides TST (``--source``), as paths under the shared data folder."""
 
 
 def dense_district():
@@ -155,7 +165,58 @@ def per_azimuth_sizes(decoded: list) -> dict[str, int]:
     return {"raw": raw, "el_zstd": el_nodelta, "el_delta_zstd": el_only, "el_dist_delta_zstd": el_dist}
 
 
-SOURCES = ("canyon", "synthetic", "tst", "dense")
+def neighbour_prediction_sizes(tbs: list[TileBoundaries], level: int) -> dict[str, int]:
+    """Bytes of the run streams (counts, lengths, edge ids: planes of 2-byte values, one zstd frame per tile)
+    coded four ways: as v1 does, and predicted from a neighbouring point (the point above, else none):
+    ``copy``: the bins whose edge is the neighbour's marked as copies, the rest as runs; ``starts``: each run's
+    start as its offset from the start of the same edge's run at the neighbour (lengths where it has none);
+    ``offsets``: each run's edge as the offset of the same edge in the neighbour's run list."""
+    from shadowmatch.core.tileformat import _planes
+
+    cctx = zstandard.ZstdCompressor(level=level)
+
+    def zz(v: np.ndarray) -> np.ndarray:
+        return ((v << 1) ^ (v >> 63)).astype(np.uint64)
+
+    def u16(v: np.ndarray) -> bytes:
+        return _planes(np.asarray(v).astype(np.uint64), 2)
+
+    out = {"v1": 0, "copy": 0, "starts": 0, "offsets": 0}
+    for tb in tbs:
+        n_side, n = tb.points_per_side, tb.n_outdoor
+        c, length, e = tb.run_counts, tb.run_lengths, tb.run_edges
+        idx = tb.point_index()
+        pos = np.full(n_side * n_side, -1)
+        pos[idx] = np.arange(n)
+        ref = np.where(idx >= n_side, pos[np.maximum(idx - n_side, 0)], -1)
+        out["v1"] += len(cctx.compress(u16(c) + u16(length) + u16(e + 1)))
+        bins = np.repeat(e, length).reshape(n, tb.n_az)
+        m = bins.copy()
+        has = ref >= 0
+        same = np.zeros_like(bins, dtype=bool)
+        same[has] = bins[has] == bins[ref[has]]
+        m[same] = -2
+        c2, l2, e2 = runs_from_bin_edges(m)
+        out["copy"] += len(cctx.compress(u16(c2) + u16(l2) + u16(e2 + 2)))
+        first = np.concatenate(([0], np.cumsum(c)[:-1]))
+        pt = np.repeat(np.arange(n), c)
+        starts = np.cumsum(length) - length - np.repeat(np.cumsum(length)[first] - length[first], c)
+        key = pt.astype(np.int64) * 65536 + (e + 1)
+        order = np.argsort(key, kind="stable")
+        q = ref[pt].astype(np.int64) * 65536 + (e + 1)
+        i = np.minimum(np.searchsorted(key[order], q), len(key) - 1)
+        found = (ref[pt] >= 0) & (key[order][i] == q)
+        res = np.where(found, starts - starts[order[i]], 0)
+        flags = np.packbits(found).tobytes()
+        out["starts"] += len(cctx.compress(u16(c) + u16(e + 1) + u16(zz(res[found])) + u16(length[~found]) + flags))
+        j_own = np.arange(len(e)) - first[pt]
+        j_ref = np.where(found, order[i] - first[np.maximum(ref[pt], 0)], 0)
+        out["offsets"] += len(cctx.compress(u16(c) + u16(length) + u16(zz(np.where(found, j_ref - j_own, 0)))
+                                            + flags + u16(e[~found] + 1)))
+    return out
+
+
+SOURCES = ("canyon", "synthetic", "tst", "dense", "delft", "zurich", "shinjuku")
 """The tile sources of ``--source`` (this benchmark and ``decode_js.py``)."""
 
 
@@ -167,6 +228,14 @@ def tiles_for_source(source: str, max_tiles: int) -> list[TileBoundaries] | None
         return worker_tiles(None, max_tiles)
     if source == "dense":
         return sampled_tiles(dense_district(), max_tiles)
+    if source in REAL:
+        p = DATA / REAL[source]
+        if not p.exists():
+            print(f"skip: {p} not found (set SHADOWMATCH_DATA)")
+            return None
+        from shadowmatch.worker.loaders import load_model  # type: ignore[import-not-found]
+
+        return sampled_tiles(load_model(p), max_tiles)
     kml = DATA / "hk_tst" / "model" / "demo_HK_TST_fix.kml"
     if not kml.exists():
         print(f"skip: {kml} not found (set SHADOWMATCH_DATA)")
@@ -178,6 +247,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--source", choices=SOURCES, default="canyon")
     ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
+    ap.add_argument("--v2-candidates", action="store_true",
+                    help="also the run streams predicted from a neighbouring point, three ways (not adopted)")
     args = ap.parse_args()
 
     t0 = time.perf_counter()
@@ -209,6 +280,12 @@ def main() -> int:
     ]
     for name, size, dist in rows:
         print(f"{name:52s} {size / n_out:10.2f} {alt['raw'] / size:8.1f}×  {dist}")
+
+    if args.v2_candidates:
+        nb = neighbour_prediction_sizes(tbs, BUILD_ZSTD_LEVEL)
+        print(f"\nrun streams only, zstd-{BUILD_ZSTD_LEVEL}, B/boundary: as v1 {nb['v1'] / n_out:.2f}; predicted from the "
+              f"point above: bins copied {nb['copy'] / n_out:.2f}, run starts as offsets {nb['starts'] / n_out:.2f}, "
+              f"edges as offsets in its run list {nb['offsets'] / n_out:.2f}")
 
     # Speed, one core. CPU time of this process (time.process_time), best of `reps`, because the
     # machine is shared; the per-azimuth zstd decode is the baseline measured in the same run.
@@ -255,12 +332,12 @@ def main() -> int:
     print(f"encode v1 (zstd-{BUILD_ZSTD_LEVEL}, the build's)    {enc_build:12,.0f} boundaries/s   "
           f"({enc_build / enc:.1f}× zstd-19)")
     print(f"decode baseline: per-azimuth zstd   {base:12,.0f} boundaries/s   (elevations only, 0.5° steps)")
-    print(f"decode v1, elevations               {dec_el:12,.0f} boundaries/s   ({dec_el / base:.2f}× baseline; target ≥ 200,000)")
+    print(f"decode v1, elevations               {dec_el:12,.0f} boundaries/s   ({dec_el / base:.2f}× baseline; target ≥ 300,000)")
     print(f"decode v1, elevations + distances   {dec_all:12,.0f} boundaries/s   ({dec_all / base:.2f}× baseline)")
     print(f"decode v1, elevations, numpy arctan {dec_np:12,.0f} boundaries/s   ({dec_np / base:.2f}× baseline; "
           f"the fast arctangent: {dec_el / dec_np:.2f}×)")
     print(f"v1 bytes per outdoor boundary  {v1 / n_out:12.2f}            (zstd-19; "
-          f"{v1_build / n_out:.2f} at the build's zstd-{BUILD_ZSTD_LEVEL}; target ≤ 18, incl. distances)")
+          f"{v1_build / n_out:.2f} at the build's zstd-{BUILD_ZSTD_LEVEL}; target ≤ 20, goal 14, incl. distances)")
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
 

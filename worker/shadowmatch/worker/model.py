@@ -3,7 +3,8 @@
 Every loader (KML, CityJSON, CityGML, footprints, meshes, the synthetic city) produces a
 :class:`CityModel`: buildings in one local metric frame, east/north/up [m] about ``origin``
 (a tangent plane, so azimuths in it are true-north), heights in the model's vertical datum
-(``height_datum``: 'msl', 'ellipsoidal' or 'unknown'), plus the terrain.
+(``height_datum``: 'msl', 'ellipsoidal', 'ground' (heights above a local ground taken as flat
+at 0 m: footprints and vector tiles without a terrain) or 'unknown'), plus the terrain.
 
 A building is either an extruded footprint (LoD1 prism: ``roof_h_m`` set) or a general surface mesh
 (LoD2 roofs, OBJ/PLY/glTF: ``mesh_vertices_m``/``mesh_faces`` set); every building has a 2D
