@@ -10,7 +10,10 @@ binned, bin updates) and the number of distinct edges that win a bin of the poin
 Usage: ``python benchmarks/build_profile.py [--models tst,syn400,syn1265,dense] [--tiles 12] [--far] [--near 150,300]``.
 Models: ``tst`` (the TST KML), ``syn400``/``syn1265`` (the synthetic city at 400 m and 1,265 m:
 area × 10), ``dense`` (:func:`dense_district`: 1.2 km × 1.2 km, 10–20 m canyons, 1,389 buildings),
-``zurich`` and ``delft`` (the CityJSON samples: LoD2 meshes; LoD1 with finely digitised footprints).
+``zurich`` and ``delft`` (the CityJSON samples: LoD2 meshes; LoD1 with finely digitised footprints),
+``shinjuku`` (the nine PLATEAU LoD2 vector tiles: 24,179 roof parts as prisms, 146,000 edges).
+``edges`` is the model's edges mapped to the tile frame and tile-culled (one compiled pass, as the build does);
+``kernel0`` is the kernel without the warm start and the far field.
 """
 
 from __future__ import annotations
@@ -47,11 +50,12 @@ def load(name: str) -> Any:
 
         p = shared_data_dir(REPO) / "hk_tst/model/demo_HK_TST_fix.kml"
         return load_model(p) if p.exists() else None
-    if name in ("zurich", "delft"):  # real CityJSON samples: LoD2 meshes, LoD1 with finely digitised footprints
+    if name in ("zurich", "delft", "shinjuku"):  # real samples: LoD2 meshes, LoD1 footprints, LoD2 roofs as MVT
         from shadowmatch.tools.datapaths import shared_data_dir
         from shadowmatch.worker.loaders import load_model
 
-        p = shared_data_dir(REPO) / {"zurich": "cityjson/zurich_subset_lod2.json", "delft": "cityjson/delft.json"}[name]
+        p = shared_data_dir(REPO) / {"zurich": "cityjson/zurich_subset_lod2.json", "delft": "cityjson/delft.json",
+                                     "shinjuku": "tokyo_plateau/shinjuku_lod2_mvt"}[name]
         return load_model(p) if p.exists() else None
     if name.startswith("syn"):
         return synthetic_city(seed=0, size_m=float(name[3:])).model
@@ -101,7 +105,7 @@ def profile_model(model: Any, n_tiles: int, level: int = 19, far: bool = False,
     from shadowmatch.core.tileformat import TileBoundaries, encode_tile
     from shadowmatch.worker.build import BUILD_ZSTD_LEVEL
     from shadowmatch.worker.edgesets import model_edges
-    from shadowmatch.worker.grid import Footprints, edges_to_ecef, edges_to_tile, plan_tiles, tile_points
+    from shadowmatch.worker.grid import Footprints, edges_to_ecef, plan_tiles, tile_edges, tile_points
     from shadowmatch.worker.skymask import CULL_MIN_EDGES, skymask
 
     fps = Footprints(model)
@@ -115,15 +119,15 @@ def profile_model(model: Any, n_tiles: int, level: int = 19, far: bool = False,
         c0 = clock()
         tp = tile_points(model, scheme, t, footprints=fps)
         c1 = clock()
-        es = edges_to_tile(ecef, scheme, t)
-        c2 = clock()
         o = tp.outdoor
         if not o.any():
             continue
+        es = tile_edges(ecef, scheme, t, tp.east_m[o], tp.north_m[o], tp.z_m[o])
+        c2 = clock()
         args = (tp.east_m[o], tp.north_m[o], tp.z_m[o], es, 360)
-        base = skymask(*args, values=False, warm=False, tile_cull=False, **skymask_kw)
+        base = skymask(*args, values=False, warm=False, tile_cull=False, far_field=False, **skymask_kw)
         c3 = clock()
-        res = skymask(*args, values=False, **skymask_kw)
+        res = skymask(*args, values=False, tile_cull=False, **skymask_kw)
         c4 = clock()
         if not np.array_equal(base.bin_edge, res.bin_edge):
             raise SystemExit(f"tile {t}: the shortcuts changed the winners")
@@ -214,7 +218,8 @@ def main() -> int:
               + f" {total:7.1f}        | {r['kernel0']:7.1f} {r['encode19']:7.1f} {before:7.1f} | "
               f"{r['cells_checked']:.0f}, {r['edges_tested']:.0f} ({r['edges_tested0']:.0f}), "
               f"{r['edges_projected']:.0f}, {r['edges_binned']:.0f}, {r['winners']:.1f}; {r['runs_n']:.1f}; "
-              f"{r['B_per_boundary']:.1f} ({r['B_per_boundary19']:.1f}); open sky {100 * r['open_bins']:.1f} % of bins"
+              f"{r['B_per_boundary']:.1f} ({r['B_per_boundary19']:.1f}); open sky {100 * r['open_bins']:.1f} % of bins; "
+              f"far {r.get('far_cells_checked', 0):.0f}, {r.get('far_cells_opened', 0):.0f}"
               + (f"; won beyond 200 m {100 * r['far_bins']:.1f} % of bins, winners within 200 m {r['near_winners']:.1f}"
                  if args.far else ""), flush=True)
         near_k[name] = {r_m: r[f"kernel_near{r_m:g}"] for r_m in near_m}
