@@ -82,6 +82,30 @@ def test_decode_matches_brute_force_geometry():
     assert np.max(np.abs(d.dist_m[finite] - dist[finite])) < 0.01
 
 
+@pytest.mark.parametrize("n_az", [360, 90, 7])
+def test_compiled_and_numpy_elevations_agree(monkeypatch: pytest.MonkeyPatch, n_az: int) -> None:
+    """With numba installed the elevations are evaluated by core/fastdecode.py; ``SHADOWMATCH_DECODER=numpy``
+    takes the numpy path. Both agree within 5e-5° and with the brute force within 1e-3°."""
+    from shadowmatch.core import fastdecode
+
+    tb = canyon_tile(n_side=12, n_az=n_az)
+    payload = encode_tile(tb)
+    monkeypatch.setenv("SHADOWMATCH_DECODER", "numpy")
+    assert not fastdecode.available()
+    el_np = decode_tile(payload).el_deg
+    monkeypatch.delenv("SHADOWMATCH_DECODER")
+    if not fastdecode.available():
+        pytest.skip("numba is not installed: only the numpy path exists here")
+    el_fast = decode_tile(payload).el_deg
+    assert el_fast.dtype == np.float32 and el_fast.shape == el_np.shape
+    assert np.max(np.abs(el_fast - el_np)) < 5e-5
+    scheme = TileScheme(19, 12)
+    e, n = scheme.point_enu(tb.tile)
+    idx = np.flatnonzero(tb.outdoor)
+    _, el, _ = brute_force_bin_edges(e[idx], n[idx], tb.ground_h_m + 1.5, tb.edges_m, n_az)
+    assert np.max(np.abs(el_fast - el)) < 1e-3
+
+
 def test_deterministic_bytes():
     assert encode_tile(canyon_tile(seed=3)) == encode_tile(canyon_tile(seed=3))
 

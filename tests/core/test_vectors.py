@@ -92,8 +92,13 @@ def test_vectors_are_what_the_generator_makes_now() -> None:
         assert _same_payload(encode_tile(tb, level=mv.ZSTD_LEVEL), golden[name]), f"encoding {name} changed"
 
 
+@pytest.mark.parametrize("decoder", ["default", "numpy"])
 @pytest.mark.parametrize("vector", MANIFEST["golden"], ids=lambda g: g["name"])
-def test_python_decoder_reads_golden_vector(vector: dict[str, Any]) -> None:
+def test_python_decoder_reads_golden_vector(vector: dict[str, Any], decoder: str,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """Both Python paths (the compiled one where numba is installed, and numpy) pass the vectors."""
+    if decoder == "numpy":
+        monkeypatch.setenv("SHADOWMATCH_DECODER", "numpy")
     payload = (VECTORS / vector["payload"]).read_bytes()
     want = json.loads((VECTORS / vector["expected"]).read_text())
     _same_contents(mv.expected_contents(payload), want)

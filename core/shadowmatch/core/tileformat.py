@@ -18,13 +18,14 @@ from __future__ import annotations
 import functools
 import struct
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 import zstandard
 from numpy.typing import NDArray
 
+from shadowmatch.core import fastdecode
 from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.edges import (
     OPEN_SKY,
@@ -387,7 +388,6 @@ class DecodedTile:
     north_m: F64
     lon_deg: F64
     lat_deg: F64
-    _el_pair: NDArray[np.complex64] = field(repr=False)
 
     @property
     def tile(self) -> TileId:
@@ -400,6 +400,15 @@ class DecodedTile:
     @property
     def ground_h_m(self) -> F64:
         return self.boundaries.ground_h_m
+
+    @cached_property
+    def _el_pair(self) -> NDArray[np.complex64]:
+        """Per run ``α + iβ`` (tan el = α sin θ + β cos θ): computed on the first use of the numpy path."""
+        tb = self.boundaries
+        pz = tb.ground_h_m + tb.height_above_ground_m
+        alpha, beta = run_el_coefficients(np.repeat(self.east_m, tb.run_counts), np.repeat(self.north_m, tb.run_counts),
+                                          np.repeat(pz, tb.run_counts), tb.edges_m, tb.run_edges)
+        return _pair(alpha, beta)
 
     @cached_property
     def _dist_pair(self) -> NDArray[np.complex64]:
@@ -423,6 +432,12 @@ class DecodedTile:
 
     @cached_property
     def el_deg(self) -> NDArray[np.float32]:
+        tb = self.boundaries
+        sin_c, cos_c = _bin_sincos(tb.n_az)
+        fast = fastdecode.el_deg(self.east_m, self.north_m, tb.ground_h_m + tb.height_above_ground_m, tb.edges_m,
+                                 tb.run_counts, tb.run_lengths, tb.run_edges, sin_c, cos_c)
+        if fast is not None:  # compiled (numba installed): the same values, within 3e-6° (core/fastdecode.py)
+            return fast
         t = np.maximum(self._expand(self._el_pair), np.float32(0.0))
         return atan_deg_inplace(t)  # within ATAN_MAX_ERROR_DEG of the exact arctangent, 3.4x numpy's
 
@@ -445,6 +460,16 @@ class DecodedTile:
             d = np.float32(1.0) / inv
         d[~(inv > 0)] = np.inf
         return d
+
+
+@functools.lru_cache(maxsize=8)
+def _bin_sincos(n_az: int) -> tuple[F64, F64]:
+    """sin θ and cos θ [float64] at the bin centres (read-only)."""
+    th = np.radians(bin_centers_deg(n_az))
+    s, c = np.sin(th), np.cos(th)
+    s.flags.writeable = False
+    c.flags.writeable = False
+    return s, c
 
 
 @functools.lru_cache(maxsize=8)
@@ -473,11 +498,4 @@ def decode_tile(payload: bytes | memoryview, *, scheme: TileScheme | None = None
         scheme = TileScheme(tb.tile.z, tb.points_per_side)
     lon, lat, east, north = scheme.point_positions(tb.tile)
     idx = tb.point_index()
-    east, north = east[idx], north[idx]
-    pz = tb.ground_h_m + tb.height_above_ground_m
-
-    def per_run(v: F64) -> F64:  # each point's value once per run of the point
-        return np.repeat(v, tb.run_counts)
-
-    alpha, beta = run_el_coefficients(per_run(east), per_run(north), per_run(pz), tb.edges_m, tb.run_edges)
-    return DecodedTile(tb, idx, east, north, lon[idx], lat[idx], _pair(alpha, beta))
+    return DecodedTile(tb, idx, east[idx], north[idx], lon[idx], lat[idx])
