@@ -326,13 +326,22 @@ def main() -> int:
         return t
 
     dec_np = rate(lambda: [numpy_atan_el(decode_tile(p)) for p in payloads])
+    from shadowmatch.core import fastdecode
+
+    compiled = fastdecode.available()
+    os.environ["SHADOWMATCH_DECODER"] = "numpy"
+    dec_numpy = rate(lambda: [decode_tile(p).el_deg for p in payloads])
+    del os.environ["SHADOWMATCH_DECODER"]
     print()
     print("speed on one core (CPU time, best of 3):")
     print(f"encode v1 (zstd-19)                 {enc:12,.0f} boundaries/s")
     print(f"encode v1 (zstd-{BUILD_ZSTD_LEVEL}, the build's)    {enc_build:12,.0f} boundaries/s   "
           f"({enc_build / enc:.1f}× zstd-19)")
     print(f"decode baseline: per-azimuth zstd   {base:12,.0f} boundaries/s   (elevations only, 0.5° steps)")
-    print(f"decode v1, elevations               {dec_el:12,.0f} boundaries/s   ({dec_el / base:.2f}× baseline; target ≥ 300,000)")
+    print(f"decode v1, elevations               {dec_el:12,.0f} boundaries/s   ({dec_el / base:.2f}× baseline; target ≥ 300,000; "
+          f"{'compiled, numba' if compiled else 'numpy: numba is not installed'})")
+    print(f"decode v1, elevations, numpy path   {dec_numpy:12,.0f} boundaries/s   ({dec_numpy / base:.2f}× baseline; "
+          f"the compiled path {dec_el / dec_numpy:.2f}× this)")
     print(f"decode v1, elevations + distances   {dec_all:12,.0f} boundaries/s   ({dec_all / base:.2f}× baseline)")
     print(f"decode v1, elevations, numpy arctan {dec_np:12,.0f} boundaries/s   ({dec_np / base:.2f}× baseline; "
           f"the fast arctangent: {dec_el / dec_np:.2f}×)")
