@@ -227,7 +227,7 @@ def test_tile_format_metadata_keys_are_what_the_worker_writes() -> None:
 
     text = section((DOCS / "tile-format.md").read_text(encoding="utf-8"), "## 7. Archive")
     listed = text.split("JSON metadata keys (all required):", 1)[1].split("\n\n", 1)[0]
-    keys = [k for k in re.findall(r"`(\w+)`", listed) if k not in ("msl", "ellipsoidal", "unknown")]
+    keys = [k for k in re.findall(r"`(\w+)`", listed) if k not in ("msl", "ellipsoidal", "ground", "unknown")]
     assert tuple(keys) == REQUIRED_METADATA
     para = text.split("`quantisation` is an object", 1)[1].split("\n\n", 1)[0]
     doc_q = dict(re.findall(r"`(\w+_(?:m|deg))`\s+\(([\d.]+)\)", para))
