@@ -75,8 +75,10 @@ __all__ = [
 
 log = logging.getLogger("shadowmatch.worker.build")
 
-KERNEL_VERSION = 2
-"""2: ties between edges go to the lowest edge number (was: the first visited). Bumped whenever a change in the kernels or the grid changes results (part of every task key)."""
+KERNEL_VERSION = 3
+"""2: ties between edges go to the lowest edge number (was: the first visited); 3: the edges mapped to the tile
+frame by compiled code (the last bit of a coordinate may differ). Bumped whenever a change in the kernels or the
+grid changes results (part of every task key)."""
 
 
 BUILD_ZSTD_LEVEL = 9
@@ -196,11 +198,18 @@ def model_digest(model: Any) -> str:
 
     h = hashlib.sha256()
     _hash_value(h, (float(model.origin_lat_deg), float(model.origin_lon_deg), str(model.height_datum)))
-    for b in model.buildings:
-        _hash_value(h, (str(b.id), float(b.base_h_m), None if b.roof_h_m is None else float(b.roof_h_m)))
-        fp = b.footprint
-        h.update(b"" if fp is None else shapely.to_wkb(fp, hex=False, output_dimension=2, byte_order=1))
+    fps = np.empty(len(model.buildings), dtype=object)
+    fps[:] = [b.footprint for b in model.buildings]
+    wkb = shapely.to_wkb(fps, hex=False, output_dimension=2, byte_order=1)  # one call for every footprint
+    blds = model.buildings
+    _hash_value(h, "\0".join(str(b.id) for b in blds))
+    _hash_value(h, np.array([float(b.base_h_m) for b in blds]))
+    _hash_value(h, np.array([np.nan if b.roof_h_m is None else float(b.roof_h_m) for b in blds]))
+    _hash_value(h, np.array([0 if w is None else len(w) for w in wkb], dtype=np.int64))
+    h.update(b"".join(w for w in wkb if w is not None))
+    for i, b in enumerate(blds):
         if b.mesh_vertices_m is not None:
+            _hash_value(h, i)
             _hash_value(h, np.asarray(b.mesh_vertices_m, dtype=np.float64))
             _hash_value(h, np.asarray(b.mesh_faces, dtype=np.int64))
     _hash_value(h, model.terrain)
@@ -253,7 +262,7 @@ def _init_worker(job: _Job) -> None:
 
 def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes, int, int]:
     """(payload or b"" when the tile has no outdoor point, grid points, outdoor points)."""
-    from shadowmatch.worker.grid import edges_to_tile, tile_points
+    from shadowmatch.worker.grid import tile_edges, tile_points
     from shadowmatch.worker.skymask import skymask
 
     p = job.params
@@ -263,9 +272,9 @@ def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes
     n_out = int(out.sum())
     if n_out == 0:
         return b"", n_pts, 0
-    edges = edges_to_tile(job.edges_ecef, job.scheme, tile)
-    res = skymask(tp.east_m[out], tp.north_m[out], tp.z_m[out], edges, p.n_az, cell_m=p.cell_m, values=False,
-                  bins=False)
+    px, py, pz = tp.east_m[out], tp.north_m[out], tp.z_m[out]
+    edges = tile_edges(job.edges_ecef, job.scheme, tile, px, py, pz)  # the tile cull done with the transform
+    res = skymask(px, py, pz, edges, p.n_az, cell_m=p.cell_m, values=False, bins=False, tile_cull=False)
     # The kernel's runs (as TileBoundaries.from_bin_edges would make them from its winning edges per bin).
     tb = TileBoundaries(
         tile=tile, points_per_side=job.scheme.points_per_side, n_az=int(p.n_az), height_above_ground_m=float(p.height_m),
