@@ -78,17 +78,17 @@ def test_store_refuses_bad_paths_and_bounds_the_directory(tmp_path: Path) -> Non
 def test_raw_without_navigation_data_or_with_the_wrong_day_is_a_422(make_settings: Any, tmp_path: Path) -> None:
     app = create_app(make_settings())
     r = call(app, "POST", "/v1/match", json={"raw": _raw()})
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "raw"
-    assert "holds none" in r.json()["detail"][0]["message"] and "nav_rinex" in r.json()["detail"][0]["message"]
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "raw"
+    assert "holds none" in r.json()["errors"][0]["message"] and "nav_rinex" in r.json()["errors"][0]["message"]
     other = create_app(make_settings(nav=[str(write_gps_nav(tmp_path / "d.nav", DAY1))]))
     r = call(other, "POST", "/v1/match", json={"raw": _raw()})
     assert r.status_code == 422
-    d = r.json()["detail"][0]
+    d = r.json()["errors"][0]
     assert d["field"] == "raw" and "no valid broadcast ephemeris covers this epoch (2020-05-14T22:10:45Z)" in d["message"]
     assert "0 of its 29 signals" in d["message"] and "2021-05-19" in d["message"]
     # batch: each uncovered epoch named by its index
     r = call(other, "POST", "/v1/match/batch", json={"raw_epochs": [_raw(), _raw()]})
-    assert r.status_code == 422 and [x["field"] for x in r.json()["detail"]] == ["raw_epochs[0]", "raw_epochs[1]"]
+    assert r.status_code == 422 and [x["field"] for x in r.json()["errors"]] == ["raw_epochs[0]", "raw_epochs[1]"]
 
 
 def test_request_shapes_are_checked(make_settings: Any, tmp_path: Path) -> None:
@@ -103,16 +103,16 @@ def test_request_shapes_are_checked(make_settings: Any, tmp_path: Path) -> None:
     ]:
         r = call(app, "POST", "/v1/match", json=body)
         assert r.status_code == 422, body
-        det = r.json()["detail"][0]
+        det = r.json()["errors"][0]
         assert det["field"] == field and needle in det["message"], det
     ok = create_app(make_settings(max_nav_request_bytes=1000))
     r = call(ok, "POST", "/v1/match", json={"raw": _raw(), "nav_rinex": gps_nav_text(DAY1)})
-    assert r.status_code == 422 and r.json()["detail"][0]["field"] == "nav_rinex"
-    assert "at most 1000 bytes" in r.json()["detail"][0]["message"]
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "nav_rinex"
+    assert "at most 1000 bytes" in r.json()["errors"][0]["message"]
     r = call(create_app(make_settings()), "POST", "/v1/match", json={"raw": _raw(), "nav_rinex": "not rinex"})
-    assert r.status_code == 422 and "not a usable RINEX navigation file" in r.json()["detail"][0]["message"]
+    assert r.status_code == 422 and "not a usable RINEX navigation file" in r.json()["errors"][0]["message"]
     r = call(app, "POST", "/v1/match/batch", json={"epochs": [epoch_json()], "raw_epochs": [_raw()]})
-    assert r.status_code == 422 and "exactly one of 'epochs'" in r.json()["detail"][0]["message"]
+    assert r.status_code == 422 and "exactly one of 'epochs'" in r.json()["errors"][0]["message"]
 
 
 @pytest.mark.shared_data
