@@ -313,9 +313,52 @@ def read_header(payload: bytes | memoryview) -> TileHeader:
         raise TileFormatError(f"header values out of range (z={z}, x={x}, y={y}, N={n_side}, n_az={n_az})")
     if n_out > n_side * n_side or raw_len != _raw_len(n_side, n_out, n_edges, n_runs) or raw_len > _MAX_RAW:
         raise TileFormatError("header counts are inconsistent with each other")
+    _check_frame(buf[HEADER_SIZE : HEADER_SIZE + body_len], raw_len, f"{z}/{x}/{y}")
     return TileHeader(
         version, flags, TileId(z, x, y), n_side, n_az, quantum_um, hag_q, n_out, n_edges, n_runs, body_len, raw_len
     )
+
+
+def _check_frame(body: memoryview, raw_len: int, name: str) -> None:
+    """The body must be exactly one zstd frame that declares ``raw_len`` as its content size (docs/tile-format.md
+    §3), read without inflating anything (the frame header by python-zstandard, the 3-byte block headers of
+    RFC 8878 §3.1.1.2 walked here): a frame that declares more (a decompression bomb) or nothing, or bytes after
+    the frame, are refused here, in :func:`verify_tile` as in :func:`decode_tile`."""
+    try:
+        head = bytes(body[:18])  # a frame header is at most 18 bytes
+        declared = zstandard.get_frame_parameters(head).content_size
+        at = zstandard.frame_header_size(head)
+    except zstandard.ZstdError as exc:
+        raise TileFormatError(f"tile {name}: the body is not a zstd frame ({exc})") from None
+    if declared != raw_len:
+        said = "no content size" if declared == zstandard.CONTENTSIZE_UNKNOWN else f"a content size of {declared} bytes"
+        raise TileFormatError(f"tile {name}: its zstd frame declares {said}, the header raw_len {raw_len}: refused "
+                              "before inflating")
+    n = len(body)
+    while True:  # Last_Block (1 bit), Block_Type (2), Block_Size (21); an RLE block holds one byte
+        if at + 3 > n:
+            raise TileFormatError(f"tile {name}: the zstd frame ends inside a block")
+        bh = body[at] | body[at + 1] << 8 | body[at + 2] << 16
+        kind = (bh >> 1) & 3
+        if kind == 3:
+            raise TileFormatError(f"tile {name}: the zstd frame has a block of the reserved type")
+        at += 3 + (1 if kind == 1 else bh >> 3)
+        if bh & 1:
+            break
+    at += 4 * ((body[4] >> 2) & 1)  # the content checksum, when the frame has one
+    if at > n:
+        raise TileFormatError(f"tile {name}: the zstd frame is truncated ({at} bytes, the body {n})")
+    if at < n:
+        raise TileFormatError(f"tile {name}: the body has {n - at} bytes after its zstd frame (one frame only)")
+
+
+def _inflate(body: memoryview, raw_len: int) -> bytes:
+    """The body decompressed, never to more than ``raw_len + 1`` bytes: a bounded streaming read, whatever the
+    frame declares (python-zstandard's one-shot ``decompress`` allocates the frame's declared content size,
+    ``max_output_size`` notwithstanding), with a window no larger than the tile needs."""
+    window = 1 << max(20, raw_len.bit_length() + 1)
+    with zstandard.ZstdDecompressor(max_window_size=window).stream_reader(bytes(body), read_size=len(body)) as r:
+        return r.read(raw_len + 1)
 
 
 def verify_tile(payload: bytes | memoryview, expect: TileId | None = None) -> TileHeader:
@@ -333,9 +376,7 @@ def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:
     h = read_header(payload)
     buf = memoryview(payload)
     try:
-        raw = zstandard.ZstdDecompressor().decompress(
-            bytes(buf[HEADER_SIZE : HEADER_SIZE + h.body_len]), max_output_size=h.raw_len
-        )
+        raw = _inflate(buf[HEADER_SIZE : HEADER_SIZE + h.body_len], h.raw_len)
     except zstandard.ZstdError as exc:
         raise TileFormatError(f"tile {h.tile}: compressed body does not decode: {exc}") from None
     if len(raw) != h.raw_len:

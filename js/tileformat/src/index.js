@@ -121,9 +121,49 @@ export function readHeader(payload) {
       || h.rawLen !== rawLength(h.pointsPerSide, h.nOutdoor, h.nEdges, h.nRuns)) {
     throw new TileFormatError("header counts are inconsistent with each other");
   }
+  checkFrame(b, HEADER_SIZE, HEADER_SIZE + h.bodyLen, h.rawLen, tileName);
   h.quantumM = h.quantumUm * 1e-6;
   h.heightAboveGroundM = h.heightAboveGroundQ * h.quantumM;
   return h;
+}
+
+// The body must be exactly one zstd frame that declares rawLen as its content size (docs/tile-format.md §3),
+// read without inflating anything (RFC 8878 §3.1.1: the frame header, then each block's 3-byte header): a
+// frame that declares more (a decompression bomb) or nothing, or bytes after the frame, are refused here. So
+// fzstd, which allocates what the frame declares and decodes every frame it is given, allocates rawLen.
+function checkFrame(b, start, end, rawLen, name) {
+  const bad = (what) => new TileFormatError(`tile ${name}: ${what}`);
+  if (end - start < 6 || b[start] !== 0x28 || b[start + 1] !== 0xb5 || b[start + 2] !== 0x2f || b[start + 3] !== 0xfd) {
+    throw bad("the body is not a zstd frame");
+  }
+  const fhd = b[start + 4];
+  if (fhd & 8) throw bad("the zstd frame header has its reserved bit set");
+  const single = (fhd >> 5) & 1;
+  let at = start + 5 + (single ? 0 : 1) + [0, 1, 2, 4][fhd & 3];
+  const fcsBytes = [single, 2, 4, 8][fhd >> 6];
+  let declared = -1;
+  if (fcsBytes) {
+    if (at + fcsBytes > end) throw bad("the zstd frame header is truncated");
+    declared = 0;
+    for (let i = fcsBytes - 1; i >= 0; i--) declared = declared * 256 + b[at + i];
+    if (fcsBytes === 2) declared += 256;
+  }
+  at += fcsBytes;
+  if (declared !== rawLen) {
+    const said = declared < 0 ? "no content size" : `a content size of ${declared} bytes`;
+    throw bad(`its zstd frame declares ${said}, the header raw_len ${rawLen}: refused before inflating`);
+  }
+  for (;;) { // Last_Block (1 bit), Block_Type (2), Block_Size (21); an RLE block holds one byte
+    if (at + 3 > end) throw bad("the zstd frame ends inside a block");
+    const bh = b[at] | (b[at + 1] << 8) | (b[at + 2] << 16);
+    const kind = (bh >> 1) & 3;
+    if (kind === 3) throw bad("the zstd frame has a block of the reserved type");
+    at += 3 + (kind === 1 ? 1 : bh >>> 3);
+    if (bh & 1) break;
+  }
+  at += 4 * ((fhd >> 2) & 1); // the content checksum, when the frame has one
+  if (at > end) throw bad(`the zstd frame is truncated (${at - start} bytes, the body ${end - start})`);
+  if (at < end) throw bad(`the body has ${end - at} bytes after its zstd frame (one frame only)`);
 }
 
 /** Header and checksum check; with `expect` ({z, x, y}), also that the payload is that tile. */
@@ -167,7 +207,8 @@ export function readBoundaries(payload) {
   const name = `${h.z}/${h.x}/${h.y}`;
   let raw;
   try {
-    // (fzstd allocates the output from the frame's content size; passing a buffer of rawLen is slower)
+    // (fzstd allocates the output from the frame's content size, checked to be rawLen by readHeader; passing a
+    // buffer of rawLen is slower)
     raw = decompress(b.subarray(HEADER_SIZE, HEADER_SIZE + h.bodyLen));
   } catch (exc) {
     throw new TileFormatError(`tile ${name}: compressed body does not decode: ${exc && exc.message}`);
