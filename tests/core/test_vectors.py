@@ -125,4 +125,6 @@ def test_javascript_decoder_reads_the_vectors() -> None:
                        timeout=300, env={"PATH": str(Path(exe).parent), "SHADOWMATCH_VECTORS": str(VECTORS)})
     tail = "\n".join(r.stdout.splitlines()[-12:])
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-2000:]
-    assert "# fail 0" in r.stdout and f"# pass {len(MANIFEST['golden']) + len(MANIFEST['corrupt']) + 2}" in r.stdout, tail
+    n_bomb_tests = 5  # js/tileformat/test/bombs.test.js: four bombs refused, the golden tile still decoded
+    n_tests = len(MANIFEST['golden']) + len(MANIFEST['corrupt']) + 2 + n_bomb_tests
+    assert "# fail 0" in r.stdout and f"# pass {n_tests}" in r.stdout, tail
