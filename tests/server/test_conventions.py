@@ -325,9 +325,9 @@ def _cases(t: TileId, etags: dict[str, str]) -> list[tuple[str, int, str, str, d
     return out
 
 
-NOT_DRIVEN = {("match_epoch", 500), ("match_batch", 500), ("readyz", 503)}
-"""Declared answers the test does not cause: a corrupt archive read while matching, a corrupt archive at
-/readyz (test_app.test_readyz_verification covers that one)."""
+NOT_DRIVEN = {("match_epoch", 503), ("match_batch", 503), ("readyz", 503)}
+"""Declared answers the test does not cause: a corrupt or unreachable archive read while matching
+(test_hostile_origin covers it), a corrupt archive at /readyz (test_app.test_readyz_verification covers that one)."""
 
 
 def test_every_declared_answer_is_real(make_settings: Any, archive_path: Path, tiles: list[TileId]) -> None:

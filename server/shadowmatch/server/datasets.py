@@ -3,6 +3,11 @@ looked up by id in a dict.
 
 Dataset ids come only from the configuration (file stem or ``id=path``); a request's id is a dict key
 and is never joined into a path, so no request can reach a file outside the configured archives.
+
+A payload read from a remote archive is checked against its CRC (:func:`~shadowmatch.core.tileformat.
+verify_tile`) before it is served, given an ETag or kept: bytes that fail are dropped from the block cache and
+fetched once more, and a tile that fails again is a 503 ``archive_unavailable``, never a 200 (a CDN would keep
+it a day). Matching reads its tiles through :meth:`Dataset.get_decoded` for the same reason.
 """
 
 from __future__ import annotations
@@ -17,9 +22,9 @@ import anyio
 
 from shadowmatch.core.archive import ArchiveReader, etag_of
 from shadowmatch.core.bytesource import FileSource
-from shadowmatch.core.errors import TileFormatError
-from shadowmatch.core.tileformat import verify_tile
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.errors import ArchiveSourceError, TileFormatError
+from shadowmatch.core.tileformat import DecodedTile, verify_tile
+from shadowmatch.core.tiles import TileId, TileScheme
 from shadowmatch.server.errors import BadRequestError, DatasetNotFoundError
 from shadowmatch.server.remote import open_source
 from shadowmatch.server.settings import ArchiveSpec, Settings
@@ -42,6 +47,7 @@ class Dataset:
     n_corrupt: int = 0
     problems: list[str] = field(default_factory=list)
     _info: dict[TileId, tuple[int, str]] = field(default_factory=dict, repr=False)
+    _reported: set[TileId] = field(default_factory=set, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     @property
@@ -57,14 +63,37 @@ class Dataset:
         """True for a memory-mapped local file: reading a payload never waits on the network."""
         return isinstance(self.reader.source, FileSource)
 
+    @property
+    def where(self) -> str:
+        """The archive's path or URL as messages show it (a URL without its secrets)."""
+        return self.reader.source.name
+
     def payload(self, tile: TileId) -> bytes | None:
         """The stored payload, or None when the archive has no such tile (may read the network: not on the
-        event loop for a remote archive, see :meth:`payload_nowait`)."""
-        return self.reader.get_payload(tile)
+        event loop for a remote archive, see :meth:`payload_nowait`). From a remote archive, checked (see the
+        module docstring): :class:`ArchiveSourceError` for bytes that fail twice."""
+        p = self.reader.get_payload(tile)
+        if p is None or self.is_local:
+            return p
+        try:
+            verify_tile(p, expect=tile)
+            self._checked_ok()
+            return p
+        except TileFormatError:
+            self._forget(tile)  # corrupt on the way or in the cache: once more from the origin
+        p = self.reader.get_payload(tile)
+        assert p is not None
+        try:
+            verify_tile(p, expect=tile)
+        except TileFormatError as exc:
+            self._forget(tile)
+            raise self._unavailable(tile, exc) from None
+        self._checked_ok()
+        return p
 
     def payload_nowait(self, tile: TileId) -> bytes | bool | None:
         """The payload if it can be had without waiting on the network (a local file, or a remote archive's
-        block cache holding it), None when the archive has no such tile, False when it needs a fetch."""
+        block cache holding it, checked), None when the archive has no such tile, False when it needs a fetch."""
         if self.is_local:
             return self.reader.get_payload(tile)
         span = self.reader.payload_span(tile)
@@ -72,7 +101,73 @@ class Dataset:
             return None
         peek = getattr(self.reader.source, "read_cached", None)
         hit = peek(*span) if peek is not None else None
-        return hit if hit is not None else False
+        if hit is None:
+            return False
+        try:
+            verify_tile(hit, expect=tile)
+        except TileFormatError:
+            return False  # the fetch checks it again, and fetches it anew
+        assert isinstance(hit, bytes)
+        self._checked_ok()
+        return hit
+
+    def _forget(self, tile: TileId) -> None:
+        span = self.reader.payload_span(tile)
+        forget = getattr(self.reader.source, "forget", None)
+        if span is not None and forget is not None:
+            forget(*span)
+
+    def _checked_ok(self) -> None:
+        health = getattr(self.reader.source, "health", None)
+        if health is not None:
+            health.ok("corrupt")
+
+    def _unavailable(self, tile: TileId, exc: TileFormatError) -> ArchiveSourceError:
+        """The error for a remote tile whose bytes failed their check twice, told to the source's health log."""
+        err = ArchiveSourceError(f"dataset {self.id!r}: tile {tile} read from {self.where} is corrupt ({exc}); it is "
+                                 "not served")
+        health = getattr(self.reader.source, "health", None)
+        if health is not None:
+            health.failed(str(err), "corrupt")
+        return err
+
+    # -- the matcher's tile source ------------------------------------------------------------------
+    @property
+    def scheme(self) -> TileScheme:
+        return self.reader.scheme
+
+    def get_decoded(self, tile: TileId) -> DecodedTile | None:
+        """The decoded tile, for the matcher (:class:`~shadowmatch.core.archive.TileSource`): the archive's LRU,
+        with a remote tile that fails its CRC dropped from the block cache and read once more (then an
+        :class:`ArchiveSourceError`); a corrupt local tile is logged once and raises its TileFormatError."""
+        try:
+            return self.reader.get_decoded(tile)
+        except TileFormatError as exc:
+            if self.is_local:
+                if tile not in self._reported:
+                    self._reported.add(tile)
+                    log.error("dataset %s: tile %s of %s is corrupt: %s", self.id, tile, self.where, exc)
+                raise
+            self._forget(tile)
+        try:
+            got = self.reader.get_decoded(tile)
+        except TileFormatError as exc:
+            self._forget(tile)
+            raise self._unavailable(tile, exc) from None
+        self._checked_ok()
+        return got
+
+    def probe(self) -> str | None:
+        """Whether the archive's bytes can be read now: None, or why not (a remote archive is asked for one
+        byte past its cache; a local file always can)."""
+        probe = getattr(self.reader.source, "probe", None)
+        if probe is None:
+            return None
+        try:
+            probe()
+        except ArchiveSourceError as exc:
+            return str(exc)
+        return None
 
     async def payload_async(self, tile: TileId) -> bytes | None:
         """:meth:`payload` for async code: a fetch from a remote archive runs in a worker thread."""
@@ -87,7 +182,7 @@ class Dataset:
         hit = self._info.get(tile)
         if hit is not None:
             return hit
-        p = payload if payload is not None else self.reader.get_payload(tile)
+        p = payload if payload is not None else self.payload(tile)
         if p is None:
             return None
         info = (len(p), etag_of(p))
@@ -120,7 +215,7 @@ class Dataset:
             self.problems = problems
             self.verified = True
             if n_bad:
-                log.error("dataset %s: %d corrupt tiles in %s", self.id, n_bad, self.path)
+                log.error("dataset %s: %d corrupt tiles in %s", self.id, n_bad, self.where)
             else:
                 log.info("dataset %s: %d tiles verified", self.id, len(self.reader))
             return n_bad == 0

@@ -143,7 +143,7 @@ EXCEPTION_STATUS: dict[type[BaseException], tuple[int, str]] = {
     UnsupportedMediaTypeError: (415, "unsupported_media_type"),
     NotReadyError: (503, "not_ready"),
     ArchiveSourceError: (503, "archive_unavailable"),
-    TileFormatError: (500, "archive_error"),
+    TileFormatError: (503, "archive_error"),  # a corrupt tile: this server cannot answer it now, another may
     ArchiveError: (500, "archive_error"),
     ShadowMatchError: (500, "internal_error"),
 }
@@ -283,8 +283,8 @@ async def _on_shadowmatch(request: Request, exc: Exception) -> JSONResponse:
         headers[RETRY_AFTER_HEADER] = str(exc.retry_after_s)
     if isinstance(exc, AuthMissingError):
         headers["WWW-Authenticate"] = f'ApiKey header="{API_KEY_HEADER}"'
-    if isinstance(exc, ArchiveSourceError):  # not a bug here: where the archive is kept failed; say what, once
-        log.error("archive unavailable: %s", exc, extra={"request_id": get_request_id()})
+    if isinstance(exc, ArchiveSourceError | TileFormatError):
+        pass  # not a bug here: the archive's bytes failed; its source's health log says so once, not per request
     elif status >= 500:
         log.error("request failed: %s", exc, exc_info=exc, extra={"request_id": get_request_id()})
     detail = exc.detail if isinstance(exc, FieldError) else None

@@ -123,7 +123,9 @@ _E413 = ("payload_too_large", "request body over SHADOWMATCH_MAX_BODY_BYTES",
          "request body of 5000000 bytes is over the limit of 4194304 bytes")
 _E408 = ("request_timeout", "the body stalled: no data for SHADOWMATCH_READ_TIMEOUT_S (the connection is closed)",
          "the request body stalled: no data for 10 s after 1024 bytes")
-_E500 = ("archive_error", "a tile of the archive could not be read (corrupt archive)", "tile 19/428710/228901: CRC mismatch")
+_E503 = ("archive_unavailable", "a tile could not be read: its archive's origin failed (archive_unavailable) or the tile "
+         "is corrupt (archive_error); another replica may answer", "cannot read bytes 568..3720 of "
+         "https://tiles.example.org/city.pmtiles?***: no complete answer within 10 s")
 
 
 def _field(field: str, message: str) -> tuple[str, str, str, list[dict[str, str]]]:
@@ -188,7 +190,7 @@ OPERATIONS: dict[str, Operation] = {
          415: ("unsupported_media_type", "a body not application/json",
                "Content-Type 'text/plain' is not read here; send application/json (a MatchRequest)"),
          422: _field("epoch.satellites[3].az_deg", "must be < 360, got 400.0"),
-         500: _E500},
+         503: _E503},
     ),
     "match_batch": Operation(
         "one Fix per epoch in the window, in time order", EXAMPLE_BATCH, {},
@@ -199,7 +201,7 @@ OPERATIONS: dict[str, Operation] = {
                "Content-Type 'application/xml' is not read here; send application/json (a BatchRequest) or "
                "text/plain (NMEA)"),
          422: _field("epochs", "at most 3600 epochs per batch, got 4000"),
-         500: _E500},
+         503: _E503},
     ),
     "healthz": Operation("the process answers", {"status": "ok"}, v1=False),
     "readyz": Operation("every archive open and its tiles verified", EXAMPLE_READY, v1=False),
@@ -242,7 +244,7 @@ def responses(op_id: str) -> dict[int | str, dict[str, Any]]:
     for status, spec in sorted(op.errors.items()):
         out[status] = _error_response(op_id, status, spec)
     if op_id == "readyz":
-        out[503] = {"description": "not ready: no archives, or corrupt tiles",
+        out[503] = {"description": "not ready: no archives, corrupt tiles, or an archive kept elsewhere that cannot be read now",
                     "content": {"application/json": {"example": EXAMPLE_NOT_READY}}}
     return out
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import asyncio
+
 import anyio
 from fastapi import APIRouter, Depends, Response
 from fastapi.responses import JSONResponse
@@ -25,7 +27,7 @@ async def healthz() -> Health:
 
 @router.get(
     READYZ_PATH, operation_id="readyz", response_model=Readiness,
-    summary="Readiness: archives open and their tiles verified",
+    summary="Readiness: archives open and readable, their tiles verified",
     responses={**responses("readyz"), 503: {**responses("readyz")[503], "model": Readiness}},
 )
 async def readyz(st: ServerState = Depends(get_state)) -> Response:
@@ -34,12 +36,21 @@ async def readyz(st: ServerState = Depends(get_state)) -> Response:
         for ds in datasets:
             if not ds.verified:  # lazy mode: the first call verifies (in a thread; later calls wait on its lock)
                 await anyio.to_thread.run_sync(ds.verify)
-    ok = bool(datasets) and all(ds.n_corrupt == 0 for ds in datasets)
+    # an archive kept elsewhere must answer now (one byte past the cache, within the remote timeout), whatever
+    # SHADOWMATCH_VERIFY says: a replica whose origin is down answers every tile 503 and is not ready
+    remote = [ds for ds in datasets if not ds.is_local]
+    down = dict(zip([ds.id for ds in remote], await asyncio.gather(*(anyio.to_thread.run_sync(ds.probe) for ds in remote)),
+                    strict=True))
+    ok = bool(datasets) and all(ds.n_corrupt == 0 for ds in datasets) and not any(down.values())
     msg = None
     if not datasets:
         msg = "no archives configured (SHADOWMATCH_ARCHIVES or shadowmatch serve ARCHIVE...)"
     elif not ok:
-        msg = "corrupt tiles: " + ", ".join(f"{d.id} has {d.n_corrupt}" for d in datasets if d.n_corrupt)
+        parts = []
+        if any(d.n_corrupt for d in datasets):
+            parts.append("corrupt tiles: " + ", ".join(f"{d.id} has {d.n_corrupt}" for d in datasets if d.n_corrupt))
+        parts += [f"archive unavailable: {why}" for why in down.values() if why]
+        msg = "; ".join(parts)
     body = Readiness(status="ready" if ok else "not_ready", datasets=[d.status() for d in datasets], message=msg)
     return JSONResponse(body.model_dump(), status_code=200 if ok else 503)
 

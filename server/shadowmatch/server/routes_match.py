@@ -2,7 +2,7 @@
 
 Scoring runs in worker threads (``anyio.to_thread.run_sync`` with a capacity limiter of
 ``SHADOWMATCH_MATCH_THREADS``), never on the event loop. Tiles come from the archive's shared,
-bounded LRU of decoded tiles.
+bounded LRU of decoded tiles, through the dataset (its remote tiles checked: :class:`~shadowmatch.server.datasets.Dataset`).
 """
 
 from __future__ import annotations
@@ -153,7 +153,7 @@ async def match_epoch(
     config = build_config(st, req.config)
     t0 = time.perf_counter()
     fix: Fix = await anyio.to_thread.run_sync(
-        partial(matching.match_epoch, req.epoch, ds.reader, config), limiter=st.match_limiter
+        partial(matching.match_epoch, req.epoch, ds, config), limiter=st.match_limiter
     )
     st.metrics.match_latency.labels("single").observe(time.perf_counter() - t0)
     st.metrics.match_epochs.labels("ok" if fix.ok else "no_fix").inc()
@@ -217,7 +217,7 @@ async def match_batch(
     config = build_config(st, config_over)
     t0 = time.perf_counter()
     fixes: list[Fix] = await anyio.to_thread.run_sync(
-        partial(matching.match_epochs, epochs, ds.reader, config), limiter=st.match_limiter
+        partial(matching.match_epochs, epochs, ds, config), limiter=st.match_limiter
     ) if epochs else []
     st.metrics.match_latency.labels("batch").observe(time.perf_counter() - t0)
     n_ok = sum(1 for f in fixes if f.ok)

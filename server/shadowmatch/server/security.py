@@ -198,7 +198,15 @@ class SharedLimiter:
         self.burst = max(1, int(burst))
         self.window_s = _window_s(self.rate_per_s, self.burst)
         self.storage_uri = storage_uri
-        self._storage: Any = storage_from_string(storage_uri)
+        try:
+            self._storage: Any = storage_from_string(storage_uri)
+        except Exception as exc:  # limits' ConfigurationError, a ValueError for a bad port, a driver's own
+            from shadowmatch.core.errors import InputError
+            from shadowmatch.server.redact import scrub
+
+            raise InputError(f"SHADOWMATCH_RATE_LIMIT_STORAGE={scrub(storage_uri)!r} is not a storage the limits "
+                             f"package can use ({scrub(str(exc), storage_uri)}); use e.g. redis://host:6379, "
+                             "memcached://host:11211 or memory://") from None
         self._strategy = SlidingWindowCounterRateLimiter(self._storage)
         self._item = RateLimitItemPerSecond(self.burst, max(1, self.window_s), namespace=namespace)
         self._warned_at = -math.inf

@@ -20,6 +20,7 @@ from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.wire import DATASET_ID_PATTERN
+from shadowmatch.server.redact import scrub
 
 __all__ = ["DATASET_ID_RE", "ArchiveSpec", "Settings", "parse_archive_spec"]
 
@@ -81,11 +82,12 @@ def parse_archive_spec(spec: str) -> ArchiveSpec:
     Raises :class:`InputError` for an id outside :data:`DATASET_ID_RE`.
     """
     text = spec.strip()
+    shown = scrub(spec)  # what messages show: URLs without their credentials and query strings
     if _URL_RE.match(text):  # a URL alone: the id is the stem of its last path segment
         ident = _url_stem(text)
         if not DATASET_ID_RE.match(ident):
-            raise InputError(f"archive {spec!r}: dataset id {ident!r} (the URL's file stem) is not valid; name it "
-                             "as id=URL with an id of 1-64 of A-Z a-z 0-9 _ . -")
+            raise InputError(f"archive {shown!r}: dataset id {ident[:64]!r} (the URL's file stem) is not valid; name "
+                             "it as id=URL with an id of 1-64 of A-Z a-z 0-9 _ . -")
         return ArchiveSpec((ident, text))
     ident, sep, rest = text.partition("=")
     if sep and DATASET_ID_RE.match(ident) and _URL_RE.match(rest):
@@ -94,7 +96,7 @@ def parse_archive_spec(spec: str) -> ArchiveSpec:
         path = Path(rest)
     elif sep and not ("/" in ident or "\\" in ident):
         raise InputError(
-            f"archive {spec!r}: dataset id {ident!r} is not valid (1-64 of A-Z a-z 0-9 _ . -, "
+            f"archive {shown!r}: dataset id {ident[:64]!r} is not valid (1-64 of A-Z a-z 0-9 _ . -, "
             "starting with a letter or digit)"
         )
     else:
@@ -102,8 +104,8 @@ def parse_archive_spec(spec: str) -> ArchiveSpec:
         ident = path.stem
     if not DATASET_ID_RE.match(ident):
         raise InputError(
-            f"archive {spec!r}: dataset id {ident!r} (the file stem) is not valid; name it as id=path with an id "
-            "of 1-64 of A-Z a-z 0-9 _ . -"
+            f"archive {shown!r}: dataset id {ident[:64]!r} (the file stem) is not valid; name it as id=path with an "
+            "id of 1-64 of A-Z a-z 0-9 _ . -"
         )
     return ArchiveSpec((ident, path))
 
@@ -177,7 +179,8 @@ class Settings(BaseSettings):
             except InputError as exc:
                 raise ValueError(str(exc)) from None
             if a.id in seen:
-                raise ValueError(f"dataset id {a.id!r} is used by both {seen[a.id]!r} and {spec!r}; use id=path")
+                raise ValueError(f"dataset id {a.id!r} is used by both {scrub(seen[a.id])!r} and {scrub(spec)!r}; use "
+                                 "id=path")
             seen[a.id] = spec
         return v
 
