@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from shadowmatch.client._base import BaseClient, FetchTiles, Flow, Op, Send, Sleep, Work
 from shadowmatch.client._cache import Region
 from shadowmatch.client._download import RegionDownload
+from shadowmatch.client._messages import BoundedBody
 from shadowmatch.client._ondevice import EpochsIn
 from shadowmatch.client._progress import ProgressCallback
 from shadowmatch.core.tiles import TileId
@@ -83,7 +84,11 @@ class AsyncClient(BaseClient):
     async def _do(self, op: Op) -> Any:
         match op:
             case Send():
-                return await self._http.request(op.method, op.path, **op.options)
+                async with self._http.stream(op.method, op.path, **op.options) as r:
+                    body = BoundedBody(r, op.max_bytes, f"{op.method} {r.request.url}")
+                    async for chunk in r.aiter_bytes():
+                        body.add(chunk)
+                return body.response()
             case Sleep():
                 await asyncio.sleep(op.seconds)
                 return None
@@ -101,7 +106,7 @@ class AsyncClient(BaseClient):
 
         async def one(t: TileId) -> None:
             async with sem:
-                n = await self._run(self._store_tile_flow(op.dataset, t, op.etags.get(t)))
+                n = await self._run(self._store_tile_flow(op.dataset, t, op.etags.get(t), op.size(t)))
             done.append(t)
             op.step(n)
 

@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any, TypeAlias, TypeVar
 
 from shadowmatch.client._cache import DEFAULT_MAX_BYTES, TileCache
 from shadowmatch.client._config import (
+    DEFAULT_MAX_ANSWER_BYTES,
     DEFAULT_MAX_WORKERS,
     DEFAULT_TIMEOUT_S,
     Credentials,
@@ -67,7 +68,14 @@ from shadowmatch.client._ondevice import (
     unknown_tiles,
 )
 from shadowmatch.client._progress import Progress, ProgressCallback
-from shadowmatch.client.errors import ClientError, IntegrityError, MissingTilesError, NotFoundError
+from shadowmatch.client.errors import (
+    ClientError,
+    CorruptCacheError,
+    IntegrityError,
+    MissingTilesError,
+    NotFoundError,
+    ProtocolError,
+)
 from shadowmatch.core.tiles import TileId
 from shadowmatch.core.wire import DATASETS_PATH, MATCH_BATCH_PATH, MATCH_PATH, TILE_MEDIA_TYPE
 
@@ -88,11 +96,13 @@ T = TypeVar("T")
 
 @dataclass(frozen=True)
 class Send:
-    """One HTTP request to the server (``path`` relative to the base URL), without retries."""
+    """One HTTP request to the server (``path`` relative to the base URL), without retries; its answer is
+    read to at most ``max_bytes`` (:class:`~shadowmatch.client._messages.BoundedBody`)."""
 
     method: str
     path: str
     options: dict[str, Any]
+    max_bytes: int
 
 
 @dataclass(frozen=True)
@@ -118,6 +128,12 @@ class FetchTiles:
     tiles: Sequence[TileId]
     etags: dict[TileId, str]
     progress: Progress | None = None
+    sizes: dict[TileId, int] | None = None
+    """The manifest's ``size_bytes`` of each tile, where known: the most its answer may hold; a tile with a
+    size listed must exist (a 404 for it is an error, not an absent tile)."""
+
+    def size(self, tile: TileId) -> int | None:
+        return None if self.sizes is None else self.sizes.get(tile)
 
     def step(self, n_bytes: int) -> None:
         """One more tile done (``n_bytes`` stored)."""
@@ -141,7 +157,8 @@ class BaseClient:
     cache directory, see :func:`~shadowmatch.client.default_cache_dir`); ``cache_max_bytes`` its byte
     budget; ``transport`` an httpx transport (``httpx.MockTransport`` in tests; an async one for the
     async client); ``timeout`` per request [s]; ``retry`` the :class:`RetryPolicy`; ``max_workers``
-    parallel tile downloads.
+    parallel tile downloads; ``max_answer_bytes`` the most bytes read of one answer (a tile: at most the
+    manifest's ``size_bytes``), beyond which it is refused with :class:`ProtocolError`.
     """
 
     def __init__(
@@ -155,10 +172,12 @@ class BaseClient:
         timeout: float | httpx.Timeout | None = DEFAULT_TIMEOUT_S,
         retry: RetryPolicy | None = None,
         max_workers: int = DEFAULT_MAX_WORKERS,
+        max_answer_bytes: int = DEFAULT_MAX_ANSWER_BYTES,
     ) -> None:
         import httpx  # deferred to here from the package's import (see the module docstring)
 
         self.base_url = base_url.rstrip("/")
+        self.max_answer_bytes = max(1, int(max_answer_bytes))
         self.retry = retry or RetryPolicy()
         self.max_workers = max(1, int(max_workers))
         self._cache_args = (cache_dir, cache_max_bytes)
@@ -195,15 +214,18 @@ class BaseClient:
         return f"{type(self).__name__}({self.base_url!r})"
 
     # --- requests with retries ---------------------------------------------------------------------
-    def _request_flow(self, method: str, path: str, options: dict[str, Any]) -> Flow[httpx.Response]:
-        """One API request with retries: a 2xx or 304 response, else our error (:mod:`.errors`)."""
+    def _request_flow(self, method: str, path: str, options: dict[str, Any],
+                      max_bytes: int | None = None) -> Flow[httpx.Response]:
+        """One API request with retries: a 2xx or 304 response (read to at most ``max_bytes``, default
+        ``max_answer_bytes``), else our error (:mod:`.errors`)."""
         import httpx
 
         retry = 0
+        cap = self.max_answer_bytes if max_bytes is None else max_bytes
         while True:
             try:
-                r: httpx.Response = yield Send(method, path, options)
-            except httpx.TransportError as exc:
+                r: httpx.Response = yield Send(method, path, options, cap)
+            except httpx.RequestError as exc:
                 err: ClientError = transport_error(exc, method, f"{self.base_url}{path}")
             else:
                 status = status_error(r)
@@ -231,12 +253,16 @@ class BaseClient:
         return info
 
     # --- tiles -------------------------------------------------------------------------------------
-    def _fetch_tile_flow(self, dataset: str, tile: TileId, etag: str | None) -> Flow[bytes | None]:
-        """One verified tile payload (fetched once more if it fails verification); None on 404."""
+    def _fetch_tile_flow(self, dataset: str, tile: TileId, etag: str | None,
+                         size: int | None = None) -> Flow[bytes | None]:
+        """One verified tile payload (fetched once more if it fails verification); None on 404. ``size``: the
+        manifest's ``size_bytes``, the most the answer may hold."""
         t = TileId(*(int(v) for v in tile))
+        cap = self.max_answer_bytes if size is None else min(self.max_answer_bytes, max(0, size))
         for attempt in (1, 2):
             try:
-                r = yield from self._request_flow("GET", tile_path(dataset, t), {"headers": {"Accept": TILE_MEDIA_TYPE}})
+                r = yield from self._request_flow("GET", tile_path(dataset, t), {"headers": {"Accept": TILE_MEDIA_TYPE}},
+                                                  cap)
             except NotFoundError:
                 return None
             try:
@@ -248,10 +274,16 @@ class BaseClient:
                 log.warning("tile %s/%s failed verification; fetching it again", dataset, t)
         return None  # pragma: no cover
 
-    def _store_tile_flow(self, dataset: str, tile: TileId, etag: str | None) -> Flow[int]:
-        """Fetch a tile into the cache (or record it absent); the bytes stored."""
-        payload = yield from self._fetch_tile_flow(dataset, tile, etag)
+    def _store_tile_flow(self, dataset: str, tile: TileId, etag: str | None, size: int | None = None) -> Flow[int]:
+        """Fetch a tile into the cache (or record it absent); the bytes stored. A tile the manifest lists
+        (``size`` given) that answers 404 is a :class:`ProtocolError`: the archive does not hold what its
+        manifest says, and nothing is recorded absent."""
+        payload = yield from self._fetch_tile_flow(dataset, tile, etag, size)
         if payload is None:
+            if size is not None:
+                raise ProtocolError(f"dataset {dataset!r}: tile {TileId(*tile)} is listed in the tile manifest but "
+                                    "answers 404 (the archive changed on the server, or it serves another one); "
+                                    "the region is not recorded: download it again")
             self.cache.mark_absent(dataset, [tile])
             return 0
         yield Work(partial(self.cache.put, dataset, tile, payload, etag))
@@ -269,7 +301,7 @@ class BaseClient:
         prog = Progress(progress, len(plan.todo), plan.todo_bytes, f"downloading {dataset}")
         prog.say(plan.summary())
         self.cache.mark_absent(dataset, plan.absent)
-        fetched = yield FetchTiles(dataset, plan.todo, plan.todo_etags, prog)
+        fetched = yield FetchTiles(dataset, plan.todo, plan.todo_etags, prog, plan.todo_sizes)
         region = self.cache.add_region(dataset, b, name=name)
         yield Work(partial(self.cache.enforce_budget, protect=[(dataset, t) for t in plan.tiles]))
         yield Work(self.cache.checkpoint)
@@ -298,7 +330,11 @@ class BaseClient:
         missing: set[TileId] = set()
         for _ in range(3):
             fixes: list[Fix]
-            fixes, missing = yield Work(partial(run_match, self.cache, dataset, eps, cfg))
+            fixes, missing, corrupt = yield Work(partial(run_match, self.cache, dataset, eps, cfg))
+            if corrupt and offline:  # deleted as they were found: the region needs them downloaded again
+                raise CorruptCacheError(f"dataset {dataset!r}: {len(corrupt)} cached tile(s) needed for matching "
+                                        f"failed verification and were deleted ({next(iter(corrupt.values()))}); "
+                                        "download the region again, or match with offline=False")
             if not missing or (offline and fixes):
                 # offline, tiles a filter read beyond the initial fixes' searches (about its own prediction)
                 # count as absent, as they would in an archive without them

@@ -15,6 +15,7 @@ if TYPE_CHECKING:
     import httpx
 
 __all__ = [
+    "DEFAULT_MAX_ANSWER_BYTES",
     "DEFAULT_MAX_WORKERS",
     "DEFAULT_TIMEOUT_S",
     "USER_AGENT",
@@ -30,6 +31,9 @@ DEFAULT_TIMEOUT_S = 30.0
 """Default timeout of one request [s] (connecting: at most 10 s)."""
 DEFAULT_MAX_WORKERS = 8
 """Default number of concurrent tile downloads."""
+DEFAULT_MAX_ANSWER_BYTES = 64 * 1024 * 1024
+"""Most bytes the client reads of one answer [bytes] (a tile listed in a manifest: at most its ``size_bytes``);
+an answer declaring or sending more is refused (:class:`~shadowmatch.client.errors.ProtocolError`)."""
 USER_AGENT = "shadowmatch-client/0.1"
 
 

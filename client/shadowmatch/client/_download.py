@@ -62,6 +62,11 @@ class RegionPlan:
         """The manifest's ETag of each tile to fetch."""
         return {t: self.tiles[t][1] for t in self.todo}
 
+    @property
+    def todo_sizes(self) -> dict[TileId, int]:
+        """The manifest's ``size_bytes`` of each tile to fetch: the most its answer may hold."""
+        return {t: self.tiles[t][0] for t in self.todo}
+
     def check_budget(self, budget: int | None) -> None:
         """:class:`CacheError` if the region does not fit a cache of ``budget`` bytes (None: no limit)."""
         if budget is not None and self.total_bytes > budget:
@@ -86,8 +91,11 @@ def plan_region(cache: TileCache, dataset: str, bbox: BBox, manifest: dict[str, 
             TileId(int(e["z"]), int(e["x"]), int(e["y"])): (int(e["size_bytes"]), str(e["etag"]))
             for e in manifest["tiles"]
         }
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ProtocolError(f"dataset {dataset!r}: the tile manifest is malformed ({exc!r})") from None
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:  # OverflowError: int() of an infinite size
+        raise ProtocolError(f"dataset {dataset!r}: the tile manifest is malformed ({str(exc)[:200]!r})") from None
+    bad = next((t for t, (size, _) in listed.items() if size < 0), None)
+    if bad is not None:
+        raise ProtocolError(f"dataset {dataset!r}: the tile manifest gives tile {bad} a negative size")
     scheme = cache.scheme(dataset)
     covered = scheme.tiles_for_bbox(*bbox)
     absent = [t for t in covered if t not in listed]

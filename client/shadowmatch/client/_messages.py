@@ -15,6 +15,7 @@ from shadowmatch.client._cache import check_dataset_id
 from shadowmatch.client.errors import (
     AuthError,
     BadRequestError,
+    ClientError,
     ConnectError,
     HTTPStatusError,
     IntegrityError,
@@ -46,6 +47,7 @@ if TYPE_CHECKING:
     from shadowmatch.core.observations import Epoch
 
 __all__ = [
+    "BoundedBody",
     "check_tile_response",
     "dataset_path",
     "datasets_of",
@@ -102,10 +104,15 @@ def parse_retry_after(value: str | None) -> float | None:
         return None
 
 
-def transport_error(exc: httpx.TransportError, method: str, url: str) -> TransportError:
-    """Our error for an httpx transport failure."""
+def transport_error(exc: httpx.RequestError, method: str, url: str) -> ClientError:
+    """Our error for an httpx request failure: a :class:`TransportError` (retried) for a transport failure, a
+    :class:`ProtocolError` (not retried) for a redirect loop or an answer that does not decode."""
     import httpx
 
+    if isinstance(exc, httpx.TooManyRedirects):
+        return ProtocolError(f"{method} {url}: too many redirects (a redirect loop?); check the server's URL")
+    if not isinstance(exc, httpx.TransportError):  # httpx.DecodingError: a body its Content-Encoding does not decode
+        return ProtocolError(f"{method} {url}: {type(exc).__name__}: {exc}")
     if isinstance(exc, httpx.TimeoutException):
         return TimeoutError(f"{method} {url}: no response within the timeout ({type(exc).__name__})")
     if isinstance(exc, httpx.ConnectError | httpx.NetworkError | httpx.RemoteProtocolError):
@@ -145,8 +152,8 @@ def status_error(r: httpx.Response) -> HTTPStatusError | None:
     try:
         body = r.json()
         if isinstance(body, dict):
-            detail = str(body.get("message") or body.get("detail") or body.get("error") or "")
-    except (ValueError, UnicodeDecodeError):
+            detail = str(body.get("message") or body.get("detail") or body.get("error") or "")[:1000]
+    except (ValueError, UnicodeDecodeError, RecursionError):
         detail = r.text[:300].strip() if r.content else ""
     url = str(r.request.url) if r.request is not None else ""
     return error_for_status(r.status_code, detail, url, parse_retry_after(r.headers.get(RETRY_AFTER_HEADER)))
@@ -161,6 +168,42 @@ def json_body(r: httpx.Response, what: str) -> Any:
         return r.json()
     except (ValueError, UnicodeDecodeError):
         raise ProtocolError(f"{what}: the server's answer is not JSON ({r.headers.get('content-type')})") from None
+    except RecursionError:
+        raise ProtocolError(f"{what}: the server's JSON nests too deep to read") from None
+
+
+class BoundedBody:
+    """An answer's body read to at most ``cap`` bytes: a declared ``Content-Length`` over it is refused before
+    a byte is read, a body that grows past it as it arrives (chunked, or decompressed) is refused then
+    (:class:`ProtocolError` naming ``what``). :meth:`response` gives the answer back with its body in memory."""
+
+    def __init__(self, r: httpx.Response, cap: int, what: str) -> None:
+        self.r, self.cap, self.what = r, cap, what
+        self.parts: list[bytes] = []
+        self.n = 0
+        declared = r.headers.get("content-length")
+        if declared is not None and not r.headers.get("content-encoding"):
+            try:
+                n = int(declared)
+            except ValueError:
+                n = -1
+            if n > cap:
+                raise ProtocolError(f"{what}: the server declares {n} bytes, more than the {cap} this answer may "
+                                    "have; refused unread")
+
+    def add(self, chunk: bytes) -> None:
+        self.n += len(chunk)
+        if self.n > self.cap:
+            raise ProtocolError(f"{self.what}: the answer grew past the {self.cap} bytes it may have; refused")
+        self.parts.append(chunk)
+
+    def response(self) -> httpx.Response:
+        import httpx
+
+        r = self.r
+        drop = {b"content-encoding", b"content-length", b"transfer-encoding"}
+        headers = [(k, v) for k, v in r.headers.raw if k.lower() not in drop]
+        return httpx.Response(r.status_code, headers=headers, content=b"".join(self.parts), request=r.request)
 
 
 def datasets_of(body: Any) -> list[dict[str, Any]]:

@@ -109,9 +109,11 @@ def unknown_tiles(cache: TileCache, dataset: str, tiles: Iterable[TileId]) -> li
     return out
 
 
-def run_match(cache: TileCache, dataset: str, epochs: list[Epoch], cfg: MatchConfig) -> tuple[list[Fix], set[TileId]]:
-    """Match epochs with the cached tiles; returns the fixes and the tiles that were needed but missing
-    (no fixes when the matcher failed for want of them)."""
+def run_match(cache: TileCache, dataset: str, epochs: list[Epoch],
+              cfg: MatchConfig) -> tuple[list[Fix], set[TileId], dict[TileId, str]]:
+    """Match epochs with the cached tiles; returns the fixes, the tiles that were needed but missing (no
+    fixes when the matcher failed for want of them), and the cached tiles found corrupt (deleted, and missing
+    too), with what was wrong."""
     from shadowmatch.core import matching
 
     src: CachedTiles = cache.source(dataset)
@@ -122,6 +124,6 @@ def run_match(cache: TileCache, dataset: str, epochs: list[Epoch], cfg: MatchCon
             fixes = list(matching.match_epochs(epochs, src, cfg))
     except MatchError:
         if src.missing:
-            return [], set(src.missing)
+            return [], set(src.missing), dict(src.corrupt)
         raise
-    return fixes, set(src.missing)
+    return fixes, set(src.missing), dict(src.corrupt)

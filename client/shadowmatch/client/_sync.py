@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 from shadowmatch.client._base import BaseClient, FetchTiles, Flow, Op, Send, Sleep, Work
 from shadowmatch.client._cache import Region
 from shadowmatch.client._download import RegionDownload
+from shadowmatch.client._messages import BoundedBody
 from shadowmatch.client._ondevice import EpochsIn
 from shadowmatch.client._progress import ProgressCallback
 from shadowmatch.core.tiles import TileId
@@ -94,7 +95,11 @@ class Client(BaseClient):
     def _do(self, op: Op) -> Any:
         match op:
             case Send():
-                return self._http.request(op.method, op.path, **op.options)
+                with self._http.stream(op.method, op.path, **op.options) as r:
+                    body = BoundedBody(r, op.max_bytes, f"{op.method} {r.request.url}")
+                    for chunk in r.iter_bytes():
+                        body.add(chunk)
+                return body.response()
             case Sleep():
                 time.sleep(op.seconds)
                 return None
@@ -112,7 +117,7 @@ class Client(BaseClient):
 
         with ThreadPoolExecutor(max_workers=min(self.max_workers, len(op.tiles)),
                                 thread_name_prefix="shadowmatch-dl") as pool:
-            futures = [pool.submit(self._run, self._store_tile_flow(op.dataset, t, op.etags.get(t)))
+            futures = [pool.submit(self._run, self._store_tile_flow(op.dataset, t, op.etags.get(t), op.size(t)))
                        for t in op.tiles]
             try:
                 for t, f in zip(op.tiles, futures, strict=True):

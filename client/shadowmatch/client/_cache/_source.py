@@ -19,7 +19,8 @@ class CachedTiles:
     ``get_decoded`` returns the decoded tile; for a tile that is not cached (or was corrupt and has
     just been deleted) it calls ``fetch(tile)`` when given (online), stores the payload and returns it,
     and otherwise records the tile in :attr:`missing` and returns None. Tiles known to be absent from
-    the dataset return None without counting as missing.
+    the dataset return None without counting as missing; cached tiles that fail verification are deleted,
+    recorded in :attr:`corrupt` and treated as not cached.
     """
 
     def __init__(self, cache: TileStore, dataset: str, *, fetch: Callable[[TileId], bytes | None] | None = None) -> None:
@@ -29,6 +30,7 @@ class CachedTiles:
         self.fetch = fetch
         self.missing: set[TileId] = set()
         self.fetched: set[TileId] = set()
+        self.corrupt: dict[TileId, str] = {}  # cached tiles that failed verification (deleted): what was wrong
 
     @property
     def scheme(self) -> TileScheme:
@@ -38,7 +40,8 @@ class CachedTiles:
         t = TileId(*(int(v) for v in tile))
         try:
             d = self.cache.get_decoded(self.dataset, t)
-        except CorruptCacheError:
+        except CorruptCacheError as exc:
+            self.corrupt[t] = str(exc)
             d = None
         if d is not None:
             return d
