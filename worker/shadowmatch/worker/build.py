@@ -61,6 +61,7 @@ from shadowmatch.core.tileformat import (
     read_header,
 )
 from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.worker.lifecycle import BuildLock, die_with_parent
 from shadowmatch.worker.staging import Staging, staged_ok, task_key, tile_name
 
 __all__ = [
@@ -74,6 +75,15 @@ __all__ = [
 ]
 
 log = logging.getLogger("shadowmatch.worker.build")
+
+SCHEDULER_TIMEOUT_S = 10.0
+"""How long a build waits to reach the Dask scheduler it was given [s]."""
+
+
+def max_workers() -> int:
+    """Most worker processes a build may ask for here: four per CPU (each holds the model and a tile's arrays)."""
+    return 4 * (os.cpu_count() or 1)
+
 
 KERNEL_VERSION = 2
 """2: ties between edges go to the lowest edge number (was: the first visited). Bumped whenever a change in the kernels or the grid changes results (part of every task key)."""
@@ -151,6 +161,12 @@ class BuildReport:
     cached_tiles: int
     build_id: str
     metadata: dict[str, Any] = field(default_factory=dict)
+    skipped: dict[str, int] = field(default_factory=dict)
+    """What the model's loaders skipped: problem → features (buildings, parts or polygons), as in the metadata."""
+
+    @property
+    def n_skipped(self) -> int:
+        return sum(self.skipped.values())
 
     @property
     def bytes_per_boundary(self) -> float:
@@ -247,7 +263,8 @@ def _prepare(job: _Job) -> _Prepared:
     return got
 
 
-def _init_worker(job: _Job) -> None:
+def _init_worker(job: _Job, parent_pid: int) -> None:
+    die_with_parent(parent_pid)  # a build killed (even by kill -9) takes its worker processes with it
     _prepare(job)
 
 
@@ -318,7 +335,8 @@ def _run_local(job: _Job, tiles: list[TileId], workers: int) -> Iterator[TileRes
 
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
     ctx = mp.get_context(method)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(job,)) as ex:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                             initargs=(job, os.getpid())) as ex:
         futs = [ex.submit(_run_tile_pool, t) for t in tiles]
         try:
             for f in as_completed(futs):
@@ -339,7 +357,12 @@ def _run_dask(job: _Job, tiles: list[TileId], scheduler: str, workers: int) -> I
         )
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+        except (OSError, TimeoutError, ValueError) as exc:  # nothing there, refused, not an address
+            raise InputError(f"--scheduler {scheduler!r}: cannot reach a Dask scheduler there within "
+                             f"{SCHEDULER_TIMEOUT_S:g} s ({type(exc).__name__}: {str(exc)[:200]}); give its address "
+                             "(tcp://host:8786) or 'local'") from None
     try:
         job_f = client.scatter(job, broadcast=True, hash=False)
         # as_completed on this client's own event loop: by default it takes the *default* client's loop, and
@@ -424,9 +447,19 @@ def build_archive(
     staging_url = staging or f"{out_url}.staging"
     if workers is None:
         workers = os.cpu_count() or 1
-    if workers < 1:
-        raise InputError(f"workers must be >= 1, got {workers}")
+    if not 1 <= workers <= max_workers():
+        raise InputError(f"workers must be in [1, {max_workers()}] (four per CPU here), got {workers}")
+    lock_at = out_url if _is_local(out_url) else staging_url if _is_local(staging_url) else None
+    lock = BuildLock(lock_at.removeprefix("file://")) if lock_at is not None else contextlib.nullcontext()
+    with lock:
+        return _build(model, params, out_url, staging_url, workers, scheduler, progress, keep_staging, name,
+                      attribution, build_time, max_tiles, on_result, t0)
 
+
+def _build(model: Any, params: BuildParams, out_url: str, staging_url: str, workers: int, scheduler: str | None,
+           progress: bool, keep_staging: bool, name: str | None, attribution: str, build_time: str | float | None,
+           max_tiles: int | None, on_result: Callable[[TileResult], None] | None, t0: float) -> BuildReport:
+    """:func:`build_archive` once its arguments are checked and its output locked."""
     job, tiles = _plan(model, params, staging_url, max_tiles)
     stage = Staging(staging_url)
     results = _run(job, tiles, workers, scheduler, progress, on_result, t0)
@@ -442,6 +475,7 @@ def build_archive(
     rep = BuildReport(
         out_url, len(built), len(tiles) * n_side * n_side, metadata["outdoor_points"], archive_bytes,
         payload_bytes, seconds, sum(r.cached for r in results.values()), job.build_key[:32], metadata,
+        dict(metadata["skipped_features"]),
     )
     log.info(
         "built %s: %d tiles, %d outdoor points, %.1f s (%.0f outdoor points/s), %.1f B per boundary",
@@ -576,6 +610,9 @@ def _metadata(
         "tiles": len(built),
         "outdoor_points": int(sum(results[t].n_outdoor for t in built)),
         "kernel_version": KERNEL_VERSION,
+        # what the loaders left out of the model (a building lost to an implausible height must not vanish
+        # silently): problem -> count of features (buildings, parts or polygons)
+        "skipped_features": {str(k): int(v) for k, v in sorted(dict(getattr(model, "skipped", {}) or {}).items())},
     }
 
 

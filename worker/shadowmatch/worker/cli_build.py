@@ -47,7 +47,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--n-az", type=int, default=360, help="azimuth bins (default 360: 1°)")
     p.add_argument("--bbox", help="restrict to tiles intersecting minlon,minlat,maxlon,maxlat [deg]")
     p.add_argument("--margin-m", type=float, default=20.0, help="build tiles within this distance of a footprint [m] (default 20)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (default: CPU count; at most four per CPU)")
     p.add_argument("--scheduler", help="run on Dask distributed: a scheduler address, or 'local' for a LocalCluster")
     p.add_argument("--staging", help="staging area for per-tile results (path or fsspec URL; default OUT.staging)")
     p.add_argument("--keep-staging", action="store_true", help="keep the staging area after packing")
@@ -79,8 +80,11 @@ def register(subparsers: Any) -> None:
 
 def _build(args: argparse.Namespace) -> int:
     from shadowmatch.core.errors import InputError
-    from shadowmatch.worker.build import build_archive
+    from shadowmatch.worker.build import build_archive, max_workers
     from shadowmatch.worker.grid import parse_bbox
+
+    if args.workers is not None and not 1 <= args.workers <= max_workers():  # before the model is read
+        raise InputError(f"--workers must be in [1, {max_workers()}] (four per CPU here), got {args.workers}")
 
     if args.synthetic:
         if args.models:
@@ -120,12 +124,15 @@ def _build(args: argparse.Namespace) -> int:
         progress=show_progress(args, not args.no_progress),
         staging=args.staging, keep_staging=args.keep_staging, name=args.name, attribution=args.attribution,
     )
-    result = {**asdict(rep), "bytes_per_boundary": rep.bytes_per_boundary, "outdoor_per_s": rep.outdoor_per_s}
+    result = {**asdict(rep), "bytes_per_boundary": rep.bytes_per_boundary, "outdoor_per_s": rep.outdoor_per_s,
+              "n_skipped": rep.n_skipped}
     emit(args, result,
          f"{rep.out_path}: {rep.n_tiles} tiles, {rep.n_points:,} grid points, {rep.n_outdoor:,} outdoor, "
          f"{rep.archive_bytes:,} bytes ({rep.bytes_per_boundary:.1f} B per boundary), {rep.seconds:.1f} s "
          f"({rep.outdoor_per_s:,.0f} outdoor points/s)"
-         + (f", {rep.cached_tiles} tiles resumed from staging" if rep.cached_tiles else ""))
+         + (f", {rep.cached_tiles} tiles resumed from staging" if rep.cached_tiles else "")
+         + (f"; {rep.n_skipped} model features skipped (" + "; ".join(f"{n} × {p}" for p, n in rep.skipped.items())
+            + ")" if rep.n_skipped else ""))
     return 0
 
 

@@ -84,6 +84,8 @@ def _load_doc(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
                 if i == 0 and len(lines) > 1:
                     break  # not JSON Lines after all
                 raise ModelError(f"{path}: line {i + 1}: not valid JSON: {exc}") from None
+            except RecursionError:
+                raise ModelError(f"{path}: line {i + 1}: its JSON nests deeper than it can be read") from None
         else:
             if docs and isinstance(docs[0], dict) and docs[0].get("type") == "CityJSON" and len(docs) > 1:
                 return docs[0], docs[1:]

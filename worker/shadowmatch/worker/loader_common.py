@@ -190,6 +190,9 @@ def parse_json(path: Path, data: bytes) -> Any:
         raise ModelError(f"{path}: not valid JSON (truncated or corrupt?): {exc}") from None
     except UnicodeDecodeError as exc:
         raise ModelError(f"{path}: not UTF-8 text: {exc}") from None
+    except RecursionError:
+        raise ModelError(f"{path}: its JSON nests deeper than it can be read (arrays or objects nested some 1,000 "
+                         "levels deep; a city model nests a few)") from None
 
 
 def is_geographic(crs: str) -> bool:
@@ -348,10 +351,11 @@ def drop_closing(ring: F64) -> F64:
     if len(ring) > 1:
         keep = np.empty(len(ring), dtype=bool)
         keep[0] = True
-        keep[1:] = ~(np.abs(ring[1:] - ring[:-1]).max(axis=1) <= 1e-9)  # NaN counts as different
-        ring = ring[keep]
-        if len(ring) > 1 and np.abs(ring[0] - ring[-1]).max() <= 1e-9:
-            ring = ring[:-1]
+        with np.errstate(invalid="ignore"):  # inf - inf: NaN, which counts as different (the ring is refused later)
+            keep[1:] = ~(np.abs(ring[1:] - ring[:-1]).max(axis=1) <= 1e-9)
+            ring = ring[keep]
+            if len(ring) > 1 and np.abs(ring[0] - ring[-1]).max() <= 1e-9:
+                ring = ring[:-1]
     return ring
 
 

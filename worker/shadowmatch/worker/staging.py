@@ -29,9 +29,15 @@ class Staging:
         import fsspec.core
 
         self.url = str(url)
-        self.fs, self.root = fsspec.core.url_to_fs(self.url)
-        self.local = "file" in (self.fs.protocol if isinstance(self.fs.protocol, tuple) else (self.fs.protocol,))
-        self.fs.makedirs(self.root, exist_ok=True)
+        try:
+            self.fs, self.root = fsspec.core.url_to_fs(self.url)
+            self.local = "file" in (self.fs.protocol if isinstance(self.fs.protocol, tuple) else (self.fs.protocol,))
+            self.fs.makedirs(self.root, exist_ok=True)
+        except OSError as exc:  # a folder that cannot be made, a server that does not answer (ftp://…)
+            raise ArchiveError(f"{_shown(self.url)}: cannot make the staging area ({type(exc).__name__}: "
+                               f"{exc.strerror or exc})") from None
+        except (ImportError, ValueError) as exc:  # no filesystem for the scheme, a malformed URL
+            raise ArchiveError(f"{_shown(self.url)}: not a staging area fsspec can open ({exc})") from None
 
     def path(self, name: str) -> str:
         return f"{self.root.rstrip('/')}/{name}"
@@ -71,6 +77,15 @@ class Staging:
     def remove(self) -> None:
         with contextlib.suppress(FileNotFoundError):
             self.fs.rm(self.root, recursive=True)
+
+
+def _shown(url: str) -> str:
+    """A URL without its credentials and query string (which may carry a signature)."""
+    if "://" not in url:
+        return url
+    scheme, _, rest = url.partition("://")
+    host, slash, path = rest.partition("/")
+    return f"{scheme}://{host.rsplit('@', 1)[-1]}{slash}{path.split('?', 1)[0]}"
 
 
 def _staging_error(url: str, name: str, exc: OSError) -> ArchiveError:

@@ -235,7 +235,9 @@ def _street_grid(
 def _special_blocks(rng: np.random.Generator, nx: int, ny: int) -> tuple[tuple[int, int], tuple[int, int], tuple[int, int]]:
     """(i, j) of the open square and of the plaza (two interior blocks), and of the block whose
     north-east corner lot is chamfered (a block with a junction at that corner)."""
-    interior = [(i, j) for i in range(1, nx - 1) for j in range(1, ny - 1)] or [(i, j) for i in range(nx) for j in range(ny)]
+    interior = [(i, j) for i in range(1, nx - 1) for j in range(1, ny - 1)]
+    if len(interior) < 2:  # a small city (150-249 m) has at most one interior block: any two blocks then
+        interior = [(i, j) for i in range(nx) for j in range(ny)]
     pick = rng.choice(len(interior), size=2, replace=False)
     square_ij = interior[int(pick[0])]
     plaza_ij = interior[int(pick[1])]
