@@ -19,6 +19,9 @@ httptools' callbacks at all; anything less plain is fed to the parser untouched.
 HTTP/1.0 or ``Connection: close``, an earlier request still being answered on the connection (pipelining),
 a paused transport, anything ``raw_get`` declines or fails on — goes through uvicorn's ASGI cycle as before.
 
+A request line longer than :data:`MAX_REQUEST_LINE_BYTES` is answered ``414`` here, before either path
+reads it, so the limit is one.
+
 ``shadowmatch serve`` runs uvicorn with this protocol (``http="shadowmatch.server.protocol:…"``; granian
 gets its own ``header_read_timeout``). The timeout is ``SHADOWMATCH_READ_TIMEOUT_S`` (default 10 s),
 read when this module is imported (each worker process imports it).
@@ -38,7 +41,7 @@ from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 log = logging.getLogger("shadowmatch.server")
 
-__all__ = ["PROTOCOL_PATH", "READ_TIMEOUT_S", "ReadTimeoutHttpToolsProtocol"]
+__all__ = ["MAX_REQUEST_LINE_BYTES", "PROTOCOL_PATH", "READ_TIMEOUT_S", "ReadTimeoutHttpToolsProtocol"]
 
 PROTOCOL_PATH = "shadowmatch.server.protocol:ReadTimeoutHttpToolsProtocol"
 """What to pass as uvicorn's ``http`` option."""
@@ -57,6 +60,15 @@ READ_TIMEOUT_S = _timeout_from_env()
 
 _408 = (b"HTTP/1.1 408 Request Timeout\r\ncontent-type: application/json\r\nconnection: close\r\n"
         b"content-length: %d\r\n\r\n%s")
+
+MAX_REQUEST_LINE_BYTES = 8192
+"""Longest request line read [bytes] (nginx's default buffer for it is 8 KiB): a longer one is answered ``414``
+and the connection closed, on the raw path and the ASGI path alike (httptools refused lines over 64 KiB with a
+400 while the raw path answered them)."""
+_414_BODY = (b'{"error": "uri_too_long", "message": "the request line is longer than %d bytes: shorten the URL"}'
+             % MAX_REQUEST_LINE_BYTES)
+_414 = (b"HTTP/1.1 414 URI Too Long\r\ncontent-type: application/json\r\nconnection: close\r\n"
+        b"content-length: %d\r\n\r\n%s" % (len(_414_BODY), _414_BODY))
 
 
 _TOKEN = re.compile(rb"[!#$%&'*+.^_`|~0-9A-Za-z-]+")
@@ -107,17 +119,43 @@ class ReadTimeoutHttpToolsProtocol(HttpToolsProtocol):
         self._header_timer: asyncio.TimerHandle | None = None
         self._header_started = False
         self._idle = True  # no part of a request is in the parser: a chunk may be read as a whole request
+        self._line_bytes = 0  # of the request line being received
+        self._in_line = True
 
     def data_received(self, data: bytes) -> None:
+        if self._in_line:  # one limit on the request line, whichever path answers it
+            end = data.find(b"\n")
+            self._line_bytes += len(data) if end < 0 else end
+            self._in_line = end < 0
+            if self._line_bytes > MAX_REQUEST_LINE_BYTES + 2:
+                self._refuse_line()
+                return
         # A chunk that is exactly one plain GET (the common case of a tile GET on a kept-alive connection) is
         # read here, without httptools' callbacks; whatever is not plainly that goes to the parser untouched.
         if self._idle and data[:5] == b"GET /" and data[-4:] == b"\r\n\r\n" and self._whole_get(data):
+            self._line_bytes, self._in_line = 0, True
             return
         super().data_received(data)
 
     def on_message_complete(self) -> None:
         super().on_message_complete()
         self._idle = True
+        self._line_bytes, self._in_line = 0, True
+
+    def _refuse_line(self) -> None:
+        """Answer 414 and stop reading requests: the rest of what the client sends is read and dropped (closing
+        at once would reset the connection under the answer) until it closes, or for the read timeout."""
+        self._in_line = False
+        self._line_bytes = MAX_REQUEST_LINE_BYTES + 3
+        transport = self.transport
+        if transport is None or transport.is_closing():
+            return
+        self._disarm()
+        transport.write(_414)
+        if transport.can_write_eof():
+            transport.write_eof()
+        self.data_received = lambda data: None  # type: ignore[method-assign]
+        self.loop.call_later(self.read_timeout_s, transport.close)
 
     def _whole_get(self, data: bytes) -> bool:
         """Answer ``data`` if it is one whole, plain ``GET … HTTP/1.1`` the raw path takes; else False (and
