@@ -80,6 +80,8 @@ ENV SHADOWMATCH_ARCHIVES=/data/city.pmtiles \
 WORKDIR /data
 USER 10001:10001
 EXPOSE 8000
-HEALTHCHECK --interval=30s --timeout=5s --start-period=60s --retries=3 \
-    CMD ["python", "-c", "import os, urllib.request; urllib.request.urlopen('http://127.0.0.1:' + os.environ.get('SHADOWMATCH_PORT', '8000') + '/healthz', timeout=4)"]
+# /readyz, not /healthz: it fails while the archives cannot be read (a corrupt tile, an origin that is down),
+# when every tile would be a 503; it reads an archive kept elsewhere within SHADOWMATCH_REMOTE_TIMEOUT_S
+HEALTHCHECK --interval=30s --timeout=15s --start-period=60s --retries=3 \
+    CMD ["python", "-c", "import os, urllib.request; urllib.request.urlopen('http://127.0.0.1:' + os.environ.get('SHADOWMATCH_PORT', '8000') + '/readyz', timeout=14)"]
 CMD ["shadowmatch", "serve"]

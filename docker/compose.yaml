@@ -16,6 +16,10 @@ services:
     volumes:
       - archives:/data
     restart: "no"
+    # a build holds the model in every worker process (one per CPU by default): ~100 MB each for the
+    # synthetic city; raise it with the model, or lower --workers
+    mem_limit: 2g
+    memswap_limit: 2g
 
   api:
     build:
@@ -41,6 +45,10 @@ services:
     tmpfs:
       - /tmp
     restart: unless-stopped
+    # one server process: the decoded-tile cache (SHADOWMATCH_CACHE_MB, 128), the remote block cache
+    # (SHADOWMATCH_REMOTE_CACHE_MB) and a batch at the batch limit fit (docs/deploy.md sizes a replica)
+    mem_limit: 1g
+    memswap_limit: 1g
 
 volumes:
   archives: {}

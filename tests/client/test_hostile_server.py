@@ -27,7 +27,7 @@ from .conftest import DATASET, REPO, Toy, make_settings
 PEAK_RSS_MB = 300
 TIME_S = 60.0
 _PROBE = """
-import json, resource, sys, time
+import json, sys, time
 from shadowmatch.client import Client
 url, cache, bbox = sys.argv[1], sys.argv[2], tuple(json.loads(sys.argv[3]))
 t0 = time.monotonic()
@@ -40,7 +40,7 @@ with Client(url, cache_dir=cache, timeout=30, max_workers=2) as c:
         out.update(error=type(exc).__name__, module=type(exc).__module__, message=str(exc)[:300])
     out["complete_regions"] = [reg.name for reg in c.regions() if reg.complete]
 out["seconds"] = time.monotonic() - t0
-out["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+out["peak_mb"] = [int(ln.split()[1]) / 1024 for ln in open("/proc/self/status") if ln.startswith("VmHWM:")][0]
 print(json.dumps(out))
 """
 

@@ -23,7 +23,7 @@ from tests.support.bombs import KINDS, make_bomb
 VECTORS = Path(__file__).resolve().parents[1] / "vectors"
 PEAK_RSS_MB = 300
 _PROBE = """
-import json, resource, sys
+import json, sys
 from shadowmatch.core.errors import TileFormatError
 from shadowmatch.core.tileformat import decode_tile
 payload = open(sys.argv[1], "rb").read()
@@ -32,7 +32,9 @@ try:
     err = None
 except TileFormatError as exc:
     err = str(exc)
-print(json.dumps({"error": err, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+# VmHWM, not ru_maxrss: Linux carries ru_maxrss over an exec, from the (large) pytest process that forked us
+peak = [int(ln.split()[1]) / 1024 for ln in open("/proc/self/status") if ln.startswith("VmHWM:")][0]
+print(json.dumps({"error": err, "peak_mb": peak}))
 """
 
 

@@ -123,7 +123,7 @@ def test_dockerfile_shape(dockerfile: dict[str, list[tuple[str, str]]]) -> None:
     cmd = json.loads(one(api, "CMD"))  # exec form: a JSON array
     assert cmd[:2] == ["shadowmatch", "serve"]
     hc = one(api, "HEALTHCHECK")
-    assert "/healthz" in hc and "CMD [" in hc
+    assert "/readyz" in hc and "CMD [" in hc  # ready, not only alive: a replica whose archives fail is unhealthy
     json.loads(hc[hc.index("CMD") + 3:].strip())
     # the pinned version is the project's; the api installs the server distribution (core + server only)
     version = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
@@ -180,6 +180,8 @@ def test_compose_file() -> None:
     assert "archives" in c["volumes"]
     archive = api["environment"]["SHADOWMATCH_ARCHIVES"]
     assert worker["command"][-1] == archive  # the worker writes what the api serves
+    for svc in (api, worker):  # memory bounded per container
+        assert svc["mem_limit"] and svc["memswap_limit"] == svc["mem_limit"], svc
     assert (REPO / api["build"]["context"].replace("..", ".")).exists()
 
 

@@ -165,7 +165,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log-json", action="store_true", help="same as --log-format json")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for ep in _command_entry_points():
-        ep.load()(sub)
+        try:
+            register = ep.load()
+        except ImportError as exc:  # an entry point left by a part no longer installed: not a command here
+            logging.getLogger("shadowmatch.cli").debug("subcommand %s not available: %s", ep.name, exc)
+            continue
+        register(sub)
     for p in _leaf_parsers(parser):  # -q after the subcommand too (SUPPRESS: it must not reset a global -q)
         if not any("-q" in a.option_strings for a in p._actions):
             _add_quiet(p, argparse.SUPPRESS)

@@ -96,7 +96,7 @@ class TileJSON(BaseModel):
     ``attribution`` is left out when the archive has none (the schema wants a string when it is there).
     """
 
-    model_config = ConfigDict(extra="allow")
+    model_config = ConfigDict(extra="allow", protected_namespaces=())  # model_crs is a field (pydantic < 2.10 warned)
 
     tilejson: Literal["3.0.0"] = "3.0.0"
     name: str
@@ -110,7 +110,7 @@ class TileJSON(BaseModel):
     minzoom: int
     maxzoom: int
     bounds: list[float]
-    center: list[float | int] = Field(description="[lon, lat, zoom]")
+    center: list[int | float] = Field(description="[lon, lat, zoom]")  # int first: pydantic < 2.8 made 19 19.0
     id: str
     n_tiles: int
     tile_media_type: str
