@@ -34,8 +34,10 @@ from __future__ import annotations
 import base64
 import concurrent.futures
 import contextlib
+import heapq
 import http.client
 import logging
+import os
 import re
 import socket
 import ssl
@@ -289,14 +291,64 @@ class _CachedSource:
         return data
 
 
-def _cut(conn: http.client.HTTPConnection, done: threading.Event) -> None:
-    """The deadline of a request passed: shut its socket, so that whatever read is waiting returns now."""
-    if done.is_set():
-        return
+def _cut(conn: http.client.HTTPConnection) -> None:
+    """A request's deadline passed: shut its socket, so that whatever read is waiting returns now."""
     sock = conn.sock
     if sock is not None:
         with contextlib.suppress(OSError):
             sock.shutdown(socket.SHUT_RDWR)
+
+
+class _Watchdog:
+    """The total deadline of every remote request in this process: one daemon thread that shuts the socket of a
+    request still running at its deadline (a ``threading.Timer`` per request cost a thread start per fetch, and
+    halved the throughput of tile reads that miss the block cache). :meth:`arm` before the request,
+    :meth:`disarm` after it, a few microseconds each."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._heap: list[tuple[float, int]] = []
+        self._live: dict[int, http.client.HTTPConnection] = {}
+        self._n = 0
+        self._pid = -1
+
+    def arm(self, deadline: float, conn: http.client.HTTPConnection) -> int:
+        with self._cv:
+            if self._pid != os.getpid():  # first use, or a forked child: its own thread
+                self._heap.clear()
+                self._live.clear()
+                self._pid = os.getpid()
+                threading.Thread(target=self._run, name="shadowmatch-remote-deadlines", daemon=True).start()
+            self._n += 1
+            token = self._n
+            self._live[token] = conn
+            heapq.heappush(self._heap, (deadline, token))
+            if self._heap[0][1] == token:
+                self._cv.notify()
+        return token
+
+    def disarm(self, token: int) -> None:
+        with self._cv:
+            self._live.pop(token, None)  # its heap entry is dropped when it comes up
+
+    def _run(self) -> None:
+        with self._cv:
+            while True:
+                while self._heap and self._heap[0][1] not in self._live:
+                    heapq.heappop(self._heap)
+                if not self._heap:
+                    self._cv.wait()
+                    continue
+                deadline, token = self._heap[0]
+                wait_s = deadline - time.monotonic()
+                if wait_s > 0:
+                    self._cv.wait(wait_s)
+                    continue
+                heapq.heappop(self._heap)
+                _cut(self._live.pop(token))
+
+
+_WATCHDOG = _Watchdog()
 
 
 class HttpRangeSource(_CachedSource):
@@ -409,10 +461,7 @@ class HttpRangeSource(_CachedSource):
             if left <= 0:
                 self._drop_conn()
                 raise ArchiveSourceError(late)
-            done = threading.Event()
-            timer = threading.Timer(left, _cut, (conn, done))
-            timer.daemon = True
-            timer.start()
+            token = _WATCHDOG.arm(deadline, conn)
             try:
                 conn.timeout = left  # connecting; then every socket read, within the deadline the timer keeps
                 if conn.sock is not None:
@@ -450,8 +499,7 @@ class HttpRangeSource(_CachedSource):
                 reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
                 raise ArchiveSourceError(f"cannot read {what}: {scrub(reason, self.url)}") from None
             finally:
-                done.set()
-                timer.cancel()
+                _WATCHDOG.disarm(token)
             if len(body) != want:
                 self._drop_conn()
                 if time.monotonic() >= deadline:
