@@ -108,12 +108,14 @@ def test_a_hostile_origin_gets_503s_bounded_in_time_and_memory(server: ServerPro
     origin.mode = mode
     paths = tiles["paths"][:2] if mode == "drip" else tiles["paths"][:-1]
     lat, lon = tiles["center"]
+    slowest = 0.0
     try:
         with httpx.Client(base_url=server.url, timeout=60) as c:
             for p in paths:
                 t0 = time.monotonic()
                 r = c.get(p)
                 took = time.monotonic() - t0
+                slowest = max(slowest, took)
                 assert r.status_code == 503, (p, r.status_code, r.content[:200])
                 assert r.json()["error"] == "archive_unavailable", r.text
                 _no_secret(r.text, f"the answer to GET {p}")
@@ -132,7 +134,8 @@ def test_a_hostile_origin_gets_503s_bounded_in_time_and_memory(server: ServerPro
     finally:
         origin.mode = "good"
     peak = _peak_rss_mb(server.proc.pid)
-    print(f"{mode}: peak RSS of the server {peak:.0f} MB; the origin sent {origin.bytes_sent / 2**20:.1f} MiB so far")
+    print(f"{mode}: {len(paths)} tiles 503, the slowest in {slowest:.2f} s; peak RSS of the server {peak:.0f} MB; "
+          f"the origin sent {origin.bytes_sent / 2**20:.1f} MiB so far")
     assert peak <= PEAK_RSS_MB, peak
     log = server.log_tail(10**7)[log_before:]
     _no_secret(log, "the server's log")
