@@ -156,7 +156,7 @@ def check_serve(path: Path) -> str:
             outcome = "tile_error"
         elif status >= 500:
             assert status in (500, 503) and j is not None, (url, status, j)
-            assert j.get("error") in ("archive_error", "not_ready"), (url, status, j)
+            assert j.get("error") in ("archive_error", "archive_corrupt", "not_ready"), (url, status, j)
             outcome = "tile_error"
     return outcome
 

@@ -83,7 +83,7 @@ def test_exception_map_walks_the_mro() -> None:
     assert status_of(FieldError.one("a", "b")) == (422, "validation_error")
     assert status_of(DatasetNotFoundError("x")) == (404, "not_found")
     assert status_of(RateLimitedError("x", 3)) == (429, "rate_limited")
-    assert status_of(ChecksumError("x")) == (503, "archive_error")
+    assert status_of(ChecksumError("x")) == (503, "archive_corrupt")
     assert status_of(RuntimeError("x")) == (500, "internal_error")
     assert all(issubclass(c, ShadowMatchError) for c in EXCEPTION_STATUS)
 

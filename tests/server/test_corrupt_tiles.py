@@ -88,7 +88,7 @@ def test_matching_near_a_corrupt_tile_is_a_503(archive: tuple[Path, TileId, Tile
         for _ in range(3):
             r = c.post("/v1/match", json={"dataset": "city", "epoch": _epoch_near(path, tile),
                                           "config": {"radius_m": 5}})
-            assert r.status_code == 503 and r.json()["error"] == "archive_error", r.text
+            assert r.status_code == 503 and r.json()["error"] == "archive_corrupt", r.text
             assert str(tile) in r.json()["message"]
         peak = _peak_rss_mb(sp.proc.pid)
         log = sp.log_tail(10**6)

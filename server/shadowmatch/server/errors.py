@@ -143,7 +143,7 @@ EXCEPTION_STATUS: dict[type[BaseException], tuple[int, str]] = {
     UnsupportedMediaTypeError: (415, "unsupported_media_type"),
     NotReadyError: (503, "not_ready"),
     ArchiveSourceError: (503, "archive_unavailable"),
-    TileFormatError: (503, "archive_error"),  # a corrupt tile: this server cannot answer it now, another may
+    TileFormatError: (503, "archive_corrupt"),  # a corrupt tile: this server cannot answer it now, another may
     ArchiveError: (500, "archive_error"),
     ShadowMatchError: (500, "internal_error"),
 }
@@ -151,7 +151,7 @@ EXCEPTION_STATUS: dict[type[BaseException], tuple[int, str]] = {
 
 _HTTP_CODES = {
     400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "not_found", 405: "method_not_allowed",
-    406: "not_acceptable", 408: "request_timeout", 413: "payload_too_large", 415: "unsupported_media_type", 422: "validation_error",
+    406: "not_acceptable", 408: "request_timeout", 413: "payload_too_large", 414: "uri_too_long", 415: "unsupported_media_type", 422: "validation_error",
     429: "rate_limited", 500: "internal_error", 503: "not_ready",
 }
 

@@ -124,7 +124,7 @@ _E413 = ("payload_too_large", "request body over SHADOWMATCH_MAX_BODY_BYTES",
 _E408 = ("request_timeout", "the body stalled: no data for SHADOWMATCH_READ_TIMEOUT_S (the connection is closed)",
          "the request body stalled: no data for 10 s after 1024 bytes")
 _E503 = ("archive_unavailable", "a tile could not be read: its archive's origin failed (archive_unavailable) or the tile "
-         "is corrupt (archive_error); another replica may answer", "cannot read bytes 568..3720 of "
+         "is corrupt (archive_corrupt); another replica may answer", "cannot read bytes 568..3720 of "
          "https://tiles.example.org/city.pmtiles?***: no complete answer within 10 s")
 
 
