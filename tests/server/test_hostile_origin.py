@@ -21,6 +21,7 @@ import httpx
 import pytest
 
 from shadowmatch.core.archive import ArchiveReader
+from shadowmatch.server.datasets import FAILURE_MEMORY_S
 from shadowmatch.server.launch import ServerProcess, start_server
 from tests.support.hostile_origin import HostileOrigin
 
@@ -104,6 +105,7 @@ def test_a_hostile_origin_gets_503s_bounded_in_time_and_memory(server: ServerPro
                                                                tiles: dict[str, Any], mode: str) -> None:
     origin.mode = "good"
     assert httpx.get(f"{server.url}/readyz", timeout=30).status_code == 200  # the last drill's failure is over
+    time.sleep(FAILURE_MEMORY_S)  # and no tile answers with its failure any more
     log_before = len(server.log_tail(10**7))
     origin.mode = mode
     paths = tiles["paths"][:2] if mode == "drip" else tiles["paths"][:-1]
@@ -147,6 +149,7 @@ def test_a_hostile_origin_gets_503s_bounded_in_time_and_memory(server: ServerPro
 def test_the_archive_serves_again_when_the_origin_recovers(server: ServerProcess, origin: HostileOrigin,
                                                            tiles: dict[str, Any]) -> None:
     origin.mode = "good"
+    time.sleep(FAILURE_MEMORY_S)  # a tile that failed answers with that failure for this long
     with httpx.Client(base_url=server.url, timeout=30) as c:
         for p in tiles["paths"]:
             r = c.get(p)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,9 @@ __all__ = ["Dataset", "DatasetRegistry"]
 log = logging.getLogger("shadowmatch.server")
 
 _MAX_PROBLEMS = 20
+FAILURE_MEMORY_S = 1.0
+"""How long a remote tile whose read failed answers with that failure again without asking the origin [s]: the
+tile route that follows a failed fast path, or a burst of clients, then wait one deadline, not one each."""
 
 
 @dataclass
@@ -48,6 +52,7 @@ class Dataset:
     problems: list[str] = field(default_factory=list)
     _info: dict[TileId, tuple[int, str]] = field(default_factory=dict, repr=False)
     _reported: set[TileId] = field(default_factory=set, repr=False)
+    _failed: dict[TileId, tuple[float, str]] = field(default_factory=dict, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     @property
@@ -72,9 +77,23 @@ class Dataset:
         """The stored payload, or None when the archive has no such tile (may read the network: not on the
         event loop for a remote archive, see :meth:`payload_nowait`). From a remote archive, checked (see the
         module docstring): :class:`ArchiveSourceError` for bytes that fail twice."""
+        if self.is_local:
+            return self.reader.get_payload(tile)
+        failed = self._failed.get(tile)
+        if failed is not None and time.monotonic() - failed[0] < FAILURE_MEMORY_S:
+            raise ArchiveSourceError(failed[1])  # the same request's second try (the route after the fast path)
+        try:
+            return self._remote_payload(tile)
+        except ArchiveSourceError as exc:
+            if len(self._failed) >= 4096:
+                self._failed.clear()
+            self._failed[tile] = (time.monotonic(), str(exc))
+            raise
+
+    def _remote_payload(self, tile: TileId) -> bytes | None:
         p = self.reader.get_payload(tile)
-        if p is None or self.is_local:
-            return p
+        if p is None:
+            return None
         try:
             verify_tile(p, expect=tile)
             self._checked_ok()
