@@ -52,6 +52,7 @@ EXPECTED = {  # mode: (error class, words of its message)
     "redirect": ("ProtocolError", "too many redirects"),
     "deep": ("ProtocolError", "nests too deep"),
     "overflow": ("ProtocolError", "the tile manifest is malformed"),
+    "bomb": ("ProtocolError", "refused unread"),  # larger than the manifest's size_bytes: not even read
 }
 
 
@@ -144,3 +145,21 @@ def test_offline_matching_on_a_cached_bomb_is_a_clear_error(live_server: Any, to
             c.match(epochs, DATASET, offline=True)
         fix = c.match(epochs[0], DATASET)  # online: the deleted tiles are fetched again
         assert fix.ok
+
+
+def test_a_bomb_tile_is_refused_by_the_download_check(hostile: tuple[HostileTiles, str], toy: Toy,
+                                                      tmp_path: Path) -> None:
+    """Without a manifest size to stop it (``fetch_tile``), the download check refuses the bomb from its frame
+    header, fetching it twice, never inflating it (before: the client's check passed it)."""
+    from shadowmatch.client import Client, IntegrityError
+    from shadowmatch.core.archive import ArchiveReader
+
+    with ArchiveReader(toy.path) as r:
+        t = r.tile_ids()[0]
+    h, url = hostile
+    h.mode = "bomb"
+    try:
+        with Client(url, cache_dir=tmp_path / "cache") as c, pytest.raises(IntegrityError, match="refused before inflating"):
+            c.fetch_tile(DATASET, t)
+    finally:
+        h.mode = "good"

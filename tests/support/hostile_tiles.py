@@ -8,7 +8,9 @@ behind a pure ASGI wrapper that misbehaves on the routes the client downloads fr
 - ``"missing"``: every tile the manifest lists answered 404;
 - ``"redirect"``: every ``/v1`` request answered 302 to itself;
 - ``"deep"``: the manifest is ``[`` nested 200,000 deep;
-- ``"overflow"``: the manifest lists its tiles with ``size_bytes: 1e400``.
+- ``"overflow"``: the manifest lists its tiles with ``size_bytes: 1e400``;
+- ``"bomb"``: every tile answered with a decompression bomb made from it (its zstd frame inflates to 2 GiB),
+  its ETag and length the bomb's, the manifest unchanged.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from typing import Any
 
 __all__ = ["MODES", "HostileTiles"]
 
-MODES = ("good", "huge_tile", "endless_tile", "endless_manifest", "missing", "redirect", "deep", "overflow")
+MODES = ("good", "huge_tile", "endless_tile", "endless_manifest", "missing", "redirect", "deep", "overflow", "bomb")
 _TILE = re.compile(r"^/v1/datasets/[^/]+/tiles/\d+/\d+/\d+$")
 _MANIFEST = re.compile(r"^/v1/datasets/[^/]+/tiles$")
 _CHUNK = bytes(1 << 16)
@@ -32,6 +34,7 @@ class HostileTiles:
         self.app = app
         self.mode = "good"
         self.bytes_sent = 0
+        self._bombs: dict[str, bytes] = {}
 
     async def _start(self, send: Any, status: int, headers: list[tuple[bytes, bytes]]) -> None:
         await send({"type": "http.response.start", "status": status, "headers": headers})
@@ -69,6 +72,9 @@ class HostileTiles:
                 await self._start(send, 200, [(b"content-type", b"application/vnd.shadowmatch.skymask")])
                 await self._stream_for_ever(send, _CHUNK)
                 return
+            if mode == "bomb":
+                await self._bomb(scope, receive, send, path)
+                return
             if mode == "missing":
                 body = json.dumps({"error": "not_found", "message": "no such tile"}).encode()
                 await self._start(send, 404, [(b"content-type", b"application/json"),
@@ -92,6 +98,24 @@ class HostileTiles:
                 await self._overflowing_manifest(scope, receive, send)
                 return
         await self.app(scope, receive, send)
+
+    async def _bomb(self, scope: dict[str, Any], receive: Any, send: Any, path: str) -> None:
+        from shadowmatch.core.archive import etag_of
+        from tests.support.bombs import make_bomb
+
+        if path not in self._bombs:
+            parts: list[bytes] = []
+
+            async def keep(message: dict[str, Any]) -> None:
+                if message["type"] == "http.response.body":
+                    parts.append(message.get("body", b""))
+
+            await self.app(scope, receive, keep)
+            self._bombs[path] = make_bomb(b"".join(parts), 2 << 30, "declared")
+        bomb = self._bombs[path]
+        await self._start(send, 200, [(b"content-type", b"application/vnd.shadowmatch.skymask"),
+                                      (b"etag", etag_of(bomb).encode()), (b"content-length", str(len(bomb)).encode())])
+        await self._body(send, bomb, False)
 
     async def _overflowing_manifest(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
         """The app's manifest with every ``size_bytes`` replaced by ``1e400`` (JSON allows the literal)."""
