@@ -189,7 +189,7 @@ def _slice(parts: list[bytes], start: int, length: int) -> bytes:
 class SourceHealth:
     """How the reads of one remote archive are going, logged when that changes: the first failure (an ERROR
     line), a reminder every :attr:`REPEAT_S` seconds while it lasts, and the recovery (a WARNING line), never
-    once per failing request. :func:`shadowmatch.server.routes_health.readyz` reports it."""
+    once per failing request (``/readyz`` asks the origin itself: the sources' ``probe``)."""
 
     REPEAT_S = 300.0
     """Seconds between two log lines about the same ongoing failure."""
@@ -463,7 +463,7 @@ class HttpRangeSource(_CachedSource):
                 raise ArchiveSourceError(late)
             token = _WATCHDOG.arm(deadline, conn)
             try:
-                conn.timeout = left  # connecting; then every socket read, within the deadline the timer keeps
+                conn.timeout = left  # connecting, then each socket read; the watchdog keeps the total deadline
                 if conn.sock is not None:
                     conn.sock.settimeout(left)
                 conn.request("GET", self._target, headers=headers)
