@@ -56,15 +56,15 @@ from typing import Any
 
 import numpy as np
 
-from shadowmatch.core.archive import ArchiveReader
-from shadowmatch.core.calibration import calibrate
 from shadowmatch.core.errors import MatchError
-from shadowmatch.core.fix import Fix
 from shadowmatch.core.geodesy import geodetic_to_enu
-from shadowmatch.core.matching import MatchConfig, match_epochs
-from shadowmatch.core.observations import Epoch
-from shadowmatch.core.street import StreetFrame
-from shadowmatch.core.uncertainty import radius95_m
+from shadowmatch.core.match.calibration import calibrate
+from shadowmatch.core.match.fix import Fix
+from shadowmatch.core.match.matching import MatchConfig, match_epochs
+from shadowmatch.core.match.street import StreetFrame
+from shadowmatch.core.match.uncertainty import radius95_m
+from shadowmatch.core.obs.observations import Epoch
+from shadowmatch.core.tiles.archive import ArchiveReader
 from shadowmatch.tools.datapaths import shared_data_dir
 
 REPO = Path(__file__).resolve().parents[1]
@@ -227,7 +227,7 @@ def _tst_archive() -> ArchiveReader | None:
 def _files(folder: Path) -> tuple[list[Path], list[Path], Path]:
     """A recording's RINEX observation files, navigation files and ground-truth CSV, found by content and
     name (``groundTruth*.csv``) so that another recording of the same layout runs unchanged."""
-    from shadowmatch.core.obsio import detect_format
+    from shadowmatch.core.obs.obsio import detect_format
 
     obs: list[Path] = []
     navs: list[Path] = []
@@ -289,7 +289,7 @@ def static(args: argparse.Namespace, out: dict[str, Any]) -> None:
     src = _tst_archive()
     if src is None:
         return
-    from shadowmatch.core.street import street_axis_from_skymask
+    from shadowmatch.core.match.street import street_axis_from_skymask
     from shadowmatch.evaluation.simulate import boundary_at
     from shadowmatch.gnss import read_observations
 
@@ -468,7 +468,7 @@ def integrity(args: argparse.Namespace, out: dict[str, Any]) -> None:
     src = _tst_archive()
     if src is None:
         return
-    from shadowmatch.core.street import street_axis_from_skymask
+    from shadowmatch.core.match.street import street_axis_from_skymask
     from shadowmatch.evaluation.simulate import boundary_at
     from shadowmatch.gnss import read_observations
 

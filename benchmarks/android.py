@@ -28,14 +28,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from shadowmatch.core.android import read_android
-from shadowmatch.core.corrections import klobuchar_m, tropo_saastamoinen_m
 from shadowmatch.core.geodesy import az_el_deg, geodetic_to_ecef
-from shadowmatch.core.navdata import read_nav
-from shadowmatch.core.observations import ReadStats
-from shadowmatch.core.orbits import CLIGHT_MPS
-from shadowmatch.core.signalnoise import signal_noise
-from shadowmatch.core.spp import prepare_rows
+from shadowmatch.core.gnss.corrections import klobuchar_m, tropo_saastamoinen_m
+from shadowmatch.core.gnss.navdata import read_nav
+from shadowmatch.core.gnss.orbits import CLIGHT_MPS
+from shadowmatch.core.gnss.signalnoise import signal_noise
+from shadowmatch.core.gnss.spp import prepare_rows
+from shadowmatch.core.obs.android import read_android
+from shadowmatch.core.obs.observations import ReadStats
 from shadowmatch.tools.datapaths import shared_data_dir
 
 DATA = shared_data_dir(Path(__file__).resolve().parents[1])
@@ -127,8 +127,8 @@ def noise_tables() -> None:
 def speed() -> None:
     from tests.support.rawfixture import table_to_raw_epochs
 
-    from shadowmatch.core.gnssepochs import epochs_from_tables
-    from shadowmatch.core.rawgnss import RawEpoch, raw_epochs_to_epochs
+    from shadowmatch.core.gnss.gnssepochs import epochs_from_tables
+    from shadowmatch.core.obs.rawgnss import RawEpoch, raw_epochs_to_epochs
     from shadowmatch.gnss.rinex import read_obs
 
     obs = read_obs(DRIVE / "COM3_190428_124409.obs")

@@ -102,7 +102,7 @@ def profile_model(model: Any, n_tiles: int, level: int = 19, far: bool = False,
     ``near_m``: also time the kernel on the edges within each of these radii of the tile only
     (``kernel_near<R>``; :func:`near_edges`), which tells how much of its time the far model costs.
     """
-    from shadowmatch.core.tileformat import TileBoundaries, encode_tile
+    from shadowmatch.core.tiles.tileformat import TileBoundaries, encode_tile
     from shadowmatch.worker.build import BUILD_ZSTD_LEVEL
     from shadowmatch.worker.edgesets import model_edges
     from shadowmatch.worker.grid import Footprints, edges_to_ecef, plan_tiles, tile_edges, tile_points

@@ -61,7 +61,7 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
     choice). The row holds a digest of every tile payload (``tiles_sha256``) to compare builds."""
     import hashlib
 
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
     from shadowmatch.worker.build import BUILD_ZSTD_LEVEL, build_archive
 
     zstd_level = BUILD_ZSTD_LEVEL if zstd_level is None else zstd_level
@@ -133,7 +133,7 @@ def baseline_ratio(model, n_points: int = 150) -> tuple[float, float]:
     """(kernel outdoor points/s, brute-force reference points/s) on the same TST points, one core."""
     import numpy as np
 
-    from shadowmatch.core.edges import brute_force_bin_edges
+    from shadowmatch.core.tiles.edges import brute_force_bin_edges
     from shadowmatch.worker.edgesets import model_edges
     from shadowmatch.worker.grid import Footprints, edges_to_ecef, edges_to_tile, plan_tiles, tile_points
     from shadowmatch.worker.skymask import skymask

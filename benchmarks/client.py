@@ -110,7 +110,7 @@ def bench_install(venv: Path | None) -> dict[str, Any]:
     res["first_client_ms"] = time_import(
         py, "import shadowmatch.client\nt = time.perf_counter()\nshadowmatch.client.Client('http://127.0.0.1:9')")
     res["import_ready_ms"] = time_import(
-        py, "import shadowmatch.client, shadowmatch.core.matching, shadowmatch.core.observations\n"
+        py, "import shadowmatch.client, shadowmatch.core.match.matching, shadowmatch.core.obs.observations\n"
             "from shadowmatch.client import Client")
     if tmp is not None:
         tmp.cleanup()
@@ -144,7 +144,7 @@ def thirty_satellite_epoch(reader: Any, lat: float, lon: float) -> Any:
     import numpy as np
 
     from shadowmatch.core.geodesy import enu_to_geodetic
-    from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
+    from shadowmatch.core.obs.observations import Constellation, Epoch, InitialFix, SatelliteObs
     from shadowmatch.evaluation.simulate import boundary_at
 
     b = boundary_at(reader, lat, lon)
@@ -183,8 +183,8 @@ def bench_region_and_epoch(out: Path, synthetic: bool) -> dict[str, object]:
     import httpx
 
     from shadowmatch.client import Client
-    from shadowmatch.core.archive import ArchiveReader
-    from shadowmatch.core.matching import MatchConfig, match_epoch
+    from shadowmatch.core.match.matching import MatchConfig, match_epoch
+    from shadowmatch.core.tiles.archive import ArchiveReader
     from shadowmatch.server.app import create_app
     from shadowmatch.server.settings import Settings
 

@@ -3,7 +3,7 @@
 Usage: python benchmarks/decode_js.py [--source canyon|synthetic|tst] [--tiles K] [--reps R] [--rounds N]
 
 Encodes the tiles of ``--source`` (as benchmarks/tile_size.py makes them) to format v1, writes the payloads
-to a temporary folder, decodes them with ``shadowmatch.core.tileformat.decode_tile`` here and with
+to a temporary folder, decodes them with ``shadowmatch.core.tiles.tileformat.decode_tile`` here and with
 ``node js/tileformat/bench/decode.mjs`` there, and prints outdoor boundaries per second on one core (CPU
 time of each process, best of R, after a warm-up) for elevations only and elevations + distances, and the
 ratio JS / Python. The two decoders take turns N times (rounds) and each keeps its best, so that a burst of load
@@ -23,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from shadowmatch.core.tileformat import decode_tile, encode_tile
+from shadowmatch.core.tiles.tileformat import decode_tile, encode_tile
 from tile_size import SOURCES, tiles_for_source
 
 REPO = Path(__file__).resolve().parents[1]

@@ -192,7 +192,7 @@ def fuzz_http_hostile(scale: int) -> FuzzResult:
     import httpx
     from tests.server.test_app import _comparable
 
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
 
     res = FuzzResult("http-hostile", note="the issue's inputs, mutated match bodies, odd tile requests")
     rng = random.Random(20261217)

@@ -90,7 +90,7 @@ def build_archive(cache_dir: Path) -> Path:
 
 def export_static(archive: Path, root: Path, dataset: str) -> list[str]:
     """Write every tile payload to ROOT/v1/datasets/DATASET/tiles/z/x/y; returns the URL paths."""
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
 
     paths = []
     with ArchiveReader(archive) as r:
@@ -427,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
     cache = Path(tempfile.gettempdir()) / "shadowmatch-bench"
     cache.mkdir(exist_ok=True)
     archive = build_archive(cache)
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
 
     with ArchiveReader(archive) as r:
         bounds = list(r.metadata["bounds"])

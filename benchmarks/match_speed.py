@@ -24,12 +24,17 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
-from shadowmatch.core.archive import ArchiveReader
-from shadowmatch.core.candidates import SearchArea, gather_candidates
 from shadowmatch.core.geodesy import enu_to_geodetic
-from shadowmatch.core.matching import MatchConfig, match_epoch, score_epoch
-from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
-from shadowmatch.core.scoring import observation_classes, scheme_matrix, score_from_masks, table_from_matrix
+from shadowmatch.core.match.candidates import SearchArea, gather_candidates
+from shadowmatch.core.match.matching import MatchConfig, match_epoch, score_epoch
+from shadowmatch.core.match.scoring import (
+    observation_classes,
+    scheme_matrix,
+    score_from_masks,
+    table_from_matrix,
+)
+from shadowmatch.core.obs.observations import Constellation, Epoch, InitialFix, SatelliteObs
+from shadowmatch.core.tiles.archive import ArchiveReader
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the test fixtures' box archives
 from tests.support.toyworld import build_box_archive, street_canyon
@@ -116,8 +121,8 @@ def main() -> None:
 
 
 def drive() -> None:
-    from shadowmatch.core.filters import GridFilter
-    from shadowmatch.core.matching import match_epochs
+    from shadowmatch.core.match.filters import GridFilter
+    from shadowmatch.core.match.matching import match_epochs
     from shadowmatch.tools.datapaths import shared_data_dir
 
     d = shared_data_dir(Path(__file__).resolve().parents[1]) / "hk_tst"

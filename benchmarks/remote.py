@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     cache = Path(tempfile.gettempdir()) / "shadowmatch-bench"
     cache.mkdir(exist_ok=True)
     archive = build_archive(cache, args.tiles_per_side)
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
 
     with ArchiveReader(archive) as r:
         paths = [f"/v1/datasets/bench/tiles/{t.z}/{t.x}/{t.y}" for t in r.tile_ids()]

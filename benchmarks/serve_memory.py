@@ -52,9 +52,9 @@ def build_archive(cache_dir: Path, n: int) -> Path:
 
     from benchmarks.load import build_archive as build_2x2
 
-    from shadowmatch.core.archive import ArchiveReader, ArchiveWriter
-    from shadowmatch.core.tileformat import _read_boundaries, encode_tile
-    from shadowmatch.core.tiles import TileId
+    from shadowmatch.core.tiles.archive import ArchiveReader, ArchiveWriter
+    from shadowmatch.core.tiles.scheme import TileId
+    from shadowmatch.core.tiles.tileformat import _read_boundaries, encode_tile
 
     path = cache_dir / f"bench-1m-{n}x{n}-v1.pmtiles"
     if path.exists():
@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     cache = Path(tempfile.gettempdir()) / "shadowmatch-bench"
     cache.mkdir(exist_ok=True)
     archive = build_archive(cache, args.tiles_per_side)
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
 
     with ArchiveReader(archive) as r:
         centres = []

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shadowmatch.core.observations import SECONDS_PER_WEEK
+from shadowmatch.core.obs.observations import SECONDS_PER_WEEK
 from shadowmatch.tools.datapaths import shared_data_dir
 
 DATA = shared_data_dir(Path(__file__).resolve().parents[1])
@@ -171,7 +171,7 @@ def main() -> int:
     for name, n, dt in speed:
         print(f"| SPP {name} (incl. satellite states) | {n} epochs | {dt:.3f} | {n / dt:.0f} epochs/s |")
     if F9K.exists():
-        from shadowmatch.core.nmea import read_nmea
+        from shadowmatch.core.obs.nmea import read_nmea
 
         best = np.inf
         for _ in range(3):

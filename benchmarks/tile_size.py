@@ -30,9 +30,9 @@ from pathlib import Path
 import numpy as np
 import zstandard
 
-from shadowmatch.core.edges import brute_force_bin_edges, runs_from_bin_edges
-from shadowmatch.core.tileformat import TileBoundaries, decode_tile, encode_tile
-from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.core.tiles.edges import brute_force_bin_edges, runs_from_bin_edges
+from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tileformat import TileBoundaries, decode_tile, encode_tile
 from shadowmatch.tools.datapaths import shared_data_dir
 
 REPO = Path(__file__).resolve().parents[1]
@@ -81,7 +81,7 @@ def canyon_tiles(n_side: int = 48, seed: int = 0) -> list[TileBoundaries]:
 
 def worker_tiles(model_paths: list[Path] | None, max_tiles: int) -> list[TileBoundaries]:
     """Build an archive with the worker and read its tiles back as TileBoundaries."""
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
     from shadowmatch.worker.build import build_archive  # type: ignore[import-not-found]
 
     if model_paths is None:
@@ -171,7 +171,7 @@ def neighbour_prediction_sizes(tbs: list[TileBoundaries], level: int) -> dict[st
     ``copy``: the bins whose edge is the neighbour's marked as copies, the rest as runs; ``starts``: each run's
     start as its offset from the start of the same edge's run at the neighbour (lengths where it has none);
     ``offsets``: each run's edge as the offset of the same edge in the neighbour's run list."""
-    from shadowmatch.core.tileformat import _planes
+    from shadowmatch.core.tiles.tileformat import _planes
 
     cctx = zstandard.ZstdCompressor(level=level)
 
@@ -326,7 +326,7 @@ def main() -> int:
         return t
 
     dec_np = rate(lambda: [numpy_atan_el(decode_tile(p)) for p in payloads])
-    from shadowmatch.core import fastdecode
+    from shadowmatch.core.tiles import fastdecode
 
     compiled = fastdecode.available()
     os.environ["SHADOWMATCH_DECODER"] = "numpy"

@@ -44,6 +44,6 @@ def canyon_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def canyon(canyon_path: Path):
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
 
     return ArchiveReader(canyon_path)

@@ -222,7 +222,7 @@ def test_api_json_examples_have_the_real_keys(archive: Path) -> None:
 
 
 def test_tile_format_metadata_keys_are_what_the_worker_writes() -> None:
-    from shadowmatch.core.archive import REQUIRED_METADATA
+    from shadowmatch.core.tiles.archive import REQUIRED_METADATA
     from shadowmatch.worker.build import quantisation_metadata
 
     text = section((DOCS / "tile-format.md").read_text(encoding="utf-8"), "## 7. Archive")

@@ -15,10 +15,10 @@ import httpx
 import numpy as np
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader
-from shadowmatch.core.candidates import bbox_about
 from shadowmatch.core.geodesy import enu_to_geodetic
-from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
+from shadowmatch.core.match.candidates import bbox_about
+from shadowmatch.core.obs.observations import Constellation, Epoch, InitialFix, SatelliteObs
+from shadowmatch.core.tiles.archive import ArchiveReader
 
 if TYPE_CHECKING:
     from shadowmatch.server.launch import ServerProcess

@@ -25,9 +25,9 @@ from shadowmatch.client import (
     RetryPolicy,
     TileCache,
 )
-from shadowmatch.core.archive import ArchiveReader, etag_of
-from shadowmatch.core.tileformat import verify_tile
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.archive import ArchiveReader, etag_of
+from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tileformat import verify_tile
 
 from .conftest import API_KEY, DATASET, REPO, Toy, simulate_epoch
 
@@ -253,7 +253,7 @@ def test_offline_match_never_touches_the_network(live_server, toy: Toy, tmp_path
     with Client(live_server.url, cache_dir=tmp_path) as c:
         c.download_region(DATASET, toy.bbox, progress=False)
     with Client("http://127.0.0.1:9", cache_dir=tmp_path, transport=httpx.MockTransport(_no_network)) as c:
-        from shadowmatch.core.matching import MatchConfig
+        from shadowmatch.core.match.matching import MatchConfig
 
         fix = c.match(epochs[0], DATASET, offline=True)
         assert fix.ok and fix.scheme == MatchConfig().scheme  # the core's default
@@ -297,7 +297,7 @@ def test_tiles_checked_before_matching_are_those_the_core_reads(toy: Toy, epochs
     """The tiles offline matching requires (from MatchConfig's search fields) are exactly the tiles the
     core's search reads: none missed (a late MissingTilesError), none extra (a needless refusal)."""
     from shadowmatch.client._ondevice import make_config, tiles_needed
-    from shadowmatch.core.matching import match_epoch
+    from shadowmatch.core.match.matching import match_epoch
 
     class Recording:
         def __init__(self, reader: ArchiveReader) -> None:

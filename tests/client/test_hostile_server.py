@@ -106,8 +106,8 @@ def test_a_tile_larger_than_its_manifest_size_is_refused(toy: Toy, tmp_path: Pat
     import httpx
 
     from shadowmatch.client import Client, ProtocolError
-    from shadowmatch.core.archive import ArchiveReader
-    from shadowmatch.core.tiles import TileId
+    from shadowmatch.core.tiles.archive import ArchiveReader
+    from shadowmatch.core.tiles.scheme import TileId
 
     with ArchiveReader(toy.path) as r:
         t = r.tile_ids()[0]
@@ -129,7 +129,7 @@ def test_offline_matching_on_a_cached_bomb_is_a_clear_error(live_server: Any, to
     import time
 
     from shadowmatch.client import Client, CorruptCacheError
-    from shadowmatch.core.archive import etag_of
+    from shadowmatch.core.tiles.archive import etag_of
     from tests.support.bombs import make_bomb
 
     cache_dir = tmp_path / "cache"
@@ -152,7 +152,7 @@ def test_a_bomb_tile_is_refused_by_the_download_check(hostile: tuple[HostileTile
     """Without a manifest size to stop it (``fetch_tile``), the download check refuses the bomb from its frame
     header, fetching it twice, never inflating it (before: the client's check passed it)."""
     from shadowmatch.client import Client, IntegrityError
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
 
     with ArchiveReader(toy.path) as r:
         t = r.tile_ids()[0]

@@ -11,7 +11,7 @@ import httpx
 import pytest
 
 from shadowmatch.client import Client, IntegrityError, MissingNavError
-from shadowmatch.core.observations import utc_to_gps_millis
+from shadowmatch.core.obs.observations import utc_to_gps_millis
 from tests.support.navfile import gps_nav_text, synthetic_table
 from tests.support.rawfixture import table_to_raw_epochs
 

@@ -36,7 +36,7 @@ wall_ms = min(r[1] for r in runs)
 client_ms = min(r[2] for r in runs)
 cmds = sorted(ep.name for ep in __import__("importlib.metadata").metadata.entry_points(group="shadowmatch.commands"))
 from shadowmatch.client import AsyncClient, Client, TileCache
-import shadowmatch.core.matching
+import shadowmatch.core.match.matching
 print(json.dumps({"import_ms": ms, "wall_ms": wall_ms, "client_ms": client_ms, "heavy": heavy, "packages": ours,
                   "commands": cmds}))
 """

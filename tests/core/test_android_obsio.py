@@ -6,11 +6,11 @@ import json
 
 import pytest
 
-from shadowmatch.core.android import read_android, read_android_raw
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.nmea import read_nmea
-from shadowmatch.core.observations import Constellation, ReadStats
-from shadowmatch.core.obsio import detect_format, read_jsonl, read_observations, write_jsonl
+from shadowmatch.core.obs.android import read_android, read_android_raw
+from shadowmatch.core.obs.nmea import read_nmea
+from shadowmatch.core.obs.observations import Constellation, ReadStats
+from shadowmatch.core.obs.obsio import detect_format, read_jsonl, read_observations, write_jsonl
 from tests.conftest import require
 from tests.support.datafiles import DATA, data_files, ids
 

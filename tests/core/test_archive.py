@@ -10,10 +10,10 @@ import textwrap
 import pytest
 from pmtiles.tile import zxy_to_tileid
 
-from shadowmatch.core.archive import ArchiveReader, ArchiveWriter, etag_of
 from shadowmatch.core.errors import ArchiveError
-from shadowmatch.core.tileformat import decode_tile, encode_tile
-from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.core.tiles.archive import ArchiveReader, ArchiveWriter, etag_of
+from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tileformat import decode_tile, encode_tile
 
 from .tilesamples import canyon_tile, sample_metadata, write_sample_archive
 
@@ -86,9 +86,9 @@ def test_killed_writer_never_leaves_a_valid_looking_file(tmp_path):
         import os, sys
         sys.path.insert(0, {str(os.path.dirname(os.path.dirname(__file__)))!r})
         from core.tilesamples import canyon_tile, sample_metadata
-        from shadowmatch.core.archive import ArchiveWriter
-        from shadowmatch.core.tileformat import encode_tile
-        from shadowmatch.core.tiles import TileId, TileScheme
+        from shadowmatch.core.tiles.archive import ArchiveWriter
+        from shadowmatch.core.tiles.tileformat import encode_tile
+        from shadowmatch.core.tiles.scheme import TileId, TileScheme
         import pmtiles.writer as pw
         orig = pw.Writer.finalize
         def killed(self, *a, **k):
@@ -188,7 +188,7 @@ def test_directory_entries_are_checked(tmp_path):
     """Entries outside the tile data or at another zoom, and runs beyond any archive, are refused at open."""
     from pmtiles.tile import Entry, serialize_directory
 
-    from shadowmatch.core.archive import _Corrupt, _directory_entries
+    from shadowmatch.core.tiles.archive import _Corrupt, _directory_entries
 
     data = gzip_decompress(serialize_directory([Entry(5, 0, 10, 1), Entry(9, 10, 10, 1)]))
     assert _directory_entries(data, "root directory") == [(5, 0, 10, 1), (9, 10, 10, 1)]

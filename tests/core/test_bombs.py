@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from shadowmatch.core.errors import TileFormatError
-from shadowmatch.core.tileformat import decode_tile, verify_tile
+from shadowmatch.core.tiles.tileformat import decode_tile, verify_tile
 from tests.support.bombs import KINDS, make_bomb
 
 VECTORS = Path(__file__).resolve().parents[1] / "vectors"
@@ -25,7 +25,7 @@ PEAK_RSS_MB = 300
 _PROBE = """
 import json, sys
 from shadowmatch.core.errors import TileFormatError
-from shadowmatch.core.tileformat import decode_tile
+from shadowmatch.core.tiles.tileformat import decode_tile
 payload = open(sys.argv[1], "rb").read()
 try:
     decode_tile(payload)
@@ -77,7 +77,7 @@ def test_bytes_after_the_frame_are_refused(golden: bytes) -> None:
     import struct
     import zlib
 
-    from shadowmatch.core.tileformat import HEADER_SIZE, read_header
+    from shadowmatch.core.tiles.tileformat import HEADER_SIZE, read_header
 
     h = read_header(golden)
     body = golden[HEADER_SIZE : HEADER_SIZE + h.body_len] + b"\x00" * 7

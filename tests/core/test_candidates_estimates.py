@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from shadowmatch.core.candidates import CandidateSet, SearchArea, gather_candidates
 from shadowmatch.core.errors import InputError
-from shadowmatch.core.estimates import estimate_position
 from shadowmatch.core.geodesy import geodetic_to_enu
-from shadowmatch.core.street import street_axis_from_cov, street_axis_from_skymask
-from shadowmatch.core.uncertainty import ellipse_from_cov, radius95_m
+from shadowmatch.core.match.candidates import CandidateSet, SearchArea, gather_candidates
+from shadowmatch.core.match.estimates import estimate_position
+from shadowmatch.core.match.street import street_axis_from_cov, street_axis_from_skymask
+from shadowmatch.core.match.uncertainty import ellipse_from_cov, radius95_m
 from tests.support.canyon import LAT0, LON0
 
 

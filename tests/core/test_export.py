@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from shadowmatch.core.export import ELLIPSE95_SCALE, fix_records, fixes_geojson
-from shadowmatch.core.fix import Fix
 from shadowmatch.core.geodesy import geodetic_to_enu
+from shadowmatch.core.match.fix import Fix
 
 LAT, LON = 22.2975, 114.172
 T = datetime(2021, 5, 19, 2, 30, tzinfo=UTC)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shadowmatch.core.fastatan import ATAN_MAX_ERROR_DEG, atan_deg_inplace
+from shadowmatch.core.tiles.fastatan import ATAN_MAX_ERROR_DEG, atan_deg_inplace
 
 
 def test_within_stated_error_over_the_whole_range() -> None:

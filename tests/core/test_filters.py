@@ -11,15 +11,15 @@ from datetime import UTC, datetime, timedelta
 import numpy as np
 import pytest
 
-from shadowmatch.core.candidates import SearchArea, gather_candidates
-from shadowmatch.core.edges import brute_force_bin_edges
-from shadowmatch.core.filters import GridFilter
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
-from shadowmatch.core.griddensity import MAX_CELLS, GridDensity
-from shadowmatch.core.matching import MatchConfig, match_epochs
-from shadowmatch.core.motion import step_between
-from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
-from shadowmatch.core.visibility import raised_boundary
+from shadowmatch.core.match.candidates import SearchArea, gather_candidates
+from shadowmatch.core.match.filters import GridFilter
+from shadowmatch.core.match.griddensity import MAX_CELLS, GridDensity
+from shadowmatch.core.match.matching import MatchConfig, match_epochs
+from shadowmatch.core.match.motion import step_between
+from shadowmatch.core.match.visibility import raised_boundary
+from shadowmatch.core.obs.observations import Constellation, Epoch, InitialFix, SatelliteObs
+from shadowmatch.core.tiles.edges import brute_force_bin_edges
 from tests.support.canyon import LAT0, LON0
 
 T0 = datetime(2024, 5, 1, 3, 0, tzinfo=UTC)

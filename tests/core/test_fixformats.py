@@ -19,8 +19,8 @@ import pytest
 
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.export import ELLIPSE95_SCALE
-from shadowmatch.core.fix import Fix
 from shadowmatch.core.fixformats import EXTENSIONS, FORMATS, GPX_NS, WRITERS, format_for, write_fixes
+from shadowmatch.core.match.fix import Fix
 
 LAT, LON = 22.2975123, 114.1721456
 T0 = datetime(2021, 5, 19, 2, 30, 0, 500000, tzinfo=UTC)

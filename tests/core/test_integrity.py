@@ -9,18 +9,18 @@ from datetime import UTC, datetime, timedelta
 import numpy as np
 import pytest
 
-from shadowmatch.core.candidates import Region, SearchArea, gather_regions
-from shadowmatch.core.datum import height_offset_prior, with_height_offset
-from shadowmatch.core.filters import GridFilter, ParticleFilter, evidence_prior
-from shadowmatch.core.fix import Fix
 from shadowmatch.core.geodesy import enu_rotation, enu_to_geodetic, geodetic_to_ecef, geodetic_to_enu
 from shadowmatch.core.geoid import geoid_undulation_m
-from shadowmatch.core.griddensity import GridDensity
-from shadowmatch.core.integrity import CONSISTENCY_D2, consistency, widened
-from shadowmatch.core.likelihood import score_epoch
-from shadowmatch.core.matching import MatchConfig, match_epoch, match_epochs
-from shadowmatch.core.motion import VELOCITY_BIAS_SIGMA_MPS
-from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
+from shadowmatch.core.match.candidates import Region, SearchArea, gather_regions
+from shadowmatch.core.match.datum import height_offset_prior, with_height_offset
+from shadowmatch.core.match.filters import GridFilter, ParticleFilter, evidence_prior
+from shadowmatch.core.match.fix import Fix
+from shadowmatch.core.match.griddensity import GridDensity
+from shadowmatch.core.match.integrity import CONSISTENCY_D2, consistency, widened
+from shadowmatch.core.match.likelihood import score_epoch
+from shadowmatch.core.match.matching import MatchConfig, match_epoch, match_epochs
+from shadowmatch.core.match.motion import VELOCITY_BIAS_SIGMA_MPS
+from shadowmatch.core.obs.observations import Constellation, Epoch, InitialFix, SatelliteObs
 from tests.support.canyon import LAT0, LON0
 
 T0 = datetime(2024, 5, 1, 3, 0, tzinfo=UTC)
@@ -293,7 +293,7 @@ def test_matching_resolves_the_height_offset_from_the_archive(canyon) -> None:
 def test_smoother_windows_bound_what_it_keeps(canyon, monkeypatch: pytest.MonkeyPatch) -> None:
     """The smoother streams: with small windows it gives the same fixes (within centimetres: each window's
     backward pass sees its lookahead) and never keeps more than window + lag epochs."""
-    import shadowmatch.core.filters as flt
+    import shadowmatch.core.match.filters as flt
 
     eps, _ = _track(canyon, seed=11)
     cfg = MatchConfig(motion="drive", calibrate="off")
@@ -327,8 +327,8 @@ def test_griddensity_from_cells_keeps_the_mass_of_thinned_cells() -> None:
 def test_the_reader_counts_what_a_tile_holds_once_matched(canyon_path) -> None:
     """A tile grows when matching expands it (its sky); the reader measures it again at each use, so its byte
     budget bounds what the decoded tiles really hold."""
-    from shadowmatch.core.archive import ArchiveReader, decoded_tile_bytes
-    from shadowmatch.core.visibility import tile_sky
+    from shadowmatch.core.match.visibility import tile_sky
+    from shadowmatch.core.tiles.archive import ArchiveReader, decoded_tile_bytes
 
     with ArchiveReader(canyon_path, cache_bytes=None) as r:
         t0 = r.tile_ids()[0]

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from shadowmatch.core.candidates import SearchArea, gather_candidates
-from shadowmatch.core.matching import MatchConfig, match_epoch
-from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
+from shadowmatch.core.match.candidates import SearchArea, gather_candidates
+from shadowmatch.core.match.matching import MatchConfig, match_epoch
+from shadowmatch.core.obs.observations import Constellation, Epoch, InitialFix, SatelliteObs
 from tests.support.canyon import canyon_cross_m, canyon_latlon
 
 T0 = datetime(2024, 5, 1, 3, 0, tzinfo=UTC)

@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.nmea import nmea_sat, parse_nmea_lines, read_nmea
-from shadowmatch.core.observations import Constellation, ReadStats
+from shadowmatch.core.obs.nmea import nmea_sat, parse_nmea_lines, read_nmea
+from shadowmatch.core.obs.observations import Constellation, ReadStats
 from tests.conftest import require
 from tests.support.datafiles import DATA, data_files, ids
 

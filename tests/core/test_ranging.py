@@ -8,11 +8,10 @@ from datetime import UTC, datetime
 import numpy as np
 import pytest
 
-from shadowmatch.core.candidates import SearchArea, gather_candidates
 from shadowmatch.core.geodesy import enu_rotation, enu_to_geodetic, geodetic_to_ecef, geodetic_to_enu
-from shadowmatch.core.matching import MatchConfig, match_epoch
-from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
-from shadowmatch.core.ranging import (
+from shadowmatch.core.match.candidates import SearchArea, gather_candidates
+from shadowmatch.core.match.matching import MatchConfig, match_epoch
+from shadowmatch.core.match.ranging import (
     RangingData,
     clock_offsets,
     log_emg,
@@ -21,6 +20,7 @@ from shadowmatch.core.ranging import (
     pr_sigma_m,
     ranging_residuals,
 )
+from shadowmatch.core.obs.observations import Constellation, Epoch, InitialFix, SatelliteObs
 from tests.support.canyon import LAT0, LON0
 
 T0 = datetime(2024, 5, 1, 3, 0, tzinfo=UTC)

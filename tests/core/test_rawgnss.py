@@ -12,15 +12,17 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from shadowmatch.core.android import read_android, read_android_raw_epochs
-from shadowmatch.core.corrections import klobuchar_m, tropo_saastamoinen_m
 from shadowmatch.core.errors import ObservationError
 from shadowmatch.core.geodesy import az_el_deg, geodetic_to_ecef, geodetic_to_enu
-from shadowmatch.core.navdata import read_nav
-from shadowmatch.core.observations import ReadStats, utc_to_gps_millis
-from shadowmatch.core.obstable import ObsTable
-from shadowmatch.core.orbits import CLIGHT_MPS
-from shadowmatch.core.rawgnss import (
+from shadowmatch.core.gnss.corrections import klobuchar_m, tropo_saastamoinen_m
+from shadowmatch.core.gnss.navdata import read_nav
+from shadowmatch.core.gnss.obstable import ObsTable
+from shadowmatch.core.gnss.orbits import CLIGHT_MPS
+from shadowmatch.core.gnss.signalnoise import signal_noise
+from shadowmatch.core.gnss.spp import GAMMA_L1_L5, N_BAND_GROUPS, SppOptions, prepare_rows, solve_epoch
+from shadowmatch.core.obs.android import read_android, read_android_raw_epochs
+from shadowmatch.core.obs.observations import ReadStats, utc_to_gps_millis
+from shadowmatch.core.obs.rawgnss import (
     GnssClock,
     GnssMeasurement,
     RawEpoch,
@@ -30,8 +32,6 @@ from shadowmatch.core.rawgnss import (
     raw_pseudoranges,
     raw_table,
 )
-from shadowmatch.core.signalnoise import signal_noise
-from shadowmatch.core.spp import GAMMA_L1_L5, N_BAND_GROUPS, SppOptions, prepare_rows, solve_epoch
 from tests.conftest import require
 from tests.support.datafiles import DATA
 
@@ -406,7 +406,7 @@ def _xl_stats(rows: list[dict[str, str]]) -> dict[str, float]:
 
 def test_signal_noise_reports_each_signal() -> None:
     """On made-up epochs with known noise per signal: the report finds each σ0."""
-    from shadowmatch.core.observations import Constellation, Epoch, InitialFix, SatelliteObs
+    from shadowmatch.core.obs.observations import Constellation, Epoch, InitialFix, SatelliteObs
 
     rng = np.random.default_rng(1)
     lat, lon, h = 22.3, 114.17, 10.0

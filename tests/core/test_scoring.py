@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from shadowmatch.core.errors import InputError
-from shadowmatch.core.scoring import (
+from shadowmatch.core.match.scoring import (
     SCHEMES,
     CN0Model,
     default_cn0_model,

@@ -12,7 +12,6 @@ import zstandard
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from shadowmatch.core.edges import OPEN_SKY, brute_force_bin_edges
 from shadowmatch.core.errors import (
     BadMagicError,
     ChecksumError,
@@ -21,8 +20,15 @@ from shadowmatch.core.errors import (
     TruncatedTileError,
     UnsupportedVersionError,
 )
-from shadowmatch.core.tileformat import HEADER_SIZE, TileBoundaries, decode_tile, encode_tile, read_header
-from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.core.tiles.edges import OPEN_SKY, brute_force_bin_edges
+from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tileformat import (
+    HEADER_SIZE,
+    TileBoundaries,
+    decode_tile,
+    encode_tile,
+    read_header,
+)
 
 from .tilesamples import canyon_tile
 
@@ -84,9 +90,9 @@ def test_decode_matches_brute_force_geometry():
 
 @pytest.mark.parametrize("n_az", [360, 90, 7])
 def test_compiled_and_numpy_elevations_agree(monkeypatch: pytest.MonkeyPatch, n_az: int) -> None:
-    """With numba installed the elevations are evaluated by core/fastdecode.py; ``SHADOWMATCH_DECODER=numpy``
+    """With numba installed the elevations are evaluated by core/tiles/fastdecode.py; ``SHADOWMATCH_DECODER=numpy``
     takes the numpy path. Both agree within 5e-5° and with the brute force within 1e-3°."""
-    from shadowmatch.core import fastdecode
+    from shadowmatch.core.tiles import fastdecode
 
     tb = canyon_tile(n_side=12, n_az=n_az)
     payload = encode_tile(tb)

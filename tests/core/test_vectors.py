@@ -20,7 +20,7 @@ from shadowmatch.core.errors import (
     TruncatedTileError,
     UnsupportedVersionError,
 )
-from shadowmatch.core.tileformat import HEADER_SIZE, decode_tile, encode_tile, read_header
+from shadowmatch.core.tiles.tileformat import HEADER_SIZE, decode_tile, encode_tile, read_header
 from tests.support import make_vectors as mv
 from tests.support.tooling import JS_DIR, js_installed, need, node
 

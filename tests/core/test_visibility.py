@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from shadowmatch.core.errors import InputError
-from shadowmatch.core.visibility import (
+from shadowmatch.core.match.visibility import (
     DIFFRACTED,
     INVISIBLE,
     VISIBLE,

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from shadowmatch.core.edges import brute_force_bin_edges
-from shadowmatch.core.tileformat import TileBoundaries
-from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.core.tiles.edges import brute_force_bin_edges
+from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tileformat import TileBoundaries
 
 
 def canyon_tile(n_side: int = 8, n_az: int = 36, tile: TileId = TileId(19, 428425, 228811), seed: int = 1,
@@ -55,8 +55,8 @@ def sample_metadata(scheme: TileScheme, bounds: tuple[float, float, float, float
 
 def write_sample_archive(path, n_tiles: int = 3) -> list[TileId]:
     """An archive of ``n_tiles`` canyon tiles in a row; returns their ids."""
-    from shadowmatch.core.archive import ArchiveWriter
-    from shadowmatch.core.tileformat import encode_tile
+    from shadowmatch.core.tiles.archive import ArchiveWriter
+    from shadowmatch.core.tiles.tileformat import encode_tile
 
     scheme = TileScheme(19, 8)
     tiles = [TileId(19, 428425 + i, 228811) for i in range(n_tiles)]

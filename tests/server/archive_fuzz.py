@@ -73,8 +73,8 @@ def mutants(data: bytes, *, n_flips: int, n_truncations: int, seed: int) -> Iter
 
 def check_reader(path: Path) -> str:
     """Open, list, read and decode every tile."""
-    from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.core.errors import ArchiveError, TileFormatError
+    from shadowmatch.core.tiles.archive import ArchiveReader
 
     try:
         r = ArchiveReader(path, cache_tiles=2)

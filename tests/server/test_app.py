@@ -10,8 +10,8 @@ from typing import Any
 import httpx
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader, etag_of
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.archive import ArchiveReader, etag_of
+from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.server.app import create_app
 from shadowmatch.server.errors import EXCEPTION_STATUS, status_of
 from shadowmatch.server.settings import Settings, parse_archive_spec
@@ -216,10 +216,10 @@ def test_match_one_epoch(fine_archive_path: Path) -> None:
     assert fix["ok"] is True and fix["n_candidates"] > 0 and fix["n_satellites"] > 0
     assert abs(fix["lat_deg"] - CENTER_LAT_DEG) < 3e-4 and abs(fix["lon_deg"] - CENTER_LON_DEG) < 3e-4
     # the same as the core gives, with the core's default scheme
-    from shadowmatch.core.matching import MatchConfig, match_epoch
+    from shadowmatch.core.match.matching import MatchConfig, match_epoch
 
     assert fix["scheme"] == MatchConfig().scheme
-    from shadowmatch.core.observations import Epoch
+    from shadowmatch.core.obs.observations import Epoch
 
     with ArchiveReader(fine_archive_path) as rd:
         core = match_epoch(Epoch.model_validate(epoch_json()), rd, MatchConfig(radius_m=20))

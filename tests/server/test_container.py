@@ -21,7 +21,7 @@ from typing import Any
 import httpx
 import pytest
 
-from shadowmatch.core.tileformat import decode_tile
+from shadowmatch.core.tiles.tileformat import decode_tile
 from shadowmatch.server.launch import ServerStartError, free_port, wait_ready
 from tests.server.conftest import CENTER_LAT_DEG, CENTER_LON_DEG, make_test_archive
 from tests.support.tooling import need

@@ -12,8 +12,8 @@ from typing import Any
 import httpx
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader, ArchiveWriter
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.archive import ArchiveReader, ArchiveWriter
+from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.server.launch import running_server
 from tests.support.bombs import make_bomb
 
@@ -37,7 +37,7 @@ def archive(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, TileId, Til
     flipped[len(flipped) // 2] ^= 0xFF
     payloads[flipped_tile] = bytes(flipped)
     mp = pytest.MonkeyPatch()
-    mp.setattr("shadowmatch.core.archive.verify_tile", lambda payload, expect=None: None)  # the writer refuses them
+    mp.setattr("shadowmatch.core.tiles.archive.verify_tile", lambda payload, expect=None: None)  # the writer refuses them
     try:
         with ArchiveWriter(out, meta) as w:
             for t in ids:

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shadowmatch.core.archive import ArchiveReader, etag_of
+from shadowmatch.core.tiles.archive import ArchiveReader, etag_of
 from shadowmatch.server.app import create_app
 
 from .test_app import _comparable, call

@@ -20,7 +20,7 @@ from typing import Any
 import httpx
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader
+from shadowmatch.core.tiles.archive import ArchiveReader
 from shadowmatch.server.datasets import FAILURE_MEMORY_S
 from shadowmatch.server.launch import ServerProcess, start_server
 from tests.support.hostile_origin import HostileOrigin

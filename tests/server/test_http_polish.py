@@ -83,7 +83,7 @@ def test_tilejson_leaves_an_empty_attribution_out(archive_path: Path) -> None:
     """``shadowmatch build`` without --attribution stores ""; TileJSON then has no attribution (docs/api.md)."""
     from types import SimpleNamespace
 
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
     from shadowmatch.server.routes_datasets import tilejson
 
     with ArchiveReader(archive_path) as r:

@@ -151,7 +151,7 @@ def test_a_validator_that_lets_anything_escape_is_still_the_inputs_fault(caplog:
 
 def test_a_real_500_is_logged_once(app: Any, caplog: Any, monkeypatch: pytest.MonkeyPatch) -> None:
     """A bug still answers 500 internal_error, and its traceback is logged once, not twice."""
-    from shadowmatch.core import matching
+    from shadowmatch.core.match import matching
 
     def broken(*a: Any, **k: Any) -> Any:
         raise RuntimeError("a bug")
@@ -165,8 +165,8 @@ def test_a_real_500_is_logged_once(app: Any, caplog: Any, monkeypatch: pytest.Mo
 
 def test_openapi_nmea_example_is_read_by_the_server(app: Any) -> None:
     """Item 9: the text/plain example of /v1/match/batch had a wrong checksum (*47 for *54)."""
-    from shadowmatch.core.nmea import parse_nmea_lines
-    from shadowmatch.core.observations import ReadStats
+    from shadowmatch.core.obs.nmea import parse_nmea_lines
+    from shadowmatch.core.obs.observations import ReadStats
 
     spec = call(app, "GET", "/openapi.json").json()
     example = spec["paths"]["/v1/match/batch"]["post"]["requestBody"]["content"]["text/plain"]["example"]

@@ -16,7 +16,7 @@ import httpx
 import numpy as np
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader, etag_of
+from shadowmatch.core.tiles.archive import ArchiveReader, etag_of
 from shadowmatch.server.app import create_app
 from shadowmatch.server.launch import ServerStartError, free_port, wait_ready
 from shadowmatch.server.settings import Settings

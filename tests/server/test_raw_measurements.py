@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 
 from shadowmatch.core.errors import InputError
-from shadowmatch.core.rawgnss import pixel4_example
+from shadowmatch.core.obs.rawgnss import pixel4_example
 from shadowmatch.server.app import create_app
 from shadowmatch.server.navstore import NavStore
 from tests.conftest import require, shared_data_dir

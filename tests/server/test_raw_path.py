@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader, etag_of
+from shadowmatch.core.tiles.archive import ArchiveReader, etag_of
 from shadowmatch.server.launch import ServerProcess, start_server
 
 from .conftest import make_test_archive

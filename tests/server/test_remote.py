@@ -14,8 +14,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader
 from shadowmatch.core.errors import ArchiveError, ArchiveSourceError
+from shadowmatch.core.tiles.archive import ArchiveReader
 from shadowmatch.server.launch import free_port, start_server
 from shadowmatch.server.remote import BlockCache, FsspecSource, HttpRangeSource, is_url, open_source
 from shadowmatch.server.settings import parse_archive_spec

@@ -18,7 +18,7 @@ from typing import Any
 import httpx
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader
+from shadowmatch.core.tiles.archive import ArchiveReader
 from shadowmatch.server.app import create_app
 from shadowmatch.server.launch import LOOPBACK, free_port, start_server
 

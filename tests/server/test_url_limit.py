@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader
+from shadowmatch.core.tiles.archive import ArchiveReader
 from shadowmatch.server.app import create_app
 from shadowmatch.server.launch import ThreadedServer
 from shadowmatch.server.protocol import MAX_REQUEST_LINE_BYTES

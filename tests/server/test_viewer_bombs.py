@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader, ArchiveWriter
+from shadowmatch.core.tiles.archive import ArchiveReader, ArchiveWriter
 from shadowmatch.server.launch import running_server
 from tests.server.conftest import make_test_archive
 from tests.server.test_viewer import _click_lonlat, _region_center, browser, built_static  # noqa: F401 (fixtures)
@@ -29,7 +29,7 @@ def bomb_archive(tmp_path_factory: pytest.TempPathFactory) -> Path:
         tiles = {t: make_bomb(r.get_payload(t) or b"", 2 << 30, "declared") for t in r.tile_ids()}
         meta = dict(r.metadata)
     mp = pytest.MonkeyPatch()
-    mp.setattr("shadowmatch.core.archive.verify_tile", lambda payload, expect=None: None)  # the writer refuses bombs
+    mp.setattr("shadowmatch.core.tiles.archive.verify_tile", lambda payload, expect=None: None)  # the writer refuses bombs
     try:
         with ArchiveWriter(out, meta) as w:
             for t, payload in tiles.items():

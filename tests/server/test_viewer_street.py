@@ -32,8 +32,8 @@ import numpy as np
 import pytest
 
 from shadowmatch.cli import main
-from shadowmatch.core.fix import Fix
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
+from shadowmatch.core.match.fix import Fix
 from shadowmatch.server.launch import running_server
 from tests.server.test_viewer import _count, _png, _rgb, _save, browser, built_static  # noqa: F401
 from tests.support.canyon import LAT0, LON0, build_canyon_archive
@@ -265,8 +265,8 @@ def test_viewer_shows_the_street_and_the_matched_drive(browser: Any, built_stati
 
 def _coverage_west(archive: Path) -> float:
     """The west edge [deg] of the archive's tiles."""
-    from shadowmatch.core.archive import ArchiveReader
-    from shadowmatch.core.tiles import TileScheme
+    from shadowmatch.core.tiles.archive import ArchiveReader
+    from shadowmatch.core.tiles.scheme import TileScheme
 
     with ArchiveReader(archive) as r:
         scheme = TileScheme(int(r.metadata["zoom"]), int(r.metadata["points_per_side"]))

@@ -16,7 +16,7 @@ import zlib
 
 import zstandard
 
-from shadowmatch.core.tileformat import HEADER_SIZE, read_header
+from shadowmatch.core.tiles.tileformat import HEADER_SIZE, read_header
 
 __all__ = ["KINDS", "make_bomb"]
 

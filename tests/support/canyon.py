@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from shadowmatch.core.fix import Fix
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
+from shadowmatch.core.match.fix import Fix
 from tests.support.toyworld import build_box_archive, street_canyon
 
 __all__ = ["LAT0", "LON0", "build_canyon_archive", "canyon_cross_m", "canyon_latlon"]

@@ -328,7 +328,7 @@ def _fuzz_log(name: str, corpus: dict[str, bytes], filename: str, read: Callable
               seed: int) -> FuzzTally:
     """Mutants of a log ``corpus`` written to ``filename`` and read by ``read(path, stats=...)``: clean,
     a counted skip (the reader's ``ReadStats``) or the project's error, never two epochs at one instant."""
-    from shadowmatch.core.observations import ReadStats
+    from shadowmatch.core.obs.observations import ReadStats
 
     tally = FuzzTally(name)
     with tempfile.TemporaryDirectory() as tmp:
@@ -344,7 +344,7 @@ def _fuzz_log(name: str, corpus: dict[str, bytes], filename: str, read: Callable
 
 def fuzz_nmea(n: int = 300, seed: int = 1) -> FuzzTally:
     """NMEA logs through the core's reader (file → epochs), date given."""
-    from shadowmatch.core.nmea import read_nmea
+    from shadowmatch.core.obs.nmea import read_nmea
 
     return _fuzz_log("nmea", corpus_nmea(), "log.nmea",
                      lambda p, stats: read_nmea(p, date=date(2020, 6, 3), stats=stats), n, seed)
@@ -352,7 +352,7 @@ def fuzz_nmea(n: int = 300, seed: int = 1) -> FuzzTally:
 
 def fuzz_android(n: int = 300, seed: int = 2) -> FuzzTally:
     """GnssLogger logs through the core's reader."""
-    from shadowmatch.core.android import read_android
+    from shadowmatch.core.obs.android import read_android
 
     return _fuzz_log("android", corpus_android(), "gnss_log.txt", read_android, n, seed)
 

@@ -100,7 +100,7 @@ class HostileTiles:
         await self.app(scope, receive, send)
 
     async def _bomb(self, scope: dict[str, Any], receive: Any, send: Any, path: str) -> None:
-        from shadowmatch.core.archive import etag_of
+        from shadowmatch.core.tiles.archive import etag_of
         from tests.support.bombs import make_bomb
 
         if path not in self._bombs:

@@ -35,9 +35,15 @@ from typing import Any
 import numpy as np
 import zstandard
 
-from shadowmatch.core.edges import OPEN_SKY, brute_force_bin_edges
-from shadowmatch.core.tileformat import HEADER_SIZE, TileBoundaries, decode_tile, encode_tile, read_header
-from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.core.tiles.edges import OPEN_SKY, brute_force_bin_edges
+from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tileformat import (
+    HEADER_SIZE,
+    TileBoundaries,
+    decode_tile,
+    encode_tile,
+    read_header,
+)
 
 __all__ = ["VECTORS_DIR", "corrupt_payloads", "expected_contents", "golden_tiles", "main", "make_vectors"]
 

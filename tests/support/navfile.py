@@ -56,16 +56,16 @@ def write_gps_nav(path: str | Path, toe: datetime, prns: tuple[int, ...] = tuple
 
 def synthetic_table(nav_text: str, t_gps_s: float, lat_deg: float, lon_deg: float, h_m: float = 5.0,
                     clock_m: float = 1234.5) -> object:
-    """An :class:`~shadowmatch.core.obstable.ObsTable` of one epoch seen at (lat, lon, h) at ``t_gps_s``: a
+    """An :class:`~shadowmatch.core.gnss.obstable.ObsTable` of one epoch seen at (lat, lon, h) at ``t_gps_s``: a
     pseudorange to every satellite of ``nav_text`` above 10°, made with the same models SPP removes (orbit at
     transmission, satellite clock and group delay, Sagnac, Klobuchar, Saastamoinen) plus a receiver clock."""
     import numpy as np
 
-    from shadowmatch.core.corrections import klobuchar_m, sagnac_m, tropo_saastamoinen_m
     from shadowmatch.core.geodesy import az_el_deg, geodetic_to_ecef
-    from shadowmatch.core.navdata import nav_from_text
-    from shadowmatch.core.obstable import ObsTable
-    from shadowmatch.core.orbits import CLIGHT_MPS, sat_pos_clk
+    from shadowmatch.core.gnss.corrections import klobuchar_m, sagnac_m, tropo_saastamoinen_m
+    from shadowmatch.core.gnss.navdata import nav_from_text
+    from shadowmatch.core.gnss.obstable import ObsTable
+    from shadowmatch.core.gnss.orbits import CLIGHT_MPS, sat_pos_clk
 
     nav = nav_from_text(nav_text)
     prn = nav.kepler["G"]["prn"].astype(np.int64)

@@ -14,10 +14,10 @@ import math
 
 import numpy as np
 
-from shadowmatch.core.corrections import carrier_hz
-from shadowmatch.core.obstable import ObsTable
-from shadowmatch.core.orbits import CLIGHT_MPS
-from shadowmatch.core.rawgnss import GnssClock, GnssMeasurement, RawEpoch
+from shadowmatch.core.gnss.corrections import carrier_hz
+from shadowmatch.core.gnss.obstable import ObsTable
+from shadowmatch.core.gnss.orbits import CLIGHT_MPS
+from shadowmatch.core.obs.rawgnss import GnssClock, GnssMeasurement, RawEpoch
 
 __all__ = ["epoch_times_s", "table_to_raw_epochs"]
 

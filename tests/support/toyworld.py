@@ -1,7 +1,7 @@
 """Small box-building archives made with the core's reference kernel, for tests, demos and benchmarks.
 
 :func:`build_box_archive` lays the archive's grid over an area, drops the points inside boxes, and
-computes every outdoor point's boundary with :func:`shadowmatch.core.edges.brute_force_bin_edges`
+computes every outdoor point's boundary with :func:`shadowmatch.core.tiles.edges.brute_force_bin_edges`
 against the boxes' roof edges (exact for flat-roofed prisms), then writes a PMTiles archive with the
 core's tile codec. It needs no worker dependencies; for real models use the worker's build.
 
@@ -20,14 +20,14 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from shadowmatch.core.archive import ArchiveWriter
 from shadowmatch.core.arrays import F64
-from shadowmatch.core.candidates import bbox_about
-from shadowmatch.core.edges import brute_force_bin_edges
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
-from shadowmatch.core.tileformat import TileBoundaries, encode_tile
-from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.core.match.candidates import bbox_about
+from shadowmatch.core.tiles.archive import ArchiveWriter
+from shadowmatch.core.tiles.edges import brute_force_bin_edges
+from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tileformat import TileBoundaries, encode_tile
 
 __all__ = ["Box", "Street", "build_box_archive", "street_canyon"]
 
@@ -198,7 +198,7 @@ def _tile_payload(
 
 def describe(path: str | Path) -> str:  # pragma: no cover - convenience for the CLI
     """One-line JSON summary of an archive's metadata."""
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
 
     with ArchiveReader(path) as r:
         return json.dumps({"tiles": len(r), "zoom": r.scheme.zoom, "n": r.scheme.points_per_side})

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader
+from shadowmatch.core.tiles.archive import ArchiveReader
 from tests.conftest import require
 from tests.support.datafiles import DATA
 

@@ -29,7 +29,7 @@ def _reference_fixes(name: str, obs: Path, navs: list[Path]) -> dict[int, tuple[
 
 
 def _rinex_call(obs: Path, navs: list[Path]) -> Callable[[], Any]:
-    from shadowmatch.core.observations import ReadStats
+    from shadowmatch.core.obs.observations import ReadStats
     from shadowmatch.gnss.pipeline import rinex_epochs
     from shadowmatch.gnss.rinex import read_obs
 

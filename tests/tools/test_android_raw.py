@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shadowmatch.core.android import read_android_raw_epochs
-from shadowmatch.core.orbits import CLIGHT_MPS
-from shadowmatch.core.rawgnss import raw_pseudoranges
+from shadowmatch.core.gnss.orbits import CLIGHT_MPS
+from shadowmatch.core.obs.android import read_android_raw_epochs
+from shadowmatch.core.obs.rawgnss import raw_pseudoranges
 from tests.conftest import require
 from tests.support.datafiles import DATA
 from tests.support.rawfixture import epoch_times_s, table_to_raw_epochs
@@ -148,7 +148,7 @@ def test_pseudoranges_agree_with_gnss_lib_py() -> None:
 @pytest.mark.shared_data
 def test_cli_converts_a_gnsslogger_log_with_nav(tmp_path: Path) -> None:
     from shadowmatch.cli import main
-    from shadowmatch.core.obsio import read_jsonl
+    from shadowmatch.core.obs.obsio import read_jsonl
 
     log = require(DATA / "android" / "google_decimeter_2021" / "Pixel4_GnssLog.txt")
     nav = require(DATA / "rinex" / "nav" / "brdc1350.20n")
@@ -161,8 +161,8 @@ def test_cli_converts_a_gnsslogger_log_with_nav(tmp_path: Path) -> None:
 
 def test_rinex_table_round_trips_through_raw_json() -> None:
     """The fixture generator (tests/support/rawfixture.py) is exact: raw JSON back to pseudoranges and times."""
-    from shadowmatch.core.obstable import ObsTable
-    from shadowmatch.core.rawgnss import RawEpoch, raw_table
+    from shadowmatch.core.gnss.obstable import ObsTable
+    from shadowmatch.core.obs.rawgnss import RawEpoch, raw_table
 
     t = np.array([1240577061.0, 1240577062.003])
     obs = ObsTable(t, np.array([0, 0, 1, 1]), np.array(["G", "C", "G", "R"], dtype="<U1"), np.array([5, 7, 5, 3]),

@@ -33,7 +33,7 @@ def sim_files(canyon_path: Path, tmp_path_factory: pytest.TempPathFactory) -> tu
 
 
 def test_simulate_writes_epochs_and_truth(sim_files: tuple[Path, Path]) -> None:
-    from shadowmatch.core.obsio import read_jsonl
+    from shadowmatch.core.obs.obsio import read_jsonl
 
     obs, truth = sim_files
     eps = read_jsonl(obs)
@@ -64,8 +64,8 @@ def test_match_cli_csv(canyon_path: Path, sim_files: tuple[Path, Path], tmp_path
 def test_match_cli_no_fix_rows_and_bad_options(canyon_path: Path, tmp_path: Path) -> None:
     from datetime import UTC, datetime
 
-    from shadowmatch.core.observations import Epoch
-    from shadowmatch.core.obsio import write_jsonl
+    from shadowmatch.core.obs.observations import Epoch
+    from shadowmatch.core.obs.obsio import write_jsonl
 
     obs = tmp_path / "nofix.jsonl"
     write_jsonl([Epoch(utc=datetime(2024, 1, 1, tzinfo=UTC))], obs)
@@ -159,7 +159,7 @@ def test_simulate_with_broadcast_ephemeris(canyon_path: Path, shared_data: Path,
     obs, truth = tmp_path / "o.jsonl", tmp_path / "t.csv"
     assert main(["simulate", "--archive", str(canyon_path), "--site", _ll(-8.5, 0.0), "--start", "2020-06-03T03:05:00Z",
                  "--duration-s", "10", "--interval-s", "5", "--nav", *nav, "-o", str(obs), "--truth", str(truth)]) == 0
-    from shadowmatch.core.obsio import read_jsonl
+    from shadowmatch.core.obs.obsio import read_jsonl
 
     eps = read_jsonl(obs)
     systems = {s.constellation.value for e in eps for s in e.satellites}

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from shadowmatch.cli import main
-from shadowmatch.core.fix import Fix
+from shadowmatch.core.match.fix import Fix
 from shadowmatch.tools.nofix import group_reasons
 from tests.support.canyon import LAT0, LON0
 

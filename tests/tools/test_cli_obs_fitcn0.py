@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from shadowmatch.cli import main
-from shadowmatch.core.obsio import read_jsonl
-from shadowmatch.core.scoring import CN0Model, default_cn0_model
+from shadowmatch.core.match.scoring import CN0Model, default_cn0_model
+from shadowmatch.core.obs.obsio import read_jsonl
 from tests.conftest import require
 from tests.support.datafiles import DATA
 

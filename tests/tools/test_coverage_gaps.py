@@ -10,13 +10,13 @@ import math
 import numpy as np
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader
-from shadowmatch.core.calibration import calibrate
-from shadowmatch.core.fix import Fix
 from shadowmatch.core.geodesy import geodetic_to_enu
-from shadowmatch.core.matching import MatchConfig, match_epochs
-from shadowmatch.core.observations import Epoch
-from shadowmatch.core.street import StreetFrame
+from shadowmatch.core.match.calibration import calibrate
+from shadowmatch.core.match.fix import Fix
+from shadowmatch.core.match.matching import MatchConfig, match_epochs
+from shadowmatch.core.match.street import StreetFrame
+from shadowmatch.core.obs.observations import Epoch
+from shadowmatch.core.tiles.archive import ArchiveReader
 from tests.tools.test_real_streets import _truth_velocity
 
 # when the car is outside the archive (single-epoch matching has no candidates), UTC
@@ -112,7 +112,7 @@ def test_the_height_offset_is_estimated_from_the_data(drive: dict, tst_archive: 
     a = calibrate(eps, tst_archive, MatchConfig(height_offset_m=-2.1), estimate_height=True).height_offset_m
     b = calibrate(eps, tst_archive, MatchConfig(height_offset_m=37.0), estimate_height=True).height_offset_m
     assert a is not None and b is not None and abs(a - b) < 0.5, (a, b)
-    with caplog.at_level(logging.INFO, logger="shadowmatch.core.matching"):
+    with caplog.at_level(logging.INFO, logger="shadowmatch.core.match.matching"):
         right = match_epochs(eps, tst_archive, MatchConfig(height_offset_m=5.0))
     assert any("height offset" in r.message and "given" in r.message for r in caplog.records)
     gt, idx = drive["gt"], drive["idx"]

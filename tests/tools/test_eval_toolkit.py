@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from shadowmatch.core.errors import InputError
-from shadowmatch.core.fix import Fix
 from shadowmatch.core.geodesy import enu_to_geodetic
-from shadowmatch.core.observations import utc_to_gps_millis
+from shadowmatch.core.match.fix import Fix
+from shadowmatch.core.obs.observations import utc_to_gps_millis
 from shadowmatch.evaluation.metrics import ErrorSet, compare, error_stats
 from shadowmatch.evaluation.simulate import TruthRow, walk_path
 from shadowmatch.evaluation.tables import (

@@ -11,9 +11,9 @@ import numpy as np
 import pandas as pd  # the tools' test extra brings it
 import pytest
 
-from shadowmatch.core.fix import Fix
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
-from shadowmatch.core.observations import utc_to_gps_millis
+from shadowmatch.core.match.fix import Fix
+from shadowmatch.core.obs.observations import utc_to_gps_millis
 from shadowmatch.evaluation.frames import errors_frame, errors_geojson, fixes_frame, results_frame
 from shadowmatch.evaluation.metrics import ErrorSet, compare, error_stats
 from shadowmatch.evaluation.simulate import TruthRow

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from shadowmatch.cli import main
-from shadowmatch.core.archive import ArchiveReader
 from shadowmatch.core.errors import InputError
-from shadowmatch.core.fix import Fix
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
-from shadowmatch.core.observations import Epoch
-from shadowmatch.core.obsio import write_jsonl
+from shadowmatch.core.match.fix import Fix
+from shadowmatch.core.obs.observations import Epoch
+from shadowmatch.core.obs.obsio import write_jsonl
+from shadowmatch.core.tiles.archive import ArchiveReader
 from shadowmatch.tools.maskarchive import archive_from_skymask, read_skymask_csv
 from tests.support.canyon import LAT0, LON0
 

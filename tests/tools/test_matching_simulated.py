@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from shadowmatch.core.errors import InputError
-from shadowmatch.core.fix import Fix
 from shadowmatch.core.geodesy import geodetic_to_enu
-from shadowmatch.core.matching import MatchConfig, match_epoch, match_epochs
-from shadowmatch.core.observations import Epoch, InitialFix
+from shadowmatch.core.match.fix import Fix
+from shadowmatch.core.match.matching import MatchConfig, match_epoch, match_epochs
+from shadowmatch.core.obs.observations import Epoch, InitialFix
 from shadowmatch.evaluation.simulate import SimParams, simulate
 from tests.support.canyon import LAT0, LON0, canyon_cross_m, canyon_latlon
 

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader
-from shadowmatch.core.calibration import Calibration, calibrate
 from shadowmatch.core.geodesy import geodetic_to_enu
-from shadowmatch.core.matching import MatchConfig, match_epochs
-from shadowmatch.core.street import StreetFrame
+from shadowmatch.core.match.calibration import Calibration, calibrate
+from shadowmatch.core.match.matching import MatchConfig, match_epochs
+from shadowmatch.core.match.street import StreetFrame
+from shadowmatch.core.tiles.archive import ArchiveReader
 from shadowmatch.evaluation.simulate import SimParams, simulate
 from tests.support.canyon import LAT0, LON0
 
@@ -128,7 +128,7 @@ def test_smoother_beats_single_epochs_on_a_simulated_walk(canyon: ArchiveReader)
 def test_calibration_is_saved_by_fit_cn0_and_used_by_match(tmp_path: Path, canyon_path: Path, canyon: ArchiveReader) -> None:
     from shadowmatch.cli import main
     from shadowmatch.core.geodesy import enu_to_geodetic
-    from shadowmatch.core.obsio import write_jsonl
+    from shadowmatch.core.obs.obsio import write_jsonl
 
     sites = []
     for n in (-15.0, 0.0, 15.0):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.observations import ReadStats
+from shadowmatch.core.obs.observations import ReadStats
 from shadowmatch.gnss import read_observations
 from shadowmatch.gnss.pipeline import rinex_epochs
 from shadowmatch.gnss.rinex import read_obs

@@ -9,8 +9,8 @@ import pytest
 
 from shadowmatch.core.errors import ObservationError
 from shadowmatch.core.geodesy import geodetic_to_ecef, geodetic_to_enu
-from shadowmatch.core.observations import ReadStats
-from shadowmatch.core.obsio import detect_format
+from shadowmatch.core.obs.observations import ReadStats
+from shadowmatch.core.obs.obsio import detect_format
 from shadowmatch.gnss import read_observations
 from shadowmatch.gnss.rinex import read_nav, read_obs
 from shadowmatch.gnss.spp import SppOptions, prepare_rows, solve_epoch, spp

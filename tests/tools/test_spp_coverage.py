@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from shadowmatch.core.geodesy import geodetic_to_enu
-from shadowmatch.core.uncertainty import radius95_m
+from shadowmatch.core.match.uncertainty import radius95_m
 from shadowmatch.gnss.pipeline import rinex_epochs
 from shadowmatch.gnss.spp import SppOptions
 from tests.conftest import shared_data_dir

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader
-from shadowmatch.core.edges import brute_force_bin_edges
+from shadowmatch.core.tiles.archive import ArchiveReader
+from shadowmatch.core.tiles.edges import brute_force_bin_edges
 from shadowmatch.worker.build import build_archive
 from shadowmatch.worker.edgesets import model_edges
 from shadowmatch.worker.grid import edges_to_ecef, edges_to_tile

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import shapely
 
-from shadowmatch.core.edges import bin_centers_deg, brute_force_bin_edges, runs_from_bin_edges
+from shadowmatch.core.tiles.edges import bin_centers_deg, brute_force_bin_edges, runs_from_bin_edges
 from shadowmatch.worker.edgesets import EdgeSet, mesh_edges, model_edges, prism_edges
 from shadowmatch.worker.raycast import model_triangles, raycast_reference
 from shadowmatch.worker.skymask import COARSE_GRID, FINE_GRID, candidate_edges, grid_for, serpentine, skymask

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from shadowmatch.core.archive import ArchiveReader
 from shadowmatch.core.errors import ArchiveError
+from shadowmatch.core.tiles.archive import ArchiveReader
 from shadowmatch.worker.lifecycle import BuildLock
 
 SYNTHETIC = ["--synthetic", "--synthetic-size-m", "400", "--spacing-m", "0.7", "--no-progress"]

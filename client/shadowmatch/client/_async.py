@@ -26,12 +26,12 @@ from shadowmatch.client._messages import BoundedBody
 from shadowmatch.client._nav import NavDownload
 from shadowmatch.client._ondevice import EpochsIn
 from shadowmatch.client._progress import ProgressCallback
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.scheme import TileId
 
 if TYPE_CHECKING:
     import httpx
 
-    from shadowmatch.core.fix import Fix
+    from shadowmatch.core.match.fix import Fix
 
 __all__ = ["AsyncClient"]
 

@@ -86,7 +86,7 @@ from shadowmatch.client.errors import (
     NotFoundError,
     ProtocolError,
 )
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.core.wire import (
     DATASETS_PATH,
     MATCH_BATCH_PATH,
@@ -99,7 +99,7 @@ from shadowmatch.core.wire import (
 if TYPE_CHECKING:
     import httpx
 
-    from shadowmatch.core.fix import Fix
+    from shadowmatch.core.match.fix import Fix
 
 __all__ = ["BaseClient", "FetchTiles", "Flow", "Op", "Send", "Sleep", "Work"]
 

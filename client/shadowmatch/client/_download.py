@@ -11,7 +11,7 @@ from shadowmatch.client._cache import BBox, TileCache
 from shadowmatch.client._progress import mb
 from shadowmatch.client.errors import CacheError, ProtocolError
 from shadowmatch.core.errors import InputError
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.scheme import TileId
 
 __all__ = ["RegionDownload", "RegionPlan", "bbox_param", "check_bbox", "plan_region"]
 

@@ -26,10 +26,10 @@ from shadowmatch.client.errors import (
     TimeoutError,
     TransportError,
 )
-from shadowmatch.core.archive import etag_of
 from shadowmatch.core.errors import TileFormatError
-from shadowmatch.core.tileformat import verify_tile
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.archive import etag_of
+from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tileformat import verify_tile
 from shadowmatch.core.wire import (
     DATASET_PATH,
     DATASETS_PATH,
@@ -43,8 +43,8 @@ from shadowmatch.core.wire import (
 if TYPE_CHECKING:
     import httpx
 
-    from shadowmatch.core.fix import Fix
-    from shadowmatch.core.observations import Epoch
+    from shadowmatch.core.match.fix import Fix
+    from shadowmatch.core.obs.observations import Epoch
 
 __all__ = [
     "BoundedBody",
@@ -238,7 +238,7 @@ def check_tile_response(tile: TileId, r: httpx.Response, expected_etag: str | No
 
 def parse_fix(data: Any, what: str) -> Fix:
     """A fix of ``POST /v1/match``; :class:`ProtocolError` if it does not parse."""
-    from shadowmatch.core.fix import Fix
+    from shadowmatch.core.match.fix import Fix
 
     try:
         return Fix.model_validate(data)

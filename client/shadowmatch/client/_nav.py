@@ -7,7 +7,7 @@ file it lists that the cache does not hold with the same ETag into ``<cache>/nav
 fetched for. Each file is verified before it is kept: its ETag, and that it parses as navigation data.
 Matching raw measurements on the device (``Client.match(raw_epochs, …)``) merges the cached files and
 forms pseudoranges, orbits, corrections and the SPP fix with the shared core
-(:func:`shadowmatch.core.rawgnss.raw_epochs_to_epochs`); epochs that no cached ephemeris covers raise
+(:func:`shadowmatch.core.obs.rawgnss.raw_epochs_to_epochs`); epochs that no cached ephemeris covers raise
 :class:`~shadowmatch.client.errors.MissingNavError` offline, and online the files are fetched first.
 
 The core's GNSS modules are imported on first use (the thin client's import time stays as it was).
@@ -28,9 +28,9 @@ from typing import TYPE_CHECKING, Any
 from shadowmatch.client.errors import CacheError, IntegrityError
 
 if TYPE_CHECKING:
-    from shadowmatch.core.navdata import Nav
-    from shadowmatch.core.observations import Epoch
-    from shadowmatch.core.rawgnss import RawEpoch
+    from shadowmatch.core.gnss.navdata import Nav
+    from shadowmatch.core.obs.observations import Epoch
+    from shadowmatch.core.obs.rawgnss import RawEpoch
 
 __all__ = ["NavCache", "NavDownload", "as_raw_epochs", "epochs_from_raw", "is_raw_input", "raw_match_body",
            "uncovered"]
@@ -82,7 +82,7 @@ class NavCache:
     def put(self, name: str, data: bytes, *, etag: str | None, info: dict[str, Any], region: str | None) -> None:
         """Store one file (verified: it must parse as navigation data) and index it for ``region``."""
         from shadowmatch.core.errors import ObservationError
-        from shadowmatch.core.navdata import nav_from_text
+        from shadowmatch.core.gnss.navdata import nav_from_text
 
         if not _NAME_RE.match(name):
             raise IntegrityError(f"the server lists a navigation file named {name!r}: not a plain file name")
@@ -143,7 +143,7 @@ class NavCache:
     def nav(self) -> Nav | None:
         """Every cached file merged (None when none is cached); a file that no longer parses is dropped."""
         from shadowmatch.core.errors import ObservationError
-        from shadowmatch.core.navdata import merge_navs, read_nav
+        from shadowmatch.core.gnss.navdata import merge_navs, read_nav
 
         navs = []
         for name in sorted(self.entries()):
@@ -177,7 +177,7 @@ def is_raw_input(epochs: Any) -> bool:
 
 def as_raw_epochs(epochs: Any) -> tuple[list[RawEpoch], bool]:
     """(raw epochs, whether a single one was given)."""
-    from shadowmatch.core.rawgnss import RawEpoch
+    from shadowmatch.core.obs.rawgnss import RawEpoch
 
     if isinstance(epochs, RawEpoch | dict):
         return [epochs if isinstance(epochs, RawEpoch) else RawEpoch.model_validate(epochs)], True
@@ -188,14 +188,14 @@ def uncovered(raw: Sequence[RawEpoch], nav: Nav | None) -> list[datetime]:
     """The UTC times of the raw epochs that ``nav`` leaves without enough valid ephemerides."""
     if nav is None:
         return [e.clock.utc() for e in raw]
-    from shadowmatch.core.rawgnss import ephemeris_gaps, raw_table
+    from shadowmatch.core.obs.rawgnss import ephemeris_gaps, raw_table
 
     return [raw[k].clock.utc() for k, _, _ in ephemeris_gaps(raw_table(raw), nav)]
 
 
 def epochs_from_raw(raw: Sequence[RawEpoch], nav: Nav) -> list[Epoch]:
     """Epochs for matching (one per raw epoch, as the server makes them)."""
-    from shadowmatch.core.rawgnss import raw_epochs_to_epochs
+    from shadowmatch.core.obs.rawgnss import raw_epochs_to_epochs
 
     return raw_epochs_to_epochs(raw, nav, source="device", keep_empty=True)
 

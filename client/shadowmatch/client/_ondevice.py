@@ -11,12 +11,12 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 
 from shadowmatch.client._cache import CachedTiles, TileCache
 from shadowmatch.core.errors import InputError, MatchError
-from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.core.tiles.scheme import TileId, TileScheme
 
 if TYPE_CHECKING:
-    from shadowmatch.core.fix import Fix
-    from shadowmatch.core.matching import MatchConfig
-    from shadowmatch.core.observations import Epoch
+    from shadowmatch.core.match.fix import Fix
+    from shadowmatch.core.match.matching import MatchConfig
+    from shadowmatch.core.obs.observations import Epoch
 
 __all__ = [
     "EpochsIn",
@@ -35,7 +35,7 @@ EpochsIn: TypeAlias = "Epoch | Iterable[Epoch]"
 
 def as_epochs(epochs: EpochsIn) -> tuple[list[Epoch], bool]:
     """(list of epochs, whether a single epoch was given)."""
-    from shadowmatch.core.observations import Epoch
+    from shadowmatch.core.obs.observations import Epoch
 
     if isinstance(epochs, Epoch):
         return [epochs], True
@@ -64,7 +64,7 @@ def config_overrides(scheme: str | None, filter: str | None, config: Any) -> dic
 
 def make_config(overrides: dict[str, Any]) -> MatchConfig:
     """A :class:`MatchConfig` with these overrides; :class:`InputError` naming what is wrong."""
-    from shadowmatch.core.matching import MatchConfig
+    from shadowmatch.core.match.matching import MatchConfig
 
     try:
         return MatchConfig.model_validate(overrides)
@@ -74,8 +74,8 @@ def make_config(overrides: dict[str, Any]) -> MatchConfig:
 
 def search_reach_m(cfg: MatchConfig, epoch: Epoch) -> float:
     """How far from an epoch's initial fix the matcher reads tiles [m]: the core's search reach for that
-    fix (:meth:`~shadowmatch.core.options.SearchOptions.reach_m` of the radius sized from the fix's
-    covariance) plus the 1 m that :func:`~shadowmatch.core.candidates.gather_candidates` adds. A time
+    fix (:meth:`~shadowmatch.core.match.options.SearchOptions.reach_m` of the radius sized from the fix's
+    covariance) plus the 1 m that :func:`~shadowmatch.core.match.candidates.gather_candidates` adds. A time
     filter may also read about its own prediction; the tiles it reads beyond this are caught after the run
     (:func:`run_match`)."""
     f = epoch.fix
@@ -84,8 +84,8 @@ def search_reach_m(cfg: MatchConfig, epoch: Epoch) -> float:
 
 def tiles_needed(scheme: TileScheme, epochs: Sequence[Epoch], cfg: MatchConfig) -> list[TileId]:
     """The tiles the core's search reads about the epochs' initial fixes, sorted by (y, x)
-    (:func:`shadowmatch.core.candidates.search_tiles`)."""
-    from shadowmatch.core.candidates import search_tiles
+    (:func:`shadowmatch.core.match.candidates.search_tiles`)."""
+    from shadowmatch.core.match.candidates import search_tiles
 
     out: set[TileId] = set()
     for e in epochs:
@@ -114,7 +114,7 @@ def run_match(cache: TileCache, dataset: str, epochs: list[Epoch],
     """Match epochs with the cached tiles; returns the fixes, the tiles that were needed but missing (no
     fixes when the matcher failed for want of them), and the cached tiles found corrupt (deleted, and missing
     too), with what was wrong."""
-    from shadowmatch.core import matching
+    from shadowmatch.core.match import matching
 
     src: CachedTiles = cache.source(dataset)
     try:

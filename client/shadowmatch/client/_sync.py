@@ -18,12 +18,12 @@ from shadowmatch.client._messages import BoundedBody
 from shadowmatch.client._nav import NavDownload
 from shadowmatch.client._ondevice import EpochsIn
 from shadowmatch.client._progress import ProgressCallback
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.scheme import TileId
 
 if TYPE_CHECKING:
     import httpx
 
-    from shadowmatch.core.fix import Fix
+    from shadowmatch.core.match.fix import Fix
 
 __all__ = ["Client"]
 
@@ -36,7 +36,7 @@ class Client(BaseClient):
     ::
 
         from shadowmatch.client import Client
-        from shadowmatch.core.nmea import read_nmea
+        from shadowmatch.core.obs.nmea import read_nmea
 
         with Client("https://tiles.example.org", api_key="…") as c:
             c.download_region("hk-tst", (114.1763, 22.2974, 114.1802, 22.3023))   # once, resumable
@@ -200,8 +200,8 @@ class Client(BaseClient):
     ) -> Fix | list[Fix]:
         """Match on the device with the cached tiles and the shared core.
 
-        ``epochs``: one :class:`~shadowmatch.core.observations.Epoch` (returns one
-        :class:`~shadowmatch.core.fix.Fix`) or an iterable of them, e.g. ``read_nmea(path)`` (returns
+        ``epochs``: one :class:`~shadowmatch.core.obs.observations.Epoch` (returns one
+        :class:`~shadowmatch.core.match.fix.Fix`) or an iterable of them, e.g. ``read_nmea(path)`` (returns
         a list). ``scheme`` (``"ss33"``, ``"prob"``, …; default the core's), ``filter`` and ``config`` (a
         ``MatchConfig`` or a dict of its fields) set the matching options. ``offline=True`` never touches
         the network and raises :class:`MissingTilesError` naming the tiles that are not cached; otherwise

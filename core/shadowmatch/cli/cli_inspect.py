@@ -27,9 +27,9 @@ def register(sub: Any) -> None:
 
 def inspect_archive(path: str, verify: bool = False) -> dict[str, Any]:
     """Summary of an archive; with ``verify``, every tile decoded (errors listed, not raised)."""
-    from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.core.errors import TileFormatError
-    from shadowmatch.core.tileformat import decode_tile, verify_tile
+    from shadowmatch.core.tiles.archive import ArchiveReader
+    from shadowmatch.core.tiles.tileformat import decode_tile, verify_tile
 
     t0 = time.perf_counter()
     with ArchiveReader(path, cache_tiles=1) as r:
@@ -67,9 +67,9 @@ def inspect_archive(path: str, verify: bool = False) -> dict[str, Any]:
 
 def _datum(meta: dict[str, Any]) -> dict[str, Any]:
     """The archive's vertical datum and the height offset matching starts from at its centre (its prior:
-    :func:`shadowmatch.core.datum.height_offset_prior`), with the EGM96 geoid there."""
-    from shadowmatch.core.datum import height_offset_prior
+    :func:`shadowmatch.core.match.datum.height_offset_prior`), with the EGM96 geoid there."""
     from shadowmatch.core.geoid import geoid_undulation_m
+    from shadowmatch.core.match.datum import height_offset_prior
 
     b = meta.get("bounds")
     if not (isinstance(b, list) and len(b) == 4):

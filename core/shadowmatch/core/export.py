@@ -20,7 +20,7 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
-from shadowmatch.core.fix import Fix
+from shadowmatch.core.match.fix import Fix
 
 __all__ = ["ELLIPSE95_SCALE", "ellipse_ring", "fix_records", "fixes_geojson"]
 
@@ -39,7 +39,7 @@ def _clean(v: Any) -> Any:
 
 
 def fix_records(fixes: Iterable[Fix], *, json_safe: bool = False) -> list[dict[str, Any]]:
-    """One dict per fix, with every field of :class:`~shadowmatch.core.fix.Fix` (``utc`` a ``datetime``;
+    """One dict per fix, with every field of :class:`~shadowmatch.core.match.fix.Fix` (``utc`` a ``datetime``;
     ``json_safe=True``: ISO 8601 strings and no NaN, as the HTTP API sends them)."""
     if json_safe:
         return [_clean(f.model_dump(mode="json")) for f in fixes]

@@ -13,7 +13,7 @@ What each format carries, and where the uncertainty goes (docs/matching.md, "Out
 ========  ===================================================  ==============================================
 format    one epoch is                                         uncertainty
 ========  ===================================================  ==============================================
-jsonl     one :class:`~shadowmatch.core.fix.Fix` as JSON        every field of the Fix
+jsonl     one :class:`~shadowmatch.core.match.fix.Fix` as JSON        every field of the Fix
 geojson   a Point Feature (null geometry without a fix)         the Fix's fields as properties, and the 95 %
                                                                ellipse as a Polygon Feature (``ellipse95``)
 gpx       a ``trkpt`` (``ele``, ``time``, ``sat``); a new        ``<extensions>`` in the ``urn:shadowmatch:gpx:1``
@@ -48,7 +48,7 @@ from xml.sax.saxutils import escape, quoteattr
 from shadowmatch.core.errors import InputError
 
 if TYPE_CHECKING:  # the CLI imports FORMATS when it starts: pydantic (with Fix) only when writing
-    from shadowmatch.core.fix import Fix
+    from shadowmatch.core.match.fix import Fix
 
 __all__ = [
     "EXTENSIONS",

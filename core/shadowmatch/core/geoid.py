@@ -3,7 +3,7 @@
 GNSS heights are ellipsoidal; city models are mostly in heights above mean sea level (KML's absolute altitudes
 are EGM96 by its specification, national models use national levelling datums within a metre of it) or above
 the ground. ``h_ell = H_msl + N``. N is about −2 m in Hong Kong but 30–50 m in most of Europe and Japan, so a
-model's datum must be known for 3D-mapping-aided ranging (:mod:`~shadowmatch.core.datum` decides which offset
+model's datum must be known for 3D-mapping-aided ranging (:mod:`~shadowmatch.core.match.datum` decides which offset
 matching uses).
 
 The grid is NGA's EGM96 15-minute interpolation grid (public domain) subsampled to 30 minutes, shipped in the

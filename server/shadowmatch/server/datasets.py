@@ -15,7 +15,7 @@ so every ETag of a replaced archive changes. Replace archives by renaming a fini
 running server can fail its reads. Readers swapped out are closed after :data:`RETIRE_AFTER_S`, when no request
 can still be reading them.
 
-A payload read from a remote archive is checked against its CRC (:func:`~shadowmatch.core.tileformat.
+A payload read from a remote archive is checked against its CRC (:func:`~shadowmatch.core.tiles.tileformat.
 verify_tile`) before it is served, given an ETag or kept: bytes that fail are dropped from the block cache and
 fetched once more, and a tile that fails again is a 503 ``archive_unavailable``, never a 200 (a CDN would keep
 it a day). Matching reads its tiles through :meth:`Dataset.get_decoded` for the same reason.
@@ -32,11 +32,11 @@ from typing import Any
 
 import anyio
 
-from shadowmatch.core.archive import ArchiveReader, etag_of
-from shadowmatch.core.bytesource import FileSource
 from shadowmatch.core.errors import ArchiveSourceError, TileFormatError
-from shadowmatch.core.tileformat import DecodedTile, verify_tile
-from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.core.tiles.archive import ArchiveReader, etag_of
+from shadowmatch.core.tiles.bytesource import FileSource
+from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tileformat import DecodedTile, verify_tile
 from shadowmatch.server.errors import BadRequestError, DatasetNotFoundError
 from shadowmatch.server.remote import open_source
 from shadowmatch.server.settings import ArchiveSpec, Settings
@@ -186,7 +186,7 @@ class Dataset:
         return self.reader.scheme
 
     def get_decoded(self, tile: TileId) -> DecodedTile | None:
-        """The decoded tile, for the matcher (:class:`~shadowmatch.core.archive.TileSource`): the archive's LRU,
+        """The decoded tile, for the matcher (:class:`~shadowmatch.core.tiles.archive.TileSource`): the archive's LRU,
         with a remote tile that fails its CRC dropped from the block cache and read once more (then an
         :class:`ArchiveSourceError`); a corrupt local tile is logged once and raises its TileFormatError."""
         try:

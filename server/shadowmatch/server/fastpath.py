@@ -17,7 +17,7 @@ from collections.abc import Iterable
 from types import SimpleNamespace
 
 from shadowmatch.core.errors import ShadowMatchError
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.core.wire import (
     API_KEY_HEADER,
     IF_NONE_MATCH_HEADER,

@@ -5,14 +5,14 @@ The store is given RINEX navigation files and directories. Directories are watch
 ``SHADOWMATCH_NAV_RESCAN_S`` seconds (checked when navigation data is asked for, so no thread runs) the
 store looks for new, changed and removed files, so that an operator (or a cron job) can drop each day's
 broadcast file in and the server uses it without a restart. Each file is parsed once; the merged
-:class:`~shadowmatch.core.navdata.Nav` is rebuilt when the set changes. A file in a watched directory that
+:class:`~shadowmatch.core.gnss.navdata.Nav` is rebuilt when the set changes. A file in a watched directory that
 is not a readable navigation file (a partial download, a README) is left out with a warning and tried
 again when it changes; a file named explicitly that cannot be read stops the start-up. Memory stays
 bounded: of the directories' files only the newest ``SHADOWMATCH_NAV_MAX_FILES`` (by modification time)
 are kept (a daily GPS file holds ~0.3 MiB of tables, a daily multi-GNSS one ~3 MiB).
 
 The validity window of every ephemeris is checked per epoch where the epochs are built
-(:func:`shadowmatch.core.rawgnss.ephemeris_gaps`, :func:`shadowmatch.core.orbits.select_eph`), and the
+(:func:`shadowmatch.core.obs.rawgnss.ephemeris_gaps`, :func:`shadowmatch.core.gnss.orbits.select_eph`), and the
 route answers 422 naming the epochs that no valid ephemeris covers.
 """
 
@@ -26,8 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from shadowmatch.core.errors import InputError, ObservationError
-from shadowmatch.core.navdata import Nav, merge_navs, read_nav
-from shadowmatch.core.observations import gps_millis_to_utc
+from shadowmatch.core.gnss.navdata import Nav, merge_navs, read_nav
+from shadowmatch.core.obs.observations import gps_millis_to_utc
 
 __all__ = ["NavFile", "NavStore"]
 

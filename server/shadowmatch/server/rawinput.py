@@ -1,9 +1,9 @@
 """Android raw measurements in a request → epochs for the matcher, with the server's navigation data.
 
 ``POST /v1/match`` (``raw``) and ``/v1/match/batch`` (``raw_epochs``) take Android's ``GnssClock`` +
-``GnssMeasurement`` fields (:class:`shadowmatch.core.rawgnss.RawEpoch`). Here they become
-:class:`~shadowmatch.core.observations.Epoch` objects exactly as a GnssLogger file or a RINEX file does in
-the CLI (:func:`shadowmatch.core.rawgnss.raw_epochs_to_epochs`: pseudoranges, broadcast orbits and clocks,
+``GnssMeasurement`` fields (:class:`shadowmatch.core.obs.rawgnss.RawEpoch`). Here they become
+:class:`~shadowmatch.core.obs.observations.Epoch` objects exactly as a GnssLogger file or a RINEX file does in
+the CLI (:func:`shadowmatch.core.obs.rawgnss.raw_epochs_to_epochs`: pseudoranges, broadcast orbits and clocks,
 group delay, Klobuchar, Saastamoinen, Sagnac, our SPP fix), with the navigation data of the
 :class:`~shadowmatch.server.navstore.NavStore` and, optionally, the request's own (``nav_rinex``).
 
@@ -19,9 +19,9 @@ from collections.abc import Sequence
 from fastapi import Request
 
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.navdata import Nav, merge_navs, nav_from_text
-from shadowmatch.core.observations import Epoch, ReadStats
-from shadowmatch.core.rawgnss import RawEpoch, ephemeris_gaps, raw_epochs_to_epochs, raw_table
+from shadowmatch.core.gnss.navdata import Nav, merge_navs, nav_from_text
+from shadowmatch.core.obs.observations import Epoch, ReadStats
+from shadowmatch.core.obs.rawgnss import RawEpoch, ephemeris_gaps, raw_epochs_to_epochs, raw_table
 from shadowmatch.server.errors import FieldError
 from shadowmatch.server.navstore import NavStore
 

@@ -1,6 +1,6 @@
 """Archives where a fleet keeps them: byte sources over HTTP(S) range requests and fsspec, with a block cache.
 
-The core reads archives through a :class:`~shadowmatch.core.bytesource.ByteSource` and does no network I/O;
+The core reads archives through a :class:`~shadowmatch.core.tiles.bytesource.ByteSource` and does no network I/O;
 this module gives it the network ones, so that replicas can share one archive in object storage or behind
 a CDN::
 
@@ -48,8 +48,8 @@ from collections.abc import Callable
 from typing import Any
 from urllib.parse import unquote, urlsplit
 
-from shadowmatch.core.bytesource import ByteSource, FileSource
 from shadowmatch.core.errors import ArchiveError, ArchiveSourceError
+from shadowmatch.core.tiles.bytesource import ByteSource, FileSource
 from shadowmatch.server.redact import redact_url, scrub
 
 __all__ = [

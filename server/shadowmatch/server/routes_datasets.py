@@ -9,7 +9,7 @@ import anyio
 from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
 
 from shadowmatch.core.errors import GeodesyError, InputError, TileNotFoundError
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.core.wire import (
     DATASET_PATH,
     DATASETS_PATH,

@@ -18,12 +18,12 @@ import anyio
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import JSONResponse
 
-from shadowmatch.core import matching
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.fix import Fix
-from shadowmatch.core.matching import MatchConfig
-from shadowmatch.core.nmea import parse_nmea_lines
-from shadowmatch.core.observations import Epoch, ReadStats
+from shadowmatch.core.match import matching
+from shadowmatch.core.match.fix import Fix
+from shadowmatch.core.match.matching import MatchConfig
+from shadowmatch.core.obs.nmea import parse_nmea_lines
+from shadowmatch.core.obs.observations import Epoch, ReadStats
 from shadowmatch.core.wire import MATCH_BATCH_PATH, MATCH_PATH
 from shadowmatch.server.datasets import Dataset
 from shadowmatch.server.errors import (

@@ -1,7 +1,7 @@
 """Request and response models of the HTTP API (shapes in docs/api.md).
 
-The observation model (:class:`~shadowmatch.core.observations.Epoch`) and the result
-(:class:`~shadowmatch.core.fix.Fix`) are the core's own; these models only wrap them.
+The observation model (:class:`~shadowmatch.core.obs.observations.Epoch`) and the result
+(:class:`~shadowmatch.core.match.fix.Fix`) are the core's own; these models only wrap them.
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
-from shadowmatch.core.fix import Fix
-from shadowmatch.core.matching import MatchConfig
-from shadowmatch.core.observations import Epoch
-from shadowmatch.core.rawgnss import RawEpoch
+from shadowmatch.core.match.fix import Fix
+from shadowmatch.core.match.matching import MatchConfig
+from shadowmatch.core.obs.observations import Epoch
+from shadowmatch.core.obs.rawgnss import RawEpoch
 
 __all__ = [
     "BatchRequest",
@@ -71,7 +71,7 @@ IsoDate = Annotated[date, BeforeValidator(_iso_date)]
 _DATASET = Field(None, max_length=64, description="dataset id; may be left out when the server serves one")
 _CONFIG = Field(
     None,
-    description="matching settings (shadowmatch.core.matching.MatchConfig): give only the fields to change from "
+    description="matching settings (shadowmatch.core.match.matching.MatchConfig): give only the fields to change from "
     "the defaults; unknown keys or bad values are a 422 naming config.KEY",
 )
 

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shadowmatch.core.errors import InputError
-from shadowmatch.core.scoring import CN0Model, fit_cn0_model
+from shadowmatch.core.match.scoring import CN0Model, fit_cn0_model
 
 __all__ = ["fit_labels_file", "read_labels"]
 

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.geodesy import az_el_deg, geodetic_to_ecef
-from shadowmatch.core.observations import Constellation
+from shadowmatch.core.obs.observations import Constellation
 
 __all__ = ["SkyGeometry", "broadcast_sky", "synthetic_sky"]
 

@@ -3,7 +3,7 @@
 pandas is imported when a frame is made (the tools' optional extra ``shadowmatch-tools[pandas]``; the thin
 client never needs it). GeoJSON needs nothing beyond the standard library.
 
-- :func:`fixes_frame`: one row per fix, every :class:`~shadowmatch.core.fix.Fix` field (``utc`` as a UTC
+- :func:`fixes_frame`: one row per fix, every :class:`~shadowmatch.core.match.fix.Fix` field (``utc`` as a UTC
   timestamp); GeoJSON of fixes is :func:`shadowmatch.core.export.fixes_geojson`.
 - :func:`errors_frame`: one row per (method, epoch) of :func:`~shadowmatch.evaluation.metrics.compare`'s
   errors: time, estimate and truth positions, horizontal / along / cross-street errors, fallback.
@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.export import fix_records
-from shadowmatch.core.fix import Fix
-from shadowmatch.core.observations import SECONDS_PER_WEEK, gps_millis_to_utc
+from shadowmatch.core.match.fix import Fix
+from shadowmatch.core.obs.observations import SECONDS_PER_WEEK, gps_millis_to_utc
 from shadowmatch.evaluation.metrics import ErrorSet
 
 __all__ = ["errors_frame", "errors_geojson", "fixes_frame", "results_frame"]

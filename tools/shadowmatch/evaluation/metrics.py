@@ -4,7 +4,7 @@ Errors are computed in the local east/north frame at each truth point (:mod:`sha
 The street direction per epoch comes from (``street=``): ``'given'`` (one azimuth for all), ``'truth'``
 (the truth file's ``street_azimuth_deg`` column), ``'heading'`` (the truth trajectory's direction of
 travel), ``'skymask'`` (the most open axis of the boundary at the truth point, from an archive, with
-:func:`shadowmatch.core.street.street_axis_from_skymask`), ``'est'`` (the fix file's
+:func:`shadowmatch.core.match.street.street_axis_from_skymask`), ``'est'`` (the fix file's
 ``street_azimuth_deg``), or ``'auto'`` (the first of truth, heading, skymask, est that is available).
 Cross-street error is the component perpendicular to the street; success rates are the shares of
 fixes with ``|cross| ≤ 1 … 5 m`` (the 2013 paper's "correct side of the street" is ≤ 5 m and
@@ -28,12 +28,12 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from shadowmatch.core.archive import TileSource
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import geodetic_to_enu
-from shadowmatch.core.observations import SECONDS_PER_WEEK
-from shadowmatch.core.street import StreetFrame, street_axis_from_skymask
+from shadowmatch.core.match.street import StreetFrame, street_axis_from_skymask
+from shadowmatch.core.obs.observations import SECONDS_PER_WEEK
+from shadowmatch.core.tiles.archive import TileSource
 from shadowmatch.evaluation.tables import FixTable, Truth
 
 __all__ = [

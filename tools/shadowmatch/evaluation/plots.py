@@ -5,7 +5,7 @@
 - :func:`plot_skyplot`: the building boundary at a point and the satellites coloured by observed
   state (not tracked / weak / strong);
 - :func:`plot_epoch_skyplot`: the same for one epoch, its satellites classed as the matcher classes
-  them (:func:`shadowmatch.core.scoring.observation_classes`);
+  them (:func:`shadowmatch.core.match.scoring.observation_classes`);
 - :func:`plot_success_bars`: success rates |cross| ≤ 1…5 m per scheme (the paper's Figure 22);
 - :func:`plot_cross_cdf`: the cumulative distribution of |cross-street error| per scheme.
 
@@ -118,10 +118,10 @@ def plot_skyplot(boundary_el_deg: NDArray[np.floating], sat_az_deg: NDArray[np.f
 
 def plot_epoch_skyplot(epoch: Any, boundary_el_deg: NDArray[np.floating], path: str | Path | None = None, *,
                        threshold_dbhz: float | None = None, title: str | None = None, ax: Any = None) -> Any:
-    """:func:`plot_skyplot` of one epoch (an :class:`~shadowmatch.core.observations.Epoch`) under a
+    """:func:`plot_skyplot` of one epoch (an :class:`~shadowmatch.core.obs.observations.Epoch`) under a
     boundary (n_az,) [deg]: satellites not tracked / weak (C/N0 < ``threshold_dbhz``) / strong, as the
     matcher's 3-class schemes class them (default threshold 40 dB-Hz), labelled with their ids."""
-    from shadowmatch.core.scoring import observation_classes
+    from shadowmatch.core.match.scoring import observation_classes
 
     a = epoch.arrays()
     thr = 40.0 if threshold_dbhz is None else float(threshold_dbhz)

@@ -24,8 +24,8 @@ draws what a receiver would report:
   ``init_corr_time_s``); the street axis from the truth's skymask (or the walk's heading).
 
 The boundary at the truth is computed exactly from the tile's edge table with the core's reference
-kernel (:func:`shadowmatch.core.edges.brute_force_bin_edges`), so truth positions need not lie on the
-grid; visibility uses :mod:`shadowmatch.core.visibility`; geometry uses :mod:`shadowmatch.core.geodesy`.
+kernel (:func:`shadowmatch.core.tiles.edges.brute_force_bin_edges`), so truth positions need not lie on the
+grid; visibility uses :mod:`shadowmatch.core.match.visibility`; geometry uses :mod:`shadowmatch.core.geodesy`.
 """
 
 from __future__ import annotations
@@ -41,21 +41,21 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from shadowmatch.core.archive import TileSource
 from shadowmatch.core.arrays import F64
-from shadowmatch.core.edges import brute_force_bin_edges
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import enu_rotation, enu_to_geodetic, geodetic_to_ecef, geodetic_to_enu
-from shadowmatch.core.observations import (
+from shadowmatch.core.match.ranging import pr_sigma_m
+from shadowmatch.core.match.street import StreetFrame, street_axis_from_skymask
+from shadowmatch.core.match.visibility import azimuth_bins
+from shadowmatch.core.obs.observations import (
     Epoch,
     InitialFix,
     SatelliteObs,
     gps_millis_to_utc,
     utc_to_gps_millis,
 )
-from shadowmatch.core.ranging import pr_sigma_m
-from shadowmatch.core.street import StreetFrame, street_axis_from_skymask
-from shadowmatch.core.visibility import azimuth_bins
+from shadowmatch.core.tiles.archive import TileSource
+from shadowmatch.core.tiles.edges import brute_force_bin_edges
 from shadowmatch.evaluation.constellation import SkyGeometry, broadcast_sky, synthetic_sky
 
 __all__ = [

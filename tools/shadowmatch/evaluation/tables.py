@@ -32,8 +32,8 @@ from numpy.typing import NDArray
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import InputError
-from shadowmatch.core.fix import Fix
-from shadowmatch.core.observations import utc_to_gps_millis
+from shadowmatch.core.match.fix import Fix
+from shadowmatch.core.obs.observations import utc_to_gps_millis
 
 __all__ = [
     "FIX_COLUMNS",

@@ -9,9 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.navdata import read_nav
-from shadowmatch.core.observations import Epoch, ReadStats
-from shadowmatch.core.obsio import classify_paths, read_file
+from shadowmatch.core.gnss.navdata import read_nav
+from shadowmatch.core.obs.observations import Epoch, ReadStats
+from shadowmatch.core.obs.obsio import classify_paths, read_file
 
 __all__ = ["read_observations"]
 
@@ -29,7 +29,7 @@ def read_observations(
 ) -> list[Epoch]:
     """Epochs from any mix of observation files, sorted by time.
 
-    ``format``: force one of :data:`shadowmatch.core.obsio.FORMATS` for every path (default: detect each
+    ``format``: force one of :data:`shadowmatch.core.obs.obsio.FORMATS` for every path (default: detect each
     file's format). ``nav``: RINEX navigation files for RINEX observation files and Android logs' Raw lines
     (navigation files found among ``paths`` are used too). ``date``: the UTC date for NMEA logs without RMC/ZDA.
     ``rinex_options`` go to :func:`shadowmatch.gnss.pipeline.rinex_epochs` (e.g. ``min_el_deg``). Counts

@@ -1,6 +1,6 @@
 """RINEX observation + navigation files → :class:`Epoch` objects with azimuth, elevation and an SPP fix.
 
-The epoch builder itself is the core's (:func:`shadowmatch.core.gnssepochs.epochs_from_tables`), shared with
+The epoch builder itself is the core's (:func:`shadowmatch.core.gnss.gnssepochs.epochs_from_tables`), shared with
 the Android raw-measurement reader; this module reads the RINEX files and re-exports it.
 """
 
@@ -9,9 +9,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from shadowmatch.core.gnssepochs import epochs_from_tables, visible_satellites
-from shadowmatch.core.observations import Epoch, ReadStats
-from shadowmatch.core.spp import SppOptions, SppSolution
+from shadowmatch.core.gnss.gnssepochs import epochs_from_tables, visible_satellites
+from shadowmatch.core.gnss.spp import SppOptions, SppSolution
+from shadowmatch.core.obs.observations import Epoch, ReadStats
 from shadowmatch.gnss.rinex import read_nav, read_obs
 
 __all__ = ["epochs_from_tables", "rinex_epochs", "visible_satellites"]

@@ -7,7 +7,7 @@ observation tables against. Compression: gzip (``.gz``), Unix compress (``.Z``, 
 (``.crx``/``.??d``, via ``hatanaka``) are recognised from content.
 
 The navigation reader, :class:`Nav` and :class:`ObsTable` live in the core
-(:mod:`shadowmatch.core.navdata`, :mod:`shadowmatch.core.obstable`), since the server and the client need
+(:mod:`shadowmatch.core.gnss.navdata`, :mod:`shadowmatch.core.gnss.obstable`), since the server and the client need
 them for phones' raw measurements; they are re-exported here under their old names.
 
 Times are GPS seconds since 1980-01-06 (``t_gps_s``, float64: 0.24 µs resolution, 1 mm of satellite motion).
@@ -23,7 +23,7 @@ import numpy as np
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.navdata import (
+from shadowmatch.core.gnss.navdata import (
     BDT_MINUS_GPST_S,
     BDT_WEEK_OFFSET,
     KEPLER_FIELDS,
@@ -32,11 +32,11 @@ from shadowmatch.core.navdata import (
     read_nav,
     read_text,
 )
-from shadowmatch.core.navdata import gps_seconds as _gps_s
-from shadowmatch.core.navdata import header_end as _header_end
-from shadowmatch.core.navdata import rinex_version as _rinex_version
-from shadowmatch.core.navdata import year4 as _year4
-from shadowmatch.core.obstable import ObsTable
+from shadowmatch.core.gnss.navdata import gps_seconds as _gps_s
+from shadowmatch.core.gnss.navdata import header_end as _header_end
+from shadowmatch.core.gnss.navdata import rinex_version as _rinex_version
+from shadowmatch.core.gnss.navdata import year4 as _year4
+from shadowmatch.core.gnss.obstable import ObsTable
 
 __all__ = [
     "BDT_MINUS_GPST_S",

@@ -274,7 +274,7 @@ def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], err
     street over the conventional fix; success rates and the cross-street error CDF of all epochs."""
     import numpy as np
 
-    from shadowmatch.core.matching import MatchConfig, score_epoch
+    from shadowmatch.core.match.matching import MatchConfig, score_epoch
     from shadowmatch.evaluation.plots import (
         plot_cross_cdf,
         plot_epoch_skyplot,
@@ -307,7 +307,7 @@ def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], err
 
 def _build(model: Any, path: Path, name: str, workers: int | None, rebuild: bool, note: list[str]) -> Path:
     from shadowmatch.client._progress import mb
-    from shadowmatch.core.archive import ArchiveReader
+    from shadowmatch.core.tiles.archive import ArchiveReader
 
     if path.exists() and not rebuild:
         try:

@@ -60,8 +60,8 @@ def evaluate_files(truth_path: Path, est_paths: list[Path], labels: list[str] | 
 
 def run(args: argparse.Namespace) -> int:
     from shadowmatch.cli.stdio import input_path, is_stdio, say
-    from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.core.errors import InputError
+    from shadowmatch.core.tiles.archive import ArchiveReader
     from shadowmatch.evaluation.tables import results_table
 
     if sum(is_stdio(p) for p in [args.truth, *args.est]) > 1:
@@ -96,7 +96,7 @@ def _plots(args: argparse.Namespace, res: dict[str, dict[str, Any]], src: Any, s
     if args.obs and src is not None:
         from shadowmatch.cli.stdio import input_path
         from shadowmatch.core.errors import InputError
-        from shadowmatch.core.matching import MatchConfig, match_scored, score_epoch
+        from shadowmatch.core.match.matching import MatchConfig, match_scored, score_epoch
         from shadowmatch.evaluation.metrics import nearest_truth
         from shadowmatch.evaluation.simulate import boundary_at
         from shadowmatch.evaluation.tables import read_truth_csv

@@ -65,9 +65,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _self_calibrate(args: argparse.Namespace) -> int:
     from shadowmatch.cli.stdio import claim_stdout, emit, input_path, output
-    from shadowmatch.core.archive import ArchiveReader
-    from shadowmatch.core.calibration import calibrate
-    from shadowmatch.core.matching import MatchConfig
+    from shadowmatch.core.match.calibration import calibrate
+    from shadowmatch.core.match.matching import MatchConfig
+    from shadowmatch.core.tiles.archive import ArchiveReader
     from shadowmatch.gnss import read_observations
 
     to_stdout = claim_stdout(args, args.output)
@@ -76,7 +76,7 @@ def _self_calibrate(args: argparse.Namespace) -> int:
         cal = calibrate(epochs, tiles, MatchConfig(motion=args.motion, height_offset_m=args.height_offset_m))
     cal.provenance["inputs"] = [Path(p).name for p in args.inputs]
     cal.provenance["archive"] = args.archive.name
-    from shadowmatch.core.signalnoise import signal_noise
+    from shadowmatch.core.gnss.signalnoise import signal_noise
 
     # the receiver's pseudorange noise per signal, from SPP's residuals (the matcher's σ is per constellation)
     cal.provenance["pr_sigma_per_signal_m"] = {k: {"n": v.n, "sigma0_m": round(v.sigma0_m, 3), "p68_m": round(v.p68_m, 3),

@@ -68,8 +68,8 @@ def register(sub: Any) -> None:
 
 def build_config(args: argparse.Namespace) -> Any:
     from shadowmatch.core.errors import InputError
-    from shadowmatch.core.matching import MatchConfig
-    from shadowmatch.core.scoring import CN0Model
+    from shadowmatch.core.match.matching import MatchConfig
+    from shadowmatch.core.match.scoring import CN0Model
 
     base: dict[str, Any] = {}
     if args.config:
@@ -102,7 +102,7 @@ def build_config(args: argparse.Namespace) -> Any:
     except ValueError as exc:
         raise InputError(f"invalid matching options: {exc}") from None
     if args.calibration:
-        from shadowmatch.core.calibration import Calibration
+        from shadowmatch.core.match.calibration import Calibration
 
         try:
             cal = Calibration.model_validate_json(args.calibration.read_text(encoding="utf-8"))
@@ -141,10 +141,10 @@ def skymask_archive(args: argparse.Namespace, epochs: list[Any], cfg: Any, folde
 
 def run(args: argparse.Namespace) -> int:
     from shadowmatch.cli.stdio import claim_stdout, emit, input_path, is_stdio, output, output_path
-    from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.core.fixformats import format_for, write_fixes
-    from shadowmatch.core.matching import match_epochs
-    from shadowmatch.core.observations import ReadStats
+    from shadowmatch.core.match.matching import match_epochs
+    from shadowmatch.core.obs.observations import ReadStats
+    from shadowmatch.core.tiles.archive import ArchiveReader
     from shadowmatch.evaluation.tables import write_fixes_csv
     from shadowmatch.gnss import read_observations
     from shadowmatch.tools.nofix import group_reasons

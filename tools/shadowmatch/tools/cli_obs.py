@@ -39,8 +39,8 @@ def _convert(args: argparse.Namespace) -> int:
     from datetime import date
 
     from shadowmatch.core.errors import ObservationError
-    from shadowmatch.core.observations import ReadStats
-    from shadowmatch.core.obsio import write_jsonl
+    from shadowmatch.core.obs.observations import ReadStats
+    from shadowmatch.core.obs.obsio import write_jsonl
     from shadowmatch.gnss import read_observations
 
     d = None

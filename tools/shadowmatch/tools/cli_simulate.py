@@ -63,7 +63,7 @@ def register(sub: Any) -> None:
 def _footpath_tracks(a: tuple[float, float], b: tuple[float, float], width_m: float, offset_m: float,
                      ) -> tuple[list[list[tuple[float, float]]], list[float]]:
     from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
-    from shadowmatch.core.street import StreetFrame
+    from shadowmatch.core.match.street import StreetFrame
 
     e, n, _ = geodetic_to_enu(b[0], b[1], 0.0, a[0], a[1], 0.0)
     az_deg = math.degrees(math.atan2(float(e), float(n)))
@@ -81,9 +81,9 @@ def _footpath_tracks(a: tuple[float, float], b: tuple[float, float], width_m: fl
 
 def run(args: argparse.Namespace) -> int:
     from shadowmatch.cli.stdio import claim_stdout, emit, output_path
-    from shadowmatch.core.archive import ArchiveReader
     from shadowmatch.core.errors import InputError
-    from shadowmatch.core.obsio import write_jsonl
+    from shadowmatch.core.obs.obsio import write_jsonl
+    from shadowmatch.core.tiles.archive import ArchiveReader
     from shadowmatch.evaluation.simulate import SimParams, simulate, synthetic_footpath_sites, walk_path
     from shadowmatch.evaluation.tables import write_truth_csv
 

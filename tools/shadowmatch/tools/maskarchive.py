@@ -129,12 +129,12 @@ def archive_from_skymask(table: SkymaskTable, lat_deg: float, lon_deg: float, pa
                          name: str = "skymask table") -> Path:
     """Write an archive covering ±``extent_m`` about (lat, lon) whose boundaries are the mask's (see the module).
     Returns ``path``."""
-    from shadowmatch.core.archive import ArchiveWriter
-    from shadowmatch.core.candidates import bbox_about
-    from shadowmatch.core.edges import OPEN_SKY
     from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
-    from shadowmatch.core.tileformat import TileBoundaries, encode_tile
-    from shadowmatch.core.tiles import TileScheme
+    from shadowmatch.core.match.candidates import bbox_about
+    from shadowmatch.core.tiles.archive import ArchiveWriter
+    from shadowmatch.core.tiles.edges import OPEN_SKY
+    from shadowmatch.core.tiles.scheme import TileScheme
+    from shadowmatch.core.tiles.tileformat import TileBoundaries, encode_tile
 
     edges0, bin_index = _mask_edges(table, antenna_h_m)
     bin_edge_row = np.where(bin_index >= 0, bin_index, OPEN_SKY).astype(np.int64)

@@ -6,7 +6,7 @@
 
 **Tasks.** One task per tile (sorted by (y, x)). A task computes the tile's points, runs the kernel
 (:func:`shadowmatch.worker.skymask.skymask`) on its outdoor points against all the model's edges in
-the tile frame, encodes the tile (:func:`shadowmatch.core.tileformat.encode_tile`) and writes the
+the tile frame, encodes the tile (:func:`shadowmatch.core.tiles.tileformat.encode_tile`) and writes the
 payload to the **staging area** (default ``OUT.pmtiles.staging/``, any fsspec URL), as
 ``{z}-{x}-{y}.{key}.tile`` where ``key`` is a hash of everything the result depends on (the
 model's geometry and terrain, the build parameters, the tile id and the code's format version): the
@@ -53,14 +53,14 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.errors import ArchiveError, InputError
-from shadowmatch.core.tileformat import (
+from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tileformat import (
     DEFAULT_QUANTUM_M,
     FORMAT_VERSION,
     TileBoundaries,
     encode_tile,
     read_header,
 )
-from shadowmatch.core.tiles import TileId, TileScheme
 from shadowmatch.worker.lifecycle import BuildLock, die_with_parent
 from shadowmatch.worker.staging import Staging, staged_ok, task_key, tile_name
 
@@ -628,7 +628,7 @@ def _metadata(
 def _pack(stage: Staging, build_key: str, built: list[TileId], metadata: dict[str, Any], out_url: str) -> tuple[int, int]:
     """Write the staged tiles, in tile-id order, into the archive at ``out_url`` (a local path, or a
     temporary file then uploaded through fsspec). Returns (archive bytes, payload bytes)."""
-    from shadowmatch.core.archive import ArchiveWriter
+    from shadowmatch.core.tiles.archive import ArchiveWriter
 
     local_out = out_url if _is_local(out_url) else None
     tmp_dir = None

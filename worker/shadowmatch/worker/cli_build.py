@@ -159,11 +159,11 @@ def nearest_boundary(archive_path: str, lat_deg: float, lon_deg: float) -> dict[
     """
     import numpy as np
 
-    from shadowmatch.core.archive import ArchiveReader
-    from shadowmatch.core.edges import bin_centers_deg
     from shadowmatch.core.errors import InputError
     from shadowmatch.core.geodesy import geodetic_to_enu
-    from shadowmatch.core.tiles import TileId
+    from shadowmatch.core.tiles.archive import ArchiveReader
+    from shadowmatch.core.tiles.edges import bin_centers_deg
+    from shadowmatch.core.tiles.scheme import TileId
 
     with ArchiveReader(archive_path) as ar:
         scheme = ar.scheme

@@ -9,7 +9,7 @@ into the two-level grid of :func:`shadowmatch.worker.skymask._grid_index`; the d
    :mod:`shadowmatch.worker.edgesets`).
 2. **Projection.** Endpoint azimuths by a fast atan2 (error < 2.1e-4 rad) widened by ``FAST_EPS``;
    the first and last bin of the span are then trimmed with the exact ray–segment test of the
-   reference (:func:`shadowmatch.core.edges.brute_force_bin_edges`), so the bins an edge covers are
+   reference (:func:`shadowmatch.core.tiles.edges.brute_force_bin_edges`), so the bins an edge covers are
    exactly those whose centre ray meets it. Per bin: tan(el) = α sin θ + β cos θ, keeping the highest
    and its edge.
 3. **Culls (exact, conservative).** Blocks, and cells within a block, are visited in order of distance
@@ -142,7 +142,7 @@ FAST_EPS = 5e-4
 @njit(cache=True, inline="always")
 def _ray_meets(k, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):  # pragma: no cover - compiled
     """Does the ray at bin k's centre meet the segment a + s·e (s in [0, 1]) at d > 0? (as in
-    :func:`shadowmatch.core.edges.brute_force_bin_edges`)"""
+    :func:`shadowmatch.core.tiles.edges.brute_force_bin_edges`)"""
     kk = _wrap(k, n_az)
     ux = sin_c[kk]
     uy = cos_c[kk]

@@ -16,8 +16,8 @@ from collections.abc import Callable
 import numpy as np
 
 from shadowmatch.core.arrays import F64, I64, Bool
-from shadowmatch.core.edges import bin_centers_deg
 from shadowmatch.core.errors import InputError
+from shadowmatch.core.tiles.edges import bin_centers_deg
 
 __all__ = ["model_triangles", "raycast_reference"]
 

@@ -1,6 +1,6 @@
 """The skymask driver: the building boundary of each point from an edge set, exact at bin centres.
 
-**What a bin holds** (the same definition as :mod:`shadowmatch.core.edges`): bin ``k`` of ``n_az``
+**What a bin holds** (the same definition as :mod:`shadowmatch.core.tiles.edges`): bin ``k`` of ``n_az``
 holds the elevation [deg] and horizontal distance [m] of the highest building point **on the ray at
 the bin's centre azimuth** (k + ½)·360/n_az (clockwise from true north), together with the index of
 the building edge that point lies on. Not the maximum over the bin. Open sky (nothing above the
@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shadowmatch.core.arrays import F32, F64, I64, Bool
-from shadowmatch.core.edges import OPEN_SKY, bin_centers_deg
 from shadowmatch.core.errors import InputError
+from shadowmatch.core.tiles.edges import OPEN_SKY, bin_centers_deg
 from shadowmatch.worker.edgesets import EdgeSet
 from shadowmatch.worker.kernel import far_lists, project_points, transform_and_cull
 
@@ -39,7 +39,7 @@ class SkymaskResult:
     sky), ``el_deg`` (P, n_az) float32 [deg], ``dist_m`` (P, n_az) float32 horizontal distance [m]
     (with ``bins=False``/``values=False``: empty (0, n_az) arrays); the runs of bins won by one edge,
     points in order, each point's runs from bin 0: ``run_counts`` (P,), ``run_lengths`` and
-    ``run_edges`` (n_runs,) (as :func:`shadowmatch.core.edges.runs_from_bin_edges` of ``bin_edge``)."""
+    ``run_edges`` (n_runs,) (as :func:`shadowmatch.core.tiles.edges.runs_from_bin_edges` of ``bin_edge``)."""
 
     bin_edge: I64
     el_deg: F32

@@ -16,8 +16,8 @@ import os
 import tempfile
 
 from shadowmatch.core.errors import ArchiveError, TileFormatError
-from shadowmatch.core.tileformat import verify_tile
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tileformat import verify_tile
 
 __all__ = ["Staging", "staged_ok", "task_key", "tile_name"]
 

@@ -13,8 +13,8 @@ Guarantees:
   learn about it. A process killed at any moment leaves either the old state or the new one (plus,
   at worst, a stale temporary file that the next open sweeps away).
 - **Every read is verified**: the header and CRC32 of the payload
-  (:func:`~shadowmatch.core.tileformat.verify_tile`), that it is the tile asked for, and its strong ETag
-  (:func:`~shadowmatch.core.archive.etag_of`) against the one recorded when it was stored. A file that
+  (:func:`~shadowmatch.core.tiles.tileformat.verify_tile`), that it is the tile asked for, and its strong ETag
+  (:func:`~shadowmatch.core.tiles.archive.etag_of`) against the one recorded when it was stored. A file that
   fails is deleted and reported as :class:`~shadowmatch.client.CorruptCacheError`; the client's tile
   source then fetches it again (or, offline, reports it missing).
 - **Byte budget** (``max_bytes``): after a write that takes the cache over its budget, the least
@@ -30,7 +30,7 @@ The modules, by concept:
 - ``_store``: :class:`TileStore`, tiles and datasets over the two, verified, with a memory LRU;
 - ``_regions``: :class:`Region`, recording and listing regions;
 - ``_budget``: the byte budget and eviction;
-- ``_source``: :class:`CachedTiles`, a :class:`~shadowmatch.core.archive.TileSource` for the core's matching;
+- ``_source``: :class:`CachedTiles`, a :class:`~shadowmatch.core.tiles.archive.TileSource` for the core's matching;
 - ``_tilecache``: :class:`TileCache`, the public face: the store plus regions, budget and the source.
 """
 

@@ -1,4 +1,4 @@
-"""One dataset's cached tiles as the core's :class:`~shadowmatch.core.archive.TileSource`."""
+"""One dataset's cached tiles as the core's :class:`~shadowmatch.core.tiles.archive.TileSource`."""
 
 from __future__ import annotations
 
@@ -8,14 +8,14 @@ from typing import Any
 from shadowmatch.client._cache._files import check_dataset_id
 from shadowmatch.client._cache._store import TileStore
 from shadowmatch.client.errors import CorruptCacheError
-from shadowmatch.core.tileformat import DecodedTile
-from shadowmatch.core.tiles import TileId, TileScheme
+from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tileformat import DecodedTile
 
 __all__ = ["CachedTiles"]
 
 
 class CachedTiles:
-    """One dataset's cached tiles as a :class:`~shadowmatch.core.archive.TileSource`.
+    """One dataset's cached tiles as a :class:`~shadowmatch.core.tiles.archive.TileSource`.
 
     ``get_decoded`` returns the decoded tile; for a tile that is not cached (or was corrupt and has
     just been deleted) it calls ``fetch(tile)`` when given (online), stores the payload and returns it,

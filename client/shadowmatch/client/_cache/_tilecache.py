@@ -9,7 +9,7 @@ from shadowmatch.client._cache import _budget, _regions
 from shadowmatch.client._cache._regions import Region
 from shadowmatch.client._cache._source import CachedTiles
 from shadowmatch.client._cache._store import TileStore
-from shadowmatch.core.tiles import TileId
+from shadowmatch.core.tiles.scheme import TileId
 
 __all__ = ["TileCache"]
 
@@ -22,7 +22,7 @@ class TileCache(TileStore):
     """
 
     def source(self, dataset: str, *, fetch: Callable[[TileId], bytes | None] | None = None) -> CachedTiles:
-        """A :class:`~shadowmatch.core.archive.TileSource` over one dataset's cached tiles."""
+        """A :class:`~shadowmatch.core.tiles.archive.TileSource` over one dataset's cached tiles."""
         return CachedTiles(self, dataset, fetch=fetch)
 
     def enforce_budget(self, *, protect: Iterable[tuple[str, TileId]] = ()) -> int:

@@ -1,0 +1,111 @@
+"""An optional compiled evaluation of a decoded tile's elevations: numba, when it is installed.
+
+The numpy decoder (:mod:`shadowmatch.core.tiles.tileformat`) evaluates a tile in whole-array passes: the run
+coefficients (about 15 passes over the runs), then per bin a repeat, a multiply, a clamp and the arctangent
+polynomial of :mod:`shadowmatch.core.tiles.fastatan`. On dense real tiles (Shinjuku: about 100 runs per boundary)
+that is 150,000–200,000 boundaries/s on one core. This module does the same arithmetic in one compiled loop
+over the runs and their bins, with the same arctangent polynomial in float64 (within 3e-6° of the exact
+arctangent, so within the vectors' 1e-4°), several times faster.
+
+numba is not a dependency of the core: it comes with the worker (and so with the full install and the server
+image). Without it, or with ``SHADOWMATCH_DECODER=numpy`` in the environment, :func:`el_deg` returns None and
+the numpy path is used; both are tested against the shared vectors.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shadowmatch.core.arrays import F64, I64
+
+__all__ = ["available", "el_deg"]
+
+_KERNEL: Any = None
+_TRIED = False
+
+# atan u ≈ u·Σ c_k u^(2k) on [−1, 1]: the coefficients of core/tiles/fastatan.py (radians), lowest first
+_COEF = (0.99999934, -0.33329861, 0.19946564, -0.13908623, 0.0964218, -0.05591209, 0.0218628, -0.00405452)
+
+
+def _compile() -> Any:
+    from numba import njit
+
+    c0, c1, c2, c3, c4, c5, c6, c7 = _COEF
+    to_deg = 180.0 / np.pi
+
+    @njit(cache=True, fastmath=False)
+    def kernel(east, north, pz, edges, run_counts, run_lengths, run_edges, sin_c, cos_c, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+        n_az = sin_c.shape[0]
+        r = 0
+        for p in range(east.shape[0]):
+            px = east[p]
+            py = north[p]
+            z0 = pz[p]
+            k = 0
+            for _ in range(run_counts[p]):
+                e = run_edges[r]
+                length = run_lengths[r]
+                r += 1
+                alpha = 0.0
+                beta = 0.0
+                if e >= 0:
+                    ax = edges[e, 0] - px
+                    ay = edges[e, 1] - py
+                    ha = edges[e, 2] - z0
+                    ex = edges[e, 3] - edges[e, 0]
+                    ey = edges[e, 4] - edges[e, 1]
+                    dz = edges[e, 5] - edges[e, 2]
+                    cross = ax * ey - ay * ex
+                    if abs(cross) >= 1e-12:
+                        alpha = (ha * ey - dz * ay) / cross
+                        beta = (dz * ax - ha * ex) / cross
+                for j in range(k, min(k + length, n_az)):
+                    t = alpha * sin_c[j] + beta * cos_c[j]
+                    if t <= 0.0:
+                        out[p, j] = 0.0
+                    elif t > 1e30:
+                        out[p, j] = 90.0
+                    else:
+                        u = (t - 1.0) / (t + 1.0)
+                        z = u * u
+                        a = ((((((c7 * z + c6) * z + c5) * z + c4) * z + c3) * z + c2) * z + c1) * z + c0
+                        out[p, j] = 45.0 + u * a * to_deg
+                k += length
+        return out
+
+    return kernel
+
+
+def available() -> bool:
+    """Whether the compiled path is on (numba importable, not turned off by ``SHADOWMATCH_DECODER=numpy``)."""
+    global _KERNEL, _TRIED
+    if os.environ.get("SHADOWMATCH_DECODER", "").lower() == "numpy":
+        return False
+    if not _TRIED:
+        _TRIED = True
+        try:
+            _KERNEL = _compile()
+        except ImportError:
+            _KERNEL = None
+    return _KERNEL is not None
+
+
+def el_deg(east_m: F64, north_m: F64, pz_m: F64, edges_m: F64, run_counts: I64, run_lengths: I64,
+           run_edges: I64, sin_c: F64, cos_c: F64) -> NDArray[np.float32] | None:
+    """Elevations [deg] (n_points, n_az) float32 of a tile's runs (arguments as in
+    :class:`shadowmatch.core.tiles.tileformat.TileBoundaries`, positions of its outdoor points in the tile frame,
+    ``sin_c``/``cos_c`` of the bin centres), or None when the compiled path is off."""
+    if not available():
+        return None
+    out = np.empty((len(east_m), len(sin_c)), dtype=np.float32)
+    e = np.ascontiguousarray(edges_m, dtype=np.float64).reshape(-1, 6)
+    result: NDArray[np.float32] = _KERNEL(
+        np.ascontiguousarray(east_m, dtype=np.float64), np.ascontiguousarray(north_m, dtype=np.float64),
+        np.ascontiguousarray(pz_m, dtype=np.float64), e if len(e) else np.zeros((1, 6)),
+        np.ascontiguousarray(run_counts, dtype=np.int64), np.ascontiguousarray(run_lengths, dtype=np.int64),
+        np.ascontiguousarray(run_edges, dtype=np.int64), sin_c, cos_c, out)
+    return result
