@@ -27,9 +27,9 @@ import numpy as np
 from shadowmatch.core.geodesy import enu_to_geodetic
 from shadowmatch.core.match.candidates import SearchArea, gather_candidates
 from shadowmatch.core.match.matching import MatchConfig, match_epoch, score_epoch
+from shadowmatch.core.match.schemes import SCHEMES, DiscreteScheme
 from shadowmatch.core.match.scoring import (
     observation_classes,
-    scheme_matrix,
     score_from_masks,
     table_from_matrix,
 )
@@ -72,7 +72,9 @@ def main() -> None:
         el = rng.uniform(5, 85, n_sat)
         tracked = rng.random(n_sat) < 0.7
         cn0 = np.where(tracked, rng.uniform(25, 50, n_sat), np.nan)
-        m = scheme_matrix("ss33")
+        ss33 = SCHEMES["ss33"]
+        assert isinstance(ss33, DiscreteScheme)
+        m = ss33.array()
         table = table_from_matrix(m, observation_classes(tracked, cn0, 3, 40.0))
 
         def score() -> np.ndarray:

@@ -263,3 +263,13 @@ def test_readme_command_list_is_the_installed_commands() -> None:
     part_of = {k: ("core" if v == "cli" else v) for k, v in part_of.items()}
     assert {k: part_of[k] for k in documented} == documented
 
+
+
+def test_matching_doc_lists_every_registered_scheme() -> None:
+    """docs/matching.md §2 names the registry's schemes, in its order, and no other."""
+    from shadowmatch.core.match.schemes import SCHEMES
+
+    text = (DOCS / "matching.md").read_text(encoding="utf-8")
+    m = re.search(r"all read it: ((?:`[a-z0-9_]+`(?: · )?)+)", text)
+    assert m is not None, "docs/matching.md §2 lost its list of registered schemes"
+    assert re.findall(r"`([a-z0-9_]+)`", m.group(1)) == list(SCHEMES)

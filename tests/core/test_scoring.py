@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from shadowmatch.core.errors import InputError
+from shadowmatch.core.match.options import MatchConfig
+from shadowmatch.core.match.schemes import SCHEMES, DiscreteScheme
 from shadowmatch.core.match.scoring import (
-    SCHEMES,
     CN0Model,
     default_cn0_model,
     fit_cn0_model,
@@ -29,7 +30,9 @@ PAPER_TABLES = {
 
 @pytest.mark.parametrize("name", list(PAPER_TABLES))
 def test_scheme_matrices_pinned(name: str) -> None:
-    m = scheme_matrix(name)
+    s = SCHEMES[name]
+    assert isinstance(s, DiscreteScheme) and not s.probabilistic
+    m = s.array()
     want = PAPER_TABLES[name]
     assert m.shape == (len(want), 3)
     for row, wrow in zip(m, want, strict=True):
@@ -50,14 +53,19 @@ def test_observation_classes_threshold() -> None:
 
 
 def test_user_matrix_and_validation() -> None:
-    m = scheme_matrix(None, [[2, 0], [0, 3]])
+    m = scheme_matrix([[2, 0], [0, 3]])
     assert m.tolist() == [[2, 2, 0], [0, 0, 3]]
-    assert scheme_matrix(None, [[1, 0, 0], [0, 1, 0], [0, 0, 1]]).shape == (3, 3)
+    assert scheme_matrix([[1, 0, 0], [0, 1, 0], [0, 0, 1]]).shape == (3, 3)
     for bad in ([[1, 2, 3, 4], [1, 2, 3, 4]], [[1, 2]], [[1, float("nan")], [0, 1]]):
         with pytest.raises(InputError):
-            scheme_matrix(None, bad)
-    with pytest.raises(InputError, match="valid"):
-        scheme_matrix("ss99")
+            scheme_matrix(bad)
+    with pytest.raises(ValueError, match="valid: ss22, ss23, ss32, ss33, prob, gn"):
+        MatchConfig(scheme="ss99")
+    assert MatchConfig(scheme="SS33").scheme == "ss33"
+    own = MatchConfig(scheme="ss33", score_matrix=[[2, 0], [0, 3]])
+    assert own.scorer.name == "custom" and own.scheme_label == "custom"
+    with pytest.raises(ValueError, match="discrete schemes"):
+        MatchConfig(scheme="prob", score_matrix=[[2, 0], [0, 3]])
 
 
 @pytest.mark.parametrize("name", list(PAPER_TABLES))
@@ -69,7 +77,9 @@ def test_score_from_masks_equals_explicit_sum(name: str) -> None:
     code = a_red.astype(int) + a_full
     tracked = rng.random(n_sat) < 0.6
     cn0 = np.where(tracked, rng.uniform(20, 50, n_sat), np.nan)
-    m = scheme_matrix(name)
+    s = SCHEMES[name]
+    assert isinstance(s, DiscreteScheme)
+    m = s.array()
     oc = observation_classes(tracked, cn0, m.shape[0], 40.0)
     table = table_from_matrix(m, oc)
     got = score_from_masks(table, a_red, a_full)

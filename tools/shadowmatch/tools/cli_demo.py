@@ -34,14 +34,16 @@ from pathlib import Path
 from typing import IO, Any
 
 from shadowmatch.core.errors import ShadowMatchError
+from shadowmatch.core.match.schemes import SCHEMES as _SCHEME_REGISTRY
+
+_REGISTERED: tuple[str, ...] = tuple(_SCHEME_REGISTRY)
 
 __all__ = ["DemoError", "register", "run_demo"]
 
 # Methods: a scoring scheme, alone (single epoch) or "+FILTER" (filtered over time, per walk).
-SCHEMES: tuple[str, ...] = ("ss22", "ss23", "ss32", "ss33", "prob", "gn", "prob+grid", "prob+particle",
-                            "prob+smoother")
-"""Single-epoch schemes, the causal filters and the default batch matching (the smoother)."""
-SCHEME_LABELS = {"ss22": "SS22", "ss23": "SS23", "ss32": "SS32", "ss33": "SS33", "prob": "prob", "gn": "GN",
+SCHEMES: tuple[str, ...] = (*_REGISTERED, "prob+grid", "prob+particle", "prob+smoother")
+"""Every registered scheme on single epochs, the causal filters and the default batch matching (the smoother)."""
+SCHEME_LABELS = {**{s: s.upper() if s.startswith("ss") or s == "gn" else s for s in _REGISTERED},
                  "prob+grid": "prob+grid", "prob+particle": "prob+PF", "prob+smoother": "prob+smoother"}
 RADIUS_M = 30.0
 

@@ -42,7 +42,10 @@ def register(sub: Any) -> None:
                    help="RINEX navigation files for RINEX observations and Android GnssLogger Raw lines")
     p.add_argument("--input-format", choices=("jsonl", "nmea", "android", "rinex"),
                    help="force the input format (default: from each file's content)")
-    p.add_argument("--scheme", choices=("ss22", "ss23", "ss32", "ss33", "prob", "gn"), default=None)
+    from shadowmatch.core.match.schemes import SCHEMES
+
+    p.add_argument("--scheme", choices=tuple(SCHEMES), type=str.lower, default=None,
+                   help="scoring scheme: " + "; ".join(f"{k}: {v.summary}" for k, v in SCHEMES.items()))
     p.add_argument("--score-matrix", help="own discrete matrix as JSON, e.g. '[[1,0.5,0],[0,0.5,1]]'")
     p.add_argument("--radius-m", type=float, default=None, help="search radius [m] (default 30)")
     p.add_argument("--search", choices=("circle", "street"), default=None)

@@ -30,16 +30,8 @@ from shadowmatch.core.match.ranging import (
     pr_sigma_m,
     ranging_residuals,
 )
-from shadowmatch.core.match.scoring import (
-    default_cn0_model,
-    los_probability,
-    observation_classes,
-    prob_table,
-    scheme_matrix,
-    score_from_masks,
-    table_from_matrix,
-    temper,
-)
+from shadowmatch.core.match.schemes import SatView
+from shadowmatch.core.match.scoring import score_from_masks
 from shadowmatch.core.match.street import StreetFrame, street_axis_from_cov, street_axis_from_skymask
 from shadowmatch.core.match.uncertainty import ellipse_from_cov
 from shadowmatch.core.match.visibility import usable_satellites
@@ -113,11 +105,9 @@ def ranging_data(config: MatchConfig, a: dict[str, NDArray[Any]], use: Bool) -> 
     return RangingData(idx, a["sat_ecef_m"][use][idx], pr[idx], group, sigma)
 
 
-def _threshold(config: MatchConfig, cn0: F64, tracked: NDArray[np.bool_]) -> float:
-    if config.cn0_threshold_dbhz == "auto":
-        c = cn0[tracked & np.isfinite(cn0)]
-        return float(np.median(c)) if len(c) else 40.0
-    return float(config.cn0_threshold_dbhz)
+def _view(a: dict[str, NDArray[Any]], use: Bool) -> SatView:
+    """The satellites ``use`` selects, as a scheme sees them."""
+    return SatView(a["az_deg"][use], a["el_deg"][use], a["cn0_dbhz"][use], a["tracked"][use], a["constellation"][use])
 
 
 def _street_axis(config: MatchConfig, epoch: Epoch | None, cands: CandidateSet, origin_en: tuple[float, float]) -> float | None:
@@ -257,9 +247,9 @@ def score_epoch(
             return fail("no initial fix: shadow matching needs a conventional position to search around")
         origin = (epoch.fix.lat_deg, epoch.fix.lon_deg)
     lat0, lon0 = float(origin[0]), float(origin[1])
+    scorer = cfg.scorer
     use = usable_satellites(a["el_deg"], cfg.elevation_mask_deg)
-    if cfg.scheme in ("prob", "gn") and cfg.p_untracked is None:
-        use &= a["tracked"] & np.isfinite(a["cn0_dbhz"])
+    use &= scorer.uses_satellite(_view(a, np.ones(len(use), dtype=bool)), cfg)
     n_sat = int(use.sum())
     a["use"] = use
     if n_sat < cfg.min_satellites:
@@ -295,41 +285,30 @@ def score_epoch(
     nc = cands.n_covered
     if nc < len(cands):
         cands.h_m[nc:] = uncovered_height_m(cfg, epoch, cands)
-    az, el, cn0, tr = a["az_deg"][use], a["el_deg"][use], a["cn0_dbhz"][use], a["tracked"][use]
-    const = a["constellation"][use]
-    a_red, a_full = cands.masks(az, el)
+    sats = _view(a, use)
+    a_red, a_full = cands.masks(sats.az_deg, sats.el_deg)
     shares = _state_shares(a_red, a_full, nc) if nc < len(cands) else None
-    thr: float | None = None
     rd = ranging_data(cfg, a, use)
     a["ranging"] = np.zeros(len(use), dtype=bool)
     if rd is not None:
         a["ranging"][np.flatnonzero(use)[rd.index]] = True
-    p_rd: F64 | None = None
-    if cfg.is_probabilistic:
-        model = cfg.cn0_model or default_cn0_model()
-        table, _ = prob_table(
-            cn0, tr, model, p_max=cfg.p_max, p_min=cfg.p_min, p_diffracted=cfg.p_diffracted,
-            p_untracked=cfg.p_untracked, el_deg=el, constellation=const, weight=cfg.shadow_weight,
-        )
-        if rd is not None:
-            table[rd.index] = 0.0  # these satellites enter through the joint ranging term below
-            p, _ = los_probability(cn0, tr, model, p_untracked=cfg.p_untracked, el_deg=el, constellation=const)
-            p_rd = temper(p, cfg.shadow_weight)[rd.index]
-        score = score_from_masks(table, a_red, a_full)
-        if shares is not None:  # the mixture of the area's predictions
-            score[nc:] = float(np.sum(np.log(np.sum(shares * np.exp(table), axis=1))))
-    else:
-        m = scheme_matrix(cfg.scheme, cfg.score_matrix)
-        thr = _threshold(cfg, cn0, tr) if m.shape[0] == 3 else None
-        oc = observation_classes(tr, cn0, m.shape[0], thr if thr is not None else 40.0)
+    st = scorer.table(sats, cfg)
+    table = st.table
+    thr = st.threshold_dbhz
+    if st.obs_class is not None:
         full_oc = np.full(len(use), -1, dtype=np.int64)
-        full_oc[use] = oc
+        full_oc[use] = st.obs_class
         a["obs_class"] = full_oc
-        table = table_from_matrix(m, oc)
-        score = score_from_masks(table, a_red, a_full)
-        if shares is not None:  # the expected score under the area's predictions
-            score[nc:] = float(np.sum(shares * table))
-    loglik = score.copy() if cfg.is_probabilistic else cfg.score_temperature * score
+    p_rd: F64 | None = None
+    if scorer.probabilistic and rd is not None:
+        table = table.copy()
+        table[rd.index] = 0.0  # these satellites enter through the joint ranging term below
+        p_rd = st.p_los[rd.index] if st.p_los is not None else None
+    score = score_from_masks(table, a_red, a_full)
+    if shares is not None:  # uncovered cells: the area's predictions, mixed (log-likelihoods) or expected (scores)
+        score[nc:] = (float(np.sum(np.log(np.sum(shares * np.exp(table), axis=1)))) if scorer.probabilistic
+                      else float(np.sum(shares * table)))
+    loglik = score.copy() if scorer.probabilistic else cfg.score_temperature * score
     if rd is not None:
         loglik[:nc] += _ranging_loglik(cfg, rd, cands, a_red, a_full, lat0, lon0, p_rd)
         if shares is not None:

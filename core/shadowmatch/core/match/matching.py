@@ -32,10 +32,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from shadowmatch.core.errors import InputError, MatchError
-from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.match.calibration import calibrate
 from shadowmatch.core.match.datum import with_height_offset
-from shadowmatch.core.match.estimates import Estimate, estimate_position
+from shadowmatch.core.match.estimates import estimate_position
 from shadowmatch.core.match.filters import run_filter
 from shadowmatch.core.match.fix import Fix
 from shadowmatch.core.match.fixes import (
@@ -45,7 +44,6 @@ from shadowmatch.core.match.fixes import (
     outside_coverage,
     uncovered_share,
 )
-from shadowmatch.core.match.gaussnewton import gauss_newton_refine
 from shadowmatch.core.match.likelihood import EpochScores, score_epoch
 from shadowmatch.core.match.options import MatchConfig
 from shadowmatch.core.obs.observations import Epoch
@@ -78,19 +76,7 @@ def match_scored(es: EpochScores, config: MatchConfig) -> Fix:
     estimator = "weighted" if (ranged and config.estimator == "auto") else config.resolved_estimator()
     share = uncovered_share(es, lp)
     est = estimate_position(es.cands, ranking, lp, estimator, top_tolerance=config.top_tolerance)
-    if config.scheme == "gn":
-        if config.gn_start == "initial":
-            start = (0.0, 0.0)
-            if es.epoch.fix is not None:
-                e0, n0, _ = geodetic_to_enu(
-                    es.epoch.fix.lat_deg, es.epoch.fix.lon_deg, 0.0, es.origin_lat_deg, es.origin_lon_deg, 0.0
-                )
-                start = (float(e0), float(n0))
-        else:
-            start = (est.east_m, est.north_m)
-        e, n, cov, _ = gauss_newton_refine(es, config, start)
-        j = es.cands.nearest(e, n)
-        est = Estimate(e, n, float(es.cands.h_m[j]), cov, 1, j, float(es.score[j]))
+    est = config.scorer.refine(es, est, config)
     return fix_from_estimate(es, est, config, outside_share=share)
 
 

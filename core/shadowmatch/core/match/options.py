@@ -12,6 +12,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from shadowmatch.core.errors import InputError
+from shadowmatch.core.match.schemes import SCHEMES, Scorer, scorer_for
 from shadowmatch.core.match.scoring import CN0Model, scheme_matrix
 
 __all__ = [
@@ -25,7 +26,8 @@ __all__ = [
     "SearchOptions",
 ]
 
-Scheme = Literal["ss22", "ss23", "ss32", "ss33", "prob", "gn"]
+Scheme = str
+"""A scoring scheme's name: a key of :data:`shadowmatch.core.match.schemes.SCHEMES`."""
 
 _STRICT = ConfigDict(extra="forbid", validate_assignment=True)
 
@@ -121,6 +123,14 @@ class ScoringOptions(BaseModel):
         "σ per axis added to every fix's covariance [m]: the errors the likelihood does not see (biased "
         "line-of-sight ranges, model errors), so that the 95 % radius holds the truth 95 % of the time"))
 
+    @field_validator("scheme", mode="before")
+    @classmethod
+    def _scheme(cls, v: object) -> object:
+        name = v.lower() if isinstance(v, str) else v  # 'SS33' as in the paper, 'ss33' as registered
+        if name not in SCHEMES:
+            raise ValueError(f"unknown scoring scheme {v!r}; valid: {', '.join(SCHEMES)}")
+        return name
+
     @field_validator("cn0_threshold_dbhz")
     @classmethod
     def _thr(cls, v: float | str) -> float | str:
@@ -130,11 +140,10 @@ class ScoringOptions(BaseModel):
 
     @model_validator(mode="after")
     def _check_scoring(self) -> ScoringOptions:
+        SCHEMES[self.scheme].check(self)  # type: ignore[arg-type]
         if self.score_matrix is not None:
-            if self.scheme in ("prob", "gn"):
-                raise ValueError("score_matrix applies to the discrete schemes, not to 'prob' or 'gn'")
             try:
-                scheme_matrix(None, self.score_matrix)
+                scheme_matrix(self.score_matrix)
             except InputError as exc:
                 raise ValueError(str(exc)) from None
         if self.p_min >= self.p_max:
@@ -142,8 +151,13 @@ class ScoringOptions(BaseModel):
         return self
 
     @property
+    def scorer(self) -> Scorer:
+        """The scheme's :class:`~shadowmatch.core.match.schemes.Scorer` (an own matrix: a discrete 'custom')."""
+        return scorer_for(self.scheme, self.score_matrix)
+
+    @property
     def is_probabilistic(self) -> bool:
-        return self.scheme in ("prob", "gn")
+        return SCHEMES[self.scheme].probabilistic
 
     def resolved_estimator(self) -> Literal["top_mean", "weighted", "max"]:
         if self.estimator != "auto":

@@ -9,6 +9,9 @@ satellite is predicted invisible, diffracted or visible (columns 0, 1, 2). A can
 
 two matrix-vector products, which is what makes scoring 5,000 candidates × 40 satellites cheap.
 
+The schemes themselves are registered in :mod:`shadowmatch.core.match.schemes`; this module holds the arithmetic
+they share.
+
 **Discrete schemes** (Wang, Groves & Ziebart 2013, Figures 8–11; tabulated in docs/matching.md). Rows: the observation
 class (not tracked / tracked, or not tracked / weak / strong, split at ``cn0_threshold_dbhz``),
 columns: the prediction (invisible, diffracted, visible). SS22 and SS32 have no diffracted
@@ -28,7 +31,6 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import resources
 from typing import Any, Literal
@@ -41,9 +43,7 @@ from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import InputError
 
 __all__ = [
-    "SCHEMES",
     "CN0Model",
-    "ScoreScheme",
     "default_cn0_model",
     "fit_cn0_model",
     "los_probability",
@@ -57,35 +57,6 @@ __all__ = [
 
 
 
-@dataclass(frozen=True)
-class ScoreScheme:
-    """A discrete scoring scheme: ``matrix`` (n_obs_classes, 3) rows not tracked [/ weak] / strong
-    (or tracked), columns invisible / diffracted / visible; ``uses_diffraction`` whether the
-    diffracted column differs from the invisible one."""
-
-    name: str
-    matrix: tuple[tuple[float, float, float], ...]
-    uses_diffraction: bool
-
-    @property
-    def n_obs_classes(self) -> int:
-        return len(self.matrix)
-
-    def array(self) -> F64:
-        return np.asarray(self.matrix, dtype=np.float64)
-
-
-SCHEMES: dict[str, ScoreScheme] = {
-    # rows: not tracked, tracked
-    "ss22": ScoreScheme("ss22", ((1.0, 1.0, 0.0), (0.0, 0.0, 1.0)), False),
-    "ss23": ScoreScheme("ss23", ((1.0, 0.5, 0.0), (0.0, 0.5, 1.0)), True),
-    # rows: not tracked, weak, strong
-    "ss32": ScoreScheme("ss32", ((1.0, 1.0, 0.0), (0.5, 0.5, 0.5), (0.0, 0.0, 1.0)), False),
-    "ss33": ScoreScheme("ss33", ((1.0, 1.0, -1.0), (0.0, 2.0, 0.0), (-1.0, 1.0, 1.0)), True),
-}
-"""The four schemes of the 2013 paper (its Figures 8–11), as docs/matching.md tabulates them."""
-
-
 MAX_SCORE = 1e6
 """Largest magnitude of a score-matrix entry: a candidate's score sums one entry per satellite, and the
 sum must stay finite (and exact enough to compare) for any number of satellites."""
@@ -94,29 +65,26 @@ MAX_CN0_COEFFICIENT = 1e6
 so P(LOS) is never ∞ − ∞ = NaN."""
 
 
-def scheme_matrix(name: str | None, matrix: list[list[float]] | F64 | None = None) -> F64:
-    """The (n_obs_classes, 3) matrix of a named scheme, or a user's own matrix.
+def scheme_matrix(matrix: list[list[float]] | F64) -> F64:
+    """A user's own score matrix as (n_obs_classes, 3) (the named schemes are in
+    :mod:`shadowmatch.core.match.schemes`).
 
     A user matrix has 2 rows (not tracked, tracked) or 3 rows (not tracked, weak, strong) and 2
     columns (invisible, visible: the diffracted column then repeats the invisible one) or 3 columns
     (invisible, diffracted, visible). Values must be finite.
     """
-    if matrix is not None:
-        m = np.asarray(matrix, dtype=np.float64)
-        if m.ndim != 2 or m.shape[0] not in (2, 3) or m.shape[1] not in (2, 3):
-            raise InputError(
-                f"a score matrix must have 2 or 3 rows (observation: not tracked[/weak]/strong) and 2 or 3 "
-                f"columns (prediction: invisible[/diffracted]/visible), got shape {m.shape}"
-            )
-        if not np.all(np.isfinite(m)) or np.any(np.abs(m) > MAX_SCORE):
-            # finite but huge entries overflow once summed over the satellites (1e308 + 1e308 = inf)
-            raise InputError(f"a score matrix must hold finite numbers within ±{MAX_SCORE:g}")
-        if m.shape[1] == 2:
-            m = np.stack([m[:, 0], m[:, 0], m[:, 1]], axis=1)
-        return m
-    if name is None or name not in SCHEMES:
-        raise InputError(f"unknown scoring scheme {name!r}; valid: {', '.join(SCHEMES)}")
-    return SCHEMES[name].array()
+    m = np.asarray(matrix, dtype=np.float64)
+    if m.ndim != 2 or m.shape[0] not in (2, 3) or m.shape[1] not in (2, 3):
+        raise InputError(
+            f"a score matrix must have 2 or 3 rows (observation: not tracked[/weak]/strong) and 2 or 3 "
+            f"columns (prediction: invisible[/diffracted]/visible), got shape {m.shape}"
+        )
+    if not np.all(np.isfinite(m)) or np.any(np.abs(m) > MAX_SCORE):
+        # finite but huge entries overflow once summed over the satellites (1e308 + 1e308 = inf)
+        raise InputError(f"a score matrix must hold finite numbers within ±{MAX_SCORE:g}")
+    if m.shape[1] == 2:
+        m = np.stack([m[:, 0], m[:, 0], m[:, 1]], axis=1)
+    return m
 
 
 def observation_classes(tracked: NDArray[np.bool_], cn0_dbhz: F64, n_classes: int, threshold_dbhz: float) -> NDArray[np.int64]:

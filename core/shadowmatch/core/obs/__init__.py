@@ -6,18 +6,29 @@
 
     from shadowmatch.core.obs import read_observations
     epochs = read_observations(["drive.nmea", "phone_gnss_log.txt"])
-"""
 
-from shadowmatch.core.obs.observations import Constellation, Epoch, InitialFix, ReadStats, SatelliteObs
-from shadowmatch.core.obs.obsio import detect_format, read_observations, write_jsonl
+The names below are imported on first use (the package imports none of its modules by itself: a client that
+needs one module does not pay for the others, and no import circle can form through here)."""
 
-__all__ = [
-    "Constellation",
-    "Epoch",
-    "InitialFix",
-    "ReadStats",
-    "SatelliteObs",
-    "detect_format",
-    "read_observations",
-    "write_jsonl",
-]
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from shadowmatch.core.obs.observations import Constellation, Epoch, InitialFix, ReadStats, SatelliteObs
+    from shadowmatch.core.obs.obsio import detect_format, read_observations, write_jsonl
+
+__all__ = ["Constellation", "Epoch", "InitialFix", "ReadStats", "SatelliteObs", "detect_format", "read_observations", "write_jsonl"]
+
+
+def __getattr__(name: str) -> object:
+    """The public names, imported when first asked for."""
+    if name in ("Constellation", "Epoch", "InitialFix", "ReadStats", "SatelliteObs"):
+        from shadowmatch.core.obs import observations
+
+        return getattr(observations, name)
+    if name in ("detect_format", "read_observations", "write_jsonl"):
+        from shadowmatch.core.obs import obsio
+
+        return getattr(obsio, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
