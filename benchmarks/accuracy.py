@@ -163,7 +163,7 @@ def _run(name: str, epochs: list[Epoch], tracks: list[list[int]], eval_idx: list
             except MatchError as exc:
                 note = f"calibration failed: {exc}"
         fixes: list[Fix | None] = [None] * len(epochs)
-        single = cfg.filter == "none"
+        single = cfg.filter.kind == "none"
         for tr in tracks:
             idx = [i for i in tr if i in set(eval_idx)] if single else tr
             for i, f in zip(idx, match_epochs([epochs[i] for i in idx], src, cfg), strict=True):

@@ -13,21 +13,13 @@ from pathlib import Path
 
 import pytest
 
+from shadowmatch.core.parts import DISTRIBUTION_OF, PART_OF
 from tests.conftest import REPO
 
 PARTS = ("core", "client", "server", "worker", "tools")
 """Folders of the distributions, each with its own pyproject.toml."""
 
-PACKAGE_PART = {
-    "shadowmatch.core": "core",
-    "shadowmatch.cli": "core",
-    "shadowmatch.client": "client",
-    "shadowmatch.server": "server",
-    "shadowmatch.worker": "worker",
-    "shadowmatch.gnss": "tools",
-    "shadowmatch.evaluation": "tools",
-    "shadowmatch.tools": "tools",
-}
+PACKAGE_PART = PART_OF
 
 MAY_IMPORT = {
     "core": {"core"},
@@ -130,6 +122,17 @@ def test_imports_point_one_way() -> None:
     assert not bad, "imports against the layout:\n" + "\n".join(sorted(bad))
 
 
+def test_no_private_imports_across_parts() -> None:
+    """A part uses another part's public names only: no module of another part whose dotted name has a
+    component starting with ``_`` (a package's own private modules are its business)."""
+    bad = []
+    for mod, deps in GRAPH.items():
+        for d in deps:
+            if _part_of(d) != _part_of(mod) and any(p.startswith("_") for p in d.split(".")):
+                bad.append(f"{mod} ({_part_of(mod)}) imports {d} ({_part_of(d)})")
+    assert not bad, "private modules imported across parts:\n" + "\n".join(sorted(bad))
+
+
 def test_no_import_circles() -> None:
     """Tarjan's strongly connected components over every import (module level or inside functions): any
     component of more than one module is a circle. A package's ``__init__`` re-exporting its own modules
@@ -218,8 +221,7 @@ def test_one_version_everywhere() -> None:
 
 @pytest.mark.parametrize("part", PARTS)
 def test_part_depends_only_on_what_it_may_import(part: str) -> None:
-    names = {"shadowmatch-core": "core", "shadowmatch-client": "client", "shadowmatch-server": "server",
-             "shadowmatch-worker": "worker", "shadowmatch-tools": "tools"}
+    names = {d: PART_OF[pkg] for pkg, d in DISTRIBUTION_OF.items()}
     deps = {names[_req_name(r)] for r in SUBS[part]["project"].get("dependencies", [])
             if _req_name(r).startswith("shadowmatch")}
     assert deps <= MAY_IMPORT[part] - {part}, f"{part} depends on {deps}"

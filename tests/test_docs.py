@@ -120,7 +120,7 @@ def test_api_error_table_matches_the_server(archive: Path) -> None:
         ("z > 30", one, "GET", "/v1/datasets/street/tiles/31/0/0", {}),
         ("an unknown `config` key", one, "POST", "/v1/match", {"json": {"epoch": _epoch(), "config": {"nope": 1}}}),
         ("a bad `config` value", one, "POST", "/v1/match", {"json": {"epoch": _epoch(), "config": {"radius_m": -1}}}),
-        ("`config.max_tiles` above the tile cache", one, "POST", "/v1/match",
+        ("`config.search.max_tiles` above the tile cache", one, "POST", "/v1/match",
          {"json": {"epoch": _epoch(), "config": {"max_tiles": 10_000}}}),
         ("`start_utc` after `end_utc`", one, "POST", "/v1/match/batch",
          {"json": {"epochs": [_epoch()], "start_utc": "2021-05-20T00:00:00Z", "end_utc": "2021-05-19T00:00:00Z"}}),

@@ -256,7 +256,7 @@ def test_offline_match_never_touches_the_network(live_server, toy: Toy, tmp_path
         from shadowmatch.core.match.matching import MatchConfig
 
         fix = c.match(epochs[0], DATASET, offline=True)
-        assert fix.ok and fix.scheme == MatchConfig().scheme  # the core's default
+        assert fix.ok and fix.scheme == MatchConfig().scoring.scheme  # the core's default
         fixes = c.match(epochs, DATASET, offline=True, scheme="ss22", filter="grid")
         assert len(fixes) == len(epochs) and all(f.ok for f in fixes)
         assert {f.scheme for f in fixes} == {"ss22"} and {f.filter for f in fixes} == {"grid"}

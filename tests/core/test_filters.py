@@ -64,12 +64,12 @@ def test_motion_step_uses_the_measured_velocity() -> None:
     cfg = MatchConfig(motion="drive")
     a = _ep(0, LAT0, LON0, vel=(3.0, 4.0))
     b = _ep(2, LAT0, LON0, vel=(5.0, 4.0))
-    st = step_between(a, b, cfg)
+    st = step_between(a, b, cfg.filter)
     assert (st.east_m, st.north_m) == pytest.approx((8.0, 8.0))
     assert st.sigma_m == pytest.approx(math.hypot(0.6, 0.3))
     assert st.alt is not None and st.alt[3] == pytest.approx(0.1)
-    assert step_between(a, b, MatchConfig(motion="static")).east_m == 0.0
-    none = step_between(_ep(0, LAT0, LON0), _ep(2, LAT0, LON0), cfg)
+    assert step_between(a, b, MatchConfig(motion="static").filter).east_m == 0.0
+    none = step_between(_ep(0, LAT0, LON0), _ep(2, LAT0, LON0), cfg.filter)
     assert none.east_m == 0.0 and none.sigma_m == pytest.approx(16.0)  # random walk at 8 m/s
 
 

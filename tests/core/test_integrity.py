@@ -284,7 +284,7 @@ def test_matching_resolves_the_height_offset_from_the_archive(canyon) -> None:
     msl = _Relabelled(canyon, {**canyon.metadata, "height_datum": "msl"})
     cfg, ho = with_height_offset(MatchConfig(), msl, [ep])
     n = geoid_undulation_m(LAT0, LON0)
-    assert cfg.height_offset_m == pytest.approx(n, abs=0.01) and "EGM96" in ho.source
+    assert cfg.calibration.height_offset_m == pytest.approx(n, abs=0.01) and "EGM96" in ho.source
     assert match_epoch(ep, canyon).h_m == pytest.approx(1.5, abs=0.6)
     assert match_epoch(ep, msl).h_m == pytest.approx(1.5 + n, abs=0.6)
     assert match_epoch(ep, msl, MatchConfig(height_offset_m=10.0)).h_m == pytest.approx(11.5, abs=0.6)

@@ -38,7 +38,7 @@ def test_config_validation() -> None:
         MatchConfig(p_min=0.4, p_max=0.55, p_diffracted=2.0)
     assert MatchConfig(cn0_threshold_dbhz="auto").cn0_threshold_dbhz == "auto"
     assert MatchConfig(scheme="ss33").resolved_estimator() == "top_mean"
-    assert MatchConfig().scheme == "prob" and MatchConfig().p_untracked == 0.1
+    assert MatchConfig().scoring.scheme == "prob" and MatchConfig().scoring.p_untracked == 0.1
     assert MatchConfig(scheme="prob").resolved_estimator() == "weighted"
 
 
@@ -58,7 +58,7 @@ def test_hand_made_epoch_finds_the_right_side(canyon) -> None:
     for scheme in ("ss22", "ss23", "ss32", "ss33", "prob"):
         cfg = MatchConfig(scheme=scheme, elevation_mask_deg=5.0)
         if scheme == "prob":  # with untracked satellites: without them only tracked ones tell the sides apart
-            cfg = cfg.model_copy(update={"p_untracked": 0.1})
+            cfg = cfg.updated(p_untracked=0.1)
         fix = match_epoch(ep, canyon, cfg)
         assert fix.ok
         assert abs(_cross(fix, lat, lon)) < 2.5, scheme

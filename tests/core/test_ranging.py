@@ -127,8 +127,8 @@ def test_ranging_places_the_receiver_on_the_right_footpath(canyon) -> None:
 
 def test_search_radius_follows_the_fix_covariance() -> None:
     cfg = MatchConfig()
-    assert cfg.radius_for(None) == cfg.radius_m
-    assert cfg.radius_for([[25.0, 0.0], [0.0, 4.0]]) == cfg.radius_m  # 3·5 m < 30 m
-    assert cfg.radius_for([[400.0, 0.0], [0.0, 100.0]]) == pytest.approx(60.0)
-    assert cfg.radius_for([[16.0**2, 0.0], [0.0, 1.0]]) == pytest.approx(48.0)
-    assert MatchConfig(search_sigma_k=None).radius_for([[1e4, 0.0], [0.0, 1e4]]) == cfg.radius_m
+    assert cfg.search.radius_for(None) == cfg.search.radius_m
+    assert cfg.search.radius_for([[25.0, 0.0], [0.0, 4.0]]) == cfg.search.radius_m  # 3·5 m < 30 m
+    assert cfg.search.radius_for([[400.0, 0.0], [0.0, 100.0]]) == pytest.approx(60.0)
+    assert cfg.search.radius_for([[16.0**2, 0.0], [0.0, 1.0]]) == pytest.approx(48.0)
+    assert MatchConfig(search_sigma_k=None).search.radius_for([[1e4, 0.0], [0.0, 1e4]]) == cfg.search.radius_m

@@ -63,7 +63,7 @@ def test_user_matrix_and_validation() -> None:
         MatchConfig(scheme="ss99")
     assert MatchConfig(scheme="SS33").scheme == "ss33"
     own = MatchConfig(scheme="ss33", score_matrix=[[2, 0], [0, 3]])
-    assert own.scorer.name == "custom" and own.scheme_label == "custom"
+    assert own.scoring.scorer.name == "custom" and own.scoring.scheme_label == "custom"
     with pytest.raises(ValueError, match="discrete schemes"):
         MatchConfig(scheme="prob", score_matrix=[[2, 0], [0, 3]])
 

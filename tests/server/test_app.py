@@ -218,7 +218,7 @@ def test_match_one_epoch(fine_archive_path: Path) -> None:
     # the same as the core gives, with the core's default scheme
     from shadowmatch.core.match.matching import MatchConfig, match_epoch
 
-    assert fix["scheme"] == MatchConfig().scheme
+    assert fix["scheme"] == MatchConfig().scoring.scheme
     from shadowmatch.core.obs.observations import Epoch
 
     with ArchiveReader(fine_archive_path) as rd:
@@ -283,9 +283,9 @@ def test_config_overrides_validated(app: Any) -> None:
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"radius_m": 0.5, "nope": 1}})
     assert r.status_code == 422
     fields = {d["field"]: d["message"] for d in r.json()["errors"]}
-    assert "≥ 1" in fields["config.radius_m"] and "config.nope" in fields
+    assert "≥ 1" in fields["config.search.radius_m"] and "config.nope" in fields
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"max_tiles": 4096}})
-    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "config.max_tiles"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "config.search.max_tiles"
     assert "≤ 64" in r.json()["errors"][0]["message"]
 
 

@@ -6,7 +6,7 @@ differ). Bounded: at most 30 examples per GET operation and 12 per POST in the f
 schemathesis adds its coverage phase (about 1,000 boundary cases per POST operation): ~30 s in all.
 
 Left out: ``positive_data_acceptance`` — the server enforces limits that are not in the core models'
-schema (at most 200 satellites, ``config.max_tiles`` ≤ the tile cache, a time window in order,
+schema (at most 200 satellites, ``config.search.max_tiles`` ≤ the tile cache, a time window in order,
 one dataset when two are named), so some schema-valid requests are rightly refused with a 4xx.
 """
 

@@ -108,7 +108,7 @@ def test_filter_beats_single_epoch_static(canyon, filt: str) -> None:
     sim = simulate(canyon, [[s] * 20 for s in sites], T0, 5.0, seed=11)
     cfg = MatchConfig(scheme="prob", p_untracked=0.1)
     single = _cross_errors([match_epoch(e, canyon, cfg) for e in sim.epochs], sim.truth)
-    fcfg = cfg.model_copy(update={"filter": filt, "motion": "static"})
+    fcfg = cfg.updated(filter=filt, motion="static")
     filtered = _cross_errors(match_epochs(sim.epochs, canyon, fcfg), sim.truth)
     by_site: dict[int, list[int]] = defaultdict(list)
     for i, t in enumerate(sim.truth):
@@ -131,6 +131,6 @@ def test_filter_beats_single_epoch_moving(canyon, filt: str) -> None:
     sim = simulate(canyon, tracks, T0, 1.0, seed=5, headings_deg=heads, params=SimParams(init_corr_time_s=10.0))
     cfg = MatchConfig(scheme="ss32")
     single = _cross_errors([match_epoch(e, canyon, cfg) for e in sim.epochs], sim.truth)
-    filtered = _cross_errors(match_epochs(sim.epochs, canyon, cfg.model_copy(update={"filter": filt})), sim.truth)
+    filtered = _cross_errors(match_epochs(sim.epochs, canyon, cfg.updated(filter=filt)), sim.truth)
     assert np.sqrt(np.nanmean(filtered**2)) < np.sqrt(np.nanmean(single**2))
     assert np.mean(filtered <= 5.0) >= np.mean(single <= 5.0)

@@ -87,7 +87,7 @@ def test_self_calibration_learns_the_simulated_receiver(canyon: ArchiveReader) -
     assert 0.25 < cal.pr_sigma0_m < 1.0
     assert Calibration.model_validate_json(cal.model_dump_json()) == cal
     cfg = cal.apply(MatchConfig())
-    assert cfg.pr_sigma0_m == cal.pr_sigma0_m and cfg.cn0_model == cal.cn0_model
+    assert cfg.ranging.pr_sigma0_m == cal.pr_sigma0_m and cfg.scoring.cn0_model == cal.cn0_model
 
 
 def test_smoother_beats_single_epochs_on_a_simulated_walk(canyon: ArchiveReader) -> None:

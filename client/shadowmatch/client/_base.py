@@ -43,7 +43,7 @@ from shadowmatch.client._config import (
     base_headers,
     make_timeout,
 )
-from shadowmatch.client._download import RegionDownload, bbox_param, check_bbox, plan_region
+from shadowmatch.client._download import RegionDownload, bbox_param, plan_region
 from shadowmatch.client._messages import (
     check_tile_response,
     dataset_path,
@@ -86,6 +86,7 @@ from shadowmatch.client.errors import (
     NotFoundError,
     ProtocolError,
 )
+from shadowmatch.core.bbox import check_bbox
 from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.core.wire import (
     DATASETS_PATH,

@@ -2,36 +2,21 @@
 
 from __future__ import annotations
 
-import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from shadowmatch.client._cache import BBox, TileCache
-from shadowmatch.client._progress import mb
 from shadowmatch.client.errors import CacheError, ProtocolError
-from shadowmatch.core.errors import InputError
+from shadowmatch.core.bbox import format_bbox
+from shadowmatch.core.sizes import mb
 from shadowmatch.core.tiles.scheme import TileId
 
-__all__ = ["RegionDownload", "RegionPlan", "bbox_param", "check_bbox", "plan_region"]
-
-
-def check_bbox(bbox: Sequence[float]) -> BBox:
-    """(min_lon, min_lat, max_lon, max_lat) [deg] as floats, after checking the order."""
-    try:
-        b = tuple(float(v) for v in bbox)
-    except (TypeError, ValueError):
-        raise InputError(f"bbox must be four numbers (min_lon, min_lat, max_lon, max_lat), got {bbox!r}") from None
-    if len(b) != 4 or not all(math.isfinite(v) for v in b):
-        raise InputError(f"bbox must be four finite numbers (min_lon, min_lat, max_lon, max_lat), got {bbox!r}")
-    if b[0] > b[2] or b[1] > b[3]:
-        raise InputError(f"bbox must have min_lon ≤ max_lon and min_lat ≤ max_lat, got {bbox!r}")
-    return b[0], b[1], b[2], b[3]
+__all__ = ["RegionDownload", "RegionPlan", "bbox_param", "plan_region"]
 
 
 def bbox_param(bbox: BBox) -> dict[str, str]:
     """The manifest's query: ``bbox=min_lon,min_lat,max_lon,max_lat`` (shortest exact decimals)."""
-    return {"bbox": ",".join(repr(v) for v in bbox)}
+    return {"bbox": format_bbox(bbox)}
 
 
 @dataclass(frozen=True)

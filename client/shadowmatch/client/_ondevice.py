@@ -79,7 +79,7 @@ def search_reach_m(cfg: MatchConfig, epoch: Epoch) -> float:
     filter may also read about its own prediction; the tiles it reads beyond this are caught after the run
     (:func:`run_match`)."""
     f = epoch.fix
-    return cfg.reach_m(cfg.radius_for(f.cov_matrix_m2() if f is not None else None)) + 1.0
+    return cfg.search.reach_m(cfg.search.radius_for(f.cov_matrix_m2() if f is not None else None)) + 1.0
 
 
 def tiles_needed(scheme: TileScheme, epochs: Sequence[Epoch], cfg: MatchConfig) -> list[TileId]:

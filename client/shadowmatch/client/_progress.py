@@ -6,6 +6,8 @@ import sys
 import time
 from collections.abc import Callable
 
+from shadowmatch.core.sizes import mb
+
 __all__ = ["Progress", "ProgressCallback", "mb"]
 
 ProgressCallback = Callable[[int, int, int, int], None]
@@ -42,6 +44,3 @@ class Progress:
                     print(file=sys.stderr, flush=True)
 
 
-def mb(n: int) -> str:
-    """Bytes as a short human string (kB below 1 MB)."""
-    return f"{n / 1e6:.1f} MB" if n >= 1e6 else f"{n / 1e3:.1f} kB"

@@ -34,22 +34,14 @@ __all__ = ["COMMAND_GROUP", "build_parser", "main", "report_error", "version_tex
 COMMAND_GROUP = "shadowmatch.commands"
 """Entry-point group of subcommand modules (each with a ``register(subparsers)`` function)."""
 
-_DISTRIBUTION_OF = {
-    "shadowmatch.core": "shadowmatch-core",
-    "shadowmatch.cli": "shadowmatch-core",
-    "shadowmatch.client": "shadowmatch-client",
-    "shadowmatch.server": "shadowmatch-server",
-    "shadowmatch.worker": "shadowmatch-worker",
-    "shadowmatch.gnss": "shadowmatch-tools",
-    "shadowmatch.evaluation": "shadowmatch-tools",
-    "shadowmatch.tools": "shadowmatch-tools",
-}
 
 
 def _missing_module_message(exc: ImportError) -> str:
     """What a subcommand needs that is not installed, and which distribution brings it."""
     name = exc.name or str(exc)
-    dist = next((d for pkg, d in _DISTRIBUTION_OF.items() if name == pkg or name.startswith(pkg + ".")), None)
+    from shadowmatch.core.parts import distribution_of
+
+    dist = distribution_of(name)
     fix = f"pip install {dist}" if dist else f"pip install {name.split('.')[0]}"
     return f"a module it needs is not installed: {name} ({exc}); install it with: {fix}"
 
@@ -77,8 +69,9 @@ def version_text() -> str:
         except PackageNotFoundError:
             continue
     parts = []
-    for pkg in ("shadowmatch.core", "shadowmatch.client", "shadowmatch.server", "shadowmatch.worker",
-                "shadowmatch.tools"):
+    from shadowmatch.core.parts import PART_OF
+
+    for pkg in (p for p, part in PART_OF.items() if p == f"shadowmatch.{part}"):  # one package per part
         try:
             if importlib.util.find_spec(pkg) is not None:
                 parts.append(pkg.rsplit(".", 1)[1])

@@ -74,12 +74,12 @@ def build_config(st: ServerState, config: MatchConfig | None, field: str = "conf
     """
     cfg = config if config is not None else MatchConfig()
     cache = st.settings.cache_tiles
-    if cfg.max_tiles > cache:
+    if cfg.search.max_tiles > cache:
         if "max_tiles" in cfg.model_fields_set:
             raise FieldError.one(
-                f"{field}.max_tiles", f"must be ≤ {cache} on this server (its decoded-tile cache), got {cfg.max_tiles}"
+                f"{field}.max_tiles", f"must be ≤ {cache} on this server (its decoded-tile cache), got {cfg.search.max_tiles}"
             )
-        cfg = cfg.model_copy(update={"max_tiles": cache})
+        cfg = cfg.updated(max_tiles=cache)
     return cfg
 
 

@@ -35,6 +35,7 @@ from typing import IO, Any
 
 from shadowmatch.core.errors import ShadowMatchError
 from shadowmatch.core.match.schemes import SCHEMES as _SCHEME_REGISTRY
+from shadowmatch.core.sizes import mb
 
 _REGISTERED: tuple[str, ...] = tuple(_SCHEME_REGISTRY)
 
@@ -132,11 +133,6 @@ class Steps:
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
-
-
-def mb(n: int) -> str:
-    """Bytes as a short human string (kB below 1 MB)."""
-    return f"{n / 1e6:.1f} MB" if n >= 1e6 else f"{n / 1e3:.1f} kB"
 
 
 def data_dir(explicit: Path | None) -> Path | None:
@@ -308,7 +304,6 @@ def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], err
 
 
 def _build(model: Any, path: Path, name: str, workers: int | None, rebuild: bool, note: list[str]) -> Path:
-    from shadowmatch.client._progress import mb
     from shadowmatch.core.tiles.archive import ArchiveReader
 
     if path.exists() and not rebuild:

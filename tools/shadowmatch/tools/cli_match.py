@@ -136,7 +136,7 @@ def skymask_archive(args: argparse.Namespace, epochs: list[Any], cfg: Any, folde
     if spread > MAX_SPREAD_M:
         raise InputError(f"the initial fixes spread {spread:.0f} m: a horizon mask describes one place (at most "
                          f"{MAX_SPREAD_M:.0f} m); split the recording, or use an archive of a 3D model")
-    search_m = max(float(cfg.radius_m), float(getattr(cfg, "max_radius_m", None) or 0.0))
+    search_m = max(float(cfg.search.radius_m), float(cfg.search.max_radius_m))
     extent_m = max(60.0, spread + search_m + 10.0)
     return archive_from_skymask(table, lat, lon, folder / "skymask.pmtiles", extent_m=extent_m,
                                 name=f"horizon mask {args.skymask.name}")
@@ -185,11 +185,11 @@ def run(args: argparse.Namespace) -> int:
     for f in fixes:
         quality[f.quality] = quality.get(f.quality, 0) + 1
     levels = ", ".join(f"{k} {quality[k]}" for k in ("good", "fair", "poor", "conventional", "none") if k in quality)
-    msg = (f"{len(fixes)} epochs, {n_ok} fixes ({levels}; {cfg.scheme}, filter {cfg.filter}) -> {args.output} "
+    msg = (f"{len(fixes)} epochs, {n_ok} fixes ({levels}; {cfg.scoring.scheme}, filter {cfg.filter.kind}) -> {args.output} "
            f"({out_format})")
     if reasons:
         msg += "; no fix: " + ", ".join(f"{k} ({v})" for k, v in reasons.items())  # most frequent first
-    emit(args, {"epochs": len(fixes), "fixes": n_ok, "quality": quality, "scheme": cfg.scheme, "filter": cfg.filter,
+    emit(args, {"epochs": len(fixes), "fixes": n_ok, "quality": quality, "scheme": cfg.scoring.scheme, "filter": cfg.filter.kind,
                 "output": args.output, "format": out_format, "jsonl": args.jsonl, "no_fix": reasons,
                 "reader": stats.summary()},
          msg, stdout_is_data=to_stdout)

@@ -8,11 +8,12 @@ from dataclasses import dataclass
 
 from shadowmatch.client._cache._store import TileStore
 from shadowmatch.client.errors import CacheError
+from shadowmatch.core.bbox import BBox
 from shadowmatch.core.tiles.scheme import TileId
 
 __all__ = ["BBox", "Region", "add_region", "list_regions", "region_name", "tiles_only_in"]
 
-BBox = tuple[float, float, float, float]
+
 """(min_lon, min_lat, max_lon, max_lat) [deg]."""
 
 

@@ -82,9 +82,9 @@ class Calibration(BaseModel):
         """``config`` with the calibrated fields set; the height offset only where ``config`` leaves it
         automatic (None)."""
         update = {k: getattr(self, k) for k in CALIBRATED_FIELDS}
-        if self.height_offset_m is not None and config.height_offset_m is None:
+        if self.height_offset_m is not None and config.calibration.height_offset_m is None:
             update["height_offset_m"] = self.height_offset_m
-        return config.model_copy(update=update)
+        return config.updated(**update)
 
 
 def _fit_logistic(x: F64, y: F64, ridge: float = 1.0, iters: int = 25) -> F64:
@@ -125,9 +125,9 @@ def _conventional_height_offset(sample: Sequence[Epoch], tiles: TileSource, cfg:
         f = ep.fix
         if f is None or f.h_m is None:
             continue
-        c = gather_candidates(tiles, f.lat_deg, f.lon_deg, SearchArea.circle(cfg.radius_m),
-                              diffraction_el_deg=cfg.diffraction_el_deg, diffraction_az_deg=cfg.diffraction_az_deg,
-                              max_tiles=cfg.max_tiles, antenna_height_m=cfg.antenna_height_for(cfg.motion))
+        c = gather_candidates(tiles, f.lat_deg, f.lon_deg, SearchArea.circle(cfg.search.radius_m),
+                              diffraction_el_deg=cfg.scoring.diffraction_el_deg, diffraction_az_deg=cfg.scoring.diffraction_az_deg,
+                              max_tiles=cfg.search.max_tiles, antenna_height_m=cfg.antenna_height_m())
         if len(c):
             d.append(float(f.h_m) - float(np.median(c.h_m)))
     return float(np.clip(np.median(d), -200.0, 200.0)) if len(d) >= MIN_HEIGHT_EPOCHS else None
@@ -143,19 +143,19 @@ def calibrate(
     min_samples: int = 60,
     estimate_height: bool = False,
 ) -> Calibration:
-    """Self-calibrate on ``epochs`` (see the module docstring), from ``config.height_offset_m`` (0 if None)
+    """Self-calibrate on ``epochs`` (see the module docstring), from ``config.calibration.height_offset_m`` (0 if None)
     and, with ``estimate_height``, estimating it too. Raises :class:`MatchError` when the epochs hold too few
     usable satellites near the archive (``min_samples`` tracked satellite-epochs)."""
-    cfg = (config or MatchConfig()).model_copy(update={"filter": "none", "prior": "none"})
-    if cfg.height_offset_m is None:
-        cfg = cfg.model_copy(update={"height_offset_m": 0.0})
-    if cfg.cn0_model is None:
-        cfg = cfg.model_copy(update={"cn0_model": default_cn0_model()})
+    cfg = (config or MatchConfig()).updated(**{"filter": "none", "prior": "none"})
+    if cfg.calibration.height_offset_m is None:
+        cfg = cfg.updated(**{"height_offset_m": 0.0})
+    if cfg.scoring.cn0_model is None:
+        cfg = cfg.updated(**{"cn0_model": default_cn0_model()})
     sample = _sample(epochs, max_epochs)
     if estimate_height:
         start = _conventional_height_offset(sample, tiles, cfg)
         if start is not None:
-            cfg = cfg.model_copy(update={"height_offset_m": start})
+            cfg = cfg.updated(**{"height_offset_m": start})
     consts = sorted({s.constellation.value for e in sample for s in e.satellites if s.tracked})
     history: list[dict[str, Any]] = []
     n_used = 0
@@ -184,24 +184,24 @@ def calibrate(
             cn0, tr, const = a["cn0_dbhz"][use], a["tracked"][use], a["constellation"][use]
             a_red, a_full = es.cands.masks(az, el)
             q = a_full.astype(np.float64) @ w  # (n_sat,) posterior share of candidates predicting LOS
-            soft = q * cfg.p_max + (1.0 - q) * cfg.p_min
+            soft = q * cfg.scoring.p_max + (1.0 - q) * cfg.scoring.p_min
             rd = ranging_data(cfg, a, use)
             if rd is not None:
                 c = es.cands
-                h_off = cfg.height_offset_m or 0.0
+                h_off = cfg.calibration.height_offset_m or 0.0
                 h_ell = c.h_m + h_off
                 h0 = float(np.median(h_ell))
                 v = ranging_residuals(rd, es.origin_lat_deg, es.origin_lon_deg, h0, c.east_m, c.north_m, h_ell - h0)
                 vis = a_full[rd.index].T
                 b, _ = clock_offsets(v, vis, rd.group, rd.sigma_m)
                 d = v - b
-                p, _ = los_probability(cn0, tr, cfg.cn0_model or default_cn0_model(), p_untracked=cfg.p_untracked,
+                p, _ = los_probability(cn0, tr, cfg.scoring.cn0_model or default_cn0_model(), p_untracked=cfg.scoring.p_untracked,
                                        el_deg=el, constellation=const)
                 pc = p[rd.index][None, :]
-                pbb = np.where(vis, cfg.p_max, cfg.p_min)
+                pbb = np.where(vis, cfg.scoring.p_max, cfg.scoring.p_min)
                 sig = rd.sigma_m[None, :]
                 l1 = np.log(pbb * pc) + log_gauss(d, sig)
-                l2 = np.log((1.0 - pbb) * (1.0 - pc)) + log_emg(d, sig, cfg.nlos_delay_m)
+                l2 = np.log((1.0 - pbb) * (1.0 - pc)) + log_emg(d, sig, cfg.ranging.nlos_delay_m)
                 r = 1.0 / (1.0 + np.exp(np.clip(l2 - l1, -50, 50)))  # P(actual LOS | residual) (n, m)
                 soft[rd.index] = w @ r
                 wr = w[:, None] * r
@@ -251,33 +251,33 @@ def calibrate(
         model = CN0Model(form="logistic", coefficients=[float(a0), float(a1)],
                          el_coef_per_deg=float(np.clip(e_coef, -1.0, 1.0)), constellation_offsets=offsets,
                          p_floor=0.02, cn0_range_dbhz=(float(np.floor(cn0s.min())), float(np.ceil(cn0s.max()))))
-        p_untr = float(np.clip(np.mean(untracked), 0.02, 0.6)) if untracked else (cfg.p_untracked or 0.1)
+        p_untr = float(np.clip(np.mean(untracked), 0.02, 0.6)) if untracked else (cfg.scoring.p_untracked or 0.1)
         def shrink(obs: float, par: float) -> float:
             return obs / max(obs - par, 0.25 * obs) if obs > 0 else 1.0
 
         n_all, d_all = sum(z2_num.values()), sum(z2_den.values())
         scale = math.sqrt(shrink(d_all, sum(dof_par.values())) * n_all / d_all) if d_all > 1.0 else 1.0
-        sig0 = cfg.pr_sigma0_m * scale
-        factors = dict(cfg.pr_sigma_factors)
+        sig0 = cfg.ranging.pr_sigma0_m * scale
+        factors = dict(cfg.ranging.pr_sigma_factors)
         for c_k in z2_num:
             if z2_den[c_k] > 5.0:  # enough satellite-epochs of that constellation
                 s_k = shrink(z2_den[c_k], dof_par.get(c_k, 0.0))
                 f_k = factors.get(c_k, 1.0) * math.sqrt(s_k * z2_num[c_k] / z2_den[c_k]) / scale
                 factors[c_k] = float(np.clip(f_k, 0.5, 20.0))
-        lam = d_num / d_den if d_den > 1.0 else cfg.nlos_delay_m
+        lam = d_num / d_den if d_den > 1.0 else cfg.ranging.nlos_delay_m
         sig0 = float(np.clip(sig0, 0.1, 20.0))
         lam = float(np.clip(lam, 2.0, 300.0))
-        h_new = cfg.height_offset_m or 0.0
+        h_new = cfg.calibration.height_offset_m or 0.0
         if estimate_height and h_den > 0.0 and n_height >= MIN_HEIGHT_EPOCHS:
             h_new = float(np.clip(h_new - float(np.clip(h_num / h_den, -MAX_HEIGHT_STEP_M, MAX_HEIGHT_STEP_M)),
                                   -200.0, 200.0))
-        cfg = cfg.model_copy(update={"cn0_model": model, "p_untracked": p_untr, "pr_sigma0_m": sig0,
+        cfg = cfg.updated(**{"cn0_model": model, "p_untracked": p_untr, "pr_sigma0_m": sig0,
                                      "pr_sigma_factors": factors, "nlos_delay_m": lam, "height_offset_m": h_new})
         history.append({"cn0_at_p50_dbhz": round(model.threshold_dbhz(), 2), "p_untracked": round(p_untr, 4),
                         "pr_sigma0_m": round(sig0, 3), "nlos_delay_m": round(lam, 2),
                         "pr_sigma_factors": {k: round(v, 2) for k, v in factors.items()},
                         "height_offset_m": round(h_new, 2)})
-    assert cfg.cn0_model is not None and cfg.p_untracked is not None
+    assert cfg.scoring.cn0_model is not None and cfg.scoring.p_untracked is not None
     prov = {
         "method": "EM over the 3D model's visibility predictions about the conventional fixes (no truth)",
         "n_epochs": n_used,
@@ -285,7 +285,7 @@ def calibrate(
         "iterations": history,
         "fit_date": datetime.now(UTC).date().isoformat(),
     }
-    cfg.cn0_model.provenance = {**prov, "cn0_at_p50_dbhz": round(cfg.cn0_model.threshold_dbhz(), 2)}
-    return Calibration(cn0_model=cfg.cn0_model, p_untracked=cfg.p_untracked, pr_sigma0_m=cfg.pr_sigma0_m,
-                       pr_sigma_factors=cfg.pr_sigma_factors, nlos_delay_m=cfg.nlos_delay_m,
-                       height_offset_m=cfg.height_offset_m if estimate_height else None, provenance=prov)
+    cfg.scoring.cn0_model.provenance = {**prov, "cn0_at_p50_dbhz": round(cfg.scoring.cn0_model.threshold_dbhz(), 2)}
+    return Calibration(cn0_model=cfg.scoring.cn0_model, p_untracked=cfg.scoring.p_untracked, pr_sigma0_m=cfg.ranging.pr_sigma0_m,
+                       pr_sigma_factors=cfg.ranging.pr_sigma_factors, nlos_delay_m=cfg.ranging.nlos_delay_m,
+                       height_offset_m=cfg.calibration.height_offset_m if estimate_height else None, provenance=prov)

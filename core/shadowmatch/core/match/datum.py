@@ -83,7 +83,7 @@ def with_height_offset(config: MatchConfig, tiles: object, epochs: list[Epoch]) 
             lon, lat = 0.5 * (float(b[0]) + float(b[2])), 0.5 * (float(b[1]) + float(b[3]))
         else:
             lat = lon = 0.0
-    ho = height_offset_prior(meta, float(lat), float(lon), config.height_offset_m)
-    if config.height_offset_m is not None:
+    ho = height_offset_prior(meta, float(lat), float(lon), config.calibration.height_offset_m)
+    if config.calibration.height_offset_m is not None:
         return config, ho
-    return config.model_copy(update={"height_offset_m": ho.offset_m}), ho
+    return config.updated(**{"height_offset_m": ho.offset_m}), ho

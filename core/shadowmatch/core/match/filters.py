@@ -106,7 +106,7 @@ def _score(epoch: Epoch, tiles: TileSource, cfg: MatchConfig,
         es = score_epoch(epoch, tiles, cfg)
     else:
         es = score_epoch(epoch, tiles, cfg, also=predicted, thin_step=2 if predicted[2] < 30.0 else 1)
-    if es.ok and cfg.filter_use_initial and cfg.prior != "initial" and epoch.fix is not None:
+    if es.ok and cfg.filter.use_initial and cfg.prior.mode != "initial" and epoch.fix is not None:
         es.loglik = es.loglik + prior_loglik(cfg, epoch, es.cands, es.street_azimuth_deg)
     return es
 
@@ -179,7 +179,7 @@ class GridFilter:
             return None
         t1 = self.since_update_s + max(dt, 0.0)
         t0 = self.since_update_s
-        bias = VELOCITY_BIAS_SIGMA_MPS * math.sqrt(max(t1 * t1 - t0 * t0, 0.0)) if self.cfg.motion != "static" else 0.0
+        bias = VELOCITY_BIAS_SIGMA_MPS * math.sqrt(max(t1 * t1 - t0 * t0, 0.0)) if self.cfg.filter.motion != "static" else 0.0
         sp = self.spacing_m
         sig = math.hypot(step.sigma_m, bias)
         alt = None if step.alt is None else (
@@ -198,7 +198,7 @@ class GridFilter:
         py, px = float(wy @ ys), float(wx @ xs)
         sd = math.sqrt(max(float(wy @ (ys - py) ** 2), float(wx @ (xs - px) ** 2))) * self.spacing_m
         lon, lat = self.tiles.scheme.pixel_to_lonlat(px, py)
-        return float(lat), float(lon), min(self.cfg.max_radius_m, max(10.0, 3.0 * sd + 5.0))
+        return float(lat), float(lon), min(self.cfg.search.max_radius_m, max(10.0, 3.0 * sd + 5.0))
 
     def _prior_parts(self, pred: GridDensity | None, es: EpochScores) -> tuple[F64, F64]:
         """log prior masses at the candidates of the two hypotheses, already weighted: the predicted state
@@ -206,7 +206,7 @@ class GridFilter:
         la = es.cands.area_log
         if pred is None:
             return np.asarray(la - _logsumexp(la), dtype=np.float64), np.full(len(la), -np.inf)
-        eps = self.cfg.filter_outlier_prob
+        eps = self.cfg.filter.outlier_prob
         lp = pred.at(es.cands.gx, es.cands.gy) - _logsumexp(pred.lp[np.isfinite(pred.lp)]) + la
         return math.log1p(-eps) + lp, math.log(eps) + evidence_prior(es)
 
@@ -219,7 +219,7 @@ class GridFilter:
         """Predict to ``epoch`` by ``step`` (``dt`` [s] after the previous epoch), score it, update with its
         log-likelihood times ``weight``; None when the epoch has no candidates (the state is then only the
         prediction)."""
-        if self.cfg.height_offset_m is None:  # real time: the datum's prior (a batch resolved it already)
+        if self.cfg.calibration.height_offset_m is None:  # real time: the datum's prior (a batch resolved it already)
             self.cfg, _ = with_height_offset(self.cfg, self.tiles, [epoch])
         pred = self._moved(step, dt) if step is not None else self.density
         circle = self._predicted_circle(pred) if pred is not None else None
@@ -246,13 +246,13 @@ class GridFilter:
     def step_for(self, epoch: Epoch) -> Step | None:
         if self.prev is None:
             return None
-        return step_between(self.prev, epoch, self.cfg, self.track.v if self.cfg.motion != "static" else None)
+        return step_between(self.prev, epoch, self.cfg.filter, self.track.v if self.cfg.filter.motion != "static" else None)
 
     # --- real time ----------------------------------------------------------------------------------
     def step(self, epoch: Epoch) -> Fix:
         """Filter one more epoch and return its fix."""
         gap = None if self.prev is None else abs(dt_s(self.prev, epoch))
-        up = self._advance(epoch, self.step_for(epoch), self.cfg.epoch_weight(gap), gap or 0.0)
+        up = self._advance(epoch, self.step_for(epoch), self.cfg.filter.epoch_weight(gap), gap or 0.0)
         if up is None:
             return _no_evidence(self.last_scores, self.cfg, self.name)
         fix = _posterior_fix(up.es, up.posterior, self.cfg, self.name)
@@ -319,7 +319,7 @@ def _backward(kept: list[_Kept], emit: int, cfg: MatchConfig, tiles: TileSource)
             pred = bwd.density
         else:
             dt = abs(dt_s(e, nxt))
-            pred = bwd._moved(step_between(e, nxt, cfg, r.track_v if cfg.motion != "static" else None).reversed(), dt)
+            pred = bwd._moved(step_between(e, nxt, cfg.filter, r.track_v if cfg.filter.motion != "static" else None).reversed(), dt)
         nxt = e
         if r.es is None or r.forward is None:
             bwd.density = pred
@@ -360,7 +360,7 @@ def smooth(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig) -> l
     kept: list[_Kept] = []
     out: list[Fix] = []
     for k, e in enumerate(eps):
-        w = config.epoch_weight(near[k])
+        w = config.filter.epoch_weight(near[k])
         up = fwd._advance(e, fwd.step_for(e), w, gaps[k - 1] if k else 0.0)
         if up is None:
             kept.append(_Kept(e, w, fwd.track.v.copy(), None, None, _no_evidence(fwd.last_scores, config, "smoother")))
@@ -384,7 +384,7 @@ class ParticleFilter:
     def __init__(self, tiles: TileSource, config: MatchConfig) -> None:
         self.tiles = tiles
         self.cfg = config
-        self.rng = np.random.default_rng(config.seed)
+        self.rng = np.random.default_rng(config.filter.seed)
         self.track = TrackVelocity()
         self.frame: tuple[float, float] | None = None  # (lat0, lon0) of the particle frame
         self.xy: F64 | None = None  # (N, 2) east/north [m] in the frame
@@ -433,7 +433,7 @@ class ParticleFilter:
         assert self.xy is not None
         n = len(self.xy)
         t0, t1 = self.since_update_s, self.since_update_s + max(dt, 0.0)
-        bias = VELOCITY_BIAS_SIGMA_MPS * math.sqrt(max(t1 * t1 - t0 * t0, 0.0)) if self.cfg.motion != "static" else 0.0
+        bias = VELOCITY_BIAS_SIGMA_MPS * math.sqrt(max(t1 * t1 - t0 * t0, 0.0)) if self.cfg.filter.motion != "static" else 0.0
         mean = np.tile([step.east_m, step.north_m], (n, 1))
         sig = np.full(n, math.hypot(step.sigma_m, bias))
         if step.alt is not None:
@@ -443,22 +443,22 @@ class ParticleFilter:
         self.xy = self.xy + mean + self.rng.normal(0.0, 1.0, self.xy.shape) * sig[:, None]
 
     def step(self, epoch: Epoch) -> Fix:
-        if self.cfg.height_offset_m is None:  # real time: the datum's prior (a batch resolved it already)
+        if self.cfg.calibration.height_offset_m is None:  # real time: the datum's prior (a batch resolved it already)
             self.cfg, _ = with_height_offset(self.cfg, self.tiles, [epoch])
         cfg = self.cfg
         prev, self.prev = self.prev, epoch
         predicted: tuple[float, float, float] | None = None
-        weight = cfg.epoch_weight(None if prev is None else abs(dt_s(prev, epoch)))
+        weight = cfg.filter.epoch_weight(None if prev is None else abs(dt_s(prev, epoch)))
         if self.xy is not None and self.frame is not None and self.logw is not None and prev is not None:
             dt = abs(dt_s(prev, epoch))
-            self._move(step_between(prev, epoch, cfg, self.track.v if cfg.motion != "static" else None), dt)
+            self._move(step_between(prev, epoch, cfg.filter, self.track.v if cfg.filter.motion != "static" else None), dt)
             self.since_update_s += dt
             w = np.exp(self.logw - self.logw.max())
             w /= w.sum()
             m = w @ self.xy
             sd = math.sqrt(float(np.max(w @ (self.xy - m) ** 2)))
             lat, lon, _ = enu_to_geodetic(m[0], m[1], 0.0, self.frame[0], self.frame[1], 0.0)
-            predicted = (float(lat), float(lon), min(cfg.max_radius_m, max(10.0, 3.0 * sd + 5.0)))
+            predicted = (float(lat), float(lon), min(cfg.search.max_radius_m, max(10.0, 3.0 * sd + 5.0)))
         es = _score(epoch, self.tiles, cfg, predicted)
         if not es.ok:
             return no_evidence_fix(es, cfg, "particle")
@@ -469,13 +469,13 @@ class ParticleFilter:
         oe, on = float(oe_a), float(on_a)
         uniform = es.cands.area_log - _logsumexp(es.cands.area_log)
         if self.xy is None:
-            self.xy = self._draw(es, es.loglik + uniform, oe, on, cfg.n_particles)
-            self.logw = np.zeros(cfg.n_particles)
+            self.xy = self._draw(es, es.loglik + uniform, oe, on, cfg.filter.n_particles)
+            self.logw = np.zeros(cfg.filter.n_particles)
         assert self.logw is not None and self.xy is not None
         # the evidence hypothesis: a share of the particles redrawn from the epoch's likelihood about the
         # conventional fix (the grid filter's mixture prior, by sampling)
         n = len(self.xy)
-        k = self.rng.binomial(n, cfg.filter_outlier_prob)
+        k = self.rng.binomial(n, cfg.filter.outlier_prob)
         if k and predicted is not None:
             idx = self.rng.choice(n, size=k, replace=False)
             self.xy[idx] = self._draw(es, evidence_prior(es) + weight * es.loglik, oe, on, k)
@@ -511,26 +511,26 @@ class ParticleFilter:
 
 
 def run_filter(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig) -> list[Fix]:
-    """Match the epochs (in the given order) with ``config.filter``: 'grid' or 'particle' (causal) or
+    """Match the epochs (in the given order) with ``config.filter.kind``: 'grid' or 'particle' (causal) or
     'smoother' (forward–backward).
 
-    Each track restarts after a gap longer than ``config.filter_reset_gap_s`` or when time runs
+    Each track restarts after a gap longer than ``config.filter.reset_gap_s`` or when time runs
     backwards (a new recording or track in the same input).
     """
     tracks: list[list[Epoch]] = []
     prev: Epoch | None = None
     for e in epochs:
         if prev is None or (prev.gps_millis is not None and e.gps_millis is not None
-                            and not 0.0 <= dt_s(prev, e) <= config.filter_reset_gap_s):
+                            and not 0.0 <= dt_s(prev, e) <= config.filter.reset_gap_s):
             tracks.append([])
         tracks[-1].append(e)
         prev = e
     out: list[Fix] = []
     for track in tracks:
-        if config.filter == "smoother":
+        if config.filter.kind == "smoother":
             out.extend(smooth(track, tiles, config))
             continue
-        f: GridFilter | ParticleFilter = GridFilter(tiles, config) if config.filter == "grid" else ParticleFilter(
+        f: GridFilter | ParticleFilter = GridFilter(tiles, config) if config.filter.kind == "grid" else ParticleFilter(
             tiles, config)
         out.extend(f.step(e) for e in track)
     return out

@@ -84,7 +84,7 @@ def fix_from_estimate(
     ``poor`` and widens its covariance to hold the other estimate. ``outside_share``: the posterior's share on
     uncovered cells; above :data:`PARTLY_OUTSIDE_SHARE` the fix is ``poor``."""
     lat, lon, _ = enu_to_geodetic(est.east_m, est.north_m, 0.0, es.origin_lat_deg, es.origin_lon_deg, 0.0)
-    cov = np.asarray(est.cov_en_m2, dtype=np.float64) + np.eye(2) * config.sigma_floor_m**2
+    cov = np.asarray(est.cov_en_m2, dtype=np.float64) + np.eye(2) * config.uncertainty.sigma_floor_m**2
     tests = list(checks or [])
     spp = initial_fix_check(es, est.east_m, est.north_m, cov)
     if spp is not None:
@@ -104,7 +104,7 @@ def fix_from_estimate(
         ok=True,
         lat_deg=float(lat),
         lon_deg=float(lon),
-        h_m=float(est.h_m + (config.height_offset_m or 0.0)),
+        h_m=float(est.h_m + (config.calibration.height_offset_m or 0.0)),
         cov_en_m2=[[float(cov[0, 0]), float(cov[0, 1])], [float(cov[1, 0]), float(cov[1, 1])]],
         sigma_east_m=math.sqrt(max(cov[0, 0], 0.0)),
         sigma_north_m=math.sqrt(max(cov[1, 1], 0.0)),
@@ -118,7 +118,7 @@ def fix_from_estimate(
         score=est.score,
         quality=_quality(r95, es.n_satellites, len(es.cands), not notes),
         reason="; ".join(notes) or None,
-        scheme=config.scheme_label,
+        scheme=config.scoring.scheme_label,
         filter=filter_name,
         init_lat_deg=fix.lat_deg if fix is not None else None,
         init_lon_deg=fix.lon_deg if fix is not None else None,
@@ -142,7 +142,7 @@ def conventional_fix(epoch: Epoch, reason: str, config: MatchConfig, *, n_satell
         h_m=f.h_m, cov_en_m2=[[float(cov[0, 0]), float(cov[0, 1])], [float(cov[1, 0]), float(cov[1, 1])]],
         sigma_east_m=math.sqrt(max(cov[0, 0], 0.0)), sigma_north_m=math.sqrt(max(cov[1, 1], 0.0)),
         ellipse_semi_major_m=s1, ellipse_semi_minor_m=s2, ellipse_azimuth_deg=az, radius95_m=radius95_m(cov),
-        n_satellites=n_satellites, quality="conventional", scheme=config.scheme_label, filter=filter_name,
+        n_satellites=n_satellites, quality="conventional", scheme=config.scoring.scheme_label, filter=filter_name,
         init_lat_deg=f.lat_deg, init_lon_deg=f.lon_deg,
     )
 
@@ -156,7 +156,7 @@ def failed_fix(epoch: Epoch, reason: str, config: MatchConfig, *, n_satellites: 
         ok=False,
         reason=reason,
         n_satellites=n_satellites,
-        scheme=config.scheme_label,
+        scheme=config.scoring.scheme_label,
         filter=filter_name,
         init_lat_deg=fix.lat_deg if fix is not None else None,
         init_lon_deg=fix.lon_deg if fix is not None else None,

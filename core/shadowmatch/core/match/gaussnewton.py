@@ -37,11 +37,11 @@ def gauss_newton_refine(es: EpochScores, config: MatchConfig, start_en: tuple[fl
     el = a["el_deg"][use]
     cn0 = a["cn0_dbhz"][use]
     tr = a["tracked"][use]
-    model = config.cn0_model or default_cn0_model()
-    p = np.where(tr & np.isfinite(cn0), model.p_los(np.nan_to_num(cn0, nan=0.0)), config.p_untracked or 0.5)
-    tau = 0.5 * (config.p_max - config.p_min)
-    mid = 0.5 * (config.p_max + config.p_min)
-    alpha = config.gn_alpha_per_deg
+    model = config.scoring.cn0_model or default_cn0_model()
+    p = np.where(tr & np.isfinite(cn0), model.p_los(np.nan_to_num(cn0, nan=0.0)), config.scoring.p_untracked or 0.5)
+    tau = 0.5 * (config.scoring.p_max - config.scoring.p_min)
+    mid = 0.5 * (config.scoring.p_max + config.scoring.p_min)
+    alpha = config.scoring.gn_alpha_per_deg
     u = np.stack([np.sin(np.radians(az)), np.cos(np.radians(az))], axis=1)  # (n_sat, 2)
     bins = azimuth_bins(az, cands.n_az)
     x = np.array(start_en, dtype=np.float64)
@@ -65,7 +65,7 @@ def gauss_newton_refine(es: EpochScores, config: MatchConfig, start_en: tuple[fl
         beta = np.degrees(np.arctan2(h, big_d))
         zarg = alpha * (el - beta)
         th = np.tanh(zarg)
-        pbb = np.where(open_sky, config.p_max, mid + tau * th)
+        pbb = np.where(open_sky, config.scoring.p_max, mid + tau * th)
         plos = pbb * p + (1.0 - pbb) * (1.0 - p)
         f = -np.log(np.maximum(plos, 1e-12))
         # ∂β/∂x = deg · h/(D² + h²) · u   (D decreases when moving towards the satellite's azimuth)
@@ -78,7 +78,7 @@ def gauss_newton_refine(es: EpochScores, config: MatchConfig, start_en: tuple[fl
 
     r, jac = evaluate(x)
     cost = 0.5 * float(r @ r)
-    for it in range(1, config.gn_max_iter + 1):  # noqa: B007
+    for it in range(1, config.scoring.gn_max_iter + 1):  # noqa: B007
         jtj = jac.T @ jac
         g = jac.T @ r
         try:

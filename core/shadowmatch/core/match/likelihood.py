@@ -90,7 +90,7 @@ def _sat_arrays(epoch: Epoch) -> dict[str, NDArray[Any]]:
 def ranging_data(config: MatchConfig, a: dict[str, NDArray[Any]], use: Bool) -> RangingData | None:
     """The scored satellites with corrected pseudoranges (:class:`RangingData`; indices into the scored
     ones), or None when ranging is off or fewer than 4 of them have one."""
-    if config.ranging == "off":
+    if config.ranging.mode == "off":
         return None
     pr = a["pr_m"][use]
     ok = np.isfinite(pr) & a["tracked"][use]
@@ -99,9 +99,9 @@ def ranging_data(config: MatchConfig, a: dict[str, NDArray[Any]], use: Bool) -> 
     idx = np.flatnonzero(ok)
     const = a["constellation"][use][idx]
     group = np.array([CLOCK_GROUP.get(str(c), 5) for c in const], dtype=np.int64)
-    sigma = pr_sigma_m(a["el_deg"][use][idx], a["cn0_dbhz"][use][idx], config.pr_sigma0_m, config.pr_cn0_ref_dbhz)
-    if config.pr_sigma_factors:
-        sigma = sigma * np.array([config.pr_sigma_factors.get(str(c), 1.0) for c in const])
+    sigma = pr_sigma_m(a["el_deg"][use][idx], a["cn0_dbhz"][use][idx], config.ranging.pr_sigma0_m, config.ranging.pr_cn0_ref_dbhz)
+    if config.ranging.pr_sigma_factors:
+        sigma = sigma * np.array([config.ranging.pr_sigma_factors.get(str(c), 1.0) for c in const])
     return RangingData(idx, a["sat_ecef_m"][use][idx], pr[idx], group, sigma)
 
 
@@ -111,12 +111,12 @@ def _view(a: dict[str, NDArray[Any]], use: Bool) -> SatView:
 
 
 def _street_axis(config: MatchConfig, epoch: Epoch | None, cands: CandidateSet, origin_en: tuple[float, float]) -> float | None:
-    if config.street_azimuth_deg is not None:
-        return config.street_azimuth_deg % 180.0
+    if config.search.street_azimuth_deg is not None:
+        return config.search.street_azimuth_deg % 180.0
     fix = epoch.fix if epoch is not None else None
-    if fix is not None and fix.cov_en_m2 is not None and config.street_axis in ("auto", "covariance"):
+    if fix is not None and fix.cov_en_m2 is not None and config.search.street_axis in ("auto", "covariance"):
         s1, s2, _ = ellipse_from_cov(np.asarray(fix.cov_en_m2))
-        if config.street_axis == "covariance" or s1 > 1.3 * s2:
+        if config.search.street_axis == "covariance" or s1 > 1.3 * s2:
             return street_axis_from_cov(np.asarray(fix.cov_en_m2))
     if len(cands) == 0:
         return None
@@ -135,7 +135,7 @@ def prior_loglik(config: MatchConfig, epoch: Epoch, cands: CandidateSet, street_
         cov = np.asarray(fix.cov_en_m2, dtype=np.float64)
     else:
         frame = StreetFrame(street_az if street_az is not None else 0.0)
-        cov = frame.covariance(config.prior_along_sigma_m, config.prior_across_sigma_m)
+        cov = frame.covariance(config.prior.along_sigma_m, config.prior.across_sigma_m)
     inv = np.linalg.inv(cov)
     e, n = cands.east_m, cands.north_m
     return np.asarray(-0.5 * (inv[0, 0] * e * e + 2 * inv[0, 1] * e * n + inv[1, 1] * n * n), dtype=np.float64)
@@ -152,7 +152,7 @@ def _ranging_terms(cfg: MatchConfig, rd: RangingData, v: F64, los_clock: Bool, p
     pc = (p_los if p_los is not None else np.full(len(rd), 0.5)).astype(np.float32)[None, :]
     l_los = log_gauss(d, sig)
     l_los += np.log(pbb * pc)
-    l_nlos = log_emg(d, sig, cfg.nlos_delay_m)
+    l_nlos = log_emg(d, sig, cfg.ranging.nlos_delay_m)
     l_nlos += np.log((1.0 - pbb) * (1.0 - pc))
     total = np.logaddexp(l_los, l_nlos, out=l_los).sum(axis=1, dtype=np.float64)
     return np.asarray(total + log_fac, dtype=np.float64)
@@ -161,7 +161,7 @@ def _ranging_terms(cfg: MatchConfig, rd: RangingData, v: F64, los_clock: Bool, p
 def _residuals(cfg: MatchConfig, rd: RangingData, c: CandidateSet, rows: slice, h_model_m: F64, lat0: float,
                lon0: float) -> F64:
     """Ranging residuals (n, m) at candidates ``rows`` of ``c`` with model-datum heights ``h_model_m`` (n,)."""
-    h_ell = h_model_m + (cfg.height_offset_m or 0.0)
+    h_ell = h_model_m + (cfg.calibration.height_offset_m or 0.0)
     h0 = float(np.median(h_ell)) if len(h_ell) else 0.0
     return ranging_residuals(rd, lat0, lon0, h0, c.east_m[rows], c.north_m[rows], h_ell - h0)
 
@@ -183,10 +183,10 @@ def _ranging_loglik(
     v = _residuals(cfg, rd, cands, slice(0, nc), cands.h_m[:nc], lat0, lon0)
     vis = a_full[rd.index, :nc].T  # (n, m) predicted in line of sight
     red = a_red[rd.index, :nc].T
-    pd = cfg.p_min if cfg.p_diffracted is None else cfg.p_diffracted
+    pd = cfg.scoring.p_min if cfg.scoring.p_diffracted is None else cfg.scoring.p_diffracted
     code = vis.astype(np.int8)
     code += red  # 0 blocked, 1 diffracted, 2 visible
-    bb = np.array([cfg.p_min, pd, cfg.p_max], dtype=np.float32)
+    bb = np.array([cfg.scoring.p_min, pd, cfg.scoring.p_max], dtype=np.float32)
     return _ranging_terms(cfg, rd, v, vis, bb[code], p_los)
 
 
@@ -209,8 +209,8 @@ def uncovered_height_m(cfg: MatchConfig, epoch: Epoch, cands: CandidateSet) -> f
     if nc:
         return float(np.median(cands.h_m[:nc]))
     if epoch.fix is not None and epoch.fix.h_m is not None:
-        return float(epoch.fix.h_m) - (cfg.height_offset_m or 0.0)
-    return float(cfg.antenna_height_for(cfg.motion) or 1.5)
+        return float(epoch.fix.h_m) - (cfg.calibration.height_offset_m or 0.0)
+    return float(cfg.antenna_height_m() or 1.5)
 
 
 def score_epoch(
@@ -233,7 +233,7 @@ def score_epoch(
     initial fix); ``thin_step``: outside that second circle (or everywhere, without one) keep only every
     ``thin_step``-th grid cell east and north (a filter's coarse watch over the rest of the search area, where
     it would find a lost track again; the coarse grid of self-calibration); ``uncovered``: also score the cells
-    of tiles the archive does not hold (default: ``config.uncovered_cells``), with the area's average sky.
+    of tiles the archive does not hold (default: ``config.search.uncovered_cells``), with the area's average sky.
     """
     cfg = config or MatchConfig()
     a = _sat_arrays(epoch)
@@ -247,33 +247,33 @@ def score_epoch(
             return fail("no initial fix: shadow matching needs a conventional position to search around")
         origin = (epoch.fix.lat_deg, epoch.fix.lon_deg)
     lat0, lon0 = float(origin[0]), float(origin[1])
-    scorer = cfg.scorer
-    use = usable_satellites(a["el_deg"], cfg.elevation_mask_deg)
+    scorer = cfg.scoring.scorer
+    use = usable_satellites(a["el_deg"], cfg.scoring.elevation_mask_deg)
     use &= scorer.uses_satellite(_view(a, np.ones(len(use), dtype=bool)), cfg)
     n_sat = int(use.sum())
     a["use"] = use
-    if n_sat < cfg.min_satellites:
+    if n_sat < cfg.scoring.min_satellites:
         return fail(
-            f"{n_sat} usable satellites above the {cfg.elevation_mask_deg:g}° mask, {cfg.min_satellites} needed",
+            f"{n_sat} usable satellites above the {cfg.scoring.elevation_mask_deg:g}° mask, {cfg.scoring.min_satellites} needed",
             lat0, lon0, n_sat,
         )
-    with_uncovered = cfg.uncovered_cells if uncovered is None else uncovered
-    r = float(radius_m if radius_m is not None else cfg.radius_for(epoch.fix.cov_matrix_m2() if epoch.fix else None))
-    along = cfg.along_extent_m(r)
-    extent = cfg.reach_m(r)
+    with_uncovered = cfg.search.uncovered_cells if uncovered is None else uncovered
+    r = float(radius_m if radius_m is not None else cfg.search.radius_for(epoch.fix.cov_matrix_m2() if epoch.fix else None))
+    along = cfg.search.along_extent_m(r)
+    extent = cfg.search.reach_m(r)
     regions = [Region(lat0, lon0, SearchArea.circle(extent), thin_step)]
     if also is not None:
         regions.append(Region(float(also[0]), float(also[1]), SearchArea.circle(float(also[2]))))
     cands = gather_regions(
         tiles, lat0, lon0, regions,
-        diffraction_el_deg=cfg.diffraction_el_deg, diffraction_az_deg=cfg.diffraction_az_deg, max_tiles=cfg.max_tiles,
-        antenna_height_m=cfg.antenna_height_for(cfg.motion), uncovered=with_uncovered,
+        diffraction_el_deg=cfg.scoring.diffraction_el_deg, diffraction_az_deg=cfg.scoring.diffraction_az_deg, max_tiles=cfg.search.max_tiles,
+        antenna_height_m=cfg.antenna_height_m(), uncovered=with_uncovered,
     )
     if cands.n_covered == 0:
         why = "outside the archive's coverage" if len(cands) else "outside the archive's coverage or all indoors"
         return fail(f"no candidates in the search area about the initial fix ({why})", lat0, lon0, n_sat)
     street_az = _street_axis(cfg, epoch, cands.covered_only(), (0.0, 0.0))
-    if cfg.search == "street":
+    if cfg.search.shape == "street":
         area = SearchArea(r, along, street_az if street_az is not None else 0.0)
         keep = area.contains(cands.east_m, cands.north_m)
         if also is not None:
@@ -308,16 +308,16 @@ def score_epoch(
     if shares is not None:  # uncovered cells: the area's predictions, mixed (log-likelihoods) or expected (scores)
         score[nc:] = (float(np.sum(np.log(np.sum(shares * np.exp(table), axis=1)))) if scorer.probabilistic
                       else float(np.sum(shares * table)))
-    loglik = score.copy() if scorer.probabilistic else cfg.score_temperature * score
+    loglik = score.copy() if scorer.probabilistic else cfg.scoring.score_temperature * score
     if rd is not None:
         loglik[:nc] += _ranging_loglik(cfg, rd, cands, a_red, a_full, lat0, lon0, p_rd)
         if shares is not None:
-            pd = cfg.p_min if cfg.p_diffracted is None else cfg.p_diffracted
-            pbb = (shares[rd.index] @ np.array([cfg.p_min, pd, cfg.p_max])).astype(np.float32)[None, :]
+            pd = cfg.scoring.p_min if cfg.scoring.p_diffracted is None else cfg.scoring.p_diffracted
+            pbb = (shares[rd.index] @ np.array([cfg.scoring.p_min, pd, cfg.scoring.p_max])).astype(np.float32)[None, :]
             pc = p_rd if p_rd is not None else np.full(len(rd), 0.5)
             los = np.broadcast_to(pbb * pc >= (1.0 - pbb) * (1.0 - pc), (len(cands) - nc, len(rd)))
             v = _residuals(cfg, rd, cands, slice(nc, None), cands.h_m[nc:], lat0, lon0)
             loglik[nc:] += _ranging_terms(cfg, rd, v, np.ascontiguousarray(los), pbb, p_rd)
-    if cfg.prior == "initial":
+    if cfg.prior.mode == "initial":
         loglik = loglik + prior_loglik(cfg, epoch, cands, street_az)
     return EpochScores(epoch, lat0, lon0, cands, score, loglik, a, n_sat, street_az, thr, search_radius_m=extent)

@@ -72,11 +72,11 @@ def match_scored(es: EpochScores, config: MatchConfig) -> Fix:
     outside = outside_coverage(es, lp)
     if outside is not None:
         return conventional_fix(es.epoch, outside, config, n_satellites=es.n_satellites)
-    ranking = es.loglik if (config.prior == "initial" or ranged) else es.score
-    estimator = "weighted" if (ranged and config.estimator == "auto") else config.resolved_estimator()
+    ranking = es.loglik if (config.prior.mode == "initial" or ranged) else es.score
+    estimator = "weighted" if (ranged and config.scoring.estimator == "auto") else config.scoring.resolved_estimator()
     share = uncovered_share(es, lp)
-    est = estimate_position(es.cands, ranking, lp, estimator, top_tolerance=config.top_tolerance)
-    est = config.scorer.refine(es, est, config)
+    est = estimate_position(es.cands, ranking, lp, estimator, top_tolerance=config.scoring.top_tolerance)
+    est = config.scoring.scorer.refine(es, est, config)
     return fix_from_estimate(es, est, config, outside_share=share)
 
 
@@ -90,7 +90,7 @@ def match_epoch(epoch: Epoch, tiles: TileSource, config: MatchConfig | None = No
 
 
 def match_epochs(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig | None = None) -> list[Fix]:
-    """Match a sequence of epochs (time order); with ``config.filter`` ≠ 'none', filter over time."""
+    """Match a sequence of epochs (time order); with ``config.filter.kind`` ≠ 'none', filter over time."""
     eps = list(epochs)
     for e in eps:
         if not isinstance(e, Epoch):
@@ -98,12 +98,12 @@ def match_epochs(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig
     given = config or MatchConfig()
     cfg, ho = with_height_offset(given, tiles, eps)
     story = f"{ho.offset_m:+.2f} m from {ho.source}"
-    if given.calibrate == "auto" and given.cn0_model is None:
-        cfg, est = _self_calibrated(eps, tiles, cfg, estimate_height=given.height_offset_m is None and ho.estimable)
+    if given.calibration.mode == "auto" and given.scoring.cn0_model is None:
+        cfg, est = _self_calibrated(eps, tiles, cfg, estimate_height=given.calibration.height_offset_m is None and ho.estimable)
         if est is not None:
             story = f"{est:+.2f} m estimated from the data by self-calibration (its prior: {story})"
     log.info("height offset (model heights → ellipsoidal): %s", story)
-    if cfg.filter == "none":
+    if cfg.filter.kind == "none":
         return [match_epoch(e, tiles, cfg) for e in eps]
     return run_filter(eps, tiles, cfg)
 
@@ -127,5 +127,5 @@ def _self_calibrated(epochs: Sequence[Epoch], tiles: TileSource, cfg: MatchConfi
         return cfg, None
     out = cal.apply(cfg)
     if cal.height_offset_m is not None:
-        out = out.model_copy(update={"height_offset_m": cal.height_offset_m})
+        out = out.updated(**{"height_offset_m": cal.height_offset_m})
     return out, cal.height_offset_m

@@ -1,13 +1,19 @@
-"""What steers matching, by concept: the search, the scoring, the initial-fix prior, the Gauss–Newton
-variant and the time filters. :class:`MatchConfig` is their union, the one flat object that the CLI, the
-server's JSON (``config``) and the client SDK pass around. Angles [deg], distances [m], C/N0 [dB-Hz],
-speeds [m/s].
+"""What steers matching, in groups: where candidates are searched (:class:`SearchOptions`), how they are scored
+(:class:`ScoringOptions`), 3D-mapping-aided ranging (:class:`RangingOptions`), the initial-fix prior
+(:class:`PriorOptions`), the time filters (:class:`FilterOptions`), the fixes' uncertainty
+(:class:`UncertaintyOptions`) and self-calibration and the height datum (:class:`CalibrationOptions`).
+:class:`MatchConfig` holds one of each (``config.search.radius_m``, ``config.filter.kind``).
+
+The CLI's flags, the server's JSON ``config`` and the client SDK also take the flat names (``radius_m``,
+``filter``, ``p_untracked``…): :data:`FLAT_NAMES` maps each to its group and field, and ``MatchConfig(filter="grid")``,
+``MatchConfig.model_validate({"radius_m": 20})`` and :meth:`MatchConfig.updated` accept them beside the nested
+form. Angles [deg], distances [m], C/N0 [dB-Hz], speeds [m/s].
 """
 
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
@@ -16,14 +22,16 @@ from shadowmatch.core.match.schemes import SCHEMES, Scorer, scorer_for
 from shadowmatch.core.match.scoring import CN0Model, scheme_matrix
 
 __all__ = [
+    "FLAT_NAMES",
+    "CalibrationOptions",
     "FilterOptions",
-    "GaussNewtonOptions",
     "MatchConfig",
     "PriorOptions",
     "RangingOptions",
     "Scheme",
     "ScoringOptions",
     "SearchOptions",
+    "UncertaintyOptions",
 ]
 
 Scheme = str
@@ -33,17 +41,18 @@ _STRICT = ConfigDict(extra="forbid", validate_assignment=True)
 
 
 class SearchOptions(BaseModel):
-    """Where candidates are searched: about the initial fix, a circle or an ellipse across the street."""
+    """Where candidates are searched: about the initial fix, a circle or an ellipse across the street; and the
+    antenna's height above the ground the candidates stand on."""
 
     model_config = _STRICT
 
     radius_m: float = Field(default=30.0, ge=1.0, le=500.0, description=(
-        "search radius (across the street); with search_sigma_k the smallest radius"))
-    search_sigma_k: float | None = Field(default=3.0, ge=0.5, le=10.0, description=(
+        "search radius (across the street); with sigma_k the smallest radius"))
+    sigma_k: float | None = Field(default=3.0, ge=0.5, le=10.0, description=(
         "size the search from the initial fix's covariance: radius = k·σ of its major axis, at least radius_m "
         "and at most max_radius_m (None: always radius_m)"))
     max_radius_m: float = Field(default=60.0, ge=1.0, le=500.0, description="largest search radius from the fix's σ")
-    search: Literal["circle", "street"] = "circle"
+    shape: Literal["circle", "street"] = "circle"
     along_radius_m: float | None = Field(
         default=None, ge=1.0, le=500.0, description="street search: half-length along the street (default radius/3)"
     )
@@ -51,20 +60,18 @@ class SearchOptions(BaseModel):
         default="auto", description="where the street axis comes from ('auto': covariance if anisotropic, else skymask)"
     )
     street_azimuth_deg: float | None = Field(default=None, ge=0.0, lt=360.0, description="a known street axis")
-    height_offset_m: float | None = Field(
-        default=None, ge=-200.0, le=200.0, allow_inf_nan=False, description=(
-            "added to candidate heights (model datum → ellipsoidal) [m]; None: automatic — the archive's "
-            "recorded offset, else the EGM96 geoid for its datum, refined from the data by self-calibration "
-            "(shadowmatch.core.match.datum)"))
     max_tiles: int = Field(default=64, ge=1, le=4096)
     uncovered_cells: bool = Field(default=True, description=(
         "the cells of tiles the archive does not hold are candidates too, with the search area's average sky: "
         "the receiver may be outside the model's coverage, where the fix is the conventional one (False: only "
         "covered cells, so that every fix is a shadow-matching fix, even one forced to the archive's edge)"))
+    antenna_height_m: float | None = Field(default=None, ge=0.0, le=10.0, description=(
+        "antenna height above ground [m]; None: the archive's grid height, or 1.8 m for motion='drive' (a car "
+        "roof); boundaries are re-evaluated at this height from the tiles' edges"))
 
     def radius_for(self, cov_en_m2: object | None) -> float:
         """The search radius [m] for an initial fix with this east/north covariance [m²] (or None)."""
-        if self.search_sigma_k is None or cov_en_m2 is None:
+        if self.sigma_k is None or cov_en_m2 is None:
             return self.radius_m
         import numpy as np
 
@@ -72,7 +79,7 @@ class SearchOptions(BaseModel):
         if c.shape != (2, 2) or not np.all(np.isfinite(c)):
             return self.radius_m
         s_major = float(np.sqrt(max(0.0, np.linalg.eigvalsh(0.5 * (c + c.T))[-1])))
-        return float(min(max(self.radius_m, self.search_sigma_k * s_major), max(self.radius_m, self.max_radius_m)))
+        return float(min(max(self.radius_m, self.sigma_k * s_major), max(self.radius_m, self.max_radius_m)))
 
     def along_extent_m(self, radius_m: float | None = None) -> float:
         """Half-length of a street search along the street [m] (``along_radius_m``, default radius/3)."""
@@ -82,15 +89,16 @@ class SearchOptions(BaseModel):
     def reach_m(self, radius_m: float | None = None) -> float:
         """How far from the search origin candidates can lie [m]: what a client must have cached."""
         r = self.radius_m if radius_m is None else radius_m
-        return max(r, self.along_extent_m(r)) if self.search == "street" else r
+        return max(r, self.along_extent_m(r)) if self.shape == "street" else r
 
 
 class ScoringOptions(BaseModel):
-    """How each candidate is scored against the observation (:mod:`shadowmatch.core.match.scoring`)."""
+    """How each candidate is scored against the observation (:mod:`shadowmatch.core.match.schemes`), including
+    the Gauss–Newton variant's iteration (``scheme='gn'``, Ng et al. 2021)."""
 
     model_config = _STRICT
 
-    scheme: Scheme = Field(default="prob", description="scoring scheme (see shadowmatch.core.match.matching for the default)")
+    scheme: Scheme = Field(default="prob", description="scoring scheme (see shadowmatch.core.match.schemes.SCHEMES)")
     score_matrix: list[list[float]] | None = Field(
         default=None,
         description="own discrete matrix (rows: not tracked[/weak]/strong, cols: invisible[/diffracted]/visible); "
@@ -118,10 +126,13 @@ class ScoringOptions(BaseModel):
         default=0.1, gt=0.0, lt=1.0,
         description="P_C/N0 of untracked satellites (None: leave them out, as Ng et al. did)",
     )
+    shadow_weight: float = Field(default=1.0, ge=0.0, le=10.0, description=(
+        "weight of the C/N0 (shadow-matching) evidence beside the ranging term: its log-odds are scaled by it"))
     min_satellites: int = Field(default=4, ge=1, le=100, description="usable satellites needed for a fix")
-    sigma_floor_m: float = Field(default=1.0, ge=0.0, le=100.0, description=(
-        "σ per axis added to every fix's covariance [m]: the errors the likelihood does not see (biased "
-        "line-of-sight ranges, model errors), so that the 95 % radius holds the truth 95 % of the time"))
+    # the Gauss–Newton variant
+    gn_alpha_per_deg: float = Field(default=0.3, gt=0.0, le=10.0, description="tanh steepness α [1/deg]")
+    gn_max_iter: int = Field(default=20, ge=1, le=200)
+    gn_start: Literal["initial", "candidate"] = Field(default="initial", description="start of the iteration")
 
     @field_validator("scheme", mode="before")
     @classmethod
@@ -140,7 +151,7 @@ class ScoringOptions(BaseModel):
 
     @model_validator(mode="after")
     def _check_scoring(self) -> ScoringOptions:
-        SCHEMES[self.scheme].check(self)  # type: ignore[arg-type]
+        SCHEMES[self.scheme].check(self)
         if self.score_matrix is not None:
             try:
                 scheme_matrix(self.score_matrix)
@@ -171,11 +182,11 @@ class ScoringOptions(BaseModel):
 
 
 class RangingOptions(BaseModel):
-    """3D-mapping-aided ranging (:mod:`shadowmatch.core.match.ranging`) and the receiver's antenna height."""
+    """3D-mapping-aided ranging (:mod:`shadowmatch.core.match.ranging`)."""
 
     model_config = _STRICT
 
-    ranging: Literal["auto", "off"] = Field(
+    mode: Literal["auto", "off"] = Field(
         default="auto", description="'auto': add the pseudorange likelihood wherever corrected pseudoranges exist")
     pr_sigma0_m: float = Field(default=0.5, gt=0.0, le=100.0, description="LOS pseudorange σ at zenith, strong signal")
     pr_cn0_ref_dbhz: float = Field(default=45.0, ge=0.0, le=70.0, description="C/N0 above which σ is not inflated")
@@ -191,17 +202,6 @@ class RangingOptions(BaseModel):
                 raise ValueError(f"pr_sigma_factors: constellation letters G R E C J S I with factors in "
                                  f"[0.1, 100], got {k!r}: {x}")
         return v
-    shadow_weight: float = Field(default=1.0, ge=0.0, le=10.0, description=(
-        "weight of the C/N0 (shadow-matching) evidence beside the ranging term: its log-odds are scaled by it"))
-    antenna_height_m: float | None = Field(default=None, ge=0.0, le=10.0, description=(
-        "antenna height above ground [m]; None: the archive's grid height, or 1.8 m for motion='drive' (a car "
-        "roof); boundaries are re-evaluated at this height from the tiles' edges"))
-
-    def antenna_height_for(self, motion: str) -> float | None:
-        """The antenna height above ground [m] to match at (None: the archive's grid height)."""
-        if self.antenna_height_m is not None:
-            return self.antenna_height_m
-        return 1.8 if motion == "drive" else None
 
 
 class PriorOptions(BaseModel):
@@ -209,21 +209,11 @@ class PriorOptions(BaseModel):
 
     model_config = _STRICT
 
-    prior: Literal["none", "initial"] = Field(
+    mode: Literal["none", "initial"] = Field(
         default="none", description="'initial': multiply by a Gaussian about the initial fix (along-street info)"
     )
-    prior_across_sigma_m: float = Field(default=15.0, gt=0.0, le=1000.0)
-    prior_along_sigma_m: float = Field(default=5.0, gt=0.0, le=1000.0)
-
-
-class GaussNewtonOptions(BaseModel):
-    """The Gauss–Newton variant (``scheme='gn'``, Ng et al. 2021)."""
-
-    model_config = _STRICT
-
-    gn_alpha_per_deg: float = Field(default=0.3, gt=0.0, le=10.0, description="tanh steepness α [1/deg]")
-    gn_max_iter: int = Field(default=20, ge=1, le=200)
-    gn_start: Literal["initial", "candidate"] = Field(default="initial", description="start of the iteration")
+    across_sigma_m: float = Field(default=15.0, gt=0.0, le=1000.0)
+    along_sigma_m: float = Field(default=5.0, gt=0.0, le=1000.0)
 
 
 class FilterOptions(BaseModel):
@@ -231,47 +221,44 @@ class FilterOptions(BaseModel):
 
     model_config = _STRICT
 
-    filter: Literal["none", "grid", "particle", "smoother"] = Field(default="smoother", description=(
+    kind: Literal["none", "grid", "particle", "smoother"] = Field(default="smoother", description=(
         "over several epochs (match_epochs, batch requests): 'smoother' forward–backward grid smoother "
         "(the default), 'grid'/'particle' causal filters (what a real-time receiver can run), 'none' each "
         "epoch alone; a single epoch is always matched alone"))
-    calibrate: Literal["auto", "off"] = Field(default="auto", description=(
-        "'auto': batches of at least 30 epochs with pseudoranges self-calibrate the receiver model first "
-        "(unless cn0_model is given; shadowmatch.core.match.calibration)"))
     motion: Literal["static", "walk", "drive"] = Field(default="walk", description="filter motion model")
     speed_sigma_mps: float | None = Field(
         default=None, ge=0.0, le=100.0, description="random-walk speed σ (default: static 0.05, walk 1.5, drive 8)"
     )
     n_particles: int = Field(default=2000, ge=50, le=100_000)
-    filter_reset_gap_s: float = Field(default=30.0, gt=0.0, le=86400.0, allow_inf_nan=False,
-                                      description="restart the filter after a longer gap")
-    filter_use_initial: bool = Field(
+    reset_gap_s: float = Field(default=30.0, gt=0.0, le=86400.0, allow_inf_nan=False,
+                               description="restart the filter after a longer gap")
+    use_initial: bool = Field(
         default=True,
         description="filters: also update with the initial fix as a Gaussian measurement (its along-street "
-        "information; covariance from the fix, else prior_along/across_sigma_m)",
+        "information; covariance from the fix, else the prior's along/across σ)",
     )
-    filter_outlier_prob: float = Field(default=0.01, gt=0.0, lt=0.5, description=(
+    outlier_prob: float = Field(default=0.01, gt=0.0, lt=0.5, description=(
         "probability per epoch that the receiver is anywhere in the search area rather than where the filter "
         "predicts: how a filter detects and leaves a wrong mode"))
-    filter_error_corr_s: float | None = Field(default=None, ge=0.0, le=3600.0, description=(
+    error_corr_s: float | None = Field(default=None, ge=0.0, le=3600.0, description=(
         "correlation time of the errors of successive epochs [s] (model errors, multipath): in the filters "
         "and the smoother an epoch's log-likelihood counts 1 − exp(−Δt/τ), Δt the interval to its nearest "
         "neighbour (0 s: every epoch counts fully). None: 10 s for the smoother (0.095 at 1 Hz), 5 s for the "
         "causal grid and particle filters, whose memory costs them lag where the smoother has the future"))
+    seed: int = Field(default=0, ge=0, le=2**63 - 1, description="random seed of the particle filter")
 
-    def error_corr_s(self) -> float:
-        """The correlation time τ [s] in use (``filter_error_corr_s``, else the filter's default)."""
-        if self.filter_error_corr_s is not None:
-            return self.filter_error_corr_s
-        return 10.0 if self.filter in ("smoother", "none") else 5.0
+    def error_corr_time_s(self) -> float:
+        """The correlation time τ [s] in use (``error_corr_s``, else the filter's default)."""
+        if self.error_corr_s is not None:
+            return self.error_corr_s
+        return 10.0 if self.kind in ("smoother", "none") else 5.0
 
     def epoch_weight(self, interval_s: float | None) -> float:
         """The weight of an epoch's log-likelihood for an interval [s] to its neighbour (None: alone, 1)."""
-        tau = self.error_corr_s()
+        tau = self.error_corr_time_s()
         if interval_s is None or tau == 0.0:
             return 1.0
         return float(-math.expm1(-max(interval_s, 1e-3) / tau))
-    seed: int = Field(default=0, ge=0, le=2**63 - 1, description="random seed of the particle filter")
 
     def speed_sigma(self) -> float:
         if self.speed_sigma_mps is not None:
@@ -279,9 +266,119 @@ class FilterOptions(BaseModel):
         return {"static": 0.05, "walk": 1.5, "drive": 8.0}[self.motion]
 
 
-class MatchConfig(FilterOptions, GaussNewtonOptions, PriorOptions, RangingOptions, ScoringOptions, SearchOptions):
-    """Everything that steers matching: the union of :class:`SearchOptions`, :class:`ScoringOptions`,
-    :class:`RangingOptions`, :class:`PriorOptions`, :class:`GaussNewtonOptions` and :class:`FilterOptions`
-    (see each for its fields). Angles [deg], distances [m], C/N0 [dB-Hz], speeds [m/s]."""
+class UncertaintyOptions(BaseModel):
+    """What the fixes' covariances hold beyond the likelihood's own spread."""
 
     model_config = _STRICT
+
+    sigma_floor_m: float = Field(default=1.0, ge=0.0, le=100.0, description=(
+        "σ per axis added to every fix's covariance [m]: the errors the likelihood does not see (biased "
+        "line-of-sight ranges, model errors), so that the 95 % radius holds the truth 95 % of the time"))
+
+
+class CalibrationOptions(BaseModel):
+    """Self-calibration of the receiver model (:mod:`shadowmatch.core.match.calibration`) and the height datum
+    (:mod:`shadowmatch.core.match.datum`)."""
+
+    model_config = _STRICT
+
+    mode: Literal["auto", "off"] = Field(default="auto", description=(
+        "'auto': batches of at least 30 epochs with pseudoranges self-calibrate the receiver model first "
+        "(unless cn0_model is given)"))
+    height_offset_m: float | None = Field(
+        default=None, ge=-200.0, le=200.0, allow_inf_nan=False, description=(
+            "added to candidate heights (model datum → ellipsoidal) [m]; None: automatic — the archive's "
+            "recorded offset, else the EGM96 geoid for its datum, refined from the data by self-calibration"))
+
+
+_GROUPS: dict[str, type[BaseModel]] = {
+    "search": SearchOptions, "scoring": ScoringOptions, "ranging": RangingOptions, "prior": PriorOptions,
+    "filter": FilterOptions, "uncertainty": UncertaintyOptions, "calibration": CalibrationOptions,
+}
+_RENAMED = {  # flat name → (group, field) where the field's name in its group differs
+    "search": ("search", "shape"), "search_sigma_k": ("search", "sigma_k"),
+    "ranging": ("ranging", "mode"), "prior": ("prior", "mode"), "prior_across_sigma_m": ("prior", "across_sigma_m"),
+    "prior_along_sigma_m": ("prior", "along_sigma_m"), "filter": ("filter", "kind"),
+    "filter_reset_gap_s": ("filter", "reset_gap_s"), "filter_use_initial": ("filter", "use_initial"),
+    "filter_outlier_prob": ("filter", "outlier_prob"), "filter_error_corr_s": ("filter", "error_corr_s"),
+    "calibrate": ("calibration", "mode"),
+}
+FLAT_NAMES: dict[str, tuple[str, str]] = {
+    **{f: (g, f) for g, model in _GROUPS.items() for f in model.model_fields
+       if f not in {field for grp, field in _RENAMED.values() if grp == g}},
+    **_RENAMED,
+}
+"""Every flat option name (the CLI's flags, the JSON ``config``'s keys) → (group, field)."""
+
+
+def _nest(data: dict[str, Any]) -> dict[str, Any]:
+    """Flat names in ``data`` moved into their groups (a group given whole stays as it is; a flat name that
+    collides with a group's name is flat when its value is not a mapping or an options object)."""
+    out: dict[str, Any] = {}
+    flat: dict[str, dict[str, Any]] = {}
+    for k, v in data.items():
+        if k in _GROUPS and (isinstance(v, dict | BaseModel) or k not in FLAT_NAMES):
+            out[k] = v
+        elif k in FLAT_NAMES:
+            g, f = FLAT_NAMES[k]
+            flat.setdefault(g, {})[f] = v
+        else:
+            out[k] = v  # unknown: extra="forbid" names it
+    for g, fields in flat.items():
+        given = out.get(g)
+        base = given.model_dump() if isinstance(given, BaseModel) else dict(given or {})
+        dup = sorted(set(base) & set(fields))
+        if dup and given is not None:
+            raise ValueError(f"{g}: {', '.join(dup)} given both flat and in the group")
+        out[g] = {**base, **fields}
+    return out
+
+
+class MatchConfig(BaseModel):
+    """Everything that steers matching, one options object per group (see the module docstring): ``search``,
+    ``scoring``, ``ranging``, ``prior``, ``filter``, ``uncertainty``, ``calibration``. Built from nested
+    groups, from the flat names of :data:`FLAT_NAMES`, or from both."""
+
+    model_config = _STRICT
+
+    search: SearchOptions = Field(default_factory=SearchOptions)
+    scoring: ScoringOptions = Field(default_factory=ScoringOptions)
+    ranging: RangingOptions = Field(default_factory=RangingOptions)
+    prior: PriorOptions = Field(default_factory=PriorOptions)
+    filter: FilterOptions = Field(default_factory=FilterOptions)
+    uncertainty: UncertaintyOptions = Field(default_factory=UncertaintyOptions)
+    calibration: CalibrationOptions = Field(default_factory=CalibrationOptions)
+
+    def __init__(self, /, **data: Any) -> None:
+        """Groups by name (``search=SearchOptions(...)`` or a dict) and/or flat names (``radius_m=20``)."""
+        super().__init__(**data)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _flat_names(cls, data: Any) -> Any:
+        return _nest(data) if isinstance(data, dict) else data
+
+    def updated(self, **changes: Any) -> MatchConfig:
+        """A copy with ``changes`` (flat names or whole groups) applied and validated."""
+        nested = _nest(changes)
+        update: dict[str, BaseModel] = {}
+        for g, v in nested.items():
+            if g not in _GROUPS:
+                raise ValueError(f"unknown option {g!r}")
+            if isinstance(v, BaseModel):
+                update[g] = v
+            else:
+                cur: BaseModel = getattr(self, g)
+                update[g] = _GROUPS[g].model_validate({**cur.model_dump(exclude_unset=True), **v})
+                update[g].__pydantic_fields_set__ |= cur.model_fields_set
+        return self.model_copy(update=update)
+
+    def flat(self) -> dict[str, Any]:
+        """Every option by its flat name (what the CLI and the JSON ``config`` call it)."""
+        return {k: getattr(getattr(self, g), f) for k, (g, f) in FLAT_NAMES.items()}
+
+    def antenna_height_m(self) -> float | None:
+        """The antenna height above ground [m] to match at (None: the archive's grid height)."""
+        if self.search.antenna_height_m is not None:
+            return self.search.antenna_height_m
+        return 1.8 if self.filter.motion == "drive" else None

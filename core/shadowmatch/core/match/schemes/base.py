@@ -22,7 +22,7 @@ if TYPE_CHECKING:  # the registry is read by the CLI at start-up: nothing here i
     from shadowmatch.core.arrays import F64
     from shadowmatch.core.match.estimates import Estimate
     from shadowmatch.core.match.likelihood import EpochScores
-    from shadowmatch.core.match.options import MatchConfig
+    from shadowmatch.core.match.options import MatchConfig, ScoringOptions
 
 __all__ = ["SatView", "ScoreTable", "Scorer"]
 
@@ -78,7 +78,7 @@ class Scorer(Protocol):
         """A single-epoch estimate refined by the scheme's own method (most return ``est``)."""
         ...
 
-    def check(self, config: MatchConfig) -> None:
+    def check(self, config: ScoringOptions) -> None:
         """Raise ``ValueError`` if ``config`` does not suit the scheme (e.g. an own score matrix with a
         probabilistic scheme)."""
         ...

@@ -15,7 +15,7 @@ if TYPE_CHECKING:
     from numpy.typing import NDArray
 
     from shadowmatch.core.arrays import F64
-    from shadowmatch.core.match.options import MatchConfig
+    from shadowmatch.core.match.options import MatchConfig, ScoringOptions
 
 __all__ = ["SS22", "SS23", "SS32", "SS33", "DiscreteScheme"]
 
@@ -42,8 +42,8 @@ class DiscreteScheme:
 
         from shadowmatch.core.match.scoring import scheme_matrix
 
-        if config is not None and config.score_matrix is not None:
-            return scheme_matrix(config.score_matrix)
+        if config is not None and config.scoring.score_matrix is not None:
+            return scheme_matrix(config.scoring.score_matrix)
         return np.asarray(self.matrix, dtype=np.float64)
 
     def uses_satellite(self, sats: SatView, config: MatchConfig) -> NDArray[np.bool_]:
@@ -55,10 +55,10 @@ class DiscreteScheme:
         """The weak/strong split [dB-Hz]: the option, or ``'auto'``: the median C/N0 of the tracked satellites."""
         import numpy as np
 
-        if config.cn0_threshold_dbhz == "auto":
+        if config.scoring.cn0_threshold_dbhz == "auto":
             c = sats.cn0_dbhz[sats.tracked & np.isfinite(sats.cn0_dbhz)]
             return float(np.median(c)) if len(c) else 40.0
-        return float(config.cn0_threshold_dbhz)
+        return float(config.scoring.cn0_threshold_dbhz)
 
     def table(self, sats: SatView, config: MatchConfig) -> ScoreTable:
         from shadowmatch.core.match.scoring import observation_classes, table_from_matrix
@@ -68,7 +68,7 @@ class DiscreteScheme:
         oc = observation_classes(sats.tracked, sats.cn0_dbhz, m.shape[0], thr if thr is not None else 40.0)
         return ScoreTable(table_from_matrix(m, oc), None, oc, thr)
 
-    def check(self, config: MatchConfig) -> None:
+    def check(self, config: ScoringOptions) -> None:
         return None
 
 

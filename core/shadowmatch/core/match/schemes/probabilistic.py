@@ -15,7 +15,7 @@ if TYPE_CHECKING:
 
     from shadowmatch.core.match.estimates import Estimate
     from shadowmatch.core.match.likelihood import EpochScores
-    from shadowmatch.core.match.options import MatchConfig
+    from shadowmatch.core.match.options import MatchConfig, ScoringOptions
 
 __all__ = ["GN", "PROB", "ProbabilisticScheme"]
 
@@ -32,24 +32,24 @@ class ProbabilisticScheme:
     def uses_satellite(self, sats: SatView, config: MatchConfig) -> NDArray[np.bool_]:
         import numpy as np
 
-        if config.p_untracked is None:  # Ng et al.: the received satellites only
+        if config.scoring.p_untracked is None:  # Ng et al.: the received satellites only
             return np.asarray(sats.tracked & np.isfinite(sats.cn0_dbhz))
         return np.ones(len(sats.az_deg), dtype=bool)
 
     def table(self, sats: SatView, config: MatchConfig) -> ScoreTable:
         from shadowmatch.core.match.scoring import default_cn0_model, los_probability, prob_table, temper
 
-        model = config.cn0_model or default_cn0_model()
+        model = config.scoring.cn0_model or default_cn0_model()
         table, _ = prob_table(
-            sats.cn0_dbhz, sats.tracked, model, p_max=config.p_max, p_min=config.p_min,
-            p_diffracted=config.p_diffracted, p_untracked=config.p_untracked, el_deg=sats.el_deg,
-            constellation=sats.constellation, weight=config.shadow_weight,
+            sats.cn0_dbhz, sats.tracked, model, p_max=config.scoring.p_max, p_min=config.scoring.p_min,
+            p_diffracted=config.scoring.p_diffracted, p_untracked=config.scoring.p_untracked, el_deg=sats.el_deg,
+            constellation=sats.constellation, weight=config.scoring.shadow_weight,
         )
-        p, _ = los_probability(sats.cn0_dbhz, sats.tracked, model, p_untracked=config.p_untracked,
+        p, _ = los_probability(sats.cn0_dbhz, sats.tracked, model, p_untracked=config.scoring.p_untracked,
                                el_deg=sats.el_deg, constellation=sats.constellation)
-        return ScoreTable(table, temper(p, config.shadow_weight))
+        return ScoreTable(table, temper(p, config.scoring.shadow_weight))
 
-    def check(self, config: MatchConfig) -> None:
+    def check(self, config: ScoringOptions) -> None:
         if config.score_matrix is not None:
             raise ValueError(f"score_matrix applies to the discrete schemes, not to {self.name!r}")
 
@@ -68,7 +68,7 @@ class GaussNewtonScheme(ProbabilisticScheme):
         from shadowmatch.core.match.gaussnewton import gauss_newton_refine
 
         start = (est.east_m, est.north_m)
-        if config.gn_start == "initial":
+        if config.scoring.gn_start == "initial":
             start = (0.0, 0.0)
             if es.epoch.fix is not None:
                 e0, n0, _ = geodetic_to_enu(es.epoch.fix.lat_deg, es.epoch.fix.lon_deg, 0.0, es.origin_lat_deg,
