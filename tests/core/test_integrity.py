@@ -280,7 +280,7 @@ def test_matching_resolves_the_height_offset_from_the_archive(canyon) -> None:
     rng = np.random.default_rng(9)
     ep = _epoch(canyon, 0, STREET_EAST_M, 0.0, (0.0, 0.0), rng)
     assert canyon.metadata.get("height_datum") == "ellipsoidal"
-    assert with_height_offset(MatchConfig(), canyon, [ep])[0].height_offset_m == 0.0
+    assert with_height_offset(MatchConfig(), canyon, [ep])[0].calibration.height_offset_m == 0.0
     msl = _Relabelled(canyon, {**canyon.metadata, "height_datum": "msl"})
     cfg, ho = with_height_offset(MatchConfig(), msl, [ep])
     n = geoid_undulation_m(LAT0, LON0)

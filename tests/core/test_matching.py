@@ -36,10 +36,10 @@ def test_config_validation() -> None:
         MatchConfig(cn0_threshold_dbhz=99.0)
     with pytest.raises(ValidationError):
         MatchConfig(p_min=0.4, p_max=0.55, p_diffracted=2.0)
-    assert MatchConfig(cn0_threshold_dbhz="auto").cn0_threshold_dbhz == "auto"
-    assert MatchConfig(scheme="ss33").resolved_estimator() == "top_mean"
+    assert MatchConfig(cn0_threshold_dbhz="auto").scoring.cn0_threshold_dbhz == "auto"
+    assert MatchConfig(scheme="ss33").scoring.resolved_estimator() == "top_mean"
     assert MatchConfig().scoring.scheme == "prob" and MatchConfig().scoring.p_untracked == 0.1
-    assert MatchConfig(scheme="prob").resolved_estimator() == "weighted"
+    assert MatchConfig(scheme="prob").scoring.resolved_estimator() == "weighted"
 
 
 def test_hand_made_epoch_finds_the_right_side(canyon) -> None:

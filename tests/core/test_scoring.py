@@ -61,7 +61,7 @@ def test_user_matrix_and_validation() -> None:
             scheme_matrix(bad)
     with pytest.raises(ValueError, match="valid: ss22, ss23, ss32, ss33, prob, gn"):
         MatchConfig(scheme="ss99")
-    assert MatchConfig(scheme="SS33").scheme == "ss33"
+    assert MatchConfig(scheme="SS33").scoring.scheme == "ss33"
     own = MatchConfig(scheme="ss33", score_matrix=[[2, 0], [0, 3]])
     assert own.scoring.scorer.name == "custom" and own.scoring.scheme_label == "custom"
     with pytest.raises(ValueError, match="discrete schemes"):

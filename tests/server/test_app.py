@@ -294,7 +294,7 @@ def test_small_tile_cache_lowers_the_default_max_tiles(make_settings: Any) -> No
 
     app = create_app(make_settings(cache_tiles=8))
     st = app.state.shadowmatch
-    assert build_config(st, None).max_tiles == 8
+    assert build_config(st, None).search.max_tiles == 8
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json()})
     assert r.status_code == 200, r.text
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"max_tiles": 9}})
@@ -371,7 +371,7 @@ def test_batch_nmea_body(fine_archive_path: Path) -> None:
     assert r.status_code == 200 and r.json()["n_epochs"] == 2
     r = call(app, "POST", "/v1/match/batch?config=%7B%22radius_m%22%3A%200%7D", content=text,
              headers={"content-type": "text/plain"})
-    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "query.config.radius_m"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "query.config.search.radius_m"
     r = call(app, "POST", "/v1/match/batch", content="not nmea", headers={"content-type": "text/plain"})
     assert r.status_code == 422 and r.json()["error"] == "unprocessable"
     r = call(app, "POST", "/v1/match/batch", content=b"\x89PNG", headers={"content-type": "image/png"})

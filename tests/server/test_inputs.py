@@ -86,10 +86,10 @@ def test_unreadable_bodies_answer_alike_on_both_routes(app: Any, text: str, need
 
 @pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity", "1e400"])
 @pytest.mark.parametrize("config, field", [
-    ('{{"cn0_model": {{"coefficients": [{v}, 0.1]}}}}', "config.scoring.cn0_model.coefficients[0]"),
-    ('{{"cn0_model": {{"coefficients": [0.1], "cn0_range_dbhz": [{v}, 50]}}}}', "config.scoring.cn0_model.cn0_range_dbhz[0]"),
-    ('{{"cn0_model": {{"coefficients": [0.1], "provenance": {{"fit": {v}}}}}}}', "config.scoring.cn0_model.provenance.fit"),
-    ('{{"filter": "particle", "filter_reset_gap_s": {v}}}', "config.filter.reset_gap_s"),
+    ('{{"cn0_model": {{"coefficients": [{v}, 0.1]}}}}', "config.cn0_model.coefficients[0]"),
+    ('{{"cn0_model": {{"coefficients": [0.1], "cn0_range_dbhz": [{v}, 50]}}}}', "config.cn0_model.cn0_range_dbhz[0]"),
+    ('{{"cn0_model": {{"coefficients": [0.1], "provenance": {{"fit": {v}}}}}}}', "config.cn0_model.provenance.fit"),
+    ('{{"filter": "particle", "filter_reset_gap_s": {v}}}', "config.filter_reset_gap_s"),
 ])
 def test_non_finite_numbers_anywhere_are_422(app: Any, literal: str, config: str, field: str) -> None:
     """docs/api.md: NaN and Infinity are rejected wherever a number is expected, also in fields of any type."""
@@ -100,7 +100,7 @@ def test_non_finite_numbers_anywhere_are_422(app: Any, literal: str, config: str
 
 @pytest.mark.parametrize("config, field, needle", [
     ({"scheme": "ss33", "score_matrix": [[1e308, -1e308, 1e308], [-1e308, 1e308, -1e308], [1e308, 1e308, -1e308]]},
-     "config", "±1e+06"),
+     "config.scoring", "±1e+06"),
     ({"cn0_model": {"coefficients": [1e308, -1e308, 1e308]}}, "config.scoring.cn0_model.coefficients", "±1e+06"),
     ({"cn0_model": {"form": "logistic", "coefficients": [1e308, -1e308]}}, "config.scoring.cn0_model.coefficients", "±1e+06"),
     ({"cn0_model": {"coefficients": [0.1], "cn0_range_dbhz": [60, 20]}}, "config.scoring.cn0_model.cn0_range_dbhz", "low ≤ high"),

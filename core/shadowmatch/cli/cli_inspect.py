@@ -10,6 +10,8 @@ import sys
 import time
 from typing import Any
 
+from shadowmatch.cli.stdio import add_json_flag
+
 __all__ = ["register"]
 
 
@@ -20,7 +22,7 @@ def register(sub: Any) -> None:
         description="Show an archive's metadata, tile count, outdoor points and bytes per boundary.",
     )
     p.add_argument("archive", help="a .pmtiles archive written by `shadowmatch build` ('-': standard input)")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    add_json_flag(p, "the summary")
     p.add_argument("--verify", action="store_true", help="decode every tile and check its checksum and contents")
     p.set_defaults(handler=run)
 

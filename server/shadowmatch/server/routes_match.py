@@ -75,9 +75,9 @@ def build_config(st: ServerState, config: MatchConfig | None, field: str = "conf
     cfg = config if config is not None else MatchConfig()
     cache = st.settings.cache_tiles
     if cfg.search.max_tiles > cache:
-        if "max_tiles" in cfg.model_fields_set:
+        if "max_tiles" in cfg.search.model_fields_set:
             raise FieldError.one(
-                f"{field}.max_tiles", f"must be ≤ {cache} on this server (its decoded-tile cache), got {cfg.search.max_tiles}"
+                f"{field}.search.max_tiles", f"must be ≤ {cache} on this server (its decoded-tile cache), got {cfg.search.max_tiles}"
             )
         cfg = cfg.updated(max_tiles=cache)
     return cfg

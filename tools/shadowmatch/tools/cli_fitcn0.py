@@ -8,6 +8,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from shadowmatch.cli.stdio import add_json_flag
+
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
@@ -32,7 +34,7 @@ def register(sub: Any) -> None:
     p.add_argument("--label-column", help="labels: name of the label column (default: detected; names with "
                    "'nlos' mean 1 = NLOS)")
     p.add_argument("--dataset", help="labels: dataset name recorded in the provenance (default: the file name)")
-    p.add_argument("--json", action="store_true", help="print the summary, with the fitted model, as JSON")
+    add_json_flag(p, "the summary, with the fitted model,")
     p.set_defaults(handler=run)
 
 

@@ -334,12 +334,25 @@ def _nest(data: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _flat_names_in_schema(schema: dict[str, Any]) -> None:
+    """The JSON schema (OpenAPI's too) lists the flat names beside the groups: a flat name that is also a group's
+    name (``search``, ``filter``, ``prior``, ``ranging``) takes either."""
+    props = schema.setdefault("properties", {})
+    for flat, (g, f) in FLAT_NAMES.items():
+        field = _GROUPS[g].model_json_schema()["properties"][f]
+        if "$ref" in str(field):  # a nested model's schema: its group's entry describes it
+            field = {"description": field.get("description", "")}
+        alias = {**field, "description": f"flat name of {g}.{f}" + (f": {field['description']}"
+                                                                     if field.get("description") else "")}
+        props[flat] = {"anyOf": [props[flat], alias]} if flat in props else alias
+
+
 class MatchConfig(BaseModel):
     """Everything that steers matching, one options object per group (see the module docstring): ``search``,
     ``scoring``, ``ranging``, ``prior``, ``filter``, ``uncertainty``, ``calibration``. Built from nested
     groups, from the flat names of :data:`FLAT_NAMES`, or from both."""
 
-    model_config = _STRICT
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, json_schema_extra=_flat_names_in_schema)
 
     search: SearchOptions = Field(default_factory=SearchOptions)
     scoring: ScoringOptions = Field(default_factory=ScoringOptions)
