@@ -190,7 +190,7 @@ def main() -> int:
         sources.insert(0, "tst")  # the baseline of every ratio, measured in the same run
     import shapely  # noqa: F401 - imported before the loads are timed
 
-    import shadowmatch.worker.loader_vectortiles  # noqa: F401
+    import shadowmatch.worker.loaders.vectortiles  # noqa: F401
 
     rows = []
     real: dict[str, dict] = {}

@@ -159,7 +159,7 @@ def read_ascii_grid(path: str | Path, crs: str | None = None) -> GridTerrain:
 
     CRS: ``crs`` if given, else a ``.prj`` file beside it (WKT), else :class:`ModelError`.
     """
-    from shadowmatch.worker.loader_common import normalise_crs
+    from shadowmatch.worker.loaders.common import normalise_crs
 
     p = Path(path)
     try:
@@ -234,7 +234,7 @@ def read_dem(path: str | Path, crs: str | None = None) -> GridTerrain:
             f"{p}: reading this DEM needs rasterio, which is not installed (pip install rasterio), "
             "or convert it to an ESRI ASCII grid (.asc), which needs nothing"
         ) from None
-    from shadowmatch.worker.loader_common import normalise_crs
+    from shadowmatch.worker.loaders.common import normalise_crs
 
     with rasterio.open(p) as ds:  # pragma: no cover - rasterio is optional and not installed here
         h = ds.read(1).astype(np.float64)

@@ -2,7 +2,7 @@
 PMTiles of MVT (PLATEAU, OpenMapTiles, Protomaps basemaps, Overture).
 
 Each Polygon or MultiPolygon feature of the building layer becomes a prism standing on the terrain, with
-the heights of :mod:`shadowmatch.worker.loader_prisms` (PLATEAU's ``z``, OpenMapTiles' ``render_height``
+the heights of :mod:`shadowmatch.worker.loaders.prisms` (PLATEAU's ``z``, OpenMapTiles' ``render_height``
 and ``render_min_height``, ``height``/``min_height``, …). The layer is ``layer=``, else the first present
 of :data:`DEFAULT_LAYERS`. Only the highest zoom of the source is read (``zoom=`` picks another).
 
@@ -34,8 +34,8 @@ import numpy as np
 
 from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.errors import ModelError
-from shadowmatch.worker.loader_common import RawFile
-from shadowmatch.worker.loader_prisms import (
+from shadowmatch.worker.loaders.common import RawFile
+from shadowmatch.worker.loaders.prisms import (
     HEIGHT_KEYS,
     LEVEL_KEYS,
     MIN_HEIGHT_KEYS,
@@ -46,7 +46,7 @@ from shadowmatch.worker.loader_prisms import (
     repair,
     unite_groups,
 )
-from shadowmatch.worker.loader_prisms import heights_from_columns as _heights
+from shadowmatch.worker.loaders.prisms import heights_from_columns as _heights
 from shadowmatch.worker.plausible import SKIP_TANGLE
 
 __all__ = ["DEFAULT_LAYERS", "MAX_TILE_BYTES", "SEAM_VERTEX_TOLERANCE", "is_tile_folder", "read_vector_tiles"]
@@ -393,7 +393,7 @@ def _merge_seams(geoms: Any, tiles: I64, heights: F64, ids: list[Any], tile_of: 
 def read_vector_tiles(path: Path, *, layer: str | None = None, zoom: int | None = None,
                       storey_h_m: float = 3.0) -> RawFile:
     """Parse the building layer of a vector-tile source into a :class:`RawFile` with a
-    :class:`~shadowmatch.worker.loader_prisms.PrismTable` (lon/lat, heights above the terrain)."""
+    :class:`~shadowmatch.worker.loaders.prisms.PrismTable` (lon/lat, heights above the terrain)."""
     import shapely
 
     raw = RawFile(path=path, crs="OGC:CRS84", height_datum="ground")

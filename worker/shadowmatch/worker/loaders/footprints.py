@@ -1,11 +1,11 @@
 """Building footprints with heights: GeoJSON (stdlib json) and GeoPackage / FlatGeobuf / shapefile (pyogrio).
 
 Each Polygon or MultiPolygon feature becomes one LoD1 prism standing on the terrain, through the vectorised
-prism table of :mod:`shadowmatch.worker.loader_prisms` (per feature only the parsing of its JSON values,
+prism table of :mod:`shadowmatch.worker.loaders.prisms` (per feature only the parsing of its JSON values,
 or none at all for the column-wise OGR formats):
 
 * height above the ground [m] from the first property present of
-  :data:`~shadowmatch.worker.loader_prisms.HEIGHT_KEYS` (``height``, ``render_height``, ``measuredHeight``,
+  :data:`~shadowmatch.worker.loaders.prisms.HEIGHT_KEYS` (``height``, ``render_height``, ``measuredHeight``,
   ``building:height``, ``z``); else a storey count (``building:levels``, ``levels``, ``num_floors``) ×
   ``storey_h_m`` (default 3 m); values like ``"12 m"`` are read; a feature without any is skipped and counted;
 * ``min_height`` (or ``render_min_height``, ``building:min_height``, ``base_height``) lifts the base above
@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.errors import ModelError
-from shadowmatch.worker.loader_common import RawFile, drop_closing, normalise_crs, parse_json
-from shadowmatch.worker.loader_geoparquet import table_from_columns
-from shadowmatch.worker.loader_prisms import (
+from shadowmatch.worker.loaders.common import RawFile, drop_closing, normalise_crs, parse_json
+from shadowmatch.worker.loaders.geoparquet import table_from_columns
+from shadowmatch.worker.loaders.prisms import (
     HEIGHT_KEYS,
     LEVEL_KEYS,
     MIN_HEIGHT_KEYS,
@@ -86,7 +86,7 @@ def _rings(raw: RawFile, coords: Any, feature: str) -> list[Any]:
 
 def _table_geojson(path: Path, raw: RawFile, storey_h_m: float) -> str | None:
     """The GeoJSON features as a prism table: per feature only the parsing of its JSON values; the
-    polygons are made all at once (:func:`~shadowmatch.worker.loader_prisms.assemble_features`)."""
+    polygons are made all at once (:func:`~shadowmatch.worker.loaders.prisms.assemble_features`)."""
     feats, declared = _features_geojson(path)
     ring_xy: list[Any] = []
     ring_poly: list[int] = []
@@ -171,7 +171,7 @@ def _table_ogr(path: Path, raw: RawFile, storey_h_m: float) -> str | None:
 
 def read_footprints(path: Path, *, crs: str | None = None, storey_h_m: float = 3.0) -> RawFile:
     """Parse GeoJSON / GeoPackage / FlatGeobuf / shapefile footprints into prisms (heights above the
-    terrain), as a prism table (:mod:`shadowmatch.worker.loader_prisms`)."""
+    terrain), as a prism table (:mod:`shadowmatch.worker.loaders.prisms`)."""
     ogr = path.suffix.lower() in (".gpkg", ".shp", ".fgb")
     raw = RawFile(path=path, crs="OGC:CRS84", height_datum="ground")
     if ogr:

@@ -28,7 +28,7 @@ import numpy as np
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
-from shadowmatch.worker.loader_common import (
+from shadowmatch.worker.loaders.common import (
     RawBuilding,
     RawFile,
     RawSurface,

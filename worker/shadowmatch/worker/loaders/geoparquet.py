@@ -3,7 +3,7 @@
 The geometry column is the file's ``geo`` metadata's ``primary_column`` (else ``geometry``), encoded as WKB
 or as a GeoArrow native polygon/multipolygon; the CRS is that metadata's ``crs`` (PROJJSON, or absent:
 OGC:CRS84, as the GeoParquet spec says), or ``crs=``. Heights, bases and storey counts come from the
-columns named in :mod:`shadowmatch.worker.loader_prisms` (Overture: ``height``, ``min_height``,
+columns named in :mod:`shadowmatch.worker.loaders.prisms` (Overture: ``height``, ``min_height``,
 ``num_floors``, ``min_floor``); ids from ``id`` when present. Only those columns are read. Each row becomes a
 prism standing on the terrain, as footprints do; everything is vectorised (pyarrow, shapely 2).
 pyarrow is an extra of the worker (``pip install 'shadowmatch-worker[tiles]'``).
@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.errors import ModelError
-from shadowmatch.worker.loader_common import RawFile, normalise_crs
-from shadowmatch.worker.loader_prisms import (
+from shadowmatch.worker.loaders.common import RawFile, normalise_crs
+from shadowmatch.worker.loaders.prisms import (
     HEIGHT_KEYS,
     LEVEL_KEYS,
     MIN_HEIGHT_KEYS,

@@ -19,7 +19,7 @@ import numpy as np
 from shadowmatch.core.arrays import I64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.core.geodesy import enu_to_geodetic
-from shadowmatch.worker.loader_common import (
+from shadowmatch.worker.loaders.common import (
     RawBuilding,
     RawFile,
     crs_height_datum,

@@ -1,7 +1,7 @@
 """Shared machinery of the model loaders: the raw (source-CRS) representation, CRS handling, and the
 conversion of everything into one local east/north/height frame.
 
-A format parser (``loader_kml``, ``loader_cityjson``, …) reads one file into a :class:`RawFile`: every
+A format parser (:mod:`.kml`, :mod:`.cityjson`, …) reads one file into a :class:`RawFile`: every
 coordinate array it finds is registered once (``RawFile.add``, (k, 3) float64 x/y/z in the file's CRS)
 and buildings refer to those arrays by index. :func:`convert_files` then transforms each file's arrays
 in one vectorised pyproj call to lon/lat, picks the frame origin (default: the centre of the lon/lat
@@ -105,7 +105,7 @@ class RawFile:
     notes: list[str] = field(default_factory=list)
     ignored: Counter[str] = field(default_factory=Counter)  # non-building objects, by type
     examples: dict[str, str] = field(default_factory=dict)  # problem -> first feature it hit
-    prisms: Any = None  # a loader_prisms.PrismTable: flat footprints with heights, as arrays (or None)
+    prisms: Any = None  # a prisms.PrismTable: flat footprints with heights, as arrays (or None)
 
     def add(self, xyz: Any) -> int:
         """Register a (k, 3) (or (k, 2), z = NaN-free 0) coordinate array; return its index."""

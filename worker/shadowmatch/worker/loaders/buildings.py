@@ -1,4 +1,4 @@
-"""Raw buildings (:class:`~shadowmatch.worker.loader_common.RawBuilding`, already in the local frame)
+"""Raw buildings (:class:`~shadowmatch.worker.loaders.common.RawBuilding`, already in the local frame)
 into :class:`~shadowmatch.worker.model.Building`: prisms stood on the terrain, surface models as prisms
 or triangle meshes, meshes with their footprints. Degenerate polygons are skipped and counted in the
 file's ``RawFile.skipped`` (see :mod:`shadowmatch.worker.loaders`).
@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.arrays import F64, I64
-from shadowmatch.worker.loader_common import (
+from shadowmatch.worker.loaders.common import (
     RawBuilding,
     RawFile,
     drop_closing,

@@ -27,8 +27,8 @@ import numpy as np
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
-from shadowmatch.worker.loader_cityjson import pick_lod
-from shadowmatch.worker.loader_common import RawBuilding, RawFile, RawSurface, crs_height_datum, normalise_crs
+from shadowmatch.worker.loaders.cityjson import pick_lod
+from shadowmatch.worker.loaders.common import RawBuilding, RawFile, RawSurface, crs_height_datum, normalise_crs
 
 __all__ = ["read_citygml"]
 

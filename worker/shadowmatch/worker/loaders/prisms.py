@@ -3,7 +3,7 @@
 
 A reader fills a :class:`PrismTable`: one shapely Polygon/MultiPolygon per feature (an object array, in
 the file's CRS), its height above the ground and its base above the ground [m], and an id. The table
-rides on its :class:`~shadowmatch.worker.loader_common.RawFile` (``RawFile.prisms``) through the
+rides on its :class:`~shadowmatch.worker.loaders.common.RawFile` (``RawFile.prisms``) through the
 conversion to the local frame (one ``shapely.transform`` call per file) and becomes
 :class:`~shadowmatch.worker.model.Building` prisms in :func:`table_buildings`, with shapely 2 array
 functions and numpy throughout: validity and repair, area and extent checks, the terrain under each
@@ -236,7 +236,7 @@ def _exterior_vertices(geoms: NDArray[np.object_]) -> tuple[F64, I64]:
 def table_buildings(raw: Any, terrain: Any, *, merge: bool = True) -> list[Any]:
     """The buildings of ``raw.prisms`` (local metres) standing on ``terrain``, skipped features counted in
     ``raw.skipped``: base at the lowest ground under the footprint (outer vertices and an inner point) plus
-    the base height, roof at their mean plus the roof height (as :func:`~shadowmatch.worker.loader_buildings.
+    the base height, roof at their mean plus the roof height (as :func:`~shadowmatch.worker.loaders.buildings.
     prism_building`); with ``merge``, touching footprints of the same base and roof united
     (:func:`merge_coplanar`)."""
     import shapely

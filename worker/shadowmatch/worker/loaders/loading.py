@@ -5,9 +5,9 @@ extension and content, reads every file (several files are merged into one model
 converts all coordinates to local east/north [m] about one origin (default: the centre of the data's
 lon/lat bounding box) with heights in the model's vertical datum. See ``docs/models.md``.
 
-Formats (one module each): KML/KMZ (:mod:`.loader_kml`), CityJSON 1.x/2.0 (:mod:`.loader_cityjson`),
-CityGML 1.0/2.0 (:mod:`.loader_citygml`), GeoJSON/GeoPackage footprints (:mod:`.loader_footprints`),
-OBJ/PLY/STL/OFF/glTF/GLB meshes (:mod:`.loader_mesh`).
+Formats (one module each): KML/KMZ (:mod:`.kml`), CityJSON 1.x/2.0 (:mod:`.cityjson`),
+CityGML 1.0/2.0 (:mod:`.citygml`), GeoJSON/GeoPackage footprints (:mod:`.footprints`),
+OBJ/PLY/STL/OFF/glTF/GLB meshes (:mod:`.mesh`).
 
 Degenerate polygons (NaN, fewer than 3 distinct vertices, zero area) are skipped, counted in
 ``CityModel.skipped`` and reported in one warning per file; a file that cannot be read raises
@@ -27,8 +27,8 @@ import numpy as np
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
-from shadowmatch.worker.loader_buildings import mesh_building, prism_building, surface_building
-from shadowmatch.worker.loader_common import (
+from shadowmatch.worker.loaders.buildings import mesh_building, prism_building, surface_building
+from shadowmatch.worker.loaders.common import (
     RawFile,
     drop_implausible_lonlat,
     file_to_local,
@@ -99,7 +99,7 @@ def _read_one(path: Path, opts: dict[str, Any]) -> list[RawFile]:
     if not path.exists():
         raise ModelError(f"{path}: model file does not exist")
     if path.is_dir():
-        from shadowmatch.worker.loader_vectortiles import is_tile_folder
+        from shadowmatch.worker.loaders.vectortiles import is_tile_folder
 
         if not is_tile_folder(path):
             raise ModelError(f"{path}: is a directory but not a vector-tile folder (Z/X/Y.pbf); pass the model "
@@ -108,30 +108,30 @@ def _read_one(path: Path, opts: dict[str, Any]) -> list[RawFile]:
     if fmt == "json":
         fmt = _json_format(path)
     if fmt == "kml":
-        from shadowmatch.worker.loader_kml import read_kml
+        from shadowmatch.worker.loaders.kml import read_kml
 
         return [read_kml(path)]
     if fmt == "cityjson":
-        from shadowmatch.worker.loader_cityjson import read_cityjson
+        from shadowmatch.worker.loaders.cityjson import read_cityjson
 
         return [read_cityjson(path, crs=opts["crs"], lod=opts["lod"], types=opts["types"])]
     if fmt == "citygml":
-        from shadowmatch.worker.loader_citygml import read_citygml
+        from shadowmatch.worker.loaders.citygml import read_citygml
 
         return [read_citygml(path, crs=opts["crs"], lod=opts["lod"])]
     if fmt == "mvt":
-        from shadowmatch.worker.loader_vectortiles import read_vector_tiles
+        from shadowmatch.worker.loaders.vectortiles import read_vector_tiles
 
         return [read_vector_tiles(path, layer=opts["layer"], zoom=opts["zoom"], storey_h_m=opts["storey_h_m"])]
     if fmt == "geoparquet":
-        from shadowmatch.worker.loader_geoparquet import read_geoparquet
+        from shadowmatch.worker.loaders.geoparquet import read_geoparquet
 
         return [read_geoparquet(path, crs=opts["crs"], storey_h_m=opts["storey_h_m"])]
     if fmt in ("geojson", "ogr"):
-        from shadowmatch.worker.loader_footprints import read_footprints
+        from shadowmatch.worker.loaders.footprints import read_footprints
 
         return [read_footprints(path, crs=opts["crs"], storey_h_m=opts["storey_h_m"])]
-    from shadowmatch.worker.loader_mesh import read_mesh
+    from shadowmatch.worker.loaders.mesh import read_mesh
 
     return [read_mesh(path, crs=opts["crs"], mesh_origin=opts["mesh_origin"], up=opts["up"])]
 
@@ -371,7 +371,7 @@ def _place_and_merge(
             seen.add(b.id)
             buildings.append(b)
         if raw.prisms is not None:
-            from shadowmatch.worker.loader_prisms import table_buildings
+            from shadowmatch.worker.loaders.prisms import table_buildings
 
             for b in table_buildings(raw, terrain, merge=merge):
                 b.attributes["source"] = raw.path.name
