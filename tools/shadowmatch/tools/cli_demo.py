@@ -35,6 +35,8 @@ from typing import IO, Any
 
 from shadowmatch.core.errors import ShadowMatchError
 from shadowmatch.core.match.schemes import SCHEMES as _SCHEME_REGISTRY
+from shadowmatch.worker.loaders.cli import add_model_arguments, model_options
+from shadowmatch.worker.loaders.options import ModelOptions
 
 _REGISTERED: tuple[str, ...] = tuple(_SCHEME_REGISTRY)
 
@@ -73,6 +75,7 @@ def register(sub: Any) -> None:
     p.add_argument("--serve", action="store_true",
                    help="at the end, keep serving the archives (the viewer at the printed URL) until Ctrl-C")
     p.add_argument("--port", type=int, default=None, help="with --serve: the port (default: a free one)")
+    add_model_arguments(p, title="options for reading the real TST model (its KML needs none)")
     p.set_defaults(handler=run)
 
 
@@ -89,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     stream = None if args.quiet else (sys.stderr if args.json else sys.stdout)
     try:
         results = run_demo(out=args.out, quick=args.quick, tst=not args.no_tst, data=args.data,
-                           workers=args.workers, rebuild=args.rebuild, stream=stream)
+                           workers=args.workers, rebuild=args.rebuild, stream=stream, model_options=model_options(args))
         if args.serve:
             serve_until_interrupted(results, stream or sys.stderr, port=args.port)
     finally:
@@ -327,9 +330,10 @@ def _build(model: Any, path: Path, name: str, workers: int | None, rebuild: bool
 
 
 def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | None = None,
-             workers: int | None = None, rebuild: bool = False, stream: IO[str] | None = sys.stdout) -> dict[str, Any]:
+             workers: int | None = None, rebuild: bool = False, stream: IO[str] | None = sys.stdout,
+             model_options: ModelOptions | None = None) -> dict[str, Any]:
     """Run the demo; returns the results (also written to ``out/results.json``). The step lines and tables go
-    to ``stream`` (None: nothing)."""
+    to ``stream`` (None: nothing). ``model_options``: how to read the real TST model (default: the defaults)."""
     t_start = time.perf_counter()
     out = out.resolve()
     ddir = data_dir(data) if (tst and not quick) else None
@@ -357,11 +361,11 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     archives = {"synthetic": syn_path}
     if do_tst:
         with steps.step("building the Tsim Sha Tsui archive (39 LoD1 blocks, KML)") as note:
-            from shadowmatch.worker.loaders import load_model
+            from shadowmatch.worker.loaders.loading import load_model
 
             assert tst_kml is not None
             tst_path = out / "archives" / "hk-tst.pmtiles"
-            model = None if (tst_path.exists() and not rebuild) else load_model([tst_kml])
+            model = None if (tst_path.exists() and not rebuild) else load_model([tst_kml], model_options)
             archives["hk-tst"] = _build(model, tst_path, "hk-tst", workers, rebuild, note)
 
     server: Any = None

@@ -9,6 +9,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from shadowmatch.worker.loaders.cli import add_model_arguments, model_options
+
 
 def _latlon(text: str) -> tuple[float, float]:
     try:
@@ -31,7 +33,8 @@ def register(sub: Any) -> None:
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--archive", type=Path, help="skymask archive (.pmtiles)")
-    src.add_argument("--model", type=Path, help="3D city model file: an archive is built first (worker extra)")
+    src.add_argument("--model", type=Path, nargs="+", metavar="MODEL",
+                     help="3D city model files: an archive is built first (see the model options below)")
     src.add_argument("--synthetic", action="store_true", help="the worker's synthetic city (built first)")
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--site", type=_latlon, action="append", help="static site LAT,LON (repeatable)")
@@ -57,6 +60,7 @@ def register(sub: Any) -> None:
     p.add_argument("-o", "--output", required=True, help="epochs as JSON Lines ('-': standard output)")
     p.add_argument("--truth", required=True, help="truth CSV ('-': standard output)")
     p.add_argument("--json", action="store_true", help="print the summary (epochs, tracks, satellites) as JSON")
+    add_model_arguments(p, title="model options (with --model)")
     p.set_defaults(handler=run)
 
 
@@ -124,9 +128,9 @@ def run(args: argparse.Namespace) -> int:
             city = synthetic_city()
             model = city.model
         else:
-            from shadowmatch.worker.loaders import load_model
+            from shadowmatch.worker.loaders.loading import load_model
 
-            model = load_model(args.model)
+            model = load_model(args.model, model_options(args))
         build_archive(model, archive, progress=False)
     if args.synthetic_footpaths and city is None:
         raise InputError("--synthetic-footpaths needs --synthetic")

@@ -13,6 +13,8 @@ import os
 import sys
 from typing import Any
 
+from shadowmatch.worker.loaders.cli import add_model_arguments, model_options
+
 __all__ = ["register"]
 
 log = logging.getLogger("shadowmatch.worker.cli")
@@ -27,24 +29,13 @@ def register(subparsers: Any) -> None:
         "boundary and write the tiles into one PMTiles archive. Resumable: rerun the same command after an "
         "interruption and it continues from OUT.staging/.",
     )
-    p.add_argument("models", nargs="*", metavar="MODEL", help="model files (KML/KMZ, CityJSON, CityGML, GeoJSON, GPKG, FlatGeobuf, GeoParquet, OBJ/PLY/glTF) "
-                   "or vector tiles (a Z/X/Y.pbf folder, .mbtiles, .pmtiles)")
+    p.add_argument("models", nargs="*", metavar="MODEL", help="model files (KML/KMZ, CityJSON, CityGML, GeoJSON, GPKG, "
+                   "FlatGeobuf, GeoParquet, OBJ/PLY/glTF) or vector tiles (a Z/X/Y.pbf folder, .mbtiles, .pmtiles); "
+                   "see --format")
     p.add_argument("-o", "--output", required=True, metavar="ARCHIVE.pmtiles", help="output archive (path or fsspec URL)")
     p.add_argument("--synthetic", action="store_true", help="build the embedded synthetic city instead of MODEL files")
     p.add_argument("--synthetic-size-m", type=float, default=400.0, help="side of the synthetic city [m] (default 400)")
     p.add_argument("--synthetic-seed", type=int, default=0, help="seed of the synthetic city (default 0)")
-    p.add_argument("--crs", help="CRS of model files that declare none, or an override (e.g. EPSG:2056)")
-    p.add_argument("--ground-h-m", type=float, help="constant ground height [m, model datum] (overrides the model's)")
-    p.add_argument("--dem", help="a DEM raster for the terrain (.asc; GeoTIFF with rasterio)")
-    p.add_argument("--dem-crs", help="CRS of the DEM when it declares none")
-    p.add_argument("--lod", help="level of detail to read from CityJSON/CityGML (default: the highest, e.g. 2.2)")
-    p.add_argument("--mesh-origin", metavar="X,Y,Z",
-                   help="meshes (OBJ/PLY/glTF): position of the mesh's local origin in --crs coordinates")
-    p.add_argument("--up", choices=["z", "y"], default="z", help="meshes: the up axis (glTF is usually y)")
-    p.add_argument("--storey-h-m", type=float, default=3.0,
-                   help="footprints: height of one storey for building:levels [m] (default 3)")
-    p.add_argument("--layer", help="vector tiles: the building layer (default: building, buildings or bldg)")
-    p.add_argument("--zoom", type=int, help="vector tiles: the zoom to read (default: the highest)")
     p.add_argument("--spacing-m", type=float, default=1.0, help="grid spacing [m] (default 1)")
     p.add_argument("--height-m", type=float, default=1.5, help="candidate points above the terrain [m] (default 1.5)")
     p.add_argument("--n-az", type=int, default=360, help="azimuth bins (default 360: 1°)")
@@ -59,6 +50,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--attribution", default="", help="attribution text for the metadata (model licence/source)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (there is none off a terminal, or with -q)")
     p.add_argument("--json", action="store_true", help="print the build report as one JSON object")
+    add_model_arguments(p)
     p.set_defaults(handler=_build)
 
     s = subparsers.add_parser(
@@ -107,20 +99,9 @@ def _build(args: argparse.Namespace) -> int:
     else:
         if not args.models:
             raise InputError("no MODEL files given (or use --synthetic for the embedded synthetic city)")
-        from shadowmatch.worker.loaders import load_model
+        from shadowmatch.worker.loaders.loading import load_model
 
-        kw: dict[str, Any] = {"crs": args.crs, "ground_h_m": args.ground_h_m, "lod": args.lod, "up": args.up,
-                              "storey_h_m": args.storey_h_m, "layer": args.layer, "zoom": args.zoom}
-        if args.dem:
-            kw["dem"] = args.dem
-            kw["dem_crs"] = args.dem_crs
-        if args.mesh_origin:
-            try:
-                x, y, z = (float(v) for v in args.mesh_origin.split(","))
-            except ValueError:
-                raise InputError(f"--mesh-origin must be X,Y,Z numbers, got {args.mesh_origin!r}") from None
-            kw["mesh_origin"] = (x, y, z)
-        model = load_model(args.models, **kw)
+        model = load_model(args.models, model_options(args))
     bbox = parse_bbox(args.bbox) if args.bbox else None
     from dataclasses import asdict
 

@@ -21,16 +21,26 @@ from __future__ import annotations
 import logging
 import re
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
+from shadowmatch.worker.loaders.base import ModelReader
 from shadowmatch.worker.loaders.cityjson import pick_lod
-from shadowmatch.worker.loaders.common import RawBuilding, RawFile, RawSurface, crs_height_datum, normalise_crs
+from shadowmatch.worker.loaders.common import (
+    RawBuilding,
+    RawFile,
+    RawSurface,
+    crs_height_datum,
+    normalise_crs,
+)
 
-__all__ = ["read_citygml"]
+if TYPE_CHECKING:
+    from shadowmatch.worker.loaders.options import ModelOptions
+
+__all__ = ["CityGMLReader", "read_citygml"]
 
 log = logging.getLogger("shadowmatch.worker.loaders")
 
@@ -290,3 +300,17 @@ def _read_building(raw: RawFile, path: Path, b: Any, bid: str, ids: dict[str, An
         raw.buildings.append(rb)
     else:
         raw.buildings.append(RawBuilding(id=bid, kind="surfaces", surfaces=surfaces, try_prism=level < 2, attributes=attrs))
+
+
+class CityGMLReader(ModelReader):
+    """CityGML 1.0/2.0: ``*.gml``, ``*.citygml``, or any XML that is not KML."""
+
+    name = "citygml"
+    suffixes = (".gml", ".citygml")
+    description = "CityGML (.gml/.xml)"
+
+    def sniff(self, head: bytes) -> bool:
+        return head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"<") and b"<kml" not in head.lower()
+
+    def read(self, path: Path, options: ModelOptions) -> RawFile:
+        return read_citygml(path, crs=options.crs, lod=options.lod)

@@ -22,12 +22,13 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
+from shadowmatch.worker.loaders.base import ModelReader
 from shadowmatch.worker.loaders.common import (
     RawBuilding,
     RawFile,
@@ -37,7 +38,10 @@ from shadowmatch.worker.loaders.common import (
     parse_json,
 )
 
-__all__ = ["pick_lod", "read_cityjson"]
+if TYPE_CHECKING:
+    from shadowmatch.worker.loaders.options import ModelOptions
+
+__all__ = ["CityJSONReader", "pick_lod", "read_cityjson"]
 
 log = logging.getLogger("shadowmatch.worker.loaders")
 
@@ -321,3 +325,20 @@ def _raw_surfaces(
             semantic = surf_sem[si].get("type")
         rsurfs.append(RawSurface(rings=idxs, semantic=semantic))
     return rsurfs
+
+
+class CityJSONReader(ModelReader):
+    """CityJSON 1.x/2.0 and CityJSON Lines: ``*.city.json``, ``*.cityjson``, or JSON that says ``"CityJSON"``."""
+
+    name = "cityjson"
+    suffixes = (".city.json", ".cityjson")
+    description = "CityJSON (.json)"
+
+    def sniff(self, head: bytes) -> bool:
+        return head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"{") and b'"CityJSON"' in head
+
+    def sniff_json(self, doc: Any) -> bool:
+        return isinstance(doc, dict) and doc.get("type") in ("CityJSON", "CityJSONFeature")
+
+    def read(self, path: Path, options: ModelOptions) -> RawFile:
+        return read_cityjson(path, crs=options.crs, lod=options.lod, types=options.types)

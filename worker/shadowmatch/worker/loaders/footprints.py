@@ -20,11 +20,12 @@ or none at all for the column-wise OGR formats):
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shadowmatch.core.errors import ModelError
+from shadowmatch.worker.loaders.base import ModelReader
 from shadowmatch.worker.loaders.common import RawFile, drop_closing, normalise_crs, parse_json
 from shadowmatch.worker.loaders.geoparquet import table_from_columns
 from shadowmatch.worker.loaders.prisms import (
@@ -37,7 +38,10 @@ from shadowmatch.worker.loaders.prisms import (
     heights_from_columns,
 )
 
-__all__ = ["read_footprints"]
+if TYPE_CHECKING:
+    from shadowmatch.worker.loaders.options import ModelOptions
+
+__all__ = ["GeoJSONReader", "OGRReader", "read_footprints"]
 
 def _features_geojson(path: Path) -> tuple[list[tuple[Any, dict[str, Any], str]], str | None]:
     doc = parse_json(path, path.read_bytes())
@@ -193,3 +197,32 @@ def read_footprints(path: Path, *, crs: str | None = None, storey_h_m: float = 3
         f"{path.name}: footprint heights are above the terrain; absolute heights follow the terrain's datum"
     )
     return raw
+
+
+class GeoJSONReader(ModelReader):
+    """GeoJSON footprints: ``*.geojson``, or JSON that says ``"FeatureCollection"`` or ``"Feature"``."""
+
+    name = "geojson"
+    suffixes = (".geojson",)
+    description = "GeoJSON (.geojson)"
+
+    def sniff(self, head: bytes) -> bool:
+        return (head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"{") and b'"CityJSON"' not in head
+                and (b'"FeatureCollection"' in head or b'"Feature"' in head))
+
+    def sniff_json(self, doc: Any) -> bool:
+        return isinstance(doc, dict) and doc.get("type") in ("FeatureCollection", "Feature")
+
+    def read(self, path: Path, options: ModelOptions) -> RawFile:
+        return read_footprints(path, crs=options.crs, storey_h_m=options.storey_h_m)
+
+
+class OGRReader(ModelReader):
+    """Footprints that GDAL reads (through pyogrio): GeoPackage, FlatGeobuf, shapefile."""
+
+    name = "ogr"
+    suffixes = (".gpkg", ".shp", ".fgb")
+    description = "GeoPackage (.gpkg), FlatGeobuf (.fgb), shapefile (.shp)"
+
+    def read(self, path: Path, options: ModelOptions) -> RawFile:
+        return read_footprints(path, crs=options.crs, storey_h_m=options.storey_h_m)

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shadowmatch.core.errors import ModelError
+from shadowmatch.worker.loaders.base import ModelReader
 from shadowmatch.worker.loaders.common import RawFile, normalise_crs
 from shadowmatch.worker.loaders.prisms import (
     HEIGHT_KEYS,
@@ -28,7 +29,10 @@ from shadowmatch.worker.loaders.prisms import (
     heights_from_columns,
 )
 
-__all__ = ["read_geoparquet", "table_from_columns"]
+if TYPE_CHECKING:
+    from shadowmatch.worker.loaders.options import ModelOptions
+
+__all__ = ["GeoParquetReader", "read_geoparquet", "table_from_columns"]
 
 _ID_KEYS = ("id", "osm_id", "fid")
 
@@ -144,3 +148,14 @@ def _from_geoarrow(col: Any, encoding: str) -> Any:
         coords = np.asarray(arr.flatten()).reshape(-1, width)
     gtype = shapely.GeometryType.MULTIPOLYGON if encoding == "multipolygon" else shapely.GeometryType.POLYGON
     return shapely.from_ragged_array(gtype, coords[:, :2], tuple(offsets[::-1]))
+
+
+class GeoParquetReader(ModelReader):
+    """GeoParquet footprints (WKB or GeoArrow geometry)."""
+
+    name = "geoparquet"
+    suffixes = (".parquet", ".geoparquet")
+    description = "GeoParquet (.parquet)"
+
+    def read(self, path: Path, options: ModelOptions) -> RawFile:
+        return read_geoparquet(path, crs=options.crs, storey_h_m=options.storey_h_m)

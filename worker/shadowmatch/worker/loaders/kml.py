@@ -26,15 +26,19 @@ from __future__ import annotations
 import logging
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
+from shadowmatch.worker.loaders.base import ModelReader
 from shadowmatch.worker.loaders.common import RawBuilding, RawFile
 
-__all__ = ["read_kml"]
+if TYPE_CHECKING:
+    from shadowmatch.worker.loaders.options import ModelOptions
+
+__all__ = ["KmlReader", "read_kml"]
 
 log = logging.getLogger("shadowmatch.worker.loaders")
 
@@ -222,3 +226,18 @@ def read_kml(path: Path) -> RawFile:
     if n_sloped:
         raw.notes.append(f"{path.name}: {n_sloped} polygons have roof altitudes differing by > 0.5 m: used the maximum")
     return raw
+
+
+class KmlReader(ModelReader):
+    """KML and KMZ (zipped KML), always WGS84; also a KMZ without its extension (a zip file)."""
+
+    name = "kml"
+    suffixes = (".kml", ".kmz")
+    description = "KML/KMZ"
+
+    def sniff(self, head: bytes) -> bool:
+        text = head.lstrip(b"\xef\xbb\xbf \t\r\n")
+        return (text.startswith(b"<") and b"<kml" in head.lower()) or head[:2] == b"PK"
+
+    def read(self, path: Path, options: ModelOptions) -> RawFile:
+        return read_kml(path)

@@ -1,13 +1,14 @@
 """Load 3D city models into one :class:`~shadowmatch.worker.model.CityModel` (local ENU frame).
 
-``load_model(paths, crs=…, origin=…, ground_h_m=…, dem=…, lod=…)`` detects each file's format from its
-extension and content, reads every file (several files are merged into one model and one frame), and
-converts all coordinates to local east/north [m] about one origin (default: the centre of the data's
-lon/lat bounding box) with heights in the model's vertical datum. See ``docs/models.md``.
+``load_model(paths, options)`` (or ``load_model(paths, crs=…, lod=…, …)``, the fields of
+:class:`~.options.ModelOptions`) picks each file's reader from :data:`~.registry.READERS` (by its name and
+content, or ``options.format``), reads every file into a raw, source-CRS form (several files are merged into
+one model and one frame), and converts all coordinates to local east/north [m] about one origin (default: the
+centre of the data's lon/lat bounding box) with heights in the model's vertical datum. See ``docs/models.md``.
 
-Formats (one module each): KML/KMZ (:mod:`.kml`), CityJSON 1.x/2.0 (:mod:`.cityjson`),
-CityGML 1.0/2.0 (:mod:`.citygml`), GeoJSON/GeoPackage footprints (:mod:`.footprints`),
-OBJ/PLY/STL/OFF/glTF/GLB meshes (:mod:`.mesh`).
+Shared steps after the readers: :mod:`.common` (the raw form, CRS names and datums, the local frame),
+:mod:`.buildings` (raw buildings → :class:`~shadowmatch.worker.model.Building`) and :mod:`.prisms` (the
+vectorised footprint table).
 
 Degenerate polygons (NaN, fewer than 3 distinct vertices, zero area) are skipped, counted in
 ``CityModel.skipped`` and reported in one warning per file; a file that cannot be read raises
@@ -27,6 +28,8 @@ import numpy as np
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ModelError
+from shadowmatch.worker.loaders.base import ModelReader
+from shadowmatch.worker.loaders.base import detect_format as _detect
 from shadowmatch.worker.loaders.buildings import mesh_building, prism_building, surface_building
 from shadowmatch.worker.loaders.common import (
     RawFile,
@@ -34,117 +37,39 @@ from shadowmatch.worker.loaders.common import (
     file_to_local,
     file_to_lonlat,
     lonlat_bbox,
-    parse_json,
 )
+from shadowmatch.worker.loaders.options import ModelOptions
+from shadowmatch.worker.loaders.prisms import table_buildings
+from shadowmatch.worker.loaders.registry import FORMATS, READERS
 from shadowmatch.worker.model import Building, CityModel, ConstantTerrain, Terrain
 from shadowmatch.worker.plausible import MAX_HEIGHT_M, MIN_HEIGHT_M
 
-__all__ = ["MESH_SUFFIXES", "detect_format", "load_model"]
+__all__ = ["detect_format", "load_model", "reader_for"]
 
 log = logging.getLogger("shadowmatch.worker.loaders")
 
 
-MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
-_FORMATS = ("KML/KMZ, CityJSON (.json), CityGML (.gml/.xml), GeoJSON (.geojson), GeoPackage (.gpkg), FlatGeobuf (.fgb), "
-            "GeoParquet (.parquet), vector tiles (a Z/X/Y.pbf folder, .mbtiles, .pmtiles), OBJ/PLY/STL/OFF/glTF/GLB")
-
-
 def detect_format(path: Path) -> str:
-    """'kml', 'cityjson', 'citygml', 'geojson', 'ogr' (GeoPackage, FlatGeobuf, shapefile), 'geoparquet',
-    'mvt' (vector tiles: a tile folder, MBTiles, PMTiles, one Z/X/Y.pbf) or 'mesh'."""
-    suf = path.suffix.lower()
-    name = path.name.lower()
-    if path.is_dir() or suf in (".mbtiles", ".pmtiles", ".pbf", ".mvt"):
-        return "mvt"
-    if suf in (".parquet", ".geoparquet"):
-        return "geoparquet"
-    if suf in (".kml", ".kmz"):
-        return "kml"
-    if suf in MESH_SUFFIXES:
-        return "mesh"
-    if suf in (".gpkg", ".shp", ".fgb"):
-        return "ogr"
-    if suf in (".gml", ".citygml"):
-        return "citygml"
-    if suf == ".geojson":
-        return "geojson"
-    if name.endswith((".city.json", ".cityjson")):
-        return "cityjson"
-    # sniff the content
+    """The name of the reader (a key of :data:`~.registry.READERS`) of ``path``: 'kml', 'cityjson', 'citygml',
+    'geojson', 'ogr' (GeoPackage, FlatGeobuf, shapefile), 'geoparquet', 'mvt' (vector tiles: a tile folder,
+    MBTiles, PMTiles, one Z/X/Y.pbf) or 'mesh', from a folder a reader takes, the file name, the first bytes
+    or (JSON) the parsed document."""
+    return _detect(path, READERS, FORMATS)
+
+
+def reader_for(name: str) -> ModelReader:
+    """The reader registered as ``name``; :class:`ModelError` naming the valid ones otherwise."""
     try:
-        with path.open("rb") as f:
-            head = f.read(4096)
-    except OSError as exc:
-        raise ModelError(f"{path}: cannot read: {exc}") from None
-    text = head.lstrip(b"\xef\xbb\xbf \t\r\n")
-    if text.startswith(b"{"):
-        if b'"CityJSON"' in head:
-            return "cityjson"
-        if b'"FeatureCollection"' in head or b'"Feature"' in head:
-            return "geojson"
-        return "json"  # decided after parsing
-    if text.startswith(b"<"):
-        low = head.lower()
-        if b"<kml" in low:
-            return "kml"
-        if b"citygml" in low or b"citymodel" in low:
-            return "citygml"
-        return "citygml"
-    if head[:2] == b"PK":
-        return "kml"  # KMZ without its extension
-    raise ModelError(f"{path}: unknown model format (extension {suf or 'none'}); valid: {_FORMATS}")
+        return READERS[name]
+    except KeyError:
+        raise ModelError(f"unknown model format {name!r} (valid: {', '.join(READERS)})") from None
 
 
-def _read_one(path: Path, opts: dict[str, Any]) -> list[RawFile]:
+def _read_one(path: Path, opts: ModelOptions) -> RawFile:
     if not path.exists():
         raise ModelError(f"{path}: model file does not exist")
-    if path.is_dir():
-        from shadowmatch.worker.loaders.vectortiles import is_tile_folder
-
-        if not is_tile_folder(path):
-            raise ModelError(f"{path}: is a directory but not a vector-tile folder (Z/X/Y.pbf); pass the model "
-                             "files themselves")
-    fmt = detect_format(path)
-    if fmt == "json":
-        fmt = _json_format(path)
-    if fmt == "kml":
-        from shadowmatch.worker.loaders.kml import read_kml
-
-        return [read_kml(path)]
-    if fmt == "cityjson":
-        from shadowmatch.worker.loaders.cityjson import read_cityjson
-
-        return [read_cityjson(path, crs=opts["crs"], lod=opts["lod"], types=opts["types"])]
-    if fmt == "citygml":
-        from shadowmatch.worker.loaders.citygml import read_citygml
-
-        return [read_citygml(path, crs=opts["crs"], lod=opts["lod"])]
-    if fmt == "mvt":
-        from shadowmatch.worker.loaders.vectortiles import read_vector_tiles
-
-        return [read_vector_tiles(path, layer=opts["layer"], zoom=opts["zoom"], storey_h_m=opts["storey_h_m"])]
-    if fmt == "geoparquet":
-        from shadowmatch.worker.loaders.geoparquet import read_geoparquet
-
-        return [read_geoparquet(path, crs=opts["crs"], storey_h_m=opts["storey_h_m"])]
-    if fmt in ("geojson", "ogr"):
-        from shadowmatch.worker.loaders.footprints import read_footprints
-
-        return [read_footprints(path, crs=opts["crs"], storey_h_m=opts["storey_h_m"])]
-    from shadowmatch.worker.loaders.mesh import read_mesh
-
-    return [read_mesh(path, crs=opts["crs"], mesh_origin=opts["mesh_origin"], up=opts["up"])]
-
-
-def _json_format(path: Path) -> str:
-    """'cityjson' or 'geojson' for a JSON file whose first bytes did not say: by its top-level type."""
-    doc = parse_json(path, path.read_bytes())
-    t = doc.get("type") if isinstance(doc, dict) else None
-    if t in ("CityJSON", "CityJSONFeature"):
-        return "cityjson"
-    if t in ("FeatureCollection", "Feature"):
-        return "geojson"
-    raise ModelError(f"{path}: JSON of type {t!r}: neither CityJSON nor GeoJSON (valid: {_FORMATS})")
+    reader = reader_for(opts.format) if opts.format is not None else READERS[detect_format(path)]
+    return reader.read(path, opts)
 
 
 def _merge_datum(files: list[RawFile]) -> str:
@@ -169,63 +94,30 @@ def _merge_datum(files: list[RawFile]) -> str:
 
 
 def load_model(
-    paths: Sequence[str | Path] | str | Path,
-    *,
-    crs: str | None = None,
-    origin: tuple[float, float] | None = None,
-    ground_h_m: float | None = None,
-    dem: str | Path | None = None,
-    lod: str | None = None,
-    dem_crs: str | None = None,
-    mesh_origin: tuple[float, float, float] | None = None,
-    up: str = "z",
-    storey_h_m: float = 3.0,
-    types: Sequence[str] = ("Building", "BuildingPart"),
-    layer: str | None = None,
-    zoom: int | None = None,
-    merge_coplanar: bool = True,
+    paths: Sequence[str | Path] | str | Path, options: ModelOptions | None = None, **changes: Any
 ) -> CityModel:
     """Read and merge model files into one :class:`CityModel` in a local east/north/height frame.
 
-    ``paths``: model files (format from extension/content). ``crs``: the CRS of files that declare
-    none (CityJSON without ``referenceSystem``, GeoJSON, meshes), and an override for those that do
-    (a warning when they differ); KML is always WGS84. ``origin``: (lat_deg, lon_deg) of the frame
-    (default: centre of the lon/lat bounding box of all data). ``ground_h_m``: a constant terrain
-    height [m, model datum] (overrides ground points of the model). ``dem``: a DEM raster (.asc, or
-    what rasterio reads), CRS ``dem_crs`` or its own. ``lod``: CityJSON/CityGML level of detail to use
-    per object: None = the highest available; '1', '1.2', '2', … = the highest available not above
-    it (objects without one fall back to their lowest LoD, counted in the notes). ``mesh_origin``:
-    (x, y, z) in ``crs`` of a mesh's local coordinates (a geographic ``crs`` means the mesh is in
-    metres east/north/up about (lon, lat, h) = ``mesh_origin``); ``up``: 'z' or 'y' (y-up glTF).
-    ``storey_h_m``: height per ``building:levels`` of footprints [m]. ``types``: CityJSON object types
-    read as buildings. ``layer``: the building layer of vector tiles (default: the first of
-    ``building``, ``buildings``, ``bldg``); ``zoom``: the zoom of vector tiles to read (default: the highest).
-    ``merge_coplanar``: unite touching footprints of one base and roof height (vector tiles, GeoParquet,
-    FlatGeobuf, GeoPackage, GeoJSON; exact: no skymask bin changes).
+    ``paths``: model files (format from name/content, or ``options.format``). ``options``: how to read and
+    place them (:class:`~.options.ModelOptions`, default: its defaults); ``changes``: fields of it to
+    override, e.g. ``load_model(paths, crs="EPSG:28992", lod="1.2")``.
     """
     t0 = time.perf_counter()
     if isinstance(paths, str | Path):
         paths = [paths]
     plist = [Path(p) for p in paths]
     if not plist:
-        raise ModelError("no model files given (valid: one or more of " + _FORMATS + ")")
-    if up not in ("z", "y"):
-        raise ModelError(f"up axis {up!r} is not valid (valid: 'z' or 'y')")
-    if not (storey_h_m > 0):
-        raise ModelError(f"storey height {storey_h_m!r} m must be positive")
-    opts = {"crs": crs, "lod": lod, "types": tuple(types), "storey_h_m": storey_h_m, "mesh_origin": mesh_origin, "up": up,
-            "layer": layer, "zoom": zoom}
-    files: list[RawFile] = []
-    for p in plist:
-        files.extend(_read_one(p, opts))
-    lat0, lon0 = _to_local(files, plist, origin)
+        raise ModelError("no model files given (valid: one or more of " + FORMATS + ")")
+    opts = (options or ModelOptions()).updated(**changes)
+    files = [_read_one(p, opts) for p in plist]
+    lat0, lon0 = _to_local(files, plist, opts.origin)
     datum = _merge_datum(files)
     ground: list[F64] = []
     built = _buildings_with_heights(files, ground)
-    terrain, notes = _terrain(files, ground, lat0, lon0, ground_h_m=ground_h_m, dem=dem, dem_crs=dem_crs)
-    if datum == "ground" and (dem is not None or ground_h_m is not None):
+    terrain, notes = _terrain(files, ground, lat0, lon0, ground_h_m=opts.ground_h_m, dem=opts.dem, dem_crs=opts.dem_crs)
+    if datum == "ground" and (opts.dem is not None or opts.ground_h_m is not None):
         datum = "unknown"  # heights above a DEM or a given ground height: that terrain's datum, not declared
-    buildings, skipped = _place_and_merge(files, built, terrain, notes, merge_coplanar)
+    buildings, skipped = _place_and_merge(files, built, terrain, notes, opts.merge_coplanar)
     if not buildings:
         detail = "; ".join(f"{n} × {p}" for p, n in sorted(skipped.items())) or "no building geometry found"
         raise ModelError(f"{', '.join(str(p) for p in plist)}: no usable buildings ({detail})")
@@ -371,8 +263,6 @@ def _place_and_merge(
             seen.add(b.id)
             buildings.append(b)
         if raw.prisms is not None:
-            from shadowmatch.worker.loaders.prisms import table_buildings
-
             for b in table_buildings(raw, terrain, merge=merge):
                 b.attributes["source"] = raw.path.name
                 b.id = _unique_id(b.id, raw, seen, multi)

@@ -13,12 +13,14 @@ a building's footprint is the union of its projected triangles (shapely) and its
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from shadowmatch.core.arrays import I64
 from shadowmatch.core.errors import ModelError
 from shadowmatch.core.geodesy import enu_to_geodetic
+from shadowmatch.worker.loaders.base import ModelReader
 from shadowmatch.worker.loaders.common import (
     RawBuilding,
     RawFile,
@@ -27,7 +29,10 @@ from shadowmatch.worker.loaders.common import (
     normalise_crs,
 )
 
-__all__ = ["read_mesh"]
+if TYPE_CHECKING:
+    from shadowmatch.worker.loaders.options import ModelOptions
+
+__all__ = ["MESH_SUFFIXES", "MeshReader", "read_mesh"]
 
 GROUND_MAX_EXTENT_M = 0.5
 
@@ -135,3 +140,18 @@ def read_mesh(
     if n_ground:
         raw.notes.append(f"{path.name}: {n_ground} flat components (< {GROUND_MAX_EXTENT_M} m tall) used as ground")
     return raw
+
+
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+"""File endings read as meshes (with trimesh)."""
+
+
+class MeshReader(ModelReader):
+    """Triangle meshes (OBJ, PLY, STL, OFF, glTF, GLB); they need ``crs`` and usually ``mesh_origin``."""
+
+    name = "mesh"
+    suffixes = MESH_SUFFIXES
+    description = "OBJ/PLY/STL/OFF/glTF/GLB"
+
+    def read(self, path: Path, options: ModelOptions) -> RawFile:
+        return read_mesh(path, crs=options.crs, mesh_origin=options.mesh_origin, up=options.up)

@@ -28,12 +28,13 @@ import sqlite3
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.errors import ModelError
+from shadowmatch.worker.loaders.base import ModelReader
 from shadowmatch.worker.loaders.common import RawFile
 from shadowmatch.worker.loaders.prisms import (
     HEIGHT_KEYS,
@@ -49,7 +50,10 @@ from shadowmatch.worker.loaders.prisms import (
 from shadowmatch.worker.loaders.prisms import heights_from_columns as _heights
 from shadowmatch.worker.plausible import SKIP_TANGLE
 
-__all__ = ["DEFAULT_LAYERS", "MAX_TILE_BYTES", "SEAM_VERTEX_TOLERANCE", "is_tile_folder", "read_vector_tiles"]
+if TYPE_CHECKING:
+    from shadowmatch.worker.loaders.options import ModelOptions
+
+__all__ = ["DEFAULT_LAYERS", "MAX_TILE_BYTES", "SEAM_VERTEX_TOLERANCE", "VectorTileReader", "is_tile_folder", "read_vector_tiles"]
 
 DEFAULT_LAYERS = ("building", "buildings", "bldg")
 """Building layers tried in order when no ``layer`` is given: OpenMapTiles and Overture (``building``),
@@ -456,3 +460,18 @@ def read_vector_tiles(path: Path, *, layer: str | None = None, zoom: int | None 
     raw.notes.append(f"{path.name}: heights above the ground ({', '.join(HEIGHT_KEYS)}); absolute heights follow "
                      "the terrain's datum")
     return raw
+
+
+class VectorTileReader(ModelReader):
+    """Mapbox vector tiles: a ``Z/X/Y.pbf`` folder, MBTiles, PMTiles, or one ``Z/X/Y.pbf`` tile."""
+
+    name = "mvt"
+    suffixes = (".mbtiles", ".pmtiles", ".pbf", ".mvt")
+    description = "vector tiles (a Z/X/Y.pbf folder, .mbtiles, .pmtiles)"
+    folder = "a vector-tile folder (Z/X/Y.pbf)"
+
+    def takes_folder(self, path: Path) -> bool:
+        return is_tile_folder(path)
+
+    def read(self, path: Path, options: ModelOptions) -> RawFile:
+        return read_vector_tiles(path, layer=options.layer, zoom=options.zoom, storey_h_m=options.storey_h_m)
