@@ -24,7 +24,7 @@ from tests.support.canyon import LAT0, LON0
 
 
 def _boundary_at(archive: Path, lat: float, lon: float) -> np.ndarray:
-    from shadowmatch.worker.cli_build import nearest_boundary
+    from shadowmatch.worker.boundary import nearest_boundary
 
     return np.asarray(nearest_boundary(str(archive), lat, lon)["el_deg"], dtype=float)
 

@@ -154,7 +154,7 @@ def test_cli_build_and_skymask(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert "\r" not in cap.err and "skymask:" not in cap.err  # no tqdm frames off a terminal
     assert "build: 1/1 tiles" in cap.err or "tiles, " in cap.err  # progress as INFO log lines instead
     assert out.exists()
-    from shadowmatch.worker.cli_build import nearest_boundary
+    from shadowmatch.worker.boundary import nearest_boundary
 
     res = nearest_boundary(str(out), 22.3, 114.17)
     assert res["n_az"] == 360 and len(res["el_deg"]) == 360 and res["query_dist_m"] < 50

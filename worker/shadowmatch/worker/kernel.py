@@ -156,29 +156,6 @@ def _ray_meets(k, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):  # pragma: no cove
     return cross < 1e-9 * uxe and sn <= 0.0 and sn >= uxe
 
 
-@njit(cache=True, inline="always")
-def _may_beat(x0, y0, z0, cx, cy, r, zmax, best, sec_min, dirty, n_az, inv_step):  # pragma: no cover - compiled
-    """False only if nothing within the circle (cx, cy, r) up to height zmax can beat the boundary."""
-    zc = zmax - z0
-    if zc <= 0.0:
-        return False
-    dx = cx - x0
-    dy = cy - y0
-    d2 = dx * dx + dy * dy
-    if d2 <= (2.0 * r) * (2.0 * r) + 1e-6:
-        return True  # near: just process it
-    dd = math.sqrt(d2)
-    ub = zc / (dd - r) * BOUND_SLACK
-    # half-width: asin(r/d) <= atan(r / sqrt(d² − r²)) <= r / sqrt(d² − r²); plus margin for the fast atan2
-    half = r / math.sqrt(d2 - r * r) + FAST_EPS
-    phic = _fast_atan2(dx, dy)
-    k0 = math.ceil((phic - half) * inv_step - 0.5)
-    k1 = math.floor((phic + half) * inv_step - 0.5)
-    if k1 < k0:
-        return False
-    return _span_may_beat(k0, k1, ub, best, sec_min, dirty, n_az)
-
-
 BOX_EPS = 1e-6
 """Margin [m] around the boxes of the culling grid: a ray counts as missing a box only if it misses
 the box grown by this much (the kernel's own ray–segment test rounds)."""
