@@ -227,17 +227,19 @@ def _tst_archive() -> ArchiveReader | None:
 def _files(folder: Path) -> tuple[list[Path], list[Path], Path]:
     """A recording's RINEX observation files, navigation files and ground-truth CSV, found by content and
     name (``groundTruth*.csv``) so that another recording of the same layout runs unchanged."""
-    from shadowmatch.core.obs.obsio import detect_format
+    from shadowmatch.core.obs.obsio import detect_format, is_navigation_file
 
     obs: list[Path] = []
     navs: list[Path] = []
     for p in sorted(folder.iterdir()):
         if p.is_file() and p.suffix.lower() not in (".csv", ".pos", ".md", ".txt"):
             try:
-                kind = detect_format(p)
+                if is_navigation_file(p):
+                    navs.append(p)
+                elif detect_format(p) == "rinex":
+                    obs.append(p)
             except Exception:
                 continue
-            (obs if kind == "rinex_obs" else navs if kind == "rinex_nav" else []).append(p)
     truth = sorted(folder.glob("groundTruth*.csv"))
     if not obs or not navs or not truth:
         raise FileNotFoundError(f"{folder}: needs RINEX observation and navigation files and a groundTruth*.csv")
@@ -253,7 +255,7 @@ def drive(args: argparse.Namespace, out: dict[str, Any]) -> None:
     src = _tst_archive()
     if src is None:
         return
-    from shadowmatch.gnss import read_observations
+    from shadowmatch.core.obs.obsio import read_observations
 
     obs, navs, truth = _files(d)
     epochs = read_observations(obs, nav=navs)
@@ -290,8 +292,8 @@ def static(args: argparse.Namespace, out: dict[str, Any]) -> None:
     if src is None:
         return
     from shadowmatch.core.match.street import street_axis_from_skymask
+    from shadowmatch.core.obs.obsio import read_observations
     from shadowmatch.evaluation.simulate import boundary_at
-    from shadowmatch.gnss import read_observations
 
     obs, navs, truth = _files(d)
     epochs = read_observations(obs, nav=navs)
@@ -469,8 +471,8 @@ def integrity(args: argparse.Namespace, out: dict[str, Any]) -> None:
     if src is None:
         return
     from shadowmatch.core.match.street import street_axis_from_skymask
+    from shadowmatch.core.obs.obsio import read_observations
     from shadowmatch.evaluation.simulate import boundary_at
-    from shadowmatch.gnss import read_observations
 
     tf: dict[str, dict[str, Any]] = {}
     tq: dict[str, dict[str, dict[str, Any]]] = {}

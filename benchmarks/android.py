@@ -110,7 +110,7 @@ def noise_tables() -> None:
     print("| receiver | signal | n | σ0 [m] | 68 % of |residual| [m] | median C/N0 [dB-Hz] |\n|---|---|---|---|---|---|")
     sets = []
     if (DRIVE / "COM3_190428_124409.obs").exists():
-        from shadowmatch.gnss import read_observations
+        from shadowmatch.core.obs.obsio import read_observations
 
         sets.append(("u-blox, HK drive", read_observations([DRIVE / "COM3_190428_124409.obs"],
                                                            nav=[DRIVE / "hksc1180.19n", DRIVE / "hksc1180.19b"])))
@@ -128,8 +128,8 @@ def speed() -> None:
     from tests.support.rawfixture import table_to_raw_epochs
 
     from shadowmatch.core.gnss.gnssepochs import epochs_from_tables
+    from shadowmatch.core.gnss.rinexobs import read_obs
     from shadowmatch.core.obs.rawgnss import RawEpoch, raw_epochs_to_epochs
-    from shadowmatch.gnss.rinex import read_obs
 
     obs = read_obs(DRIVE / "COM3_190428_124409.obs")
     nav = read_nav([DRIVE / "hksc1180.19n", DRIVE / "hksc1180.19b"])

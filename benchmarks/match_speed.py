@@ -133,7 +133,7 @@ def drive() -> None:
     if not (obs.exists() and kml.exists()):
         print(f"\nreal drive: skipped ({obs} not found)")
         return
-    from shadowmatch.gnss import read_observations
+    from shadowmatch.core.obs.obsio import read_observations
     from shadowmatch.worker.build import build_archive
     from shadowmatch.worker.loaders import load_model
 

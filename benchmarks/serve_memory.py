@@ -147,7 +147,7 @@ def drive_batches(cache: Path, lengths: list[int]) -> tuple[Path, dict[int, str]
     if not (d / "COM3_190428_124409.obs").exists() or not kml.exists():
         print(f"skipped: the drive or the TST model is not under {data}")
         return None
-    from shadowmatch.gnss import read_observations
+    from shadowmatch.core.obs.obsio import read_observations
     from shadowmatch.worker.build import build_archive
     from shadowmatch.worker.loaders import load_model
 

@@ -82,8 +82,9 @@ def main() -> int:
     except ImportError:
         have_rtk = False
         print("pyrtklib not installed: RTKLIB columns skipped")
-    from shadowmatch.gnss.rinex import read_nav, read_obs
-    from shadowmatch.gnss.spp import SppOptions, prepare_rows, spp
+    from shadowmatch.core.gnss.navdata import read_nav
+    from shadowmatch.core.gnss.rinexobs import read_obs
+    from shadowmatch.core.gnss.spp import SppOptions, prepare_rows, spp
 
     sets = datasets()
     # --- 1. satellite positions -------------------------------------------------------------------

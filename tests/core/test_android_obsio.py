@@ -32,9 +32,9 @@ def test_every_android_folder_file_is_read_or_rejected_clearly(path) -> None:
     elif fmt == "nmea":
         assert read_nmea(path)
     else:
-        assert fmt == "rinex_obs"
-        with pytest.raises(ObservationError, match="needs satellite orbits from navigation files"):
-            read_observations(path)  # the core's reader points to shadowmatch.gnss for RINEX
+        assert fmt == "rinex"
+        with pytest.raises(ObservationError, match="needs navigation data"):
+            read_observations(path)  # no navigation file given
 
 
 def test_pixel4_status_epoch() -> None:

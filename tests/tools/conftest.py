@@ -18,7 +18,7 @@ def drive() -> dict:
     obs = require(DRIVE / "COM3_190428_124409.obs")
     kml = require(DATA / "hk_tst" / "model" / "demo_HK_TST_fix.kml")
     pytest.importorskip("shadowmatch.worker.build")
-    from shadowmatch.gnss import read_observations
+    from shadowmatch.core.obs.obsio import read_observations
     from shadowmatch.worker.build import build_archive
     from shadowmatch.worker.loaders import load_model
 

@@ -19,7 +19,7 @@ _REF_CACHE: dict[str, dict[int, tuple[float, float]]] = {}
 
 def _reference_fixes(name: str, obs: Path, navs: list[Path]) -> dict[int, tuple[float, float]]:
     """The unmutated seed's fixes by GPS millisecond (cached)."""
-    from shadowmatch.gnss.pipeline import rinex_epochs
+    from shadowmatch.core.obs.readers.rinex import rinex_epochs
 
     if name not in _REF_CACHE:
         eps = rinex_epochs(obs, navs) if navs else []
@@ -29,9 +29,9 @@ def _reference_fixes(name: str, obs: Path, navs: list[Path]) -> dict[int, tuple[
 
 
 def _rinex_call(obs: Path, navs: list[Path]) -> Callable[[], Any]:
+    from shadowmatch.core.gnss.rinexobs import read_obs
     from shadowmatch.core.obs.observations import ReadStats
-    from shadowmatch.gnss.pipeline import rinex_epochs
-    from shadowmatch.gnss.rinex import read_obs
+    from shadowmatch.core.obs.readers.rinex import rinex_epochs
 
     st = ReadStats()
 
@@ -74,7 +74,7 @@ def fuzz_rinex_obs(n: int = 300, seed: int = 3) -> FuzzTally:
 def fuzz_rinex_nav(n: int = 300, seed: int = 4) -> FuzzTally:
     """RINEX 2/3 navigation files: read alone, or with their observation file through SPP (no fix moved by
     kilometres that claims metres)."""
-    from shadowmatch.gnss.rinex import read_nav
+    from shadowmatch.core.gnss.navdata import read_nav
 
     tally = FuzzTally("rinex_nav")
     obs_corpus = corpus_rinex_obs()

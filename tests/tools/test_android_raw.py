@@ -188,7 +188,7 @@ def test_hk_drive_through_the_api_as_raw_json_matches_the_cli_rinex_path(tmp_pat
 
     from shadowmatch.cli import main
     from shadowmatch.core.geodesy import geodetic_to_enu
-    from shadowmatch.gnss.rinex import read_obs
+    from shadowmatch.core.gnss.rinexobs import read_obs
     from shadowmatch.server.app import create_app
     from shadowmatch.server.launch import ThreadedServer
     from shadowmatch.server.settings import Settings

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from shadowmatch.core.errors import ObservationError
+from shadowmatch.core.gnss.rinexobs import read_obs
 from shadowmatch.core.obs.observations import ReadStats
-from shadowmatch.gnss import read_observations
-from shadowmatch.gnss.pipeline import rinex_epochs
-from shadowmatch.gnss.rinex import read_obs
+from shadowmatch.core.obs.obsio import read_observations
+from shadowmatch.core.obs.readers.rinex import rinex_epochs
 from tests.conftest import require
 from tests.support.datafiles import DATA
 from tests.support.fuzzing import _rinex3_epochs

@@ -9,11 +9,11 @@ import pytest
 
 from shadowmatch.core.errors import ObservationError
 from shadowmatch.core.geodesy import geodetic_to_ecef, geodetic_to_enu
+from shadowmatch.core.gnss.navdata import read_nav
+from shadowmatch.core.gnss.rinexobs import read_obs
+from shadowmatch.core.gnss.spp import SppOptions, prepare_rows, solve_epoch, spp
 from shadowmatch.core.obs.observations import ReadStats
-from shadowmatch.core.obs.obsio import detect_format
-from shadowmatch.gnss import read_observations
-from shadowmatch.gnss.rinex import read_nav, read_obs
-from shadowmatch.gnss.spp import SppOptions, prepare_rows, solve_epoch, spp
+from shadowmatch.core.obs.obsio import detect_format, is_navigation_file, read_observations
 from tests.conftest import require
 from tests.support.datafiles import DATA, data_files, ids
 
@@ -43,8 +43,7 @@ def tst_tables():
 
 @pytest.mark.parametrize("path", RINEX_FILES, ids=ids(RINEX_FILES))
 def test_every_rinex_file_is_read_or_rejected_clearly(path) -> None:
-    fmt = detect_format(path)
-    if fmt == "rinex_nav":
+    if is_navigation_file(path):
         try:
             nav = read_nav(path)
         except ObservationError as exc:
@@ -52,7 +51,7 @@ def test_every_rinex_file_is_read_or_rejected_clearly(path) -> None:
             return
         assert nav.systems()
         return
-    assert fmt == "rinex_obs"
+    assert detect_format(path) == "rinex"
     obs = read_obs(path)
     assert obs.n_epochs > 0 and obs.prn.size > 0 and obs.n_skipped == 0
     nav_name = NAV_FOR.get(path.name)
@@ -225,7 +224,7 @@ def test_nlos_like_outlier_is_excluded(tst_tables) -> None:
 
 
 def test_rinex_epochs_have_azel_untracked_and_spp_fix(tst_tables) -> None:
-    from shadowmatch.gnss.pipeline import epochs_from_tables
+    from shadowmatch.core.gnss.gnssepochs import epochs_from_tables
 
     obs, nav = tst_tables
     eps = epochs_from_tables(obs, nav, ReadStats())

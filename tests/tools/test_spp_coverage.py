@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from shadowmatch.core.geodesy import geodetic_to_enu
+from shadowmatch.core.gnss.spp import SppOptions
 from shadowmatch.core.match.uncertainty import radius95_m
-from shadowmatch.gnss.pipeline import rinex_epochs
-from shadowmatch.gnss.spp import SppOptions
+from shadowmatch.core.obs.readers.rinex import rinex_epochs
 from tests.conftest import shared_data_dir
 
 DATA = shared_data_dir()

@@ -3,7 +3,7 @@
 :func:`synthetic_sky` places circular Walker constellations like GPS (24/6/1 at 55°, a = 26,560 km),
 Galileo (24/3/1 at 56°, 29,600 km) and BeiDou MEO (24/3/1 at 55°, 27,906 km) in an Earth-fixed frame
 rotating at the WGS84 rate, so the demo needs no data; it is deterministic in time.
-:func:`broadcast_sky` uses RINEX navigation files through :mod:`shadowmatch.gnss` (optional
+:func:`broadcast_sky` uses RINEX navigation files through :mod:`shadowmatch.core.gnss.navdata` (no optional
 dependencies). Both return azimuth and elevation through :func:`shadowmatch.core.geodesy.az_el_deg`.
 """
 
@@ -82,7 +82,7 @@ def synthetic_sky(gps_millis: float, lat_deg: float, lon_deg: float, h_m: float 
 
 class _NavSky:
     def __init__(self, nav_paths: Sequence[str | Path]) -> None:
-        from shadowmatch.gnss.rinex import read_nav
+        from shadowmatch.core.gnss.navdata import read_nav
 
         self.nav: Any = read_nav([str(p) for p in nav_paths])
         rows: list[tuple[str, int]] = []
@@ -96,7 +96,7 @@ class _NavSky:
         self.prn = np.array([r[1] for r in rows], dtype=np.int64)
 
     def sky(self, gps_millis: float, lat_deg: float, lon_deg: float, h_m: float) -> SkyGeometry:
-        from shadowmatch.gnss.orbits import sat_pos_clk
+        from shadowmatch.core.gnss.orbits import sat_pos_clk
 
         t_week = np.full(len(self.prn), gps_millis / 1000.0)
         pos, _, _, valid = sat_pos_clk(self.nav, self.sys, self.prn, t_week)
@@ -115,7 +115,7 @@ def broadcast_sky(
 ) -> SkyGeometry:
     """Satellites from broadcast ephemerides (RINEX navigation files) at a GPS time [ms].
 
-    Needs ``shadowmatch.gnss`` (the optional GNSS dependencies). The navigation data is read once.
+    The navigation data is read once.
     """
     key = tuple(sorted(str(p) for p in nav_paths))
     if key not in _NAV_CACHE:

@@ -1,14 +1,7 @@
-"""GNSS processing for shadowmatch: RINEX observation and navigation files, broadcast orbits,
-corrections and single point positioning (SPP), and the reader of every observation format.
+"""The RTKLIB reference (:mod:`.rtklib_ref`, through ``pyrtklib``): independent satellite positions and single
+point positioning that the tests and ``benchmarks/spp.py`` compare the core's GNSS code against.
 
-::
-
-    from shadowmatch.gnss import read_observations
-    epochs = read_observations(["rover.obs"], nav=["brdc.nav"])   # also NMEA, Android, JSON Lines
-
-The core (:mod:`shadowmatch.core.obs.obsio`) reads the formats that need no orbits; RINEX is read here.
+Everything else of GNSS is in the core: RINEX observation files (:mod:`shadowmatch.core.gnss.rinexobs`),
+navigation data, orbits, corrections and SPP (:mod:`shadowmatch.core.gnss`), and the reader of every
+observation format (:func:`shadowmatch.core.obs.read_observations`).
 """
-
-from shadowmatch.gnss.io import read_observations
-
-__all__ = ["read_observations"]

@@ -243,8 +243,8 @@ def match_real_tst(client: Any, ddir: Path, every: int, note: list[str]) -> tupl
     """Match the real 2020 TST recording (u-blox, RINEX + broadcast navigation, SPP initial fixes) on
     the device against the TST archive; errors against its static ground truth, across the street
     axis of the skymask at the truth."""
+    from shadowmatch.core.obs.obsio import read_observations
     from shadowmatch.evaluation.tables import read_truth_csv
-    from shadowmatch.gnss import read_observations
 
     d = ddir / "hk_tst" / "static_2020"
     obs = d / "2020_06_03_TST_03.obs"

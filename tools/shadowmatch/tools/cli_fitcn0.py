@@ -67,8 +67,8 @@ def _self_calibrate(args: argparse.Namespace) -> int:
     from shadowmatch.cli.stdio import claim_stdout, emit, input_path, output
     from shadowmatch.core.match.calibration import calibrate
     from shadowmatch.core.match.matching import MatchConfig
+    from shadowmatch.core.obs.obsio import read_observations
     from shadowmatch.core.tiles.archive import ArchiveReader
-    from shadowmatch.gnss import read_observations
 
     to_stdout = claim_stdout(args, args.output)
     epochs = read_observations([input_path(p) for p in args.inputs], nav=args.nav)

@@ -40,7 +40,9 @@ def register(sub: Any) -> None:
                    help="output format (default: from the extension of -o; csv for '-')")
     p.add_argument("--nav", nargs="*", type=Path, default=[],
                    help="RINEX navigation files for RINEX observations and Android GnssLogger Raw lines")
-    p.add_argument("--input-format", choices=("jsonl", "nmea", "android", "rinex"),
+    from shadowmatch.core.obs.readers import READERS
+
+    p.add_argument("--input-format", choices=tuple(READERS),
                    help="force the input format (default: from each file's content)")
     from shadowmatch.core.match.schemes import SCHEMES
 
@@ -147,9 +149,9 @@ def run(args: argparse.Namespace) -> int:
     from shadowmatch.core.fixformats import format_for, write_fixes
     from shadowmatch.core.match.matching import match_epochs
     from shadowmatch.core.obs.observations import ReadStats
+    from shadowmatch.core.obs.obsio import read_observations
     from shadowmatch.core.tiles.archive import ArchiveReader
     from shadowmatch.evaluation.tables import write_fixes_csv
-    from shadowmatch.gnss import read_observations
     from shadowmatch.tools.nofix import group_reasons
 
     to_stdout = claim_stdout(args, args.output, args.jsonl)

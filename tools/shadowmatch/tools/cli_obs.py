@@ -12,20 +12,23 @@ __all__ = ["register"]
 
 
 def register(subparsers: Any) -> None:
-    """Add ``obs`` (with ``convert``) to the CLI."""
+    """Add ``obs`` (with ``convert``) to the CLI; the formats are the registry's
+    (:data:`shadowmatch.core.obs.readers.READERS`)."""
+    from shadowmatch.core.obs.readers import READERS, readable_formats
+
     p = subparsers.add_parser("obs", help="GNSS observations: convert NMEA, Android, RINEX to JSON Lines epochs")
     sub = p.add_subparsers(dest="obs_command", metavar="ACTION")
+    needs_nav = ", ".join(r.name for r in READERS.values() if r.needs_nav)
     c = sub.add_parser(
         "convert",
         help="read observation files (format detected from content) and write JSON Lines epochs",
-        description="Read NMEA 0183, Android GnssLogger, RINEX 2/3 observation (+ navigation) or JSON Lines "
-        "files and write one Epoch per line. RINEX observation files need --nav (or navigation files "
-        "among the inputs).",
+        description=f"Read observation files ({readable_formats()}) and write one Epoch per line. Files of "
+        f"{needs_nav} need --nav (or RINEX navigation files among the inputs).",
     )
     c.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="observation files (and optionally RINEX nav files); '-': standard input")
     c.add_argument("-o", "--output", required=True, help="output JSON Lines file ('-': standard output)")
-    c.add_argument("--format", choices=["nmea", "android", "rinex", "jsonl"], default=None,
+    c.add_argument("--format", choices=tuple(READERS), default=None,
                    help="force the input format (default: detect from content)")
     c.add_argument("--nav", nargs="+", default=[], metavar="NAVFILE", help="RINEX navigation files")
     c.add_argument("--date", default=None, help="UTC date YYYY-MM-DD for NMEA logs without RMC/ZDA")
@@ -40,8 +43,7 @@ def _convert(args: argparse.Namespace) -> int:
 
     from shadowmatch.core.errors import ObservationError
     from shadowmatch.core.obs.observations import ReadStats
-    from shadowmatch.core.obs.obsio import write_jsonl
-    from shadowmatch.gnss import read_observations
+    from shadowmatch.core.obs.obsio import read_observations, write_jsonl
 
     d = None
     if args.date:
@@ -52,7 +54,7 @@ def _convert(args: argparse.Namespace) -> int:
     st = ReadStats()
     kwargs: dict[str, Any] = {}
     if args.el_mask_deg != 15.0:
-        from shadowmatch.gnss.spp import SppOptions
+        from shadowmatch.core.gnss.spp import SppOptions
 
         kwargs["opts"] = SppOptions(el_mask_deg=args.el_mask_deg)
     from dataclasses import asdict

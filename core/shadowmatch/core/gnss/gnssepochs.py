@@ -1,5 +1,5 @@
 """Observation tables + navigation data → :class:`Epoch` objects with azimuth, elevation, ranging fields and
-an SPP fix: the one epoch builder of RINEX observation files (``shadowmatch.gnss.pipeline``) and of Android
+an SPP fix: the one epoch builder of RINEX observation files (:mod:`shadowmatch.core.obs.readers.rinex`) and of Android
 raw measurements (:mod:`shadowmatch.core.obs.rawgnss`).
 
 Each epoch lists every satellite with a valid broadcast ephemeris above ``min_el_deg`` at the receiver:

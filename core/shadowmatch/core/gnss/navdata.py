@@ -1,9 +1,10 @@
 """Broadcast navigation data: RINEX 2.11 / 3.x navigation files → :class:`Nav` tables, and the text reading
-every RINEX reader shares (gzip, Unix compress and Hatanaka recognised from content).
+every RINEX reader shares (gzip, Unix compress and Hatanaka recognised from content), and
+:func:`rinex_file_type`, which tells observation from navigation files by their first line.
 
 Part of the core because the server and the client compute satellite positions from broadcast
 ephemerides for phones' raw measurements (``docs/architecture.md`` §GNSS in the core); the RINEX
-*observation* reader stays in ``shadowmatch.gnss`` (tools). Our own column reader, not georinex, for two
+*observation* reader is :mod:`shadowmatch.core.gnss.rinexobs`. Our own column reader, not georinex, for two
 measured reasons (``docs/gnss.md``): speed, and georinex 1.16.2 returns no values for the HKSC BeiDou
 navigation file ``hksc155c.20b``.
 
@@ -43,6 +44,7 @@ __all__ = [
     "nav_from_text",
     "read_nav",
     "read_text",
+    "rinex_file_type",
     "rinex_version",
     "year4",
 ]
@@ -72,6 +74,30 @@ def gps_seconds(y: int, mo: int, d: int, h: int, mi: int, s: float) -> float:
 def year4(yy: int) -> int:
     """A RINEX 2 two-digit year as four digits (80–99 → 19xx, 00–79 → 20xx)."""
     return yy + (2000 if yy < 80 else 1900)
+
+
+_NAV_TYPES = frozenset("NGHLBCEJQIM")
+"""RINEX 2 navigation file types (GPS N, GLONASS G, SBAS H, Galileo L/E, BeiDou B/C, QZSS J/Q, NavIC I, mixed M
+in RINEX 3)."""
+
+
+def rinex_file_type(head: bytes) -> str | None:
+    """What a RINEX file is, from its first bytes (decompressed): ``'obs'`` (observation, Hatanaka included),
+    ``'nav'`` (navigation), ``'other'`` (meteorological, clock, …) or None when it is not RINEX at all. Blank
+    lines before the header are tolerated."""
+    first = next((ln for ln in head.split(b"\n") if ln.strip()), b"")
+    if b"CRINEX VERS" in first:
+        return "obs"
+    if b"RINEX VERSION / TYPE" not in first:
+        return None
+    kind = first[20:21].upper()
+    if kind == b"O":
+        return "obs"
+    if b"METEOROLOGICAL" in first.upper():
+        return "other"
+    if kind.decode("latin-1") in _NAV_TYPES or b"NAV" in first.upper():
+        return "nav"
+    return "other"
 
 
 def rinex_version(lines: list[str], p: Path) -> float:

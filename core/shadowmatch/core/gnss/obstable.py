@@ -1,6 +1,6 @@
 """Code observations as one numpy table: a row per (epoch, satellite, signal).
 
-What the RINEX observation reader (``shadowmatch.gnss.rinex``) and the Android raw-measurement reader
+What the RINEX observation reader (:mod:`shadowmatch.core.gnss.rinexobs`) and the Android raw-measurement reader
 (:mod:`shadowmatch.core.obs.rawgnss`) both produce, and what SPP (:mod:`shadowmatch.core.gnss.spp`) and the epoch
 builder (:mod:`shadowmatch.core.gnss.gnssepochs`) read.
 """

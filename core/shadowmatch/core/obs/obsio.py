@@ -1,41 +1,33 @@
-"""Observation I/O: JSON Lines of :class:`Epoch`, format detection, and one entry point for every reader.
+"""Observation I/O: format detection and the one entry point for every observation reader.
 
-- :func:`write_jsonl` / :func:`read_jsonl`: one ``Epoch`` as JSON per line (``docs/observations.md``).
-- :func:`detect_format`: ``'jsonl'``, ``'nmea'``, ``'android'``, ``'rinex_obs'``, ``'rinex_nav'`` from the
-  first bytes of a file (gzip and Hatanaka-compressed RINEX included), never from its name.
-- :func:`read_observations`: reads any mix of JSON Lines, NMEA and Android files into epochs sorted by
-  time (:func:`classify_paths` and :func:`read_file` are its two steps); with ``nav=`` (RINEX navigation
-  files) Android logs' ``Raw`` lines become epochs with pseudoranges and our SPP fix
-  (:mod:`shadowmatch.core.obs.rawgnss`). RINEX observation files are read by
-  ``shadowmatch.gnss.read_observations`` (distribution ``shadowmatch-tools``), which reads every format,
-  RINEX included, with the same two steps.
-
-This module imports only numpy, pydantic and pynmeagps (through the NMEA reader).
+- :func:`detect_format`: the name of the registered reader (:data:`shadowmatch.core.obs.readers.READERS`) whose
+  ``sniff`` recognises a file's first bytes (gzip and ``.Z`` decompressed), never its name.
+- :func:`read_observations`: reads any mix of files of the registered formats into epochs sorted by time
+  (:func:`classify_paths` is its first step). RINEX navigation files among the inputs, or given as ``nav=``,
+  are read once into navigation data for the readers that use it (RINEX observation files need it; Android
+  logs' ``Raw`` lines become epochs with pseudoranges and our SPP fix with it).
+- :func:`write_jsonl` / :func:`read_jsonl`: JSON Lines of ``Epoch`` (:mod:`shadowmatch.core.obs.readers.jsonl`).
 """
 
 from __future__ import annotations
 
 import gzip
-import json
 import logging
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from datetime import date
 from pathlib import Path
-from typing import Literal
-
-from pydantic import ValidationError
+from typing import Any
 
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.gnss.navdata import Nav, read_nav
-from shadowmatch.core.obs.android import looks_like_android, read_android
-from shadowmatch.core.obs.nmea import looks_like_nmea, read_nmea
+from shadowmatch.core.gnss.navdata import read_nav, rinex_file_type
 from shadowmatch.core.obs.observations import Epoch, ReadStats
+from shadowmatch.core.obs.readers import READERS, ReadOptions, readable_formats
+from shadowmatch.core.obs.readers.jsonl import read_jsonl, write_jsonl
 
 __all__ = [
-    "FORMATS",
     "classify_paths",
     "detect_format",
-    "read_file",
+    "is_navigation_file",
     "read_jsonl",
     "read_observations",
     "write_jsonl",
@@ -43,56 +35,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-Format = Literal["jsonl", "nmea", "android", "rinex", "rinex_obs", "rinex_nav"]
-FORMATS: tuple[str, ...] = ("jsonl", "nmea", "android", "rinex")
-"""Formats a user may force (``rinex`` means a RINEX observation file)."""
-
 _HEAD_BYTES = 16384
-
-
-def write_jsonl(epochs: Iterable[Epoch], path: str | Path) -> int:
-    """Write epochs as JSON Lines (UTF-8, one ``Epoch`` per line); returns how many were written."""
-    n = 0
-    p = Path(path)
-    with p.open("w", encoding="utf-8", newline="\n") as fh:
-        for e in epochs:
-            fh.write(e.model_dump_json(exclude_none=False))
-            fh.write("\n")
-            n += 1
-    return n
-
-
-def read_jsonl(path: str | Path, *, stats: ReadStats | None = None, strict: bool = True) -> list[Epoch]:
-    """Epochs from a JSON Lines file. Blank lines are ignored.
-
-    ``strict`` (default): a line that is not a valid ``Epoch`` raises :class:`ObservationError` naming the
-    file, line and problem. ``strict=False``: such lines are skipped and counted in ``stats``.
-    """
-    p = Path(path)
-    st = stats if stats is not None else ReadStats()
-    out: list[Epoch] = []
-    try:
-        fh = p.open("r", encoding="utf-8")
-    except OSError as exc:
-        raise ObservationError(f"{p}: cannot read JSON Lines file: {exc}") from exc
-    with fh:
-        for ln, line in enumerate(fh, 1):
-            st.lines += 1
-            if not line.strip():
-                continue
-            try:
-                out.append(Epoch.model_validate_json(line))
-                st.records += 1
-            except (ValidationError, ValueError) as exc:
-                if strict:
-                    first = exc.errors()[0] if isinstance(exc, ValidationError) else {"msg": str(exc), "loc": ()}
-                    where = ".".join(str(x) for x in first.get("loc", ())) or "line"
-                    raise ObservationError(
-                        f"{p} line {ln}: not a valid epoch: {where}: {first.get('msg')}"
-                    ) from exc
-                st.skip("bad_epoch")
-    st.epochs += len(out)
-    return out
 
 
 def _head(path: Path) -> bytes:
@@ -118,120 +61,108 @@ def _head(path: Path) -> bytes:
     return raw
 
 
+def is_navigation_file(path: str | Path) -> bool:
+    """True when a file is a RINEX navigation file (by content)."""
+    return rinex_file_type(_head(Path(path))) == "nav"
+
+
+def _detect(p: Path, head: bytes) -> str:
+    for name, reader in READERS.items():
+        if reader.sniff(head, p):
+            return name
+    raise ObservationError(
+        f"{p}: unrecognised observation format (first bytes {head[:40]!r}); readable formats: {readable_formats()}"
+    )
+
+
 def detect_format(path: str | Path) -> str:
-    """The format of a file from its content: ``'jsonl'``, ``'nmea'``, ``'android'``, ``'rinex_obs'`` or
-    ``'rinex_nav'``. Raises :class:`ObservationError` when it is none of them."""
+    """The registered reader's name (a key of :data:`~shadowmatch.core.obs.readers.READERS`) for a file, from
+    its content. Raises :class:`ObservationError` naming the readable formats when no reader recognises it,
+    and for a RINEX navigation file (navigation data, not observations: pass it with the observation files
+    or as ``nav=``)."""
     p = Path(path)
     head = _head(p)
-    # the first non-blank line (blank lines before a RINEX header are tolerated)
-    first = next((ln for ln in head.split(b"\n") if ln.strip()), b"")
-    if b"RINEX VERSION / TYPE" in first or b"CRINEX VERS" in first:
-        if b"CRINEX" in first:
-            return "rinex_obs"
-        kind = first[20:21].upper()
-        if kind == b"O":
-            return "rinex_obs"
-        if b"METEOROLOGICAL" in first.upper():
-            kind = b"meteorological"
-        elif kind in (b"N", b"G", b"H", b"L", b"B", b"C", b"E", b"J", b"Q", b"I", b"M") or b"NAV" in first.upper():
-            return "rinex_nav"
-        raise ObservationError(f"{p}: a RINEX file of type {kind.decode(errors='replace')!r} (meteorological or "
-                               "clock?): only observation and navigation files are read")
-    stripped = head.lstrip()
-    if stripped[:1] == b"{":
-        line = stripped.split(b"\n", 1)[0]
-        try:
-            obj = json.loads(line)
-            if isinstance(obj, dict) and "utc" in obj:
-                return "jsonl"
-        except ValueError:
-            pass
-    if looks_like_android(head):
-        return "android"
-    if looks_like_nmea(head):
-        return "nmea"
-    sample = head[:40]
-    raise ObservationError(
-        f"{p}: unrecognised observation format (first bytes {sample!r}); valid: JSON Lines epochs, NMEA 0183, "
-        "Android GnssLogger text, RINEX 2/3 observation (plain, gzip or Hatanaka) with navigation files"
-    )
+    if rinex_file_type(head) == "nav":
+        raise ObservationError(f"{p}: a RINEX navigation file, not observations: give it with the observation "
+                               "files it belongs to (or as nav=..., CLI: --nav NAVFILE)")
+    return _detect(p, head)
+
+
+def _check_format(format: str | None) -> None:
+    if format is not None and format not in READERS:
+        raise ObservationError(f"unknown format {format!r}; valid: {', '.join(READERS)}")
 
 
 def classify_paths(
     paths: str | Path | Sequence[str | Path], format: str | None = None
 ) -> tuple[list[tuple[Path, str]], list[Path]]:
-    """Split input files into observation files with their format and RINEX navigation files.
+    """Split input files into observation files with their format (a key of
+    :data:`~shadowmatch.core.obs.readers.READERS`) and RINEX navigation files.
 
-    ``format``: force one of :data:`FORMATS` for every path (default: detect each file's format). Raises
-    :class:`ObservationError` for no files, missing files, unknown formats and inputs of navigation files only.
+    ``format``: force one registered format for every observation file (default: detect each file's format);
+    navigation files are recognised by content either way. Raises :class:`ObservationError` for no files,
+    missing files, unknown formats and inputs of navigation files only.
     """
     plist = [Path(paths)] if isinstance(paths, str | Path) else [Path(x) for x in paths]
     if not plist:
         raise ObservationError("no input files given")
-    if format is not None and format not in FORMATS:
-        raise ObservationError(f"unknown format {format!r}; valid: {', '.join(FORMATS)}")
+    _check_format(format)
     kinds: list[tuple[Path, str]] = []
     nav_paths: list[Path] = []
     for p in plist:
         if not p.exists():
             raise ObservationError(f"{p}: no such file")
-        k = detect_format(p) if format is None else ("rinex_obs" if format == "rinex" else format)
-        if k == "rinex_nav":
-            nav_paths.append(p)
+        if format is None:
+            head = _head(p)
+            if rinex_file_type(head) == "nav":
+                nav_paths.append(p)
+            else:
+                kinds.append((p, _detect(p, head)))
         else:
-            kinds.append((p, k))
+            try:
+                nav = rinex_file_type(_head(p)) == "nav"
+            except ObservationError:
+                nav = False  # a forced format's reader says what is wrong with the file
+            if nav:
+                nav_paths.append(p)
+            else:
+                kinds.append((p, format))
     if not kinds:
         raise ObservationError("only navigation files given: add an observation file")
     return kinds, nav_paths
-
-
-def read_file(path: Path, kind: str, *, date: date | None = None, stats: ReadStats | None = None,
-              nav: Nav | None = None) -> list[Epoch]:
-    """Epochs from one file of a format the core reads (``'jsonl'``, ``'nmea'``, ``'android'``; with
-    ``nav``, an Android log's Raw lines are used, :func:`shadowmatch.core.obs.android.read_android`).
-
-    RINEX observation files need orbits from navigation files: ``shadowmatch.gnss.read_observations``
-    (distribution ``shadowmatch-tools``) reads them; here they raise :class:`ObservationError` saying so.
-    """
-    st = stats if stats is not None else ReadStats()
-    if kind == "jsonl":
-        return read_jsonl(path, stats=st)
-    if kind == "nmea":
-        return read_nmea(path, date=date, stats=st)
-    if kind == "android":
-        return read_android(path, stats=st, nav=nav)
-    if kind == "rinex_obs":
-        raise ObservationError(
-            f"{path}: a RINEX observation file needs satellite orbits from navigation files: read it with "
-            "shadowmatch.gnss.read_observations (pip install shadowmatch-tools) or `shadowmatch obs convert "
-            "OBS --nav NAV`"
-        )
-    raise ObservationError(f"{path}: cannot read format {kind!r}")
 
 
 def read_observations(
     paths: str | Path | Sequence[str | Path],
     format: str | None = None,
     *,
+    nav: Sequence[str | Path] = (),
     date: date | None = None,
     stats: ReadStats | None = None,
-    nav: Sequence[str | Path] = (),
+    **reader_options: Any,
 ) -> list[Epoch]:
-    """Epochs from any mix of JSON Lines, NMEA and Android GnssLogger files, sorted by time.
+    """Epochs from any mix of observation files of the registered formats, sorted by time.
 
-    ``format``: force one of :data:`FORMATS` for every path (default: detect each file's format).
-    ``date``: the UTC date for NMEA logs without RMC/ZDA. ``nav``: RINEX navigation files (navigation files
-    among ``paths`` are used too) for Android logs' Raw lines. Counts go to ``stats``. RINEX observation
-    files are read by ``shadowmatch.gnss.read_observations``, which takes the same arguments.
+    ``format``: force one registered format (:data:`~shadowmatch.core.obs.readers.READERS`) for every
+    observation file (default: detect each file's format). ``nav``: RINEX navigation files (navigation files
+    among ``paths`` are used too), read once for the readers that use them (RINEX observation files need them;
+    Android logs' Raw lines use them). ``date``: the UTC date for NMEA logs without RMC/ZDA. ``reader_options``
+    go to the readers that list them in their ``options`` (RINEX: ``opts`` (:class:`SppOptions`),
+    ``min_el_deg``, ``include_untracked``, ``solutions``). Counts go to ``stats``.
     """
+    known = set().union(*(r.options for r in READERS.values()))
+    unknown = sorted(set(reader_options) - known)
+    if unknown:
+        raise TypeError(f"read_observations() got unknown reader options {unknown}; known: {sorted(known)}")
     kinds, found_nav = classify_paths(paths, format)
     nav_paths = [Path(x) for x in nav] + found_nav
-    navdata = read_nav(nav_paths) if nav_paths and any(k == "android" for _, k in kinds) else None
+    navdata = read_nav(nav_paths) if nav_paths and any(READERS[k].uses_nav for _, k in kinds) else None
+    options = ReadOptions(date=date, nav=navdata, extra=reader_options)
     st = stats if stats is not None else ReadStats()
     out: list[Epoch] = []
     for p, k in kinds:
         fst = ReadStats()
-        out.extend(read_file(p, k, date=date, stats=fst, nav=navdata))
+        out.extend(READERS[k].read(p, options, fst))
         log.info("%s (%s): %s", p, k, fst.summary())
         st.merge(fst)
     out.sort(key=lambda e: e.gps_millis or 0.0)

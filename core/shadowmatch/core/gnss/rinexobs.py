@@ -1,14 +1,12 @@
-"""RINEX 2.11 / 3.x observation files → :class:`ObsTable`; navigation files through the core.
+"""RINEX 2.11 / 3.x observation files → :class:`~shadowmatch.core.gnss.obstable.ObsTable`.
 
 Our own column reader, not georinex, for two measured reasons (``docs/gnss.md``): georinex 1.16.2 takes
 38 s for the 986-epoch TST observation file (this reader: about 0.3 s) and returns no values for the HKSC
 BeiDou navigation file ``hksc155c.20b``. georinex stays the independent reference the tests compare the
-observation tables against. Compression: gzip (``.gz``), Unix compress (``.Z``, via ``unlzw3``) and Hatanaka
-(``.crx``/``.??d``, via ``hatanaka``) are recognised from content.
-
-The navigation reader, :class:`Nav` and :class:`ObsTable` live in the core
-(:mod:`shadowmatch.core.gnss.navdata`, :mod:`shadowmatch.core.gnss.obstable`), since the server and the client need
-them for phones' raw measurements; they are re-exported here under their old names.
+observation tables against. Compression: gzip (``.gz``), Unix compress (``.Z``, with ``unlzw3``) and Hatanaka
+(``.crx``/``.??d``, with ``hatanaka``) are recognised from content (:func:`shadowmatch.core.gnss.navdata.read_text`).
+Navigation files are read by :mod:`shadowmatch.core.gnss.navdata`; the observation reader of the registry,
+which turns both into epochs, is :mod:`shadowmatch.core.obs.readers.rinex`.
 
 Times are GPS seconds since 1980-01-06 (``t_gps_s``, float64: 0.24 µs resolution, 1 mm of satellite motion).
 """
@@ -23,32 +21,14 @@ import numpy as np
 
 from shadowmatch.core.arrays import F64
 from shadowmatch.core.errors import ObservationError
-from shadowmatch.core.gnss.navdata import (
-    BDT_MINUS_GPST_S,
-    BDT_WEEK_OFFSET,
-    KEPLER_FIELDS,
-    SYSTEMS,
-    Nav,
-    read_nav,
-    read_text,
-)
 from shadowmatch.core.gnss.navdata import gps_seconds as _gps_s
 from shadowmatch.core.gnss.navdata import header_end as _header_end
+from shadowmatch.core.gnss.navdata import read_text
 from shadowmatch.core.gnss.navdata import rinex_version as _rinex_version
 from shadowmatch.core.gnss.navdata import year4 as _year4
 from shadowmatch.core.gnss.obstable import ObsTable
 
-__all__ = [
-    "BDT_MINUS_GPST_S",
-    "BDT_WEEK_OFFSET",
-    "KEPLER_FIELDS",
-    "SYSTEMS",
-    "Nav",
-    "ObsTable",
-    "read_nav",
-    "read_obs",
-    "read_text",
-]
+__all__ = ["read_obs"]
 
 # ------------------------------------------------------------------------------------------------------
 # Observations

@@ -1,5 +1,0 @@
-"""Moved to the core (:mod:`shadowmatch.core.gnss.corrections`): the server and the client compute satellite states for
-phones' raw measurements. Re-exported here under the old name."""
-
-from shadowmatch.core.gnss.corrections import *  # noqa: F403
-from shadowmatch.core.gnss.corrections import __all__  # noqa: F401
