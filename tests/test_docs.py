@@ -273,3 +273,16 @@ def test_matching_doc_lists_every_registered_scheme() -> None:
     m = re.search(r"all read it: ((?:`[a-z0-9_]+`(?: · )?)+)", text)
     assert m is not None, "docs/matching.md §2 lost its list of registered schemes"
     assert re.findall(r"`([a-z0-9_]+)`", m.group(1)) == list(SCHEMES)
+
+
+def test_observations_doc_lists_every_registered_reader() -> None:
+    """docs/observations.md's table of readers names the registry's readers, in its order, and no other."""
+    from shadowmatch.core.obs.readers import READERS
+
+    text = (DOCS / "observations.md").read_text(encoding="utf-8")
+    m = re.search(r"The registered readers, in the order detection asks them:\n\n((?:\|.*\n)+)", text)
+    assert m is not None, "docs/observations.md lost its table of registered readers"
+    rows = m.group(1).splitlines()[2:]  # header and rule
+    assert [re.match(r"\| `([a-z0-9_]+)` \|", r).group(1) for r in rows if re.match(r"\| `", r)] == list(READERS)
+    assert len(rows) == len(READERS)
+    assert "--format " + "|".join(READERS) + "]" in text  # the CLI line
