@@ -9,7 +9,7 @@ Datasets (each skips cleanly when its data or the worker is missing):
 2. **static** — the real u-blox static recording in Tsim Sha Tsui, 2020 (``hk_tst/static_2020``, 986 epochs):
    one truth point for all epochs; cross-street from the skymask's street axis at the truth.
 3. **sim** — paired static sites on both footpaths of the worker's synthetic city (simulated C/N0 and
-   pseudoranges with NLOS delays; ``shadowmatch.evaluation.simulate``).
+   pseudoranges with NLOS delays; ``shadowmatch.evaluation.simulation``).
 
 Rows: the conventional fix; every scoring scheme on visibility alone (ranging off); the ranging likelihood
 on; self-calibration on and off; the causal filters (grid, particle) and the forward–backward smoother.
@@ -293,7 +293,7 @@ def static(args: argparse.Namespace, out: dict[str, Any]) -> None:
         return
     from shadowmatch.core.match.street import street_axis_from_skymask
     from shadowmatch.core.obs.obsio import read_observations
-    from shadowmatch.evaluation.simulate import boundary_at
+    from shadowmatch.evaluation.simulation import boundary_at
 
     obs, navs, truth = _files(d)
     epochs = read_observations(obs, nav=navs)
@@ -318,7 +318,7 @@ def sim(args: argparse.Namespace, out: dict[str, Any]) -> None:
     except ImportError as exc:
         print(f"  skipped: {exc}")
         return
-    from shadowmatch.evaluation.simulate import simulate, synthetic_footpath_sites
+    from shadowmatch.evaluation.simulation import simulate, synthetic_footpath_sites
 
     city = synthetic_city()
     path = _build("synthetic_city", lambda: city.model)
@@ -472,7 +472,7 @@ def integrity(args: argparse.Namespace, out: dict[str, Any]) -> None:
         return
     from shadowmatch.core.match.street import street_axis_from_skymask
     from shadowmatch.core.obs.obsio import read_observations
-    from shadowmatch.evaluation.simulate import boundary_at
+    from shadowmatch.evaluation.simulation import boundary_at
 
     tf: dict[str, dict[str, Any]] = {}
     tq: dict[str, dict[str, dict[str, Any]]] = {}

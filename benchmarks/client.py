@@ -145,7 +145,7 @@ def thirty_satellite_epoch(reader: Any, lat: float, lon: float) -> Any:
 
     from shadowmatch.core.geodesy import enu_to_geodetic
     from shadowmatch.core.obs.observations import Constellation, Epoch, InitialFix, SatelliteObs
-    from shadowmatch.evaluation.simulate import boundary_at
+    from shadowmatch.evaluation.simulation import boundary_at
 
     b = boundary_at(reader, lat, lon)
     assert b is not None, "the benchmark point is indoors or outside the archive"

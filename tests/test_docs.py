@@ -47,6 +47,15 @@ def table(text: str) -> list[list[str]]:
 
 
 @pytest.mark.slow
+def test_notebook_imports_from_three_public_entry_points() -> None:
+    """docs/notebook.md uses the parts' public entry points only: shadowmatch.core, .worker, .evaluation."""
+    import re
+
+    text = (DOCS / "notebook.md").read_text(encoding="utf-8")
+    places = set(re.findall(r"^from (shadowmatch[\w.]*) import", text, flags=re.M))
+    assert places == {"shadowmatch.core", "shadowmatch.worker", "shadowmatch.evaluation"}, places
+
+
 def test_notebook_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Every Python block of docs/notebook.md, in order, in one namespace (as a notebook's cells)."""
     import matplotlib

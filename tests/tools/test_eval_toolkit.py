@@ -14,7 +14,7 @@ from shadowmatch.core.geodesy import enu_to_geodetic
 from shadowmatch.core.match.fix import Fix
 from shadowmatch.core.obs.observations import utc_to_gps_millis
 from shadowmatch.evaluation.metrics import ErrorSet, compare, error_stats
-from shadowmatch.evaluation.simulate import TruthRow, walk_path
+from shadowmatch.evaluation.simulation import TruthRow, walk_path
 from shadowmatch.evaluation.tables import (
     FALLBACK_NOTE,
     NO_FALLBACK_NOTE,

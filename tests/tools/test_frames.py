@@ -16,7 +16,7 @@ from shadowmatch.core.match.fix import Fix
 from shadowmatch.core.obs.observations import utc_to_gps_millis
 from shadowmatch.evaluation.frames import errors_frame, errors_geojson, fixes_frame, results_frame
 from shadowmatch.evaluation.metrics import ErrorSet, compare, error_stats
-from shadowmatch.evaluation.simulate import TruthRow
+from shadowmatch.evaluation.simulation import TruthRow
 from shadowmatch.evaluation.tables import fix_table, truth_from_rows
 from tests.support.canyon import LAT0, LON0
 

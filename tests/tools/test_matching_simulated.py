@@ -13,7 +13,7 @@ from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.match.fix import Fix
 from shadowmatch.core.match.matching import MatchConfig, match_epoch, match_epochs
 from shadowmatch.core.obs.observations import Epoch, InitialFix
-from shadowmatch.evaluation.simulate import SimParams, simulate
+from shadowmatch.evaluation.simulation import SimParams, simulate
 from tests.support.canyon import LAT0, LON0, canyon_cross_m, canyon_latlon
 
 T0 = datetime(2024, 5, 1, 3, 0, tzinfo=UTC)
@@ -121,7 +121,7 @@ def test_filter_beats_single_epoch_static(canyon, filt: str) -> None:
 @pytest.mark.parametrize("filt", ["grid", "particle"])
 def test_filter_beats_single_epoch_moving(canyon, filt: str) -> None:
     """A walk north along the west footpath and back south along the east one, 1.4 m/s."""
-    from shadowmatch.evaluation.simulate import walk_path
+    from shadowmatch.evaluation.simulation import walk_path
 
     tracks, heads = [], []
     for side, (n0, n1) in ((-1, (-25.0, 25.0)), (1, (25.0, -25.0))):

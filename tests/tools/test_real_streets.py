@@ -16,7 +16,7 @@ from shadowmatch.core.match.calibration import Calibration, calibrate
 from shadowmatch.core.match.matching import MatchConfig, match_epochs
 from shadowmatch.core.match.street import StreetFrame
 from shadowmatch.core.tiles.archive import ArchiveReader
-from shadowmatch.evaluation.simulate import SimParams, simulate
+from shadowmatch.evaluation.simulation import SimParams, simulate
 from tests.support.canyon import LAT0, LON0
 
 
@@ -92,7 +92,7 @@ def test_self_calibration_learns_the_simulated_receiver(canyon: ArchiveReader) -
 
 def test_smoother_beats_single_epochs_on_a_simulated_walk(canyon: ArchiveReader) -> None:
     from shadowmatch.core.geodesy import enu_to_geodetic
-    from shadowmatch.evaluation.simulate import walk_path
+    from shadowmatch.evaluation.simulation import walk_path
 
     def ll(e: float, n: float) -> tuple[float, float]:
         lat, lon, _ = enu_to_geodetic(e, n, 0.0, LAT0, LON0, 0.0)

@@ -16,7 +16,6 @@ from shadowmatch.worker.grid import (
     edges_to_ecef,
     edges_to_tile,
     model_to_ecef,
-    parse_bbox,
     plan_tiles,
     tile_points,
     tile_points_in_model,
@@ -109,11 +108,6 @@ def test_tile_points_rejects_bad_height() -> None:
 def test_empty_model_and_bad_bbox() -> None:
     with pytest.raises(ModelError, match="no building footprints"):
         plan_tiles(CityModel(ORIGIN[0], ORIGIN[1], []), 1.0)
-    with pytest.raises(InputError, match="minlon,minlat,maxlon,maxlat"):
-        parse_bbox("1,2,3")
-    with pytest.raises(InputError):
-        parse_bbox("10,20,5,30")
-    assert parse_bbox("114.1,22.2,114.2,22.3") == (114.1, 22.2, 114.2, 22.3)
     with pytest.raises(InputError, match="does not overlap"):
         plan_tiles(prism_model(), 1.0, bbox=(0.0, 0.0, 1.0, 1.0))
 

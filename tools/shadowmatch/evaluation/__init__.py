@@ -1,4 +1,4 @@
-"""Evaluation: simulated recordings (:mod:`.simulate`), fixes against truth (:mod:`.metrics`, :mod:`.tables`),
+"""Evaluation: simulated recordings (:mod:`.simulation`), fixes against truth (:mod:`.metrics`, :mod:`.tables`),
 tables, DataFrames (:mod:`.frames`, pandas) and plots (:mod:`.plots`, matplotlib), and C/N0 fits from NLOS labels
 (:mod:`.cn0fit`)::
 
@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from shadowmatch.evaluation.frames import errors_frame, errors_geojson, fixes_frame, results_frame
     from shadowmatch.evaluation.metrics import ErrorSet, compare, error_stats
     from shadowmatch.evaluation.plots import plot_cross_cdf, plot_score_map, plot_skyplot, plot_success_bars
-    from shadowmatch.evaluation.simulate import SimParams, simulate, synthetic_footpath_walks, walk_path
+    from shadowmatch.evaluation.simulation import SimParams, simulate, synthetic_footpath_walks, walk_path
     from shadowmatch.evaluation.tables import (
         fix_table,
         read_fixes_csv,
@@ -47,9 +47,9 @@ def __getattr__(name: str) -> object:
 
         return getattr(plots, name)
     if name in ('SimParams', 'simulate', 'synthetic_footpath_walks', 'walk_path'):
-        from shadowmatch.evaluation import simulate
+        from shadowmatch.evaluation import simulation
 
-        return getattr(simulate, name)
+        return getattr(simulation, name)
     if name in ('fix_table', 'read_fixes_csv', 'read_truth_csv', 'results_table', 'truth_from_rows'):
         from shadowmatch.evaluation import tables
 

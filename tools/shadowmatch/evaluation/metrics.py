@@ -122,7 +122,7 @@ def street_axes(
     if street in ("auto", "heading"):
         cands.append(("heading", _heading(truth)[ti]))
     if street in ("auto", "skymask") and tiles is not None:
-        from shadowmatch.evaluation.simulate import boundary_at
+        from shadowmatch.evaluation.simulation import boundary_at
 
         sk = np.full(n, np.nan)
         cache: dict[tuple[float, float], float] = {}

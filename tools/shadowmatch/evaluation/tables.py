@@ -234,7 +234,7 @@ def write_truth_csv(rows: Sequence[object], path: str | Path) -> int:
 
 
 def truth_from_rows(rows: Sequence[Any]) -> Truth:
-    """The simulator's truth rows (:class:`~shadowmatch.evaluation.simulate.TruthRow`: ``gps_millis``,
+    """The simulator's truth rows (:class:`~shadowmatch.evaluation.simulation.TruthRow`: ``gps_millis``,
     ``lat_deg``, ``lon_deg``, ``h_m``, ``street_azimuth_deg``, ``site``, ``side``) as a :class:`Truth`."""
     def col(name: str) -> F64:
         return np.array([_num(getattr(r, name)) for r in rows], dtype=np.float64)

@@ -4,7 +4,7 @@
    when ``../shared/data`` or ``$SHADOWMATCH_DATA`` is there);
 2. start the server (a real uvicorn process on 127.0.0.1, a free port);
 3. cache the city's region with the client SDK (resumable, verified);
-4. simulate walks along both footpaths of several streets (``shadowmatch.evaluation.simulate``);
+4. simulate walks along both footpaths of several streets (``shadowmatch.evaluation.simulation``);
 5. match every epoch on the device, with every scoring scheme, through the SDK (offline);
    check a few against the server's ``/v1/match``;
 6. score the fixes against the truth, print the paper-style table (schemes side by side vs. the
@@ -282,7 +282,7 @@ def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], err
         plot_score_map,
         plot_success_bars,
     )
-    from shadowmatch.evaluation.simulate import boundary_at
+    from shadowmatch.evaluation.simulation import boundary_at
 
     gain = np.abs(errors["conventional"].cross_m) - np.abs(errors["SS33"].cross_m)
     k = int(np.nanargmax(gain)) if np.isfinite(gain).any() else 0
@@ -336,7 +336,7 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     do_tst = bool(tst_kml and tst_kml.exists())
 
     from shadowmatch.client import Client
-    from shadowmatch.evaluation.simulate import simulate, synthetic_footpath_walks
+    from shadowmatch.evaluation.simulation import simulate, synthetic_footpath_walks
     from shadowmatch.evaluation.tables import results_table, truth_from_rows, write_fixes_csv, write_truth_csv
     from shadowmatch.worker.synthetic import synthetic_city
 

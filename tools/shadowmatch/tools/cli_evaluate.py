@@ -99,7 +99,7 @@ def _plots(args: argparse.Namespace, res: dict[str, dict[str, Any]], src: Any, s
         from shadowmatch.core.match.matching import MatchConfig, match_scored, score_epoch
         from shadowmatch.core.obs.obsio import read_observations
         from shadowmatch.evaluation.metrics import nearest_truth
-        from shadowmatch.evaluation.simulate import boundary_at
+        from shadowmatch.evaluation.simulation import boundary_at
         from shadowmatch.evaluation.tables import read_truth_csv
 
         epochs = read_observations([input_path(args.obs)])

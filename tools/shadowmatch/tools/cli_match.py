@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from shadowmatch.cli.stdio import add_json_flag
 from shadowmatch.core.fixformats import FORMATS
 
 
@@ -67,7 +68,7 @@ def register(sub: Any) -> None:
     p.add_argument("--height-offset-m", type=float, default=None, help="added to model heights (MSL → ellipsoid)")
     p.add_argument("--config", type=Path, help="MatchConfig as JSON (options given here override it)")
     p.add_argument("--jsonl", help="also write the fixes as JSON Lines ('-': standard output)")
-    p.add_argument("--json", action="store_true", help="print the summary (counts, settings, no-fix reasons) as JSON")
+    add_json_flag(p, "the summary (counts, settings, no-fix reasons)")
     p.set_defaults(handler=run)
 
 

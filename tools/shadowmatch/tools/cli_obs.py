@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from shadowmatch.cli.stdio import add_json_flag
+
 __all__ = ["register"]
 
 
@@ -33,7 +35,7 @@ def register(subparsers: Any) -> None:
     c.add_argument("--nav", nargs="+", default=[], metavar="NAVFILE", help="RINEX navigation files")
     c.add_argument("--date", default=None, help="UTC date YYYY-MM-DD for NMEA logs without RMC/ZDA")
     c.add_argument("--el-mask-deg", type=float, default=15.0, help="SPP elevation mask [deg] (RINEX)")
-    c.add_argument("--json", action="store_true", help="print the summary (epochs written, reader counts) as JSON")
+    add_json_flag(c, "the summary (epochs written, reader counts)")
     c.set_defaults(handler=_convert)
     p.set_defaults(handler=lambda args: (p.print_help(), 2)[1])
 

@@ -9,6 +9,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from shadowmatch.cli.stdio import add_json_flag
 from shadowmatch.worker.loaders.cli import add_model_arguments, model_options
 
 
@@ -59,7 +60,7 @@ def register(sub: Any) -> None:
     p.add_argument("--report-covariance", action="store_true", help="initial fixes carry their true covariance")
     p.add_argument("-o", "--output", required=True, help="epochs as JSON Lines ('-': standard output)")
     p.add_argument("--truth", required=True, help="truth CSV ('-': standard output)")
-    p.add_argument("--json", action="store_true", help="print the summary (epochs, tracks, satellites) as JSON")
+    add_json_flag(p, "the summary (epochs, tracks, satellites)")
     add_model_arguments(p, title="model options (with --model)")
     p.set_defaults(handler=run)
 
@@ -88,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     from shadowmatch.core.errors import InputError
     from shadowmatch.core.obs.obsio import write_jsonl
     from shadowmatch.core.tiles.archive import ArchiveReader
-    from shadowmatch.evaluation.simulate import SimParams, simulate, synthetic_footpath_sites, walk_path
+    from shadowmatch.evaluation.simulation import SimParams, simulate, synthetic_footpath_sites, walk_path
     from shadowmatch.evaluation.tables import write_truth_csv
 
     to_stdout = claim_stdout(args, args.output, args.truth)

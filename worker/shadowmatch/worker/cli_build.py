@@ -12,6 +12,7 @@ import os
 import sys
 from typing import Any
 
+from shadowmatch.cli.stdio import add_json_flag
 from shadowmatch.worker.loaders.cli import add_model_arguments, model_options
 
 __all__ = ["register"]
@@ -48,7 +49,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--name", help="archive name in the metadata (default: the output file's stem)")
     p.add_argument("--attribution", default="", help="attribution text for the metadata (model licence/source)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (there is none off a terminal, or with -q)")
-    p.add_argument("--json", action="store_true", help="print the build report as one JSON object")
+    add_json_flag(p, "the build report")
     add_model_arguments(p)
     p.set_defaults(handler=_build)
 
@@ -61,7 +62,7 @@ def register(subparsers: Any) -> None:
     s.add_argument("archive", metavar="ARCHIVE", help="a skymask archive (.pmtiles; '-': standard input)")
     s.add_argument("--lat", type=float, required=True, help="latitude [deg]")
     s.add_argument("--lon", type=float, required=True, help="longitude [deg]")
-    s.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_json_flag(s, "the skymask (instead of a table)")
     s.add_argument("--format", choices=("table", "csv"), default="table",
                    help="table (for reading; left out with -q) or csv: az_deg,el_deg,dist_m, one row per azimuth "
                    "bin, dist_m empty for open sky (a horizon mask for QGIS, RTK base stations, …)")
@@ -78,9 +79,9 @@ def register(subparsers: Any) -> None:
 
 
 def _build(args: argparse.Namespace) -> int:
+    from shadowmatch.core.bbox import parse_bbox
     from shadowmatch.core.errors import InputError
     from shadowmatch.worker.build import build_archive, max_workers
-    from shadowmatch.worker.grid import parse_bbox
 
     if args.workers is not None and not 1 <= args.workers <= max_workers():  # before the model is read
         raise InputError(f"--workers must be in [1, {max_workers()}] (four per CPU here), got {args.workers}")

@@ -42,7 +42,6 @@ __all__ = [
     "Footprints",
     "TilePoints",
     "model_to_ecef",
-    "parse_bbox",
     "plan_tiles",
     "tile_affine",
     "tile_edges",
@@ -147,20 +146,6 @@ class Footprints:
 # --------------------------------------------------------------------------------------------------
 # Tiles
 # --------------------------------------------------------------------------------------------------
-
-
-def parse_bbox(text: str) -> tuple[float, float, float, float]:
-    """``"minlon,minlat,maxlon,maxlat"`` [deg] to a tuple; raises :class:`InputError`."""
-    try:
-        vals = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise InputError(f"bbox must be 'minlon,minlat,maxlon,maxlat' in degrees, got {text!r}") from None
-    if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
-        raise InputError(f"bbox must be four finite numbers 'minlon,minlat,maxlon,maxlat', got {text!r}")
-    lo0, la0, lo1, la1 = vals
-    if not (-180 <= lo0 < lo1 <= 180 and -90 < la0 < la1 < 90):
-        raise InputError(f"bbox must have -180 <= minlon < maxlon <= 180 and minlat < maxlat, got {text!r}")
-    return vals  # type: ignore[return-value]
 
 
 def _tile_polygon_model(scheme: TileScheme, tile: TileId, lat0: float, lon0: float) -> Any:

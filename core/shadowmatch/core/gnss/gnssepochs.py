@@ -39,7 +39,7 @@ from shadowmatch.core.obs.observations import (
     gps_millis_to_utc,
 )
 
-__all__ = ["epochs_from_tables", "signal_of_code", "visible_satellites"]
+__all__ = ["epochs_from_tables", "signal_of_code"]
 
 _SIGNAL_V2 = {"C1C": "1C", "C1W": "1W", "C1P": "1P", "C1X": "1X", "C1L": "1L", "C1S": "1S", "C1B": "1B",
            "C2I": "2I", "C1I": "2I", "C2X": "2X", "C2Q": "2Q", "C1": "1C", "P1": "1P", "C2": "2I", "C5A": "5A"}
@@ -59,20 +59,6 @@ def _catalogue(nav: Nav, systems: str) -> tuple[NDArray[np.str_], NDArray[np.int
             sys_l.append(s)
             prn_l.append(int(p))
     return np.array(sys_l, dtype="<U1"), np.array(prn_l, dtype=np.int64)
-
-
-def visible_satellites(nav: Nav, t_gps_s: float, rx_ecef_m: F64, min_el_deg: float = 0.0,
-                       systems: str = "GRECJ") -> tuple[NDArray[np.str_], NDArray[np.int64], F64, F64]:
-    """(sys, prn, az_deg, el_deg) of every satellite with a valid, healthy ephemeris above ``min_el_deg``
-    seen from ``rx_ecef_m`` (3,) [m] at ``t_gps_s`` [GPS s]."""
-    sys, prn = _catalogue(nav, systems)
-    if sys.size == 0:
-        return sys, prn, np.zeros(0), np.zeros(0)
-    pos, _, _, ok = sat_pos_clk(nav, sys, prn, np.full(prn.size, t_gps_s - _TRAVEL_S))
-    pos = _sagnac(np.where(ok[:, None], pos, 0.0), _TRAVEL_S)
-    az, el = az_el_deg(rx_ecef_m, np.where(ok[:, None], pos, rx_ecef_m + 1.0))
-    keep = ok & (el >= min_el_deg)
-    return sys[keep], prn[keep], az[keep], el[keep]
 
 
 def _sagnac(pos: F64, tau_s: F64 | float) -> F64:
