@@ -60,8 +60,7 @@ EXPECTED = {  # mode: (error class, words of its message)
 def hostile(toy: Toy) -> Iterator[tuple[HostileTiles, str]]:
     from shadowmatch.server.app import create_app
 
-    # no raw tile path: it would answer tiles in the HTTP protocol, before this ASGI wrapper
-    h = HostileTiles(create_app(make_settings(toy, tile_raw_path=False)))  # type: ignore[arg-type]
+    h = HostileTiles(create_app(make_settings(toy)))  # type: ignore[arg-type]
     with ThreadedServer(h) as srv:
         yield h, srv.url
 

@@ -20,7 +20,6 @@ Tile payloads are never compressed by the server: they are compressed already an
 
 from __future__ import annotations
 
-import functools
 import logging
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
@@ -36,7 +35,6 @@ from shadowmatch.core.wire import (
     RATELIMIT_HEADERS,
     REQUEST_ID_HEADER,
     RETRY_AFTER_HEADER,
-    TILE_PATH,
 )
 from shadowmatch.server.conventions import HttpConventions, JsonGzip
 from shadowmatch.server.datasets import ArchiveWatcher, DatasetRegistry
@@ -57,13 +55,11 @@ from shadowmatch.server.openapi import DESCRIPTION, custom_openapi
 from shadowmatch.server.security import KeyChecker, make_limiter
 from shadowmatch.server.settings import Settings
 from shadowmatch.server.state import ServerState
+from shadowmatch.server.tileanswer import TileAnswers
 
 __all__ = ["ShadowMatchAPI", "app_from_env", "create_app"]
 
 log = logging.getLogger("shadowmatch.server")
-
-RawGet = Callable[[str, list[tuple[bytes, bytes]]], tuple[int, list[tuple[bytes, bytes]], bytes] | None]
-"""``raw_get(path, headers) -> (status, headers, body) | None``: a GET answered without ASGI, or None."""
 
 API_VERSION = "1.0.0"
 
@@ -76,8 +72,6 @@ class ShadowMatchAPI(FastAPI):
     """
 
     front: ASGIApp | None = None
-    raw_get: RawGet | None = None
-    """The tile fast path without ASGI, for :mod:`shadowmatch.server.protocol` (None: off)."""
 
     async def asgi_core(self, scope: Scope, receive: Receive, send: Send) -> None:
         await super().__call__(scope, receive, send)
@@ -151,6 +145,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         redoc_url=None,
     )
     app.state.shadowmatch = state
+    tiles = TileAnswers(datasets, metrics, max_age_s=settings.tile_max_age_s)  # the route's and the fast path's
+    app.state.tiles = tiles
     app.state.navstore = NavStore(settings.nav, rescan_s=settings.nav_rescan_s, max_files=settings.nav_max_files)
     install_exception_handlers(app)
 
@@ -169,9 +165,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # the fast path skips FastAPI's layers entirely.
     front: ASGIApp = JsonGzip(BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes,
                                                   read_timeout_s=settings.read_timeout_s))
-    fast = TileFastPath(front, state=state) if settings.tile_fast_path else None
-    if fast is not None:
-        front = fast
+    if settings.tile_fast_path:
+        front = TileFastPath(front, state=state, tiles=tiles)
     if settings.cors_origins:
         front = CORSMiddleware(
             front,
@@ -188,10 +183,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     front = HttpConventions(front, keys_enabled=state.keys.enabled)
     ctx = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
     app.front = ctx
-    if fast is not None and settings.tile_raw_path:
-        # successful plain tile GETs answered inside the HTTP protocol; the answer carries what
-        # HttpConventions would add (Vary: X-API-Key with keys; rate limits and CORS fall back to ASGI)
-        app.raw_get = functools.partial(ctx.raw_get, answer=fast.raw, template=TILE_PATH)
     return app
 
 

@@ -132,12 +132,7 @@ def _serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
-    from shadowmatch.server import protocol
-
-    os.environ["SHADOWMATCH_READ_TIMEOUT_S"] = env["SHADOWMATCH_READ_TIMEOUT_S"]  # for worker processes
-    protocol.ReadTimeoutHttpToolsProtocol.read_timeout_s = settings.read_timeout_s  # for this one
     common: dict[str, Any] = {
-        "http": protocol.PROTOCOL_PATH,  # a read timeout on request headers (uvicorn has none)
         "host": settings.host,
         "port": settings.port,
         "log_config": None,  # keep our logging set-up

@@ -6,7 +6,8 @@
   headers of the caller's quota (:class:`~shadowmatch.server.security.RateState`, left in the scope by the
   rate limit); ``Vary: X-API-Key`` on ``/v1`` answers when keys are configured, so that a shared cache (a
   CDN) keys what it keeps on the key and never hands one caller's answer to a request without one; and
-  ``HEAD`` in the ``Allow`` header of a 405 wherever ``GET`` is listed.
+  ``HEAD`` in the ``Allow`` header of a 405 wherever ``GET`` is listed; and ``414`` (JSON, connection closed)
+  for a request line over :data:`MAX_REQUEST_LINE_BYTES`, before any path reads it.
 - :class:`JsonGzip` (inside the fast path, so tile GETs never see it): gzip for JSON bodies of at least
   :data:`GZIP_MIN_BYTES` when the request accepts it, ``Vary: Accept-Encoding`` on every JSON answer.
   Nothing else is compressed: tile payloads are zstd inside and go out as stored.
@@ -32,13 +33,14 @@ from shadowmatch.core.wire import (
     IF_NONE_MATCH_HEADER,
     WEAK_ETAG_PREFIX,
 )
-from shadowmatch.server.errors import FieldError
+from shadowmatch.server.errors import FieldError, error_response
 from shadowmatch.server.middleware import ASGIApp, Message, Receive, Scope, Send
 from shadowmatch.server.state import RATE_STATE
 
 __all__ = [
     "GZIP_MIN_BYTES",
     "MAX_IF_NONE_MATCH_CHARS",
+    "MAX_REQUEST_LINE_BYTES",
     "HttpConventions",
     "JsonGzip",
     "accepts_gzip",
@@ -50,6 +52,11 @@ __all__ = [
 
 GZIP_MIN_BYTES = 512
 """JSON bodies shorter than this go out uncompressed (gzip's header and the work cost more than they save)."""
+
+MAX_REQUEST_LINE_BYTES = 8192
+"""Longest request line answered [bytes] (nginx's default buffer for it is 8 KiB): a longer one is a ``414``.
+(Lines far longer than that may be refused by the HTTP server itself before the app sees them: uvicorn's
+httptools parser answers a bare ``400`` to a request that does not fit its buffers.)"""
 
 _VARY = b"vary"
 _API_KEY_NAME = API_KEY_HEADER.encode()
@@ -77,6 +84,11 @@ class HttpConventions:
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
+            return
+        if _request_line_bytes(scope) > MAX_REQUEST_LINE_BYTES:
+            resp = error_response(414, "uri_too_long", f"the request line is longer than {MAX_REQUEST_LINE_BYTES} "
+                                  "bytes: shorten the URL", headers={"Connection": "close"})
+            await resp(scope, receive, send)
             return
         head = scope.get("method") == "HEAD"
         # A HEAD runs as a GET on a copy of the scope: the server's own scope keeps saying HEAD (uvicorn and
@@ -110,6 +122,13 @@ class HttpConventions:
                 for k, v in inner.items():
                     if k != "method":
                         scope[k] = v
+
+
+def _request_line_bytes(scope: Scope) -> int:
+    """The length of the request line ``METHOD TARGET HTTP/x.y`` [bytes], as far as the scope tells it."""
+    raw = scope.get("raw_path") or str(scope.get("path", "")).encode()
+    qs = scope.get("query_string", b"")
+    return len(scope.get("method", "")) + len(raw) + (len(qs) + 1 if qs else 0) + len(" ") * 2 + len("HTTP/1.1")
 
 
 def _allow_head(headers: list[tuple[bytes, bytes]]) -> None:

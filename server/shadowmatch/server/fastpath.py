@@ -3,8 +3,9 @@
 FastAPI's routing and dependency solving cost ~0.3 ms a request, several times the work of serving a
 tile from the memory map. This pure ASGI middleware answers ``GET /v1/datasets/{id}/tiles/{z}/{x}/{y}``
 itself when the dataset and tile exist and the key (if keys are configured) is valid, with the same
-headers, body, metrics and rate limit as the FastAPI route (``routes_datasets.get_tile``, which stays
-the documented route and the fallback). Everything else — other routes, a missing tile, a bad key,
+answer as the FastAPI route (``routes_datasets.get_tile``, which stays the documented route and the
+fallback): both send what :class:`shadowmatch.server.tileanswer.TileAnswers` builds, with the same metrics
+and rate limit. Everything else — other routes, a missing tile, a bad key,
 bad coordinates — goes on to the app, so error handling stays in one place. A test checks that both
 paths give identical responses. ``SHADOWMATCH_TILE_FAST_PATH=false`` turns it off. ``HEAD``, ``Vary`` and
 the ``RateLimit-*`` headers are added around it, for both paths alike (:mod:`shadowmatch.server.conventions`).
@@ -18,14 +19,8 @@ from types import SimpleNamespace
 
 from shadowmatch.core.errors import ShadowMatchError
 from shadowmatch.core.tiles.scheme import TileId
-from shadowmatch.core.wire import (
-    API_KEY_HEADER,
-    IF_NONE_MATCH_HEADER,
-    RETRY_AFTER_HEADER,
-    TILE_MEDIA_TYPE,
-    TILE_PATH,
-)
-from shadowmatch.server.conventions import etag_matches, if_none_match_of
+from shadowmatch.core.wire import API_KEY_HEADER, IF_NONE_MATCH_HEADER, RETRY_AFTER_HEADER, TILE_PATH
+from shadowmatch.server.conventions import if_none_match_of
 from shadowmatch.server.datasets import Dataset
 from shadowmatch.server.errors import (
     AuthInvalidError,
@@ -35,41 +30,32 @@ from shadowmatch.server.errors import (
     error_response,
 )
 from shadowmatch.server.middleware import ASGIApp, Receive, Scope, Send
-from shadowmatch.server.routes_datasets import COORD_PATTERN, MAX_ZOOM
 from shadowmatch.server.state import RATE_CHECKED, RATE_STATE, ServerState
+from shadowmatch.server.tileanswer import COORD_PATTERN, MAX_ZOOM, TileAnswers
 
 __all__ = ["TileFastPath"]
 
 _TILE_RE = re.compile("^" + TILE_PATH.format(dataset=r"([^/]{1,64})", z=f"({COORD_PATTERN})", x=f"({COORD_PATTERN})",
                                               y=f"({COORD_PATTERN})") + "$")
 _ROUTE = SimpleNamespace(path_format=TILE_PATH)
-_CT = TILE_MEDIA_TYPE.encode()
 _MAX_MEMO = 1 << 16
-"""Tile paths and tiles' header blocks remembered (each memo is emptied when it reaches this size)."""
-_MAX_PAYLOAD_MEMO_BYTES = 8 << 20
-"""Payloads the raw path keeps as bytes objects [bytes] (emptied when full; archives are immutable)."""
+"""Tile paths remembered (the memo is emptied when it reaches this size)."""
 _API_KEY = API_KEY_HEADER.lower().encode()
 _IF_NONE_MATCH = IF_NONE_MATCH_HEADER.lower().encode()
 
 
 class TileFastPath:
-    def __init__(self, app: ASGIApp, *, state: ServerState) -> None:
+    def __init__(self, app: ASGIApp, *, state: ServerState, tiles: TileAnswers) -> None:
         self.app = app
         self.st = state
-        self._cache_control = f"public, max-age={state.settings.tile_max_age_s}, immutable".encode()
+        self.tiles = tiles
         self._targets: dict[str, tuple[Dataset, TileId] | None] = {}
-        self._headers: dict[tuple[str, TileId], tuple[str, list[tuple[bytes, bytes]], list[tuple[bytes, bytes]]]] = {}
-        self._payloads: dict[tuple[str, TileId], bytes] = {}  # the raw path's recent payloads (no copy per GET)
         self._generation = 0  # the datasets' generation the memo belongs to
-        self._payload_bytes = 0
 
     def _target(self, path: str) -> tuple[Dataset, TileId] | None:
         """The dataset and tile a tile path names, if it is one the fast path may answer (memoised)."""
         if self._generation != self.st.datasets.generation:  # archives reloaded: every memo may be stale
             self._targets.clear()
-            self._headers.clear()
-            self._payloads.clear()
-            self._payload_bytes = 0
             self._generation = self.st.datasets.generation
         try:
             return self._targets[path]
@@ -111,27 +97,6 @@ class TileFastPath:
             return None
         return ds, tile, inm, label
 
-    def answer(self, ds: Dataset, tile: TileId, payload: bytes, inm: str | None) -> tuple[int, list[tuple[bytes, bytes]], bytes]:
-        """(status, headers, body) of a tile the archive holds (200, or 304 for a matching If-None-Match),
-        counted in the metrics."""
-        key = (ds.id, tile)
-        hit = self._headers.get(key)
-        if hit is None:
-            info = ds.info(tile, payload)
-            assert info is not None
-            h304 = [(b"etag", info[1].encode()), (b"cache-control", self._cache_control)]
-            h200 = [*h304, (b"content-length", str(len(payload)).encode()), (b"content-type", _CT)]
-            hit = (info[1], h200, h304)
-            if len(self._headers) >= _MAX_MEMO:
-                self._headers.clear()
-            self._headers[key] = hit
-        etag, h200, h304 = hit
-        if inm is not None and etag_matches(inm, etag):
-            self.st.metrics.tile_served(ds.id, "304")
-            return 304, list(h304), b""
-        self.st.metrics.tile_served(ds.id, "200", len(payload))
-        return 200, list(h200), payload
-
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or scope.get("method") != "GET":
             await self.app(scope, receive, send)
@@ -165,45 +130,7 @@ class TileFastPath:
         if payload is None or payload is False:
             await self.app(scope, receive, send)  # 404 from the route
             return
-        status, headers, body = self.answer(ds, tile, payload, inm)
+        status, headers, body = self.tiles.answer(ds, tile, payload, inm)  # what the route sends
         scope["route"] = _ROUTE
         await send({"type": "http.response.start", "status": status, "headers": headers})
         await send({"type": "http.response.body", "body": body})
-
-    def raw(self, path: str, headers: list[tuple[bytes, bytes]]) -> tuple[int, list[tuple[bytes, bytes]], bytes] | None:
-        """The answer for the HTTP protocol's raw path (:mod:`shadowmatch.server.protocol`), without ASGI:
-        (status, headers, body), or None when the ASGI app must answer (anything :meth:`plan` refuses, a rate
-        limit configured, CORS configured and an ``Origin`` sent, a remote payload not yet cached, no such tile)."""
-        st = self.st
-        if st.limiter.enabled:
-            return None
-        if self._cors:
-            for k, _ in headers:
-                if k == b"origin":
-                    return None
-        plan = self.plan(path, headers)
-        if plan is None:
-            return None
-        ds, tile, inm, _ = plan
-        key = (ds.id, tile)
-        payload = self._payloads.get(key)
-        if payload is None:
-            got = ds.payload_nowait(tile)
-            if got is None or got is False:
-                return None
-            assert isinstance(got, bytes)
-            payload = got
-            if self._payload_bytes + len(payload) > _MAX_PAYLOAD_MEMO_BYTES:
-                self._payloads.clear()
-                self._payload_bytes = 0
-            self._payloads[key] = payload
-            self._payload_bytes += len(payload)
-        got_answer = self.answer(ds, tile, payload, inm)
-        if got_answer is not None and st.keys.enabled:  # what HttpConventions adds on the ASGI path
-            status, hdrs, body = got_answer
-            got_answer = (status, [*hdrs, (b"vary", API_KEY_HEADER.encode())], body)
-        return got_answer
-
-    @property
-    def _cors(self) -> bool:
-        return bool(self.st.settings.cors_origins) or self.st.settings.cors_public_reads

@@ -188,10 +188,7 @@ class ThreadedServer:
         self.port = int(self._sock.getsockname()[1])
         self.url = f"http://{LOOPBACK}:{self.port}"
         self._start_timeout_s = start_timeout_s
-        from shadowmatch.server.protocol import PROTOCOL_PATH  # as `shadowmatch serve` runs it
-
-        config = uvicorn.Config(app, log_level="warning", lifespan="on", access_log=False, log_config=None,
-                                http=PROTOCOL_PATH)
+        config = uvicorn.Config(app, log_level="warning", lifespan="on", access_log=False, log_config=None)
         self._server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [self._sock]}, daemon=True)
 

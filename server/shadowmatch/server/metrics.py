@@ -130,7 +130,7 @@ class Metrics:
         self._tile_children: dict[tuple[str, str], tuple[Any, Any]] = {}
         # Per-request series are counted in plain numbers and added to the prometheus series in batches (every
         # _FLUSH_EVERY requests, and before every scrape): a prometheus inc/observe takes a lock each, and
-        # five of them cost as much as the rest of a tile GET's raw path.
+        # five of them cost as much as the rest of a tile GET's fast path.
         self._lock = threading.Lock()
         self._req_pending: dict[tuple[str, str, int], list[Any]] = {}
         self._tile_pending: dict[tuple[str, str], list[int]] = {}

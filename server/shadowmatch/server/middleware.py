@@ -84,7 +84,7 @@ class RequestContextMiddleware:
             request_id_var.reset(token)
 
     def _done(self, method: str, path: str, template: str, status: int, dt_s: float, rid: str) -> None:
-        """The request's metrics and access-log line (both paths: ASGI, and the raw tile path)."""
+        """The request's metrics and access-log line."""
         self.metrics.request_done(method, template, status, dt_s)
         if self.access_log_enabled:
             access_log.info(
@@ -92,22 +92,6 @@ class RequestContextMiddleware:
                 extra={"request_id": rid, "method": method, "path": path, "route": template,
                        "status": status, "duration_ms": round(dt_s * 1e3, 3)},
             )
-
-    def raw_get(self, path: str, headers: list[tuple[bytes, bytes]],
-                answer: Callable[[str, list[tuple[bytes, bytes]]], tuple[int, list[tuple[bytes, bytes]], bytes] | None],
-                template: str) -> tuple[int, list[tuple[bytes, bytes]], bytes] | None:
-        """A GET answered without ASGI by ``answer(path, headers)`` (the tile fast path's raw form), with what
-        this middleware adds to every response: the request id header, the metrics, the access-log line.
-        None when ``answer`` declines (the ASGI app then gets the request as usual)."""
-        t0 = time.perf_counter()
-        out = answer(path, headers)
-        if out is None:
-            return None
-        rid = _request_id(_header_in(headers, _REQUEST_ID))
-        status, hdrs, body = out
-        hdrs.append((_REQUEST_ID, rid.encode("ascii")))
-        self._done("GET", path, template, status, time.perf_counter() - t0, rid)
-        return status, hdrs, body
 
 
 def _request_id(raw: bytes | None) -> str:

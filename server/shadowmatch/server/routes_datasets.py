@@ -8,12 +8,11 @@ from typing import Annotated
 import anyio
 from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
 
-from shadowmatch.core.errors import GeodesyError, InputError, TileNotFoundError
+from shadowmatch.core.errors import GeodesyError, InputError
 from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.core.wire import (
     DATASET_PATH,
     DATASETS_PATH,
-    ETAG_HEADER,
     IF_NONE_MATCH_HEADER,
     MANIFEST_PATH,
     TILE_MEDIA_TYPE,
@@ -22,7 +21,6 @@ from shadowmatch.core.wire import (
 from shadowmatch.server.conventions import (
     MAX_IF_NONE_MATCH_CHARS,
     cached_json,
-    etag_matches,
     if_none_match_of,
 )
 from shadowmatch.server.datasets import Dataset
@@ -30,10 +28,9 @@ from shadowmatch.server.errors import BadRequestError, FieldError
 from shadowmatch.server.openapi import responses
 from shadowmatch.server.schemas import DatasetList, DatasetSummary, Manifest, ManifestTile, TileJSON
 from shadowmatch.server.state import ServerState, get_state, guard
+from shadowmatch.server.tileanswer import MAX_ZOOM, TileAnswers
 
 __all__ = [
-    "COORD_PATTERN",
-    "MAX_ZOOM",
     "base_url",
     "parse_bbox",
     "router",
@@ -110,14 +107,6 @@ def tilejson(ds: Dataset, base: str) -> TileJSON:
     )
 
 
-# --- what a valid tile request is: the one definition, used by the route and the fast path ----------------
-# (If-None-Match, for tiles and the JSON answers alike: conventions.if_none_match_of and etag_matches)
-
-MAX_ZOOM = 30
-"""Largest zoom of a tile request (``z > 30`` is a 422)."""
-COORD_PATTERN = "[0-9]{1,10}"
-"""A z, x or y the fast path reads itself: ASCII digits only (``\\d`` would take Arabic-Indic and other
-digits, which the route refuses with 422). Anything else is left to the route."""
 @router.get(TILE_PATH, operation_id="get_tile", response_class=Response,
             summary="One tile's payload, as stored in the archive", responses=responses("get_tile"))
 async def get_tile(
@@ -133,23 +122,14 @@ async def get_tile(
     if_none_match = if_none_match_of(request.headers.getlist(IF_NONE_MATCH_HEADER))
     ds = st.datasets.get(dataset)
     tile = TileId.checked(z, x, y)
+    tiles: TileAnswers = request.app.state.tiles
     payload = await ds.payload_async(tile)
     if payload is None:
-        st.metrics.tile_served(ds.id, "404")
-        zoom = ds.reader.scheme.zoom
-        hint = f" (this dataset's tiles are at zoom {zoom})" if z != zoom else " (outside the dataset's coverage)"
-        raise TileNotFoundError(f"dataset {ds.id!r} has no tile {tile}{hint}")
-    etag = ds.etag(tile, payload)
-    assert etag is not None
-    headers = {
-        ETAG_HEADER: etag,
-        "Cache-Control": f"public, max-age={st.settings.tile_max_age_s}, immutable",
-    }
-    if etag_matches(if_none_match, etag):
-        st.metrics.tile_served(ds.id, "304")
-        return Response(status_code=304, headers=headers)
-    st.metrics.tile_served(ds.id, "200", len(payload))
-    return Response(content=payload, media_type=TILE_MEDIA_TYPE, headers=headers)
+        raise tiles.not_found(ds, tile)
+    status, headers, body = tiles.answer(ds, tile, payload, if_none_match)  # the fast path sends the same
+    response = Response(content=body, status_code=status)
+    response.raw_headers = headers
+    return response
 
 
 _BBOX_FORM = "four comma-separated finite numbers min_lon,min_lat,max_lon,max_lat [deg]"

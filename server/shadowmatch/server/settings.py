@@ -151,9 +151,6 @@ class Settings(BaseSettings):
     read_timeout_s: float = Field(default=10.0, gt=0.0, le=3600.0, allow_inf_nan=False, description=(
         "a request's headers must arrive within this time, and each part of its body within it after the last"))
     tile_fast_path: bool = Field(default=True, description="serve successful tile GETs without FastAPI routing")
-    tile_raw_path: bool = Field(default=True, description=(
-        "with the fast path on uvicorn (shadowmatch serve), answer those GETs in the HTTP protocol itself, "
-        "without ASGI"))
     verify: Literal["startup", "lazy", "off"] = "startup"
     public_url: str | None = Field(default=None, description="base URL for TileJSON/manifest links, e.g. a CDN")
     log_format: Literal["json", "text"] = "json"
