@@ -1,6 +1,7 @@
 # shadowmatch: a one-shot worker builds the archive into a shared volume, then the API serves it.
 #   docker compose -f docker/compose.yaml up --build
 #   curl http://127.0.0.1:8000/readyz
+#   curl -I http://127.0.0.1:8080/v1/datasets/city/tiles/...   # through the caching proxy (X-Cache-Status)
 # To build from a real model instead of the synthetic city, mount it and change build-archive's command, e.g.
 #   command: ["shadowmatch", "build", "/models/city.gml", "-o", "/data/city.pmtiles", "--crs", "EPSG:2326"]
 name: shadowmatch
@@ -50,5 +51,21 @@ services:
     mem_limit: 1g
     memswap_limit: 1g
 
+  # a caching proxy in front (docs/deploy.md): tiles from nginx's cache, everything else passed to the api
+  cache:
+    image: nginx:1.27-alpine
+    depends_on:
+      api:
+        condition: service_healthy
+    volumes:
+      - ./nginx-cache.conf:/etc/nginx/conf.d/default.conf:ro
+      - tile-cache:/var/cache/nginx
+    ports:
+      - "127.0.0.1:8080:8080"
+    restart: unless-stopped
+    mem_limit: 256m
+    memswap_limit: 256m
+
 volumes:
   archives: {}
+  tile-cache: {}
