@@ -8,12 +8,6 @@ and fails without it: $SHADOWMATCH_REQUIRE)."""
 
 from __future__ import annotations
 
-import os
-import shutil
-import socket
-import subprocess
-import tempfile
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -22,84 +16,14 @@ import pytest
 
 from shadowmatch.core.tiles.archive import ArchiveReader
 from shadowmatch.server.app import create_app
-from shadowmatch.server.launch import ThreadedServer, free_port
+from shadowmatch.server.launch import ThreadedServer
 from shadowmatch.server.settings import Settings
 from tests.support.nginx import nginx_exe
 from tests.support.tooling import need
 
-REPO = Path(__file__).resolve().parents[2]
-CONF = REPO / "docker" / "nginx-cache.conf"
+from .cache_proxy import REPO, CacheProxy
+
 COMPOSE = REPO / "docker" / "compose.yaml"
-
-
-def shipped_config(upstream: str, port: int, cache_dir: Path) -> str:
-    """docker/nginx-cache.conf with its three deployment-specific values replaced (each must be there once)."""
-    text = CONF.read_text()
-    for old, new in (("server api:8000;", f"server {upstream};"), ("listen 8080;", f"listen 127.0.0.1:{port};"),
-                     ("/var/cache/nginx/shadowmatch", str(cache_dir))):
-        assert text.count(old) == 1, f"{CONF.name} should hold {old!r} once"
-        text = text.replace(old, new)
-    return text
-
-
-class CacheProxy:
-    """nginx with the shipped cache config in front of ``upstream`` (host:port), at ``url``."""
-
-    def __init__(self, upstream: str) -> None:
-        exe = nginx_exe()
-        assert exe is not None
-        self.work = Path(tempfile.mkdtemp(prefix="shadowmatch-cache-"))
-        os.chmod(self.work, 0o755)
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        w = self.work
-        (w / "cache").mkdir()
-        (w / "site.conf").write_text(shipped_config(upstream, self.port, w / "cache"))
-        user = "user root;" if os.geteuid() == 0 else ""
-        (w / "nginx.conf").write_text(f"""
-{user}
-worker_processes 1;
-daemon off;
-pid {w}/nginx.pid;
-error_log {w}/error.log warn;
-events {{ worker_connections 1024; }}
-http {{
-    access_log off;
-    client_body_temp_path {w}/body;
-    proxy_temp_path {w}/proxy;
-    fastcgi_temp_path {w}/fastcgi;
-    uwsgi_temp_path {w}/uwsgi;
-    scgi_temp_path {w}/scgi;
-    include {w}/site.conf;
-}}
-""")
-        self.proc = subprocess.Popen([exe, "-c", str(w / "nginx.conf"), "-p", str(w)], stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.PIPE)
-        deadline = time.monotonic() + 20
-        while True:
-            if self.proc.poll() is not None:
-                err = self.proc.stderr.read().decode(errors="replace") if self.proc.stderr else ""
-                raise RuntimeError(f"nginx exited: {err}")
-            try:
-                with socket.create_connection(("127.0.0.1", self.port), timeout=0.5):
-                    break
-            except OSError:
-                if time.monotonic() > deadline:
-                    self.stop()
-                    raise RuntimeError("nginx did not start listening within 20 s") from None
-                time.sleep(0.05)
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if self.proc.stderr:
-            self.proc.stderr.close()
-        shutil.rmtree(self.work, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,10 @@
 """Fault drills against a real ``shadowmatch serve`` on 127.0.0.1: half-open connections are closed after
 the read timeout (reliability issue, item 9: 400 half-sent connections stayed open for 40 s), and a worker
-SIGKILLed under load is replaced while the other keeps answering."""
+SIGKILLed under load is replaced while the other keeps answering.
+
+A half-sent *body* is the app's to time out (a JSON 408, with any server). Half-sent *headers* never reach
+an ASGI app, and uvicorn has no timeout for them: that is the caching proxy's job (docs/deploy.md), so
+those drills run through the shipped docker/nginx-cache.conf in front of the same server."""
 
 from __future__ import annotations
 
@@ -17,6 +21,10 @@ import httpx
 import pytest
 
 from shadowmatch.server.launch import running_server
+from tests.support.nginx import nginx_exe
+from tests.support.tooling import need
+
+from .cache_proxy import CacheProxy
 
 READ_TIMEOUT_S = 1.0
 
@@ -51,28 +59,50 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Any:
         yield srv
 
 
-@pytest.mark.parametrize("sent, answer", [
-    (b"", b""),  # connected, sent nothing: closed without a word
-    (b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: 1\r\n", b"408"),  # headers never finished
-    (b"GET /hea", b"408"),  # half a request line
-    (b"POST /v1/match HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\nContent-Length: 1000\r\n\r\n"
-     b'{"epoch":', b'"request_timeout"'),  # headers complete, body half sent: the app's JSON 408
-])
-def test_half_open_connection_is_closed_after_the_read_timeout(server: Any, sent: bytes, answer: bytes) -> None:
+@pytest.fixture(scope="module")
+def proxy(server: Any) -> Any:
+    """The shipped caching proxy in front of ``server``, with the same read timeout (``.port``, ``.url``)."""
+    need("nginx", nginx_exe() is not None, "nginx is not installed (apt-get install nginx-light)")
+    p = CacheProxy(f"127.0.0.1:{server.port}", read_timeout_s=READ_TIMEOUT_S)
+    try:
+        yield p
+    finally:
+        p.stop()
+
+
+_BODY_STALLED = (b"POST /v1/match HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                 b"Content-Length: 1000\r\n\r\n{\"epoch\":")
+
+
+def test_half_sent_body_is_the_apps_408(server: Any) -> None:
     with socket.create_connection(("127.0.0.1", server.port), timeout=5) as s:
+        s.sendall(_BODY_STALLED)
+        data, closed_after = _read_until_closed(s, 10 * READ_TIMEOUT_S)
+    assert READ_TIMEOUT_S * 0.8 <= closed_after <= READ_TIMEOUT_S + 3.0, closed_after
+    assert b'"request_timeout"' in data, data[:300]
+
+
+@pytest.mark.parametrize("sent", [
+    b"",  # connected, sent nothing
+    b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: 1\r\n",  # headers never finished
+    b"GET /hea",  # half a request line
+    _BODY_STALLED,  # headers complete, body half sent
+])
+def test_half_open_connection_to_the_proxy_is_closed_after_the_read_timeout(proxy: Any, sent: bytes) -> None:
+    with socket.create_connection(("127.0.0.1", proxy.port), timeout=5) as s:
         s.sendall(sent)
         data, closed_after = _read_until_closed(s, 10 * READ_TIMEOUT_S)
     assert READ_TIMEOUT_S * 0.8 <= closed_after <= READ_TIMEOUT_S + 3.0, closed_after
-    assert answer in data, data[:300]
+    assert not data.startswith(b"HTTP/1.1 2"), data[:300]
 
 
-def test_many_half_open_connections_do_not_stay_and_do_not_block(server: Any) -> None:
-    socks = [socket.create_connection(("127.0.0.1", server.port), timeout=5) for _ in range(100)]
+def test_many_half_open_connections_do_not_stay_and_do_not_block(proxy: Any) -> None:
+    socks = [socket.create_connection(("127.0.0.1", proxy.port), timeout=5) for _ in range(100)]
     try:
         for i, s in enumerate(socks):
             s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n" if i % 2 else b"POST /v1/match HTTP/1.1\r\n"
                       b"Host: x\r\nContent-Length: 50\r\n\r\n{")
-        assert httpx.get(f"{server.url}/healthz", timeout=5).status_code == 200  # still answering meanwhile
+        assert httpx.get(f"{proxy.url}/healthz", timeout=5).status_code == 200  # still answering meanwhile
         t0 = time.monotonic()
         for s in socks:
             _, closed_after = _read_until_closed(s, max(0.1, 10 * READ_TIMEOUT_S - (time.monotonic() - t0)))
@@ -83,8 +113,8 @@ def test_many_half_open_connections_do_not_stay_and_do_not_block(server: Any) ->
             s.close()
 
 
-def test_keep_alive_connection_gets_a_deadline_per_request(server: Any) -> None:
-    with socket.create_connection(("127.0.0.1", server.port), timeout=5) as s:
+def test_keep_alive_connection_gets_a_deadline_per_request(proxy: Any) -> None:
+    with socket.create_connection(("127.0.0.1", proxy.port), timeout=5) as s:
         s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
         time.sleep(0.2)
         first = s.recv(65536)
@@ -92,7 +122,8 @@ def test_keep_alive_connection_gets_a_deadline_per_request(server: Any) -> None:
         time.sleep(READ_TIMEOUT_S * 0.6)  # well within the keep-alive timeout
         s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")  # the next request, never finished
         data, closed_after = _read_until_closed(s, 10 * READ_TIMEOUT_S)
-    assert READ_TIMEOUT_S * 0.8 <= closed_after <= READ_TIMEOUT_S + 3.0 and b"408" in data
+    assert READ_TIMEOUT_S * 0.8 <= closed_after <= READ_TIMEOUT_S + 3.0, closed_after
+    assert not data.startswith(b"HTTP/1.1 2"), data[:300]
 
 
 @pytest.mark.slow
