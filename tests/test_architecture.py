@@ -279,3 +279,52 @@ def test_each_parts_tests_run_on_its_own_install(part: str) -> None:
                 if dst is not None and dst not in TEST_MAY_IMPORT[part]:
                     bad.append(f"{f.relative_to(REPO)}: {n}")
     assert not bad, "\n".join(bad)
+
+
+
+SERVER_LIBS = ("uvicorn", "starlette")
+
+
+def _private_server_imports(code: str, shown: str) -> list[str]:
+    """Imports in ``code`` of uvicorn's or starlette's private names (a ``_name`` module or attribute) or of
+    ``uvicorn.protocols`` (the HTTP protocol classes, which are uvicorn's implementation, not its API)."""
+    bad = []
+    for node in ast.walk(ast.parse(code, filename=shown)):
+        found: list[str] = []
+        if isinstance(node, ast.Import):
+            found = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            found = [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in SERVER_LIBS:
+            found = [f"{node.value.id}.{node.attr}"]
+        for name in found:
+            parts = name.split(".")
+            if parts[0] in SERVER_LIBS and (any(p.startswith("_") for p in parts[1:])
+                                            or name.startswith("uvicorn.protocols")):
+                bad.append(f"{shown}:{node.lineno}: {name}")
+    return bad
+
+
+def test_no_private_names_of_uvicorn_or_starlette() -> None:
+    """Our code, tests and benchmarks use uvicorn and Starlette through their public API only: no ``_private``
+    module or name, no ``uvicorn.protocols`` (a subclass of uvicorn's HTTP protocol broke on minor releases)."""
+    files = [p for part in PARTS for p in sorted((REPO / part / "shadowmatch").rglob("*.py"))]
+    files += sorted((REPO / "tests").rglob("*.py")) + sorted((REPO / "benchmarks").rglob("*.py"))
+    bad = [b for f in files for b in _private_server_imports(f.read_text(encoding="utf-8"), str(f.relative_to(REPO)))]
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("code, found", [
+    ("from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol",
+     "uvicorn.protocols.http.httptools_impl.HttpToolsProtocol"),
+    ("import uvicorn.protocols.http.h11_impl", "uvicorn.protocols.http.h11_impl"),
+    ("from starlette._utils import is_async_callable", "starlette._utils.is_async_callable"),
+    ("from uvicorn.server import _ShutdownTrigger", "uvicorn.server._ShutdownTrigger"),
+    ("import uvicorn\nuvicorn._private_thing", "uvicorn._private_thing"),
+    ("from starlette.responses import Response", None),
+    ("import uvicorn\nuvicorn.Config", None),
+])
+def test_private_server_imports_are_found(code: str, found: str | None) -> None:
+    """The check above sees each kind of private import, and passes public ones."""
+    bad = [b.split(": ", 1)[1] for b in _private_server_imports(code, "probe.py")]
+    assert bad == ([] if found is None else [found]), bad
