@@ -22,19 +22,21 @@ from typing import Any
 
 from shadowmatch.core.match.fix import Fix
 
-__all__ = ["ELLIPSE95_SCALE", "ellipse_ring", "fix_records", "fixes_geojson"]
+__all__ = ["ELLIPSE95_SCALE", "ellipse_ring", "fix_records", "fixes_geojson", "nan_to_null"]
 
 ELLIPSE95_SCALE = math.sqrt(-2.0 * math.log(0.05))
 """√χ²₂(0.95): the 1-σ ellipse of a 2-D normal scaled to hold 95 % of the probability (2.4477)."""
 
 
-def _clean(v: Any) -> Any:
+def nan_to_null(v: Any) -> Any:
+    """A JSON-safe copy of ``v`` (dicts, lists and tuples followed): non-finite floats become None, as JSON has no
+    NaN or Infinity (the CLI's exports and the HTTP API's answers alike)."""
     if isinstance(v, float):
         return v if math.isfinite(v) else None
     if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
+        return {k: nan_to_null(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
-        return [_clean(x) for x in v]
+        return [nan_to_null(x) for x in v]
     return v
 
 
@@ -42,7 +44,7 @@ def fix_records(fixes: Iterable[Fix], *, json_safe: bool = False) -> list[dict[s
     """One dict per fix, with every field of :class:`~shadowmatch.core.match.fix.Fix` (``utc`` a ``datetime``;
     ``json_safe=True``: ISO 8601 strings and no NaN, as the HTTP API sends them)."""
     if json_safe:
-        return [_clean(f.model_dump(mode="json")) for f in fixes]
+        return [nan_to_null(f.model_dump(mode="json")) for f in fixes]
     return [f.model_dump() for f in fixes]
 
 
@@ -73,7 +75,7 @@ def fixes_geojson(fixes: Iterable[Fix], *, ellipses: bool = False) -> dict[str, 
     coordinates, plus ``index`` (position in the input) and ``kind`` (``"fix"`` or ``"ellipse95"``)."""
     features: list[dict[str, Any]] = []
     for i, f in enumerate(fixes):
-        props = _clean(f.model_dump(mode="json", exclude={"lat_deg", "lon_deg"}))
+        props = nan_to_null(f.model_dump(mode="json", exclude={"lat_deg", "lon_deg"}))
         geom: dict[str, Any] | None = None
         if f.lat_deg is not None and f.lon_deg is not None and math.isfinite(f.lat_deg) and math.isfinite(f.lon_deg):
             coords = [f.lon_deg, f.lat_deg]

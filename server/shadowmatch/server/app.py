@@ -2,9 +2,8 @@
 
 ::
 
-    from shadowmatch.server.app import create_app
-    from shadowmatch.server.settings import Settings
-    app = create_app(Settings(archives=["hk=/data/hk.pmtiles"]))
+    from shadowmatch.server import AppSettings, create_app
+    app = create_app(AppSettings(archives=["hk=/data/hk.pmtiles"]))
 
     uvicorn --factory shadowmatch.server.app:app_from_env    # settings from SHADOWMATCH_* variables
 
@@ -53,7 +52,7 @@ from shadowmatch.server.middleware import (
 from shadowmatch.server.navstore import NavStore
 from shadowmatch.server.openapi import DESCRIPTION, custom_openapi
 from shadowmatch.server.security import KeyChecker, make_limiter
-from shadowmatch.server.settings import Settings
+from shadowmatch.server.settings import AppSettings, LaunchSettings
 from shadowmatch.server.state import ServerState
 from shadowmatch.server.tileanswer import TileAnswers
 
@@ -105,9 +104,11 @@ def _on_sighup(datasets: DatasetRegistry) -> Callable[[], None] | None:
     return lambda: loop.remove_signal_handler(signal.SIGHUP)
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """A configured app. Opens (and, by default, verifies) every archive in ``settings.archives``."""
-    settings = settings if settings is not None else Settings()
+def create_app(settings: AppSettings | None = None) -> FastAPI:
+    """A configured app. Opens (and, by default, verifies) every archive in ``settings.archives``. ``settings``:
+    the app's settings (an :class:`AppSettings`, or a whole :class:`~shadowmatch.server.settings.Settings`);
+    default: from the ``SHADOWMATCH_*`` variables."""
+    settings = settings if settings is not None else AppSettings()
     datasets = DatasetRegistry(settings.archive_specs(), cache_tiles=settings.cache_tiles, settings=settings)
     if settings.verify == "startup":
         for ds in datasets:
@@ -190,6 +191,5 @@ def app_from_env() -> FastAPI:
     """Factory for ``uvicorn --factory``: settings from ``SHADOWMATCH_*``, logging configured from them."""
     from shadowmatch.core.logs import configure_logging
 
-    settings = Settings()
-    configure_logging(level=logging.INFO, as_json=settings.log_format == "json")
-    return create_app(settings)
+    configure_logging(level=logging.INFO, as_json=LaunchSettings().log_format == "json")
+    return create_app(AppSettings())

@@ -148,5 +148,5 @@ def _serve(args: argparse.Namespace) -> int:
     else:
         from shadowmatch.server.app import create_app
 
-        uvicorn.run(create_app(settings), **common)
+        uvicorn.run(create_app(settings.app()), **common)
     return 0

@@ -39,7 +39,7 @@ from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import DecodedTile, verify_tile
 from shadowmatch.server.errors import BadRequestError, DatasetNotFoundError
 from shadowmatch.server.remote import open_source
-from shadowmatch.server.settings import ArchiveSpec, Settings
+from shadowmatch.server.settings import AppSettings, ArchiveSpec
 
 __all__ = ["FAILURE_MEMORY_S", "RETIRE_AFTER_S", "ArchiveWatcher", "Dataset", "DatasetRegistry"]
 
@@ -283,7 +283,7 @@ class DatasetRegistry:
     """Opens the configured archives; ``get(id)`` looks one up (404 for an unknown id); :meth:`reload` picks up
     replaced, added and removed archives (see the module)."""
 
-    def __init__(self, specs: list[ArchiveSpec], *, cache_tiles: int = 64, settings: Settings | None = None) -> None:
+    def __init__(self, specs: list[ArchiveSpec], *, cache_tiles: int = 64, settings: AppSettings | None = None) -> None:
         self._by_id: dict[str, Dataset] = {}
         self._cache_tiles = cache_tiles
         self._settings = settings

@@ -127,7 +127,7 @@ class TileFastPath:
             except ShadowMatchError:
                 await self.app(scope, receive, send)  # the route fails the same way, in the usual shape
                 return
-        if payload is None or payload is False:
+        if not isinstance(payload, bytes):
             await self.app(scope, receive, send)  # 404 from the route
             return
         status, headers, body = self.tiles.answer(ds, tile, payload, inm)  # what the route sends

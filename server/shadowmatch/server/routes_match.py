@@ -9,7 +9,6 @@ bounded LRU of decoded tiles, through the dataset (its remote tiles checked: :cl
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from functools import partial
 from typing import Annotated, Any
@@ -19,6 +18,7 @@ from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import JSONResponse
 
 from shadowmatch.core.errors import ObservationError
+from shadowmatch.core.export import nan_to_null
 from shadowmatch.core.match import matching
 from shadowmatch.core.match.fix import Fix
 from shadowmatch.core.match.matching import MatchConfig
@@ -44,25 +44,14 @@ from shadowmatch.server.schemas import (
 )
 from shadowmatch.server.state import ServerState, get_state, guard
 
-__all__ = ["build_config", "router", "sanitise"]
+__all__ = ["build_config", "router"]
 
 router = APIRouter(tags=["match"], dependencies=[Depends(guard)])
 
 
 
-def sanitise(v: Any) -> Any:
-    """JSON-safe copy: non-finite floats become None (JSON has no NaN/Infinity)."""
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {k: sanitise(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [sanitise(x) for x in v]
-    return v
-
-
 def _fix_json(fix: Fix) -> dict[str, Any]:
-    out: dict[str, Any] = sanitise(fix.model_dump(mode="json"))
+    out: dict[str, Any] = nan_to_null(fix.model_dump(mode="json"))
     return out
 
 

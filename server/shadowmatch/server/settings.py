@@ -1,4 +1,10 @@
-"""Server settings: pydantic-settings with the ``SHADOWMATCH_`` environment prefix.
+"""Server settings: pydantic-settings with the ``SHADOWMATCH_`` environment prefix, in two parts.
+
+- :class:`AppSettings`: what the app is (``create_app(settings)``): archives, keys, limits, caches, CORS, …
+- :class:`LaunchSettings`: how ``shadowmatch serve`` runs it: bind address, port, worker processes, the ASGI
+  server, the log format.
+- :class:`Settings`: both (what ``shadowmatch serve`` reads); a :class:`Settings` is an :class:`AppSettings`,
+  and :meth:`Settings.app` / :meth:`Settings.launch` give each part alone.
 
 List settings (archives, API keys, CORS origins) accept a JSON list or a comma-separated string::
 
@@ -22,7 +28,7 @@ from shadowmatch.core.errors import InputError
 from shadowmatch.core.wire import DATASET_ID_PATTERN
 from shadowmatch.server.redact import scrub
 
-__all__ = ["DATASET_ID_RE", "ArchiveSpec", "Settings", "parse_archive_spec"]
+__all__ = ["DATASET_ID_RE", "AppSettings", "ArchiveSpec", "LaunchSettings", "Settings", "parse_archive_spec"]
 
 DATASET_ID_RE = re.compile(DATASET_ID_PATTERN)
 """Valid dataset ids: 1 to 64 characters, letters, digits, ``_ . -``, not starting with a dot or dash."""
@@ -110,10 +116,25 @@ def parse_archive_spec(spec: str) -> ArchiveSpec:
     return ArchiveSpec((ident, path))
 
 
-class Settings(BaseSettings):
-    """Everything the server can be configured with (env prefix ``SHADOWMATCH_``)."""
+_CONFIG = SettingsConfigDict(env_prefix="SHADOWMATCH_", extra="ignore", validate_default=True)
 
-    model_config = SettingsConfigDict(env_prefix="SHADOWMATCH_", extra="ignore", validate_default=True)
+
+class LaunchSettings(BaseSettings):
+    """How ``shadowmatch serve`` runs the app (env prefix ``SHADOWMATCH_``); the app itself never reads these."""
+
+    model_config = _CONFIG
+
+    log_format: Literal["json", "text"] = "json"
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=0, le=65535)
+    workers: int = Field(default=1, ge=1, le=64)
+    server: Literal["uvicorn", "granian"] = Field(default="uvicorn", description="ASGI server for shadowmatch serve")
+
+
+class AppSettings(BaseSettings):
+    """What the app is configured with (env prefix ``SHADOWMATCH_``): everything ``create_app`` reads."""
+
+    model_config = _CONFIG
 
     archives: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="archives to serve: 'path' (id = file stem) or 'id=path'"
@@ -153,12 +174,7 @@ class Settings(BaseSettings):
     tile_fast_path: bool = Field(default=True, description="serve successful tile GETs without FastAPI routing")
     verify: Literal["startup", "lazy", "off"] = "startup"
     public_url: str | None = Field(default=None, description="base URL for TileJSON/manifest links, e.g. a CDN")
-    log_format: Literal["json", "text"] = "json"
     access_log: bool = True
-    host: str = "127.0.0.1"
-    port: int = Field(default=8000, ge=0, le=65535)
-    workers: int = Field(default=1, ge=1, le=64)
-    server: Literal["uvicorn", "granian"] = Field(default="uvicorn", description="ASGI server for shadowmatch serve")
     nav: Annotated[list[str], NoDecode] = Field(default_factory=list, description=(
         "RINEX navigation files and directories (watched for new files) for raw measurements"))
     nav_rescan_s: float = Field(default=60.0, ge=0.0, le=86400.0, allow_inf_nan=False,
@@ -219,3 +235,17 @@ class Settings(BaseSettings):
     def key_bytes(self) -> list[bytes]:
         """The API keys as UTF-8 bytes (for constant-time comparison)."""
         return [k.get_secret_value().encode() for k in self.api_keys]
+
+
+class Settings(AppSettings, LaunchSettings):
+    """Everything the server can be configured with: the app's settings and the launch settings."""
+
+    model_config = _CONFIG
+
+    def app(self) -> AppSettings:
+        """The app's part (what ``create_app`` takes), as validated here."""
+        return AppSettings.model_construct(**{k: getattr(self, k) for k in AppSettings.model_fields})
+
+    def launch(self) -> LaunchSettings:
+        """The launch part."""
+        return LaunchSettings.model_construct(**{k: getattr(self, k) for k in LaunchSettings.model_fields})

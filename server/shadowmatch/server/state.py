@@ -12,7 +12,7 @@ from shadowmatch.server.datasets import DatasetRegistry
 from shadowmatch.server.errors import RateLimitedError
 from shadowmatch.server.metrics import Metrics
 from shadowmatch.server.security import API_KEY_HEADER, KeyChecker, RateLimiter
-from shadowmatch.server.settings import Settings
+from shadowmatch.server.settings import AppSettings
 
 __all__ = ["RATE_CHECKED", "RATE_STATE", "ServerState", "get_state", "guard"]
 
@@ -25,7 +25,7 @@ which :class:`~shadowmatch.server.conventions.HttpConventions` turns into ``Rate
 
 @dataclass
 class ServerState:
-    settings: Settings
+    settings: AppSettings
     datasets: DatasetRegistry
     metrics: Metrics
     keys: KeyChecker
