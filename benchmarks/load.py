@@ -151,9 +151,6 @@ def start_server(archive: Path, workers: int, match_threads: int, server: str = 
     returns once /readyz answers."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("SHADOWMATCH_")}
     env["SHADOWMATCH_MATCH_THREADS"] = str(match_threads)
-    if server == "uvicorn-asgi":  # the same code with the raw tile path off: the ASGI fast path's baseline
-        env["SHADOWMATCH_TILE_RAW_PATH"] = "false"
-        server = "uvicorn"
     return launch({"bench": archive}, env=env, new_session=True, timeout_s=60.0, serve_args=[
         "--workers", str(workers), "--no-access-log", "--log-format", "text", "--server", server])
 
@@ -399,8 +396,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=int, default=10, help="seconds per phase (default 10)")
     ap.add_argument("--workers", type=int, default=2, help="server and nginx worker processes (default 2)")
     ap.add_argument("--servers", default=_default_servers(),
-                    help="ASGI servers to run shadowmatch on, comma separated: uvicorn, uvicorn-asgi (uvicorn with "
-                    "the raw tile path off), granian (default: uvicorn, and granian when installed)")
+                    help="ASGI servers to run shadowmatch on, comma separated: uvicorn, granian (default: uvicorn, "
+                    "and granian when installed)")
     ap.add_argument("--tile-conns", type=int, default=32, help="connections for tile GETs (default 32)")
     ap.add_argument("--match-conns", type=int, default=4, help="connections for /match (default 4)")
     ap.add_argument("--match-threads", type=int, default=2, help="matching threads per worker (default 2)")
@@ -418,8 +415,8 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= args.rounds <= 10:
         ap.error("--rounds must be in [1, 10]")
     servers = [x.strip() for x in args.servers.split(",") if x.strip()]
-    if not servers or any(x not in ("uvicorn", "uvicorn-asgi", "granian") for x in servers):
-        ap.error("--servers takes uvicorn, uvicorn-asgi (raw tile path off) and/or granian")
+    if not servers or any(x not in ("uvicorn", "granian") for x in servers):
+        ap.error("--servers takes uvicorn and/or granian")
 
     use_wrk = args.generator == "wrk" or (args.generator == "auto" and shutil.which("wrk"))
     if args.generator == "wrk" and not shutil.which("wrk"):
