@@ -299,7 +299,8 @@ def _private_server_imports(code: str, shown: str) -> list[str]:
             found = [f"{node.value.id}.{node.attr}"]
         for name in found:
             parts = name.split(".")
-            if parts[0] in SERVER_LIBS and (any(p.startswith("_") for p in parts[1:])
+            private = [p for p in parts[1:] if p.startswith("_") and not (p.startswith("__") and p.endswith("__"))]
+            if parts[0] in SERVER_LIBS and (private
                                             or name.startswith("uvicorn.protocols")):
                 bad.append(f"{shown}:{node.lineno}: {name}")
     return bad
@@ -323,6 +324,7 @@ def test_no_private_names_of_uvicorn_or_starlette() -> None:
     ("import uvicorn\nuvicorn._private_thing", "uvicorn._private_thing"),
     ("from starlette.responses import Response", None),
     ("import uvicorn\nuvicorn.Config", None),
+    ("import uvicorn\nuvicorn.__version__", None),
 ])
 def test_private_server_imports_are_found(code: str, found: str | None) -> None:
     """The check above sees each kind of private import, and passes public ones."""
