@@ -93,7 +93,7 @@ def test_serve_picks_up_archives_by_watch_and_by_sighup(tmp_path: Path) -> None:
         while time.monotonic() < deadline and c.get("/v1/datasets/street").json()["build_id"] != "street-2":
             time.sleep(0.2)
         assert c.get("/v1/datasets/street").json()["build_id"] == "street-2"
-        assert c.get(tile).headers["etag"] != etag  # the raw tile path's memo was dropped too
+        assert c.get(tile).headers["etag"] != etag  # the tile answers' header memo was dropped too
         while time.monotonic() < deadline and c.get("/v1/datasets/second").status_code != 200:
             time.sleep(0.2)
         assert c.get("/v1/datasets/second").status_code == 200
