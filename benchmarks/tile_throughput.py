@@ -11,7 +11,9 @@ What runs, on 127.0.0.1: the load benchmark's 2 × 2-tile archive (``benchmarks/
 ``Content-Type``, ``ETag`` and ``Cache-Control``, no framework) in uvicorn with the same worker count; ``wrk``
 (Debian package) rotating over the tiles, one thread, ``--conns`` connections. Rounds alternate between the
 two servers, so that a busy neighbour on a shared machine slows both alike; the median round of each is
-compared. Target: our overhead ≤ 1.3× (the bare app's tiles/s over ours). With more throughput needed than
+compared. Besides tiles/s, each server's CPU time per request (its processes' user + system time over the
+round, divided by the requests answered) is printed: on a shared machine it is the steadier figure. Target:
+our overhead ≤ 1.3× (the bare app's tiles/s over ours). With more throughput needed than
 one process gives, run more replicas, or the caching proxy of ``docs/deploy.md`` in front.
 
 Needs ``wrk``; makes its own data (no ``$SHADOWMATCH_DATA``).
@@ -59,7 +61,13 @@ def main(argv: list[str] | None = None) -> int:
     if shutil.which("wrk") is None:
         ap.error("wrk not found (apt-get install wrk)")
     import httpx
+    import psutil
     import uvicorn
+
+    def cpu_s(pid: int) -> float:
+        procs = [psutil.Process(pid)]
+        procs += procs[0].children(recursive=True)
+        return sum(t.user + t.system for t in (p.cpu_times() for p in procs))
 
     cache = Path(tempfile.gettempdir()) / "shadowmatch-bench"
     cache.mkdir(exist_ok=True)
@@ -80,13 +88,17 @@ def main(argv: list[str] | None = None) -> int:
             script = _lua_tiles(paths)
             for url in urls.values():  # warm-up
                 run_wrk(url, script, 1, args.conns, threads=1, work=work)
+            pids = {"bare ASGI app": bare.pid, "shadowmatch": ours.proc.pid}
             rps: dict[str, list[float]] = {name: [] for name in urls}
+            cpu_us: dict[str, list[float]] = {name: [] for name in urls}
             for _ in range(args.rounds):
                 for name, url in urls.items():
+                    c0 = cpu_s(pids[name])
                     r = run_wrk(url, script, args.duration, args.conns, threads=1, work=work)
                     if r["bad"] or r["errors"]:
                         raise SystemExit(f"{name}: {r['bad']} non-2xx answers, {r['errors'] or 'no socket errors'}")
                     rps[name].append(r["rps"])
+                    cpu_us[name].append((cpu_s(pids[name]) - c0) / max(1, r["n"]) * 1e6)
         finally:
             stop(bare)
             ours.stop(timeout_s=20)
@@ -94,7 +106,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"uvicorn {uvicorn.__version__}, {args.workers} worker(s) each, wrk 1 thread × {args.conns} connections, "
           f"{args.rounds} interleaved rounds of {args.duration} s; {len(paths)} tiles; {os.cpu_count()} CPUs")
     for name, values in rps.items():
-        print(f"{name:<15} tiles/s median {statistics.median(values):>8.0f}   rounds {[round(v) for v in values]}")
+        print(f"{name:<15} tiles/s median {statistics.median(values):>8.0f}   rounds {[round(v) for v in values]};  "
+              f"CPU per request median {statistics.median(cpu_us[name]):.0f} µs, rounds "
+              f"{[round(v) for v in cpu_us[name]]}")
+    cpu_ratio = statistics.median(cpu_us["shadowmatch"]) / statistics.median(cpu_us["bare ASGI app"])
+    print(f"CPU per request: ours {cpu_ratio:.2f}× the bare app's")
     ratio = statistics.median(rps["bare ASGI app"]) / statistics.median(rps["shadowmatch"])
     ok = ratio <= TARGET_OVERHEAD
     print(f"overhead: the bare app serves {ratio:.2f}× our tiles/s (target ≤ {TARGET_OVERHEAD}×): "

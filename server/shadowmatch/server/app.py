@@ -181,7 +181,7 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
         front = PublicReadCors(
             front, allow_headers=[IF_NONE_MATCH_HEADER, API_KEY_HEADER, REQUEST_ID_HEADER],
             expose_headers=[ETAG_HEADER, "Cache-Control", RETRY_AFTER_HEADER, REQUEST_ID_HEADER, *RATELIMIT_HEADERS])
-    front = HttpConventions(front, keys_enabled=state.keys.enabled)
+    front = HttpConventions(front, keys_enabled=state.keys.enabled, rate_limited=state.limiter.enabled)
     ctx = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
     app.front = ctx
     return app

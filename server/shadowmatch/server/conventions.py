@@ -77,9 +77,10 @@ def _add_vary(headers: list[tuple[bytes, bytes]], name: bytes) -> None:
 class HttpConventions:
     """HEAD, ``RateLimit-*``, ``Vary: X-API-Key`` and ``Allow`` for every response (see the module)."""
 
-    def __init__(self, app: ASGIApp, *, keys_enabled: bool) -> None:
+    def __init__(self, app: ASGIApp, *, keys_enabled: bool, rate_limited: bool = True) -> None:
         self.app = app
         self.keys_enabled = keys_enabled
+        self.rate_limited = rate_limited  # False: no RateLimit-* state can be left in the scope
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -91,6 +92,10 @@ class HttpConventions:
             await resp(scope, receive, send)
             return
         head = scope.get("method") == "HEAD"
+        if scope.get("method") == "GET" and not (self.keys_enabled or self.rate_limited):
+            # nothing to add to a GET without keys or quotas (a 405 to a GET cannot list GET in its Allow)
+            await self.app(scope, receive, send)
+            return
         # A HEAD runs as a GET on a copy of the scope: the server's own scope keeps saying HEAD (uvicorn and
         # h11 send no body for it), and what the app leaves in the scope is copied back for the access log.
         inner = dict(scope, method="GET") if head else scope

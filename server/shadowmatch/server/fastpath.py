@@ -120,7 +120,7 @@ class TileFastPath:
                 await resp(scope, receive, send)
                 return
             scope[RATE_CHECKED] = True  # a fallback to the route must not spend a second token
-        payload = ds.payload_nowait(tile)
+        payload = self.tiles.payload_nowait(ds, tile)
         if payload is False:  # a remote archive's bytes not in its block cache: fetch them off the event loop
             try:
                 payload = await ds.payload_async(tile)

@@ -34,6 +34,9 @@ digits, which the route refuses with 422). Anything else is left to the route.""
 
 _MAX_MEMO = 1 << 16
 """Tiles whose header blocks are remembered (the memo is emptied when it reaches this size)."""
+_MAX_PAYLOAD_MEMO_BYTES = 8 << 20
+"""Payloads kept as bytes objects, so that a hot tile is not copied out of the archive on every GET [bytes]
+(the memo is emptied when full; archives are immutable, and a reload empties it too)."""
 _CT = TILE_MEDIA_TYPE.encode()
 
 Headers = list[tuple[bytes, bytes]]
@@ -62,15 +65,39 @@ class TileAnswers:
         self.cache_control = tile_cache_control(max_age_s)
         self._cache_control = self.cache_control.encode()
         self._memo: dict[tuple[str, TileId], tuple[str, Headers, Headers]] = {}
+        self._payloads: dict[tuple[str, TileId], bytes] = {}
+        self._payload_bytes = 0
         self._generation = datasets.generation
+
+    def _check_generation(self) -> None:
+        if self._generation != self.datasets.generation:  # archives reloaded: the memos may be stale
+            self._memo.clear()
+            self._payloads.clear()
+            self._payload_bytes = 0
+            self._generation = self.datasets.generation
+
+    def payload_nowait(self, ds: Dataset, tile: TileId) -> bytes | bool | None:
+        """:meth:`Dataset.payload_nowait <shadowmatch.server.datasets.Dataset.payload_nowait>` (the bytes, None
+        for no such tile, False when a remote archive must fetch them), recent payloads from memory."""
+        self._check_generation()
+        key = (ds.id, tile)
+        hit = self._payloads.get(key)
+        if hit is not None:
+            return hit
+        got = ds.payload_nowait(tile)
+        if isinstance(got, bytes):
+            if self._payload_bytes + len(got) > _MAX_PAYLOAD_MEMO_BYTES:
+                self._payloads.clear()
+                self._payload_bytes = 0
+            self._payloads[key] = got
+            self._payload_bytes += len(got)
+        return got
 
     def answer(self, ds: Dataset, tile: TileId, payload: bytes, if_none_match: str | None) -> TileAnswer:
         """The answer for a tile the archive holds, ``payload`` its bytes: 200, or 304 when ``if_none_match``
         (the request's combined ``If-None-Match``, :func:`~shadowmatch.server.conventions.if_none_match_of`)
         lists its ETag."""
-        if self._generation != self.datasets.generation:  # archives reloaded: the memo may be stale
-            self._memo.clear()
-            self._generation = self.datasets.generation
+        self._check_generation()
         key = (ds.id, tile)
         hit = self._memo.get(key)
         if hit is None:
