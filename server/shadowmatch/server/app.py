@@ -2,9 +2,8 @@
 
 ::
 
-    from shadowmatch.server.app import create_app
-    from shadowmatch.server.settings import Settings
-    app = create_app(Settings(archives=["hk=/data/hk.pmtiles"]))
+    from shadowmatch.server import AppSettings, create_app
+    app = create_app(AppSettings(archives=["hk=/data/hk.pmtiles"]))
 
     uvicorn --factory shadowmatch.server.app:app_from_env    # settings from SHADOWMATCH_* variables
 
@@ -20,7 +19,6 @@ Tile payloads are never compressed by the server: they are compressed already an
 
 from __future__ import annotations
 
-import functools
 import logging
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
@@ -36,7 +34,6 @@ from shadowmatch.core.wire import (
     RATELIMIT_HEADERS,
     REQUEST_ID_HEADER,
     RETRY_AFTER_HEADER,
-    TILE_PATH,
 )
 from shadowmatch.server.conventions import HttpConventions, JsonGzip
 from shadowmatch.server.datasets import ArchiveWatcher, DatasetRegistry
@@ -55,15 +52,13 @@ from shadowmatch.server.middleware import (
 from shadowmatch.server.navstore import NavStore
 from shadowmatch.server.openapi import DESCRIPTION, custom_openapi
 from shadowmatch.server.security import KeyChecker, make_limiter
-from shadowmatch.server.settings import Settings
+from shadowmatch.server.settings import AppSettings, LaunchSettings
 from shadowmatch.server.state import ServerState
+from shadowmatch.server.tileanswer import TileAnswers
 
 __all__ = ["ShadowMatchAPI", "app_from_env", "create_app"]
 
 log = logging.getLogger("shadowmatch.server")
-
-RawGet = Callable[[str, list[tuple[bytes, bytes]]], tuple[int, list[tuple[bytes, bytes]], bytes] | None]
-"""``raw_get(path, headers) -> (status, headers, body) | None``: a GET answered without ASGI, or None."""
 
 API_VERSION = "1.0.0"
 
@@ -76,8 +71,6 @@ class ShadowMatchAPI(FastAPI):
     """
 
     front: ASGIApp | None = None
-    raw_get: RawGet | None = None
-    """The tile fast path without ASGI, for :mod:`shadowmatch.server.protocol` (None: off)."""
 
     async def asgi_core(self, scope: Scope, receive: Receive, send: Send) -> None:
         await super().__call__(scope, receive, send)
@@ -111,9 +104,11 @@ def _on_sighup(datasets: DatasetRegistry) -> Callable[[], None] | None:
     return lambda: loop.remove_signal_handler(signal.SIGHUP)
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """A configured app. Opens (and, by default, verifies) every archive in ``settings.archives``."""
-    settings = settings if settings is not None else Settings()
+def create_app(settings: AppSettings | None = None) -> FastAPI:
+    """A configured app. Opens (and, by default, verifies) every archive in ``settings.archives``. ``settings``:
+    the app's settings (an :class:`AppSettings`, or a whole :class:`~shadowmatch.server.settings.Settings`);
+    default: from the ``SHADOWMATCH_*`` variables."""
+    settings = settings if settings is not None else AppSettings()
     datasets = DatasetRegistry(settings.archive_specs(), cache_tiles=settings.cache_tiles, settings=settings)
     if settings.verify == "startup":
         for ds in datasets:
@@ -151,6 +146,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         redoc_url=None,
     )
     app.state.shadowmatch = state
+    tiles = TileAnswers(datasets, metrics, max_age_s=settings.tile_max_age_s)  # the route's and the fast path's
+    app.state.tiles = tiles
     app.state.navstore = NavStore(settings.nav, rescan_s=settings.nav_rescan_s, max_files=settings.nav_max_files)
     install_exception_handlers(app)
 
@@ -169,9 +166,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # the fast path skips FastAPI's layers entirely.
     front: ASGIApp = JsonGzip(BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes,
                                                   read_timeout_s=settings.read_timeout_s))
-    fast = TileFastPath(front, state=state) if settings.tile_fast_path else None
-    if fast is not None:
-        front = fast
+    if settings.tile_fast_path:
+        front = TileFastPath(front, state=state, tiles=tiles)
     if settings.cors_origins:
         front = CORSMiddleware(
             front,
@@ -185,13 +181,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         front = PublicReadCors(
             front, allow_headers=[IF_NONE_MATCH_HEADER, API_KEY_HEADER, REQUEST_ID_HEADER],
             expose_headers=[ETAG_HEADER, "Cache-Control", RETRY_AFTER_HEADER, REQUEST_ID_HEADER, *RATELIMIT_HEADERS])
-    front = HttpConventions(front, keys_enabled=state.keys.enabled)
+    front = HttpConventions(front, keys_enabled=state.keys.enabled, rate_limited=state.limiter.enabled)
     ctx = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
     app.front = ctx
-    if fast is not None and settings.tile_raw_path:
-        # successful plain tile GETs answered inside the HTTP protocol; the answer carries what
-        # HttpConventions would add (Vary: X-API-Key with keys; rate limits and CORS fall back to ASGI)
-        app.raw_get = functools.partial(ctx.raw_get, answer=fast.raw, template=TILE_PATH)
     return app
 
 
@@ -199,6 +191,5 @@ def app_from_env() -> FastAPI:
     """Factory for ``uvicorn --factory``: settings from ``SHADOWMATCH_*``, logging configured from them."""
     from shadowmatch.core.logs import configure_logging
 
-    settings = Settings()
-    configure_logging(level=logging.INFO, as_json=settings.log_format == "json")
-    return create_app(settings)
+    configure_logging(level=logging.INFO, as_json=LaunchSettings().log_format == "json")
+    return create_app(AppSettings())
