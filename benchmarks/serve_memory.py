@@ -53,8 +53,8 @@ def build_archive(cache_dir: Path, n: int) -> Path:
     from benchmarks.load import build_archive as build_2x2
 
     from shadowmatch.core.tiles.archive import ArchiveReader, ArchiveWriter
-    from shadowmatch.core.tiles.scheme import TileId
     from shadowmatch.core.tiles.tileformat import _read_boundaries, encode_tile
+    from shadowmatch.core.tiles.tiling import TileId
 
     path = cache_dir / f"bench-1m-{n}x{n}-v1.pmtiles"
     if path.exists():

@@ -31,8 +31,8 @@ import numpy as np
 import zstandard
 
 from shadowmatch.core.tiles.edges import brute_force_bin_edges, runs_from_bin_edges
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import TileBoundaries, decode_tile, encode_tile
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 from shadowmatch.tools.datapaths import shared_data_dir
 
 REPO = Path(__file__).resolve().parents[1]

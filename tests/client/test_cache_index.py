@@ -13,7 +13,7 @@ from shadowmatch.client import Client, TileCache
 from shadowmatch.client._cache._index import WAL_SIZE_LIMIT_BYTES
 from shadowmatch.core.match.candidates import bbox_about
 from shadowmatch.core.tiles.archive import ArchiveReader
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 
 from .conftest import DATASET, Toy
 

@@ -26,8 +26,8 @@ from shadowmatch.client import (
     TileCache,
 )
 from shadowmatch.core.tiles.archive import ArchiveReader, etag_of
-from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.core.tiles.tileformat import verify_tile
+from shadowmatch.core.tiles.tiling import TileId
 
 from .conftest import API_KEY, DATASET, REPO, Toy, simulate_epoch
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 
 from shadowmatch.client import CacheError, Client, TileCache
-from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.core.tiles.tileformat import verify_tile
+from shadowmatch.core.tiles.tiling import TileId
 from tests.support.disk import small_disk
 
 from .conftest import DATASET, Toy

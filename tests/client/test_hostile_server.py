@@ -106,7 +106,7 @@ def test_a_tile_larger_than_its_manifest_size_is_refused(toy: Toy, tmp_path: Pat
 
     from shadowmatch.client import Client, ProtocolError
     from shadowmatch.core.tiles.archive import ArchiveReader
-    from shadowmatch.core.tiles.scheme import TileId
+    from shadowmatch.core.tiles.tiling import TileId
 
     with ArchiveReader(toy.path) as r:
         t = r.tile_ids()[0]

@@ -12,8 +12,8 @@ from pmtiles.tile import zxy_to_tileid
 
 from shadowmatch.core.errors import ArchiveError
 from shadowmatch.core.tiles.archive import ArchiveReader, ArchiveWriter, etag_of
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import decode_tile, encode_tile
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 from .tilesamples import canyon_tile, sample_metadata, write_sample_archive
 
@@ -88,7 +88,7 @@ def test_killed_writer_never_leaves_a_valid_looking_file(tmp_path):
         from core.tilesamples import canyon_tile, sample_metadata
         from shadowmatch.core.tiles.archive import ArchiveWriter
         from shadowmatch.core.tiles.tileformat import encode_tile
-        from shadowmatch.core.tiles.scheme import TileId, TileScheme
+        from shadowmatch.core.tiles.tiling import TileId, TileScheme
         import pmtiles.writer as pw
         orig = pw.Writer.finalize
         def killed(self, *a, **k):

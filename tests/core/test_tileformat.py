@@ -21,7 +21,6 @@ from shadowmatch.core.errors import (
     UnsupportedVersionError,
 )
 from shadowmatch.core.tiles.edges import OPEN_SKY, brute_force_bin_edges
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import (
     HEADER_SIZE,
     TileBoundaries,
@@ -29,6 +28,7 @@ from shadowmatch.core.tiles.tileformat import (
     encode_tile,
     read_header,
 )
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 from .tilesamples import canyon_tile
 

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from shadowmatch.core.errors import GeodesyError, InputError
 from shadowmatch.core.geodesy import geodetic_to_enu
-from shadowmatch.core.tiles.scheme import MAX_LAT_DEG, TileId, TileScheme
+from shadowmatch.core.tiles.tiling import MAX_LAT_DEG, TileId, TileScheme
 
 SCHEME = TileScheme(19, 64)
 

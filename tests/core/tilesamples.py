@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from shadowmatch.core.tiles.edges import brute_force_bin_edges
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import TileBoundaries
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 
 def canyon_tile(n_side: int = 8, n_az: int = 36, tile: TileId = TileId(19, 428425, 228811), seed: int = 1,

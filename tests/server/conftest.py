@@ -17,8 +17,8 @@ import pytest
 from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
 from shadowmatch.core.tiles.archive import ArchiveWriter
 from shadowmatch.core.tiles.edges import brute_force_bin_edges
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import TileBoundaries, encode_tile
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 from shadowmatch.server.launch import ThreadedServer
 
 CENTER_LON_DEG = 114.1720

@@ -11,7 +11,7 @@ import httpx
 import pytest
 
 from shadowmatch.core.tiles.archive import ArchiveReader, etag_of
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.server.app import create_app
 from shadowmatch.server.errors import EXCEPTION_STATUS, status_of
 from shadowmatch.server.settings import Settings, parse_archive_spec

@@ -15,7 +15,7 @@ import jsonschema
 import pytest
 
 from shadowmatch.core.tiles.archive import ArchiveReader
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.server.app import create_app
 from shadowmatch.server.conventions import accepts_gzip
 from shadowmatch.server.openapi import OPERATIONS

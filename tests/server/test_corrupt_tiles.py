@@ -13,7 +13,7 @@ import httpx
 import pytest
 
 from shadowmatch.core.tiles.archive import ArchiveReader, ArchiveWriter
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.server.launch import running_server
 from tests.support.bombs import make_bomb
 

@@ -32,8 +32,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from shadowmatch.core.tiles.archive import ArchiveReader
-from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.core.tiles.tileformat import decode_tile
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.server.app import create_app
 from shadowmatch.server.launch import running_server
 from shadowmatch.server.routes_viewer import BUILD_COMMAND, DEFAULT_STATIC_DIR, DOCS_FILES, VIEWER_FILES

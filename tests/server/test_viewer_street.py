@@ -266,7 +266,7 @@ def test_viewer_shows_the_street_and_the_matched_drive(browser: Any, built_stati
 def _coverage_west(archive: Path) -> float:
     """The west edge [deg] of the archive's tiles."""
     from shadowmatch.core.tiles.archive import ArchiveReader
-    from shadowmatch.core.tiles.scheme import TileScheme
+    from shadowmatch.core.tiles.tiling import TileScheme
 
     with ArchiveReader(archive) as r:
         scheme = TileScheme(int(r.metadata["zoom"]), int(r.metadata["points_per_side"]))

@@ -36,7 +36,6 @@ import numpy as np
 import zstandard
 
 from shadowmatch.core.tiles.edges import OPEN_SKY, brute_force_bin_edges
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import (
     HEADER_SIZE,
     TileBoundaries,
@@ -44,6 +43,7 @@ from shadowmatch.core.tiles.tileformat import (
     encode_tile,
     read_header,
 )
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 __all__ = ["VECTORS_DIR", "corrupt_payloads", "expected_contents", "golden_tiles", "main", "make_vectors"]
 

@@ -26,8 +26,8 @@ from shadowmatch.core.geodesy import enu_to_geodetic, geodetic_to_enu
 from shadowmatch.core.match.candidates import bbox_about
 from shadowmatch.core.tiles.archive import ArchiveWriter
 from shadowmatch.core.tiles.edges import brute_force_bin_edges
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import TileBoundaries, encode_tile
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 __all__ = ["Box", "Street", "build_box_archive", "street_canyon"]
 

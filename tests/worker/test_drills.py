@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from shadowmatch.core.errors import ArchiveError
-from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.core.tiles.tileformat import verify_tile
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.worker.build import build_archive
 from tests.support.disk import small_disk
 from tests.worker.skymask_models import prism_model

@@ -8,7 +8,7 @@ import shapely
 
 from shadowmatch.core.errors import InputError, ModelError
 from shadowmatch.core.geodesy import ecef_to_geodetic, geodetic_to_enu
-from shadowmatch.core.tiles.scheme import TileScheme
+from shadowmatch.core.tiles.tiling import TileScheme
 from shadowmatch.worker.edgesets import model_edges
 from shadowmatch.worker.grid import (
     Footprints,

@@ -87,7 +87,7 @@ from shadowmatch.client.errors import (
     ProtocolError,
 )
 from shadowmatch.core.bbox import check_bbox
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.core.wire import (
     DATASETS_PATH,
     MATCH_BATCH_PATH,

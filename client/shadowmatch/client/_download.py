@@ -9,7 +9,7 @@ from shadowmatch.client._cache import BBox, TileCache
 from shadowmatch.client.errors import CacheError, ProtocolError
 from shadowmatch.core.bbox import format_bbox
 from shadowmatch.core.sizes import mb
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 
 __all__ = ["RegionDownload", "RegionPlan", "bbox_param", "plan_region"]
 

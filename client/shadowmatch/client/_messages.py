@@ -28,8 +28,8 @@ from shadowmatch.client.errors import (
 )
 from shadowmatch.core.errors import TileFormatError
 from shadowmatch.core.tiles.archive import etag_of
-from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.core.tiles.tileformat import verify_tile
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.core.wire import (
     DATASET_PATH,
     DATASETS_PATH,

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 
 from shadowmatch.client._cache import CachedTiles, TileCache
 from shadowmatch.core.errors import InputError, MatchError
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 if TYPE_CHECKING:
     from shadowmatch.core.match.fix import Fix

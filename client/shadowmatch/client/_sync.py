@@ -18,7 +18,7 @@ from shadowmatch.client._messages import BoundedBody
 from shadowmatch.client._nav import NavDownload
 from shadowmatch.client._ondevice import EpochsIn
 from shadowmatch.client._progress import ProgressCallback
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 
 if TYPE_CHECKING:
     import httpx

@@ -35,8 +35,8 @@ import anyio
 from shadowmatch.core.errors import ArchiveSourceError, TileFormatError
 from shadowmatch.core.tiles.archive import ArchiveReader, etag_of
 from shadowmatch.core.tiles.bytesource import FileSource
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import DecodedTile, verify_tile
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 from shadowmatch.server.errors import BadRequestError, DatasetNotFoundError
 from shadowmatch.server.remote import open_source
 from shadowmatch.server.settings import AppSettings, ArchiveSpec

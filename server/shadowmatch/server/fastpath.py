@@ -18,7 +18,7 @@ from collections.abc import Iterable
 from types import SimpleNamespace
 
 from shadowmatch.core.errors import ShadowMatchError
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.core.wire import API_KEY_HEADER, IF_NONE_MATCH_HEADER, RETRY_AFTER_HEADER, TILE_PATH
 from shadowmatch.server.conventions import if_none_match_of
 from shadowmatch.server.datasets import Dataset

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import math
 from typing import Annotated
 
 import anyio
 from fastapi import APIRouter, Depends, Header, Path, Query, Request, Response
 
+from shadowmatch.core.bbox import parse_bbox as core_parse_bbox
 from shadowmatch.core.errors import GeodesyError, InputError
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.core.wire import (
     DATASET_PATH,
     DATASETS_PATH,
@@ -132,22 +132,12 @@ async def get_tile(
     return response
 
 
-_BBOX_FORM = "four comma-separated finite numbers min_lon,min_lat,max_lon,max_lat [deg]"
-
-
 def parse_bbox(text: str) -> tuple[float, float, float, float]:
-    """``'minlon,minlat,maxlon,maxlat'`` → floats; :class:`FieldError` naming ``query.bbox`` otherwise."""
-    parts = text.split(",")
-    shown = text if len(text) <= 60 else text[:57] + "..."
-    if len(parts) != 4:
-        raise FieldError.one("query.bbox", f"must be {_BBOX_FORM}, got {len(parts)} values in {shown!r}")
+    """``?bbox=`` by the core's one parser (:func:`shadowmatch.core.bbox.parse_bbox`); a 422 naming ``query.bbox``."""
     try:
-        v = [float(p) for p in parts]
-    except ValueError:
-        raise FieldError.one("query.bbox", f"must be {_BBOX_FORM}, got {shown!r}") from None
-    if not all(math.isfinite(a) for a in v):
-        raise FieldError.one("query.bbox", f"must be {_BBOX_FORM}; NaN and infinity are not allowed")
-    return v[0], v[1], v[2], v[3]
+        return core_parse_bbox(text)
+    except InputError as exc:
+        raise FieldError.one("query.bbox", str(exc).removeprefix("bbox ")) from None
 
 
 @router.get(MANIFEST_PATH, operation_id="get_tile_manifest", response_model=Manifest,

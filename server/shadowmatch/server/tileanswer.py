@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from shadowmatch.core.errors import TileNotFoundError
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.core.wire import TILE_MEDIA_TYPE
 from shadowmatch.server.conventions import etag_matches
 from shadowmatch.server.datasets import Dataset, DatasetRegistry

@@ -133,8 +133,8 @@ def archive_from_skymask(table: SkymaskTable, lat_deg: float, lon_deg: float, pa
     from shadowmatch.core.match.candidates import bbox_about
     from shadowmatch.core.tiles.archive import ArchiveWriter
     from shadowmatch.core.tiles.edges import OPEN_SKY
-    from shadowmatch.core.tiles.scheme import TileScheme
     from shadowmatch.core.tiles.tileformat import TileBoundaries, encode_tile
+    from shadowmatch.core.tiles.tiling import TileScheme
 
     edges0, bin_index = _mask_edges(table, antenna_h_m)
     bin_edge_row = np.where(bin_index >= 0, bin_index, OPEN_SKY).astype(np.int64)

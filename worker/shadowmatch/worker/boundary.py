@@ -15,7 +15,7 @@ from shadowmatch.core.errors import InputError
 from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.tiles.archive import ArchiveReader
 from shadowmatch.core.tiles.edges import bin_centers_deg
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 
 __all__ = ["nearest_boundary", "sky_plot"]
 

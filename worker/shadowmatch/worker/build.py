@@ -53,7 +53,6 @@ from typing import Any
 import numpy as np
 
 from shadowmatch.core.errors import ArchiveError, InputError
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import (
     DEFAULT_QUANTUM_M,
     FORMAT_VERSION,
@@ -61,6 +60,7 @@ from shadowmatch.core.tiles.tileformat import (
     encode_tile,
     read_header,
 )
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 from shadowmatch.worker.lifecycle import BuildLock, die_with_parent
 from shadowmatch.worker.staging import Staging, staged_ok, task_key, tile_name
 

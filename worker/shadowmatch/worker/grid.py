@@ -5,7 +5,7 @@ Frames (see also :mod:`shadowmatch.worker.skymask`):
 - the **model frame** (:class:`~shadowmatch.worker.model.CityModel`): east/north [m] of the
   tangent-plane projection about the model origin (``geodetic_to_enu`` at height 0) and the height in
   the model's vertical datum as the third axis (what the loaders produce);
-- a **tile frame** (:mod:`shadowmatch.core.tiles.scheme`): ENU [m] about the tile centre at height 0.
+- a **tile frame** (:mod:`shadowmatch.core.tiles.tiling`): ENU [m] about the tile centre at height 0.
 
 :func:`model_to_ecef` maps model coordinates exactly to ECEF (through geodetic lat/lon and the
 datum height taken as the ellipsoidal height: the geometry is what matters, a constant datum offset
@@ -36,7 +36,7 @@ from shadowmatch.core.geodesy import (
     geodetic_to_ecef,
     geodetic_to_enu,
 )
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 __all__ = [
     "Footprints",

@@ -16,8 +16,8 @@ import os
 import tempfile
 
 from shadowmatch.core.errors import ArchiveError, TileFormatError
-from shadowmatch.core.tiles.scheme import TileId
 from shadowmatch.core.tiles.tileformat import verify_tile
+from shadowmatch.core.tiles.tiling import TileId
 
 __all__ = ["Staging", "staged_ok", "task_key", "tile_name"]
 

@@ -10,7 +10,7 @@ from datetime import timedelta
 from shadowmatch.client._cache._regions import Region, tiles_only_in
 from shadowmatch.client._cache._store import TileStore
 from shadowmatch.client.errors import CacheError
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 
 __all__ = ["clear", "enforce_budget", "evict"]
 

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from shadowmatch.client.errors import CacheError
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.core.wire import DATASET_ID_PATTERN
 
 __all__ = ["TileFiles", "check_dataset_id"]

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from shadowmatch.client.errors import CacheError
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 
 __all__ = ["Entry", "TileIndex"]
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from shadowmatch.client._cache._store import TileStore
 from shadowmatch.client.errors import CacheError
 from shadowmatch.core.bbox import BBox
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 
 __all__ = ["BBox", "Region", "add_region", "list_regions", "region_name", "tiles_only_in"]
 

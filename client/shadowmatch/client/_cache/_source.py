@@ -8,8 +8,8 @@ from typing import Any
 from shadowmatch.client._cache._files import check_dataset_id
 from shadowmatch.client._cache._store import TileStore
 from shadowmatch.client.errors import CorruptCacheError
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import DecodedTile
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 __all__ = ["CachedTiles"]
 

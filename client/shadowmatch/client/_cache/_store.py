@@ -18,8 +18,8 @@ from shadowmatch.client._cache._files import TileFiles, check_dataset_id
 from shadowmatch.client.errors import CacheError, CorruptCacheError
 from shadowmatch.core.errors import TileFormatError
 from shadowmatch.core.tiles.archive import etag_of
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import DecodedTile, decode_tile, verify_tile
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 if TYPE_CHECKING:
     from shadowmatch.client._cache._index import Entry, TileIndex

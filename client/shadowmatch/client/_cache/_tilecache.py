@@ -9,7 +9,7 @@ from shadowmatch.client._cache import _budget, _regions
 from shadowmatch.client._cache._regions import Region
 from shadowmatch.client._cache._source import CachedTiles
 from shadowmatch.client._cache._store import TileStore
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 
 __all__ = ["TileCache"]
 

@@ -29,8 +29,8 @@ from shadowmatch.core.geodesy import WGS84_A_M, WGS84_E2
 from shadowmatch.core.match.street import StreetFrame
 from shadowmatch.core.match.visibility import TileSky, azimuth_bins, tile_sky
 from shadowmatch.core.tiles.archive import TileSource
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import DecodedTile
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 __all__ = [
     "CandidateSet",

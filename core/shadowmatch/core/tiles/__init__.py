@@ -1,4 +1,4 @@
-"""The tile stack: Web Mercator addressing and grid points (:mod:`.scheme`), the skymask tile codec
+"""The tile stack: Web Mercator addressing and grid points (:mod:`.tiling`), the skymask tile codec
 (:mod:`.tileformat`, its boundary geometry :mod:`.edges`), archives (:mod:`.archive`, PMTiles v3) and where their
 bytes come from (:mod:`.bytesource`).
 
@@ -18,7 +18,6 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from shadowmatch.core.tiles.archive import ArchiveReader, ArchiveWriter, TileSource
     from shadowmatch.core.tiles.bytesource import ByteSource, FileSource
-    from shadowmatch.core.tiles.scheme import TileId, TileScheme
     from shadowmatch.core.tiles.tileformat import (
         DecodedTile,
         TileBoundaries,
@@ -26,6 +25,7 @@ if TYPE_CHECKING:
         encode_tile,
         verify_tile,
     )
+    from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 __all__ = ["ArchiveReader", "ArchiveWriter", "ByteSource", "DecodedTile", "FileSource", "TileBoundaries", "TileId", "TileScheme", "TileSource", "decode_tile", "encode_tile", "verify_tile"]
 
@@ -41,9 +41,9 @@ def __getattr__(name: str) -> object:
 
         return getattr(bytesource, name)
     if name == "TileId" or name == "TileScheme":
-        from shadowmatch.core.tiles import scheme
+        from shadowmatch.core.tiles import tiling
 
-        return getattr(scheme, name)
+        return getattr(tiling, name)
     if name in ("DecodedTile", "TileBoundaries", "decode_tile", "encode_tile", "verify_tile"):
         from shadowmatch.core.tiles import tileformat
 

@@ -38,8 +38,8 @@ from pmtiles.writer import Writer
 
 from shadowmatch.core.errors import ArchiveError, TileFormatError
 from shadowmatch.core.tiles.bytesource import ByteSource, FileSource
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
 from shadowmatch.core.tiles.tileformat import FORMAT_VERSION, DecodedTile, decode_tile, verify_tile
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 __all__ = [
     "MAX_ADDRESSED_TILES",

@@ -4,7 +4,7 @@ The format is specified byte by byte in ``docs/tile-format.md``; this module imp
 holds, for the N × N grid points of one Web Mercator tile, which points are outdoors, each outdoor
 point's ground height, and its building boundary as runs of azimuth bins won by one building edge,
 against a per-tile table of edges (3D segments in the tile's local frame, see
-:mod:`shadowmatch.core.tiles.scheme`). Elevations and edge distances are evaluated from that geometry on
+:mod:`shadowmatch.core.tiles.tiling`). Elevations and edge distances are evaluated from that geometry on
 decoding (:mod:`shadowmatch.core.tiles.edges`), so they come out exact up to the coordinate quantum.
 
 Typical use::
@@ -43,7 +43,7 @@ from shadowmatch.core.tiles.edges import (
     runs_from_bin_edges,
 )
 from shadowmatch.core.tiles.fastatan import atan_deg_inplace
-from shadowmatch.core.tiles.scheme import TileId, TileScheme
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 __all__ = [
     "FORMAT_VERSION",
