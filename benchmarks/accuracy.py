@@ -9,7 +9,7 @@ Datasets (each skips cleanly when its data or the worker is missing):
 2. **static** — the real u-blox static recording in Tsim Sha Tsui, 2020 (``hk_tst/static_2020``, 986 epochs):
    one truth point for all epochs; cross-street from the skymask's street axis at the truth.
 3. **sim** — paired static sites on both footpaths of the worker's synthetic city (simulated C/N0 and
-   pseudoranges with NLOS delays; ``shadowmatch.evaluation.simulate``).
+   pseudoranges with NLOS delays; ``shadowmatch.evaluation.simulation``).
 
 Rows: the conventional fix; every scoring scheme on visibility alone (ranging off); the ranging likelihood
 on; self-calibration on and off; the causal filters (grid, particle) and the forward–backward smoother.
@@ -163,7 +163,7 @@ def _run(name: str, epochs: list[Epoch], tracks: list[list[int]], eval_idx: list
             except MatchError as exc:
                 note = f"calibration failed: {exc}"
         fixes: list[Fix | None] = [None] * len(epochs)
-        single = cfg.filter == "none"
+        single = cfg.filter.kind == "none"
         for tr in tracks:
             idx = [i for i in tr if i in set(eval_idx)] if single else tr
             for i, f in zip(idx, match_epochs([epochs[i] for i in idx], src, cfg), strict=True):
@@ -227,17 +227,19 @@ def _tst_archive() -> ArchiveReader | None:
 def _files(folder: Path) -> tuple[list[Path], list[Path], Path]:
     """A recording's RINEX observation files, navigation files and ground-truth CSV, found by content and
     name (``groundTruth*.csv``) so that another recording of the same layout runs unchanged."""
-    from shadowmatch.core.obs.obsio import detect_format
+    from shadowmatch.core.obs.obsio import detect_format, is_navigation_file
 
     obs: list[Path] = []
     navs: list[Path] = []
     for p in sorted(folder.iterdir()):
         if p.is_file() and p.suffix.lower() not in (".csv", ".pos", ".md", ".txt"):
             try:
-                kind = detect_format(p)
+                if is_navigation_file(p):
+                    navs.append(p)
+                elif detect_format(p) == "rinex":
+                    obs.append(p)
             except Exception:
                 continue
-            (obs if kind == "rinex_obs" else navs if kind == "rinex_nav" else []).append(p)
     truth = sorted(folder.glob("groundTruth*.csv"))
     if not obs or not navs or not truth:
         raise FileNotFoundError(f"{folder}: needs RINEX observation and navigation files and a groundTruth*.csv")
@@ -253,7 +255,7 @@ def drive(args: argparse.Namespace, out: dict[str, Any]) -> None:
     src = _tst_archive()
     if src is None:
         return
-    from shadowmatch.gnss import read_observations
+    from shadowmatch.core.obs.obsio import read_observations
 
     obs, navs, truth = _files(d)
     epochs = read_observations(obs, nav=navs)
@@ -290,8 +292,8 @@ def static(args: argparse.Namespace, out: dict[str, Any]) -> None:
     if src is None:
         return
     from shadowmatch.core.match.street import street_axis_from_skymask
-    from shadowmatch.evaluation.simulate import boundary_at
-    from shadowmatch.gnss import read_observations
+    from shadowmatch.core.obs.obsio import read_observations
+    from shadowmatch.evaluation.simulation import boundary_at
 
     obs, navs, truth = _files(d)
     epochs = read_observations(obs, nav=navs)
@@ -316,7 +318,7 @@ def sim(args: argparse.Namespace, out: dict[str, Any]) -> None:
     except ImportError as exc:
         print(f"  skipped: {exc}")
         return
-    from shadowmatch.evaluation.simulate import simulate, synthetic_footpath_sites
+    from shadowmatch.evaluation.simulation import simulate, synthetic_footpath_sites
 
     city = synthetic_city()
     path = _build("synthetic_city", lambda: city.model)
@@ -469,8 +471,8 @@ def integrity(args: argparse.Namespace, out: dict[str, Any]) -> None:
     if src is None:
         return
     from shadowmatch.core.match.street import street_axis_from_skymask
-    from shadowmatch.evaluation.simulate import boundary_at
-    from shadowmatch.gnss import read_observations
+    from shadowmatch.core.obs.obsio import read_observations
+    from shadowmatch.evaluation.simulation import boundary_at
 
     tf: dict[str, dict[str, Any]] = {}
     tq: dict[str, dict[str, dict[str, Any]]] = {}

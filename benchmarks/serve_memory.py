@@ -53,8 +53,8 @@ def build_archive(cache_dir: Path, n: int) -> Path:
     from benchmarks.load import build_archive as build_2x2
 
     from shadowmatch.core.tiles.archive import ArchiveReader, ArchiveWriter
-    from shadowmatch.core.tiles.scheme import TileId
     from shadowmatch.core.tiles.tileformat import _read_boundaries, encode_tile
+    from shadowmatch.core.tiles.tiling import TileId
 
     path = cache_dir / f"bench-1m-{n}x{n}-v1.pmtiles"
     if path.exists():
@@ -147,7 +147,7 @@ def drive_batches(cache: Path, lengths: list[int]) -> tuple[Path, dict[int, str]
     if not (d / "COM3_190428_124409.obs").exists() or not kml.exists():
         print(f"skipped: the drive or the TST model is not under {data}")
         return None
-    from shadowmatch.gnss import read_observations
+    from shadowmatch.core.obs.obsio import read_observations
     from shadowmatch.worker.build import build_archive
     from shadowmatch.worker.loaders import load_model
 

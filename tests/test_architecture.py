@@ -13,21 +13,13 @@ from pathlib import Path
 
 import pytest
 
+from shadowmatch.core.parts import DISTRIBUTION_OF, PART_OF
 from tests.conftest import REPO
 
 PARTS = ("core", "client", "server", "worker", "tools")
 """Folders of the distributions, each with its own pyproject.toml."""
 
-PACKAGE_PART = {
-    "shadowmatch.core": "core",
-    "shadowmatch.cli": "core",
-    "shadowmatch.client": "client",
-    "shadowmatch.server": "server",
-    "shadowmatch.worker": "worker",
-    "shadowmatch.gnss": "tools",
-    "shadowmatch.evaluation": "tools",
-    "shadowmatch.tools": "tools",
-}
+PACKAGE_PART = PART_OF
 
 MAY_IMPORT = {
     "core": {"core"},
@@ -130,6 +122,17 @@ def test_imports_point_one_way() -> None:
     assert not bad, "imports against the layout:\n" + "\n".join(sorted(bad))
 
 
+def test_no_private_imports_across_parts() -> None:
+    """A part uses another part's public names only: no module of another part whose dotted name has a
+    component starting with ``_`` (a package's own private modules are its business)."""
+    bad = []
+    for mod, deps in GRAPH.items():
+        for d in deps:
+            if _part_of(d) != _part_of(mod) and any(p.startswith("_") for p in d.split(".")):
+                bad.append(f"{mod} ({_part_of(mod)}) imports {d} ({_part_of(d)})")
+    assert not bad, "private modules imported across parts:\n" + "\n".join(sorted(bad))
+
+
 def test_no_import_circles() -> None:
     """Tarjan's strongly connected components over every import (module level or inside functions): any
     component of more than one module is a circle. A package's ``__init__`` re-exporting its own modules
@@ -218,8 +221,7 @@ def test_one_version_everywhere() -> None:
 
 @pytest.mark.parametrize("part", PARTS)
 def test_part_depends_only_on_what_it_may_import(part: str) -> None:
-    names = {"shadowmatch-core": "core", "shadowmatch-client": "client", "shadowmatch-server": "server",
-             "shadowmatch-worker": "worker", "shadowmatch-tools": "tools"}
+    names = {d: PART_OF[pkg] for pkg, d in DISTRIBUTION_OF.items()}
     deps = {names[_req_name(r)] for r in SUBS[part]["project"].get("dependencies", [])
             if _req_name(r).startswith("shadowmatch")}
     assert deps <= MAY_IMPORT[part] - {part}, f"{part} depends on {deps}"
@@ -279,3 +281,54 @@ def test_each_parts_tests_run_on_its_own_install(part: str) -> None:
                 if dst is not None and dst not in TEST_MAY_IMPORT[part]:
                     bad.append(f"{f.relative_to(REPO)}: {n}")
     assert not bad, "\n".join(bad)
+
+
+
+SERVER_LIBS = ("uvicorn", "starlette")
+
+
+def _private_server_imports(code: str, shown: str) -> list[str]:
+    """Imports in ``code`` of uvicorn's or starlette's private names (a ``_name`` module or attribute) or of
+    ``uvicorn.protocols`` (the HTTP protocol classes, which are uvicorn's implementation, not its API)."""
+    bad = []
+    for node in ast.walk(ast.parse(code, filename=shown)):
+        found: list[str] = []
+        if isinstance(node, ast.Import):
+            found = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            found = [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in SERVER_LIBS:
+            found = [f"{node.value.id}.{node.attr}"]
+        for name in found:
+            parts = name.split(".")
+            private = [p for p in parts[1:] if p.startswith("_") and not (p.startswith("__") and p.endswith("__"))]
+            if parts[0] in SERVER_LIBS and (private
+                                            or name.startswith("uvicorn.protocols")):
+                bad.append(f"{shown}:{node.lineno}: {name}")
+    return bad
+
+
+def test_no_private_names_of_uvicorn_or_starlette() -> None:
+    """Our code, tests and benchmarks use uvicorn and Starlette through their public API only: no ``_private``
+    module or name, no ``uvicorn.protocols`` (a subclass of uvicorn's HTTP protocol broke on minor releases)."""
+    files = [p for part in PARTS for p in sorted((REPO / part / "shadowmatch").rglob("*.py"))]
+    files += sorted((REPO / "tests").rglob("*.py")) + sorted((REPO / "benchmarks").rglob("*.py"))
+    bad = [b for f in files for b in _private_server_imports(f.read_text(encoding="utf-8"), str(f.relative_to(REPO)))]
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("code, found", [
+    ("from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol",
+     "uvicorn.protocols.http.httptools_impl.HttpToolsProtocol"),
+    ("import uvicorn.protocols.http.h11_impl", "uvicorn.protocols.http.h11_impl"),
+    ("from starlette._utils import is_async_callable", "starlette._utils.is_async_callable"),
+    ("from uvicorn.server import _ShutdownTrigger", "uvicorn.server._ShutdownTrigger"),
+    ("import uvicorn\nuvicorn._private_thing", "uvicorn._private_thing"),
+    ("from starlette.responses import Response", None),
+    ("import uvicorn\nuvicorn.Config", None),
+    ("import uvicorn\nuvicorn.__version__", None),
+])
+def test_private_server_imports_are_found(code: str, found: str | None) -> None:
+    """The check above sees each kind of private import, and passes public ones."""
+    bad = [b.split(": ", 1)[1] for b in _private_server_imports(code, "probe.py")]
+    assert bad == ([] if found is None else [found]), bad

@@ -47,6 +47,15 @@ def table(text: str) -> list[list[str]]:
 
 
 @pytest.mark.slow
+def test_notebook_imports_from_three_public_entry_points() -> None:
+    """docs/notebook.md uses the parts' public entry points only: shadowmatch.core, .worker, .evaluation."""
+    import re
+
+    text = (DOCS / "notebook.md").read_text(encoding="utf-8")
+    places = set(re.findall(r"^from (shadowmatch[\w.]*) import", text, flags=re.M))
+    assert places == {"shadowmatch.core", "shadowmatch.worker", "shadowmatch.evaluation"}, places
+
+
 def test_notebook_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Every Python block of docs/notebook.md, in order, in one namespace (as a notebook's cells)."""
     import matplotlib
@@ -120,7 +129,7 @@ def test_api_error_table_matches_the_server(archive: Path) -> None:
         ("z > 30", one, "GET", "/v1/datasets/street/tiles/31/0/0", {}),
         ("an unknown `config` key", one, "POST", "/v1/match", {"json": {"epoch": _epoch(), "config": {"nope": 1}}}),
         ("a bad `config` value", one, "POST", "/v1/match", {"json": {"epoch": _epoch(), "config": {"radius_m": -1}}}),
-        ("`config.max_tiles` above the tile cache", one, "POST", "/v1/match",
+        ("`config.search.max_tiles` above the tile cache", one, "POST", "/v1/match",
          {"json": {"epoch": _epoch(), "config": {"max_tiles": 10_000}}}),
         ("`start_utc` after `end_utc`", one, "POST", "/v1/match/batch",
          {"json": {"epochs": [_epoch()], "start_utc": "2021-05-20T00:00:00Z", "end_utc": "2021-05-19T00:00:00Z"}}),
@@ -263,3 +272,26 @@ def test_readme_command_list_is_the_installed_commands() -> None:
     part_of = {k: ("core" if v == "cli" else v) for k, v in part_of.items()}
     assert {k: part_of[k] for k in documented} == documented
 
+
+
+def test_matching_doc_lists_every_registered_scheme() -> None:
+    """docs/matching.md §2 names the registry's schemes, in its order, and no other."""
+    from shadowmatch.core.match.schemes import SCHEMES
+
+    text = (DOCS / "matching.md").read_text(encoding="utf-8")
+    m = re.search(r"all read it: ((?:`[a-z0-9_]+`(?: · )?)+)", text)
+    assert m is not None, "docs/matching.md §2 lost its list of registered schemes"
+    assert re.findall(r"`([a-z0-9_]+)`", m.group(1)) == list(SCHEMES)
+
+
+def test_observations_doc_lists_every_registered_reader() -> None:
+    """docs/observations.md's table of readers names the registry's readers, in its order, and no other."""
+    from shadowmatch.core.obs.readers import READERS
+
+    text = (DOCS / "observations.md").read_text(encoding="utf-8")
+    m = re.search(r"The registered readers, in the order detection asks them:\n\n((?:\|.*\n)+)", text)
+    assert m is not None, "docs/observations.md lost its table of registered readers"
+    rows = m.group(1).splitlines()[2:]  # header and rule
+    assert [re.match(r"\| `([a-z0-9_]+)` \|", r).group(1) for r in rows if re.match(r"\| `", r)] == list(READERS)
+    assert len(rows) == len(READERS)
+    assert "--format " + "|".join(READERS) + "]" in text  # the CLI line

@@ -60,8 +60,7 @@ EXPECTED = {  # mode: (error class, words of its message)
 def hostile(toy: Toy) -> Iterator[tuple[HostileTiles, str]]:
     from shadowmatch.server.app import create_app
 
-    # no raw tile path: it would answer tiles in the HTTP protocol, before this ASGI wrapper
-    h = HostileTiles(create_app(make_settings(toy, tile_raw_path=False)))  # type: ignore[arg-type]
+    h = HostileTiles(create_app(make_settings(toy)))  # type: ignore[arg-type]
     with ThreadedServer(h) as srv:
         yield h, srv.url
 
@@ -107,7 +106,7 @@ def test_a_tile_larger_than_its_manifest_size_is_refused(toy: Toy, tmp_path: Pat
 
     from shadowmatch.client import Client, ProtocolError
     from shadowmatch.core.tiles.archive import ArchiveReader
-    from shadowmatch.core.tiles.scheme import TileId
+    from shadowmatch.core.tiles.tiling import TileId
 
     with ArchiveReader(toy.path) as r:
         t = r.tile_ids()[0]

@@ -11,7 +11,7 @@ import httpx
 import pytest
 
 from shadowmatch.core.tiles.archive import ArchiveReader, etag_of
-from shadowmatch.core.tiles.scheme import TileId
+from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.server.app import create_app
 from shadowmatch.server.errors import EXCEPTION_STATUS, status_of
 from shadowmatch.server.settings import Settings, parse_archive_spec
@@ -218,7 +218,7 @@ def test_match_one_epoch(fine_archive_path: Path) -> None:
     # the same as the core gives, with the core's default scheme
     from shadowmatch.core.match.matching import MatchConfig, match_epoch
 
-    assert fix["scheme"] == MatchConfig().scheme
+    assert fix["scheme"] == MatchConfig().scoring.scheme
     from shadowmatch.core.obs.observations import Epoch
 
     with ArchiveReader(fine_archive_path) as rd:
@@ -283,9 +283,9 @@ def test_config_overrides_validated(app: Any) -> None:
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"radius_m": 0.5, "nope": 1}})
     assert r.status_code == 422
     fields = {d["field"]: d["message"] for d in r.json()["errors"]}
-    assert "≥ 1" in fields["config.radius_m"] and "config.nope" in fields
+    assert "≥ 1" in fields["config.search.radius_m"] and "config.nope" in fields
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"max_tiles": 4096}})
-    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "config.max_tiles"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "config.search.max_tiles"
     assert "≤ 64" in r.json()["errors"][0]["message"]
 
 
@@ -294,7 +294,7 @@ def test_small_tile_cache_lowers_the_default_max_tiles(make_settings: Any) -> No
 
     app = create_app(make_settings(cache_tiles=8))
     st = app.state.shadowmatch
-    assert build_config(st, None).max_tiles == 8
+    assert build_config(st, None).search.max_tiles == 8
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json()})
     assert r.status_code == 200, r.text
     r = call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"max_tiles": 9}})
@@ -371,7 +371,7 @@ def test_batch_nmea_body(fine_archive_path: Path) -> None:
     assert r.status_code == 200 and r.json()["n_epochs"] == 2
     r = call(app, "POST", "/v1/match/batch?config=%7B%22radius_m%22%3A%200%7D", content=text,
              headers={"content-type": "text/plain"})
-    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "query.config.radius_m"
+    assert r.status_code == 422 and r.json()["errors"][0]["field"] == "query.config.search.radius_m"
     r = call(app, "POST", "/v1/match/batch", content="not nmea", headers={"content-type": "text/plain"})
     assert r.status_code == 422 and r.json()["error"] == "unprocessable"
     r = call(app, "POST", "/v1/match/batch", content=b"\x89PNG", headers={"content-type": "image/png"})

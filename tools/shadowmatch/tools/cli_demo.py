@@ -4,7 +4,7 @@
    when ``../shared/data`` or ``$SHADOWMATCH_DATA`` is there);
 2. start the server (a real uvicorn process on 127.0.0.1, a free port);
 3. cache the city's region with the client SDK (resumable, verified);
-4. simulate walks along both footpaths of several streets (``shadowmatch.evaluation.simulate``);
+4. simulate walks along both footpaths of several streets (``shadowmatch.evaluation.simulation``);
 5. match every epoch on the device, with every scoring scheme, through the SDK (offline);
    check a few against the server's ``/v1/match``;
 6. score the fixes against the truth, print the paper-style table (schemes side by side vs. the
@@ -34,14 +34,19 @@ from pathlib import Path
 from typing import IO, Any
 
 from shadowmatch.core.errors import ShadowMatchError
+from shadowmatch.core.match.schemes import SCHEMES as _SCHEME_REGISTRY
+from shadowmatch.core.sizes import mb
+from shadowmatch.worker.loaders.cli import add_model_arguments, model_options
+from shadowmatch.worker.loaders.options import ModelOptions
+
+_REGISTERED: tuple[str, ...] = tuple(_SCHEME_REGISTRY)
 
 __all__ = ["DemoError", "register", "run_demo"]
 
 # Methods: a scoring scheme, alone (single epoch) or "+FILTER" (filtered over time, per walk).
-SCHEMES: tuple[str, ...] = ("ss22", "ss23", "ss32", "ss33", "prob", "gn", "prob+grid", "prob+particle",
-                            "prob+smoother")
-"""Single-epoch schemes, the causal filters and the default batch matching (the smoother)."""
-SCHEME_LABELS = {"ss22": "SS22", "ss23": "SS23", "ss32": "SS32", "ss33": "SS33", "prob": "prob", "gn": "GN",
+SCHEMES: tuple[str, ...] = (*_REGISTERED, "prob+grid", "prob+particle", "prob+smoother")
+"""Every registered scheme on single epochs, the causal filters and the default batch matching (the smoother)."""
+SCHEME_LABELS = {**{s: s.upper() if s.startswith("ss") or s == "gn" else s for s in _REGISTERED},
                  "prob+grid": "prob+grid", "prob+particle": "prob+PF", "prob+smoother": "prob+smoother"}
 RADIUS_M = 30.0
 
@@ -71,6 +76,7 @@ def register(sub: Any) -> None:
     p.add_argument("--serve", action="store_true",
                    help="at the end, keep serving the archives (the viewer at the printed URL) until Ctrl-C")
     p.add_argument("--port", type=int, default=None, help="with --serve: the port (default: a free one)")
+    add_model_arguments(p, title="options for reading the real TST model (its KML needs none)")
     p.set_defaults(handler=run)
 
 
@@ -87,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     stream = None if args.quiet else (sys.stderr if args.json else sys.stdout)
     try:
         results = run_demo(out=args.out, quick=args.quick, tst=not args.no_tst, data=args.data,
-                           workers=args.workers, rebuild=args.rebuild, stream=stream)
+                           workers=args.workers, rebuild=args.rebuild, stream=stream, model_options=model_options(args))
         if args.serve:
             serve_until_interrupted(results, stream or sys.stderr, port=args.port)
     finally:
@@ -130,11 +136,6 @@ class Steps:
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
-
-
-def mb(n: int) -> str:
-    """Bytes as a short human string (kB below 1 MB)."""
-    return f"{n / 1e6:.1f} MB" if n >= 1e6 else f"{n / 1e3:.1f} kB"
 
 
 def data_dir(explicit: Path | None) -> Path | None:
@@ -241,8 +242,8 @@ def match_real_tst(client: Any, ddir: Path, every: int, note: list[str]) -> tupl
     """Match the real 2020 TST recording (u-blox, RINEX + broadcast navigation, SPP initial fixes) on
     the device against the TST archive; errors against its static ground truth, across the street
     axis of the skymask at the truth."""
+    from shadowmatch.core.obs.obsio import read_observations
     from shadowmatch.evaluation.tables import read_truth_csv
-    from shadowmatch.gnss import read_observations
 
     d = ddir / "hk_tst" / "static_2020"
     obs = d / "2020_06_03_TST_03.obs"
@@ -281,7 +282,7 @@ def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], err
         plot_score_map,
         plot_success_bars,
     )
-    from shadowmatch.evaluation.simulate import boundary_at
+    from shadowmatch.evaluation.simulation import boundary_at
 
     gain = np.abs(errors["conventional"].cross_m) - np.abs(errors["SS33"].cross_m)
     k = int(np.nanargmax(gain)) if np.isfinite(gain).any() else 0
@@ -306,7 +307,6 @@ def make_plots(plots: Path, src: Any, sim: Any, fixes: dict[str, list[Any]], err
 
 
 def _build(model: Any, path: Path, name: str, workers: int | None, rebuild: bool, note: list[str]) -> Path:
-    from shadowmatch.client._progress import mb
     from shadowmatch.core.tiles.archive import ArchiveReader
 
     if path.exists() and not rebuild:
@@ -325,9 +325,10 @@ def _build(model: Any, path: Path, name: str, workers: int | None, rebuild: bool
 
 
 def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | None = None,
-             workers: int | None = None, rebuild: bool = False, stream: IO[str] | None = sys.stdout) -> dict[str, Any]:
+             workers: int | None = None, rebuild: bool = False, stream: IO[str] | None = sys.stdout,
+             model_options: ModelOptions | None = None) -> dict[str, Any]:
     """Run the demo; returns the results (also written to ``out/results.json``). The step lines and tables go
-    to ``stream`` (None: nothing)."""
+    to ``stream`` (None: nothing). ``model_options``: how to read the real TST model (default: the defaults)."""
     t_start = time.perf_counter()
     out = out.resolve()
     ddir = data_dir(data) if (tst and not quick) else None
@@ -335,7 +336,7 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     do_tst = bool(tst_kml and tst_kml.exists())
 
     from shadowmatch.client import Client
-    from shadowmatch.evaluation.simulate import simulate, synthetic_footpath_walks
+    from shadowmatch.evaluation.simulation import simulate, synthetic_footpath_walks
     from shadowmatch.evaluation.tables import results_table, truth_from_rows, write_fixes_csv, write_truth_csv
     from shadowmatch.worker.synthetic import synthetic_city
 
@@ -355,11 +356,11 @@ def run_demo(*, out: Path, quick: bool = False, tst: bool = True, data: Path | N
     archives = {"synthetic": syn_path}
     if do_tst:
         with steps.step("building the Tsim Sha Tsui archive (39 LoD1 blocks, KML)") as note:
-            from shadowmatch.worker.loaders import load_model
+            from shadowmatch.worker.loaders.loading import load_model
 
             assert tst_kml is not None
             tst_path = out / "archives" / "hk-tst.pmtiles"
-            model = None if (tst_path.exists() and not rebuild) else load_model([tst_kml])
+            model = None if (tst_path.exists() and not rebuild) else load_model([tst_kml], model_options)
             archives["hk-tst"] = _build(model, tst_path, "hk-tst", workers, rebuild, note)
 
     server: Any = None

@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from shadowmatch.cli.stdio import add_json_flag
 from shadowmatch.core.fixformats import FORMATS
 
 
@@ -40,9 +41,14 @@ def register(sub: Any) -> None:
                    help="output format (default: from the extension of -o; csv for '-')")
     p.add_argument("--nav", nargs="*", type=Path, default=[],
                    help="RINEX navigation files for RINEX observations and Android GnssLogger Raw lines")
-    p.add_argument("--input-format", choices=("jsonl", "nmea", "android", "rinex"),
+    from shadowmatch.core.obs.readers import READERS
+
+    p.add_argument("--input-format", choices=tuple(READERS),
                    help="force the input format (default: from each file's content)")
-    p.add_argument("--scheme", choices=("ss22", "ss23", "ss32", "ss33", "prob", "gn"), default=None)
+    from shadowmatch.core.match.schemes import SCHEMES
+
+    p.add_argument("--scheme", choices=tuple(SCHEMES), type=str.lower, default=None,
+                   help="scoring scheme: " + "; ".join(f"{k}: {v.summary}" for k, v in SCHEMES.items()))
     p.add_argument("--score-matrix", help="own discrete matrix as JSON, e.g. '[[1,0.5,0],[0,0.5,1]]'")
     p.add_argument("--radius-m", type=float, default=None, help="search radius [m] (default 30)")
     p.add_argument("--search", choices=("circle", "street"), default=None)
@@ -62,7 +68,7 @@ def register(sub: Any) -> None:
     p.add_argument("--height-offset-m", type=float, default=None, help="added to model heights (MSL → ellipsoid)")
     p.add_argument("--config", type=Path, help="MatchConfig as JSON (options given here override it)")
     p.add_argument("--jsonl", help="also write the fixes as JSON Lines ('-': standard output)")
-    p.add_argument("--json", action="store_true", help="print the summary (counts, settings, no-fix reasons) as JSON")
+    add_json_flag(p, "the summary (counts, settings, no-fix reasons)")
     p.set_defaults(handler=run)
 
 
@@ -133,7 +139,7 @@ def skymask_archive(args: argparse.Namespace, epochs: list[Any], cfg: Any, folde
     if spread > MAX_SPREAD_M:
         raise InputError(f"the initial fixes spread {spread:.0f} m: a horizon mask describes one place (at most "
                          f"{MAX_SPREAD_M:.0f} m); split the recording, or use an archive of a 3D model")
-    search_m = max(float(cfg.radius_m), float(getattr(cfg, "max_radius_m", None) or 0.0))
+    search_m = max(float(cfg.search.radius_m), float(cfg.search.max_radius_m))
     extent_m = max(60.0, spread + search_m + 10.0)
     return archive_from_skymask(table, lat, lon, folder / "skymask.pmtiles", extent_m=extent_m,
                                 name=f"horizon mask {args.skymask.name}")
@@ -144,9 +150,9 @@ def run(args: argparse.Namespace) -> int:
     from shadowmatch.core.fixformats import format_for, write_fixes
     from shadowmatch.core.match.matching import match_epochs
     from shadowmatch.core.obs.observations import ReadStats
+    from shadowmatch.core.obs.obsio import read_observations
     from shadowmatch.core.tiles.archive import ArchiveReader
     from shadowmatch.evaluation.tables import write_fixes_csv
-    from shadowmatch.gnss import read_observations
     from shadowmatch.tools.nofix import group_reasons
 
     to_stdout = claim_stdout(args, args.output, args.jsonl)
@@ -182,11 +188,11 @@ def run(args: argparse.Namespace) -> int:
     for f in fixes:
         quality[f.quality] = quality.get(f.quality, 0) + 1
     levels = ", ".join(f"{k} {quality[k]}" for k in ("good", "fair", "poor", "conventional", "none") if k in quality)
-    msg = (f"{len(fixes)} epochs, {n_ok} fixes ({levels}; {cfg.scheme}, filter {cfg.filter}) -> {args.output} "
+    msg = (f"{len(fixes)} epochs, {n_ok} fixes ({levels}; {cfg.scoring.scheme}, filter {cfg.filter.kind}) -> {args.output} "
            f"({out_format})")
     if reasons:
         msg += "; no fix: " + ", ".join(f"{k} ({v})" for k, v in reasons.items())  # most frequent first
-    emit(args, {"epochs": len(fixes), "fixes": n_ok, "quality": quality, "scheme": cfg.scheme, "filter": cfg.filter,
+    emit(args, {"epochs": len(fixes), "fixes": n_ok, "quality": quality, "scheme": cfg.scoring.scheme, "filter": cfg.filter.kind,
                 "output": args.output, "format": out_format, "jsonl": args.jsonl, "no_fix": reasons,
                 "reader": stats.summary()},
          msg, stdout_is_data=to_stdout)

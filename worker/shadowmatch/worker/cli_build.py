@@ -8,10 +8,12 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import os
 import sys
 from typing import Any
+
+from shadowmatch.cli.stdio import add_json_flag
+from shadowmatch.worker.loaders.cli import add_model_arguments, model_options
 
 __all__ = ["register"]
 
@@ -27,24 +29,13 @@ def register(subparsers: Any) -> None:
         "boundary and write the tiles into one PMTiles archive. Resumable: rerun the same command after an "
         "interruption and it continues from OUT.staging/.",
     )
-    p.add_argument("models", nargs="*", metavar="MODEL", help="model files (KML/KMZ, CityJSON, CityGML, GeoJSON, GPKG, FlatGeobuf, GeoParquet, OBJ/PLY/glTF) "
-                   "or vector tiles (a Z/X/Y.pbf folder, .mbtiles, .pmtiles)")
+    p.add_argument("models", nargs="*", metavar="MODEL", help="model files (KML/KMZ, CityJSON, CityGML, GeoJSON, GPKG, "
+                   "FlatGeobuf, GeoParquet, OBJ/PLY/glTF) or vector tiles (a Z/X/Y.pbf folder, .mbtiles, .pmtiles); "
+                   "see --format")
     p.add_argument("-o", "--output", required=True, metavar="ARCHIVE.pmtiles", help="output archive (path or fsspec URL)")
     p.add_argument("--synthetic", action="store_true", help="build the embedded synthetic city instead of MODEL files")
     p.add_argument("--synthetic-size-m", type=float, default=400.0, help="side of the synthetic city [m] (default 400)")
     p.add_argument("--synthetic-seed", type=int, default=0, help="seed of the synthetic city (default 0)")
-    p.add_argument("--crs", help="CRS of model files that declare none, or an override (e.g. EPSG:2056)")
-    p.add_argument("--ground-h-m", type=float, help="constant ground height [m, model datum] (overrides the model's)")
-    p.add_argument("--dem", help="a DEM raster for the terrain (.asc; GeoTIFF with rasterio)")
-    p.add_argument("--dem-crs", help="CRS of the DEM when it declares none")
-    p.add_argument("--lod", help="level of detail to read from CityJSON/CityGML (default: the highest, e.g. 2.2)")
-    p.add_argument("--mesh-origin", metavar="X,Y,Z",
-                   help="meshes (OBJ/PLY/glTF): position of the mesh's local origin in --crs coordinates")
-    p.add_argument("--up", choices=["z", "y"], default="z", help="meshes: the up axis (glTF is usually y)")
-    p.add_argument("--storey-h-m", type=float, default=3.0,
-                   help="footprints: height of one storey for building:levels [m] (default 3)")
-    p.add_argument("--layer", help="vector tiles: the building layer (default: building, buildings or bldg)")
-    p.add_argument("--zoom", type=int, help="vector tiles: the zoom to read (default: the highest)")
     p.add_argument("--spacing-m", type=float, default=1.0, help="grid spacing [m] (default 1)")
     p.add_argument("--height-m", type=float, default=1.5, help="candidate points above the terrain [m] (default 1.5)")
     p.add_argument("--n-az", type=int, default=360, help="azimuth bins (default 360: 1°)")
@@ -58,7 +49,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--name", help="archive name in the metadata (default: the output file's stem)")
     p.add_argument("--attribution", default="", help="attribution text for the metadata (model licence/source)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar (there is none off a terminal, or with -q)")
-    p.add_argument("--json", action="store_true", help="print the build report as one JSON object")
+    add_json_flag(p, "the build report")
+    add_model_arguments(p)
     p.set_defaults(handler=_build)
 
     s = subparsers.add_parser(
@@ -70,7 +62,7 @@ def register(subparsers: Any) -> None:
     s.add_argument("archive", metavar="ARCHIVE", help="a skymask archive (.pmtiles; '-': standard input)")
     s.add_argument("--lat", type=float, required=True, help="latitude [deg]")
     s.add_argument("--lon", type=float, required=True, help="longitude [deg]")
-    s.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_json_flag(s, "the skymask (instead of a table)")
     s.add_argument("--format", choices=("table", "csv"), default="table",
                    help="table (for reading; left out with -q) or csv: az_deg,el_deg,dist_m, one row per azimuth "
                    "bin, dist_m empty for open sky (a horizon mask for QGIS, RTK base stations, …)")
@@ -87,9 +79,9 @@ def register(subparsers: Any) -> None:
 
 
 def _build(args: argparse.Namespace) -> int:
+    from shadowmatch.core.bbox import parse_bbox
     from shadowmatch.core.errors import InputError
     from shadowmatch.worker.build import build_archive, max_workers
-    from shadowmatch.worker.grid import parse_bbox
 
     if args.workers is not None and not 1 <= args.workers <= max_workers():  # before the model is read
         raise InputError(f"--workers must be in [1, {max_workers()}] (four per CPU here), got {args.workers}")
@@ -107,20 +99,9 @@ def _build(args: argparse.Namespace) -> int:
     else:
         if not args.models:
             raise InputError("no MODEL files given (or use --synthetic for the embedded synthetic city)")
-        from shadowmatch.worker.loaders import load_model
+        from shadowmatch.worker.loaders.loading import load_model
 
-        kw: dict[str, Any] = {"crs": args.crs, "ground_h_m": args.ground_h_m, "lod": args.lod, "up": args.up,
-                              "storey_h_m": args.storey_h_m, "layer": args.layer, "zoom": args.zoom}
-        if args.dem:
-            kw["dem"] = args.dem
-            kw["dem_crs"] = args.dem_crs
-        if args.mesh_origin:
-            try:
-                x, y, z = (float(v) for v in args.mesh_origin.split(","))
-            except ValueError:
-                raise InputError(f"--mesh-origin must be X,Y,Z numbers, got {args.mesh_origin!r}") from None
-            kw["mesh_origin"] = (x, y, z)
-        model = load_model(args.models, **kw)
+        model = load_model(args.models, model_options(args))
     bbox = parse_bbox(args.bbox) if args.bbox else None
     from dataclasses import asdict
 
@@ -149,109 +130,9 @@ def _build(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------------------------------
 
 
-def nearest_boundary(archive_path: str, lat_deg: float, lon_deg: float) -> dict[str, Any]:
-    """The boundary at the outdoor grid point nearest to (lat, lon), as a JSON-able dict.
-
-    Keys: lat_deg, lon_deg (of the grid point), query_dist_m, tile, point_index, ground_h_m,
-    height_above_ground_m, n_az, az_deg, el_deg, dist_m (None = open sky). Raises
-    :class:`~shadowmatch.core.errors.InputError` when no outdoor point lies in the tile or its eight
-    neighbours.
-    """
-    import numpy as np
-
-    from shadowmatch.core.errors import InputError
-    from shadowmatch.core.geodesy import geodetic_to_enu
-    from shadowmatch.core.tiles.archive import ArchiveReader
-    from shadowmatch.core.tiles.edges import bin_centers_deg
-    from shadowmatch.core.tiles.scheme import TileId
-
-    with ArchiveReader(archive_path) as ar:
-        scheme = ar.scheme
-        tile, _ = scheme.nearest_point(lon_deg, lat_deg)
-        best: tuple[float, Any, int] | None = None
-        for dy in (-1, 0, 1):
-            for dx in (-1, 0, 1):
-                t = TileId(tile.z, tile.x + dx, tile.y + dy)
-                if not (0 <= t.x < (1 << t.z) and 0 <= t.y < (1 << t.z)):
-                    continue
-                dec = ar.get_decoded(t)
-                if dec is None or len(dec.point_index) == 0:
-                    continue
-                e, n, _ = geodetic_to_enu(dec.lat_deg, dec.lon_deg, 0.0, lat_deg, lon_deg, 0.0)
-                d = np.hypot(e, n)
-                i = int(np.argmin(d))
-                if best is None or d[i] < best[0]:
-                    best = (float(d[i]), dec, i)
-        if best is None:
-            raise InputError(
-                f"no outdoor grid point near lat {lat_deg}, lon {lon_deg} in {archive_path} "
-                f"(the archive covers {ar.metadata.get('bounds')})"
-            )
-        dist, dec, i = best
-        el = dec.el_deg[i].astype(float)
-        dm = dec.dist_m[i].astype(float)
-        return {
-            "lat_deg": float(dec.lat_deg[i]),
-            "lon_deg": float(dec.lon_deg[i]),
-            "query_dist_m": round(dist, 3),
-            "tile": str(dec.tile),
-            "point_index": int(dec.point_index[i]),
-            "ground_h_m": float(dec.ground_h_m[i]),
-            "height_above_ground_m": float(dec.boundaries.height_above_ground_m),
-            "n_az": int(dec.n_az),
-            "az_deg": [float(a) for a in bin_centers_deg(dec.n_az)],
-            "el_deg": [round(float(v), 4) for v in el],
-            "dist_m": [None if not math.isfinite(v) else round(float(v), 3) for v in dm],
-        }
-
-
-def sky_plot(result: dict[str, Any], path: Any = None, *, ax: Any = None) -> Any:
-    """A polar sky plot of a boundary (Wang, Groves & Ziebart 2013, Fig. 5 style): centre = zenith,
-    the horizon at the rim, north up, azimuth clockwise; buildings shaded grey.
-
-    Draws into ``ax`` (a polar Axes) when given, else into a new figure (matplotlib's ``Figure``, not pyplot:
-    no backend is chosen or forced); writes PNG to ``path`` (a path or a binary stream) when given. Returns
-    the figure."""
-    import numpy as np
-
-    n = int(result["n_az"])
-    el = np.asarray(result["el_deg"], dtype=float)
-    step = 360.0 / n
-    # Bin k holds the value at its centre; draw it as a step over [k, k+1)·step.
-    edges_deg = np.arange(n + 1) * step
-    th = np.radians(np.repeat(edges_deg, 2)[1:-1])
-    r = 90.0 - np.repeat(el, 2)
-    if ax is None:
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(5.5, 5.5))
-        ax = fig.add_subplot(projection="polar")
-    else:
-        fig = ax.figure
-    ax.set_theta_zero_location("N")
-    ax.set_theta_direction(-1)
-    th_c = np.append(th, th[0])
-    r_c = np.append(r, r[0])
-    ax.fill_between(th_c, r_c, 90.0, color="0.55", alpha=0.85, linewidth=0, label="buildings")
-    ax.plot(th_c, r_c, color="k", linewidth=1.0)
-    ax.set_rlim(0, 90)
-    ax.set_rticks([0, 15, 30, 45, 60, 75, 90])
-    ax.set_yticklabels(["90°", "75°", "60°", "45°", "30°", "15°", "0°"], fontsize=7)
-    ax.set_xticks(np.radians(np.arange(0, 360, 45)))
-    ax.set_xticklabels(["N", "NE", "E", "SE", "S", "SW", "W", "NW"])
-    ax.set_title(
-        f"Building boundary at {result['lat_deg']:.6f}, {result['lon_deg']:.6f}\n"
-        f"{result['height_above_ground_m']:.1f} m above ground (centre = zenith)",
-        fontsize=9,
-    )
-    if path is not None:
-        fig.tight_layout()
-        fig.savefig(path, dpi=120, format="png")
-    return fig
-
-
 def _skymask(args: argparse.Namespace) -> int:
     from shadowmatch.cli.stdio import claim_stdout, input_path, output
+    from shadowmatch.worker.boundary import nearest_boundary, sky_plot
 
     claim_stdout(args, args.plot, args.output if args.format == "csv" else None)  # refuses two outputs on stdout
     plot_to_stdout = args.plot is not None and args.plot == "-"

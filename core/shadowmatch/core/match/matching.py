@@ -32,10 +32,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from shadowmatch.core.errors import InputError, MatchError
-from shadowmatch.core.geodesy import geodetic_to_enu
 from shadowmatch.core.match.calibration import calibrate
 from shadowmatch.core.match.datum import with_height_offset
-from shadowmatch.core.match.estimates import Estimate, estimate_position
+from shadowmatch.core.match.estimates import estimate_position
 from shadowmatch.core.match.filters import run_filter
 from shadowmatch.core.match.fix import Fix
 from shadowmatch.core.match.fixes import (
@@ -45,7 +44,6 @@ from shadowmatch.core.match.fixes import (
     outside_coverage,
     uncovered_share,
 )
-from shadowmatch.core.match.gaussnewton import gauss_newton_refine
 from shadowmatch.core.match.likelihood import EpochScores, score_epoch
 from shadowmatch.core.match.options import MatchConfig
 from shadowmatch.core.obs.observations import Epoch
@@ -74,23 +72,11 @@ def match_scored(es: EpochScores, config: MatchConfig) -> Fix:
     outside = outside_coverage(es, lp)
     if outside is not None:
         return conventional_fix(es.epoch, outside, config, n_satellites=es.n_satellites)
-    ranking = es.loglik if (config.prior == "initial" or ranged) else es.score
-    estimator = "weighted" if (ranged and config.estimator == "auto") else config.resolved_estimator()
+    ranking = es.loglik if (config.prior.mode == "initial" or ranged) else es.score
+    estimator = "weighted" if (ranged and config.scoring.estimator == "auto") else config.scoring.resolved_estimator()
     share = uncovered_share(es, lp)
-    est = estimate_position(es.cands, ranking, lp, estimator, top_tolerance=config.top_tolerance)
-    if config.scheme == "gn":
-        if config.gn_start == "initial":
-            start = (0.0, 0.0)
-            if es.epoch.fix is not None:
-                e0, n0, _ = geodetic_to_enu(
-                    es.epoch.fix.lat_deg, es.epoch.fix.lon_deg, 0.0, es.origin_lat_deg, es.origin_lon_deg, 0.0
-                )
-                start = (float(e0), float(n0))
-        else:
-            start = (est.east_m, est.north_m)
-        e, n, cov, _ = gauss_newton_refine(es, config, start)
-        j = es.cands.nearest(e, n)
-        est = Estimate(e, n, float(es.cands.h_m[j]), cov, 1, j, float(es.score[j]))
+    est = estimate_position(es.cands, ranking, lp, estimator, top_tolerance=config.scoring.top_tolerance)
+    est = config.scoring.scorer.refine(es, est, config)
     return fix_from_estimate(es, est, config, outside_share=share)
 
 
@@ -104,7 +90,7 @@ def match_epoch(epoch: Epoch, tiles: TileSource, config: MatchConfig | None = No
 
 
 def match_epochs(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig | None = None) -> list[Fix]:
-    """Match a sequence of epochs (time order); with ``config.filter`` ≠ 'none', filter over time."""
+    """Match a sequence of epochs (time order); with ``config.filter.kind`` ≠ 'none', filter over time."""
     eps = list(epochs)
     for e in eps:
         if not isinstance(e, Epoch):
@@ -112,12 +98,12 @@ def match_epochs(epochs: Sequence[Epoch], tiles: TileSource, config: MatchConfig
     given = config or MatchConfig()
     cfg, ho = with_height_offset(given, tiles, eps)
     story = f"{ho.offset_m:+.2f} m from {ho.source}"
-    if given.calibrate == "auto" and given.cn0_model is None:
-        cfg, est = _self_calibrated(eps, tiles, cfg, estimate_height=given.height_offset_m is None and ho.estimable)
+    if given.calibration.mode == "auto" and given.scoring.cn0_model is None:
+        cfg, est = _self_calibrated(eps, tiles, cfg, estimate_height=given.calibration.height_offset_m is None and ho.estimable)
         if est is not None:
             story = f"{est:+.2f} m estimated from the data by self-calibration (its prior: {story})"
     log.info("height offset (model heights → ellipsoidal): %s", story)
-    if cfg.filter == "none":
+    if cfg.filter.kind == "none":
         return [match_epoch(e, tiles, cfg) for e in eps]
     return run_filter(eps, tiles, cfg)
 
@@ -141,5 +127,5 @@ def _self_calibrated(epochs: Sequence[Epoch], tiles: TileSource, cfg: MatchConfi
         return cfg, None
     out = cal.apply(cfg)
     if cal.height_offset_m is not None:
-        out = out.model_copy(update={"height_offset_m": cal.height_offset_m})
+        out = out.updated(**{"height_offset_m": cal.height_offset_m})
     return out, cal.height_offset_m

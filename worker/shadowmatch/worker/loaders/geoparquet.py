@@ -3,7 +3,7 @@
 The geometry column is the file's ``geo`` metadata's ``primary_column`` (else ``geometry``), encoded as WKB
 or as a GeoArrow native polygon/multipolygon; the CRS is that metadata's ``crs`` (PROJJSON, or absent:
 OGC:CRS84, as the GeoParquet spec says), or ``crs=``. Heights, bases and storey counts come from the
-columns named in :mod:`shadowmatch.worker.loader_prisms` (Overture: ``height``, ``min_height``,
+columns named in :mod:`shadowmatch.worker.loaders.prisms` (Overture: ``height``, ``min_height``,
 ``num_floors``, ``min_floor``); ids from ``id`` when present. Only those columns are read. Each row becomes a
 prism standing on the terrain, as footprints do; everything is vectorised (pyarrow, shapely 2).
 pyarrow is an extra of the worker (``pip install 'shadowmatch-worker[tiles]'``).
@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shadowmatch.core.errors import ModelError
-from shadowmatch.worker.loader_common import RawFile, normalise_crs
-from shadowmatch.worker.loader_prisms import (
+from shadowmatch.worker.loaders.base import ModelReader
+from shadowmatch.worker.loaders.common import RawFile, normalise_crs
+from shadowmatch.worker.loaders.prisms import (
     HEIGHT_KEYS,
     LEVEL_KEYS,
     MIN_HEIGHT_KEYS,
@@ -28,7 +29,10 @@ from shadowmatch.worker.loader_prisms import (
     heights_from_columns,
 )
 
-__all__ = ["read_geoparquet", "table_from_columns"]
+if TYPE_CHECKING:
+    from shadowmatch.worker.loaders.options import ModelOptions
+
+__all__ = ["GeoParquetReader", "read_geoparquet", "table_from_columns"]
 
 _ID_KEYS = ("id", "osm_id", "fid")
 
@@ -144,3 +148,14 @@ def _from_geoarrow(col: Any, encoding: str) -> Any:
         coords = np.asarray(arr.flatten()).reshape(-1, width)
     gtype = shapely.GeometryType.MULTIPOLYGON if encoding == "multipolygon" else shapely.GeometryType.POLYGON
     return shapely.from_ragged_array(gtype, coords[:, :2], tuple(offsets[::-1]))
+
+
+class GeoParquetReader(ModelReader):
+    """GeoParquet footprints (WKB or GeoArrow geometry)."""
+
+    name = "geoparquet"
+    suffixes = (".parquet", ".geoparquet")
+    description = "GeoParquet (.parquet)"
+
+    def read(self, path: Path, options: ModelOptions) -> RawFile:
+        return read_geoparquet(path, crs=options.crs, storey_h_m=options.storey_h_m)
