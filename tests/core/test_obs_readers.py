@@ -3,16 +3,15 @@ and reading go through the registry, and a file no reader recognises gets an err
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from shadowmatch.core.errors import ObservationError
 from shadowmatch.core.obs.observations import Epoch, ReadStats
 from shadowmatch.core.obs.obsio import detect_format, is_navigation_file, read_observations, write_jsonl
-from shadowmatch.core.obs.readers import READERS, ObservationReader, ReadOptions
+from shadowmatch.core.obs.readers import READERS, ObservationReader
 from tests.conftest import require
 from tests.support.datafiles import DATA
+from tests.support.fakereader import FakeReader
 
 
 def test_every_reader_follows_the_protocol() -> None:
@@ -72,25 +71,6 @@ def test_an_unsupported_format_names_the_readable_ones(tmp_path) -> None:
         read_observations(p, min_el=5.0)
 
 
-class _Fake:
-    """A format of the test: lines ``FAKE <unix seconds>``."""
-
-    name = "fake"
-    title = "the test's fake format"
-    needs_nav = False
-    uses_nav = False
-    options: frozenset[str] = frozenset()
-
-    def sniff(self, head: bytes, path: Path) -> bool:
-        return head.startswith(b"FAKE ")
-
-    def read(self, path: Path, options: ReadOptions, stats: ReadStats) -> list[Epoch]:
-        from datetime import UTC, datetime
-
-        out = [Epoch(utc=datetime.fromtimestamp(float(ln.split()[1]), tz=UTC), source="fake")
-               for ln in path.read_text().splitlines()]
-        stats.epochs += len(out)
-        return out
 
 
 def test_one_registry_entry_makes_a_format_readable(tmp_path, monkeypatch) -> None:
@@ -98,7 +78,7 @@ def test_one_registry_entry_makes_a_format_readable(tmp_path, monkeypatch) -> No
     p.write_text("FAKE 1700000001\nFAKE 1700000000\n")
     with pytest.raises(ObservationError, match="unrecognised"):
         detect_format(p)
-    monkeypatch.setitem(READERS, "fake", _Fake())
+    monkeypatch.setitem(READERS, "fake", FakeReader())
     assert detect_format(p) == "fake"
     st = ReadStats()
     eps = read_observations([p], stats=st)

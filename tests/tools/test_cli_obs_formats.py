@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import pytest
 
 from shadowmatch.cli import main
-from shadowmatch.core.obs.observations import Epoch, ReadStats
 from shadowmatch.core.obs.obsio import read_jsonl
-from shadowmatch.core.obs.readers import READERS, ReadOptions
+from shadowmatch.core.obs.readers import READERS
 from tests.conftest import require
 from tests.support.datafiles import DATA
+from tests.support.fakereader import FakeReader
 
 
 def _choices(argv: list[str], flag: str, capsys) -> list[str]:
@@ -29,25 +28,10 @@ def test_cli_format_choices_are_the_registry(capsys) -> None:
     assert _choices(["match", "--help"], "--input-format", capsys) == list(READERS)
 
 
-class _Fake:
-    name = "fake"
-    title = "the test's fake format"
-    needs_nav = False
-    uses_nav = False
-    options: frozenset[str] = frozenset()
-
-    def sniff(self, head: bytes, path: Path) -> bool:
-        return head.startswith(b"FAKE ")
-
-    def read(self, path: Path, options: ReadOptions, stats: ReadStats) -> list[Epoch]:
-        from datetime import UTC, datetime
-
-        return [Epoch(utc=datetime.fromtimestamp(float(ln.split()[1]), tz=UTC)) for ln in path.read_text().split("\n")
-                if ln]
 
 
 def test_a_registered_format_reaches_the_cli(tmp_path, monkeypatch, capsys) -> None:
-    monkeypatch.setitem(READERS, "fake", _Fake())
+    monkeypatch.setitem(READERS, "fake", FakeReader())
     assert "fake" in _choices(["obs", "convert", "--help"], "--format", capsys)
     assert "fake" in _choices(["match", "--help"], "--input-format", capsys)
     src = tmp_path / "a.log"
