@@ -590,7 +590,7 @@ def _metadata(
     attribution: str,
     build_time: str | float | None,
 ) -> dict[str, Any]:
-    """The archive's metadata: ``core.archive.REQUIRED_METADATA`` and the build's own (docs/worker.md)."""
+    """The archive's metadata: ``core.tiles.archive.REQUIRED_METADATA`` and the build's own (docs/worker.md)."""
     model, scheme, params = job.model, job.scheme, job.params
     sources = [os.path.basename(str(s)) for s in getattr(model, "sources", [])]
     b0 = [scheme.tile_bounds(t) for t in built]
