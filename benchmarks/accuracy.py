@@ -259,23 +259,12 @@ def drive(args: argparse.Namespace, out: dict[str, Any]) -> None:
 
     obs, navs, truth = _files(d)
     epochs = read_observations(obs, nav=navs)
-    gt = np.loadtxt(truth, delimiter=",", ndmin=2)  # GPS week, TOW, lat, lon, h
-    tow = np.array([((e.gps_millis or 0.0) / 1000.0) % 604800.0 for e in epochs])
-    idx = [int(np.argmin(np.abs(tow - r[1]))) for r in gt]
-    keep = [k for k, j in enumerate(idx) if abs(tow[j] - gt[k, 1]) < 0.5]
-    gt = gt[keep]
-    idx = [idx[k] for k in keep]
-    e, n, _ = geodetic_to_enu(gt[:, 2], gt[:, 3], 0.0 * gt[:, 2], gt[0, 2], gt[0, 3], 0.0)
-    de, dn = np.gradient(e), np.gradient(n)
-    moving = np.hypot(de, dn) > 0.3
-    head = np.degrees(np.arctan2(de, dn)) % 180.0
-    mv = np.flatnonzero(moving)
-    axis = np.array([head[mv[np.argmin(np.abs(mv - k))]] for k in range(len(gt))])
+    idx, truth_lat, truth_lon, axis = _drive_truth(epochs, truth)
     lo, hi = (idx[0] - 60, idx[-1] + 61) if args.quick else (0, len(epochs))
     eps = epochs[max(0, lo):hi]
     off = max(0, lo)
     print(f"  {len(epochs)} epochs read, {len(eps)} matched, {len(idx)} with truth")
-    res = _run("drive", eps, [list(range(len(eps)))], [i - off for i in idx], src, gt[:, 2], gt[:, 3], axis,
+    res = _run("drive", eps, [list(range(len(eps)))], [i - off for i in idx], src, truth_lat, truth_lon, axis,
                {"motion": "drive", "height_offset_m": 2.9}, METHODS)
     _table(f"real drive, TST 2019: errors on the {len(idx)} epochs with truth (cross = across the direction of travel)", res)
     out["drive"] = res

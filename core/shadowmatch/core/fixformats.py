@@ -269,22 +269,22 @@ def _sentence(body: str) -> str:
     return f"${body}*{nmea_checksum(body)}\r\n"
 
 
-def _nmea_lat(lat: float) -> tuple[str, str]:
-    a = abs(lat)
+def _nmea_angle(v: float, deg_digits: int) -> str:
+    """|v| [deg] as NMEA's ``(d)ddmm.mmmmmmm`` (minutes rounded to 7 decimals without reaching 60)."""
+    a = abs(v)
     d = int(a)
     m = (a - d) * 60.0
     if round(m, 7) >= 60.0:
         d, m = d + 1, 0.0
-    return f"{d:02d}{m:010.7f}", "N" if lat >= 0 else "S"
+    return f"{d:0{deg_digits}d}{m:010.7f}"
+
+
+def _nmea_lat(lat: float) -> tuple[str, str]:
+    return _nmea_angle(lat, 2), "N" if lat >= 0 else "S"
 
 
 def _nmea_lon(lon: float) -> tuple[str, str]:
-    a = abs(lon)
-    d = int(a)
-    m = (a - d) * 60.0
-    if round(m, 7) >= 60.0:
-        d, m = d + 1, 0.0
-    return f"{d:03d}{m:010.7f}", "E" if lon >= 0 else "W"
+    return _nmea_angle(lon, 3), "E" if lon >= 0 else "W"
 
 
 def write_nmea(fixes: Iterable[Fix], out: TextIO, *, talker: str = "GN", **_options: Any) -> int:
