@@ -55,6 +55,28 @@ def _part_of(module: str) -> str | None:
     return None
 
 
+REGISTRY_MODULE = "shadowmatch.core.registry"
+"""The one module that imports by computed names: what a package's registry lists (``registered``)."""
+
+
+def _registered_modules(call: ast.Call, module: str) -> list[str] | None:
+    """The modules a ``registered(package, (names...), attribute)`` call imports, or None unless its package
+    (``__name__`` or a literal) and its module names are literals."""
+    if len(call.args) < 2:
+        return None
+    pkg_arg, mods_arg = call.args[0], call.args[1]
+    if isinstance(pkg_arg, ast.Name) and pkg_arg.id == "__name__":
+        pkg = module
+    elif isinstance(pkg_arg, ast.Constant) and isinstance(pkg_arg.value, str):
+        pkg = pkg_arg.value
+    else:
+        return None
+    if not isinstance(mods_arg, ast.Tuple | ast.List) or not all(
+            isinstance(e, ast.Constant) and isinstance(e.value, str) for e in mods_arg.elts):
+        return None
+    return [f"{pkg}.{e.value}" for e in mods_arg.elts]  # type: ignore[attr-defined]
+
+
 def _imports(path: Path, module: str) -> tuple[set[str], set[str], list[str]]:
     """(our modules imported anywhere in the file, third-party top-level names, dynamic imports of ours)."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
@@ -77,11 +99,19 @@ def _imports(path: Path, module: str) -> tuple[set[str], set[str], list[str]]:
         elif isinstance(node, ast.Call):
             fn = node.func
             fname = fn.attr if isinstance(fn, ast.Attribute) else fn.id if isinstance(fn, ast.Name) else ""
-            if fname in ("import_module", "__import__") and node.args:
+            if fname in ("import_module", "__import__") and node.args and module != REGISTRY_MODULE:
                 arg = node.args[0]
                 if not (isinstance(arg, ast.Constant) and isinstance(arg.value, str)
                         and not arg.value.startswith("shadowmatch")):
                     dynamic.append(f"{path.relative_to(REPO)}:{node.lineno}")
+            elif fname == "registered":
+                # registered(package, ("module", ...), attribute): the registry's imports, by literal names only,
+                # so that they are checked like any import
+                listed = _registered_modules(node, module)
+                if listed is None:
+                    dynamic.append(f"{path.relative_to(REPO)}:{node.lineno}")
+                else:
+                    names = listed
         for n in names:
             if n == "shadowmatch" or n.startswith("shadowmatch."):
                 # the deepest module of ours that the name refers to

@@ -28,12 +28,13 @@ def test_cli_format_choices_are_the_registry(capsys) -> None:
     assert _choices(["match", "--help"], "--input-format", capsys) == list(READERS)
 
 
-
-
 def test_a_registered_format_reaches_the_cli(tmp_path, monkeypatch, capsys) -> None:
     monkeypatch.setitem(READERS, "fake", FakeReader())
     assert "fake" in _choices(["obs", "convert", "--help"], "--format", capsys)
     assert "fake" in _choices(["match", "--help"], "--input-format", capsys)
+    with pytest.raises(SystemExit):
+        main(["match", "--help"])
+    assert "fake (the test's fake format)" in " ".join(capsys.readouterr().out.split())  # the description too
     src = tmp_path / "a.log"
     src.write_text("FAKE 1700000000\n")
     out = tmp_path / "o.jsonl"

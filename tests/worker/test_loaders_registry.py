@@ -99,3 +99,15 @@ def test_model_options_check_their_values_and_the_flags_build_them() -> None:
     assert opts == ModelOptions(crs="EPSG:28992", mesh_origin=(1.0, 2.0, 3.0), up="y", lod="1.2")  # no --dem: no dem_crs
     with pytest.raises(SystemExit):
         parser.parse_args(["--format", "nope"])
+
+
+def test_every_model_reader_module_is_registered() -> None:
+    """A module of the package that defines READERS is in the registry's list (one line per format)."""
+    import importlib
+    import pkgutil
+
+    import shadowmatch.worker.loaders as pkg
+
+    mods = {m.name: importlib.import_module(f"{pkg.__name__}.{m.name}") for m in pkgutil.iter_modules(pkg.__path__)}
+    defining = {n for n, m in mods.items() if isinstance(getattr(m, "READERS", None), tuple)}
+    assert {type(r).__module__.rsplit(".", 1)[1] for r in READERS.values()} == defining

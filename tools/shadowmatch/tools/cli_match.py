@@ -19,11 +19,12 @@ from shadowmatch.core.fixformats import FORMATS
 
 
 def register(sub: Any) -> None:
+    from shadowmatch.core.obs.readers import readable_formats
+
     p = sub.add_parser(
         "match",
         help="shadow-match observation files against a skymask archive; write the fixes (CSV, GPX, KML, NMEA, …)",
-        description="Read observation files (NMEA, Android GnssLogger — its Raw lines with --nav —, RINEX obs + nav, "
-        "or JSON Lines epochs), "
+        description=f"Read observation files ({readable_formats()}; Android raw measurements with --nav), "
         "shadow-match every epoch against ARCHIVE and write the fixes with their uncertainty to OUT: CSV (utc, "
         "lat_deg, lon_deg, h_m, uncertainty, init_lat_deg, init_lon_deg, quality, counts, reason), JSON Lines, "
         "GeoJSON, GPX, KML, NMEA (GGA/RMC/GST) or RTKLIB .pos, by its extension or --format.",

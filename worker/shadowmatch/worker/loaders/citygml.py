@@ -40,7 +40,7 @@ from shadowmatch.worker.loaders.common import (
 if TYPE_CHECKING:
     from shadowmatch.worker.loaders.options import ModelOptions
 
-__all__ = ["CityGMLReader", "read_citygml"]
+__all__ = ["READERS", "CityGMLReader", "read_citygml"]
 
 log = logging.getLogger("shadowmatch.worker.loaders")
 
@@ -314,3 +314,7 @@ class CityGMLReader(ModelReader):
 
     def read(self, path: Path, options: ModelOptions) -> RawFile:
         return read_citygml(path, crs=options.crs, lod=options.lod)
+
+
+READERS = (CityGMLReader(),)
+"""What this module registers (:mod:`.registry`)."""

@@ -41,7 +41,7 @@ from shadowmatch.worker.loaders.common import (
 if TYPE_CHECKING:
     from shadowmatch.worker.loaders.options import ModelOptions
 
-__all__ = ["CityJSONReader", "pick_lod", "read_cityjson"]
+__all__ = ["READERS", "CityJSONReader", "pick_lod", "read_cityjson"]
 
 log = logging.getLogger("shadowmatch.worker.loaders")
 
@@ -342,3 +342,7 @@ class CityJSONReader(ModelReader):
 
     def read(self, path: Path, options: ModelOptions) -> RawFile:
         return read_cityjson(path, crs=options.crs, lod=options.lod, types=options.types)
+
+
+READERS = (CityJSONReader(),)
+"""What this module registers (:mod:`.registry`)."""

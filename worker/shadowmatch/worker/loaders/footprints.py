@@ -41,7 +41,7 @@ from shadowmatch.worker.loaders.prisms import (
 if TYPE_CHECKING:
     from shadowmatch.worker.loaders.options import ModelOptions
 
-__all__ = ["GeoJSONReader", "OGRReader", "read_footprints"]
+__all__ = ["READERS", "GeoJSONReader", "OGRReader", "read_footprints"]
 
 def _features_geojson(path: Path) -> tuple[list[tuple[Any, dict[str, Any], str]], str | None]:
     doc = parse_json(path, path.read_bytes())
@@ -226,3 +226,7 @@ class OGRReader(ModelReader):
 
     def read(self, path: Path, options: ModelOptions) -> RawFile:
         return read_footprints(path, crs=options.crs, storey_h_m=options.storey_h_m)
+
+
+READERS = (GeoJSONReader(), OGRReader())
+"""What this module registers (:mod:`.registry`)."""

@@ -32,7 +32,7 @@ from shadowmatch.worker.loaders.prisms import (
 if TYPE_CHECKING:
     from shadowmatch.worker.loaders.options import ModelOptions
 
-__all__ = ["GeoParquetReader", "read_geoparquet", "table_from_columns"]
+__all__ = ["READERS", "GeoParquetReader", "read_geoparquet", "table_from_columns"]
 
 _ID_KEYS = ("id", "osm_id", "fid")
 
@@ -159,3 +159,7 @@ class GeoParquetReader(ModelReader):
 
     def read(self, path: Path, options: ModelOptions) -> RawFile:
         return read_geoparquet(path, crs=options.crs, storey_h_m=options.storey_h_m)
+
+
+READERS = (GeoParquetReader(),)
+"""What this module registers (:mod:`.registry`)."""

@@ -38,7 +38,7 @@ from shadowmatch.worker.loaders.common import RawBuilding, RawFile
 if TYPE_CHECKING:
     from shadowmatch.worker.loaders.options import ModelOptions
 
-__all__ = ["KmlReader", "read_kml"]
+__all__ = ["READERS", "KmlReader", "read_kml"]
 
 log = logging.getLogger("shadowmatch.worker.loaders")
 
@@ -241,3 +241,7 @@ class KmlReader(ModelReader):
 
     def read(self, path: Path, options: ModelOptions) -> RawFile:
         return read_kml(path)
+
+
+READERS = (KmlReader(),)
+"""What this module registers (:mod:`.registry`)."""

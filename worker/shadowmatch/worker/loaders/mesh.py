@@ -32,7 +32,7 @@ from shadowmatch.worker.loaders.common import (
 if TYPE_CHECKING:
     from shadowmatch.worker.loaders.options import ModelOptions
 
-__all__ = ["MESH_SUFFIXES", "MeshReader", "read_mesh"]
+__all__ = ["MESH_SUFFIXES", "READERS", "MeshReader", "read_mesh"]
 
 GROUND_MAX_EXTENT_M = 0.5
 
@@ -155,3 +155,7 @@ class MeshReader(ModelReader):
 
     def read(self, path: Path, options: ModelOptions) -> RawFile:
         return read_mesh(path, crs=options.crs, mesh_origin=options.mesh_origin, up=options.up)
+
+
+READERS = (MeshReader(),)
+"""What this module registers (:mod:`.registry`)."""

@@ -53,7 +53,7 @@ from shadowmatch.worker.plausible import SKIP_TANGLE
 if TYPE_CHECKING:
     from shadowmatch.worker.loaders.options import ModelOptions
 
-__all__ = ["DEFAULT_LAYERS", "MAX_TILE_BYTES", "SEAM_VERTEX_TOLERANCE", "VectorTileReader", "is_tile_folder", "read_vector_tiles"]
+__all__ = ["DEFAULT_LAYERS", "MAX_TILE_BYTES", "READERS", "SEAM_VERTEX_TOLERANCE", "VectorTileReader", "is_tile_folder", "read_vector_tiles"]
 
 DEFAULT_LAYERS = ("building", "buildings", "bldg")
 """Building layers tried in order when no ``layer`` is given: OpenMapTiles and Overture (``building``),
@@ -475,3 +475,7 @@ class VectorTileReader(ModelReader):
 
     def read(self, path: Path, options: ModelOptions) -> RawFile:
         return read_vector_tiles(path, layer=options.layer, zoom=options.zoom, storey_h_m=options.storey_h_m)
+
+
+READERS = (VectorTileReader(),)
+"""What this module registers (:mod:`.registry`)."""

@@ -1,8 +1,8 @@
 """The scoring-scheme registry: what ``MatchConfig.scheme``, the CLI's ``--scheme``, the server, the demo and
 docs/matching.md all read.
 
-To add a scheme, write one module here with an object that follows :class:`~.base.Scorer` (a table per epoch, and
-whether its score is a log-likelihood), and add it to :data:`SCHEMES` below: one line.
+To add a scheme, write one module here whose ``SCHEMES`` holds an object that follows :class:`~.base.Scorer` (a
+table per epoch, and whether its score is a log-likelihood), and add the module's name to the list below: one line.
 """
 
 from __future__ import annotations
@@ -10,15 +10,15 @@ from __future__ import annotations
 from typing import Any
 
 from shadowmatch.core.match.schemes.base import SatView, Scorer, ScoreTable
-from shadowmatch.core.match.schemes.discrete import SS22, SS23, SS32, SS33, DiscreteScheme
-from shadowmatch.core.match.schemes.probabilistic import GN, PROB
+from shadowmatch.core.match.schemes.discrete import DiscreteScheme
+from shadowmatch.core.registry import registered
 
 __all__ = ["SCHEMES", "DiscreteScheme", "SatView", "ScoreTable", "Scorer", "scorer_for"]
 
-SCHEMES: dict[str, Scorer] = {s.name: s for s in (
-    SS22, SS23, SS32, SS33,  # Wang, Groves & Ziebart 2013
-    PROB, GN,  # Ng, Zhang, Wen & Hsu 2021
-)}
+SCHEMES: dict[str, Scorer] = {s.name: s for s in registered(__name__, (
+    "discrete",  # ss22, ss23, ss32, ss33: Wang, Groves & Ziebart 2013
+    "probabilistic",  # prob, gn: Ng, Zhang, Wen & Hsu 2021
+), "SCHEMES")}
 """Every scoring scheme by name (the order is the docs' and the demo's)."""
 
 

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from shadowmatch.core.arrays import F64
     from shadowmatch.core.match.options import MatchConfig, ScoringOptions
 
-__all__ = ["SS22", "SS23", "SS32", "SS33", "DiscreteScheme"]
+__all__ = ["SCHEMES", "SS22", "SS23", "SS32", "SS33", "DiscreteScheme"]
 
 
 @dataclass(frozen=True)
@@ -80,3 +80,6 @@ SS32 = DiscreteScheme("ss32", ((1.0, 1.0, 0.0), (0.5, 0.5, 0.5), (0.0, 0.0, 1.0)
                       "not tracked / weak / strong × 2 predictions (Fig. 10)")
 SS33 = DiscreteScheme("ss33", ((1.0, 1.0, -1.0), (0.0, 2.0, 0.0), (-1.0, 1.0, 1.0)), True,
                       "not tracked / weak / strong × 3 predictions, the paper's best (Fig. 11)")
+
+SCHEMES = (SS22, SS23, SS32, SS33)
+"""What this module registers, in the registry's order."""

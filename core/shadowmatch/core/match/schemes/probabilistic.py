@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from shadowmatch.core.match.likelihood import EpochScores
     from shadowmatch.core.match.options import MatchConfig, ScoringOptions
 
-__all__ = ["GN", "PROB", "ProbabilisticScheme"]
+__all__ = ["GN", "PROB", "SCHEMES", "ProbabilisticScheme"]
 
 
 @dataclass(frozen=True)
@@ -81,3 +81,6 @@ class GaussNewtonScheme(ProbabilisticScheme):
 
 PROB = ProbabilisticScheme()
 GN = GaussNewtonScheme()
+
+SCHEMES = (PROB, GN)
+"""What this module registers, in the registry's order."""

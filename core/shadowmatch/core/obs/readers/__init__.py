@@ -4,23 +4,23 @@ and docs/observations.md all read.
 
 To add a format, write one module here with a ``READER`` that follows
 :class:`~shadowmatch.core.obs.readers.base.ObservationReader` (a name, ``sniff(head, path)``,
-``read(path, options, stats)``, whether it needs navigation data), and add it to :data:`READERS` below: one
-line. Keep the module's top-level imports light: the CLI reads the registry at start-up.
+``read(path, options, stats)``, whether it needs navigation data), and add the module's name to the list below:
+one line. Keep the module's top-level imports light: the CLI reads the registry at start-up.
 """
 
 from __future__ import annotations
 
-from shadowmatch.core.obs.readers import android, jsonl, nmea, rinex
 from shadowmatch.core.obs.readers.base import ObservationReader, ReadOptions
+from shadowmatch.core.registry import registered
 
 __all__ = ["READERS", "ObservationReader", "ReadOptions", "readable_formats"]
 
-READERS: dict[str, ObservationReader] = {r.name: r for r in (
-    rinex.READER,  # before the others: a RINEX header is unambiguous
-    jsonl.READER,
-    android.READER,  # before NMEA: GnssLogger logs carry NMEA lines
-    nmea.READER,
-)}
+READERS: dict[str, ObservationReader] = {r.name: r for r in registered(__name__, (
+    "rinex",  # before the others: a RINEX header is unambiguous
+    "jsonl",
+    "android",  # before NMEA: GnssLogger logs carry NMEA lines
+    "nmea",
+), "READER")}
 """Every observation reader by name, in the order detection asks them."""
 
 
