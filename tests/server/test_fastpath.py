@@ -105,3 +105,71 @@ def test_fast_path_and_route_agree_on_any_request(apps: dict[bool, Any], tile: A
     inms = data.draw(st.lists(st.sampled_from([etag, f"W/{etag}", *_INMS]), max_size=3))
     headers = [("X-API-Key", k) for k in keys] + [("If-None-Match", v) for v in inms]
     same(apps, f"/v1/datasets/street/tiles/{zs}/{xs}/{ys}", headers)
+
+
+# --- the quick answer: a plain tile GET (no keys, no rate limit, no Origin) answered before any middleware ---
+
+
+@pytest.fixture(scope="module")
+def open_apps(tmp_path_factory: pytest.TempPathFactory) -> dict[bool, Any]:
+    """Apps without keys or rate limit (where the quick answer applies), with the fast path on and off."""
+    from shadowmatch.server.settings import Settings
+
+    from .conftest import make_test_archive
+
+    path = make_test_archive(tmp_path_factory.mktemp("quick") / "street.pmtiles")
+    return {fast: create_app(Settings(archives=[f"street={path}"], access_log=True, tile_fast_path=fast))
+            for fast in (True, False)}
+
+
+def _scope(path: str, method: str = "GET", headers: list[tuple[bytes, bytes]] | None = None) -> dict[str, Any]:
+    return {"type": "http", "method": method, "path": path, "raw_path": path.encode(), "query_string": b"",
+            "headers": headers or [(b"host", b"test")]}
+
+
+def test_the_quick_answer_takes_only_plain_tile_gets(open_apps: dict[bool, Any], tile: Any) -> None:
+    z, x, y, etag = tile
+    quick = open_apps[True].front.quick
+    url = f"/v1/datasets/street/tiles/{z}/{x}/{y}"
+    got = quick(_scope(url))
+    assert got is not None and got.status == 200 and len(got.body) > 0
+    assert quick(_scope(url, headers=[(b"if-none-match", etag.encode())])).status == 304
+    # everything a middleware adds to, or the route answers, takes the whole stack
+    assert quick(_scope(url, "HEAD")) is None
+    assert quick(_scope(url, headers=[(b"origin", b"https://a.example")])) is None  # CORS headers
+    long = _scope(url)
+    long["query_string"] = b"q" * 9000
+    assert quick(long) is None  # 414 from HttpConventions
+    assert quick(_scope(f"/v1/datasets/street/tiles/{z}/{x + 5000}/{y}")) is None  # 404 from the route
+    assert quick(_scope("/v1/datasets/nope/tiles/1/0/0")) is None
+    assert quick(_scope(url, headers=[(b"if-none-match", b"x" * 3000)])) is None  # the route's 422
+    assert open_apps[False].front.quick is None
+
+
+@given(data=st.data())
+@settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
+def test_the_quick_answer_is_the_whole_stacks(open_apps: dict[bool, Any], tile: Any, data: st.DataObject) -> None:
+    """Byte for byte (but the request id), with and without the quick answer, for any request it may see."""
+    z, x, y, etag = tile
+    zs, xs, ys = (data.draw(_coordinate(v)) for v in (z, x, y))
+    inms = data.draw(st.lists(st.sampled_from([etag, f"W/{etag}", *_INMS]), max_size=3))
+    extra = data.draw(st.lists(st.sampled_from([("Origin", "https://a.example"), ("X-API-Key", "k"),
+                                                ("X-Request-ID", "abc-123")]), max_size=2))
+    same(open_apps, f"/v1/datasets/street/tiles/{zs}/{xs}/{ys}", [("If-None-Match", v) for v in inms] + extra)
+
+
+def test_a_quick_answer_is_counted_logged_and_carries_the_request_id(open_apps: dict[bool, Any], tile: Any,
+                                                                     caplog: pytest.LogCaptureFixture) -> None:
+    z, x, y, _ = tile
+    app = open_apps[True]
+    url = f"/v1/datasets/street/tiles/{z}/{x}/{y}"
+    with caplog.at_level("INFO", logger="shadowmatch.server.access"):
+        r = call(app, "GET", url, headers=[("X-Request-ID", "quick-1")])
+    assert r.status_code == 200 and r.headers["x-request-id"] == "quick-1"
+    lines = [rec for rec in caplog.records if rec.name == "shadowmatch.server.access"]
+    assert len(lines) == 1 and lines[0].request_id == "quick-1"
+    assert lines[0].route == "/v1/datasets/{dataset}/tiles/{z}/{x}/{y}"
+    assert lines[0].status == 200 and url in lines[0].getMessage()
+    text = call(app, "GET", "/metrics").text
+    assert 'shadowmatch_http_requests_total{method="GET",route="/v1/datasets/{dataset}/tiles/{z}/{x}/{y}",status="200"}' in text
+    assert 'shadowmatch_tiles_served_total{dataset="street",result="200"}' in text

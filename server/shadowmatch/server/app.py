@@ -34,6 +34,7 @@ from shadowmatch.core.wire import (
     RATELIMIT_HEADERS,
     REQUEST_ID_HEADER,
     RETRY_AFTER_HEADER,
+    TILE_PATH,
 )
 from shadowmatch.server.conventions import HttpConventions, JsonGzip
 from shadowmatch.server.datasets import ArchiveWatcher, DatasetRegistry
@@ -166,8 +167,9 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
     # the fast path skips FastAPI's layers entirely.
     front: ASGIApp = JsonGzip(BodyLimitMiddleware(app.asgi_core, max_body_bytes=settings.max_body_bytes,
                                                   read_timeout_s=settings.read_timeout_s))
-    if settings.tile_fast_path:
-        front = TileFastPath(front, state=state, tiles=tiles)
+    fast = TileFastPath(front, state=state, tiles=tiles) if settings.tile_fast_path else None
+    if fast is not None:
+        front = fast
     if settings.cors_origins:
         front = CORSMiddleware(
             front,
@@ -182,7 +184,8 @@ def create_app(settings: AppSettings | None = None) -> FastAPI:
             front, allow_headers=[IF_NONE_MATCH_HEADER, API_KEY_HEADER, REQUEST_ID_HEADER],
             expose_headers=[ETAG_HEADER, "Cache-Control", RETRY_AFTER_HEADER, REQUEST_ID_HEADER, *RATELIMIT_HEADERS])
     front = HttpConventions(front, keys_enabled=state.keys.enabled, rate_limited=state.limiter.enabled)
-    ctx = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log)
+    ctx = RequestContextMiddleware(front, metrics=metrics, access_log_enabled=settings.access_log,
+                                   quick=fast.quick if fast is not None else None, quick_route=TILE_PATH)
     app.front = ctx
     return app
 

@@ -48,6 +48,7 @@ __all__ = [
     "etag_matches",
     "if_none_match_of",
     "json_etag",
+    "request_line_bytes",
 ]
 
 GZIP_MIN_BYTES = 512
@@ -86,7 +87,7 @@ class HttpConventions:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        if _request_line_bytes(scope) > MAX_REQUEST_LINE_BYTES:
+        if request_line_bytes(scope) > MAX_REQUEST_LINE_BYTES:
             resp = error_response(414, "uri_too_long", f"the request line is longer than {MAX_REQUEST_LINE_BYTES} "
                                   "bytes: shorten the URL", headers={"Connection": "close"})
             await resp(scope, receive, send)
@@ -129,7 +130,7 @@ class HttpConventions:
                         scope[k] = v
 
 
-def _request_line_bytes(scope: Scope) -> int:
+def request_line_bytes(scope: Scope) -> int:
     """The length of the request line ``METHOD TARGET HTTP/x.y`` [bytes], as far as the scope tells it."""
     raw = scope.get("raw_path") or str(scope.get("path", "")).encode()
     qs = scope.get("query_string", b"")

@@ -9,6 +9,12 @@ and rate limit. Everything else — other routes, a missing tile, a bad key,
 bad coordinates — goes on to the app, so error handling stays in one place. A test checks that both
 paths give identical responses. ``SHADOWMATCH_TILE_FAST_PATH=false`` turns it off. ``HEAD``, ``Vary`` and
 the ``RateLimit-*`` headers are added around it, for both paths alike (:mod:`shadowmatch.server.conventions`).
+
+:meth:`TileFastPath.quick` answers the plainest case before any middleware runs: a ``GET`` with no keys and no
+rate limit configured, no ``Origin`` header, a request line within the limit and the payload in memory. The
+request context (:class:`~shadowmatch.server.middleware.RequestContextMiddleware`) asks it first and, when it
+answers, sends it with the request id, the metrics and the access-log line, skipping the layers that would add
+nothing to it (``HttpConventions``, CORS). Anything else takes the whole stack.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from types import SimpleNamespace
 from shadowmatch.core.errors import ShadowMatchError
 from shadowmatch.core.tiles.tiling import TileId
 from shadowmatch.core.wire import API_KEY_HEADER, IF_NONE_MATCH_HEADER, RETRY_AFTER_HEADER, TILE_PATH
-from shadowmatch.server.conventions import if_none_match_of
+from shadowmatch.server.conventions import MAX_REQUEST_LINE_BYTES, if_none_match_of, request_line_bytes
 from shadowmatch.server.datasets import Dataset
 from shadowmatch.server.errors import (
     AuthInvalidError,
@@ -31,7 +37,7 @@ from shadowmatch.server.errors import (
 )
 from shadowmatch.server.middleware import ASGIApp, Receive, Scope, Send
 from shadowmatch.server.state import RATE_CHECKED, RATE_STATE, ServerState
-from shadowmatch.server.tileanswer import COORD_PATTERN, MAX_ZOOM, TileAnswers
+from shadowmatch.server.tileanswer import COORD_PATTERN, MAX_ZOOM, TileAnswer, TileAnswers
 
 __all__ = ["TileFastPath"]
 
@@ -42,6 +48,7 @@ _MAX_MEMO = 1 << 16
 """Tile paths remembered (the memo is emptied when it reaches this size)."""
 _API_KEY = API_KEY_HEADER.lower().encode()
 _IF_NONE_MATCH = IF_NONE_MATCH_HEADER.lower().encode()
+_ORIGIN = b"origin"
 
 
 class TileFastPath:
@@ -96,6 +103,33 @@ class TileFastPath:
         except (AuthMissingError, AuthInvalidError, FieldError):
             return None
         return ds, tile, inm, label
+
+    def quick(self, scope: Scope) -> TileAnswer | None:
+        """The answer to a tile GET that no middleware would add to (see the module), or None: then the request
+        takes the whole stack. Synchronous, without side effects unless it answers (then it counts the tile)."""
+        st = self.st
+        if scope.get("method") != "GET" or st.keys.enabled or st.limiter.enabled:
+            return None
+        if request_line_bytes(scope) > MAX_REQUEST_LINE_BYTES:
+            return None  # HttpConventions answers 414
+        inms: list[str] = []
+        for k, v in scope.get("headers", ()):
+            if k == _ORIGIN:
+                return None  # CORS adds its headers
+            if k == _IF_NONE_MATCH:
+                inms.append(v.decode("latin-1"))
+        target = self._target(scope.get("path", ""))
+        if target is None:
+            return None
+        ds, tile = target
+        try:
+            inm = if_none_match_of(inms)  # without keys, an X-API-Key header changes nothing (as in plan)
+        except FieldError:
+            return None
+        payload = self.tiles.payload_nowait(ds, tile)
+        if not isinstance(payload, bytes):  # not in memory (a remote block to fetch), or no such tile
+            return None
+        return self.tiles.answer(ds, tile, payload, inm)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or scope.get("method") != "GET":

@@ -2,7 +2,9 @@
 
 - :class:`RequestContextMiddleware`: the request id (``X-Request-ID`` in and out), one access-log line
   per request, request count and latency metrics by route template, and a JSON 500 for anything that
-  escapes the app.
+  escapes the app. Given a ``quick`` answer (the tile fast path's :meth:`~shadowmatch.server.fastpath.TileFastPath.quick`),
+  it asks it first and sends what it answers with the same request id, metrics and log line, without the
+  layers inside.
 - :class:`BodyLimitMiddleware`: refuses request bodies over a byte limit with 413, counting the bytes
   actually received (a missing or lying ``Content-Length`` does not get around it).
 - :class:`PublicReadCors`: the default CORS when no origins are configured: GET and HEAD (tiles, TileJSON,
@@ -15,7 +17,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Awaitable, Callable, MutableMapping
-from typing import Any
+from typing import Any, Protocol
 
 import anyio
 
@@ -42,16 +44,45 @@ def _header(scope: Scope, name: bytes) -> bytes | None:
     return _header_in(scope.get("headers", ()), name)
 
 
+class QuickAnswer(Protocol):
+    """What a quick answer holds (:class:`~shadowmatch.server.tileanswer.TileAnswer` is one)."""
+
+    @property
+    def status(self) -> int: ...
+    @property
+    def headers(self) -> list[tuple[bytes, bytes]]: ...
+    @property
+    def body(self) -> bytes: ...
+
+
 class RequestContextMiddleware:
-    def __init__(self, app: ASGIApp, *, metrics: Metrics, access_log_enabled: bool = True) -> None:
+    def __init__(self, app: ASGIApp, *, metrics: Metrics, access_log_enabled: bool = True,
+                 quick: Callable[[Scope], QuickAnswer | None] | None = None, quick_route: str = "") -> None:
         self.app = app
         self.metrics = metrics
         self.access_log_enabled = access_log_enabled
+        self.quick = quick
+        self.quick_route = quick_route  # the route template of what ``quick`` answers, for metrics and the log
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        if self.quick is not None:
+            t0 = time.perf_counter()
+            try:
+                got = self.quick(scope)
+            except Exception:  # the whole stack then answers it, with its error handling
+                got = None
+            if got is not None:
+                rid = _request_id(_header(scope, _REQUEST_ID))
+                try:
+                    await send({"type": "http.response.start", "status": got.status,
+                                "headers": [*got.headers, (_REQUEST_ID, rid.encode("ascii"))]})
+                    await send({"type": "http.response.body", "body": got.body})
+                finally:
+                    self._done("GET", scope.get("path", ""), self.quick_route, got.status, time.perf_counter() - t0, rid)
+                return
         rid = _request_id(_header(scope, _REQUEST_ID))
         rid_b = rid.encode("ascii")
         token = request_id_var.set(rid)
