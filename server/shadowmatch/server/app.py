@@ -67,8 +67,9 @@ API_VERSION = "1.0.0"
 class ShadowMatchAPI(FastAPI):
     """FastAPI with shadowmatch's pure ASGI middleware chain (``front``) in front of Starlette's own stack.
 
-    ``front`` (request context → CORS → tile fast path → body limit) ends in :meth:`asgi_core`, the
-    plain FastAPI app (error middleware, exception handlers, routing).
+    ``front`` (request context → HTTP conventions → CORS → tile fast path → JSON gzip → body limit) ends in
+    :meth:`asgi_core`, the plain FastAPI app (error middleware, exception handlers, routing). The request context
+    first asks the fast path's quick answer (a plain tile GET), which skips the layers in between.
     """
 
     front: ASGIApp | None = None
