@@ -85,6 +85,10 @@ def test_every_shortcut_gives_bit_identical_winners(seed: int, n_az: int) -> Non
         "far field beyond 20 m, fine grid": dict(cull=True, near_m=20.0, cell_m=8.0, block_cells=2),
         "far field beyond 60 m, shuffled": dict(cull=True, near_m=60.0, visit=rng.permutation(len(pts))),
         "all far field": dict(cull=True, near_m=-1.0, cell_m=16.0, block_cells=2),
+        "far lists per point group, 2 × 2": dict(cull=True, near_m=20.0, cell_m=8.0, block_cells=2, far_groups=2),
+        "far lists per point group, 5 × 5, shuffled": dict(cull=True, near_m=20.0, far_groups=5,
+                                                          visit=rng.permutation(len(pts))),
+        "far lists for all points at once": dict(cull=True, near_m=20.0, far_groups=1),
     }
     counts, lengths, edges = runs_from_bin_edges(ref.bin_edge)
     for name, kw in variants.items():
@@ -330,7 +334,32 @@ def test_real_lod2_tile_every_shortcut_bit_identical(shared_data) -> None:  # ty
     px, py, pz = tp.east_m[o], tp.north_m[o], tp.z_m[o]
     es = tile_edges(edges_to_ecef(model_edges(m), m.origin_lat_deg, m.origin_lon_deg), scheme, t, px, py, pz)
     ref = skymask(px, py, pz, es, 360, cull=False, values=False)
-    for kw in (dict(cull=True), dict(cull=True, far_field=False), dict(cull=True, near_m=40.0)):
+    counts, lengths, edges = runs_from_bin_edges(ref.bin_edge)
+    for kw in (dict(cull=True), dict(cull=True, far_field=False), dict(cull=True, near_m=40.0),
+               dict(cull=True, far_groups=1), dict(cull=True, far_groups=3, near_m=40.0)):
         res = skymask(px, py, pz, es, 360, values=False, **kw)
         assert np.array_equal(res.bin_edge, ref.bin_edge), kw
+        assert np.array_equal(res.run_counts, counts) and np.array_equal(res.run_edges, edges), kw
+        assert np.array_equal(res.run_lengths, lengths), kw
     assert res.stats["far_cells_opened"] > 0
+
+
+def test_far_groups_partition_the_points_in_visiting_order() -> None:
+    """The far field's point groups: every point once, each group a square of the points' box, its points in
+    the visiting order; too few points (or one group per side) stay one group."""
+    from shadowmatch.worker.skymask import _far_groups
+
+    n = 30
+    yy, xx = np.mgrid[0:n, 0:n]
+    px, py = xx.ravel().astype(float), yy.ravel().astype(float)
+    visit = serpentine(np.ones(n * n, dtype=bool), n)
+    groups = _far_groups(px, py, visit, 3)
+    assert len(groups) == 9
+    assert np.array_equal(np.sort(np.concatenate(groups)), np.arange(n * n))
+    rank = np.empty(n * n, dtype=np.int64)
+    rank[visit] = np.arange(n * n)
+    for g in groups:
+        assert np.all(np.diff(rank[g]) > 0)  # visiting order kept
+        assert np.ptp(px[g]) <= 10 and np.ptp(py[g]) <= 10  # one 10 m square
+    assert len(_far_groups(px, py, visit, 1)) == 1
+    assert len(_far_groups(px[:100], py[:100], np.arange(100), 4)) == 1  # 100 points: too few for 16 groups

@@ -19,6 +19,7 @@ reference that checks the kernel is :mod:`shadowmatch.worker.raycast`.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,7 +30,7 @@ from shadowmatch.core.tiles.edges import OPEN_SKY, bin_centers_deg
 from shadowmatch.worker.edgesets import EdgeSet
 from shadowmatch.worker.kernel import far_lists, project_points, transform_and_cull
 
-__all__ = ["COARSE_GRID", "CULL_MIN_EDGES", "FINE_GRID", "FINE_GRID_MAX_EDGE_M", "STAT_NAMES", "SkymaskResult",
+__all__ = ["COARSE_GRID", "CULL_MIN_EDGES", "FAR_GROUPS", "FINE_GRID", "FINE_GRID_MAX_EDGE_M", "STAT_NAMES", "SkymaskResult",
            "candidate_edges", "grid_for", "serpentine", "skymask", "tile_candidates"]
 
 
@@ -167,6 +168,13 @@ are visited block by block for every point; the cells of the others go into the 
 (``far_field=True``, with the culls): looked at only in the bins where their bound over the whole tile is above
 the point's boundary (docs/worker.md, "The far field")."""
 
+FAR_GROUPS = 4
+"""The far field's lists are made per group of a tile's points: ``FAR_GROUPS``² squares (a smaller bounding
+circle per list: each far cell goes into fewer bins' lists, and its bound is tighter)."""
+
+FAR_GROUP_MIN_POINTS = 16
+"""Fewer points than this per group (on average): one group."""
+
 CULL_MIN_EDGES = 400
 """Below this many edges :func:`skymask` visits every edge by default (measured: the culls only pay
 off for larger models)."""
@@ -219,6 +227,7 @@ def skymask(
     visit: I64 | None = None,
     far_field: bool = True,
     near_m: float | None = None,
+    far_groups: int = FAR_GROUPS,
 ) -> SkymaskResult:
     """The building boundary of each point from an edge set, exact at bin centres.
 
@@ -234,7 +243,7 @@ def skymask(
     the warm start, ``tile_cull`` :func:`candidate_edges` (default: on, or as ``cull`` when that is
     given: ``cull=False`` alone visits every edge); ``visit`` the
     order in which points are processed (a permutation; results do not depend on it, speed does:
-    :func:`serpentine` for a tile). Returns a :class:`SkymaskResult` whose ``bin_edge`` and
+    :func:`serpentine` for a tile) Returns a :class:`SkymaskResult` whose ``bin_edge`` and
     ``run_edges`` index ``edges``.
     """
     if not 1 <= n_az <= 65535:
@@ -277,26 +286,70 @@ def skymask(
         raise InputError("visit must be a permutation of the points")
     order = keep[order]
     dummy = np.zeros((1, 1), dtype=np.float32)
-    far = _far_field(px, py, pz, grid, n_az, bool(cull) and far_field, NEAR_M if near_m is None else near_m)
-    start, count, r_edge, r_len = project_points(
-        px, py, pz, visit,
-        np.ascontiguousarray(edges.edges_m[order]),
-        np.ascontiguousarray(edges.n1[order]),
-        np.ascontiguousarray(edges.n2[order]),
-        np.ascontiguousarray(edges.always[order]),
-        order,
-        *grid, n_az, np.sin(th), np.cos(th), *_inverse_directions(th),
-        out_idx if bins else np.zeros((1, 1), dtype=np.int64), out_el if values else dummy,
-        out_dist if values else dummy, bool(cull), bool(warm), bool(bins), bool(values), stats, *far,
-    )
+    use_far = bool(cull) and far_field
+    near = NEAR_M if near_m is None else near_m
+    args_e = (np.ascontiguousarray(edges.edges_m[order]), np.ascontiguousarray(edges.n1[order]),
+              np.ascontiguousarray(edges.n2[order]), np.ascontiguousarray(edges.always[order]), order)
+    trig = (np.sin(th), np.cos(th), *_inverse_directions(th))
+    has_far = use_far and int(np.searchsorted(grid[11], near, side="right")) < len(grid[11])
+    groups = _far_groups(px, py, visit, int(far_groups) if has_far else 1)
+    edges_g: list[I64] = []
+    lens_g: list[I64] = []
+    n_runs = 0
+    start_all = np.zeros(n_p, dtype=np.int64)
+    counts = np.zeros(n_p, dtype=np.int64)
+    for gi in groups:  # the points of each group in visiting order; each group has far lists of its own
+        one = len(groups) == 1
+        gx, gy, gz = (px, py, pz) if one else (px[gi], py[gi], pz[gi])
+        g_visit = visit if one else np.arange(len(gi), dtype=np.int64)
+        g_idx = out_idx if (one or not bins) else np.full((len(gi), n_az), OPEN_SKY, dtype=np.int64)
+        g_el = out_el if (one or not values) else np.zeros((len(gi), n_az), dtype=np.float32)
+        g_dist = out_dist if (one or not values) else np.full((len(gi), n_az), np.inf, dtype=np.float32)
+        far = _far_field(gx, gy, gz, grid, n_az, use_far, near)
+        start, count, r_edge, r_len = project_points(
+            gx, gy, gz, g_visit, *args_e, *grid, n_az, *trig,
+            g_idx if bins else np.zeros((1, 1), dtype=np.int64), g_el if values else dummy,
+            g_dist if values else dummy, bool(cull), bool(warm), bool(bins), bool(values), stats, *far,
+        )
+        if one:
+            start_all, counts = start, count
+        else:
+            start_all[gi] = start + n_runs
+            counts[gi] = count
+            if bins:
+                out_idx[gi] = g_idx
+            if values:
+                out_el[gi] = g_el
+                out_dist[gi] = g_dist
+        edges_g.append(r_edge)
+        lens_g.append(r_len)
+        n_runs += len(r_edge)
+    r_edge = edges_g[0] if len(edges_g) == 1 else np.concatenate(edges_g)
+    r_len = lens_g[0] if len(lens_g) == 1 else np.concatenate(lens_g)
     # The runs in point order (the kernel wrote them in visiting order).
-    if np.array_equal(visit, np.arange(n_p)):
-        counts, r_edges, r_lens = count, r_edge, r_len
+    if len(groups) == 1 and np.array_equal(visit, np.arange(n_p)):
+        r_edges, r_lens = r_edge, r_len
     else:
-        counts = count
-        sel = np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+        sel = np.repeat(start_all - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
         r_edges, r_lens = r_edge[sel], r_len[sel]
     return SkymaskResult(out_idx, out_el, out_dist, _stats(stats), counts, r_lens, r_edges)
+
+
+def _far_groups(px: F64, py: F64, visit: I64, per_side: int) -> list[I64]:
+    """The points cut into ``per_side``² groups by position (a square grid over their bounding box), each
+    group's points in visiting order; groups of fewer than :data:`FAR_GROUP_MIN_POINTS` points, and every
+    point when ``per_side`` is 1, stay in one group."""
+    n_p = len(px)
+    if per_side <= 1 or n_p < FAR_GROUP_MIN_POINTS * per_side * per_side:
+        return [visit]
+    x0, y0 = float(px.min()), float(py.min())
+    side = max(float(px.max()) - x0, float(py.max()) - y0) * (1.0 + 1e-12) + 1e-9
+    gx = np.minimum((px - x0) * (per_side / side), per_side - 1).astype(np.int64)
+    gy = np.minimum((py - y0) * (per_side / side), per_side - 1).astype(np.int64)
+    gid = (gy * per_side + gx)[visit]
+    order = np.argsort(gid, kind="stable")
+    bounds = np.flatnonzero(np.r_[True, gid[order][1:] != gid[order][:-1], True])
+    return [visit[order[a:b]] for a, b in itertools.pairwise(bounds)]
 
 
 def _far_field(px: F64, py: F64, pz: F64, grid: list[F64 | I64], n_az: int, on: bool,
