@@ -13,7 +13,13 @@ from shadowmatch.worker.edgesets import EdgeSet, mesh_edges, model_edges, prism_
 from shadowmatch.worker.raycast import model_triangles, raycast_reference
 from shadowmatch.worker.skymask import COARSE_GRID, FINE_GRID, candidate_edges, grid_for, serpentine, skymask
 from tests.conftest import require
-from tests.worker.skymask_models import gable_meshes, outdoor_points, random_boxes, special_polygons
+from tests.worker.skymask_models import (
+    gable_meshes,
+    outdoor_points,
+    random_boxes,
+    roof_parts,
+    special_polygons,
+)
 
 
 def _assert_same_winners(res, be, el, edges_m):
@@ -342,6 +348,17 @@ def test_real_lod2_tile_every_shortcut_bit_identical(shared_data) -> None:  # ty
         assert np.array_equal(res.run_counts, counts) and np.array_equal(res.run_edges, edges), kw
         assert np.array_equal(res.run_lengths, lengths), kw
     assert res.stats["far_cells_opened"] > 0
+    # without the prism edges hidden from outdoors (model_edges(outdoor=True), as the build takes them): the
+    # same boundary, won by the same edges
+    out = tile_edges(edges_to_ecef(model_edges(m, outdoor=True), m.origin_lat_deg, m.origin_lon_deg), scheme, t,
+                     px, py, pz)
+    assert len(out) < 0.95 * len(es)
+    a = skymask(px, py, pz, es, 360)
+    b = skymask(px, py, pz, out, 360)
+    assert np.array_equal(a.el_deg, b.el_deg) and np.array_equal(a.dist_m, b.dist_m)
+    won = a.bin_edge >= 0
+    assert np.array_equal(won, b.bin_edge >= 0)
+    assert np.array_equal(es.edges_m[a.bin_edge[won]], out.edges_m[b.bin_edge[won]])
 
 
 def test_far_groups_partition_the_points_in_visiting_order() -> None:
@@ -363,3 +380,42 @@ def test_far_groups_partition_the_points_in_visiting_order() -> None:
         assert np.ptp(px[g]) <= 10 and np.ptp(py[g]) <= 10  # one 10 m square
     assert len(_far_groups(px, py, visit, 1)) == 1
     assert len(_far_groups(px[:100], py[:100], np.arange(100), 4)) == 1  # 100 points: too few for 16 groups
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_hidden_prism_edges_change_no_boundary_seen_from_outdoors(seed: int) -> None:
+    """Roof parts with shared walls, parts inside taller ones, overlaps: the edges that
+    ``hidden_prism_edges`` drops never win a bin at an outdoor point, so the boundary (elevations, distances
+    and the winning edges' coordinates) is bit-identical without them, and some are dropped."""
+    from shadowmatch.worker.edgesets import hidden_prism_edges, prisms_edges
+
+    parts = roof_parts(seed)
+    fps = [fp for fp, _ in parts]
+    roof = np.array([h for _, h in parts])
+    es, owner = prisms_edges(fps, roof)
+    hidden = hidden_prism_edges(fps, roof, es, owner)
+    assert 0.15 < hidden.mean() < 0.9
+    pts = outdoor_points(fps, seed + 7, 300, 140.0)
+    pz = np.full(len(pts), 1.5)
+    kept = es.subset(~hidden)
+    for n_az in (360, 100):
+        a = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, cull=False)
+        b = skymask(pts[:, 0], pts[:, 1], pz, kept, n_az, cull=False)
+        assert np.array_equal(a.el_deg, b.el_deg) and np.array_equal(a.dist_m, b.dist_m)
+        assert np.array_equal(a.bin_edge < 0, b.bin_edge < 0)
+        won = a.bin_edge >= 0
+        assert np.array_equal(es.edges_m[a.bin_edge[won]], kept.edges_m[b.bin_edge[won]])
+        assert not hidden[a.bin_edge[won]].any()
+
+
+def test_model_edges_outdoor_drops_only_hidden_prism_edges() -> None:
+    from shadowmatch.worker.edgesets import hidden_prism_edges, prisms_edges
+    from shadowmatch.worker.model import Building, CityModel
+
+    parts = roof_parts(3, blocks=2)
+    m = CityModel(22.3, 114.17, [Building(id=str(i), footprint=fp, base_h_m=0.0, roof_h_m=h)
+                                 for i, (fp, h) in enumerate(parts)])
+    es, owner = prisms_edges([fp for fp, _ in parts], np.array([h for _, h in parts]))
+    keep = ~hidden_prism_edges([fp for fp, _ in parts], np.array([h for _, h in parts]), es, owner)
+    assert np.array_equal(model_edges(m, outdoor=True).edges_m, es.edges_m[keep])
+    assert np.array_equal(model_edges(m).edges_m, es.edges_m)

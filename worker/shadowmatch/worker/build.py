@@ -513,7 +513,7 @@ def _plan(model: Any, params: BuildParams, staging_url: str, max_tiles: int | No
         raise InputError("no tiles to build: no building footprint within the margin of the bbox")
     if max_tiles is not None and len(tiles) > max_tiles:
         raise InputError(f"the build covers {len(tiles)} tiles, more than the limit of {max_tiles}")
-    edges_ecef = edges_to_ecef(model_edges(model), float(model.origin_lat_deg), float(model.origin_lon_deg))
+    edges_ecef = edges_to_ecef(model_edges(model, outdoor=True), float(model.origin_lat_deg), float(model.origin_lon_deg))
     build_key = hashlib.sha256(
         json.dumps(
             {"model": model_digest(model), "params": _params_dict(params), "zoom": scheme.zoom,

@@ -29,7 +29,10 @@ import numpy as np
 from shadowmatch.core.arrays import F64, I64, Bool
 from shadowmatch.core.errors import ModelError
 
-__all__ = ["EdgeSet", "mesh_edges", "model_edges", "prism_edges"]
+__all__ = ["HIDDEN_STRIP_M", "EdgeSet", "hidden_prism_edges", "mesh_edges", "model_edges", "prism_edges"]
+
+HIDDEN_STRIP_M = 0.01
+"""Width [m] of the strip outside a prism edge that :func:`hidden_prism_edges` requires another footprint to cover."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,12 +222,74 @@ def mesh_edges(vertices_m: F64, faces: I64) -> EdgeSet:
     return EdgeSet(edges, n1, n2, always).subset(horiz)
 
 
-def model_edges(model: object) -> EdgeSet:
+def hidden_prism_edges(footprints: object, roof_h_m: F64, edges: EdgeSet, owner: I64,
+                       strip_m: float = HIDDEN_STRIP_M) -> Bool:
+    """The prism wall top edges that no point outside every footprint can see win a bin (a mask over ``edges``):
+    those whose outer side is roofed over by another prism at least as tall, i.e. whose strip of width
+    ``strip_m`` [m] outside the edge lies within one other footprint with a roof at least as high.
+
+    **Why they never win** (for points outside every footprint, the build's outdoor points): a ray from such
+    a point P that meets the edge at X (distance d) arrives through the edge's own footprint or through the
+    other one (the strip), so it entered one of them at a point Y nearer than X (d' < d), on a wall top edge
+    of a prism at least as tall: tan(el) there is higher, (h' − z_P)/d' > (h − z_P)/d for an edge above P.
+    That edge passes the silhouette test (P is outside its footprint and below its top); if it is itself one
+    of these, the same holds again nearer, so some edge that is kept is strictly higher in that bin. The
+    boundaries of the edge set without them are the same (and the same edges win; a point exactly on a
+    footprint's boundary is the one exception). ``footprints``, ``roof_h_m`` (n,) the prisms, ``edges`` and
+    ``owner`` as :func:`prisms_edges` returns them (model frame)."""
+    import shapely
+
+    fps = np.asarray(footprints, dtype=object)
+    n = len(edges)
+    hidden = np.zeros(n, dtype=bool)
+    if n == 0 or len(fps) < 2:
+        return hidden
+    ok = ~shapely.is_missing(fps) & ~shapely.is_empty(fps)
+    bad = ok & ~shapely.is_valid(np.where(ok, fps, None))
+    if bad.any():
+        fps = fps.copy()
+        fps[bad] = shapely.make_valid(fps[bad])
+    e = edges.edges_m
+    a, b = e[:, 0:2], e[:, 3:5]
+    d = b - a
+    out = np.column_stack([d[:, 1], -d[:, 0]]) / np.hypot(d[:, 0], d[:, 1])[:, None] * strip_m  # right: outside
+    ring = np.stack([a, b, b + out, a + out, a], axis=1)
+    strips = shapely.polygons(ring)
+    tree = shapely.STRtree(np.where(ok, fps, None))
+    roof = np.asarray(roof_h_m, dtype=np.float64)
+    own = np.asarray(owner, dtype=np.int64)
+    si, fi = tree.query(strips, predicate="intersects")
+    tall = (fi != own[si]) & (roof[fi] >= e[si, 2])
+    order = np.lexsort((fi[tall], si[tall]))
+    si, fi = si[tall][order], fi[tall][order]
+    within = shapely.within(strips[si], fps[fi])
+    hidden[si[within]] = True  # one footprint covers the strip
+    # the others: covered by the union of the taller footprints that meet it (one union per edge: those
+    # with at least two such footprints and not yet hidden)
+    rest = ~hidden[si]
+    si, fi = si[rest], fi[rest]
+    if len(si):
+        first = np.flatnonzero(np.r_[True, si[1:] != si[:-1]])
+        n_c = np.diff(np.r_[first, len(si)])
+        for a, k in zip(first[n_c >= 2], n_c[n_c >= 2], strict=True):
+            s_ = strips[si[a]]
+            if shapely.difference(s_, shapely.union_all(fps[fi[a:a + k]])).is_empty:
+                hidden[si[a]] = True
+    return hidden
+
+
+def model_edges(model: object, outdoor: bool = False) -> EdgeSet:
     """Every candidate edge of a :class:`~shadowmatch.worker.model.CityModel` in its local frame, building
-    after building (the prisms' all at once: :func:`prisms_edges`)."""
+    after building (the prisms' all at once: :func:`prisms_edges`). ``outdoor``: without the prism edges that
+    no point outside every footprint can see win (:func:`hidden_prism_edges`; the build's points are outdoor)."""
     blds = model.buildings  # type: ignore[attr-defined]
     prisms = [i for i, b in enumerate(blds) if b.mesh_vertices_m is None and b.roof_h_m is not None]
-    pe, p_owner = prisms_edges([blds[i].footprint for i in prisms], np.array([float(blds[i].roof_h_m) for i in prisms]))
+    p_fps = [blds[i].footprint for i in prisms]
+    p_roof = np.array([float(blds[i].roof_h_m) for i in prisms])
+    pe, p_owner = prisms_edges(p_fps, p_roof)
+    if outdoor and len(pe):
+        keep = ~hidden_prism_edges(p_fps, p_roof, pe, p_owner)
+        pe, p_owner = pe.subset(keep), p_owner[keep]
     parts: list[EdgeSet] = [pe]
     owner: list[I64] = [np.asarray(prisms, dtype=np.int64)[p_owner]]
     for i, b in enumerate(blds):
