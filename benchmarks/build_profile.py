@@ -110,7 +110,7 @@ def profile_model(model: Any, n_tiles: int, level: int = 19, far: bool = False,
 
     fps = Footprints(model)
     scheme, tiles = plan_tiles(model, 1.0, footprints=fps)
-    ecef = edges_to_ecef(model_edges(model, outdoor=True), model.origin_lat_deg, model.origin_lon_deg)
+    ecef = edges_to_ecef(model_edges(model), model.origin_lat_deg, model.origin_lon_deg)
     clock = time.process_time
     tot: dict[str, float] = {}
     n_out = 0

@@ -97,7 +97,7 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
         f"wall {wall:7.2f} s  {row['outdoor_per_s']:>9,.0f} outdoor pt/s  {row['bytes_per_boundary']:5.1f} B/boundary  "
         f"archive {row['archive_mb']:6.2f} MB  peak mem {row['peak_mb']:6.0f} MB\n"
         f"{'':<28} CPU {cpu:7.2f} s (self + workers): {rep.n_outdoor / cpu:,.0f} outdoor pt per CPU-second; "
-        f"on {workers} uncontended cores ≈ {cpu / workers:.2f} s",
+        f"on {workers} uncontended cores ≈ {cpu / workers:.2f} s; tiles sha256 {row['tiles_sha256'][:16]}",
         flush=True,
     )
     return row

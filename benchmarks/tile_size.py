@@ -116,7 +116,7 @@ def sampled_tiles(model, k: int) -> list[TileBoundaries]:
 
     fps = Footprints(model)
     scheme, tiles = plan_tiles(model, 1.0, footprints=fps)
-    ecef = edges_to_ecef(model_edges(model, outdoor=True), model.origin_lat_deg, model.origin_lon_deg)
+    ecef = edges_to_ecef(model_edges(model), model.origin_lat_deg, model.origin_lon_deg)
     pick = [tiles[i] for i in np.unique(np.linspace(0, len(tiles) - 1, k).round().astype(int))]
     out = []
     for t in pick:

@@ -348,9 +348,14 @@ def test_real_lod2_tile_every_shortcut_bit_identical(shared_data) -> None:  # ty
         assert np.array_equal(res.run_counts, counts) and np.array_equal(res.run_edges, edges), kw
         assert np.array_equal(res.run_lengths, lengths), kw
     assert res.stats["far_cells_opened"] > 0
-    # without the prism edges hidden from outdoors (model_edges(outdoor=True), as the build takes them): the
-    # same boundary, won by the same edges
-    out = tile_edges(edges_to_ecef(model_edges(m, outdoor=True), m.origin_lat_deg, m.origin_lon_deg), scheme, t,
+    # without the prism edges hidden from these points (as the build leaves them out): the same boundary, won
+    # by the same edges
+    from shadowmatch.worker.edgesets import model_hidden_edges
+    from shadowmatch.worker.grid import tile_points_in_model
+
+    _, _, me, mn = tile_points_in_model(scheme, t, m.origin_lat_deg, m.origin_lon_deg)
+    drop = model_hidden_edges(m).drop(me[o], mn[o])
+    out = tile_edges(edges_to_ecef(model_edges(m), m.origin_lat_deg, m.origin_lon_deg).subset(~drop), scheme, t,
                      px, py, pz)
     assert len(out) < 0.95 * len(es)
     a = skymask(px, py, pz, es, 360)
@@ -408,14 +413,57 @@ def test_hidden_prism_edges_change_no_boundary_seen_from_outdoors(seed: int) -> 
         assert not hidden[a.bin_edge[won]].any()
 
 
-def test_model_edges_outdoor_drops_only_hidden_prism_edges() -> None:
-    from shadowmatch.worker.edgesets import hidden_prism_edges, prisms_edges
+def test_model_hidden_edges_keeps_the_edges_of_prisms_near_a_point() -> None:
+    """``model_hidden_edges`` marks the same edges as ``hidden_prism_edges`` (in ``model_edges``' order, meshes
+    between the prisms); ``drop`` leaves out all of them for points far from every footprint, and none that
+    depends on a prism within the lean margin of a point."""
+    from shadowmatch.worker.edgesets import hidden_prism_edges, model_hidden_edges, prisms_edges
     from shadowmatch.worker.model import Building, CityModel
 
     parts = roof_parts(3, blocks=2)
-    m = CityModel(22.3, 114.17, [Building(id=str(i), footprint=fp, base_h_m=0.0, roof_h_m=h)
-                                 for i, (fp, h) in enumerate(parts)])
-    es, owner = prisms_edges([fp for fp, _ in parts], np.array([h for _, h in parts]))
-    keep = ~hidden_prism_edges([fp for fp, _ in parts], np.array([h for _, h in parts]), es, owner)
-    assert np.array_equal(model_edges(m, outdoor=True).edges_m, es.edges_m[keep])
-    assert np.array_equal(model_edges(m).edges_m, es.edges_m)
+    verts, faces, _ = gable_meshes(2, n=3, extent_m=30.0)
+    blds = [Building(id=str(i), footprint=fp, base_h_m=0.0, roof_h_m=h) for i, (fp, h) in enumerate(parts)]
+    blds.insert(3, Building(id="mesh", footprint=None, base_h_m=0.0, mesh_vertices_m=verts,
+                            mesh_faces=faces))
+    m = CityModel(22.3, 114.17, blds)
+    fps = [fp for fp, _ in parts]
+    roof = np.array([h for _, h in parts])
+    es, owner = prisms_edges(fps, roof)
+    ref = hidden_prism_edges(fps, roof, es, owner)
+    hid = model_hidden_edges(m)
+    all_e = model_edges(m)
+    assert len(hid.hidden) == len(all_e) and hid.hidden.sum() == ref.sum() > 0
+    assert np.array_equal(np.sort(all_e.edges_m[hid.hidden], axis=0), np.sort(es.edges_m[ref], axis=0))
+    assert 1e-3 < hid.margin_m < 0.01
+    assert np.array_equal(hid.drop(np.array([1e4]), np.array([1e4])), hid.hidden)
+    # a point on the wall of one prism: every hidden edge that depends on it is kept
+    j = int(owner[np.flatnonzero(ref)[0]])
+    x, y = np.asarray(fps[j].exterior.coords)[0]
+    kept = hid.hidden & ~hid.drop(np.array([x]), np.array([y]))
+    assert kept.any() and np.array_equal(kept, hid.hidden & np.isin(np.arange(len(all_e)), hid.pair_edge[
+        np.isin(hid.pair_prism, [k for k, fp in enumerate(fps) if fp.distance(shapely.Point(x, y)) <= hid.margin_m])]))
+
+
+@pytest.mark.shared_data
+@pytest.mark.slow
+def test_build_tiles_are_byte_identical_without_the_hidden_edges(shared_data) -> None:  # type: ignore[no-untyped-def]
+    """Every TST tile, and two Shinjuku tiles, as the build encodes them: the same bytes with the edges hidden
+    from the tile's outdoor points left out as without (the points next to a leaning wall included: on TST one
+    point 2 mm from a 118 m tower sees a hidden edge when they are all left out)."""
+    pytest.importorskip("mapbox_vector_tile")
+    from shadowmatch.worker.build import BuildParams, _plan, compute_tile
+    from shadowmatch.worker.grid import Footprints
+    from shadowmatch.worker.loaders import load_model
+
+    for path, k in ((shared_data / "hk_tst" / "model" / "demo_HK_TST_fix.kml", None),
+                    (shared_data / "tokyo_plateau" / "shinjuku_lod2_mvt", 2)):
+        m = load_model(require(path))
+        job, tiles = _plan(m, BuildParams(), "memory://unused", None)
+        assert job.hidden is not None and job.hidden.hidden.any()
+        fps = Footprints(m)
+        hidden = job.hidden
+        for t in tiles if k is None else tiles[len(tiles) // 3::len(tiles) // 3][:k]:
+            job.hidden = hidden
+            a = compute_tile(job, t, fps)
+            job.hidden = None
+            assert compute_tile(job, t, fps) == a, t

@@ -22,6 +22,7 @@ facing the point pass, as it should be.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,7 @@ import numpy as np
 from shadowmatch.core.arrays import F64, I64, Bool
 from shadowmatch.core.errors import ModelError
 
-__all__ = ["HIDDEN_STRIP_M", "EdgeSet", "hidden_prism_edges", "mesh_edges", "model_edges", "prism_edges"]
+__all__ = ["HIDDEN_STRIP_M", "EdgeSet", "HiddenEdges", "hidden_prism_edges", "mesh_edges", "model_edges", "model_hidden_edges", "prism_edges"]
 
 HIDDEN_STRIP_M = 0.01
 """Width [m] of the strip outside a prism edge that :func:`hidden_prism_edges` requires another footprint to cover."""
@@ -234,16 +235,27 @@ def hidden_prism_edges(footprints: object, roof_h_m: F64, edges: EdgeSet, owner:
     of a prism at least as tall: tan(el) there is higher, (h' − z_P)/d' > (h − z_P)/d for an edge above P.
     That edge passes the silhouette test (P is outside its footprint and below its top); if it is itself one
     of these, the same holds again nearer, so some edge that is kept is strictly higher in that bin. The
-    boundaries of the edge set without them are the same (and the same edges win; a point exactly on a
-    footprint's boundary is the one exception). ``footprints``, ``roof_h_m`` (n,) the prisms, ``edges`` and
-    ``owner`` as :func:`prisms_edges` returns them (model frame)."""
+    boundaries of the edge set without them are the same, and the same edges win.
+
+    This holds for walls that are vertical in the frame of the points. In the kernel's tile frame a prism's
+    walls lean by the angle between the model origin's vertical and the tile's (their distance over the
+    Earth's radius: 3.7 mm at 118 m, 200 m from the origin), so a point within millimetres of a wall can lie
+    under it; :class:`HiddenEdges` keeps the edges of footprints that near a point. ``footprints``,
+    ``roof_h_m`` (n,) the prisms, ``edges`` and ``owner`` as :func:`prisms_edges` returns them (model frame)."""
+    return _hidden_pairs(footprints, roof_h_m, edges, owner, strip_m)[0]
+
+
+def _hidden_pairs(footprints: object, roof_h_m: F64, edges: EdgeSet, owner: I64,
+                  strip_m: float = HIDDEN_STRIP_M) -> tuple[Bool, I64, I64]:
+    """:func:`hidden_prism_edges` and, for the hidden edges, the prisms they depend on: (hidden, pair_edge,
+    pair_prism) with every hidden edge paired with its own prism and every taller prism that meets its strip."""
     import shapely
 
     fps = np.asarray(footprints, dtype=object)
     n = len(edges)
     hidden = np.zeros(n, dtype=bool)
     if n == 0 or len(fps) < 2:
-        return hidden
+        return hidden, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     ok = ~shapely.is_missing(fps) & ~shapely.is_empty(fps)
     bad = ok & ~shapely.is_valid(np.where(ok, fps, None))
     if bad.any():
@@ -264,6 +276,7 @@ def hidden_prism_edges(footprints: object, roof_h_m: F64, edges: EdgeSet, owner:
     si, fi = si[tall][order], fi[tall][order]
     within = shapely.within(strips[si], fps[fi])
     hidden[si[within]] = True  # one footprint covers the strip
+    all_si, all_fi = si, fi
     # the others: covered by the union of the taller footprints that meet it (one union per edge: those
     # with at least two such footprints and not yet hidden)
     rest = ~hidden[si]
@@ -275,21 +288,115 @@ def hidden_prism_edges(footprints: object, roof_h_m: F64, edges: EdgeSet, owner:
             s_ = strips[si[a]]
             if shapely.difference(s_, shapely.union_all(fps[fi[a:a + k]])).is_empty:
                 hidden[si[a]] = True
-    return hidden
+    h_idx = np.flatnonzero(hidden)
+    dep = hidden[all_si]
+    return (hidden, np.r_[h_idx, all_si[dep]].astype(np.int64),
+            np.r_[own[h_idx], all_fi[dep]].astype(np.int64))
 
 
-def model_edges(model: object, outdoor: bool = False) -> EdgeSet:
-    """Every candidate edge of a :class:`~shadowmatch.worker.model.CityModel` in its local frame, building
-    after building (the prisms' all at once: :func:`prisms_edges`). ``outdoor``: without the prism edges that
-    no point outside every footprint can see win (:func:`hidden_prism_edges`; the build's points are outdoor)."""
+EARTH_RADIUS_M = 6.3e6
+"""A lower bound of the Earth's radii of curvature [m] (for the lean of walls between frames)."""
+
+
+@dataclass(eq=False)
+class HiddenEdges:
+    """The prism edges of a model that no outdoor point sees win (:func:`hidden_prism_edges`), for the build.
+
+    ``hidden`` (E,) over :func:`model_edges`' edges; ``pair_edge``, ``pair_prism`` which prism each hidden edge
+    depends on (its own and those that cover it); ``footprints`` the prisms' footprints (model frame);
+    ``margin_m`` the lean of a wall between the model frame and any tile frame, bounded over the model:
+    2 · (height range + 10 m) · (largest distance from the origin + 100 m) / :data:`EARTH_RADIUS_M` + 1 mm.
+    :meth:`drop` gives, for a tile's points, the edges that may be left out: the hidden ones whose prisms are
+    all farther than ``margin_m`` from every point, so no point lies under one of their leaning walls."""
+
+    hidden: Bool
+    pair_edge: I64
+    pair_prism: I64
+    footprints: object
+    margin_m: float
+    _tree: object = None
+
+    def drop(self, east_m: F64, north_m: F64) -> Bool:
+        """(E,) the edges to leave out for points at model-frame ``east_m``, ``north_m`` [m]."""
+        import shapely
+
+        if not self.hidden.any() or len(east_m) == 0:
+            return self.hidden
+        if self._tree is None:
+            self._tree = shapely.STRtree(self.footprints)
+        near = self._tree.query(shapely.points(east_m, north_m), predicate="dwithin",  # type: ignore[attr-defined]
+                                distance=self.margin_m)[1]
+        if len(near) == 0:
+            return self.hidden
+        touched = np.zeros(len(self.footprints), dtype=bool)  # type: ignore[arg-type]
+        touched[near] = True
+        out = self.hidden.copy()
+        out[self.pair_edge[touched[self.pair_prism]]] = False
+        return out
+
+    def __getstate__(self) -> dict[str, object]:  # the tree is rebuilt where it is used (worker processes)
+        return {**self.__dict__, "_tree": None}
+
+
+def model_hidden_edges(model: object) -> HiddenEdges:
+    """The :class:`HiddenEdges` of a model's prisms, over the edges of :func:`model_edges` (in its order)."""
+    import shapely
+
     blds = model.buildings  # type: ignore[attr-defined]
     prisms = [i for i, b in enumerate(blds) if b.mesh_vertices_m is None and b.roof_h_m is not None]
-    p_fps = [blds[i].footprint for i in prisms]
-    p_roof = np.array([float(blds[i].roof_h_m) for i in prisms])
-    pe, p_owner = prisms_edges(p_fps, p_roof)
-    if outdoor and len(pe):
-        keep = ~hidden_prism_edges(p_fps, p_roof, pe, p_owner)
-        pe, p_owner = pe.subset(keep), p_owner[keep]
+    fps = np.empty(len(prisms), dtype=object)
+    fps[:] = [blds[i].footprint for i in prisms]
+    roof = np.array([float(blds[i].roof_h_m) for i in prisms])
+    pe, p_owner = prisms_edges(fps, roof)
+    hidden_p, pair_e, pair_p = _hidden_pairs(fps, roof, pe, p_owner)
+    pos = _prism_positions(model)
+    n = len(pos)
+    hidden = np.zeros(n, dtype=bool)
+    inv = np.full(len(pe), -1, dtype=np.int64)
+    is_p = pos >= 0
+    hidden[is_p] = hidden_p[pos[is_p]]
+    inv[pos[is_p]] = np.flatnonzero(is_p)
+    ok = ~shapely.is_missing(fps)
+    if len(prisms):
+        base = np.array([float(blds[i].base_h_m) for i in prisms])
+        b = shapely.bounds(fps[ok])
+        reach = float(np.nanmax(np.abs(b))) * math.sqrt(2.0) + 100.0 if len(b) else 100.0
+        span = float(np.nanmax(roof) - min(float(np.nanmin(roof)), float(np.nanmin(base)), 0.0)) + 10.0
+    else:
+        reach, span = 100.0, 10.0
+    margin = 2.0 * span * reach / EARTH_RADIUS_M + 1e-3
+    valid = fps.copy()
+    bad = ok & ~shapely.is_valid(np.where(ok, fps, None))
+    if bad.any():
+        valid[bad] = shapely.make_valid(fps[bad])
+    return HiddenEdges(hidden, inv[pair_e], pair_p, np.where(ok, valid, None), margin)
+
+
+def _prism_positions(model: object) -> I64:
+    """For each edge of :func:`model_edges` (in its order), its index among the prisms' edges
+    (:func:`prisms_edges` of the model's prisms, in model order), −1 for a mesh edge."""
+    blds = model.buildings  # type: ignore[attr-defined]
+    prisms = [i for i, b in enumerate(blds) if b.mesh_vertices_m is None and b.roof_h_m is not None]
+    _, p_owner = prisms_edges([blds[i].footprint for i in prisms], np.array([float(blds[i].roof_h_m) for i in prisms]))
+    owner = [np.asarray(prisms, dtype=np.int64)[p_owner]]
+    pos = [np.arange(len(p_owner), dtype=np.int64)]
+    for i, b in enumerate(blds):
+        if b.mesh_vertices_m is not None and b.mesh_faces is not None:
+            n = len(mesh_edges(b.mesh_vertices_m, b.mesh_faces))
+            owner.append(np.full(n, i, dtype=np.int64))
+            pos.append(np.full(n, -1, dtype=np.int64))
+    allpos = np.concatenate(pos)
+    if len(pos) == 1 or not len(allpos):
+        return allpos
+    return allpos[np.argsort(np.concatenate(owner), kind="stable")]
+
+
+def model_edges(model: object) -> EdgeSet:
+    """Every candidate edge of a :class:`~shadowmatch.worker.model.CityModel` in its local frame, building
+    after building (the prisms' all at once: :func:`prisms_edges`)."""
+    blds = model.buildings  # type: ignore[attr-defined]
+    prisms = [i for i, b in enumerate(blds) if b.mesh_vertices_m is None and b.roof_h_m is not None]
+    pe, p_owner = prisms_edges([blds[i].footprint for i in prisms], np.array([float(blds[i].roof_h_m) for i in prisms]))
     parts: list[EdgeSet] = [pe]
     owner: list[I64] = [np.asarray(prisms, dtype=np.int64)[p_owner]]
     for i, b in enumerate(blds):
