@@ -165,8 +165,8 @@ def tile_candidates(px_m: F64, py_m: F64, pz_m: F64, edges: EdgeSet, affine: F64
 NEAR_M = 150.0
 """Blocks of the culling grid whose centre is within this distance [m] of the frame origin (the tile centre)
 are visited block by block for every point; the cells of the others go into the far field's per-bin lists
-(``far_field=True``, with the culls): looked at only in the bins where their bound over the whole tile is above
-the point's boundary (docs/worker.md, "The far field")."""
+(``far_field=True``, with the culls), one set of lists per group of points (:data:`FAR_GROUPS`): looked at only
+in the bins where their bound over the group is above the point's boundary (docs/worker.md, "The far field")."""
 
 FAR_GROUPS = 4
 """The far field's lists are made per group of a tile's points: ``FAR_GROUPS``² squares (a smaller bounding
