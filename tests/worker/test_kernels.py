@@ -442,28 +442,3 @@ def test_model_hidden_edges_keeps_the_edges_of_prisms_near_a_point() -> None:
     kept = hid.hidden & ~hid.drop(np.array([x]), np.array([y]))
     assert kept.any() and np.array_equal(kept, hid.hidden & np.isin(np.arange(len(all_e)), hid.pair_edge[
         np.isin(hid.pair_prism, [k for k, fp in enumerate(fps) if fp.distance(shapely.Point(x, y)) <= hid.margin_m])]))
-
-
-@pytest.mark.shared_data
-@pytest.mark.slow
-def test_build_tiles_are_byte_identical_without_the_hidden_edges(shared_data) -> None:  # type: ignore[no-untyped-def]
-    """Every TST tile, and two Shinjuku tiles, as the build encodes them: the same bytes with the edges hidden
-    from the tile's outdoor points left out as without (the points next to a leaning wall included: on TST one
-    point 2 mm from a 118 m tower sees a hidden edge when they are all left out)."""
-    pytest.importorskip("mapbox_vector_tile")
-    from shadowmatch.worker.build import BuildParams, _plan, compute_tile
-    from shadowmatch.worker.grid import Footprints
-    from shadowmatch.worker.loaders import load_model
-
-    for path, k in ((shared_data / "hk_tst" / "model" / "demo_HK_TST_fix.kml", None),
-                    (shared_data / "tokyo_plateau" / "shinjuku_lod2_mvt", 2)):
-        m = load_model(require(path))
-        job, tiles = _plan(m, BuildParams(), "memory://unused", None)
-        assert job.hidden is not None and job.hidden.hidden.any()
-        fps = Footprints(m)
-        hidden = job.hidden
-        for t in tiles if k is None else tiles[len(tiles) // 3::len(tiles) // 3][:k]:
-            job.hidden = hidden
-            a = compute_tile(job, t, fps)
-            job.hidden = None
-            assert compute_tile(job, t, fps) == a, t

@@ -245,7 +245,6 @@ class _Job:
     params: BuildParams
     staging_url: str
     build_key: str
-    hidden: Any = None  # edgesets.HiddenEdges: prism edges no outdoor point sees win, left out per tile
 
 
 @dataclass
@@ -280,7 +279,7 @@ def _init_worker(job: _Job, parent_pid: int) -> None:
 
 def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes, int, int]:
     """(payload or b"" when the tile has no outdoor point, grid points, outdoor points)."""
-    from shadowmatch.worker.grid import tile_edges, tile_points, tile_points_in_model
+    from shadowmatch.worker.grid import tile_edges, tile_points
     from shadowmatch.worker.skymask import skymask
 
     p = job.params
@@ -291,12 +290,7 @@ def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes
     if n_out == 0:
         return b"", n_pts, 0
     px, py, pz = tp.east_m[out], tp.north_m[out], tp.z_m[out]
-    edges_ecef = job.edges_ecef
-    if job.hidden is not None and job.hidden.hidden.any():  # without the edges hidden from every outdoor point of the tile (exact)
-        _, _, me, mn = tile_points_in_model(job.scheme, tile, float(job.model.origin_lat_deg),
-                                            float(job.model.origin_lon_deg))
-        edges_ecef = edges_ecef.subset(~job.hidden.drop(me[out], mn[out]))
-    edges = tile_edges(edges_ecef, job.scheme, tile, px, py, pz)  # the tile cull done with the transform
+    edges = tile_edges(job.edges_ecef, job.scheme, tile, px, py, pz)  # the tile cull done with the transform
     res = skymask(px, py, pz, edges, p.n_az, cell_m=p.cell_m, values=False, bins=False, tile_cull=False)
     # The kernel's runs (as TileBoundaries.from_bin_edges would make them from its winning edges per bin).
     tb = TileBoundaries(
@@ -510,7 +504,7 @@ def _plan(model: Any, params: BuildParams, staging_url: str, max_tiles: int | No
     """The job and its tasks: the tiles to build, the model's edges in ECEF, and the build key (a hash of
     everything the tiles depend on: the model, the parameters, the tile scheme, the format and kernel
     versions)."""
-    from shadowmatch.worker.edgesets import model_edges, model_hidden_edges
+    from shadowmatch.worker.edgesets import model_edges
     from shadowmatch.worker.grid import Footprints, edges_to_ecef, plan_tiles
 
     fps = Footprints(model)
@@ -520,7 +514,6 @@ def _plan(model: Any, params: BuildParams, staging_url: str, max_tiles: int | No
     if max_tiles is not None and len(tiles) > max_tiles:
         raise InputError(f"the build covers {len(tiles)} tiles, more than the limit of {max_tiles}")
     edges_ecef = edges_to_ecef(model_edges(model), float(model.origin_lat_deg), float(model.origin_lon_deg))
-    hidden = model_hidden_edges(model)
     build_key = hashlib.sha256(
         json.dumps(
             {"model": model_digest(model), "params": _params_dict(params), "zoom": scheme.zoom,
@@ -528,7 +521,7 @@ def _plan(model: Any, params: BuildParams, staging_url: str, max_tiles: int | No
             sort_keys=True,
         ).encode()
     ).hexdigest()
-    return _Job(model, edges_ecef, scheme, params, staging_url, build_key, hidden), tiles
+    return _Job(model, edges_ecef, scheme, params, staging_url, build_key), tiles
 
 
 def _run(

@@ -240,7 +240,11 @@ def hidden_prism_edges(footprints: object, roof_h_m: F64, edges: EdgeSet, owner:
     This holds for walls that are vertical in the frame of the points. In the kernel's tile frame a prism's
     walls lean by the angle between the model origin's vertical and the tile's (their distance over the
     Earth's radius: 3.7 mm at 118 m, 200 m from the origin), so a point within millimetres of a wall can lie
-    under it; :class:`HiddenEdges` keeps the edges of footprints that near a point. ``footprints``,
+    under it; :class:`HiddenEdges` keeps the edges of footprints that near a point. And it needs rays that
+    cannot slip between two edges: the kernel's ray–segment test (exact at bin centres, in floating point) can
+    miss both edges at a covering prism's vertex, so a ray through that vertex reaches a hidden edge (measured:
+    one bin of one point on one of 40 Shinjuku tiles). That is why the build does not use this (docs/worker.md,
+    "Prism edges hidden from outdoors"). ``footprints``,
     ``roof_h_m`` (n,) the prisms, ``edges`` and ``owner`` as :func:`prisms_edges` returns them (model frame)."""
     return _hidden_pairs(footprints, roof_h_m, edges, owner, strip_m)[0]
 
@@ -300,7 +304,8 @@ EARTH_RADIUS_M = 6.3e6
 
 @dataclass(eq=False)
 class HiddenEdges:
-    """The prism edges of a model that no outdoor point sees win (:func:`hidden_prism_edges`), for the build.
+    """The prism edges of a model that no outdoor point sees win (:func:`hidden_prism_edges`; not used by the
+    build, see there).
 
     ``hidden`` (E,) over :func:`model_edges`' edges; ``pair_edge``, ``pair_prism`` which prism each hidden edge
     depends on (its own and those that cover it); ``footprints`` the prisms' footprints (model frame);
