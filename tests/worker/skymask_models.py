@@ -76,27 +76,3 @@ def outdoor_points(footprints: list[object], seed: int, n: int, extent_m: float)
     pts = rng.uniform(-extent_m, extent_m, (n, 2))
     u = shapely.union_all(footprints).buffer(0.5)
     return pts[~shapely.contains_xy(u, pts[:, 0], pts[:, 1])]
-
-
-def roof_parts(seed: int, blocks: int = 5, block_m: float = 40.0, street_m: float = 12.0) -> list[tuple[object, float]]:
-    """LoD2-like roof parts: each block of a grid cut into adjacent rectangles (shared walls) of random heights,
-    some parts repeated lower (the same or a smaller footprint), some overlapping a neighbour:
-    [(footprint, roof_h_m)]."""
-    rng = np.random.default_rng(seed)
-    out: list[tuple[object, float]] = []
-    pitch = block_m + street_m
-    for i in range(blocks):
-        for j in range(blocks):
-            x0, y0 = i * pitch - blocks * pitch / 2, j * pitch - blocks * pitch / 2
-            xs = np.sort(np.r_[x0, x0 + rng.uniform(5, block_m - 5, 2), x0 + block_m])
-            ys = np.sort(np.r_[y0, y0 + rng.uniform(5, block_m - 5, 1), y0 + block_m])
-            for a in range(len(xs) - 1):
-                for b in range(len(ys) - 1):
-                    box = shapely.box(xs[a], ys[b], xs[a + 1], ys[b + 1])
-                    h = float(rng.choice([10.0, 20.0, 20.0, 35.0, rng.uniform(5, 60)]))
-                    out.append((box, h))
-                    if rng.uniform() < 0.15:  # a lower part inside a taller one, or the same part twice
-                        out.append((box.buffer(-1.0) if rng.uniform() < 0.5 else box, h - rng.uniform(0, 5)))
-                    if rng.uniform() < 0.1:  # overlapping the next part
-                        out.append((shapely.box(xs[a] + 2, ys[b] + 2, xs[a + 1] + 3, ys[b + 1] - 1), h + 3))
-    return out

@@ -17,7 +17,6 @@ from tests.worker.skymask_models import (
     gable_meshes,
     outdoor_points,
     random_boxes,
-    roof_parts,
     special_polygons,
 )
 
@@ -348,22 +347,6 @@ def test_real_lod2_tile_every_shortcut_bit_identical(shared_data) -> None:  # ty
         assert np.array_equal(res.run_counts, counts) and np.array_equal(res.run_edges, edges), kw
         assert np.array_equal(res.run_lengths, lengths), kw
     assert res.stats["far_cells_opened"] > 0
-    # without the prism edges hidden from these points (as the build leaves them out): the same boundary, won
-    # by the same edges
-    from shadowmatch.worker.edgesets import model_hidden_edges
-    from shadowmatch.worker.grid import tile_points_in_model
-
-    _, _, me, mn = tile_points_in_model(scheme, t, m.origin_lat_deg, m.origin_lon_deg)
-    drop = model_hidden_edges(m).drop(me[o], mn[o])
-    out = tile_edges(edges_to_ecef(model_edges(m), m.origin_lat_deg, m.origin_lon_deg).subset(~drop), scheme, t,
-                     px, py, pz)
-    assert len(out) < 0.95 * len(es)
-    a = skymask(px, py, pz, es, 360)
-    b = skymask(px, py, pz, out, 360)
-    assert np.array_equal(a.el_deg, b.el_deg) and np.array_equal(a.dist_m, b.dist_m)
-    won = a.bin_edge >= 0
-    assert np.array_equal(won, b.bin_edge >= 0)
-    assert np.array_equal(es.edges_m[a.bin_edge[won]], out.edges_m[b.bin_edge[won]])
 
 
 def test_far_groups_partition_the_points_in_visiting_order() -> None:
@@ -385,60 +368,3 @@ def test_far_groups_partition_the_points_in_visiting_order() -> None:
         assert np.ptp(px[g]) <= 10 and np.ptp(py[g]) <= 10  # one 10 m square
     assert len(_far_groups(px, py, visit, 1)) == 1
     assert len(_far_groups(px[:100], py[:100], np.arange(100), 4)) == 1  # 100 points: too few for 16 groups
-
-
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_hidden_prism_edges_change_no_boundary_seen_from_outdoors(seed: int) -> None:
-    """Roof parts with shared walls, parts inside taller ones, overlaps: the edges that
-    ``hidden_prism_edges`` drops never win a bin at an outdoor point, so the boundary (elevations, distances
-    and the winning edges' coordinates) is bit-identical without them, and some are dropped."""
-    from shadowmatch.worker.edgesets import hidden_prism_edges, prisms_edges
-
-    parts = roof_parts(seed)
-    fps = [fp for fp, _ in parts]
-    roof = np.array([h for _, h in parts])
-    es, owner = prisms_edges(fps, roof)
-    hidden = hidden_prism_edges(fps, roof, es, owner)
-    assert 0.15 < hidden.mean() < 0.9
-    pts = outdoor_points(fps, seed + 7, 300, 140.0)
-    pz = np.full(len(pts), 1.5)
-    kept = es.subset(~hidden)
-    for n_az in (360, 100):
-        a = skymask(pts[:, 0], pts[:, 1], pz, es, n_az, cull=False)
-        b = skymask(pts[:, 0], pts[:, 1], pz, kept, n_az, cull=False)
-        assert np.array_equal(a.el_deg, b.el_deg) and np.array_equal(a.dist_m, b.dist_m)
-        assert np.array_equal(a.bin_edge < 0, b.bin_edge < 0)
-        won = a.bin_edge >= 0
-        assert np.array_equal(es.edges_m[a.bin_edge[won]], kept.edges_m[b.bin_edge[won]])
-        assert not hidden[a.bin_edge[won]].any()
-
-
-def test_model_hidden_edges_keeps_the_edges_of_prisms_near_a_point() -> None:
-    """``model_hidden_edges`` marks the same edges as ``hidden_prism_edges`` (in ``model_edges``' order, meshes
-    between the prisms); ``drop`` leaves out all of them for points far from every footprint, and none that
-    depends on a prism within the lean margin of a point."""
-    from shadowmatch.worker.edgesets import hidden_prism_edges, model_hidden_edges, prisms_edges
-    from shadowmatch.worker.model import Building, CityModel
-
-    parts = roof_parts(3, blocks=2)
-    verts, faces, _ = gable_meshes(2, n=3, extent_m=30.0)
-    blds = [Building(id=str(i), footprint=fp, base_h_m=0.0, roof_h_m=h) for i, (fp, h) in enumerate(parts)]
-    blds.insert(3, Building(id="mesh", footprint=None, base_h_m=0.0, mesh_vertices_m=verts,
-                            mesh_faces=faces))
-    m = CityModel(22.3, 114.17, blds)
-    fps = [fp for fp, _ in parts]
-    roof = np.array([h for _, h in parts])
-    es, owner = prisms_edges(fps, roof)
-    ref = hidden_prism_edges(fps, roof, es, owner)
-    hid = model_hidden_edges(m)
-    all_e = model_edges(m)
-    assert len(hid.hidden) == len(all_e) and hid.hidden.sum() == ref.sum() > 0
-    assert np.array_equal(np.sort(all_e.edges_m[hid.hidden], axis=0), np.sort(es.edges_m[ref], axis=0))
-    assert 1e-3 < hid.margin_m < 0.01
-    assert np.array_equal(hid.drop(np.array([1e4]), np.array([1e4])), hid.hidden)
-    # a point on the wall of one prism: every hidden edge that depends on it is kept
-    j = int(owner[np.flatnonzero(ref)[0]])
-    x, y = np.asarray(fps[j].exterior.coords)[0]
-    kept = hid.hidden & ~hid.drop(np.array([x]), np.array([y]))
-    assert kept.any() and np.array_equal(kept, hid.hidden & np.isin(np.arange(len(all_e)), hid.pair_edge[
-        np.isin(hid.pair_prism, [k for k, fp in enumerate(fps) if fp.distance(shapely.Point(x, y)) <= hid.margin_m])]))

@@ -22,7 +22,6 @@ facing the point pass, as it should be.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,10 +29,7 @@ import numpy as np
 from shadowmatch.core.arrays import F64, I64, Bool
 from shadowmatch.core.errors import ModelError
 
-__all__ = ["HIDDEN_STRIP_M", "EdgeSet", "HiddenEdges", "hidden_prism_edges", "mesh_edges", "model_edges", "model_hidden_edges", "prism_edges"]
-
-HIDDEN_STRIP_M = 0.01
-"""Width [m] of the strip outside a prism edge that :func:`hidden_prism_edges` requires another footprint to cover."""
+__all__ = ["EdgeSet", "mesh_edges", "model_edges", "prism_edges"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,179 +217,6 @@ def mesh_edges(vertices_m: F64, faces: I64) -> EdgeSet:
     always = counts != 2
     edges = np.hstack([A, B])
     return EdgeSet(edges, n1, n2, always).subset(horiz)
-
-
-def hidden_prism_edges(footprints: object, roof_h_m: F64, edges: EdgeSet, owner: I64,
-                       strip_m: float = HIDDEN_STRIP_M) -> Bool:
-    """The prism wall top edges that no point outside every footprint can see win a bin (a mask over ``edges``):
-    those whose outer side is roofed over by another prism at least as tall, i.e. whose strip of width
-    ``strip_m`` [m] outside the edge lies within one other footprint with a roof at least as high.
-
-    **Why they never win** (for points outside every footprint, the build's outdoor points): a ray from such
-    a point P that meets the edge at X (distance d) arrives through the edge's own footprint or through the
-    other one (the strip), so it entered one of them at a point Y nearer than X (d' < d), on a wall top edge
-    of a prism at least as tall: tan(el) there is higher, (h' − z_P)/d' > (h − z_P)/d for an edge above P.
-    That edge passes the silhouette test (P is outside its footprint and below its top); if it is itself one
-    of these, the same holds again nearer, so some edge that is kept is strictly higher in that bin. The
-    boundaries of the edge set without them are the same, and the same edges win.
-
-    This holds for walls that are vertical in the frame of the points. In the kernel's tile frame a prism's
-    walls lean by the angle between the model origin's vertical and the tile's (their distance over the
-    Earth's radius: 3.7 mm at 118 m, 200 m from the origin), so a point within millimetres of a wall can lie
-    under it; :class:`HiddenEdges` keeps the edges of footprints that near a point. And it needs rays that
-    cannot slip between two edges: the kernel's ray–segment test (exact at bin centres, in floating point) can
-    miss both edges at a covering prism's vertex, so a ray through that vertex reaches a hidden edge (measured:
-    one bin of one point on one of 40 Shinjuku tiles). That is why the build does not use this (docs/worker.md,
-    "Prism edges hidden from outdoors"). ``footprints``,
-    ``roof_h_m`` (n,) the prisms, ``edges`` and ``owner`` as :func:`prisms_edges` returns them (model frame)."""
-    return _hidden_pairs(footprints, roof_h_m, edges, owner, strip_m)[0]
-
-
-def _hidden_pairs(footprints: object, roof_h_m: F64, edges: EdgeSet, owner: I64,
-                  strip_m: float = HIDDEN_STRIP_M) -> tuple[Bool, I64, I64]:
-    """:func:`hidden_prism_edges` and, for the hidden edges, the prisms they depend on: (hidden, pair_edge,
-    pair_prism) with every hidden edge paired with its own prism and every taller prism that meets its strip."""
-    import shapely
-
-    fps = np.asarray(footprints, dtype=object)
-    n = len(edges)
-    hidden = np.zeros(n, dtype=bool)
-    if n == 0 or len(fps) < 2:
-        return hidden, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    ok = ~shapely.is_missing(fps) & ~shapely.is_empty(fps)
-    bad = ok & ~shapely.is_valid(np.where(ok, fps, None))
-    if bad.any():
-        fps = fps.copy()
-        fps[bad] = shapely.make_valid(fps[bad])
-    e = edges.edges_m
-    a, b = e[:, 0:2], e[:, 3:5]
-    d = b - a
-    out = np.column_stack([d[:, 1], -d[:, 0]]) / np.hypot(d[:, 0], d[:, 1])[:, None] * strip_m  # right: outside
-    ring = np.stack([a, b, b + out, a + out, a], axis=1)
-    strips = shapely.polygons(ring)
-    tree = shapely.STRtree(np.where(ok, fps, None))
-    roof = np.asarray(roof_h_m, dtype=np.float64)
-    own = np.asarray(owner, dtype=np.int64)
-    si, fi = tree.query(strips, predicate="intersects")
-    tall = (fi != own[si]) & (roof[fi] >= e[si, 2])
-    order = np.lexsort((fi[tall], si[tall]))
-    si, fi = si[tall][order], fi[tall][order]
-    within = shapely.within(strips[si], fps[fi])
-    hidden[si[within]] = True  # one footprint covers the strip
-    all_si, all_fi = si, fi
-    # the others: covered by the union of the taller footprints that meet it (one union per edge: those
-    # with at least two such footprints and not yet hidden)
-    rest = ~hidden[si]
-    si, fi = si[rest], fi[rest]
-    if len(si):
-        first = np.flatnonzero(np.r_[True, si[1:] != si[:-1]])
-        n_c = np.diff(np.r_[first, len(si)])
-        for a, k in zip(first[n_c >= 2], n_c[n_c >= 2], strict=True):
-            s_ = strips[si[a]]
-            if shapely.difference(s_, shapely.union_all(fps[fi[a:a + k]])).is_empty:
-                hidden[si[a]] = True
-    h_idx = np.flatnonzero(hidden)
-    dep = hidden[all_si]
-    return (hidden, np.r_[h_idx, all_si[dep]].astype(np.int64),
-            np.r_[own[h_idx], all_fi[dep]].astype(np.int64))
-
-
-EARTH_RADIUS_M = 6.3e6
-"""A lower bound of the Earth's radii of curvature [m] (for the lean of walls between frames)."""
-
-
-@dataclass(eq=False)
-class HiddenEdges:
-    """The prism edges of a model that no outdoor point sees win (:func:`hidden_prism_edges`; not used by the
-    build, see there).
-
-    ``hidden`` (E,) over :func:`model_edges`' edges; ``pair_edge``, ``pair_prism`` which prism each hidden edge
-    depends on (its own and those that cover it); ``footprints`` the prisms' footprints (model frame);
-    ``margin_m`` the lean of a wall between the model frame and any tile frame, bounded over the model:
-    2 · (height range + 10 m) · (largest distance from the origin + 100 m) / :data:`EARTH_RADIUS_M` + 1 mm.
-    :meth:`drop` gives, for a tile's points, the edges that may be left out: the hidden ones whose prisms are
-    all farther than ``margin_m`` from every point, so no point lies under one of their leaning walls."""
-
-    hidden: Bool
-    pair_edge: I64
-    pair_prism: I64
-    footprints: object
-    margin_m: float
-    _tree: object = None
-
-    def drop(self, east_m: F64, north_m: F64) -> Bool:
-        """(E,) the edges to leave out for points at model-frame ``east_m``, ``north_m`` [m]."""
-        import shapely
-
-        if not self.hidden.any() or len(east_m) == 0:
-            return self.hidden
-        if self._tree is None:
-            self._tree = shapely.STRtree(self.footprints)
-        near = self._tree.query(shapely.points(east_m, north_m), predicate="dwithin",  # type: ignore[attr-defined]
-                                distance=self.margin_m)[1]
-        if len(near) == 0:
-            return self.hidden
-        touched = np.zeros(len(self.footprints), dtype=bool)  # type: ignore[arg-type]
-        touched[near] = True
-        out = self.hidden.copy()
-        out[self.pair_edge[touched[self.pair_prism]]] = False
-        return out
-
-    def __getstate__(self) -> dict[str, object]:  # the tree is rebuilt where it is used (worker processes)
-        return {**self.__dict__, "_tree": None}
-
-
-def model_hidden_edges(model: object) -> HiddenEdges:
-    """The :class:`HiddenEdges` of a model's prisms, over the edges of :func:`model_edges` (in its order)."""
-    import shapely
-
-    blds = model.buildings  # type: ignore[attr-defined]
-    prisms = [i for i, b in enumerate(blds) if b.mesh_vertices_m is None and b.roof_h_m is not None]
-    fps = np.empty(len(prisms), dtype=object)
-    fps[:] = [blds[i].footprint for i in prisms]
-    roof = np.array([float(blds[i].roof_h_m) for i in prisms])
-    pe, p_owner = prisms_edges(fps, roof)
-    hidden_p, pair_e, pair_p = _hidden_pairs(fps, roof, pe, p_owner)
-    pos = _prism_positions(model)
-    n = len(pos)
-    hidden = np.zeros(n, dtype=bool)
-    inv = np.full(len(pe), -1, dtype=np.int64)
-    is_p = pos >= 0
-    hidden[is_p] = hidden_p[pos[is_p]]
-    inv[pos[is_p]] = np.flatnonzero(is_p)
-    ok = ~shapely.is_missing(fps)
-    if len(prisms):
-        base = np.array([float(blds[i].base_h_m) for i in prisms])
-        b = shapely.bounds(fps[ok])
-        reach = float(np.nanmax(np.abs(b))) * math.sqrt(2.0) + 100.0 if len(b) else 100.0
-        span = float(np.nanmax(roof) - min(float(np.nanmin(roof)), float(np.nanmin(base)), 0.0)) + 10.0
-    else:
-        reach, span = 100.0, 10.0
-    margin = 2.0 * span * reach / EARTH_RADIUS_M + 1e-3
-    valid = fps.copy()
-    bad = ok & ~shapely.is_valid(np.where(ok, fps, None))
-    if bad.any():
-        valid[bad] = shapely.make_valid(fps[bad])
-    return HiddenEdges(hidden, inv[pair_e], pair_p, np.where(ok, valid, None), margin)
-
-
-def _prism_positions(model: object) -> I64:
-    """For each edge of :func:`model_edges` (in its order), its index among the prisms' edges
-    (:func:`prisms_edges` of the model's prisms, in model order), −1 for a mesh edge."""
-    blds = model.buildings  # type: ignore[attr-defined]
-    prisms = [i for i, b in enumerate(blds) if b.mesh_vertices_m is None and b.roof_h_m is not None]
-    _, p_owner = prisms_edges([blds[i].footprint for i in prisms], np.array([float(blds[i].roof_h_m) for i in prisms]))
-    owner = [np.asarray(prisms, dtype=np.int64)[p_owner]]
-    pos = [np.arange(len(p_owner), dtype=np.int64)]
-    for i, b in enumerate(blds):
-        if b.mesh_vertices_m is not None and b.mesh_faces is not None:
-            n = len(mesh_edges(b.mesh_vertices_m, b.mesh_faces))
-            owner.append(np.full(n, i, dtype=np.int64))
-            pos.append(np.full(n, -1, dtype=np.int64))
-    allpos = np.concatenate(pos)
-    if len(pos) == 1 or not len(allpos):
-        return allpos
-    return allpos[np.argsort(np.concatenate(owner), kind="stable")]
 
 
 def model_edges(model: object) -> EdgeSet:
