@@ -132,8 +132,9 @@ def test_the_quick_answer_takes_only_plain_tile_gets(open_apps: dict[bool, Any],
     quick = open_apps[True].front.quick
     url = f"/v1/datasets/street/tiles/{z}/{x}/{y}"
     got = quick(_scope(url))
-    assert got is not None and got.status == 200 and len(got.body) > 0
-    assert quick(_scope(url, headers=[(b"if-none-match", etag.encode())])).status == 304
+    assert got is not None and got[0].status == 200 and len(got[0].body) > 0 and got[1] is None
+    inm = quick(_scope(url, headers=[(b"if-none-match", etag.encode()), (b"x-request-id", b"r-1")]))
+    assert inm is not None and inm[0].status == 304 and inm[0].body == b"" and inm[1] == b"r-1"
     # everything a middleware adds to, or the route answers, takes the whole stack
     assert quick(_scope(url, "HEAD")) is None
     assert quick(_scope(url, headers=[(b"origin", b"https://a.example")])) is None  # CORS headers

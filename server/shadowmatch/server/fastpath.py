@@ -25,7 +25,13 @@ from types import SimpleNamespace
 
 from shadowmatch.core.errors import ShadowMatchError
 from shadowmatch.core.tiles.tiling import TileId
-from shadowmatch.core.wire import API_KEY_HEADER, IF_NONE_MATCH_HEADER, RETRY_AFTER_HEADER, TILE_PATH
+from shadowmatch.core.wire import (
+    API_KEY_HEADER,
+    IF_NONE_MATCH_HEADER,
+    REQUEST_ID_HEADER,
+    RETRY_AFTER_HEADER,
+    TILE_PATH,
+)
 from shadowmatch.server.conventions import MAX_REQUEST_LINE_BYTES, if_none_match_of, request_line_bytes
 from shadowmatch.server.datasets import Dataset
 from shadowmatch.server.errors import (
@@ -49,6 +55,7 @@ _MAX_MEMO = 1 << 16
 _API_KEY = API_KEY_HEADER.lower().encode()
 _IF_NONE_MATCH = IF_NONE_MATCH_HEADER.lower().encode()
 _ORIGIN = b"origin"
+_REQUEST_ID = REQUEST_ID_HEADER.lower().encode()
 
 
 class TileFastPath:
@@ -104,20 +111,24 @@ class TileFastPath:
             return None
         return ds, tile, inm, label
 
-    def quick(self, scope: Scope) -> TileAnswer | None:
-        """The answer to a tile GET that no middleware would add to (see the module), or None: then the request
-        takes the whole stack. Synchronous, without side effects unless it answers (then it counts the tile)."""
+    def quick(self, scope: Scope) -> tuple[TileAnswer, bytes | None] | None:
+        """The answer to a tile GET that no middleware would add to (see the module), with the request's
+        ``X-Request-ID`` header (its first, None without), or None: then the request takes the whole stack.
+        Synchronous, without side effects unless it answers (then it counts the tile)."""
         st = self.st
         if scope.get("method") != "GET" or st.keys.enabled or st.limiter.enabled:
             return None
         if request_line_bytes(scope) > MAX_REQUEST_LINE_BYTES:
             return None  # HttpConventions answers 414
         inms: list[str] = []
+        rid: bytes | None = None
         for k, v in scope.get("headers", ()):
             if k == _ORIGIN:
                 return None  # CORS adds its headers
             if k == _IF_NONE_MATCH:
                 inms.append(v.decode("latin-1"))
+            elif k == _REQUEST_ID and rid is None:
+                rid = bytes(v)
         target = self._target(scope.get("path", ""))
         if target is None:
             return None
@@ -129,7 +140,7 @@ class TileFastPath:
         payload = self.tiles.payload_nowait(ds, tile)
         if not isinstance(payload, bytes):  # not in memory (a remote block to fetch), or no such tile
             return None
-        return self.tiles.answer(ds, tile, payload, inm)
+        return self.tiles.answer(ds, tile, payload, inm), rid
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or scope.get("method") != "GET":

@@ -57,7 +57,8 @@ class QuickAnswer(Protocol):
 
 class RequestContextMiddleware:
     def __init__(self, app: ASGIApp, *, metrics: Metrics, access_log_enabled: bool = True,
-                 quick: Callable[[Scope], QuickAnswer | None] | None = None, quick_route: str = "") -> None:
+                 quick: Callable[[Scope], tuple[QuickAnswer, bytes | None] | None] | None = None,
+                 quick_route: str = "") -> None:
         self.app = app
         self.metrics = metrics
         self.access_log_enabled = access_log_enabled
@@ -75,13 +76,15 @@ class RequestContextMiddleware:
             except Exception:  # the whole stack then answers it, with its error handling
                 got = None
             if got is not None:
-                rid = _request_id(_header(scope, _REQUEST_ID))
+                answer, rid_raw = got  # the quick answer read the request's X-Request-ID with the other headers
+                rid = _request_id(rid_raw)
                 try:
-                    await send({"type": "http.response.start", "status": got.status,
-                                "headers": [*got.headers, (_REQUEST_ID, rid.encode("ascii"))]})
-                    await send({"type": "http.response.body", "body": got.body})
+                    await send({"type": "http.response.start", "status": answer.status,
+                                "headers": [*answer.headers, (_REQUEST_ID, rid.encode("ascii"))]})
+                    await send({"type": "http.response.body", "body": answer.body})
                 finally:
-                    self._done("GET", scope.get("path", ""), self.quick_route, got.status, time.perf_counter() - t0, rid)
+                    self._done("GET", scope.get("path", ""), self.quick_route, answer.status,
+                               time.perf_counter() - t0, rid)
                 return
         rid = _request_id(_header(scope, _REQUEST_ID))
         rid_b = rid.encode("ascii")
