@@ -92,17 +92,23 @@ METHODS: list[tuple[str, dict[str, Any], bool]] = [
 ]
 
 
+RUN_TOLERANCE_DEG: float | None = None
+"""``--run-tolerance-deg``: the archives' run merging (None: the build's default; 0: the exact runs)."""
+
+
 def _build(name: str, make_model: Any) -> Path | None:
     try:
         from shadowmatch.worker.build import build_archive
+        from shadowmatch.worker.runmerge import DEFAULT_TOL_EL_DEG
     except ImportError as exc:
         print(f"  skipped: worker dependencies missing ({exc})")
         return None
     CACHE.mkdir(parents=True, exist_ok=True)
-    path = CACHE / f"{name}.pmtiles"
+    tol = DEFAULT_TOL_EL_DEG if RUN_TOLERANCE_DEG is None else RUN_TOLERANCE_DEG
+    path = CACHE / f"{name}-runs{tol:g}.pmtiles"  # one cached archive per run tolerance
     if not path.exists():
         t = time.perf_counter()
-        build_archive(make_model(), path, progress=False)
+        build_archive(make_model(), path, progress=False, run_tolerance_deg=tol)
         print(f"  built {path} in {time.perf_counter() - t:.0f} s")
     return path
 
@@ -525,7 +531,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", choices=("drive", "static", "sim", "integrity"), default=None)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, default=None, help="folder for accuracy.json")
+    ap.add_argument("--run-tolerance-deg", type=float, default=None,
+                    help="the archives' run merging (default: the build's; 0: the kernel's exact runs)")
     args = ap.parse_args(argv)
+    global RUN_TOLERANCE_DEG
+    RUN_TOLERANCE_DEG = args.run_tolerance_deg
     out: dict[str, Any] = {}
     t = time.perf_counter()
     for name, fn in (("integrity", integrity), ("drive", drive), ("static", static), ("sim", sim)):

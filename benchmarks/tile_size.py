@@ -14,7 +14,10 @@ the 360 bytes of a raw 1°-resolution uint8 boundary, then encode and decode spe
 (one core), decode both with and without the distances. Targets: ≤ 18 B per outdoor boundary
 including edge distances (issue 22: ≤ 20 B on every real model, goal 14); decode ≥ 300,000 boundaries/s
 (elevations, one core). ``--v2-candidates`` also prints the sizes of three neighbour-predicted codings of the runs
-(the format v2 ideas, measured, not adopted: docs/tile-format.md §6).
+(the format v2 ideas, measured, not adopted: docs/tile-format.md §6). Last, the same tiles with their runs merged
+as the build merges them by default (worker/runmerge.py) against the exact runs: runs and bytes per boundary,
+decode speed, the largest and 99th-percentile elevation and distance errors over all bins, and the merging's CPU
+per point (against the kernel's on the sampled sources).
 """
 
 from __future__ import annotations
@@ -95,7 +98,7 @@ def worker_tiles(model_paths: list[Path] | None, max_tiles: int) -> list[TileBou
         model = load_model(model_paths)
     with tempfile.TemporaryDirectory() as td:
         out = Path(td) / "bench.pmtiles"
-        build_archive(model, out, progress=False, workers=2)
+        build_archive(model, out, progress=False, workers=2, run_tolerance_deg=0.0)  # exact: merged below
         with ArchiveReader(out) as r:
             tbs = [decode_tile(p).boundaries for _, p in r.iter_payloads()]
     tbs.sort(key=lambda t: -t.n_outdoor)
@@ -118,6 +121,8 @@ def sampled_tiles(model, k: int) -> list[TileBoundaries]:
     scheme, tiles = plan_tiles(model, 1.0, footprints=fps)
     ecef = edges_to_ecef(model_edges(model), model.origin_lat_deg, model.origin_lon_deg)
     pick = [tiles[i] for i in np.unique(np.linspace(0, len(tiles) - 1, k).round().astype(int))]
+    skymask(np.zeros(1), np.zeros(1), np.zeros(1), tile_edges(ecef, scheme, pick[0], np.zeros(1), np.zeros(1),
+                                                              np.zeros(1)), 360, values=False, bins=False)  # compile
     out = []
     for t in pick:
         tp = tile_points(model, scheme, t, footprints=fps)
@@ -125,13 +130,103 @@ def sampled_tiles(model, k: int) -> list[TileBoundaries]:
         if not o.any():
             continue
         px, py, pz = tp.east_m[o], tp.north_m[o], tp.z_m[o]
+        c0 = time.process_time()
         es = tile_edges(ecef, scheme, t, px, py, pz)  # as the build computes a tile
         r = skymask(px, py, pz, es, 360, values=False, bins=False, tile_cull=False)
+        KERNEL_CPU_S[0] += time.process_time() - c0
         out.append(TileBoundaries(tile=t, points_per_side=scheme.points_per_side, n_az=360,
                                   height_above_ground_m=1.5, outdoor=o, ground_h_m=tp.ground_h_m[o],
                                   edges_m=es.edges_m, run_counts=r.run_counts,
                                   run_lengths=r.run_lengths, run_edges=r.run_edges))
     return out
+
+
+KERNEL_CPU_S = [0.0]
+"""CPU seconds of the kernel (tile edges and skymask) in :func:`sampled_tiles`: the build's cost per point to
+compare the run merging with."""
+
+
+def merge_tile(tb: TileBoundaries) -> tuple[TileBoundaries, float]:
+    """The tile's runs merged as the build merges them (worker/runmerge.py, the default tolerances), and the CPU
+    seconds that took. The points are where the decoder puts them; ``tb`` holds the exact runs."""
+    from dataclasses import replace
+
+    from shadowmatch.worker.build import BuildParams, merge_tile_runs  # type: ignore[import-not-found]
+
+    _, _, east, north = TileScheme(tb.tile.z, tb.points_per_side).point_positions(tb.tile)
+    idx = tb.point_index()
+    t = time.process_time()
+    c, ln, e = merge_tile_runs(east[idx], north[idx], tb.ground_h_m + tb.height_above_ground_m, tb.ground_h_m,
+                               tb.edges_m, tb.run_counts, tb.run_lengths, tb.run_edges, BuildParams(),
+                               quantum_m=tb.quantum_m)
+    return replace(tb, run_counts=c, run_lengths=ln, run_edges=e), time.process_time() - t
+
+
+def exact_values(tb: TileBoundaries) -> tuple[np.ndarray, np.ndarray]:
+    """The exact boundary of a tile of exact runs: float64, unquantised edges, elevation [deg] and distance [m]."""
+    from shadowmatch.core.tiles.edges import bin_centers_deg, run_coefficients
+
+    _, _, east, north = TileScheme(tb.tile.z, tb.points_per_side).point_positions(tb.tile)
+    idx = tb.point_index()
+    rep = np.repeat
+    pz = tb.ground_h_m + tb.height_above_ground_m
+    a, b, g, d = run_coefficients(rep(east[idx], tb.run_counts), rep(north[idx], tb.run_counts),
+                                  rep(pz, tb.run_counts), tb.edges_m, tb.run_edges)
+    th = np.radians(bin_centers_deg(tb.n_az))
+    shape = (len(idx), tb.n_az)
+    s, c = np.sin(th), np.cos(th)
+    t = rep(a, tb.run_lengths).reshape(shape) * s + rep(b, tb.run_lengths).reshape(shape) * c
+    inv = rep(g, tb.run_lengths).reshape(shape) * s + rep(d, tb.run_lengths).reshape(shape) * c
+    with np.errstate(divide="ignore"):
+        dist = np.where(inv > 0, 1.0 / inv, np.inf)
+    return np.degrees(np.arctan(np.maximum(t, 0.0))), dist
+
+
+def merge_report(tbs: list[TileBoundaries], n_out: int, rate) -> None:
+    """Exact against merged runs (the build's default): runs, bytes, decode speed, the errors against the exact
+    boundary over every bin, and the merging's CPU per point against the kernel's."""
+    from shadowmatch.worker.build import BUILD_ZSTD_LEVEL  # type: ignore[import-not-found]
+
+    merged, cpu = [], 0.0
+    merge_tile(tbs[0])  # compile
+    for tb in tbs:
+        m, dt = merge_tile(tb)
+        merged.append(m)
+        cpu += dt
+    el_err, d_rel, d_abs = [], [], []
+    for tb, m in zip(tbs, merged, strict=True):
+        el_x, d_x = exact_values(tb)
+        dec = decode_tile(encode_tile(m, level=1))
+        el_err.append(np.abs(dec.el_deg.astype(np.float64) - el_x).ravel())
+        fin = np.isfinite(d_x)
+        assert np.array_equal(fin, np.isfinite(dec.dist_m)), "open sky changed"
+        dd = np.abs(dec.dist_m.astype(np.float64)[fin] - d_x[fin])
+        d_abs.append(dd)
+        d_rel.append(dd / d_x[fin])
+    ee, dr, da = np.concatenate(el_err), np.concatenate(d_rel), np.concatenate(d_abs)
+    sizes = {}
+    for name, ts in (("exact", tbs), ("merged", merged)):
+        p19 = [encode_tile(t) for t in ts]
+        sizes[name] = (sum(len(p) for p in p19) / n_out,
+                       sum(len(encode_tile(t, level=BUILD_ZSTD_LEVEL)) for t in ts) / n_out,
+                       sum(len(t.run_lengths) for t in ts) / n_out,
+                       float(np.mean([len(np.unique(t.run_edges)) for t in ts])),
+                       rate(lambda p19=p19: [decode_tile(p).el_deg for p in p19]))
+    print("\nrun merging (worker/runmerge.py; the build's default, 0.2° / 2 %) against the exact runs, same tiles:")
+    print(f"{'runs':8s} {'runs/boundary':>13s} {'edges/tile':>10s} {'B/b zstd-19':>11s} "
+          f"{f'B/b zstd-{BUILD_ZSTD_LEVEL}':>10s} {'decode el/s':>12s}")
+    for name, (b19, b9, runs, edges, dec) in sizes.items():
+        print(f"{name:8s} {runs:13.1f} {edges:10.0f} {b19:11.2f} {b9:10.2f} {dec:12,.0f}")
+    print(f"merged / exact: runs {sizes['merged'][2] / sizes['exact'][2]:.2f}×, bytes (zstd-{BUILD_ZSTD_LEVEL}) "
+          f"{sizes['merged'][1] / sizes['exact'][1]:.2f}×, decode {sizes['merged'][4] / sizes['exact'][4]:.2f}×")
+    print(f"error of the decoded merged boundary against the exact one, over all {len(ee):,} bins: elevation max "
+          f"{ee.max():.4f}° p99 {np.percentile(ee, 99):.4f}°; distance max {dr.max() * 100:.2f} % "
+          f"({da.max():.2f} m) p99 {np.percentile(dr, 99) * 100:.2f} % ({np.percentile(da, 99):.3f} m)")
+    line = f"merging CPU {cpu / n_out * 1e6:.2f} µs per outdoor point"
+    if KERNEL_CPU_S[0] > 0:
+        k = KERNEL_CPU_S[0] / n_out * 1e6
+        line += f"; the kernel {k:.1f} µs on the same points: build CPU per point × {(k + cpu / n_out * 1e6) / k:.3f}"
+    print(line)
 
 
 REAL = {"delft": "cityjson/delft.json", "zurich": "cityjson/zurich_subset_lod2.json",
@@ -347,6 +442,7 @@ def main() -> int:
           f"the fast arctangent: {dec_el / dec_np:.2f}×)")
     print(f"v1 bytes per outdoor boundary  {v1 / n_out:12.2f}            (zstd-19; "
           f"{v1_build / n_out:.2f} at the build's zstd-{BUILD_ZSTD_LEVEL}; target ≤ 20, goal 14, incl. distances)")
+    merge_report(tbs, n_out, rate)
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
 

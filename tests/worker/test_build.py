@@ -27,9 +27,13 @@ def small_model():
     return prism_model(seed=0, n=12, extent_m=60.0, ground_h_m=2.0)
 
 
-def test_build_contents_match_the_reference(tmp_path: Path, small_model) -> None:
+@pytest.mark.parametrize("run_tolerance_deg", [0.0, 0.2])
+def test_build_contents_match_the_reference(tmp_path: Path, small_model, run_tolerance_deg: float) -> None:
+    """The exact runs (tolerance 0) within the quantisation's few thousandths of a degree; the default merged runs
+    (worker/runmerge.py) within 0.2° and 2 % of the distance (plus the same quantisation)."""
     out = tmp_path / "small.pmtiles"
-    rep = build_archive(small_model, out, workers=1, progress=False, attribution="test")
+    rep = build_archive(small_model, out, workers=1, progress=False, attribution="test",
+                        run_tolerance_deg=run_tolerance_deg)
     assert out.exists() and not (tmp_path / "small.pmtiles.staging").exists()
     assert rep.n_tiles >= 4 and rep.n_outdoor > 10_000 and rep.bytes_per_boundary < 60
     es = edges_to_ecef(model_edges(small_model), small_model.origin_lat_deg, small_model.origin_lon_deg)
@@ -37,6 +41,7 @@ def test_build_contents_match_the_reference(tmp_path: Path, small_model) -> None
         md = ar.metadata
         assert md["n_az"] == 360 and md["height_above_ground_m"] == 1.5 and md["attribution"] == "test"
         assert md["build_time"] == "1970-01-01T00:00:00Z"  # in-memory model, no SOURCE_DATE_EPOCH
+        assert md["build_params"]["run_tolerance_deg"] == run_tolerance_deg  # the option is recorded
         assert len(ar) == rep.n_tiles
         total = 0
         for t in ar.tile_ids()[:3]:
@@ -48,11 +53,12 @@ def test_build_contents_match_the_reference(tmp_path: Path, small_model) -> None
             _, el, dist = brute_force_bin_edges(
                 dec.east_m[sel], dec.north_m[sel], dec.ground_h_m[sel] + 1.5, et.edges_m, 360
             )
-            # Decoded from 1 mm quantised edges: within a few thousandths of a degree.
-            assert np.max(np.abs(dec.el_deg[sel] - el)) < 0.02
+            # Decoded from 1 mm quantised edges: within a few thousandths of a degree (and the merging's tolerance).
+            assert np.max(np.abs(dec.el_deg[sel] - el)) < 0.02 + run_tolerance_deg
             fin = np.isfinite(dist)
             assert np.array_equal(fin, np.isfinite(dec.dist_m[sel]))
-            assert np.allclose(dec.dist_m[sel][fin], dist[fin], rtol=1e-3, atol=0.01)
+            rtol = 1e-3 if run_tolerance_deg == 0 else 0.02 + 1e-3
+            assert np.allclose(dec.dist_m[sel][fin], dist[fin], rtol=rtol, atol=0.01)
         assert total > 0
 
 
@@ -218,7 +224,7 @@ def test_build_is_byte_identical_with_culling_on_and_off(tmp_path: Path, monkeyp
         monkeypatch.setattr(driver, "skymask", forced)
         path = tmp_path / f"cull-{cull}" / "city.pmtiles"
         path.parent.mkdir()
-        build_archive(model, path, workers=1, progress=False)  # in-process: the patch applies
+        build_archive(model, path, workers=1, progress=False, run_tolerance_deg=0.0)  # in-process: the patch applies
         out[cull] = path.read_bytes()
     assert stats[True] and stats[False]
     tested = {c: sum(s["edges_tested"] for s in stats[c]) for c in (True, False)}

@@ -62,6 +62,7 @@ from shadowmatch.core.tiles.tileformat import (
 )
 from shadowmatch.core.tiles.tiling import TileId, TileScheme
 from shadowmatch.worker.lifecycle import BuildLock, die_with_parent
+from shadowmatch.worker.runmerge import DEFAULT_DIST_REL, DEFAULT_TOL_EL_DEG, MAX_RUN_TOLERANCE_DEG
 from shadowmatch.worker.staging import Staging, staged_ok, task_key, tile_name
 
 __all__ = [
@@ -115,7 +116,9 @@ class BuildParams:
     terrain [m]; ``n_az`` azimuth bins; ``margin_m`` tiles within this distance of a footprint [m];
     ``bbox`` (min_lon, min_lat, max_lon, max_lat) [deg] or None; ``cell_m`` culling cell [m] (None: chosen
     per tile from the edges' lengths, :func:`shadowmatch.worker.skymask.grid_for`);
-    ``target_points`` points per tile side (about); ``zstd_level`` tile compression level."""
+    ``target_points`` points per tile side (about); ``zstd_level`` tile compression level;
+    ``run_tolerance_deg`` the runs' bounded merging (:mod:`shadowmatch.worker.runmerge`: merged bins within this
+    elevation [deg] and ``run_dist_rel`` relative distance of the exact boundary; 0: the kernel's exact runs)."""
 
     spacing_m: float = 1.0
     height_m: float = 1.5
@@ -125,6 +128,8 @@ class BuildParams:
     cell_m: float | None = None
     target_points: int = 64
     zstd_level: int = BUILD_ZSTD_LEVEL
+    run_tolerance_deg: float = DEFAULT_TOL_EL_DEG
+    run_dist_rel: float = DEFAULT_DIST_REL
 
     def check(self) -> None:
         if not (math.isfinite(self.height_m) and 0.0 <= self.height_m <= 1000.0):
@@ -135,6 +140,11 @@ class BuildParams:
             raise InputError(f"cell_m must be positive, got {self.cell_m!r}")
         if not 1 <= int(self.zstd_level) <= 22:
             raise InputError(f"zstd_level must be in [1, 22], got {self.zstd_level!r}")
+        if not (math.isfinite(self.run_tolerance_deg) and 0.0 <= self.run_tolerance_deg <= MAX_RUN_TOLERANCE_DEG):
+            raise InputError(f"the run tolerance must be in [0, {MAX_RUN_TOLERANCE_DEG}] degrees (0: exact runs; the "
+                             f"format's bound is 0.25°), got {self.run_tolerance_deg!r}")
+        if not (math.isfinite(self.run_dist_rel) and 0.0 <= self.run_dist_rel <= 0.5):
+            raise InputError(f"the relative distance tolerance of merged runs must be in [0, 0.5], got {self.run_dist_rel!r}")
 
 
 @dataclass(frozen=True)
@@ -292,14 +302,31 @@ def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes
     px, py, pz = tp.east_m[out], tp.north_m[out], tp.z_m[out]
     edges = tile_edges(job.edges_ecef, job.scheme, tile, px, py, pz)  # the tile cull done with the transform
     res = skymask(px, py, pz, edges, p.n_az, cell_m=p.cell_m, values=False, bins=False, tile_cull=False)
-    # The kernel's runs (as TileBoundaries.from_bin_edges would make them from its winning edges per bin).
+    # The kernel's runs (as TileBoundaries.from_bin_edges would make them from its winning edges per bin), merged
+    # within the run tolerance (exact with run_tolerance_deg = 0).
+    ground = np.asarray(tp.ground_h_m[out], dtype=np.float64)
+    counts, lengths, ids = merge_tile_runs(px, py, pz, ground, edges.edges_m, res.run_counts, res.run_lengths,
+                                           res.run_edges, p)
     tb = TileBoundaries(
         tile=tile, points_per_side=job.scheme.points_per_side, n_az=int(p.n_az), height_above_ground_m=float(p.height_m),
-        outdoor=np.asarray(out, dtype=bool), ground_h_m=np.asarray(tp.ground_h_m[out], dtype=np.float64),
-        edges_m=edges.edges_m, run_counts=res.run_counts,
-        run_lengths=res.run_lengths, run_edges=res.run_edges, quantum_m=DEFAULT_QUANTUM_M,
+        outdoor=np.asarray(out, dtype=bool), ground_h_m=ground, edges_m=edges.edges_m, run_counts=counts,
+        run_lengths=lengths, run_edges=ids, quantum_m=DEFAULT_QUANTUM_M,
     )
     return encode_tile(tb, level=p.zstd_level), n_pts, n_out
+
+
+def merge_tile_runs(px: Any, py: Any, pz: Any, ground_h_m: Any, edges_m: Any, run_counts: Any, run_lengths: Any,
+                    run_edges: Any, params: BuildParams, quantum_m: float = DEFAULT_QUANTUM_M) -> tuple[Any, Any, Any]:
+    """A tile's exact runs merged as the build does (``params.run_tolerance_deg``, ``params.run_dist_rel``), the
+    candidates checked at the point heights the decoder will compute (quantised ground + quantised point height)."""
+    from shadowmatch.worker.runmerge import merge_runs
+
+    if params.run_tolerance_deg == 0.0:
+        return run_counts, run_lengths, run_edges
+    q = quantum_m
+    pzq = np.rint(np.asarray(ground_h_m, dtype=np.float64) / q) * q + round(float(params.height_m) / q) * q
+    return merge_runs(px, py, pz, edges_m, run_counts, run_lengths, run_edges, int(params.n_az),
+                      tol_el_deg=params.run_tolerance_deg, dist_rel=params.run_dist_rel, quantum_m=q, decoded_pz_m=pzq)
 
 
 def _run_tile(job: _Job, tile: TileId) -> TileResult:
@@ -437,6 +464,8 @@ def build_archive(
     build_time: str | float | None = None,
     cell_m: float | None = None,
     zstd_level: int = BUILD_ZSTD_LEVEL,
+    run_tolerance_deg: float = DEFAULT_TOL_EL_DEG,
+    run_dist_rel: float = DEFAULT_DIST_REL,
     max_tiles: int | None = None,
     on_result: Callable[[TileResult], None] | None = None,
 ) -> BuildReport:
@@ -447,10 +476,12 @@ def build_archive(
     tiles within this distance of a footprint [m]; ``workers`` processes (default: CPU count);
     ``scheduler``: None (processes), "local" (a Dask ``LocalCluster`` of ``workers`` processes) or a
     Dask scheduler address; ``staging``: the staging URL (default ``OUT.staging``); ``build_time``:
-    see the module docstring; ``max_tiles``: refuse larger builds. Returns a :class:`BuildReport`.
+    see the module docstring; ``run_tolerance_deg``, ``run_dist_rel``: the runs' bounded merging
+    (:class:`BuildParams`; 0: exact runs); ``max_tiles``: refuse larger builds. Returns a :class:`BuildReport`.
     """
     t0 = time.perf_counter()
-    params = BuildParams(spacing_m, height_m, int(n_az), margin_m, bbox, cell_m, 64, zstd_level)
+    params = BuildParams(spacing_m, height_m, int(n_az), margin_m, bbox, cell_m, 64, zstd_level,
+                         float(run_tolerance_deg), float(run_dist_rel))
     params.check()
     out_url = os.fspath(out_path)
     staging_url = staging or f"{out_url}.staging"
@@ -664,3 +695,6 @@ def _warm_up() -> None:
 
     es = EdgeSet(np.array([[1.0, -1.0, 5.0, 1.0, 1.0, 5.0]]), np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1, bool))
     skymask(np.zeros(1), np.zeros(1), np.zeros(1), es, 8)
+    from shadowmatch.worker.runmerge import _kernel
+
+    _kernel()

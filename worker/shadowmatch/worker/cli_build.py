@@ -14,6 +14,7 @@ from typing import Any
 
 from shadowmatch.cli.stdio import add_json_flag
 from shadowmatch.worker.loaders.cli import add_model_arguments, model_options
+from shadowmatch.worker.runmerge import DEFAULT_DIST_REL, DEFAULT_TOL_EL_DEG, MAX_RUN_TOLERANCE_DEG
 
 __all__ = ["register"]
 
@@ -39,6 +40,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--spacing-m", type=float, default=1.0, help="grid spacing [m] (default 1)")
     p.add_argument("--height-m", type=float, default=1.5, help="candidate points above the terrain [m] (default 1.5)")
     p.add_argument("--n-az", type=int, default=360, help="azimuth bins (default 360: 1°)")
+    p.add_argument("--run-tolerance-deg", type=float, default=DEFAULT_TOL_EL_DEG, metavar="DEG",
+                   help="merge a boundary's runs where the decoded elevation stays within DEG of the exact one (and the "
+                        f"distance within {DEFAULT_DIST_REL:.0%}): fewer runs, smaller tiles; at most "
+                        f"{MAX_RUN_TOLERANCE_DEG} (default {DEFAULT_TOL_EL_DEG}; 0: the exact runs)")
+    p.add_argument("--exact-runs", action="store_true", help="the kernel's exact runs (same as --run-tolerance-deg 0)")
     p.add_argument("--bbox", help="restrict to tiles intersecting minlon,minlat,maxlon,maxlat [deg]")
     p.add_argument("--margin-m", type=float, default=20.0, help="build tiles within this distance of a footprint [m] (default 20)")
     p.add_argument("--workers", type=int, default=None,
@@ -110,6 +116,7 @@ def _build(args: argparse.Namespace) -> int:
     rep = build_archive(
         model, args.output, spacing_m=args.spacing_m, height_m=args.height_m, n_az=args.n_az, bbox=bbox,
         margin_m=args.margin_m, workers=args.workers, scheduler=args.scheduler,
+        run_tolerance_deg=0.0 if args.exact_runs else args.run_tolerance_deg,
         progress=show_progress(args, not args.no_progress),
         staging=args.staging, keep_staging=args.keep_staging, name=args.name, attribution=args.attribution,
     )

@@ -1,0 +1,175 @@
+"""Bounded run merging (worker/runmerge.py): the decoded boundary stays within the stated bound of the exact one,
+open sky stays open sky, the runs never increase; on generated scenes and on a real Shinjuku tile."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shadowmatch.core.errors import InputError
+from shadowmatch.core.tiles.edges import OPEN_SKY, brute_force_bin_edges, runs_from_bin_edges
+from shadowmatch.core.tiles.tileformat import TileBoundaries, decode_tile, encode_tile
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
+from shadowmatch.worker.build import BuildParams, merge_tile_runs
+from shadowmatch.worker.runmerge import DEFAULT_DIST_REL, DEFAULT_TOL_EL_DEG, merge_runs
+from tests.conftest import shared_data_dir
+
+FORMAT_BOUND_DEG = 0.25
+"""docs/tile-format.md §5: the elevation error of every bin, merged or not (edges at least 0.3 m away)."""
+DECODER_DEG = 1e-4
+"""The decoder's float32 evaluation and arctangent (≤ 3e-5° stated; a margin for float32 near 90°)."""
+
+
+def _digitised_scene(seed: int) -> np.ndarray:
+    """Buildings as real footprints are digitised: rings of short, nearly collinear segments with cm-level
+    jitter (x1, y1, z1, x2, y2, z2), all at least 25 m from the origin (the test tile's points)."""
+    rng = np.random.default_rng(seed)
+    edges = []
+    while len(edges) == 0 or rng.uniform() < 0.85:
+        cx, cy = rng.uniform(-110, 110, 2)
+        w, d = rng.uniform(6, 30, 2)
+        if abs(cx) < w + 25 and abs(cy) < d + 25:
+            continue
+        h = rng.uniform(6, 120)
+        corners = np.array([[cx - w, cy - d], [cx + w, cy - d], [cx + w, cy + d], [cx - w, cy + d]])
+        pts = []
+        for a, b in zip(corners, np.roll(corners, -1, axis=0), strict=True):
+            for t in np.concatenate(([0.0], np.sort(rng.uniform(0, 1, int(rng.integers(1, 12)))))):
+                pts.append(a + t * (b - a) + rng.normal(0, 0.01, 2))
+        pa = np.array(pts)
+        hz = h + rng.normal(0, 0.05, len(pa))
+        for i in range(len(pa)):
+            j = (i + 1) % len(pa)
+            edges.append([pa[i, 0], pa[i, 1], hz[i], pa[j, 0], pa[j, 1], hz[j]])
+    return np.array(edges)
+
+
+def _exact_values(tb: TileBoundaries, px: np.ndarray, py: np.ndarray, pz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The exact boundary (float64, unquantised edges, the kernel's points) from exact runs: elevation [deg] and
+    distance [m] per point and bin (the winning edge's segment at the bin centre, which is its line there)."""
+    from shadowmatch.core.tiles.edges import bin_centers_deg, run_coefficients
+
+    rep = np.repeat
+    a, b, g, d = run_coefficients(rep(px, tb.run_counts), rep(py, tb.run_counts), rep(pz, tb.run_counts),
+                                  tb.edges_m, tb.run_edges)
+    th = np.radians(bin_centers_deg(tb.n_az))
+    shape = (len(px), tb.n_az)
+    s, c = np.sin(th), np.cos(th)
+    t = rep(a, tb.run_lengths).reshape(shape) * s + rep(b, tb.run_lengths).reshape(shape) * c
+    inv = rep(g, tb.run_lengths).reshape(shape) * s + rep(d, tb.run_lengths).reshape(shape) * c
+    with np.errstate(divide="ignore"):
+        dist = np.where(inv > 0, 1.0 / inv, np.inf)
+    return np.degrees(np.arctan(np.maximum(t, 0.0))), dist
+
+
+def _check(tb_exact: TileBoundaries, tb_merged: TileBoundaries, px: np.ndarray, py: np.ndarray, pz: np.ndarray,
+           tol_el_deg: float, dist_rel: float) -> tuple[float, float]:
+    """The stated bounds, on the decoded merged tile (quantised coordinates, float32, the decoder's arctangent),
+    against the exact boundary. Returns the largest elevation [deg] and relative distance errors."""
+    tb_merged.validate()
+    assert np.all(tb_merged.run_counts <= tb_exact.run_counts)  # the runs never increase
+    el_exact, dist_exact = _exact_values(tb_exact, px, py, pz)
+    merged = decode_tile(encode_tile(tb_merged, level=1))
+    assert np.allclose(merged.east_m, px) and np.allclose(merged.north_m, py)
+    el = merged.el_deg.astype(np.float64)
+    dist = merged.dist_m.astype(np.float64)
+    err = np.abs(el - el_exact)
+    assert err.max() <= FORMAT_BOUND_DEG  # docs/tile-format.md §5, merged or not
+    be_exact = np.repeat(tb_exact.run_edges, tb_exact.run_lengths).reshape(el.shape)
+    be_merged = np.repeat(tb_merged.run_edges, tb_merged.run_lengths).reshape(el.shape)
+    changed = be_exact != be_merged
+    if changed.any():  # the bins that changed edge: the tolerance plus the decoder's own error
+        assert err[changed].max() <= tol_el_deg + DECODER_DEG
+    assert np.array_equal(be_exact == OPEN_SKY, be_merged == OPEN_SKY)  # open sky stays open sky, and only it
+    fin = np.isfinite(dist_exact)
+    assert np.array_equal(fin, np.isfinite(dist))
+    rel = np.abs(dist[fin] - dist_exact[fin]) / dist_exact[fin]
+    assert rel.max(initial=0.0) <= dist_rel + 1e-5
+    return float(err.max()), float(rel.max(initial=0.0))
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize(("tol_el_deg", "dist_rel"), [(DEFAULT_TOL_EL_DEG, DEFAULT_DIST_REL), (0.05, 0.005)])
+def test_merged_boundary_within_bound_on_generated_scenes(seed: int, tol_el_deg: float, dist_rel: float) -> None:
+    tile, scheme = TileId(20, 0, 0), TileScheme(20, 8)
+    _, _, east, north = scheme.point_positions(tile)  # the points where the decoder puts them
+    edges = _digitised_scene(seed)
+    edges[:, [0, 3]] += east.mean()
+    edges[:, [1, 4]] += north.mean()
+    px, py = east, north
+    ground = np.random.default_rng(seed).uniform(-0.5, 0.5, len(px)).round(3)  # on the quantum, as decoded
+    pz = ground + 1.5
+    be, _, _ = brute_force_bin_edges(px, py, pz, edges, 360)
+    exact = TileBoundaries.from_bin_edges(tile, 8, 1.5, np.ones(64, dtype=bool), ground, edges, be)
+    mc, ml, me = merge_runs(px, py, pz, edges, exact.run_counts, exact.run_lengths, exact.run_edges, 360,
+                            tol_el_deg=tol_el_deg, dist_rel=dist_rel)
+    merged = replace(exact, run_counts=mc, run_lengths=ml, run_edges=me)
+    _check(exact, merged, px, py, pz, tol_el_deg, dist_rel)
+    assert mc.sum() < exact.run_counts.sum()  # digitised walls: the runs do fall
+    assert len(np.unique(me[me >= 0])) <= len(np.unique(exact.run_edges[exact.run_edges >= 0]))
+
+
+def test_zero_tolerance_is_the_exact_runs_and_bad_tolerances_are_refused() -> None:
+    edges = _digitised_scene(0)
+    px, py, pz = np.linspace(-20, 20, 10), np.linspace(20, -20, 10), np.full(10, 1.5)
+    be, _, _ = brute_force_bin_edges(px, py, pz, edges, 360)
+    c, ln, ids = runs_from_bin_edges(be)
+    got = merge_runs(px, py, pz, edges, c, ln, ids, 360, tol_el_deg=0.0)
+    assert all(np.array_equal(a, b) for a, b in zip(got, (c, ln, ids), strict=True))
+    for bad in (-0.1, float("nan"), 45.0):
+        with pytest.raises(InputError, match="run tolerance"):
+            merge_runs(px, py, pz, edges, c, ln, ids, 360, tol_el_deg=bad)
+    with pytest.raises(InputError, match="distance tolerance"):
+        merge_runs(px, py, pz, edges, c, ln, ids, 360, dist_rel=1.5)
+    for bad in (0.3, -1.0, float("inf")):
+        with pytest.raises(InputError, match="run tolerance"):
+            BuildParams(run_tolerance_deg=bad).check()
+    with pytest.raises(InputError, match="distance tolerance"):
+        BuildParams(run_dist_rel=0.9).check()
+
+
+def _shinjuku_tile(tmp_path: Path) -> tuple | None:
+    """One Shinjuku tile computed as the build computes it (the model: the centre one of the nine PLATEAU MVT
+    tiles, linked into a temporary z/x/y tree; never copied into the project); a quarter of its outdoor points."""
+    src = shared_data_dir() / "tokyo_plateau" / "shinjuku_lod2_mvt"
+    if not src.is_dir():
+        return None
+    from shadowmatch.worker.edgesets import model_edges
+    from shadowmatch.worker.grid import Footprints, edges_to_ecef, plan_tiles, tile_edges, tile_points
+    from shadowmatch.worker.loaders import load_model
+    from shadowmatch.worker.skymask import skymask
+
+    one = sorted(src.glob("16/*/*.pbf"))[4]
+    link = tmp_path / "mvt" / "16" / one.parent.name / one.name
+    link.parent.mkdir(parents=True)
+    link.symlink_to(one)
+    model = load_model(tmp_path / "mvt")
+    fps = Footprints(model)
+    scheme, tiles = plan_tiles(model, 1.0, footprints=fps)
+    ecef = edges_to_ecef(model_edges(model), model.origin_lat_deg, model.origin_lon_deg)
+    t = tiles[len(tiles) // 2]
+    tp = tile_points(model, scheme, t, footprints=fps)
+    o = np.zeros_like(tp.outdoor)
+    o[np.flatnonzero(tp.outdoor)[::4]] = True
+    px, py, pz = tp.east_m[o], tp.north_m[o], tp.z_m[o]
+    es = tile_edges(ecef, scheme, t, px, py, pz)
+    res = skymask(px, py, pz, es, 360, values=False, bins=False, tile_cull=False)
+    return t, scheme, o, tp.ground_h_m[o], px, py, pz, es.edges_m, res
+
+
+def test_merged_boundary_within_bound_on_a_real_shinjuku_tile(tmp_path: Path) -> None:
+    got = _shinjuku_tile(tmp_path)
+    if got is None:
+        pytest.skip("the Shinjuku PLATEAU tiles are not in the shared data (set SHADOWMATCH_DATA)")
+    t, scheme, o, ground, px, py, pz, edges_m, res = got
+    exact = TileBoundaries(t, scheme.points_per_side, 360, 1.5, o, ground, edges_m, res.run_counts, res.run_lengths,
+                           res.run_edges)
+    counts, lengths, ids = merge_tile_runs(px, py, pz, ground, edges_m, res.run_counts, res.run_lengths,
+                                           res.run_edges, BuildParams())
+    merged = replace(exact, run_counts=counts, run_lengths=lengths, run_edges=ids)
+    _check(exact, merged, px, py, pz, DEFAULT_TOL_EL_DEG, DEFAULT_DIST_REL)
+    assert counts.sum() < 0.9 * res.run_counts.sum()  # real LoD2: at least a tenth fewer runs
+    assert len(encode_tile(merged, level=9)) < len(encode_tile(exact, level=9))

@@ -1,0 +1,239 @@
+"""Bounded run merging: the fewest runs whose decoded boundary stays within a tolerance of the exact one.
+
+The kernel (:mod:`shadowmatch.worker.kernel`) gives each point's exact runs: bins won by one edge. Real
+footprints are digitised in short, nearly collinear segments, so neighbouring runs' edges nearly coincide and a
+Shinjuku boundary has 57-100 runs. The decoder evaluates a run's edge as an infinite line at every bin centre θ
+(``tan el = α sin θ + β cos θ`` clamped at 0, ``1/d = γ sin θ + δ cos θ``: :mod:`shadowmatch.core.tiles.edges`),
+so one edge can stand for its neighbours' bins wherever its line passes within the tolerance of their exact
+values. :func:`merge_runs` re-covers each point's bins with as few runs as possible such that at every bin
+centre
+
+- the decoded elevation is within ``tol_el_deg`` of the exact one (default :data:`DEFAULT_TOL_EL_DEG`),
+- the decoded distance is within ``dist_rel`` (relative, default :data:`DEFAULT_DIST_REL`) of the exact one,
+- open-sky bins stay open sky and building bins stay building bins (an open-sky run is never merged).
+
+**The decoded value is checked, not the model's.** The candidate edges are evaluated from their coordinates as
+the encoder quantises them (the tile's coordinate quantum) and from the point as the decoder places it (its
+quantised ground height plus the quantised point height), in float64 with the decoder's formula, against the
+exact value (the winning edge's unquantised coordinates, the kernel's point). So a merged bin's error is at most
+the tolerance plus the decoder's float32 and arctangent error (≤ 3e-5°), whatever the line's extension beyond its
+segment does to the quantisation error; a bin kept on its own exact edge has the format's quantisation bound
+(docs/tile-format.md §5). The exact winner of a bin is always accepted for that bin, so merging never fails.
+
+**Optimal covering (greedy max-reach).** At each run start ``k`` every candidate edge ``c`` reaches some bin
+``r(c)``: the first bin from ``k`` where it leaves the tolerance. Taking the candidate of largest reach and
+starting the next run there is optimal for covering a line of bins with runs that must each start where the
+previous one ended, given the candidates (an exchange argument: any cover's first run ends no later than the
+greedy one's, and the rest of the greedy cover starts no earlier). The candidates at ``k`` are the edges of the
+exact runs from the one holding ``k`` to ``window`` runs further (default :data:`DEFAULT_WINDOW`): an edge far
+away in azimuth has left the tolerance long before ``k``. Ties go to the earlier candidate, the exact winner of
+``k`` first. The result never has more runs than the exact runs (the exact runs are one valid cover, and greedy
+max-reach with the exact winner among the candidates is never behind it); a point whose runs do not fall keeps its
+exact runs (moved run boundaries alone only make the neighbouring points' runs less alike for zstd).
+
+Compiled with numba (a worker dependency); one point costs about the candidates' reach scans, a few µs.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from shadowmatch.core.arrays import F64, I64
+from shadowmatch.core.errors import InputError
+from shadowmatch.core.tiles.edges import bin_centers_deg
+
+__all__ = ["DEFAULT_DIST_REL", "DEFAULT_TOL_EL_DEG", "DEFAULT_WINDOW", "MAX_RUN_TOLERANCE_DEG", "merge_runs"]
+
+DEFAULT_TOL_EL_DEG = 0.2
+"""Elevation tolerance of a merged bin [deg]: with the decoder's ≤ 3e-5° it stays within the format's 0.25°."""
+MAX_RUN_TOLERANCE_DEG = 0.2
+"""The largest tolerance a build takes: the format's 0.25° bound (docs/tile-format.md §5) holds up to it."""
+DEFAULT_DIST_REL = 0.02
+"""Relative distance tolerance of a merged bin (2 %; docs/worker.md, "Run merging", says why relative)."""
+DEFAULT_WINDOW = 12
+"""Candidates at a run start: the edges of the exact run there and of the next ``DEFAULT_WINDOW`` runs."""
+
+
+_KERNEL: Any = None
+
+
+def _kernel() -> Any:
+    """The compiled merge (numba is imported here, on first use: not when the CLI's parsers are built)."""
+    global _KERNEL
+    if _KERNEL is None:
+        _KERNEL = _compile()
+    return _KERNEL
+
+
+def _compile() -> Any:
+    from numba import njit
+
+    @njit(cache=True, inline="always")
+    def _coef(edges, e, px, py, pz):  # pragma: no cover - compiled
+        """(α, β, γ, δ) of edge ``e`` seen from (px, py, pz): the decoder's formula (core/tiles/fastdecode.py)."""
+        ax = edges[e, 0] - px
+        ay = edges[e, 1] - py
+        ha = edges[e, 2] - pz
+        ex = edges[e, 3] - edges[e, 0]
+        ey = edges[e, 4] - edges[e, 1]
+        dz = edges[e, 5] - edges[e, 2]
+        cross = ax * ey - ay * ex
+        if abs(cross) < 1e-12:
+            return 0.0, 0.0, 0.0, 0.0
+        return (ha * ey - dz * ay) / cross, (dz * ax - ha * ex) / cross, ey / cross, -ex / cross
+
+    @njit(cache=True)
+    def _merge(px, py, pz, pzq, edges, edges_q, run_counts, run_lengths, run_edges, sin_c, cos_c,
+               tan_tol, dist_rel, window, out_lengths, out_edges, out_counts):  # pragma: no cover - compiled
+        n_az = sin_c.shape[0]
+        inf = np.inf
+        b_edge = np.empty(n_az, dtype=np.int64)
+        b_run = np.empty(n_az, dtype=np.int64)
+        t_lo = np.empty(n_az)
+        t_hi = np.empty(n_az)
+        i_lo = np.empty(n_az)
+        i_hi = np.empty(n_az)
+        max_runs = 0
+        for p in range(run_counts.shape[0]):
+            max_runs = max(max_runs, run_counts[p])
+        r_edge = np.empty(max_runs, dtype=np.int64)
+        r_start = np.empty(max_runs + 1, dtype=np.int64)
+        r0 = 0
+        o = 0
+        for p in range(run_counts.shape[0]):
+            nr = run_counts[p]
+            x = px[p]
+            y = py[p]
+            z = pz[p]
+            zq = pzq[p]
+            # the exact values at every bin centre, as tolerance intervals in tan(el) and 1/d
+            k = 0
+            for i in range(nr):
+                e = run_edges[r0 + i]
+                r_edge[i] = e
+                r_start[i] = k
+                a = 0.0
+                b = 0.0
+                g = 0.0
+                d = 0.0
+                if e >= 0:
+                    a, b, g, d = _coef(edges, e, x, y, z)
+                for j in range(k, k + run_lengths[r0 + i]):
+                    b_edge[j] = e
+                    b_run[j] = i
+                    if e >= 0:
+                        t = max(a * sin_c[j] + b * cos_c[j], 0.0)
+                        t_lo[j] = (t - tan_tol) / (1.0 + t * tan_tol)
+                        t_hi[j] = (t + tan_tol) / (1.0 - t * tan_tol) if t * tan_tol < 1.0 else inf
+                        inv = g * sin_c[j] + d * cos_c[j]
+                        if inv > 0.0:  # d·(1 ± rel) ⇔ 1/d ∈ [inv/(1+rel), inv/(1−rel)]
+                            i_lo[j] = inv / (1.0 + dist_rel)
+                            i_hi[j] = inv / (1.0 - dist_rel) if dist_rel < 1.0 else inf
+                        else:  # degenerate (the exact decoded distance is +inf): only the exact edge will do
+                            i_lo[j] = inf
+                            i_hi[j] = -inf
+                k += run_lengths[r0 + i]
+            r_start[nr] = n_az
+            # greedy max-reach cover
+            k = 0
+            cnt = 0
+            while k < n_az:
+                i0 = b_run[k]
+                if b_edge[k] < 0:  # open sky stays exactly as it is
+                    out_edges[o] = -1
+                    out_lengths[o] = r_start[i0 + 1] - k
+                    k = r_start[i0 + 1]
+                    o += 1
+                    cnt += 1
+                    continue
+                best_e = b_edge[k]
+                best_reach = r_start[i0 + 1]  # the exact edge reaches at least the end of its run
+                for i in range(i0, min(nr, i0 + window + 1)):
+                    c = r_edge[i]
+                    if c < 0:
+                        continue
+                    a, b, g, d = _coef(edges_q, c, x, y, zq)
+                    j = k
+                    while j < n_az:
+                        ej = b_edge[j]
+                        if ej < 0:
+                            break
+                        if ej != c:
+                            t = max(a * sin_c[j] + b * cos_c[j], 0.0)
+                            if t < t_lo[j] or t > t_hi[j]:
+                                break
+                            inv = g * sin_c[j] + d * cos_c[j]
+                            if inv < i_lo[j] or inv > i_hi[j]:
+                                break
+                        j += 1
+                    if j > best_reach:
+                        best_reach = j
+                        best_e = c
+                out_edges[o] = best_e
+                out_lengths[o] = best_reach - k
+                o += 1
+                cnt += 1
+                k = best_reach
+            if cnt >= nr:  # nothing merged here: the exact runs (whose structure the neighbours share, for zstd)
+                o -= cnt
+                for i in range(nr):
+                    out_edges[o] = r_edge[i]
+                    out_lengths[o] = r_start[i + 1] - r_start[i]
+                    o += 1
+                cnt = nr
+            out_counts[p] = cnt
+            r0 += nr
+        return o
+
+    return _merge
+
+
+def merge_runs(
+    px_m: F64,
+    py_m: F64,
+    pz_m: F64,
+    edges_m: F64,
+    run_counts: I64,
+    run_lengths: I64,
+    run_edges: I64,
+    n_az: int,
+    *,
+    tol_el_deg: float = DEFAULT_TOL_EL_DEG,
+    dist_rel: float = DEFAULT_DIST_REL,
+    quantum_m: float = 0.001,
+    decoded_pz_m: F64 | None = None,
+    window: int = DEFAULT_WINDOW,
+) -> tuple[I64, I64, I64]:
+    """Fewest runs within the tolerance of the exact runs (module docstring). Returns (run_counts, run_lengths,
+    run_edges) in the layout of the input: each point's runs start at bin 0 and add up to ``n_az``.
+
+    ``px_m, py_m, pz_m`` (n_points,) the points in the tile frame as the kernel saw them [m]; ``edges_m``
+    (n_edges, 6) the tile's edges [m]; ``run_*`` the exact runs (:class:`shadowmatch.worker.skymask` result);
+    ``quantum_m`` the encoder's coordinate quantum (the candidates are checked at quantised coordinates);
+    ``decoded_pz_m`` (n_points,) the point heights as the decoder computes them (quantised ground + quantised
+    point height; default ``pz_m``). ``tol_el_deg == 0`` returns the exact runs unchanged.
+    """
+    if not (math.isfinite(tol_el_deg) and 0.0 <= tol_el_deg < 45.0):
+        raise InputError(f"the run tolerance must be in [0, 45) degrees, got {tol_el_deg!r}")
+    if not (math.isfinite(dist_rel) and 0.0 <= dist_rel < 1.0):
+        raise InputError(f"the relative distance tolerance must be in [0, 1), got {dist_rel!r}")
+    counts = np.asarray(run_counts, dtype=np.int64)
+    lengths = np.asarray(run_lengths, dtype=np.int64)
+    ids = np.asarray(run_edges, dtype=np.int64)
+    if tol_el_deg == 0.0 or len(counts) == 0 or len(edges_m) == 0:
+        return counts, lengths, ids
+    e = np.ascontiguousarray(edges_m, dtype=np.float64).reshape(-1, 6)
+    eq = np.rint(e / quantum_m) * quantum_m
+    pz = np.ascontiguousarray(pz_m, dtype=np.float64)
+    pzq = pz if decoded_pz_m is None else np.ascontiguousarray(decoded_pz_m, dtype=np.float64)
+    th = np.radians(bin_centers_deg(int(n_az)))
+    out_l = np.empty(len(lengths), dtype=np.int64)
+    out_e = np.empty(len(lengths), dtype=np.int64)
+    out_c = np.empty(len(counts), dtype=np.int64)
+    n = _kernel()(np.ascontiguousarray(px_m, dtype=np.float64), np.ascontiguousarray(py_m, dtype=np.float64), pz, pzq,
+               e, eq, counts, lengths, ids, np.sin(th), np.cos(th), math.tan(math.radians(tol_el_deg)),
+               float(dist_rel), int(window), out_l, out_e, out_c)
+    return out_c, out_l[:n].copy(), out_e[:n].copy()
