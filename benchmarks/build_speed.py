@@ -56,9 +56,11 @@ def cpu_s() -> float:
     return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
 
-def run_build(label: str, model, workers: int, zstd_level: int | None = None, cell_m: float | None = None) -> dict:
+def run_build(label: str, model, workers: int, zstd_level: int | None = None, cell_m: float | None = None,
+              run_tolerance_deg: float | None = None) -> dict:
     """One whole build in a temporary folder; ``cell_m`` forces the culling grid (None: the build's own
-    choice). The row holds a digest of every tile payload (``tiles_sha256``) to compare builds."""
+    choice); ``run_tolerance_deg`` the run merging (None: the build's default; 0: exact runs). The row holds a
+    digest of every tile payload (``tiles_sha256``) to compare builds."""
     import hashlib
 
     from shadowmatch.core.tiles.archive import ArchiveReader
@@ -70,7 +72,8 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
         out = Path(d) / "bench.pmtiles"
         c0 = cpu_s()
         t0 = time.perf_counter()
-        rep = build_archive(model, out, workers=workers, progress=False, zstd_level=zstd_level, cell_m=cell_m)
+        extra = {} if run_tolerance_deg is None else {"run_tolerance_deg": run_tolerance_deg}
+        rep = build_archive(model, out, workers=workers, progress=False, zstd_level=zstd_level, cell_m=cell_m, **extra)
         wall = time.perf_counter() - t0
         cpu = cpu_s() - c0
         digest = hashlib.sha256()
@@ -167,6 +170,9 @@ def main() -> int:
     ap.add_argument("--skip-dense", action="store_true", help="skip the dense district (1.2 km, 10–20 m canyons)")
     ap.add_argument("--skip-grid-baseline", action="store_true",
                     help="skip the Zurich build on the former fixed 64 m culling grid (the same-run baseline)")
+    ap.add_argument("--exact-runs-too", action="store_true",
+                    help="also build every real model with the exact runs (--run-tolerance-deg 0), the baseline of the "
+                         "run merging's bytes and CPU")
     args = ap.parse_args()
     d = data_dir()
     tst = d / "hk_tst/model/demo_HK_TST_fix.kml"
@@ -206,8 +212,14 @@ def main() -> int:
             run_build(f"TST KML, zstd-{args.baseline_level} (before)", model, args.workers, args.baseline_level)
         if name == "zurich" and not args.skip_grid_baseline:  # the former fixed 64 m grid, in the same run
             zb = run_build("Zurich, the former 64 m grid", model, args.workers, cell_m=64.0)
+        if args.exact_runs_too:
+            ex = run_build(f"{name}, exact runs", model, args.workers, run_tolerance_deg=0.0)
         row = run_build(labels[name], model, args.workers)
         row["load_cpu_s"] = load_cpu
+        if args.exact_runs_too:
+            print(f"  run merging (default) / exact runs: {row['bytes_per_boundary']:.2f} / {ex['bytes_per_boundary']:.2f} "
+                  f"B per boundary ({row['bytes_per_boundary'] / ex['bytes_per_boundary']:.2f}×), CPU "
+                  f"{row['cpu_s'] / ex['cpu_s']:.2f}×", flush=True)
         rows.append(row)
         real[name] = row
         print(f"  loading: {load_cpu:.2f} CPU-s, {100 * load_cpu / (load_cpu + row['cpu_s']):.1f} % of load + build",

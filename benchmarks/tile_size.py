@@ -193,17 +193,32 @@ def merge_report(tbs: list[TileBoundaries], n_out: int, rate) -> None:
         m, dt = merge_tile(tb)
         merged.append(m)
         cpu += dt
-    el_err, d_rel, d_abs = [], [], []
+    err: dict[str, list[np.ndarray]] = {k: [] for k in ("el_x", "el_m", "el_c", "dr_x", "dr_m", "dr_c", "da_m")}
+    sky_flips = {"x": 0, "m": 0, "c": 0}
     for tb, m in zip(tbs, merged, strict=True):
         el_x, d_x = exact_values(tb)
-        dec = decode_tile(encode_tile(m, level=1))
-        el_err.append(np.abs(dec.el_deg.astype(np.float64) - el_x).ravel())
         fin = np.isfinite(d_x)
-        assert np.array_equal(fin, np.isfinite(dec.dist_m)), "open sky changed"
-        dd = np.abs(dec.dist_m.astype(np.float64)[fin] - d_x[fin])
-        d_abs.append(dd)
-        d_rel.append(dd / d_x[fin])
-    ee, dr, da = np.concatenate(el_err), np.concatenate(d_rel), np.concatenate(d_abs)
+        changed = np.repeat(tb.run_edges, tb.run_lengths) != np.repeat(m.run_edges, m.run_lengths)
+        changed = changed.reshape(el_x.shape)
+        for key, t in (("x", tb), ("m", m)):
+            dec = decode_tile(encode_tile(t, level=1))
+            flip = fin != np.isfinite(dec.dist_m)  # a finite distance decoded as +inf or the reverse
+            sky_flips[key] += int(flip.sum())
+            if key == "m":
+                sky_flips["c"] += int((flip & changed).sum())
+            e = np.abs(dec.el_deg.astype(np.float64) - el_x)
+            dd = np.abs(np.where(fin, dec.dist_m, 0.0).astype(np.float64) - np.where(fin, d_x, 0.0))
+            rel = dd / np.where(fin, d_x, 1.0)
+            err[f"el_{key}"].append(e.ravel())
+            err[f"dr_{key}"].append(rel[fin])
+            if key == "m":
+                err["el_c"].append(e[changed])
+                err["dr_c"].append(rel[changed & fin])
+                err["da_m"].append(dd[fin])
+    ee = {k: np.concatenate(v) for k, v in err.items()}
+
+    def mx(k: str) -> float:
+        return float(ee[k].max(initial=0.0))
     sizes = {}
     for name, ts in (("exact", tbs), ("merged", merged)):
         p19 = [encode_tile(t) for t in ts]
@@ -219,9 +234,18 @@ def merge_report(tbs: list[TileBoundaries], n_out: int, rate) -> None:
         print(f"{name:8s} {runs:13.1f} {edges:10.0f} {b19:11.2f} {b9:10.2f} {dec:12,.0f}")
     print(f"merged / exact: runs {sizes['merged'][2] / sizes['exact'][2]:.2f}×, bytes (zstd-{BUILD_ZSTD_LEVEL}) "
           f"{sizes['merged'][1] / sizes['exact'][1]:.2f}×, decode {sizes['merged'][4] / sizes['exact'][4]:.2f}×")
-    print(f"error of the decoded merged boundary against the exact one, over all {len(ee):,} bins: elevation max "
-          f"{ee.max():.4f}° p99 {np.percentile(ee, 99):.4f}°; distance max {dr.max() * 100:.2f} % "
-          f"({da.max():.2f} m) p99 {np.percentile(dr, 99) * 100:.2f} % ({np.percentile(da, 99):.3f} m)")
+    n_bins = len(ee["el_m"])
+    print(f"errors of the decoded tiles against the exact boundary (float64, unquantised edges), over all {n_bins:,} "
+          f"bins, max / p99:\n"
+          f"  exact runs (the quantisation alone): elevation {mx('el_x'):.4f}° / {np.percentile(ee['el_x'], 99):.4f}°, "
+          f"distance {100 * mx('dr_x'):.2f} % / {100 * np.percentile(ee['dr_x'], 99):.3f} %\n"
+          f"  merged runs:                         elevation {mx('el_m'):.4f}° / {np.percentile(ee['el_m'], 99):.4f}°, "
+          f"distance {100 * mx('dr_m'):.2f} % / {100 * np.percentile(ee['dr_m'], 99):.3f} % "
+          f"({mx('da_m'):.2f} m / {np.percentile(ee['da_m'], 99):.3f} m)\n"
+          f"  the {len(ee['el_c']):,} bins whose edge the merging changed ({100 * len(ee['el_c']) / n_bins:.1f} %): "
+          f"elevation max {mx('el_c'):.4f}° (tolerance 0.2°), distance max {100 * mx('dr_c'):.2f} % (tolerance 2 %)\n"
+          f"  bins whose distance is finite in one and +inf in the other: exact runs {sky_flips['x']}, merged "
+          f"{sky_flips['m']}, of them in changed bins {sky_flips['c']}")
     line = f"merging CPU {cpu / n_out * 1e6:.2f} µs per outdoor point"
     if KERNEL_CPU_S[0] > 0:
         k = KERNEL_CPU_S[0] / n_out * 1e6

@@ -20,16 +20,17 @@ the tolerance plus the decoder's float32 and arctangent error (≤ 3e-5°), what
 segment does to the quantisation error; a bin kept on its own exact edge has the format's quantisation bound
 (docs/tile-format.md §5). The exact winner of a bin is always accepted for that bin, so merging never fails.
 
-**Optimal covering (greedy max-reach).** At each run start ``k`` every candidate edge ``c`` reaches some bin
-``r(c)``: the first bin from ``k`` where it leaves the tolerance. Taking the candidate of largest reach and
-starting the next run there is optimal for covering a line of bins with runs that must each start where the
-previous one ended, given the candidates (an exchange argument: any cover's first run ends no later than the
-greedy one's, and the rest of the greedy cover starts no earlier). The candidates at ``k`` are the edges of the
-exact runs from the one holding ``k`` to ``window`` runs further (default :data:`DEFAULT_WINDOW`): an edge far
-away in azimuth has left the tolerance long before ``k``. Ties go to the earlier candidate, the exact winner of
-``k`` first. The result never has more runs than the exact runs (the exact runs are one valid cover, and greedy
-max-reach with the exact winner among the candidates is never behind it); a point whose runs do not fall keeps its
-exact runs (moved run boundaries alone only make the neighbouring points' runs less alike for zstd).
+**Covering (greedy max-reach).** A merged run is a union of consecutive exact runs: its boundaries are a subset of
+the exact ones, which neighbouring points share (zstd finds a point's runs one point back; boundaries moved to
+arbitrary bins break those matches and made TST's tiles larger, not smaller). At each run start ``k`` (an exact
+run's start) every candidate edge ``c`` reaches some bin: the first from ``k`` where it leaves the tolerance,
+snapped back to the start of the exact run holding it. Taking the candidate of largest reach and starting the next
+run there is optimal among such covers for the given candidates (an exchange argument: any cover's first run ends
+no later than the greedy one's, and the rest of the greedy cover starts no earlier). The candidates at ``k`` are
+the edges of the exact run there and of the next ``window`` runs (default :data:`DEFAULT_WINDOW`: a larger window
+found no further merge on Shinjuku). Ties go to the earlier candidate, the exact winner of ``k`` first. So a point
+never has more runs than its exact runs (they are one such cover), and a point whose runs fall by fewer than
+``min_saving`` keeps its exact runs.
 
 Compiled with numba (a worker dependency); one point costs about the candidates' reach scans, a few µs.
 """
@@ -87,7 +88,7 @@ def _compile() -> Any:
 
     @njit(cache=True)
     def _merge(px, py, pz, pzq, edges, edges_q, run_counts, run_lengths, run_edges, sin_c, cos_c,
-               tan_tol, dist_rel, window, out_lengths, out_edges, out_counts):  # pragma: no cover - compiled
+               tan_tol, dist_rel, window, snap, min_saving, out_lengths, out_edges, out_counts):  # pragma: no cover - compiled
         n_az = sin_c.shape[0]
         inf = np.inf
         b_edge = np.empty(n_az, dtype=np.int64)
@@ -169,6 +170,8 @@ def _compile() -> Any:
                             if inv < i_lo[j] or inv > i_hi[j]:
                                 break
                         j += 1
+                    if snap and j < n_az and b_run[j] > i0:  # to the start of the exact run that j is in
+                        j = r_start[b_run[j]]
                     if j > best_reach:
                         best_reach = j
                         best_e = c
@@ -177,7 +180,7 @@ def _compile() -> Any:
                 o += 1
                 cnt += 1
                 k = best_reach
-            if cnt >= nr:  # nothing merged here: the exact runs (whose structure the neighbours share, for zstd)
+            if cnt > nr - min_saving:  # nothing merged here: the exact runs (whose structure the neighbours share, for zstd)
                 o -= cnt
                 for i in range(nr):
                     out_edges[o] = r_edge[i]
@@ -206,6 +209,8 @@ def merge_runs(
     quantum_m: float = 0.001,
     decoded_pz_m: F64 | None = None,
     window: int = DEFAULT_WINDOW,
+    snap: bool = True,
+    min_saving: int = 1,
 ) -> tuple[I64, I64, I64]:
     """Fewest runs within the tolerance of the exact runs (module docstring). Returns (run_counts, run_lengths,
     run_edges) in the layout of the input: each point's runs start at bin 0 and add up to ``n_az``.
@@ -214,7 +219,8 @@ def merge_runs(
     (n_edges, 6) the tile's edges [m]; ``run_*`` the exact runs (:class:`shadowmatch.worker.skymask` result);
     ``quantum_m`` the encoder's coordinate quantum (the candidates are checked at quantised coordinates);
     ``decoded_pz_m`` (n_points,) the point heights as the decoder computes them (quantised ground + quantised
-    point height; default ``pz_m``). ``tol_el_deg == 0`` returns the exact runs unchanged.
+    point height; default ``pz_m``); ``window``, ``snap`` (merged runs are unions of whole exact runs),
+    ``min_saving``: see the module docstring. ``tol_el_deg == 0`` returns the exact runs unchanged.
     """
     if not (math.isfinite(tol_el_deg) and 0.0 <= tol_el_deg < 45.0):
         raise InputError(f"the run tolerance must be in [0, 45) degrees, got {tol_el_deg!r}")
@@ -235,5 +241,5 @@ def merge_runs(
     out_c = np.empty(len(counts), dtype=np.int64)
     n = _kernel()(np.ascontiguousarray(px_m, dtype=np.float64), np.ascontiguousarray(py_m, dtype=np.float64), pz, pzq,
                e, eq, counts, lengths, ids, np.sin(th), np.cos(th), math.tan(math.radians(tol_el_deg)),
-               float(dist_rel), int(window), out_l, out_e, out_c)
+               float(dist_rel), int(window), bool(snap), int(min_saving), out_l, out_e, out_c)
     return out_c, out_l[:n].copy(), out_e[:n].copy()
