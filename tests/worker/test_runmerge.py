@@ -71,6 +71,10 @@ def _check(tb_exact: TileBoundaries, tb_merged: TileBoundaries, px: np.ndarray, 
     against the exact boundary. Returns the largest elevation [deg] and relative distance errors."""
     tb_merged.validate()
     assert np.all(tb_merged.run_counts <= tb_exact.run_counts)  # the runs never increase
+    # merged runs are unions of whole exact runs: their starts (as flat bin numbers) are exact runs' starts
+    starts_exact = np.cumsum(tb_exact.run_lengths) - tb_exact.run_lengths
+    starts_merged = np.cumsum(tb_merged.run_lengths) - tb_merged.run_lengths
+    assert np.all(np.isin(starts_merged, starts_exact))
     el_exact, dist_exact = _exact_values(tb_exact, px, py, pz)
     merged = decode_tile(encode_tile(tb_merged, level=1))
     assert np.allclose(merged.east_m, px) and np.allclose(merged.north_m, py)

@@ -84,17 +84,19 @@ def _compile() -> Any:
         cross = ax * ey - ay * ex
         if abs(cross) < 1e-12:
             return 0.0, 0.0, 0.0, 0.0
-        return (ha * ey - dz * ay) / cross, (dz * ax - ha * ex) / cross, ey / cross, -ex / cross
+        r = 1.0 / cross  # one division (the decoder divides four times: the same values within an ulp or two)
+        return (ha * ey - dz * ay) * r, (dz * ax - ha * ex) * r, ey * r, -ex * r
 
     @njit(cache=True)
     def _merge(px, py, pz, pzq, edges, edges_q, run_counts, run_lengths, run_edges, sin_c, cos_c,
                tan_tol, dist_rel, window, snap, min_saving, out_lengths, out_edges, out_counts):  # pragma: no cover - compiled
         n_az = sin_c.shape[0]
         inf = np.inf
+        f_lo = 1.0 / (1.0 + dist_rel)
+        f_hi = 1.0 / (1.0 - dist_rel)
         b_edge = np.empty(n_az, dtype=np.int64)
         b_run = np.empty(n_az, dtype=np.int64)
-        t_lo = np.empty(n_az)
-        t_hi = np.empty(n_az)
+        t_ex = np.empty(n_az)
         i_lo = np.empty(n_az)
         i_hi = np.empty(n_az)
         max_runs = 0
@@ -110,7 +112,7 @@ def _compile() -> Any:
             y = py[p]
             z = pz[p]
             zq = pzq[p]
-            # the exact values at every bin centre, as tolerance intervals in tan(el) and 1/d
+            # the exact values at every bin centre: tan(el), and the tolerance interval of 1/d
             k = 0
             for i in range(nr):
                 e = run_edges[r0 + i]
@@ -126,13 +128,11 @@ def _compile() -> Any:
                     b_edge[j] = e
                     b_run[j] = i
                     if e >= 0:
-                        t = max(a * sin_c[j] + b * cos_c[j], 0.0)
-                        t_lo[j] = (t - tan_tol) / (1.0 + t * tan_tol)
-                        t_hi[j] = (t + tan_tol) / (1.0 - t * tan_tol) if t * tan_tol < 1.0 else inf
+                        t_ex[j] = max(a * sin_c[j] + b * cos_c[j], 0.0)
                         inv = g * sin_c[j] + d * cos_c[j]
                         if inv > 0.0:  # d·(1 ± rel) ⇔ 1/d ∈ [inv/(1+rel), inv/(1−rel)]
-                            i_lo[j] = inv / (1.0 + dist_rel)
-                            i_hi[j] = inv / (1.0 - dist_rel) if dist_rel < 1.0 else inf
+                            i_lo[j] = inv * f_lo
+                            i_hi[j] = inv * f_hi
                         else:  # degenerate (the exact decoded distance is +inf): only the exact edge will do
                             i_lo[j] = inf
                             i_hi[j] = -inf
@@ -156,6 +156,13 @@ def _compile() -> Any:
                     c = r_edge[i]
                     if c < 0:
                         continue
+                    seen = False
+                    for i2 in range(i0, i):  # an edge that wins several of these runs is scanned once
+                        if r_edge[i2] == c:
+                            seen = True
+                            break
+                    if seen:
+                        continue
                     a, b, g, d = _coef(edges_q, c, x, y, zq)
                     j = k
                     while j < n_az:
@@ -163,8 +170,10 @@ def _compile() -> Any:
                         if ej < 0:
                             break
                         if ej != c:
+                            # |atan t − atan te| ≤ tol ⇔ |t − te| ≤ tan(tol)·(1 + t·te) for t, te ≥ 0: no division
                             t = max(a * sin_c[j] + b * cos_c[j], 0.0)
-                            if t < t_lo[j] or t > t_hi[j]:
+                            te = t_ex[j]
+                            if abs(t - te) > tan_tol * (1.0 + t * te):
                                 break
                             inv = g * sin_c[j] + d * cos_c[j]
                             if inv < i_lo[j] or inv > i_hi[j]:
