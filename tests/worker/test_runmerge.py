@@ -177,3 +177,26 @@ def test_merged_boundary_within_bound_on_a_real_shinjuku_tile(tmp_path: Path) ->
     _check(exact, merged, px, py, pz, DEFAULT_TOL_EL_DEG, DEFAULT_DIST_REL)
     assert counts.sum() < 0.9 * res.run_counts.sum()  # real LoD2: at least a tenth fewer runs
     assert len(encode_tile(merged, level=9)) < len(encode_tile(exact, level=9))
+
+
+@pytest.mark.parametrize(("flags", "tol"), [([], DEFAULT_TOL_EL_DEG), (["--exact-runs"], 0.0),
+                                            (["--run-tolerance-deg", "0.1"], 0.1)])
+def test_cli_run_tolerance_is_recorded_in_the_metadata(tmp_path: Path, flags: list[str], tol: float) -> None:
+    from shadowmatch.cli import main
+    from shadowmatch.core.tiles.archive import ArchiveReader
+
+    out = tmp_path / "syn.pmtiles"
+    assert main(["build", "--synthetic", "--bbox", "114.1698,22.2998,114.1702,22.3002", "-o", str(out),
+                 "--workers", "1", "--no-progress", "--json", *flags]) == 0
+    with ArchiveReader(out) as ar:
+        assert ar.metadata["build_params"]["run_tolerance_deg"] == tol
+        assert ar.metadata["build_params"]["run_dist_rel"] == DEFAULT_DIST_REL
+        assert ar.metadata["quantisation"]["elevation_error_max_deg"] == 0.25  # the bound holds either way
+
+
+def test_cli_refuses_a_tolerance_beyond_the_format_bound(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from shadowmatch.cli import main
+
+    rc = main(["build", "--synthetic", "-o", str(tmp_path / "x.pmtiles"), "--run-tolerance-deg", "0.5"])
+    assert rc != 0
+    assert "run tolerance must be in [0, 0.2]" in capsys.readouterr().err
