@@ -708,6 +708,7 @@ def _warm_up() -> None:
 
     es = EdgeSet(np.array([[1.0, -1.0, 5.0, 1.0, 1.0, 5.0]]), np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1, bool))
     skymask(np.zeros(1), np.zeros(1), np.zeros(1), es, 8)
-    from shadowmatch.worker.runmerge import _kernel
+    from shadowmatch.worker.runmerge import merge_runs
 
-    _kernel()
+    one = np.ones(1, dtype=np.int64)
+    merge_runs(np.zeros(1), np.zeros(1), np.zeros(1), es.edges_m, one, 8 * one, 0 * one, 8)
