@@ -234,15 +234,13 @@ def merge_report(tbs: list[TileBoundaries], n_out: int, rate) -> None:
         print(f"{name:8s} {runs:13.1f} {edges:10.0f} {b19:11.2f} {b9:10.2f} {dec:12,.0f}")
     print(f"merged / exact: runs {sizes['merged'][2] / sizes['exact'][2]:.2f}×, bytes (zstd-{BUILD_ZSTD_LEVEL}) "
           f"{sizes['merged'][1] / sizes['exact'][1]:.2f}×, decode {sizes['merged'][4] / sizes['exact'][4]:.2f}×")
-    from shadowmatch.worker.build import MERGE_SURE_GAIN  # type: ignore[import-not-found]
+    from shadowmatch.worker.build import MERGE_MIN_GAIN  # type: ignore[import-not-found]
 
     written = 0
     for tb, m in zip(tbs, merged, strict=True):  # as compute_tile chooses
-        pm = len(encode_tile(m, level=BUILD_ZSTD_LEVEL))
-        if len(m.run_lengths) < len(tb.run_lengths) and len(m.run_lengths) > MERGE_SURE_GAIN * len(tb.run_lengths):
-            pm = min(pm, len(encode_tile(tb, level=BUILD_ZSTD_LEVEL)))
-        written += pm
-    print(f"as the build writes them (merged, or exact where few runs merged and exact is smaller): "
+        keep = len(m.run_lengths) <= MERGE_MIN_GAIN * len(tb.run_lengths)
+        written += len(encode_tile(m if keep else tb, level=BUILD_ZSTD_LEVEL))
+    print(f"as the build writes them (merged, or exact where merging removed under {1 - MERGE_MIN_GAIN:.0%} of the runs): "
           f"{written / n_out:.2f} B/boundary at zstd-{BUILD_ZSTD_LEVEL} ({written / n_out / sizes['exact'][1]:.2f}× exact)")
     n_bins = len(ee["el_m"])
     print(f"errors of the decoded tiles against the exact boundary (float64, unquantised edges), over all {n_bins:,} "

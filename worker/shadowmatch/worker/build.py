@@ -312,20 +312,15 @@ def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes
         outdoor=np.asarray(out, dtype=bool), ground_h_m=ground, edges_m=edges.edges_m, run_counts=counts,
         run_lengths=lengths, run_edges=ids, quantum_m=DEFAULT_QUANTUM_M,
     )
-    payload = encode_tile(tb, level=p.zstd_level)
-    if len(lengths) < len(res.run_lengths) and len(lengths) > MERGE_SURE_GAIN * len(res.run_lengths):
-        # Few runs merged: moved runs can make the neighbours' runs less alike for zstd, so the exact runs may be
-        # smaller. Keep whichever is smaller (an extra encode on these tiles only; TST: 1.01× bytes otherwise).
-        exact = encode_tile(replace(tb, run_counts=res.run_counts, run_lengths=res.run_lengths,
-                                    run_edges=res.run_edges), level=p.zstd_level)
-        if len(exact) <= len(payload):
-            payload = exact
-    return payload, n_pts, n_out
+    if len(lengths) > MERGE_MIN_GAIN * len(res.run_lengths):
+        # Few runs merged: the exact runs (merged runs moved here and there make the neighbours' runs less alike for
+        # zstd, so they need not be smaller; TST's tiles came out 1.01x the exact ones' bytes). No error, no cost.
+        tb = replace(tb, run_counts=res.run_counts, run_lengths=res.run_lengths, run_edges=res.run_edges)
+    return encode_tile(tb, level=p.zstd_level), n_pts, n_out
 
 
-MERGE_SURE_GAIN = 0.85
-"""A tile whose merged runs are fewer than this share of its exact runs is written merged without comparing; one
-with more is encoded both ways and the smaller is kept."""
+MERGE_MIN_GAIN = 0.9
+"""A tile keeps its merged runs when they are at most this share of its exact runs, else its exact runs."""
 
 
 def merge_tile_runs(px: Any, py: Any, pz: Any, ground_h_m: Any, edges_m: Any, run_counts: Any, run_lengths: Any,

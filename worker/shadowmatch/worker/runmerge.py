@@ -27,8 +27,9 @@ run's start) every candidate edge ``c`` reaches some bin: the first from ``k`` w
 snapped back to the start of the exact run holding it. Taking the candidate of largest reach and starting the next
 run there is optimal among such covers for the given candidates (an exchange argument: any cover's first run ends
 no later than the greedy one's, and the rest of the greedy cover starts no earlier). The candidates at ``k`` are
-the edges of the exact run there and of the next ``window`` runs (default :data:`DEFAULT_WINDOW`: a larger window
-found no further merge on Shinjuku). Ties go to the earlier candidate, the exact winner of ``k`` first. So a point
+the edges of the exact run there and of the next ``window`` runs (default :data:`DEFAULT_WINDOW`: 12 gave
+at most 0.05 % fewer runs on TST and Delft at 1.4-1.7x the cost, 30 none fewer on Shinjuku). Ties go to the
+earlier candidate, the exact winner of ``k`` first. So a point
 never has more runs than its exact runs (they are one such cover), and a point whose runs fall by fewer than
 ``min_saving`` keeps its exact runs.
 
@@ -53,7 +54,7 @@ MAX_RUN_TOLERANCE_DEG = 0.2
 """The largest tolerance a build takes: the format's 0.25° bound (docs/tile-format.md §5) holds up to it."""
 DEFAULT_DIST_REL = 0.02
 """Relative distance tolerance of a merged bin (2 %; docs/worker.md, "Run merging", says why relative)."""
-DEFAULT_WINDOW = 12
+DEFAULT_WINDOW = 4
 """Candidates at a run start: the edges of the exact run there and of the next ``DEFAULT_WINDOW`` runs."""
 
 
