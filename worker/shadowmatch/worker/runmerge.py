@@ -1,8 +1,9 @@
 """Bounded run merging: the fewest runs whose decoded boundary stays within a tolerance of the exact one.
 
 The kernel (:mod:`shadowmatch.worker.kernel`) gives each point's exact runs: bins won by one edge. Real
-footprints are digitised in short, nearly collinear segments, so neighbouring runs' edges nearly coincide and a
-Shinjuku boundary has 57-100 runs. The decoder evaluates a run's edge as an infinite line at every bin centre θ
+footprints are digitised in short, nearly collinear segments, so where adjacent runs' edges nearly coincide one of
+them can stand for the others (a Shinjuku boundary has 57-100 runs; docs/worker.md "Run merging" measures how many
+merge). The decoder evaluates a run's edge as an infinite line at every bin centre θ
 (``tan el = α sin θ + β cos θ`` clamped at 0, ``1/d = γ sin θ + δ cos θ``: :mod:`shadowmatch.core.tiles.edges`),
 so one edge can stand for its neighbours' bins wherever its line passes within the tolerance of their exact
 values. :func:`merge_runs` re-covers each point's bins with as few runs as possible such that at every bin
@@ -29,11 +30,11 @@ run there is optimal among such covers for the given candidates (an exchange arg
 no later than the greedy one's, and the rest of the greedy cover starts no earlier). The candidates at ``k`` are
 the edges of the exact run there and of the next ``window`` runs (default :data:`DEFAULT_WINDOW`: 12 gave
 at most 0.05 % fewer runs on TST and Delft at 1.4-1.7x the cost, 30 none fewer on Shinjuku). Ties go to the
-earlier candidate, the exact winner of ``k`` first. So a point
-never has more runs than its exact runs (they are one such cover), and a point whose runs fall by fewer than
-``min_saving`` keeps its exact runs.
+earlier candidate, the exact winner of ``k`` first. So a point never has more runs than its exact runs (they are
+one such cover), and a point whose runs fall by fewer than ``min_saving`` keeps its exact runs.
 
-Compiled with numba (a worker dependency); one point costs about the candidates' reach scans, a few µs.
+The loop is compiled with numba (:mod:`shadowmatch.worker.runmerge_kernel`, imported on the first call: this
+module's defaults are read by the CLI's parsers without numba); 1-5 µs a point (docs/worker.md).
 """
 
 from __future__ import annotations
