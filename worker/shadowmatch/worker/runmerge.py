@@ -1,0 +1,112 @@
+"""Bounded run merging: the fewest runs whose decoded boundary stays within a tolerance of the exact one.
+
+The kernel (:mod:`shadowmatch.worker.kernel`) gives each point's exact runs: bins won by one edge. Real
+footprints are digitised in short, nearly collinear segments, so where adjacent runs' edges nearly coincide one of
+them can stand for the others (a Shinjuku boundary has 57-100 runs; docs/worker.md "Run merging" measures how many
+merge). The decoder evaluates a run's edge as an infinite line at every bin centre θ
+(``tan el = α sin θ + β cos θ`` clamped at 0, ``1/d = γ sin θ + δ cos θ``: :mod:`shadowmatch.core.tiles.edges`),
+so one edge can stand for its neighbours' bins wherever its line passes within the tolerance of their exact
+values. :func:`merge_runs` re-covers each point's bins with as few runs as possible such that at every bin
+centre
+
+- the decoded elevation is within ``tol_el_deg`` of the exact one (default :data:`DEFAULT_TOL_EL_DEG`),
+- the decoded distance is within ``dist_rel`` (relative, default :data:`DEFAULT_DIST_REL`) of the exact one,
+- open-sky bins stay open sky and building bins stay building bins (an open-sky run is never merged).
+
+**The decoded value is checked, not the model's.** The candidate edges are evaluated from their coordinates as
+the encoder quantises them (the tile's coordinate quantum) and from the point as the decoder places it (its
+quantised ground height plus the quantised point height), in float64 with the decoder's formula, against the
+exact value (the winning edge's unquantised coordinates, the kernel's point). So a merged bin's error is at most
+the tolerance plus the decoder's float32 and arctangent error (≤ 3e-5°), whatever the line's extension beyond its
+segment does to the quantisation error; a bin kept on its own exact edge has the format's quantisation bound
+(docs/tile-format.md §5). The exact winner of a bin is always accepted for that bin, so merging never fails.
+
+**Covering (greedy max-reach).** A merged run is a union of consecutive exact runs: its boundaries are a subset of
+the exact ones, which neighbouring points share (zstd finds a point's runs one point back; boundaries moved to
+arbitrary bins break those matches and made TST's tiles larger, not smaller). At each run start ``k`` (an exact
+run's start) every candidate edge ``c`` reaches some bin: the first from ``k`` where it leaves the tolerance,
+snapped back to the start of the exact run holding it. Taking the candidate of largest reach and starting the next
+run there is optimal among such covers for the given candidates (an exchange argument: any cover's first run ends
+no later than the greedy one's, and the rest of the greedy cover starts no earlier). The candidates at ``k`` are
+the edges of the exact run there and of the next ``window`` runs (default :data:`DEFAULT_WINDOW`: 12 gave
+at most 0.05 % fewer runs on TST and Delft at 1.4-1.7x the cost, 30 none fewer on Shinjuku). Ties go to the
+earlier candidate, the exact winner of ``k`` first. So a point never has more runs than its exact runs (they are
+one such cover), and a point whose runs fall by fewer than ``min_saving`` keeps its exact runs.
+
+The loop is compiled with numba (:mod:`shadowmatch.worker.runmerge_kernel`, imported on the first call: this
+module's defaults are read by the CLI's parsers without numba); 1-5 µs a point (docs/worker.md).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from shadowmatch.core.arrays import F64, I64
+from shadowmatch.core.errors import InputError
+from shadowmatch.core.tiles.edges import bin_centers_deg
+
+__all__ = ["DEFAULT_DIST_REL", "DEFAULT_TOL_EL_DEG", "DEFAULT_WINDOW", "MAX_RUN_TOLERANCE_DEG", "merge_runs"]
+
+DEFAULT_TOL_EL_DEG = 0.2
+"""Elevation tolerance of a merged bin [deg]: with the decoder's ≤ 3e-5° it stays within the format's 0.25°."""
+MAX_RUN_TOLERANCE_DEG = 0.2
+"""The largest tolerance a build takes: the format's 0.25° bound (docs/tile-format.md §5) holds up to it."""
+DEFAULT_DIST_REL = 0.02
+"""Relative distance tolerance of a merged bin (2 %; docs/worker.md, "Run merging", says why relative)."""
+DEFAULT_WINDOW = 4
+"""Candidates at a run start: the edges of the exact run there and of the next ``DEFAULT_WINDOW`` runs."""
+
+
+def merge_runs(
+    px_m: F64,
+    py_m: F64,
+    pz_m: F64,
+    edges_m: F64,
+    run_counts: I64,
+    run_lengths: I64,
+    run_edges: I64,
+    n_az: int,
+    *,
+    tol_el_deg: float = DEFAULT_TOL_EL_DEG,
+    dist_rel: float = DEFAULT_DIST_REL,
+    quantum_m: float = 0.001,
+    decoded_pz_m: F64 | None = None,
+    window: int = DEFAULT_WINDOW,
+    snap: bool = True,
+    min_saving: int = 1,
+) -> tuple[I64, I64, I64]:
+    """Fewest runs within the tolerance of the exact runs (module docstring). Returns (run_counts, run_lengths,
+    run_edges) in the layout of the input: each point's runs start at bin 0 and add up to ``n_az``.
+
+    ``px_m, py_m, pz_m`` (n_points,) the points in the tile frame as the kernel saw them [m]; ``edges_m``
+    (n_edges, 6) the tile's edges [m]; ``run_*`` the exact runs (:class:`shadowmatch.worker.skymask` result);
+    ``quantum_m`` the encoder's coordinate quantum (the candidates are checked at quantised coordinates);
+    ``decoded_pz_m`` (n_points,) the point heights as the decoder computes them (quantised ground + quantised
+    point height; default ``pz_m``); ``window``, ``snap`` (merged runs are unions of whole exact runs),
+    ``min_saving``: see the module docstring. ``tol_el_deg == 0`` returns the exact runs unchanged.
+    """
+    if not (math.isfinite(tol_el_deg) and 0.0 <= tol_el_deg < 45.0):
+        raise InputError(f"the run tolerance must be in [0, 45) degrees, got {tol_el_deg!r}")
+    if not (math.isfinite(dist_rel) and 0.0 <= dist_rel < 1.0):
+        raise InputError(f"the relative distance tolerance must be in [0, 1), got {dist_rel!r}")
+    counts = np.asarray(run_counts, dtype=np.int64)
+    lengths = np.asarray(run_lengths, dtype=np.int64)
+    ids = np.asarray(run_edges, dtype=np.int64)
+    if tol_el_deg == 0.0 or len(counts) == 0 or len(edges_m) == 0:
+        return counts, lengths, ids
+    e = np.ascontiguousarray(edges_m, dtype=np.float64).reshape(-1, 6)
+    eq = np.rint(e / quantum_m) * quantum_m
+    pz = np.ascontiguousarray(pz_m, dtype=np.float64)
+    pzq = pz if decoded_pz_m is None else np.ascontiguousarray(decoded_pz_m, dtype=np.float64)
+    th = np.radians(bin_centers_deg(int(n_az)))
+    out_l = np.empty(len(lengths), dtype=np.int64)
+    out_e = np.empty(len(lengths), dtype=np.int64)
+    out_c = np.empty(len(counts), dtype=np.int64)
+    from shadowmatch.worker.runmerge_kernel import merge
+
+    n = merge(np.ascontiguousarray(px_m, dtype=np.float64), np.ascontiguousarray(py_m, dtype=np.float64), pz, pzq,
+               e, eq, counts, lengths, ids, np.sin(th), np.cos(th), math.tan(math.radians(tol_el_deg)),
+               float(dist_rel), int(window), bool(snap), int(min_saving), out_l, out_e, out_c)
+    return out_c, out_l[:n].copy(), out_e[:n].copy()
