@@ -164,22 +164,12 @@ def merge_tile(tb: TileBoundaries) -> tuple[TileBoundaries, float]:
 
 def exact_values(tb: TileBoundaries) -> tuple[np.ndarray, np.ndarray]:
     """The exact boundary of a tile of exact runs: float64, unquantised edges, elevation [deg] and distance [m]."""
-    from shadowmatch.core.tiles.edges import bin_centers_deg, run_coefficients
+    from shadowmatch.core.tiles.edges import runs_values
 
     _, _, east, north = TileScheme(tb.tile.z, tb.points_per_side).point_positions(tb.tile)
     idx = tb.point_index()
-    rep = np.repeat
     pz = tb.ground_h_m + tb.height_above_ground_m
-    a, b, g, d = run_coefficients(rep(east[idx], tb.run_counts), rep(north[idx], tb.run_counts),
-                                  rep(pz, tb.run_counts), tb.edges_m, tb.run_edges)
-    th = np.radians(bin_centers_deg(tb.n_az))
-    shape = (len(idx), tb.n_az)
-    s, c = np.sin(th), np.cos(th)
-    t = rep(a, tb.run_lengths).reshape(shape) * s + rep(b, tb.run_lengths).reshape(shape) * c
-    inv = rep(g, tb.run_lengths).reshape(shape) * s + rep(d, tb.run_lengths).reshape(shape) * c
-    with np.errstate(divide="ignore"):
-        dist = np.where(inv > 0, 1.0 / inv, np.inf)
-    return np.degrees(np.arctan(np.maximum(t, 0.0))), dist
+    return runs_values(east[idx], north[idx], pz, tb.edges_m, tb.run_counts, tb.run_lengths, tb.run_edges, tb.n_az)
 
 
 def merge_report(tbs: list[TileBoundaries], n_out: int, rate) -> None:

@@ -50,19 +50,9 @@ def _digitised_scene(seed: int) -> np.ndarray:
 def _exact_values(tb: TileBoundaries, px: np.ndarray, py: np.ndarray, pz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The exact boundary (float64, unquantised edges, the kernel's points) from exact runs: elevation [deg] and
     distance [m] per point and bin (the winning edge's segment at the bin centre, which is its line there)."""
-    from shadowmatch.core.tiles.edges import bin_centers_deg, run_coefficients
+    from shadowmatch.core.tiles.edges import runs_values
 
-    rep = np.repeat
-    a, b, g, d = run_coefficients(rep(px, tb.run_counts), rep(py, tb.run_counts), rep(pz, tb.run_counts),
-                                  tb.edges_m, tb.run_edges)
-    th = np.radians(bin_centers_deg(tb.n_az))
-    shape = (len(px), tb.n_az)
-    s, c = np.sin(th), np.cos(th)
-    t = rep(a, tb.run_lengths).reshape(shape) * s + rep(b, tb.run_lengths).reshape(shape) * c
-    inv = rep(g, tb.run_lengths).reshape(shape) * s + rep(d, tb.run_lengths).reshape(shape) * c
-    with np.errstate(divide="ignore"):
-        dist = np.where(inv > 0, 1.0 / inv, np.inf)
-    return np.degrees(np.arctan(np.maximum(t, 0.0))), dist
+    return runs_values(px, py, pz, tb.edges_m, tb.run_counts, tb.run_lengths, tb.run_edges, tb.n_az)
 
 
 def _check(tb_exact: TileBoundaries, tb_merged: TileBoundaries, px: np.ndarray, py: np.ndarray, pz: np.ndarray,

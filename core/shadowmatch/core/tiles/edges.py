@@ -34,6 +34,7 @@ __all__ = [
     "run_dist_coefficients",
     "run_el_coefficients",
     "runs_from_bin_edges",
+    "runs_values",
 ]
 
 OPEN_SKY = -1
@@ -129,6 +130,24 @@ def run_coefficients(
     alpha, beta = run_el_coefficients(px_m, py_m, pz_m, edges_m, edge_idx)
     gamma, delta = run_dist_coefficients(px_m, py_m, edges_m, edge_idx)
     return alpha, beta, gamma, delta
+
+
+def runs_values(px_m: F64, py_m: F64, pz_m: F64, edges_m: F64, run_counts: I64, run_lengths: I64,
+                run_edges: I64, n_az: int) -> tuple[F64, F64]:
+    """The boundary that runs describe, in float64 without quantisation (the reference a decoded tile is checked
+    against): elevation [deg] and distance [m] (∞ for open sky), (n_points, n_az), each run's edge evaluated as
+    its line at the bin centres. ``px_m, py_m, pz_m``: (n_points,) the points in the tile frame [m]."""
+    rep = np.repeat
+    a, b, g, d = run_coefficients(rep(px_m, run_counts), rep(py_m, run_counts), rep(pz_m, run_counts), edges_m,
+                                  run_edges)
+    th = np.radians(bin_centers_deg(n_az))
+    shape = (len(px_m), n_az)
+    s, c = np.sin(th), np.cos(th)
+    t = rep(a, run_lengths).reshape(shape) * s + rep(b, run_lengths).reshape(shape) * c
+    inv = rep(g, run_lengths).reshape(shape) * s + rep(d, run_lengths).reshape(shape) * c
+    with np.errstate(divide="ignore"):
+        dist = np.where(inv > 0, 1.0 / inv, np.inf)
+    return np.degrees(np.arctan(np.maximum(t, 0.0))), dist
 
 
 def runs_from_bin_edges(bin_edge: I64) -> tuple[I64, I64, I64]:
