@@ -42,7 +42,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--n-az", type=int, default=360, help="azimuth bins (default 360: 1°)")
     p.add_argument("--run-tolerance-deg", type=float, default=DEFAULT_TOL_EL_DEG, metavar="DEG",
                    help="merge a boundary's runs where the decoded elevation stays within DEG of the exact one (and the "
-                        f"distance within {DEFAULT_DIST_REL:.0%}): fewer runs, smaller tiles; at most "
+                        f"distance within {DEFAULT_DIST_REL * 100:.0f} %%): fewer runs, smaller tiles; at most "
                         f"{MAX_RUN_TOLERANCE_DEG} (default {DEFAULT_TOL_EL_DEG}; 0: the exact runs)")
     p.add_argument("--exact-runs", action="store_true", help="the kernel's exact runs (same as --run-tolerance-deg 0)")
     p.add_argument("--bbox", help="restrict to tiles intersecting minlon,minlat,maxlon,maxlat [deg]")
