@@ -162,6 +162,21 @@ def merge_tile(tb: TileBoundaries) -> tuple[TileBoundaries, float]:
     return replace(tb, run_counts=c, run_lengths=ln, run_edges=e), time.process_time() - t
 
 
+def written_tile(tb: TileBoundaries):
+    """The tile as the build writes it from the exact runs ``tb``: merged or exact (``MERGE_MIN_GAIN``), and the
+    bins that would decode beyond the tolerance repaired (worker/build.py ``tile_runs``); and the RepairStats."""
+    from dataclasses import replace
+
+    from shadowmatch.worker.build import BuildParams, tile_runs  # type: ignore[import-not-found]
+
+    _, _, east, north = TileScheme(tb.tile.z, tb.points_per_side).point_positions(tb.tile)
+    idx = tb.point_index()
+    c, ln, e, edges, st = tile_runs(east[idx], north[idx], tb.ground_h_m + tb.height_above_ground_m, tb.ground_h_m,
+                                    tb.edges_m, tb.run_counts, tb.run_lengths, tb.run_edges, BuildParams(),
+                                    quantum_m=tb.quantum_m)
+    return replace(tb, run_counts=c, run_lengths=ln, run_edges=e, edges_m=edges), st
+
+
 def exact_values(tb: TileBoundaries) -> tuple[np.ndarray, np.ndarray]:
     """The exact boundary of a tile of exact runs: float64, unquantised edges, elevation [deg] and distance [m]."""
     from shadowmatch.core.tiles.edges import runs_values
@@ -183,14 +198,21 @@ def merge_report(tbs: list[TileBoundaries], n_out: int, rate) -> None:
         m, dt = merge_tile(tb)
         merged.append(m)
         cpu += dt
-    err: dict[str, list[np.ndarray]] = {k: [] for k in ("el_x", "el_m", "el_c", "dr_x", "dr_m", "dr_c", "da_m")}
-    sky_flips = {"x": 0, "m": 0, "c": 0}
-    for tb, m in zip(tbs, merged, strict=True):
+    written, reps = [], None
+    for tb in tbs:
+        w, st = written_tile(tb)
+        written.append(w)
+        reps = st if reps is None else reps + st
+    err: dict[str, list[np.ndarray]] = {k: [] for k in ("el_x", "el_m", "el_c", "dr_x", "dr_m", "dr_c", "da_m",
+                                                         "el_w", "dr_w")}
+    sky_flips = {"x": 0, "m": 0, "c": 0, "w": 0}
+    miss_w = [0, 0]
+    for tb, m, w in zip(tbs, merged, written, strict=True):
         el_x, d_x = exact_values(tb)
         fin = np.isfinite(d_x)
         changed = np.repeat(tb.run_edges, tb.run_lengths) != np.repeat(m.run_edges, m.run_lengths)
         changed = changed.reshape(el_x.shape)
-        for key, t in (("x", tb), ("m", m)):
+        for key, t in (("x", tb), ("m", m), ("w", w)):
             dec = decode_tile(encode_tile(t, level=1))
             flip = fin != np.isfinite(dec.dist_m)  # a finite distance decoded as +inf or the reverse
             sky_flips[key] += int(flip.sum())
@@ -200,6 +222,9 @@ def merge_report(tbs: list[TileBoundaries], n_out: int, rate) -> None:
             dd = np.abs(np.where(fin, dec.dist_m, 0.0).astype(np.float64) - np.where(fin, d_x, 0.0))
             rel = dd / np.where(fin, d_x, 1.0)
             err[f"el_{key}"].append(e.ravel())
+            if key == "w":  # the repairs' distance bound: max(2 %, 5 mm), and +inf exactly where the exact is
+                miss_w[0] += int((flip | (fin & (dd > np.maximum(0.02 * np.where(fin, d_x, 0.0), 0.005) + 1e-5))).sum())
+                miss_w[1] += int((e > 0.2 + 1e-4).sum())
             err[f"dr_{key}"].append(rel[fin])
             if key == "m":
                 err["el_c"].append(e[changed])
@@ -226,12 +251,18 @@ def merge_report(tbs: list[TileBoundaries], n_out: int, rate) -> None:
           f"{sizes['merged'][1] / sizes['exact'][1]:.2f}×, decode {sizes['merged'][4] / sizes['exact'][4]:.2f}×")
     from shadowmatch.worker.build import MERGE_MIN_GAIN  # type: ignore[import-not-found]
 
-    written = 0
-    for tb, m in zip(tbs, merged, strict=True):  # as compute_tile chooses
+    chosen = 0
+    for tb, m in zip(tbs, merged, strict=True):  # as compute_tile chooses, before the repairs
         keep = len(m.run_lengths) <= MERGE_MIN_GAIN * len(tb.run_lengths)
-        written += len(encode_tile(m if keep else tb, level=BUILD_ZSTD_LEVEL))
-    print(f"as the build writes them (merged, or exact where merging removed under {1 - MERGE_MIN_GAIN:.0%} of the runs): "
-          f"{written / n_out:.2f} B/boundary at zstd-{BUILD_ZSTD_LEVEL} ({written / n_out / sizes['exact'][1]:.2f}× exact)")
+        chosen += len(encode_tile(m if keep else tb, level=BUILD_ZSTD_LEVEL))
+    w_bytes = sum(len(encode_tile(w, level=BUILD_ZSTD_LEVEL)) for w in written)
+    print(f"as the build writes them (merged, or exact where merging removed under {1 - MERGE_MIN_GAIN:.0%} of the runs; "
+          f"then the repairs): {chosen / n_out:.2f} B/boundary at zstd-{BUILD_ZSTD_LEVEL} before the repairs, "
+          f"{w_bytes / n_out:.2f} after ({w_bytes / chosen:.3f}×; {w_bytes / n_out / sizes['exact'][1]:.2f}× exact)")
+    assert reps is not None
+    print(f"repairs (bins on their exact edge decoded beyond 0.2° or max(2 %, 5 mm)): {reps.checked:,} bins checked, "
+          f"{reps.missed:,} missed ({reps.missed / n_out:.3f} per boundary), {reps.repaired:,} repaired, "
+          f"{reps.unrepairable:,} not repairable, {reps.no_room:,} without room in the edge table")
     n_bins = len(ee["el_m"])
     print(f"errors of the decoded tiles against the exact boundary (float64, unquantised edges), over all {n_bins:,} "
           f"bins, max / p99:\n"
@@ -240,10 +271,13 @@ def merge_report(tbs: list[TileBoundaries], n_out: int, rate) -> None:
           f"  merged runs:                         elevation {mx('el_m'):.4f}° / {np.percentile(ee['el_m'], 99):.4f}°, "
           f"distance {100 * mx('dr_m'):.2f} % / {100 * np.percentile(ee['dr_m'], 99):.3f} % "
           f"({mx('da_m'):.2f} m / {np.percentile(ee['da_m'], 99):.3f} m)\n"
+          f"  as written (with the repairs):       elevation {mx('el_w'):.4f}° / {np.percentile(ee['el_w'], 99):.4f}°, "
+          f"distance {100 * mx('dr_w'):.2f} % / {100 * np.percentile(ee['dr_w'], 99):.3f} %; bins beyond 0.2° "
+          f"{miss_w[1]}, beyond max(2 %, 5 mm) or +inf in one only {miss_w[0]}\n"
           f"  the {len(ee['el_c']):,} bins whose edge the merging changed ({100 * len(ee['el_c']) / n_bins:.1f} %): "
           f"elevation max {mx('el_c'):.4f}° (tolerance 0.2°), distance max {100 * mx('dr_c'):.2f} % (tolerance 2 %)\n"
           f"  bins whose distance is finite in one and +inf in the other: exact runs {sky_flips['x']}, merged "
-          f"{sky_flips['m']}, of them in changed bins {sky_flips['c']}")
+          f"{sky_flips['m']}, of them in changed bins {sky_flips['c']}; as written {sky_flips['w']}")
     line = f"merging CPU {cpu / n_out * 1e6:.2f} µs per outdoor point"
     if KERNEL_CPU_S[0] > 0:
         k = KERNEL_CPU_S[0] / n_out * 1e6

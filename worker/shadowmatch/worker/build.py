@@ -46,7 +46,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -86,9 +86,10 @@ def max_workers() -> int:
     return 4 * (os.cpu_count() or 1)
 
 
-KERNEL_VERSION = 3
+KERNEL_VERSION = 4
 """2: ties between edges go to the lowest edge number (was: the first visited); 3: the edges mapped to the tile
-frame by compiled code (the last bit of a coordinate may differ). Bumped whenever a change in the kernels or the
+frame by compiled code (the last bit of a coordinate may differ); 4: bins that would decode beyond the tolerance
+get a repair edge (``runmerge.repair_runs``). Bumped whenever a change in the kernels or the
 grid changes results (part of every task key)."""
 
 
@@ -303,24 +304,44 @@ def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes
     edges = tile_edges(job.edges_ecef, job.scheme, tile, px, py, pz)  # the tile cull done with the transform
     res = skymask(px, py, pz, edges, p.n_az, cell_m=p.cell_m, values=False, bins=False, tile_cull=False)
     # The kernel's runs (as TileBoundaries.from_bin_edges would make them from its winning edges per bin), merged
-    # within the run tolerance (exact with run_tolerance_deg = 0).
+    # within the run tolerance (exact with run_tolerance_deg = 0), the bins that would decode off repaired.
     ground = np.asarray(tp.ground_h_m[out], dtype=np.float64)
-    counts, lengths, ids = merge_tile_runs(px, py, pz, ground, edges.edges_m, res.run_counts, res.run_lengths,
-                                           res.run_edges, p)
+    counts, lengths, ids, edges_m, _ = tile_runs(px, py, pz, ground, edges.edges_m, res.run_counts, res.run_lengths,
+                                                 res.run_edges, p)
     tb = TileBoundaries(
         tile=tile, points_per_side=job.scheme.points_per_side, n_az=int(p.n_az), height_above_ground_m=float(p.height_m),
-        outdoor=np.asarray(out, dtype=bool), ground_h_m=ground, edges_m=edges.edges_m, run_counts=counts,
+        outdoor=np.asarray(out, dtype=bool), ground_h_m=ground, edges_m=edges_m, run_counts=counts,
         run_lengths=lengths, run_edges=ids, quantum_m=DEFAULT_QUANTUM_M,
     )
-    if len(lengths) > MERGE_MIN_GAIN * len(res.run_lengths):
-        # Few runs merged: the exact runs (merged runs moved here and there make the neighbours' runs less alike for
-        # zstd, so they need not be smaller; TST's tiles came out 1.01x the exact ones' bytes). No error, no cost.
-        tb = replace(tb, run_counts=res.run_counts, run_lengths=res.run_lengths, run_edges=res.run_edges)
     return encode_tile(tb, level=p.zstd_level), n_pts, n_out
 
 
 MERGE_MIN_GAIN = 0.9
 """A tile keeps its merged runs when they are at most this share of its exact runs, else its exact runs."""
+
+
+def tile_runs(px: Any, py: Any, pz: Any, ground_h_m: Any, edges_m: Any, run_counts: Any, run_lengths: Any,
+              run_edges: Any, params: BuildParams, quantum_m: float = DEFAULT_QUANTUM_M) -> tuple[Any, Any, Any, Any, Any]:
+    """The runs a build writes for a tile from the kernel's exact runs: merged (:func:`merge_tile_runs`) where that
+    removes at least ``1 − MERGE_MIN_GAIN`` of them, else exact, then every bin that would decode beyond the
+    tolerance given an edge of its own (:func:`shadowmatch.worker.runmerge.repair_runs`). Returns (run_counts,
+    run_lengths, run_edges, edges_m, RepairStats): ``edges_m`` is the tile's edge table with the repair segments."""
+    from shadowmatch.worker.runmerge import repair_runs
+
+    counts, lengths, ids = merge_tile_runs(px, py, pz, ground_h_m, edges_m, run_counts, run_lengths, run_edges,
+                                           params, quantum_m)
+    if len(lengths) > MERGE_MIN_GAIN * len(run_lengths):
+        # Few runs merged: the exact runs (merged runs moved here and there make the neighbours' runs less alike for
+        # zstd, so they need not be smaller; TST's tiles came out 1.01x the exact ones' bytes). No error, no cost.
+        counts, lengths, ids = run_counts, run_lengths, run_edges
+    return repair_runs(px, py, pz, edges_m, run_counts, run_lengths, run_edges, counts, lengths, ids,
+                       int(params.n_az), quantum_m=quantum_m, decoded_pz_m=decoded_heights(ground_h_m, params, quantum_m))
+
+
+def decoded_heights(ground_h_m: Any, params: BuildParams, quantum_m: float = DEFAULT_QUANTUM_M) -> Any:
+    """The point heights as the decoder computes them: quantised ground + quantised height above it [m]."""
+    q = quantum_m
+    return np.rint(np.asarray(ground_h_m, dtype=np.float64) / q) * q + round(float(params.height_m) / q) * q
 
 
 def merge_tile_runs(px: Any, py: Any, pz: Any, ground_h_m: Any, edges_m: Any, run_counts: Any, run_lengths: Any,
@@ -331,10 +352,9 @@ def merge_tile_runs(px: Any, py: Any, pz: Any, ground_h_m: Any, edges_m: Any, ru
 
     if params.run_tolerance_deg == 0.0:
         return run_counts, run_lengths, run_edges
-    q = quantum_m
-    pzq = np.rint(np.asarray(ground_h_m, dtype=np.float64) / q) * q + round(float(params.height_m) / q) * q
     return merge_runs(px, py, pz, edges_m, run_counts, run_lengths, run_edges, int(params.n_az),
-                      tol_el_deg=params.run_tolerance_deg, dist_rel=params.run_dist_rel, quantum_m=q, decoded_pz_m=pzq)
+                      tol_el_deg=params.run_tolerance_deg, dist_rel=params.run_dist_rel, quantum_m=quantum_m,
+                      decoded_pz_m=decoded_heights(ground_h_m, params, quantum_m))
 
 
 def _run_tile(job: _Job, tile: TileId) -> TileResult:
@@ -703,7 +723,8 @@ def _warm_up() -> None:
 
     es = EdgeSet(np.array([[1.0, -1.0, 5.0, 1.0, 1.0, 5.0]]), np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1, bool))
     skymask(np.zeros(1), np.zeros(1), np.zeros(1), es, 8)
-    from shadowmatch.worker.runmerge import merge_runs
+    from shadowmatch.worker.runmerge import merge_runs, repair_runs
 
     one = np.ones(1, dtype=np.int64)
     merge_runs(np.zeros(1), np.zeros(1), np.zeros(1), es.edges_m, one, 8 * one, 0 * one, 8)
+    repair_runs(np.zeros(1), np.zeros(1), np.zeros(1), es.edges_m, one, 8 * one, 0 * one, one, 8 * one, 0 * one, 8)

@@ -1,4 +1,5 @@
-"""Bounded run merging: the fewest runs whose decoded boundary stays within a tolerance of the exact one.
+"""Bounded run merging: the fewest runs whose decoded boundary stays within a tolerance of the exact one; and the
+repair of the bins whose decoded value would not.
 
 The kernel (:mod:`shadowmatch.worker.kernel`) gives each point's exact runs: bins won by one edge. Real
 footprints are digitised in short, nearly collinear segments, so where adjacent runs' edges nearly coincide one of
@@ -33,13 +34,19 @@ at most 0.05 % fewer runs on TST and Delft at 1.4-1.7x the cost, 30 none fewer o
 earlier candidate, the exact winner of ``k`` first. So a point never has more runs than its exact runs (they are
 one such cover), and a point whose runs fall by fewer than ``min_saving`` keeps its exact runs.
 
-The loop is compiled with numba (:mod:`shadowmatch.worker.runmerge_kernel`, imported on the first call: this
+**Repairs** (:func:`repair_runs`, after the merging or on the exact runs). The merging checks the bins it moves to
+another edge; the bins left on their exact edge have the format's quantisation bound, which fails where a ray
+grazes its edge. So every such bin is decoded as the decoder will, and one that misses the tolerance gets a
+one-bin run on a segment of its own across its ray (docs/worker.md, "Repairs").
+
+The loops are compiled with numba (:mod:`shadowmatch.worker.runmerge_kernel`, imported on the first call: this
 module's defaults are read by the CLI's parsers without numba); 1-5 µs a point (docs/worker.md).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import astuple, dataclass
 
 import numpy as np
 
@@ -47,7 +54,17 @@ from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.tiles.edges import bin_centers_deg
 
-__all__ = ["DEFAULT_DIST_REL", "DEFAULT_TOL_EL_DEG", "DEFAULT_WINDOW", "MAX_RUN_TOLERANCE_DEG", "merge_runs"]
+__all__ = [
+    "DEFAULT_DIST_REL",
+    "DEFAULT_TOL_EL_DEG",
+    "DEFAULT_WINDOW",
+    "MAX_RUN_TOLERANCE_DEG",
+    "REPAIR_DIST_ABS_M",
+    "REPAIR_TOL_EL_DEG",
+    "RepairStats",
+    "merge_runs",
+    "repair_runs",
+]
 
 DEFAULT_TOL_EL_DEG = 0.2
 """Elevation tolerance of a merged bin [deg]: with the decoder's ≤ 3e-5° it stays within the format's 0.25°."""
@@ -110,3 +127,105 @@ def merge_runs(
                e, eq, counts, lengths, ids, np.sin(th), np.cos(th), math.tan(math.radians(tol_el_deg)),
                float(dist_rel), int(window), bool(snap), int(min_saving), out_l, out_e, out_c)
     return out_c, out_l[:n].copy(), out_e[:n].copy()
+
+
+REPAIR_TOL_EL_DEG = DEFAULT_TOL_EL_DEG
+"""A bin on its exact edge whose decoded elevation is farther than this from the exact one is repaired [deg]: the
+merging's tolerance, so that every bin a build writes is within it (0.05° repaired 2.4-15x as many bins on
+Shinjuku, Zurich and Delft and made their tiles 1.7-6.9 % larger, against 0.6-1.0 % at 0.2°: docs/worker.md)."""
+REPAIR_DIST_ABS_M = 0.005
+"""... or whose decoded distance is farther than ``max(DEFAULT_DIST_REL·d, REPAIR_DIST_ABS_M)`` from the exact
+``d`` (the floor: the coordinate quantum's own millimetre, which no edge can do better than at a few mm) [m]."""
+REPAIR_HALF_WIDTH_M = 0.5
+"""Half the length of a repair segment [m] (any length well above the quantum conditions it the same)."""
+MAX_TABLE_EDGES = 65534
+"""The format's largest edge table (docs/tile-format.md, Table 1)."""
+
+
+@dataclass(frozen=True)
+class RepairStats:
+    """What :func:`repair_runs` did to a tile: bins checked (those on their exact edge), bins whose decoded value
+    missed the exact one, of those repaired, not repairable (no finite exact crossing, or the repair segment
+    misses too: a point within millimetres of its edge), and left for want of room in the edge table."""
+
+    checked: int = 0
+    missed: int = 0
+    repaired: int = 0
+    unrepairable: int = 0
+    no_room: int = 0
+
+    def __add__(self, other: RepairStats) -> RepairStats:
+        return RepairStats(*(a + b for a, b in zip(astuple(self), astuple(other), strict=True)))
+
+
+def repair_runs(
+    px_m: F64,
+    py_m: F64,
+    pz_m: F64,
+    edges_m: F64,
+    exact_counts: I64,
+    exact_lengths: I64,
+    exact_edges: I64,
+    run_counts: I64,
+    run_lengths: I64,
+    run_edges: I64,
+    n_az: int,
+    *,
+    tol_el_deg: float = REPAIR_TOL_EL_DEG,
+    dist_rel: float = DEFAULT_DIST_REL,
+    dist_abs_m: float = REPAIR_DIST_ABS_M,
+    quantum_m: float = 0.001,
+    decoded_pz_m: F64 | None = None,
+) -> tuple[I64, I64, I64, F64, RepairStats]:
+    """Give every bin whose decoded value would miss its exact one an edge of its own that does not.
+
+    The format's quantisation bound (docs/tile-format.md §5) assumes a ray that crosses its edge at a fair angle.
+    Where a ray meets its winning edge nearly along it (an edge pointing almost at the point, a nearly degenerate
+    edge), moving an endpoint by half the coordinate quantum moves the crossing far along the edge's line: real
+    LoD2 tiles decoded such bins degrees off, some with their finite distance as +inf. Every bin that the runs to
+    be written (``run_*``: merged or exact) keep on its exact winner (from ``exact_*``) is decoded as the decoder
+    will (quantised coordinates, ``decoded_pz_m``, float64) and compared with the exact value (unquantised edge,
+    ``pz_m``): elevation within ``tol_el_deg``, a finite distance within ``max(dist_rel·d, dist_abs_m)``, +inf
+    exactly where the exact distance is. A bin that misses becomes a one-bin run on a new edge: a level segment
+    across its ray at the exact crossing and height (:data:`REPAIR_HALF_WIDTH_M` each side), which the ray meets
+    at a right angle, so it decodes within the quantum's √2·ε/d; the segment is checked the same way and used only
+    if it passes. Bins the merging moved to another edge were checked by the merging (:func:`merge_runs`).
+
+    Returns (run_counts, run_lengths, run_edges, edges_m, stats): the runs with the repaired bins split out, the
+    edge table with the repair segments appended (the encoder keeps the edges that runs use), and
+    :class:`RepairStats`. The table never passes the format's :data:`MAX_TABLE_EDGES` used edges.
+    """
+    counts = np.asarray(run_counts, dtype=np.int64)
+    lengths = np.asarray(run_lengths, dtype=np.int64)
+    ids = np.asarray(run_edges, dtype=np.int64)
+    e = np.ascontiguousarray(edges_m, dtype=np.float64).reshape(-1, 6)
+    if len(counts) == 0 or len(e) == 0:
+        return counts, lengths, ids, e, RepairStats()
+    used = np.zeros(len(e), dtype=bool)
+    used[ids[ids >= 0]] = True
+    eq = np.empty_like(e)  # the rows the runs use, as the encoder will quantise them (a tile holds many more)
+    eq[used] = np.rint(e[used] / quantum_m) * quantum_m
+    pz = np.ascontiguousarray(pz_m, dtype=np.float64)
+    pzq = pz if decoded_pz_m is None else np.ascontiguousarray(decoded_pz_m, dtype=np.float64)
+    th = np.radians(bin_centers_deg(int(n_az)))
+    cap = max(0, MAX_TABLE_EDGES - int(used.sum()))
+    same = run_counts is exact_counts and run_lengths is exact_lengths and run_edges is exact_edges
+    rep_point = np.empty(cap, dtype=np.int64)
+    rep_bin = np.empty(cap, dtype=np.int64)
+    rep_geom = np.empty((cap, 6), dtype=np.float64)
+    stats = np.zeros(5, dtype=np.int64)
+    from shadowmatch.worker.runmerge_kernel import find_repairs, split_runs
+
+    n = find_repairs(np.ascontiguousarray(px_m, dtype=np.float64), np.ascontiguousarray(py_m, dtype=np.float64), pz,
+                     pzq, e, eq, np.asarray(exact_counts, dtype=np.int64), np.asarray(exact_lengths, dtype=np.int64),
+                     np.asarray(exact_edges, dtype=np.int64), counts, lengths, ids, same, np.sin(th), np.cos(th),
+                     math.tan(math.radians(tol_el_deg)), float(dist_rel), float(dist_abs_m), REPAIR_HALF_WIDTH_M,
+                     float(quantum_m), rep_point, rep_bin, rep_geom, stats)
+    rs = RepairStats(*(int(v) for v in stats))
+    if n == 0:
+        return counts, lengths, ids, e, rs
+    out_c = np.empty(len(counts), dtype=np.int64)
+    out_l = np.empty(len(lengths) + 2 * n, dtype=np.int64)
+    out_e = np.empty(len(lengths) + 2 * n, dtype=np.int64)
+    m = split_runs(counts, lengths, ids, rep_point[:n], rep_bin[:n], len(e), out_c, out_l, out_e)
+    return out_c, out_l[:m].copy(), out_e[:m].copy(), np.concatenate([e, rep_geom[:n]]), rs

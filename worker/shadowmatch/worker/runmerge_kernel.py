@@ -4,6 +4,8 @@ stays importable without numba (the CLI's parsers import its defaults)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -137,4 +139,163 @@ def merge(px, py, pz, pzq, edges, edges_q, run_counts, run_lengths, run_edges, s
             cnt = nr
         out_counts[p] = cnt
         r0 += nr
+    return o
+
+
+@njit(cache=True)
+def find_repairs(px, py, pz, pzq, edges, edges_q, x_counts, x_lengths, x_edges, counts, lengths, ids, same, sin_c,
+                 cos_c, tan_tol, dist_rel, dist_abs_m, half_width_m, quantum_m, out_point, out_bin, out_geom,
+                 stats):  # pragma: no cover - compiled
+    """Bins on their exact edge whose decoded value misses the exact one; a repair segment for each.
+
+    ``x_*`` the exact runs (the reference), ``counts, lengths, ids`` the runs to be written (merged or exact, each
+    point's bins in the same order; ``same``: they are the exact runs). A bin whose written edge is its exact winner is decoded as the decoder will
+    (``edges_q``, ``pzq``) and compared with the exact value (``edges``, ``pz``); one that misses (elevation beyond
+    ``tan_tol``, a finite distance beyond ``max(dist_rel·d, dist_abs_m)``, or finite in one and +inf in the other)
+    gets a segment across its ray at the exact crossing and height, ``2·half_width_m`` long (or, if that misses,
+    as far beyond the crossing as the distance tolerance allows, at the exact elevation), which is checked at
+    quantised coordinates in the same way. Rows ``0..n-1`` of ``out_point, out_bin, out_geom`` (capacity: their
+    length) are the repairs that pass; returns ``n``. ``stats``: [bins checked, bins that missed, repaired, missed
+    and not repairable (no finite exact crossing, or the repair misses too), missed beyond the capacity]."""
+    n_az = sin_c.shape[0]
+    cap = out_point.shape[0]
+    x_edge = np.empty(n_az, dtype=np.int64)
+    n = 0
+    r0x = 0
+    r0 = 0
+    for p in range(counts.shape[0]):
+        if not same:  # (else every bin is on its exact edge)
+            k = 0
+            for i in range(x_counts[p]):
+                for j in range(k, k + x_lengths[r0x + i]):
+                    x_edge[j] = x_edges[r0x + i]
+                k += x_lengths[r0x + i]
+            r0x += x_counts[p]
+        x = px[p]
+        y = py[p]
+        z = pz[p]
+        zq = pzq[p]
+        k = 0
+        for i in range(counts[p]):
+            e = ids[r0 + i]
+            ln = lengths[r0 + i]
+            if e >= 0:
+                a, b, g, d = coef(edges_q, e, x, y, zq)
+                ax, bx, gx, dx = coef(edges, e, x, y, z)
+                # The whole run at once where it can be: |Δ tan el| ≤ hypot(Δα, Δβ) at every θ, and likewise
+                # |Δ(1/d)| ≤ Δi; so the elevations pass if hypot(Δα, Δβ) ≤ tan_tol, and the distances if 1/d
+                # exceeds Δi·(1 + rel)/rel over the run: 1/d is a sinusoid in θ, whose minimum over an arc under
+                # 180° with both ends inside its positive half is at an end.
+                di = math.hypot(g - gx, d - dx)
+                if (math.hypot(a - ax, b - bx) <= tan_tol and ln * 2 < n_az and dist_rel > 0.0
+                        and min(gx * sin_c[k] + dx * cos_c[k], gx * sin_c[k + ln - 1] + dx * cos_c[k + ln - 1])
+                        > di * (1.0 + dist_rel) / dist_rel):
+                    if same:
+                        stats[0] += ln
+                    else:
+                        for j in range(k, k + ln):
+                            if x_edge[j] == e:
+                                stats[0] += 1
+                    k += ln
+                    continue
+                for j in range(k, k + ln):
+                    if not same and x_edge[j] != e:
+                        continue  # a merged bin: checked by the merging against its own exact winner
+                    stats[0] += 1
+                    s = sin_c[j]
+                    c = cos_c[j]
+                    te = max(ax * s + bx * c, 0.0)
+                    ie = gx * s + dx * c
+                    if _within(max(a * s + b * c, 0.0), g * s + d * c, te, ie, tan_tol, dist_rel, dist_abs_m):
+                        continue
+                    stats[1] += 1
+                    if ie <= 0.0:
+                        stats[3] += 1  # no finite exact crossing to put a segment at
+                        continue
+                    if n >= cap:
+                        stats[4] += 1
+                        continue
+                    ok = False
+                    for attempt in range(2):
+                        # at the exact distance; failing that (a point within millimetres of its edge, where the
+                        # quantum moves the crossing by its own size), as far beyond it as the distance tolerance
+                        # lets: at a steep elevation the height then carries it
+                        dd = 1.0 / ie
+                        if attempt == 1:
+                            dd += 0.9 * max(dist_rel * dd, dist_abs_m)
+                        cx = x + dd * s
+                        cy = y + dd * c
+                        cz = z + dd * te
+                        g0 = out_geom[n]
+                        g0[0] = np.rint((cx - half_width_m * c) / quantum_m) * quantum_m
+                        g0[1] = np.rint((cy + half_width_m * s) / quantum_m) * quantum_m
+                        g0[2] = np.rint(cz / quantum_m) * quantum_m
+                        g0[3] = np.rint((cx + half_width_m * c) / quantum_m) * quantum_m
+                        g0[4] = np.rint((cy - half_width_m * s) / quantum_m) * quantum_m
+                        g0[5] = g0[2]
+                        ra, rb, rg, rd = coef(out_geom, n, x, y, zq)
+                        if _within(max(ra * s + rb * c, 0.0), rg * s + rd * c, te, ie, tan_tol, dist_rel, dist_abs_m):
+                            ok = True
+                            break
+                    if not ok:
+                        stats[3] += 1
+                        continue
+                    out_point[n] = p
+                    out_bin[n] = j
+                    n += 1
+                    stats[2] += 1
+            k += ln
+        r0 += counts[p]
+    return n
+
+
+@njit(cache=True, inline="always")
+def _within(t, inv, te, ie, tan_tol, dist_rel, dist_abs_m):  # pragma: no cover - compiled
+    """The decoded (tan el, 1/d) against the exact one: the elevation within the tolerance (no division), the
+    distance within ``max(dist_rel·d, dist_abs_m)`` where both are finite, +inf exactly where the exact is."""
+    if abs(t - te) > tan_tol * (1.0 + t * te):
+        return False
+    if (inv > 0.0) != (ie > 0.0):
+        return False
+    # |1/inv − 1/ie| ≤ max(rel/ie, abs) ⇔ |ie − inv| ≤ max(rel·inv, abs·inv·ie) for inv, ie > 0: no division
+    return ie <= 0.0 or abs(ie - inv) <= max(dist_rel * inv, dist_abs_m * inv * ie)
+
+
+@njit(cache=True)
+def split_runs(counts, lengths, ids, rep_point, rep_bin, first_id, out_counts, out_lengths,
+               out_ids):  # pragma: no cover - compiled
+    """The runs with each repaired bin (``rep_point, rep_bin``, sorted by point then bin) as a run of its own on
+    edge ``first_id + r`` (r: the repair's row); returns the number of runs written."""
+    o = 0
+    r0 = 0
+    q = 0
+    nq = rep_point.shape[0]
+    for p in range(counts.shape[0]):
+        cnt = 0
+        k = 0
+        for i in range(counts[p]):
+            e = ids[r0 + i]
+            end = k + lengths[r0 + i]
+            start = k
+            while q < nq and rep_point[q] == p and rep_bin[q] < end:
+                j = rep_bin[q]
+                if j > start:
+                    out_ids[o] = e
+                    out_lengths[o] = j - start
+                    o += 1
+                    cnt += 1
+                out_ids[o] = first_id + q
+                out_lengths[o] = 1
+                o += 1
+                cnt += 1
+                start = j + 1
+                q += 1
+            if end > start:
+                out_ids[o] = e
+                out_lengths[o] = end - start
+                o += 1
+                cnt += 1
+            k = end
+        out_counts[p] = cnt
+        r0 += counts[p]
     return o
