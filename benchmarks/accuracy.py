@@ -98,14 +98,15 @@ RUN_TOLERANCE_DEG: float | None = None
 
 def _build(name: str, make_model: Any) -> Path | None:
     try:
-        from shadowmatch.worker.build import build_archive
+        from shadowmatch.worker.build import KERNEL_VERSION, build_archive
         from shadowmatch.worker.runmerge import DEFAULT_TOL_EL_DEG
     except ImportError as exc:
         print(f"  skipped: worker dependencies missing ({exc})")
         return None
     CACHE.mkdir(parents=True, exist_ok=True)
     tol = DEFAULT_TOL_EL_DEG if RUN_TOLERANCE_DEG is None else RUN_TOLERANCE_DEG
-    path = CACHE / f"{name}-runs{tol:g}.pmtiles"  # one cached archive per run tolerance
+    # one cached archive per run tolerance and kernel version (a cache of an older kernel's tiles is not reused)
+    path = CACHE / f"{name}-runs{tol:g}-k{KERNEL_VERSION}.pmtiles"
     if not path.exists():
         t = time.perf_counter()
         build_archive(make_model(), path, progress=False, run_tolerance_deg=tol)

@@ -100,13 +100,25 @@ def worker_tiles(model_paths: list[Path] | None, max_tiles: int) -> list[TileBou
         out = Path(td) / "bench.pmtiles"
         build_archive(model, out, progress=False, workers=2, run_tolerance_deg=0.0)  # exact: merged below
         with ArchiveReader(out) as r:
-            tbs = [decode_tile(p).boundaries for _, p in r.iter_payloads()]
-    tbs.sort(key=lambda t: -t.n_outdoor)
-    return tbs[:max_tiles]
+            full = sorted(((decode_tile(p).boundaries.n_outdoor, t) for t, p in r.iter_payloads()), key=lambda x: -x[0])
+    # the fullest tiles computed again by the kernel: their edges unquantised, as the build has them before it
+    # encodes (a decoded tile's edges are quantised, so the quantisation's own error would not show)
+    return kernel_tiles(model, [t for _, t in full[:max_tiles]])
 
 
 def sampled_tiles(model, k: int) -> list[TileBoundaries]:
     """``k`` tiles spread over the model's build order, computed directly with the kernel (no archive)."""
+    from shadowmatch.worker.grid import Footprints, plan_tiles  # type: ignore[import-not-found]
+
+    fps = Footprints(model)
+    _, tiles = plan_tiles(model, 1.0, footprints=fps)
+    return kernel_tiles(model, [tiles[i] for i in np.unique(np.linspace(0, len(tiles) - 1, k).round().astype(int))],
+                        fps)
+
+
+def kernel_tiles(model, pick: list, fps=None) -> list[TileBoundaries]:
+    """The tiles ``pick`` computed directly with the kernel (no archive), as the build computes them, with the
+    kernel's exact runs and unquantised edges; their kernel CPU is added to :data:`KERNEL_CPU_S`."""
     from shadowmatch.worker.edgesets import model_edges  # type: ignore[import-not-found]
     from shadowmatch.worker.grid import (  # type: ignore[import-not-found]
         Footprints,
@@ -117,10 +129,9 @@ def sampled_tiles(model, k: int) -> list[TileBoundaries]:
     )
     from shadowmatch.worker.skymask import skymask  # type: ignore[import-not-found]
 
-    fps = Footprints(model)
-    scheme, tiles = plan_tiles(model, 1.0, footprints=fps)
+    fps = Footprints(model) if fps is None else fps
+    scheme, _ = plan_tiles(model, 1.0, footprints=fps)
     ecef = edges_to_ecef(model_edges(model), model.origin_lat_deg, model.origin_lon_deg)
-    pick = [tiles[i] for i in np.unique(np.linspace(0, len(tiles) - 1, k).round().astype(int))]
     skymask(np.zeros(1), np.zeros(1), np.zeros(1), tile_edges(ecef, scheme, pick[0], np.zeros(1), np.zeros(1),
                                                               np.zeros(1)), 360, values=False, bins=False)  # compile
     out = []

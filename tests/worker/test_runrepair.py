@@ -133,7 +133,7 @@ def test_merged_bins_are_left_to_the_merging_and_repairs_respect_the_table_limit
     assert st.repaired > 0
     # no room left in the edge table: nothing is repaired, and the tile says so
     used = len(np.unique(me[me >= 0]))
-    monkeypatch.setattr(runmerge, "MAX_TABLE_EDGES", used)
+    monkeypatch.setattr(runmerge, "MAX_EDGES", used)
     c2, ln2, ids2, edges2, st2 = repair_runs(px, py, pz, exact.edges_m, exact.run_counts, exact.run_lengths,
                                              exact.run_edges, mc, ml, me, 360)
     assert st2.repaired == 0 and st2.no_room == st.missed - st.unrepairable

@@ -53,6 +53,7 @@ import numpy as np
 from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.tiles.edges import bin_centers_deg
+from shadowmatch.core.tiles.tileformat import MAX_EDGES
 
 __all__ = [
     "DEFAULT_DIST_REL",
@@ -138,8 +139,6 @@ REPAIR_DIST_ABS_M = 0.005
 ``d`` (the floor: the coordinate quantum's own millimetre, which no edge can do better than at a few mm) [m]."""
 REPAIR_HALF_WIDTH_M = 0.5
 """Half the length of a repair segment [m] (any length well above the quantum conditions it the same)."""
-MAX_TABLE_EDGES = 65534
-"""The format's largest edge table (docs/tile-format.md, Table 1)."""
 
 
 @dataclass(frozen=True)
@@ -193,7 +192,7 @@ def repair_runs(
 
     Returns (run_counts, run_lengths, run_edges, edges_m, stats): the runs with the repaired bins split out, the
     edge table with the repair segments appended (the encoder keeps the edges that runs use), and
-    :class:`RepairStats`. The table never passes the format's :data:`MAX_TABLE_EDGES` used edges.
+    :class:`RepairStats`. The table never passes the format's largest one (``tileformat.MAX_EDGES`` used edges).
     """
     counts = np.asarray(run_counts, dtype=np.int64)
     lengths = np.asarray(run_lengths, dtype=np.int64)
@@ -208,7 +207,7 @@ def repair_runs(
     pz = np.ascontiguousarray(pz_m, dtype=np.float64)
     pzq = pz if decoded_pz_m is None else np.ascontiguousarray(decoded_pz_m, dtype=np.float64)
     th = np.radians(bin_centers_deg(int(n_az)))
-    cap = max(0, MAX_TABLE_EDGES - int(used.sum()))
+    cap = max(0, MAX_EDGES - int(used.sum()))
     same = run_counts is exact_counts and run_lengths is exact_lengths and run_edges is exact_edges
     rep_point = np.empty(cap, dtype=np.int64)
     rep_bin = np.empty(cap, dtype=np.int64)
