@@ -410,7 +410,8 @@ def main() -> int:
     ap.add_argument("--source", choices=SOURCES, default="canyon")
     ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
     ap.add_argument("--v2-candidates", action="store_true",
-                    help="also the run streams predicted from a neighbouring point, three ways (not adopted)")
+                    help="also the run streams predicted from a neighbouring point, three ways, and run ends inferred "
+                         "from the edges' geometry (benchmarks/v2_implicit_runs.py); none adopted")
     args = ap.parse_args()
 
     t0 = time.perf_counter()
@@ -510,6 +511,16 @@ def main() -> int:
     print(f"v1 bytes per outdoor boundary  {v1 / n_out:12.2f}            (zstd-19; "
           f"{v1_build / n_out:.2f} at the build's zstd-{BUILD_ZSTD_LEVEL}; target ≤ 20, goal 14, incl. distances)")
     merge_report(tbs, n_out, rate)
+    if args.v2_candidates:
+        from v2_implicit_runs import measure  # type: ignore[import-not-found]
+
+        m = measure(tbs, BUILD_ZSTD_LEVEL, rate)
+        print(f"\nv2 candidate, run ends inferred from the edges' geometry (benchmarks/v2_implicit_runs.py; the exact "
+              f"runs, zstd-{BUILD_ZSTD_LEVEL}): {100 * m['predicted']:.2f} % of run ends predicted; lengths "
+              f"{m['lengths_B']:.2f} -> residuals {m['residuals_B']:.2f} B/boundary, so {m['v1_B']:.2f} -> "
+              f"{m['v2_B']:.2f} B/boundary ({m['v2_B'] / m['v1_B']:.2f}×); decode, elevations, compiled: v1 "
+              f"{m['v1_per_s']:,.0f} /s, the walk {m['walk_per_s']:,.0f} /s ({m['walk_per_s'] / m['v1_per_s']:.2f}×); "
+              f"largest difference of the walk's elevations from v1's {m['max_el_diff_deg']:.2g}°")
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
 

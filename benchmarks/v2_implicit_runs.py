@@ -1,0 +1,179 @@
+"""A format-v2 candidate measured, not adopted: run ends inferred from the edges' geometry.
+
+Seen from a point, the boundary is the highest edge at each azimuth, so the run of edge ``a`` followed by edge
+``b`` ends at the first bin where ``a`` no longer covers the bin centre, or ``b`` covers it and is higher (for open
+sky: where ``b`` begins to cover it). A decoder that knows each point's sequence of edges can find that bin itself;
+the tile then stores, per run, only the difference between the true length and that prediction (``residuals``),
+which is almost always 0. ``python benchmarks/tile_size.py --source … --v2-candidates`` prints what this gives on
+a model's tiles: the share of run ends predicted, the bytes of the residuals against v1's lengths, and a compiled
+decoder that walks the bins this way (``walk_el_deg``) against v1's (core/tiles/fastdecode.py) in the same run.
+
+The prediction must come out the same in every decoder (Python, numba, JavaScript): a float comparison that goes
+the other way at a near-tie moves a run end, and then the residuals put the bins of a whole run on the wrong edge.
+This script's encoder and decoder share one predicate (``_covers``), and the decoded elevations are checked against
+v1's. A real format would also need a margin rule (predictions the encoder may rely on only where no comparison
+is within a stated epsilon of a tie) so that decoders whose arithmetic differs by an ulp agree.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import zstandard
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def _covers(edges, e, px, py, pz, s, c):  # pragma: no cover - compiled
+    """(whether the ray from (px, py) at azimuth (sin s, cos c) meets edge ``e``'s segment ahead, tan el there)."""
+    ax = edges[e, 0] - px
+    ay = edges[e, 1] - py
+    ex = edges[e, 3] - edges[e, 0]
+    ey = edges[e, 4] - edges[e, 1]
+    uxe = s * ey - c * ex
+    if abs(uxe) < 1e-12:
+        return False, 0.0
+    d = (ax * ey - ay * ex) / uxe
+    sp = (ax * c - ay * s) / uxe
+    if d <= 1e-9 or sp < 0.0 or sp > 1.0:
+        return False, 0.0
+    return True, (edges[e, 2] - pz + sp * (edges[e, 5] - edges[e, 2])) / d
+
+
+@njit(cache=True, inline="always")
+def _run_end(edges, a, b, px, py, pz, k, sin_c, cos_c):  # pragma: no cover - compiled
+    """The predicted end (exclusive) of the run of edge ``a`` (−1: open sky) starting at bin ``k``, followed by ``b``."""
+    n_az = sin_c.shape[0]
+    j = k + 1
+    while j < n_az:
+        cb, tb = (False, 0.0) if b < 0 else _covers(edges, b, px, py, pz, sin_c[j], cos_c[j])
+        if a < 0:
+            if cb:
+                break
+        else:
+            ca, ta = _covers(edges, a, px, py, pz, sin_c[j], cos_c[j])
+            if (not ca) or (cb and tb > ta):
+                break
+        j += 1
+    return j
+
+
+@njit(cache=True)
+def residuals(edges, px, py, pz, counts, lengths, ids, sin_c, cos_c, out):  # pragma: no cover - compiled
+    """Per run: its length minus the predicted one (0 for each point's last run, which ends at n_az)."""
+    r0 = 0
+    for p in range(counts.shape[0]):
+        k = 0
+        for i in range(counts[p]):
+            if i == counts[p] - 1:
+                out[r0 + i] = 0
+                break
+            j = _run_end(edges, ids[r0 + i], ids[r0 + i + 1], px[p], py[p], pz[p], k, sin_c, cos_c)
+            out[r0 + i] = lengths[r0 + i] - (j - k)
+            k += lengths[r0 + i]
+        r0 += counts[p]
+
+
+_COEF = (0.99999934, -0.33329861, 0.19946564, -0.13908623, 0.0964218, -0.05591209, 0.0218628, -0.00405452)
+
+
+@njit(cache=True, inline="always")
+def _atan_deg(t):  # pragma: no cover - compiled
+    """The decoder's arctangent polynomial (core/tiles/fastdecode.py), degrees, clamped at 0."""
+    if t <= 0.0:
+        return 0.0
+    if t > 1e30:
+        return 90.0
+    c0, c1, c2, c3, c4, c5, c6, c7 = _COEF
+    u = (t - 1.0) / (t + 1.0)
+    z = u * u
+    return 45.0 + u * (((((((c7 * z + c6) * z + c5) * z + c4) * z + c3) * z + c2) * z + c1) * z + c0) * 57.29577951308232
+
+
+@njit(cache=True)
+def walk_el_deg(px, py, pz, edges, counts, res, ids, sin_c, cos_c, out):  # pragma: no cover - compiled
+    """Elevations from the edge sequence and the residuals: each run's end predicted while its bins are evaluated."""
+    n_az = sin_c.shape[0]
+    r = 0
+    for p in range(px.shape[0]):
+        x = px[p]
+        y = py[p]
+        z0 = pz[p]
+        k = 0
+        nr = counts[p]
+        for i in range(nr):
+            a = ids[r + i]
+            al = 0.0
+            be = 0.0
+            if a >= 0:
+                ax = edges[a, 0] - x
+                ay = edges[a, 1] - y
+                ha = edges[a, 2] - z0
+                ex = edges[a, 3] - edges[a, 0]
+                ey = edges[a, 4] - edges[a, 1]
+                dz = edges[a, 5] - edges[a, 2]
+                cr = ax * ey - ay * ex
+                if abs(cr) >= 1e-12:
+                    al = (ha * ey - dz * ay) / cr
+                    be = (dz * ax - ha * ex) / cr
+            end = n_az if i == nr - 1 else _run_end(edges, a, ids[r + i + 1], x, y, z0, k, sin_c, cos_c) + res[r + i]
+            for j in range(k, min(end, n_az)):
+                out[p, j] = _atan_deg(al * sin_c[j] + be * cos_c[j])
+            k = end
+        r += nr
+
+
+def measure(tbs, level: int, rate) -> dict[str, float]:
+    """The candidate on tiles ``tbs`` (TileBoundaries with unquantised edges; evaluated on the quantised ones, as
+    a decoder sees them): run ends predicted, bytes, decode speed against v1's compiled decoder (``rate(fn)``:
+    boundaries per second of ``fn``)."""
+    from shadowmatch.core.tiles import fastdecode, tileformat
+    from shadowmatch.core.tiles.edges import bin_centers_deg
+    from shadowmatch.core.tiles.tiling import TileScheme
+
+    th = np.radians(bin_centers_deg(360))
+    sin_c, cos_c = np.sin(th), np.cos(th)
+    cz = zstandard.ZstdCompressor(level=level)
+    prep = []
+    ok = n_runs = b_len = b_res = b_all = 0
+    for tb in tbs:
+        _, _, east, north = TileScheme(tb.tile.z, tb.points_per_side).point_positions(tb.tile)
+        idx = tb.point_index()
+        q = tb.quantum_m
+        edges = np.ascontiguousarray(np.rint(tb.edges_m / q) * q)
+        pz = np.rint(tb.ground_h_m / q) * q + round(tb.height_above_ground_m / q) * q
+        res = np.zeros(len(tb.run_lengths), dtype=np.int64)
+        px, py = np.ascontiguousarray(east[idx]), np.ascontiguousarray(north[idx])
+        residuals(edges, px, py, pz, tb.run_counts, tb.run_lengths, tb.run_edges, sin_c, cos_c, res)
+        last = np.cumsum(tb.run_counts) - 1
+        mask = np.ones(len(res), dtype=bool)
+        mask[last[tb.run_counts > 0]] = False
+        ok += int((res[mask] == 0).sum())
+        n_runs += int(mask.sum())
+        b_len += len(cz.compress(tileformat._planes(tb.run_lengths.astype(np.uint64), 2)))
+        b_res += len(cz.compress(tileformat._planes(tileformat._zigzag(res), 2)))
+        b_all += len(tileformat.encode_tile(tb, level=level))
+        prep.append((px, py, pz, edges, tb.run_counts, tb.run_lengths, tb.run_edges, res))
+    n_out = sum(len(p[0]) for p in prep)
+    diff = 0.0
+    for px, py, pz, edges, c, ln, ids, res in prep:
+        v1 = fastdecode.el_deg(px, py, pz, edges, c, ln, ids, sin_c, cos_c)
+        out = np.empty((len(px), 360), dtype=np.float32)
+        walk_el_deg(px, py, pz, edges, c, res, ids, sin_c, cos_c, out)
+        if v1 is not None:
+            diff = max(diff, float(np.abs(v1 - out).max()))
+
+    def dec_v1() -> None:
+        for px, py, pz, edges, c, ln, ids, _ in prep:
+            fastdecode.el_deg(px, py, pz, edges, c, ln, ids, sin_c, cos_c)
+
+    def dec_walk() -> None:
+        for px, py, pz, edges, c, _, ids, res in prep:
+            walk_el_deg(px, py, pz, edges, c, res, ids, sin_c, cos_c, np.empty((len(px), 360), dtype=np.float32))
+
+    t0 = time.process_time()
+    speeds = {"v1": rate(dec_v1), "walk": rate(dec_walk)}
+    return {"predicted": ok / max(1, n_runs), "lengths_B": b_len / n_out, "residuals_B": b_res / n_out,
+            "v1_B": b_all / n_out, "v2_B": (b_all - b_len + b_res) / n_out, "max_el_diff_deg": diff,
+            "v1_per_s": speeds["v1"], "walk_per_s": speeds["walk"], "cpu_s": time.process_time() - t0}
