@@ -368,3 +368,45 @@ def test_far_groups_partition_the_points_in_visiting_order() -> None:
         assert np.ptp(px[g]) <= 10 and np.ptp(py[g]) <= 10  # one 10 m square
     assert len(_far_groups(px, py, visit, 1)) == 1
     assert len(_far_groups(px[:100], py[:100], np.arange(100), 4)) == 1  # 100 points: too few for 16 groups
+
+
+def _old_ray_meets(p: np.ndarray, a: np.ndarray, b: np.ndarray, ux: np.ndarray, uy: np.ndarray) -> np.ndarray:
+    """The former ray–segment test: the parameter s = (a × u) / (u × e) tested against [0, 1] (without the division)."""
+    ax, ay = a[:, 0] - p[0], a[:, 1] - p[1]
+    ex, ey = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    uxe = ux * ey - uy * ex
+    cross = ax * ey - ay * ex
+    sn = ax * uy - ay * ux
+    return np.where(uxe > 0, (cross > 1e-9 * uxe) & (sn >= 0) & (sn <= uxe),
+                    (cross < 1e-9 * uxe) & (sn <= 0) & (sn >= uxe))
+
+
+def test_a_ray_through_a_shared_vertex_meets_one_of_its_edges() -> None:
+    """A wall top bent at a vertex that lies on a bin's centre ray (to the last bit): the former test, with its
+    parameter rounded differently for the two edges, missed both in about 2.5 % of such cases and let the ray see
+    past the wall; the watertight test (each endpoint's side of the ray computed from the endpoint itself) meets
+    exactly one, in the kernel and in the reference."""
+    rng = np.random.default_rng(7)
+    n = 20_000
+    th = np.radians(bin_centers_deg(360))
+    k = rng.integers(0, 360, n)
+    ux, uy = np.sin(th[k]), np.cos(th[k])
+    p = np.array([0.3, -0.7])
+    r = rng.uniform(10.0, 80.0, n)
+    v = np.stack([p[0] + r * ux, p[1] + r * uy], axis=1)
+    side = np.stack([uy, -ux], axis=1)
+    along = np.stack([ux, uy], axis=1)
+    a = v + rng.uniform(1, 10, (n, 1)) * side + rng.uniform(-5, 5, (n, 1)) * along
+    b = v - rng.uniform(1, 10, (n, 1)) * side + rng.uniform(-5, 5, (n, 1)) * along
+    missed = np.flatnonzero(~_old_ray_meets(p, a, v, ux, uy) & ~_old_ray_meets(p, v, b, ux, uy))
+    assert len(missed) > 100  # the case is real for vertices on a bin's ray
+    for i in missed[:25]:
+        z = 30.0
+        edges = np.array([[a[i, 0], a[i, 1], z, v[i, 0], v[i, 1], z], [v[i, 0], v[i, 1], z, b[i, 0], b[i, 1], z]])
+        es = EdgeSet(edges, np.zeros((2, 3)), np.zeros((2, 3)), np.ones(2, dtype=bool))
+        px, py, pz = np.array([p[0]]), np.array([p[1]]), np.array([1.5])
+        res = skymask(px, py, pz, es, 360)
+        be, el, _ = brute_force_bin_edges(px, py, pz, edges, 360)
+        assert be[0, k[i]] in (0, 1) and res.bin_edge[0, k[i]] in (0, 1)
+        assert abs(res.el_deg[0, k[i]] - math.degrees(math.atan(28.5 / r[i]))) < 1e-6
+        _assert_same_winners(res, be, el, edges)

@@ -89,7 +89,7 @@ def max_workers() -> int:
 KERNEL_VERSION = 4
 """2: ties between edges go to the lowest edge number (was: the first visited); 3: the edges mapped to the tile
 frame by compiled code (the last bit of a coordinate may differ); 4: bins that would decode beyond the tolerance
-get a repair edge (``runmerge.repair_runs``). Bumped whenever a change in the kernels or the
+get a repair edge (``runmerge.repair_runs``), and the ray–segment test is watertight at shared vertices. Bumped whenever a change in the kernels or the
 grid changes results (part of every task key)."""
 
 

@@ -140,20 +140,25 @@ FAST_EPS = 5e-4
 
 
 @njit(cache=True, inline="always")
-def _ray_meets(k, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):  # pragma: no cover - compiled
-    """Does the ray at bin k's centre meet the segment a + s·e (s in [0, 1]) at d > 0? (as in
-    :func:`shadowmatch.core.tiles.edges.brute_force_bin_edges`)"""
+def _ray_meets(k, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):  # pragma: no cover - compiled
+    """Does the ray at bin k's centre meet the segment A→B (A − P = (ax, ay), B − P = (bx, by), B − A = (ex, ey))
+    at d > 0? As in :func:`shadowmatch.core.tiles.edges.brute_force_bin_edges`: A and B on opposite sides of the ray,
+    each side computed from the endpoint itself (``a × u``, ``b × u``; zero counts as the positive side), so that two
+    edges sharing a vertex compute the same sign there and a ray through the vertex meets exactly one of them when
+    they lie on opposite sides of it (watertight: a parameter ``s = (a × u) / (u × e)`` tested against 0 and 1 rounds
+    differently for the two edges, and a ray through a tower's corner could miss both)."""
     kk = _wrap(k, n_az)
     ux = sin_c[kk]
     uy = cos_c[kk]
     uxe = ux * ey - uy * ex
     if abs(uxe) <= 1e-12:
         return False
-    # d = cross / uxe > 1e-9 and 0 <= s = (a × u) / uxe <= 1, without the divisions
-    sn = ax * uy - ay * ux
+    if (ax * uy - ay * ux >= 0.0) == (bx * uy - by * ux >= 0.0):
+        return False
+    # d = cross / uxe > 1e-9, without the division
     if uxe > 0.0:
-        return cross > 1e-9 * uxe and sn >= 0.0 and sn <= uxe
-    return cross < 1e-9 * uxe and sn <= 0.0 and sn >= uxe
+        return cross > 1e-9 * uxe
+    return cross < 1e-9 * uxe
 
 
 BOX_EPS = 1e-6
@@ -412,9 +417,9 @@ def project_points(  # pragma: no cover - compiled
                 continue
             k0, k1 = _bin_span(ax, ay, bx, by, fast, eps, inv_step)
             if fast:
-                if k1 >= k0 and not _ray_meets(k0, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):
+                if k1 >= k0 and not _ray_meets(k0, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
                     k0 += 1
-                if k1 >= k0 and not _ray_meets(k1, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):
+                if k1 >= k0 and not _ray_meets(k1, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
                     k1 -= 1
             if k1 < k0:
                 continue
@@ -528,10 +533,10 @@ def project_points(  # pragma: no cover - compiled
                 k0, k1 = _bin_span(ax, ay, bx, by, fast, eps, inv_step)
                 if fast:
                     # The approximate angles widened the range by eps: trim each end exactly
-                    # (the ray at the bin centre must meet the segment: d > 0 and 0 <= s <= 1).
-                    if k1 >= k0 and not _ray_meets(k0, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):
+                    # (the ray at the bin centre must meet the segment: d > 0, A and B on opposite sides).
+                    if k1 >= k0 and not _ray_meets(k0, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
                         k0 += 1
-                    if k1 >= k0 and not _ray_meets(k1, n_az, sin_c, cos_c, ax, ay, ex, ey, cross):
+                    if k1 >= k0 and not _ray_meets(k1, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
                         k1 -= 1
                 if k1 < k0:
                     continue

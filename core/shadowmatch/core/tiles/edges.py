@@ -203,7 +203,13 @@ def brute_force_bin_edges(
             s = axu / uxe
             h = ha[:, None, :] + s * dz[:, None, :]
             t = h / d
-        ok = (np.abs(uxe) > 1e-12) & (d > 1e-9) & (s >= 0.0) & (s <= 1.0) & (h > 0.0)
+        # A and B on opposite sides of the ray, each side from the endpoint itself (zero: the positive side), so
+        # that edges sharing a vertex agree on it and a ray through the vertex meets exactly one of two edges on
+        # opposite sides (watertight; s tested against 0 and 1 rounds differently for the two)
+        bx = e[None, :, 3] - px_m[sl, None]
+        by = e[None, :, 4] - py_m[sl, None]
+        bxu = bx[:, None, :] * uy[None, :, None] - by[:, None, :] * ux[None, :, None]
+        ok = (np.abs(uxe) > 1e-12) & (d > 1e-9) & ((axu >= 0.0) != (bxu >= 0.0)) & (h > 0.0)
         t = np.where(ok, t, -np.inf)
         best = np.argmax(t, axis=2)
         bt = np.take_along_axis(t, best[:, :, None], axis=2)[:, :, 0]
