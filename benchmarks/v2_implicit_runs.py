@@ -75,7 +75,8 @@ def residuals(edges, px, py, pz, counts, lengths, ids, sin_c, cos_c, out):  # pr
         r0 += counts[p]
 
 
-_COEF = (0.99999934, -0.33329861, 0.19946564, -0.13908623, 0.0964218, -0.05591209, 0.0218628, -0.00405452)
+from shadowmatch.core.tiles.fastdecode import _COEF  # noqa: E402 (the decoder's arctangent, one place)
+from shadowmatch.worker.runmerge_kernel import coef  # noqa: E402 (the decoder's run coefficients)
 
 
 @njit(cache=True, inline="always")
@@ -107,16 +108,7 @@ def walk_el_deg(px, py, pz, edges, counts, res, ids, sin_c, cos_c, out):  # prag
             al = 0.0
             be = 0.0
             if a >= 0:
-                ax = edges[a, 0] - x
-                ay = edges[a, 1] - y
-                ha = edges[a, 2] - z0
-                ex = edges[a, 3] - edges[a, 0]
-                ey = edges[a, 4] - edges[a, 1]
-                dz = edges[a, 5] - edges[a, 2]
-                cr = ax * ey - ay * ex
-                if abs(cr) >= 1e-12:
-                    al = (ha * ey - dz * ay) / cr
-                    be = (dz * ax - ha * ex) / cr
+                al, be, _, _ = coef(edges, a, x, y, z0)
             end = n_az if i == nr - 1 else _run_end(edges, a, ids[r + i + 1], x, y, z0, k, sin_c, cos_c) + res[r + i]
             for j in range(k, min(end, n_az)):
                 out[p, j] = _atan_deg(al * sin_c[j] + be * cos_c[j])
