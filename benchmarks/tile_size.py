@@ -520,7 +520,10 @@ def main() -> int:
               f"{m['lengths_B']:.2f} -> residuals {m['residuals_B']:.2f} B/boundary, so {m['v1_B']:.2f} -> "
               f"{m['v2_B']:.2f} B/boundary ({m['v2_B'] / m['v1_B']:.2f}×); decode, elevations, compiled: v1 "
               f"{m['v1_per_s']:,.0f} /s, the walk {m['walk_per_s']:,.0f} /s ({m['walk_per_s'] / m['v1_per_s']:.2f}×); "
-              f"largest difference of the walk's elevations from v1's {m['max_el_diff_deg']:.2g}°")
+              f"largest difference of the walk's elevations from v1's {m['max_el_diff_deg']:.2g}°; in closed form "
+              f"(a few arctangents per run): {100 * m['predicted_closed']:.2f} % predicted, {m['v2_closed_B']:.2f} "
+              f"B/boundary, decode {m['closed_per_s']:,.0f} /s ({m['closed_per_s'] / m['v1_per_s']:.2f}× v1), "
+              f"largest difference from v1 {m['max_el_diff_closed_deg']:.2g}°")
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
 
