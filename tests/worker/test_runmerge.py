@@ -154,13 +154,23 @@ def _shinjuku_tile(tmp_path: Path) -> tuple | None:
     return t, scheme, o, tp.ground_h_m[o], px, py, pz, es.edges_m, res
 
 
-def test_merged_boundary_within_bound_on_a_real_shinjuku_tile(tmp_path: Path) -> None:
+def shinjuku_exact_tile(tmp_path: Path) -> tuple | None:
+    """:func:`_shinjuku_tile` as (exact TileBoundaries, px, py, pz, ground, edges_m, kernel result); None without
+    the data."""
     got = _shinjuku_tile(tmp_path)
     if got is None:
-        pytest.skip("the Shinjuku PLATEAU tiles are not in the shared data (set SHADOWMATCH_DATA)")
+        return None
     t, scheme, o, ground, px, py, pz, edges_m, res = got
     exact = TileBoundaries(t, scheme.points_per_side, 360, 1.5, o, ground, edges_m, res.run_counts, res.run_lengths,
                            res.run_edges)
+    return exact, px, py, pz, ground, edges_m, res
+
+
+def test_merged_boundary_within_bound_on_a_real_shinjuku_tile(tmp_path: Path) -> None:
+    got = shinjuku_exact_tile(tmp_path)
+    if got is None:
+        pytest.skip("the Shinjuku PLATEAU tiles are not in the shared data (set SHADOWMATCH_DATA)")
+    exact, px, py, pz, ground, edges_m, res = got
     counts, lengths, ids = merge_tile_runs(px, py, pz, ground, edges_m, res.run_counts, res.run_lengths,
                                            res.run_edges, BuildParams())
     merged = replace(exact, run_counts=counts, run_lengths=lengths, run_edges=ids)

@@ -24,7 +24,7 @@ from shadowmatch.worker.runmerge import (
     merge_runs,
     repair_runs,
 )
-from tests.worker.test_runmerge import _shinjuku_tile
+from tests.worker.test_runmerge import shinjuku_exact_tile
 
 DECODER_DEG = 1e-4
 """The decoder's float32 evaluation and arctangent (≤ 3e-5° stated; a margin for float32 near 90°)."""
@@ -141,12 +141,10 @@ def test_merged_bins_are_left_to_the_merging_and_repairs_respect_the_table_limit
 
 
 def test_every_bin_of_a_real_shinjuku_tile_decodes_within_the_tolerance(tmp_path: Path) -> None:
-    got = _shinjuku_tile(tmp_path)
+    got = shinjuku_exact_tile(tmp_path)
     if got is None:
         pytest.skip("the Shinjuku PLATEAU tiles are not in the shared data (set SHADOWMATCH_DATA)")
-    t, scheme, o, ground, px, py, pz, edges_m, res = got
-    exact = TileBoundaries(t, scheme.points_per_side, 360, 1.5, o, ground, edges_m, res.run_counts, res.run_lengths,
-                           res.run_edges)
+    exact, px, py, pz, ground, edges_m, res = got
     el_x, d_x = runs_values(px, py, pz, edges_m, res.run_counts, res.run_lengths, res.run_edges, 360)
     for params in (BuildParams(), BuildParams(run_tolerance_deg=0.0)):  # merged (the default) and exact runs
         c, ln, ids, edges, st = tile_runs(px, py, pz, ground, edges_m, res.run_counts, res.run_lengths,

@@ -89,8 +89,8 @@ def max_workers() -> int:
 KERNEL_VERSION = 4
 """2: ties between edges go to the lowest edge number (was: the first visited); 3: the edges mapped to the tile
 frame by compiled code (the last bit of a coordinate may differ); 4: bins that would decode beyond the tolerance
-get a repair edge (``runmerge.repair_runs``), and the ray–segment test is watertight at shared vertices. Bumped whenever a change in the kernels or the
-grid changes results (part of every task key)."""
+get a repair edge (``runmerge.repair_runs``), and the ray–segment test is watertight at shared vertices. Bumped
+whenever a change in the kernels or the grid changes results (part of every task key)."""
 
 
 BUILD_ZSTD_LEVEL = 9
@@ -328,14 +328,15 @@ def tile_runs(px: Any, py: Any, pz: Any, ground_h_m: Any, edges_m: Any, run_coun
     run_lengths, run_edges, edges_m, RepairStats): ``edges_m`` is the tile's edge table with the repair segments."""
     from shadowmatch.worker.runmerge import repair_runs
 
+    pzq = decoded_heights(ground_h_m, params, quantum_m)
     counts, lengths, ids = merge_tile_runs(px, py, pz, ground_h_m, edges_m, run_counts, run_lengths, run_edges,
-                                           params, quantum_m)
+                                           params, quantum_m, decoded_pz_m=pzq)
     if len(lengths) > MERGE_MIN_GAIN * len(run_lengths):
         # Few runs merged: the exact runs (merged runs moved here and there make the neighbours' runs less alike for
         # zstd, so they need not be smaller; TST's tiles came out 1.01x the exact ones' bytes). No error, no cost.
         counts, lengths, ids = run_counts, run_lengths, run_edges
     return repair_runs(px, py, pz, edges_m, run_counts, run_lengths, run_edges, counts, lengths, ids,
-                       int(params.n_az), quantum_m=quantum_m, decoded_pz_m=decoded_heights(ground_h_m, params, quantum_m))
+                       int(params.n_az), quantum_m=quantum_m, decoded_pz_m=pzq)
 
 
 def decoded_heights(ground_h_m: Any, params: BuildParams, quantum_m: float = DEFAULT_QUANTUM_M) -> Any:
@@ -345,16 +346,18 @@ def decoded_heights(ground_h_m: Any, params: BuildParams, quantum_m: float = DEF
 
 
 def merge_tile_runs(px: Any, py: Any, pz: Any, ground_h_m: Any, edges_m: Any, run_counts: Any, run_lengths: Any,
-                    run_edges: Any, params: BuildParams, quantum_m: float = DEFAULT_QUANTUM_M) -> tuple[Any, Any, Any]:
+                    run_edges: Any, params: BuildParams, quantum_m: float = DEFAULT_QUANTUM_M,
+                    decoded_pz_m: Any = None) -> tuple[Any, Any, Any]:
     """A tile's exact runs merged as the build does (``params.run_tolerance_deg``, ``params.run_dist_rel``), the
-    candidates checked at the point heights the decoder will compute (quantised ground + quantised point height)."""
+    candidates checked at the point heights the decoder will compute (quantised ground + quantised point height:
+    :func:`decoded_heights`, or ``decoded_pz_m`` when the caller has them)."""
     from shadowmatch.worker.runmerge import merge_runs
 
     if params.run_tolerance_deg == 0.0:
         return run_counts, run_lengths, run_edges
     return merge_runs(px, py, pz, edges_m, run_counts, run_lengths, run_edges, int(params.n_az),
                       tol_el_deg=params.run_tolerance_deg, dist_rel=params.run_dist_rel, quantum_m=quantum_m,
-                      decoded_pz_m=decoded_heights(ground_h_m, params, quantum_m))
+                      decoded_pz_m=decoded_heights(ground_h_m, params, quantum_m) if decoded_pz_m is None else decoded_pz_m)
 
 
 def _run_tile(job: _Job, tile: TileId) -> TileResult:
