@@ -157,6 +157,42 @@ def test_round_trip_exact_up_to_quantum(tb):
     np.testing.assert_array_equal(d.run_edges < 0, tb.run_edges < 0)
 
 
+def _many_edges_tile(n_edges: int, seed: int = 0) -> TileBoundaries:
+    """A 4 × 4 tile whose points use ``n_edges`` wall tops scattered round them, each point's runs in random order."""
+    rng = np.random.default_rng(seed)
+    az = rng.uniform(-np.pi, np.pi, n_edges)
+    d = rng.uniform(20.0, 600.0, n_edges)
+    cx, cy = d * np.sin(az), d * np.cos(az)
+    edges = np.column_stack([cx - 0.5, cy, np.full(n_edges, 30.0), cx + 0.5, cy, np.full(n_edges, 31.0)])
+    n_az = 720
+    bin_edge = np.stack([rng.permutation(np.resize(np.arange(n_edges), n_az)) for _ in range(16)])
+    return TileBoundaries.from_bin_edges(TileId(19, 1000, 1000), 4, 1.5, np.ones(16, dtype=bool), np.zeros(16),
+                                         edges, bin_edge)
+
+
+@pytest.mark.parametrize("n_edges", [512, 513, 700])
+def test_a_dense_tile_numbers_its_edges_by_azimuth(n_edges):
+    """From AZIMUTH_ORDER_MIN_EDGES used edges on, the table is in order of the midpoints' azimuth (below it, first
+    use); either way every run decodes to the same segment."""
+    from shadowmatch.core.tiles.tileformat import AZIMUTH_ORDER_MIN_EDGES
+
+    tb = _many_edges_tile(n_edges)
+    payload = encode_tile(tb, level=3)
+    assert payload == encode_tile(tb, level=3)  # deterministic
+    d = decode_tile(payload).boundaries
+    assert len(d.edges_m) == n_edges
+    mid = 0.5 * (d.edges_m[:, [0, 1]] + d.edges_m[:, [3, 4]])
+    az = np.arctan2(mid[:, 0], mid[:, 1])
+    if n_edges >= AZIMUTH_ORDER_MIN_EDGES:
+        assert np.all(np.diff(az) > -1e-6)  # (whole µrad, then distance)
+    else:
+        first = tb.run_edges[np.sort(np.unique(tb.run_edges, return_index=True)[1])]
+        np.testing.assert_allclose(d.edges_m, tb.edges_m[first], atol=0.0005 + 1e-9)
+    np.testing.assert_array_equal(d.run_lengths, tb.run_lengths)
+    a, b = tb.edges_m[tb.run_edges], d.edges_m[d.run_edges]
+    assert np.abs(a - b).max() <= 0.0005 + 1e-9
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     st.floats(0.3, 80), st.floats(0.0, 359.99), st.floats(-20, 20), st.floats(0.5, 100), st.floats(2.0, 60),

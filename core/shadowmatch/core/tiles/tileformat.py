@@ -67,6 +67,9 @@ HEADER_SIZE = _HEADER.size
 """Bytes before the compressed body (52)."""
 _CRC = struct.Struct("<I")
 MAX_EDGES = 65534
+AZIMUTH_ORDER_MIN_EDGES = 513
+"""From this many used edges on, the encoder numbers a tile's edges by azimuth instead of by first use (fewer bytes
+there: docs/tile-format.md §3; the decoder does not depend on the order)."""
 DEFAULT_QUANTUM_M = 0.001
 _MAX_RAW = 256 * 1024 * 1024
 
@@ -233,10 +236,26 @@ def _raw_len(n_side: int, n_outdoor: int, n_edges: int, n_runs: int) -> int:
 # --- encoding --------------------------------------------------------------------------------------
 
 
+def _azimuth_order(edges_m: F64, quantum_m: float) -> I64:
+    """The order of ``edges_m`` by the azimuth of their midpoints from the tile frame's origin (in whole µrad), then
+    by their distance (in quanta), then as given: computed from the quantised coordinates that the tile stores.
+
+    A point's runs go round the horizon in azimuth, and neighbouring points see mostly the same edges, so numbered
+    this way the run edges of a point rise with its bins and those of its neighbours repeat them; by first use,
+    the numbers of a dense tile's far edges are scattered over the whole table."""
+    q = np.rint(edges_m / quantum_m)
+    mx = 0.5 * (q[:, 0] + q[:, 3])
+    my = 0.5 * (q[:, 1] + q[:, 4])
+    az_urad = np.floor(np.arctan2(mx, my) * 1e6)
+    dist_q = np.rint(np.hypot(mx, my))
+    return np.lexsort((np.arange(len(edges_m)), dist_q, az_urad))
+
+
 def encode_tile(tb: TileBoundaries, *, level: int = 19) -> bytes:
     """Encode a tile (docs/tile-format.md). Deterministic: the same arrays give the same bytes.
 
-    Edges that no run uses are dropped and the rest renumbered by first use.
+    Edges that no run uses are dropped and the rest renumbered: by first use, or, in a tile that uses at least
+    :data:`AZIMUTH_ORDER_MIN_EDGES` of them, by azimuth (:func:`_azimuth_order`).
     """
     tb.validate()
     quantum_um = round(tb.quantum_m * 1e6)
@@ -246,6 +265,8 @@ def encode_tile(tb: TileBoundaries, *, level: int = 19) -> bytes:
     used = tb.run_edges[tb.run_edges >= 0]
     order, first = np.unique(used, return_index=True)
     by_first = order[np.argsort(first, kind="stable")]
+    if len(by_first) >= AZIMUTH_ORDER_MIN_EDGES:
+        by_first = by_first[_azimuth_order(tb.edges_m[by_first], tb.quantum_m)]
     remap = np.full(max(1, len(tb.edges_m)), -1, dtype=np.int64)
     remap[by_first] = np.arange(len(by_first), dtype=np.int64)
     run_ids = np.where(tb.run_edges >= 0, remap[np.maximum(tb.run_edges, 0)], OPEN_SKY) + 1
