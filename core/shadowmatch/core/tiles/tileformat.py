@@ -264,13 +264,13 @@ def encode_tile(tb: TileBoundaries, *, level: int = 19) -> bytes:
     q_m = quantum_um * 1e-6
     used = tb.run_edges[tb.run_edges >= 0]
     order, first = np.unique(used, return_index=True)
-    by_first = order[np.argsort(first, kind="stable")]
-    if len(by_first) >= AZIMUTH_ORDER_MIN_EDGES:
-        by_first = by_first[_azimuth_order(tb.edges_m[by_first], tb.quantum_m)]
+    kept = order[np.argsort(first, kind="stable")]  # by first use
+    if len(kept) >= AZIMUTH_ORDER_MIN_EDGES:
+        kept = kept[_azimuth_order(tb.edges_m[kept], q_m)]
     remap = np.full(max(1, len(tb.edges_m)), -1, dtype=np.int64)
-    remap[by_first] = np.arange(len(by_first), dtype=np.int64)
+    remap[kept] = np.arange(len(kept), dtype=np.int64)
     run_ids = np.where(tb.run_edges >= 0, remap[np.maximum(tb.run_edges, 0)], OPEN_SKY) + 1
-    edges = tb.edges_m[by_first] if len(by_first) else np.zeros((0, 6))
+    edges = tb.edges_m[kept] if len(kept) else np.zeros((0, 6))
     n_edges = len(edges)
     if n_edges > MAX_EDGES:
         raise InputError(f"a tile may use at most {MAX_EDGES} distinct edges, this one uses {n_edges}")
