@@ -3,9 +3,13 @@
 The numpy decoder (:mod:`shadowmatch.core.tiles.tileformat`) evaluates a tile in whole-array passes: the run
 coefficients (about 15 passes over the runs), then per bin a repeat, a multiply, a clamp and the arctangent
 polynomial of :mod:`shadowmatch.core.tiles.fastatan`. On dense real tiles (Shinjuku: about 100 runs per boundary)
-that is 150,000–200,000 boundaries/s on one core. This module does the same arithmetic in one compiled loop
-over the runs and their bins, with the same arctangent polynomial in float64 (within 3e-6° of the exact
-arctangent, so within the vectors' 1e-4°), several times faster.
+that is 150,000–200,000 boundaries/s on one core. This module does the same arithmetic compiled, in two passes
+per boundary: per run, the coefficients α, β (one division), spread over the run's bins; then per bin a loop
+with no branch (selects only), which the compiler runs on vector lanes (AVX2: four bins at a time). Its
+arctangent takes ``atan t`` for t ≤ 1 and ``90° − atan(1/t)`` above, with the polynomial of
+:mod:`shadowmatch.core.tiles.fastatan` in float64 (within 2.4e-6° of the exact arctangent, so within the
+vectors' 1e-4°). On Shinjuku's tiles the two passes are 1.9× one loop that branches per bin
+(``benchmarks/tile_size.py`` prints the decode speed).
 
 numba is not a dependency of the core: it comes with the worker (and so with the full install and the server
 image). Without it, or with ``SHADOWMATCH_DECODER=numpy`` in the environment, :func:`el_deg` returns None and
@@ -40,13 +44,15 @@ def _compile() -> Any:
     @njit(cache=True, fastmath=False)
     def kernel(east, north, pz, edges, run_counts, run_lengths, run_edges, sin_c, cos_c, out):  # type: ignore[no-untyped-def]  # pragma: no cover
         n_az = sin_c.shape[0]
+        alpha_bin = np.empty(n_az)  # one boundary's coefficients per bin, from its runs
+        beta_bin = np.empty(n_az)
         r = 0
         for p in range(east.shape[0]):
             px = east[p]
             py = north[p]
             z0 = pz[p]
             k = 0
-            for _ in range(run_counts[p]):
+            for _ in range(run_counts[p]):  # pass 1, per run: tan el = α sin θ + β cos θ, spread over its bins
                 e = run_edges[r]
                 length = run_lengths[r]
                 r += 1
@@ -61,20 +67,22 @@ def _compile() -> Any:
                     dz = edges[e, 5] - edges[e, 2]
                     cross = ax * ey - ay * ex
                     if abs(cross) >= 1e-12:
-                        alpha = (ha * ey - dz * ay) / cross
-                        beta = (dz * ax - ha * ex) / cross
+                        inv = 1.0 / cross
+                        alpha = (ha * ey - dz * ay) * inv
+                        beta = (dz * ax - ha * ex) * inv
                 for j in range(k, min(k + length, n_az)):
-                    t = alpha * sin_c[j] + beta * cos_c[j]
-                    if t <= 0.0:
-                        out[p, j] = 0.0
-                    elif t > 1e30:
-                        out[p, j] = 90.0
-                    else:
-                        u = (t - 1.0) / (t + 1.0)
-                        z = u * u
-                        a = ((((((c7 * z + c6) * z + c5) * z + c4) * z + c3) * z + c2) * z + c1) * z + c0
-                        out[p, j] = 45.0 + u * a * to_deg
+                    alpha_bin[j] = alpha
+                    beta_bin[j] = beta
                 k += length
+            row = out[p]
+            for j in range(n_az):  # pass 2, per bin, no branch (selects): the compiler runs it on vector lanes
+                t = max(alpha_bin[j] * sin_c[j] + beta_bin[j] * cos_c[j], 0.0)
+                steep = t > 1.0
+                u = (1.0 / t) if steep else t  # atan t = 90° − atan(1/t) above 45°; +inf gives u = 0, 90°
+                z = u * u
+                a = ((((((c7 * z + c6) * z + c5) * z + c4) * z + c3) * z + c2) * z + c1) * z + c0
+                v = u * a * to_deg
+                row[j] = (90.0 - v) if steep else v
         return out
 
     return kernel
