@@ -14,7 +14,8 @@ kernel), meshes ≥ 2,000 outdoor points/s, peak memory ≤ 2 GB, 10× area ≈ 
 
 Real models (``--source``, default ``tst,zurich,delft,shinjuku``): each is loaded (its CPU timed apart) and
 built, and the summary prints for each its CPU per outdoor point and bytes per boundary **against TST's, measured
-in the same run**, and the loading's share of load + build CPU (Shinjuku: the nine PLATEAU LoD2 tiles,
+in the same run**, the loading's share of load + build CPU, and the whole archive's decode speed (elevations, one
+core, best of three passes) (Shinjuku: the nine PLATEAU LoD2 tiles,
 ``tokyo_plateau/shinjuku_lod2_mvt``).
 
 Usage: ``python benchmarks/build_speed.py [--workers 2] [--source tst,zurich,delft,shinjuku] [--skip-scaling]
@@ -56,11 +57,30 @@ def cpu_s() -> float:
     return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
 
+def decode_rate(payloads: list[bytes], passes: int = 3) -> float:
+    """Boundaries/s decoding every payload's elevations (``decode_tile(p).el_deg``) on one core: CPU time of this
+    process, best of ``passes`` (the compiled decoder when numba is installed, as in the worker and the server)."""
+    from shadowmatch.core.tiles.tileformat import decode_tile
+
+    if not payloads:
+        return 0.0
+    n = sum(decode_tile(p).boundaries.n_outdoor for p in payloads)
+    _ = decode_tile(payloads[0]).el_deg  # the compiled decoder loaded (or compiled) before the clock starts
+    best = 0.0
+    for _ in range(passes):
+        c0 = time.process_time()
+        for p in payloads:
+            _ = decode_tile(p).el_deg
+        best = max(best, n / max(time.process_time() - c0, 1e-9))
+    return best
+
+
 def run_build(label: str, model, workers: int, zstd_level: int | None = None, cell_m: float | None = None,
-              run_tolerance_deg: float | None = None) -> dict:
+              run_tolerance_deg: float | None = None, decode: bool = False) -> dict:
     """One whole build in a temporary folder; ``cell_m`` forces the culling grid (None: the build's own
     choice); ``run_tolerance_deg`` the run merging (None: the build's default; 0: exact runs). The row holds a
-    digest of every tile payload (``tiles_sha256``) to compare builds."""
+    digest of every tile payload (``tiles_sha256``) to compare builds, and with ``decode`` the whole archive's
+    decode speed (:func:`decode_rate`, ``decode_per_s``)."""
     import hashlib
 
     from shadowmatch.core.tiles.archive import ArchiveReader
@@ -78,10 +98,15 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
         cpu = cpu_s() - c0
         digest = hashlib.sha256()
         reader = ArchiveReader(out)
+        payloads = []
         for tile, payload in sorted(reader.iter_payloads(), key=lambda tp: tp[0]):
             digest.update(f"{tile.z}/{tile.x}/{tile.y}".encode())
             digest.update(payload)
+            if decode:
+                payloads.append(bytes(payload))
         reader.close()
+    decode_per_s = decode_rate(payloads) if decode else float("nan")
+    del payloads
     row = {
         "label": label,
         "tiles": rep.n_tiles,
@@ -94,13 +119,15 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
         "peak_mb": peak_rss_mb(),
         "cpu_s": cpu,
         "tiles_sha256": digest.hexdigest(),
+        "decode_per_s": decode_per_s,
     }
     print(
         f"{label:<28} zstd-{zstd_level} tiles {row['tiles']:5d}  grid {row['grid_points']:>10,}  outdoor {row['outdoor_points']:>10,}  "
         f"wall {wall:7.2f} s  {row['outdoor_per_s']:>9,.0f} outdoor pt/s  {row['bytes_per_boundary']:5.1f} B/boundary  "
         f"archive {row['archive_mb']:6.2f} MB  peak mem {row['peak_mb']:6.0f} MB\n"
         f"{'':<28} CPU {cpu:7.2f} s (self + workers): {rep.n_outdoor / cpu:,.0f} outdoor pt per CPU-second; "
-        f"on {workers} uncontended cores ≈ {cpu / workers:.2f} s; tiles sha256 {row['tiles_sha256'][:16]}",
+        f"on {workers} uncontended cores ≈ {cpu / workers:.2f} s; tiles sha256 {row['tiles_sha256'][:16]}"
+        + (f"\n{'':<28} decode, elevations, one core: {decode_per_s:,.0f} boundaries/s over the whole archive" if decode else ""),
         flush=True,
     )
     return row
@@ -214,7 +241,7 @@ def main() -> int:
             zb = run_build("Zurich, the former 64 m grid", model, args.workers, cell_m=64.0)
         if args.exact_runs_too:
             ex = run_build(f"{name}, exact runs", model, args.workers, run_tolerance_deg=0.0)
-        row = run_build(labels[name], model, args.workers)
+        row = run_build(labels[name], model, args.workers, decode=True)
         row["load_cpu_s"] = load_cpu
         if args.exact_runs_too:
             print(f"  run merging (default) / exact runs: {row['bytes_per_boundary']:.2f} / {ex['bytes_per_boundary']:.2f} "
@@ -241,14 +268,16 @@ def main() -> int:
         print(f"\nreal models against TST in this run (load average {os.getloadavg()[0]:.1f}; CPU = user + sys of the "
               f"whole build, self + workers):")
         print(f"{'model':36s} {'outdoor':>10s} {'CPU µs/pt':>10s} {'× TST':>7s} {'B/boundary':>11s} {'× TST':>7s} "
-              f"{'wall s':>8s} {'load % CPU':>10s}")
+              f"{'wall s':>8s} {'load % CPU':>10s} {'decode /s':>10s}")
         for name, r in real.items():
             pt = r["cpu_s"] / r["outdoor_points"]
             print(f"{labels[name]:36s} {r['outdoor_points']:10,d} {1e6 * pt:10.1f} {pt / t_pt:7.2f} "
                   f"{r['bytes_per_boundary']:11.1f} {r['bytes_per_boundary'] / t['bytes_per_boundary']:7.2f} "
-                  f"{r['wall_s']:8.1f} {100 * r['load_cpu_s'] / (r['load_cpu_s'] + r['cpu_s']):10.1f}")
+                  f"{r['wall_s']:8.1f} {100 * r['load_cpu_s'] / (r['load_cpu_s'] + r['cpu_s']):10.1f} "
+                  f"{r['decode_per_s']:10,.0f}")
         print("targets: Shinjuku CPU per point ≤ 3.0× TST (goal 1.5×), bytes per boundary ≤ 20 (goal 14) on every "
-              "real model, loading ≤ 10 % of the build's CPU on Shinjuku")
+              "real model, loading ≤ 10 % of the build's CPU on Shinjuku, decode ≥ 300,000 boundaries/s on every "
+              "real model (elevations, one core, the whole archive)")
     if not args.skip_scaling:
         from shadowmatch.worker.synthetic import synthetic_city
 
