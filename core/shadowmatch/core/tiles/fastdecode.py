@@ -4,12 +4,13 @@ The numpy decoder (:mod:`shadowmatch.core.tiles.tileformat`) evaluates a tile in
 coefficients (about 15 passes over the runs), then per bin a repeat, a multiply, a clamp and the arctangent
 polynomial of :mod:`shadowmatch.core.tiles.fastatan`. On dense real tiles (Shinjuku: about 100 runs per boundary)
 that is 150,000–200,000 boundaries/s on one core. This module does the same arithmetic compiled, in two passes
-per boundary: per run, the coefficients α, β (one division), spread over the run's bins; then per bin a loop
-with no branch (selects only), which the compiler runs on vector lanes (AVX2: four bins at a time). Its
-arctangent takes ``atan t`` for t ≤ 1 and ``90° − atan(1/t)`` above, with the polynomial of
-:mod:`shadowmatch.core.tiles.fastatan` in float64 (within 2.4e-6° of the exact arctangent, so within the
-vectors' 1e-4°). On Shinjuku's tiles the two passes are 1.9× one loop that branches per bin
-(``benchmarks/tile_size.py`` prints the decode speed).
+per boundary: per run, the coefficients α, β (one division) and ``tan el = α sin θ + β cos θ`` over the run's bins
+in float64 (the two terms can cancel), rounded to float32; then per bin the arctangent in a loop with no branch
+(selects only) and in float32, which the compiler runs on vector lanes (AVX2: eight bins at a time). It takes
+``atan t`` for t ≤ 1 and ``90° − atan(1/t)`` above, with the polynomial of :mod:`shadowmatch.core.tiles.fastatan`
+(2.4e-6° from the exact arctangent in exact arithmetic; float32 rounding adds up to about 1e-5°, so within the
+vectors' 1e-4°). On Shinjuku's whole archive this is 1.5× one loop that branches per bin and evaluates in float64
+(``benchmarks/build_speed.py`` prints each real archive's decode speed).
 
 numba is not a dependency of the core: it comes with the worker (and so with the full install and the server
 image). Without it, or with ``SHADOWMATCH_DECODER=numpy`` in the environment, :func:`el_deg` returns None and
@@ -38,21 +39,23 @@ _COEF = (0.99999934, -0.33329861, 0.19946564, -0.13908623, 0.0964218, -0.0559120
 def _compile() -> Any:
     from numba import njit
 
-    c0, c1, c2, c3, c4, c5, c6, c7 = _COEF
-    to_deg = 180.0 / np.pi
+    # pass 2 runs in float32 (eight lanes of AVX2): its constants typed so, or numba would widen it to float64
+    c0, c1, c2, c3, c4, c5, c6, c7 = (np.float32(c) for c in _COEF)
+    to_deg = np.float32(180.0 / np.pi)
+    one = np.float32(1.0)
+    ninety = np.float32(90.0)
 
     @njit(cache=True, fastmath=False)
     def kernel(east, north, pz, edges, run_counts, run_lengths, run_edges, sin_c, cos_c, out):  # type: ignore[no-untyped-def]  # pragma: no cover
         n_az = sin_c.shape[0]
-        alpha_bin = np.empty(n_az)  # one boundary's coefficients per bin, from its runs
-        beta_bin = np.empty(n_az)
+        t_bin = np.empty(n_az, dtype=np.float32)  # one boundary's tan el per bin, from its runs
         r = 0
         for p in range(east.shape[0]):
             px = east[p]
             py = north[p]
             z0 = pz[p]
             k = 0
-            for _ in range(run_counts[p]):  # pass 1, per run: tan el = α sin θ + β cos θ, spread over its bins
+            for _ in range(run_counts[p]):  # pass 1, per run: tan el = α sin θ + β cos θ over its bins, in float64
                 e = run_edges[r]
                 length = run_lengths[r]
                 r += 1
@@ -71,18 +74,17 @@ def _compile() -> Any:
                         alpha = (ha * ey - dz * ay) * inv
                         beta = (dz * ax - ha * ex) * inv
                 for j in range(k, min(k + length, n_az)):
-                    alpha_bin[j] = alpha
-                    beta_bin[j] = beta
+                    t_bin[j] = max(alpha * sin_c[j] + beta * cos_c[j], 0.0)  # (cancels: float64, then rounded)
                 k += length
             row = out[p]
             for j in range(n_az):  # pass 2, per bin, no branch (selects): the compiler runs it on vector lanes
-                t = max(alpha_bin[j] * sin_c[j] + beta_bin[j] * cos_c[j], 0.0)
-                steep = t > 1.0
-                u = (1.0 / t) if steep else t  # atan t = 90° − atan(1/t) above 45°; +inf gives u = 0, 90°
+                t = t_bin[j]
+                steep = t > one
+                u = (one / t) if steep else t  # atan t = 90° − atan(1/t) above 45°; +inf gives u = 0, 90°
                 z = u * u
                 a = ((((((c7 * z + c6) * z + c5) * z + c4) * z + c3) * z + c2) * z + c1) * z + c0
                 v = u * a * to_deg
-                row[j] = (90.0 - v) if steep else v
+                row[j] = (ninety - v) if steep else v
         return out
 
     return kernel
