@@ -112,6 +112,30 @@ def test_compiled_and_numpy_elevations_agree(monkeypatch: pytest.MonkeyPatch, n_
     assert np.max(np.abs(el_fast - el)) < 1e-3
 
 
+def test_compiled_elevations_are_within_2e_5_deg_of_the_exact_arctangent(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The compiled decoder forms tan el per run in float64 and takes its arctangent in float32 (atan t up to 45°,
+    90° − atan(1/t) above): within 2e-5° of the float64 arctangent of the same runs, on both sides of 45° and up
+    to the vertical."""
+    from shadowmatch.core.tiles import fastdecode
+    from shadowmatch.core.tiles.tileformat import _bin_sincos, run_el_coefficients
+
+    monkeypatch.delenv("SHADOWMATCH_DECODER", raising=False)
+    if not fastdecode.available():
+        pytest.skip("numba is not installed: only the numpy path exists here")
+    tb = canyon_tile(n_side=16, n_az=360)
+    d = decode_tile(encode_tile(tb))
+    got = d.boundaries
+    pz = got.ground_h_m + got.height_above_ground_m
+    alpha, beta = run_el_coefficients(np.repeat(d.east_m, got.run_counts), np.repeat(d.north_m, got.run_counts),
+                                      np.repeat(pz, got.run_counts), got.edges_m, got.run_edges)
+    sin_c, cos_c = _bin_sincos(360)
+    t = np.maximum(np.repeat(alpha, got.run_lengths).reshape(-1, 360) * sin_c
+                   + np.repeat(beta, got.run_lengths).reshape(-1, 360) * cos_c, 0.0)
+    exact = np.degrees(np.arctan(t))
+    assert (t == 0).any() and ((t > 0) & (t < 1)).any() and (t > 1).any() and exact.max() > 80.0
+    assert np.max(np.abs(d.el_deg - exact)) < 2e-5
+
+
 def test_deterministic_bytes():
     assert encode_tile(canyon_tile(seed=3)) == encode_tile(canyon_tile(seed=3))
 
