@@ -433,12 +433,22 @@ function runCoefficients(tb, east, north) {
   return coef;
 }
 
-// One run's bins [b0, b1): tan el = a·sin θ + b·cos θ (0 below the horizon), written from out[pos].
+// atan u ≈ u·P(u²) on [−1, 1], within 2.4e-6° (the polynomial of core/tiles/fastatan.py, in degrees)
+const A0 = 0.99999934 * RAD, A1 = -0.33329861 * RAD, A2 = 0.19946564 * RAD, A3 = -0.13908623 * RAD;
+const A4 = 0.0964218 * RAD, A5 = -0.05591209 * RAD, A6 = 0.0218628 * RAD, A7 = -0.00405452 * RAD;
+
+// One run's bins [b0, b1): tan el = a·sin θ + b·cos θ (0 below the horizon), written from out[pos]; the
+// arctangent as atan t up to 45° and 90° − atan(1/t) above (Math.atan is about twice as slow here).
 function evalElevations(a, b, s, c, b0, b1, out, pos) {
   if (a === 0 && b === 0) { out.fill(0, pos, pos + b1 - b0); return; }
   for (let q = b0; q < b1; q++, pos++) {
     const t = a * s[q] + b * c[q];
-    out[pos] = t > 0 ? Math.atan(t) * RAD : 0;
+    if (!(t > 0)) { out[pos] = 0; continue; }
+    const steep = t > 1;
+    const u = steep ? 1 / t : t;
+    const z = u * u;
+    const v = u * (((((((A7 * z + A6) * z + A5) * z + A4) * z + A3) * z + A2) * z + A1) * z + A0);
+    out[pos] = steep ? 90 - v : v;
   }
 }
 
