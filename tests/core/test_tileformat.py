@@ -90,26 +90,36 @@ def test_decode_matches_brute_force_geometry():
 
 @pytest.mark.parametrize("n_az", [360, 90, 7])
 def test_compiled_and_numpy_elevations_agree(monkeypatch: pytest.MonkeyPatch, n_az: int) -> None:
-    """With numba installed the elevations are evaluated by core/tiles/fastdecode.py; ``SHADOWMATCH_DECODER=numpy``
-    takes the numpy path. Both agree within 5e-5° and with the brute force within 1e-3°."""
+    """With numba installed the elevations and distances are evaluated by core/tiles/fastdecode.py;
+    ``SHADOWMATCH_DECODER=numpy`` takes the numpy path. Both agree within 5e-5° and 1e-4 of the distance (open sky
+    in the same bins), and with the brute force within 1e-3° and 1 cm."""
     from shadowmatch.core.tiles import fastdecode
 
     tb = canyon_tile(n_side=12, n_az=n_az)
     payload = encode_tile(tb)
     monkeypatch.setenv("SHADOWMATCH_DECODER", "numpy")
     assert not fastdecode.available()
-    el_np = decode_tile(payload).el_deg
+    d_np = decode_tile(payload)
+    el_np, dist_np = d_np.el_deg, d_np.dist_m
     monkeypatch.delenv("SHADOWMATCH_DECODER")
     if not fastdecode.available():
         pytest.skip("numba is not installed: only the numpy path exists here")
-    el_fast = decode_tile(payload).el_deg
+    d_fast = decode_tile(payload)
+    el_fast, dist_fast = d_fast.el_deg, d_fast.dist_m
     assert el_fast.dtype == np.float32 and el_fast.shape == el_np.shape
+    assert dist_fast.dtype == np.float32 and dist_fast.shape == dist_np.shape
     assert np.max(np.abs(el_fast - el_np)) < 5e-5
+    finite = np.isfinite(dist_np)
+    assert finite.any() and (~finite).any()
+    np.testing.assert_array_equal(np.isfinite(dist_fast), finite)
+    assert np.max(np.abs(dist_fast[finite] / dist_np[finite] - 1.0)) < 1e-4
     scheme = TileScheme(19, 12)
     e, n = scheme.point_enu(tb.tile)
     idx = np.flatnonzero(tb.outdoor)
-    _, el, _ = brute_force_bin_edges(e[idx], n[idx], tb.ground_h_m + 1.5, tb.edges_m, n_az)
+    _, el, dist = brute_force_bin_edges(e[idx], n[idx], tb.ground_h_m + 1.5, tb.edges_m, n_az)
     assert np.max(np.abs(el_fast - el)) < 1e-3
+    np.testing.assert_array_equal(np.isfinite(dist), finite)
+    assert np.max(np.abs(dist_fast[finite] - dist[finite])) < 0.01
 
 
 def test_compiled_elevations_are_within_2e_5_deg_of_the_exact_arctangent(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -1,4 +1,4 @@
-"""An optional compiled evaluation of a decoded tile's elevations: numba, when it is installed.
+"""An optional compiled evaluation of a decoded tile's elevations and distances: numba, when it is installed.
 
 The numpy decoder (:mod:`shadowmatch.core.tiles.tileformat`) evaluates a tile in whole-array passes: the run
 coefficients (about 15 passes over the runs), then per bin a repeat, a multiply, a clamp and the arctangent
@@ -11,6 +11,11 @@ in float64 (the two terms can cancel), rounded to float32; then per bin the arct
 (2.4e-6° from the exact arctangent in exact arithmetic; float32 rounding adds up to about 1e-5°, so within the
 vectors' 1e-4°). On Shinjuku's whole archive this is 1.5× one loop that branches per bin and evaluates in float64
 (``benchmarks/build_speed.py`` prints each real archive's decode speed).
+
+The distances take the same two passes: ``1 / d = γ sin θ + δ cos θ`` per run in float64, rounded to float32, then
+``d = 1 / (1 / d)`` per bin with selects (+inf where ``1 / d`` ≤ 0: open sky, an edge behind), 1.4–1.7× the numpy
+path's ``dist_m`` on the real archives here and closer to the exact distance (the numpy path forms ``1 / d`` in
+float32).
 
 numba is not a dependency of the core: it comes with the worker (and so with the full install and the server
 image). Without it, or with ``SHADOWMATCH_DECODER=numpy`` in the environment, :func:`el_deg` returns None and
@@ -27,9 +32,10 @@ from numpy.typing import NDArray
 
 from shadowmatch.core.arrays import F64, I64
 
-__all__ = ["available", "el_deg"]
+__all__ = ["available", "dist_m", "el_deg"]
 
 _KERNEL: Any = None
+_DIST_KERNEL: Any = None
 _TRIED = False
 
 # atan u ≈ u·Σ c_k u^(2k) on [−1, 1]: the coefficients of core/tiles/fastatan.py (radians), lowest first
@@ -44,6 +50,8 @@ def _compile() -> Any:
     to_deg = np.float32(180.0 / np.pi)
     one = np.float32(1.0)
     ninety = np.float32(90.0)
+    zero = np.float32(0.0)
+    inf = np.float32(np.inf)
 
     @njit(cache=True, fastmath=False)
     def kernel(east, north, pz, edges, run_counts, run_lengths, run_edges, sin_c, cos_c, out):  # type: ignore[no-untyped-def]  # pragma: no cover
@@ -87,20 +95,54 @@ def _compile() -> Any:
                 row[j] = (ninety - v) if steep else v
         return out
 
-    return kernel
+    @njit(cache=True, fastmath=False)
+    def dist_kernel(east, north, edges, run_counts, run_lengths, run_edges, sin_c, cos_c, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+        n_az = sin_c.shape[0]
+        w_bin = np.empty(n_az, dtype=np.float32)  # one boundary's 1 / d per bin
+        r = 0
+        for p in range(east.shape[0]):
+            px = east[p]
+            py = north[p]
+            row = out[p]
+            k = 0
+            for _ in range(run_counts[p]):  # per run: 1 / d = γ sin θ + δ cos θ, in float64 (the terms can cancel)
+                e = run_edges[r]
+                length = run_lengths[r]
+                r += 1
+                gamma = 0.0
+                delta = 0.0
+                if e >= 0:
+                    ax = edges[e, 0] - px
+                    ay = edges[e, 1] - py
+                    ex = edges[e, 3] - edges[e, 0]
+                    ey = edges[e, 4] - edges[e, 1]
+                    cross = ax * ey - ay * ex
+                    if abs(cross) >= 1e-12:
+                        inv = 1.0 / cross
+                        gamma = ey * inv
+                        delta = -ex * inv
+                for j in range(k, min(k + length, n_az)):
+                    w_bin[j] = gamma * sin_c[j] + delta * cos_c[j]
+                k += length
+            for j in range(n_az):  # no branch (selects): vector lanes, as in the elevations' second pass
+                w = w_bin[j]
+                row[j] = (one / w) if w > zero else inf  # open sky and edges behind: +inf
+        return out
+
+    return kernel, dist_kernel
 
 
 def available() -> bool:
     """Whether the compiled path is on (numba importable, not turned off by ``SHADOWMATCH_DECODER=numpy``)."""
-    global _KERNEL, _TRIED
+    global _KERNEL, _DIST_KERNEL, _TRIED
     if os.environ.get("SHADOWMATCH_DECODER", "").lower() == "numpy":
         return False
     if not _TRIED:
         _TRIED = True
         try:
-            _KERNEL = _compile()
+            _KERNEL, _DIST_KERNEL = _compile()
         except ImportError:
-            _KERNEL = None
+            _KERNEL = _DIST_KERNEL = None
     return _KERNEL is not None
 
 
@@ -118,4 +160,20 @@ def el_deg(east_m: F64, north_m: F64, pz_m: F64, edges_m: F64, run_counts: I64, 
         np.ascontiguousarray(pz_m, dtype=np.float64), e if len(e) else np.zeros((1, 6)),
         np.ascontiguousarray(run_counts, dtype=np.int64), np.ascontiguousarray(run_lengths, dtype=np.int64),
         np.ascontiguousarray(run_edges, dtype=np.int64), sin_c, cos_c, out)
+    return result
+
+
+def dist_m(east_m: F64, north_m: F64, edges_m: F64, run_counts: I64, run_lengths: I64, run_edges: I64,
+           sin_c: F64, cos_c: F64) -> NDArray[np.float32] | None:
+    """Horizontal distances [m] (n_points, n_az) float32 to each bin's boundary edge (+inf for open sky and where
+    the edge's line lies behind), arguments as for :func:`el_deg`; or None when the compiled path is off."""
+    if not available():
+        return None
+    out = np.empty((len(east_m), len(sin_c)), dtype=np.float32)
+    e = np.ascontiguousarray(edges_m, dtype=np.float64).reshape(-1, 6)
+    result: NDArray[np.float32] = _DIST_KERNEL(
+        np.ascontiguousarray(east_m, dtype=np.float64), np.ascontiguousarray(north_m, dtype=np.float64),
+        e if len(e) else np.zeros((1, 6)), np.ascontiguousarray(run_counts, dtype=np.int64),
+        np.ascontiguousarray(run_lengths, dtype=np.int64), np.ascontiguousarray(run_edges, dtype=np.int64),
+        sin_c, cos_c, out)
     return result

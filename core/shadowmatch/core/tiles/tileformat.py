@@ -529,6 +529,12 @@ class DecodedTile:
 
     @cached_property
     def dist_m(self) -> NDArray[np.float32]:
+        tb = self.boundaries
+        sin_c, cos_c = _bin_sincos(tb.n_az)
+        fast = fastdecode.dist_m(self.east_m, self.north_m, tb.edges_m, tb.run_counts, tb.run_lengths, tb.run_edges,
+                                 sin_c, cos_c)
+        if fast is not None:  # compiled (numba installed): the same distances, formed in float64
+            return fast
         inv = np.ascontiguousarray(self._expand(self._dist_pair))
         with np.errstate(divide="ignore"):
             d = np.float32(1.0) / inv
