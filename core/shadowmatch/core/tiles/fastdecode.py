@@ -53,37 +53,49 @@ def _compile() -> Any:
     zero = np.float32(0.0)
     inf = np.float32(np.inf)
 
+    @njit(cache=True, fastmath=False, inline="always")
+    def run_pass(px, py, z0, edges, count, run_lengths, run_edges, r, sin_c, cos_c, dist, buf):  # type: ignore[no-untyped-def]  # pragma: no cover
+        """Pass 1 over one point's ``count`` runs from run ``r``: per bin, tan el = α sin θ + β cos θ (at least 0)
+        or, with ``dist``, 1 / d = γ sin θ + δ cos θ, formed in float64 (the two terms can cancel) and rounded
+        into ``buf``. Returns the next point's first run."""
+        n_az = sin_c.shape[0]
+        k = 0
+        for _ in range(count):
+            e = run_edges[r]
+            length = run_lengths[r]
+            r += 1
+            a = 0.0
+            b = 0.0
+            if e >= 0:
+                ax = edges[e, 0] - px
+                ay = edges[e, 1] - py
+                ex = edges[e, 3] - edges[e, 0]
+                ey = edges[e, 4] - edges[e, 1]
+                cross = ax * ey - ay * ex
+                if abs(cross) >= 1e-12:
+                    inv = 1.0 / cross
+                    if dist:
+                        a = ey * inv
+                        b = -ex * inv
+                    else:
+                        ha = edges[e, 2] - z0
+                        dz = edges[e, 5] - edges[e, 2]
+                        a = (ha * ey - dz * ay) * inv
+                        b = (dz * ax - ha * ex) * inv
+            lo = 0.0 if not dist else -np.inf
+            for j in range(k, min(k + length, n_az)):
+                buf[j] = max(a * sin_c[j] + b * cos_c[j], lo)
+            k += length
+        return r
+
     @njit(cache=True, fastmath=False)
     def kernel(east, north, pz, edges, run_counts, run_lengths, run_edges, sin_c, cos_c, out):  # type: ignore[no-untyped-def]  # pragma: no cover
         n_az = sin_c.shape[0]
-        t_bin = np.empty(n_az, dtype=np.float32)  # one boundary's tan el per bin, from its runs
+        t_bin = np.empty(n_az, dtype=np.float32)  # one boundary's tan el per bin
         r = 0
         for p in range(east.shape[0]):
-            px = east[p]
-            py = north[p]
-            z0 = pz[p]
-            k = 0
-            for _ in range(run_counts[p]):  # pass 1, per run: tan el = α sin θ + β cos θ over its bins, in float64
-                e = run_edges[r]
-                length = run_lengths[r]
-                r += 1
-                alpha = 0.0
-                beta = 0.0
-                if e >= 0:
-                    ax = edges[e, 0] - px
-                    ay = edges[e, 1] - py
-                    ha = edges[e, 2] - z0
-                    ex = edges[e, 3] - edges[e, 0]
-                    ey = edges[e, 4] - edges[e, 1]
-                    dz = edges[e, 5] - edges[e, 2]
-                    cross = ax * ey - ay * ex
-                    if abs(cross) >= 1e-12:
-                        inv = 1.0 / cross
-                        alpha = (ha * ey - dz * ay) * inv
-                        beta = (dz * ax - ha * ex) * inv
-                for j in range(k, min(k + length, n_az)):
-                    t_bin[j] = max(alpha * sin_c[j] + beta * cos_c[j], 0.0)  # (cancels: float64, then rounded)
-                k += length
+            r = run_pass(east[p], north[p], pz[p], edges, run_counts[p], run_lengths, run_edges, r, sin_c, cos_c,
+                         False, t_bin)
             row = out[p]
             for j in range(n_az):  # pass 2, per bin, no branch (selects): the compiler runs it on vector lanes
                 t = t_bin[j]
@@ -101,30 +113,10 @@ def _compile() -> Any:
         w_bin = np.empty(n_az, dtype=np.float32)  # one boundary's 1 / d per bin
         r = 0
         for p in range(east.shape[0]):
-            px = east[p]
-            py = north[p]
+            r = run_pass(east[p], north[p], 0.0, edges, run_counts[p], run_lengths, run_edges, r, sin_c, cos_c,
+                         True, w_bin)
             row = out[p]
-            k = 0
-            for _ in range(run_counts[p]):  # per run: 1 / d = γ sin θ + δ cos θ, in float64 (the terms can cancel)
-                e = run_edges[r]
-                length = run_lengths[r]
-                r += 1
-                gamma = 0.0
-                delta = 0.0
-                if e >= 0:
-                    ax = edges[e, 0] - px
-                    ay = edges[e, 1] - py
-                    ex = edges[e, 3] - edges[e, 0]
-                    ey = edges[e, 4] - edges[e, 1]
-                    cross = ax * ey - ay * ex
-                    if abs(cross) >= 1e-12:
-                        inv = 1.0 / cross
-                        gamma = ey * inv
-                        delta = -ex * inv
-                for j in range(k, min(k + length, n_az)):
-                    w_bin[j] = gamma * sin_c[j] + delta * cos_c[j]
-                k += length
-            for j in range(n_az):  # no branch (selects): vector lanes, as in the elevations' second pass
+            for j in range(n_az):  # pass 2, as the elevations': selects, vector lanes
                 w = w_bin[j]
                 row[j] = (one / w) if w > zero else inf  # open sky and edges behind: +inf
         return out
