@@ -122,6 +122,27 @@ def test_compiled_and_numpy_elevations_agree(monkeypatch: pytest.MonkeyPatch, n_
     assert np.max(np.abs(dist_fast[finite] - dist[finite])) < 0.01
 
 
+@pytest.mark.parametrize("raise_m", [0.7, -0.4, 25.0])
+def test_compiled_and_numpy_raised_elevations_agree(monkeypatch: pytest.MonkeyPatch, raise_m: float) -> None:
+    """An antenna above (or below) the grid height: the compiled ``el_deg_raised`` agrees with the numpy path within
+    5e-5°, and raising lowers every bin (lowering raises it)."""
+    from shadowmatch.core.tiles import fastdecode
+
+    payload = encode_tile(canyon_tile(n_side=12, n_az=360))
+    monkeypatch.setenv("SHADOWMATCH_DECODER", "numpy")
+    el_np = decode_tile(payload).el_deg_raised(raise_m)
+    monkeypatch.delenv("SHADOWMATCH_DECODER")
+    if not fastdecode.available():
+        pytest.skip("numba is not installed: only the numpy path exists here")
+    d = decode_tile(payload)
+    el_fast = d.el_deg_raised(raise_m)
+    assert el_fast.dtype == np.float32 and el_fast.shape == el_np.shape
+    assert np.max(np.abs(el_fast - el_np)) < 5e-5
+    moved = el_fast - d.el_deg
+    assert (moved <= 1e-5).all() if raise_m > 0 else (moved >= -1e-5).all()
+    assert np.abs(moved).max() > 0.1
+
+
 def test_compiled_elevations_are_within_2e_5_deg_of_the_exact_arctangent(monkeypatch: pytest.MonkeyPatch) -> None:
     """The compiled decoder forms tan el per run in float64 and takes its arctangent in float32 (atan t up to 45°,
     90° − atan(1/t) above): within 2e-5° of the float64 arctangent of the same runs, on both sides of 45° and up

@@ -16,6 +16,8 @@ The distances take the same two passes: ``1 / d = γ sin θ + δ cos θ`` per ru
 ``d = 1 / (1 / d)`` per bin with selects (+inf where ``1 / d`` ≤ 0: open sky, an edge behind), 1.4–1.7× the numpy
 path's ``dist_m`` on the real archives here and closer to the exact distance (the numpy path forms ``1 / d`` in
 float32).
+Elevations seen from ``raise_m`` above the grid points (``DecodedTile.el_deg_raised``) subtract ``raise_m / d`` in
+the first pass, from the same runs.
 
 numba is not a dependency of the core: it comes with the worker (and so with the full install and the server
 image). Without it, or with ``SHADOWMATCH_DECODER=numpy`` in the environment, :func:`el_deg` returns None and
@@ -54,10 +56,10 @@ def _compile() -> Any:
     inf = np.float32(np.inf)
 
     @njit(cache=True, fastmath=False, inline="always")
-    def run_pass(px, py, z0, edges, count, run_lengths, run_edges, r, sin_c, cos_c, dist, buf):  # type: ignore[no-untyped-def]  # pragma: no cover
-        """Pass 1 over one point's ``count`` runs from run ``r``: per bin, tan el = α sin θ + β cos θ (at least 0)
-        or, with ``dist``, 1 / d = γ sin θ + δ cos θ, formed in float64 (the two terms can cancel) and rounded
-        into ``buf``. Returns the next point's first run."""
+    def run_pass(px, py, z0, edges, count, run_lengths, run_edges, r, sin_c, cos_c, dist, raise_m, buf):  # type: ignore[no-untyped-def]  # pragma: no cover
+        """Pass 1 over one point's ``count`` runs from run ``r``: per bin, tan el = α sin θ + β cos θ (at least 0;
+        seen from ``raise_m`` higher, minus raise_m / d) or, with ``dist``, 1 / d = γ sin θ + δ cos θ, formed in
+        float64 (the terms can cancel) and rounded into ``buf``. Returns the next point's first run."""
         n_az = sin_c.shape[0]
         k = 0
         for _ in range(count):
@@ -74,14 +76,23 @@ def _compile() -> Any:
                 cross = ax * ey - ay * ex
                 if abs(cross) >= 1e-12:
                     inv = 1.0 / cross
+                    g = ey * inv
+                    d = -ex * inv
                     if dist:
-                        a = ey * inv
-                        b = -ex * inv
+                        a = g
+                        b = d
                     else:
                         ha = edges[e, 2] - z0
                         dz = edges[e, 5] - edges[e, 2]
                         a = (ha * ey - dz * ay) * inv
                         b = (dz * ax - ha * ex) * inv
+                        if raise_m != 0.0 and (g != 0.0 or d != 0.0):
+                            end = min(k + length, n_az)
+                            for j in range(k, end):  # tan el' = tan el − raise / d (1 / d > 0 only)
+                                w = max(g * sin_c[j] + d * cos_c[j], 0.0)
+                                buf[j] = max(a * sin_c[j] + b * cos_c[j] - raise_m * w, 0.0)
+                            k += length
+                            continue
             lo = 0.0 if not dist else -np.inf
             for j in range(k, min(k + length, n_az)):
                 buf[j] = max(a * sin_c[j] + b * cos_c[j], lo)
@@ -89,13 +100,13 @@ def _compile() -> Any:
         return r
 
     @njit(cache=True, fastmath=False)
-    def kernel(east, north, pz, edges, run_counts, run_lengths, run_edges, sin_c, cos_c, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    def kernel(east, north, pz, edges, run_counts, run_lengths, run_edges, sin_c, cos_c, raise_m, out):  # type: ignore[no-untyped-def]  # pragma: no cover
         n_az = sin_c.shape[0]
         t_bin = np.empty(n_az, dtype=np.float32)  # one boundary's tan el per bin
         r = 0
         for p in range(east.shape[0]):
             r = run_pass(east[p], north[p], pz[p], edges, run_counts[p], run_lengths, run_edges, r, sin_c, cos_c,
-                         False, t_bin)
+                         False, raise_m, t_bin)
             row = out[p]
             for j in range(n_az):  # pass 2, per bin, no branch (selects): the compiler runs it on vector lanes
                 t = t_bin[j]
@@ -114,7 +125,7 @@ def _compile() -> Any:
         r = 0
         for p in range(east.shape[0]):
             r = run_pass(east[p], north[p], 0.0, edges, run_counts[p], run_lengths, run_edges, r, sin_c, cos_c,
-                         True, w_bin)
+                         True, 0.0, w_bin)
             row = out[p]
             for j in range(n_az):  # pass 2, as the elevations': selects, vector lanes
                 w = w_bin[j]
@@ -139,10 +150,12 @@ def available() -> bool:
 
 
 def el_deg(east_m: F64, north_m: F64, pz_m: F64, edges_m: F64, run_counts: I64, run_lengths: I64,
-           run_edges: I64, sin_c: F64, cos_c: F64) -> NDArray[np.float32] | None:
+           run_edges: I64, sin_c: F64, cos_c: F64, raise_m: float = 0.0) -> NDArray[np.float32] | None:
     """Elevations [deg] (n_points, n_az) float32 of a tile's runs (arguments as in
     :class:`shadowmatch.core.tiles.tileformat.TileBoundaries`, positions of its outdoor points in the tile frame,
-    ``sin_c``/``cos_c`` of the bin centres), or None when the compiled path is off."""
+    ``sin_c``/``cos_c`` of the bin centres), seen from ``raise_m`` [m] above ``pz_m`` by the same winning edges
+    (``tan el' = tan el − raise_m / d``, as :meth:`DecodedTile.el_deg_raised`); or None when the compiled path is
+    off."""
     if not available():
         return None
     out = np.empty((len(east_m), len(sin_c)), dtype=np.float32)
@@ -151,7 +164,7 @@ def el_deg(east_m: F64, north_m: F64, pz_m: F64, edges_m: F64, run_counts: I64, 
         np.ascontiguousarray(east_m, dtype=np.float64), np.ascontiguousarray(north_m, dtype=np.float64),
         np.ascontiguousarray(pz_m, dtype=np.float64), e if len(e) else np.zeros((1, 6)),
         np.ascontiguousarray(run_counts, dtype=np.int64), np.ascontiguousarray(run_lengths, dtype=np.int64),
-        np.ascontiguousarray(run_edges, dtype=np.int64), sin_c, cos_c, out)
+        np.ascontiguousarray(run_edges, dtype=np.int64), sin_c, cos_c, float(raise_m), out)
     return result
 
 

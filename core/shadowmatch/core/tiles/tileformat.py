@@ -512,13 +512,13 @@ class DecodedTile:
         :func:`shadowmatch.core.match.visibility.raised_boundary` for what this cannot see). A new array each call
         (``el_deg`` caches the unraised one): matching's sky keeps its own azimuth-major copy, so the tile
         need not keep this one too."""
+        tb = self.boundaries
+        sin_c, cos_c = _bin_sincos(tb.n_az)
+        fast = fastdecode.el_deg(self.east_m, self.north_m, tb.ground_h_m + tb.height_above_ground_m, tb.edges_m,
+                                 tb.run_counts, tb.run_lengths, tb.run_edges, sin_c, cos_c, raise_m)
+        if fast is not None:  # compiled (numba installed): the same values, within 2e-5° (core/tiles/fastdecode.py)
+            return fast
         if raise_m == 0.0:
-            tb = self.boundaries
-            sin_c, cos_c = _bin_sincos(tb.n_az)
-            fast = fastdecode.el_deg(self.east_m, self.north_m, tb.ground_h_m + tb.height_above_ground_m, tb.edges_m,
-                                     tb.run_counts, tb.run_lengths, tb.run_edges, sin_c, cos_c)
-            if fast is not None:  # compiled (numba installed): the same values, within 3e-6° (core/tiles/fastdecode.py)
-                return fast
             t = np.maximum(self._expand(self._el_pair), np.float32(0.0))
             return atan_deg_inplace(t)  # within ATAN_MAX_ERROR_DEG of the exact arctangent, 3.4x numpy's
         t = np.array(self._expand(self._el_pair), dtype=np.float32)
