@@ -119,7 +119,7 @@ def _compile() -> Any:
         return out
 
     @njit(cache=True, fastmath=False)
-    def dist_kernel(east, north, edges, run_counts, run_lengths, run_edges, sin_c, cos_c, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    def dist_kernel(east, north, pz, edges, run_counts, run_lengths, run_edges, sin_c, cos_c, raise_m, out):  # type: ignore[no-untyped-def]  # pragma: no cover
         n_az = sin_c.shape[0]
         w_bin = np.empty(n_az, dtype=np.float32)  # one boundary's 1 / d per bin
         r = 0
@@ -156,29 +156,29 @@ def el_deg(east_m: F64, north_m: F64, pz_m: F64, edges_m: F64, run_counts: I64, 
     ``sin_c``/``cos_c`` of the bin centres), seen from ``raise_m`` [m] above ``pz_m`` by the same winning edges
     (``tan el' = tan el − raise_m / d``, as :meth:`DecodedTile.el_deg_raised`); or None when the compiled path is
     off."""
-    if not available():
-        return None
-    out = np.empty((len(east_m), len(sin_c)), dtype=np.float32)
-    e = np.ascontiguousarray(edges_m, dtype=np.float64).reshape(-1, 6)
-    result: NDArray[np.float32] = _KERNEL(
-        np.ascontiguousarray(east_m, dtype=np.float64), np.ascontiguousarray(north_m, dtype=np.float64),
-        np.ascontiguousarray(pz_m, dtype=np.float64), e if len(e) else np.zeros((1, 6)),
-        np.ascontiguousarray(run_counts, dtype=np.int64), np.ascontiguousarray(run_lengths, dtype=np.int64),
-        np.ascontiguousarray(run_edges, dtype=np.int64), sin_c, cos_c, float(raise_m), out)
-    return result
+    return _evaluate(False, east_m, north_m, pz_m, edges_m, run_counts, run_lengths, run_edges, sin_c, cos_c, raise_m)
 
 
 def dist_m(east_m: F64, north_m: F64, edges_m: F64, run_counts: I64, run_lengths: I64, run_edges: I64,
            sin_c: F64, cos_c: F64) -> NDArray[np.float32] | None:
     """Horizontal distances [m] (n_points, n_az) float32 to each bin's boundary edge (+inf for open sky and where
     the edge's line lies behind), arguments as for :func:`el_deg`; or None when the compiled path is off."""
+    return _evaluate(True, east_m, north_m, east_m, edges_m, run_counts, run_lengths, run_edges, sin_c, cos_c,
+                     0.0)  # (heights do not matter here: any array of the points' length)
+
+
+def _evaluate(dist: bool, east_m: F64, north_m: F64, pz_m: F64, edges_m: F64, run_counts: I64, run_lengths: I64,
+              run_edges: I64, sin_c: F64, cos_c: F64, raise_m: float) -> NDArray[np.float32] | None:
+    """The compiled distance (``dist``) or elevation kernel over a tile's runs, into a new (n_points, n_az) float32
+    array; None when the compiled path is off."""
     if not available():
         return None
+    kernel = _DIST_KERNEL if dist else _KERNEL
     out = np.empty((len(east_m), len(sin_c)), dtype=np.float32)
     e = np.ascontiguousarray(edges_m, dtype=np.float64).reshape(-1, 6)
-    result: NDArray[np.float32] = _DIST_KERNEL(
+    result: NDArray[np.float32] = kernel(
         np.ascontiguousarray(east_m, dtype=np.float64), np.ascontiguousarray(north_m, dtype=np.float64),
-        e if len(e) else np.zeros((1, 6)), np.ascontiguousarray(run_counts, dtype=np.int64),
-        np.ascontiguousarray(run_lengths, dtype=np.int64), np.ascontiguousarray(run_edges, dtype=np.int64),
-        sin_c, cos_c, out)
+        np.ascontiguousarray(pz_m, dtype=np.float64), e if len(e) else np.zeros((1, 6)),
+        np.ascontiguousarray(run_counts, dtype=np.int64), np.ascontiguousarray(run_lengths, dtype=np.int64),
+        np.ascontiguousarray(run_edges, dtype=np.int64), sin_c, cos_c, float(raise_m), out)
     return result
