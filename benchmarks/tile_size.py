@@ -523,7 +523,8 @@ def main() -> int:
               f"largest difference of the walk's elevations from v1's {m['max_el_diff_deg']:.2g}°; in closed form "
               f"(a few arctangents per run): {100 * m['predicted_closed']:.2f} % predicted, {m['v2_closed_B']:.2f} "
               f"B/boundary, decode {m['closed_per_s']:,.0f} /s ({m['closed_per_s'] / m['v1_per_s']:.2f}× v1), "
-              f"largest difference from v1 {m['max_el_diff_closed_deg']:.2g}°")
+              f"largest difference from v1 {m['max_el_diff_closed_deg']:.2g}°; its lengths in closed form then v1's "
+              f"compiled evaluation {m['closed_v1_per_s']:,.0f} /s ({m['closed_v1_per_s'] / m['v1_per_s']:.2f}× v1)")
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
 

@@ -186,13 +186,26 @@ def measure(tbs, level: int, rate) -> dict[str, float]:
         for px, py, pz, edges, c, _, ids, _, res_c in prep:
             closed_el_deg(px, py, pz, edges, c, res_c, ids, sin_c, cos_c, np.empty((len(px), 360), dtype=np.float32))
 
+    def dec_closed_v1() -> None:  # the lengths from the closed form, then v1's compiled evaluation
+        for px, py, pz, edges, c, _, ids, _, res_c in prep:
+            ln = np.empty(len(ids), dtype=np.int64)
+            closed_lengths(px, py, pz, edges, c, res_c, ids, 360, ln)
+            fastdecode.el_deg(px, py, pz, edges, c, ln, ids, sin_c, cos_c)
+
+    for px, py, pz, edges, c, ln, ids, _, res_c in prep:  # the first step gives back v1's lengths exactly
+        got = np.empty(len(ids), dtype=np.int64)
+        closed_lengths(px, py, pz, edges, c, res_c, ids, 360, got)
+        assert np.array_equal(got, ln), "closed-form lengths differ from the tile's"
+
     t0 = time.process_time()
-    speeds = {"v1": rate(dec_v1), "walk": rate(dec_walk), "closed": rate(dec_closed)}
+    speeds = {"v1": rate(dec_v1), "walk": rate(dec_walk), "closed": rate(dec_closed),
+              "closed_v1": rate(dec_closed_v1)}
     return {"predicted": ok / max(1, n_runs), "lengths_B": b_len / n_out, "residuals_B": b_res / n_out,
             "v1_B": b_all / n_out, "v2_B": (b_all - b_len + b_res) / n_out, "max_el_diff_deg": diff,
             "v1_per_s": speeds["v1"], "walk_per_s": speeds["walk"], "cpu_s": time.process_time() - t0,
             "predicted_closed": ok_c / max(1, n_runs), "v2_closed_B": (b_all - b_len + b_res_c) / n_out,
-            "closed_per_s": speeds["closed"], "max_el_diff_closed_deg": diff_c}
+            "closed_per_s": speeds["closed"], "max_el_diff_closed_deg": diff_c,
+            "closed_v1_per_s": speeds["closed_v1"]}
 
 
 # --- the same prediction in closed form: a few arctangents per run instead of a walk over its bins -------------
@@ -312,6 +325,37 @@ def closed_el_deg(px, py, pz, edges, counts, res, ids, sin_c, cos_c, out):  # pr
                 end = _run_end_closed(a, b, pa0, pa1, pb0, pb1, aa, ab, ba, bb, k, step, n_az) + res[r + i]
             for j in range(k, min(end, n_az)):
                 out[p, j] = _atan_deg(aa * sin_c[j] + ab * cos_c[j])
+            k = end
+            if i < nr - 1:
+                a, pa0, pa1, aa, ab = b, pb0, pb1, ba, bb
+        r += nr
+
+
+@njit(cache=True)
+def closed_lengths(px, py, pz, edges, counts, res, ids, n_az, out):  # pragma: no cover - compiled
+    """The run lengths that the edge sequence and the closed-form residuals give (the inverse of
+    :func:`residuals_closed`): a v2 decoder's first step, after which v1's compiled evaluation
+    (core/tiles/fastdecode.py) runs unchanged."""
+    step = 2.0 * math.pi / n_az
+    r = 0
+    for p in range(px.shape[0]):
+        x = px[p]
+        y = py[p]
+        z0 = pz[p]
+        k = 0
+        nr = counts[p]
+        a = ids[r]
+        pa0, pa1 = _azimuths(edges, a, x, y)
+        aa, ab = _ab(edges, a, x, y, z0)
+        for i in range(nr):
+            if i == nr - 1:
+                end = n_az
+            else:
+                b = ids[r + i + 1]
+                pb0, pb1 = _azimuths(edges, b, x, y)
+                ba, bb = _ab(edges, b, x, y, z0)
+                end = _run_end_closed(a, b, pa0, pa1, pb0, pb1, aa, ab, ba, bb, k, step, n_az) + res[r + i]
+            out[r + i] = end - k
             k = end
             if i < nr - 1:
                 a, pa0, pa1, aa, ab = b, pb0, pb1, ba, bb
