@@ -302,33 +302,21 @@ def residuals_closed(edges, px, py, pz, counts, lengths, ids, n_az, out):  # pra
 
 @njit(cache=True)
 def closed_el_deg(px, py, pz, edges, counts, res, ids, sin_c, cos_c, out):  # pragma: no cover - compiled
-    """Elevations from the edge sequence and the closed-form residuals."""
+    """Elevations from the edge sequence and the closed-form residuals: the lengths (:func:`closed_lengths`), then
+    one loop over the runs and their bins with this module's arctangent (no vector lanes)."""
     n_az = sin_c.shape[0]
-    step = 2.0 * math.pi / n_az
+    lengths = np.empty(ids.shape[0], dtype=np.int64)
+    closed_lengths(px, py, pz, edges, counts, res, ids, n_az, lengths)
     r = 0
     for p in range(px.shape[0]):
-        x = px[p]
-        y = py[p]
-        z0 = pz[p]
         k = 0
-        nr = counts[p]
-        a = ids[r]
-        pa0, pa1 = _azimuths(edges, a, x, y)
-        aa, ab = _ab(edges, a, x, y, z0)
-        for i in range(nr):
-            if i == nr - 1:
-                end = n_az
-            else:
-                b = ids[r + i + 1]
-                pb0, pb1 = _azimuths(edges, b, x, y)
-                ba, bb = _ab(edges, b, x, y, z0)
-                end = _run_end_closed(a, b, pa0, pa1, pb0, pb1, aa, ab, ba, bb, k, step, n_az) + res[r + i]
-            for j in range(k, min(end, n_az)):
+        for _ in range(counts[p]):
+            aa, ab = _ab(edges, ids[r], px[p], py[p], pz[p])
+            end = min(k + lengths[r], n_az)
+            for j in range(k, end):
                 out[p, j] = _atan_deg(aa * sin_c[j] + ab * cos_c[j])
             k = end
-            if i < nr - 1:
-                a, pa0, pa1, aa, ab = b, pb0, pb1, ba, bb
-        r += nr
+            r += 1
 
 
 @njit(cache=True)
