@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from shadowmatch.core.tiles.fastdecode import _COEF
+from shadowmatch.core.tiles.fastatan import _COEF_RAD
 
 # pass 2 runs in float32 (eight lanes of AVX2): its constants typed so, or numba would widen it to float64
-c0, c1, c2, c3, c4, c5, c6, c7 = (np.float32(c) for c in _COEF)
+c0, c1, c2, c3, c4, c5, c6, c7 = (np.float32(c) for c in _COEF_RAD)  # atan u ≈ u·Σ c_k u^(2k), lowest first
 to_deg = np.float32(180.0 / np.pi)
 one = np.float32(1.0)
 ninety = np.float32(90.0)

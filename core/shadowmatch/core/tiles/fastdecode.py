@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shadowmatch.core.arrays import F64, I64
+from shadowmatch.core.tiles.fastatan import _COEF_RAD
 
 __all__ = ["available", "dist_m", "el_deg"]
 
@@ -40,8 +41,9 @@ _KERNEL: Any = None
 _DIST_KERNEL: Any = None
 _TRIED = False
 
-# atan u ≈ u·Σ c_k u^(2k) on [−1, 1]: the coefficients of core/tiles/fastatan.py (radians), lowest first
-_COEF = (0.99999934, -0.33329861, 0.19946564, -0.13908623, 0.0964218, -0.05591209, 0.0218628, -0.00405452)
+_COEF = _COEF_RAD
+"""atan u ≈ u·Σ c_k u^(2k) on [−1, 1]: the coefficients of :mod:`shadowmatch.core.tiles.fastatan` (radians), lowest
+first."""
 
 
 def _compile() -> Any:
