@@ -78,7 +78,7 @@ def residuals(edges, px, py, pz, counts, lengths, ids, sin_c, cos_c, out):  # pr
         r0 += counts[p]
 
 
-from shadowmatch.core.tiles.fastdecode import _COEF  # noqa: E402 (the decoder's arctangent, one place)
+from shadowmatch.core.tiles.fastatan import _COEF_RAD  # noqa: E402 (the decoder's arctangent, one place)
 from shadowmatch.worker.kernel import _fast_atan2  # noqa: E402 (the kernel's polynomial atan2)
 from shadowmatch.worker.runmerge_kernel import coef  # noqa: E402 (the decoder's run coefficients)
 
@@ -90,7 +90,7 @@ def _atan_deg(t):  # pragma: no cover - compiled
         return 0.0
     if t > 1e30:
         return 90.0
-    c0, c1, c2, c3, c4, c5, c6, c7 = _COEF
+    c0, c1, c2, c3, c4, c5, c6, c7 = _COEF_RAD
     u = (t - 1.0) / (t + 1.0)
     z = u * u
     return 45.0 + u * (((((((c7 * z + c6) * z + c5) * z + c4) * z + c3) * z + c2) * z + c1) * z + c0) * 57.29577951308232

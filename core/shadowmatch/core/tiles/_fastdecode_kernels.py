@@ -50,7 +50,7 @@ def run_pass(px, py, z0, edges, count, run_lengths, run_edges, r, sin_c, cos_c, 
                     dz = edges[e, 5] - edges[e, 2]
                     a = (ha * ey - dz * ay) * inv
                     b = (dz * ax - ha * ex) * inv
-                    if raise_m != 0.0 and (g != 0.0 or d != 0.0):
+                    if raise_m != 0.0:  # (its own loop: the unraised one stays as short as it can)
                         end = min(k + length, n_az)
                         for j in range(k, end):  # tan el' = tan el − raise / d (1 / d > 0 only)
                             w = max(g * sin_c[j] + d * cos_c[j], 0.0)

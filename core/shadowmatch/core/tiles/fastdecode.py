@@ -33,18 +33,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shadowmatch.core.arrays import F64, I64
-from shadowmatch.core.tiles.fastatan import _COEF_RAD
 
 __all__ = ["available", "dist_m", "el_deg"]
 
 _KERNEL: Any = None
 _DIST_KERNEL: Any = None
 _TRIED = False
-
-_COEF = _COEF_RAD
-"""atan u ≈ u·Σ c_k u^(2k) on [−1, 1]: the coefficients of :mod:`shadowmatch.core.tiles.fastatan` (radians), lowest
-first."""
-
 
 def _compile() -> Any:
     from shadowmatch.core.tiles import _fastdecode_kernels as k  # ImportError without numba
