@@ -76,11 +76,13 @@ def decode_rate(payloads: list[bytes], passes: int = 3) -> float:
 
 
 def run_build(label: str, model, workers: int, zstd_level: int | None = None, cell_m: float | None = None,
-              run_tolerance_deg: float | None = None, decode: bool = False) -> dict:
+              run_tolerance_deg: float | None = None, decode: bool = False, tile_format: int = 1,
+              keep: bool = False) -> dict:
     """One whole build in a temporary folder; ``cell_m`` forces the culling grid (None: the build's own
     choice); ``run_tolerance_deg`` the run merging (None: the build's default; 0: exact runs). The row holds a
     digest of every tile payload (``tiles_sha256``) to compare builds, and with ``decode`` the whole archive's
-    decode speed (:func:`decode_rate`, ``decode_per_s``)."""
+    decode speed (:func:`decode_rate`, ``decode_per_s``); ``tile_format`` the tiles' format version; with ``keep`` the
+    payloads themselves (``payloads``)."""
     import hashlib
 
     from shadowmatch.core.tiles.archive import ArchiveReader
@@ -92,7 +94,8 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
         out = Path(d) / "bench.pmtiles"
         c0 = cpu_s()
         t0 = time.perf_counter()
-        extra = {} if run_tolerance_deg is None else {"run_tolerance_deg": run_tolerance_deg}
+        extra: dict = {} if run_tolerance_deg is None else {"run_tolerance_deg": run_tolerance_deg}
+        extra["tile_format"] = tile_format
         rep = build_archive(model, out, workers=workers, progress=False, zstd_level=zstd_level, cell_m=cell_m, **extra)
         wall = time.perf_counter() - t0
         cpu = cpu_s() - c0
@@ -102,11 +105,10 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
         for tile, payload in sorted(reader.iter_payloads(), key=lambda tp: tp[0]):
             digest.update(f"{tile.z}/{tile.x}/{tile.y}".encode())
             digest.update(payload)
-            if decode:
+            if decode or keep:
                 payloads.append(bytes(payload))
         reader.close()
     decode_per_s = decode_rate(payloads) if decode else float("nan")
-    del payloads
     row = {
         "label": label,
         "tiles": rep.n_tiles,
@@ -120,6 +122,7 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
         "cpu_s": cpu,
         "tiles_sha256": digest.hexdigest(),
         "decode_per_s": decode_per_s,
+        "payloads": payloads if keep else [],
     }
     print(
         f"{label:<28} zstd-{zstd_level} tiles {row['tiles']:5d}  grid {row['grid_points']:>10,}  outdoor {row['outdoor_points']:>10,}  "
@@ -131,6 +134,30 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
         flush=True,
     )
     return row
+
+
+def format_2_report(name: str, model, workers: int, v1: dict) -> None:
+    """Format 2 against format 1 on one model: bytes per boundary and CPU of the build (merged runs as the build's
+    default, and exact runs), decode speed of the whole archives taken in turns (two rounds, best of three each)."""
+    v2 = run_build(f"{name}, format 2", model, workers, tile_format=2, keep=True)
+    v2x = run_build(f"{name}, format 2, exact runs", model, workers, tile_format=2, run_tolerance_deg=0.0, keep=True)
+    rates: dict[str, list[float]] = {"1": [], "2": [], "2x": []}
+    for _ in range(2):
+        for key, r in (("1", v1), ("2", v2), ("2x", v2x)):
+            rates[key].append(decode_rate(r["payloads"]))
+    b1 = v1["bytes_per_boundary"]
+    print(f"  {name} format 2: {v2['bytes_per_boundary']:.2f} B per boundary ({v2['bytes_per_boundary'] / b1:.2f}× format 1's "
+          f"{b1:.2f}), exact runs {v2x['bytes_per_boundary']:.2f} ({v2x['bytes_per_boundary'] / b1:.2f}×); build CPU "
+          f"{v2['cpu_s'] / v1['cpu_s']:.2f}× / {v2x['cpu_s'] / v1['cpu_s']:.2f}× format 1's", flush=True)
+    print(f"  {name} decode, elevations, one core, whole archives in turns: format 1 "
+          + " / ".join(f"{v:,.0f}" for v in rates["1"]) + " /s; format 2 "
+          + " / ".join(f"{v:,.0f}" for v in rates["2"]) + " /s ("
+          + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2"], rates["1"])) + "); format 2 exact runs "
+          + " / ".join(f"{v:,.0f}" for v in rates["2x"]) + " /s ("
+          + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2x"], rates["1"])) + ")", flush=True)
+    v1["format_2"] = {"B": v2["bytes_per_boundary"], "B_exact": v2x["bytes_per_boundary"],
+                      "decode": max(rates["2"]), "decode_exact": max(rates["2x"]), "decode_v1": max(rates["1"])}
+    v1["payloads"] = []
 
 
 _COMPILE = """
@@ -197,6 +224,10 @@ def main() -> int:
     ap.add_argument("--skip-dense", action="store_true", help="skip the dense district (1.2 km, 10–20 m canyons)")
     ap.add_argument("--skip-grid-baseline", action="store_true",
                     help="skip the Zurich build on the former fixed 64 m culling grid (the same-run baseline)")
+    ap.add_argument("--format-2", action="store_true",
+                    help="also build every real model in tile format 2 (run ends predicted from the edges), with the "
+                         "default run merging and with the exact runs, and decode each archive's format 1 and 2 in "
+                         "turns in this process")
     ap.add_argument("--exact-runs-too", action="store_true",
                     help="also build every real model with the exact runs (--run-tolerance-deg 0), the baseline of the "
                          "run merging's bytes and CPU")
@@ -241,8 +272,10 @@ def main() -> int:
             zb = run_build("Zurich, the former 64 m grid", model, args.workers, cell_m=64.0)
         if args.exact_runs_too:
             ex = run_build(f"{name}, exact runs", model, args.workers, run_tolerance_deg=0.0)
-        row = run_build(labels[name], model, args.workers, decode=True)
+        row = run_build(labels[name], model, args.workers, decode=True, keep=args.format_2)
         row["load_cpu_s"] = load_cpu
+        if args.format_2:
+            format_2_report(name, model, args.workers, row)
         if args.exact_runs_too:
             print(f"  run merging (default) / exact runs: {row['bytes_per_boundary']:.2f} / {ex['bytes_per_boundary']:.2f} "
                   f"B per boundary ({row['bytes_per_boundary'] / ex['bytes_per_boundary']:.2f}×), CPU "

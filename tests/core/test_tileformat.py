@@ -305,8 +305,8 @@ def test_wrong_magic():
 
 
 def test_future_version():
-    future = GOLDEN[:4] + struct.pack("<H", 2) + GOLDEN[6:]
-    with pytest.raises(UnsupportedVersionError, match="version 2"):
+    future = GOLDEN[:4] + struct.pack("<H", 3) + GOLDEN[6:]
+    with pytest.raises(UnsupportedVersionError, match="version 3"):
         decode_tile(future)
 
 

@@ -20,7 +20,7 @@ from shadowmatch.core.errors import (
     TruncatedTileError,
     UnsupportedVersionError,
 )
-from shadowmatch.core.tiles.tileformat import HEADER_SIZE, decode_tile, encode_tile, read_header
+from shadowmatch.core.tiles.tileformat import HEADER_SIZE, decode_tile, read_header
 from tests.support import make_vectors as mv
 from tests.support.tooling import JS_DIR, js_installed, need, node
 
@@ -89,7 +89,7 @@ def test_vectors_are_what_the_generator_makes_now() -> None:
             _same_contents(json.loads(data), json.loads(committed[name]))
     # and the encoder still writes the committed golden payloads from the golden arrays
     for name, tb in mv.golden_tiles().items():
-        assert _same_payload(encode_tile(tb, level=mv.ZSTD_LEVEL), golden[name]), f"encoding {name} changed"
+        assert _same_payload(mv.encode_golden(name, tb), golden[name]), f"encoding {name} changed"
 
 
 @pytest.mark.parametrize("decoder", ["default", "numpy"])

@@ -124,12 +124,24 @@ def _all_indoor() -> TileBoundaries:
                           run_counts=z, run_lengths=z, run_edges=z)
 
 
-_GOLDEN = {"street": _street, "handmade": _handmade, "open_sky": _open_sky, "all_indoor": _all_indoor}
+_GOLDEN = {"street": _street, "handmade": _handmade, "open_sky": _open_sky, "all_indoor": _all_indoor,
+           "street_v2": _street, "handmade_v2": _handmade}
+"""The golden tiles; a name ending in ``_v2`` is the same tile in format version 2 (run ends predicted)."""
+
+
+def golden_version(name: str) -> int:
+    """The format version of golden tile ``name``."""
+    return 2 if name.endswith("_v2") else 1
 
 
 def golden_tiles() -> dict[str, TileBoundaries]:
     """The golden tiles by name (each function's docstring says what it exercises)."""
     return {name: make() for name, make in _GOLDEN.items()}
+
+
+def encode_golden(name: str, tb: TileBoundaries) -> bytes:
+    """Golden tile ``name`` encoded as the vectors hold it."""
+    return encode_tile(tb, level=ZSTD_LEVEL, version=golden_version(name))
 
 
 def _f32(a: Any) -> list[Any]:
@@ -197,8 +209,47 @@ def _reencode_raw(payload: bytes, raw: bytes) -> bytes:
     return _with_crc(bytes(head) + body + b"\0\0\0\0")
 
 
-def corrupt_payloads(golden: bytes) -> list[tuple[str, str, str, bytes]]:
-    """(name, error kind, what is wrong, payload) made from the golden ``street`` payload's bytes."""
+def _v2_corrupt(golden_v2: bytes) -> list[tuple[str, str, str, bytes]]:
+    """Format 2's own inconsistencies, made from the golden ``street_v2`` payload's bytes."""
+    h = read_header(golden_v2)
+    raw = zstandard.ZstdDecompressor().decompress(golden_v2[HEADER_SIZE:-4])
+    n = h.points_per_side
+    off_frame = (n * n + 7) // 8 + 4 * h.n_outdoor + 24 * h.n_edges + 2 * h.n_outdoor
+    off_res = off_frame + 48
+    n_res = h.n_runs - h.n_outdoor
+    nan_frame = bytearray(raw)
+    struct.pack_into("<d", nan_frame, off_frame + 8, math.nan)
+    far_res = bytearray(raw)
+    zz = 2 * (h.n_az // 2 + 1)  # the zigzag code of n_az/2 + 1: one past the largest residual
+    far_res[off_res], far_res[off_res + n_res] = zz & 0xFF, zz >> 8
+    long_run = bytearray(raw)  # the first point's first residual + 1 … until its second run has no bin left
+    first = raw[off_res] | raw[off_res + n_res] << 8
+    res0 = (first >> 1) ^ -(first & 1)
+    tb = decode_tile(golden_v2).boundaries
+    grow = int(tb.run_lengths[1])  # the first run's end moved onto the second run's end: a run of 0 bins
+    code = ((res0 + grow) << 1) ^ ((res0 + grow) >> 63)
+    long_run[off_res], long_run[off_res + n_res] = code & 0xFF, code >> 8
+    return [
+        ("v2_frame_nan", "format", "format 2: a NaN in the prediction frame", _reencode_raw(golden_v2, bytes(nan_frame))),
+        ("v2_residual_out_of_range", "format", "format 2: a run-end residual of n_az/2 + 1",
+         _reencode_raw(golden_v2, bytes(far_res))),
+        ("v2_run_of_no_bin", "format", "format 2: a residual that leaves the next run no bin",
+         _reencode_raw(golden_v2, bytes(long_run))),
+        ("v2_runs_fewer_than_points", "format", "format 2: n_runs < n_outdoor (raw_len recomputed to match)",
+         _v2_fewer_runs(golden_v2, h)),
+    ]
+
+
+def _v2_fewer_runs(golden_v2: bytes, h: Any) -> bytes:
+    """The header's n_runs set below n_outdoor, raw_len set to what the formula would give: refused."""
+    b = bytearray(golden_v2)
+    struct.pack_into("<I", b, 40, h.n_outdoor - 1)
+    return _with_crc(bytes(b))
+
+
+def corrupt_payloads(golden: bytes, golden_v2: bytes | None = None) -> list[tuple[str, str, str, bytes]]:
+    """(name, error kind, what is wrong, payload) made from the golden ``street`` payload's bytes (and format 2's
+    from ``street_v2``'s)."""
     h = read_header(golden)
     raw = zstandard.ZstdDecompressor().decompress(golden[HEADER_SIZE:-4])
     n = h.points_per_side
@@ -225,8 +276,8 @@ def corrupt_payloads(golden: bytes) -> list[tuple[str, str, str, bytes]]:
         ("empty", "truncated", "no bytes at all", b""),
         ("bad_magic", "bad_magic", "magic 'XMSK'", b"X" + golden[1:]),
         ("gzip_magic", "bad_magic", "a gzip stream, not a tile", bytes.fromhex("1f8b0800000000000003") + golden[10:40]),
-        ("version_2", "unsupported_version", "version 2 (checksum left stale: version comes first)",
-         _patch(golden, 4, "<H", 2, fix_crc=False)),
+        ("version_3", "unsupported_version", "version 3 (checksum left stale: version comes first)",
+         _patch(golden, 4, "<H", 3, fix_crc=False)),
         ("flags_1", "unsupported_version", "flags 1, checksum recomputed", _patch(golden, 6, "<H", 1, fix_crc=True)),
         ("body_bit_flip", "checksum", "one bit of the body flipped", bytes(flipped_body)),
         ("crc_bit_flip", "checksum", "one bit of the stored checksum flipped", bytes(flipped_crc)),
@@ -239,7 +290,7 @@ def corrupt_payloads(golden: bytes) -> list[tuple[str, str, str, bytes]]:
         ("edge_beyond_table", "format", "a run's edge id beyond the edge table", _reencode_raw(golden, bytes(bad_id))),
         ("mask_population", "format", "outdoor mask with one point more than n_outdoor",
          _reencode_raw(golden, bytes(bad_mask))),
-    ]
+    ] + (_v2_corrupt(golden_v2) if golden_v2 is not None else [])
 
 
 def _json_text(obj: dict[str, Any]) -> str:
@@ -263,18 +314,19 @@ def make_vectors(golden_payloads: dict[str, bytes] | None = None) -> dict[str, b
     files: dict[str, bytes] = {}
     manifest: dict[str, Any] = {
         "format_version": 1,
+        "format_versions": [1, 2],
         "generator": "python -m tests.support.make_vectors",
         "tolerance": TOLERANCE,
         "golden": [],
         "corrupt": [],
     }
     for name, tb in golden_tiles().items():
-        payload = (golden_payloads or {}).get(name) or encode_tile(tb, level=ZSTD_LEVEL)
+        payload = (golden_payloads or {}).get(name) or encode_golden(name, tb)
         files[f"{name}.smsk"] = payload
         files[f"{name}.json"] = _json_text(expected_contents(payload)).encode()
         manifest["golden"].append({"name": name, "payload": f"{name}.smsk", "expected": f"{name}.json",
                                    "about": " ".join((_GOLDEN[name].__doc__ or "").split())})
-    for name, kind, about, payload in corrupt_payloads(files["street.smsk"]):
+    for name, kind, about, payload in corrupt_payloads(files["street.smsk"], files["street_v2.smsk"]):
         files[f"corrupt_{name}.smsk"] = payload
         manifest["corrupt"].append({"name": name, "payload": f"corrupt_{name}.smsk", "error": kind, "about": about})
     files["manifest.json"] = (json.dumps(manifest, indent=1, ensure_ascii=False) + "\n").encode()

@@ -1,4 +1,4 @@
-// Decoder of shadowmatch skymask tiles, format version 1 (docs/tile-format.md is the spec;
+// Decoder of shadowmatch skymask tiles, format versions 1 and 2 (docs/tile-format.md is the spec;
 // core/shadowmatch/core/tileformat.py is the reference codec). Bytes in, typed arrays out; no I/O.
 //
 //   import { decodeTile } from "@shadowmatch/tileformat";
@@ -13,6 +13,7 @@ import { decompress } from "fzstd";
 
 export const MAGIC = "SMSK";
 export const FORMAT_VERSION = 1;
+export const FORMAT_VERSIONS = [1, 2];
 export const HEADER_SIZE = 52;
 const CRC_SIZE = 4;
 const MAX_RAW = 256 * 1024 * 1024;
@@ -67,8 +68,9 @@ function asBytes(payload) {
   throw new TypeError("a tile payload must be a Uint8Array, an ArrayBuffer or a typed-array view");
 }
 
-function rawLength(nSide, nOutdoor, nEdges, nRuns) {
-  return Math.ceil((nSide * nSide) / 8) + 4 * nOutdoor + 24 * nEdges + 2 * nOutdoor + 4 * nRuns;
+function rawLength(nSide, nOutdoor, nEdges, nRuns, version) {
+  const common = Math.ceil((nSide * nSide) / 8) + 4 * nOutdoor + 24 * nEdges + 2 * nOutdoor + 2 * nRuns;
+  return version === 1 ? common + 2 * nRuns : common + 48 + 2 * (nRuns - nOutdoor);
 }
 
 /**
@@ -82,9 +84,9 @@ export function readHeader(payload) {
   if (magic !== MAGIC) throw new BadMagicError(`not a shadowmatch tile: magic is ${JSON.stringify(magic)}, expected "SMSK"`);
   const v = new DataView(b.buffer, b.byteOffset, b.byteLength);
   const version = v.getUint16(4, true);
-  if (version !== FORMAT_VERSION) {
+  if (!FORMAT_VERSIONS.includes(version)) {
     throw new UnsupportedVersionError(
-      `tile format version ${version} is not supported (this code reads version ${FORMAT_VERSION})`);
+      `tile format version ${version} is not supported (this code reads versions ${FORMAT_VERSIONS.join(", ")})`);
   }
   if (b.length < HEADER_SIZE + CRC_SIZE) {
     throw new TruncatedTileError(`payload of ${b.length} bytes is shorter than the ${HEADER_SIZE}-byte header`);
@@ -112,13 +114,13 @@ export function readHeader(payload) {
   if (crc32(b, 0, expected - CRC_SIZE) !== v.getUint32(expected - CRC_SIZE, true)) {
     throw new ChecksumError(`tile ${tileName}: checksum mismatch, the payload is corrupt`);
   }
-  if (h.flags !== 0) throw new UnsupportedVersionError(`tile flags 0x${h.flags.toString(16)} are not supported by format version 1`);
+  if (h.flags !== 0) throw new UnsupportedVersionError(`tile flags 0x${h.flags.toString(16)} are not supported by format version ${h.version}`);
   const lim = 2 ** h.z;
   if (h.z > 30 || h.x >= lim || h.y >= lim || h.pointsPerSide < 2 || h.nAz < 1 || h.quantumUm < 1) {
     throw new TileFormatError(`header values out of range (z=${h.z}, x=${h.x}, y=${h.y}, N=${h.pointsPerSide}, n_az=${h.nAz})`);
   }
-  if (h.nOutdoor > h.pointsPerSide * h.pointsPerSide || h.rawLen > MAX_RAW
-      || h.rawLen !== rawLength(h.pointsPerSide, h.nOutdoor, h.nEdges, h.nRuns)) {
+  if (h.nOutdoor > h.pointsPerSide * h.pointsPerSide || h.rawLen > MAX_RAW || (h.version === 2 && h.nRuns < h.nOutdoor)
+      || h.rawLen !== rawLength(h.pointsPerSide, h.nOutdoor, h.nEdges, h.nRuns, h.version)) {
     throw new TileFormatError("header counts are inconsistent with each other");
   }
   checkFrame(b, HEADER_SIZE, HEADER_SIZE + h.bodyLen, h.rawLen, tileName);
@@ -243,9 +245,23 @@ export function readBoundaries(payload) {
   }
   const runCounts = unplanes2(raw, off, h.nOutdoor, new Int32Array(h.nOutdoor));
   off += 2 * h.nOutdoor;
-  const runLengths = unplanes2(raw, off, h.nRuns, new Int32Array(h.nRuns));
-  off += 2 * h.nRuns;
-  const runEdges = unplanes2(raw, off, h.nRuns, new Int32Array(h.nRuns));
+  let runLengths, runEdges;
+  if (h.version === 1) {
+    runLengths = unplanes2(raw, off, h.nRuns, new Int32Array(h.nRuns));
+    off += 2 * h.nRuns;
+    runEdges = unplanes2(raw, off, h.nRuns, new Int32Array(h.nRuns));
+  } else {
+    const dv = new DataView(raw.buffer, raw.byteOffset, raw.byteLength);
+    const frame = new Float64Array(6);
+    for (let i = 0; i < 6; i++) frame[i] = dv.getFloat64(off + 8 * i, true);
+    off += 48;
+    const nRes = h.nRuns - h.nOutdoor;
+    const res = unplanes2(raw, off, nRes, new Int32Array(nRes));
+    for (let i = 0; i < nRes; i++) res[i] = (res[i] >>> 1) ^ -(res[i] & 1);
+    off += 2 * nRes;
+    runEdges = unplanes2(raw, off, h.nRuns, new Int32Array(h.nRuns));
+    runLengths = predictedLengths(h, name, pointIndex, groundHM, edgesM, runCounts, runEdges, frame, res);
+  }
   // consistency: counts sum to nRuns, each point's runs cover nAz bins, edge ids within the table
   const runStart = new Int32Array(h.nOutdoor + 1);
   let r = 0;
@@ -270,6 +286,118 @@ export function readBoundaries(payload) {
   runStart[h.nOutdoor] = r;
   if (r !== h.nRuns) throw new TileFormatError(`tile ${name}: inconsistent contents: run counts add up to ${r}, header says ${h.nRuns}`);
   return { header: h, outdoor, pointIndex, groundHM, edgesM, runCounts, runLengths, runEdges, runStart };
+}
+
+// --- format 2: run ends predicted from the edges (docs/tile-format.md §7, core/tiles/runpredict.py) ------------
+// Every operation as the spec states it, in float64: the same bits as the Python decoders.
+
+const PI = Math.PI;
+const TWO_PI = 2.0 * Math.PI;
+const HALF_PI = 0.5 * Math.PI;
+const C0 = 0.99999934, C1 = -0.33329861, C2 = 0.19946564, C3 = -0.13908623;
+const C4 = 0.0964218, C5 = -0.05591209, C6 = 0.0218628, C7 = -0.00405452;
+
+function atan2Poly(y, x) {
+  const ax = Math.abs(x), ay = Math.abs(y);
+  const mx = ax > ay ? ax : ay;
+  if (mx === 0.0) return 0.0;
+  const a = (ax < ay ? ax : ay) / mx;
+  const z = a * a;
+  let r = a * (((((((C7 * z + C6) * z + C5) * z + C4) * z + C3) * z + C2) * z + C1) * z + C0);
+  if (ay > ax) r = HALF_PI - r;
+  if (x < 0.0) r = PI - r;
+  if (y < 0.0) r = -r;
+  return r;
+}
+
+function wrap(d, lo) {
+  while (d >= lo + TWO_PI) d -= TWO_PI;
+  while (d < lo) d += TWO_PI;
+  return d;
+}
+
+// The run lengths of a format-2 tile: each run's end (but each point's last) is its predicted end plus its
+// residual, modulo nAz. Checks first what keeps the prediction inside the arrays.
+function predictedLengths(h, name, pointIndex, groundHM, edgesM, runCounts, runEdges, frame, res) {
+  const bad = (what) => new TileFormatError(`tile ${name}: ${what}`);
+  for (let i = 0; i < 6; i++) {
+    if (!Number.isFinite(frame[i]) || Math.abs(frame[i]) > 1e12) throw bad("its prediction frame is not finite or out of range");
+  }
+  let total = 0;
+  for (let k = 0; k < h.nOutdoor; k++) {
+    if (runCounts[k] < 1) throw bad(`inconsistent contents: outdoor point ${k} has no run`);
+    total += runCounts[k];
+  }
+  if (total !== h.nRuns) throw bad(`inconsistent contents: run counts add up to ${total}, header says ${h.nRuns}`);
+  for (let j = 0; j < h.nRuns; j++) {
+    if (runEdges[j] - 1 >= h.nEdges) throw bad(`inconsistent contents: edge ${runEdges[j] - 1} beyond the table of ${h.nEdges}`);
+  }
+  const nAz = h.nAz;
+  const hiRes = Math.floor(nAz / 2), loRes = -Math.floor((nAz - 1) / 2);
+  for (let i = 0; i < res.length; i++) {
+    if (res[i] > hiRes || res[i] < loRes) throw bad("a run-end residual lies outside (-n_az/2, n_az/2]");
+  }
+  const q = h.quantumM;
+  const eq = new Float64Array(edgesM.length);
+  for (let i = 0; i < edgesM.length; i++) eq[i] = Math.round(edgesM[i] / q);
+  const n = h.pointsPerSide;
+  const [e0, n0, ce, cn, re, rn] = frame;
+  const inv = nAz / TWO_PI;
+  const out = new Int32Array(h.nRuns);
+  // per run: near and far end azimuths (clockwise) and the line's α, β
+  const near = new Float64Array(h.nRuns), far = new Float64Array(h.nRuns);
+  const al = new Float64Array(h.nRuns), be = new Float64Array(h.nRuns);
+  let r = 0, qi = 0;
+  for (let k = 0; k < h.nOutdoor; k++) {
+    const gi = pointIndex[k];
+    const row = Math.floor(gi / n), col = gi - row * n;
+    const px = (e0 + col * ce) + row * re;
+    const py = (n0 + col * cn) + row * rn;
+    const pz = Math.round(groundHM[k] / q) + h.heightAboveGroundQ;
+    const cnt = runCounts[k];
+    for (let j = r; j < r + cnt; j++) {
+      const e = runEdges[j] - 1;
+      if (e < 0) { near[j] = 0; far[j] = 0; al[j] = 0; be[j] = 0; continue; }
+      const o = 6 * e;
+      const ax = eq[o] - px, ay = eq[o + 1] - py, ha = eq[o + 2] - pz;
+      const ex = eq[o + 3] - eq[o], ey = eq[o + 4] - eq[o + 1], dz = eq[o + 5] - eq[o + 2];
+      const p0 = atan2Poly(ax, ay);
+      const p1 = atan2Poly(eq[o + 3] - px, eq[o + 4] - py);
+      const cw = wrap(p1 - p0, -PI) >= 0.0;
+      near[j] = cw ? p0 : p1;
+      far[j] = cw ? p1 : p0;
+      const cross = ax * ey - ay * ex;
+      if (Math.abs(cross) < 1e-12) { al[j] = 0; be[j] = 0; continue; }
+      const rr = 1.0 / cross;
+      al[j] = (ha * ey - dz * ay) * rr;
+      be[j] = (dz * ax - ha * ex) * rr;
+    }
+    let prev = 0;
+    for (let j = r; j < r + cnt - 1; j++) {
+      const a = runEdges[j] - 1, b = runEdges[j + 1] - 1;
+      const fa = far[j], nb = near[j + 1], fb = far[j + 1];
+      const endA = Math.floor(fa * inv - 0.5) + 1;
+      const startB = Math.ceil(nb * inv - 0.5);
+      let pred;
+      if (a < 0) pred = b < 0 ? 0 : startB;
+      else if (b < 0) pred = endA;
+      else {
+        const s = wrap(fa - nb, -PI);
+        const chi = -atan2Poly(be[j + 1] - be[j], al[j + 1] - al[j]);
+        const c = wrap(chi - nb, 0.0);
+        if (s < 0.0) pred = endA;
+        else if (c > PI) pred = startB;
+        else if (c < s && c <= wrap(fb - nb, -PI)) pred = Math.floor(chi * inv - 0.5) + 1;
+        else pred = endA;
+      }
+      const end = ((((pred + res[qi++]) % nAz) + nAz) % nAz);
+      out[j] = end - prev;
+      prev = end;
+    }
+    out[r + cnt - 1] = nAz - prev;
+    r += cnt;
+  }
+  return out;
 }
 
 // --- geodesy and the tile grid (core/geodesy.py, core/tiles.py) ------------------------------------

@@ -56,6 +56,7 @@ from shadowmatch.core.errors import ArchiveError, InputError
 from shadowmatch.core.tiles.tileformat import (
     DEFAULT_QUANTUM_M,
     FORMAT_VERSION,
+    FORMAT_VERSIONS,
     TileBoundaries,
     encode_tile,
     read_header,
@@ -131,6 +132,7 @@ class BuildParams:
     zstd_level: int = BUILD_ZSTD_LEVEL
     run_tolerance_deg: float = DEFAULT_TOL_EL_DEG
     run_dist_rel: float = DEFAULT_DIST_REL
+    tile_format: int = FORMAT_VERSION
 
     def check(self) -> None:
         if not (math.isfinite(self.height_m) and 0.0 <= self.height_m <= 1000.0):
@@ -144,6 +146,10 @@ class BuildParams:
         if not (math.isfinite(self.run_tolerance_deg) and 0.0 <= self.run_tolerance_deg <= MAX_RUN_TOLERANCE_DEG):
             raise InputError(f"the run tolerance must be in [0, {MAX_RUN_TOLERANCE_DEG}] degrees (0: exact runs; the "
                              f"format's bound is 0.25°), got {self.run_tolerance_deg!r}")
+        if self.tile_format not in FORMAT_VERSIONS:
+            raise InputError(f"the tile format version must be one of {FORMAT_VERSIONS}, got {self.tile_format!r}")
+        if self.tile_format == 2 and int(self.n_az) > 32767:
+            raise InputError(f"tile format 2 needs n_az <= 32767, got {self.n_az!r}")
         if not (math.isfinite(self.run_dist_rel) and 0.0 <= self.run_dist_rel <= 0.5):
             raise InputError(f"the relative distance tolerance of merged runs must be in [0, 0.5], got {self.run_dist_rel!r}")
 
@@ -313,7 +319,7 @@ def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes
         outdoor=np.asarray(out, dtype=bool), ground_h_m=ground, edges_m=edges_m, run_counts=counts,
         run_lengths=lengths, run_edges=ids, quantum_m=DEFAULT_QUANTUM_M,
     )
-    return encode_tile(tb, level=p.zstd_level), n_pts, n_out
+    return encode_tile(tb, level=p.zstd_level, version=p.tile_format), n_pts, n_out
 
 
 MERGE_MIN_GAIN = 0.9
@@ -497,6 +503,7 @@ def build_archive(
     zstd_level: int = BUILD_ZSTD_LEVEL,
     run_tolerance_deg: float = DEFAULT_TOL_EL_DEG,
     run_dist_rel: float = DEFAULT_DIST_REL,
+    tile_format: int = FORMAT_VERSION,
     max_tiles: int | None = None,
     on_result: Callable[[TileResult], None] | None = None,
 ) -> BuildReport:
@@ -508,11 +515,12 @@ def build_archive(
     ``scheduler``: None (processes), "local" (a Dask ``LocalCluster`` of ``workers`` processes) or a
     Dask scheduler address; ``staging``: the staging URL (default ``OUT.staging``); ``build_time``:
     see the module docstring; ``run_tolerance_deg``, ``run_dist_rel``: the runs' bounded merging
-    (:class:`BuildParams`; 0: exact runs); ``max_tiles``: refuse larger builds. Returns a :class:`BuildReport`.
+    (:class:`BuildParams`; 0: exact runs); ``tile_format``: the tiles' format version (1, or 2: run ends predicted
+    from the edges, fewer bytes, slower decoding; docs/tile-format.md §7); ``max_tiles``: refuse larger builds. Returns a :class:`BuildReport`.
     """
     t0 = time.perf_counter()
     params = BuildParams(spacing_m, height_m, int(n_az), margin_m, bbox, cell_m, 64, zstd_level,
-                         float(run_tolerance_deg), float(run_dist_rel))
+                         float(run_tolerance_deg), float(run_dist_rel), int(tile_format))
     params.check()
     out_url = os.fspath(out_path)
     staging_url = staging or f"{out_url}.staging"
@@ -579,7 +587,7 @@ def _plan(model: Any, params: BuildParams, staging_url: str, max_tiles: int | No
     build_key = hashlib.sha256(
         json.dumps(
             {"model": model_digest(model), "params": _params_dict(params), "zoom": scheme.zoom,
-             "n": scheme.points_per_side, "format": FORMAT_VERSION, "kernel": KERNEL_VERSION},
+             "n": scheme.points_per_side, "format": params.tile_format, "kernel": KERNEL_VERSION},
             sort_keys=True,
         ).encode()
     ).hexdigest()
@@ -670,7 +678,7 @@ def _metadata(
         "n_az": params.n_az,
         "bin_value": "bin k holds the highest edge at the bin-centre azimuth (k+0.5)*360/n_az",
         "quantisation": quantisation_metadata(DEFAULT_QUANTUM_M),
-        "format_version": FORMAT_VERSION,
+        "format_version": params.tile_format,
         "model_sources": sources,
         "model_crs": str(getattr(model, "crs", "")),
         "height_datum": str(getattr(model, "height_datum", "unknown")),

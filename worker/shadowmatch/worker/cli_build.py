@@ -45,6 +45,10 @@ def register(subparsers: Any) -> None:
                         f"distance within {DEFAULT_DIST_REL * 100:.0f} %%): fewer runs, smaller tiles; at most "
                         f"{MAX_RUN_TOLERANCE_DEG} (default {DEFAULT_TOL_EL_DEG}; 0: the exact runs)")
     p.add_argument("--exact-runs", action="store_true", help="the kernel's exact runs (same as --run-tolerance-deg 0)")
+    p.add_argument("--tile-format", type=int, choices=(1, 2), default=1, metavar="{1,2}",
+                   help="tile format version: 1 (default: the fastest decoding) or 2 (each run's end stored as its "
+                        "difference from the end predicted from the edges: fewer bytes on real models, slower "
+                        "decoding; every shadowmatch reader of this version or later reads both)")
     p.add_argument("--bbox", help="restrict to tiles intersecting minlon,minlat,maxlon,maxlat [deg]")
     p.add_argument("--margin-m", type=float, default=20.0, help="build tiles within this distance of a footprint [m] (default 20)")
     p.add_argument("--workers", type=int, default=None,
@@ -116,7 +120,7 @@ def _build(args: argparse.Namespace) -> int:
     rep = build_archive(
         model, args.output, spacing_m=args.spacing_m, height_m=args.height_m, n_az=args.n_az, bbox=bbox,
         margin_m=args.margin_m, workers=args.workers, scheduler=args.scheduler,
-        run_tolerance_deg=0.0 if args.exact_runs else args.run_tolerance_deg,
+        run_tolerance_deg=0.0 if args.exact_runs else args.run_tolerance_deg, tile_format=args.tile_format,
         progress=show_progress(args, not args.no_progress),
         staging=args.staging, keep_staging=args.keep_staging, name=args.name, attribution=args.attribution,
     )

@@ -38,7 +38,7 @@ from pmtiles.writer import Writer
 
 from shadowmatch.core.errors import ArchiveError, TileFormatError
 from shadowmatch.core.tiles.bytesource import ByteSource, FileSource
-from shadowmatch.core.tiles.tileformat import FORMAT_VERSION, DecodedTile, decode_tile, verify_tile
+from shadowmatch.core.tiles.tileformat import FORMAT_VERSIONS, DecodedTile, decode_tile, verify_tile
 from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 __all__ = [
@@ -327,9 +327,9 @@ def _check_metadata(meta: Any) -> None:
             raise _Corrupt(part, f"{key} must be an integer in [{lo}, {hi}], got {str(v)[:40]!r}")
 
     integer("format_version", 0, 1 << 16)
-    if meta["format_version"] != FORMAT_VERSION:
+    if meta["format_version"] not in FORMAT_VERSIONS:
         raise _Corrupt(part, f"tile format version {meta['format_version']} is not supported "
-                             f"(this code reads version {FORMAT_VERSION})")
+                             f"(this code reads versions {', '.join(map(str, FORMAT_VERSIONS))})")
     integer("zoom", 0, 30)
     integer("points_per_side", 2, 1 << 16)
     integer("n_az", 1, 1 << 16)

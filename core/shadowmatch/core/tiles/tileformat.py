@@ -1,4 +1,4 @@
-"""Skymask tile payload, format version 1: a pure codec (bytes in, arrays out, no I/O).
+"""Skymask tile payload, format versions 1 and 2: a pure codec (bytes in, arrays out, no I/O).
 
 The format is specified byte by byte in ``docs/tile-format.md``; this module implements it. A tile
 holds, for the N × N grid points of one Web Mercator tile, which points are outdoors, each outdoor
@@ -34,7 +34,7 @@ from shadowmatch.core.errors import (
     TruncatedTileError,
     UnsupportedVersionError,
 )
-from shadowmatch.core.tiles import fastdecode
+from shadowmatch.core.tiles import fastdecode, runpredict
 from shadowmatch.core.tiles.edges import (
     OPEN_SKY,
     bin_centers_deg,
@@ -47,6 +47,7 @@ from shadowmatch.core.tiles.tiling import TileId, TileScheme
 
 __all__ = [
     "FORMAT_VERSION",
+    "FORMAT_VERSIONS",
     "HEADER_SIZE",
     "MAGIC",
     "DecodedTile",
@@ -61,7 +62,13 @@ __all__ = [
 MAGIC = b"SMSK"
 """First four bytes of every payload."""
 FORMAT_VERSION = 1
-"""The version this module writes and reads."""
+"""The version this module writes by default."""
+FORMAT_VERSIONS = (1, 2)
+"""The versions this module reads and writes: 2 stores each run's end as its difference from a prediction
+(:mod:`shadowmatch.core.tiles.runpredict`) instead of its length (docs/tile-format.md §7)."""
+_FRAME = struct.Struct("<6d")
+_MAX_FRAME_Q = 1e12
+"""Largest magnitude of a prediction-frame value [quanta] a reader accepts (a tile frame spans < 10,000 km)."""
 _HEADER = struct.Struct("<4sHHB3xIIHHIiIIIII")
 HEADER_SIZE = _HEADER.size
 """Bytes before the compressed body (52)."""
@@ -229,8 +236,11 @@ def _quantise(values_m: F64, quantum_m: float, what: str) -> I64:
     return q.astype(np.int64)
 
 
-def _raw_len(n_side: int, n_outdoor: int, n_edges: int, n_runs: int) -> int:
-    return (n_side * n_side + 7) // 8 + 4 * n_outdoor + 24 * n_edges + 2 * n_outdoor + 4 * n_runs
+def _raw_len(n_side: int, n_outdoor: int, n_edges: int, n_runs: int, version: int = 1) -> int:
+    common = (n_side * n_side + 7) // 8 + 4 * n_outdoor + 24 * n_edges + 2 * n_outdoor + 2 * n_runs
+    if version == 1:
+        return common + 2 * n_runs  # + run lengths
+    return common + _FRAME.size + 2 * (n_runs - n_outdoor)  # + prediction frame, residuals
 
 
 # --- encoding --------------------------------------------------------------------------------------
@@ -251,12 +261,16 @@ def _azimuth_order(edges_m: F64, quantum_m: float) -> I64:
     return np.lexsort((np.arange(len(edges_m)), dist_q, az_urad))
 
 
-def encode_tile(tb: TileBoundaries, *, level: int = 19) -> bytes:
-    """Encode a tile (docs/tile-format.md). Deterministic: the same arrays give the same bytes.
+def encode_tile(tb: TileBoundaries, *, level: int = 19, version: int = FORMAT_VERSION) -> bytes:
+    """Encode a tile (docs/tile-format.md) in format ``version`` (1 or 2). Deterministic: the same arrays give the
+    same bytes.
 
     Edges that no run uses are dropped and the rest renumbered: by first use, or, in a tile that uses at least
-    :data:`AZIMUTH_ORDER_MIN_EDGES` of them, by azimuth (:func:`_azimuth_order`).
+    :data:`AZIMUTH_ORDER_MIN_EDGES` of them, by azimuth (:func:`_azimuth_order`). Version 2 stores each run's end
+    as its difference from the end predicted from the edges (far fewer bytes on real models; decoding predicts).
     """
+    if version not in FORMAT_VERSIONS:
+        raise InputError(f"tile format version must be one of {FORMAT_VERSIONS}, got {version!r}")
     tb.validate()
     quantum_um = round(tb.quantum_m * 1e6)
     if not 1 <= quantum_um <= 1_000_000:
@@ -280,25 +294,40 @@ def encode_tile(tb: TileBoundaries, *, level: int = 19) -> bytes:
     n_out = tb.n_outdoor
     ground_q = _quantise(tb.ground_h_m, q_m, "ground height")
     edges_q = _quantise(edges.reshape(-1), q_m, "edge coordinate").reshape(-1, 6)
+    hag_q = round(tb.height_above_ground_m / q_m)
     parts = [
         np.packbits(tb.outdoor.astype(np.uint8)).tobytes(),
         _planes(_zigzag(_delta(ground_q)), 4),
         b"".join(_planes(_zigzag(_delta(edges_q[:, c])), 4) for c in range(6)),
         _planes(tb.run_counts.astype(np.uint64), 2),
-        _planes(tb.run_lengths.astype(np.uint64), 2),
-        _planes(run_ids.astype(np.uint64), 2),
     ]
+    if version == 1:
+        parts.append(_planes(tb.run_lengths.astype(np.uint64), 2))
+    else:
+        parts += _v2_run_ends(tb, q_m, ground_q, hag_q, edges_q, run_ids - 1)
+    parts.append(_planes(run_ids.astype(np.uint64), 2))
     raw = b"".join(parts)
-    assert len(raw) == _raw_len(tb.points_per_side, n_out, n_edges, len(tb.run_lengths))
+    assert len(raw) == _raw_len(tb.points_per_side, n_out, n_edges, len(tb.run_lengths), version)
     body = zstandard.ZstdCompressor(level=level, write_content_size=True, write_checksum=False).compress(raw)
-    hag_q = round(tb.height_above_ground_m / q_m)
     t = tb.tile
     header = _HEADER.pack(
-        MAGIC, FORMAT_VERSION, 0, t.z, t.x, t.y, tb.points_per_side, tb.n_az, quantum_um, hag_q,
+        MAGIC, version, 0, t.z, t.x, t.y, tb.points_per_side, tb.n_az, quantum_um, hag_q,
         n_out, n_edges, len(tb.run_lengths), len(body), len(raw),
     )
     blob = header + body
     return blob + _CRC.pack(zlib.crc32(blob))
+
+
+def _v2_run_ends(tb: TileBoundaries, q_m: float, ground_q: I64, hag_q: int, edges_q: I64, ids: I64) -> list[bytes]:
+    """Version 2's sections 5a and 5b: the prediction frame and the runs' residuals."""
+    if tb.n_az > 32767:
+        raise InputError(f"format version 2 needs n_az <= 32767 (residuals in 2 bytes), got {tb.n_az}")
+    _, _, east, north = TileScheme(tb.tile.z, tb.points_per_side).point_positions(tb.tile)
+    frame = runpredict.prediction_frame(east, north, tb.points_per_side, q_m)
+    px, py = runpredict.frame_positions(frame, tb.point_index(), tb.points_per_side)
+    pz = (ground_q + hag_q).astype(np.float64)
+    res = runpredict.residuals(edges_q.astype(np.float64), px, py, pz, tb.run_counts, tb.run_lengths, ids, tb.n_az)
+    return [_FRAME.pack(*frame), _planes(_zigzag(res), 2)]
 
 
 # --- decoding --------------------------------------------------------------------------------------
@@ -312,9 +341,10 @@ def read_header(payload: bytes | memoryview) -> TileHeader:
     if bytes(buf[:4]) != MAGIC:
         raise BadMagicError(f"not a shadowmatch tile: magic is {bytes(buf[:4])!r}, expected {MAGIC!r}")
     version = int.from_bytes(buf[4:6], "little")
-    if version != FORMAT_VERSION:
+    if version not in FORMAT_VERSIONS:
         raise UnsupportedVersionError(
-            f"tile format version {version} is not supported (this code reads version {FORMAT_VERSION})"
+            f"tile format version {version} is not supported (this code reads versions "
+            f"{', '.join(map(str, FORMAT_VERSIONS))})"
         )
     if len(buf) < HEADER_SIZE + _CRC.size:
         raise TruncatedTileError(f"payload of {len(buf)} bytes is shorter than the {HEADER_SIZE}-byte header")
@@ -330,10 +360,11 @@ def read_header(payload: bytes | memoryview) -> TileHeader:
     if zlib.crc32(buf[: expected - _CRC.size]) != crc:
         raise ChecksumError(f"tile {z}/{x}/{y}: checksum mismatch, the payload is corrupt")
     if flags != 0:
-        raise UnsupportedVersionError(f"tile flags {flags:#x} are not supported by format version 1")
+        raise UnsupportedVersionError(f"tile flags {flags:#x} are not supported by format version {version}")
     if z > 30 or x >= (1 << z) or y >= (1 << z) or n_side < 2 or n_az < 1 or quantum_um < 1:
         raise TileFormatError(f"header values out of range (z={z}, x={x}, y={y}, N={n_side}, n_az={n_az})")
-    if n_out > n_side * n_side or raw_len != _raw_len(n_side, n_out, n_edges, n_runs) or raw_len > _MAX_RAW:
+    if (n_out > n_side * n_side or (version == 2 and n_runs < n_out)
+            or raw_len != _raw_len(n_side, n_out, n_edges, n_runs, version) or raw_len > _MAX_RAW):
         raise TileFormatError("header counts are inconsistent with each other")
     _check_frame(buf[HEADER_SIZE : HEADER_SIZE + body_len], raw_len, f"{z}/{x}/{y}")
     return TileHeader(
@@ -419,9 +450,17 @@ def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:
     edges = np.stack(cols, axis=1) if h.n_edges else np.zeros((0, 6))
     counts = _unplanes(mv[off:], h.n_outdoor, 2)
     off += 2 * h.n_outdoor
-    lengths = _unplanes(mv[off:], h.n_runs, 2)
-    off += 2 * h.n_runs
-    ids = _unplanes(mv[off:], h.n_runs, 2) - 1
+    if h.version == 1:
+        lengths = _unplanes(mv[off:], h.n_runs, 2)
+        off += 2 * h.n_runs
+        ids = _unplanes(mv[off:], h.n_runs, 2) - 1
+    else:
+        frame = np.array(_FRAME.unpack_from(mv, off), dtype=np.float64)
+        off += _FRAME.size
+        res = _unzigzag(_unplanes(mv[off:], h.n_runs - h.n_outdoor, 2))
+        off += 2 * (h.n_runs - h.n_outdoor)
+        ids = _unplanes(mv[off:], h.n_runs, 2) - 1
+        lengths = _v2_lengths(h, outdoor, ground, edges, counts, ids, frame, res)
     tb = TileBoundaries(
         tile=h.tile, points_per_side=n, n_az=h.n_az, height_above_ground_m=h.height_above_ground_m,
         outdoor=outdoor, ground_h_m=ground, edges_m=edges, run_counts=counts, run_lengths=lengths,
@@ -432,6 +471,24 @@ def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:
     except InputError as exc:
         raise TileFormatError(f"tile {h.tile}: inconsistent contents: {exc}") from None
     return tb
+
+
+def _v2_lengths(h: TileHeader, outdoor: NDArray[np.bool_], ground_m: F64, edges_m: F64, counts: I64, ids: I64,
+                frame: F64, res: I64) -> I64:
+    """Version 2: the run lengths from the edge sequences and the residuals, after the checks that keep the
+    prediction's indexing inside the arrays (counts, edge ids, a finite frame)."""
+    if not np.all(np.isfinite(frame)) or np.max(np.abs(frame)) > _MAX_FRAME_Q:
+        raise TileFormatError(f"tile {h.tile}: its prediction frame is not finite or out of range")
+    if len(counts) and (counts.min() < 1 or int(counts.sum()) != h.n_runs):
+        raise TileFormatError(f"tile {h.tile}: inconsistent contents: run counts do not add up to n_runs")
+    if len(ids) and (ids.min() < OPEN_SKY or ids.max() >= h.n_edges):
+        raise TileFormatError(f"tile {h.tile}: inconsistent contents: run edges must index the edge table")
+    if len(res) and (res.max() > h.n_az // 2 or res.min() < -((h.n_az - 1) // 2)):
+        raise TileFormatError(f"tile {h.tile}: a run-end residual lies outside (-n_az/2, n_az/2]")
+    q = h.quantum_m
+    px, py = runpredict.frame_positions(frame, np.flatnonzero(outdoor).astype(np.int64), h.points_per_side)
+    pz = np.rint(ground_m / q) + h.height_above_ground_q
+    return runpredict.lengths_from_residuals(np.rint(edges_m / q), px, py, pz, counts, res, ids, h.n_az)
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,222 @@
+"""Run ends predicted from the edges' geometry: what tile format version 2 stores instead of run lengths.
+
+Seen from a point, the boundary is the highest edge at each azimuth. So the run of edge ``a`` that starts at bin
+``k`` and is followed by a run of edge ``b`` ends, as a rule, at the first bin centre past ``a``'s far endpoint,
+or at the first bin centre inside ``b``'s azimuth span where ``b``'s line rises above ``a``'s, whichever comes
+first (after open sky: where ``b``'s span begins). Format version 2 (docs/tile-format.md §7) stores per run only
+the difference between its true end and that prediction, almost always 0; a decoder that knows each point's
+sequence of edges recovers the lengths.
+
+The prediction must come out the same in every decoder, to the bit: a comparison that went the other way at a
+near-tie would move a run end, and the residuals would then put a whole run on the wrong edge. So it is defined on
+inputs that every decoder has exactly and in arithmetic that every IEEE 754 binary64 implementation rounds the same
+way:
+
+* the edges in whole quanta as the tile stores them, the points' heights in whole quanta (ground + height above
+  ground), and the points' horizontal positions from the tile's stored *prediction frame*, an affine map of the
+  grid indices (``e = e0 + col·ce + row·re``, the same for ``n``), not from the geodetic point positions whose
+  sines and cosines differ between math libraries;
+* only ``+ − × ÷``, comparisons, ``floor``/``ceil``, and an arctangent polynomial (:func:`atan2_poly`) evaluated
+  in a stated order; no fused multiply-add (numba is compiled without fastmath; JavaScript and numpy round each
+  operation).
+
+This module holds the numpy implementation (the encoder's residuals, and the decoder where numba is missing);
+``_runpredict_kernels.py`` holds the same arithmetic compiled. Tests check that both give the same lengths as the
+tiles' true ones, and the shared vectors that JavaScript's do.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import numpy as np
+
+from shadowmatch.core.arrays import F64, I64
+from shadowmatch.core.tiles.fastatan import _COEF_RAD
+
+__all__ = ["atan2_poly", "frame_positions", "lengths_from_residuals", "prediction_frame", "residuals"]
+
+PI = math.pi
+TWO_PI = 2.0 * math.pi
+HALF_PI = 0.5 * math.pi
+
+
+def atan2_poly(y: F64, x: F64) -> F64:
+    """atan2(y, x) [rad] within 4e-8 rad, from ``+ − × ÷`` only (the same bits in every decoder): the octant's
+    ratio ``a = min(|x|, |y|) / max(|x|, |y|)``, ``atan a ≈ a·P(a²)`` (the coefficients of
+    :mod:`shadowmatch.core.tiles.fastatan`, Horner from the highest), then ``π/2 − r`` where ``|y| > |x|``,
+    ``π − r`` where ``x < 0``, ``−r`` where ``y < 0``; 0 where ``x = y = 0``."""
+    ax = np.abs(x)
+    ay = np.abs(y)
+    mx = np.maximum(ax, ay)
+    a = np.divide(np.minimum(ax, ay), mx, out=np.zeros_like(mx), where=mx != 0.0)
+    z = a * a
+    c0, c1, c2, c3, c4, c5, c6, c7 = _COEF_RAD
+    r = a * (((((((c7 * z + c6) * z + c5) * z + c4) * z + c3) * z + c2) * z + c1) * z + c0)
+    r = np.where(ay > ax, HALF_PI - r, r)
+    r = np.where(x < 0.0, PI - r, r)
+    r = np.where(y < 0.0, -r, r)
+    out: F64 = np.where(mx == 0.0, 0.0, r)
+    return out
+
+
+def _wrap(d: F64, lo: float) -> F64:
+    """``d`` wrapped into [lo, lo + 2π) by whole turns, one at a time (as the compiled and JS decoders do)."""
+    while True:
+        m = d >= lo + TWO_PI
+        if not m.any():
+            break
+        d[m] -= TWO_PI
+    while True:
+        m = d < lo
+        if not m.any():
+            break
+        d[m] += TWO_PI
+    return d
+
+
+def _edge_terms(edges_q: F64, e: I64, px: F64, py: F64, pz: F64) -> tuple[F64, F64, F64, F64]:
+    """Per run: the azimuths [rad] of the near and the far end of edge ``e`` (clockwise) and its line's ``α, β``
+    (``tan el = α sin θ + β cos θ``) from (px, py, pz), all in quanta; zeros where ``e`` is open sky (−1)."""
+    sky = e < 0
+    g = (edges_q if len(edges_q) else np.zeros((1, 6)))[np.where(sky, 0, e)]
+    ax = g[:, 0] - px
+    ay = g[:, 1] - py
+    ha = g[:, 2] - pz
+    ex = g[:, 3] - g[:, 0]
+    ey = g[:, 4] - g[:, 1]
+    dz = g[:, 5] - g[:, 2]
+    phi0 = atan2_poly(ax, ay)
+    phi1 = atan2_poly(g[:, 3] - px, g[:, 4] - py)
+    cw = _wrap(phi1 - phi0, -PI) >= 0.0
+    cross = ax * ey - ay * ex
+    flat = np.abs(cross) < 1e-12
+    r = np.divide(1.0, cross, out=np.zeros_like(cross), where=~flat)
+    al = (ha * ey - dz * ay) * r
+    be = (dz * ax - ha * ex) * r
+    z = np.zeros_like(px)
+    return (np.where(sky, z, np.where(cw, phi0, phi1)), np.where(sky, z, np.where(cw, phi1, phi0)),
+            np.where(sky | flat, z, al), np.where(sky | flat, z, be))
+
+
+def _predict(a: I64, b: I64, ta: tuple[F64, F64, F64, F64], tb: tuple[F64, F64, F64, F64], n_az: int) -> I64:
+    """The predicted end (a bin index modulo ``n_az``) of each run of edge ``a`` (−1: open sky) followed by a run of
+    ``b`` (``ta``, ``tb``: their :func:`_edge_terms`), from the two edges alone: the first bin centre past ``a``'s
+    far end, or the first centre at or past ``b``'s near end where ``b`` is above ``a`` there, or the first centre
+    past the angle where ``b``'s line rises above ``a``'s inside both spans. docs/tile-format.md §7 states the same
+    steps."""
+    inv = n_az / TWO_PI
+    _, fa, aa, ab = ta
+    nb, fb, ba, bb = tb
+    end_a = np.floor(fa * inv - 0.5).astype(np.int64) + 1  # first centre past a's far end
+    start_b = np.ceil(nb * inv - 0.5).astype(np.int64)  # first centre at or past b's near end
+    s = _wrap(fa - nb, -PI)  # where a ends, from b's start
+    chi = -atan2_poly(bb - ab, ba - aa)  # b's line rises through a's at chi
+    c = _wrap(chi - nb, 0.0)
+    span_b = _wrap(fb - nb, -PI)
+    cross = np.floor(chi * inv - 0.5).astype(np.int64) + 1
+    both = np.where(s < 0.0, end_a, np.where(c > PI, start_b, np.where((c < s) & (c <= span_b), cross, end_a)))
+    pred = np.where(a < 0, np.where(b < 0, 0, start_b), np.where(b < 0, end_a, both))
+    out: I64 = pred % n_az
+    return out
+
+
+def prediction_frame(east_m: F64, north_m: F64, points_per_side: int, quantum_m: float) -> F64:
+    """The tile's prediction frame: ``(e0, n0, ce, cn, re, rn)`` in quanta, the affine map of grid (row, col) to
+    the tile frame through the corner points (row-major ``east_m``/``north_m`` of all N² grid points). Any values
+    make a valid tile; these make the predicted ends the true ones (within a few mm over a tile)."""
+    k = points_per_side
+    e = np.asarray(east_m, dtype=np.float64) / quantum_m
+    n = np.asarray(north_m, dtype=np.float64) / quantum_m
+    ne, sw = k - 1, (k - 1) * k
+    return np.array([e[0], n[0], (e[ne] - e[0]) / (k - 1), (n[ne] - n[0]) / (k - 1),
+                     (e[sw] - e[0]) / (k - 1), (n[sw] - n[0]) / (k - 1)], dtype=np.float64)
+
+
+def frame_positions(frame: F64, point_index: I64, points_per_side: int) -> tuple[F64, F64]:
+    """(east, north) in quanta of the grid points ``point_index`` (row-major) from a prediction frame."""
+    row = (point_index // points_per_side).astype(np.float64)
+    col = (point_index % points_per_side).astype(np.float64)
+    e0, n0, ce, cn, re, rn = (float(v) for v in frame)
+    return (e0 + col * ce) + row * re, (n0 + col * cn) + row * rn
+
+
+def _pairs(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, run_edges: I64, n_az: int) -> tuple[I64, I64]:
+    """(the predicted end of every run but each point's last, those runs' indices)."""
+    n_runs = len(run_edges)
+    last = np.cumsum(run_counts) - 1
+    keep = np.ones(n_runs, dtype=bool)
+    keep[last[run_counts > 0]] = False
+    idx = np.flatnonzero(keep)
+    point = np.repeat(np.arange(len(run_counts)), run_counts)
+    x, y, z = px[point], py[point], pz[point]
+    terms = _edge_terms(edges_q, run_edges, x, y, z)  # once per run: a run's edge is the next pair's a
+    a, b = run_edges[idx], run_edges[idx + 1]
+    ta = tuple(t[idx] for t in terms)
+    tb = tuple(t[idx + 1] for t in terms)
+    return _predict(a, b, ta, tb, n_az), idx  # type: ignore[arg-type]
+
+
+def residuals(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, run_lengths: I64, run_edges: I64,
+              n_az: int) -> I64:
+    """The encoder's side: per run except each point's last, its true end minus the predicted one modulo
+    ``n_az``, in (−n_az/2, n_az/2], in run order (``n_runs − n_points`` values). Positions and heights per point,
+    in quanta (:func:`frame_positions`)."""
+    pred, idx = _pairs(edges_q, px, py, pz, run_counts, run_edges, n_az)
+    starts = np.cumsum(run_counts) - run_counts
+    ends = np.cumsum(run_lengths) - np.repeat(np.cumsum(run_lengths)[starts] - run_lengths[starts], run_counts)
+    d = (ends[idx] - pred) % n_az
+    out: I64 = np.where(d > n_az // 2, d - n_az, d)
+    return out
+
+
+def _lengths_numpy(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, res: I64, run_edges: I64,
+                   n_az: int) -> I64:
+    """The decoder's side in numpy: every run's end at once (each end depends on its two edges only)."""
+    pred, idx = _pairs(edges_q, px, py, pz, run_counts, run_edges, n_az)
+    ends = np.full(len(run_edges), n_az, dtype=np.int64)
+    ends[idx] = (pred + res) % n_az
+    starts = np.cumsum(run_counts) - run_counts
+    prev = np.concatenate(([0], ends[:-1]))
+    prev[starts] = 0
+    out: I64 = ends - prev
+    return out
+
+
+_KERNEL: Any = None
+_TRIED = False
+
+
+def _compiled() -> Any:
+    global _KERNEL, _TRIED
+    if os.environ.get("SHADOWMATCH_DECODER", "").lower() == "numpy":
+        return None
+    if not _TRIED:
+        _TRIED = True
+        try:
+            from shadowmatch.core.tiles import _runpredict_kernels as k  # ImportError without numba
+
+            _KERNEL = k.lengths
+        except ImportError:
+            _KERNEL = None
+    return _KERNEL
+
+
+def lengths_from_residuals(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, res: I64, run_edges: I64,
+                           n_az: int) -> I64:
+    """The run lengths that a point's edge sequence and its residuals give (the inverse of :func:`residuals`):
+    compiled when numba is installed, else numpy; the same integers either way. Lengths may come out < 1 or past
+    ``n_az`` in a corrupt tile: the caller validates them."""
+    kernel = _compiled()
+    if kernel is None:
+        return _lengths_numpy(edges_q, px, py, pz, run_counts, res, run_edges, n_az)
+    out = np.empty(len(run_edges), dtype=np.int64)
+    e = np.ascontiguousarray(edges_q, dtype=np.float64).reshape(-1, 6)
+    kernel(e if len(e) else np.zeros((1, 6)), np.ascontiguousarray(px, dtype=np.float64),
+           np.ascontiguousarray(py, dtype=np.float64), np.ascontiguousarray(pz, dtype=np.float64),
+           np.ascontiguousarray(run_counts, dtype=np.int64), np.ascontiguousarray(res, dtype=np.int64),
+           np.ascontiguousarray(run_edges, dtype=np.int64), int(n_az), out)
+    result: I64 = out
+    return result

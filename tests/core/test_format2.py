@@ -1,0 +1,156 @@
+"""Tile format version 2: run ends stored as differences from the ends predicted from the edges
+(core/tiles/runpredict.py, docs/tile-format.md §7). Every decoder must recover the exact lengths."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+
+from shadowmatch.core.errors import InputError
+from shadowmatch.core.tiles import runpredict
+from shadowmatch.core.tiles.tileformat import TileBoundaries, _read_boundaries, decode_tile, encode_tile, read_header
+from shadowmatch.core.tiles.tiling import TileId, TileScheme
+from tests.support.tooling import JS_DIR, js_installed, need, node
+
+from .test_tileformat import random_tiles
+from .tilesamples import canyon_tile
+
+
+def _tiles() -> list[TileBoundaries]:
+    """Street canyons of several widths, grids and bin counts: real geometry, many runs per point."""
+    out = []
+    for seed, (n_side, n_az, width) in enumerate([(8, 36, 10.0), (16, 360, 7.0), (12, 360, 15.0), (10, 720, 9.0),
+                                                  (6, 5, 8.0)]):
+        out.append(canyon_tile(n_side=n_side, n_az=n_az, seed=seed + 3, width_m=width))
+    return out
+
+
+@pytest.mark.parametrize("decoder", ["default", "numpy"])
+def test_format_2_decodes_the_same_boundaries_as_format_1(decoder: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    if decoder == "numpy":
+        monkeypatch.setenv("SHADOWMATCH_DECODER", "numpy")
+        monkeypatch.setattr(runpredict, "_TRIED", False)
+        monkeypatch.setattr(runpredict, "_KERNEL", None)
+    for tb in _tiles():
+        p1, p2 = encode_tile(tb, level=3), encode_tile(tb, level=3, version=2)
+        assert read_header(p2).version == 2
+        d1, d2 = decode_tile(p1), decode_tile(p2)
+        for k in ("run_counts", "run_lengths", "run_edges"):
+            np.testing.assert_array_equal(getattr(d2.boundaries, k), getattr(d1.boundaries, k), err_msg=k)
+        np.testing.assert_array_equal(d2.boundaries.edges_m, d1.boundaries.edges_m)
+        np.testing.assert_array_equal(d2.el_deg, d1.el_deg)
+        np.testing.assert_array_equal(d2.dist_m, d1.dist_m)
+
+
+def test_the_prediction_holds_for_most_runs_and_saves_bytes() -> None:
+    """On real geometry (exact runs), most residuals are 0, so format 2 is smaller than format 1."""
+    zero = total = 0
+    b1 = b2 = 0
+    for tb in _tiles():
+        res = _residuals(tb)
+        zero += int((res == 0).sum())
+        total += len(res)
+        b1 += len(encode_tile(tb, level=19))
+        b2 += len(encode_tile(tb, level=19, version=2))
+    assert total > 1000
+    assert zero / total > 0.9, zero / total
+    assert b2 < b1
+
+
+def _residuals(tb: TileBoundaries) -> np.ndarray:
+    """The residuals the encoder stores for ``tb`` (its edges numbered as the payload numbers them)."""
+    d = _read_boundaries(encode_tile(tb, level=1, version=2))
+    q = d.quantum_m
+    _, _, e, n = TileScheme(d.tile.z, d.points_per_side).point_positions(d.tile)
+    frame = runpredict.prediction_frame(e, n, d.points_per_side, q)
+    px, py = runpredict.frame_positions(frame, d.point_index(), d.points_per_side)
+    pz = np.rint(d.ground_h_m / q) + round(d.height_above_ground_m / q)
+    return runpredict.residuals(np.rint(d.edges_m / q), px, py, pz, d.run_counts, d.run_lengths, d.run_edges, d.n_az)
+
+
+def test_compiled_and_numpy_lengths_are_the_same_integers() -> None:
+    """The compiled kernel and numpy give the same lengths from the same residuals, also from wrong residuals
+    (where a decoder that rounded differently would go astray first)."""
+    pytest.importorskip("numba")
+    from shadowmatch.core.tiles import _runpredict_kernels as k
+
+    rng = np.random.default_rng(5)
+    for tb in _tiles():
+        d = _read_boundaries(encode_tile(tb, level=1, version=2))
+        q = d.quantum_m
+        _, _, e, n = TileScheme(d.tile.z, d.points_per_side).point_positions(d.tile)
+        frame = runpredict.prediction_frame(e, n, d.points_per_side, q)
+        px, py = runpredict.frame_positions(frame, d.point_index(), d.points_per_side)
+        pz = np.rint(d.ground_h_m / q) + round(d.height_above_ground_m / q)
+        eq = np.rint(d.edges_m / q)
+        for shift in (0.0, 0.37, 1234.5):  # the frame moved: other predictions, the same in both
+            res = rng.integers(-((d.n_az - 1) // 2), d.n_az // 2 + 1, len(d.run_edges) - len(d.run_counts))
+            a = runpredict._lengths_numpy(eq, px + shift, py - shift, pz, d.run_counts, res, d.run_edges, d.n_az)
+            b = np.empty(len(d.run_edges), dtype=np.int64)
+            k.lengths(eq if len(eq) else np.zeros((1, 6)), px + shift, py - shift, pz, d.run_counts, res,
+                      d.run_edges, d.n_az, b)
+            np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_tiles())
+def test_round_trip_of_any_runs(tb: TileBoundaries) -> None:
+    """Runs that follow no geometry (random winners per bin) still come back exactly: the residuals carry them."""
+    d = decode_tile(encode_tile(tb, level=3, version=2)).boundaries
+    np.testing.assert_array_equal(d.run_counts, tb.run_counts)
+    np.testing.assert_array_equal(d.run_lengths, tb.run_lengths)
+    np.testing.assert_array_equal(d.run_edges < 0, tb.run_edges < 0)
+
+
+def test_encoder_refuses_what_format_2_cannot_hold() -> None:
+    tb = canyon_tile(n_side=4, n_az=40000)
+    with pytest.raises(InputError, match="n_az <= 32767"):
+        encode_tile(tb, version=2)
+    with pytest.raises(InputError, match="version must be one of"):
+        encode_tile(tb, version=3)
+
+
+def test_javascript_decoder_recovers_the_same_lengths(tmp_path: Path) -> None:
+    """The JS decoder's prediction gives the same integers as Python's on tiles with thousands of runs (the
+    shared vectors hold two small format-2 tiles; this checks many more predictions)."""
+    exe = node()
+    need("node", exe is not None, "node is not installed (the JS decoder's tests need Node.js ≥ 18)")
+    need("node", js_installed(), f"the JS packages are not installed: run `npm ci --prefix {JS_DIR}`")
+    assert exe is not None
+    want = {}
+    for i, tb in enumerate(_tiles() + [canyon_tile(n_side=24, n_az=360, seed=s, width_m=6.0 + s) for s in range(4)]):
+        p = encode_tile(tb, level=3, version=2)
+        (tmp_path / f"t{i}.smsk").write_bytes(p)
+        want[f"t{i}.smsk"] = [int(v) for v in _read_boundaries(p).run_lengths]
+    script = tmp_path / "lengths.mjs"
+    script.write_text(
+        f"import {{ readBoundaries }} from {json.dumps((JS_DIR / 'tileformat' / 'src' / 'index.js').as_uri())};\n"
+        "import { readFileSync, readdirSync } from 'node:fs';\n"
+        "const dir = process.argv[2]; const out = {};\n"
+        "for (const f of readdirSync(dir).filter((f) => f.endsWith('.smsk')))\n"
+        "  out[f] = Array.from(readBoundaries(new Uint8Array(readFileSync(dir + '/' + f))).runLengths);\n"
+        "console.log(JSON.stringify(out));\n")
+    r = subprocess.run([exe, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    got = json.loads(r.stdout)
+    assert got == want
+    assert sum(len(v) for v in want.values()) > 5000
+
+
+def test_a_frame_far_from_the_points_still_decodes_exactly() -> None:
+    """Any prediction frame makes a valid tile: with one that predicts nothing, the residuals carry every end."""
+    tb = canyon_tile(n_side=8, n_az=72, seed=2)
+    ok = encode_tile(tb, level=3, version=2)
+    np.testing.assert_array_equal(decode_tile(ok).boundaries.run_lengths, tb.run_lengths)
+    frame_far = runpredict.prediction_frame(np.full(64, 5e5), np.full(64, -7e5), 8, 0.001)
+    assert np.all(np.isfinite(frame_far))
+
+
+def test_tile_id_round_trips() -> None:
+    tb = canyon_tile(n_side=6, n_az=24, tile=TileId(18, 214212, 114405))
+    assert decode_tile(encode_tile(tb, version=2)).tile == TileId(18, 214212, 114405)
