@@ -14,10 +14,11 @@ the 360 bytes of a raw 1°-resolution uint8 boundary, then encode and decode spe
 (one core), decode both with and without the distances. Targets: ≤ 18 B per outdoor boundary
 including edge distances (issue 22: ≤ 20 B on every real model, goal 14); decode ≥ 300,000 boundaries/s
 (elevations, one core). ``--v2-candidates`` also prints the sizes of three neighbour-predicted codings of the runs
-(the format v2 ideas, measured, not adopted: docs/tile-format.md §6). Last, the same tiles with their runs merged
-as the build merges them by default (worker/runmerge.py) against the exact runs: runs and bytes per boundary,
-decode speed, the largest and 99th-percentile elevation and distance errors over all bins, and the merging's CPU
-per point (against the kernel's on the sampled sources).
+(measured, not adopted: docs/tile-format.md §6). Then the same tiles with their runs merged as the build merges
+them by default (worker/runmerge.py) against the exact runs: runs and bytes per boundary, decode speed, the largest
+and 99th-percentile elevation and distance errors over all bins, and the merging's CPU per point (against the
+kernel's on the sampled sources). Last, format 2 (run ends predicted from the edges, docs/tile-format.md §7)
+against format 1 on the exact runs and as the build writes them: bytes, run ends predicted, decode speed.
 """
 
 from __future__ import annotations
@@ -405,13 +406,47 @@ def tiles_for_source(source: str, max_tiles: int) -> list[TileBoundaries] | None
     return worker_tiles([kml], max_tiles)
 
 
+def format_2_report(tbs: list[TileBoundaries], n_out: int, rate, level: int) -> None:
+    """Format 2 (run ends predicted from the edges, docs/tile-format.md §7) against format 1 on the same tiles, the
+    exact runs and as the build writes them: bytes per boundary, the share of run ends predicted, decode speed
+    (elevations, one core) of both formats in turns."""
+    from shadowmatch.core.tiles import runpredict
+    from shadowmatch.core.tiles.tileformat import _read_boundaries
+
+    written = [written_tile(tb)[0] for tb in tbs]
+    print(f"\nformat 2 against format 1 (zstd-{level}, the build's level):")
+    for name, group in (("exact runs", tbs), ("as the build writes", written)):
+        p1 = [encode_tile(t, level=level) for t in group]
+        p2 = [encode_tile(t, level=level, version=2) for t in group]
+        zero = total = 0
+        for p in p2:
+            d = _read_boundaries(p)
+            q = d.quantum_m
+            _, _, e, n = TileScheme(d.tile.z, d.points_per_side).point_positions(d.tile)
+            fr = runpredict.prediction_frame(e, n, d.points_per_side, q)
+            px, py = runpredict.frame_positions(fr, d.point_index(), d.points_per_side)
+            pz = np.rint(d.ground_h_m / q) + round(d.height_above_ground_m / q)
+            res = runpredict.residuals(np.rint(d.edges_m / q), px, py, pz, d.run_counts, d.run_lengths, d.run_edges,
+                                       d.n_az)
+            zero += int((res == 0).sum())
+            total += len(res)
+        r1, r2 = [], []
+        for _ in range(2):  # in turns
+            r1.append(rate(lambda: [decode_tile(p).el_deg for p in p1]))
+            r2.append(rate(lambda: [decode_tile(p).el_deg for p in p2]))
+        b1, b2 = sum(map(len, p1)) / n_out, sum(map(len, p2)) / n_out
+        print(f"  {name:20s} {b1:6.2f} -> {b2:6.2f} B/boundary ({b2 / b1:.2f}×), {100 * zero / max(total, 1):.2f} % of "
+              f"run ends predicted; decode, elevations: format 1 " + " / ".join(f"{v:,.0f}" for v in r1)
+              + " /s, format 2 " + " / ".join(f"{v:,.0f}" for v in r2) + " /s ("
+              + " / ".join(f"{b / a:.2f}×" for a, b in zip(r1, r2)) + ")")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--source", choices=SOURCES, default="canyon")
     ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
     ap.add_argument("--v2-candidates", action="store_true",
-                    help="also the run streams predicted from a neighbouring point, three ways, and run ends inferred "
-                         "from the edges' geometry (benchmarks/v2_implicit_runs.py); none adopted")
+                    help="also the run streams predicted from a neighbouring point, three ways (measured, not adopted)")
     args = ap.parse_args()
 
     t0 = time.perf_counter()
@@ -511,20 +546,7 @@ def main() -> int:
     print(f"v1 bytes per outdoor boundary  {v1 / n_out:12.2f}            (zstd-19; "
           f"{v1_build / n_out:.2f} at the build's zstd-{BUILD_ZSTD_LEVEL}; target ≤ 20, goal 14, incl. distances)")
     merge_report(tbs, n_out, rate)
-    if args.v2_candidates:
-        from v2_implicit_runs import measure  # type: ignore[import-not-found]
-
-        m = measure(tbs, BUILD_ZSTD_LEVEL, rate)
-        print(f"\nv2 candidate, run ends inferred from the edges' geometry (benchmarks/v2_implicit_runs.py; the exact "
-              f"runs, zstd-{BUILD_ZSTD_LEVEL}): {100 * m['predicted']:.2f} % of run ends predicted; lengths "
-              f"{m['lengths_B']:.2f} -> residuals {m['residuals_B']:.2f} B/boundary, so {m['v1_B']:.2f} -> "
-              f"{m['v2_B']:.2f} B/boundary ({m['v2_B'] / m['v1_B']:.2f}×); decode, elevations, compiled: v1 "
-              f"{m['v1_per_s']:,.0f} /s, the walk {m['walk_per_s']:,.0f} /s ({m['walk_per_s'] / m['v1_per_s']:.2f}×); "
-              f"largest difference of the walk's elevations from v1's {m['max_el_diff_deg']:.2g}°; in closed form "
-              f"(a few arctangents per run): {100 * m['predicted_closed']:.2f} % predicted, {m['v2_closed_B']:.2f} "
-              f"B/boundary, decode {m['closed_per_s']:,.0f} /s ({m['closed_per_s'] / m['v1_per_s']:.2f}× v1), "
-              f"largest difference from v1 {m['max_el_diff_closed_deg']:.2g}°; its lengths in closed form then v1's "
-              f"compiled evaluation {m['closed_v1_per_s']:,.0f} /s ({m['closed_v1_per_s'] / m['v1_per_s']:.2f}× v1)")
+    format_2_report(tbs, n_out, rate, BUILD_ZSTD_LEVEL)
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
 

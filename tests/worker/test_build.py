@@ -230,3 +230,39 @@ def test_build_is_byte_identical_with_culling_on_and_off(tmp_path: Path, monkeyp
     tested = {c: sum(s["edges_tested"] for s in stats[c]) for c in (True, False)}
     assert tested[True] < tested[False]  # the culls did skip work
     assert out[True] == out[False]
+
+
+@pytest.mark.parametrize("run_tolerance_deg", [0.0, 0.2])
+def test_a_format_2_build_holds_the_same_boundaries_in_fewer_bytes(tmp_path: Path, small_model,
+                                                                   run_tolerance_deg: float) -> None:
+    """``tile_format=2`` writes the same runs as format 1 (merged or exact), stored as residuals of predicted
+    ends: every tile decodes to the same arrays, the metadata says version 2, and the archive is smaller."""
+    out1, out2 = tmp_path / "v1.pmtiles", tmp_path / "v2.pmtiles"
+    r1 = build_archive(small_model, out1, workers=1, progress=False, run_tolerance_deg=run_tolerance_deg)
+    r2 = build_archive(small_model, out2, workers=1, progress=False, run_tolerance_deg=run_tolerance_deg,
+                       tile_format=2)
+    assert r2.n_outdoor == r1.n_outdoor and r2.archive_bytes < 0.8 * r1.archive_bytes
+    with ArchiveReader(out1) as a1, ArchiveReader(out2) as a2:
+        assert a1.metadata["format_version"] == 1 and a2.metadata["format_version"] == 2
+        assert a2.metadata["build_params"]["tile_format"] == 2
+        assert a1.tile_ids() == a2.tile_ids()
+        for t in a1.tile_ids():
+            d1, d2 = a1.get_decoded(t), a2.get_decoded(t)
+            for k in ("run_counts", "run_lengths", "run_edges", "edges_m", "ground_h_m"):
+                np.testing.assert_array_equal(getattr(d2.boundaries, k), getattr(d1.boundaries, k), err_msg=k)
+            np.testing.assert_array_equal(d2.el_deg, d1.el_deg)
+
+
+def test_cli_build_writes_format_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from shadowmatch.cli import main
+
+    out = tmp_path / "c.pmtiles"
+    assert main(["build", "--synthetic", "--bbox", "114.1695,22.2995,114.1705,22.3005", "-o", str(out),
+                 "--workers", "1", "--tile-format", "2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["metadata"]["format_version"] == 2
+    with ArchiveReader(out) as ar:
+        assert ar.metadata["format_version"] == 2
+        assert ar.get_decoded(ar.tile_ids()[0]).el_deg.shape[1] == 360
+    with pytest.raises(SystemExit) as info:
+        main(["build", "--synthetic", "-o", str(tmp_path / "x.pmtiles"), "--tile-format", "3"])
+    assert info.value.code == 2 and "--tile-format" in capsys.readouterr().err

@@ -13,7 +13,11 @@ from numba import njit
 
 from shadowmatch.core.tiles.fastatan import _COEF_RAD
 
-c0, c1, c2, c3, c4, c5, c6, c7 = _COEF_RAD
+c0, c1, c2, c3, c4, c5, c6, c7 = (np.float32(c) for c in _COEF_RAD)  # the arctangent runs in float32
+PI32 = np.float32(math.pi)
+HALF_PI32 = np.float32(0.5 * math.pi)
+ZERO32 = np.float32(0.0)
+ONE32 = np.float32(1.0)
 PI = math.pi
 TWO_PI = 2.0 * math.pi
 HALF_PI = 0.5 * math.pi
@@ -25,13 +29,13 @@ def atan2_poly(y, x):  # type: ignore[no-untyped-def]  # pragma: no cover - comp
     ax = abs(x)
     ay = abs(y)
     mx = max(ax, ay)
-    a = min(ax, ay) / (mx if mx != 0.0 else 1.0)
+    a = min(ax, ay) / (mx if mx != ZERO32 else ONE32)
     z = a * a
     r = a * (((((((c7 * z + c6) * z + c5) * z + c4) * z + c3) * z + c2) * z + c1) * z + c0)
-    r = HALF_PI - r if ay > ax else r
-    r = PI - r if x < 0.0 else r
-    r = -r if y < 0.0 else r
-    return r if mx != 0.0 else 0.0
+    r = HALF_PI32 - r if ay > ax else r
+    r = PI32 - r if x < ZERO32 else r
+    r = -r if y < ZERO32 else r
+    return r if mx != ZERO32 else ZERO32
 
 
 @njit(cache=True, fastmath=False, inline="always")
@@ -44,17 +48,21 @@ def wrap(d, lo):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
 
 @njit(cache=True, fastmath=False)
 def lengths(edges, px, py, pz, counts, res, ids, n_az, out):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """Run lengths from each point's edge sequence and residuals into ``out``."""
+    """Run lengths from each point's edge sequence and residuals into ``out``. Per point: the runs' edges copied
+    into contiguous columns, then loops with no branch and no gather (vector lanes): the edge vectors and lines,
+    every arctangent (in float32), each run's predicted end; last the ends, run after run."""
     inv = n_az / TWO_PI
     nmax = 1
     for p in range(counts.shape[0]):
         nmax = max(nmax, counts[p])
-    yy = np.empty(3 * nmax)
-    xx = np.empty(3 * nmax)
-    ph = np.empty(3 * nmax)
+    g6 = np.empty((6, nmax))
+    sky = np.empty(nmax, dtype=np.bool_)
+    yy = np.empty(3 * nmax, dtype=np.float32)
+    xx = np.empty(3 * nmax, dtype=np.float32)
+    ph = np.empty(3 * nmax, dtype=np.float32)
     al = np.empty(nmax)
     be = np.empty(nmax)
-    pr = np.empty(nmax, dtype=np.int64)
+    pr = np.empty(nmax)
     r = 0
     q = 0
     for p in range(counts.shape[0]):
@@ -62,54 +70,57 @@ def lengths(edges, px, py, pz, counts, res, ids, n_az, out):  # type: ignore[no-
         y = py[p]
         z = pz[p]
         nr = counts[p]
-        for i in range(nr):  # the edge vectors and the line of every run's edge
+        for i in range(nr):  # gather
             e = ids[r + i]
             g = max(e, 0)
-            ax = edges[g, 0] - x
-            ay = edges[g, 1] - y
-            ha = edges[g, 2] - z
-            ex = edges[g, 3] - edges[g, 0]
-            ey = edges[g, 4] - edges[g, 1]
-            dz = edges[g, 5] - edges[g, 2]
+            sky[i] = e < 0
+            for c in range(6):
+                g6[c, i] = edges[g, c]
+        for i in range(nr):  # the edge vectors (endpoint 0 at [i], endpoint 1 at [nr + i]) and the lines
+            ax = g6[0, i] - x
+            ay = g6[1, i] - y
+            ha = g6[2, i] - z
+            ex = g6[3, i] - g6[0, i]
+            ey = g6[4, i] - g6[1, i]
+            dz = g6[5, i] - g6[2, i]
             cross = ax * ey - ay * ex
-            ok = e >= 0 and abs(cross) >= 1e-12
+            ok = (not sky[i]) and abs(cross) >= 1e-12
             rr = 1.0 / (cross if ok else 1.0)
-            yy[2 * i] = ax
-            xx[2 * i] = ay
-            yy[2 * i + 1] = edges[g, 3] - x
-            xx[2 * i + 1] = edges[g, 4] - y
+            yy[i] = np.float32(ax)
+            xx[i] = np.float32(ay)
+            yy[nr + i] = np.float32(g6[3, i] - x)
+            xx[nr + i] = np.float32(g6[4, i] - y)
             al[i] = (ha * ey - dz * ay) * rr if ok else 0.0
             be[i] = (dz * ax - ha * ex) * rr if ok else 0.0
         m = 2 * nr
-        for i in range(nr - 1):  # the pairs' crossings: b's line rises through a's at −atan2(Δβ, Δα)
-            yy[m + i] = be[i + 1] - be[i]
-            xx[m + i] = al[i + 1] - al[i]
+        for i in range(nr - 1):  # the pairs' crossings (at [2 nr + i]): b's line rises through a's at −atan2(Δβ, Δα)
+            yy[m + i] = np.float32(be[i + 1] - be[i])
+            xx[m + i] = np.float32(al[i + 1] - al[i])
         for i in range(m + nr - 1):
             ph[i] = atan2_poly(yy[i], xx[i])
         for i in range(nr - 1):  # each run's predicted end, from its own two edges (no dependence between runs)
-            a = ids[r + i]
-            b = ids[r + i + 1]
-            a0 = ph[2 * i]
-            a1 = ph[2 * i + 1]
+            a0 = np.float64(ph[i])
+            a1 = np.float64(ph[nr + i])
             fa = a1 if wrap(a1 - a0, -PI) >= 0.0 else a0  # a's far end (clockwise)
-            b0 = ph[2 * i + 2]
-            b1 = ph[2 * i + 3]
+            b0 = np.float64(ph[i + 1])
+            b1 = np.float64(ph[nr + i + 1])
             cwb = wrap(b1 - b0, -PI) >= 0.0
             nb = b0 if cwb else b1  # b's near end
             fb = b1 if cwb else b0
-            end_a = math.floor(fa * inv - 0.5) + 1  # the first bin centre past a's far end
-            start_b = math.ceil(nb * inv - 0.5)  # the first at or past b's near end
+            # whole numbers held in float64 (exact): the loop stays on vector lanes (AVX2 has no float64 → int64)
+            end_a = np.floor(fa * inv - 0.5) + 1.0  # the first bin centre past a's far end
+            start_b = np.ceil(nb * inv - 0.5)  # the first at or past b's near end
             s = wrap(fa - nb, -PI)
-            chi = -ph[m + i]
+            chi = -np.float64(ph[m + i])
             c = wrap(chi - nb, 0.0)
-            cross_b = math.floor(chi * inv - 0.5) + 1
+            cross_b = np.floor(chi * inv - 0.5) + 1.0
             both = end_a if s < 0.0 else (start_b if c > PI else (
                 cross_b if (c < s and c <= wrap(fb - nb, -PI)) else end_a))
-            pred = (0 if b < 0 else start_b) if a < 0 else (end_a if b < 0 else both)
-            pr[i] = pred + n_az if pred < 0 else pred  # pred >= −n_az/2 − 1: no integer division per run
+            pred = (0.0 if sky[i + 1] else start_b) if sky[i] else (end_a if sky[i + 1] else both)
+            pr[i] = pred + n_az if pred < 0.0 else pred  # pred >= −n_az/2 − 1: no integer division per run
         prev = 0
         for i in range(nr - 1):
-            pred = pr[i]
+            pred = np.int64(pr[i])
             if pred >= n_az or pred < 0:  # (never for n_az >= 4)
                 pred %= n_az
             end = pred + res[q]  # |res| <= n_az / 2 (checked by the reader): one turn at most

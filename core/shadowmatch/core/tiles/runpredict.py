@@ -43,22 +43,29 @@ TWO_PI = 2.0 * math.pi
 HALF_PI = 0.5 * math.pi
 
 
+_C32 = [np.float32(c) for c in _COEF_RAD]
+_PI32 = np.float32(math.pi)
+_HALF_PI32 = np.float32(0.5 * math.pi)
+
+
 def atan2_poly(y: F64, x: F64) -> F64:
     """atan2(y, x) [rad] within 4e-8 rad, from ``+ − × ÷`` only (the same bits in every decoder): the octant's
     ratio ``a = min(|x|, |y|) / max(|x|, |y|)``, ``atan a ≈ a·P(a²)`` (the coefficients of
     :mod:`shadowmatch.core.tiles.fastatan`, Horner from the highest), then ``π/2 − r`` where ``|y| > |x|``,
     ``π − r`` where ``x < 0``, ``−r`` where ``y < 0``; 0 where ``x = y = 0``."""
+    x = np.asarray(x).astype(np.float32)
+    y = np.asarray(y).astype(np.float32)
     ax = np.abs(x)
     ay = np.abs(y)
     mx = np.maximum(ax, ay)
-    a = np.divide(np.minimum(ax, ay), mx, out=np.zeros_like(mx), where=mx != 0.0)
+    a = np.divide(np.minimum(ax, ay), mx, out=np.zeros_like(mx), where=mx != 0)
     z = a * a
-    c0, c1, c2, c3, c4, c5, c6, c7 = _COEF_RAD
+    c0, c1, c2, c3, c4, c5, c6, c7 = _C32
     r = a * (((((((c7 * z + c6) * z + c5) * z + c4) * z + c3) * z + c2) * z + c1) * z + c0)
-    r = np.where(ay > ax, HALF_PI - r, r)
-    r = np.where(x < 0.0, PI - r, r)
-    r = np.where(y < 0.0, -r, r)
-    out: F64 = np.where(mx == 0.0, 0.0, r)
+    r = np.where(ay > ax, _HALF_PI32 - r, r)
+    r = np.where(x < 0, _PI32 - r, r)
+    r = np.where(y < 0, -r, r)
+    out: F64 = np.where(mx == 0, np.float32(0.0), r).astype(np.float64)
     return out
 
 
