@@ -63,6 +63,11 @@ def lengths(edges, px, py, pz, counts, res, ids, n_az, out):  # type: ignore[no-
     al = np.empty(nmax)
     be = np.empty(nmax)
     pr = np.empty(nmax)
+    near = np.empty(nmax)
+    far = np.empty(nmax)
+    span = np.empty(nmax)
+    end_far = np.empty(nmax)
+    start_near = np.empty(nmax)
     r = 0
     q = 0
     for p in range(counts.shape[0]):
@@ -98,24 +103,28 @@ def lengths(edges, px, py, pz, counts, res, ids, n_az, out):  # type: ignore[no-
             xx[m + i] = np.float32(al[i + 1] - al[i])
         for i in range(m + nr - 1):
             ph[i] = atan2_poly(yy[i], xx[i])
-        for i in range(nr - 1):  # each run's predicted end, from its own two edges (no dependence between runs)
+        for i in range(nr):  # each run's edge: near and far end (clockwise), its span, the bins they give
             a0 = np.float64(ph[i])
             a1 = np.float64(ph[nr + i])
-            fa = a1 if wrap(a1 - a0, -PI) >= 0.0 else a0  # a's far end (clockwise)
-            b0 = np.float64(ph[i + 1])
-            b1 = np.float64(ph[nr + i + 1])
-            cwb = wrap(b1 - b0, -PI) >= 0.0
-            nb = b0 if cwb else b1  # b's near end
-            fb = b1 if cwb else b0
-            # whole numbers held in float64 (exact): the loop stays on vector lanes (AVX2 has no float64 → int64)
-            end_a = np.floor(fa * inv - 0.5) + 1.0  # the first bin centre past a's far end
-            start_b = np.ceil(nb * inv - 0.5)  # the first at or past b's near end
-            s = wrap(fa - nb, -PI)
+            cw = wrap(a1 - a0, -PI) >= 0.0
+            n0 = a0 if cw else a1
+            f0 = a1 if cw else a0
+            near[i] = n0
+            far[i] = f0
+            span[i] = wrap(f0 - n0, -PI)
+            # whole numbers held in float64 (exact): the loops stay on vector lanes (AVX2 has no float64 → int64)
+            end_far[i] = np.floor(f0 * inv - 0.5) + 1.0  # the first bin centre past the far end
+            start_near[i] = np.ceil(n0 * inv - 0.5)  # the first at or past the near end
+        for i in range(nr - 1):  # each run's predicted end, from its own two edges (no dependence between runs)
+            nb = near[i + 1]
+            end_a = end_far[i]
+            start_b = start_near[i + 1]
+            s = wrap(far[i] - nb, -PI)
             chi = -np.float64(ph[m + i])
             c = wrap(chi - nb, 0.0)
             cross_b = np.floor(chi * inv - 0.5) + 1.0
             both = end_a if s < 0.0 else (start_b if c > PI else (
-                cross_b if (c < s and c <= wrap(fb - nb, -PI)) else end_a))
+                cross_b if (c < s and c <= span[i + 1]) else end_a))
             pred = (0.0 if sky[i + 1] else start_b) if sky[i] else (end_a if sky[i + 1] else both)
             pr[i] = pred + n_az if pred < 0.0 else pred  # pred >= −n_az/2 − 1: no integer division per run
         prev = 0
