@@ -152,9 +152,9 @@ def format_2_report(name: str, model, workers: int, v1: dict) -> None:
     print(f"  {name} decode, elevations, one core, whole archives in turns: format 1 "
           + " / ".join(f"{v:,.0f}" for v in rates["1"]) + " /s; format 2 "
           + " / ".join(f"{v:,.0f}" for v in rates["2"]) + " /s ("
-          + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2"], rates["1"])) + "); format 2 exact runs "
+          + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2"], rates["1"], strict=True)) + "); format 2 exact runs "
           + " / ".join(f"{v:,.0f}" for v in rates["2x"]) + " /s ("
-          + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2x"], rates["1"])) + ")", flush=True)
+          + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2x"], rates["1"], strict=True)) + ")", flush=True)
     v1["format_2"] = {"B": v2["bytes_per_boundary"], "B_exact": v2x["bytes_per_boundary"],
                       "decode": max(rates["2"]), "decode_exact": max(rates["2x"]), "decode_v1": max(rates["1"])}
     v1["payloads"] = []

@@ -1,8 +1,9 @@
 """Decode speed of the JavaScript tile decoder (js/tileformat) beside the Python one, same tiles, same run.
 
 Usage: python benchmarks/decode_js.py [--source canyon|synthetic|tst] [--tiles K] [--reps R] [--rounds N]
+                                     [--tile-format 1|2]
 
-Encodes the tiles of ``--source`` (as benchmarks/tile_size.py makes them) to format v1, writes the payloads
+Encodes the tiles of ``--source`` (as benchmarks/tile_size.py makes them) to format v1 (or v2), writes the payloads
 to a temporary folder, decodes them with ``shadowmatch.core.tiles.tileformat.decode_tile`` here and with
 ``node js/tileformat/bench/decode.mjs`` there, and prints outdoor boundaries per second on one core (CPU
 time of each process, best of R, after a warm-up) for elevations only and elevations + distances, and the
@@ -36,6 +37,7 @@ def main() -> int:
     ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--tile-format", type=int, choices=(1, 2), default=1)
     args = ap.parse_args()
     node = shutil.which("node")
     if node is None or not (REPO / "js" / "node_modules" / "fzstd").is_dir():
@@ -44,10 +46,10 @@ def main() -> int:
     tbs = tiles_for_source(args.source, args.tiles)
     if tbs is None:
         return 0
-    payloads = [encode_tile(t) for t in tbs]
+    payloads = [encode_tile(t, version=args.tile_format) for t in tbs]
     n_out = sum(t.n_outdoor for t in tbs)
     n_az = tbs[0].n_az
-    print(f"source {args.source}: {len(payloads)} tiles, {n_out:,} outdoor boundaries of {n_az} bins, "
+    print(f"source {args.source}, format {args.tile_format}: {len(payloads)} tiles, {n_out:,} outdoor boundaries of {n_az} bins, "
           f"{sum(map(len, payloads)) / n_out:.1f} B each")
 
     clock = time.process_time

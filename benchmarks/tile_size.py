@@ -432,13 +432,13 @@ def format_2_report(tbs: list[TileBoundaries], n_out: int, rate, level: int) -> 
             total += len(res)
         r1, r2 = [], []
         for _ in range(2):  # in turns
-            r1.append(rate(lambda: [decode_tile(p).el_deg for p in p1]))
-            r2.append(rate(lambda: [decode_tile(p).el_deg for p in p2]))
+            r1.append(rate(lambda ps=p1: [decode_tile(p).el_deg for p in ps]))
+            r2.append(rate(lambda ps=p2: [decode_tile(p).el_deg for p in ps]))
         b1, b2 = sum(map(len, p1)) / n_out, sum(map(len, p2)) / n_out
         print(f"  {name:20s} {b1:6.2f} -> {b2:6.2f} B/boundary ({b2 / b1:.2f}×), {100 * zero / max(total, 1):.2f} % of "
               f"run ends predicted; decode, elevations: format 1 " + " / ".join(f"{v:,.0f}" for v in r1)
               + " /s, format 2 " + " / ".join(f"{v:,.0f}" for v in r2) + " /s ("
-              + " / ".join(f"{b / a:.2f}×" for a, b in zip(r1, r2)) + ")")
+              + " / ".join(f"{b / a:.2f}×" for a, b in zip(r1, r2, strict=True)) + ")")
 
 
 def main() -> int:

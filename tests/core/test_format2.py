@@ -13,7 +13,13 @@ from hypothesis import given, settings
 
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.tiles import runpredict
-from shadowmatch.core.tiles.tileformat import TileBoundaries, _read_boundaries, decode_tile, encode_tile, read_header
+from shadowmatch.core.tiles.tileformat import (
+    TileBoundaries,
+    _read_boundaries,
+    decode_tile,
+    encode_tile,
+    read_header,
+)
 from shadowmatch.core.tiles.tiling import TileId, TileScheme
 from tests.support.tooling import JS_DIR, js_installed, need, node
 

@@ -289,24 +289,36 @@ export function readBoundaries(payload) {
 }
 
 // --- format 2: run ends predicted from the edges (docs/tile-format.md §7, core/tiles/runpredict.py) ------------
-// Every operation as the spec states it, in float64: the same bits as the Python decoders.
+// Every operation as the spec states it: the same bits as the Python decoders. The arctangent runs in float32:
+// each operation is rounded to float32 (Math.fround; an operation on float32 values done in float64 and then
+// rounded is the correctly rounded float32 result), the rest in float64.
 
 const PI = Math.PI;
 const TWO_PI = 2.0 * Math.PI;
-const HALF_PI = 0.5 * Math.PI;
-const C0 = 0.99999934, C1 = -0.33329861, C2 = 0.19946564, C3 = -0.13908623;
-const C4 = 0.0964218, C5 = -0.05591209, C6 = 0.0218628, C7 = -0.00405452;
+const f32 = Math.fround;
+const PI32 = f32(Math.PI);
+const HALF_PI32 = f32(0.5 * Math.PI);
+const C0 = f32(0.99999934), C1 = f32(-0.33329861), C2 = f32(0.19946564), C3 = f32(-0.13908623);
+const C4 = f32(0.0964218), C5 = f32(-0.05591209), C6 = f32(0.0218628), C7 = f32(-0.00405452);
 
-function atan2Poly(y, x) {
+function atan2Poly(y64, x64) {
+  const x = f32(x64), y = f32(y64);
   const ax = Math.abs(x), ay = Math.abs(y);
   const mx = ax > ay ? ax : ay;
-  if (mx === 0.0) return 0.0;
-  const a = (ax < ay ? ax : ay) / mx;
-  const z = a * a;
-  let r = a * (((((((C7 * z + C6) * z + C5) * z + C4) * z + C3) * z + C2) * z + C1) * z + C0);
-  if (ay > ax) r = HALF_PI - r;
-  if (x < 0.0) r = PI - r;
-  if (y < 0.0) r = -r;
+  if (mx === 0) return 0.0;
+  const a = f32((ax < ay ? ax : ay) / mx);
+  const z = f32(a * a);
+  let r = f32(C7 * z);
+  r = f32(f32(r + C6) * z);
+  r = f32(f32(r + C5) * z);
+  r = f32(f32(r + C4) * z);
+  r = f32(f32(r + C3) * z);
+  r = f32(f32(r + C2) * z);
+  r = f32(f32(r + C1) * z);
+  r = f32(f32(r + C0) * a);
+  if (ay > ax) r = f32(HALF_PI32 - r);
+  if (x < 0) r = f32(PI32 - r);
+  if (y < 0) r = -r;
   return r;
 }
 

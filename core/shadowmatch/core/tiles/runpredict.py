@@ -53,59 +53,64 @@ def atan2_poly(y: F64, x: F64) -> F64:
     ratio ``a = min(|x|, |y|) / max(|x|, |y|)``, ``atan a ≈ a·P(a²)`` (the coefficients of
     :mod:`shadowmatch.core.tiles.fastatan`, Horner from the highest), then ``π/2 − r`` where ``|y| > |x|``,
     ``π − r`` where ``x < 0``, ``−r`` where ``y < 0``; 0 where ``x = y = 0``."""
-    x = np.asarray(x).astype(np.float32)
-    y = np.asarray(y).astype(np.float32)
+    x = np.asarray(x, dtype=np.float32)
+    y = np.asarray(y, dtype=np.float32)
     ax = np.abs(x)
     ay = np.abs(y)
     mx = np.maximum(ax, ay)
-    a = np.divide(np.minimum(ax, ay), mx, out=np.zeros_like(mx), where=mx != 0)
+    nonzero = mx != 0
+    a = np.minimum(ax, ay)
+    np.divide(a, mx, out=a, where=nonzero)  # (0 / 0 stays 0)
     z = a * a
     c0, c1, c2, c3, c4, c5, c6, c7 = _C32
-    r = a * (((((((c7 * z + c6) * z + c5) * z + c4) * z + c3) * z + c2) * z + c1) * z + c0)
-    r = np.where(ay > ax, _HALF_PI32 - r, r)
-    r = np.where(x < 0, _PI32 - r, r)
-    r = np.where(y < 0, -r, r)
-    out: F64 = np.where(mx == 0, np.float32(0.0), r).astype(np.float64)
+    r = z * c7  # Horner, in place: the same operations in the same order as c7·z + c6, …
+    for c in (c6, c5, c4, c3, c2, c1):
+        r += c
+        r *= z
+    r += c0
+    r *= a
+    np.subtract(_HALF_PI32, r, out=r, where=ay > ax)
+    np.subtract(_PI32, r, out=r, where=x < 0)
+    np.negative(r, out=r, where=y < 0)
+    r[~nonzero] = 0
+    out: F64 = r.astype(np.float64)
     return out
 
 
 def _wrap(d: F64, lo: float) -> F64:
     """``d`` wrapped into [lo, lo + 2π) by whole turns, one at a time (as the compiled and JS decoders do)."""
-    while True:
-        m = d >= lo + TWO_PI
-        if not m.any():
-            break
-        d[m] -= TWO_PI
-    while True:
-        m = d < lo
-        if not m.any():
-            break
-        d[m] += TWO_PI
-    return d
+    while True:  # (one turn at most for every d the prediction wraps: one pass, then a check)
+        d = np.where(d >= lo + TWO_PI, d - TWO_PI, d)
+        d = np.where(d < lo, d + TWO_PI, d)
+        if not ((d >= lo + TWO_PI).any() or (d < lo).any()):
+            return d
 
 
 def _edge_terms(edges_q: F64, e: I64, px: F64, py: F64, pz: F64) -> tuple[F64, F64, F64, F64]:
     """Per run: the azimuths [rad] of the near and the far end of edge ``e`` (clockwise) and its line's ``α, β``
     (``tan el = α sin θ + β cos θ``) from (px, py, pz), all in quanta; zeros where ``e`` is open sky (−1)."""
     sky = e < 0
-    g = (edges_q if len(edges_q) else np.zeros((1, 6)))[np.where(sky, 0, e)]
-    ax = g[:, 0] - px
-    ay = g[:, 1] - py
-    ha = g[:, 2] - pz
-    ex = g[:, 3] - g[:, 0]
-    ey = g[:, 4] - g[:, 1]
-    dz = g[:, 5] - g[:, 2]
-    phi0 = atan2_poly(ax, ay)
-    phi1 = atan2_poly(g[:, 3] - px, g[:, 4] - py)
+    cols = np.ascontiguousarray((edges_q if len(edges_q) else np.zeros((1, 6))).T)
+    g = np.where(sky, 0, e)
+    x1, y1, z1, x2, y2, z2 = (c.take(g) for c in cols)  # contiguous columns (a 2-D gather and strided views are slower)
+    ax = x1 - px
+    ay = y1 - py
+    ha = z1 - pz
+    ex = x2 - x1
+    ey = y2 - y1
+    dz = z2 - z1
+    n = len(e)
+    phi = atan2_poly(np.concatenate((ax, x2 - px)), np.concatenate((ay, y2 - py)))
+    phi0, phi1 = phi[:n], phi[n:]
     cw = _wrap(phi1 - phi0, -PI) >= 0.0
     cross = ax * ey - ay * ex
     flat = np.abs(cross) < 1e-12
     r = np.divide(1.0, cross, out=np.zeros_like(cross), where=~flat)
     al = (ha * ey - dz * ay) * r
     be = (dz * ax - ha * ex) * r
-    z = np.zeros_like(px)
-    return (np.where(sky, z, np.where(cw, phi0, phi1)), np.where(sky, z, np.where(cw, phi1, phi0)),
-            np.where(sky | flat, z, al), np.where(sky | flat, z, be))
+    off = sky | flat
+    return (np.where(sky, 0.0, np.where(cw, phi0, phi1)), np.where(sky, 0.0, np.where(cw, phi1, phi0)),
+            np.where(off, 0.0, al), np.where(off, 0.0, be))
 
 
 def _predict(a: I64, b: I64, ta: tuple[F64, F64, F64, F64], tb: tuple[F64, F64, F64, F64], n_az: int) -> I64:
@@ -157,13 +162,13 @@ def _pairs(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, run_edges: 
     keep = np.ones(n_runs, dtype=bool)
     keep[last[run_counts > 0]] = False
     idx = np.flatnonzero(keep)
-    point = np.repeat(np.arange(len(run_counts)), run_counts)
-    x, y, z = px[point], py[point], pz[point]
-    terms = _edge_terms(edges_q, run_edges, x, y, z)  # once per run: a run's edge is the next pair's a
-    a, b = run_edges[idx], run_edges[idx + 1]
-    ta = tuple(t[idx] for t in terms)
-    tb = tuple(t[idx + 1] for t in terms)
-    return _predict(a, b, ta, tb, n_az), idx  # type: ignore[arg-type]
+    terms = _edge_terms(edges_q, run_edges, np.repeat(px, run_counts), np.repeat(py, run_counts),
+                        np.repeat(pz, run_counts))  # once per run: a run's edge is the next pair's a
+    # every pair of consecutive runs as views (those across two points are computed and dropped)
+    ta = tuple(t[:-1] for t in terms)
+    tb = tuple(t[1:] for t in terms)
+    pred = _predict(run_edges[:-1], run_edges[1:], ta, tb, n_az)  # type: ignore[arg-type]
+    return pred[idx], idx
 
 
 def residuals(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, run_lengths: I64, run_edges: I64,
