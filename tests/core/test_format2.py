@@ -27,6 +27,22 @@ from .test_tileformat import random_tiles
 from .tilesamples import canyon_tile
 
 
+def _fine_bins_tile(seed: int = 0) -> TileBoundaries:
+    """16 points whose runs jump between 700 edges scattered round them, in 30,000 bins: ~480,000 predictions at
+    bins of 0.012°, where a decoder whose arctangent differed from the spec's in the last bit of a float32 would
+    move some bin ends (the prediction's sensitivity grows with n_az)."""
+    rng = np.random.default_rng(seed)
+    n_edges, n_az = 700, 30000
+    az = rng.uniform(-np.pi, np.pi, n_edges)
+    d = rng.uniform(20.0, 600.0, n_edges)
+    cx, cy = d * np.sin(az), d * np.cos(az)
+    h = rng.uniform(5.0, 80.0, n_edges)
+    edges = np.column_stack([cx - 3.0, cy + 1.0, h, cx + 3.0, cy - 1.0, h + rng.uniform(-2, 2, n_edges)])
+    bin_edge = np.stack([rng.permutation(np.resize(np.arange(-1, n_edges), n_az)) for _ in range(16)])
+    return TileBoundaries.from_bin_edges(TileId(19, 428425, 228811), 4, 1.5, np.ones(16, dtype=bool),
+                                         rng.uniform(0.0, 3.0, 16), edges, bin_edge)
+
+
 def _tiles() -> list[TileBoundaries]:
     """Street canyons of several widths, grids and bin counts: real geometry, many runs per point."""
     out = []
@@ -86,7 +102,7 @@ def test_compiled_and_numpy_lengths_are_the_same_integers() -> None:
     from shadowmatch.core.tiles import _runpredict_kernels as k
 
     rng = np.random.default_rng(5)
-    for tb in _tiles():
+    for tb in _tiles() + [_fine_bins_tile()]:
         d = _read_boundaries(encode_tile(tb, level=1, version=2))
         q = d.quantum_m
         _, _, e, n = TileScheme(d.tile.z, d.points_per_side).point_positions(d.tile)
@@ -122,14 +138,16 @@ def test_encoder_refuses_what_format_2_cannot_hold() -> None:
 
 
 def test_javascript_decoder_recovers_the_same_lengths(tmp_path: Path) -> None:
-    """The JS decoder's prediction gives the same integers as Python's on tiles with thousands of runs (the
-    shared vectors hold two small format-2 tiles; this checks many more predictions)."""
+    """The JS decoder's prediction gives the same integers as Python's on ~500,000 runs, most of them in 0.012° bins
+    (the shared vectors hold two small format-2 tiles; this checks many more predictions, where a last-bit
+    difference would show)."""
     exe = node()
     need("node", exe is not None, "node is not installed (the JS decoder's tests need Node.js ≥ 18)")
     need("node", js_installed(), f"the JS packages are not installed: run `npm ci --prefix {JS_DIR}`")
     assert exe is not None
     want = {}
-    for i, tb in enumerate(_tiles() + [canyon_tile(n_side=24, n_az=360, seed=s, width_m=6.0 + s) for s in range(4)]):
+    tiles = _tiles() + [canyon_tile(n_side=24, n_az=360, seed=s, width_m=6.0 + s) for s in range(4)]
+    for i, tb in enumerate(tiles + [_fine_bins_tile(1)]):
         p = encode_tile(tb, level=3, version=2)
         (tmp_path / f"t{i}.smsk").write_bytes(p)
         want[f"t{i}.smsk"] = [int(v) for v in _read_boundaries(p).run_lengths]
@@ -145,7 +163,7 @@ def test_javascript_decoder_recovers_the_same_lengths(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr[-2000:]
     got = json.loads(r.stdout)
     assert got == want
-    assert sum(len(v) for v in want.values()) > 5000
+    assert sum(len(v) for v in want.values()) > 400_000
 
 
 def test_a_frame_far_from_the_points_still_decodes_exactly() -> None:
