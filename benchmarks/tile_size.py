@@ -421,13 +421,8 @@ def format_2_report(tbs: list[TileBoundaries], n_out: int, rate, level: int) -> 
         zero = total = 0
         for p in p2:
             d = _read_boundaries(p)
-            q = d.quantum_m
-            _, _, e, n = TileScheme(d.tile.z, d.points_per_side).point_positions(d.tile)
-            fr = runpredict.prediction_frame(e, n, d.points_per_side, q)
-            px, py = runpredict.frame_positions(fr, d.point_index(), d.points_per_side)
-            pz = np.rint(d.ground_h_m / q) + round(d.height_above_ground_m / q)
-            res = runpredict.residuals(np.rint(d.edges_m / q), px, py, pz, d.run_counts, d.run_lengths, d.run_edges,
-                                       d.n_az)
+            eq, px, py, pz = runpredict.tile_inputs(d)
+            res = runpredict.residuals(eq, px, py, pz, d.run_counts, d.run_lengths, d.run_edges, d.n_az)
             zero += int((res == 0).sum())
             total += len(res)
         r1, r2 = [], []

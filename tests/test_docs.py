@@ -234,7 +234,7 @@ def test_tile_format_metadata_keys_are_what_the_worker_writes() -> None:
     from shadowmatch.core.tiles.archive import REQUIRED_METADATA
     from shadowmatch.worker.build import quantisation_metadata
 
-    text = section((DOCS / "tile-format.md").read_text(encoding="utf-8"), "## 7. Archive")
+    text = section((DOCS / "tile-format.md").read_text(encoding="utf-8"), "## 8. Archive")
     listed = text.split("JSON metadata keys (all required):", 1)[1].split("\n\n", 1)[0]
     keys = [k for k in re.findall(r"`(\w+)`", listed) if k not in ("msl", "ellipsoidal", "ground", "unknown")]
     assert tuple(keys) == REQUIRED_METADATA

@@ -20,7 +20,7 @@ from shadowmatch.core.tiles.tileformat import (
     encode_tile,
     read_header,
 )
-from shadowmatch.core.tiles.tiling import TileId, TileScheme
+from shadowmatch.core.tiles.tiling import TileId
 from tests.support.tooling import JS_DIR, js_installed, need, node
 
 from .test_tileformat import random_tiles
@@ -87,12 +87,8 @@ def test_the_prediction_holds_for_most_runs_and_saves_bytes() -> None:
 def _residuals(tb: TileBoundaries) -> np.ndarray:
     """The residuals the encoder stores for ``tb`` (its edges numbered as the payload numbers them)."""
     d = _read_boundaries(encode_tile(tb, level=1, version=2))
-    q = d.quantum_m
-    _, _, e, n = TileScheme(d.tile.z, d.points_per_side).point_positions(d.tile)
-    frame = runpredict.prediction_frame(e, n, d.points_per_side, q)
-    px, py = runpredict.frame_positions(frame, d.point_index(), d.points_per_side)
-    pz = np.rint(d.ground_h_m / q) + round(d.height_above_ground_m / q)
-    return runpredict.residuals(np.rint(d.edges_m / q), px, py, pz, d.run_counts, d.run_lengths, d.run_edges, d.n_az)
+    eq, px, py, pz = runpredict.tile_inputs(d)
+    return runpredict.residuals(eq, px, py, pz, d.run_counts, d.run_lengths, d.run_edges, d.n_az)
 
 
 def test_compiled_and_numpy_lengths_are_the_same_integers() -> None:
@@ -102,14 +98,9 @@ def test_compiled_and_numpy_lengths_are_the_same_integers() -> None:
     from shadowmatch.core.tiles import _runpredict_kernels as k
 
     rng = np.random.default_rng(5)
-    for tb in _tiles() + [_fine_bins_tile()]:
+    for tb in [*_tiles(), _fine_bins_tile()]:
         d = _read_boundaries(encode_tile(tb, level=1, version=2))
-        q = d.quantum_m
-        _, _, e, n = TileScheme(d.tile.z, d.points_per_side).point_positions(d.tile)
-        frame = runpredict.prediction_frame(e, n, d.points_per_side, q)
-        px, py = runpredict.frame_positions(frame, d.point_index(), d.points_per_side)
-        pz = np.rint(d.ground_h_m / q) + round(d.height_above_ground_m / q)
-        eq = np.rint(d.edges_m / q)
+        eq, px, py, pz = runpredict.tile_inputs(d)
         for shift in (0.0, 0.37, 1234.5):  # the frame moved: other predictions, the same in both
             res = rng.integers(-((d.n_az - 1) // 2), d.n_az // 2 + 1, len(d.run_edges) - len(d.run_counts))
             a = runpredict._lengths_numpy(eq, px + shift, py - shift, pz, d.run_counts, res, d.run_edges, d.n_az)
@@ -147,7 +138,7 @@ def test_javascript_decoder_recovers_the_same_lengths(tmp_path: Path) -> None:
     assert exe is not None
     want = {}
     tiles = _tiles() + [canyon_tile(n_side=24, n_az=360, seed=s, width_m=6.0 + s) for s in range(4)]
-    for i, tb in enumerate(tiles + [_fine_bins_tile(1)]):
+    for i, tb in enumerate([*tiles, _fine_bins_tile(1)]):
         p = encode_tile(tb, level=3, version=2)
         (tmp_path / f"t{i}.smsk").write_bytes(p)
         want[f"t{i}.smsk"] = [int(v) for v in _read_boundaries(p).run_lengths]

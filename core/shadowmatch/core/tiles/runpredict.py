@@ -36,7 +36,7 @@ import numpy as np
 from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.tiles.fastatan import _COEF_RAD
 
-__all__ = ["atan2_poly", "frame_positions", "lengths_from_residuals", "prediction_frame", "residuals"]
+__all__ = ["atan2_poly", "frame_positions", "lengths_from_residuals", "prediction_frame", "residuals", "tile_inputs"]
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
@@ -153,6 +153,19 @@ def frame_positions(frame: F64, point_index: I64, points_per_side: int) -> tuple
     col = (point_index % points_per_side).astype(np.float64)
     e0, n0, ce, cn, re, rn = (float(v) for v in frame)
     return (e0 + col * ce) + row * re, (n0 + col * cn) + row * rn
+
+
+def tile_inputs(tb: Any) -> tuple[F64, F64, F64, F64]:
+    """(edges, east, north, height) in quanta, as a decoder of a format-2 tile predicts from them, for the tile's
+    arrays ``tb`` (a :class:`~shadowmatch.core.tiles.tileformat.TileBoundaries` whose edges and heights are on the
+    quantum grid, as decoded): the frame through the grid's corners, as the encoder stores it."""
+    from shadowmatch.core.tiles.tiling import TileScheme
+
+    q = tb.quantum_m
+    _, _, e, n = TileScheme(tb.tile.z, tb.points_per_side).point_positions(tb.tile)
+    px, py = frame_positions(prediction_frame(e, n, tb.points_per_side, q), tb.point_index(), tb.points_per_side)
+    pz = np.rint(tb.ground_h_m / q) + round(tb.height_above_ground_m / q)
+    return np.rint(tb.edges_m / q), px, py, pz
 
 
 def _pairs(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, run_edges: I64, n_az: int) -> tuple[I64, I64]:
