@@ -19,6 +19,8 @@ def test_inspect_json(tmp_path, capsys):
     assert info["tiles"] == 3 and info["outdoor_points"] == 48 and info["failures"] == []
     assert info["bytes_per_outdoor_boundary"] > 0
     assert info["metadata"]["format_version"] == 1
+    assert main(["inspect", str(path)]) == 0
+    assert "tile format 1" in capsys.readouterr().out
 
 
 def test_inspect_verify_names_the_corrupt_tile(tmp_path):

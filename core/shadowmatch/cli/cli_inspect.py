@@ -97,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"name         {m.get('name')}  (build {m.get('build_id')}, {m.get('build_time')})")
         print(f"bounds       {m.get('bounds')}")
         print(f"grid         zoom {m.get('zoom')}, {m.get('points_per_side')}² points per tile, "
-              f"{m.get('grid_spacing_m')} m spacing, {m.get('n_az')} azimuth bins")
+              f"{m.get('grid_spacing_m')} m spacing, {m.get('n_az')} azimuth bins, tile format "
+              f"{m.get('format_version')}")
         print(f"model        {', '.join(map(str, m.get('model_sources', [])))} ({m.get('model_crs')}, "
               f"heights {m.get('height_datum')})")
         d = info["datum"]
