@@ -301,13 +301,16 @@ def main() -> int:
         print(f"\nreal models against TST in this run (load average {os.getloadavg()[0]:.1f}; CPU = user + sys of the "
               f"whole build, self + workers):")
         print(f"{'model':36s} {'outdoor':>10s} {'CPU µs/pt':>10s} {'× TST':>7s} {'B/boundary':>11s} {'× TST':>7s} "
-              f"{'wall s':>8s} {'load % CPU':>10s} {'decode /s':>10s}")
+              f"{'wall s':>8s} {'load % CPU':>10s} {'decode /s':>10s}"
+              + (f" {'v2 B/bnd':>9s} {'v2 exact':>9s} {'v2 dec /s':>10s} {'v2x dec /s':>10s}" if args.format_2 else ""))
         for name, r in real.items():
             pt = r["cpu_s"] / r["outdoor_points"]
             print(f"{labels[name]:36s} {r['outdoor_points']:10,d} {1e6 * pt:10.1f} {pt / t_pt:7.2f} "
                   f"{r['bytes_per_boundary']:11.1f} {r['bytes_per_boundary'] / t['bytes_per_boundary']:7.2f} "
                   f"{r['wall_s']:8.1f} {100 * r['load_cpu_s'] / (r['load_cpu_s'] + r['cpu_s']):10.1f} "
-                  f"{r['decode_per_s']:10,.0f}")
+                  f"{r['decode_per_s']:10,.0f}"
+                  + (f" {r['format_2']['B']:9.2f} {r['format_2']['B_exact']:9.2f} {r['format_2']['decode']:10,.0f} "
+                     f"{r['format_2']['decode_exact']:10,.0f}" if "format_2" in r else ""))
         print("targets: Shinjuku CPU per point ≤ 3.0× TST (goal 1.5×), bytes per boundary ≤ 20 (goal 14) on every "
               "real model, loading ≤ 10 % of the build's CPU on Shinjuku, decode ≥ 300,000 boundaries/s on every "
               "real model (elevations, one core, the whole archive)")
