@@ -56,8 +56,6 @@ def _tiles() -> list[TileBoundaries]:
 def test_format_2_decodes_the_same_boundaries_as_format_1(decoder: str, monkeypatch: pytest.MonkeyPatch) -> None:
     if decoder == "numpy":
         monkeypatch.setenv("SHADOWMATCH_DECODER", "numpy")
-        monkeypatch.setattr(runpredict, "_TRIED", False)
-        monkeypatch.setattr(runpredict, "_KERNEL", None)
     for tb in _tiles():
         p1, p2 = encode_tile(tb, level=3), encode_tile(tb, level=3, version=2)
         assert read_header(p2).version == 2
@@ -101,6 +99,11 @@ def test_compiled_and_numpy_lengths_are_the_same_integers() -> None:
     for tb in [*_tiles(), _fine_bins_tile()]:
         d = _read_boundaries(encode_tile(tb, level=1, version=2))
         eq, px, py, pz = runpredict.tile_inputs(d)
+        enc = np.empty(len(d.run_edges) - len(d.run_counts), dtype=np.int64)  # the encoder's side, both ways
+        k.residuals(eq if len(eq) else np.zeros((1, 6)), px, py, pz, d.run_counts, d.run_lengths, d.run_edges, d.n_az,
+                    enc)
+        np.testing.assert_array_equal(enc, runpredict._residuals_numpy(eq, px, py, pz, d.run_counts, d.run_lengths,
+                                                                       d.run_edges, d.n_az))
         for shift in (0.0, 0.37, 1234.5):  # the frame moved: other predictions, the same in both
             res = rng.integers(-((d.n_az - 1) // 2), d.n_az // 2 + 1, len(d.run_edges) - len(d.run_counts))
             a = runpredict._lengths_numpy(eq, px + shift, py - shift, pz, d.run_counts, res, d.run_edges, d.n_az)

@@ -47,89 +47,102 @@ def wrap(d, lo):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
 
 
 @njit(cache=True, fastmath=False)
+def _scratch(counts):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    """The per-point work arrays, sized for the point with the most runs."""
+    nmax = 1
+    for p in range(counts.shape[0]):
+        nmax = max(nmax, counts[p])
+    f = np.empty((12, nmax))  # g6 (6 rows), al, be, near, far, span, pr
+    e2 = np.empty((2, nmax))  # end_far, start_near
+    f32 = np.empty((3, 3 * nmax), dtype=np.float32)  # yy, xx, ph
+    return f, e2, f32, np.empty(nmax, dtype=np.bool_)
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _predict_point(edges, x, y, z, ids, r, nr, inv, n_az, f, e2, f32, sky):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The predicted ends of one point's runs but its last (``nr`` runs from run ``r``) into ``f[11, :nr - 1]``,
+    as whole numbers in float64, in [0, n_az) but for n_az < 4."""
+    g6 = f[0:6]
+    al = f[6]
+    be = f[7]
+    near = f[8]
+    far = f[9]
+    span = f[10]
+    pr = f[11]
+    end_far = e2[0]
+    start_near = e2[1]
+    yy = f32[0]
+    xx = f32[1]
+    ph = f32[2]
+    for i in range(nr):  # gather
+        e = ids[r + i]
+        g = max(e, 0)
+        sky[i] = e < 0
+        for c in range(6):
+            g6[c, i] = edges[g, c]
+    for i in range(nr):  # the edge vectors (endpoint 0 at [i], endpoint 1 at [nr + i]) and the lines
+        ax = g6[0, i] - x
+        ay = g6[1, i] - y
+        ha = g6[2, i] - z
+        ex = g6[3, i] - g6[0, i]
+        ey = g6[4, i] - g6[1, i]
+        dz = g6[5, i] - g6[2, i]
+        cross = ax * ey - ay * ex
+        ok = (not sky[i]) and abs(cross) >= 1e-12
+        rr = 1.0 / (cross if ok else 1.0)
+        yy[i] = np.float32(ax)
+        xx[i] = np.float32(ay)
+        yy[nr + i] = np.float32(g6[3, i] - x)
+        xx[nr + i] = np.float32(g6[4, i] - y)
+        al[i] = (ha * ey - dz * ay) * rr if ok else 0.0
+        be[i] = (dz * ax - ha * ex) * rr if ok else 0.0
+    m = 2 * nr
+    for i in range(nr - 1):  # the pairs' crossings (at [2 nr + i]): b's line rises through a's at −atan2(Δβ, Δα)
+        yy[m + i] = np.float32(be[i + 1] - be[i])
+        xx[m + i] = np.float32(al[i + 1] - al[i])
+    for i in range(m + nr - 1):
+        ph[i] = atan2_poly(yy[i], xx[i])
+    for i in range(nr):  # each run's edge: near and far end (clockwise), its span, the bins they give
+        a0 = np.float64(ph[i])
+        a1 = np.float64(ph[nr + i])
+        cw = wrap(a1 - a0, -PI) >= 0.0
+        n0 = a0 if cw else a1
+        f0 = a1 if cw else a0
+        near[i] = n0
+        far[i] = f0
+        span[i] = wrap(f0 - n0, -PI)
+        # whole numbers held in float64 (exact): the loops stay on vector lanes (AVX2 has no float64 → int64)
+        end_far[i] = np.floor(f0 * inv - 0.5) + 1.0  # the first bin centre past the far end
+        start_near[i] = np.ceil(n0 * inv - 0.5)  # the first at or past the near end
+    for i in range(nr - 1):  # each run's predicted end, from its own two edges (no dependence between runs)
+        nb = near[i + 1]
+        end_a = end_far[i]
+        start_b = start_near[i + 1]
+        s = wrap(far[i] - nb, -PI)
+        chi = -np.float64(ph[m + i])
+        c = wrap(chi - nb, 0.0)
+        cross_b = np.floor(chi * inv - 0.5) + 1.0
+        both = end_a if s < 0.0 else (start_b if c > PI else (
+            cross_b if (c < s and c <= span[i + 1]) else end_a))
+        pred = (0.0 if sky[i + 1] else start_b) if sky[i] else (end_a if sky[i + 1] else both)
+        pr[i] = pred + n_az if pred < 0.0 else pred  # pred >= −n_az/2 − 1: no integer division per run
+
+
+@njit(cache=True, fastmath=False)
 def lengths(edges, px, py, pz, counts, res, ids, n_az, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Run lengths from each point's edge sequence and residuals into ``out``. Per point: the runs' edges copied
     into contiguous columns, then loops with no branch and no gather (vector lanes): the edge vectors and lines,
     every arctangent (in float32), each run's predicted end; last the ends, run after run."""
     inv = n_az / TWO_PI
-    nmax = 1
-    for p in range(counts.shape[0]):
-        nmax = max(nmax, counts[p])
-    g6 = np.empty((6, nmax))
-    sky = np.empty(nmax, dtype=np.bool_)
-    yy = np.empty(3 * nmax, dtype=np.float32)
-    xx = np.empty(3 * nmax, dtype=np.float32)
-    ph = np.empty(3 * nmax, dtype=np.float32)
-    al = np.empty(nmax)
-    be = np.empty(nmax)
-    pr = np.empty(nmax)
-    near = np.empty(nmax)
-    far = np.empty(nmax)
-    span = np.empty(nmax)
-    end_far = np.empty(nmax)
-    start_near = np.empty(nmax)
+    f, e2, f32, sky = _scratch(counts)
     r = 0
     q = 0
     for p in range(counts.shape[0]):
-        x = px[p]
-        y = py[p]
-        z = pz[p]
         nr = counts[p]
-        for i in range(nr):  # gather
-            e = ids[r + i]
-            g = max(e, 0)
-            sky[i] = e < 0
-            for c in range(6):
-                g6[c, i] = edges[g, c]
-        for i in range(nr):  # the edge vectors (endpoint 0 at [i], endpoint 1 at [nr + i]) and the lines
-            ax = g6[0, i] - x
-            ay = g6[1, i] - y
-            ha = g6[2, i] - z
-            ex = g6[3, i] - g6[0, i]
-            ey = g6[4, i] - g6[1, i]
-            dz = g6[5, i] - g6[2, i]
-            cross = ax * ey - ay * ex
-            ok = (not sky[i]) and abs(cross) >= 1e-12
-            rr = 1.0 / (cross if ok else 1.0)
-            yy[i] = np.float32(ax)
-            xx[i] = np.float32(ay)
-            yy[nr + i] = np.float32(g6[3, i] - x)
-            xx[nr + i] = np.float32(g6[4, i] - y)
-            al[i] = (ha * ey - dz * ay) * rr if ok else 0.0
-            be[i] = (dz * ax - ha * ex) * rr if ok else 0.0
-        m = 2 * nr
-        for i in range(nr - 1):  # the pairs' crossings (at [2 nr + i]): b's line rises through a's at −atan2(Δβ, Δα)
-            yy[m + i] = np.float32(be[i + 1] - be[i])
-            xx[m + i] = np.float32(al[i + 1] - al[i])
-        for i in range(m + nr - 1):
-            ph[i] = atan2_poly(yy[i], xx[i])
-        for i in range(nr):  # each run's edge: near and far end (clockwise), its span, the bins they give
-            a0 = np.float64(ph[i])
-            a1 = np.float64(ph[nr + i])
-            cw = wrap(a1 - a0, -PI) >= 0.0
-            n0 = a0 if cw else a1
-            f0 = a1 if cw else a0
-            near[i] = n0
-            far[i] = f0
-            span[i] = wrap(f0 - n0, -PI)
-            # whole numbers held in float64 (exact): the loops stay on vector lanes (AVX2 has no float64 → int64)
-            end_far[i] = np.floor(f0 * inv - 0.5) + 1.0  # the first bin centre past the far end
-            start_near[i] = np.ceil(n0 * inv - 0.5)  # the first at or past the near end
-        for i in range(nr - 1):  # each run's predicted end, from its own two edges (no dependence between runs)
-            nb = near[i + 1]
-            end_a = end_far[i]
-            start_b = start_near[i + 1]
-            s = wrap(far[i] - nb, -PI)
-            chi = -np.float64(ph[m + i])
-            c = wrap(chi - nb, 0.0)
-            cross_b = np.floor(chi * inv - 0.5) + 1.0
-            both = end_a if s < 0.0 else (start_b if c > PI else (
-                cross_b if (c < s and c <= span[i + 1]) else end_a))
-            pred = (0.0 if sky[i + 1] else start_b) if sky[i] else (end_a if sky[i + 1] else both)
-            pr[i] = pred + n_az if pred < 0.0 else pred  # pred >= −n_az/2 − 1: no integer division per run
+        _predict_point(edges, px[p], py[p], pz[p], ids, r, nr, inv, n_az, f, e2, f32, sky)
         prev = 0
         for i in range(nr - 1):
-            pred = np.int64(pr[i])
+            pred = np.int64(f[11, i])
             if pred >= n_az or pred < 0:  # (never for n_az >= 4)
                 pred %= n_az
             end = pred + res[q]  # |res| <= n_az / 2 (checked by the reader): one turn at most
@@ -139,4 +152,25 @@ def lengths(edges, px, py, pz, counts, res, ids, n_az, out):  # type: ignore[no-
             prev = end
         if nr > 0:
             out[r + nr - 1] = n_az - prev
+        r += nr
+
+
+@njit(cache=True, fastmath=False)
+def residuals(edges, px, py, pz, counts, run_lengths, ids, n_az, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The encoder's side: per run but each point's last, (true end − predicted end) mod n_az taken into
+    [−⌊(n_az − 1)/2⌋, ⌊n_az/2⌋], into ``out`` in run order."""
+    inv = n_az / TWO_PI
+    f, e2, f32, sky = _scratch(counts)
+    half = n_az // 2
+    r = 0
+    q = 0
+    for p in range(counts.shape[0]):
+        nr = counts[p]
+        _predict_point(edges, px[p], py[p], pz[p], ids, r, nr, inv, n_az, f, e2, f32, sky)
+        end = 0
+        for i in range(nr - 1):
+            end += run_lengths[r + i]
+            d = (end - np.int64(f[11, i])) % n_az
+            out[q] = d - n_az if d > half else d
+            q += 1
         r += nr

@@ -188,7 +188,19 @@ def residuals(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, run_leng
               n_az: int) -> I64:
     """The encoder's side: per run except each point's last, its true end minus the predicted one modulo
     ``n_az``, in (−n_az/2, n_az/2], in run order (``n_runs − n_points`` values). Positions and heights per point,
-    in quanta (:func:`frame_positions`)."""
+    in quanta (:func:`frame_positions`). Compiled when numba is installed (the worker), else numpy: the same
+    integers."""
+    kernels = _compiled()
+    if kernels is not None:
+        res = np.empty(len(run_edges) - len(run_counts), dtype=np.int64)
+        kernels.residuals(*_kernel_args(edges_q, px, py, pz, run_counts), np.ascontiguousarray(run_lengths, np.int64),
+                          np.ascontiguousarray(run_edges, dtype=np.int64), int(n_az), res)
+        return res
+    return _residuals_numpy(edges_q, px, py, pz, run_counts, run_lengths, run_edges, n_az)
+
+
+def _residuals_numpy(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, run_lengths: I64, run_edges: I64,
+                     n_az: int) -> I64:
     pred, idx = _pairs(edges_q, px, py, pz, run_counts, run_edges, n_az)
     starts = np.cumsum(run_counts) - run_counts
     ends = np.cumsum(run_lengths) - np.repeat(np.cumsum(run_lengths)[starts] - run_lengths[starts], run_counts)
@@ -210,12 +222,13 @@ def _lengths_numpy(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, res
     return out
 
 
-_KERNEL: Any = None
+_KERNELS: Any = None
 _TRIED = False
 
 
 def _compiled() -> Any:
-    global _KERNEL, _TRIED
+    """The compiled kernels module, or None (numba missing, or ``SHADOWMATCH_DECODER=numpy``)."""
+    global _KERNELS, _TRIED
     if os.environ.get("SHADOWMATCH_DECODER", "").lower() == "numpy":
         return None
     if not _TRIED:
@@ -223,10 +236,17 @@ def _compiled() -> Any:
         try:
             from shadowmatch.core.tiles import _runpredict_kernels as k  # ImportError without numba
 
-            _KERNEL = k.lengths
+            _KERNELS = k
         except ImportError:
-            _KERNEL = None
-    return _KERNEL
+            _KERNELS = None
+    return _KERNELS
+
+
+def _kernel_args(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64) -> tuple[Any, ...]:
+    e = np.ascontiguousarray(edges_q, dtype=np.float64).reshape(-1, 6)
+    return (e if len(e) else np.zeros((1, 6)), np.ascontiguousarray(px, dtype=np.float64),
+            np.ascontiguousarray(py, dtype=np.float64), np.ascontiguousarray(pz, dtype=np.float64),
+            np.ascontiguousarray(run_counts, dtype=np.int64))
 
 
 def lengths_from_residuals(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, res: I64, run_edges: I64,
@@ -234,14 +254,11 @@ def lengths_from_residuals(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: 
     """The run lengths that a point's edge sequence and its residuals give (the inverse of :func:`residuals`):
     compiled when numba is installed, else numpy; the same integers either way. Lengths may come out < 1 or past
     ``n_az`` in a corrupt tile: the caller validates them."""
-    kernel = _compiled()
-    if kernel is None:
+    kernels = _compiled()
+    if kernels is None:
         return _lengths_numpy(edges_q, px, py, pz, run_counts, res, run_edges, n_az)
     out = np.empty(len(run_edges), dtype=np.int64)
-    e = np.ascontiguousarray(edges_q, dtype=np.float64).reshape(-1, 6)
-    kernel(e if len(e) else np.zeros((1, 6)), np.ascontiguousarray(px, dtype=np.float64),
-           np.ascontiguousarray(py, dtype=np.float64), np.ascontiguousarray(pz, dtype=np.float64),
-           np.ascontiguousarray(run_counts, dtype=np.int64), np.ascontiguousarray(res, dtype=np.int64),
-           np.ascontiguousarray(run_edges, dtype=np.int64), int(n_az), out)
+    kernels.lengths(*_kernel_args(edges_q, px, py, pz, run_counts), np.ascontiguousarray(res, dtype=np.int64),
+                    np.ascontiguousarray(run_edges, dtype=np.int64), int(n_az), out)
     result: I64 = out
     return result
