@@ -20,7 +20,6 @@ ZERO32 = np.float32(0.0)
 ONE32 = np.float32(1.0)
 PI = math.pi
 TWO_PI = 2.0 * math.pi
-HALF_PI = 0.5 * math.pi
 
 
 @njit(cache=True, fastmath=False, inline="always")

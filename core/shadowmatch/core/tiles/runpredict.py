@@ -9,8 +9,8 @@ sequence of edges recovers the lengths.
 
 The prediction must come out the same in every decoder, to the bit: a comparison that went the other way at a
 near-tie would move a run end, and the residuals would then put a whole run on the wrong edge. So it is defined on
-inputs that every decoder has exactly and in arithmetic that every IEEE 754 binary64 implementation rounds the same
-way:
+inputs that every decoder has exactly and in arithmetic that every IEEE 754 implementation rounds the same way
+(binary32 for the arctangent, binary64 for the rest):
 
 * the edges in whole quanta as the tile stores them, the points' heights in whole quanta (ground + height above
   ground), and the points' horizontal positions from the tile's stored *prediction frame*, an affine map of the
@@ -40,8 +40,6 @@ __all__ = ["atan2_poly", "frame_positions", "lengths_from_residuals", "predictio
 
 PI = math.pi
 TWO_PI = 2.0 * math.pi
-HALF_PI = 0.5 * math.pi
-
 
 _C32 = [np.float32(c) for c in _COEF_RAD]
 _PI32 = np.float32(math.pi)
@@ -49,7 +47,8 @@ _HALF_PI32 = np.float32(0.5 * math.pi)
 
 
 def atan2_poly(y: F64, x: F64) -> F64:
-    """atan2(y, x) [rad] within 4e-8 rad, from ``+ − × ÷`` only (the same bits in every decoder): the octant's
+    """atan2(y, x) [rad] of the float32-rounded inputs, within 3.3e-7 rad (measured), in float32 from ``+ − × ÷``
+    only (the same bits in every decoder), returned as float64: the octant's
     ratio ``a = min(|x|, |y|) / max(|x|, |y|)``, ``atan a ≈ a·P(a²)`` (the coefficients of
     :mod:`shadowmatch.core.tiles.fastatan`, Horner from the highest), then ``π/2 − r`` where ``|y| > |x|``,
     ``π − r`` where ``x < 0``, ``−r`` where ``y < 0``; 0 where ``x = y = 0``."""
