@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zstandard
 from hypothesis import given, settings
 
 from shadowmatch.core.errors import InputError
@@ -18,6 +19,8 @@ from shadowmatch.core.tiles.tileformat import (
     _read_boundaries,
     decode_tile,
     encode_tile,
+    HEADER_SIZE,
+    INTERLEAVED_IDS_MIN_EDGES,
     read_header,
 )
 from shadowmatch.core.tiles.tiling import TileId
@@ -121,6 +124,39 @@ def test_round_trip_of_any_runs(tb: TileBoundaries) -> None:
     np.testing.assert_array_equal(d.run_counts, tb.run_counts)
     np.testing.assert_array_equal(d.run_lengths, tb.run_lengths)
     np.testing.assert_array_equal(d.run_edges < 0, tb.run_edges < 0)
+
+
+def _tile_with_edges(n_edges: int, seed: int = 0) -> TileBoundaries:
+    """9 points whose bins, 720 each, are won by ``n_edges`` edges at random (each edge wins some bin)."""
+    rng = np.random.default_rng(seed)
+    az = rng.uniform(-np.pi, np.pi, n_edges)
+    d = rng.uniform(20.0, 300.0, n_edges)
+    cx, cy = d * np.sin(az), d * np.cos(az)
+    h = rng.uniform(5.0, 80.0, n_edges)
+    edges = np.column_stack([cx - 2.0, cy + 1.0, h, cx + 2.0, cy - 1.0, h])
+    bin_edge = np.stack([rng.permutation(np.resize(np.arange(n_edges), 720)) for _ in range(9)])
+    return TileBoundaries.from_bin_edges(TileId(19, 428425, 228811), 3, 1.5, np.ones(9, dtype=bool),
+                                         rng.uniform(0.0, 3.0, 9), edges, bin_edge)
+
+
+@pytest.mark.parametrize("n_edges", [INTERLEAVED_IDS_MIN_EDGES - 1, INTERLEAVED_IDS_MIN_EDGES, 700])
+def test_run_edges_are_whole_two_byte_values_from_256_edges(n_edges: int) -> None:
+    """Section 6 of a format 2 tile: byte planes below 256 edges, whole little-endian 2-byte values from 256 (format
+    1: always planes). Read from the raw body: the last 2·n_runs bytes."""
+    tb = _tile_with_edges(n_edges)
+    for version in (1, 2):
+        p = encode_tile(tb, level=3, version=version)
+        h = read_header(p)
+        assert h.n_edges == n_edges
+        raw = zstandard.ZstdDecompressor().decompress(p[HEADER_SIZE:-4])
+        section = np.frombuffer(raw[-2 * h.n_runs:], dtype=np.uint8)
+        ids = decode_tile(p).boundaries.run_edges + 1
+        whole = version == 2 and n_edges >= INTERLEAVED_IDS_MIN_EDGES
+        want = ids.astype("<u2").view(np.uint8) if whole else ids.astype("<u2").view(np.uint8).reshape(-1, 2).T.ravel()
+        np.testing.assert_array_equal(section, want)
+        d = decode_tile(p).boundaries
+        np.testing.assert_array_equal(d.run_lengths, tb.run_lengths)
+        np.testing.assert_array_equal(d.run_counts, tb.run_counts)
 
 
 def test_encoder_refuses_what_format_2_cannot_hold() -> None:

@@ -116,7 +116,7 @@ def test_python_decoder_rejects_corrupt_vector(vector: dict[str, Any]) -> None:
 
 def test_vectors_are_small() -> None:
     sizes = {p.name: p.stat().st_size for p in VECTORS.iterdir()}
-    assert max(sizes.values()) < 16_000, sizes
+    assert max(sizes.values()) < 20_000, sizes  # the largest: ring_v2.json (257 edges, to reach format 2's 2-byte ids)
     assert sum(sizes.values()) < 64_000
 
 

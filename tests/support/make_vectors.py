@@ -124,8 +124,28 @@ def _all_indoor() -> TileBoundaries:
                           run_counts=z, run_lengths=z, run_edges=z)
 
 
+def _ring() -> TileBoundaries:
+    """One outdoor point of a 2 × 2 tile inside a 257-sided courtyard of radius 60 m (360 bins; vertices on an
+    eighth-metre grid), the roof line a sawtooth of whole metres from 12 to 40 m: every side wins a bin, so the
+    tile has more edges than one byte numbers (format 2 then stores the run edges as whole 2-byte values, not
+    byte planes). Boundaries from the reference kernel."""
+    tile = TileId(19, 428425, 228812)
+    n_side, n_az, k = 2, 360, 257
+    e, n = TileScheme(tile.z, n_side).point_enu(tile)
+    a = np.linspace(0.0, 2.0 * np.pi, k + 1)
+    x = np.round((e[0] + 60.0 * np.sin(a)) * 8.0) / 8.0
+    y = np.round((n[0] + 60.0 * np.cos(a)) * 8.0) / 8.0
+    h = 12.0 + ((np.arange(k + 1) * 7) % 29)
+    x[-1], y[-1], h[-1] = x[0], y[0], h[0]
+    edges_m = np.stack([x[:-1], y[:-1], h[:-1], x[1:], y[1:], h[1:]], axis=1)
+    outdoor = np.array([True, False, False, False])
+    ground = np.array([0.5])
+    bin_edge, _, _ = brute_force_bin_edges(e[:1], n[:1], ground + 1.5, edges_m, n_az)
+    return TileBoundaries.from_bin_edges(tile, n_side, 1.5, outdoor, ground, edges_m, bin_edge)
+
+
 _GOLDEN = {"street": _street, "handmade": _handmade, "open_sky": _open_sky, "all_indoor": _all_indoor,
-           "street_v2": _street, "handmade_v2": _handmade}
+           "street_v2": _street, "handmade_v2": _handmade, "ring_v2": _ring}
 """The golden tiles; a name ending in ``_v2`` is the same tile in format version 2 (run ends predicted)."""
 
 

@@ -4,6 +4,7 @@ export const MAGIC: "SMSK";
 export const FORMAT_VERSION: 1;
 /** The versions this decoder reads: 2 stores run ends predicted from the edges (docs/tile-format.md §7). */
 export const FORMAT_VERSIONS: number[];
+export const INTERLEAVED_IDS_MIN_EDGES: number;
 export const HEADER_SIZE: 52;
 
 /** What went wrong, as named by the shared test vectors (tests/vectors/manifest.json). */

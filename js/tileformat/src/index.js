@@ -14,6 +14,9 @@ import { decompress } from "fzstd";
 export const MAGIC = "SMSK";
 export const FORMAT_VERSION = 1;
 export const FORMAT_VERSIONS = [1, 2];
+// A version 2 tile with at least this many edges stores its run edges as whole 2-byte values, not byte planes
+// (docs/tile-format.md §7).
+export const INTERLEAVED_IDS_MIN_EDGES = 256;
 export const HEADER_SIZE = 52;
 const CRC_SIZE = 4;
 const MAX_RAW = 256 * 1024 * 1024;
@@ -185,6 +188,13 @@ function unplanes2(raw, off, count, out) {
   return out;
 }
 
+// Whole little-endian 2-byte values, one after another (a version 2 tile's run edges when it has at least
+// INTERLEAVED_IDS_MIN_EDGES edges).
+function unpack2(raw, off, count, out) {
+  for (let i = 0; i < count; i++) out[i] = raw[off + 2 * i] | (raw[off + 2 * i + 1] << 8);
+  return out;
+}
+
 // Planes of 4-byte values, each a zigzag-coded delta: returns the running sums times `scale`.
 function unplanesDeltaZigzag(raw, off, count, scale, out, stride = 1, col = 0) {
   const c2 = 2 * count;
@@ -259,7 +269,8 @@ export function readBoundaries(payload) {
     const res = unplanes2(raw, off, nRes, new Int32Array(nRes));
     for (let i = 0; i < nRes; i++) res[i] = (res[i] >>> 1) ^ -(res[i] & 1);
     off += 2 * nRes;
-    runEdges = unplanes2(raw, off, h.nRuns, new Int32Array(h.nRuns));
+    const read = h.nEdges >= INTERLEAVED_IDS_MIN_EDGES ? unpack2 : unplanes2;
+    runEdges = read(raw, off, h.nRuns, new Int32Array(h.nRuns));
     runLengths = predictedLengths(h, name, pointIndex, groundHM, edgesM, runCounts, runEdges, frame, res);
   }
   // consistency: counts sum to nRuns, each point's runs cover nAz bins, edge ids within the table

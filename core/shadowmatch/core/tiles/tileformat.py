@@ -305,7 +305,7 @@ def encode_tile(tb: TileBoundaries, *, level: int = 19, version: int = FORMAT_VE
         parts.append(_planes(tb.run_lengths.astype(np.uint64), 2))
     else:
         parts += _v2_run_ends(tb, q_m, ground_q, hag_q, edges_q, run_ids - 1)
-    parts.append(_planes(run_ids.astype(np.uint64), 2))
+    parts.append(_run_ids_section(run_ids, n_edges, version))
     raw = b"".join(parts)
     assert len(raw) == _raw_len(tb.points_per_side, n_out, n_edges, len(tb.run_lengths), version)
     body = zstandard.ZstdCompressor(level=level, write_content_size=True, write_checksum=False).compress(raw)
@@ -316,6 +316,28 @@ def encode_tile(tb: TileBoundaries, *, level: int = 19, version: int = FORMAT_VE
     )
     blob = header + body
     return blob + _CRC.pack(zlib.crc32(blob))
+
+
+INTERLEAVED_IDS_MIN_EDGES = 256
+"""A version 2 tile with at least this many edges stores its run edges as whole little-endian 2-byte values, not
+as byte planes: where the ids need both bytes, zstd then matches a repeated sequence of ids once instead of once
+per plane (docs/tile-format.md §7, "Run edges")."""
+
+
+def _run_ids_section(run_ids: I64, n_edges: int, version: int) -> bytes:
+    """Section 6: the run edges (+1, 0 = open sky) as byte planes, or in version 2 with at least
+    :data:`INTERLEAVED_IDS_MIN_EDGES` edges as whole little-endian 2-byte values."""
+    if version >= 2 and n_edges >= INTERLEAVED_IDS_MIN_EDGES:
+        return np.ascontiguousarray(run_ids, dtype="<u2").tobytes()
+    return _planes(run_ids.astype(np.uint64), 2)
+
+
+def _read_run_ids(buf: memoryview, h: TileHeader) -> I64:
+    """The inverse of :func:`_run_ids_section`: the run edges, −1 for open sky."""
+    if h.version >= 2 and h.n_edges >= INTERLEAVED_IDS_MIN_EDGES:
+        ids: I64 = np.frombuffer(buf, dtype="<u2", count=h.n_runs).astype(np.int64) - 1
+        return ids
+    return _unplanes(buf, h.n_runs, 2) - 1
 
 
 def _v2_run_ends(tb: TileBoundaries, q_m: float, ground_q: I64, hag_q: int, edges_q: I64, ids: I64) -> list[bytes]:
@@ -459,7 +481,7 @@ def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:
         off += _FRAME.size
         res = _unzigzag(_unplanes(mv[off:], h.n_runs - h.n_outdoor, 2))
         off += 2 * (h.n_runs - h.n_outdoor)
-        ids = _unplanes(mv[off:], h.n_runs, 2) - 1
+        ids = _read_run_ids(mv[off:], h)
         lengths = _v2_lengths(h, outdoor, ground, edges, counts, ids, frame, res)
     tb = TileBoundaries(
         tile=h.tile, points_per_side=n, n_az=h.n_az, height_above_ground_m=h.height_above_ground_m,
