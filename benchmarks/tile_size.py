@@ -174,19 +174,23 @@ def merge_tile(tb: TileBoundaries) -> tuple[TileBoundaries, float]:
     return replace(tb, run_counts=c, run_lengths=ln, run_edges=e), time.process_time() - t
 
 
-def written_tile(tb: TileBoundaries):
-    """The tile as the build writes it from the exact runs ``tb``: merged or exact (``MERGE_MIN_GAIN``), and the
-    bins that would decode beyond the tolerance repaired (worker/build.py ``tile_runs``); and the RepairStats."""
+def written_tile(tb: TileBoundaries, tile_format: int = 1):
+    """The tile as a build of ``tile_format`` writes it from the exact runs ``tb``: merged or exact
+    (``MERGE_MIN_GAIN``), the bins that would decode beyond the tolerance repaired (worker/build.py ``tile_runs``),
+    for format 2 the run ends moved to their predictions where the tolerance allows (``snap_tile_runs``); and the
+    RepairStats."""
     from dataclasses import replace
 
-    from shadowmatch.worker.build import BuildParams, tile_runs  # type: ignore[import-not-found]
+    from shadowmatch.worker.build import BuildParams, snap_tile_runs, tile_runs  # type: ignore[import-not-found]
 
     _, _, east, north = TileScheme(tb.tile.z, tb.points_per_side).point_positions(tb.tile)
     idx = tb.point_index()
-    c, ln, e, edges, st = tile_runs(east[idx], north[idx], tb.ground_h_m + tb.height_above_ground_m, tb.ground_h_m,
-                                    tb.edges_m, tb.run_counts, tb.run_lengths, tb.run_edges, BuildParams(),
-                                    quantum_m=tb.quantum_m)
-    return replace(tb, run_counts=c, run_lengths=ln, run_edges=e, edges_m=edges), st
+    params = BuildParams(tile_format=tile_format)
+    px, py, pz = east[idx], north[idx], tb.ground_h_m + tb.height_above_ground_m
+    c, ln, e, edges, st = tile_runs(px, py, pz, tb.ground_h_m, tb.edges_m, tb.run_counts, tb.run_lengths, tb.run_edges,
+                                    params, quantum_m=tb.quantum_m)
+    w = replace(tb, run_counts=c, run_lengths=ln, run_edges=e, edges_m=edges)
+    return snap_tile_runs(w, px, py, pz, tb.run_counts, tb.run_lengths, tb.run_edges, params), st
 
 
 def exact_values(tb: TileBoundaries) -> tuple[np.ndarray, np.ndarray]:
@@ -413,11 +417,11 @@ def format_2_report(tbs: list[TileBoundaries], n_out: int, rate, level: int) -> 
     from shadowmatch.core.tiles import runpredict
     from shadowmatch.core.tiles.tileformat import _read_boundaries
 
-    written = [written_tile(tb)[0] for tb in tbs]
+    written = {f: [written_tile(tb, f)[0] for tb in tbs] for f in (1, 2)}
     print(f"\nformat 2 against format 1 (zstd-{level}, the build's level):")
-    for name, group in (("exact runs", tbs), ("as the build writes", written)):
-        p1 = [encode_tile(t, level=level) for t in group]
-        p2 = [encode_tile(t, level=level, version=2) for t in group]
+    for name, g1, g2 in (("exact runs", tbs, tbs), ("as the build writes", written[1], written[2])):
+        p1 = [encode_tile(t, level=level) for t in g1]
+        p2 = [encode_tile(t, level=level, version=2) for t in g2]
         zero = total = 0
         for p in p2:
             d = _read_boundaries(p)

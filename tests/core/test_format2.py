@@ -15,12 +15,12 @@ from hypothesis import given, settings
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.tiles import runpredict
 from shadowmatch.core.tiles.tileformat import (
+    HEADER_SIZE,
+    INTERLEAVED_IDS_MIN_EDGES,
     TileBoundaries,
     _read_boundaries,
     decode_tile,
     encode_tile,
-    HEADER_SIZE,
-    INTERLEAVED_IDS_MIN_EDGES,
     read_header,
 )
 from shadowmatch.core.tiles.tiling import TileId

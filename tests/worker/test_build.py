@@ -235,8 +235,10 @@ def test_build_is_byte_identical_with_culling_on_and_off(tmp_path: Path, monkeyp
 @pytest.mark.parametrize("run_tolerance_deg", [0.0, 0.2])
 def test_a_format_2_build_holds_the_same_boundaries_in_fewer_bytes(tmp_path: Path, small_model,
                                                                    run_tolerance_deg: float) -> None:
-    """``tile_format=2`` writes the same runs as format 1 (merged or exact), stored as residuals of predicted
-    ends: every tile decodes to the same arrays, the metadata says version 2, and the archive is smaller."""
+    """``tile_format=2`` stores run ends as residuals of predicted ends: with exact runs every tile decodes to the
+    same arrays as format 1's; merged, format 2 breaks the merging's ties and moves run ends toward its predictions
+    within the tolerance, so the runs per point are the same and the boundaries within twice the tolerance of
+    format 1's (each is within it of the exact one). The metadata says version 2, and the archive is smaller."""
     out1, out2 = tmp_path / "v1.pmtiles", tmp_path / "v2.pmtiles"
     r1 = build_archive(small_model, out1, workers=1, progress=False, run_tolerance_deg=run_tolerance_deg)
     r2 = build_archive(small_model, out2, workers=1, progress=False, run_tolerance_deg=run_tolerance_deg,
@@ -248,9 +250,13 @@ def test_a_format_2_build_holds_the_same_boundaries_in_fewer_bytes(tmp_path: Pat
         assert a1.tile_ids() == a2.tile_ids()
         for t in a1.tile_ids():
             d1, d2 = a1.get_decoded(t), a2.get_decoded(t)
-            for k in ("run_counts", "run_lengths", "run_edges", "edges_m", "ground_h_m"):
+            same = ("run_counts", "ground_h_m") + (("run_lengths", "run_edges", "edges_m") if run_tolerance_deg == 0 else ())
+            for k in same:
                 np.testing.assert_array_equal(getattr(d2.boundaries, k), getattr(d1.boundaries, k), err_msg=k)
-            np.testing.assert_array_equal(d2.el_deg, d1.el_deg)
+            if run_tolerance_deg == 0:
+                np.testing.assert_array_equal(d2.el_deg, d1.el_deg)
+            else:
+                assert np.abs(d2.el_deg - d1.el_deg).max() <= 2 * run_tolerance_deg + 1e-4
 
 
 def test_cli_build_writes_format_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

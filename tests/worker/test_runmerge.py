@@ -106,6 +106,89 @@ def test_merged_boundary_within_bound_on_generated_scenes(seed: int, tol_el_deg:
     assert len(np.unique(me[me >= 0])) <= len(np.unique(exact.run_edges[exact.run_edges >= 0]))
 
 
+def test_far_end_ties_keep_the_runs_and_leave_more_run_ends_to_format_2s_prediction() -> None:
+    """``far_end_ties`` (format 2 builds) only breaks ties between candidates of equal reach: the same run lengths,
+    within the same bounds, and more of the merged runs' ends where format 2 predicts them."""
+    from shadowmatch.core.tiles import runpredict
+
+    tile, scheme = TileId(20, 0, 0), TileScheme(20, 8)
+    _, _, east, north = scheme.point_positions(tile)
+    predicted = {False: 0, True: 0}
+    for seed in range(6):
+        edges = _digitised_scene(seed)
+        edges[:, [0, 3]] += east.mean()
+        edges[:, [1, 4]] += north.mean()
+        ground = np.random.default_rng(seed).uniform(-0.5, 0.5, len(east)).round(3)
+        be, _, _ = brute_force_bin_edges(east, north, ground + 1.5, edges, 360)
+        exact = TileBoundaries.from_bin_edges(tile, 8, 1.5, np.ones(64, dtype=bool), ground, edges, be)
+        runs = {}
+        for ties in (False, True):
+            mc, ml, me = merge_runs(east, north, ground + 1.5, edges, exact.run_counts, exact.run_lengths,
+                                    exact.run_edges, 360, far_end_ties=ties)
+            merged = replace(exact, run_counts=mc, run_lengths=ml, run_edges=me)
+            _check(exact, merged, east, north, ground + 1.5, DEFAULT_TOL_EL_DEG, DEFAULT_DIST_REL)
+            res = runpredict.residuals(*runpredict.tile_inputs(merged), mc, ml, me, 360)
+            predicted[ties] += int((res == 0).sum())
+            runs[ties] = (mc, ml)
+        np.testing.assert_array_equal(runs[True][0], runs[False][0])
+        np.testing.assert_array_equal(runs[True][1], runs[False][1])
+    assert predicted[True] > predicted[False]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_snapped_run_ends_are_where_format_2_predicts_within_the_bound(seed: int) -> None:
+    """``snap_runs`` moves run ends to format 2's predictions where the bins between stay within the tolerance.
+    The exact runs of a digitised scene are all predicted; every other run end moved by one bin is moved back,
+    except next to open sky (which stays as it is); counts and edges stay, and the bins the snap moved decode within
+    the tolerance of the exact boundary."""
+    from shadowmatch.core.tiles import runpredict
+    from shadowmatch.worker.runmerge import snap_runs
+
+    tile, scheme = TileId(20, 0, 0), TileScheme(20, 8)
+    _, _, east, north = scheme.point_positions(tile)
+    edges = _digitised_scene(seed)
+    edges[:, [0, 3]] += east.mean()
+    edges[:, [1, 4]] += north.mean()
+    ground = np.random.default_rng(seed).uniform(-0.5, 0.5, len(east)).round(3)
+    pz = ground + 1.5
+    be, _, _ = brute_force_bin_edges(east, north, pz, edges, 360)
+    exact = TileBoundaries.from_bin_edges(tile, 8, 1.5, np.ones(64, dtype=bool), ground, edges, be)
+    c, ids = exact.run_counts, exact.run_edges
+    res0 = runpredict.residuals(*runpredict.tile_inputs(exact), c, exact.run_lengths, ids, 360)
+    assert np.all(res0 == 0)
+    lengths = exact.run_lengths.copy()
+    first = np.cumsum(c) - c
+    moved_by_hand, next_to_sky = [], []
+    for p in range(len(c)):
+        for i in range(first[p], first[p] + c[p] - 1, 2):  # every other end: the shifts do not meet
+            if lengths[i] >= 2 and lengths[i + 1] >= 2:
+                lengths[i] -= 1
+                lengths[i + 1] += 1
+                (next_to_sky if min(ids[i], ids[i + 1]) < 0 else moved_by_hand).append(i)
+    assert len(moved_by_hand) > 10 and next_to_sky
+    off = replace(exact, run_lengths=lengths)
+    res = runpredict.residuals(*runpredict.tile_inputs(off), c, lengths, ids, 360)
+    sl, moved = snap_runs(east, north, pz, edges, c, exact.run_lengths, ids, c, lengths, ids, res, 360)
+    snapped = replace(off, run_lengths=sl)
+    snapped.validate()
+    assert 0.9 * len(moved_by_hand) <= moved <= len(moved_by_hand)
+    res2 = runpredict.residuals(*runpredict.tile_inputs(snapped), c, sl, ids, 360)
+    assert int((res2 == 0).sum()) == int((res == 0).sum()) + moved
+    keep = np.ones(len(ids), dtype=bool)
+    keep[np.cumsum(c) - 1] = False
+    run_of_res = np.flatnonzero(keep)  # the run each residual belongs to
+    assert np.all(res2[np.isin(run_of_res, next_to_sky)] != 0)  # open sky's ends stay
+    el_exact, _ = _exact_values(exact, east, north, pz)
+    d = decode_tile(encode_tile(snapped, level=1, version=2))
+    np.testing.assert_array_equal(d.boundaries.run_lengths, sl)
+    shape = d.el_deg.shape
+    by_snap = np.repeat(ids, sl).reshape(shape) != np.repeat(ids, lengths).reshape(shape)
+    assert by_snap.sum() >= moved
+    assert np.abs(d.el_deg - el_exact)[by_snap].max() <= DEFAULT_TOL_EL_DEG + DECODER_DEG
+    with pytest.raises(InputError, match="residuals for"):
+        snap_runs(east, north, pz, edges, c, exact.run_lengths, ids, c, lengths, ids, res[:-1], 360)
+
+
 def test_zero_tolerance_is_the_exact_runs_and_bad_tolerances_are_refused() -> None:
     edges = _digitised_scene(0)
     px, py, pz = np.linspace(-20, 20, 10), np.linspace(20, -20, 10), np.full(10, 1.5)
@@ -177,6 +260,43 @@ def test_merged_boundary_within_bound_on_a_real_shinjuku_tile(tmp_path: Path) ->
     _check(exact, merged, px, py, pz, DEFAULT_TOL_EL_DEG, DEFAULT_DIST_REL)
     assert counts.sum() < 0.9 * res.run_counts.sum()  # real LoD2: at least a tenth fewer runs
     assert len(encode_tile(merged, level=9)) < len(encode_tile(exact, level=9))
+
+
+def test_a_format_2_builds_runs_on_a_real_shinjuku_tile_stay_within_the_bound(tmp_path: Path) -> None:
+    """As a format 2 build writes a real LoD2 tile (ties to the far end, repairs, ends snapped to the prediction):
+    every bin within the format's bound of the exact boundary, those on another edge than their exact one within
+    the tolerance, open sky unchanged; more run ends predicted and fewer bytes than format 2 of format 1's runs."""
+    from shadowmatch.core.tiles import runpredict
+    from shadowmatch.worker.build import snap_tile_runs, tile_runs
+
+    got = shinjuku_exact_tile(tmp_path)
+    if got is None:
+        pytest.skip("the Shinjuku PLATEAU tiles are not in the shared data (set SHADOWMATCH_DATA)")
+    exact, px, py, pz, ground, edges_m, res = got
+    written = {}
+    for fmt in (1, 2):
+        params = BuildParams(tile_format=fmt)
+        c, ln, e, em, _ = tile_runs(px, py, pz, ground, edges_m, res.run_counts, res.run_lengths, res.run_edges, params)
+        tb = replace(exact, run_counts=c, run_lengths=ln, run_edges=e, edges_m=em)
+        written[fmt] = snap_tile_runs(tb, px, py, pz, res.run_counts, res.run_lengths, res.run_edges, params)
+    w2 = written[2]
+    w2.validate()
+    el_exact, dist_exact = _exact_values(exact, px, py, pz)
+    d = decode_tile(encode_tile(w2, level=9, version=2))
+    err = np.abs(d.el_deg - el_exact)
+    assert err.max() <= FORMAT_BOUND_DEG
+    be_exact = np.repeat(exact.run_edges, exact.run_lengths).reshape(err.shape)
+    be_w = np.repeat(w2.run_edges, w2.run_lengths).reshape(err.shape)
+    assert err[be_exact != be_w].max() <= DEFAULT_TOL_EL_DEG + DECODER_DEG
+    assert np.array_equal(be_exact == OPEN_SKY, be_w == OPEN_SKY)
+    assert np.array_equal(np.isfinite(dist_exact), np.isfinite(d.dist_m))
+
+    def predicted(tb: TileBoundaries) -> int:
+        r = runpredict.residuals(*runpredict.tile_inputs(tb), tb.run_counts, tb.run_lengths, tb.run_edges, tb.n_az)
+        return int((r == 0).sum())
+
+    assert predicted(w2) > predicted(written[1])
+    assert len(encode_tile(w2, level=9, version=2)) < len(encode_tile(written[1], level=9, version=2))
 
 
 @pytest.mark.parametrize(("flags", "tol"), [([], DEFAULT_TOL_EL_DEG), (["--exact-runs"], 0.0),

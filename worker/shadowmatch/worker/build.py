@@ -46,7 +46,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -87,10 +87,11 @@ def max_workers() -> int:
     return 4 * (os.cpu_count() or 1)
 
 
-KERNEL_VERSION = 4
+KERNEL_VERSION = 5
 """2: ties between edges go to the lowest edge number (was: the first visited); 3: the edges mapped to the tile
 frame by compiled code (the last bit of a coordinate may differ); 4: bins that would decode beyond the tolerance
-get a repair edge (``runmerge.repair_runs``), and the ray–segment test is watertight at shared vertices. Bumped
+get a repair edge (``runmerge.repair_runs``), and the ray–segment test is watertight at shared vertices; 5: format
+2 tiles of 256 edges or more store whole 2-byte run edges, and format 2 builds merge with ``far_end_ties``. Bumped
 whenever a change in the kernels or the grid changes results (part of every task key)."""
 
 
@@ -319,7 +320,26 @@ def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes
         outdoor=np.asarray(out, dtype=bool), ground_h_m=ground, edges_m=edges_m, run_counts=counts,
         run_lengths=lengths, run_edges=ids, quantum_m=DEFAULT_QUANTUM_M,
     )
+    tb = snap_tile_runs(tb, px, py, pz, res.run_counts, res.run_lengths, res.run_edges, p)
     return encode_tile(tb, level=p.zstd_level, version=p.tile_format), n_pts, n_out
+
+
+def snap_tile_runs(tb: TileBoundaries, px: Any, py: Any, pz: Any, exact_counts: Any, exact_lengths: Any,
+                   exact_edges: Any, params: BuildParams) -> TileBoundaries:
+    """A format 2 tile's run ends moved to their predictions where the run tolerance allows
+    (:func:`shadowmatch.worker.runmerge.snap_runs`); ``tb`` unchanged for format 1 or exact runs
+    (``run_tolerance_deg == 0``). ``px, py, pz`` the kernel's points, ``exact_*`` its runs."""
+    if params.tile_format < 2 or params.run_tolerance_deg == 0.0 or len(tb.run_counts) == 0:
+        return tb
+    from shadowmatch.core.tiles import runpredict
+    from shadowmatch.worker.runmerge import snap_runs
+
+    res = runpredict.residuals(*runpredict.tile_inputs(tb), tb.run_counts, tb.run_lengths, tb.run_edges, tb.n_az)
+    lengths, _ = snap_runs(px, py, pz, tb.edges_m, exact_counts, exact_lengths, exact_edges, tb.run_counts,
+                           tb.run_lengths, tb.run_edges, res, tb.n_az, tol_el_deg=params.run_tolerance_deg,
+                           dist_rel=params.run_dist_rel, quantum_m=tb.quantum_m,
+                           decoded_pz_m=decoded_heights(tb.ground_h_m, params, tb.quantum_m))
+    return replace(tb, run_lengths=lengths)
 
 
 MERGE_MIN_GAIN = 0.9
@@ -363,6 +383,7 @@ def merge_tile_runs(px: Any, py: Any, pz: Any, ground_h_m: Any, edges_m: Any, ru
         return run_counts, run_lengths, run_edges
     return merge_runs(px, py, pz, edges_m, run_counts, run_lengths, run_edges, int(params.n_az),
                       tol_el_deg=params.run_tolerance_deg, dist_rel=params.run_dist_rel, quantum_m=quantum_m,
+                      far_end_ties=params.tile_format >= 2,
                       decoded_pz_m=decoded_heights(ground_h_m, params, quantum_m) if decoded_pz_m is None else decoded_pz_m)
 
 

@@ -34,6 +34,15 @@ at most 0.05 % fewer runs on TST and Delft at 1.4-1.7x the cost, 30 none fewer o
 earlier candidate, the exact winner of ``k`` first. So a point never has more runs than its exact runs (they are
 one such cover), and a point whose runs fall by fewer than ``min_saving`` keeps its exact runs.
 
+**For format 2** (``far_end_ties``): format 2 stores a run's end as its difference from the end predicted from
+the run's edge and the next one's (docs/tile-format.md §7), and a merged run whose edge stops short of the run's
+end costs a residual. Among the candidates of equal (largest) reach, the one whose far end lies nearest the
+reach then wins, instead of the earliest. The runs are as many and as close as without it. On the 8-tile samples
+of ``benchmarks/tile_size.py`` (chosen on Shinjuku's): run ends predicted 89.7 → 93.1 % on Shinjuku and 72.4 →
+82.1 % on Delft, format 2 bytes 0.96× and 0.91× (docs/worker.md, "Format 2"). After the repairs,
+:func:`snap_runs` moves each run end that is still not where format 2 predicts it to the prediction, where the
+bins between stay within the tolerance.
+
 **Repairs** (:func:`repair_runs`, after the merging or on the exact runs). The merging checks the bins it moves to
 another edge; the bins left on their exact edge have the format's quantisation bound, which fails where a ray
 grazes its edge. So every such bin is decoded as the decoder will, and one that misses the tolerance gets a
@@ -65,6 +74,7 @@ __all__ = [
     "RepairStats",
     "merge_runs",
     "repair_runs",
+    "snap_runs",
 ]
 
 DEFAULT_TOL_EL_DEG = 0.2
@@ -94,6 +104,7 @@ def merge_runs(
     window: int = DEFAULT_WINDOW,
     snap: bool = True,
     min_saving: int = 1,
+    far_end_ties: bool = False,
 ) -> tuple[I64, I64, I64]:
     """Fewest runs within the tolerance of the exact runs (module docstring). Returns (run_counts, run_lengths,
     run_edges) in the layout of the input: each point's runs start at bin 0 and add up to ``n_az``.
@@ -103,7 +114,8 @@ def merge_runs(
     ``quantum_m`` the encoder's coordinate quantum (the candidates are checked at quantised coordinates);
     ``decoded_pz_m`` (n_points,) the point heights as the decoder computes them (quantised ground + quantised
     point height; default ``pz_m``); ``window``, ``snap`` (merged runs are unions of whole exact runs),
-    ``min_saving``: see the module docstring. ``tol_el_deg == 0`` returns the exact runs unchanged.
+    ``min_saving``, ``far_end_ties`` (ties to the candidate whose far end is nearest, for format 2): see the module
+    docstring. ``tol_el_deg == 0`` returns the exact runs unchanged.
     """
     if not (math.isfinite(tol_el_deg) and 0.0 <= tol_el_deg < 45.0):
         raise InputError(f"the run tolerance must be in [0, 45) degrees, got {tol_el_deg!r}")
@@ -126,8 +138,62 @@ def merge_runs(
 
     n = merge(np.ascontiguousarray(px_m, dtype=np.float64), np.ascontiguousarray(py_m, dtype=np.float64), pz, pzq,
                e, eq, counts, lengths, ids, np.sin(th), np.cos(th), math.tan(math.radians(tol_el_deg)),
-               float(dist_rel), int(window), bool(snap), int(min_saving), out_l, out_e, out_c)
+               float(dist_rel), int(window), bool(snap), int(min_saving), bool(far_end_ties), out_l, out_e, out_c)
     return out_c, out_l[:n].copy(), out_e[:n].copy()
+
+
+def snap_runs(
+    px_m: F64,
+    py_m: F64,
+    pz_m: F64,
+    edges_m: F64,
+    exact_counts: I64,
+    exact_lengths: I64,
+    exact_edges: I64,
+    run_counts: I64,
+    run_lengths: I64,
+    run_edges: I64,
+    residuals: I64,
+    n_az: int,
+    *,
+    tol_el_deg: float = DEFAULT_TOL_EL_DEG,
+    dist_rel: float = DEFAULT_DIST_REL,
+    quantum_m: float = 0.001,
+    decoded_pz_m: F64 | None = None,
+) -> tuple[I64, int]:
+    """For format 2: each run's end moved to where format 2 predicts it, wherever the bins between the two ends,
+    decoded on the edge that then holds them, stay within the tolerance of the exact boundary. Returns (run
+    lengths, ends moved); the counts and edges stay.
+
+    ``residuals``: each run's true end minus its predicted one (every run but each point's last, in run order:
+    :func:`shadowmatch.core.tiles.runpredict.residuals` of the tile as the encoder will see it). A prediction
+    depends on the run's edge and the next run's only, not on where either starts, so the ends can be moved one
+    by one: a moved end's residual is then 0 and the others' stay. An end moves only if both runs keep a bin,
+    neither is open sky, and every bin between the ends passes the merging's check (module docstring: decoded
+    value, quantised coordinates, ``decoded_pz_m``, against the exact winner's value) on its new edge. The
+    exact runs ``exact_*`` (the kernel's) give the exact values; ``run_*`` are the runs to be written (merged and
+    repaired), on the edge table ``edges_m`` (the kernel's edges, repair segments after them)."""
+    counts = np.asarray(run_counts, dtype=np.int64)
+    lengths = np.asarray(run_lengths, dtype=np.int64)
+    ids = np.asarray(run_edges, dtype=np.int64)
+    e = np.ascontiguousarray(edges_m, dtype=np.float64).reshape(-1, 6)
+    if len(counts) == 0 or len(e) == 0 or tol_el_deg == 0.0:
+        return lengths, 0
+    res = np.ascontiguousarray(residuals, dtype=np.int64)
+    if len(res) != len(ids) - len(counts):
+        raise InputError(f"{len(res)} residuals for {len(ids)} runs of {len(counts)} points")
+    eq = np.rint(e / quantum_m) * quantum_m
+    pz = np.ascontiguousarray(pz_m, dtype=np.float64)
+    pzq = pz if decoded_pz_m is None else np.ascontiguousarray(decoded_pz_m, dtype=np.float64)
+    th = np.radians(bin_centers_deg(int(n_az)))
+    out = np.empty(len(lengths), dtype=np.int64)
+    from shadowmatch.worker.runmerge_kernel import snap_ends
+
+    moved = snap_ends(np.ascontiguousarray(px_m, dtype=np.float64), np.ascontiguousarray(py_m, dtype=np.float64), pz,
+                      pzq, e, eq, np.asarray(exact_counts, dtype=np.int64), np.asarray(exact_lengths, dtype=np.int64),
+                      np.asarray(exact_edges, dtype=np.int64), counts, lengths, ids, res, np.sin(th), np.cos(th),
+                      math.tan(math.radians(tol_el_deg)), float(dist_rel), out)
+    return out, int(moved)
 
 
 REPAIR_TOL_EL_DEG = DEFAULT_TOL_EL_DEG

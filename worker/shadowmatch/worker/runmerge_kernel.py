@@ -28,9 +28,28 @@ def coef(edges, e, px, py, pz):  # pragma: no cover - compiled
     return (ha * ey - dz * ay) * r, (dz * ax - ha * ex) * r, ey * r, -ex * r
 
 
+@njit(cache=True, inline="always")
+def far_end_gap(edges, e, px, py, k, n_az):  # pragma: no cover - compiled
+    """Bins from bin boundary ``k`` to the first bin centre past the far (clockwise) end of edge ``e`` seen from
+    (px, py), modulo ``n_az`` into [−n_az/2, n_az/2): 0 where a run of ``e`` that ends at ``k`` ends where format
+    2 predicts it from ``e`` alone (docs/tile-format.md §7; here in float64, a heuristic, not the decoder's
+    arithmetic)."""
+    p0 = math.atan2(edges[e, 0] - px, edges[e, 1] - py)
+    p1 = math.atan2(edges[e, 3] - px, edges[e, 4] - py)
+    d = p1 - p0
+    if d >= math.pi:
+        d -= 2.0 * math.pi
+    elif d < -math.pi:
+        d += 2.0 * math.pi
+    far = p1 if d >= 0.0 else p0
+    g = (math.floor(far * n_az / (2.0 * math.pi) - 0.5) + 1 - k) % n_az
+    return g - n_az if 2 * g >= n_az else g
+
+
 @njit(cache=True)
 def merge(px, py, pz, pzq, edges, edges_q, run_counts, run_lengths, run_edges, sin_c, cos_c,
-          tan_tol, dist_rel, window, snap, min_saving, out_lengths, out_edges, out_counts):  # pragma: no cover - compiled
+          tan_tol, dist_rel, window, snap, min_saving, far_end_ties, out_lengths, out_edges,
+          out_counts):  # pragma: no cover - compiled
     n_az = sin_c.shape[0]
     inf = np.inf
     f_lo = 1.0 / (1.0 + dist_rel)
@@ -122,7 +141,8 @@ def merge(px, py, pz, pzq, edges, edges_q, run_counts, run_lengths, run_edges, s
                     j += 1
                 if snap and j < n_az and b_run[j] > i0:  # to the start of the exact run that j is in
                     j = r_start[b_run[j]]
-                if j > best_reach:
+                if j > best_reach or (far_end_ties and j == best_reach and abs(
+                        far_end_gap(edges_q, c, x, y, j, n_az)) < abs(far_end_gap(edges_q, best_e, x, y, j, n_az))):
                     best_reach = j
                     best_e = c
             out_edges[o] = best_e
@@ -299,3 +319,78 @@ def split_runs(counts, lengths, ids, rep_point, rep_bin, first_id, out_counts, o
         out_counts[p] = cnt
         r0 += counts[p]
     return o
+
+
+@njit(cache=True)
+def snap_ends(px, py, pz, pzq, edges, edges_q, x_counts, x_lengths, x_edges, counts, lengths, ids, res, sin_c, cos_c,
+              tan_tol, dist_rel, out_lengths):  # pragma: no cover - compiled
+    """Each run end moved to its format 2 prediction where the bins that then change edge stay within the
+    tolerance: :func:`shadowmatch.worker.runmerge.snap_runs`. ``res`` the runs' residuals (true − predicted end,
+    every run but each point's last, in run order). Returns the number of ends moved."""
+    n_az = sin_c.shape[0]
+    f_lo = 1.0 / (1.0 + dist_rel)
+    f_hi = 1.0 / (1.0 - dist_rel)
+    t_ex = np.empty(n_az)
+    i_ex = np.empty(n_az)
+    x_e = np.empty(n_az, dtype=np.int64)
+    moved = 0
+    r0x = 0
+    r0 = 0
+    q = 0
+    for p in range(counts.shape[0]):
+        x = px[p]
+        y = py[p]
+        z = pz[p]
+        zq = pzq[p]
+        k = 0
+        for i in range(x_counts[p]):  # the exact values at every bin centre
+            e = x_edges[r0x + i]
+            a = 0.0
+            b = 0.0
+            g = 0.0
+            d = 0.0
+            if e >= 0:
+                a, b, g, d = coef(edges, e, x, y, z)
+            for j in range(k, k + x_lengths[r0x + i]):
+                x_e[j] = e
+                t_ex[j] = max(a * sin_c[j] + b * cos_c[j], 0.0)
+                i_ex[j] = g * sin_c[j] + d * cos_c[j]
+            k += x_lengths[r0x + i]
+        r0x += x_counts[p]
+        nr = counts[p]
+        for i in range(nr):
+            out_lengths[r0 + i] = lengths[r0 + i]
+        start = 0
+        for i in range(nr - 1):
+            end = start + out_lengths[r0 + i]
+            nxt_end = end + out_lengths[r0 + i + 1]
+            r = res[q]
+            q += 1
+            ea = ids[r0 + i]
+            eb = ids[r0 + i + 1]
+            new_end = end - r
+            if r != 0 and ea >= 0 and eb >= 0 and start < new_end < nxt_end:  # both runs keep a bin
+                c = eb if r > 0 else ea  # the edge that takes the bins between the two ends
+                lo = min(new_end, end)
+                hi = max(new_end, end)
+                a, b, g, d = coef(edges_q, c, x, y, zq)
+                ok = True
+                for j in range(lo, hi):
+                    ie = i_ex[j]
+                    if x_e[j] < 0 or ie <= 0.0:  # open sky stays open sky; a +inf distance only on its own edge
+                        ok = False
+                        break
+                    t = max(a * sin_c[j] + b * cos_c[j], 0.0)
+                    te = t_ex[j]
+                    inv = g * sin_c[j] + d * cos_c[j]
+                    if abs(t - te) > tan_tol * (1.0 + t * te) or inv < ie * f_lo or inv > ie * f_hi:
+                        ok = False
+                        break
+                if ok:
+                    out_lengths[r0 + i] = new_end - start
+                    out_lengths[r0 + i + 1] = nxt_end - new_end
+                    end = new_end
+                    moved += 1
+            start = end
+        r0 += nr
+    return moved
