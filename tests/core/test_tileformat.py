@@ -143,6 +143,68 @@ def test_compiled_and_numpy_raised_elevations_agree(monkeypatch: pytest.MonkeyPa
     assert np.abs(moved).max() > 0.1
 
 
+def test_compiled_decoder_gives_every_bin_its_own_runs_values_with_short_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Real LoD2 tiles have mostly one- and two-bin runs; the compiled decoder finds each bin's run from marks at
+    the runs' first bins. Random runs of 1-3 bins (and some long ones, open sky among them) over a ring of walls:
+    every bin's tan el and 1 / d, formed per run in float64 as the decoder forms them, match the compiled values
+    (the distances to the bit, the elevations within 2e-5° of the float64 arctangent, raised ones too)."""
+    from shadowmatch.core.tiles import fastdecode
+    from shadowmatch.core.tiles.tileformat import _bin_sincos
+
+    monkeypatch.delenv("SHADOWMATCH_DECODER", raising=False)
+    if not fastdecode.available():
+        pytest.skip("numba is not installed: only the numpy path exists here")
+    rng = np.random.default_rng(7)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, 60))
+    r_m = rng.uniform(15, 80, 60)
+    h_m = rng.uniform(5, 120, 60)
+    x, y = r_m * np.cos(ang), r_m * np.sin(ang)
+    edges = np.column_stack([x, y, h_m, np.roll(x, -1), np.roll(y, -1), np.roll(h_m, -1) + 3.0])
+    n_side, n_az = 6, 360
+    outdoor = np.ones(n_side * n_side, dtype=bool)
+    counts, lengths = [], []
+    for _ in range(n_side * n_side):
+        ln: list[int] = []
+        while sum(ln) < n_az:
+            ln.append(int(rng.integers(1, 4)) if rng.random() < 0.9 else int(rng.integers(10, 60)))
+        ln[-1] -= sum(ln) - n_az
+        if ln[-1] < 1:
+            ln.pop()
+            ln[-1] += n_az - sum(ln)
+        counts.append(len(ln))
+        lengths += ln
+    ids = rng.integers(-1, len(edges), len(lengths))  # -1: open sky
+    tb = TileBoundaries(tile=TileId(19, 428425, 228811), points_per_side=n_side, n_az=n_az,
+                        height_above_ground_m=1.5, outdoor=outdoor, ground_h_m=np.full(n_side * n_side, 2.0),
+                        edges_m=edges, run_counts=np.array(counts), run_lengths=np.array(lengths),
+                        run_edges=ids)
+    d = decode_tile(encode_tile(tb, level=3))
+    got = d.boundaries
+    assert (got.run_lengths <= 3).mean() > 0.5
+    e = got.edges_m[np.maximum(got.run_edges, 0)]
+    px, py = np.repeat(d.east_m, got.run_counts), np.repeat(d.north_m, got.run_counts)
+    pz = np.repeat(got.ground_h_m + got.height_above_ground_m, got.run_counts)
+    ax, ay = e[:, 0] - px, e[:, 1] - py
+    ex, ey = e[:, 3] - e[:, 0], e[:, 4] - e[:, 1]
+    ha, dz = e[:, 2] - pz, e[:, 5] - e[:, 2]
+    cross = ax * ey - ay * ex
+    ok = (got.run_edges >= 0) & (np.abs(cross) >= 1e-12)
+    inv = 1.0 / np.where(ok, cross, 1.0)
+    coef = [np.where(ok, v, 0.0) for v in ((ha * ey - dz * ay) * inv, (dz * ax - ha * ex) * inv, ey * inv, -ex * inv)]
+    sin_c, cos_c = _bin_sincos(n_az)
+    a, b, g, dd = (np.repeat(c, got.run_lengths).reshape(-1, n_az) for c in coef)
+    w32 = (g * sin_c + dd * cos_c).astype(np.float32)
+    with np.errstate(divide="ignore"):
+        dist = np.where(w32 > 0, np.float32(1.0) / w32, np.float32(np.inf))
+    np.testing.assert_array_equal(d.dist_m, dist)
+    t32 = np.maximum(a * sin_c + b * cos_c, 0.0).astype(np.float32)
+    assert np.max(np.abs(d.el_deg - np.degrees(np.arctan(t32.astype(np.float64))))) < 2e-5
+    t_raised = np.maximum(a * sin_c + b * cos_c - 0.7 * np.maximum(g * sin_c + dd * cos_c, 0.0), 0.0)
+    t_raised = t_raised.astype(np.float32).astype(np.float64)
+    assert np.max(np.abs(d.el_deg_raised(0.7) - np.degrees(np.arctan(t_raised)))) < 2e-5
+    assert (t32 == 0).any() and (t32 > 1).any()
+
+
 def test_compiled_elevations_are_within_2e_5_deg_of_the_exact_arctangent(monkeypatch: pytest.MonkeyPatch) -> None:
     """The compiled decoder forms tan el per run in float64 and takes its arctangent in float32 (atan t up to 45°,
     90° − atan(1/t) above): within 2e-5° of the float64 arctangent of the same runs, on both sides of 45° and up

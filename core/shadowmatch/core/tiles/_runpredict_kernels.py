@@ -47,19 +47,21 @@ def wrap(d, lo):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
 
 @njit(cache=True, fastmath=False)
 def _scratch(counts):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    """The per-point work arrays, sized for the point with the most runs."""
+    """The per-point work arrays, sized for the point with the most runs; the predicted ends in an array of their
+    own (with them in a row of ``f`` and the selects of the last loop nested, the prediction took 1.05-1.10x the time
+    on Shinjuku tiles)."""
     nmax = 1
     for p in range(counts.shape[0]):
         nmax = max(nmax, counts[p])
-    f = np.empty((12, nmax))  # g6 (6 rows), al, be, near, far, span, pr
+    f = np.empty((11, nmax))  # g6 (6 rows), al, be, near, far, span
     e2 = np.empty((2, nmax))  # end_far, start_near
     f32 = np.empty((3, 3 * nmax), dtype=np.float32)  # yy, xx, ph
-    return f, e2, f32, np.empty(nmax, dtype=np.bool_)
+    return f, e2, f32, np.empty(nmax, dtype=np.bool_), np.empty(nmax)
 
 
 @njit(cache=True, fastmath=False, inline="always")
-def _predict_point(edges, x, y, z, ids, r, nr, inv, n_az, f, e2, f32, sky):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """The predicted ends of one point's runs but its last (``nr`` runs from run ``r``) into ``f[11, :nr - 1]``,
+def _predict_point(edges, x, y, z, ids, r, nr, inv, n_az, f, e2, f32, sky, pr):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The predicted ends of one point's runs but its last (``nr`` runs from run ``r``) into ``pr[:nr - 1]``,
     as whole numbers in float64, in [0, n_az) but for n_az < 4."""
     g6 = f[0:6]
     al = f[6]
@@ -67,7 +69,6 @@ def _predict_point(edges, x, y, z, ids, r, nr, inv, n_az, f, e2, f32, sky):  # t
     near = f[8]
     far = f[9]
     span = f[10]
-    pr = f[11]
     end_far = e2[0]
     start_near = e2[1]
     yy = f32[0]
@@ -121,9 +122,13 @@ def _predict_point(edges, x, y, z, ids, r, nr, inv, n_az, f, e2, f32, sky):  # t
         chi = -np.float64(ph[m + i])
         c = wrap(chi - nb, 0.0)
         cross_b = np.floor(chi * inv - 0.5) + 1.0
-        both = end_a if s < 0.0 else (start_b if c > PI else (
-            cross_b if (c < s and c <= span[i + 1]) else end_a))
-        pred = (0.0 if sky[i + 1] else start_b) if sky[i] else (end_a if sky[i + 1] else both)
+        sky_a = sky[i]
+        sky_b = sky[i + 1]
+        inside = (c < s) & (c <= span[i + 1])
+        pred = cross_b if inside else end_a
+        pred = start_b if c > PI else pred
+        pred = end_a if (s < 0.0) | sky_b else pred
+        pred = (0.0 if sky_b else start_b) if sky_a else pred
         pr[i] = pred + n_az if pred < 0.0 else pred  # pred >= −n_az/2 − 1: no integer division per run
 
 
@@ -133,15 +138,15 @@ def lengths(edges, px, py, pz, counts, res, ids, n_az, out):  # type: ignore[no-
     into contiguous columns, then loops with no branch and no gather (vector lanes): the edge vectors and lines,
     every arctangent (in float32), each run's predicted end; last the ends, run after run."""
     inv = n_az / TWO_PI
-    f, e2, f32, sky = _scratch(counts)
+    f, e2, f32, sky, pr = _scratch(counts)
     r = 0
     q = 0
     for p in range(counts.shape[0]):
         nr = counts[p]
-        _predict_point(edges, px[p], py[p], pz[p], ids, r, nr, inv, n_az, f, e2, f32, sky)
+        _predict_point(edges, px[p], py[p], pz[p], ids, r, nr, inv, n_az, f, e2, f32, sky, pr)
         prev = 0
         for i in range(nr - 1):
-            pred = np.int64(f[11, i])
+            pred = np.int64(pr[i])
             if pred >= n_az or pred < 0:  # (never for n_az >= 4)
                 pred %= n_az
             end = pred + res[q]  # |res| <= n_az / 2 (checked by the reader): one turn at most
@@ -159,17 +164,17 @@ def residuals(edges, px, py, pz, counts, run_lengths, ids, n_az, out):  # type: 
     """The encoder's side: per run but each point's last, (true end − predicted end) mod n_az taken into
     [−⌊(n_az − 1)/2⌋, ⌊n_az/2⌋], into ``out`` in run order."""
     inv = n_az / TWO_PI
-    f, e2, f32, sky = _scratch(counts)
+    f, e2, f32, sky, pr = _scratch(counts)
     half = n_az // 2
     r = 0
     q = 0
     for p in range(counts.shape[0]):
         nr = counts[p]
-        _predict_point(edges, px[p], py[p], pz[p], ids, r, nr, inv, n_az, f, e2, f32, sky)
+        _predict_point(edges, px[p], py[p], pz[p], ids, r, nr, inv, n_az, f, e2, f32, sky, pr)
         end = 0
         for i in range(nr - 1):
             end += run_lengths[r + i]
-            d = (end - np.int64(f[11, i])) % n_az
+            d = (end - np.int64(pr[i])) % n_az
             out[q] = d - n_az if d > half else d
             q += 1
         r += nr

@@ -3,21 +3,28 @@
 The numpy decoder (:mod:`shadowmatch.core.tiles.tileformat`) evaluates a tile in whole-array passes: the run
 coefficients (about 15 passes over the runs), then per bin a repeat, a multiply, a clamp and the arctangent
 polynomial of :mod:`shadowmatch.core.tiles.fastatan`. On dense real tiles (Shinjuku: about 100 runs per boundary)
-that is 150,000–200,000 boundaries/s on one core. This module does the same arithmetic compiled, in two passes
-per boundary: per run, the coefficients α, β (one division) and ``tan el = α sin θ + β cos θ`` over the run's bins
-in float64 (the two terms can cancel), rounded to float32; then per bin the arctangent in a loop with no branch
-(selects only) and in float32, which the compiler runs on vector lanes (AVX2: eight bins at a time). It takes
-``atan t`` for t ≤ 1 and ``90° − atan(1/t)`` above, with the polynomial of :mod:`shadowmatch.core.tiles.fastatan`
-(2.4e-6° from the exact arctangent in exact arithmetic; float32 rounding adds up to about 1e-5°, so within the
-vectors' 1e-4°). On Shinjuku's whole archive this is 1.5× one loop that branches per bin and evaluates in float64
+that is 150,000–200,000 boundaries/s on one core. This module does the same arithmetic compiled. Per boundary:
+
+1. per run, the coefficients α, β (one division);
+2. per bin, ``tan el = α sin θ + β cos θ`` of the bin's run in float64 (the two terms can cancel), rounded to
+   float32. Each bin finds its run from a running sum of marks set at the runs' first bins, so this loop has no
+   branch at a run's end. Most runs of real LoD2 tiles are one or two bins long, and a loop per run mispredicted
+   its exit at almost every run: the marks made the elevations 1.18× as fast on TST's archive and 1.30× on
+   Shinjuku's sample tiles, with the same values to the bit;
+3. per bin, the arctangent in a loop with no branch (selects only) and in float32, which the compiler runs on
+   vector lanes (AVX2: eight bins at a time). It takes ``atan t`` for t ≤ 1 and ``90° − atan(1/t)`` above, with
+   the polynomial of :mod:`shadowmatch.core.tiles.fastatan` (2.4e-6° from the exact arctangent in exact
+   arithmetic; float32 rounding adds up to about 1e-5°, so within the vectors' 1e-4°).
+
+On Shinjuku's whole archive, step 3 alone was 1.5× one loop that branches per bin and evaluates in float64
 (``benchmarks/build_speed.py`` prints each real archive's decode speed).
 
-The distances take the same two passes: ``1 / d = γ sin θ + δ cos θ`` per run in float64, rounded to float32, then
+The distances take the same steps: ``1 / d = γ sin θ + δ cos θ`` per bin in float64, rounded to float32, then
 ``d = 1 / (1 / d)`` per bin with selects (+inf where ``1 / d`` ≤ 0: open sky, an edge behind), 1.4–1.7× the numpy
 path's ``dist_m`` on the real archives here and closer to the exact distance (the numpy path forms ``1 / d`` in
 float32).
 Elevations seen from ``raise_m`` above the grid points (``DecodedTile.el_deg_raised``) subtract ``raise_m / d`` in
-the first pass, from the same runs.
+step 2, from the same runs.
 
 numba is not a dependency of the core: it comes with the worker (and so with the full install and the server
 image). Without it, or with ``SHADOWMATCH_DECODER=numpy`` in the environment, :func:`el_deg` returns None and
