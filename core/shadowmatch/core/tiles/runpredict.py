@@ -32,6 +32,7 @@ import os
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from shadowmatch.core.arrays import F64, I64
 from shadowmatch.core.tiles.fastatan import _COEF_RAD
@@ -208,8 +209,8 @@ def _residuals_numpy(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, r
     return out
 
 
-def _lengths_numpy(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, res: I64, run_edges: I64,
-                   n_az: int) -> I64:
+def _lengths_numpy(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, res: I64 | NDArray[np.int32],
+                   run_edges: I64, n_az: int) -> I64:
     """The decoder's side in numpy: every run's end at once (each end depends on its two edges only)."""
     pred, idx = _pairs(edges_q, px, py, pz, run_counts, run_edges, n_az)
     ends = np.full(len(run_edges), n_az, dtype=np.int64)
@@ -248,8 +249,8 @@ def _kernel_args(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64) -> tu
             np.ascontiguousarray(run_counts, dtype=np.int64))
 
 
-def lengths_from_residuals(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, res: I64, run_edges: I64,
-                           n_az: int) -> I64:
+def lengths_from_residuals(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64,
+                           res: I64 | NDArray[np.int32], run_edges: I64, n_az: int) -> I64:
     """The run lengths that a point's edge sequence and its residuals give (the inverse of :func:`residuals`):
     compiled when numba is installed, else numpy; the same integers either way. Lengths may come out < 1 or past
     ``n_az`` in a corrupt tile: the caller validates them."""
@@ -257,7 +258,9 @@ def lengths_from_residuals(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: 
     if kernels is None:
         return _lengths_numpy(edges_q, px, py, pz, run_counts, res, run_edges, n_az)
     out = np.empty(len(run_edges), dtype=np.int64)
-    kernels.lengths(*_kernel_args(edges_q, px, py, pz, run_counts), np.ascontiguousarray(res, dtype=np.int64),
+    r = np.asarray(res)  # int32 (as the reader gives them) or int64, without a copy
+    r = r if r.dtype in (np.int32, np.int64) and r.flags.c_contiguous else np.ascontiguousarray(r, dtype=np.int64)
+    kernels.lengths(*_kernel_args(edges_q, px, py, pz, run_counts), r,
                     np.ascontiguousarray(run_edges, dtype=np.int64), int(n_az), out)
     result: I64 = out
     return result

@@ -335,9 +335,25 @@ def _run_ids_section(run_ids: I64, n_edges: int, version: int) -> bytes:
 def _read_run_ids(buf: memoryview, h: TileHeader) -> I64:
     """The inverse of :func:`_run_ids_section`: the run edges, −1 for open sky."""
     if h.version >= 2 and h.n_edges >= INTERLEAVED_IDS_MIN_EDGES:
-        ids: I64 = np.frombuffer(buf, dtype="<u2", count=h.n_runs).astype(np.int64) - 1
-        return ids
-    return _unplanes(buf, h.n_runs, 2) - 1
+        ids: I64 = np.frombuffer(buf, dtype="<u2", count=h.n_runs).astype(np.int64)
+    else:
+        ids = _unplanes(buf, h.n_runs, 2)
+    ids -= 1  # (in place: a tile's runs are up to millions, and each new array costs its page faults)
+    return ids
+
+
+def _read_residuals(buf: memoryview, count: int) -> NDArray[np.int32]:
+    """Version 2's run-end residuals (section 5b: zigzag, 2-byte planes) as int32, computed in place: they are
+    within ±n_az/2, and a tile's million residuals took 8.6x as long through int64 temporaries."""
+    b = np.frombuffer(buf, dtype=np.uint8, count=2 * count).reshape(2, count)
+    u: NDArray[np.int32] = b[1].astype(np.int32)
+    u <<= 8
+    u |= b[0]
+    sign = u & 1
+    np.negative(sign, out=sign)
+    u >>= 1
+    u ^= sign
+    return u
 
 
 def _v2_run_ends(tb: TileBoundaries, q_m: float, ground_q: I64, hag_q: int, edges_q: I64, ids: I64) -> list[bytes]:
@@ -475,11 +491,11 @@ def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:
     if h.version == 1:
         lengths = _unplanes(mv[off:], h.n_runs, 2)
         off += 2 * h.n_runs
-        ids = _unplanes(mv[off:], h.n_runs, 2) - 1
+        ids = _read_run_ids(mv[off:], h)
     else:
         frame = np.array(_FRAME.unpack_from(mv, off), dtype=np.float64)
         off += _FRAME.size
-        res = _unzigzag(_unplanes(mv[off:], h.n_runs - h.n_outdoor, 2))
+        res = _read_residuals(mv[off:], h.n_runs - h.n_outdoor)
         off += 2 * (h.n_runs - h.n_outdoor)
         ids = _read_run_ids(mv[off:], h)
         lengths = _v2_lengths(h, outdoor, ground, edges, counts, ids, frame, res)
@@ -496,7 +512,7 @@ def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:
 
 
 def _v2_lengths(h: TileHeader, outdoor: NDArray[np.bool_], ground_m: F64, edges_m: F64, counts: I64, ids: I64,
-                frame: F64, res: I64) -> I64:
+                frame: F64, res: NDArray[np.int32]) -> I64:
     """Version 2: the run lengths from the edge sequences and the residuals, after the checks that keep the
     prediction's indexing inside the arrays (counts, edge ids, a finite frame)."""
     if not np.all(np.isfinite(frame)) or np.max(np.abs(frame)) > _MAX_FRAME_Q:
