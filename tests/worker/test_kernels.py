@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -94,6 +95,10 @@ def test_every_shortcut_gives_bit_identical_winners(seed: int, n_az: int) -> Non
         "far lists per point group, 5 × 5, shuffled": dict(cull=True, near_m=20.0, far_groups=5,
                                                           visit=rng.permutation(len(pts))),
         "far lists for all points at once": dict(cull=True, near_m=20.0, far_groups=1),
+        "point by point (no groups)": dict(cull=True, group_m=0.0),
+        "groups of 1 m": dict(cull=True, group_m=1.0, near_m=20.0, cell_m=8.0, block_cells=2),
+        "groups of 10 m, shuffled": dict(cull=True, group_m=10.0, visit=rng.permutation(len(pts))),
+        "groups of 40 m, no far field": dict(cull=True, group_m=40.0, far_field=False),
     }
     counts, lengths, edges = runs_from_bin_edges(ref.bin_edge)
     for name, kw in variants.items():
@@ -206,7 +211,12 @@ def test_fine_grid_on_a_mesh_gives_bit_identical_winners_with_less_work() -> Non
         assert np.array_equal(res.bin_edge, ref.bin_edge)
         assert np.array_equal(res.el_deg, ref.el_deg) and np.array_equal(res.dist_m, ref.dist_m)
         assert np.array_equal(res.run_edges, ref.run_edges) and np.array_equal(res.run_lengths, ref.run_lengths)
-    assert auto.stats["edges_tested"] < coarse.stats["edges_tested"]
+    # the work compared point by point (groups test an edge once for several points)
+    fine_pp = skymask(pts[:, 0], pts[:, 1], pz, es, 360, group_m=0.0)
+    coarse_pp = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cell_m=COARSE_GRID[0], block_cells=COARSE_GRID[1],
+                        group_m=0.0)
+    assert np.array_equal(fine_pp.bin_edge, ref.bin_edge) and np.array_equal(coarse_pp.bin_edge, ref.bin_edge)
+    assert fine_pp.stats["edges_tested"] < coarse_pp.stats["edges_tested"]
 
 
 def test_mesh_edges_welds_and_culls_coplanar_diagonals() -> None:
@@ -341,12 +351,53 @@ def test_real_lod2_tile_every_shortcut_bit_identical(shared_data) -> None:  # ty
     ref = skymask(px, py, pz, es, 360, cull=False, values=False)
     counts, lengths, edges = runs_from_bin_edges(ref.bin_edge)
     for kw in (dict(cull=True), dict(cull=True, far_field=False), dict(cull=True, near_m=40.0),
-               dict(cull=True, far_groups=1), dict(cull=True, far_groups=3, near_m=40.0)):
+               dict(cull=True, far_groups=1), dict(cull=True, far_groups=3, near_m=40.0), dict(cull=True, group_m=0.0),
+               dict(cull=True, group_m=6.0)):
         res = skymask(px, py, pz, es, 360, values=False, **kw)
         assert np.array_equal(res.bin_edge, ref.bin_edge), kw
         assert np.array_equal(res.run_counts, counts) and np.array_equal(res.run_edges, edges), kw
         assert np.array_equal(res.run_lengths, lengths), kw
     assert res.stats["far_cells_opened"] > 0
+
+
+def test_point_groups_on_uneven_ground_give_the_winners_of_every_edge() -> None:
+    """Groups whose points stand at different heights (terrain): the group's bounds start from its lowest point,
+    and every point still gets exactly the winners of visiting every edge; groups cut the work."""
+    es, pts = _clustered_scene(7)
+    rng = np.random.default_rng(7)
+    pz = 1.5 + rng.uniform(-3.0, 6.0, len(pts))
+    ref = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cull=False)
+    per_point = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cull=True, group_m=0.0)
+    for side_m in (2.0, 5.0, 15.0):
+        res = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cull=True, group_m=side_m, near_m=30.0)
+        assert np.array_equal(res.bin_edge, ref.bin_edge), side_m
+        assert np.array_equal(res.el_deg, ref.el_deg) and np.array_equal(res.dist_m, ref.dist_m), side_m
+    grouped = skymask(pts[:, 0], pts[:, 1], pz, es, 360, cull=True, group_m=5.0)
+    assert grouped.stats["far_cells_checked"] < per_point.stats["far_cells_checked"] / 2
+
+
+def test_point_groups_are_squares_in_visiting_order_each_after_a_neighbour() -> None:
+    """The kernel's point groups: every point once, each group within one square of the given side, its points
+    in the visiting order, and consecutive groups side by side (row by row, alternately)."""
+    from shadowmatch.worker.skymask import _point_groups
+
+    n = 12
+    yy, xx = np.mgrid[0:n, 0:n]
+    px, py = xx.ravel().astype(float), yy.ravel().astype(float)
+    visit = serpentine(np.ones(n * n, dtype=bool), n)
+    order, start = _point_groups(px, py, visit, 3.0)
+    assert np.array_equal(np.sort(order), np.arange(n * n)) and start[0] == 0 and start[-1] == n * n
+    assert len(start) - 1 == 16
+    rank = np.empty(n * n, dtype=np.int64)
+    rank[visit] = np.arange(n * n)
+    centres = []
+    for a, b in itertools.pairwise(start):
+        g = order[a:b]
+        assert np.all(np.diff(rank[g]) > 0)
+        assert np.ptp(px[g]) < 3 and np.ptp(py[g]) < 3
+        centres.append((px[g].mean(), py[g].mean()))
+    steps = np.hypot(*np.diff(np.array(centres), axis=0).T)
+    assert np.allclose(steps, 3.0)  # each group next to the one before
 
 
 def test_far_groups_partition_the_points_in_visiting_order() -> None:

@@ -10,7 +10,8 @@ point's horizontal plane) is elevation 0, distance +inf, edge −1.
 (``cell_m``) by edge midpoint, cells into blocks of ``block_cells``² cells, each with a
 bounding circle and a maximum height, and runs the numba kernel
 (:func:`shadowmatch.worker.kernel.project_points`, which explains the silhouette test, the projection
-and the culls) over them.
+and the culls) over them; with the culls, by squares of neighbouring points
+(:func:`shadowmatch.worker.kernel_groups.project_groups`: one visit of the grid per square, the same winners).
 
 **Frames.** Points and edges are in one frame, the tile frame (ENU about the tile centre at height
 0); :mod:`shadowmatch.worker.grid` maps model edges there exactly through ECEF. The ray-cast
@@ -20,6 +21,7 @@ reference that checks the kernel is :mod:`shadowmatch.worker.raycast`.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +31,7 @@ from shadowmatch.core.errors import InputError
 from shadowmatch.core.tiles.edges import OPEN_SKY, bin_centers_deg
 from shadowmatch.worker.edgesets import EdgeSet
 from shadowmatch.worker.kernel import far_lists, project_points, transform_and_cull
+from shadowmatch.worker.kernel_groups import project_groups
 
 __all__ = ["COARSE_GRID", "CULL_MIN_EDGES", "FAR_GROUPS", "FINE_GRID", "FINE_GRID_MAX_EDGE_M", "STAT_NAMES", "SkymaskResult",
            "candidate_edges", "grid_for", "serpentine", "skymask", "tile_candidates"]
@@ -168,9 +171,14 @@ are visited block by block for every point; the cells of the others go into the 
 (``far_field=True``, with the culls), one set of lists per group of points (:data:`FAR_GROUPS`): looked at only
 in the bins where their bound over the group is above the point's boundary (docs/worker.md, "The far field")."""
 
-FAR_GROUPS = 4
+FAR_GROUPS = 2
 """The far field's lists are made per group of a tile's points: ``FAR_GROUPS``² squares (a smaller bounding
 circle per list: each far cell goes into fewer bins' lists, and its bound is tighter)."""
+
+GROUP_M = 3.0
+"""With the culls and the warm start, points are processed in squares of this side [m]
+(:func:`shadowmatch.worker.kernel_groups.project_groups`: one visit of the culling grid per square); 0 (``group_m``)
+visits the grid for every point (:func:`shadowmatch.worker.kernel.project_points`). Results do not depend on it."""
 
 FAR_GROUP_MIN_POINTS = 16
 """Fewer points than this per group (on average): one group."""
@@ -228,6 +236,7 @@ def skymask(
     far_field: bool = True,
     near_m: float | None = None,
     far_groups: int = FAR_GROUPS,
+    group_m: float | None = None,
 ) -> SkymaskResult:
     """The building boundary of each point from an edge set, exact at bin centres.
 
@@ -243,13 +252,17 @@ def skymask(
     the warm start, ``tile_cull`` :func:`candidate_edges` (default: on, or as ``cull`` when that is
     given: ``cull=False`` alone visits every edge); ``visit`` the
     order in which points are processed (a permutation; results do not depend on it, speed does:
-    :func:`serpentine` for a tile) Returns a :class:`SkymaskResult` whose ``bin_edge`` and
+    :func:`serpentine` for a tile); ``group_m`` the side [m] of the squares of points that share one visit of
+    the grid (default :data:`GROUP_M` with the culls and the warm start; 0: point by point; results do not
+    depend on it). Returns a :class:`SkymaskResult` whose ``bin_edge`` and
     ``run_edges`` index ``edges``.
     """
     if not 1 <= n_az <= 65535:
         raise InputError(f"n_az must be in [1, 65535], got {n_az}")
     if cell_m is not None and not cell_m > 0:
         raise InputError(f"cell_m must be positive, got {cell_m}")
+    if group_m is not None and not (math.isfinite(group_m) and group_m >= 0):
+        raise InputError(f"group_m must be a finite side >= 0 [m], got {group_m}")
     px = np.ascontiguousarray(px_m, dtype=np.float64)
     py = np.ascontiguousarray(py_m, dtype=np.float64)
     pz = np.ascontiguousarray(np.broadcast_to(np.asarray(pz_m, dtype=np.float64), px.shape))
@@ -293,6 +306,8 @@ def skymask(
     trig = (np.sin(th), np.cos(th), *_inverse_directions(th))
     has_far = use_far and int(np.searchsorted(grid[11], near, side="right")) < len(grid[11])
     groups = _far_groups(px, py, visit, int(far_groups) if has_far else 1)
+    g_side = (GROUP_M if group_m is None else float(group_m)) if (cull and warm) else 0.0
+    w_prev = np.zeros(0, dtype=np.int64)
     edges_g: list[I64] = []
     lens_g: list[I64] = []
     n_runs = 0
@@ -306,11 +321,19 @@ def skymask(
         g_el = out_el if (one or not values) else np.zeros((len(gi), n_az), dtype=np.float32)
         g_dist = out_dist if (one or not values) else np.full((len(gi), n_az), np.inf, dtype=np.float32)
         far = _far_field(gx, gy, gz, grid, n_az, use_far, near)
-        start, count, r_edge, r_len = project_points(
-            gx, gy, gz, g_visit, *args_e, *grid, n_az, *trig,
-            g_idx if bins else np.zeros((1, 1), dtype=np.int64), g_el if values else dummy,
-            g_dist if values else dummy, bool(cull), bool(warm), bool(bins), bool(values), stats, *far,
-        )
+        if g_side > 0.0:
+            p_visit, p_start = _point_groups(gx, gy, g_visit, g_side)
+            start, count, r_edge, r_len, w_prev = project_groups(
+                gx, gy, gz, p_visit, p_start, w_prev, *args_e, *grid, n_az, *trig,
+                g_idx if bins else np.zeros((1, 1), dtype=np.int64), g_el if values else dummy,
+                g_dist if values else dummy, bool(bins), bool(values), stats, *far,
+            )
+        else:
+            start, count, r_edge, r_len = project_points(
+                gx, gy, gz, g_visit, *args_e, *grid, n_az, *trig,
+                g_idx if bins else np.zeros((1, 1), dtype=np.int64), g_el if values else dummy,
+                g_dist if values else dummy, bool(cull), bool(warm), bool(bins), bool(values), stats, *far,
+            )
         if one:
             start_all, counts = start, count
         else:
@@ -327,7 +350,7 @@ def skymask(
     r_edge = edges_g[0] if len(edges_g) == 1 else np.concatenate(edges_g)
     r_len = lens_g[0] if len(lens_g) == 1 else np.concatenate(lens_g)
     # The runs in point order (the kernel wrote them in visiting order).
-    if len(groups) == 1 and np.array_equal(visit, np.arange(n_p)):
+    if len(groups) == 1 and g_side == 0.0 and np.array_equal(visit, np.arange(n_p)):
         r_edges, r_lens = r_edge, r_len
     else:
         sel = np.repeat(start_all - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
@@ -350,6 +373,23 @@ def _far_groups(px: F64, py: F64, visit: I64, per_side: int) -> list[I64]:
     order = np.argsort(gid, kind="stable")
     bounds = np.flatnonzero(np.r_[True, gid[order][1:] != gid[order][:-1], True])
     return [visit[order[a:b]] for a, b in itertools.pairwise(bounds)]
+
+
+def _point_groups(px: F64, py: F64, visit: I64, side_m: float) -> tuple[I64, I64]:
+    """The points of ``visit`` cut into squares of ``side_m`` [m] (a grid from their lowest corner) for
+    :func:`~shadowmatch.worker.kernel_groups.project_groups`: ``(order, start)``, group ``g`` the points
+    ``order[start[g] : start[g + 1]]`` (in ``visit`` order), the squares row by row, alternately west to east and
+    east to west, so that each group follows a neighbour."""
+    v = np.asarray(visit, dtype=np.int64)
+    x, y = px[v], py[v]
+    ix = np.floor((x - float(x.min())) / side_m).astype(np.int64)
+    iy = np.floor((y - float(y.min())) / side_m).astype(np.int64)
+    ix = np.where(iy % 2 == 1, ix.max() - ix, ix)
+    key = iy * (int(ix.max()) + 1) + ix
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    start = np.flatnonzero(np.r_[True, k[1:] != k[:-1], True]).astype(np.int64)
+    return v[order], start
 
 
 def _far_field(px: F64, py: F64, pz: F64, grid: list[F64 | I64], n_az: int, on: bool,
