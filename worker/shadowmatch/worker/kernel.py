@@ -744,3 +744,50 @@ def far_lists(cell_cx, cell_cy, cell_r, cell_zmax, first_far, tx, ty, rho, zmin,
         start[kk] = counts[kk * n_lvl]
     start[n_az] = n_ent
     return start, cell, ub_out, level
+
+
+@njit(cache=True)
+def cell_coords(E, cell_m):  # pragma: no cover - compiled
+    """The culling grid's cell (column, row) of every edge's midpoint: ``floor(((a + b) / 2) / cell_m)``."""
+    n = E.shape[0]
+    ix = np.empty(n, np.int64)
+    iy = np.empty(n, np.int64)
+    for i in range(n):
+        ix[i] = math.floor(0.5 * (E[i, 0] + E[i, 3]) / cell_m)
+        iy[i] = math.floor(0.5 * (E[i, 1] + E[i, 4]) / cell_m)
+    return ix, iy
+
+
+@njit(cache=True)
+def cell_bounds(E, order, cell_start, cell_cx, cell_cy):  # pragma: no cover - compiled
+    """Per cell of the culling grid (its edges ``order[cell_start[c] : cell_start[c + 1]]``, its centre
+    ``cell_cx``, ``cell_cy``): the radius of the circle about the centre that holds every end of its edges, their
+    highest end, and their box ``(x_lo, y_lo, x_hi, y_hi)``: one pass over the edges in cell order."""
+    n_c = cell_start.shape[0] - 1
+    r = np.empty(n_c)
+    z = np.empty(n_c)
+    box = np.empty((n_c, 4))
+    for c in range(n_c):
+        cx = cell_cx[c]
+        cy = cell_cy[c]
+        rr = -math.inf
+        zz = -math.inf
+        x0 = math.inf
+        y0 = math.inf
+        x1 = -math.inf
+        y1 = -math.inf
+        for j in range(cell_start[c], cell_start[c + 1]):
+            i = order[j]
+            rr = max(rr, max(math.hypot(E[i, 0] - cx, E[i, 1] - cy), math.hypot(E[i, 3] - cx, E[i, 4] - cy)))
+            zz = max(zz, max(E[i, 2], E[i, 5]))
+            x0 = min(x0, min(E[i, 0], E[i, 3]))
+            y0 = min(y0, min(E[i, 1], E[i, 4]))
+            x1 = max(x1, max(E[i, 0], E[i, 3]))
+            y1 = max(y1, max(E[i, 1], E[i, 4]))
+        r[c] = rr
+        z[c] = zz
+        box[c, 0] = x0
+        box[c, 1] = y0
+        box[c, 2] = x1
+        box[c, 3] = y1
+    return r, z, box

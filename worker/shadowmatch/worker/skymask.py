@@ -30,7 +30,7 @@ from shadowmatch.core.arrays import F32, F64, I64, Bool
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.tiles.edges import OPEN_SKY, bin_centers_deg
 from shadowmatch.worker.edgesets import EdgeSet
-from shadowmatch.worker.kernel import far_lists, project_points, transform_and_cull
+from shadowmatch.worker.kernel import cell_bounds, cell_coords, far_lists, project_points, transform_and_cull
 from shadowmatch.worker.kernel_groups import project_groups
 
 __all__ = ["COARSE_GRID", "CULL_MIN_EDGES", "FAR_GROUPS", "FINE_GRID", "FINE_GRID_MAX_EDGE_M", "STAT_NAMES", "SkymaskResult",
@@ -65,45 +65,39 @@ def _grid_index(edges_m: F64, cell_m: float, block_cells: int) -> tuple[I64, lis
     Blocks are ordered by distance from the frame origin, cells within a block likewise, edges within
     a cell by index (deterministic). Returns the edge order and the cell and block arrays.
     """
-    mx = 0.5 * (edges_m[:, 0] + edges_m[:, 3])
-    my = 0.5 * (edges_m[:, 1] + edges_m[:, 4])
-    ix = np.floor(mx / cell_m).astype(np.int64)
-    iy = np.floor(my / cell_m).astype(np.int64)
-    bx = np.floor_divide(ix, block_cells)
-    by = np.floor_divide(iy, block_cells)
+    ix, iy = cell_coords(np.ascontiguousarray(edges_m, dtype=np.float64), float(cell_m))
+    span_y = iy.max() - iy.min() + 1
+    cid = (ix - ix.min()) * span_y + (iy - iy.min())
+    # the edges by cell (within a cell by index), then the cells in their visiting order: blocks by distance of
+    # their centres from the origin, cells within a block likewise (ties by number)
+    by_cell = np.argsort(cid, kind="stable")
+    cid_c = cid[by_cell]
+    first = np.flatnonzero(np.r_[True, cid_c[1:] != cid_c[:-1]])
+    n_in = np.diff(np.r_[first, len(cid_c)])
+    cix, ciy = ix[by_cell[first]], iy[by_cell[first]]
+    bx = np.floor_divide(cix, block_cells)
+    by = np.floor_divide(ciy, block_cells)
     bm = block_cells * cell_m
     bcx = (bx + 0.5) * bm
     bcy = (by + 0.5) * bm
-    ccx = (ix + 0.5) * cell_m
-    ccy = (iy + 0.5) * cell_m
-    span_y = iy.max() - iy.min() + 1
-    cid = (ix - ix.min()) * span_y + (iy - iy.min())
+    ccx = (cix + 0.5) * cell_m
+    ccy = (ciy + 0.5) * cell_m
     bid = (bx - bx.min()) * (by.max() - by.min() + 1) + (by - by.min())
-    order = np.lexsort((np.arange(len(mx)), cid, np.hypot(ccx, ccy), bid, np.hypot(bcx, bcy)))
-    e = edges_m[order]
-    cid_s = cid[order]
-    bid_s = bid[order]
-    cs = np.flatnonzero(np.r_[True, cid_s[1:] != cid_s[:-1]])
-    cell_start = np.r_[cs, len(order)].astype(np.int64)
-    ccx_s, ccy_s = ccx[order], ccy[order]
-    r_e = np.maximum(np.hypot(e[:, 0] - ccx_s, e[:, 1] - ccy_s), np.hypot(e[:, 3] - ccx_s, e[:, 4] - ccy_s))
-    z_e = np.maximum(e[:, 2], e[:, 5])
-    cell_cx, cell_cy = ccx_s[cs], ccy_s[cs]
-    cell_r = np.maximum.reduceat(r_e, cs)
-    cell_z = np.maximum.reduceat(z_e, cs)
-    cell_bid = bid_s[cs]
+    rank = np.lexsort((cid_c[first], np.hypot(ccx, ccy), bid, np.hypot(bcx, bcy)))
+    cell_start = np.r_[0, np.cumsum(n_in[rank])].astype(np.int64)
+    order = by_cell[np.repeat(first[rank] - cell_start[:-1], n_in[rank]) + np.arange(len(cid))]
+    cell_cx, cell_cy = ccx[rank], ccy[rank]
+    cell_r, cell_z, cell_box = cell_bounds(np.ascontiguousarray(edges_m, dtype=np.float64), order, cell_start,
+                                           cell_cx, cell_cy)
+    cell_bid = bid[rank]
     bs = np.flatnonzero(np.r_[True, cell_bid[1:] != cell_bid[:-1]])
-    blk_start = np.r_[bs, len(cs)].astype(np.int64)
-    bcx_s, bcy_s = bcx[order][cs], bcy[order][cs]
+    blk_start = np.r_[bs, len(rank)].astype(np.int64)
+    bcx_s, bcy_s = bcx[rank], bcy[rank]
     blk_cx, blk_cy = bcx_s[bs], bcy_s[bs]
     rb = np.hypot(cell_cx - bcx_s, cell_cy - bcy_s) + cell_r
     blk_r = np.maximum.reduceat(rb, bs)
     blk_z = np.maximum.reduceat(cell_z, bs)
     blk_dc = np.hypot(blk_cx, blk_cy)
-    lo = np.minimum(e[:, [0, 1]], e[:, [3, 4]])
-    hi = np.maximum(e[:, [0, 1]], e[:, [3, 4]])
-    cell_box = np.column_stack([np.minimum.reduceat(lo[:, 0], cs), np.minimum.reduceat(lo[:, 1], cs),
-                                np.maximum.reduceat(hi[:, 0], cs), np.maximum.reduceat(hi[:, 1], cs)])
     blk_box = np.column_stack([np.minimum.reduceat(cell_box[:, 0], bs), np.minimum.reduceat(cell_box[:, 1], bs),
                                np.maximum.reduceat(cell_box[:, 2], bs), np.maximum.reduceat(cell_box[:, 3], bs)])
     return order, [cell_start, cell_cx, cell_cy, cell_r, cell_z, cell_box, blk_start, blk_cx, blk_cy, blk_r, blk_z,
@@ -301,8 +295,9 @@ def skymask(
     dummy = np.zeros((1, 1), dtype=np.float32)
     use_far = bool(cull) and far_field
     near = NEAR_M if near_m is None else near_m
-    args_e = (np.ascontiguousarray(edges.edges_m[order]), np.ascontiguousarray(edges.n1[order]),
-              np.ascontiguousarray(edges.n2[order]), np.ascontiguousarray(edges.always[order]), order)
+    # np.take: the rows gathered at a tenth of the time of fancy indexing (74,000 edges: 0.4 against 4-6 ms)
+    args_e = (*(np.ascontiguousarray(np.take(a, order, axis=0)) for a in (edges.edges_m, edges.n1, edges.n2,
+                                                                           edges.always)), order)
     trig = (np.sin(th), np.cos(th), *_inverse_directions(th))
     has_far = use_far and int(np.searchsorted(grid[11], near, side="right")) < len(grid[11])
     groups = _far_groups(px, py, visit, int(far_groups) if has_far else 1)
