@@ -44,16 +44,21 @@ from shadowmatch.worker.kernel import (
     njit,
 )
 
-__all__ = ["project_groups"]
+__all__ = ["NARROW_BINS", "project_groups"]
+
+NARROW_BINS = 4
+"""An edge whose bins from the group (its azimuths from the centre, widened) are fewer than this is tested bin by bin
+at each point with the exact ray test, instead of through two arctangents and the trims."""
 
 
 @njit(cache=True, inline="always")
 def _group_edge_may_beat(E, e, cx, cy, zg, rg, low, sec_min, dirty, n_az, inv_step):  # pragma: no cover - compiled
-    """False only if edge ``e`` is below ``low`` (a lower bound of every group point's boundary) wherever a point
-    within ``rg`` of (``cx``, ``cy``), none below ``zg``, could see it."""
+    """``(may, k0, k1)``: ``may`` False only if edge ``e`` is below ``low`` (a lower bound of every group point's
+    boundary) wherever a point within ``rg`` of (``cx``, ``cy``), none below ``zg``, could see it; ``k0..k1``
+    (unwrapped) the bins it can cover from any of those points (``k1 < k0``: not known, every bin)."""
     ztop = max(E[e, 2], E[e, 5]) - zg
     if ztop <= 0.0:
-        return False  # below every point of the group
+        return False, 0, -1  # below every point of the group
     ax = E[e, 0] - cx
     ay = E[e, 1] - cy
     bx = E[e, 3] - cx
@@ -68,15 +73,14 @@ def _group_edge_may_beat(E, e, cx, cy, zg, rg, low, sec_min, dirty, n_az, inv_st
     qy = ay + tt * ey
     dmin = math.sqrt(qx * qx + qy * qy)
     if not dmin > 1.5 * rg + 1e-6:
-        return True  # too near for a bound over the group
+        return True, 0, -1  # too near for a bound over the group
     ub = ztop / (dmin - rg) * BOUND_SLACK
     # the azimuths from the centre, widened by asin(rg / dmin) <= rg / sqrt(dmin² − rg²), and the fast atan2's margin
     widen = rg / math.sqrt(dmin * dmin - rg * rg) + FAST_EPS
     k0, k1 = _bin_span(ax, ay, bx, by, True, widen, inv_step)
     if k1 - k0 + 1 >= n_az:
-        k0 = 0
-        k1 = n_az - 1
-    return _span_may_beat(k0, k1, ub, low, sec_min, dirty, n_az)
+        return _span_may_beat(0, n_az - 1, ub, low, sec_min, dirty, n_az), 0, -1
+    return _span_may_beat(k0, k1, ub, low, sec_min, dirty, n_az), k0, k1
 
 
 @njit(cache=True)
@@ -190,6 +194,8 @@ def project_groups(  # pragma: no cover - compiled
         ce_end = 0
         while True:
             warm = phase == -1
+            gk0 = 0
+            gk1 = -1
             if warm:
                 if jw >= nw:
                     phase = 0
@@ -204,7 +210,8 @@ def project_groups(  # pragma: no cover - compiled
                 if seen[e] == g:
                     continue
                 seen[e] = g
-                if not _group_edge_may_beat(E, e, cx, cy, zg, rg, low, low_sec, low_dirty, n_az, inv_step):
+                may, gk0, gk1 = _group_edge_may_beat(E, e, cx, cy, zg, rg, low, low_sec, low_dirty, n_az, inv_step)
+                if not may:
                     continue
             else:
                 if phase == 0:
@@ -294,6 +301,39 @@ def project_groups(  # pragma: no cover - compiled
                 if abs(cross) <= 1e-12 * (ex * ex + ey * ey):
                     continue
                 stats[3] += 1
+                if fast and gk1 >= gk0 and gk1 - gk0 < NARROW_BINS:
+                    # A narrow span from the group: each of its bins by the exact ray test (no arctangent). The same
+                    # bins as below: those within the edge's azimuths by more than the fast atan2's margin meet it
+                    # there too, and the others are decided by this same test there.
+                    best = best_g[i]
+                    idx = idx_g[i]
+                    dirty = dirty_g[i]
+                    alpha = 0.0
+                    beta = 0.0
+                    kk = _wrap(gk0, n_az)
+                    hit = False
+                    for _ in range(gk1 - gk0 + 1):
+                        if _ray_meets(kk, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
+                            if not hit:
+                                hit = True
+                                inv = 1.0 / cross
+                                alpha = (ha * ey - dz * ay) * inv
+                                beta = (dz * ax - ha * ex) * inv
+                                stats[4] += 1
+                            stats[5] += 1
+                            t = alpha * sin_c[kk] + beta * cos_c[kk]
+                            if t > best[kk] or (t == best[kk] and idx[kk] >= 0 and eid[e] < eid[idx[kk]]):
+                                best[kk] = t
+                                idx[kk] = e
+                                dirty[kk // SECTOR] = True
+                                if touch[kk] != stamp:
+                                    touch[kk] = stamp
+                                    tl[nt] = kk
+                                    nt += 1
+                        kk += 1
+                        if kk == n_az:
+                            kk = 0
+                    continue
                 k0, k1 = _bin_span(ax, ay, bx, by, fast, eps, inv_step)
                 if fast:
                     if k1 >= k0 and not _ray_meets(k0, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
