@@ -277,8 +277,11 @@ def encode_tile(tb: TileBoundaries, *, level: int = 19, version: int = FORMAT_VE
         raise InputError(f"quantum must be in [1 µm, 1 m], got {tb.quantum_m} m")
     q_m = quantum_um * 1e-6
     used = tb.run_edges[tb.run_edges >= 0]
-    order, first = np.unique(used, return_index=True)
-    kept = order[np.argsort(first, kind="stable")]  # by first use
+    # by first use: each edge's first run (ufunc.at, a fourth of np.unique's sort on real tiles' runs)
+    first = np.full(max(1, len(tb.edges_m)), len(used), dtype=np.int64)
+    np.minimum.at(first, used, np.arange(len(used), dtype=np.int64))
+    kept = np.flatnonzero(first < len(used))
+    kept = kept[np.argsort(first[kept])]
     if len(kept) >= AZIMUTH_ORDER_MIN_EDGES:
         kept = kept[_azimuth_order(tb.edges_m[kept], q_m)]
     remap = np.full(max(1, len(tb.edges_m)), -1, dtype=np.int64)
