@@ -1,4 +1,5 @@
-"""Where the skymask kernel's time goes, line by line: ``perf`` samples of the compiled ``project_points``,
+"""Where the skymask kernel's time goes, line by line: ``perf`` samples of the compiled ``project_points`` (the
+kernel point by point, ``group_m=0``),
 mapped to the lines of ``worker/kernel.py`` through the debug information of the same machine code.
 
 The kernel is one compiled function (every helper is inlined), so a function-level profile says nothing. This
@@ -53,13 +54,15 @@ def run_child(model: str, n_tiles: int, out: Path) -> None:
         if o.any():
             work.append((tp.east_m[o], tp.north_m[o], tp.z_m[o],
                          tile_edges(ecef, scheme, t, tp.east_m[o], tp.north_m[o], tp.z_m[o])))
-    skymask(*work[0], 360, values=False, bins=False, tile_cull=False)  # compile
+    # point by point (group_m=0): the grouped kernel inlines kernel.py's helpers into another module, and numba's
+    # line table then names the caller's file for their lines, so its samples cannot be mapped here
+    skymask(*work[0], 360, values=False, bins=False, tile_cull=False, group_m=0.0)  # compile
     cres = next(iter(kernel.project_points.overloads.values()))
     addr = cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name)
     (out / "kernel.o").write_bytes(cres.library._get_compiled_object())  # the machine code that runs
     (out / "addr").write_text(f"{addr:x} {cres.fndesc.llvm_func_name}\n")
     for px, py, pz, es in work:  # the profiled part
-        skymask(px, py, pz, es, 360, values=False, bins=False, tile_cull=False)
+        skymask(px, py, pz, es, 360, values=False, bins=False, tile_cull=False, group_m=0.0)
 
 
 def main() -> int:

@@ -632,26 +632,34 @@ def transform_and_cull(E, N1, N2, always, rot, shift, corners, zmin, transform):
         if max(e6[2], e6[5]) <= zmin:
             continue  # entirely below every point
         if not always[i]:
+            # Over the box's 8 corners, per axis: the terms of a sign are smallest (largest) at one of the axis's two
+            # ends, and rounded addition is monotonic, so the sum of the per-axis smallest (largest) terms, added in
+            # the corners' order, is exactly the least (greatest) of the 8 corners' computed signs.
             scale = 0.0
-            for k in range(8):
-                for r in range(3):
-                    scale = max(scale, abs(e6[r] - corners[k, r]))
+            lo1 = hi1 = lo2 = hi2 = 0.0
+            for r in range(3):
+                d_lo = e6[r] - corners[0, r]
+                d_hi = e6[r] - corners[7, r]
+                scale = max(scale, max(abs(d_lo), abs(d_hi)))
+                u = a1[r] * d_lo
+                v = a1[r] * d_hi
+                w = a2[r] * d_lo
+                x = a2[r] * d_hi
+                if r == 0:
+                    lo1 = min(u, v)
+                    hi1 = max(u, v)
+                    lo2 = min(w, x)
+                    hi2 = max(w, x)
+                else:
+                    lo1 += min(u, v)
+                    hi1 += max(u, v)
+                    lo2 += min(w, x)
+                    hi2 += max(w, x)
             scale += 1.0
             t1 = 1e-9 * scale * (abs(a1[0]) + abs(a1[1]) + abs(a1[2]) + 1e-300)
             t2 = 1e-9 * scale * (abs(a2[0]) + abs(a2[1]) + abs(a2[2]) + 1e-300)
-            pos1 = neg1 = pos2 = neg2 = True
-            for k in range(8):
-                ax = e6[0] - corners[k, 0]
-                ay = e6[1] - corners[k, 1]
-                az = e6[2] - corners[k, 2]
-                s1 = a1[0] * ax + a1[1] * ay + a1[2] * az
-                s2 = a2[0] * ax + a2[1] * ay + a2[2] * az
-                pos1 = pos1 and s1 > t1
-                neg1 = neg1 and s1 < -t1
-                pos2 = pos2 and s2 > t2
-                neg2 = neg2 and s2 < -t2
-            sg1 = int(pos1) - int(neg1)
-            sg2 = int(pos2) - int(neg2)
+            sg1 = int(lo1 > t1) - int(hi1 < -t1)
+            sg2 = int(lo2 > t2) - int(hi2 < -t2)
             if sg1 * sg2 < 0:
                 continue  # the silhouette test fails for every point of the box
         keep[m] = i
