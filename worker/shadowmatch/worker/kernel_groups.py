@@ -301,70 +301,52 @@ def project_groups(  # pragma: no cover - compiled
                 if abs(cross) <= 1e-12 * (ex * ex + ey * ey):
                     continue
                 stats[3] += 1
-                if fast and gk1 >= gk0 and gk1 - gk0 < NARROW_BINS:
-                    # A narrow span from the group: each of its bins by the exact ray test (no arctangent). The same
-                    # bins as below: those within the edge's azimuths by more than the fast atan2's margin meet it
-                    # there too, and the others are decided by this same test there.
-                    best = best_g[i]
-                    idx = idx_g[i]
-                    dirty = dirty_g[i]
-                    alpha = 0.0
-                    beta = 0.0
-                    kk = _wrap(gk0, n_az)
-                    hit = False
-                    for _ in range(gk1 - gk0 + 1):
-                        if _ray_meets(kk, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
-                            if not hit:
-                                hit = True
-                                inv = 1.0 / cross
-                                alpha = (ha * ey - dz * ay) * inv
-                                beta = (dz * ax - ha * ex) * inv
-                                stats[4] += 1
-                            stats[5] += 1
-                            t = alpha * sin_c[kk] + beta * cos_c[kk]
-                            if t > best[kk] or (t == best[kk] and idx[kk] >= 0 and eid[e] < eid[idx[kk]]):
-                                best[kk] = t
-                                idx[kk] = e
-                                dirty[kk // SECTOR] = True
-                                if touch[kk] != stamp:
-                                    touch[kk] = stamp
-                                    tl[nt] = kk
-                                    nt += 1
-                        kk += 1
-                        if kk == n_az:
-                            kk = 0
-                    continue
-                k0, k1 = _bin_span(ax, ay, bx, by, fast, eps, inv_step)
-                if fast:
-                    if k1 >= k0 and not _ray_meets(k0, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
-                        k0 += 1
-                    if k1 >= k0 and not _ray_meets(k1, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
-                        k1 -= 1
-                if k1 < k0:
-                    continue
                 best = best_g[i]
                 idx = idx_g[i]
                 dirty = dirty_g[i]
-                if not warm and k1 - k0 >= SECTOR:
-                    ub = _edge_bound(ax, ay, ex, ey, ha, hb)
-                    if ub < math.inf and not _span_may_beat(k0, k1, ub, best, sec_g[i], dirty, n_az):
+                each = fast and gk1 >= gk0 and gk1 - gk0 < NARROW_BINS
+                if each:
+                    # A narrow span from the group: each of its bins by the exact ray test (no arctangent). The same
+                    # bins as through the arctangents: those inside the edge's azimuths by more than the fast atan2's
+                    # margin meet it in both ways, and the others are decided by this same test in both.
+                    k0 = gk0
+                    k1 = gk1
+                else:
+                    k0, k1 = _bin_span(ax, ay, bx, by, fast, eps, inv_step)
+                    if fast:
+                        if k1 >= k0 and not _ray_meets(k0, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
+                            k0 += 1
+                        if k1 >= k0 and not _ray_meets(k1, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
+                            k1 -= 1
+                    if k1 < k0:
                         continue
-                inv = 1.0 / cross
-                alpha = (ha * ey - dz * ay) * inv
-                beta = (dz * ax - ha * ex) * inv
-                stats[4] += 1
-                stats[5] += k1 - k0 + 1
+                    if not warm and k1 - k0 >= SECTOR:
+                        ub = _edge_bound(ax, ay, ex, ey, ha, hb)
+                        if ub < math.inf and not _span_may_beat(k0, k1, ub, best, sec_g[i], dirty, n_az):
+                            continue
+                # the line (once a bin meets the edge), then every bin takes the edge where its tan(el) is higher
+                have = False
+                alpha = 0.0
+                beta = 0.0
                 kk = _wrap(k0, n_az)
                 for _ in range(k1 - k0 + 1):
-                    t = alpha * sin_c[kk] + beta * cos_c[kk]
-                    if t > best[kk] or (t == best[kk] and idx[kk] >= 0 and eid[e] < eid[idx[kk]]):
-                        best[kk] = t
-                        idx[kk] = e
-                        dirty[kk // SECTOR] = True
-                        if touch[kk] != stamp:
-                            touch[kk] = stamp
-                            tl[nt] = kk
-                            nt += 1
+                    if not each or _ray_meets(kk, n_az, sin_c, cos_c, ax, ay, bx, by, ex, ey, cross):
+                        if not have:
+                            have = True
+                            inv = 1.0 / cross
+                            alpha = (ha * ey - dz * ay) * inv
+                            beta = (dz * ax - ha * ex) * inv
+                            stats[4] += 1
+                        stats[5] += 1
+                        t = alpha * sin_c[kk] + beta * cos_c[kk]
+                        if t > best[kk] or (t == best[kk] and idx[kk] >= 0 and eid[e] < eid[idx[kk]]):
+                            best[kk] = t
+                            idx[kk] = e
+                            dirty[kk // SECTOR] = True
+                            if touch[kk] != stamp:
+                                touch[kk] = stamp
+                                tl[nt] = kk
+                                nt += 1
                     kk += 1
                     if kk == n_az:
                         kk = 0
