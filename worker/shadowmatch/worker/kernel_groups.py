@@ -5,17 +5,20 @@ lists) once per point, and on real LoD2 models most of its time goes to proving 
 boundary: cells checked, and edges tested that win no bin. :func:`project_groups` makes that proof once per group
 of points a metre or two apart, exactly:
 
-1. **Warm start.** Every point of the group projects the edges that won a bin of the previous group (a
-   neighbour): each point's boundary ``B_p`` is then a lower bound of its exact boundary, mostly near it.
-2. **One visit per group.** ``L = min_p B_p`` bounds the exact boundary of every point of the group from below.
-   The grid is visited once, from the group's centre ``c``, with every cell's circle and box grown by the group's
-   radius ``ρ`` (a ray from a point ``p`` of the group is the ray from ``c`` at the same azimuth moved by
-   ``p − c``, so it can only meet what the ray from ``c`` meets in the grown box, and no nearer) and heights from
-   the group's lowest point. An edge is a candidate unless its bound ``(z_top − z_min) / (d − ρ)`` over the
-   group (``d`` its distance from ``c``) is at most ``L`` in every bin its span can reach from the group (its
-   azimuths from ``c`` widened by ``asin(ρ / d)``). The bound carries ``BOUND_SLACK``: an edge dropped here is
-   strictly below every point's boundary wherever it could be seen, so it can neither win nor tie.
-3. **Each point projects the candidates** onto its ``B_p``, with its own per-edge cull as its boundary rises.
+1. **Warm start.** Every point of the group projects the edges that won a bin at a point of the previous group (a
+   neighbour). The least of the points' boundaries, ``L``, is then a lower bound of every point's exact boundary.
+2. **One visit per group.** The grid is visited once, from the group's centre ``c``, with every cell's circle and
+   box grown by the group's radius ``ρ`` (a ray from a point ``p`` of the group is the ray from ``c`` at the same
+   azimuth moved by ``p − c``, so it can only meet what the ray from ``c`` meets in the grown box, and no nearer)
+   and heights from the group's lowest point. An edge of an opened cell is taken up unless its bound
+   ``(z_top − z_min) / (d − ρ)`` over the group (``d`` its distance from ``c``) is at most ``L`` in every bin its
+   span can reach from the group (its azimuths from ``c`` widened by ``asin(ρ / d)``). The bound carries
+   ``BOUND_SLACK``: an edge left out is strictly below every point's boundary wherever it could be seen, so it can
+   neither win nor tie.
+3. **Each edge taken up is projected onto every point of the group at once** (with each point's own per-edge cull),
+   and ``L`` rises in the bins that changed, so the visit's culls tighten as it goes, as they do for one point. An
+   edge whose span from the group is narrower than :data:`NARROW_BINS` is tested bin by bin with the exact ray
+   test at each point, without arctangents (the same bins).
 
 The winners, and so the runs, are bit-identical to :func:`~shadowmatch.worker.kernel.project_points` (the same
 projection, the same total order of ties: the highest tan(el), then the lowest ``eid``). The projection is the
@@ -119,11 +122,11 @@ def project_groups(  # pragma: no cover - compiled
     idx_g = np.full((gmax, n_az), -1, np.int64)
     sec_g = np.zeros((gmax, n_sec))
     dirty_g = np.zeros((gmax, n_sec), np.bool_)
-    low = np.zeros(n_az)  # the group's lower bound: the least of its points' boundaries after the warm start
+    low = np.zeros(n_az)  # the group's lower bound: the least of its points' boundaries so far
     low_sec = np.zeros(n_sec)
     low_dirty = np.zeros(n_sec, np.bool_)
-    seen = np.full(n_e, -1, np.int64)  # seen[e] == g: edge e is in group g's list
-    cell_seen = np.full(cell_cx.shape[0], -1, np.int64)
+    seen = np.full(n_e, -1, np.int64)  # seen[e] == g: edge e was already taken up (or left out) for group g
+    cell_seen = np.full(cell_cx.shape[0], -1, np.int64)  # cell_seen[c] == g: far cell c looked at for group g
     won = np.full(n_e, -1, np.int64)
     wl = np.empty(n_e, np.int64)  # the previous group's winners
     nw = 0
