@@ -1,6 +1,7 @@
 """Tile size and codec speed: bytes per outdoor boundary, encode/decode boundaries/s, alternatives.
 
 Usage: python benchmarks/tile_size.py [--source canyon|tst|synthetic|dense|delft|zurich|shinjuku] [--tiles K]
+       python benchmarks/tile_size.py --archive PATH.pmtiles [--tiles K]
 
 Sources:
   canyon     a generated street canyon (brute-force kernel; needs nothing else)
@@ -19,6 +20,11 @@ them by default (worker/runmerge.py) against the exact runs: runs and bytes per 
 and 99th-percentile elevation and distance errors over all bins, and the merging's CPU per point (against the
 kernel's on the sampled sources). Last, format 2 (run ends predicted from the edges, docs/tile-format.md §7)
 against format 1 on the exact runs and as the build writes them: bytes, run ends predicted, decode speed.
+
+``--archive`` instead reads an archive that a build wrote (either format) and prints where its bytes go: each body
+section's raw and compressed bytes per outdoor boundary (each section compressed alone at the build's level, an
+estimate of its share: the tile compresses its body as one frame), for the whole archive and for its K largest
+tiles, with their runs and edges.
 """
 
 from __future__ import annotations
@@ -440,13 +446,64 @@ def format_2_report(tbs: list[TileBoundaries], n_out: int, rate, level: int) -> 
               + " / ".join(f"{b / a:.2f}×" for a, b in zip(r1, r2, strict=True)) + ")")
 
 
+def archive_sections(path: Path, k: int) -> int:
+    """Where the bytes of the archive at ``path`` go, section by section (module docstring, ``--archive``)."""
+    from shadowmatch.core.tiles.archive import ArchiveReader
+    from shadowmatch.core.tiles.tileformat import SECTION_NAMES, read_header, section_sizes
+    from shadowmatch.worker.build import BUILD_ZSTD_LEVEL  # type: ignore[import-not-found]
+
+    total = {name: [0, 0] for name in SECTION_NAMES}
+    rows = []
+    n_out = n_bytes = n_runs = 0
+    versions = set()
+    with ArchiveReader(path) as r:
+        for tile, payload in r.iter_payloads():
+            h = read_header(payload)
+            if h.n_outdoor == 0:
+                continue
+            versions.add(h.version)
+            sizes = section_sizes(decode_tile(payload).boundaries, level=BUILD_ZSTD_LEVEL, version=h.version)
+            for name, (raw, packed) in sizes.items():
+                total[name][0] += raw
+                total[name][1] += packed
+            n_out += h.n_outdoor
+            n_bytes += len(payload)
+            n_runs += h.n_runs
+            rows.append((len(payload), tile, h, sizes))
+    if not n_out:
+        print(f"{path}: no tile with an outdoor point")
+        return 0
+    print(f"{path}: {len(rows)} tiles, format {'/'.join(map(str, sorted(versions)))}, {n_out} outdoor boundaries, "
+          f"{n_bytes / n_out:.2f} B per boundary, {n_runs / n_out:.1f} runs per boundary")
+    print(f"\n{'section':20s} {'raw B/boundary':>15s} {'zstd-' + str(BUILD_ZSTD_LEVEL) + ' alone':>15s}")
+    for name, (raw, packed) in total.items():
+        if raw:
+            print(f"{name:20s} {raw / n_out:15.2f} {packed / n_out:15.2f}")
+    rows.sort(key=lambda row: -row[0])  # the most bytes first
+    shown = [name for name in SECTION_NAMES if total[name][0]]
+    print(f"\nthe {min(k, len(rows))} largest tiles (sections compressed alone, B per boundary):")
+    print(f"{'tile':>16s} {'B/boundary':>10s} {'outdoor':>8s} {'edges':>6s} {'runs/b':>7s}  " + "  ".join(shown))
+    for size, tile, h, sizes in rows[:k]:
+        print(f"{f'{tile.z}/{tile.x}/{tile.y}':>16s} {size / h.n_outdoor:10.2f} {h.n_outdoor:8d} {h.n_edges:6d} {h.n_runs / h.n_outdoor:7.1f}  "
+              + "  ".join(f"{sizes[name][1] / h.n_outdoor:{len(name)}.2f}" if name in sizes else f"{'-':>{len(name)}s}"
+                          for name in shown))
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--source", choices=SOURCES, default="canyon")
     ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
     ap.add_argument("--v2-candidates", action="store_true",
                     help="also the run streams predicted from a neighbouring point, three ways (measured, not adopted)")
+    ap.add_argument("--archive", type=Path, help="where the bytes of this archive go, section by section (instead of "
+                                                  "--source)")
     args = ap.parse_args()
+    if args.archive is not None:
+        if not args.archive.is_file():
+            print(f"{args.archive}: no such file", file=sys.stderr)
+            return 2
+        return archive_sections(args.archive, args.tiles)
 
     t0 = time.perf_counter()
     tbs = tiles_for_source(args.source, args.tiles)

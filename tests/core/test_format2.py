@@ -17,11 +17,13 @@ from shadowmatch.core.tiles import runpredict
 from shadowmatch.core.tiles.tileformat import (
     HEADER_SIZE,
     INTERLEAVED_IDS_MIN_EDGES,
+    SECTION_NAMES,
     TileBoundaries,
     _read_boundaries,
     decode_tile,
     encode_tile,
     read_header,
+    section_sizes,
 )
 from shadowmatch.core.tiles.tiling import TileId
 from tests.support.tooling import JS_DIR, js_installed, need, node
@@ -157,6 +159,28 @@ def test_run_edges_are_whole_two_byte_values_from_256_edges(n_edges: int) -> Non
         d = decode_tile(p).boundaries
         np.testing.assert_array_equal(d.run_lengths, tb.run_lengths)
         np.testing.assert_array_equal(d.run_counts, tb.run_counts)
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_section_sizes_are_the_body_section_by_section(version: int) -> None:
+    """``section_sizes``: the body's sections in order, whose raw bytes are the tile's body exactly (each as the
+    layout of docs/tile-format.md gives its size), and each compressed alone no larger than raw plus zstd's frame."""
+    tb = canyon_tile(n_side=12, n_az=360, seed=5, width_m=9.0)
+    p = encode_tile(tb, level=9, version=version)
+    h = read_header(p)
+    sizes = section_sizes(tb, level=9, version=version)
+    assert list(sizes) == [n for n in SECTION_NAMES if n not in (("prediction frame", "run-end residuals")
+                                                                 if version == 1 else ("run lengths",))]
+    raw = zstandard.ZstdDecompressor().decompress(p[HEADER_SIZE:-4])
+    assert sum(r for r, _ in sizes.values()) == len(raw) == h.raw_len
+    assert sizes["run edges"][0] == 2 * h.n_runs
+    assert sizes["edge table"][0] == 24 * h.n_edges
+    assert sizes["run counts"][0] == 2 * h.n_outdoor
+    assert sizes["run lengths" if version == 1 else "run-end residuals"][0] == 2 * (
+        h.n_runs if version == 1 else h.n_runs - h.n_outdoor)
+    assert all(0 < c <= r + 16 for r, c in sizes.values())
+    with pytest.raises(InputError, match="version must be one of"):
+        section_sizes(tb, version=3)
 
 
 def test_encoder_refuses_what_format_2_cannot_hold() -> None:

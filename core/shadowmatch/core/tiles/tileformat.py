@@ -50,12 +50,14 @@ __all__ = [
     "FORMAT_VERSIONS",
     "HEADER_SIZE",
     "MAGIC",
+    "SECTION_NAMES",
     "DecodedTile",
     "TileBoundaries",
     "TileHeader",
     "decode_tile",
     "encode_tile",
     "read_header",
+    "section_sizes",
     "verify_tile",
 ]
 
@@ -269,6 +271,37 @@ def encode_tile(tb: TileBoundaries, *, level: int = 19, version: int = FORMAT_VE
     :data:`AZIMUTH_ORDER_MIN_EDGES` of them, by azimuth (:func:`_azimuth_order`). Version 2 stores each run's end
     as its difference from the end predicted from the edges (far fewer bytes on real models; decoding predicts).
     """
+    sections, n_edges, quantum_um, hag_q = _body_sections(tb, version)
+    raw = b"".join(part for _, part in sections)
+    assert len(raw) == _raw_len(tb.points_per_side, tb.n_outdoor, n_edges, len(tb.run_lengths), version)
+    body = zstandard.ZstdCompressor(level=level, write_content_size=True, write_checksum=False).compress(raw)
+    t = tb.tile
+    header = _HEADER.pack(
+        MAGIC, version, 0, t.z, t.x, t.y, tb.points_per_side, tb.n_az, quantum_um, hag_q,
+        tb.n_outdoor, n_edges, len(tb.run_lengths), len(body), len(raw),
+    )
+    blob = header + body
+    return blob + _CRC.pack(zlib.crc32(blob))
+
+
+SECTION_NAMES = ("outdoor mask", "ground heights", "edge table", "run counts", "run lengths", "prediction frame",
+                 "run-end residuals", "run edges")
+"""The body's sections (docs/tile-format.md §3, §7), as :func:`section_sizes` names them; version 1 has no
+prediction frame and no residuals, version 2 no run lengths."""
+
+
+def section_sizes(tb: TileBoundaries, *, level: int = 19, version: int = FORMAT_VERSION) -> dict[str, tuple[int, int]]:
+    """Where a tile's bytes go: for each section of its body in format ``version``, ``(raw bytes, bytes compressed
+    alone at zstd ``level``)``. The tile compresses its whole body as one frame, so the compressed sizes are an
+    estimate of each section's share (zstd also matches across sections), not a split of the payload."""
+    sections, _, _, _ = _body_sections(tb, version)
+    cctx = zstandard.ZstdCompressor(level=level, write_content_size=False, write_checksum=False)
+    return {name: (len(part), len(cctx.compress(part))) for name, part in sections}
+
+
+def _body_sections(tb: TileBoundaries, version: int) -> tuple[list[tuple[str, bytes]], int, int, int]:
+    """The uncompressed body of :func:`encode_tile`, section by section (``SECTION_NAMES``), with the tile's edge
+    count, quantum [µm] and point height [quanta] for its header."""
     if version not in FORMAT_VERSIONS:
         raise InputError(f"tile format version must be one of {FORMAT_VERSIONS}, got {version!r}")
     tb.validate()
@@ -294,31 +327,22 @@ def encode_tile(tb: TileBoundaries, *, level: int = 19, version: int = FORMAT_VE
     if tb.run_counts.max(initial=0) > 65535:
         raise InputError("a point may have at most 65535 runs")
 
-    n_out = tb.n_outdoor
     ground_q = _quantise(tb.ground_h_m, q_m, "ground height")
     edges_q = _quantise(edges.reshape(-1), q_m, "edge coordinate").reshape(-1, 6)
     hag_q = round(tb.height_above_ground_m / q_m)
-    parts = [
-        np.packbits(tb.outdoor.astype(np.uint8)).tobytes(),
-        _planes(_zigzag(_delta(ground_q)), 4),
-        b"".join(_planes(_zigzag(_delta(edges_q[:, c])), 4) for c in range(6)),
-        _planes(tb.run_counts.astype(np.uint64), 2),
+    sections = [
+        ("outdoor mask", np.packbits(tb.outdoor.astype(np.uint8)).tobytes()),
+        ("ground heights", _planes(_zigzag(_delta(ground_q)), 4)),
+        ("edge table", b"".join(_planes(_zigzag(_delta(edges_q[:, c])), 4) for c in range(6))),
+        ("run counts", _planes(tb.run_counts.astype(np.uint64), 2)),
     ]
     if version == 1:
-        parts.append(_planes(tb.run_lengths.astype(np.uint64), 2))
+        sections.append(("run lengths", _planes(tb.run_lengths.astype(np.uint64), 2)))
     else:
-        parts += _v2_run_ends(tb, q_m, ground_q, hag_q, edges_q, run_ids - 1)
-    parts.append(_run_ids_section(run_ids, n_edges, version))
-    raw = b"".join(parts)
-    assert len(raw) == _raw_len(tb.points_per_side, n_out, n_edges, len(tb.run_lengths), version)
-    body = zstandard.ZstdCompressor(level=level, write_content_size=True, write_checksum=False).compress(raw)
-    t = tb.tile
-    header = _HEADER.pack(
-        MAGIC, version, 0, t.z, t.x, t.y, tb.points_per_side, tb.n_az, quantum_um, hag_q,
-        n_out, n_edges, len(tb.run_lengths), len(body), len(raw),
-    )
-    blob = header + body
-    return blob + _CRC.pack(zlib.crc32(blob))
+        frame, residuals = _v2_run_ends(tb, q_m, ground_q, hag_q, edges_q, run_ids - 1)
+        sections += [("prediction frame", frame), ("run-end residuals", residuals)]
+    sections.append(("run edges", _run_ids_section(run_ids, n_edges, version)))
+    return sections, n_edges, quantum_um, hag_q
 
 
 INTERLEAVED_IDS_MIN_EDGES = 256
