@@ -29,11 +29,10 @@ def coef(edges, e, px, py, pz):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def far_end_gap(edges, e, px, py, k, n_az):  # pragma: no cover - compiled
-    """Bins from bin boundary ``k`` to the first bin centre past the far (clockwise) end of edge ``e`` seen from
-    (px, py), modulo ``n_az`` into [−n_az/2, n_az/2): 0 where a run of ``e`` that ends at ``k`` ends where format
-    2 predicts it from ``e`` alone (docs/tile-format.md §7; here in float64, a heuristic, not the decoder's
-    arithmetic)."""
+def far_end_bin(edges, e, px, py, n_az):  # pragma: no cover - compiled
+    """The first bin boundary past the far (clockwise) end of edge ``e`` seen from (px, py), unwrapped: a run of
+    ``e`` that ends there ends where format 2 predicts it from ``e`` alone (docs/tile-format.md §7; here in float64,
+    a heuristic, not the decoder's arithmetic)."""
     p0 = math.atan2(edges[e, 0] - px, edges[e, 1] - py)
     p1 = math.atan2(edges[e, 3] - px, edges[e, 4] - py)
     d = p1 - p0
@@ -42,8 +41,24 @@ def far_end_gap(edges, e, px, py, k, n_az):  # pragma: no cover - compiled
     elif d < -math.pi:
         d += 2.0 * math.pi
     far = p1 if d >= 0.0 else p0
-    g = (math.floor(far * n_az / (2.0 * math.pi) - 0.5) + 1 - k) % n_az
+    return math.floor(far * n_az / (2.0 * math.pi) - 0.5) + 1
+
+
+@njit(cache=True, inline="always")
+def far_end_gap(far_bin, k, n_az):  # pragma: no cover - compiled
+    """Bins from bin boundary ``k`` to ``far_bin`` (:func:`far_end_bin`), modulo ``n_az`` into [−n_az/2, n_az/2): 0
+    where a run of the edge that ends at ``k`` ends where format 2 predicts it from the edge alone."""
+    g = (far_bin - k) % n_az
     return g - n_az if 2 * g >= n_az else g
+
+
+@njit(cache=True, inline="always")
+def _far_bin_cached(edges, e, px, py, n_az, p, stamp, cache):  # pragma: no cover - compiled
+    """:func:`far_end_bin` of edge ``e`` at point ``p``, computed once per point (``stamp[e] == p``: in ``cache``)."""
+    if stamp[e] != p:
+        stamp[e] = p
+        cache[e] = far_end_bin(edges, e, px, py, n_az)
+    return cache[e]
 
 
 @njit(cache=True)
@@ -66,6 +81,8 @@ def merge(px, py, pz, pzq, edges, edges_q, run_counts, run_lengths, run_edges, s
     r_start = np.empty(max_runs + 1, dtype=np.int64)
     r0 = 0
     o = 0
+    far_stamp = np.full(edges.shape[0] if far_end_ties else 0, -1, dtype=np.int64)  # far_stamp[e] == p: far_bin[e]
+    far_bin = np.empty(edges.shape[0] if far_end_ties else 0, dtype=np.int64)  # is edge e's far end bin at point p
     for p in range(run_counts.shape[0]):
         nr = run_counts[p]
         x = px[p]
@@ -142,7 +159,8 @@ def merge(px, py, pz, pzq, edges, edges_q, run_counts, run_lengths, run_edges, s
                 if snap and j < n_az and b_run[j] > i0:  # to the start of the exact run that j is in
                     j = r_start[b_run[j]]
                 if j > best_reach or (far_end_ties and j == best_reach and abs(
-                        far_end_gap(edges_q, c, x, y, j, n_az)) < abs(far_end_gap(edges_q, best_e, x, y, j, n_az))):
+                        far_end_gap(_far_bin_cached(edges_q, c, x, y, n_az, p, far_stamp, far_bin), j, n_az)) < abs(
+                        far_end_gap(_far_bin_cached(edges_q, best_e, x, y, n_az, p, far_stamp, far_bin), j, n_az))):
                     best_reach = j
                     best_e = c
             out_edges[o] = best_e
