@@ -376,6 +376,35 @@ def test_point_groups_on_uneven_ground_give_the_winners_of_every_edge() -> None:
     assert grouped.stats["far_cells_checked"] < per_point.stats["far_cells_checked"] / 2
 
 
+@pytest.mark.parametrize(("n", "span"), [(0, 1), (1, 1), (1000, 40), (5000, 5000), (300, 10**7)])
+def test_cell_sort_is_the_stable_argsort(n: int, span: int) -> None:
+    """The culling grid's cell order (a counting sort, or a merge sort where the cell numbers span far more cells
+    than there are edges) is numpy's stable argsort, ties in index order."""
+    from shadowmatch.worker.kernel import cell_sort
+
+    cid = np.random.default_rng(n + span).integers(0, span, n).astype(np.int64)
+    np.testing.assert_array_equal(cell_sort(cid), np.argsort(cid, kind="stable"))
+
+
+def test_cell_bounds_hold_every_edge_end() -> None:
+    """Each cell's circle holds the ends of all its edges (never an ulp short), its top and box are theirs."""
+    from shadowmatch.worker.kernel import cell_bounds
+
+    rng = np.random.default_rng(7)
+    e = rng.uniform(-500.0, 500.0, (3000, 6))
+    order = rng.permutation(3000).astype(np.int64)
+    start = np.array([0, 1, 17, 1000, 3000], dtype=np.int64)
+    cx = rng.uniform(-500.0, 500.0, 4)
+    cy = rng.uniform(-500.0, 500.0, 4)
+    r, z, box = cell_bounds(e, order, start, cx, cy)
+    for c in range(4):
+        ee = e[order[start[c]:start[c + 1]]]
+        ends = np.vstack([ee[:, [0, 1]], ee[:, [3, 4]]])
+        assert np.all(np.hypot(ends[:, 0] - cx[c], ends[:, 1] - cy[c]) <= r[c])
+        assert z[c] == max(ee[:, 2].max(), ee[:, 5].max())
+        np.testing.assert_array_equal(box[c], [ends[:, 0].min(), ends[:, 1].min(), ends[:, 0].max(), ends[:, 1].max()])
+
+
 def test_point_groups_are_squares_in_visiting_order_each_after_a_neighbour() -> None:
     """The kernel's point groups: every point once, each group within one square of the given side, its points
     in the visiting order, and consecutive groups side by side (row by row, alternately)."""

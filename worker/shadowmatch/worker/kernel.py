@@ -767,10 +767,36 @@ def cell_coords(E, cell_m):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def cell_sort(cid):  # pragma: no cover - compiled
+    """``np.argsort(cid, kind="stable")`` for the culling grid's cell numbers (``cid >= 0``): a counting sort where
+    the numbers span at most a few times as many cells as there are edges, else a merge sort (both stable, so the
+    same permutation)."""
+    n = cid.shape[0]
+    hi = 0
+    for i in range(n):
+        hi = max(hi, cid[i])
+    if hi > 4 * n + 4096:
+        return np.argsort(cid, kind="mergesort")
+    start = np.zeros(hi + 2, np.int64)
+    for i in range(n):
+        start[cid[i] + 1] += 1
+    for c in range(hi + 1):
+        start[c + 1] += start[c]
+    out = np.empty(n, np.int64)
+    for i in range(n):
+        c = cid[i]
+        out[start[c]] = i
+        start[c] += 1
+    return out
+
+
+@njit(cache=True)
 def cell_bounds(E, order, cell_start, cell_cx, cell_cy):  # pragma: no cover - compiled
     """Per cell of the culling grid (its edges ``order[cell_start[c] : cell_start[c + 1]]``, its centre
     ``cell_cx``, ``cell_cy``): the radius of the circle about the centre that holds every end of its edges, their
-    highest end, and their box ``(x_lo, y_lo, x_hi, y_hi)``: one pass over the edges in cell order."""
+    highest end, and their box ``(x_lo, y_lo, x_hi, y_hi)``: one pass over the edges in cell order. The radius is
+    the root of the largest squared distance, one root per cell, grown by 1e-12 of itself so that it is never below
+    the exact one (the culls it feeds carry margins far above that)."""
     n_c = cell_start.shape[0] - 1
     r = np.empty(n_c)
     z = np.empty(n_c)
@@ -786,13 +812,17 @@ def cell_bounds(E, order, cell_start, cell_cx, cell_cy):  # pragma: no cover - c
         y1 = -math.inf
         for j in range(cell_start[c], cell_start[c + 1]):
             i = order[j]
-            rr = max(rr, max(math.hypot(E[i, 0] - cx, E[i, 1] - cy), math.hypot(E[i, 3] - cx, E[i, 4] - cy)))
+            dax = E[i, 0] - cx
+            day = E[i, 1] - cy
+            dbx = E[i, 3] - cx
+            dby = E[i, 4] - cy
+            rr = max(rr, max(dax * dax + day * day, dbx * dbx + dby * dby))
             zz = max(zz, max(E[i, 2], E[i, 5]))
             x0 = min(x0, min(E[i, 0], E[i, 3]))
             y0 = min(y0, min(E[i, 1], E[i, 4]))
             x1 = max(x1, max(E[i, 0], E[i, 3]))
             y1 = max(y1, max(E[i, 1], E[i, 4]))
-        r[c] = rr
+        r[c] = math.sqrt(rr) * (1.0 + 1e-12) if rr > 0.0 else 0.0
         z[c] = zz
         box[c, 0] = x0
         box[c, 1] = y0

@@ -30,7 +30,14 @@ from shadowmatch.core.arrays import F32, F64, I64, Bool
 from shadowmatch.core.errors import InputError
 from shadowmatch.core.tiles.edges import OPEN_SKY, bin_centers_deg
 from shadowmatch.worker.edgesets import EdgeSet
-from shadowmatch.worker.kernel import cell_bounds, cell_coords, far_lists, project_points, transform_and_cull
+from shadowmatch.worker.kernel import (
+    cell_bounds,
+    cell_coords,
+    cell_sort,
+    far_lists,
+    project_points,
+    transform_and_cull,
+)
 from shadowmatch.worker.kernel_groups import project_groups
 
 __all__ = ["COARSE_GRID", "CULL_MIN_EDGES", "FAR_GROUPS", "FINE_GRID", "FINE_GRID_MAX_EDGE_M", "STAT_NAMES", "SkymaskResult",
@@ -70,7 +77,7 @@ def _grid_index(edges_m: F64, cell_m: float, block_cells: int) -> tuple[I64, lis
     cid = (ix - ix.min()) * span_y + (iy - iy.min())
     # the edges by cell (within a cell by index), then the cells in their visiting order: blocks by distance of
     # their centres from the origin, cells within a block likewise (ties by number)
-    by_cell = np.argsort(cid, kind="stable")
+    by_cell = cell_sort(cid)
     cid_c = cid[by_cell]
     first = np.flatnonzero(np.r_[True, cid_c[1:] != cid_c[:-1]])
     n_in = np.diff(np.r_[first, len(cid_c)])
@@ -208,7 +215,9 @@ def grid_for(edges_m: F64) -> tuple[float, int]:
     e = np.asarray(edges_m, dtype=np.float64)
     if len(e) == 0:
         return COARSE_GRID
-    length_m = np.hypot(e[:, 3] - e[:, 0], e[:, 4] - e[:, 1])
+    dx = e[:, 3] - e[:, 0]
+    dy = e[:, 4] - e[:, 1]
+    length_m = np.sqrt(dx * dx + dy * dy)  # (np.hypot takes 3x as long on a dense tile's 75,000 edges)
     return FINE_GRID if float(np.median(length_m)) < FINE_GRID_MAX_EDGE_M else COARSE_GRID
 
 
