@@ -767,6 +767,45 @@ def cell_coords(E, cell_m):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def gather_edges(E, N1, N2, always, order):  # pragma: no cover - compiled
+    """The kernel's edge rows in ``order`` (``E[order]``, ``N1[order]``, ``N2[order]``, ``always[order]``) in one
+    pass: 0.2-0.3 of the time of four ``np.take``."""
+    n = order.shape[0]
+    e = np.empty((n, 6))
+    n1 = np.empty((n, 3))
+    n2 = np.empty((n, 3))
+    a = np.empty(n, always.dtype)
+    for j in range(n):
+        i = order[j]
+        for c in range(6):
+            e[j, c] = E[i, c]
+        for c in range(3):
+            n1[j, c] = N1[i, c]
+            n2[j, c] = N2[i, c]
+        a[j] = always[i]
+    return e, n1, n2, a
+
+
+@njit(cache=True)
+def runs_in_point_order(start, count, r_edge, r_len):  # pragma: no cover - compiled
+    """The runs of every point ``p`` (``r_edge[start[p] : start[p] + count[p]]``, and their lengths, in the order
+    the kernel wrote them) one point after the other."""
+    n = 0
+    for p in range(count.shape[0]):
+        n += count[p]
+    edges = np.empty(n, r_edge.dtype)
+    lens = np.empty(n, r_len.dtype)
+    m = 0
+    for p in range(count.shape[0]):
+        s = start[p]
+        for i in range(count[p]):
+            edges[m] = r_edge[s + i]
+            lens[m] = r_len[s + i]
+            m += 1
+    return edges, lens
+
+
+@njit(cache=True)
 def cell_sort(cid):  # pragma: no cover - compiled
     """``np.argsort(cid, kind="stable")`` for the culling grid's cell numbers (``cid >= 0``): a counting sort where
     the numbers span at most a few times as many cells as there are edges, else a merge sort (both stable, so the

@@ -35,7 +35,9 @@ from shadowmatch.worker.kernel import (
     cell_coords,
     cell_sort,
     far_lists,
+    gather_edges,
     project_points,
+    runs_in_point_order,
     transform_and_cull,
 )
 from shadowmatch.worker.kernel_groups import project_groups
@@ -304,9 +306,10 @@ def skymask(
     dummy = np.zeros((1, 1), dtype=np.float32)
     use_far = bool(cull) and far_field
     near = NEAR_M if near_m is None else near_m
-    # np.take: the rows gathered at a tenth of the time of fancy indexing (74,000 edges: 0.4 against 4-6 ms)
-    args_e = (*(np.ascontiguousarray(np.take(a, order, axis=0)) for a in (edges.edges_m, edges.n1, edges.n2,
-                                                                           edges.always)), order)
+    # the rows gathered in one compiled pass (74,000 edges: 1.2 ms, against 5.4 ms for four np.take and 20-30 for
+    # fancy indexing)
+    args_e = (*gather_edges(np.ascontiguousarray(edges.edges_m), np.ascontiguousarray(edges.n1),
+                            np.ascontiguousarray(edges.n2), np.ascontiguousarray(edges.always), order), order)
     trig = (np.sin(th), np.cos(th), *_inverse_directions(th))
     has_far = use_far and int(np.searchsorted(grid[11], near, side="right")) < len(grid[11])
     groups = _far_groups(px, py, visit, int(far_groups) if has_far else 1)
@@ -357,8 +360,7 @@ def skymask(
     if len(groups) == 1 and g_side == 0.0 and np.array_equal(visit, np.arange(n_p)):
         r_edges, r_lens = r_edge, r_len
     else:
-        sel = np.repeat(start_all - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
-        r_edges, r_lens = r_edge[sel], r_len[sel]
+        r_edges, r_lens = runs_in_point_order(start_all, counts, r_edge, r_len)
     return SkymaskResult(out_idx, out_el, out_dist, _stats(stats), counts, r_lens, r_edges)
 
 
