@@ -81,8 +81,9 @@ def merge(px, py, pz, pzq, edges, edges_q, run_counts, run_lengths, run_edges, s
     r_start = np.empty(max_runs + 1, dtype=np.int64)
     r0 = 0
     o = 0
-    far_stamp = np.full(edges.shape[0] if far_end_ties else 0, -1, dtype=np.int64)  # far_stamp[e] == p: far_bin[e]
-    far_bin = np.empty(edges.shape[0] if far_end_ties else 0, dtype=np.int64)  # is edge e's far end bin at point p
+    # far_bin[e]: edge e's far_end_bin at point p where far_stamp[e] == p (format 2's ties; computed when first asked)
+    far_stamp = np.full(edges.shape[0] if far_end_ties else 0, -1, dtype=np.int64)
+    far_bin = np.empty(edges.shape[0] if far_end_ties else 0, dtype=np.int64)
     for p in range(run_counts.shape[0]):
         nr = run_counts[p]
         x = px[p]

@@ -306,8 +306,8 @@ def skymask(
     dummy = np.zeros((1, 1), dtype=np.float32)
     use_far = bool(cull) and far_field
     near = NEAR_M if near_m is None else near_m
-    # the rows gathered in one compiled pass (74,000 edges: 1.2 ms, against 5.4 ms for four np.take and 20-30 for
-    # fancy indexing)
+    # the rows gathered in one compiled pass (a dense Shinjuku tile's 75,000 edges: 3.6 ms, against 5.4 ms for four
+    # np.take; fancy indexing took 4-6 ms per array)
     args_e = (*gather_edges(np.ascontiguousarray(edges.edges_m), np.ascontiguousarray(edges.n1),
                             np.ascontiguousarray(edges.n2), np.ascontiguousarray(edges.always), order), order)
     trig = (np.sin(th), np.cos(th), *_inverse_directions(th))
