@@ -62,6 +62,7 @@ from shadowmatch.core.tiles.tileformat import (
     read_header,
 )
 from shadowmatch.core.tiles.tiling import TileId, TileScheme
+from shadowmatch.worker.heap import keep_freed_memory
 from shadowmatch.worker.lifecycle import BuildLock, die_with_parent
 from shadowmatch.worker.runmerge import DEFAULT_DIST_REL, DEFAULT_TOL_EL_DEG, MAX_RUN_TOLERANCE_DEG
 from shadowmatch.worker.staging import Staging, staged_ok, task_key, tile_name
@@ -292,6 +293,7 @@ def _prepare(job: _Job) -> _Prepared:
 
 def _init_worker(job: _Job, parent_pid: int) -> None:
     die_with_parent(parent_pid)  # a build killed (even by kill -9) takes its worker processes with it
+    keep_freed_memory()  # no page faults for every tile's arrays again (heap.py)
     _prepare(job)
 
 
@@ -458,6 +460,8 @@ def _run_dask(job: _Job, tiles: list[TileId], scheduler: str, workers: int) -> I
                              f"{SCHEDULER_TIMEOUT_S:g} s ({type(exc).__name__}: {str(exc)[:200]}); give its address "
                              "(tcp://host:8786) or 'local'") from None
     try:
+        if cluster is not None:  # worker processes of our own: they keep what they free (heap.py)
+            client.run(keep_freed_memory)
         job_f = client.scatter(job, broadcast=True, hash=False)
         # as_completed on this client's own event loop: by default it takes the *default* client's loop, and
         # when the submitting process has another Client (a notebook's, a test's) a future reset by a lost

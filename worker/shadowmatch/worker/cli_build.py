@@ -95,6 +95,9 @@ def _build(args: argparse.Namespace) -> int:
 
     if args.workers is not None and not 1 <= args.workers <= max_workers():  # before the model is read
         raise InputError(f"--workers must be in [1, {max_workers()}] (four per CPU here), got {args.workers}")
+    from shadowmatch.worker.heap import keep_freed_memory
+
+    keep_freed_memory()  # this process is the command's own: it keeps what it frees (loading; --workers 1: the tiles)
 
     if args.synthetic:
         if args.models:
