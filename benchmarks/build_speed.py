@@ -18,8 +18,12 @@ in the same run**, the loading's share of load + build CPU, and the whole archiv
 core, best of three passes) (Shinjuku: the nine PLATEAU LoD2 tiles,
 ``tokyo_plateau/shinjuku_lod2_mvt``).
 
+With ``--cli`` each real model is also built by the ``shadowmatch build`` command in a subprocess, and its whole
+CPU (the command and its workers: interpreter, imports, loading, build, packing) per outdoor point is printed
+against TST's, TST built first and last: the measure of a build that the issue uses.
+
 Usage: ``python benchmarks/build_speed.py [--workers 2] [--source tst,zurich,delft,shinjuku] [--skip-scaling]
-[--skip-dense] [--skip-grid-baseline] [--baseline-level 19]``; data from
+[--skip-dense] [--skip-grid-baseline] [--baseline-level 19] [--cli]``; data from
 ``$SHADOWMATCH_DATA`` (default ``../shared/data`` beside the repo); skips cleanly without it.
 """
 
@@ -136,6 +140,47 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
     return row
 
 
+def cli_build(path: Path, workers: int) -> dict:
+    """One ``shadowmatch build`` of ``path`` as a command, as the issue measures a build: the CPU (user + sys) of the
+    whole process and its workers (interpreter, imports, loading, build, packing; ``RUSAGE_CHILDREN``), its wall time
+    and outdoor points."""
+    import json
+
+    with tempfile.TemporaryDirectory(prefix="sm-bench-cli-") as d:
+        out = Path(d) / "cli.pmtiles"
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "shadowmatch.cli", "build", str(path), "-o", str(out),
+                               "--workers", str(workers), "--no-progress", "--json", "-q"],
+                              capture_output=True, text=True, check=True)
+        wall = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    rep = json.loads(done.stdout)
+    return {"cpu_s": (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime), "sys_s": r1.ru_stime - r0.ru_stime,
+            "wall_s": wall, "outdoor_points": int(rep["n_outdoor"])}
+
+
+def cli_report(sources: list[str], paths: dict[str, Path], labels: dict[str, str], workers: int) -> None:
+    """Every real model built by the command (:func:`cli_build`), TST before and after the others: each model's CPU
+    per outdoor point against the mean of TST's two runs."""
+    names = [n for n in sources if n != "tst" and paths[n].exists()]
+    if not paths["tst"].exists():
+        return
+    runs = {"tst": [cli_build(paths["tst"], workers)]}
+    for n in names:
+        runs[n] = [cli_build(paths[n], workers)]
+    runs["tst"].append(cli_build(paths["tst"], workers))
+    t_pt = sum(r["cpu_s"] / r["outdoor_points"] for r in runs["tst"]) / 2
+    print(f"\nthe whole `shadowmatch build` command, --workers {workers} (CPU = user + sys of the command and its "
+          f"workers; TST run first and last; load average {os.getloadavg()[0]:.1f}):")
+    print(f"{'model':36s} {'outdoor':>10s} {'CPU µs/pt':>10s} {'sys µs/pt':>10s} {'× TST':>7s} {'wall s':>8s}")
+    for n, rs in runs.items():
+        for r in rs:
+            pt = r["cpu_s"] / r["outdoor_points"]
+            print(f"{labels[n]:36s} {r['outdoor_points']:10,d} {1e6 * pt:10.1f} "
+                  f"{1e6 * r['sys_s'] / r['outdoor_points']:10.1f} {pt / t_pt:7.2f} {r['wall_s']:8.1f}", flush=True)
+
+
 def format_2_report(name: str, model, workers: int, v1: dict) -> None:
     """Format 2 against format 1 on one model: bytes per boundary and CPU of the build (merged runs as the build's
     default, and exact runs), decode speed of the whole archives taken in turns (two rounds, best of three each)."""
@@ -228,6 +273,9 @@ def main() -> int:
                     help="also build every real model in tile format 2 (run ends predicted from the edges), with the "
                          "default run merging and with the exact runs, and decode each archive's format 1 and 2 in "
                          "turns in this process")
+    ap.add_argument("--cli", action="store_true",
+                    help="also run `shadowmatch build` of every real model as a command and print its whole CPU per "
+                         "outdoor point against TST's (the issue's measure: interpreter, loading and workers included)")
     ap.add_argument("--exact-runs-too", action="store_true",
                     help="also build every real model with the exact runs (--run-tolerance-deg 0), the baseline of the "
                          "run merging's bytes and CPU")
@@ -314,6 +362,8 @@ def main() -> int:
         print("targets: Shinjuku CPU per point ≤ 3.0× TST (goal 1.5×), bytes per boundary ≤ 20 (goal 14) on every "
               "real model, loading ≤ 10 % of the build's CPU on Shinjuku, decode ≥ 300,000 boundaries/s on every "
               "real model (elevations, one core, the whole archive)")
+    if args.cli:
+        cli_report(sources, paths, labels, args.workers)
     if not args.skip_scaling:
         from shadowmatch.worker.synthetic import synthetic_city
 
