@@ -20,6 +20,11 @@ ZERO32 = np.float32(0.0)
 ONE32 = np.float32(1.0)
 PI = math.pi
 TWO_PI = 2.0 * math.pi
+PAD = 16
+"""The per-point loops run over the runs rounded up to a multiple of this (16 float32 lanes of AVX-512, two vectors
+of AVX2), on zeroed or stale but finite scratch beyond the point's runs: no scalar remainder after the vector lanes
+(a point has about 70 runs on Shinjuku, so a remainder of up to 15 scalar passes per loop was a large share). The
+extra lanes' results are never read."""
 
 
 @njit(cache=True, fastmath=False, inline="always")
@@ -47,22 +52,24 @@ def wrap(d, lo):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
 
 @njit(cache=True, fastmath=False)
 def _scratch(counts):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
-    """The per-point work arrays, sized for the point with the most runs; the predicted ends in an array of their
-    own (with them in a row of ``f`` and the selects of the last loop nested, the prediction took 1.05-1.10x the time
-    on Shinjuku tiles)."""
+    """The per-point work arrays, zeroed (finite in the padding lanes) and sized for the point with the most runs
+    rounded up to :data:`PAD`; the predicted ends in an array of their own (with them in a row of ``f`` and the
+    selects of the last loop nested, the prediction took 1.05-1.10x the time on Shinjuku tiles)."""
     nmax = 1
     for p in range(counts.shape[0]):
         nmax = max(nmax, counts[p])
-    f = np.empty((11, nmax))  # g6 (6 rows), al, be, near, far, span
-    e2 = np.empty((2, nmax))  # end_far, start_near
-    f32 = np.empty((3, 3 * nmax), dtype=np.float32)  # yy, xx, ph
-    return f, e2, f32, np.empty(nmax, dtype=np.bool_), np.empty(nmax)
+    nmax = (nmax + PAD - 1) // PAD * PAD
+    f = np.zeros((11, nmax))  # g6 (6 rows), al, be, near, far, span
+    e2 = np.zeros((2, nmax))  # end_far, start_near
+    f32 = np.zeros((3, 3 * nmax), dtype=np.float32)  # yy, xx, ph
+    return f, e2, f32, np.zeros(nmax, dtype=np.bool_), np.zeros(nmax)
 
 
 @njit(cache=True, fastmath=False, inline="always")
 def _predict_point(edges, x, y, z, ids, r, nr, inv, n_az, f, e2, f32, sky, pr):  # type: ignore[no-untyped-def]  # pragma: no cover
     """The predicted ends of one point's runs but its last (``nr`` runs from run ``r``) into ``pr[:nr - 1]``,
-    as whole numbers in float64, in [0, n_az) but for n_az < 4."""
+    as whole numbers in float64, in [0, n_az) but for n_az < 4. Every loop but the gather runs over ``nr`` rounded
+    up to :data:`PAD` (each endpoint and crossing block of ``yy``, ``xx``, ``ph`` that long)."""
     g6 = f[0:6]
     al = f[6]
     be = f[7]
@@ -80,7 +87,8 @@ def _predict_point(edges, x, y, z, ids, r, nr, inv, n_az, f, e2, f32, sky, pr): 
         sky[i] = e < 0
         for c in range(6):
             g6[c, i] = edges[g, c]
-    for i in range(nr):  # the edge vectors (endpoint 0 at [i], endpoint 1 at [nr + i]) and the lines
+    npd = (nr + PAD - 1) // PAD * PAD
+    for i in range(npd):  # the edge vectors (endpoint 0 at [i], endpoint 1 at [npd + i]) and the lines
         ax = g6[0, i] - x
         ay = g6[1, i] - y
         ha = g6[2, i] - z
@@ -92,19 +100,19 @@ def _predict_point(edges, x, y, z, ids, r, nr, inv, n_az, f, e2, f32, sky, pr): 
         rr = 1.0 / (cross if ok else 1.0)
         yy[i] = np.float32(ax)
         xx[i] = np.float32(ay)
-        yy[nr + i] = np.float32(g6[3, i] - x)
-        xx[nr + i] = np.float32(g6[4, i] - y)
+        yy[npd + i] = np.float32(g6[3, i] - x)
+        xx[npd + i] = np.float32(g6[4, i] - y)
         al[i] = (ha * ey - dz * ay) * rr if ok else 0.0
         be[i] = (dz * ax - ha * ex) * rr if ok else 0.0
-    m = 2 * nr
-    for i in range(nr - 1):  # the pairs' crossings (at [2 nr + i]): b's line rises through a's at −atan2(Δβ, Δα)
+    m = 2 * npd
+    for i in range(npd - 1):  # the pairs' crossings (at [2 npd + i]): b's line rises through a's at −atan2(Δβ, Δα)
         yy[m + i] = np.float32(be[i + 1] - be[i])
         xx[m + i] = np.float32(al[i + 1] - al[i])
-    for i in range(m + nr - 1):
+    for i in range(m + npd):
         ph[i] = atan2_poly(yy[i], xx[i])
-    for i in range(nr):  # each run's edge: near and far end (clockwise), its span, the bins they give
+    for i in range(npd):  # each run's edge: near and far end (clockwise), its span, the bins they give
         a0 = np.float64(ph[i])
-        a1 = np.float64(ph[nr + i])
+        a1 = np.float64(ph[npd + i])
         cw = wrap(a1 - a0, -PI) >= 0.0
         n0 = a0 if cw else a1
         f0 = a1 if cw else a0
@@ -114,7 +122,7 @@ def _predict_point(edges, x, y, z, ids, r, nr, inv, n_az, f, e2, f32, sky, pr): 
         # whole numbers held in float64 (exact): the loops stay on vector lanes (AVX2 has no float64 → int64)
         end_far[i] = np.floor(f0 * inv - 0.5) + 1.0  # the first bin centre past the far end
         start_near[i] = np.ceil(n0 * inv - 0.5)  # the first at or past the near end
-    for i in range(nr - 1):  # each run's predicted end, from its own two edges (no dependence between runs)
+    for i in range(npd - 1):  # each run's predicted end, from its own two edges (no dependence between runs)
         nb = near[i + 1]
         end_a = end_far[i]
         start_b = start_near[i + 1]
@@ -139,23 +147,39 @@ def lengths(edges, px, py, pz, counts, res, ids, n_az, out):  # type: ignore[no-
     every arctangent (in float32), each run's predicted end; last the ends, run after run."""
     inv = n_az / TWO_PI
     f, e2, f32, sky, pr = _scratch(counts)
+    small = n_az < 4
+    nf = float(n_az)
     r = 0
     q = 0
     for p in range(counts.shape[0]):
         nr = counts[p]
         _predict_point(edges, px[p], py[p], pz[p], ids, r, nr, inv, n_az, f, e2, f32, sky, pr)
-        prev = 0
-        for i in range(nr - 1):
-            pred = np.int64(pr[i])
-            if pred >= n_az or pred < 0:  # (never for n_az >= 4)
-                pred %= n_az
-            end = pred + res[q]  # |res| <= n_az / 2 (checked by the reader): one turn at most
-            end = end - n_az if end >= n_az else (end + n_az if end < 0 else end)
-            q += 1
-            out[r + i] = end - prev
-            prev = end
-        if nr > 0:
-            out[r + nr - 1] = n_az - prev
+        if small:
+            prev = 0
+            for i in range(nr - 1):
+                pred = np.int64(pr[i])
+                if pred >= n_az or pred < 0:  # (never for n_az >= 4)
+                    pred %= n_az
+                end = pred + res[q]  # |res| <= n_az / 2 (checked by the reader): one turn at most
+                end = end - n_az if end >= n_az else (end + n_az if end < 0 else end)
+                q += 1
+                out[r + i] = end - prev
+                prev = end
+            if nr > 0:
+                out[r + nr - 1] = n_az - prev
+        else:
+            for i in range(nr - 1):  # the ends, whole numbers in float64 (vector lanes), then their differences
+                e = pr[i] + res[q + i]
+                e = e - nf if e >= nf else e
+                pr[i] = e + nf if e < 0.0 else e
+            q += nr - 1
+            if nr > 1:
+                out[r] = np.int64(pr[0])
+                for i in range(1, nr - 1):
+                    out[r + i] = np.int64(pr[i] - pr[i - 1])
+                out[r + nr - 1] = n_az - np.int64(pr[nr - 2])
+            elif nr == 1:
+                out[r] = n_az
         r += nr
 
 

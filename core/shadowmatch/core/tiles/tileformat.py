@@ -506,13 +506,12 @@ def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:
     if int(outdoor.sum()) != h.n_outdoor:
         raise TileFormatError(f"tile {h.tile}: outdoor mask has {int(outdoor.sum())} points, header says {h.n_outdoor}")
     q = h.quantum_m
-    ground = (np.cumsum(_unzigzag(_unplanes(mv[off:], h.n_outdoor, 4))) * q).astype(np.float64)
+    ground = np.asarray(np.cumsum(_unzigzag(_unplanes(mv[off:], h.n_outdoor, 4))) * q, dtype=np.float64)  # no copy
     off += 4 * h.n_outdoor
-    cols = []
-    for _ in range(6):
-        cols.append((np.cumsum(_unzigzag(_unplanes(mv[off:], h.n_edges, 4))) * q).astype(np.float64))
+    edges = np.empty((h.n_edges, 6))
+    for c in range(6):
+        edges[:, c] = np.cumsum(_unzigzag(_unplanes(mv[off:], h.n_edges, 4))) * q
         off += 4 * h.n_edges
-    edges = np.stack(cols, axis=1) if h.n_edges else np.zeros((0, 6))
     counts = _unplanes(mv[off:], h.n_outdoor, 2)
     off += 2 * h.n_outdoor
     if h.version == 1:
@@ -526,16 +525,33 @@ def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:
         off += 2 * (h.n_runs - h.n_outdoor)
         ids = _read_run_ids(mv[off:], h)
         lengths = _v2_lengths(h, outdoor, ground, edges, counts, ids, frame, res)
-    tb = TileBoundaries(
+    problem = _decoded_problem(h, counts, lengths, ids)
+    if problem is not None:
+        raise TileFormatError(f"tile {h.tile}: inconsistent contents: {problem}")
+    return TileBoundaries(
         tile=h.tile, points_per_side=n, n_az=h.n_az, height_above_ground_m=h.height_above_ground_m,
         outdoor=outdoor, ground_h_m=ground, edges_m=edges, run_counts=counts, run_lengths=lengths,
         run_edges=ids, quantum_m=q,
     )
-    try:
-        tb.validate()
-    except InputError as exc:
-        raise TileFormatError(f"tile {h.tile}: inconsistent contents: {exc}") from None
-    return tb
+
+
+def _decoded_problem(h: TileHeader, counts: I64, lengths: I64, ids: I64) -> str | None:
+    """What :meth:`TileBoundaries.validate` would find wrong with a decoded tile's runs (its message), or None.
+    Only what the bytes can get wrong is checked: the arrays' lengths follow from the header, the heights and
+    coordinates are integers times the quantum (finite), ``n_az`` was checked with the header, and in version 2 the
+    run counts and edges were checked before the prediction (:func:`_v2_lengths`), whose lengths add up to ``n_az``
+    in each point by construction (each point's last run ends at ``n_az``). On Shinjuku's format 2 archive the full
+    check was about 7 % of the decode."""
+    if h.version == 1 and int(counts.sum()) != h.n_runs:
+        return "run_counts must add up to the number of runs"
+    if len(lengths) and (lengths.min() < 1 or counts.min() < 1):
+        return "every run is at least one bin and every outdoor point has a run"
+    if h.version == 1:
+        if h.n_outdoor and not np.all(np.add.reduceat(lengths, _starts(counts)) == h.n_az):
+            return f"each outdoor point's runs must add up to n_az = {h.n_az} bins"
+        if len(ids) and (ids.min() < OPEN_SKY or ids.max() >= h.n_edges):
+            return "run_edges must index edges_m or be -1 (open sky)"
+    return None
 
 
 def _v2_lengths(h: TileHeader, outdoor: NDArray[np.bool_], ground_m: F64, edges_m: F64, counts: I64, ids: I64,
