@@ -191,6 +191,44 @@ def test_encoder_refuses_what_format_2_cannot_hold() -> None:
         encode_tile(tb, version=3)
 
 
+@pytest.mark.parametrize("version", [1, 2])
+def test_runs_without_outdoor_points_are_rejected(version: int) -> None:
+    """A tile whose header counts one run but no outdoor point (a consistent header, a valid checksum): the decoder
+    names the inconsistency (its checks of decoded runs skip what holds by construction, and this does not)."""
+    import struct
+    import zlib
+
+    from shadowmatch.core.tiles.tileformat import _HEADER, TileFormatError
+
+    n_runs = 1
+    raw = b"\x00"  # the mask of a 2 x 2 grid: no outdoor point
+    if version == 2:
+        raw += struct.pack("<6d", 0.0, 0.0, 1000.0, 0.0, 0.0, -1000.0) + b"\x00\x00"  # the frame, one residual
+    else:
+        raw += b"\x24\x00"  # one run length (36 bins)
+    raw += b"\x00\x00"  # one run edge (open sky)
+    body = zstandard.ZstdCompressor().compress(raw)
+    head = _HEADER.pack(b"SMSK", version, 0, 18, 1, 1, 2, 36, 1000, 1500, 0, 0, n_runs, len(body), len(raw))
+    blob = head + body
+    with pytest.raises(TileFormatError, match="run_counts must add up"):
+        decode_tile(blob + struct.pack("<I", zlib.crc32(blob)))
+
+
+def test_an_outdoor_point_without_runs_is_rejected() -> None:
+    """Version 1, one outdoor point whose run count is 0 and no run at all: a TileFormatError, not an IndexError
+    from the per-point sums (which an earlier check let through)."""
+    import struct
+    import zlib
+
+    from shadowmatch.core.tiles.tileformat import _HEADER, TileFormatError
+
+    raw = b"\x80" + b"\x00" * 4 + b"\x00\x00"  # the mask (one outdoor point), its ground height, its run count 0
+    body = zstandard.ZstdCompressor().compress(raw)
+    blob = _HEADER.pack(b"SMSK", 1, 0, 18, 1, 1, 2, 36, 1000, 1500, 1, 0, 0, len(body), len(raw)) + body
+    with pytest.raises(TileFormatError, match="every outdoor point has a run"):
+        decode_tile(blob + struct.pack("<I", zlib.crc32(blob)))
+
+
 def test_javascript_decoder_recovers_the_same_lengths(tmp_path: Path) -> None:
     """The JS decoder's prediction gives the same integers as Python's on ~500,000 runs, most of them in 0.012° bins
     (the shared vectors hold two small format-2 tiles; this checks many more predictions, where a last-bit

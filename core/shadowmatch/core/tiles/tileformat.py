@@ -182,7 +182,7 @@ class TileBoundaries:
             raise InputError(f"n_az must be in [1, 65535], got {self.n_az}")
         if int(self.run_counts.sum()) != len(self.run_lengths) or len(self.run_lengths) != len(self.run_edges):
             raise InputError("run_counts must add up to the number of runs")
-        if len(self.run_lengths) and (self.run_lengths.min() < 1 or self.run_counts.min() < 1):
+        if (len(self.run_lengths) and self.run_lengths.min() < 1) or (n_out and self.run_counts.min() < 1):
             raise InputError("every run is at least one bin and every outdoor point has a run")
         if n_out and not np.all(np.add.reduceat(self.run_lengths, _starts(self.run_counts)) == self.n_az):
             raise InputError(f"each outdoor point's runs must add up to n_az = {self.n_az} bins")
@@ -539,12 +539,12 @@ def _decoded_problem(h: TileHeader, counts: I64, lengths: I64, ids: I64) -> str 
     """What :meth:`TileBoundaries.validate` would find wrong with a decoded tile's runs (its message), or None.
     Only what the bytes can get wrong is checked: the arrays' lengths follow from the header, the heights and
     coordinates are integers times the quantum (finite), ``n_az`` was checked with the header, and in version 2 the
-    run counts and edges were checked before the prediction (:func:`_v2_lengths`), whose lengths add up to ``n_az``
-    in each point by construction (each point's last run ends at ``n_az``). On Shinjuku's format 2 archive the full
+    run edges were checked before the prediction (:func:`_v2_lengths`), whose lengths add up to ``n_az`` in each
+    point by construction (each point's last run ends at ``n_az``). On Shinjuku's format 2 archive the full
     check was about 7 % of the decode."""
-    if h.version == 1 and int(counts.sum()) != h.n_runs:
+    if int(counts.sum()) != h.n_runs:  # (version 2 checks it only where a point has runs: here also without any)
         return "run_counts must add up to the number of runs"
-    if len(lengths) and (lengths.min() < 1 or counts.min() < 1):
+    if (len(lengths) and lengths.min() < 1) or (len(counts) and counts.min() < 1):
         return "every run is at least one bin and every outdoor point has a run"
     if h.version == 1:
         if h.n_outdoor and not np.all(np.add.reduceat(lengths, _starts(counts)) == h.n_az):
