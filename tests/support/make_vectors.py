@@ -267,6 +267,24 @@ def _v2_fewer_runs(golden_v2: bytes, h: Any) -> bytes:
     return _with_crc(bytes(b))
 
 
+def _no_run_payloads() -> list[tuple[str, str, str, bytes]]:
+    """Two small tiles whose header is consistent but whose runs are not: made from scratch (a 2 × 2 grid, no edge)."""
+
+    def tile(version: int, n_out: int, n_runs: int, raw: bytes) -> bytes:
+        body = zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_content_size=True).compress(raw)
+        head = struct.pack("<4sHHB3xIIHHIiIIIII", b"SMSK", version, 0, 18, 1, 1, 2, 36, 1000, 1500, n_out, 0, n_runs,
+                           len(body), len(raw))
+        return _with_crc(head + body + b"\0\0\0\0")
+
+    no_run = tile(1, 1, 0, b"\x80" + b"\0" * 4 + b"\0\0")  # one outdoor point, its run count 0, no run at all
+    frame = struct.pack("<6d", 0.0, 0.0, 1000.0, 0.0, 0.0, -1000.0)
+    no_point = tile(2, 0, 1, b"\0" + frame + b"\0\0" + b"\0\0")  # no outdoor point, one run (one residual)
+    return [
+        ("point_without_run", "format", "an outdoor point with a run count of 0, and no run in the tile", no_run),
+        ("v2_runs_without_points", "format", "format 2: one run and no outdoor point", no_point),
+    ]
+
+
 def corrupt_payloads(golden: bytes, golden_v2: bytes | None = None) -> list[tuple[str, str, str, bytes]]:
     """(name, error kind, what is wrong, payload) made from the golden ``street`` payload's bytes (and format 2's
     from ``street_v2``'s)."""
@@ -310,7 +328,7 @@ def corrupt_payloads(golden: bytes, golden_v2: bytes | None = None) -> list[tupl
         ("edge_beyond_table", "format", "a run's edge id beyond the edge table", _reencode_raw(golden, bytes(bad_id))),
         ("mask_population", "format", "outdoor mask with one point more than n_outdoor",
          _reencode_raw(golden, bytes(bad_mask))),
-    ] + (_v2_corrupt(golden_v2) if golden_v2 is not None else [])
+    ] + _no_run_payloads() + (_v2_corrupt(golden_v2) if golden_v2 is not None else [])
 
 
 def _json_text(obj: dict[str, Any]) -> str:
