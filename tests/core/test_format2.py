@@ -191,15 +191,18 @@ def test_encoder_refuses_what_format_2_cannot_hold() -> None:
         encode_tile(tb, version=3)
 
 
+@pytest.mark.parametrize("decoder", ["default", "numpy"])
 @pytest.mark.parametrize("version", [1, 2])
-def test_runs_without_outdoor_points_are_rejected(version: int) -> None:
+def test_runs_without_outdoor_points_are_rejected(version: int, decoder: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """A tile whose header counts one run but no outdoor point (a consistent header, a valid checksum): the decoder
-    names the inconsistency (its checks of decoded runs skip what holds by construction, and this does not)."""
+    names the inconsistency, with either path of format 2's prediction (the numpy one raised an IndexError)."""
     import struct
     import zlib
 
     from shadowmatch.core.tiles.tileformat import _HEADER, TileFormatError
 
+    if decoder == "numpy":
+        monkeypatch.setenv("SHADOWMATCH_DECODER", "numpy")
     n_runs = 1
     raw = b"\x00"  # the mask of a 2 x 2 grid: no outdoor point
     if version == 2:
@@ -210,7 +213,7 @@ def test_runs_without_outdoor_points_are_rejected(version: int) -> None:
     body = zstandard.ZstdCompressor().compress(raw)
     head = _HEADER.pack(b"SMSK", version, 0, 18, 1, 1, 2, 36, 1000, 1500, 0, 0, n_runs, len(body), len(raw))
     blob = head + body
-    with pytest.raises(TileFormatError, match="run_counts must add up"):
+    with pytest.raises(TileFormatError, match=r"run_counts must add up|run counts do not add up"):
         decode_tile(blob + struct.pack("<I", zlib.crc32(blob)))
 
 

@@ -539,10 +539,10 @@ def _decoded_problem(h: TileHeader, counts: I64, lengths: I64, ids: I64) -> str 
     """What :meth:`TileBoundaries.validate` would find wrong with a decoded tile's runs (its message), or None.
     Only what the bytes can get wrong is checked: the arrays' lengths follow from the header, the heights and
     coordinates are integers times the quantum (finite), ``n_az`` was checked with the header, and in version 2 the
-    run edges were checked before the prediction (:func:`_v2_lengths`), whose lengths add up to ``n_az`` in each
+    run counts and edges were checked before the prediction (:func:`_v2_lengths`), whose lengths add up to ``n_az`` in each
     point by construction (each point's last run ends at ``n_az``). On Shinjuku's format 2 archive the full
     check was about 7 % of the decode."""
-    if int(counts.sum()) != h.n_runs:  # (version 2 checks it only where a point has runs: here also without any)
+    if h.version == 1 and int(counts.sum()) != h.n_runs:
         return "run_counts must add up to the number of runs"
     if (len(lengths) and lengths.min() < 1) or (len(counts) and counts.min() < 1):
         return "every run is at least one bin and every outdoor point has a run"
@@ -560,7 +560,7 @@ def _v2_lengths(h: TileHeader, outdoor: NDArray[np.bool_], ground_m: F64, edges_
     prediction's indexing inside the arrays (counts, edge ids, a finite frame)."""
     if not np.all(np.isfinite(frame)) or np.max(np.abs(frame)) > _MAX_FRAME_Q:
         raise TileFormatError(f"tile {h.tile}: its prediction frame is not finite or out of range")
-    if len(counts) and (counts.min() < 1 or int(counts.sum()) != h.n_runs):
+    if int(counts.sum()) != h.n_runs or (len(counts) and counts.min() < 1):  # (also with no outdoor point)
         raise TileFormatError(f"tile {h.tile}: inconsistent contents: run counts do not add up to n_runs")
     if len(ids) and (ids.min() < OPEN_SKY or ids.max() >= h.n_edges):
         raise TileFormatError(f"tile {h.tile}: inconsistent contents: run edges must index the edge table")
