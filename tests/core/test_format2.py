@@ -118,6 +118,24 @@ def test_compiled_and_numpy_lengths_are_the_same_integers() -> None:
             np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("n_az", [1, 2, 3, 4])
+def test_a_few_bins_round_trip_on_both_paths(n_az: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Below 4 bins a prediction can reach n_az (the only case where the ends are wrapped first): both paths give
+    the encoder's lengths back, from the true residuals and from random ones alike."""
+    tb = canyon_tile(n_side=6, n_az=n_az, seed=2)
+    got = decode_tile(encode_tile(tb, level=1, version=2)).boundaries
+    np.testing.assert_array_equal(got.run_lengths, tb.run_lengths)
+    monkeypatch.setenv("SHADOWMATCH_DECODER", "numpy")
+    np.testing.assert_array_equal(decode_tile(encode_tile(tb, level=1, version=2)).boundaries.run_lengths,
+                                  tb.run_lengths)
+    monkeypatch.delenv("SHADOWMATCH_DECODER")
+    eq, px, py, pz = runpredict.tile_inputs(got)
+    res = np.random.default_rng(n_az).integers(-((n_az - 1) // 2), n_az // 2 + 1, len(got.run_edges) - len(got.run_counts))
+    a = runpredict._lengths_numpy(eq, px, py, pz, got.run_counts, res, got.run_edges, n_az)
+    b = runpredict.lengths_from_residuals(eq, px, py, pz, got.run_counts, res, got.run_edges, n_az)
+    np.testing.assert_array_equal(a, b)
+
+
 @settings(max_examples=60, deadline=None)
 @given(random_tiles())
 def test_round_trip_of_any_runs(tb: TileBoundaries) -> None:
@@ -196,40 +214,27 @@ def test_encoder_refuses_what_format_2_cannot_hold() -> None:
 def test_runs_without_outdoor_points_are_rejected(version: int, decoder: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """A tile whose header counts one run but no outdoor point (a consistent header, a valid checksum): the decoder
     names the inconsistency, with either path of format 2's prediction (the numpy one raised an IndexError)."""
-    import struct
-    import zlib
-
-    from shadowmatch.core.tiles.tileformat import _HEADER, TileFormatError
+    from shadowmatch.core.tiles.tileformat import TileFormatError
+    from tests.support.make_vectors import V2_FRAME, small_tile
 
     if decoder == "numpy":
         monkeypatch.setenv("SHADOWMATCH_DECODER", "numpy")
-    n_runs = 1
-    raw = b"\x00"  # the mask of a 2 x 2 grid: no outdoor point
-    if version == 2:
-        raw += struct.pack("<6d", 0.0, 0.0, 1000.0, 0.0, 0.0, -1000.0) + b"\x00\x00"  # the frame, one residual
-    else:
-        raw += b"\x24\x00"  # one run length (36 bins)
-    raw += b"\x00\x00"  # one run edge (open sky)
-    body = zstandard.ZstdCompressor().compress(raw)
-    head = _HEADER.pack(b"SMSK", version, 0, 18, 1, 1, 2, 36, 1000, 1500, 0, 0, n_runs, len(body), len(raw))
-    blob = head + body
+    # the mask of a 2 x 2 grid (no outdoor point), then the frame and one residual, or one run length (36 bins); then
+    # one run edge (open sky)
+    raw = b"\x00" + (V2_FRAME + b"\x00\x00" if version == 2 else b"\x24\x00") + b"\x00\x00"
     with pytest.raises(TileFormatError, match=r"run_counts must add up|run counts do not add up"):
-        decode_tile(blob + struct.pack("<I", zlib.crc32(blob)))
+        decode_tile(small_tile(version, 0, 1, raw))
 
 
 def test_an_outdoor_point_without_runs_is_rejected() -> None:
     """Version 1, one outdoor point whose run count is 0 and no run at all: a TileFormatError, not an IndexError
     from the per-point sums (which an earlier check let through)."""
-    import struct
-    import zlib
-
-    from shadowmatch.core.tiles.tileformat import _HEADER, TileFormatError
+    from shadowmatch.core.tiles.tileformat import TileFormatError
+    from tests.support.make_vectors import small_tile
 
     raw = b"\x80" + b"\x00" * 4 + b"\x00\x00"  # the mask (one outdoor point), its ground height, its run count 0
-    body = zstandard.ZstdCompressor().compress(raw)
-    blob = _HEADER.pack(b"SMSK", 1, 0, 18, 1, 1, 2, 36, 1000, 1500, 1, 0, 0, len(body), len(raw)) + body
     with pytest.raises(TileFormatError, match="every outdoor point has a run"):
-        decode_tile(blob + struct.pack("<I", zlib.crc32(blob)))
+        decode_tile(small_tile(1, 1, 0, raw))
 
 
 def test_javascript_decoder_recovers_the_same_lengths(tmp_path: Path) -> None:

@@ -37,6 +37,7 @@ import zstandard
 
 from shadowmatch.core.tiles.edges import OPEN_SKY, brute_force_bin_edges
 from shadowmatch.core.tiles.tileformat import (
+    _HEADER,
     HEADER_SIZE,
     TileBoundaries,
     decode_tile,
@@ -267,18 +268,22 @@ def _v2_fewer_runs(golden_v2: bytes, h: Any) -> bytes:
     return _with_crc(bytes(b))
 
 
+def small_tile(version: int, n_out: int, n_runs: int, raw: bytes) -> bytes:
+    """A payload of a 2 × 2 grid with no edge (tile 18/1/1, 36 bins) around the decompressed body ``raw``: its header
+    consistent with the counts given, its checksum valid, whatever the body holds."""
+    body = zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_content_size=True).compress(raw)
+    head = _HEADER.pack(b"SMSK", version, 0, 18, 1, 1, 2, 36, 1000, 1500, n_out, 0, n_runs, len(body), len(raw))
+    return _with_crc(head + body + b"\0\0\0\0")
+
+
+V2_FRAME = struct.pack("<6d", 0.0, 0.0, 1000.0, 0.0, 0.0, -1000.0)
+"""A prediction frame for :func:`small_tile` bodies of format 2."""
+
+
 def _no_run_payloads() -> list[tuple[str, str, str, bytes]]:
-    """Two small tiles whose header is consistent but whose runs are not: made from scratch (a 2 × 2 grid, no edge)."""
-
-    def tile(version: int, n_out: int, n_runs: int, raw: bytes) -> bytes:
-        body = zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_content_size=True).compress(raw)
-        head = struct.pack("<4sHHB3xIIHHIiIIIII", b"SMSK", version, 0, 18, 1, 1, 2, 36, 1000, 1500, n_out, 0, n_runs,
-                           len(body), len(raw))
-        return _with_crc(head + body + b"\0\0\0\0")
-
-    no_run = tile(1, 1, 0, b"\x80" + b"\0" * 4 + b"\0\0")  # one outdoor point, its run count 0, no run at all
-    frame = struct.pack("<6d", 0.0, 0.0, 1000.0, 0.0, 0.0, -1000.0)
-    no_point = tile(2, 0, 1, b"\0" + frame + b"\0\0" + b"\0\0")  # no outdoor point, one run (one residual)
+    """Two small tiles whose header is consistent but whose runs are not (:func:`small_tile`)."""
+    no_run = small_tile(1, 1, 0, b"\x80" + b"\0" * 4 + b"\0\0")  # one outdoor point, its run count 0, no run at all
+    no_point = small_tile(2, 0, 1, b"\0" + V2_FRAME + b"\0\0" + b"\0\0")  # no outdoor point, one run (one residual)
     return [
         ("point_without_run", "format", "an outdoor point with a run count of 0, and no run in the tile", no_run),
         ("v2_runs_without_points", "format", "format 2: one run and no outdoor point", no_point),

@@ -144,7 +144,7 @@ def _predict_point(edges, x, y, z, ids, r, nr, inv, n_az, f, e2, f32, sky, pr): 
 def lengths(edges, px, py, pz, counts, res, ids, n_az, out):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Run lengths from each point's edge sequence and residuals into ``out``. Per point: the runs' edges copied
     into contiguous columns, then loops with no branch and no gather (vector lanes): the edge vectors and lines,
-    every arctangent (in float32), each run's predicted end; last the ends, run after run."""
+    every arctangent (in float32), each run's predicted end; last the ends and their differences."""
     inv = n_az / TWO_PI
     f, e2, f32, sky, pr = _scratch(counts)
     small = n_az < 4
@@ -154,32 +154,21 @@ def lengths(edges, px, py, pz, counts, res, ids, n_az, out):  # type: ignore[no-
     for p in range(counts.shape[0]):
         nr = counts[p]
         _predict_point(edges, px[p], py[p], pz[p], ids, r, nr, inv, n_az, f, e2, f32, sky, pr)
-        if small:
-            prev = 0
+        if small:  # (a prediction may reach n_az only then)
             for i in range(nr - 1):
-                pred = np.int64(pr[i])
-                if pred >= n_az or pred < 0:  # (never for n_az >= 4)
-                    pred %= n_az
-                end = pred + res[q]  # |res| <= n_az / 2 (checked by the reader): one turn at most
-                end = end - n_az if end >= n_az else (end + n_az if end < 0 else end)
-                q += 1
-                out[r + i] = end - prev
-                prev = end
-            if nr > 0:
-                out[r + nr - 1] = n_az - prev
-        else:
-            for i in range(nr - 1):  # the ends, whole numbers in float64 (vector lanes), then their differences
-                e = pr[i] + res[q + i]
-                e = e - nf if e >= nf else e
-                pr[i] = e + nf if e < 0.0 else e
-            q += nr - 1
-            if nr > 1:
-                out[r] = np.int64(pr[0])
-                for i in range(1, nr - 1):
-                    out[r + i] = np.int64(pr[i] - pr[i - 1])
-                out[r + nr - 1] = n_az - np.int64(pr[nr - 2])
-            elif nr == 1:
-                out[r] = n_az
+                pr[i] = pr[i] % nf
+        for i in range(nr - 1):  # the ends, whole numbers in float64 (vector lanes), then their differences
+            e = pr[i] + res[q + i]  # |res| <= n_az / 2 (checked by the reader): one turn at most
+            e = e - nf if e >= nf else e
+            pr[i] = e + nf if e < 0.0 else e
+        q += nr - 1
+        if nr > 1:
+            out[r] = np.int64(pr[0])
+            for i in range(1, nr - 1):
+                out[r + i] = np.int64(pr[i] - pr[i - 1])
+            out[r + nr - 1] = n_az - np.int64(pr[nr - 2])
+        elif nr == 1:
+            out[r] = n_az
         r += nr
 
 
