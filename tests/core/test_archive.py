@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import subprocess
 import sys
@@ -77,6 +78,32 @@ def test_failed_write_leaves_old_file_and_no_temp(tmp_path):
             raise RuntimeError("interrupted")
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["a.pmtiles"]
+
+
+class _FullDiskSpool:
+    """The writer's spool on a full disk: writing fails, and so does closing (Python flushes a buffered file's
+    pending bytes when it is closed). A mock at the edge: tests/worker/test_drills.py fills a real tmpfs."""
+
+    def __init__(self) -> None:
+        self.closed = False
+
+    def write(self, data: bytes) -> int:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    def close(self) -> None:
+        self.closed = True
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+
+def test_full_disk_while_spooling_is_an_archive_error_even_when_closing_the_spool_fails(tmp_path):
+    w = ArchiveWriter(tmp_path / "x.pmtiles", sample_metadata(TileScheme(19, 8), (0, 0, 1, 1)))
+    w._spool.close()
+    w._spool = spool = _FullDiskSpool()  # type: ignore[assignment]
+    with pytest.raises(ArchiveError, match="the disk is full"):
+        w.add_tile(TileId(19, 428425, 228811), encode_tile(canyon_tile()))
+    assert spool.closed
+    w.abort()  # again: nothing left to drop, no error
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_killed_writer_never_leaves_a_valid_looking_file(tmp_path):

@@ -204,13 +204,18 @@ class ArchiveWriter:
                 tmp.unlink()
             raise
         finally:
-            self._spool.close()
-            self._closed = True
+            self._drop_spool()
         return self.path
 
     def abort(self) -> None:
         """Drop everything; no file is written."""
-        self._spool.close()
+        self._drop_spool()
+
+    def _drop_spool(self) -> None:
+        # Closing flushes the spool's buffer, which fails on a full disk; the spool is discarded either way, and
+        # the error that matters (the write that failed) is raised by the caller.
+        with contextlib.suppress(OSError):
+            self._spool.close()
         self._closed = True
 
     def __enter__(self) -> ArchiveWriter:
