@@ -33,7 +33,7 @@ Which data chose each default (docs/matching.md has the figures): ``filter_error
 learnt per run by self-calibration (no truth); everything is then reported on the drive and the simulation
 as well, which chose nothing.
 
-Run: ``python benchmarks/accuracy.py [--quick] [--only drive|static|sim] [--out DIR]``.
+Run: ``python benchmarks/accuracy.py [--quick] [--only drive|static|sim] [--out DIR] [--tile-format 1|2] [--run-tolerance-deg DEG]``.
 """
 
 from __future__ import annotations
@@ -94,22 +94,29 @@ METHODS: list[tuple[str, dict[str, Any], bool]] = [
 
 RUN_TOLERANCE_DEG: float | None = None
 """``--run-tolerance-deg``: the archives' run merging (None: the build's default; 0: the exact runs)."""
+TILE_FORMAT: int | None = None
+"""``--tile-format``: the archives' tile format (None: the build's default)."""
 
 
 def _build(name: str, make_model: Any) -> Path | None:
     try:
-        from shadowmatch.worker.build import KERNEL_VERSION, build_archive
-        from shadowmatch.worker.runmerge import DEFAULT_TOL_EL_DEG
+        from shadowmatch.worker.build import (
+            DEFAULT_TILE_FORMAT,
+            KERNEL_VERSION,
+            build_archive,
+            default_run_tolerance_deg,
+        )
     except ImportError as exc:
         print(f"  skipped: worker dependencies missing ({exc})")
         return None
     CACHE.mkdir(parents=True, exist_ok=True)
-    tol = DEFAULT_TOL_EL_DEG if RUN_TOLERANCE_DEG is None else RUN_TOLERANCE_DEG
-    # one cached archive per run tolerance and kernel version (a cache of an older kernel's tiles is not reused)
-    path = CACHE / f"{name}-runs{tol:g}-k{KERNEL_VERSION}.pmtiles"
+    fmt = DEFAULT_TILE_FORMAT if TILE_FORMAT is None else TILE_FORMAT
+    tol = default_run_tolerance_deg(fmt) if RUN_TOLERANCE_DEG is None else RUN_TOLERANCE_DEG
+    # one cached archive per format, run tolerance and kernel version (an older kernel's tiles are not reused)
+    path = CACHE / f"{name}-v{fmt}-runs{tol:g}-k{KERNEL_VERSION}.pmtiles"
     if not path.exists():
         t = time.perf_counter()
-        build_archive(make_model(), path, progress=False, run_tolerance_deg=tol)
+        build_archive(make_model(), path, progress=False, run_tolerance_deg=tol, tile_format=fmt)
         print(f"  built {path} in {time.perf_counter() - t:.0f} s")
     return path
 
@@ -534,9 +541,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="folder for accuracy.json")
     ap.add_argument("--run-tolerance-deg", type=float, default=None,
                     help="the archives' run merging (default: the build's; 0: the kernel's exact runs)")
+    ap.add_argument("--tile-format", type=int, choices=(1, 2), default=None,
+                    help="the archives' tile format (default: the build's)")
     args = ap.parse_args(argv)
-    global RUN_TOLERANCE_DEG
+    global RUN_TOLERANCE_DEG, TILE_FORMAT
     RUN_TOLERANCE_DEG = args.run_tolerance_deg
+    TILE_FORMAT = args.tile_format
     out: dict[str, Any] = {}
     t = time.perf_counter()
     for name, fn in (("integrity", integrity), ("drive", drive), ("static", static), ("sim", sim)):

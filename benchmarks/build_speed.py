@@ -18,12 +18,15 @@ in the same run**, the loading's share of load + build CPU, and the whole archiv
 core, best of three passes) (Shinjuku: the nine PLATEAU LoD2 tiles,
 ``tokyo_plateau/shinjuku_lod2_mvt``).
 
+Every build is the default one (tile format 2, the exact runs) unless said otherwise; ``--formats`` also builds
+each real model in format 1 (merged runs, that format's default) and in format 2 with merged runs.
+
 With ``--cli`` each real model is also built by the ``shadowmatch build`` command in a subprocess, and its whole
 CPU (the command and its workers: interpreter, imports, loading, build, packing) per outdoor point is printed
 against TST's, TST built first and last: the measure of a build that the issue uses.
 
 Usage: ``python benchmarks/build_speed.py [--workers 2] [--source tst,zurich,delft,shinjuku] [--skip-scaling]
-[--skip-dense] [--skip-grid-baseline] [--baseline-level 19] [--cli]``; data from
+[--skip-dense] [--skip-grid-baseline] [--baseline-level 19] [--formats] [--cli]``; data from
 ``$SHADOWMATCH_DATA`` (default ``../shared/data`` beside the repo); skips cleanly without it.
 """
 
@@ -80,12 +83,13 @@ def decode_rate(payloads: list[bytes], passes: int = 3) -> float:
 
 
 def run_build(label: str, model, workers: int, zstd_level: int | None = None, cell_m: float | None = None,
-              run_tolerance_deg: float | None = None, decode: bool = False, tile_format: int = 1,
+              run_tolerance_deg: float | None = None, decode: bool = False, tile_format: int | None = None,
               keep: bool = False) -> dict:
     """One whole build in a temporary folder; ``cell_m`` forces the culling grid (None: the build's own
     choice); ``run_tolerance_deg`` the run merging (None: the build's default; 0: exact runs). The row holds a
     digest of every tile payload (``tiles_sha256``) to compare builds, and with ``decode`` the whole archive's
-    decode speed (:func:`decode_rate`, ``decode_per_s``); ``tile_format`` the tiles' format version; with ``keep`` the
+    decode speed (:func:`decode_rate`, ``decode_per_s``); ``tile_format`` the tiles' format version (None: the build's
+    default); with ``keep`` the
     payloads themselves (``payloads``)."""
     import hashlib
 
@@ -99,7 +103,8 @@ def run_build(label: str, model, workers: int, zstd_level: int | None = None, ce
         c0 = cpu_s()
         t0 = time.perf_counter()
         extra: dict = {} if run_tolerance_deg is None else {"run_tolerance_deg": run_tolerance_deg}
-        extra["tile_format"] = tile_format
+        if tile_format is not None:
+            extra["tile_format"] = tile_format
         rep = build_archive(model, out, workers=workers, progress=False, zstd_level=zstd_level, cell_m=cell_m, **extra)
         wall = time.perf_counter() - t0
         cpu = cpu_s() - c0
@@ -181,28 +186,33 @@ def cli_report(sources: list[str], paths: dict[str, Path], labels: dict[str, str
                   f"{1e6 * r['sys_s'] / r['outdoor_points']:10.1f} {pt / t_pt:7.2f} {r['wall_s']:8.1f}", flush=True)
 
 
-def format_2_report(name: str, model, workers: int, v1: dict) -> None:
-    """Format 2 against format 1 on one model: bytes per boundary and CPU of the build (merged runs as the build's
-    default, and exact runs), decode speed of the whole archives taken in turns (two rounds, best of three each)."""
-    v2 = run_build(f"{name}, format 2", model, workers, tile_format=2, keep=True)
-    v2x = run_build(f"{name}, format 2, exact runs", model, workers, tile_format=2, run_tolerance_deg=0.0, keep=True)
-    rates: dict[str, list[float]] = {"1": [], "2": [], "2x": []}
+def formats_report(name: str, model, workers: int, row: dict) -> None:
+    """The default build (``row``: format 2, exact runs) against format 1 (its default merged runs) and format 2 with
+    merged runs on one model: bytes per boundary and build CPU, and the decode speed of the three whole archives
+    taken in turns (two rounds, best of three passes each)."""
+    from shadowmatch.worker.runmerge import DEFAULT_TOL_EL_DEG
+
+    v1 = run_build(f"{name}, format 1", model, workers, tile_format=1, keep=True)
+    v2m = run_build(f"{name}, format 2, merged runs", model, workers, tile_format=2, run_tolerance_deg=DEFAULT_TOL_EL_DEG,
+                    keep=True)
+    rates: dict[str, list[float]] = {"1": [], "2m": [], "2": []}
     for _ in range(2):
-        for key, r in (("1", v1), ("2", v2), ("2x", v2x)):
+        for key, r in (("1", v1), ("2m", v2m), ("2", row)):
             rates[key].append(decode_rate(r["payloads"]))
     b1 = v1["bytes_per_boundary"]
-    print(f"  {name} format 2: {v2['bytes_per_boundary']:.2f} B per boundary ({v2['bytes_per_boundary'] / b1:.2f}× format 1's "
-          f"{b1:.2f}), exact runs {v2x['bytes_per_boundary']:.2f} ({v2x['bytes_per_boundary'] / b1:.2f}×); build CPU "
-          f"{v2['cpu_s'] / v1['cpu_s']:.2f}× / {v2x['cpu_s'] / v1['cpu_s']:.2f}× format 1's", flush=True)
+    print(f"  {name}: default (format 2, exact runs) {row['bytes_per_boundary']:.2f} B per boundary "
+          f"({row['bytes_per_boundary'] / b1:.2f}× format 1's {b1:.2f}), format 2 merged {v2m['bytes_per_boundary']:.2f} "
+          f"({v2m['bytes_per_boundary'] / b1:.2f}×); build CPU {row['cpu_s'] / v1['cpu_s']:.2f}× / "
+          f"{v2m['cpu_s'] / v1['cpu_s']:.2f}× format 1's", flush=True)
     print(f"  {name} decode, elevations, one core, whole archives in turns: format 1 "
-          + " / ".join(f"{v:,.0f}" for v in rates["1"]) + " /s; format 2 "
+          + " / ".join(f"{v:,.0f}" for v in rates["1"]) + " /s; default (format 2, exact runs) "
           + " / ".join(f"{v:,.0f}" for v in rates["2"]) + " /s ("
-          + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2"], rates["1"], strict=True)) + "); format 2 exact runs "
-          + " / ".join(f"{v:,.0f}" for v in rates["2x"]) + " /s ("
-          + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2x"], rates["1"], strict=True)) + ")", flush=True)
-    v1["format_2"] = {"B": v2["bytes_per_boundary"], "B_exact": v2x["bytes_per_boundary"],
-                      "decode": max(rates["2"]), "decode_exact": max(rates["2x"]), "decode_v1": max(rates["1"])}
-    v1["payloads"] = []
+          + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2"], rates["1"], strict=True)) + "); format 2 merged "
+          + " / ".join(f"{v:,.0f}" for v in rates["2m"]) + " /s ("
+          + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2m"], rates["1"], strict=True)) + ")", flush=True)
+    row["formats"] = {"B_v1": b1, "B_v2_merged": v2m["bytes_per_boundary"], "decode": max(rates["2"]),
+                      "decode_v1": max(rates["1"]), "decode_v2_merged": max(rates["2m"])}
+    row["payloads"] = []
 
 
 _COMPILE = """
@@ -269,10 +279,10 @@ def main() -> int:
     ap.add_argument("--skip-dense", action="store_true", help="skip the dense district (1.2 km, 10–20 m canyons)")
     ap.add_argument("--skip-grid-baseline", action="store_true",
                     help="skip the Zurich build on the former fixed 64 m culling grid (the same-run baseline)")
-    ap.add_argument("--format-2", action="store_true",
-                    help="also build every real model in tile format 2 (run ends predicted from the edges), with the "
-                         "default run merging and with the exact runs, and decode each archive's format 1 and 2 in "
-                         "turns in this process")
+    ap.add_argument("--formats", "--format-2", action="store_true", dest="formats",
+                    help="also build every real model in tile format 1 (its default merged runs) and in format 2 with "
+                         "merged runs, against the default build (format 2, exact runs), and decode the three archives "
+                         "in turns in this process")
     ap.add_argument("--cli", action="store_true",
                     help="also run `shadowmatch build` of every real model as a command and print its whole CPU per "
                          "outdoor point against TST's (the issue's measure: interpreter, loading and workers included)")
@@ -320,10 +330,10 @@ def main() -> int:
             zb = run_build("Zurich, the former 64 m grid", model, args.workers, cell_m=64.0)
         if args.exact_runs_too:
             ex = run_build(f"{name}, exact runs", model, args.workers, run_tolerance_deg=0.0)
-        row = run_build(labels[name], model, args.workers, decode=True, keep=args.format_2)
+        row = run_build(labels[name], model, args.workers, decode=True, keep=args.formats)
         row["load_cpu_s"] = load_cpu
-        if args.format_2:
-            format_2_report(name, model, args.workers, row)
+        if args.formats:
+            formats_report(name, model, args.workers, row)
         if args.exact_runs_too:
             print(f"  run merging (default) / exact runs: {row['bytes_per_boundary']:.2f} / {ex['bytes_per_boundary']:.2f} "
                   f"B per boundary ({row['bytes_per_boundary'] / ex['bytes_per_boundary']:.2f}×), CPU "
@@ -350,15 +360,15 @@ def main() -> int:
               f"whole build, self + workers):")
         print(f"{'model':36s} {'outdoor':>10s} {'CPU µs/pt':>10s} {'× TST':>7s} {'B/boundary':>11s} {'× TST':>7s} "
               f"{'wall s':>8s} {'load % CPU':>10s} {'decode /s':>10s}"
-              + (f" {'v2 B/bnd':>9s} {'v2 exact':>9s} {'v2 dec /s':>10s} {'v2x dec /s':>10s}" if args.format_2 else ""))
+              + (f" {'v1 B/bnd':>9s} {'v2 merged':>9s} {'v1 dec /s':>10s} {'v2m dec /s':>10s}" if args.formats else ""))
         for name, r in real.items():
             pt = r["cpu_s"] / r["outdoor_points"]
             print(f"{labels[name]:36s} {r['outdoor_points']:10,d} {1e6 * pt:10.1f} {pt / t_pt:7.2f} "
                   f"{r['bytes_per_boundary']:11.1f} {r['bytes_per_boundary'] / t['bytes_per_boundary']:7.2f} "
                   f"{r['wall_s']:8.1f} {100 * r['load_cpu_s'] / (r['load_cpu_s'] + r['cpu_s']):10.1f} "
                   f"{r['decode_per_s']:10,.0f}"
-                  + (f" {r['format_2']['B']:9.2f} {r['format_2']['B_exact']:9.2f} {r['format_2']['decode']:10,.0f} "
-                     f"{r['format_2']['decode_exact']:10,.0f}" if "format_2" in r else ""))
+                  + (f" {r['formats']['B_v1']:9.2f} {r['formats']['B_v2_merged']:9.2f} {r['formats']['decode_v1']:10,.0f} "
+                     f"{r['formats']['decode_v2_merged']:10,.0f}" if "formats" in r else ""))
         print("targets: Shinjuku CPU per point ≤ 3.0× TST (goal 1.5×), bytes per boundary ≤ 20 (goal 14) on every "
               "real model, loading ≤ 10 % of the build's CPU on Shinjuku, decode ≥ 300,000 boundaries/s on every "
               "real model (elevations, one core, the whole archive)")

@@ -19,7 +19,7 @@ including edge distances (issue 22: ≤ 20 B on every real model, goal 14); deco
 them by default (worker/runmerge.py) against the exact runs: runs and bytes per boundary, decode speed, the largest
 and 99th-percentile elevation and distance errors over all bins, and the merging's CPU per point (against the
 kernel's on the sampled sources). Last, format 2 (run ends predicted from the edges, docs/tile-format.md §7)
-against format 1 on the exact runs and as the build writes them: bytes, run ends predicted, decode speed.
+against format 1 on the exact runs and merged as a build merges them: bytes, run ends predicted, decode speed.
 
 ``--archive`` instead reads an archive that a build wrote (either format) and prints where its bytes go: each body
 section's raw and compressed bytes per outdoor boundary (each section compressed alone at the build's level, an
@@ -170,28 +170,31 @@ def merge_tile(tb: TileBoundaries) -> tuple[TileBoundaries, float]:
     from dataclasses import replace
 
     from shadowmatch.worker.build import BuildParams, merge_tile_runs  # type: ignore[import-not-found]
+    from shadowmatch.worker.runmerge import DEFAULT_TOL_EL_DEG  # type: ignore[import-not-found]
 
     _, _, east, north = TileScheme(tb.tile.z, tb.points_per_side).point_positions(tb.tile)
     idx = tb.point_index()
     t = time.process_time()
     c, ln, e = merge_tile_runs(east[idx], north[idx], tb.ground_h_m + tb.height_above_ground_m, tb.ground_h_m,
-                               tb.edges_m, tb.run_counts, tb.run_lengths, tb.run_edges, BuildParams(),
-                               quantum_m=tb.quantum_m)
+                               tb.edges_m, tb.run_counts, tb.run_lengths, tb.run_edges,
+                               BuildParams(run_tolerance_deg=DEFAULT_TOL_EL_DEG, tile_format=1), quantum_m=tb.quantum_m)
     return replace(tb, run_counts=c, run_lengths=ln, run_edges=e), time.process_time() - t
 
 
 def written_tile(tb: TileBoundaries, tile_format: int = 1):
-    """The tile as a build of ``tile_format`` writes it from the exact runs ``tb``: merged or exact
+    """The tile as a build of ``tile_format`` with merged runs (``--run-tolerance-deg 0.2``, format 1's default; format
+    2's default build writes the exact runs) writes it from the exact runs ``tb``: merged or exact
     (``MERGE_MIN_GAIN``), the bins that would decode beyond the tolerance repaired (worker/build.py ``tile_runs``),
     for format 2 the run ends moved to their predictions where the tolerance allows (``snap_tile_runs``); and the
     RepairStats."""
     from dataclasses import replace
 
     from shadowmatch.worker.build import BuildParams, snap_tile_runs, tile_runs  # type: ignore[import-not-found]
+    from shadowmatch.worker.runmerge import DEFAULT_TOL_EL_DEG  # type: ignore[import-not-found]
 
     _, _, east, north = TileScheme(tb.tile.z, tb.points_per_side).point_positions(tb.tile)
     idx = tb.point_index()
-    params = BuildParams(tile_format=tile_format)
+    params = BuildParams(tile_format=tile_format, run_tolerance_deg=DEFAULT_TOL_EL_DEG)
     px, py, pz = east[idx], north[idx], tb.ground_h_m + tb.height_above_ground_m
     c, ln, e, edges, st = tile_runs(px, py, pz, tb.ground_h_m, tb.edges_m, tb.run_counts, tb.run_lengths, tb.run_edges,
                                     params, quantum_m=tb.quantum_m)
@@ -425,7 +428,7 @@ def format_2_report(tbs: list[TileBoundaries], n_out: int, rate, level: int) -> 
 
     written = {f: [written_tile(tb, f)[0] for tb in tbs] for f in (1, 2)}
     print(f"\nformat 2 against format 1 (zstd-{level}, the build's level):")
-    for name, g1, g2 in (("exact runs", tbs, tbs), ("as the build writes", written[1], written[2])):
+    for name, g1, g2 in (("exact runs", tbs, tbs), ("merged, as built", written[1], written[2])):
         p1 = [encode_tile(t, level=level) for t in g1]
         p2 = [encode_tile(t, level=level, version=2) for t in g2]
         zero = total = 0

@@ -240,7 +240,8 @@ def test_a_format_2_build_holds_the_same_boundaries_in_fewer_bytes(tmp_path: Pat
     within the tolerance, so the runs per point are the same and the boundaries within twice the tolerance of
     format 1's (each is within it of the exact one). The metadata says version 2, and the archive is smaller."""
     out1, out2 = tmp_path / "v1.pmtiles", tmp_path / "v2.pmtiles"
-    r1 = build_archive(small_model, out1, workers=1, progress=False, run_tolerance_deg=run_tolerance_deg)
+    r1 = build_archive(small_model, out1, workers=1, progress=False, run_tolerance_deg=run_tolerance_deg,
+                       tile_format=1)
     r2 = build_archive(small_model, out2, workers=1, progress=False, run_tolerance_deg=run_tolerance_deg,
                        tile_format=2)
     assert r2.n_outdoor == r1.n_outdoor and r2.archive_bytes < 0.8 * r1.archive_bytes

@@ -255,7 +255,7 @@ def test_merged_boundary_within_bound_on_a_real_shinjuku_tile(tmp_path: Path) ->
         pytest.skip("the Shinjuku PLATEAU tiles are not in the shared data (set SHADOWMATCH_DATA)")
     exact, px, py, pz, ground, edges_m, res = got
     counts, lengths, ids = merge_tile_runs(px, py, pz, ground, edges_m, res.run_counts, res.run_lengths,
-                                           res.run_edges, BuildParams())
+                                           res.run_edges, BuildParams(run_tolerance_deg=DEFAULT_TOL_EL_DEG, tile_format=1))
     merged = replace(exact, run_counts=counts, run_lengths=lengths, run_edges=ids)
     _check(exact, merged, px, py, pz, DEFAULT_TOL_EL_DEG, DEFAULT_DIST_REL)
     assert counts.sum() < 0.9 * res.run_counts.sum()  # real LoD2: at least a tenth fewer runs
@@ -275,7 +275,7 @@ def test_a_format_2_builds_runs_on_a_real_shinjuku_tile_stay_within_the_bound(tm
     exact, px, py, pz, ground, edges_m, res = got
     written = {}
     for fmt in (1, 2):
-        params = BuildParams(tile_format=fmt)
+        params = BuildParams(tile_format=fmt, run_tolerance_deg=DEFAULT_TOL_EL_DEG)  # merged, as --run-tolerance-deg 0.2
         c, ln, e, em, _ = tile_runs(px, py, pz, ground, edges_m, res.run_counts, res.run_lengths, res.run_edges, params)
         tb = replace(exact, run_counts=c, run_lengths=ln, run_edges=e, edges_m=em)
         written[fmt] = snap_tile_runs(tb, px, py, pz, res.run_counts, res.run_lengths, res.run_edges, params)
@@ -299,9 +299,11 @@ def test_a_format_2_builds_runs_on_a_real_shinjuku_tile_stay_within_the_bound(tm
     assert len(encode_tile(w2, level=9, version=2)) < len(encode_tile(written[1], level=9, version=2))
 
 
-@pytest.mark.parametrize(("flags", "tol"), [([], DEFAULT_TOL_EL_DEG), (["--exact-runs"], 0.0),
-                                            (["--run-tolerance-deg", "0.1"], 0.1)])
-def test_cli_run_tolerance_is_recorded_in_the_metadata(tmp_path: Path, flags: list[str], tol: float) -> None:
+@pytest.mark.parametrize(("flags", "tol", "fmt"), [([], 0.0, 2), (["--tile-format", "1"], DEFAULT_TOL_EL_DEG, 1),
+                                                   (["--exact-runs", "--tile-format", "1"], 0.0, 1),
+                                                   (["--run-tolerance-deg", "0.1"], 0.1, 2)])
+def test_cli_run_tolerance_is_recorded_in_the_metadata(tmp_path: Path, flags: list[str], tol: float, fmt: int) -> None:
+    """The default build is format 2 with the exact runs; format 1 merges by default; either takes a tolerance."""
     from shadowmatch.cli import main
     from shadowmatch.core.tiles.archive import ArchiveReader
 
@@ -310,6 +312,7 @@ def test_cli_run_tolerance_is_recorded_in_the_metadata(tmp_path: Path, flags: li
                  "--workers", "1", "--no-progress", "--json", *flags]) == 0
     with ArchiveReader(out) as ar:
         assert ar.metadata["build_params"]["run_tolerance_deg"] == tol
+        assert ar.metadata["build_params"]["tile_format"] == fmt and ar.metadata["format_version"] == fmt
         assert ar.metadata["build_params"]["run_dist_rel"] == DEFAULT_DIST_REL
         assert ar.metadata["quantisation"]["elevation_error_max_deg"] == 0.25  # the bound holds either way
 

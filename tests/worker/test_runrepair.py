@@ -146,7 +146,8 @@ def test_every_bin_of_a_real_shinjuku_tile_decodes_within_the_tolerance(tmp_path
         pytest.skip("the Shinjuku PLATEAU tiles are not in the shared data (set SHADOWMATCH_DATA)")
     exact, px, py, pz, ground, edges_m, res = got
     el_x, d_x = runs_values(px, py, pz, edges_m, res.run_counts, res.run_lengths, res.run_edges, 360)
-    for params in (BuildParams(), BuildParams(run_tolerance_deg=0.0)):  # merged (the default) and exact runs
+    # merged (format 1's default) and exact runs (the default build's)
+    for params in (BuildParams(run_tolerance_deg=runmerge.DEFAULT_TOL_EL_DEG, tile_format=1), BuildParams(run_tolerance_deg=0.0)):
         c, ln, ids, edges, st = tile_runs(px, py, pz, ground, edges_m, res.run_counts, res.run_lengths,
                                           res.run_edges, params)
         written = replace(exact, run_counts=c, run_lengths=ln, run_edges=ids, edges_m=edges)

@@ -55,7 +55,6 @@ import numpy as np
 from shadowmatch.core.errors import ArchiveError, InputError
 from shadowmatch.core.tiles.tileformat import (
     DEFAULT_QUANTUM_M,
-    FORMAT_VERSION,
     FORMAT_VERSIONS,
     TileBoundaries,
     encode_tile,
@@ -69,10 +68,12 @@ from shadowmatch.worker.staging import Staging, staged_ok, task_key, tile_name
 
 __all__ = [
     "BUILD_ZSTD_LEVEL",
+    "DEFAULT_TILE_FORMAT",
     "BuildParams",
     "BuildReport",
     "TileResult",
     "build_archive",
+    "default_run_tolerance_deg",
     "model_digest",
     "quantisation_metadata",
 ]
@@ -94,6 +95,21 @@ frame by compiled code (the last bit of a coordinate may differ); 4: bins that w
 get a repair edge (``runmerge.repair_runs``), and the ray–segment test is watertight at shared vertices; 5: format
 2 tiles of 256 edges or more store whole 2-byte run edges, and format 2 builds merge with ``far_end_ties``. Bumped
 whenever a change in the kernels or the grid changes results (part of every task key)."""
+
+
+DEFAULT_TILE_FORMAT = 2
+"""The tile format a build writes unless told otherwise: 2 (run ends predicted from the edges, docs/tile-format.md
+§7), with the kernel's exact runs. Measured on the four real models here (docs/worker.md, "The default build"):
+0.23-0.62× format 1's bytes per boundary, Shinjuku's build at 0.89-0.93× its CPU, decoded at 0.3-0.7× its speed
+(compiled: above 300,000 boundaries/s on every model). ``--tile-format 1`` writes format 1 (merged runs by default),
+which every reader also reads."""
+
+
+def default_run_tolerance_deg(tile_format: int) -> float:
+    """The run merging a build of ``tile_format`` does by default [deg]: none for format 2 (its exact runs are the
+    smallest tiles and the cheapest build: merged runs end where format 2 does not predict them), the bounded merging
+    of :mod:`shadowmatch.worker.runmerge` for format 1 (fewer runs, smaller tiles there)."""
+    return 0.0 if tile_format >= 2 else DEFAULT_TOL_EL_DEG
 
 
 BUILD_ZSTD_LEVEL = 9
@@ -122,7 +138,8 @@ class BuildParams:
     per tile from the edges' lengths, :func:`shadowmatch.worker.skymask.grid_for`);
     ``target_points`` points per tile side (about); ``zstd_level`` tile compression level;
     ``run_tolerance_deg`` the runs' bounded merging (:mod:`shadowmatch.worker.runmerge`: merged bins within this
-    elevation [deg] and ``run_dist_rel`` relative distance of the exact boundary; 0: the kernel's exact runs)."""
+    elevation [deg] and ``run_dist_rel`` relative distance of the exact boundary; 0: the kernel's exact runs, the
+    default with the default ``tile_format`` 2; :func:`default_run_tolerance_deg`)."""
 
     spacing_m: float = 1.0
     height_m: float = 1.5
@@ -132,9 +149,9 @@ class BuildParams:
     cell_m: float | None = None
     target_points: int = 64
     zstd_level: int = BUILD_ZSTD_LEVEL
-    run_tolerance_deg: float = DEFAULT_TOL_EL_DEG
+    run_tolerance_deg: float = 0.0
     run_dist_rel: float = DEFAULT_DIST_REL
-    tile_format: int = FORMAT_VERSION
+    tile_format: int = DEFAULT_TILE_FORMAT
 
     def check(self) -> None:
         if not (math.isfinite(self.height_m) and 0.0 <= self.height_m <= 1000.0):
@@ -526,9 +543,9 @@ def build_archive(
     build_time: str | float | None = None,
     cell_m: float | None = None,
     zstd_level: int = BUILD_ZSTD_LEVEL,
-    run_tolerance_deg: float = DEFAULT_TOL_EL_DEG,
+    run_tolerance_deg: float | None = None,
     run_dist_rel: float = DEFAULT_DIST_REL,
-    tile_format: int = FORMAT_VERSION,
+    tile_format: int = DEFAULT_TILE_FORMAT,
     max_tiles: int | None = None,
     on_result: Callable[[TileResult], None] | None = None,
 ) -> BuildReport:
@@ -540,10 +557,13 @@ def build_archive(
     ``scheduler``: None (processes), "local" (a Dask ``LocalCluster`` of ``workers`` processes) or a
     Dask scheduler address; ``staging``: the staging URL (default ``OUT.staging``); ``build_time``:
     see the module docstring; ``run_tolerance_deg``, ``run_dist_rel``: the runs' bounded merging
-    (:class:`BuildParams`; 0: exact runs); ``tile_format``: the tiles' format version (1, or 2: run ends predicted
-    from the edges, fewer bytes, slower decoding; docs/tile-format.md §7); ``max_tiles``: refuse larger builds. Returns a :class:`BuildReport`.
+    (:class:`BuildParams`; 0: exact runs; None: :func:`default_run_tolerance_deg` of the format); ``tile_format``: the
+    tiles' format version (:data:`DEFAULT_TILE_FORMAT` 2: run ends predicted from the edges, docs/tile-format.md §7;
+    or 1: more bytes, faster decoding); ``max_tiles``: refuse larger builds. Returns a :class:`BuildReport`.
     """
     t0 = time.perf_counter()
+    if run_tolerance_deg is None:
+        run_tolerance_deg = default_run_tolerance_deg(int(tile_format))
     params = BuildParams(spacing_m, height_m, int(n_az), margin_m, bbox, cell_m, 64, zstd_level,
                          float(run_tolerance_deg), float(run_dist_rel), int(tile_format))
     params.check()

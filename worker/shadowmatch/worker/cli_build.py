@@ -13,6 +13,7 @@ import sys
 from typing import Any
 
 from shadowmatch.cli.stdio import add_json_flag
+from shadowmatch.worker.build import DEFAULT_TILE_FORMAT
 from shadowmatch.worker.loaders.cli import add_model_arguments, model_options
 from shadowmatch.worker.runmerge import DEFAULT_DIST_REL, DEFAULT_TOL_EL_DEG, MAX_RUN_TOLERANCE_DEG
 
@@ -40,15 +41,17 @@ def register(subparsers: Any) -> None:
     p.add_argument("--spacing-m", type=float, default=1.0, help="grid spacing [m] (default 1)")
     p.add_argument("--height-m", type=float, default=1.5, help="candidate points above the terrain [m] (default 1.5)")
     p.add_argument("--n-az", type=int, default=360, help="azimuth bins (default 360: 1°)")
-    p.add_argument("--run-tolerance-deg", type=float, default=DEFAULT_TOL_EL_DEG, metavar="DEG",
+    p.add_argument("--run-tolerance-deg", type=float, default=None, metavar="DEG",
                    help="merge a boundary's runs where the decoded elevation stays within DEG of the exact one (and the "
-                        f"distance within {DEFAULT_DIST_REL * 100:.0f} %%): fewer runs, smaller tiles; at most "
-                        f"{MAX_RUN_TOLERANCE_DEG} (default {DEFAULT_TOL_EL_DEG}; 0: the exact runs)")
+                        f"distance within {DEFAULT_DIST_REL * 100:.0f} %%): fewer runs, faster decoding; at most "
+                        f"{MAX_RUN_TOLERANCE_DEG} (default: 0, the exact runs, with tile format 2; "
+                        f"{DEFAULT_TOL_EL_DEG} with tile format 1)")
     p.add_argument("--exact-runs", action="store_true", help="the kernel's exact runs (same as --run-tolerance-deg 0)")
-    p.add_argument("--tile-format", type=int, choices=(1, 2), default=1, metavar="{1,2}",
-                   help="tile format version: 1 (default: the fastest decoding) or 2 (each run's end stored as its "
-                        "difference from the end predicted from the edges: fewer bytes on real models, slower "
-                        "decoding; every shadowmatch reader of this version or later reads both)")
+    p.add_argument("--tile-format", type=int, choices=(1, 2), default=DEFAULT_TILE_FORMAT, metavar="{1,2}",
+                   help=f"tile format version: 2 (default {DEFAULT_TILE_FORMAT}: each run's end stored as its difference "
+                        "from the end predicted from the edges, a quarter to two thirds of format 1's bytes on real "
+                        "models) or 1 (more bytes, faster decoding; read by older readers too). Every shadowmatch "
+                        "reader of this version or later reads both")
     p.add_argument("--bbox", help="restrict to tiles intersecting minlon,minlat,maxlon,maxlat [deg]")
     p.add_argument("--margin-m", type=float, default=20.0, help="build tiles within this distance of a footprint [m] (default 20)")
     p.add_argument("--workers", type=int, default=None,
