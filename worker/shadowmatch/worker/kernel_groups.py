@@ -15,7 +15,8 @@ of points a metre or two apart, exactly:
    span can reach from the group (its azimuths from ``c`` widened by ``asin(ρ / d)``). The bound carries
    ``BOUND_SLACK``: an edge left out is strictly below every point's boundary wherever it could be seen, so it can
    neither win nor tie.
-3. **Each edge taken up is projected onto every point of the group at once** (with each point's own per-edge cull),
+3. **Each edge taken up is projected onto every point of the group at once** (with each point's own per-edge cull,
+   first the group's bound of the edge against the point's own boundary over the edge's bins from the group),
    and ``L`` rises in the bins that changed, so the visit's culls tighten as it goes, as they do for one point. An
    edge whose span from the group is narrower than :data:`NARROW_BINS` is tested bin by bin with the exact ray
    test at each point, without arctangents (the same bins).
@@ -56,12 +57,13 @@ at each point with the exact ray test, instead of through two arctangents and th
 
 @njit(cache=True, inline="always")
 def _group_edge_may_beat(E, e, cx, cy, zg, rg, low, sec_min, dirty, n_az, inv_step):  # pragma: no cover - compiled
-    """``(may, k0, k1)``: ``may`` False only if edge ``e`` is below ``low`` (a lower bound of every group point's
+    """``(may, k0, k1, ub)``: ``may`` False only if edge ``e`` is below ``low`` (a lower bound of every group point's
     boundary) wherever a point within ``rg`` of (``cx``, ``cy``), none below ``zg``, could see it; ``k0..k1``
-    (unwrapped) the bins it can cover from any of those points (``k1 < k0``: not known, every bin)."""
+    (unwrapped) the bins it can cover from any of those points (``k1 < k0``: not known, every bin); ``ub`` the bound
+    of its tan(el) from any of those points (with ``BOUND_SLACK``; inf where none was formed)."""
     ztop = max(E[e, 2], E[e, 5]) - zg
     if ztop <= 0.0:
-        return False, 0, -1  # below every point of the group
+        return False, 0, -1, 0.0  # below every point of the group
     ax = E[e, 0] - cx
     ay = E[e, 1] - cy
     bx = E[e, 3] - cx
@@ -76,14 +78,14 @@ def _group_edge_may_beat(E, e, cx, cy, zg, rg, low, sec_min, dirty, n_az, inv_st
     qy = ay + tt * ey
     dmin = math.sqrt(qx * qx + qy * qy)
     if not dmin > 1.5 * rg + 1e-6:
-        return True, 0, -1  # too near for a bound over the group
+        return True, 0, -1, math.inf  # too near for a bound over the group
     ub = ztop / (dmin - rg) * BOUND_SLACK
     # the azimuths from the centre, widened by asin(rg / dmin) <= rg / sqrt(dmin² − rg²), and the fast atan2's margin
     widen = rg / math.sqrt(dmin * dmin - rg * rg) + FAST_EPS
     k0, k1 = _bin_span(ax, ay, bx, by, True, widen, inv_step)
     if k1 - k0 + 1 >= n_az:
-        return _span_may_beat(0, n_az - 1, ub, low, sec_min, dirty, n_az), 0, -1
-    return _span_may_beat(k0, k1, ub, low, sec_min, dirty, n_az), k0, k1
+        return _span_may_beat(0, n_az - 1, ub, low, sec_min, dirty, n_az), 0, -1, ub
+    return _span_may_beat(k0, k1, ub, low, sec_min, dirty, n_az), k0, k1, ub
 
 
 @njit(cache=True)
@@ -199,6 +201,7 @@ def project_groups(  # pragma: no cover - compiled
             warm = phase == -1
             gk0 = 0
             gk1 = -1
+            gub = math.inf
             if warm:
                 if jw >= nw:
                     phase = 0
@@ -213,7 +216,8 @@ def project_groups(  # pragma: no cover - compiled
                 if seen[e] == g:
                     continue
                 seen[e] = g
-                may, gk0, gk1 = _group_edge_may_beat(E, e, cx, cy, zg, rg, low, low_sec, low_dirty, n_az, inv_step)
+                may, gk0, gk1, gub = _group_edge_may_beat(E, e, cx, cy, zg, rg, low, low_sec, low_dirty, n_az,
+                                                          inv_step)
                 if not may:
                     continue
             else:
@@ -282,7 +286,23 @@ def project_groups(  # pragma: no cover - compiled
             stamp += 1
             nt = 0
             stats[2] += ng
+            span_known = gk1 >= gk0
             for i in range(ng):
+                if span_known:
+                    # The group's bound against this point's own boundary (at or above the group's least, which the
+                    # edge passed): below it in every bin the edge can reach from the group, the edge can neither win
+                    # nor tie at this point. Bin by bin (a call to _span_may_beat here was slower).
+                    kk = gk0 % n_az
+                    below = True
+                    for _ in range(gk1 - gk0 + 1):
+                        if best_g[i, kk] < gub:
+                            below = False
+                            break
+                        kk += 1
+                        if kk == n_az:
+                            kk = 0
+                    if below:
+                        continue
                 p = visit[a0 + i]
                 x0 = px[p]
                 y0 = py[p]
