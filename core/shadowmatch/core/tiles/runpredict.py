@@ -78,11 +78,13 @@ def atan2_poly(y: F64, x: F64) -> F64:
 
 
 def _wrap(d: F64, lo: float) -> F64:
-    """``d`` wrapped into [lo, lo + 2π) by whole turns, one at a time (as the compiled and JS decoders do)."""
+    """``d`` wrapped into [lo, lo + 2π) by whole turns, one at a time (as the compiled and JS decoders do); in place
+    (``d`` is each caller's own temporary)."""
+    hi = lo + TWO_PI
     while True:  # (one turn at most for every d the prediction wraps: one pass, then a check)
-        d = np.where(d >= lo + TWO_PI, d - TWO_PI, d)
-        d = np.where(d < lo, d + TWO_PI, d)
-        if not ((d >= lo + TWO_PI).any() or (d < lo).any()):
+        np.subtract(d, TWO_PI, out=d, where=d >= hi)
+        np.add(d, TWO_PI, out=d, where=d < lo)
+        if len(d) == 0 or not (d.max() >= hi or d.min() < lo):
             return d
 
 
@@ -95,22 +97,26 @@ def _edge_terms(edges_q: F64, e: I64, px: F64, py: F64, pz: F64) -> tuple[F64, F
     x1, y1, z1, x2, y2, z2 = (c.take(g) for c in cols)  # contiguous columns (a 2-D gather and strided views are slower)
     ax = x1 - px
     ay = y1 - py
+    phi0 = atan2_poly(ax, ay)
+    phi1 = atan2_poly(x2 - px, y2 - py)
+    cw = _wrap(phi1 - phi0, -PI) >= 0.0
     ha = z1 - pz
     ex = x2 - x1
     ey = y2 - y1
     dz = z2 - z1
-    n = len(e)
-    phi = atan2_poly(np.concatenate((ax, x2 - px)), np.concatenate((ay, y2 - py)))
-    phi0, phi1 = phi[:n], phi[n:]
-    cw = _wrap(phi1 - phi0, -PI) >= 0.0
     cross = ax * ey - ay * ex
     flat = np.abs(cross) < 1e-12
     r = np.divide(1.0, cross, out=np.zeros_like(cross), where=~flat)
     al = (ha * ey - dz * ay) * r
     be = (dz * ax - ha * ex) * r
     off = sky | flat
-    return (np.where(sky, 0.0, np.where(cw, phi0, phi1)), np.where(sky, 0.0, np.where(cw, phi1, phi0)),
-            np.where(off, 0.0, al), np.where(off, 0.0, be))
+    al[off] = 0.0
+    be[off] = 0.0
+    near = np.where(cw, phi0, phi1)
+    far = np.where(cw, phi1, phi0)
+    near[sky] = 0.0
+    far[sky] = 0.0
+    return near, far, al, be
 
 
 def _predict(a: I64, b: I64, ta: tuple[F64, F64, F64, F64], tb: tuple[F64, F64, F64, F64], n_az: int) -> I64:
@@ -129,10 +135,17 @@ def _predict(a: I64, b: I64, ta: tuple[F64, F64, F64, F64], tb: tuple[F64, F64, 
     c = _wrap(chi - nb, 0.0)
     span_b = _wrap(fb - nb, -PI)
     cross = np.floor(chi * inv - 0.5).astype(np.int64) + 1
-    both = np.where(s < 0.0, end_a, np.where(c > PI, start_b, np.where((c < s) & (c <= span_b), cross, end_a)))
-    pred = np.where(a < 0, np.where(b < 0, 0, start_b), np.where(b < 0, end_a, both))
-    out: I64 = pred % n_az
-    return out
+    # the cases of docs/tile-format.md §7, step 3 then step 2, each overriding the ones before it
+    pred = np.where((c < s) & (c <= span_b), cross, end_a)
+    np.copyto(pred, start_b, where=c > PI)
+    np.copyto(pred, end_a, where=s < 0.0)
+    sky_a = a < 0
+    sky_b = b < 0
+    np.copyto(pred, end_a, where=sky_b)
+    np.copyto(pred, start_b, where=sky_a)
+    pred[sky_a & sky_b] = 0
+    pred %= n_az
+    return pred
 
 
 def prediction_frame(east_m: F64, north_m: F64, points_per_side: int, quantum_m: float) -> F64:
