@@ -149,7 +149,7 @@ class BuildParams:
     cell_m: float | None = None
     target_points: int = 64
     zstd_level: int = BUILD_ZSTD_LEVEL
-    run_tolerance_deg: float = 0.0
+    run_tolerance_deg: float = default_run_tolerance_deg(DEFAULT_TILE_FORMAT)
     run_dist_rel: float = DEFAULT_DIST_REL
     tile_format: int = DEFAULT_TILE_FORMAT
 
