@@ -182,7 +182,9 @@ def envelope_code(mode, eq, px, py, pz, gidx, n_side, s2, c2, encode, want_bins,
             if a == 0.0 and b == 0.0:
                 continue
             tot += k1a[j] - k0a[j] + 1
-            for k in range(k0a[j], k1a[j] + 1):
+            k0u = np.uint64(k0a[j])  # unsigned: no wrap-around of negative indices in the loop
+            for kk in range(k1a[j] - k0a[j] + 1):
+                k = k0u + np.uint64(kk)
                 t = a * s2[k] + b * c2[k]
                 u = t > best[k]
                 best[k] = t if u else best[k]
