@@ -46,6 +46,7 @@ PAD = 16
 from numba import njit  # noqa: E402
 
 from shadowmatch.core.tiles._runpredict_kernels import atan2_poly, wrap  # noqa: E402
+from shadowmatch.worker.runmerge_kernel import coef  # noqa: E402
 
 
 @njit(cache=True)
@@ -226,15 +227,9 @@ def envelope_code(mode, eq, px, py, pz, gidx, n_side, s2, c2, encode, want_bins,
                 if want_bins or encode:
                     out_bins[i, k] = e
                 fi[k] = -1
-                if e >= 0:  # the exception's own edge at this bin
-                    ax = eq[e, 0] - x
-                    ay = eq[e, 1] - y
-                    ha = eq[e, 2] - z
-                    ex = eq[e, 3] - eq[e, 0]
-                    ey = eq[e, 4] - eq[e, 1]
-                    dz = eq[e, 5] - eq[e, 2]
-                    cr = ax * ey - ay * ex
-                    tv = 0.0 if abs(cr) < 1e-12 else max(0.0, ((ha * ey - dz * ay) * s2[k] + (dz * ax - ha * ex) * c2[k]) / cr)
+                if e >= 0:  # the exception's own edge at this bin (the decoder's line)
+                    ea, eb, _, _ = coef(eq, e, x, y, z)
+                    tv = max(0.0, ea * s2[k] + eb * c2[k])
                 out_t[i, k] = np.float32(tv)
         for j in range(nc):
             won[j] = False
