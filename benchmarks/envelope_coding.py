@@ -45,7 +45,9 @@ PAD = 16
 
 from numba import njit  # noqa: E402
 
+from shadowmatch.core.errors import ShadowMatchError  # noqa: E402
 from shadowmatch.core.tiles._runpredict_kernels import atan2_poly, wrap  # noqa: E402
+from shadowmatch.worker.build import BUILD_ZSTD_LEVEL  # noqa: E402
 from shadowmatch.worker.runmerge_kernel import coef  # noqa: E402
 
 
@@ -289,8 +291,7 @@ class Coded:
         self.stats = np.zeros(2, np.int64)
         out_b, out_t = np.empty((n, n_az), np.int64), np.empty((n, n_az), np.float32)
         self.n_new, self.n_exc = envelope_code(
-            mode, self.eq, self.px, self.py, self.pz, self.gidx, tb.points_per_side, self.s2, self.c2, True, True,
-            bins,
+            mode, self.eq, self.px, self.py, self.pz, self.gidx, tb.points_per_side, self.s2, self.c2, True, True, bins,
             self.ns, self.ni, self.xs, self.xb, self.xl, self.xe, out_b, out_t, self.stats)
         if not np.array_equal(out_b, bins):
             raise SystemExit(f"tile {tb.tile}: the encoder's bins are not the stored ones")
@@ -330,6 +331,9 @@ def measure(path: Path, every: int, modes: list[str], level: int) -> None:
 
     with ArchiveReader(path) as r:
         payloads = [p for i, (_, p) in enumerate(r.iter_payloads()) if i % every == 0 and read_header(p).n_outdoor]
+    if not payloads:
+        print(f"{path}: no tile with an outdoor point (every {every})")
+        return
     version = read_header(payloads[0]).version
     n = sum(read_header(p).n_outdoor for p in payloads)
     tbs = [_read_boundaries(p) for p in payloads]
@@ -369,7 +373,8 @@ def main() -> int:
     ap.add_argument("archives", type=Path, nargs="+")
     ap.add_argument("--every", type=int, default=1, help="every K-th tile of each archive (default: every tile)")
     ap.add_argument("--neighbours", default="3up,up-left,up", help=f"neighbour sets, of {', '.join(NEIGHBOURS)}")
-    ap.add_argument("--level", type=int, default=9, help="zstd level of every body (the build's: 9)")
+    ap.add_argument("--level", type=int, default=BUILD_ZSTD_LEVEL,
+                    help=f"zstd level of every body (default: the build's, {BUILD_ZSTD_LEVEL})")
     args = ap.parse_args()
     modes = [m for m in args.neighbours.split(",") if m]
     bad = [m for m in modes if m not in NEIGHBOURS]
@@ -380,7 +385,11 @@ def main() -> int:
         if not p.is_file():
             print(f"{p}: no such file", file=sys.stderr)
             return 2
-        measure(p, args.every, modes, args.level)
+        try:
+            measure(p, args.every, modes, args.level)
+        except ShadowMatchError as exc:  # not an archive, or a corrupt tile
+            print(exc, file=sys.stderr)
+            return 2
     return 0
 
 
