@@ -22,7 +22,11 @@ The envelope uses the arithmetic that tile format 2 specifies for its prediction
 segment end, the line ``α, β`` in quanta), the bin centres' sines and cosines from numpy, and ties go to the
 earlier candidate; a format built on it must fix all of that to the bit (docs/tile-format.md §6).
 
-Usage: ``python benchmarks/envelope_coding.py ARCHIVE.pmtiles [...] [--every K] [--neighbours 3up,up-left,up]``
+``--numpy`` also decodes ``3up`` with numpy a row at a time (what a client without numba would run) and checks its
+values against the compiled decoder's.
+
+Usage: ``python benchmarks/envelope_coding.py ARCHIVE.pmtiles [...] [--every K] [--neighbours 3up,up-left,up]
+[--numpy]``
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ PAD = 16
 from numba import njit  # noqa: E402
 
 from shadowmatch.core.errors import ShadowMatchError  # noqa: E402
+from shadowmatch.core.tiles import runpredict  # noqa: E402
 from shadowmatch.core.tiles._runpredict_kernels import atan2_poly, wrap  # noqa: E402
 from shadowmatch.worker.build import BUILD_ZSTD_LEVEL  # noqa: E402
 from shadowmatch.worker.runmerge_kernel import coef  # noqa: E402
@@ -268,7 +273,6 @@ class Coded:
     """One tile coded by the envelope: its streams, its body, its stats."""
 
     def __init__(self, tb: Any, mode: int, level: int) -> None:
-        from shadowmatch.core.tiles import runpredict
         from shadowmatch.core.tiles.tileformat import _body_sections
 
         self.tb = tb
@@ -325,8 +329,117 @@ class Coded:
         return (out_b if want_bins else None), atan_deg_inplace(out_t)
 
 
-def measure(path: Path, every: int, modes: list[str], level: int) -> None:
+def _segments(starts: Any, lengths: Any) -> tuple[Any, Any]:
+    """(owner, index) of every element of the concatenated ranges ``[starts[i], starts[i] + lengths[i])``."""
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    owner = np.repeat(np.arange(len(lengths)), lengths)
+    offset = np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    return owner, np.repeat(starts, lengths) + offset
+
+
+def _lines(eq: Any, e: Any, x: Any, y: Any, z: Any) -> tuple[Any, Any, Any, Any]:
+    """(α, β, and the two ends' float32 azimuths) of edges ``e`` seen from points (x, y, z), as the compiled decoder
+    computes them (α = β = 0 for a degenerate line or an edge below the point)."""
+    g = eq[e]
+    ax, ay, ha = g[:, 0] - x, g[:, 1] - y, g[:, 2] - z
+    bx, by, hb = g[:, 3] - x, g[:, 4] - y, g[:, 5] - z
+    ex, ey, dz = bx - ax, by - ay, hb - ha
+    cross = ax * ey - ay * ex
+    ok = (np.abs(cross) >= 1e-12) & ((ha > 0.0) | (hb > 0.0))
+    r = 1.0 / np.where(ok, cross, 1.0)
+    al = np.where(ok, (ha * ey - dz * ay) * r, 0.0)
+    be = np.where(ok, (dz * ax - ha * ex) * r, 0.0)
+    return al, be, runpredict.atan2_poly(ax, ay), runpredict.atan2_poly(bx, by)
+
+
+def decode_numpy(c: Coded) -> Any:
+    """The tile's tan(el) as float32 (n, n_az), decoded with numpy a row at a time (no numba): the same values as
+    :meth:`Coded.decode`'s compiled decoder (``3up`` only: each row needs only the row above)."""
+    eq, n_side, n_az, n_e = c.eq, c.tb.points_per_side, c.tb.n_az, len(c.eq)
+    n = len(c.gidx)
+    inv = n_az / (2.0 * np.pi)
+    pos = np.full(n_side * n_side, -1, np.int64)
+    pos[c.gidx] = np.arange(n)
+    rows, cols = c.gidx // n_side, c.gidx % n_side
+    out_t = np.zeros((n, n_az), np.float32)
+    win_len = np.zeros(n, np.int64)  # each decoded point's winners: allwin[win_off : win_off + win_len]
+    win_off = np.zeros(n, np.int64)
+    allwin = np.zeros(0, np.int64)
+    for r in np.unique(rows):
+        pts = np.flatnonzero(rows == r)
+        nb = np.full((len(pts), 3), -1, np.int64)  # up-left, up, up-right
+        if r > 0:
+            for q in range(3):
+                cc = cols[pts] + q - 1
+                inside = (cc >= 0) & (cc < n_side)
+                nb[inside, q] = pos[(r - 1) * n_side + cc[inside]]
+        nbf = nb.reshape(-1)
+        has = nbf >= 0
+        owner, idx = _segments(np.where(has, win_off[np.maximum(nbf, 0)], 0),
+                               np.where(has, win_len[np.maximum(nbf, 0)], 0))
+        ref_pt = np.repeat(np.arange(len(pts)), 3)[owner]
+        ref_e = allwin[idx]
+        _, first = np.unique(ref_pt * n_e + ref_e, return_index=True)  # each edge once, where it first comes
+        first.sort()
+        new_pt, new_idx = _segments(c.ns[pts], c.ns[pts + 1] - c.ns[pts])
+        cpt = np.concatenate([ref_pt[first], new_pt])
+        ce = np.concatenate([ref_e[first], c.ni[new_idx]])
+        order = np.lexsort((np.arange(len(cpt)), np.r_[np.zeros(len(first), np.int64), np.ones(len(new_pt), np.int64)],
+                            cpt))  # by point: its neighbours' edges, then its new ones
+        cpt, ce = cpt[order], ce[order]
+        counts = np.bincount(cpt, minlength=len(pts))
+        cpos = np.arange(len(cpt)) - np.repeat(np.cumsum(counts) - counts, counts)  # order within the point
+        al, be, p0, p1 = _lines(eq, ce, c.px[pts][cpt], c.py[pts][cpt], c.pz[pts][cpt])
+        cw = runpredict._wrap(p1 - p0, -np.pi)
+        near = np.where(cw >= 0.0, p0, p1)
+        k0 = np.ceil(near * inv - 0.5).astype(np.int64)
+        span = np.where((al != 0.0) | (be != 0.0),
+                        np.maximum(np.floor((near + np.abs(cw)) * inv - 0.5).astype(np.int64) - k0 + 1, 0), 0)
+        own, _ = _segments(np.zeros(len(span), np.int64), span)
+        k = (np.repeat(k0, span) + np.arange(len(own)) - np.repeat(np.cumsum(span) - span, span)) % n_az
+        t = al[own] * c.s[k] + be[own] * c.c[k]
+        keep = t > 0.0
+        own, k, t = own[keep], k[keep], t[keep]
+        cell = cpt[own] * n_az + k
+        o = np.lexsort((cpos[own], -t, cell))  # per (point, bin): the highest, ties to the earlier candidate
+        firsts = np.r_[True, cell[o][1:] != cell[o][:-1]]
+        winner = np.full(len(pts) * n_az, -1, np.int64)
+        tv = np.zeros(len(pts) * n_az)
+        winner[cell[o][firsts]] = own[o][firsts]
+        tv[cell[o][firsts]] = t[o][firsts]
+        x_pt, x_idx = _segments(c.xs[pts], c.xs[pts + 1] - c.xs[pts])
+        w_pt = cpt[np.unique(winner[winner >= 0])]
+        w_e = ce[np.unique(winner[winner >= 0])]
+        if len(x_idx):  # the exceptions: their bins on their own edge
+            b_of, bins = _segments(c.xb[x_idx], c.xl[x_idx])
+            xp, xe = x_pt[b_of], c.xe[x_idx][b_of]
+            cells = xp * n_az + bins
+            winner[cells] = -1
+            ea, eb, _, _ = _lines(eq, np.maximum(xe, 0), c.px[pts][xp], c.py[pts][xp], c.pz[pts][xp])
+            tv[cells] = np.where(xe >= 0, np.maximum(0.0, ea * c.s[bins] + eb * c.c[bins]), 0.0)
+            w_pt = cpt[np.unique(winner[winner >= 0])]
+            w_e = ce[np.unique(winner[winner >= 0])]
+            xk = xp * n_e + xe
+            extra = xk[(xe >= 0) & ~np.isin(xk, w_pt * n_e + w_e)]
+            _, fx = np.unique(extra, return_index=True)
+            fx.sort()
+            w_pt = np.concatenate([w_pt, extra[fx] // n_e])
+            w_e = np.concatenate([w_e, extra[fx] % n_e])
+            o2 = np.lexsort((np.arange(len(w_pt)), w_pt))
+            w_pt, w_e = w_pt[o2], w_e[o2]
+        out_t[pts] = tv.reshape(len(pts), n_az).astype(np.float32)
+        counts = np.bincount(w_pt, minlength=len(pts))
+        win_off[pts] = len(allwin) + np.cumsum(counts) - counts
+        win_len[pts] = counts
+        allwin = np.concatenate([allwin, w_e])
+    return out_t
+
+
+def measure(path: Path, every: int, modes: list[str], level: int, with_numpy: bool = False) -> None:
     from shadowmatch.core.tiles.archive import ArchiveReader
+    from shadowmatch.core.tiles.fastatan import atan_deg_inplace
     from shadowmatch.core.tiles.tileformat import _read_boundaries, decode_tile, read_header
 
     with ArchiveReader(path) as r:
@@ -366,6 +479,15 @@ def measure(path: Path, every: int, modes: list[str], level: int) -> None:
               f"({sum(c.stats[0] for c in coded) / n:.0f} bins); body B/boundary: format 1 {b1:.2f}, format 2 {b2:.2f}, "
               f"envelope {be:.2f} ({be / b2:.2f}x format 2); decode elevations /s: envelope {n / env_s:,.0f}, "
               f"decode_tile {n / cur_s:,.0f} ({cur_s / env_s:.2f}x)")
+        if with_numpy and name == "3up":  # once (it is slow), against the compiled decoder's values
+            t_np = 0.0
+            for c in coded:
+                t0 = time.process_time()
+                t = decode_numpy(c)
+                t_np += time.process_time() - t0
+                if not np.array_equal(atan_deg_inplace(t), c.decode()[1]):
+                    raise SystemExit(f"tile {c.tb.tile}: the numpy decoder differs from the compiled one")
+            print(f"           numpy decoder, a row at a time: {n / t_np:,.0f}/s (the same values as the compiled one)")
 
 
 def main() -> int:
@@ -373,6 +495,7 @@ def main() -> int:
     ap.add_argument("archives", type=Path, nargs="+")
     ap.add_argument("--every", type=int, default=1, help="every K-th tile of each archive (default: every tile)")
     ap.add_argument("--neighbours", default="3up,up-left,up", help=f"neighbour sets, of {', '.join(NEIGHBOURS)}")
+    ap.add_argument("--numpy", action="store_true", help="also decode 3up with numpy, a row at a time (slow)")
     ap.add_argument("--level", type=int, default=BUILD_ZSTD_LEVEL,
                     help=f"zstd level of every body (default: the build's, {BUILD_ZSTD_LEVEL})")
     args = ap.parse_args()
@@ -386,7 +509,7 @@ def main() -> int:
             print(f"{p}: no such file", file=sys.stderr)
             return 2
         try:
-            measure(p, args.every, modes, args.level)
+            measure(p, args.every, modes, args.level, args.numpy)
         except ShadowMatchError as exc:  # not an archive, or a corrupt tile
             print(exc, file=sys.stderr)
             return 2
