@@ -116,6 +116,11 @@ def envelope_code(mode, eq, px, py, pz, gidx, n_side, s2, c2, encode, want_bins,
             j = pos[rr * n_side + cc]
             if j < 0:
                 continue
+            if mode == 2 and not encode:  # one neighbour: its winners are distinct, nothing to merge
+                for w in range(win_start[j], win_start[j + 1]):
+                    cand[nc] = win[w]
+                    nc += 1
+                continue
             for w in range(win_start[j], win_start[j + 1]):
                 e = win[w]
                 if stamp[e] != i:
