@@ -415,8 +415,6 @@ def decode_numpy(c: Coded) -> Any:
         winner[cell[o][firsts]] = own[o][firsts]
         tv[cell[o][firsts]] = t[o][firsts]
         x_pt, x_idx = _segments(c.xs[pts], c.xs[pts + 1] - c.xs[pts])
-        w_pt = cpt[np.unique(winner[winner >= 0])]
-        w_e = ce[np.unique(winner[winner >= 0])]
         if len(x_idx):  # the exceptions: their bins on their own edge
             b_of, bins = _segments(c.xb[x_idx], c.xl[x_idx])
             xp, xe = x_pt[b_of], c.xe[x_idx][b_of]
@@ -424,8 +422,9 @@ def decode_numpy(c: Coded) -> Any:
             winner[cells] = -1
             ea, eb, _, _ = _lines(eq, np.maximum(xe, 0), c.px[pts][xp], c.py[pts][xp], c.pz[pts][xp])
             tv[cells] = np.where(xe >= 0, np.maximum(0.0, ea * c.s[bins] + eb * c.c[bins]), 0.0)
-            w_pt = cpt[np.unique(winner[winner >= 0])]
-            w_e = ce[np.unique(winner[winner >= 0])]
+        won = np.unique(winner[winner >= 0])  # the candidates that keep a bin, in candidate order
+        w_pt, w_e = cpt[won], ce[won]
+        if len(x_idx):  # then the exceptions' edges that are not among them
             xk = xp * n_e + xe
             extra = xk[(xe >= 0) & ~np.isin(xk, w_pt * n_e + w_e)]
             _, fx = np.unique(extra, return_index=True)
