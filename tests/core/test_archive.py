@@ -196,7 +196,7 @@ def test_truncated_archive_names_the_part(tmp_path, cut):
 @pytest.mark.parametrize("key, value, needle", [
     ("zoom", "19", "zoom must be an integer"), ("points_per_side", 0, "points_per_side"),
     ("bounds", [0, 0, 1, 100], "bounds"), ("bounds", [10, 0, 5, 1], "bounds"),
-    ("grid_spacing_m", -1.0, "grid_spacing_m"), ("format_version", 3, "version 3 is not supported"),
+    ("grid_spacing_m", -1.0, "grid_spacing_m"), ("format_version", 4, "version 4 is not supported"),
     ("build_id", 7, "build_id"),
 ])
 def test_metadata_of_the_wrong_type_is_an_archive_error(tmp_path, key, value, needle):

@@ -187,8 +187,9 @@ def test_section_sizes_are_the_body_section_by_section(version: int) -> None:
     p = encode_tile(tb, level=9, version=version)
     h = read_header(p)
     sizes = section_sizes(tb, level=9, version=version)
+    v3_only = SECTION_NAMES[SECTION_NAMES.index("new-edge counts"):]
     assert list(sizes) == [n for n in SECTION_NAMES if n not in (("prediction frame", "run-end residuals")
-                                                                 if version == 1 else ("run lengths",))]
+                                                                 if version == 1 else ("run lengths",)) + v3_only]
     raw = zstandard.ZstdDecompressor().decompress(p[HEADER_SIZE:-4])
     assert sum(r for r, _ in sizes.values()) == len(raw) == h.raw_len
     assert sizes["run edges"][0] == 2 * h.n_runs
@@ -198,7 +199,7 @@ def test_section_sizes_are_the_body_section_by_section(version: int) -> None:
         h.n_runs if version == 1 else h.n_runs - h.n_outdoor)
     assert all(0 < c <= r + 16 for r, c in sizes.values())
     with pytest.raises(InputError, match="version must be one of"):
-        section_sizes(tb, version=3)
+        section_sizes(tb, version=4)
 
 
 def test_encoder_refuses_what_format_2_cannot_hold() -> None:
@@ -206,7 +207,7 @@ def test_encoder_refuses_what_format_2_cannot_hold() -> None:
     with pytest.raises(InputError, match="n_az <= 32767"):
         encode_tile(tb, version=2)
     with pytest.raises(InputError, match="version must be one of"):
-        encode_tile(tb, version=3)
+        encode_tile(tb, version=4)
 
 
 @pytest.mark.parametrize("decoder", ["default", "numpy"])

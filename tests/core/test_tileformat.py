@@ -367,8 +367,8 @@ def test_wrong_magic():
 
 
 def test_future_version():
-    future = GOLDEN[:4] + struct.pack("<H", 3) + GOLDEN[6:]
-    with pytest.raises(UnsupportedVersionError, match="version 3"):
+    future = GOLDEN[:4] + struct.pack("<H", 4) + GOLDEN[6:]
+    with pytest.raises(UnsupportedVersionError, match="version 4"):
         decode_tile(future)
 
 

@@ -116,8 +116,9 @@ def test_python_decoder_rejects_corrupt_vector(vector: dict[str, Any]) -> None:
 
 def test_vectors_are_small() -> None:
     sizes = {p.name: p.stat().st_size for p in VECTORS.iterdir()}
-    assert max(sizes.values()) < 20_000, sizes  # the largest: ring_v2.json (257 edges, to reach format 2's 2-byte ids)
-    assert sum(sizes.values()) < 64_000
+    # the largest: ring_v2.json and ring_v3.json (257 edges, to reach the 2-byte ids of formats 2 and 3)
+    assert max(sizes.values()) < 20_000, sizes
+    assert sum(sizes.values()) < 96_000
 
 
 def test_javascript_decoder_reads_the_vectors() -> None:

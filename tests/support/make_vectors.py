@@ -146,13 +146,15 @@ def _ring() -> TileBoundaries:
 
 
 _GOLDEN = {"street": _street, "handmade": _handmade, "open_sky": _open_sky, "all_indoor": _all_indoor,
-           "street_v2": _street, "handmade_v2": _handmade, "ring_v2": _ring}
-"""The golden tiles; a name ending in ``_v2`` is the same tile in format version 2 (run ends predicted)."""
+           "street_v2": _street, "handmade_v2": _handmade, "ring_v2": _ring,
+           "street_v3": _street, "handmade_v3": _handmade, "ring_v3": _ring}
+"""The golden tiles; a name ending in ``_v2`` is the same tile in format version 2 (run ends predicted), in ``_v3``
+in format version 3 (boundaries predicted from the point north)."""
 
 
 def golden_version(name: str) -> int:
     """The format version of golden tile ``name``."""
-    return 2 if name.endswith("_v2") else 1
+    return 3 if name.endswith("_v3") else 2 if name.endswith("_v2") else 1
 
 
 def golden_tiles() -> dict[str, TileBoundaries]:
@@ -290,9 +292,83 @@ def _no_run_payloads() -> list[tuple[str, str, str, bytes]]:
     ]
 
 
-def corrupt_payloads(golden: bytes, golden_v2: bytes | None = None) -> list[tuple[str, str, str, bytes]]:
+def _v3_sections(payload: bytes) -> tuple[Any, bytes, dict[str, Any]]:
+    """A version 3 payload's header, the raw body before its frame, and its streams as arrays."""
+    h = read_header(payload)
+    raw = zstandard.ZstdDecompressor().decompress(payload[HEADER_SIZE:-4])
+    n = h.points_per_side
+    off = (n * n + 7) // 8 + 4 * h.n_outdoor + 24 * h.n_edges
+    head, frame = raw[:off], raw[off:off + 48]
+    off += 48
+
+    def take(count: int) -> Any:
+        nonlocal off
+        v = np.frombuffer(raw, np.uint8, 2 * count, off).reshape(2, count)
+        off += 2 * count
+        return (v[0].astype(np.int64) | v[1].astype(np.int64) << 8)
+
+    st: dict[str, Any] = {"frame": frame}
+    st["new_counts"] = take(h.n_outdoor)
+    st["new_edges"] = take(int(st["new_counts"].sum()))  # (planes: these tiles have fewer than 256 edges)
+    st["exc_counts"] = take(h.n_outdoor)
+    n_exc = int(st["exc_counts"].sum())
+    for k in ("exc_bin", "exc_len", "exc_edge"):
+        st[k] = take(n_exc)
+    return h, head, st
+
+
+def _v3_payload(golden_v3: bytes, change: Any) -> bytes:
+    """``golden_v3`` with its streams changed by ``change(streams)`` and the body re-encoded around them."""
+    h, head, st = _v3_sections(golden_v3)
+    change(st)
+    planes = b"".join(np.stack([np.asarray(st[k], np.int64) & 0xFF, np.asarray(st[k], np.int64) >> 8]).astype(
+        np.uint8).tobytes() for k in ("new_counts", "new_edges", "exc_counts", "exc_bin", "exc_len", "exc_edge"))
+    return _reencode_raw(golden_v3, head + st["frame"] + planes)
+
+
+def _v3_corrupt(golden_v3: bytes) -> list[tuple[str, str, str, bytes]]:
+    """Format 3's own inconsistencies, made from the golden ``street_v3`` payload's bytes."""
+    h, _, _ = _v3_sections(golden_v3)
+
+    def nan_frame(st: dict[str, Any]) -> None:
+        st["frame"] = struct.pack("<6d", 0.0, math.nan, 1000.0, 0.0, 0.0, -1000.0)
+
+    def new_beyond(st: dict[str, Any]) -> None:
+        st["new_edges"][0] = h.n_edges
+
+    def exceptions(bins: list[int], lens: list[int]) -> Any:
+        def change(st: dict[str, Any]) -> None:  # the first point's exceptions replaced by these, on open sky
+            first = int(st["exc_counts"][0])
+            st["exc_counts"][0] = len(bins)
+            for k, v in (("exc_bin", bins), ("exc_len", lens), ("exc_edge", [0] * len(bins))):
+                st[k] = np.r_[np.asarray(v, np.int64), st[k][first:]]
+        return change
+
+    def more_new(st: dict[str, Any]) -> None:
+        st["new_counts"][0] += 1000  # (the body is not re-padded: the counts promise more than it holds)
+
+    no_fit = _v3_payload(golden_v3, more_new)
+    return [
+        ("v3_frame_nan", "format", "format 3: a NaN in the prediction frame", _v3_payload(golden_v3, nan_frame)),
+        ("v3_new_edge_beyond_table", "format", "format 3: a new edge id beyond the edge table",
+         _v3_payload(golden_v3, new_beyond)),
+        ("v3_exception_past_n_az", "format", "format 3: an exception that reaches past bin n_az",
+         _v3_payload(golden_v3, exceptions([h.n_az - 2], [3]))),
+        ("v3_exception_of_no_bin", "format", "format 3: an exception of no bin",
+         _v3_payload(golden_v3, exceptions([3], [0]))),
+        ("v3_exceptions_overlap", "format", "format 3: two exceptions of one point that overlap",
+         _v3_payload(golden_v3, exceptions([2, 4], [3, 2]))),
+        ("v3_counts_past_body", "format", "format 3: new-edge counts that promise more ids than the body holds",
+         no_fit),
+        ("v3_runs_not_n_runs", "format", "format 3: the header's n_runs one more than the boundaries have",
+         _patch(golden_v3, 40, "<I", h.n_runs + 1, fix_crc=True)),
+    ]
+
+
+def corrupt_payloads(golden: bytes, golden_v2: bytes | None = None,
+                     golden_v3: bytes | None = None) -> list[tuple[str, str, str, bytes]]:
     """(name, error kind, what is wrong, payload) made from the golden ``street`` payload's bytes (and format 2's
-    from ``street_v2``'s)."""
+    from ``street_v2``'s, format 3's from ``street_v3``'s)."""
     h = read_header(golden)
     raw = zstandard.ZstdDecompressor().decompress(golden[HEADER_SIZE:-4])
     n = h.points_per_side
@@ -319,8 +395,8 @@ def corrupt_payloads(golden: bytes, golden_v2: bytes | None = None) -> list[tupl
         ("empty", "truncated", "no bytes at all", b""),
         ("bad_magic", "bad_magic", "magic 'XMSK'", b"X" + golden[1:]),
         ("gzip_magic", "bad_magic", "a gzip stream, not a tile", bytes.fromhex("1f8b0800000000000003") + golden[10:40]),
-        ("version_3", "unsupported_version", "version 3 (checksum left stale: version comes first)",
-         _patch(golden, 4, "<H", 3, fix_crc=False)),
+        ("version_4", "unsupported_version", "version 4 (checksum left stale: version comes first)",
+         _patch(golden, 4, "<H", 4, fix_crc=False)),
         ("flags_1", "unsupported_version", "flags 1, checksum recomputed", _patch(golden, 6, "<H", 1, fix_crc=True)),
         ("body_bit_flip", "checksum", "one bit of the body flipped", bytes(flipped_body)),
         ("crc_bit_flip", "checksum", "one bit of the stored checksum flipped", bytes(flipped_crc)),
@@ -333,7 +409,8 @@ def corrupt_payloads(golden: bytes, golden_v2: bytes | None = None) -> list[tupl
         ("edge_beyond_table", "format", "a run's edge id beyond the edge table", _reencode_raw(golden, bytes(bad_id))),
         ("mask_population", "format", "outdoor mask with one point more than n_outdoor",
          _reencode_raw(golden, bytes(bad_mask))),
-    ] + _no_run_payloads() + (_v2_corrupt(golden_v2) if golden_v2 is not None else [])
+    ] + _no_run_payloads() + (_v2_corrupt(golden_v2) if golden_v2 is not None else []) + (
+        _v3_corrupt(golden_v3) if golden_v3 is not None else [])
 
 
 def _json_text(obj: dict[str, Any]) -> str:
@@ -357,7 +434,7 @@ def make_vectors(golden_payloads: dict[str, bytes] | None = None) -> dict[str, b
     files: dict[str, bytes] = {}
     manifest: dict[str, Any] = {
         "format_version": 1,
-        "format_versions": [1, 2],
+        "format_versions": [1, 2, 3],
         "generator": "python -m tests.support.make_vectors",
         "tolerance": TOLERANCE,
         "golden": [],
@@ -369,7 +446,8 @@ def make_vectors(golden_payloads: dict[str, bytes] | None = None) -> dict[str, b
         files[f"{name}.json"] = _json_text(expected_contents(payload)).encode()
         manifest["golden"].append({"name": name, "payload": f"{name}.smsk", "expected": f"{name}.json",
                                    "about": " ".join((_GOLDEN[name].__doc__ or "").split())})
-    for name, kind, about, payload in corrupt_payloads(files["street.smsk"], files["street_v2.smsk"]):
+    for name, kind, about, payload in corrupt_payloads(files["street.smsk"], files["street_v2.smsk"],
+                                                       files["street_v3.smsk"]):
         files[f"corrupt_{name}.smsk"] = payload
         manifest["corrupt"].append({"name": name, "payload": f"corrupt_{name}.smsk", "error": kind, "about": about})
     files["manifest.json"] = (json.dumps(manifest, indent=1, ensure_ascii=False) + "\n").encode()

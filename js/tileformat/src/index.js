@@ -1,4 +1,4 @@
-// Decoder of shadowmatch skymask tiles, format versions 1 and 2 (docs/tile-format.md is the spec;
+// Decoder of shadowmatch skymask tiles, format versions 1, 2 and 3 (docs/tile-format.md is the spec;
 // core/shadowmatch/core/tileformat.py is the reference codec). Bytes in, typed arrays out; no I/O.
 //
 //   import { decodeTile } from "@shadowmatch/tileformat";
@@ -13,7 +13,7 @@ import { decompress } from "fzstd";
 
 export const MAGIC = "SMSK";
 export const FORMAT_VERSION = 1;
-export const FORMAT_VERSIONS = [1, 2];
+export const FORMAT_VERSIONS = [1, 2, 3];
 // A version 2 tile with at least this many edges stores its run edges as whole 2-byte values, not byte planes
 // (docs/tile-format.md §7).
 export const INTERLEAVED_IDS_MIN_EDGES = 256;
@@ -71,7 +71,9 @@ function asBytes(payload) {
   throw new TypeError("a tile payload must be a Uint8Array, an ArrayBuffer or a typed-array view");
 }
 
+// The body's length; for version 3 its fixed part (the rest: 2 bytes per new edge, 6 per exception).
 function rawLength(nSide, nOutdoor, nEdges, nRuns, version) {
+  if (version === 3) return Math.ceil((nSide * nSide) / 8) + 4 * nOutdoor + 24 * nEdges + 48 + 4 * nOutdoor;
   const common = Math.ceil((nSide * nSide) / 8) + 4 * nOutdoor + 24 * nEdges + 2 * nOutdoor + 2 * nRuns;
   return version === 1 ? common + 2 * nRuns : common + 48 + 2 * (nRuns - nOutdoor);
 }
@@ -122,8 +124,10 @@ export function readHeader(payload) {
   if (h.z > 30 || h.x >= lim || h.y >= lim || h.pointsPerSide < 2 || h.nAz < 1 || h.quantumUm < 1) {
     throw new TileFormatError(`header values out of range (z=${h.z}, x=${h.x}, y=${h.y}, N=${h.pointsPerSide}, n_az=${h.nAz})`);
   }
-  if (h.nOutdoor > h.pointsPerSide * h.pointsPerSide || h.rawLen > MAX_RAW || (h.version === 2 && h.nRuns < h.nOutdoor)
-      || h.rawLen !== rawLength(h.pointsPerSide, h.nOutdoor, h.nEdges, h.nRuns, h.version)) {
+  const fixed = rawLength(h.pointsPerSide, h.nOutdoor, h.nEdges, h.nRuns, h.version);
+  if (h.nOutdoor > h.pointsPerSide * h.pointsPerSide || h.rawLen > MAX_RAW || (h.version >= 2 && h.nRuns < h.nOutdoor)
+      || (h.version === 3 && h.nRuns > h.nOutdoor * h.nAz)
+      || (h.version < 3 ? h.rawLen !== fixed : h.rawLen < fixed || (h.rawLen - fixed) % 2 !== 0)) {
     throw new TileFormatError("header counts are inconsistent with each other");
   }
   checkFrame(b, HEADER_SIZE, HEADER_SIZE + h.bodyLen, h.rawLen, tileName);
@@ -253,14 +257,18 @@ export function readBoundaries(payload) {
     unplanesDeltaZigzag(raw, off, h.nEdges, q, edgesM, 6, c);
     off += 4 * h.nEdges;
   }
-  const runCounts = unplanes2(raw, off, h.nOutdoor, new Int32Array(h.nOutdoor));
-  off += 2 * h.nOutdoor;
-  let runLengths, runEdges;
-  if (h.version === 1) {
+  let runCounts, runLengths, runEdges;
+  if (h.version === 3) {
+    ({ runCounts, runLengths, runEdges } = envelopeRuns(h, name, raw, off, pointIndex, groundHM, edgesM));
+  } else if (h.version === 1) {
+    runCounts = unplanes2(raw, off, h.nOutdoor, new Int32Array(h.nOutdoor));
+    off += 2 * h.nOutdoor;
     runLengths = unplanes2(raw, off, h.nRuns, new Int32Array(h.nRuns));
     off += 2 * h.nRuns;
     runEdges = unplanes2(raw, off, h.nRuns, new Int32Array(h.nRuns));
   } else {
+    runCounts = unplanes2(raw, off, h.nOutdoor, new Int32Array(h.nOutdoor));
+    off += 2 * h.nOutdoor;
     const dv = new DataView(raw.buffer, raw.byteOffset, raw.byteLength);
     const frame = new Float64Array(6);
     for (let i = 0; i < 6; i++) frame[i] = dv.getFloat64(off + 8 * i, true);
@@ -421,6 +429,153 @@ function predictedLengths(h, name, pointIndex, groundHM, edgesM, runCounts, runE
     r += cnt;
   }
   return out;
+}
+
+// --- format 3: each boundary predicted from the point north of it (docs/tile-format.md §9, core/tiles/envelope.py)
+// The bins' sines and cosines from the spec's polynomial (not Math.sin: its last bit differs between engines),
+// the candidates' lines and arctangents as format 2's, the same bits as the Python decoders.
+
+const SIN_P = [-1 / 6, 1 / 120, -1 / 5040, 1 / 362880, -1 / 39916800, 1 / 6227020800, -1 / 1307674368000,
+  1 / 355687428096000];
+const COS_P = [-1 / 2, 1 / 24, -1 / 720, 1 / 40320, -1 / 3628800, 1 / 479001600, -1 / 87178291200,
+  1 / 20922789888000, -1 / 6402373705728000];
+
+/** sin θ and cos θ of the bin centres θ_k = (k + 1/2)·2π/nAz, as docs/tile-format.md §9 specifies them. */
+export function binSinCos(nAz) {
+  const sin = new Float64Array(nAz), cos = new Float64Array(nAz);
+  for (let k = 0; k < nAz; k++) {
+    const w = 8 * k + 4; // θ in units of π/(4·nAz)
+    const q = Math.floor((w + nAz) / (2 * nAz)); // (exact: integers far below 2^53)
+    const d = ((w - 2 * nAz * q) / nAz) * (Math.PI / 4);
+    const z = d * d;
+    let ps = SIN_P[SIN_P.length - 1];
+    for (let i = SIN_P.length - 2; i >= 0; i--) ps = ps * z + SIN_P[i];
+    const sd = d + (d * z) * ps;
+    let pc = COS_P[COS_P.length - 1];
+    for (let i = COS_P.length - 2; i >= 0; i--) pc = pc * z + COS_P[i];
+    const cd = 1.0 + z * pc;
+    const quad = q % 4;
+    sin[k] = quad === 0 ? sd : quad === 1 ? cd : quad === 2 ? -sd : -cd;
+    cos[k] = quad === 0 ? cd : quad === 1 ? -sd : quad === 2 ? -cd : sd;
+  }
+  return { sin, cos };
+}
+
+// A version 3 tile's runs (edges +1, 0 = open sky, as the other versions read them) from its streams.
+function envelopeRuns(h, name, raw, off, pointIndex, groundHM, edgesM) {
+  const bad = (what) => new TileFormatError(`tile ${name}: ${what}`);
+  const dv = new DataView(raw.buffer, raw.byteOffset, raw.byteLength);
+  const frame = new Float64Array(6);
+  for (let i = 0; i < 6; i++) frame[i] = dv.getFloat64(off + 8 * i, true);
+  off += 48;
+  for (let i = 0; i < 6; i++) {
+    if (!Number.isFinite(frame[i]) || Math.abs(frame[i]) > 1e12) throw bad("its prediction frame is not finite or out of range");
+  }
+  const nOut = h.nOutdoor, nAz = h.nAz, nE = h.nEdges;
+  const fixed = rawLength(h.pointsPerSide, nOut, nE, h.nRuns, 3);
+  const readIds = nE >= INTERLEAVED_IDS_MIN_EDGES ? unpack2 : unplanes2;
+  const newCounts = unplanes2(raw, off, nOut, new Int32Array(nOut));
+  off += 2 * nOut;
+  let nNew = 0;
+  for (let k = 0; k < nOut; k++) nNew += newCounts[k];
+  if (fixed + 2 * nNew > h.rawLen) throw bad("its new-edge counts add up to more than the body holds");
+  const newEdges = readIds(raw, off, nNew, new Int32Array(nNew));
+  off += 2 * nNew;
+  const excCounts = unplanes2(raw, off, nOut, new Int32Array(nOut));
+  off += 2 * nOut;
+  let nExc = 0;
+  for (let k = 0; k < nOut; k++) nExc += excCounts[k];
+  if (fixed + 2 * nNew + 6 * nExc !== h.rawLen) throw bad("its new-edge and exception counts do not match raw_len");
+  const excBin = unplanes2(raw, off, nExc, new Int32Array(nExc));
+  const excLen = unplanes2(raw, off + 2 * nExc, nExc, new Int32Array(nExc));
+  const excEdge = readIds(raw, off + 4 * nExc, nExc, new Int32Array(nExc));
+  for (let w = 0; w < nNew; w++) {
+    if (newEdges[w] >= nE) throw bad("inconsistent contents: a new edge is not in the edge table");
+  }
+  for (let k = 0, w = 0; k < nOut; k++) {
+    for (let end = w + excCounts[k], prevEnd = 0; w < end; w++) {
+      excEdge[w] -= 1;
+      if (excEdge[w] >= nE) throw bad("inconsistent contents: an exception's edge is not in the edge table");
+      if (excLen[w] < 1 || excBin[w] + excLen[w] > nAz) throw bad("inconsistent contents: an exception is empty or reaches past bin n_az");
+      if (excBin[w] < prevEnd) throw bad("inconsistent contents: a point's exceptions overlap or are out of order");
+      prevEnd = excBin[w] + excLen[w];
+    }
+  }
+  const q = h.quantumM;
+  const eq = new Float64Array(edgesM.length);
+  for (let i = 0; i < edgesM.length; i++) eq[i] = Math.round(edgesM[i] / q);
+  const { sin: S, cos: C } = binSinCos(nAz);
+  const n = h.pointsPerSide;
+  const [e0, n0, ce, cn, re, rn] = frame;
+  const inv = nAz / TWO_PI;
+  let maxNew = 0;
+  for (let k = 0; k < nOut; k++) maxNew = Math.max(maxNew, newCounts[k]);
+  const cand = new Int32Array(nAz + maxNew);
+  const best = new Float64Array(nAz), idx = new Int32Array(nAz), fe = new Int32Array(nAz);
+  const won = new Uint8Array(nAz + maxNew);
+  const colWin = new Int32Array(n * nAz), colCnt = new Int32Array(n), colRow = new Int32Array(n).fill(-2);
+  const mark = new Int32Array(Math.max(nE, 1)).fill(-1);
+  const runCounts = new Int32Array(nOut);
+  const lengths = [], edges = [];
+  let nRuns = 0;
+  for (let i = 0, w0 = 0, x0 = 0; i < nOut; i++) {
+    const gi = pointIndex[i];
+    const row = Math.floor(gi / n), col = gi - row * n;
+    const px = (e0 + col * ce) + row * re;
+    const py = (n0 + col * cn) + row * rn;
+    const pz = Math.round(groundHM[i] / q) + h.heightAboveGroundQ;
+    let nc = 0;
+    if (colRow[col] === row - 1) for (let w = 0; w < colCnt[col]; w++) cand[nc++] = colWin[col * nAz + w];
+    for (let w = w0; w < w0 + newCounts[i]; w++) cand[nc++] = newEdges[w];
+    w0 += newCounts[i];
+    best.fill(0);
+    idx.fill(-1);
+    for (let j = 0; j < nc; j++) { // each candidate's line over the bins between its ends' azimuths
+      const o = 6 * cand[j];
+      const ax = eq[o] - px, ay = eq[o + 1] - py, ha = eq[o + 2] - pz, hb = eq[o + 5] - pz;
+      const ex = eq[o + 3] - eq[o], ey = eq[o + 4] - eq[o + 1], dz = eq[o + 5] - eq[o + 2];
+      const c = ax * ey - ay * ex;
+      if (!(Math.abs(c) >= 1e-12 && (ha > 0.0 || hb > 0.0))) continue;
+      const rr = 1.0 / c;
+      const a = (ha * ey - dz * ay) * rr, b = (dz * ax - ha * ex) * rr;
+      if (a === 0 && b === 0) continue;
+      const p0 = atan2Poly(ax, ay), p1 = atan2Poly(eq[o + 3] - px, eq[o + 4] - py);
+      const wv = wrap(p1 - p0, -PI);
+      const nu = wv >= 0.0 ? p0 : p1;
+      const k0 = Math.ceil(nu * inv - 0.5), k1 = Math.floor((nu + Math.abs(wv)) * inv - 0.5);
+      for (let k = k0; k <= k1; k++) {
+        const bi = k < 0 ? k + nAz : k >= nAz ? k - nAz : k;
+        const t = a * S[bi] + b * C[bi];
+        if (t > best[bi]) { best[bi] = t; idx[bi] = j; }
+      }
+    }
+    for (let k = 0; k < nAz; k++) fe[k] = idx[k] >= 0 ? cand[idx[k]] : -1;
+    const xEnd = x0 + excCounts[i];
+    for (let w = x0; w < xEnd; w++) {
+      for (let k = excBin[w]; k < excBin[w] + excLen[w]; k++) { fe[k] = excEdge[w]; idx[k] = -1; }
+    }
+    let cnt = 0;
+    for (let k = 0; k < nAz; k++) {
+      if (k === 0 || fe[k] !== fe[k - 1]) { lengths.push(1); edges.push(fe[k] + 1); cnt++; } else lengths[lengths.length - 1]++;
+    }
+    runCounts[i] = cnt;
+    nRuns += cnt;
+    if (nRuns > h.nRuns) throw bad(`inconsistent contents: its boundaries have more than n_runs = ${h.nRuns} runs`);
+    // the point's winners, for the point south of it: candidates that keep a bin, then the exceptions' edges
+    won.fill(0, 0, nc);
+    for (let k = 0; k < nAz; k++) if (idx[k] >= 0) won[idx[k]] = 1;
+    let m = 0;
+    for (let j = 0; j < nc; j++) if (won[j]) { mark[cand[j]] = i; colWin[col * nAz + m++] = cand[j]; }
+    for (let w = x0; w < xEnd; w++) {
+      const e = excEdge[w];
+      if (e >= 0 && mark[e] !== i) { mark[e] = i; colWin[col * nAz + m++] = e; }
+    }
+    colCnt[col] = m;
+    colRow[col] = row;
+    x0 = xEnd;
+  }
+  if (nRuns !== h.nRuns) throw bad(`inconsistent contents: its boundaries do not have n_runs = ${h.nRuns} runs`);
+  return { runCounts, runLengths: Int32Array.from(lengths), runEdges: Int32Array.from(edges) };
 }
 
 // --- geodesy and the tile grid (core/geodesy.py, core/tiles.py) ------------------------------------

@@ -346,9 +346,9 @@ def compute_tile(job: _Job, tile: TileId, footprints: Any = None) -> tuple[bytes
 def snap_tile_runs(tb: TileBoundaries, px: Any, py: Any, pz: Any, exact_counts: Any, exact_lengths: Any,
                    exact_edges: Any, params: BuildParams) -> TileBoundaries:
     """A format 2 tile's run ends moved to their predictions where the run tolerance allows
-    (:func:`shadowmatch.worker.runmerge.snap_runs`); ``tb`` unchanged for format 1 or exact runs
+    (:func:`shadowmatch.worker.runmerge.snap_runs`); ``tb`` unchanged for formats 1 and 3 or exact runs
     (``run_tolerance_deg == 0``). ``px, py, pz`` the kernel's points, ``exact_*`` its runs."""
-    if params.tile_format < 2 or params.run_tolerance_deg == 0.0 or len(tb.run_counts) == 0:
+    if params.tile_format != 2 or params.run_tolerance_deg == 0.0 or len(tb.run_counts) == 0:
         return tb
     from shadowmatch.core.tiles import runpredict
     from shadowmatch.worker.runmerge import snap_runs

@@ -47,11 +47,12 @@ def register(subparsers: Any) -> None:
                         f"{MAX_RUN_TOLERANCE_DEG} (default: 0, the exact runs, with tile format 2; "
                         f"{DEFAULT_TOL_EL_DEG} with tile format 1)")
     p.add_argument("--exact-runs", action="store_true", help="the kernel's exact runs (same as --run-tolerance-deg 0)")
-    p.add_argument("--tile-format", type=int, choices=(1, 2), default=DEFAULT_TILE_FORMAT, metavar="{1,2}",
+    p.add_argument("--tile-format", type=int, choices=(1, 2, 3), default=DEFAULT_TILE_FORMAT, metavar="{1,2,3}",
                    help=f"tile format version: 2 (default {DEFAULT_TILE_FORMAT}: each run's end stored as its difference "
                         "from the end predicted from the edges, a quarter to two thirds of format 1's bytes on real "
-                        "models) or 1 (more bytes, faster decoding; read by older readers too). Every shadowmatch "
-                        "reader of this version or later reads both")
+                        "models), 3 (each boundary predicted from the one north of it: about 0.6x format 2's bytes on "
+                        "real models, decoded at about 0.6x its speed) or 1 (more bytes, faster decoding; read by "
+                        "older readers too). Every shadowmatch reader of this version or later reads all three")
     p.add_argument("--bbox", help="restrict to tiles intersecting minlon,minlat,maxlon,maxlat [deg]")
     p.add_argument("--margin-m", type=float, default=20.0, help="build tiles within this distance of a footprint [m] (default 20)")
     p.add_argument("--workers", type=int, default=None,

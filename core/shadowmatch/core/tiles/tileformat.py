@@ -1,4 +1,4 @@
-"""Skymask tile payload, format versions 1 and 2: a pure codec (bytes in, arrays out, no I/O).
+"""Skymask tile payload, format versions 1, 2 and 3: a pure codec (bytes in, arrays out, no I/O).
 
 The format is specified byte by byte in ``docs/tile-format.md``; this module implements it. A tile
 holds, for the N × N grid points of one Web Mercator tile, which points are outdoors, each outdoor
@@ -34,7 +34,7 @@ from shadowmatch.core.errors import (
     TruncatedTileError,
     UnsupportedVersionError,
 )
-from shadowmatch.core.tiles import fastdecode, runpredict
+from shadowmatch.core.tiles import envelope, fastdecode, runpredict
 from shadowmatch.core.tiles.edges import (
     OPEN_SKY,
     bin_centers_deg,
@@ -65,9 +65,10 @@ MAGIC = b"SMSK"
 """First four bytes of every payload."""
 FORMAT_VERSION = 1
 """The version this module writes by default."""
-FORMAT_VERSIONS = (1, 2)
+FORMAT_VERSIONS = (1, 2, 3)
 """The versions this module reads and writes: 2 stores each run's end as its difference from a prediction
-(:mod:`shadowmatch.core.tiles.runpredict`) instead of its length (docs/tile-format.md §7)."""
+(:mod:`shadowmatch.core.tiles.runpredict`) instead of its length (docs/tile-format.md §7); 3 stores no runs, only
+what the envelope of the winners of the point above gets wrong (:mod:`shadowmatch.core.tiles.envelope`, §9)."""
 _FRAME = struct.Struct("<6d")
 _MAX_FRAME_Q = 1e12
 """Largest magnitude of a prediction-frame value [quanta] a reader accepts (a tile frame spans < 10,000 km)."""
@@ -239,6 +240,9 @@ def _quantise(values_m: F64, quantum_m: float, what: str) -> I64:
 
 
 def _raw_len(n_side: int, n_outdoor: int, n_edges: int, n_runs: int, version: int = 1) -> int:
+    """The body's length; for version 3 its fixed part (the rest is 2 bytes per new edge, 6 per exception)."""
+    if version == 3:
+        return (n_side * n_side + 7) // 8 + 4 * n_outdoor + 24 * n_edges + _FRAME.size + 4 * n_outdoor
     common = (n_side * n_side + 7) // 8 + 4 * n_outdoor + 24 * n_edges + 2 * n_outdoor + 2 * n_runs
     if version == 1:
         return common + 2 * n_runs  # + run lengths
@@ -264,16 +268,18 @@ def _azimuth_order(edges_m: F64, quantum_m: float) -> I64:
 
 
 def encode_tile(tb: TileBoundaries, *, level: int = 19, version: int = FORMAT_VERSION) -> bytes:
-    """Encode a tile (docs/tile-format.md) in format ``version`` (1 or 2). Deterministic: the same arrays give the
-    same bytes.
+    """Encode a tile (docs/tile-format.md) in format ``version`` (1, 2 or 3). Deterministic: the same arrays give
+    the same bytes.
 
     Edges that no run uses are dropped and the rest renumbered: by first use, or, in a tile that uses at least
     :data:`AZIMUTH_ORDER_MIN_EDGES` of them, by azimuth (:func:`_azimuth_order`). Version 2 stores each run's end
     as its difference from the end predicted from the edges (far fewer bytes on real models; decoding predicts).
+    Version 3 stores each point's new edges and the bins where the envelope of the winners above it is wrong
+    (fewer still).
     """
     sections, n_edges, quantum_um, hag_q = _body_sections(tb, version)
     raw = b"".join(part for _, part in sections)
-    assert len(raw) == _raw_len(tb.points_per_side, tb.n_outdoor, n_edges, len(tb.run_lengths), version)
+    assert version == 3 or len(raw) == _raw_len(tb.points_per_side, tb.n_outdoor, n_edges, len(tb.run_lengths), version)
     body = zstandard.ZstdCompressor(level=level, write_content_size=True, write_checksum=False).compress(raw)
     t = tb.tile
     header = _HEADER.pack(
@@ -285,9 +291,11 @@ def encode_tile(tb: TileBoundaries, *, level: int = 19, version: int = FORMAT_VE
 
 
 SECTION_NAMES = ("outdoor mask", "ground heights", "edge table", "run counts", "run lengths", "prediction frame",
-                 "run-end residuals", "run edges")
-"""The body's sections (docs/tile-format.md §3, §7), as :func:`section_sizes` names them; version 1 has no
-prediction frame and no residuals, version 2 no run lengths."""
+                 "run-end residuals", "run edges", "new-edge counts", "new edges", "exception counts",
+                 "exception bins", "exception lengths", "exception edges")
+"""The body's sections (docs/tile-format.md §3, §7, §9), as :func:`section_sizes` names them; version 1 has no
+prediction frame and no residuals, version 2 no run lengths, version 3 a prediction frame and the six sections
+after ``run edges`` instead of runs."""
 
 
 def section_sizes(tb: TileBoundaries, *, level: int = 19, version: int = FORMAT_VERSION) -> dict[str, tuple[int, int]]:
@@ -336,6 +344,10 @@ def _body_sections(tb: TileBoundaries, version: int) -> tuple[list[tuple[str, by
         ("edge table", b"".join(_planes(_zigzag(_delta(edges_q[:, c])), 4) for c in range(6))),
         ("run counts", _planes(tb.run_counts.astype(np.uint64), 2)),
     ]
+    if version == 3:
+        sections.pop()  # (no run counts)
+        sections += _v3_streams(tb, q_m, ground_q, hag_q, edges_q, run_ids - 1, n_edges)
+        return sections, n_edges, quantum_um, hag_q
     if version == 1:
         sections.append(("run lengths", _planes(tb.run_lengths.astype(np.uint64), 2)))
     else:
@@ -387,12 +399,50 @@ def _v2_run_ends(tb: TileBoundaries, q_m: float, ground_q: I64, hag_q: int, edge
     """Version 2's sections 5a and 5b: the prediction frame and the runs' residuals."""
     if tb.n_az > 32767:
         raise InputError(f"format version 2 needs n_az <= 32767 (residuals in 2 bytes), got {tb.n_az}")
+    frame, px, py, pz = _frame_inputs(tb, q_m, ground_q, hag_q)
+    res = runpredict.residuals(edges_q.astype(np.float64), px, py, pz, tb.run_counts, tb.run_lengths, ids, tb.n_az)
+    return [_FRAME.pack(*frame), _planes(_zigzag(res), 2)]
+
+
+def _frame_inputs(tb: TileBoundaries, q_m: float, ground_q: I64, hag_q: int) -> tuple[F64, F64, F64, F64]:
+    """The prediction frame through the grid's corners and the outdoor points' positions from it, in quanta."""
     _, _, east, north = TileScheme(tb.tile.z, tb.points_per_side).point_positions(tb.tile)
     frame = runpredict.prediction_frame(east, north, tb.points_per_side, q_m)
     px, py = runpredict.frame_positions(frame, tb.point_index(), tb.points_per_side)
-    pz = (ground_q + hag_q).astype(np.float64)
-    res = runpredict.residuals(edges_q.astype(np.float64), px, py, pz, tb.run_counts, tb.run_lengths, ids, tb.n_az)
-    return [_FRAME.pack(*frame), _planes(_zigzag(res), 2)]
+    return frame, px, py, (ground_q + hag_q).astype(np.float64)
+
+
+def _v3_streams(tb: TileBoundaries, q_m: float, ground_q: I64, hag_q: int, edges_q: I64, ids: I64,
+                n_edges: int) -> list[tuple[str, bytes]]:
+    """Version 3's sections after the edge table: the prediction frame, then the envelope's streams (§9)."""
+    frame, px, py, pz = _frame_inputs(tb, q_m, ground_q, hag_q)
+    st = envelope.encode(edges_q.astype(np.float64), px, py, pz, tb.point_index(), tb.points_per_side, tb.n_az,
+                         tb.run_counts, tb.run_lengths, ids)
+    if st.new_counts.max(initial=0) > 65535 or st.exc_counts.max(initial=0) > 65535:
+        raise InputError("a point may have at most 65535 new edges and 65535 exceptions")
+    return [("prediction frame", _FRAME.pack(*frame)),
+            ("new-edge counts", _planes(st.new_counts.astype(np.uint64), 2)),
+            ("new edges", _ids_section(st.new_edges, n_edges)),
+            ("exception counts", _planes(st.exc_counts.astype(np.uint64), 2)),
+            ("exception bins", _planes(st.exc_bin.astype(np.uint64), 2)),
+            ("exception lengths", _planes(st.exc_len.astype(np.uint64), 2)),
+            ("exception edges", _ids_section(st.exc_edge + 1, n_edges))]
+
+
+def _ids_section(ids: I64, n_edges: int) -> bytes:
+    """Edge ids as byte planes of 2-byte values, or from :data:`INTERLEAVED_IDS_MIN_EDGES` edges on as whole
+    little-endian 2-byte values."""
+    if n_edges >= INTERLEAVED_IDS_MIN_EDGES:
+        return np.ascontiguousarray(ids, dtype="<u2").tobytes()
+    return _planes(np.asarray(ids).astype(np.uint64), 2)
+
+
+def _read_ids(buf: memoryview, count: int, n_edges: int) -> I64:
+    """The inverse of :func:`_ids_section`."""
+    if n_edges >= INTERLEAVED_IDS_MIN_EDGES:
+        out: I64 = np.frombuffer(buf, dtype="<u2", count=count).astype(np.int64)
+        return out
+    return _unplanes(buf, count, 2)
 
 
 # --- decoding --------------------------------------------------------------------------------------
@@ -428,8 +478,10 @@ def read_header(payload: bytes | memoryview) -> TileHeader:
         raise UnsupportedVersionError(f"tile flags {flags:#x} are not supported by format version {version}")
     if z > 30 or x >= (1 << z) or y >= (1 << z) or n_side < 2 or n_az < 1 or quantum_um < 1:
         raise TileFormatError(f"header values out of range (z={z}, x={x}, y={y}, N={n_side}, n_az={n_az})")
-    if (n_out > n_side * n_side or (version == 2 and n_runs < n_out)
-            or raw_len != _raw_len(n_side, n_out, n_edges, n_runs, version) or raw_len > _MAX_RAW):
+    fixed = _raw_len(n_side, n_out, n_edges, n_runs, version)
+    if (n_out > n_side * n_side or (version >= 2 and n_runs < n_out) or raw_len > _MAX_RAW
+            or (version == 3 and n_runs > n_out * n_az)
+            or (raw_len != fixed if version < 3 else raw_len < fixed or (raw_len - fixed) % 2)):
         raise TileFormatError("header counts are inconsistent with each other")
     _check_frame(buf[HEADER_SIZE : HEADER_SIZE + body_len], raw_len, f"{z}/{x}/{y}")
     return TileHeader(
@@ -512,6 +564,8 @@ def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:
     for c in range(6):
         edges[:, c] = np.cumsum(_unzigzag(_unplanes(mv[off:], h.n_edges, 4))) * q
         off += 4 * h.n_edges
+    if h.version == 3:
+        return _read_v3(h, mv, off, outdoor, ground, edges)
     counts = _unplanes(mv[off:], h.n_outdoor, 2)
     off += 2 * h.n_outdoor
     if h.version == 1:
@@ -528,11 +582,63 @@ def _read_boundaries(payload: bytes | memoryview) -> TileBoundaries:
     problem = _decoded_problem(h, counts, lengths, ids)
     if problem is not None:
         raise TileFormatError(f"tile {h.tile}: inconsistent contents: {problem}")
+    return _boundaries(h, outdoor, ground, edges, counts, lengths, ids)
+
+
+def _boundaries(h: TileHeader, outdoor: NDArray[np.bool_], ground: F64, edges: F64, counts: I64, lengths: I64,
+                ids: I64) -> TileBoundaries:
     return TileBoundaries(
-        tile=h.tile, points_per_side=n, n_az=h.n_az, height_above_ground_m=h.height_above_ground_m,
+        tile=h.tile, points_per_side=h.points_per_side, n_az=h.n_az, height_above_ground_m=h.height_above_ground_m,
         outdoor=outdoor, ground_h_m=ground, edges_m=edges, run_counts=counts, run_lengths=lengths,
-        run_edges=ids, quantum_m=q,
+        run_edges=ids, quantum_m=h.quantum_m,
     )
+
+
+def _read_v3(h: TileHeader, mv: memoryview, off: int, outdoor: NDArray[np.bool_], ground: F64,
+             edges: F64) -> TileBoundaries:
+    """Version 3 after the edge table (§9): the frame and the streams, checked, then the envelope decoded."""
+    name = f"tile {h.tile}"
+    frame = np.array(_FRAME.unpack_from(mv, off), dtype=np.float64)
+    off += _FRAME.size
+    if not np.all(np.isfinite(frame)) or np.max(np.abs(frame)) > _MAX_FRAME_Q:
+        raise TileFormatError(f"{name}: its prediction frame is not finite or out of range")
+    n_out = h.n_outdoor
+    fixed = _raw_len(h.points_per_side, n_out, h.n_edges, h.n_runs, 3)
+    new_counts = _unplanes(mv[off:], n_out, 2)
+    off += 2 * n_out
+    n_new = int(new_counts.sum())
+    if fixed + 2 * n_new > h.raw_len:
+        raise TileFormatError(f"{name}: its new-edge counts add up to more than the body holds")
+    new_edges = _read_ids(mv[off:], n_new, h.n_edges)
+    off += 2 * n_new
+    exc_counts = _unplanes(mv[off:], n_out, 2)
+    off += 2 * n_out
+    n_exc = int(exc_counts.sum())
+    if fixed + 2 * n_new + 6 * n_exc != h.raw_len:
+        raise TileFormatError(f"{name}: its new-edge and exception counts do not match raw_len")
+    exc_bin = _unplanes(mv[off:], n_exc, 2)
+    exc_len = _unplanes(mv[off + 2 * n_exc:], n_exc, 2)
+    exc_edge = _read_ids(mv[off + 4 * n_exc:], n_exc, h.n_edges) - 1
+    if len(new_edges) and new_edges.max() >= h.n_edges:
+        raise TileFormatError(f"{name}: inconsistent contents: a new edge is not in the edge table")
+    if len(exc_edge) and exc_edge.max() >= h.n_edges:
+        raise TileFormatError(f"{name}: inconsistent contents: an exception's edge is not in the edge table")
+    if len(exc_len) and (exc_len.min() < 1 or (exc_bin + exc_len).max() > h.n_az):
+        raise TileFormatError(f"{name}: inconsistent contents: an exception is empty or reaches past bin n_az")
+    if n_exc > 1:  # within a point, in order and apart
+        same = np.repeat(np.arange(n_out), exc_counts)
+        same = same[1:] == same[:-1]
+        if np.any(same & (exc_bin[1:] < exc_bin[:-1] + exc_len[:-1])):
+            raise TileFormatError(f"{name}: inconsistent contents: a point's exceptions overlap or are out of order")
+    q = h.quantum_m
+    idx = np.flatnonzero(outdoor).astype(np.int64)
+    px, py = runpredict.frame_positions(frame, idx, h.points_per_side)
+    pz = np.rint(ground / q) + h.height_above_ground_q
+    st = envelope.EnvelopeStreams(new_counts, new_edges, exc_counts, exc_bin, exc_len, exc_edge)
+    got = envelope.decode(np.rint(edges / q), px, py, pz, idx, h.points_per_side, h.n_az, st, h.n_runs)
+    if got is None:
+        raise TileFormatError(f"{name}: inconsistent contents: its boundaries do not have n_runs = {h.n_runs} runs")
+    return _boundaries(h, outdoor, ground, edges, *got)
 
 
 def _decoded_problem(h: TileHeader, counts: I64, lengths: I64, ids: I64) -> str | None:
