@@ -19,7 +19,8 @@ core, best of three passes) (Shinjuku: the nine PLATEAU LoD2 tiles,
 ``tokyo_plateau/shinjuku_lod2_mvt``).
 
 Every build is the default one (tile format 2, the exact runs) unless said otherwise; ``--formats`` also builds
-each real model in format 1 (merged runs, that format's default) and in format 2 with merged runs.
+each real model in format 1 (merged runs, that format's default), in format 2 with merged runs, and in format 3
+(exact runs; its runs checked equal to the default build's).
 
 With ``--cli`` each real model is also built by the ``shadowmatch build`` command in a subprocess, and its whole
 CPU (the command and its workers: interpreter, imports, loading, build, packing) per outdoor point is printed
@@ -187,17 +188,21 @@ def cli_report(sources: list[str], paths: dict[str, Path], labels: dict[str, str
 
 
 def formats_report(name: str, model, workers: int, row: dict) -> None:
-    """The default build (``row``: format 2, exact runs) against format 1 (its default merged runs) and format 2 with
-    merged runs on one model: bytes per boundary and build CPU, and the decode speed of the three whole archives
-    taken in turns (two rounds, best of three passes each)."""
+    """The default build (``row``: format 2, exact runs) against format 1 (its default merged runs), format 2 with
+    merged runs and format 3 (exact runs) on one model: bytes per boundary and build CPU, and the decode speed of the
+    four whole archives taken in turns (two rounds, best of three passes each); format 3's runs checked equal to the
+    default's."""
     from shadowmatch.worker.runmerge import DEFAULT_TOL_EL_DEG
 
     v1 = run_build(f"{name}, format 1", model, workers, tile_format=1, keep=True)
     v2m = run_build(f"{name}, format 2, merged runs", model, workers, tile_format=2, run_tolerance_deg=DEFAULT_TOL_EL_DEG,
                     keep=True)
-    rates: dict[str, list[float]] = {"1": [], "2m": [], "2": []}
+    v3 = run_build(f"{name}, format 3", model, workers, tile_format=3, keep=True)
+    if not _same_runs(v3["payloads"], row["payloads"]):
+        raise SystemExit(f"{name}: the format 3 build's runs are not the default build's")
+    rates: dict[str, list[float]] = {"1": [], "2m": [], "2": [], "3": []}
     for _ in range(2):
-        for key, r in (("1", v1), ("2m", v2m), ("2", row)):
+        for key, r in (("1", v1), ("2m", v2m), ("2", row), ("3", v3)):
             rates[key].append(decode_rate(r["payloads"]))
     b1 = v1["bytes_per_boundary"]
     print(f"  {name}: default (format 2, exact runs) {row['bytes_per_boundary']:.2f} B per boundary "
@@ -210,9 +215,33 @@ def formats_report(name: str, model, workers: int, row: dict) -> None:
           + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2"], rates["1"], strict=True)) + "); format 2 merged "
           + " / ".join(f"{v:,.0f}" for v in rates["2m"]) + " /s ("
           + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["2m"], rates["1"], strict=True)) + ")", flush=True)
+    b2 = row["bytes_per_boundary"]
+    print(f"  {name}: format 3 {v3['bytes_per_boundary']:.2f} B per boundary ({v3['bytes_per_boundary'] / b2:.2f}× the "
+          f"default's), build CPU {v3['cpu_s'] / row['cpu_s']:.2f}× the default's; decode "
+          + " / ".join(f"{v:,.0f}" for v in rates["3"]) + " /s ("
+          + " / ".join(f"{a / b:.2f}×" for a, b in zip(rates["3"], rates["2"], strict=True)) + " the default's)",
+          flush=True)
     row["formats"] = {"B_v1": b1, "B_v2_merged": v2m["bytes_per_boundary"], "decode": max(rates["2"]),
-                      "decode_v1": max(rates["1"]), "decode_v2_merged": max(rates["2m"])}
+                      "decode_v1": max(rates["1"]), "decode_v2_merged": max(rates["2m"]),
+                      "B_v3": v3["bytes_per_boundary"], "decode_v3": max(rates["3"]),
+                      "cpu_v3_per_default": v3["cpu_s"] / row["cpu_s"]}
     row["payloads"] = []
+
+
+def _same_runs(a: list[bytes], b: list[bytes]) -> bool:
+    """Whether two builds' payloads (in the same tile order) hold the same runs."""
+    import numpy as np
+
+    from shadowmatch.core.tiles.tileformat import _read_boundaries
+
+    if len(a) != len(b):
+        return False
+    for pa, pb in zip(a, b, strict=True):
+        ta, tb = _read_boundaries(pa), _read_boundaries(pb)
+        if ta.tile != tb.tile or not all(np.array_equal(getattr(ta, k), getattr(tb, k))
+                                         for k in ("run_counts", "run_lengths", "run_edges", "edges_m")):
+            return False
+    return True
 
 
 _COMPILE = """
@@ -360,7 +389,8 @@ def main() -> int:
               f"whole build, self + workers):")
         print(f"{'model':36s} {'outdoor':>10s} {'CPU µs/pt':>10s} {'× TST':>7s} {'B/boundary':>11s} {'× TST':>7s} "
               f"{'wall s':>8s} {'load % CPU':>10s} {'decode /s':>10s}"
-              + (f" {'v1 B/bnd':>9s} {'v2 merged':>9s} {'v1 dec /s':>10s} {'v2m dec /s':>10s}" if args.formats else ""))
+              + (f" {'v1 B/bnd':>9s} {'v2 merged':>9s} {'v1 dec /s':>10s} {'v2m dec /s':>10s} {'v3 B/bnd':>9s} "
+                 f"{'v3 dec /s':>10s} {'v3 CPU ×':>8s}" if args.formats else ""))
         for name, r in real.items():
             pt = r["cpu_s"] / r["outdoor_points"]
             print(f"{labels[name]:36s} {r['outdoor_points']:10,d} {1e6 * pt:10.1f} {pt / t_pt:7.2f} "
@@ -368,7 +398,9 @@ def main() -> int:
                   f"{r['wall_s']:8.1f} {100 * r['load_cpu_s'] / (r['load_cpu_s'] + r['cpu_s']):10.1f} "
                   f"{r['decode_per_s']:10,.0f}"
                   + (f" {r['formats']['B_v1']:9.2f} {r['formats']['B_v2_merged']:9.2f} {r['formats']['decode_v1']:10,.0f} "
-                     f"{r['formats']['decode_v2_merged']:10,.0f}" if "formats" in r else ""))
+                     f"{r['formats']['decode_v2_merged']:10,.0f} {r['formats']['B_v3']:9.2f} "
+                     f"{r['formats']['decode_v3']:10,.0f} {r['formats']['cpu_v3_per_default']:8.2f}"
+                     if "formats" in r else ""))
         print("targets: Shinjuku CPU per point ≤ 3.0× TST (goal 1.5×), bytes per boundary ≤ 20 (goal 14) on every "
               "real model, loading ≤ 10 % of the build's CPU on Shinjuku, decode ≥ 300,000 boundaries/s on every "
               "real model (elevations, one core, the whole archive)")

@@ -1,4 +1,8 @@
-"""Runs from the neighbours' winners: a measured coding of a tile's runs that no decoder reads yet.
+"""Runs from the neighbours' winners: the coding that tile format 3 adopted, measured with three neighbour sets.
+
+Format 3 (docs/tile-format.md §9, ``core/tiles/envelope.py``) is the ``up`` set, with its arithmetic fixed to the bit
+(its bins' sines and cosines from a stated polynomial, not numpy's); this benchmark keeps the three sets side by
+side, with numpy's sines, to compare them.
 
 Every boundary is the highest edge at each azimuth, and neighbouring points see mostly the same edges. So a decoder
 that has decoded the points of the row above can predict a point's whole boundary: the *envelope* (the highest at

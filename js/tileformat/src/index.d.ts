@@ -99,6 +99,8 @@ export function verifyTile(payload: Payload, expect?: { z: number; x: number; y:
 export function readBoundaries(payload: Payload): TileBoundaries;
 export function decodeTile(payload: Payload): DecodedTile;
 export function binCentersDeg(nAz: number): Float64Array;
+/** sin θ and cos θ of the bin centres as tile format 3 specifies them (docs/tile-format.md §9). */
+export function binSinCos(nAz: number): { sin: Float64Array; cos: Float64Array };
 export function geodeticToEnu(
   latDeg: number, lonDeg: number, hM: number, lat0Deg: number, lon0Deg: number, h0M: number,
 ): [number, number, number];

@@ -27,9 +27,9 @@ def _scratch(n_e, n_az, cmax):  # type: ignore[no-untyped-def]  # pragma: no cov
 
 
 @njit(cache=True, fastmath=False, inline="always")
-def _envelope(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k0a, k1a, best, idx, fi, fe):  # type: ignore[no-untyped-def]  # pragma: no cover
-    """The envelope of candidates ``cand[:nc]`` seen from (x, y, z): per bin the winning candidate's index into
-    ``fi`` (−1: none above the horizon) and its edge into ``fe``; returns the bins the candidates cover."""
+def _spans(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k0a, k1a, best, idx):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Each candidate ``cand[:nc]`` seen from (x, y, z) over its bins, into the table of two turns ``best``, ``idx``
+    (the highest tan el and its candidate; ties keep the earlier one); returns the bins the candidates cover."""
     ncp = (nc + PAD - 1) // PAD * PAD
     for j in range(nc):
         e = cand[j]
@@ -84,6 +84,25 @@ def _envelope(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k
             u = t > best[kb]
             best[kb] = t if u else best[kb]
             idx[kb] = j if u else idx[kb]
+    return tot
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _fold(n_az, best, idx, j1, j2):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """Bin k's winner from the two turns of the table (ties to the earlier candidate; −1: none)."""
+    b1 = best[j1]
+    b2 = best[j2]
+    i1 = idx[j1]
+    i2 = idx[j2]
+    u = (b2 > b1) | ((b2 == b1) & (i2 >= 0) & ((i1 < 0) | (i2 < i1)))
+    return i2 if u else i1
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _envelope(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k0a, k1a, best, idx, fi, fe):  # type: ignore[no-untyped-def]  # pragma: no cover
+    """The envelope of candidates ``cand[:nc]`` seen from (x, y, z): per bin the winning candidate's index into
+    ``fi`` (−1: none above the horizon) and its edge into ``fe``; returns the bins the candidates cover."""
+    tot = _spans(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k0a, k1a, best, idx)
     for k in range(n_az):  # the two turns folded, ties to the earlier candidate; the table reset
         b1 = best[k]
         b2 = best[k + n_az]
@@ -169,14 +188,43 @@ def decode(eq, px, py, pz, gidx, n_side, s2, c2, new_start, new_ids, exc_start, 
         x = px[i]
         y = py[i]
         z = pz[i]
-        _envelope(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k0a, k1a, best, idx, fi, fe)
-        _apply_exceptions(exc_start[i], exc_start[i + 1], exc_bin, exc_len, exc_edge, fi, fe)
+        x0 = exc_start[i]
+        x1 = exc_start[i + 1]
         nr = 0
-        for k in range(n_az):  # the runs, with no branch: each bin rewrites its run's slot, a run's last moves on
-            e = fe[k]
-            run_e[nr] = e
-            run_end[nr] = k + 1
-            nr += fe[k + 1] != e  # (fe[n_az] = −1 − 1: never an edge)
+        if x0 == x1:  # no exception (most points): the fold, the runs and the winners in one pass over the bins
+            _spans(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k0a, k1a, best, idx)
+            cand[nc] = -1  # (the edge of "no candidate")
+            for j in range(nc + 1):
+                won[j] = False
+            prev = -2
+            for k in range(n_az):
+                j = _fold(n_az, best, idx, k, k + n_az)
+                best[k] = 0.0
+                best[k + n_az] = 0.0
+                idx[k] = -1
+                idx[k + n_az] = -1
+                jj = j if j >= 0 else nc
+                won[jj] = True
+                e = cand[jj]
+                nr += e != prev  # a new run where the edge changes (no branch)
+                run_e[nr - 1] = e
+                run_end[nr - 1] = k + 1
+                prev = e
+            m = 0
+            for j in range(nc):
+                if won[j]:
+                    colwin[col, m] = cand[j]
+                    m += 1
+            colcnt[col] = m
+        else:
+            _envelope(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k0a, k1a, best, idx, fi, fe)
+            _apply_exceptions(x0, x1, exc_bin, exc_len, exc_edge, fi, fe)
+            for k in range(n_az):  # the runs, with no branch: each bin rewrites its run's slot, a run's last moves on
+                e = fe[k]
+                run_e[nr] = e
+                run_end[nr] = k + 1
+                nr += fe[k + 1] != e  # (fe[n_az] = −1 − 1: never an edge)
+            _keep_winners(i, col, cand, nc, n_az, fi, won, x0, x1, exc_edge, mark, colwin, colcnt)
         if r + nr <= cap:
             prev = 0
             for q in range(nr):
@@ -185,8 +233,6 @@ def decode(eq, px, py, pz, gidx, n_side, s2, c2, new_start, new_ids, exc_start, 
                 prev = run_end[q]
         r += nr
         out_counts[i] = nr
-        _keep_winners(i, col, cand, nc, n_az, fi, won, exc_start[i], exc_start[i + 1], exc_edge, mark, colwin,
-                      colcnt)
         colrow[col] = row
     return r
 

@@ -195,22 +195,24 @@ def _envelope_rows(eq: F64, px: F64, py: F64, pz: F64, point_index: I64, n_side:
         ce = np.concatenate([ref_e, new_e])
         order = np.lexsort((np.r_[np.zeros(len(ref_pt), np.int64), np.ones(len(new_pt), np.int64)], cpt))
         cpt, ce = cpt[order], ce[order]  # by point: the winners above in their order, then the new edges
-        counts = np.bincount(cpt, minlength=m)
-        cpos = np.arange(len(cpt)) - np.repeat(_starts(counts), counts)  # order within the point
         al, be, near, span_rad = _lines(eq, ce, px[pts][cpt], py[pts][cpt], pz[pts][cpt])
         k0 = np.ceil(near * inv - 0.5).astype(np.int64)
         k1 = np.floor((near + span_rad) * inv - 0.5).astype(np.int64)
         span = np.where((al != 0.0) | (be != 0.0), np.maximum(k1 - k0 + 1, 0), 0)
         own, _ = _segments(np.zeros(len(span), np.int64), span)
-        k = (np.repeat(k0, span) + np.arange(len(own)) - np.repeat(_starts(span), span)) % n_az
+        k = np.repeat(k0, span) + np.arange(len(own)) - np.repeat(_starts(span), span)
+        k[k < 0] += n_az  # (k0 ≥ −n_az/2 and a span is at most half a turn and a bin: one turn at most)
+        k[k >= n_az] -= n_az
         t = al[own] * s[k] + be[own] * c[k]
         live = t > 0.0
         own, k, t = own[live], k[live], t[live]
         cell = cpt[own] * n_az + k
-        o = np.lexsort((cpos[own], -t, cell))  # per (point, bin): the highest, ties to the earlier candidate
-        firsts = np.r_[True, cell[o][1:] != cell[o][:-1]] if len(o) else np.zeros(0, bool)
-        winner = np.full(m * n_az, -1, np.int64)  # index into the row's candidates
-        winner[cell[o][firsts]] = own[o][firsts]
+        top = np.zeros(m * n_az)  # per (point, bin): the highest t, then of those the earliest candidate
+        np.maximum.at(top, cell, t)
+        high = t == top[cell]
+        first = np.full(m * n_az, len(cpt), np.int64)
+        np.minimum.at(first, cell[high], own[high])  # (own: the row's candidates, point by point in their order)
+        winner = np.where(first < len(cpt), first, -1)  # index into the row's candidates
         edge = np.r_[ce, -1][winner]  # (−1: the appended open sky)
         if encoding:
             wrong = (edge != flat).reshape(m, n_az)
@@ -237,11 +239,16 @@ def _envelope_rows(eq: F64, px: F64, py: F64, pz: F64, point_index: I64, n_side:
             cells = bp * n_az + bins
             winner[cells] = -1
             edge[cells] = be_
-        won = np.unique(winner[winner >= 0])  # the candidates that keep a bin, in candidate order
+        keeps = np.zeros(len(cpt) + 1, bool)
+        keeps[winner] = True  # (−1: the extra last flag)
+        won = np.flatnonzero(keeps[:-1])  # the candidates that keep a bin, in candidate order
         w_pt, w_e = cpt[won], ce[won]
         if len(xp):  # then the exceptions' edges that are not among them, in exception order
             xk = xp * n_e + xe
-            extra = xk[(xe >= 0) & ~np.isin(xk, w_pt * n_e + w_e)]
+            has_x = np.zeros(m, bool)
+            has_x[xp] = True
+            of_x = has_x[w_pt]  # (only the winners of points with exceptions)
+            extra = xk[(xe >= 0) & ~np.isin(xk, w_pt[of_x] * n_e + w_e[of_x])]
             _, fx = np.unique(extra, return_index=True)
             extra = extra[np.sort(fx)]
             w_pt = np.concatenate([w_pt, extra // n_e])
