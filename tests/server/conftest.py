@@ -56,6 +56,7 @@ def make_test_archive(
     seed: int = 0,
     build_id: str = "test-0001",
     name: str = "test street",
+    tile_format: int = 1,
 ) -> Path:
     """Write an archive of ``n_tiles_x × n_tiles_y`` tiles around (lon, lat); returns ``path``.
 
@@ -101,7 +102,7 @@ def make_test_archive(
         "n_az": n_az,
         "quantisation": {"coordinate_quantum_m": 0.001, "elevation_error_max_deg": 0.25,
                          "elevation_error_min_distance_m": 0.3},
-        "format_version": 1,
+        "format_version": tile_format,
         "model_sources": ["generated"],
         "model_crs": "EPSG:4326",
         "height_datum": "ellipsoid",
@@ -128,7 +129,7 @@ def make_test_archive(
             bin_edge, _, _ = brute_force_bin_edges(pe[idx], pn[idx], ground + HEIGHT_ABOVE_GROUND_M, edges_m, n_az)
             tb = TileBoundaries.from_bin_edges(t, points_per_side, HEIGHT_ABOVE_GROUND_M, outdoor, ground, edges_m,
                                                bin_edge)
-            w.add_tile(t, encode_tile(tb, level=3))
+            w.add_tile(t, encode_tile(tb, level=3, version=tile_format))
     return path
 
 

@@ -229,6 +229,24 @@ def test_match_one_epoch(fine_archive_path: Path) -> None:
     assert r.status_code == 200 and r.json()["ok"] is False and r.json()["reason"]
 
 
+def test_match_is_the_same_from_a_format_3_archive(tmp_path: Path, fine_archive_path: Path) -> None:
+    """The same tiles in tile format 3 (docs/tile-format.md §9): its metadata and tiles are served, and /v1/match
+    gives the same fix to the last digit (the boundaries are the same runs)."""
+    v3 = make_test_archive(tmp_path / "fine3.pmtiles", points_per_side=32, n_az=72, build_id="fine-0003", seed=3,
+                           tile_format=3)
+    app = create_app(Settings(archives=[f"fine={fine_archive_path}", f"fine3={v3}"], access_log=False))
+    assert call(app, "GET", "/v1/datasets/fine3").json()["format_version"] == 3
+    with ArchiveReader(v3) as rd:
+        t = rd.tile_ids()[0]
+    r = call(app, "GET", f"/v1/datasets/fine3/tiles/{t.z}/{t.x}/{t.y}")
+    assert r.status_code == 200 and r.content[4:6] == b"\x03\x00"
+    fixes = [call(app, "POST", "/v1/match", json={"epoch": epoch_json(), "config": {"radius_m": 20}, "dataset": ds})
+             for ds in ("fine", "fine3")]
+    assert all(f.status_code == 200 for f in fixes), [f.text for f in fixes]
+    a, b = (f.json() for f in fixes)
+    assert a["ok"] and {k: v for k, v in a.items() if k != "dataset"} == {k: v for k, v in b.items() if k != "dataset"}
+
+
 @pytest.mark.parametrize("mutate, field, needle", [
     (lambda e: e["satellites"][3].update(az_deg=360.0), "epoch.satellites[3].az_deg", "< 360"),
     (lambda e: e["satellites"][0].update(el_deg=-91), "epoch.satellites[0].el_deg", "≥ -90"),

@@ -260,16 +260,35 @@ def test_a_format_2_build_holds_the_same_boundaries_in_fewer_bytes(tmp_path: Pat
                 assert np.abs(d2.el_deg - d1.el_deg).max() <= 2 * run_tolerance_deg + 1e-4
 
 
-def test_cli_build_writes_format_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_format_3_build_holds_the_same_boundaries_in_fewer_bytes(tmp_path: Path, small_model) -> None:
+    """``tile_format=3`` stores each boundary as its difference from the envelope of the winners north of it: every
+    tile decodes to the same runs, elevations and distances as the default build's (format 2), in fewer bytes."""
+    out2, out3 = tmp_path / "v2.pmtiles", tmp_path / "v3.pmtiles"
+    r2 = build_archive(small_model, out2, workers=1, progress=False)
+    r3 = build_archive(small_model, out3, workers=1, progress=False, tile_format=3)
+    assert r3.n_outdoor == r2.n_outdoor and r3.archive_bytes < r2.archive_bytes
+    with ArchiveReader(out2) as a2, ArchiveReader(out3) as a3:
+        assert a3.metadata["format_version"] == 3 and a3.metadata["build_params"]["tile_format"] == 3
+        assert a2.tile_ids() == a3.tile_ids()
+        for t in a2.tile_ids():
+            d2, d3 = a2.get_decoded(t), a3.get_decoded(t)
+            for k in ("run_counts", "run_lengths", "run_edges", "edges_m", "ground_h_m"):
+                np.testing.assert_array_equal(getattr(d3.boundaries, k), getattr(d2.boundaries, k), err_msg=k)
+            np.testing.assert_array_equal(d3.el_deg, d2.el_deg)
+            np.testing.assert_array_equal(d3.dist_m, d2.dist_m)
+
+
+@pytest.mark.parametrize("tile_format", [2, 3])
+def test_cli_build_writes_format_2_and_3(tmp_path: Path, capsys: pytest.CaptureFixture[str], tile_format: int) -> None:
     from shadowmatch.cli import main
 
     out = tmp_path / "c.pmtiles"
     assert main(["build", "--synthetic", "--bbox", "114.1695,22.2995,114.1705,22.3005", "-o", str(out),
-                 "--workers", "1", "--tile-format", "2", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["metadata"]["format_version"] == 2
+                 "--workers", "1", "--tile-format", str(tile_format), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["metadata"]["format_version"] == tile_format
     with ArchiveReader(out) as ar:
-        assert ar.metadata["format_version"] == 2
+        assert ar.metadata["format_version"] == tile_format
         assert ar.get_decoded(ar.tile_ids()[0]).el_deg.shape[1] == 360
     with pytest.raises(SystemExit) as info:
-        main(["build", "--synthetic", "-o", str(tmp_path / "x.pmtiles"), "--tile-format", "3"])
+        main(["build", "--synthetic", "-o", str(tmp_path / "x.pmtiles"), "--tile-format", "4"])
     assert info.value.code == 2 and "--tile-format" in capsys.readouterr().err
