@@ -1,9 +1,9 @@
 """Decode speed of the JavaScript tile decoder (js/tileformat) beside the Python one, same tiles, same run.
 
 Usage: python benchmarks/decode_js.py [--source canyon|synthetic|tst] [--tiles K] [--reps R] [--rounds N]
-                                     [--tile-format 1|2]
+                                     [--tile-format 1|2|3]
 
-Encodes the tiles of ``--source`` (as benchmarks/tile_size.py makes them) to format v1 (or v2), writes the payloads
+Encodes the tiles of ``--source`` (as benchmarks/tile_size.py makes them) to format v1 (or v2, v3), writes the payloads
 to a temporary folder, decodes them with ``shadowmatch.core.tiles.tileformat.decode_tile`` here and with
 ``node js/tileformat/bench/decode.mjs`` there, and prints outdoor boundaries per second on one core (CPU
 time of each process, best of R, after a warm-up) for elevations only and elevations + distances, and the
@@ -37,7 +37,7 @@ def main() -> int:
     ap.add_argument("--tiles", type=int, default=12, help="at most this many tiles (the fullest)")
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--tile-format", type=int, choices=(1, 2), default=1)
+    ap.add_argument("--tile-format", type=int, choices=(1, 2, 3), default=1)
     args = ap.parse_args()
     node = shutil.which("node")
     if node is None or not (REPO / "js" / "node_modules" / "fzstd").is_dir():
