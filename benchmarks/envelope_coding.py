@@ -56,6 +56,7 @@ from numba import njit  # noqa: E402
 from shadowmatch.core.errors import ShadowMatchError  # noqa: E402
 from shadowmatch.core.tiles import runpredict  # noqa: E402
 from shadowmatch.core.tiles._runpredict_kernels import atan2_poly, wrap  # noqa: E402
+from shadowmatch.core.tiles.envelope import _segments  # noqa: E402
 from shadowmatch.worker.build import BUILD_ZSTD_LEVEL  # noqa: E402
 from shadowmatch.worker.runmerge_kernel import coef  # noqa: E402
 
@@ -336,16 +337,6 @@ class Coded:
                       self.c2, False, want_bins, out_b, self.ns, self.ni, self.xs, self.xb, self.xl, self.xe, out_b,
                       out_t, np.zeros(2, np.int64))
         return (out_b if want_bins else None), atan_deg_inplace(out_t)
-
-
-def _segments(starts: Any, lengths: Any) -> tuple[Any, Any]:
-    """(owner, index) of every element of the concatenated ranges ``[starts[i], starts[i] + lengths[i])``."""
-    total = int(lengths.sum())
-    if total == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    owner = np.repeat(np.arange(len(lengths)), lengths)
-    offset = np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths)
-    return owner, np.repeat(starts, lengths) + offset
 
 
 def _lines(eq: Any, e: Any, x: Any, y: Any, z: Any) -> tuple[Any, Any, Any, Any]:

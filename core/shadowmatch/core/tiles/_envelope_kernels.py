@@ -26,6 +26,14 @@ def _scratch(n_e, n_az, cmax):  # type: ignore[no-untyped-def]  # pragma: no cov
             np.full(n_az, -1, np.int64), np.full(n_az + 1, -1, np.int64))
 
 
+@njit(cache=True, fastmath=False)
+def _rows(n_side, n_az, n_e):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    """Per grid column the winners of its last decoded point (a point's winners are at most n_az: each keeps a
+    bin), their count and that point's row; and a mark per edge."""
+    return (np.zeros((n_side, n_az), np.int64), np.zeros(n_side, np.int64), np.full(n_side, -2, np.int64),
+            np.full(n_e, -1, np.int64))
+
+
 @njit(cache=True, fastmath=False, inline="always")
 def _spans(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k0a, k1a, best, idx):  # type: ignore[no-untyped-def]  # pragma: no cover
     """Each candidate ``cand[:nc]`` seen from (x, y, z) over its bins, into the table of two turns ``best``, ``idx``
@@ -161,14 +169,11 @@ def decode(eq, px, py, pz, gidx, n_side, s2, c2, new_start, new_ids, exc_start, 
     n_az = s2.shape[0] // 2
     n_e = eq.shape[0]
     inv = n_az / (2.0 * math.pi)
-    cmax = n_az
+    most = 0
     for i in range(n):
-        cmax = max(cmax, n_az + new_start[i + 1] - new_start[i])
-    cand, g, al, be, yy, xx, ph, k0a, k1a, best, idx, won, fi, fe = _scratch(n_e, n_az, cmax)
-    colwin = np.zeros((n_side, n_az), np.int64)
-    colcnt = np.zeros(n_side, np.int64)
-    colrow = np.full(n_side, -2, np.int64)
-    mark = np.full(n_e, -1, np.int64)
+        most = max(most, new_start[i + 1] - new_start[i])
+    cand, g, al, be, yy, xx, ph, k0a, k1a, best, idx, won, fi, fe = _scratch(n_e, n_az, n_az + most)
+    colwin, colcnt, colrow, mark = _rows(n_side, n_az, n_e)
     cap = out_lengths.shape[0]
     fe[n_az] = -2
     run_e = np.zeros(n_az + 1, np.int64)
@@ -246,14 +251,11 @@ def encode(eq, px, py, pz, gidx, n_side, s2, c2, run_counts, run_lengths, run_ed
     n_az = s2.shape[0] // 2
     n_e = eq.shape[0]
     inv = n_az / (2.0 * math.pi)
-    cmax = n_az
+    most = 0
     for i in range(n):
-        cmax = max(cmax, n_az + run_counts[i])
-    cand, g, al, be, yy, xx, ph, k0a, k1a, best, idx, won, fi, fe = _scratch(n_e, n_az, cmax)
-    colwin = np.zeros((n_side, n_az), np.int64)
-    colcnt = np.zeros(n_side, np.int64)
-    colrow = np.full(n_side, -2, np.int64)
-    mark = np.full(n_e, -1, np.int64)
+        most = max(most, run_counts[i])
+    cand, g, al, be, yy, xx, ph, k0a, k1a, best, idx, won, fi, fe = _scratch(n_e, n_az, n_az + most)
+    colwin, colcnt, colrow, mark = _rows(n_side, n_az, n_e)
     seen = np.full(n_e, -1, np.int64)
     truth = np.zeros(n_az, np.int64)
     nn = 0

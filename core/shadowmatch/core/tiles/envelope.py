@@ -23,13 +23,13 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from shadowmatch.core.arrays import F64, I64
+from shadowmatch.core.tiles.compiled import kernels
 from shadowmatch.core.tiles.edges import runs_from_bin_edges
 from shadowmatch.core.tiles.runpredict import _wrap, atan2_poly
 
@@ -268,24 +268,15 @@ def _envelope_rows(eq: F64, px: F64, py: F64, pz: F64, point_index: I64, n_side:
                             exc_counts, *cat),)
 
 
-_KERNELS: Any = None
-_TRIED = False
+def _import_kernels() -> Any:
+    from shadowmatch.core.tiles import _envelope_kernels as k  # ImportError without numba
+
+    return k
 
 
 def _compiled() -> Any:
     """The compiled kernels module, or None (numba missing, or ``SHADOWMATCH_DECODER=numpy``)."""
-    global _KERNELS, _TRIED
-    if os.environ.get("SHADOWMATCH_DECODER", "").lower() == "numpy":
-        return None
-    if not _TRIED:
-        _TRIED = True
-        try:
-            from shadowmatch.core.tiles import _envelope_kernels as k  # ImportError without numba
-
-            _KERNELS = k
-        except ImportError:
-            _KERNELS = None
-    return _KERNELS
+    return kernels(_import_kernels)
 
 
 def _common(eq: F64, px: F64, py: F64, pz: F64, point_index: I64) -> tuple[Any, ...]:

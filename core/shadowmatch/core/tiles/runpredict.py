@@ -28,13 +28,13 @@ tiles' true ones, and the shared vectors that JavaScript's do.
 from __future__ import annotations
 
 import math
-import os
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from shadowmatch.core.arrays import F64, I64
+from shadowmatch.core.tiles.compiled import kernels
 from shadowmatch.core.tiles.fastatan import _COEF_RAD
 
 __all__ = ["atan2_poly", "frame_positions", "lengths_from_residuals", "prediction_frame", "residuals", "tile_inputs"]
@@ -235,24 +235,15 @@ def _lengths_numpy(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64, res
     return out
 
 
-_KERNELS: Any = None
-_TRIED = False
+def _import_kernels() -> Any:
+    from shadowmatch.core.tiles import _runpredict_kernels as k  # ImportError without numba
+
+    return k
 
 
 def _compiled() -> Any:
     """The compiled kernels module, or None (numba missing, or ``SHADOWMATCH_DECODER=numpy``)."""
-    global _KERNELS, _TRIED
-    if os.environ.get("SHADOWMATCH_DECODER", "").lower() == "numpy":
-        return None
-    if not _TRIED:
-        _TRIED = True
-        try:
-            from shadowmatch.core.tiles import _runpredict_kernels as k  # ImportError without numba
-
-            _KERNELS = k
-        except ImportError:
-            _KERNELS = None
-    return _KERNELS
+    return kernels(_import_kernels)
 
 
 def _kernel_args(edges_q: F64, px: F64, py: F64, pz: F64, run_counts: I64) -> tuple[Any, ...]:
