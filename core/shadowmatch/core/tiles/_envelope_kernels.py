@@ -1,6 +1,6 @@
 """The compiled envelope coder of :mod:`shadowmatch.core.tiles.envelope` (imported only by it, and only when numba
-is installed). The same operations in the same order as the numpy coder there, so that both give the same integers
-and the same float32 elevations to the bit (no fastmath: no fused multiply-add, no reassociation).
+is installed). The same operations in the same order as the numpy coder there, so that both give the same streams
+and the same runs (no fastmath: no fused multiply-add, no reassociation).
 
 Per point: the candidates (the winners of the point above, then the point's new edges), their lines and both
 ends' arctangents in loops on vector lanes, then each candidate's bins into a table of two turns (no wrap-around
@@ -18,7 +18,9 @@ from shadowmatch.core.tiles._runpredict_kernels import PAD, atan2_poly, wrap
 
 
 @njit(cache=True, fastmath=False)
-def _scratch(n_e, n_az, cmax):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+def _scratch(n_az, cmax):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+    """The per-point work arrays: candidates (up to ``cmax``, padded to whole vector lanes) and the bins' table of
+    two turns."""
     cm = (cmax + PAD - 1) // PAD * PAD + PAD
     return (np.zeros(cm, np.int64), np.zeros((6, cm)), np.zeros(cm), np.zeros(cm), np.zeros(2 * cm, np.float32),
             np.zeros(2 * cm, np.float32), np.zeros(2 * cm, np.float32), np.zeros(cm, np.int64),
@@ -112,12 +114,7 @@ def _envelope(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k
     ``fi`` (−1: none above the horizon) and its edge into ``fe``; returns the bins the candidates cover."""
     tot = _spans(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k0a, k1a, best, idx)
     for k in range(n_az):  # the two turns folded, ties to the earlier candidate; the table reset
-        b1 = best[k]
-        b2 = best[k + n_az]
-        i1 = idx[k]
-        i2 = idx[k + n_az]
-        u = (b2 > b1) | ((b2 == b1) & (i2 >= 0) & ((i1 < 0) | (i2 < i1)))
-        j = i2 if u else i1
+        j = _fold(n_az, best, idx, k, k + n_az)
         fi[k] = j
         fe[k] = cand[j] if j >= 0 else -1
         best[k] = 0.0
@@ -172,7 +169,7 @@ def decode(eq, px, py, pz, gidx, n_side, s2, c2, new_start, new_ids, exc_start, 
     most = 0
     for i in range(n):
         most = max(most, new_start[i + 1] - new_start[i])
-    cand, g, al, be, yy, xx, ph, k0a, k1a, best, idx, won, fi, fe = _scratch(n_e, n_az, n_az + most)
+    cand, g, al, be, yy, xx, ph, k0a, k1a, best, idx, won, fi, fe = _scratch(n_az, n_az + most)
     colwin, colcnt, colrow, mark = _rows(n_side, n_az, n_e)
     cap = out_lengths.shape[0]
     fe[n_az] = -2
@@ -254,7 +251,7 @@ def encode(eq, px, py, pz, gidx, n_side, s2, c2, run_counts, run_lengths, run_ed
     most = 0
     for i in range(n):
         most = max(most, run_counts[i])
-    cand, g, al, be, yy, xx, ph, k0a, k1a, best, idx, won, fi, fe = _scratch(n_e, n_az, n_az + most)
+    cand, g, al, be, yy, xx, ph, k0a, k1a, best, idx, won, fi, fe = _scratch(n_az, n_az + most)
     colwin, colcnt, colrow, mark = _rows(n_side, n_az, n_e)
     seen = np.full(n_e, -1, np.int64)
     truth = np.zeros(n_az, np.int64)
