@@ -118,30 +118,29 @@ def _starts(counts: I64) -> I64:
 
 
 class _Rows:
-    """The numpy coder's state: each decoded point's winners, for the row below it."""
+    """The numpy coder's state: the winners of the last decoded row's points, for the row below it (a point's
+    candidates come from the point above only, so older rows are dropped: one row's worth, whatever the tile)."""
 
     def __init__(self, n: int) -> None:
-        self.win_len = np.zeros(n, np.int64)
+        self.win_len = np.zeros(n, np.int64)  # (offsets into ``last``: valid for the last row's points)
         self.win_off = np.zeros(n, np.int64)
-        self.parts: list[I64] = []
-        self.size = 0
+        self.last_pts = np.zeros(0, np.int64)
+        self.last = np.zeros(0, np.int64)
 
     def winners(self, pts_above: I64) -> tuple[I64, I64]:
-        """(owner among ``pts_above``' order, edge) of the winners of points ``pts_above`` (−1: none)."""
+        """(owner among ``pts_above``' order, edge) of the winners of points ``pts_above`` (−1: none), which are
+        points of the last row kept or −1."""
         has = pts_above >= 0
         j = np.maximum(pts_above, 0)
         owner, idx = _segments(np.where(has, self.win_off[j], 0), np.where(has, self.win_len[j], 0))
-        allwin = np.concatenate(self.parts) if len(self.parts) > 1 else (self.parts[0] if self.parts else
-                                                                          np.zeros(0, np.int64))
-        self.parts = [allwin]
-        return owner, allwin[idx]
+        return owner, self.last[idx]
 
     def keep(self, pts: I64, w_pt: I64, w_e: I64) -> None:
+        self.win_len[self.last_pts] = 0  # (the row before is no one's row above any more)
         counts = np.bincount(w_pt, minlength=len(pts))
-        self.win_off[pts] = self.size + _starts(counts)
+        self.win_off[pts] = _starts(counts)
         self.win_len[pts] = counts
-        self.parts.append(w_e)
-        self.size += len(w_e)
+        self.last_pts, self.last = pts, w_e
 
 
 def _envelope_rows(eq: F64, px: F64, py: F64, pz: F64, point_index: I64, n_side: int, n_az: int,

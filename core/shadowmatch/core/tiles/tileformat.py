@@ -366,17 +366,14 @@ per plane (docs/tile-format.md §7, "Run edges")."""
 def _run_ids_section(run_ids: I64, n_edges: int, version: int) -> bytes:
     """Section 6: the run edges (+1, 0 = open sky) as byte planes, or in version 2 with at least
     :data:`INTERLEAVED_IDS_MIN_EDGES` edges as whole little-endian 2-byte values."""
-    if version >= 2 and n_edges >= INTERLEAVED_IDS_MIN_EDGES:
-        return np.ascontiguousarray(run_ids, dtype="<u2").tobytes()
+    if version >= 2:
+        return _ids_section(run_ids, n_edges)
     return _planes(run_ids.astype(np.uint64), 2)
 
 
 def _read_run_ids(buf: memoryview, h: TileHeader) -> I64:
     """The inverse of :func:`_run_ids_section`: the run edges, −1 for open sky."""
-    if h.version >= 2 and h.n_edges >= INTERLEAVED_IDS_MIN_EDGES:
-        ids: I64 = np.frombuffer(buf, dtype="<u2", count=h.n_runs).astype(np.int64)
-    else:
-        ids = _unplanes(buf, h.n_runs, 2)
+    ids = _read_ids(buf, h.n_runs, h.n_edges) if h.version >= 2 else _unplanes(buf, h.n_runs, 2)
     ids -= 1  # (in place: a tile's runs are up to millions, and each new array costs its page faults)
     return ids
 
