@@ -193,19 +193,22 @@ def decode(eq, px, py, pz, gidx, n_side, s2, c2, new_start, new_ids, exc_start, 
         x0 = exc_start[i]
         x1 = exc_start[i + 1]
         nr = 0
-        if x0 == x1:  # no exception (most points): the fold, the runs and the winners in one pass over the bins
+        if x0 == x1:  # no exception (most points): the fold (and the table's reset) in a pass on vector lanes, then
+            # the runs and the winners in one pass over the bins, and the winners kept without a branch
             _spans(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k0a, k1a, best, idx)
             cand[nc] = -1  # (the edge of "no candidate")
             for j in range(nc + 1):
                 won[j] = False
-            prev = -2
             for k in range(n_az):
                 j = _fold(n_az, best, idx, k, k + n_az)
+                fi[k] = j if j >= 0 else nc
                 best[k] = 0.0
                 best[k + n_az] = 0.0
                 idx[k] = -1
                 idx[k + n_az] = -1
-                jj = j if j >= 0 else nc
+            prev = -2
+            for k in range(n_az):
+                jj = fi[k]
                 won[jj] = True
                 e = cand[jj]
                 nr += e != prev  # a new run where the edge changes (no branch)
@@ -213,10 +216,11 @@ def decode(eq, px, py, pz, gidx, n_side, s2, c2, new_start, new_ids, exc_start, 
                 run_end[nr - 1] = k + 1
                 prev = e
             m = 0
-            for j in range(nc):
-                if won[j]:
-                    colwin[col, m] = cand[j]
-                    m += 1
+            for j in range(nc):  # (k0a is free again: scratch)
+                k0a[m] = cand[j]
+                m += won[j]
+            for w in range(m):
+                colwin[col, w] = k0a[w]
             colcnt[col] = m
         else:
             _envelope(eq, x, y, z, cand, nc, s2, c2, inv, n_az, g, al, be, yy, xx, ph, k0a, k1a, best, idx, fi, fe)
