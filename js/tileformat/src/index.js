@@ -516,7 +516,7 @@ function envelopeRuns(h, name, raw, off, pointIndex, groundHM, edgesM) {
   const colWin = new Int32Array(n * nAz), colCnt = new Int32Array(n), colRow = new Int32Array(n).fill(-2);
   const mark = new Int32Array(Math.max(nE, 1)).fill(-1);
   const runCounts = new Int32Array(nOut);
-  const lengths = [], edges = [];
+  const lengths = new Int32Array(h.nRuns), edges = new Int32Array(h.nRuns);
   let nRuns = 0;
   for (let i = 0, w0 = 0, x0 = 0; i < nOut; i++) {
     const gi = pointIndex[i];
@@ -543,10 +543,19 @@ function envelopeRuns(h, name, raw, off, pointIndex, groundHM, edgesM) {
       const wv = wrap(p1 - p0, -PI);
       const nu = wv >= 0.0 ? p0 : p1;
       const k0 = Math.ceil(nu * inv - 0.5), k1 = Math.floor((nu + Math.abs(wv)) * inv - 0.5);
-      for (let k = k0; k <= k1; k++) {
-        const bi = k < 0 ? k + nAz : k >= nAz ? k - nAz : k;
+      if (k1 < k0) continue;
+      // the bins k0..k1 (at most one turn) in at most two pieces, without a wrap-around test per bin
+      const lo = k0 < 0 ? k0 + nAz : k0;
+      const hi = k1 < 0 ? k1 + nAz : k1 >= nAz ? k1 - nAz : k1;
+      for (let bi = lo, end = lo <= hi ? hi : nAz - 1; bi <= end; bi++) {
         const t = a * S[bi] + b * C[bi];
         if (t > best[bi]) { best[bi] = t; idx[bi] = j; }
+      }
+      if (lo > hi) {
+        for (let bi = 0; bi <= hi; bi++) {
+          const t = a * S[bi] + b * C[bi];
+          if (t > best[bi]) { best[bi] = t; idx[bi] = j; }
+        }
       }
     }
     for (let k = 0; k < nAz; k++) fe[k] = idx[k] >= 0 ? cand[idx[k]] : -1;
@@ -554,13 +563,16 @@ function envelopeRuns(h, name, raw, off, pointIndex, groundHM, edgesM) {
     for (let w = x0; w < xEnd; w++) {
       for (let k = excBin[w]; k < excBin[w] + excLen[w]; k++) { fe[k] = excEdge[w]; idx[k] = -1; }
     }
-    let cnt = 0;
-    for (let k = 0; k < nAz; k++) {
-      if (k === 0 || fe[k] !== fe[k - 1]) { lengths.push(1); edges.push(fe[k] + 1); cnt++; } else lengths[lengths.length - 1]++;
+    const first = nRuns;
+    for (let k = 0, start = 0; k < nAz; k++) {
+      if (k + 1 === nAz || fe[k + 1] !== fe[k]) {
+        if (nRuns >= h.nRuns) throw bad(`inconsistent contents: its boundaries have more than n_runs = ${h.nRuns} runs`);
+        lengths[nRuns] = k + 1 - start;
+        edges[nRuns++] = fe[k] + 1;
+        start = k + 1;
+      }
     }
-    runCounts[i] = cnt;
-    nRuns += cnt;
-    if (nRuns > h.nRuns) throw bad(`inconsistent contents: its boundaries have more than n_runs = ${h.nRuns} runs`);
+    runCounts[i] = nRuns - first;
     // the point's winners, for the point south of it: candidates that keep a bin, then the exceptions' edges
     won.fill(0, 0, nc);
     for (let k = 0; k < nAz; k++) if (idx[k] >= 0) won[idx[k]] = 1;
@@ -575,7 +587,7 @@ function envelopeRuns(h, name, raw, off, pointIndex, groundHM, edgesM) {
     x0 = xEnd;
   }
   if (nRuns !== h.nRuns) throw bad(`inconsistent contents: its boundaries do not have n_runs = ${h.nRuns} runs`);
-  return { runCounts, runLengths: Int32Array.from(lengths), runEdges: Int32Array.from(edges) };
+  return { runCounts, runLengths: lengths, runEdges: edges };
 }
 
 // --- geodesy and the tile grid (core/geodesy.py, core/tiles.py) ------------------------------------
