@@ -194,12 +194,13 @@ def _envelope_rows(eq: F64, px: F64, py: F64, pz: F64, point_index: I64, n_side:
         ce = np.concatenate([ref_e, new_e])
         order = np.lexsort((np.r_[np.zeros(len(ref_pt), np.int64), np.ones(len(new_pt), np.int64)], cpt))
         cpt, ce = cpt[order], ce[order]  # by point: the winners above in their order, then the new edges
-        al, be, near, span_rad = _lines(eq, ce, px[pts][cpt], py[pts][cpt], pz[pts][cpt])
+        cp = pts[cpt]
+        al, be, near, span_rad = _lines(eq, ce, px[cp], py[cp], pz[cp])
         k0 = np.ceil(near * inv - 0.5).astype(np.int64)
         k1 = np.floor((near + span_rad) * inv - 0.5).astype(np.int64)
         span = np.where((al != 0.0) | (be != 0.0), np.maximum(k1 - k0 + 1, 0), 0)
-        own, _ = _segments(np.zeros(len(span), np.int64), span)
-        k = np.repeat(k0, span) + np.arange(len(own)) - np.repeat(_starts(span), span)
+        own = np.repeat(np.arange(len(span)), span)
+        k = np.repeat(k0 - _starts(span), span) + np.arange(len(own))
         k[k < 0] += n_az  # (k0 ≥ −n_az/2 and a span is at most half a turn and a bin: one turn at most)
         k[k >= n_az] -= n_az
         t = al[own] * s[k] + be[own] * c[k]

@@ -59,8 +59,7 @@ def atan2_poly(y: F64, x: F64) -> F64:
     ay = np.abs(y)
     mx = np.maximum(ax, ay)
     nonzero = mx != 0
-    a = np.minimum(ax, ay)
-    np.divide(a, mx, out=a, where=nonzero)  # (0 / 0 stays 0)
+    a = np.minimum(ax, ay) / np.where(nonzero, mx, np.float32(1))  # (0 / 0 stays 0)
     z = a * a
     c0, c1, c2, c3, c4, c5, c6, c7 = _C32
     r = z * c7  # Horner, in place: the same operations in the same order as c7·z + c6, …
@@ -69,21 +68,19 @@ def atan2_poly(y: F64, x: F64) -> F64:
         r *= z
     r += c0
     r *= a
-    np.subtract(_HALF_PI32, r, out=r, where=ay > ax)
-    np.subtract(_PI32, r, out=r, where=x < 0)
-    np.negative(r, out=r, where=y < 0)
-    r[~nonzero] = 0
-    out: F64 = r.astype(np.float64)
+    r = np.where(ay > ax, _HALF_PI32 - r, r)  # (selects: much faster than ufuncs with ``where=`` masks in numpy 2)
+    r = np.where(x < 0, _PI32 - r, r)
+    r = np.where(y < 0, -r, r)
+    out: F64 = np.where(nonzero, r, np.float32(0)).astype(np.float64)
     return out
 
 
 def _wrap(d: F64, lo: float) -> F64:
-    """``d`` wrapped into [lo, lo + 2π) by whole turns, one at a time (as the compiled and JS decoders do); in place
-    (``d`` is each caller's own temporary)."""
+    """``d`` wrapped into [lo, lo + 2π) by whole turns, one at a time (as the compiled and JS decoders do)."""
     hi = lo + TWO_PI
     while True:  # (one turn at most for every d the prediction wraps: one pass, then a check)
-        np.subtract(d, TWO_PI, out=d, where=d >= hi)
-        np.add(d, TWO_PI, out=d, where=d < lo)
+        d = np.where(d >= hi, d - TWO_PI, d)
+        d = np.where(d < lo, d + TWO_PI, d)
         if len(d) == 0 or not (d.max() >= hi or d.min() < lo):
             return d
 
@@ -106,7 +103,7 @@ def _edge_terms(edges_q: F64, e: I64, px: F64, py: F64, pz: F64) -> tuple[F64, F
     dz = z2 - z1
     cross = ax * ey - ay * ex
     flat = np.abs(cross) < 1e-12
-    r = np.divide(1.0, cross, out=np.zeros_like(cross), where=~flat)
+    r = np.where(flat, 0.0, 1.0 / np.where(flat, 1.0, cross))
     al = (ha * ey - dz * ay) * r
     be = (dz * ax - ha * ex) * r
     off = sky | flat
@@ -137,12 +134,12 @@ def _predict(a: I64, b: I64, ta: tuple[F64, F64, F64, F64], tb: tuple[F64, F64, 
     cross = np.floor(chi * inv - 0.5).astype(np.int64) + 1
     # the cases of docs/tile-format.md §7, step 3 then step 2, each overriding the ones before it
     pred = np.where((c < s) & (c <= span_b), cross, end_a)
-    np.copyto(pred, start_b, where=c > PI)
-    np.copyto(pred, end_a, where=s < 0.0)
+    pred = np.where(c > PI, start_b, pred)
+    pred = np.where(s < 0.0, end_a, pred)
     sky_a = a < 0
     sky_b = b < 0
-    np.copyto(pred, end_a, where=sky_b)
-    np.copyto(pred, start_b, where=sky_a)
+    pred = np.where(sky_b, end_a, pred)
+    pred = np.where(sky_a, start_b, pred)
     pred[sky_a & sky_b] = 0
     pred %= n_az
     return pred
