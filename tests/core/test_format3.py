@@ -158,13 +158,14 @@ def test_a_header_that_promises_more_runs_than_bins_is_refused() -> None:
 def test_javascript_decoder_recovers_the_same_runs(tmp_path: Path) -> None:
     """The JS decoder's envelope gives the same runs as Python's: canyons, 30,000 bins, and random winners (mostly
     exceptions), where a decoder whose arithmetic differed from the spec's in one bit would give a bin another
-    edge (the shared vectors hold three small format-3 tiles; this checks many more bins)."""
+    edge (the shared vectors hold three small format-3 tiles; this checks many more bins, and 1–5 bins a turn)."""
     exe = node()
     need("node", exe is not None, "node is not installed (the JS decoder's tests need Node.js ≥ 18)")
     need("node", js_installed(), f"the JS packages are not installed: run `npm ci --prefix {JS_DIR}`")
     assert exe is not None
     want = {}
     tiles = _tiles() + [canyon_tile(n_side=24, n_az=360, seed=s, width_m=6.0 + s) for s in range(4)]
+    tiles += [canyon_tile(n_side=6, n_az=n_az, seed=2) for n_az in (1, 2, 3, 5)]  # spans across bin 0 at few bins
     for i, tb in enumerate([*tiles, _fine_bins_tile(1), _tile_with_edges(300)]):
         p = encode_tile(tb, level=3, version=3)
         (tmp_path / f"t{i}.smsk").write_bytes(p)
