@@ -187,32 +187,3 @@ def test_javascript_decoder_recovers_the_same_runs(tmp_path: Path) -> None:
     got = json.loads(r.stdout)
     assert got == want
     assert sum(len(v[1]) for v in want.values()) > 400_000
-
-
-@pytest.mark.parametrize("decoder", ["default", "numpy"])
-def test_mutated_bodies_decode_or_raise_a_tile_error(decoder: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Bodies of format 3 tiles with random bytes changed, re-framed with a valid header and checksum (what a
-    corrupt writer could produce): every one decodes to consistent runs or raises TileFormatError, on both paths
-    (the compiled decoder checks no bounds itself: what reaches it must be in range)."""
-    from tests.support.make_vectors import _reencode_raw
-
-    if decoder == "numpy":
-        monkeypatch.setenv("SHADOWMATCH_DECODER", "numpy")
-    rng = np.random.default_rng(7)
-    tiles = [canyon_tile(n_side=8, n_az=72, seed=4, width_m=8.0), _tile_with_edges(300)]
-    ok = bad = 0
-    for tb in tiles:
-        p = encode_tile(tb, level=3, version=3)
-        raw = bytearray(zstandard.ZstdDecompressor().decompress(p[HEADER_SIZE:-4]))
-        for _ in range(150):
-            m = bytearray(raw)
-            for at in rng.integers(0, len(raw), size=int(rng.integers(1, 4))):
-                m[at] = int(rng.integers(0, 256))
-            try:
-                d = decode_tile(_reencode_raw(p, bytes(m))).boundaries
-            except TileFormatError:
-                bad += 1
-                continue
-            d.validate()  # whatever decodes is a consistent tile
-            ok += 1
-    assert bad > 0 and ok + bad == 300

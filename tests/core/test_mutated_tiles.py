@@ -1,0 +1,101 @@
+"""Tile bodies with random bytes changed (formats 1, 2 and 3), re-framed with a valid header and checksum: what a
+corrupt writer or a broken store could produce. Every decoder decodes them to consistent runs or raises a
+TileFormatError, and the JS decoder agrees with Python on each one."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zstandard
+
+from shadowmatch.core.errors import TileFormatError
+from shadowmatch.core.tiles.tileformat import HEADER_SIZE, _read_boundaries, decode_tile, encode_tile
+from tests.support.tooling import JS_DIR, js_installed, need, node
+
+from .test_format2 import _tile_with_edges
+from .tilesamples import canyon_tile
+
+
+@pytest.mark.parametrize("version", [1, 2, 3])
+@pytest.mark.parametrize("decoder", ["default", "numpy"])
+def test_mutated_bodies_decode_or_raise_a_tile_error(decoder: str, version: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Bodies of tiles (formats 1, 2 and 3) with random bytes changed, re-framed with a valid header and checksum (what a
+    corrupt writer could produce): every one decodes to consistent runs or raises TileFormatError, on both paths
+    (the compiled decoder checks no bounds itself: what reaches it must be in range)."""
+    from tests.support.make_vectors import _reencode_raw
+
+    if decoder == "numpy":
+        monkeypatch.setenv("SHADOWMATCH_DECODER", "numpy")
+    rng = np.random.default_rng(7)
+    tiles = [canyon_tile(n_side=8, n_az=72, seed=4, width_m=8.0), _tile_with_edges(300)]
+    ok = bad = 0
+    for tb in tiles:
+        p = encode_tile(tb, level=3, version=version)
+        raw = bytearray(zstandard.ZstdDecompressor().decompress(p[HEADER_SIZE:-4]))
+        for _ in range(150):
+            m = bytearray(raw)
+            for at in rng.integers(0, len(raw), size=int(rng.integers(1, 4))):
+                m[at] = int(rng.integers(0, 256))
+            try:
+                d = decode_tile(_reencode_raw(p, bytes(m))).boundaries
+            except TileFormatError:
+                bad += 1
+                continue
+            d.validate()  # whatever decodes is a consistent tile
+            ok += 1
+    assert bad > 0 and ok + bad == 300
+
+
+@pytest.mark.parametrize("version", [1, 2, 3])
+def test_javascript_decoder_agrees_on_mutated_bodies(version: int, tmp_path: Path) -> None:
+    """The same kind of corrupt bodies (formats 1, 2 and 3) as above through the JS decoder: where Python decodes a body, JS
+    gives the same runs; where Python raises TileFormatError, JS throws a TileFormatError too (not a TypeError or
+    a RangeError, and no hang)."""
+    from tests.support.make_vectors import _reencode_raw
+
+    exe = node()
+    need("node", exe is not None, "node is not installed (the JS decoder's tests need Node.js ≥ 18)")
+    need("node", js_installed(), f"the JS packages are not installed: run `npm ci --prefix {JS_DIR}`")
+    assert exe is not None
+    rng = np.random.default_rng(11)
+    want: dict[str, object] = {}
+    for k, tb in enumerate([canyon_tile(n_side=8, n_az=72, seed=4, width_m=8.0), _tile_with_edges(300)]):
+        p = encode_tile(tb, level=3, version=version)
+        raw = bytearray(zstandard.ZstdDecompressor().decompress(p[HEADER_SIZE:-4]))
+        for i in range(100):
+            m = bytearray(raw)
+            for at in rng.integers(0, len(raw), size=int(rng.integers(1, 4))):
+                m[at] = int(rng.integers(0, 256))
+            q = _reencode_raw(p, bytes(m))
+            name = f"m{k}_{i}.smsk"
+            (tmp_path / name).write_bytes(q)
+            try:
+                d = _read_boundaries(q)
+            except TileFormatError:
+                want[name] = "TileFormatError"
+                continue
+            want[name] = [[int(v) for v in d.run_counts], [int(v) for v in d.run_lengths],
+                          [int(v) for v in d.run_edges]]
+    script = tmp_path / "mutated.mjs"
+    script.write_text(
+        f"import {{ readBoundaries, TileFormatError }} from "
+        f"{json.dumps((JS_DIR / 'tileformat' / 'src' / 'index.js').as_uri())};\n"
+        "import { readFileSync, readdirSync } from 'node:fs';\n"
+        "const dir = process.argv[2]; const out = {};\n"
+        "for (const f of readdirSync(dir).filter((f) => f.endsWith('.smsk'))) {\n"
+        "  try {\n"
+        "    const b = readBoundaries(new Uint8Array(readFileSync(dir + '/' + f)));\n"
+        "    out[f] = [Array.from(b.runCounts), Array.from(b.runLengths), Array.from(b.runEdges)];\n"
+        "  } catch (e) { out[f] = e instanceof TileFormatError ? 'TileFormatError' : `${e.name}: ${e.message}`; }\n"
+        "}\n"
+        "console.log(JSON.stringify(out));\n")
+    r = subprocess.run([exe, str(script), str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    got = json.loads(r.stdout)
+    differ = {f: (got.get(f), w if isinstance(w, str) else "runs") for f, w in want.items() if got.get(f) != w}
+    assert not differ, list(differ.items())[:5]
+    assert 0 < sum(w == "TileFormatError" for w in want.values()) < len(want)
