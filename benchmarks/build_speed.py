@@ -16,7 +16,9 @@ Real models (``--source``, default ``tst,zurich,delft,shinjuku``): each is loade
 built, and the summary prints for each its CPU per outdoor point and bytes per boundary **against TST's, measured
 in the same run**, the loading's share of load + build CPU, and the whole archive's decode speed (elevations, one
 core, best of three passes) (Shinjuku: the nine PLATEAU LoD2 tiles,
-``tokyo_plateau/shinjuku_lod2_mvt``).
+``tokyo_plateau/shinjuku_lod2_mvt``). A small unreported build runs first (the first build in a process also pays
+one-off imports and loads). With other models than TST, TST is built first and once more last, and the ratios are
+against the mean of its two CPU figures (its 1–3 s build moves most with the machine's load).
 
 Every build is the default one (tile format 2, the exact runs) unless said otherwise; ``--formats`` also builds
 each real model in format 1 (merged runs, that format's default), in format 2 with merged runs, and in format 3
@@ -342,7 +344,12 @@ def main() -> int:
     import shapely  # noqa: F401 - imported before the loads are timed
 
     import shadowmatch.worker.loaders.vectortiles  # noqa: F401
+    from shadowmatch.worker.synthetic import synthetic_city
 
+    # A small build first, not reported: the first build in a process also pays one-off imports and loads (1–8 µs per
+    # point more than the same TST build run again), which would land on TST, the baseline of every ratio.
+    warm = run_build("warm-up (not measured)", synthetic_city(seed=0, size_m=150.0).model, args.workers)
+    print(f"warm-up build: {warm['cpu_s']:.2f} CPU-s, not counted", flush=True)
     rows = []
     real: dict[str, dict] = {}
     for name in sources:
@@ -385,8 +392,15 @@ def main() -> int:
     if "tst" in real:
         t = real["tst"]
         t_pt = t["cpu_s"] / t["outdoor_points"]
+        again = ""
+        if len(real) > 1:  # TST's short build is the noisiest figure: built again last, the baseline is the mean
+            t2 = run_build("TST KML LoD1, again (the baseline, last)", load_model(paths["tst"]), args.workers)
+            t2_pt = t2["cpu_s"] / t2["outdoor_points"]
+            again = (f"; TST's CPU per point {1e6 * t_pt:.1f} µs first and {1e6 * t2_pt:.1f} µs last, "
+                     f"× TST against their mean")
+            t_pt = 0.5 * (t_pt + t2_pt)
         print(f"\nreal models against TST in this run (load average {os.getloadavg()[0]:.1f}; CPU = user + sys of the "
-              f"whole build, self + workers):")
+              f"whole build, self + workers{again}):")
         print(f"{'model':36s} {'outdoor':>10s} {'CPU µs/pt':>10s} {'× TST':>7s} {'B/boundary':>11s} {'× TST':>7s} "
               f"{'wall s':>8s} {'load % CPU':>10s} {'decode /s':>10s}"
               + (f" {'v1 B/bnd':>9s} {'v2 merged':>9s} {'v1 dec /s':>10s} {'v2m dec /s':>10s} {'v3 B/bnd':>9s} "
@@ -407,8 +421,6 @@ def main() -> int:
     if args.cli:
         cli_report(sources, paths, labels, args.workers)
     if not args.skip_scaling:
-        from shadowmatch.worker.synthetic import synthetic_city
-
         sizes = [float(v) for v in args.scale_sizes.split(",")]
         srows = [run_build(f"synthetic {s:.0f} m × {s:.0f} m", synthetic_city(seed=0, size_m=s).model, args.workers)
                  for s in sizes]
