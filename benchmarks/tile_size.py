@@ -19,7 +19,8 @@ including edge distances (issue 22: ≤ 20 B on every real model, goal 14); deco
 them by default (worker/runmerge.py) against the exact runs: runs and bytes per boundary, decode speed, the largest
 and 99th-percentile elevation and distance errors over all bins, and the merging's CPU per point (against the
 kernel's on the sampled sources). Last, format 2 (run ends predicted from the edges, docs/tile-format.md §7)
-against format 1 on the exact runs and merged as a build merges them: bytes, run ends predicted, decode speed.
+against format 1 on the exact runs and merged as a build merges them: bytes, run ends predicted, decode speed; and
+format 3 (each boundary from the point north of it, §9) against format 2 on the exact runs.
 
 ``--archive`` instead reads an archive that a build wrote (either format) and prints where its bytes go: each body
 section's raw and compressed bytes per outdoor boundary (each section compressed alone at the build's level, an
@@ -447,6 +448,18 @@ def format_2_report(tbs: list[TileBoundaries], n_out: int, rate, level: int) -> 
               f"run ends predicted; decode, elevations: format 1 " + " / ".join(f"{v:,.0f}" for v in r1)
               + " /s, format 2 " + " / ".join(f"{v:,.0f}" for v in r2) + " /s ("
               + " / ".join(f"{b / a:.2f}×" for a, b in zip(r1, r2, strict=True)) + ")")
+    # format 3 (each boundary from the point north of it, docs/tile-format.md §9) of the exact runs, against format 2
+    p2 = [encode_tile(t, level=level, version=2) for t in tbs]
+    p3 = [encode_tile(t, level=level, version=3) for t in tbs]
+    r2, r3 = [], []
+    for _ in range(2):  # in turns
+        r2.append(rate(lambda ps=p2: [decode_tile(p).el_deg for p in ps]))
+        r3.append(rate(lambda ps=p3: [decode_tile(p).el_deg for p in ps]))
+    b2, b3 = sum(map(len, p2)) / n_out, sum(map(len, p3)) / n_out
+    print(f"  {'format 3, exact runs':20s} {b2:6.2f} -> {b3:6.2f} B/boundary ({b3 / b2:.2f}× format 2's); decode, "
+          f"elevations: format 2 " + " / ".join(f"{v:,.0f}" for v in r2) + " /s, format 3 "
+          + " / ".join(f"{v:,.0f}" for v in r3) + " /s (" + " / ".join(f"{b / a:.2f}×" for a, b in zip(r2, r3, strict=True))
+          + ")")
 
 
 def archive_sections(path: Path, k: int) -> int:
