@@ -420,6 +420,16 @@ def tiles_for_source(source: str, max_tiles: int) -> list[TileBoundaries] | None
     return worker_tiles([kml], max_tiles)
 
 
+def _decode_in_turns(rate, a: list[bytes], b: list[bytes], rounds: int = 2) -> tuple[list[float], list[float]]:
+    """Elevations of payloads ``a`` and of ``b`` decoded in turns, ``rounds`` times: each one's rates (``rate``)."""
+    ra: list[float] = []
+    rb: list[float] = []
+    for _ in range(rounds):
+        ra.append(rate(lambda: [decode_tile(p).el_deg for p in a]))
+        rb.append(rate(lambda: [decode_tile(p).el_deg for p in b]))
+    return ra, rb
+
+
 def format_2_report(tbs: list[TileBoundaries], n_out: int, rate, level: int) -> None:
     """Format 2 (run ends predicted from the edges, docs/tile-format.md §7) against format 1 on the same tiles, the
     exact runs and as the build writes them: bytes per boundary, the share of run ends predicted, decode speed
@@ -439,10 +449,7 @@ def format_2_report(tbs: list[TileBoundaries], n_out: int, rate, level: int) -> 
             res = runpredict.residuals(eq, px, py, pz, d.run_counts, d.run_lengths, d.run_edges, d.n_az)
             zero += int((res == 0).sum())
             total += len(res)
-        r1, r2 = [], []
-        for _ in range(2):  # in turns
-            r1.append(rate(lambda ps=p1: [decode_tile(p).el_deg for p in ps]))
-            r2.append(rate(lambda ps=p2: [decode_tile(p).el_deg for p in ps]))
+        r1, r2 = _decode_in_turns(rate, p1, p2)
         b1, b2 = sum(map(len, p1)) / n_out, sum(map(len, p2)) / n_out
         print(f"  {name:20s} {b1:6.2f} -> {b2:6.2f} B/boundary ({b2 / b1:.2f}×), {100 * zero / max(total, 1):.2f} % of "
               f"run ends predicted; decode, elevations: format 1 " + " / ".join(f"{v:,.0f}" for v in r1)
@@ -451,10 +458,7 @@ def format_2_report(tbs: list[TileBoundaries], n_out: int, rate, level: int) -> 
     # format 3 (each boundary from the point north of it, docs/tile-format.md §9) of the exact runs, against format 2
     p2 = [encode_tile(t, level=level, version=2) for t in tbs]
     p3 = [encode_tile(t, level=level, version=3) for t in tbs]
-    r2, r3 = [], []
-    for _ in range(2):  # in turns
-        r2.append(rate(lambda ps=p2: [decode_tile(p).el_deg for p in ps]))
-        r3.append(rate(lambda ps=p3: [decode_tile(p).el_deg for p in ps]))
+    r2, r3 = _decode_in_turns(rate, p2, p3)
     b2, b3 = sum(map(len, p2)) / n_out, sum(map(len, p3)) / n_out
     print(f"  {'format 3, exact runs':20s} {b2:6.2f} -> {b3:6.2f} B/boundary ({b3 / b2:.2f}× format 2's); decode, "
           f"elevations: format 2 " + " / ".join(f"{v:,.0f}" for v in r2) + " /s, format 3 "
