@@ -411,3 +411,21 @@ def test_encoder_rejects_inconsistent_input():
     nan = TileBoundaries(**{**tb.__dict__, "ground_h_m": tb.ground_h_m * np.nan})
     with pytest.raises(InputError, match="finite"):
         encode_tile(nan)
+
+
+@pytest.mark.parametrize("version", [1, 2, 3])
+def test_a_tile_of_more_bins_than_a_decoder_allocates_for_is_not_written(version: int) -> None:
+    """n_outdoor · n_az above 2^28 bins (a GiB of float32 elevations): the encoder refuses it with a clear error
+    (the decoders refuse such a header: the shared vector ``too_many_bins``)."""
+    from shadowmatch.core.tiles.tileformat import MAX_BINS
+
+    n_out, n_az = 4097, 65535
+    assert n_out * n_az > MAX_BINS
+    outdoor = np.zeros(65 * 65, dtype=bool)
+    outdoor[:n_out] = True
+    tb = TileBoundaries(tile=TileId(19, 428425, 228811), points_per_side=65, n_az=n_az, height_above_ground_m=1.5,
+                        outdoor=outdoor, ground_h_m=np.zeros(n_out), edges_m=np.zeros((0, 6)),
+                        run_counts=np.ones(n_out, np.int64), run_lengths=np.full(n_out, n_az, np.int64),
+                        run_edges=np.full(n_out, OPEN_SKY, np.int64))
+    with pytest.raises(InputError, match="at most 268,435,456 bins"):
+        encode_tile(tb, version=version)

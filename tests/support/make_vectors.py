@@ -404,6 +404,8 @@ def corrupt_payloads(golden: bytes, golden_v2: bytes | None = None,
         ("x_out_of_range", "format", "x ≥ 2^z, checksum recomputed", _patch(golden, 12, "<I", 1 << 19, fix_crc=True)),
         ("counts_inconsistent", "format", "n_outdoor + 1 (raw_len no longer matches), checksum recomputed",
          _patch(golden, 32, "<I", h.n_outdoor + 1, fix_crc=True)),
+        ("too_many_bins", "format", "n_outdoor 4,097 × n_az 65,535: more than the 2^28 bins a tile may hold, checksum "
+         "recomputed", _patch(_patch(golden, 32, "<I", 4097, fix_crc=False), 22, "<H", 65535, fix_crc=True)),
         ("zstd_garbage", "format", "a body that is not zstd, checksum recomputed", _with_crc(bytes(garbage_body))),
         ("runs_not_n_az", "format", "a point's runs add up to n_az + 1 bins", _reencode_raw(golden, bytes(bad_len))),
         ("edge_beyond_table", "format", "a run's edge id beyond the edge table", _reencode_raw(golden, bytes(bad_id))),

@@ -20,6 +20,7 @@ export const INTERLEAVED_IDS_MIN_EDGES = 256;
 export const HEADER_SIZE = 52;
 const CRC_SIZE = 4;
 const MAX_RAW = 256 * 1024 * 1024;
+const MAX_BINS = 2 ** 28; // n_outdoor · n_az: a GiB of float32 elevations (tile-format.md §4)
 
 // --- errors ---------------------------------------------------------------------------------------
 
@@ -125,6 +126,9 @@ export function readHeader(payload) {
     throw new TileFormatError(`header values out of range (z=${h.z}, x=${h.x}, y=${h.y}, N=${h.pointsPerSide}, n_az=${h.nAz})`);
   }
   const fixed = rawLength(h.pointsPerSide, h.nOutdoor, h.nEdges, h.nRuns, h.version);
+  if (h.nOutdoor * h.nAz > MAX_BINS) {
+    throw new TileFormatError(`header: ${h.nOutdoor} outdoor points × ${h.nAz} bins is more than the ${MAX_BINS} bins a tile may hold`);
+  }
   if (h.nOutdoor > h.pointsPerSide * h.pointsPerSide || h.rawLen > MAX_RAW || (h.version >= 2 && h.nRuns < h.nOutdoor)
       || (h.version === 3 && h.nRuns > h.nOutdoor * h.nAz)
       || (h.version < 3 ? h.rawLen !== fixed : h.rawLen < fixed || (h.rawLen - fixed) % 2 !== 0)) {
@@ -516,7 +520,7 @@ function envelopeRuns(h, name, raw, off, pointIndex, groundHM, edgesM) {
   const colWin = new Int32Array(n * nAz), colCnt = new Int32Array(n), colRow = new Int32Array(n).fill(-2);
   const mark = new Int32Array(Math.max(nE, 1)).fill(-1);
   const runCounts = new Int32Array(nOut);
-  const lengths = new Int32Array(h.nRuns), edges = new Int32Array(h.nRuns);
+  let lengths = new Int32Array(Math.min(h.nRuns, 128 * nOut + 64)), edges = new Int32Array(lengths.length);
   let nRuns = 0;
   for (let i = 0, w0 = 0, x0 = 0; i < nOut; i++) {
     const gi = pointIndex[i];
@@ -567,6 +571,14 @@ function envelopeRuns(h, name, raw, off, pointIndex, groundHM, edgesM) {
     for (let k = 0, start = 0; k < nAz; k++) {
       if (k + 1 === nAz || fe[k + 1] !== fe[k]) {
         if (nRuns >= h.nRuns) throw bad(`inconsistent contents: its boundaries have more than n_runs = ${h.nRuns} runs`);
+        if (nRuns === lengths.length) { // (the header's n_runs is allocated as the runs come, not trusted at once)
+          const size = Math.min(h.nRuns, 2 * lengths.length);
+          const l2 = new Int32Array(size), e2 = new Int32Array(size);
+          l2.set(lengths);
+          e2.set(edges);
+          lengths = l2;
+          edges = e2;
+        }
         lengths[nRuns] = k + 1 - start;
         edges[nRuns++] = fe[k] + 1;
         start = k + 1;
@@ -587,7 +599,7 @@ function envelopeRuns(h, name, raw, off, pointIndex, groundHM, edgesM) {
     x0 = xEnd;
   }
   if (nRuns !== h.nRuns) throw bad(`inconsistent contents: its boundaries do not have n_runs = ${h.nRuns} runs`);
-  return { runCounts, runLengths: lengths, runEdges: edges };
+  return { runCounts, runLengths: lengths.subarray(0, nRuns), runEdges: edges.subarray(0, nRuns) };
 }
 
 // --- geodesy and the tile grid (core/geodesy.py, core/tiles.py) ------------------------------------

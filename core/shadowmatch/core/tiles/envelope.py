@@ -326,16 +326,20 @@ def decode(eq: F64, px: F64, py: F64, pz: F64, point_index: I64, n_side: int, n_
         return counts, lengths, edges
     s, c = bin_sincos(n_az)
     out_counts = np.empty(n, np.int64)
-    out_lengths = np.empty(max(n_runs, 1), np.int64)
-    out_edges = np.empty(max(n_runs, 1), np.int64)
-    got = k.decode(*_common(eq, px, py, pz, point_index), n_side, np.r_[s, s], np.r_[c, c],
-                   _starts_full(st.new_counts), np.ascontiguousarray(st.new_edges, np.int64),
-                   _starts_full(st.exc_counts), np.ascontiguousarray(st.exc_bin, np.int64),
-                   np.ascontiguousarray(st.exc_len, np.int64), np.ascontiguousarray(st.exc_edge, np.int64),
-                   out_counts, out_lengths, out_edges)
-    if got != n_runs:
-        return None
-    return out_counts, out_lengths[:n_runs], out_edges[:n_runs]
+    args = (*_common(eq, px, py, pz, point_index), n_side, np.r_[s, s], np.r_[c, c], _starts_full(st.new_counts),
+            np.ascontiguousarray(st.new_edges, np.int64), _starts_full(st.exc_counts),
+            np.ascontiguousarray(st.exc_bin, np.int64), np.ascontiguousarray(st.exc_len, np.int64),
+            np.ascontiguousarray(st.exc_edge, np.int64), out_counts)
+    cap = min(n_runs, 256 * n + 64)  # (the header's n_runs is not allocated before the runs are there)
+    while True:
+        out_lengths = np.empty(max(cap, 1), np.int64)
+        out_edges = np.empty(max(cap, 1), np.int64)
+        got = k.decode(*args, out_lengths, out_edges)  # (counts the runs past the capacity, writes none of them)
+        if got != n_runs:
+            return None
+        if got <= cap:
+            return out_counts, out_lengths[:n_runs], out_edges[:n_runs]
+        cap = n_runs
 
 
 def _starts_full(counts: I64) -> I64:

@@ -82,6 +82,9 @@ AZIMUTH_ORDER_MIN_EDGES = 513
 there: docs/tile-format.md §3; the decoder does not depend on the order)."""
 DEFAULT_QUANTUM_M = 0.001
 _MAX_RAW = 256 * 1024 * 1024
+MAX_BINS = 1 << 28
+"""The most bins (``n_outdoor · n_az``) a tile may hold: 268,435,456, a GiB of float32 elevations, what a decoder
+allocates for its outputs (docs/tile-format.md §4). A real build's tile holds about 1.4 million."""
 
 
 
@@ -313,6 +316,9 @@ def _body_sections(tb: TileBoundaries, version: int) -> tuple[list[tuple[str, by
     if version not in FORMAT_VERSIONS:
         raise InputError(f"tile format version must be one of {FORMAT_VERSIONS}, got {version!r}")
     tb.validate()
+    if tb.n_outdoor * tb.n_az > MAX_BINS:
+        raise InputError(f"a tile may hold at most {MAX_BINS:,} bins (n_outdoor · n_az), this one "
+                         f"{tb.n_outdoor * tb.n_az:,}: use fewer azimuth bins or smaller tiles")
     quantum_um = round(tb.quantum_m * 1e6)
     if not 1 <= quantum_um <= 1_000_000:
         raise InputError(f"quantum must be in [1 µm, 1 m], got {tb.quantum_m} m")
@@ -476,6 +482,9 @@ def read_header(payload: bytes | memoryview) -> TileHeader:
     if z > 30 or x >= (1 << z) or y >= (1 << z) or n_side < 2 or n_az < 1 or quantum_um < 1:
         raise TileFormatError(f"header values out of range (z={z}, x={x}, y={y}, N={n_side}, n_az={n_az})")
     fixed = _raw_len(n_side, n_out, n_edges, n_runs, version)
+    if n_out * n_az > MAX_BINS:
+        raise TileFormatError(f"header: {n_out:,} outdoor points × {n_az:,} bins is more than the {MAX_BINS:,} bins a "
+                              "tile may hold")
     if (n_out > n_side * n_side or (version >= 2 and n_runs < n_out) or raw_len > _MAX_RAW
             or (version == 3 and n_runs > n_out * n_az)
             or (raw_len != fixed if version < 3 else raw_len < fixed or (raw_len - fixed) % 2)):
