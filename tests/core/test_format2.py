@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +24,7 @@ from shadowmatch.core.tiles.tileformat import (
     section_sizes,
 )
 from shadowmatch.core.tiles.tiling import TileId
-from tests.support.tooling import JS_DIR, js_installed, need, node
+from tests.support.tooling import js_read_boundaries
 
 from .test_tileformat import random_tiles
 from .tilesamples import canyon_tile
@@ -242,27 +240,13 @@ def test_javascript_decoder_recovers_the_same_lengths(tmp_path: Path) -> None:
     """The JS decoder's prediction gives the same integers as Python's on ~500,000 runs, most of them in 0.012° bins
     (the shared vectors hold two small format-2 tiles; this checks many more predictions, where a last-bit
     difference would show)."""
-    exe = node()
-    need("node", exe is not None, "node is not installed (the JS decoder's tests need Node.js ≥ 18)")
-    need("node", js_installed(), f"the JS packages are not installed: run `npm ci --prefix {JS_DIR}`")
-    assert exe is not None
     want = {}
     tiles = _tiles() + [canyon_tile(n_side=24, n_az=360, seed=s, width_m=6.0 + s) for s in range(4)]
     for i, tb in enumerate([*tiles, _fine_bins_tile(1)]):
         p = encode_tile(tb, level=3, version=2)
         (tmp_path / f"t{i}.smsk").write_bytes(p)
         want[f"t{i}.smsk"] = [int(v) for v in _read_boundaries(p).run_lengths]
-    script = tmp_path / "lengths.mjs"
-    script.write_text(
-        f"import {{ readBoundaries }} from {json.dumps((JS_DIR / 'tileformat' / 'src' / 'index.js').as_uri())};\n"
-        "import { readFileSync, readdirSync } from 'node:fs';\n"
-        "const dir = process.argv[2]; const out = {};\n"
-        "for (const f of readdirSync(dir).filter((f) => f.endsWith('.smsk')))\n"
-        "  out[f] = Array.from(readBoundaries(new Uint8Array(readFileSync(dir + '/' + f))).runLengths);\n"
-        "console.log(JSON.stringify(out));\n")
-    r = subprocess.run([exe, str(script), str(tmp_path)], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr[-2000:]
-    got = json.loads(r.stdout)
+    got = js_read_boundaries(tmp_path, "Array.from(b.runLengths)", timeout_s=120.0)
     assert got == want
     assert sum(len(v) for v in want.values()) > 400_000
 

@@ -3,9 +3,7 @@ exceptions stored (core/tiles/envelope.py, docs/tile-format.md §9). Every decod
 
 from __future__ import annotations
 
-import json
 import math
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +24,7 @@ from shadowmatch.core.tiles.tileformat import (
     read_header,
     section_sizes,
 )
-from tests.support.tooling import JS_DIR, js_installed, need, node
+from tests.support.tooling import js_read_boundaries
 
 from .test_format2 import _fine_bins_tile, _tile_with_edges, _tiles
 from .test_tileformat import random_tiles
@@ -159,10 +157,6 @@ def test_javascript_decoder_recovers_the_same_runs(tmp_path: Path) -> None:
     """The JS decoder's envelope gives the same runs as Python's: canyons, 30,000 bins, and random winners (mostly
     exceptions), where a decoder whose arithmetic differed from the spec's in one bit would give a bin another
     edge (the shared vectors hold three small format-3 tiles; this checks many more bins, and 1–5 bins a turn)."""
-    exe = node()
-    need("node", exe is not None, "node is not installed (the JS decoder's tests need Node.js ≥ 18)")
-    need("node", js_installed(), f"the JS packages are not installed: run `npm ci --prefix {JS_DIR}`")
-    assert exe is not None
     want = {}
     tiles = _tiles() + [canyon_tile(n_side=24, n_az=360, seed=s, width_m=6.0 + s) for s in range(4)]
     tiles += [canyon_tile(n_side=6, n_az=n_az, seed=2) for n_az in (1, 2, 3, 5)]  # spans across bin 0 at few bins
@@ -172,18 +166,6 @@ def test_javascript_decoder_recovers_the_same_runs(tmp_path: Path) -> None:
         d = _read_boundaries(p)
         want[f"t{i}.smsk"] = [[int(v) for v in d.run_counts], [int(v) for v in d.run_lengths],
                               [int(v) for v in d.run_edges]]
-    script = tmp_path / "runs.mjs"
-    script.write_text(
-        f"import {{ readBoundaries }} from {json.dumps((JS_DIR / 'tileformat' / 'src' / 'index.js').as_uri())};\n"
-        "import { readFileSync, readdirSync } from 'node:fs';\n"
-        "const dir = process.argv[2]; const out = {};\n"
-        "for (const f of readdirSync(dir).filter((f) => f.endsWith('.smsk'))) {\n"
-        "  const b = readBoundaries(new Uint8Array(readFileSync(dir + '/' + f)));\n"
-        "  out[f] = [Array.from(b.runCounts), Array.from(b.runLengths), Array.from(b.runEdges)];\n"
-        "}\n"
-        "console.log(JSON.stringify(out));\n")
-    r = subprocess.run([exe, str(script), str(tmp_path)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    got = json.loads(r.stdout)
+    got = js_read_boundaries(tmp_path, "[Array.from(b.runCounts), Array.from(b.runLengths), Array.from(b.runEdges)]")
     assert got == want
     assert sum(len(v[1]) for v in want.values()) > 400_000

@@ -4,8 +4,6 @@ TileFormatError, and the JS decoder agrees with Python on each one."""
 
 from __future__ import annotations
 
-import json
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +12,7 @@ import zstandard
 
 from shadowmatch.core.errors import TileFormatError
 from shadowmatch.core.tiles.tileformat import HEADER_SIZE, _read_boundaries, decode_tile, encode_tile
-from tests.support.tooling import JS_DIR, js_installed, need, node
+from tests.support.tooling import js_read_boundaries
 
 from .test_format2 import _tile_with_edges
 from .tilesamples import canyon_tile
@@ -63,10 +61,6 @@ def test_javascript_decoder_agrees_on_mutated_bodies(version: int, tmp_path: Pat
     """The same kind of corrupt bodies (formats 1, 2 and 3) as above through the JS decoder: where Python decodes a body, JS
     gives the same runs; where Python raises TileFormatError, JS throws a TileFormatError too (not a TypeError or
     a RangeError, and no hang)."""
-    exe = node()
-    need("node", exe is not None, "node is not installed (the JS decoder's tests need Node.js ≥ 18)")
-    need("node", js_installed(), f"the JS packages are not installed: run `npm ci --prefix {JS_DIR}`")
-    assert exe is not None
     want: dict[str, object] = {}
     for i, q in enumerate(_mutated(version, seed=11, per_tile=100)):
         name = f"m{i}.smsk"
@@ -77,22 +71,7 @@ def test_javascript_decoder_agrees_on_mutated_bodies(version: int, tmp_path: Pat
             want[name] = "TileFormatError"
             continue
         want[name] = [[int(v) for v in d.run_counts], [int(v) for v in d.run_lengths], [int(v) for v in d.run_edges]]
-    script = tmp_path / "mutated.mjs"
-    script.write_text(
-        f"import {{ readBoundaries, TileFormatError }} from "
-        f"{json.dumps((JS_DIR / 'tileformat' / 'src' / 'index.js').as_uri())};\n"
-        "import { readFileSync, readdirSync } from 'node:fs';\n"
-        "const dir = process.argv[2]; const out = {};\n"
-        "for (const f of readdirSync(dir).filter((f) => f.endsWith('.smsk'))) {\n"
-        "  try {\n"
-        "    const b = readBoundaries(new Uint8Array(readFileSync(dir + '/' + f)));\n"
-        "    out[f] = [Array.from(b.runCounts), Array.from(b.runLengths), Array.from(b.runEdges)];\n"
-        "  } catch (e) { out[f] = e instanceof TileFormatError ? 'TileFormatError' : `${e.name}: ${e.message}`; }\n"
-        "}\n"
-        "console.log(JSON.stringify(out));\n")
-    r = subprocess.run([exe, str(script), str(tmp_path)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    got = json.loads(r.stdout)
+    got = js_read_boundaries(tmp_path, "[Array.from(b.runCounts), Array.from(b.runLengths), Array.from(b.runEdges)]")
     differ = {f: (got.get(f), w if isinstance(w, str) else "runs") for f, w in want.items() if got.get(f) != w}
     assert not differ, list(differ.items())[:5]
     assert 0 < sum(w == "TileFormatError" for w in want.values()) < len(want)

@@ -7,13 +7,16 @@ tool is a failure, so CI cannot go green by skipping what it was meant to run.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
+import subprocess
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-__all__ = ["JS_DIR", "REPO", "chromium", "js_installed", "need", "node", "required"]
+__all__ = ["JS_DIR", "REPO", "chromium", "js_installed", "js_read_boundaries", "need", "node", "required"]
 
 REPO = Path(__file__).resolve().parents[2]
 JS_DIR = REPO / "js"
@@ -41,6 +44,34 @@ def node() -> str | None:
 def js_installed() -> bool:
     """Whether ``npm ci`` has run in ``js/`` (the decoder's zstd package is there)."""
     return (JS_DIR / "node_modules" / "fzstd" / "package.json").is_file()
+
+
+def js_read_boundaries(folder: Path, each: str, timeout_s: float = 300.0) -> dict[str, Any]:
+    """Every ``*.smsk`` payload in ``folder`` through the JS decoder's ``readBoundaries`` (the source tree's
+    ``js/tileformat``): ``{file name: value}``, the value made by the JS expression ``each`` from ``b`` (the decoded
+    boundaries), or ``"TileFormatError"`` where the decoder threw one (any other throw: its name and message).
+    Skips (fails where ``$SHADOWMATCH_REQUIRE`` names node) without node or the JS packages."""
+    exe = node()
+    need("node", exe is not None, "node is not installed (the JS decoder's tests need Node.js ≥ 18)")
+    need("node", js_installed(), f"the JS packages are not installed: run `npm ci --prefix {JS_DIR}`")
+    assert exe is not None
+    script = folder / "read_boundaries.mjs"
+    script.write_text(
+        f"import {{ readBoundaries, TileFormatError }} from "
+        f"{json.dumps((JS_DIR / 'tileformat' / 'src' / 'index.js').as_uri())};\n"
+        "import { readFileSync, readdirSync } from 'node:fs';\n"
+        "const dir = process.argv[2]; const out = {};\n"
+        "for (const f of readdirSync(dir).filter((f) => f.endsWith('.smsk'))) {\n"
+        "  try {\n"
+        "    const b = readBoundaries(new Uint8Array(readFileSync(dir + '/' + f)));\n"
+        f"    out[f] = {each};\n"
+        "  } catch (e) { out[f] = e instanceof TileFormatError ? 'TileFormatError' : `${e.name}: ${e.message}`; }\n"
+        "}\n"
+        "console.log(JSON.stringify(out));\n")
+    r = subprocess.run([exe, str(script), str(folder)], capture_output=True, text=True, timeout=timeout_s)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out: dict[str, Any] = json.loads(r.stdout)
+    return out
 
 
 def chromium() -> str | None:
