@@ -8,7 +8,14 @@ script compiles it afresh with ``NUMBA_DEBUGINFO=1`` (in a temporary numba cache
 the samples per source line and per inlined helper. Needs Linux ``perf`` (``perf_event_paranoid`` ≤ 2 for one's
 own processes) and binutils' ``objdump``.
 
-Usage: ``python benchmarks/kernel_lines.py [--model shinjuku] [--tiles 6] [--top 25]``. Models as in
+With ``--grouped`` it profiles ``kernel_groups.project_groups`` instead, the kernel the build runs on tiles with
+the culls on (real LoD2 models). That kernel inlines ``kernel.py``'s helpers into another module, and numba's line
+table then names the caller's file for the helpers' lines, so the two files' lines cannot be told apart. The script
+therefore writes one module that holds both files (``kernel.py``, then ``kernel_groups.py`` without its import of
+the helpers) into its temporary folder, compiles that, runs the build's ``skymask`` with it, and maps the samples to
+that module's lines.
+
+Usage: ``python benchmarks/kernel_lines.py [--model shinjuku] [--tiles 6] [--top 25] [--grouped]``. Models as in
 ``build_profile.py``. Prints the share of the kernel's samples per helper and the busiest lines.
 """
 
@@ -27,9 +34,18 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 KERNEL_PY = REPO / "worker" / "shadowmatch" / "worker" / "kernel.py"
+GROUPS_PY = REPO / "worker" / "shadowmatch" / "worker" / "kernel_groups.py"
 
 
-def run_child(model: str, n_tiles: int, out: Path) -> None:
+def combined_source() -> str:
+    """``kernel.py`` and ``kernel_groups.py`` as one module (the latter's import of the former's helpers dropped)."""
+    groups = GROUPS_PY.read_text()
+    i = groups.index("from shadowmatch.worker.kernel import (")
+    j = groups.index(")\n", i) + 2
+    return KERNEL_PY.read_text() + "\n\n" + groups[j:].replace('__all__ = ["NARROW_BINS", "project_groups"]', "")
+
+
+def run_child(model: str, n_tiles: int, out: Path, grouped: bool) -> None:
     """Inside ``perf record``: the kernel on the sampled tiles; its address and object file into ``out``."""
     import warnings
 
@@ -54,15 +70,28 @@ def run_child(model: str, n_tiles: int, out: Path) -> None:
         if o.any():
             work.append((tp.east_m[o], tp.north_m[o], tp.z_m[o],
                          tile_edges(ecef, scheme, t, tp.east_m[o], tp.north_m[o], tp.z_m[o])))
-    # point by point (group_m=0): the grouped kernel inlines kernel.py's helpers into another module, and numba's
-    # line table then names the caller's file for their lines, so its samples cannot be mapped here
-    skymask(*work[0], 360, values=False, bins=False, tile_cull=False, group_m=0.0)  # compile
-    cres = next(iter(kernel.project_points.overloads.values()))
+    if grouped:  # the build's kernel, from the one module that holds both files (module docstring)
+        import importlib.util
+
+        import shadowmatch.worker.skymask as skm
+
+        spec = importlib.util.spec_from_file_location("combined_kernel", out / "combined_kernel.py")
+        assert spec is not None and spec.loader is not None
+        combined = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(combined)
+        skm.project_groups = combined.project_groups
+        opts: dict = {}
+        fn = combined.project_groups
+    else:  # point by point (group_m=0)
+        opts = {"tile_cull": False, "group_m": 0.0}
+        fn = kernel.project_points
+    skymask(*work[0], 360, values=False, bins=False, **opts)  # compile
+    cres = next(iter(fn.overloads.values()))
     addr = cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name)
     (out / "kernel.o").write_bytes(cres.library._get_compiled_object())  # the machine code that runs
     (out / "addr").write_text(f"{addr:x} {cres.fndesc.llvm_func_name}\n")
     for px, py, pz, es in work:  # the profiled part
-        skymask(px, py, pz, es, 360, values=False, bins=False, tile_cull=False, group_m=0.0)
+        skymask(px, py, pz, es, 360, values=False, bins=False, **opts)
 
 
 def main() -> int:
@@ -70,19 +99,25 @@ def main() -> int:
     ap.add_argument("--model", default="shinjuku")
     ap.add_argument("--tiles", type=int, default=6)
     ap.add_argument("--top", type=int, default=25)
+    ap.add_argument("--grouped", action="store_true",
+                    help="profile the grouped kernel (kernel_groups.project_groups: the build's, culls on)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
-        run_child(a.model, a.tiles, Path(a.child))
+        run_child(a.model, a.tiles, Path(a.child), a.grouped)
         return 0
     for tool in ("perf", "objdump"):
         if shutil.which(tool) is None:
             raise SystemExit(f"{tool} is not installed (Debian: linux-perf, binutils)")
+    source = combined_source() if a.grouped else KERNEL_PY.read_text()
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
+        if a.grouped:
+            (d / "combined_kernel.py").write_text(source)
         env = dict(os.environ, NUMBA_DEBUGINFO="1", NUMBA_CACHE_DIR=str(d / "cache"), OPENBLAS_NUM_THREADS="1")
         subprocess.run(["perf", "record", "-q", "-o", str(d / "perf.data"), sys.executable, __file__, "--model",
-                        a.model, "--tiles", str(a.tiles), "--child", str(d)], env=env, check=True)
+                        a.model, "--tiles", str(a.tiles), "--child", str(d)] + (["--grouped"] if a.grouped else []),
+                       env=env, check=True)
         base_hex, name = (d / "addr").read_text().split()
         ips = subprocess.run(["perf", "script", "-i", str(d / "perf.data"), "-F", "ip"], capture_output=True,
                              text=True, check=True).stdout.split()
@@ -99,14 +134,15 @@ def main() -> int:
     for ln in dis.splitlines():
         m = re.match(r"^(/\S+):(\d+)", ln)
         if m:
-            cur = int(m.group(2)) if m.group(1).endswith("worker/kernel.py") else None
+            mapped = "combined_kernel.py" if a.grouped else "worker/kernel.py"
+            cur = int(m.group(2)) if m.group(1).endswith(mapped) else None
             continue
         m = re.match(r"^\s+([0-9a-f]+):", ln)
         if m:
             line_at[int(m.group(1), 16)] = cur
     addrs = sorted(line_at)
     per_line = collections.Counter(line_at[addrs[max(0, bisect.bisect_right(addrs, o) - 1)]] for o in offs)
-    src = KERNEL_PY.read_text().splitlines()
+    src = source.splitlines()
     defs = [(i, m.group(1)) for i, s in enumerate(src, 1) if (m := re.match(r"def (\w+)", s))]
     starts = [i for i, _ in defs]
 
@@ -116,7 +152,7 @@ def main() -> int:
     n = len(offs)
     if not n:
         raise SystemExit("no samples landed in the kernel")
-    print(f"kernel_lines: {a.model}, {a.tiles} sampled tiles, {n} samples in project_points "
+    print(f"kernel_lines: {a.model}, {a.tiles} sampled tiles, {n} samples in {'project_groups' if a.grouped else 'project_points'} "
           f"({len(ips)} in the whole process)")
     per_helper = collections.Counter()
     for line, v in per_line.items():
