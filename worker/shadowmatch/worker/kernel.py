@@ -595,6 +595,19 @@ def project_points(  # pragma: no cover - compiled
     return run_start, run_count, run_edge[:m], run_len[:m]
 
 
+@njit(cache=True, inline="always")
+def _axis_signs(e, c_lo, c_hi, n1, n2):  # pragma: no cover - compiled
+    """One axis's share of the tile cull's two signs over the box: (the larger |e − corner|, the least and greatest
+    term of sign 1, of sign 2)."""
+    d_lo = e - c_lo
+    d_hi = e - c_hi
+    u = n1 * d_lo
+    v = n1 * d_hi
+    w = n2 * d_lo
+    x = n2 * d_hi
+    return max(abs(d_lo), abs(d_hi)), min(u, v), max(u, v), min(w, x), max(w, x)
+
+
 @njit(cache=True)
 def transform_and_cull(E, N1, N2, always, rot, shift, corners, zmin, transform):  # pragma: no cover - compiled
     """The tile cull of :func:`shadowmatch.worker.skymask.candidate_edges` for every edge, after mapping the
@@ -609,65 +622,76 @@ def transform_and_cull(E, N1, N2, always, rot, shift, corners, zmin, transform):
     out1 = np.empty((n, 3))
     out2 = np.empty((n, 3))
     m = 0
-    e6 = np.empty(6)
-    a1 = np.empty(3)
-    a2 = np.empty(3)
+    r00, r01, r02 = (rot[0, 0], rot[0, 1], rot[0, 2]) if transform else (1.0, 0.0, 0.0)
+    r10, r11, r12 = (rot[1, 0], rot[1, 1], rot[1, 2]) if transform else (0.0, 1.0, 0.0)
+    r20, r21, r22 = (rot[2, 0], rot[2, 1], rot[2, 2]) if transform else (0.0, 0.0, 1.0)
+    s0, s1, s2 = (shift[0], shift[1], shift[2]) if transform else (0.0, 0.0, 0.0)
+    lx, ly, lz = corners[0, 0], corners[0, 1], corners[0, 2]
+    hx, hy, hz = corners[7, 0], corners[7, 1], corners[7, 2]
     for i in range(n):
         if transform:
-            for j in range(2):
-                x = E[i, 3 * j]
-                y = E[i, 3 * j + 1]
-                z = E[i, 3 * j + 2]
-                for r in range(3):
-                    e6[3 * j + r] = rot[r, 0] * x + rot[r, 1] * y + rot[r, 2] * z + shift[r]
-            for r in range(3):
-                a1[r] = rot[r, 0] * N1[i, 0] + rot[r, 1] * N1[i, 1] + rot[r, 2] * N1[i, 2]
-                a2[r] = rot[r, 0] * N2[i, 0] + rot[r, 1] * N2[i, 1] + rot[r, 2] * N2[i, 2]
+            x = E[i, 0]
+            y = E[i, 1]
+            z = E[i, 2]
+            ax = r00 * x + r01 * y + r02 * z + s0
+            ay = r10 * x + r11 * y + r12 * z + s1
+            az = r20 * x + r21 * y + r22 * z + s2
+            x = E[i, 3]
+            y = E[i, 4]
+            z = E[i, 5]
+            bx = r00 * x + r01 * y + r02 * z + s0
+            by = r10 * x + r11 * y + r12 * z + s1
+            bz = r20 * x + r21 * y + r22 * z + s2
         else:
-            for r in range(6):
-                e6[r] = E[i, r]
-            for r in range(3):
-                a1[r] = N1[i, r]
-                a2[r] = N2[i, r]
-        if max(e6[2], e6[5]) <= zmin:
+            ax, ay, az, bx, by, bz = E[i, 0], E[i, 1], E[i, 2], E[i, 3], E[i, 4], E[i, 5]
+        if max(az, bz) <= zmin:
             continue  # entirely below every point
+        if transform:
+            x = N1[i, 0]
+            y = N1[i, 1]
+            z = N1[i, 2]
+            p0 = r00 * x + r01 * y + r02 * z
+            p1 = r10 * x + r11 * y + r12 * z
+            p2 = r20 * x + r21 * y + r22 * z
+            x = N2[i, 0]
+            y = N2[i, 1]
+            z = N2[i, 2]
+            q0 = r00 * x + r01 * y + r02 * z
+            q1 = r10 * x + r11 * y + r12 * z
+            q2 = r20 * x + r21 * y + r22 * z
+        else:
+            p0, p1, p2, q0, q1, q2 = N1[i, 0], N1[i, 1], N1[i, 2], N2[i, 0], N2[i, 1], N2[i, 2]
         if not always[i]:
             # Over the box's 8 corners, per axis: the terms of a sign are smallest (largest) at one of the axis's two
             # ends, and rounded addition is monotonic, so the sum of the per-axis smallest (largest) terms, added in
             # the corners' order, is exactly the least (greatest) of the 8 corners' computed signs.
-            scale = 0.0
-            lo1 = hi1 = lo2 = hi2 = 0.0
-            for r in range(3):
-                d_lo = e6[r] - corners[0, r]
-                d_hi = e6[r] - corners[7, r]
-                scale = max(scale, max(abs(d_lo), abs(d_hi)))
-                u = a1[r] * d_lo
-                v = a1[r] * d_hi
-                w = a2[r] * d_lo
-                x = a2[r] * d_hi
-                if r == 0:
-                    lo1 = min(u, v)
-                    hi1 = max(u, v)
-                    lo2 = min(w, x)
-                    hi2 = max(w, x)
-                else:
-                    lo1 += min(u, v)
-                    hi1 += max(u, v)
-                    lo2 += min(w, x)
-                    hi2 += max(w, x)
-            scale += 1.0
-            t1 = 1e-9 * scale * (abs(a1[0]) + abs(a1[1]) + abs(a1[2]) + 1e-300)
-            t2 = 1e-9 * scale * (abs(a2[0]) + abs(a2[1]) + abs(a2[2]) + 1e-300)
+            sx, lo1, hi1, lo2, hi2 = _axis_signs(ax, lx, hx, p0, q0)
+            sy, l1, h1, l2, h2 = _axis_signs(ay, ly, hy, p1, q1)
+            sz, l1z, h1z, l2z, h2z = _axis_signs(az, lz, hz, p2, q2)
+            lo1 = lo1 + l1 + l1z
+            hi1 = hi1 + h1 + h1z
+            lo2 = lo2 + l2 + l2z
+            hi2 = hi2 + h2 + h2z
+            scale = max(max(max(0.0, sx), sy), sz) + 1.0
+            t1 = 1e-9 * scale * (abs(p0) + abs(p1) + abs(p2) + 1e-300)
+            t2 = 1e-9 * scale * (abs(q0) + abs(q1) + abs(q2) + 1e-300)
             sg1 = int(lo1 > t1) - int(hi1 < -t1)
             sg2 = int(lo2 > t2) - int(hi2 < -t2)
             if sg1 * sg2 < 0:
                 continue  # the silhouette test fails for every point of the box
         keep[m] = i
-        for r in range(6):
-            outE[m, r] = e6[r]
-        for r in range(3):
-            out1[m, r] = a1[r]
-            out2[m, r] = a2[r]
+        outE[m, 0] = ax
+        outE[m, 1] = ay
+        outE[m, 2] = az
+        outE[m, 3] = bx
+        outE[m, 4] = by
+        outE[m, 5] = bz
+        out1[m, 0] = p0
+        out1[m, 1] = p1
+        out1[m, 2] = p2
+        out2[m, 0] = q0
+        out2[m, 1] = q1
+        out2[m, 2] = q2
         m += 1
     return keep[:m], outE[:m], out1[:m], out2[:m]
 
