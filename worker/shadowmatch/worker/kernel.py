@@ -596,6 +596,13 @@ def project_points(  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
+def _rotated(R, x, y, z):  # pragma: no cover - compiled
+    """``R`` (the 3 × 3 rotation's rows, one after another, as a tuple) times (x, y, z), each row summed left to
+    right."""
+    return (R[0] * x + R[1] * y + R[2] * z, R[3] * x + R[4] * y + R[5] * z, R[6] * x + R[7] * y + R[8] * z)
+
+
+@njit(cache=True, inline="always")
 def _axis_signs(e, c_lo, c_hi, n1, n2):  # pragma: no cover - compiled
     """One axis's share of the tile cull's two signs over the box: (the larger |e − corner|, the least and greatest
     term of sign 1, of sign 2)."""
@@ -622,43 +629,23 @@ def transform_and_cull(E, N1, N2, always, rot, shift, corners, zmin, transform):
     out1 = np.empty((n, 3))
     out2 = np.empty((n, 3))
     m = 0
-    r00, r01, r02 = (rot[0, 0], rot[0, 1], rot[0, 2]) if transform else (1.0, 0.0, 0.0)
-    r10, r11, r12 = (rot[1, 0], rot[1, 1], rot[1, 2]) if transform else (0.0, 1.0, 0.0)
-    r20, r21, r22 = (rot[2, 0], rot[2, 1], rot[2, 2]) if transform else (0.0, 0.0, 1.0)
-    s0, s1, s2 = (shift[0], shift[1], shift[2]) if transform else (0.0, 0.0, 0.0)
+    R = (rot[0, 0], rot[0, 1], rot[0, 2], rot[1, 0], rot[1, 1], rot[1, 2], rot[2, 0], rot[2, 1], rot[2, 2])
+    s0, s1, s2 = shift[0], shift[1], shift[2]
     lx, ly, lz = corners[0, 0], corners[0, 1], corners[0, 2]
     hx, hy, hz = corners[7, 0], corners[7, 1], corners[7, 2]
     for i in range(n):
         if transform:
-            x = E[i, 0]
-            y = E[i, 1]
-            z = E[i, 2]
-            ax = r00 * x + r01 * y + r02 * z + s0
-            ay = r10 * x + r11 * y + r12 * z + s1
-            az = r20 * x + r21 * y + r22 * z + s2
-            x = E[i, 3]
-            y = E[i, 4]
-            z = E[i, 5]
-            bx = r00 * x + r01 * y + r02 * z + s0
-            by = r10 * x + r11 * y + r12 * z + s1
-            bz = r20 * x + r21 * y + r22 * z + s2
+            ax, ay, az = _rotated(R, E[i, 0], E[i, 1], E[i, 2])
+            ax, ay, az = ax + s0, ay + s1, az + s2
+            bx, by, bz = _rotated(R, E[i, 3], E[i, 4], E[i, 5])
+            bx, by, bz = bx + s0, by + s1, bz + s2
         else:
             ax, ay, az, bx, by, bz = E[i, 0], E[i, 1], E[i, 2], E[i, 3], E[i, 4], E[i, 5]
         if max(az, bz) <= zmin:
             continue  # entirely below every point
         if transform:
-            x = N1[i, 0]
-            y = N1[i, 1]
-            z = N1[i, 2]
-            p0 = r00 * x + r01 * y + r02 * z
-            p1 = r10 * x + r11 * y + r12 * z
-            p2 = r20 * x + r21 * y + r22 * z
-            x = N2[i, 0]
-            y = N2[i, 1]
-            z = N2[i, 2]
-            q0 = r00 * x + r01 * y + r02 * z
-            q1 = r10 * x + r11 * y + r12 * z
-            q2 = r20 * x + r21 * y + r22 * z
+            p0, p1, p2 = _rotated(R, N1[i, 0], N1[i, 1], N1[i, 2])
+            q0, q1, q2 = _rotated(R, N2[i, 0], N2[i, 1], N2[i, 2])
         else:
             p0, p1, p2, q0, q1, q2 = N1[i, 0], N1[i, 1], N1[i, 2], N2[i, 0], N2[i, 1], N2[i, 2]
         if not always[i]:
@@ -680,18 +667,9 @@ def transform_and_cull(E, N1, N2, always, rot, shift, corners, zmin, transform):
             if sg1 * sg2 < 0:
                 continue  # the silhouette test fails for every point of the box
         keep[m] = i
-        outE[m, 0] = ax
-        outE[m, 1] = ay
-        outE[m, 2] = az
-        outE[m, 3] = bx
-        outE[m, 4] = by
-        outE[m, 5] = bz
-        out1[m, 0] = p0
-        out1[m, 1] = p1
-        out1[m, 2] = p2
-        out2[m, 0] = q0
-        out2[m, 1] = q1
-        out2[m, 2] = q2
+        outE[m, 0], outE[m, 1], outE[m, 2], outE[m, 3], outE[m, 4], outE[m, 5] = ax, ay, az, bx, by, bz
+        out1[m, 0], out1[m, 1], out1[m, 2] = p0, p1, p2
+        out2[m, 0], out2[m, 1], out2[m, 2] = q0, q1, q2
         m += 1
     return keep[:m], outE[:m], out1[:m], out2[:m]
 
