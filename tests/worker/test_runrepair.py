@@ -105,6 +105,18 @@ def test_repair_brings_every_grazing_bin_within_the_tolerance(seed: int) -> None
     assert np.array_equal(be0 == OPEN_SKY, be1 == OPEN_SKY)
 
 
+def test_repair_without_a_relative_distance_tolerance_checks_every_bin_alone() -> None:
+    # dist_rel = 0 turns the whole-run test off (its bound divides by dist_rel): every bin is checked on its own,
+    # against the tighter distance tolerance, so the same bins are checked and at least as many miss
+    exact, px, py, pz = _scene_tile(1)
+    args = (px, py, pz, exact.edges_m, exact.run_counts, exact.run_lengths, exact.run_edges, exact.run_counts,
+            exact.run_lengths, exact.run_edges, 360)
+    st = repair_runs(*args)[4]
+    st0 = repair_runs(*args, dist_rel=0.0)[4]
+    assert st0.checked == st.checked > 0
+    assert st0.missed >= st.missed > 0
+
+
 def test_repair_leaves_well_conditioned_tiles_alone() -> None:
     exact, px, py, pz = _scene_tile(0)
     keep = np.abs(exact.edges_m[:, 2]) < 0  # no edge: open sky everywhere

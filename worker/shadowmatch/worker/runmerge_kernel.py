@@ -199,6 +199,9 @@ def find_repairs(px, py, pz, pzq, edges, edges_q, x_counts, x_lengths, x_edges, 
     n_az = sin_c.shape[0]
     cap = out_point.shape[0]
     x_edge = np.empty(n_az, dtype=np.int64)
+    tan_tol2 = tan_tol * tan_tol
+    fr = (1.0 + dist_rel) / dist_rel if dist_rel > 0.0 else 0.0  # the distances' whole-run bound: (1 + rel) / rel
+    fr2 = fr * fr
     n = 0
     r0x = 0
     r0 = 0
@@ -228,12 +231,13 @@ def find_repairs(px, py, pz, pzq, edges, edges_q, x_counts, x_lengths, x_edges, 
                 # (which guards against overflow that these values never reach) made this check 1.6x slower.
                 da = a - ax
                 db = b - bx
-                dg = g - gx
-                dd_ = d - dx
-                mn = min(gx * sin_c[k] + dx * cos_c[k], gx * sin_c[k + ln - 1] + dx * cos_c[k + ln - 1])
-                fr = (1.0 + dist_rel) / dist_rel
-                if (da * da + db * db <= tan_tol * tan_tol and ln * 2 < n_az and dist_rel > 0.0
-                        and mn > 0.0 and mn * mn > (dg * dg + dd_ * dd_) * (fr * fr)):
+                whole = da * da + db * db <= tan_tol2 and ln * 2 < n_az and dist_rel > 0.0
+                if whole:
+                    dg = g - gx
+                    dd_ = d - dx
+                    mn = min(gx * sin_c[k] + dx * cos_c[k], gx * sin_c[k + ln - 1] + dx * cos_c[k + ln - 1])
+                    whole = mn > 0.0 and mn * mn > (dg * dg + dd_ * dd_) * fr2
+                if whole:
                     if same:
                         stats[0] += ln
                     else:
