@@ -136,8 +136,14 @@ def test_a_worker_killed_under_load_is_replaced_and_the_other_keeps_answering(tm
         parent = psutil.Process(srv.proc.pid)
 
         def http_workers() -> list[int]:
-            return sorted(c.pid for c in parent.children() if c.is_running() and c.status() != psutil.STATUS_ZOMBIE
-                          and "resource_tracker" not in " ".join(c.cmdline()))
+            pids = []
+            for c in parent.children():
+                try:
+                    if c.status() != psutil.STATUS_ZOMBIE and "resource_tracker" not in " ".join(c.cmdline()):
+                        pids.append(c.pid)
+                except psutil.NoSuchProcess:  # (gone between the listing and the look: the killed worker, reaped)
+                    continue
+            return sorted(pids)
 
         deadline = time.monotonic() + 30
         while len(http_workers()) < 2 and time.monotonic() < deadline:
